@@ -1,1 +1,18 @@
-//! evomotion: human-like, torque-efficient reaching motions from an evolved motion-primitive database.
+//! evomotion: human-like, torque-efficient reaching motions for robot arms, from a database of motion
+//! primitives that starts as human demonstrations and is evolved offline for low joint torque
+//! (see `docs/ARCHITECTURE.md`).
+//!
+//! The domain core (`robot`, `motion`, `database`, `demos`, `evolve`, `snapshot`, `generate`) knows
+//! nothing of HTTP; `http` is a thin edge over it and `cli` is the command-line front end.
+
+pub mod cli;
+pub mod database;
+pub mod demos;
+pub mod evolve;
+pub mod generate;
+pub mod http;
+pub mod jobs;
+pub mod motion;
+pub mod report;
+pub mod robot;
+pub mod snapshot;

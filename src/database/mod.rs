@@ -1,0 +1,1 @@
+//! Motion primitives and the database structures (general, clustered) that select them.

@@ -1,0 +1,1 @@
+//! Human demonstrations: import of motion-capture reaches and retargeting to the robot.

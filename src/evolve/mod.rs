@@ -1,0 +1,1 @@
+//! Offline evolution of the database: PCA genetic operator, bounded Gauss–Newton, survivor selection.

@@ -1,0 +1,1 @@
+//! Online synthesis of one reach from the selected primitives (paper eq. 5).

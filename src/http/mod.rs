@@ -1,0 +1,1 @@
+//! The HTTP edge: the only module that names axum.

@@ -1,0 +1,1 @@
+//! Background evolve jobs: a fixed worker pool and the job registry.

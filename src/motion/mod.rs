@@ -1,0 +1,1 @@
+//! Joint trajectories on the normalised time grid: the interpolant, PCA bases, boundary solves, measures.

@@ -1,0 +1,1 @@
+//! Versioned, self-contained, checksummed database snapshot files.
