@@ -1,0 +1,212 @@
+//! `evomotion robot fk|id|info`: forward kinematics, inverse dynamics and model facts as JSON.
+
+use crate::robot::{
+    DEFAULT_BASE_LINK, DEFAULT_TIP_LINK, DEFAULT_URDF, RobotModel, rnea, tip_position,
+};
+use anyhow::{Context, bail};
+use clap::{Args, Subcommand};
+use serde::{Deserialize, Serialize};
+use std::path::PathBuf;
+
+/// `evomotion robot ...`.
+#[derive(Debug, Args)]
+pub struct RobotArgs {
+    /// Which computation.
+    #[command(subcommand)]
+    pub command: RobotCommand,
+}
+
+/// The robot subcommands.
+#[derive(Debug, Subcommand)]
+pub enum RobotCommand {
+    /// Tip positions (base frame, m) for each state's q:
+    /// prints {"joint_names":[..],"tip_positions":[[x,y,z],..]}.
+    Fk(EvalArgs),
+    /// Inverse-dynamics torques (N·m; N for prismatic joints) for each state's q, qd, qdd, gravity
+    /// 9.81 m/s² along −z of the base link: prints {"joint_names":[..],"torques":[[..],..]}.
+    Id(EvalArgs),
+    /// Joints, kinds, limits and masses of a chain as JSON (unlimited values print as null).
+    Info(InfoArgs),
+}
+
+/// Arguments of `robot fk` and `robot id`.
+#[derive(Debug, Args)]
+pub struct EvalArgs {
+    /// URDF file.
+    #[arg(long)]
+    pub urdf: PathBuf,
+    /// Base link of the chain (fixed).
+    #[arg(long)]
+    pub base: String,
+    /// Tip link of the chain (a descendant of the base).
+    #[arg(long)]
+    pub tip: String,
+    /// JSON file {"states":[{"q":[..],"qd":[..],"qdd":[..]},..]} (fk needs only q).
+    #[arg(long)]
+    pub input: PathBuf,
+}
+
+/// Arguments of `robot info`.
+#[derive(Debug, Args)]
+pub struct InfoArgs {
+    /// URDF file [default: the bundled robots/mahru_like_arm.urdf].
+    #[arg(long)]
+    pub urdf: Option<PathBuf>,
+    /// Base link of the chain.
+    #[arg(long, default_value = DEFAULT_BASE_LINK)]
+    pub base: String,
+    /// Tip link of the chain.
+    #[arg(long, default_value = DEFAULT_TIP_LINK)]
+    pub tip: String,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct States {
+    states: Vec<State>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct State {
+    q: Vec<f64>,
+    #[serde(default)]
+    qd: Option<Vec<f64>>,
+    #[serde(default)]
+    qdd: Option<Vec<f64>>,
+}
+
+#[derive(Serialize)]
+struct FkOutput<'a> {
+    joint_names: &'a [String],
+    tip_positions: Vec<[f64; 3]>,
+}
+
+#[derive(Serialize)]
+struct IdOutput<'a> {
+    joint_names: &'a [String],
+    torques: Vec<Vec<f64>>,
+}
+
+#[derive(Serialize)]
+struct JointInfo<'a> {
+    name: &'a str,
+    kind: &'static str,
+    lower: f64,
+    upper: f64,
+    velocity: f64,
+    effort: f64,
+    body: &'a str,
+    body_mass: f64,
+    body_com: [f64; 3],
+}
+
+#[derive(Serialize)]
+struct InfoOutput<'a> {
+    robot: &'a str,
+    base_link: &'a str,
+    tip_link: &'a str,
+    nv: usize,
+    joint_names: &'a [String],
+    joints: Vec<JointInfo<'a>>,
+    total_moving_mass: f64,
+    gravity: [f64; 3],
+    frames: Vec<&'a str>,
+}
+
+fn load(urdf: &std::path::Path, base: &str, tip: &str) -> anyhow::Result<RobotModel> {
+    RobotModel::from_urdf_file(urdf, base, tip)
+        .with_context(|| format!("loading chain {base} -> {tip} from {}", urdf.display()))
+}
+
+fn read_states(path: &std::path::Path) -> anyhow::Result<Vec<State>> {
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("reading states file {}", path.display()))?;
+    let states: States = serde_json::from_str(&text)
+        .with_context(|| format!("parsing states file {}", path.display()))?;
+    Ok(states.states)
+}
+
+/// Runs `evomotion robot ...`, printing JSON on stdout.
+///
+/// # Errors
+/// Unreadable or invalid URDF, unknown links, no path, unreadable states, wrong vector lengths or
+/// non-finite numbers; the message names the problem (and the state index).
+pub fn run(args: RobotArgs) -> anyhow::Result<()> {
+    let out = match args.command {
+        RobotCommand::Fk(a) => {
+            let model = load(&a.urdf, &a.base, &a.tip)?;
+            let mut data = model.make_data();
+            let mut tip_positions = Vec::new();
+            for (k, s) in read_states(&a.input)?.iter().enumerate() {
+                let p =
+                    tip_position(&model, &mut data, &s.q).with_context(|| format!("state {k}"))?;
+                tip_positions.push([p.x, p.y, p.z]);
+            }
+            serde_json::to_string(&FkOutput {
+                joint_names: model.joint_names(),
+                tip_positions,
+            })?
+        }
+        RobotCommand::Id(a) => {
+            let model = load(&a.urdf, &a.base, &a.tip)?;
+            let mut data = model.make_data();
+            let mut torques = Vec::new();
+            for (k, s) in read_states(&a.input)?.iter().enumerate() {
+                let (Some(qd), Some(qdd)) = (&s.qd, &s.qdd) else {
+                    bail!("state {k}: inverse dynamics needs q, qd and qdd");
+                };
+                let tau =
+                    rnea(&model, &mut data, &s.q, qd, qdd).with_context(|| format!("state {k}"))?;
+                torques.push(tau.to_vec());
+            }
+            serde_json::to_string(&IdOutput {
+                joint_names: model.joint_names(),
+                torques,
+            })?
+        }
+        RobotCommand::Info(a) => {
+            let model =
+                match &a.urdf {
+                    Some(path) => load(path, &a.base, &a.tip)?,
+                    None => RobotModel::from_urdf_str(DEFAULT_URDF, &a.base, &a.tip).with_context(
+                        || format!("loading chain {} -> {} of the default robot", a.base, a.tip),
+                    )?,
+                };
+            info_json(&model)?
+        }
+    };
+    println!("{out}");
+    Ok(())
+}
+
+fn info_json(model: &RobotModel) -> anyhow::Result<String> {
+    let joints = (0..model.nv())
+        .map(|i| {
+            let c = model.body_com(i);
+            JointInfo {
+                name: &model.joint_names()[i],
+                kind: model.joint_kinds()[i].as_str(),
+                lower: model.lower_limits()[i],
+                upper: model.upper_limits()[i],
+                velocity: model.velocity_limits()[i],
+                effort: model.effort_limits()[i],
+                body: &model.body_names()[i],
+                body_mass: model.body_masses()[i],
+                body_com: [c.x, c.y, c.z],
+            }
+        })
+        .collect();
+    let g = model.gravity();
+    Ok(serde_json::to_string_pretty(&InfoOutput {
+        robot: model.robot_name(),
+        base_link: model.base_link(),
+        tip_link: model.tip_link(),
+        nv: model.nv(),
+        joint_names: model.joint_names(),
+        joints,
+        total_moving_mass: model.total_moving_mass(),
+        gravity: [g.x, g.y, g.z],
+        frames: model.frame_names().collect(),
+    })?)
+}

@@ -1,0 +1,91 @@
+//! [`RobotData`]: every intermediate and result of one evaluation, sized once for a model and reused
+//! so that the algorithms allocate nothing.
+
+use super::dual::{Dual, Real};
+use super::model::{Pose, RobotModel};
+use super::spatial::{Force, Inertia, M3, Motion, V3};
+use nalgebra::{DMatrix, Matrix6xX};
+
+/// Per-pass scratch of the recursive algorithms for one scalar type.
+#[derive(Clone, Debug)]
+pub(crate) struct Scratch<T> {
+    pub q: Vec<T>,
+    pub v: Vec<T>,
+    pub a: Vec<T>,
+    /// Rotation parent ← body i.
+    pub rot: Vec<M3<T>>,
+    /// Body i origin in parent coordinates.
+    pub trans: Vec<V3<T>>,
+    pub vel: Vec<Motion<T>>,
+    pub acc: Vec<Motion<T>>,
+    pub force: Vec<Force<T>>,
+    pub tau: Vec<T>,
+}
+
+impl<T: Real> Scratch<T> {
+    fn new(n: usize) -> Self {
+        Scratch {
+            q: vec![T::default(); n],
+            v: vec![T::default(); n],
+            a: vec![T::default(); n],
+            rot: vec![M3::identity(); n],
+            trans: vec![V3::zero(); n],
+            vel: vec![Motion::default(); n],
+            acc: vec![Motion::default(); n],
+            force: vec![Force::default(); n],
+            tau: vec![T::default(); n],
+        }
+    }
+}
+
+/// Scratch and results for one model (see [`RobotModel::make_data`]). Not shared between threads:
+/// give each worker its own.
+#[derive(Clone, Debug)]
+pub struct RobotData {
+    pub(crate) real: Scratch<f64>,
+    pub(crate) dual: Scratch<Dual>,
+    pub(crate) tau: Vec<f64>,
+    pub(crate) dtau: Vec<f64>,
+    /// World (base-frame) pose of each body after `forward_kinematics`.
+    pub(crate) world: Vec<Pose>,
+    pub(crate) jacobian: Matrix6xX<f64>,
+    pub(crate) mass: DMatrix<f64>,
+    pub(crate) composite: Vec<Inertia>,
+    pub(crate) ik: crate::robot::algorithms::IkScratch,
+}
+
+impl RobotData {
+    /// Scratch sized for `model`.
+    pub fn new(model: &RobotModel) -> RobotData {
+        let n = model.nv();
+        RobotData {
+            real: Scratch::new(n),
+            dual: Scratch::new(n),
+            tau: vec![0.0; n],
+            dtau: vec![0.0; n],
+            world: vec![Pose::identity(); n],
+            jacobian: Matrix6xX::zeros(n),
+            mass: DMatrix::zeros(n, n),
+            composite: vec![Inertia::default(); n],
+            ik: crate::robot::algorithms::IkScratch::new(n),
+        }
+    }
+    /// The torques of the last `rnea`/`rnea_derivative`/`gravity_torques` call.
+    pub fn tau(&self) -> &[f64] {
+        &self.tau
+    }
+    /// Base-frame position of body `i`'s frame origin after `forward_kinematics`.
+    ///
+    /// # Panics
+    /// If `i >= nv`.
+    pub fn body_position(&self, i: usize) -> nalgebra::Vector3<f64> {
+        self.world[i].trans.to_na()
+    }
+    /// Base-frame orientation of body `i` after `forward_kinematics`.
+    ///
+    /// # Panics
+    /// If `i >= nv`.
+    pub fn body_rotation(&self, i: usize) -> nalgebra::Matrix3<f64> {
+        self.world[i].rot.to_na()
+    }
+}
