@@ -80,6 +80,8 @@ pub(crate) struct Body {
     pub axis: V3<f64>,
     /// Translating joint.
     pub prismatic: bool,
+    /// Whether `placement.rot` is exactly the identity (skips a 3×3 product per pass).
+    pub aligned: bool,
     /// Everything rigidly carried by this body, about its frame origin.
     pub inertia: Inertia,
 }

@@ -311,6 +311,7 @@ fn build(
                     placement: joint_pose,
                     axis: axes[b],
                     prismatic: joint_kinds[b].is_prismatic(),
+                    aligned: joint_pose.rot == M3::identity(),
                     inertia: Inertia::default(),
                 });
                 stack.push((child, Some(b), Pose::identity()));
