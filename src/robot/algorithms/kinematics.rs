@@ -21,6 +21,8 @@ pub(crate) fn joint_transform<T: Real>(body: &Body, q: T) -> (M3<T>, V3<T>) {
     if body.prismatic {
         let along = p.rot.mul_vec(body.axis);
         (M3::lift(&p.rot), V3::lift(p.trans) + along.times(q))
+    } else if body.aligned {
+        (M3::axis_angle(body.axis, q), V3::lift(p.trans))
     } else {
         (
             p.rot.mul_mat(&M3::axis_angle(body.axis, q)),
