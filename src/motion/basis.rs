@@ -1,0 +1,439 @@
+//! Per-joint principal component analysis of a selection of joint paths.
+//!
+//! For one joint over k primitives, stack the k paths (each `GRID_SAMPLES` long) as rows of `Y₀`,
+//! subtract the mean path `μ` to get `Y` (k × 101), and decompose `Y = U Σ Vᵀ`. The principal
+//! components are the right singular vectors `p_i` (unit length in R¹⁰¹) for the singular values above
+//! the rank tolerance; at most k − 1 of them exist because the rows of `Y` sum to zero.
+//!
+//! Two routes give the same components ([`PcaRoute`]):
+//! - **Gram**: the k×k Gram matrix `G = Y Yᵀ` has eigenpairs `(σ_i², u_i)`; then `p_i = Yᵀ u_i / σ_i`
+//!   with `σ_i = ‖Yᵀ u_i‖` (recomputed from the product, which resolves small singular values far
+//!   better than `√λ_i`), followed by one modified Gram–Schmidt pass to restore orthonormality to
+//!   round-off. Cost O(k² · 101 + k³).
+//! - **Svd**: faer's thin SVD of `Y` directly. Cost O(k² · 101) with a larger constant.
+//!
+//! `benches/synthesis.rs` measures both for k = 3, 6, 12, 30 (see `benches/README.md`);
+//! [`fit_joint_basis`] uses the faster one, [`DEFAULT_PCA_ROUTE`].
+//!
+//! Signs: each component is flipped so that its entry of largest magnitude is positive, so both routes
+//! (and repeated fits) return identical components. faer is built without rayon here, so every call
+//! is sequential (`Par::Seq`); no nested thread pools.
+
+use faer::{Mat, Side};
+
+use super::GRID_SAMPLES;
+use super::error::MotionError;
+use super::trajectory::Trajectory;
+
+/// Singular values at or below `RANK_RELATIVE_TOLERANCE · σ_1` do not count towards the rank.
+pub const RANK_RELATIVE_TOLERANCE: f64 = 1e-9;
+/// Singular values at or below `RANK_ABSOLUTE_TOLERANCE · ‖Y₀‖_F` (the uncentred stack) do not count
+/// either: paths equal to round-off have rank 0.
+pub const RANK_ABSOLUTE_TOLERANCE: f64 = 1e-12;
+
+/// How the PCA is computed (same result to round-off; they differ in speed).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PcaRoute {
+    /// Symmetric eigendecomposition of the k×k Gram matrix, components `Yᵀu/σ`.
+    Gram,
+    /// Thin SVD of the centred k×101 matrix.
+    Svd,
+}
+
+/// The route [`fit_joint_basis`] uses: the faster one measured in `benches/synthesis.rs`.
+pub const DEFAULT_PCA_ROUTE: PcaRoute = PcaRoute::Gram;
+
+/// The PCA of one joint over a selection of paths.
+#[derive(Debug, Clone, PartialEq)]
+pub struct JointBasis {
+    /// Mean path `μ(s_k)` (rad), `GRID_SAMPLES` long.
+    pub mean: Vec<f64>,
+    /// Principal components `p_1, p_2, …` (unit 2-norm, mutually orthogonal, `GRID_SAMPLES` long),
+    /// most significant first; `min(max_components, rank)` of them.
+    pub components: Vec<Vec<f64>>,
+    /// Explained-variance ratio `σ_i² / Σ_j σ_j²` of every one of the `rank` directions (not only the
+    /// kept components), so they sum to 1 when `rank > 0`.
+    pub explained: Vec<f64>,
+    /// The `rank` nonzero singular values `σ_1 ≥ σ_2 ≥ …` of the centred stack (rad).
+    pub singular_values: Vec<f64>,
+    /// Number of singular values above the tolerance (≤ k − 1).
+    pub rank: usize,
+}
+
+impl JointBasis {
+    /// Number of principal components kept.
+    pub fn component_count(&self) -> usize {
+        self.components.len()
+    }
+}
+
+/// One [`JointBasis`] per joint of a set of trajectories.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MotionBasis {
+    /// The per-joint bases, in joint order.
+    pub joints: Vec<JointBasis>,
+}
+
+/// PCA of one joint over k paths (each `GRID_SAMPLES` long), keeping at most `max_components`
+/// components, by [`DEFAULT_PCA_ROUTE`].
+///
+/// # Errors
+/// [`MotionError::NoPaths`] for k = 0, [`MotionError::SampleCount`] for a path of the wrong length,
+/// [`MotionError::NonFinite`] for a NaN or infinite sample, [`MotionError::Decomposition`] if the
+/// eigensolver does not converge.
+///
+/// # Examples
+/// ```
+/// use evomotion::motion::{fit_joint_basis, GRID_SAMPLES};
+/// let a: Vec<f64> = (0..GRID_SAMPLES).map(|k| k as f64 / 100.0).collect();
+/// let b: Vec<f64> = a.iter().map(|v| v * v).collect();
+/// let basis = fit_joint_basis(&[&a, &b], 4).unwrap();
+/// assert_eq!(basis.rank, 1);
+/// assert!((basis.explained[0] - 1.0).abs() < 1e-12);
+/// ```
+pub fn fit_joint_basis(paths: &[&[f64]], max_components: usize) -> Result<JointBasis, MotionError> {
+    fit_joint_basis_with(paths, max_components, DEFAULT_PCA_ROUTE)
+}
+
+/// [`fit_joint_basis`] by a chosen route.
+///
+/// # Errors
+/// As [`fit_joint_basis`].
+pub fn fit_joint_basis_with(
+    paths: &[&[f64]],
+    max_components: usize,
+    route: PcaRoute,
+) -> Result<JointBasis, MotionError> {
+    check_paths(paths)?;
+    let k = paths.len();
+    let mut mean = vec![0.0; GRID_SAMPLES];
+    let mut scale_squared = 0.0;
+    for path in paths {
+        for (m, v) in mean.iter_mut().zip(path.iter()) {
+            *m += v;
+            scale_squared += v * v;
+        }
+    }
+    mean.iter_mut().for_each(|m| *m /= k as f64);
+    // centred stack, k rows × GRID_SAMPLES columns
+    let centred = Mat::<f64>::from_fn(k, GRID_SAMPLES, |row, col| paths[row][col] - mean[col]);
+    let (mut directions, sigmas) = match route {
+        PcaRoute::Gram => gram_directions(&centred)?,
+        PcaRoute::Svd => svd_directions(&centred)?,
+    };
+    let sigma_max = sigmas.first().copied().unwrap_or(0.0);
+    let tolerance =
+        (RANK_RELATIVE_TOLERANCE * sigma_max).max(RANK_ABSOLUTE_TOLERANCE * scale_squared.sqrt());
+    let rank = sigmas.iter().take_while(|&&s| s > tolerance).count();
+    let kept = rank.min(max_components);
+    directions.truncate(kept);
+    orthonormalise(&mut directions);
+    directions.iter_mut().for_each(|p| fix_sign(p));
+    let total: f64 = sigmas[..rank].iter().map(|s| s * s).sum();
+    let explained = sigmas[..rank].iter().map(|s| s * s / total).collect();
+    Ok(JointBasis {
+        mean,
+        components: directions,
+        explained,
+        singular_values: sigmas[..rank].to_vec(),
+        rank,
+    })
+}
+
+/// One [`JointBasis`] per joint from k trajectories (their samples only; durations are not used).
+///
+/// # Errors
+/// [`MotionError::NoPaths`] for no trajectories, [`MotionError::JointCount`] when joint counts differ,
+/// and the errors of [`fit_joint_basis`].
+pub fn fit_motion_basis(
+    trajectories: &[&Trajectory],
+    max_components: usize,
+) -> Result<MotionBasis, MotionError> {
+    let first = trajectories.first().ok_or(MotionError::NoPaths)?;
+    let nv = first.nv();
+    for (index, trajectory) in trajectories.iter().enumerate() {
+        if trajectory.nv() != nv {
+            return Err(MotionError::JointCount {
+                index,
+                expected: nv,
+                got: trajectory.nv(),
+            });
+        }
+    }
+    let mut paths: Vec<&[f64]> = Vec::with_capacity(trajectories.len());
+    let mut joints = Vec::with_capacity(nv);
+    for joint in 0..nv {
+        paths.clear();
+        paths.extend(trajectories.iter().map(|t| t.joint_path(joint)));
+        joints.push(fit_joint_basis(&paths, max_components)?);
+    }
+    Ok(MotionBasis { joints })
+}
+
+fn check_paths(paths: &[&[f64]]) -> Result<(), MotionError> {
+    if paths.is_empty() {
+        return Err(MotionError::NoPaths);
+    }
+    for (index, path) in paths.iter().enumerate() {
+        if path.len() != GRID_SAMPLES {
+            return Err(MotionError::SampleCount {
+                what: format!("path {index}"),
+                expected: GRID_SAMPLES,
+                got: path.len(),
+            });
+        }
+        if let Some(sample) = path.iter().position(|v| !v.is_finite()) {
+            return Err(MotionError::NonFinite {
+                what: format!("path {index}"),
+                sample,
+                joint: 0,
+            });
+        }
+    }
+    Ok(())
+}
+
+/// Directions `Yᵀu_i / σ_i` and `σ_i = ‖Yᵀu_i‖`, sorted by decreasing σ (all k of them).
+fn gram_directions(centred: &Mat<f64>) -> Result<(Vec<Vec<f64>>, Vec<f64>), MotionError> {
+    let k = centred.nrows();
+    let mut gram = Mat::<f64>::zeros(k, k);
+    for a in 0..k {
+        for b in 0..=a {
+            let mut sum = 0.0;
+            for s in 0..GRID_SAMPLES {
+                sum += centred[(a, s)] * centred[(b, s)];
+            }
+            gram[(a, b)] = sum;
+            gram[(b, a)] = sum;
+        }
+    }
+    let eigen = gram
+        .self_adjoint_eigen(Side::Lower)
+        .map_err(|_| MotionError::Decomposition {
+            route: "gram eigendecomposition",
+        })?;
+    let u = eigen.U();
+    let mut pairs: Vec<(f64, Vec<f64>)> = (0..k)
+        .map(|i| {
+            let mut p = vec![0.0; GRID_SAMPLES];
+            for a in 0..k {
+                let weight = u[(a, i)];
+                for (s, value) in p.iter_mut().enumerate() {
+                    *value += weight * centred[(a, s)];
+                }
+            }
+            let sigma = norm(&p);
+            if sigma > 0.0 {
+                p.iter_mut().for_each(|v| *v /= sigma);
+            }
+            (sigma, p)
+        })
+        .collect();
+    pairs.sort_by(|x, y| y.0.total_cmp(&x.0));
+    let (sigmas, directions): (Vec<f64>, Vec<Vec<f64>>) = pairs.into_iter().unzip();
+    Ok((directions, sigmas))
+}
+
+/// Right singular vectors and singular values of the centred stack, decreasing σ.
+fn svd_directions(centred: &Mat<f64>) -> Result<(Vec<Vec<f64>>, Vec<f64>), MotionError> {
+    let svd = centred
+        .thin_svd()
+        .map_err(|_| MotionError::Decomposition { route: "thin svd" })?;
+    let v = svd.V();
+    let s = svd.S().column_vector();
+    let count = v.ncols();
+    let directions = (0..count)
+        .map(|i| (0..GRID_SAMPLES).map(|row| v[(row, i)]).collect())
+        .collect();
+    let sigmas = (0..count).map(|i| s[i]).collect();
+    Ok((directions, sigmas))
+}
+
+/// Modified Gram–Schmidt, in order, in place (the inputs are already orthonormal up to round-off).
+fn orthonormalise(vectors: &mut [Vec<f64>]) {
+    for i in 0..vectors.len() {
+        let (done, rest) = vectors.split_at_mut(i);
+        let current = &mut rest[0];
+        for previous in done.iter() {
+            let projection: f64 = previous
+                .iter()
+                .zip(current.iter())
+                .map(|(a, b)| a * b)
+                .sum();
+            current
+                .iter_mut()
+                .zip(previous)
+                .for_each(|(c, p)| *c -= projection * p);
+        }
+        let length = norm(current);
+        current.iter_mut().for_each(|c| *c /= length);
+    }
+}
+
+/// Flips `p` so that its entry of largest magnitude is positive.
+fn fix_sign(p: &mut [f64]) {
+    let largest = p
+        .iter()
+        .copied()
+        .max_by(|a, b| a.abs().total_cmp(&b.abs()))
+        .unwrap_or(0.0);
+    if largest < 0.0 {
+        p.iter_mut().for_each(|v| *v = -*v);
+    }
+}
+
+fn norm(v: &[f64]) -> f64 {
+    v.iter().map(|x| x * x).sum::<f64>().sqrt()
+}
+
+#[cfg(test)]
+mod tests {
+    use nalgebra::DMatrix;
+
+    use super::*;
+    use crate::motion::test_paths::{max_diff, rng, smooth_paths};
+
+    fn refs(paths: &[Vec<f64>]) -> Vec<&[f64]> {
+        paths.iter().map(|p| p.as_slice()).collect()
+    }
+
+    fn dot(a: &[f64], b: &[f64]) -> f64 {
+        a.iter().zip(b).map(|(x, y)| x * y).sum()
+    }
+
+    #[test]
+    fn full_rank_basis_reproduces_every_input_path() {
+        for route in [PcaRoute::Gram, PcaRoute::Svd] {
+            let paths = smooth_paths(&mut rng(11), 6);
+            let basis = fit_joint_basis_with(&refs(&paths), 10, route).unwrap();
+            assert_eq!(basis.rank, 5, "{route:?}");
+            assert_eq!(basis.components.len(), 5);
+            for path in &paths {
+                // project the centred path on the components and add the mean back
+                let centred: Vec<f64> = path.iter().zip(&basis.mean).map(|(y, m)| y - m).collect();
+                let mut rebuilt = basis.mean.clone();
+                for p in &basis.components {
+                    let weight = dot(&centred, p);
+                    rebuilt
+                        .iter_mut()
+                        .zip(p)
+                        .for_each(|(r, v)| *r += weight * v);
+                }
+                assert!(
+                    max_diff(&rebuilt, path) < 1e-12,
+                    "{route:?}: {}",
+                    max_diff(&rebuilt, path)
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn components_are_orthonormal_and_explained_ratios_sum_to_one() {
+        let paths = smooth_paths(&mut rng(12), 9);
+        let basis = fit_joint_basis(&refs(&paths), 4).unwrap();
+        assert_eq!(basis.rank, 8);
+        assert_eq!(basis.components.len(), 4);
+        assert_eq!(basis.explained.len(), 8);
+        assert!((basis.explained.iter().sum::<f64>() - 1.0).abs() < 1e-12);
+        assert!(basis.explained.windows(2).all(|w| w[0] >= w[1]));
+        assert!(basis.singular_values.windows(2).all(|w| w[0] >= w[1]));
+        for (i, a) in basis.components.iter().enumerate() {
+            for (j, b) in basis.components.iter().enumerate() {
+                let expected = if i == j { 1.0 } else { 0.0 };
+                assert!((dot(a, b) - expected).abs() < 1e-12, "p{i}·p{j}");
+            }
+        }
+        // Σσ² is the total centred energy
+        let energy: f64 = paths
+            .iter()
+            .flat_map(|p| p.iter().zip(&basis.mean).map(|(y, m)| (y - m).powi(2)))
+            .sum();
+        let sigma_energy: f64 = basis.singular_values.iter().map(|s| s * s).sum();
+        assert!((energy - sigma_energy).abs() < 1e-10 * energy);
+    }
+
+    #[test]
+    fn gram_and_svd_routes_agree() {
+        for k in [2, 3, 6, 12, 30] {
+            let paths = smooth_paths(&mut rng(13 + k as u64), k);
+            let gram = fit_joint_basis_with(&refs(&paths), 4, PcaRoute::Gram).unwrap();
+            let svd = fit_joint_basis_with(&refs(&paths), 4, PcaRoute::Svd).unwrap();
+            assert_eq!(gram.rank, svd.rank, "k = {k}");
+            assert!(max_diff(&gram.mean, &svd.mean) == 0.0);
+            assert!(
+                max_diff(&gram.singular_values, &svd.singular_values)
+                    < 1e-9 * svd.singular_values[0]
+            );
+            for (a, b) in gram.components.iter().zip(&svd.components) {
+                assert!(max_diff(a, b) < 1e-8, "k = {k}: {}", max_diff(a, b));
+            }
+        }
+    }
+
+    #[test]
+    fn rank_counts_distinct_paths_only() {
+        let mut paths = smooth_paths(&mut rng(14), 4);
+        paths.push(paths[1].clone());
+        paths.push(paths[3].clone());
+        for route in [PcaRoute::Gram, PcaRoute::Svd] {
+            let basis = fit_joint_basis_with(&refs(&paths), 10, route).unwrap();
+            assert_eq!(basis.rank, 3, "{route:?}");
+            assert_eq!(basis.components.len(), 3);
+        }
+        // three copies of one path, and a single path, have no variation at all
+        let same = vec![paths[0].clone(); 3];
+        assert_eq!(fit_joint_basis(&refs(&same), 4).unwrap().rank, 0);
+        let single = fit_joint_basis(&refs(&paths[..1]), 4).unwrap();
+        assert_eq!(single.rank, 0);
+        assert!(single.components.is_empty() && single.explained.is_empty());
+        assert_eq!(single.mean, paths[0]);
+    }
+
+    #[test]
+    fn motion_basis_fits_each_joint_column() {
+        let paths = smooth_paths(&mut rng(15), 8);
+        let trajectories: Vec<Trajectory> = (0..4)
+            .map(|i| {
+                let samples = DMatrix::from_fn(GRID_SAMPLES, 2, |k, j| paths[2 * i + j][k]);
+                Trajectory::new(1.0 + i as f64, samples).unwrap()
+            })
+            .collect();
+        let views: Vec<&Trajectory> = trajectories.iter().collect();
+        let basis = fit_motion_basis(&views, 3).unwrap();
+        assert_eq!(basis.joints.len(), 2);
+        let joint1: Vec<&[f64]> = (0..4).map(|i| paths[2 * i + 1].as_slice()).collect();
+        assert_eq!(basis.joints[1], fit_joint_basis(&joint1, 3).unwrap());
+        let odd = Trajectory::new(1.0, DMatrix::zeros(GRID_SAMPLES, 3)).unwrap();
+        let mixed = [&trajectories[0], &odd];
+        assert_eq!(
+            fit_motion_basis(&mixed, 3),
+            Err(MotionError::JointCount {
+                index: 1,
+                expected: 2,
+                got: 3
+            })
+        );
+        assert_eq!(fit_motion_basis(&[], 3), Err(MotionError::NoPaths));
+    }
+
+    #[test]
+    fn bad_paths_are_typed_errors() {
+        assert_eq!(fit_joint_basis(&[], 3), Err(MotionError::NoPaths));
+        let good = vec![0.0; GRID_SAMPLES];
+        let short = vec![0.0; 50];
+        assert!(matches!(
+            fit_joint_basis(&[&good, &short], 3),
+            Err(MotionError::SampleCount {
+                expected: 101,
+                got: 50,
+                ..
+            })
+        ));
+        let mut nan = good.clone();
+        nan[40] = f64::NAN;
+        let error = fit_joint_basis(&[&good, &nan], 3).unwrap_err();
+        assert!(matches!(error, MotionError::NonFinite { sample: 40, .. }));
+        assert!(error.to_string().contains("path 1"), "{error}");
+    }
+}

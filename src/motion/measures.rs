@@ -1,0 +1,79 @@
+//! Quality measures of motions: torque cost, peak torque, squared jerk, RMS joint distance.
+//!
+//! Quadrature is the trapezoid rule over whatever samples the torques were evaluated on (the 101
+//! grid samples inside the evolution, the output samples of a generated answer), as
+//! `docs/ARCHITECTURE.md` fixes it.
+
+use nalgebra::DMatrix;
+
+use super::trajectory::Trajectory;
+use super::{GRID_INTERVALS, GRID_SAMPLES};
+
+/// Torque cost `J = ½∫‖τ‖² dt` (N²m²s) by the trapezoid rule: `efforts[k]` is the joint torque vector
+/// (N m) at `times[k]` (s, nondecreasing).
+///
+/// # Panics
+/// If `times` and `efforts` differ in length (an internal invariant: both come from one resampling).
+pub fn trapezoid_torque_cost(times: &[f64], efforts: &[Vec<f64>]) -> f64 {
+    assert_eq!(times.len(), efforts.len(), "one effort vector per time");
+    let squared = |tau: &Vec<f64>| tau.iter().map(|t| t * t).sum::<f64>();
+    let mut integral = 0.0;
+    for k in 1..times.len() {
+        integral +=
+            0.5 * (times[k] - times[k - 1]) * (squared(&efforts[k - 1]) + squared(&efforts[k]));
+    }
+    0.5 * integral
+}
+
+/// Trapezoid weights `w_k` for samples at `times` (s): `∫f dt ≈ Σ_k w_k f(t_k)`.
+pub fn trapezoid_weights(times: &[f64]) -> Vec<f64> {
+    let mut weights = vec![0.0; times.len()];
+    for k in 1..times.len() {
+        let half = 0.5 * (times[k] - times[k - 1]);
+        weights[k - 1] += half;
+        weights[k] += half;
+    }
+    weights
+}
+
+/// Trapezoid weights (s) of the 101 grid samples of a motion of `duration` seconds:
+/// `T/N` inside, `T/(2N)` at both ends.
+pub fn grid_trapezoid_weights(duration: f64) -> [f64; GRID_SAMPLES] {
+    let step = duration / GRID_INTERVALS as f64;
+    let mut weights = [step; GRID_SAMPLES];
+    weights[0] = 0.5 * step;
+    weights[GRID_INTERVALS] = 0.5 * step;
+    weights
+}
+
+/// Largest joint torque magnitude `max_{k,j} |τ_j(t_k)|` (N m); 0 for no samples.
+pub fn peak_abs_torque(efforts: &[Vec<f64>]) -> f64 {
+    efforts
+        .iter()
+        .flatten()
+        .fold(0.0_f64, |peak, t| peak.max(t.abs()))
+}
+
+/// Squared-jerk cost `∫₀ᵀ ‖q⃛‖² dt` (rad²/s⁵) of a trajectory's spline (see
+/// [`Trajectory::squared_jerk_cost`]).
+pub fn squared_jerk_cost(trajectory: &Trajectory) -> f64 {
+    trajectory.squared_jerk_cost()
+}
+
+/// RMS joint distance (rad) between two sample matrices of the same shape:
+/// `√(mean over all entries of (a − b)²)`; 0 for empty matrices.
+///
+/// # Panics
+/// If the shapes differ (an internal invariant: compare motions of one robot on one grid).
+pub fn rms_joint_distance(a: &DMatrix<f64>, b: &DMatrix<f64>) -> f64 {
+    assert_eq!(
+        a.shape(),
+        b.shape(),
+        "rms_joint_distance needs equal shapes"
+    );
+    if a.is_empty() {
+        return 0.0;
+    }
+    let sum: f64 = a.iter().zip(b.iter()).map(|(x, y)| (x - y).powi(2)).sum();
+    (sum / a.len() as f64).sqrt()
+}
