@@ -17,7 +17,8 @@
 //! let mut data = model.make_data();
 //! let q = [0.0; 7];
 //! let p = tip_position(&model, &mut data, &q).unwrap();
-//! assert!(p.z < -0.5); // arm hanging down from the shoulder
+//! // arm hanging straight down from the shoulder at (0, −0.15, 0.33): 0.240 + 0.225 + 0.1515 m
+//! assert!((p - nalgebra::Vector3::new(0.0, -0.15, 0.33 - 0.6165)).norm() < 1e-12);
 //! let tau = rnea(&model, &mut data, &q, &[0.0; 7], &[0.0; 7]).unwrap();
 //! assert_eq!(tau.len(), 7);
 //! ```
