@@ -1,3 +1,4 @@
+//! The `evomotion` binary: parses the command line and dispatches to `evomotion::cli`.
 use clap::Parser;
 
 fn main() -> std::process::ExitCode {

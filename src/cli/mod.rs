@@ -4,6 +4,8 @@
 
 use clap::{Parser, Subcommand};
 
+pub mod snapshot;
+
 /// evomotion: human-like, torque-efficient reaching motions for robot arms.
 #[derive(Debug, Parser)]
 #[command(name = "evomotion", version, about)]
@@ -15,12 +17,17 @@ pub struct Cli {
 
 /// The subcommands.
 #[derive(Debug, Subcommand)]
-pub enum Command {}
+pub enum Command {
+    /// Snapshot files: inspect, verify, restructure.
+    Snapshot(snapshot::SnapshotArgs),
+}
 
 /// Runs one parsed command line.
 ///
 /// # Errors
 /// Whatever the command reports; the binary prints it and exits non-zero.
 pub fn run(cli: Cli) -> anyhow::Result<()> {
-    match cli.command {}
+    match cli.command {
+        Command::Snapshot(args) => snapshot::run(args),
+    }
 }

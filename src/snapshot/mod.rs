@@ -1,1 +1,920 @@
 //! Versioned, self-contained, checksummed database snapshot files.
+//!
+//! A [`Snapshot`] is a [`Database`] with everything needed to serve it safely: the robot it was
+//! made for (URDF text, chain, joint names and limits, checked against each other), where it came
+//! from (parent id, evolution parameters and history) and a content checksum. The file layout and
+//! the checksum rule are in [`format`].
+//!
+//! Loading ([`Snapshot::from_json_bytes`], [`Snapshot::load`]) verifies everything and never
+//! panics: JSON syntax, format name and version, unknown fields, ids and timestamps, the robot (URDF
+//! parses, the chain base → tip exists, joint names and limits in the file equal the URDF's), shapes
+//! (`GRID_SAMPLES` × nv), finiteness, samples within the joint limits (tolerance
+//! [`LIMIT_TOLERANCE`]), durations > 0, unique ids, the structure against the primitives, the stored
+//! rest posture, and finally the checksum. Each refusal names the field by its JSON path, e.g.
+//! `primitives[3].samples[17][2]`. Saving ([`Snapshot::save_atomic`], [`write_atomic`]) writes a
+//! temporary file in the target's directory, fsyncs it, renames it over the target and fsyncs the
+//! directory: a crash leaves the old file or the new one, never half of either.
+
+pub mod format;
+
+use std::fs::{self, File, OpenOptions};
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use nalgebra::DMatrix;
+use serde::{Deserialize, Serialize};
+use serde_json::{Value, json};
+
+use crate::database::{ClusterLayout, Database, DatabaseError, Origin, Primitive, StructureSpec};
+use crate::motion::{GRID_SAMPLES, Trajectory};
+use crate::robot::{RobotModel, UrdfError};
+use format::{FORMAT, FORMAT_VERSION, FileData, FileView, PrimitiveView, Rows, StructureView};
+
+/// How far (rad or m) a sample may lie outside its joint's limits and still load.
+pub const LIMIT_TOLERANCE: f64 = 1e-9;
+
+/// One generation of an evolution run, as kept in the history.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GenerationRow {
+    /// Generation number (0 = the human database).
+    pub generation: u32,
+    /// Database fitness Σ J_i, N²·m²·s.
+    pub total_cost: f64,
+    /// Mean J over the primitives, N²·m²·s.
+    pub mean_cost: f64,
+    /// Offspring that replaced their parents in this generation.
+    pub survivors: usize,
+    /// RMS joint distance from the human originals, rad.
+    pub human_drift: f64,
+}
+
+/// How a database was evolved: the run's parameters and its per-generation history.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EvolutionRecord {
+    /// Parameters of the run (generations, structure, seed, tolerance, …), as the evolution wrote them.
+    pub params: Value,
+    /// One row per generation, in order.
+    pub history: Vec<GenerationRow>,
+}
+
+/// The robot a snapshot is for, as stored in the file (limits as the URDF gives them).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotSpec {
+    /// The URDF's robot name.
+    pub name: String,
+    /// The full URDF text.
+    pub urdf: String,
+    /// First link of the chain.
+    pub base_link: String,
+    /// Last link of the chain (the reach point).
+    pub tip_link: String,
+    /// Chain joints, base to tip.
+    pub joint_names: Vec<String>,
+    /// Lower position limits, rad (or m); −∞ is stored as `null`.
+    #[serde(
+        serialize_with = "format::bounds::serialize",
+        deserialize_with = "format::bounds::lower"
+    )]
+    pub lower: Vec<f64>,
+    /// Upper position limits; +∞ is stored as `null`.
+    #[serde(
+        serialize_with = "format::bounds::serialize",
+        deserialize_with = "format::bounds::upper"
+    )]
+    pub upper: Vec<f64>,
+    /// Velocity limits, rad/s; +∞ is stored as `null`.
+    #[serde(
+        serialize_with = "format::bounds::serialize",
+        deserialize_with = "format::bounds::upper"
+    )]
+    pub velocity: Vec<f64>,
+    /// Effort limits, N·m; +∞ is stored as `null`.
+    #[serde(
+        serialize_with = "format::bounds::serialize",
+        deserialize_with = "format::bounds::upper"
+    )]
+    pub effort: Vec<f64>,
+}
+
+impl RobotSpec {
+    /// The spec of a model built from `urdf`.
+    pub fn from_model(model: &RobotModel, urdf: String) -> RobotSpec {
+        RobotSpec {
+            name: model.robot_name().to_string(),
+            urdf,
+            base_link: model.base_link().to_string(),
+            tip_link: model.tip_link().to_string(),
+            joint_names: model.joint_names().iter().map(|n| n.to_string()).collect(),
+            lower: model.lower_limits().to_vec(),
+            upper: model.upper_limits().to_vec(),
+            velocity: model.velocity_limits().to_vec(),
+            effort: model.effort_limits().to_vec(),
+        }
+    }
+}
+
+/// A database with its robot, provenance and checksum; what the service serves.
+#[derive(Debug, Clone)]
+pub struct Snapshot {
+    /// Identifier (a safe file name, see [`format::check_id`]).
+    pub id: String,
+    /// Creation time, RFC 3339 UTC.
+    pub created_at: String,
+    /// The snapshot this one was made from (evolved or restructured), if any.
+    pub parent_id: Option<String>,
+    /// Free text for people.
+    pub description: String,
+    /// The robot as stored.
+    pub robot: RobotSpec,
+    /// The robot model built from `robot.urdf` (not serialised).
+    pub model: Arc<RobotModel>,
+    /// The primitives and their structure.
+    pub database: Database,
+    /// How the database was evolved, if it was.
+    pub evolution: Option<EvolutionRecord>,
+    /// `"sha256:<hex>"` of the canonical bytes (see [`format`]).
+    pub checksum: String,
+}
+
+/// Why a snapshot was refused (or could not be read or written).
+#[derive(Debug, thiserror::Error)]
+pub enum SnapshotError {
+    /// Reading or writing a file failed.
+    #[error("{action} {path}: {source}", path = path.display())]
+    Io {
+        /// What was being done ("reading", "writing", "renaming onto" …).
+        action: &'static str,
+        /// The file or directory involved.
+        path: PathBuf,
+        /// The operating system's error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// Not valid JSON (syntax, truncation, a number out of range such as `1e999`, `NaN`).
+    #[error("not valid JSON at line {line} column {column} (in {field}): {message}")]
+    Parse {
+        /// 1-based line.
+        line: usize,
+        /// 1-based column.
+        column: usize,
+        /// JSON path of the value being read when it failed.
+        field: String,
+        /// The parser's message.
+        message: String,
+    },
+    /// The file's `format_version` is not one this build reads.
+    #[error("format_version {found} is not supported (this build reads version {supported})")]
+    UnsupportedVersion {
+        /// The version in the file, as written.
+        found: String,
+        /// The version this build reads.
+        supported: u32,
+    },
+    /// A field is missing, of the wrong type or shape, or has an invalid value.
+    #[error("{field}: {problem}")]
+    Field {
+        /// JSON path of the field, e.g. `primitives[3].samples[17][2]`.
+        field: String,
+        /// What is wrong with it.
+        problem: String,
+    },
+    /// The content does not hash to the stored checksum (the file was altered or damaged).
+    #[error("checksum: the file says {stored} but its content hashes to {computed}")]
+    Checksum {
+        /// The checksum in the file.
+        stored: String,
+        /// The checksum of the content.
+        computed: String,
+    },
+    /// The stored URDF does not give a robot chain.
+    #[error("robot.urdf: {source}")]
+    Robot {
+        /// Why the robot could not be built.
+        #[source]
+        source: UrdfError,
+    },
+    /// The file's robot description disagrees with its own URDF.
+    #[error("{field} is {found} in the file but {expected} in the robot's URDF")]
+    RobotMismatch {
+        /// JSON path, e.g. `robot.lower[3]`.
+        field: String,
+        /// What the URDF gives.
+        expected: String,
+        /// What the file says.
+        found: String,
+    },
+}
+
+fn field(field: impl Into<String>, problem: impl Into<String>) -> SnapshotError {
+    SnapshotError::Field {
+        field: field.into(),
+        problem: problem.into(),
+    }
+}
+
+/// The JSON path text of a serde_path_to_error path (`.` for the top level).
+fn path_text(path: &serde_path_to_error::Path) -> String {
+    let text = path.to_string();
+    if text == "." {
+        "(top level)".into()
+    } else {
+        text
+    }
+}
+
+impl Snapshot {
+    /// Builds a snapshot from parts: builds the robot from `urdf` (chain `base_link` → `tip_link`),
+    /// checks the database against it (joint count, samples within limits), stamps `created_at` now
+    /// and computes the checksum. `id` is the given one or, if `None`, derived from the content
+    /// (`snap-` + 16 hex digits of its hash).
+    ///
+    /// # Errors
+    /// [`SnapshotError::Robot`] for a URDF without that chain, [`SnapshotError::Field`] for a bad id
+    /// or a database that does not fit the robot (naming the sample).
+    #[expect(
+        clippy::too_many_arguments,
+        reason = "the parts of a snapshot, named as in the file"
+    )]
+    pub fn build(
+        id: Option<String>,
+        parent_id: Option<String>,
+        description: String,
+        urdf: String,
+        base_link: &str,
+        tip_link: &str,
+        database: Database,
+        evolution: Option<EvolutionRecord>,
+    ) -> Result<Snapshot, SnapshotError> {
+        let model = RobotModel::from_urdf_str(&urdf, base_link, tip_link)
+            .map_err(|source| SnapshotError::Robot { source })?;
+        let robot = RobotSpec::from_model(&model, urdf);
+        Self::assemble(
+            id,
+            parent_id,
+            description,
+            robot,
+            Arc::new(model),
+            database,
+            evolution,
+            format::now_rfc3339(),
+        )
+    }
+
+    /// A new snapshot of `database` for this snapshot's robot, with this one as parent (for evolved
+    /// or restructured databases).
+    ///
+    /// # Errors
+    /// As [`Snapshot::build`].
+    pub fn derive(
+        &self,
+        id: Option<String>,
+        description: String,
+        database: Database,
+        evolution: Option<EvolutionRecord>,
+    ) -> Result<Snapshot, SnapshotError> {
+        Self::assemble(
+            id,
+            Some(self.id.clone()),
+            description,
+            self.robot.clone(),
+            Arc::clone(&self.model),
+            database,
+            evolution,
+            format::now_rfc3339(),
+        )
+    }
+
+    /// The same snapshot stamped with another creation time (RFC 3339 UTC), re-checksummed; for
+    /// reproducible files such as the shipped default.
+    ///
+    /// # Errors
+    /// [`SnapshotError::Field`] for a malformed time.
+    pub fn with_created_at(mut self, created_at: &str) -> Result<Snapshot, SnapshotError> {
+        format::check_rfc3339_utc(created_at).map_err(|p| field("created_at", p))?;
+        self.created_at = created_at.to_string();
+        self.checksum = format::checksum_of(&self.to_value(""));
+        Ok(self)
+    }
+
+    #[expect(
+        clippy::too_many_arguments,
+        reason = "private assembly of the named parts"
+    )]
+    fn assemble(
+        id: Option<String>,
+        parent_id: Option<String>,
+        description: String,
+        robot: RobotSpec,
+        model: Arc<RobotModel>,
+        database: Database,
+        evolution: Option<EvolutionRecord>,
+        created_at: String,
+    ) -> Result<Snapshot, SnapshotError> {
+        if let Some(id) = &id {
+            format::check_id(id).map_err(|p| field("id", p))?;
+        }
+        if let Some(parent) = &parent_id {
+            format::check_id(parent).map_err(|p| field("parent_id", p))?;
+        }
+        check_database_against_robot(&database, &robot)?;
+        if let Some(evolution) = &evolution {
+            check_evolution(evolution)?;
+        }
+        let mut snapshot = Snapshot {
+            id: id.clone().unwrap_or_default(),
+            created_at,
+            parent_id,
+            description,
+            robot,
+            model,
+            database,
+            evolution,
+            checksum: String::new(),
+        };
+        if id.is_none() {
+            let content = format::checksum_of(&snapshot.to_value(""));
+            snapshot.id = format!("snap-{}", &content["sha256:".len().."sha256:".len() + 16]);
+        }
+        snapshot.checksum = format::checksum_of(&snapshot.to_value(""));
+        Ok(snapshot)
+    }
+
+    /// The file object as a JSON value, with `checksum` as given.
+    fn to_value(&self, checksum: &str) -> Value {
+        let rest = self.database.rest_posture();
+        let layout = self.database.layout();
+        let view = FileView {
+            format: FORMAT,
+            format_version: FORMAT_VERSION,
+            id: &self.id,
+            created_at: &self.created_at,
+            parent_id: self.parent_id.as_deref(),
+            description: &self.description,
+            robot: &self.robot,
+            structure: StructureView {
+                spec: self.database.spec().to_string(),
+                box_min: layout.map(|l| l.box_min),
+                box_max: layout.map(|l| l.box_max),
+                cells: layout.map(|l| l.cells.as_slice()),
+            },
+            rest_posture: &rest,
+            grid_samples: GRID_SAMPLES,
+            primitives: self
+                .database
+                .primitives()
+                .iter()
+                .map(|p| PrimitiveView {
+                    id: &p.id,
+                    condition: p.condition,
+                    duration: p.trajectory.duration,
+                    origin: &p.origin,
+                    cost: p.cost,
+                    samples: Rows(&p.trajectory.samples),
+                    human: p.human.as_ref().map(Rows),
+                })
+                .collect(),
+            evolution: self.evolution.as_ref(),
+            checksum,
+        };
+        // every field is a string, a finite number (checked at construction), a bool or a sequence
+        serde_json::to_value(&view).expect("snapshot content serialises to JSON")
+    }
+
+    /// The file's bytes: the JSON object laid out for reading (see [`format`]).
+    pub fn to_json_bytes(&self) -> Vec<u8> {
+        let value = self.to_value(&self.checksum);
+        let mut out = Vec::with_capacity(1 << 20);
+        format::write_readable(&mut out, &value, 0);
+        out.push(b'\n');
+        out
+    }
+
+    /// Size of the file this snapshot is written as, bytes.
+    pub fn size_bytes(&self) -> usize {
+        self.to_json_bytes().len()
+    }
+
+    /// Reads and verifies a snapshot file.
+    ///
+    /// # Errors
+    /// [`SnapshotError::Io`] if it cannot be read, otherwise as [`Snapshot::from_json_bytes`].
+    pub fn load(path: &Path) -> Result<Snapshot, SnapshotError> {
+        let bytes = fs::read(path).map_err(|source| SnapshotError::Io {
+            action: "reading",
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Self::from_json_bytes(&bytes)
+    }
+
+    /// Parses and verifies a snapshot (see the module docs for every check). Never panics.
+    ///
+    /// # Errors
+    /// The first problem found, naming the field.
+    pub fn from_json_bytes(bytes: &[u8]) -> Result<Snapshot, SnapshotError> {
+        let value = parse_value(bytes)?;
+        check_header(&value)?;
+        let computed = format::checksum_of(&value);
+        let data: FileData =
+            serde_path_to_error::deserialize(value).map_err(|e| SnapshotError::Field {
+                field: path_text(e.path()),
+                problem: e.inner().to_string(),
+            })?;
+        let snapshot = from_data(data)?;
+        if snapshot.checksum != computed {
+            return Err(SnapshotError::Checksum {
+                stored: snapshot.checksum,
+                computed,
+            });
+        }
+        Ok(snapshot)
+    }
+
+    /// Writes the snapshot to `path` atomically (see [`write_atomic`]).
+    ///
+    /// # Errors
+    /// [`SnapshotError::Io`]; the previous file at `path`, if any, is then untouched.
+    pub fn save_atomic(&self, path: &Path) -> Result<(), SnapshotError> {
+        write_atomic(path, &self.to_json_bytes())
+    }
+
+    /// Verifies `bytes` as a snapshot and only then writes them, unchanged, atomically to `path`
+    /// (an upload or install); a refused file never replaces what is at `path`.
+    ///
+    /// # Errors
+    /// The verification error, or [`SnapshotError::Io`].
+    pub fn install(bytes: &[u8], path: &Path) -> Result<Snapshot, SnapshotError> {
+        let snapshot = Self::from_json_bytes(bytes)?;
+        write_atomic(path, bytes)?;
+        Ok(snapshot)
+    }
+
+    /// What `evomotion snapshot inspect` prints: robot, structure (with cells), primitives, sizes and
+    /// evolution history.
+    pub fn summary(&self) -> Value {
+        let db = &self.database;
+        let prims = db.primitives();
+        let human = prims
+            .iter()
+            .filter(|p| matches!(p.origin, Origin::Human { .. }))
+            .count();
+        let last_generation = prims
+            .iter()
+            .filter_map(|p| match p.origin {
+                Origin::Evolved { generation } => Some(generation),
+                Origin::Human { .. } => None,
+            })
+            .max();
+        let durations = prims.iter().map(|p| p.trajectory.duration);
+        let (dmin, dmax) = durations.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), d| {
+            (a.min(d), b.max(d))
+        });
+        let mut cmin = [f64::INFINITY; 3];
+        let mut cmax = [f64::NEG_INFINITY; 3];
+        for p in prims {
+            for a in 0..3 {
+                cmin[a] = cmin[a].min(p.condition[a]);
+                cmax[a] = cmax[a].max(p.condition[a]);
+            }
+        }
+        let cells: Vec<Value> = match db.layout() {
+            Some(layout) => (0..layout.cell_count())
+                .map(|c| {
+                    let (min, max) = layout.cell_box(c);
+                    json!({
+                        "cell": layout.unlinear(c),
+                        "min": min,
+                        "max": max,
+                        "primitives": layout.cells[c].iter().map(|&i| &prims[i].id).collect::<Vec<_>>(),
+                    })
+                })
+                .collect(),
+            None => Vec::new(),
+        };
+        let total = db.total_cost();
+        let bytes = self.size_bytes();
+        json!({
+            "id": self.id,
+            "created_at": self.created_at,
+            "parent_id": self.parent_id,
+            "description": self.description,
+            "checksum": self.checksum,
+            "format_version": FORMAT_VERSION,
+            "robot": {
+                "name": self.robot.name,
+                "base_link": self.robot.base_link,
+                "tip_link": self.robot.tip_link,
+                "joints": self.robot.joint_names.len(),
+                "joint_names": self.robot.joint_names,
+            },
+            "structure": {
+                "spec": db.spec().to_string(),
+                "box_min": db.layout().map(|l| l.box_min),
+                "box_max": db.layout().map(|l| l.box_max),
+                "cells": cells,
+            },
+            "primitives": {
+                "count": prims.len(),
+                "human": human,
+                "evolved": prims.len() - human,
+                "last_generation": last_generation,
+                "with_human_samples": prims.iter().filter(|p| p.human.is_some()).count(),
+                "total_cost": total,
+                "mean_cost": total / prims.len() as f64,
+                "duration_min": dmin,
+                "duration_max": dmax,
+                "conditions_min": cmin,
+                "conditions_max": cmax,
+                "ids": prims.iter().map(|p| &p.id).collect::<Vec<_>>(),
+            },
+            "sizes": {
+                "bytes": bytes,
+                "primitives": prims.len(),
+                "samples_per_primitive": GRID_SAMPLES,
+                "joint_values": prims.len() * GRID_SAMPLES * db.nv(),
+            },
+            "rest_posture": db.rest_posture(),
+            "evolution_params": self.evolution.as_ref().map(|e| &e.params),
+            "history": self.evolution.as_ref().map(|e| e.history.as_slice()).unwrap_or(&[]),
+        })
+    }
+}
+
+/// Writes `bytes` to `path` atomically: a new temporary file in the same directory, fsync, rename
+/// over `path`, fsync of the directory. On failure the temporary file is removed and whatever was
+/// at `path` is untouched.
+///
+/// # Errors
+/// [`SnapshotError::Io`] naming the step and the file.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), SnapshotError> {
+    static COUNTER: AtomicU64 = AtomicU64::new(0);
+    let io = |action: &'static str, path: &Path| {
+        let path = path.to_path_buf();
+        move |source| SnapshotError::Io {
+            action,
+            path,
+            source,
+        }
+    };
+    let name = path.file_name().ok_or_else(|| SnapshotError::Io {
+        action: "writing",
+        path: path.to_path_buf(),
+        source: std::io::Error::new(std::io::ErrorKind::InvalidInput, "not a file path"),
+    })?;
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    let tmp = dir.join(format!(
+        ".{}.tmp-{}-{}",
+        name.to_string_lossy(),
+        std::process::id(),
+        COUNTER.fetch_add(1, Ordering::Relaxed)
+    ));
+    let written = (|| {
+        let mut file = OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .open(&tmp)
+            .map_err(io("creating", &tmp))?;
+        file.write_all(bytes).map_err(io("writing", &tmp))?;
+        file.sync_all().map_err(io("syncing", &tmp))?;
+        drop(file);
+        fs::rename(&tmp, path).map_err(io("renaming onto", path))
+    })();
+    if let Err(e) = written {
+        let _ = fs::remove_file(&tmp);
+        return Err(e);
+    }
+    File::open(&dir)
+        .and_then(|d| d.sync_all())
+        .map_err(io("syncing directory", &dir))
+}
+
+/// JSON syntax pass, tracking the path so that a syntax error names where it happened.
+fn parse_value(bytes: &[u8]) -> Result<Value, SnapshotError> {
+    let mut de = serde_json::Deserializer::from_slice(bytes);
+    let parse_error = |path: String, e: serde_json::Error| SnapshotError::Parse {
+        line: e.line(),
+        column: e.column(),
+        field: path,
+        message: e.to_string(),
+    };
+    let value: Value = serde_path_to_error::deserialize(&mut de)
+        .map_err(|e| parse_error(path_text(e.path()), e.into_inner()))?;
+    de.end()
+        .map_err(|e| parse_error("(after the top-level value)".into(), e))?;
+    Ok(value)
+}
+
+fn check_header(value: &Value) -> Result<(), SnapshotError> {
+    let Value::Object(map) = value else {
+        return Err(field("(top level)", "expected a JSON object"));
+    };
+    match map.get("format") {
+        Some(Value::String(s)) if s == FORMAT => {}
+        Some(other) => {
+            return Err(field(
+                "format",
+                format!("{other} is not {FORMAT:?}: not an evomotion snapshot"),
+            ));
+        }
+        None => return Err(field("format", "missing: not an evomotion snapshot")),
+    }
+    match map.get("format_version") {
+        Some(v) if v.as_u64() == Some(u64::from(FORMAT_VERSION)) => Ok(()),
+        Some(v) => Err(SnapshotError::UnsupportedVersion {
+            found: v.to_string(),
+            supported: FORMAT_VERSION,
+        }),
+        None => Err(field("format_version", "missing")),
+    }
+}
+
+fn from_data(data: FileData) -> Result<Snapshot, SnapshotError> {
+    format::check_id(&data.id).map_err(|p| field("id", p))?;
+    if let Some(parent) = &data.parent_id {
+        format::check_id(parent).map_err(|p| field("parent_id", p))?;
+    }
+    format::check_rfc3339_utc(&data.created_at).map_err(|p| field("created_at", p))?;
+    if data.grid_samples != GRID_SAMPLES {
+        return Err(field(
+            "grid_samples",
+            format!("is {}, this build uses {GRID_SAMPLES}", data.grid_samples),
+        ));
+    }
+    if !format::is_sha256_tag(&data.checksum) {
+        return Err(field(
+            "checksum",
+            "must be \"sha256:\" followed by 64 lowercase hex digits",
+        ));
+    }
+
+    // the robot: the URDF must give the chain, and the file's copy of its facts must agree
+    let robot = data.robot;
+    let model = RobotModel::from_urdf_str(&robot.urdf, &robot.base_link, &robot.tip_link)
+        .map_err(|source| SnapshotError::Robot { source })?;
+    check_robot_spec(&robot, &model)?;
+    let nv = model.nv();
+
+    // the primitives: shapes first, so that every later check may index freely
+    let mut primitives = Vec::with_capacity(data.primitives.len());
+    for (i, p) in data.primitives.into_iter().enumerate() {
+        let at = |f: &str| format!("primitives[{i}].{f}");
+        let samples = matrix_from_rows(&p.samples, nv, &at("samples"))?;
+        let human = match &p.human {
+            Some(rows) => Some(matrix_from_rows(rows, nv, &at("human"))?),
+            None => None,
+        };
+        if !(p.duration.is_finite() && p.duration > 0.0) {
+            return Err(field(
+                at("duration"),
+                format!("must be finite and positive, got {}", p.duration),
+            ));
+        }
+        let trajectory = Trajectory::new(p.duration, samples)
+            .map_err(|e| field(format!("primitives[{i}]"), e.to_string()))?;
+        primitives.push(Primitive {
+            id: p.id,
+            condition: p.condition,
+            trajectory,
+            origin: p.origin,
+            cost: p.cost,
+            human,
+        });
+    }
+    if primitives.is_empty() {
+        return Err(field("primitives", "must hold at least one primitive"));
+    }
+
+    // the structure, checked against the primitives by the database itself
+    let spec: StructureSpec = data
+        .structure
+        .spec
+        .parse()
+        .map_err(|e: DatabaseError| field("structure.spec", e.to_string()))?;
+    let s = data.structure;
+    let layout = match spec {
+        StructureSpec::General { .. } => {
+            for (name, present) in [
+                ("box_min", s.box_min.is_some()),
+                ("box_max", s.box_max.is_some()),
+                ("cells", s.cells.is_some()),
+            ] {
+                if present {
+                    return Err(field(
+                        format!("structure.{name}"),
+                        "not allowed for a general structure",
+                    ));
+                }
+            }
+            None
+        }
+        StructureSpec::Clustered { nx, ny, nz, .. } => {
+            let missing = |name: &str| {
+                field(
+                    format!("structure.{name}"),
+                    "required for a clustered structure",
+                )
+            };
+            Some(ClusterLayout {
+                dims: [nx, ny, nz],
+                box_min: s.box_min.ok_or_else(|| missing("box_min"))?,
+                box_max: s.box_max.ok_or_else(|| missing("box_max"))?,
+                cells: s.cells.ok_or_else(|| missing("cells"))?,
+            })
+        }
+    };
+    let database = Database::from_parts(primitives, spec, layout).map_err(database_field)?;
+    check_database_against_robot(&database, &robot)?;
+
+    // derived data stored for readers must agree with the primitives
+    let rest = database.rest_posture();
+    if data.rest_posture.len() != rest.len() {
+        return Err(field(
+            "rest_posture",
+            format!(
+                "has {} values, expected {}",
+                data.rest_posture.len(),
+                rest.len()
+            ),
+        ));
+    }
+    for (j, (stored, mean)) in data.rest_posture.iter().zip(&rest).enumerate() {
+        if (stored - mean).abs() > 1e-12 * mean.abs().max(1.0) {
+            return Err(field(
+                format!("rest_posture[{j}]"),
+                format!("is {stored}, the primitives' mean start posture is {mean}"),
+            ));
+        }
+    }
+    if let Some(evolution) = &data.evolution {
+        check_evolution(evolution)?;
+    }
+    Ok(Snapshot {
+        id: data.id,
+        created_at: data.created_at,
+        parent_id: data.parent_id,
+        description: data.description,
+        robot,
+        model: Arc::new(model),
+        database,
+        evolution: data.evolution,
+        checksum: data.checksum,
+    })
+}
+
+/// Rows of a JSON matrix into a `GRID_SAMPLES` × `nv` matrix, naming a wrong shape.
+fn matrix_from_rows(rows: &[Vec<f64>], nv: usize, at: &str) -> Result<DMatrix<f64>, SnapshotError> {
+    if rows.len() != GRID_SAMPLES {
+        return Err(field(
+            at,
+            format!(
+                "has {} rows, expected {GRID_SAMPLES} (the time grid)",
+                rows.len()
+            ),
+        ));
+    }
+    if let Some((k, row)) = rows.iter().enumerate().find(|(_, r)| r.len() != nv) {
+        return Err(field(
+            format!("{at}[{k}]"),
+            format!("has {} values, expected {nv} (one per joint)", row.len()),
+        ));
+    }
+    Ok(DMatrix::from_fn(GRID_SAMPLES, nv, |k, j| rows[k][j]))
+}
+
+/// The JSON path of a database refusal.
+fn database_field(e: DatabaseError) -> SnapshotError {
+    match e {
+        DatabaseError::Primitive {
+            index,
+            field: f,
+            problem,
+            ..
+        } => field(format!("primitives[{index}].{f}"), problem),
+        DatabaseError::DuplicateId { id, first, second } => field(
+            format!("primitives[{second}].id"),
+            format!("{id:?} is also the id of primitives[{first}]"),
+        ),
+        DatabaseError::JointCount {
+            index,
+            expected,
+            got,
+        } => field(
+            format!("primitives[{index}].samples"),
+            format!("has {got} joints, expected {expected}"),
+        ),
+        DatabaseError::Layout { problem } => field("structure", problem),
+        DatabaseError::Spec { .. } => field("structure.spec", e.to_string()),
+        DatabaseError::Empty => field("primitives", e.to_string()),
+        DatabaseError::GenerationMismatch { .. } => field("primitives", e.to_string()),
+    }
+}
+
+fn check_robot_spec(robot: &RobotSpec, model: &RobotModel) -> Result<(), SnapshotError> {
+    let mismatch = |f: String, expected: String, found: String| SnapshotError::RobotMismatch {
+        field: f,
+        expected,
+        found,
+    };
+    if robot.name != model.robot_name() {
+        return Err(mismatch(
+            "robot.name".into(),
+            format!("{:?}", model.robot_name()),
+            format!("{:?}", robot.name),
+        ));
+    }
+    let names: Vec<String> = model.joint_names().iter().map(|n| n.to_string()).collect();
+    if robot.joint_names != names {
+        return Err(mismatch(
+            "robot.joint_names".into(),
+            format!("{names:?}"),
+            format!("{:?}", robot.joint_names),
+        ));
+    }
+    for (name, file, urdf) in [
+        ("lower", &robot.lower, model.lower_limits()),
+        ("upper", &robot.upper, model.upper_limits()),
+        ("velocity", &robot.velocity, model.velocity_limits()),
+        ("effort", &robot.effort, model.effort_limits()),
+    ] {
+        if file.len() != urdf.len() {
+            return Err(mismatch(
+                format!("robot.{name}"),
+                format!("{} values", urdf.len()),
+                format!("{} values", file.len()),
+            ));
+        }
+        if let Some(j) = (0..file.len()).find(|&j| file[j] != urdf[j]) {
+            return Err(mismatch(
+                format!("robot.{name}[{j}]"),
+                urdf[j].to_string(),
+                file[j].to_string(),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Joint count and position limits of every sample (and kept human sample).
+fn check_database_against_robot(
+    database: &Database,
+    robot: &RobotSpec,
+) -> Result<(), SnapshotError> {
+    let nv = robot.joint_names.len();
+    if database.nv() != nv {
+        return Err(field(
+            "primitives[0].samples",
+            format!("has {} joints, the robot has {nv}", database.nv()),
+        ));
+    }
+    for (i, p) in database.primitives().iter().enumerate() {
+        let mats = [
+            ("samples", Some(&p.trajectory.samples)),
+            ("human", p.human.as_ref()),
+        ];
+        for (name, m) in mats {
+            let Some(m) = m else { continue };
+            for k in 0..m.nrows() {
+                for j in 0..nv {
+                    let v = m[(k, j)];
+                    let (lo, hi) = (robot.lower[j], robot.upper[j]);
+                    if !(v >= lo - LIMIT_TOLERANCE && v <= hi + LIMIT_TOLERANCE) {
+                        return Err(field(
+                            format!("primitives[{i}].{name}[{k}][{j}]"),
+                            format!(
+                                "{v} is outside the limits [{lo}, {hi}] of joint {:?}",
+                                robot.joint_names[j]
+                            ),
+                        ));
+                    }
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
+fn check_evolution(evolution: &EvolutionRecord) -> Result<(), SnapshotError> {
+    for (i, row) in evolution.history.iter().enumerate() {
+        for (name, v) in [
+            ("total_cost", row.total_cost),
+            ("mean_cost", row.mean_cost),
+            ("human_drift", row.human_drift),
+        ] {
+            if !v.is_finite() {
+                return Err(field(
+                    format!("evolution.history[{i}].{name}"),
+                    "must be finite",
+                ));
+            }
+        }
+    }
+    Ok(())
+}
