@@ -521,6 +521,28 @@ fn summary_reports_robot_structure_primitives_sizes_and_history() {
     assert!((total - snapshot.database.total_cost()).abs() < 1e-9 * total);
 }
 
+/// The committed version-1 file keeps loading and re-serialises byte for byte: a change of format
+/// or of number printing (which the checksum depends on) fails here first. Regenerate it (only for
+/// a deliberate format change) with `EVOMOTION_WRITE_FIXTURES=1 cargo test --test snapshot_files`.
+#[test]
+fn the_committed_v1_fixture_still_loads_byte_for_byte() {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures/snapshots/small_v1.json");
+    if std::env::var_os("EVOMOTION_WRITE_FIXTURES").is_some() {
+        synthetic::snapshot(3, StructureSpec::General { k: 3 })
+            .with_created_at("2026-12-13T00:00:00Z")
+            .unwrap()
+            .save_atomic(&path)
+            .unwrap();
+    }
+    let bytes = std::fs::read(&path).unwrap();
+    let snapshot = Snapshot::from_json_bytes(&bytes).unwrap();
+    assert_eq!(snapshot.id, "fixture-1");
+    assert_eq!(snapshot.created_at, "2026-12-13T00:00:00Z");
+    assert_eq!(snapshot.database.len(), 3);
+    assert_eq!(snapshot.to_json_bytes(), bytes);
+}
+
 proptest! {
     #![proptest_config(ProptestConfig { cases: 256, ..ProptestConfig::default() })]
 

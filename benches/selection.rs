@@ -1,0 +1,96 @@
+//! Selection + PCA (3 PCs per joint) + boundary solve for one 7-joint request on a 36-primitive
+//! database (target ≤ 30 µs, release), for the general and the clustered type 1 structures, plus the
+//! selection alone. The database is the synthetic fixture of the snapshot tests (minimum-jerk
+//! reaches of the default robot), built once outside the timed loop.
+
+#[path = "../tests/fixtures/snapshots/synthetic.rs"]
+mod synthetic;
+
+use std::hint::black_box;
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use evomotion::database::{Database, Selection, StructureSpec};
+use evomotion::motion::{
+    GRID_SAMPLES, JointBoundary, Trajectory, fit_motion_basis, solve_boundary,
+};
+
+/// One request: select, fit the basis, solve every joint's boundary conditions.
+fn synthesise(
+    db: &Database,
+    target: &[f64; 3],
+    selection: &mut Selection,
+    out: &mut [Vec<f64>],
+) -> usize {
+    db.select_into(target, selection);
+    let trajectories: Vec<&Trajectory> = selection
+        .indices
+        .iter()
+        .map(|&i| &db.primitives()[i].trajectory)
+        .collect();
+    let basis = fit_motion_basis(&trajectories, 3).expect("valid selection");
+    // start at the rest posture, end at the nearest neighbour's final posture, at rest
+    let rest = db.rest_posture();
+    let nearest = &db.primitives()[selection.indices[0]].trajectory.samples;
+    let mut used = 0;
+    for (j, path) in out.iter_mut().enumerate() {
+        let bc = JointBoundary {
+            q0: rest[j],
+            qf: nearest[(GRID_SAMPLES - 1, j)],
+            slope0: 0.0,
+            slope1: 0.0,
+        };
+        used += solve_boundary(&basis.joints[j], 3, &bc, path).expect("boundary solve");
+    }
+    used
+}
+
+fn bench_selection(c: &mut Criterion) {
+    let general = synthetic::database(36, StructureSpec::General { k: 6 });
+    let clustered = general.restructure(StructureSpec::TYPE1).expect("type 1");
+    // a target between the stored conditions
+    let a = general.primitives()[3].condition;
+    let b = general.primitives()[17].condition;
+    let target = [
+        0.5 * (a[0] + b[0]),
+        0.5 * (a[1] + b[1]),
+        0.5 * (a[2] + b[2]),
+    ];
+    let mut selection = Selection::default();
+    let mut out = vec![vec![0.0; GRID_SAMPLES]; general.nv()];
+
+    c.bench_function("select_general_k6_36", |bch| {
+        bch.iter(|| {
+            general.select_into(black_box(&target), &mut selection);
+            black_box(selection.indices.len())
+        })
+    });
+    c.bench_function("select_clustered_type1", |bch| {
+        bch.iter(|| {
+            clustered.select_into(black_box(&target), &mut selection);
+            black_box(selection.indices.len())
+        })
+    });
+    c.bench_function("select_pca3_boundary_general_k6_36x7", |bch| {
+        bch.iter(|| {
+            black_box(synthesise(
+                &general,
+                black_box(&target),
+                &mut selection,
+                &mut out,
+            ))
+        })
+    });
+    c.bench_function("select_pca3_boundary_clustered_type1_7", |bch| {
+        bch.iter(|| {
+            black_box(synthesise(
+                &clustered,
+                black_box(&target),
+                &mut selection,
+                &mut out,
+            ))
+        })
+    });
+}
+
+criterion_group!(benches, bench_selection);
+criterion_main!(benches);
