@@ -4,6 +4,7 @@
 
 use clap::{Parser, Subcommand};
 
+pub mod robot;
 pub mod snapshot;
 
 /// evomotion: human-like, torque-efficient reaching motions for robot arms.
@@ -18,6 +19,8 @@ pub struct Cli {
 /// The subcommands.
 #[derive(Debug, Subcommand)]
 pub enum Command {
+    /// Robot model: forward kinematics, inverse dynamics, model facts.
+    Robot(robot::RobotArgs),
     /// Snapshot files: inspect, verify, restructure.
     Snapshot(snapshot::SnapshotArgs),
 }
@@ -28,6 +31,7 @@ pub enum Command {
 /// Whatever the command reports; the binary prints it and exits non-zero.
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
+        Command::Robot(args) => robot::run(args),
         Command::Snapshot(args) => snapshot::run(args),
     }
 }
