@@ -1,6 +1,6 @@
 //! Selection + PCA (3 PCs per joint) + boundary solve for one 7-joint request on a 36-primitive
 //! database (target ≤ 30 µs, release), for the general and the clustered type 1 structures, plus the
-//! selection alone. The database is the synthetic fixture of the snapshot tests (minimum-jerk
+//! selection alone, and the full verified load of a 36-primitive snapshot file. The database is the synthetic fixture of the snapshot tests (minimum-jerk
 //! reaches of the default robot), built once outside the timed loop.
 
 #[path = "../tests/fixtures/snapshots/synthetic.rs"]
@@ -13,6 +13,7 @@ use evomotion::database::{Database, Selection, StructureSpec};
 use evomotion::motion::{
     GRID_SAMPLES, JointBoundary, Trajectory, fit_motion_basis, solve_boundary,
 };
+use evomotion::snapshot::Snapshot;
 
 /// One request: select, fit the basis, solve every joint's boundary conditions.
 fn synthesise(
@@ -92,5 +93,12 @@ fn bench_selection(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, bench_selection);
+fn bench_snapshot_load(c: &mut Criterion) {
+    let bytes = synthetic::snapshot(36, StructureSpec::General { k: 6 }).to_json_bytes();
+    c.bench_function("snapshot_verify_load_36x7", |bch| {
+        bch.iter(|| black_box(Snapshot::from_json_bytes(black_box(&bytes)).expect("valid")))
+    });
+}
+
+criterion_group!(benches, bench_selection, bench_snapshot_load);
 criterion_main!(benches);

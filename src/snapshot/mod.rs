@@ -546,8 +546,9 @@ impl Snapshot {
 }
 
 /// Writes `bytes` to `path` atomically: a new temporary file in the same directory, fsync, rename
-/// over `path`, fsync of the directory. On failure the temporary file is removed and whatever was
-/// at `path` is untouched.
+/// over `path`, fsync of the directory. On a failure before the rename the temporary file is
+/// removed and whatever was at `path` is untouched; a failed directory fsync after the rename is
+/// reported too (the new file is then in place but its rename may not yet be durable).
 ///
 /// # Errors
 /// [`SnapshotError::Io`] naming the step and the file.
