@@ -15,22 +15,31 @@ use evomotion::motion::{
 };
 use evomotion::snapshot::Snapshot;
 
-/// One request: select, fit the basis, solve every joint's boundary conditions.
+/// One request: select, fit the basis (or take the cell's cached one), solve every joint's boundary
+/// conditions.
 fn synthesise(
     db: &Database,
     target: &[f64; 3],
+    rest: &[f64],
     selection: &mut Selection,
     out: &mut [Vec<f64>],
+    use_cell_basis: bool,
 ) -> usize {
     db.select_into(target, selection);
-    let trajectories: Vec<&Trajectory> = selection
-        .indices
-        .iter()
-        .map(|&i| &db.primitives()[i].trajectory)
-        .collect();
-    let basis = fit_motion_basis(&trajectories, 3).expect("valid selection");
+    let fitted;
+    let basis = match selection.cell.and_then(|c| db.cell_basis(c)) {
+        Some(cached) if use_cell_basis => cached,
+        _ => {
+            let trajectories: Vec<&Trajectory> = selection
+                .indices
+                .iter()
+                .map(|&i| &db.primitives()[i].trajectory)
+                .collect();
+            fitted = fit_motion_basis(&trajectories, 3).expect("valid selection");
+            &fitted
+        }
+    };
     // start at the rest posture, end at the nearest neighbour's final posture, at rest
-    let rest = db.rest_posture();
     let nearest = &db.primitives()[selection.indices[0]].trajectory.samples;
     let mut used = 0;
     for (j, path) in out.iter_mut().enumerate() {
@@ -71,24 +80,52 @@ fn bench_selection(c: &mut Criterion) {
             black_box(selection.indices.len())
         })
     });
-    c.bench_function("select_pca3_boundary_general_k6_36x7", |bch| {
-        bch.iter(|| {
-            black_box(synthesise(
-                &general,
-                black_box(&target),
-                &mut selection,
-                &mut out,
-            ))
-        })
+    let rest = general.rest_posture();
+    for (name, db, cached) in [
+        ("select_pca3_boundary_general_k6_36x7", &general, false),
+        ("select_pca3_boundary_clustered_type1_7", &clustered, false),
+        (
+            "select_cellbasis_boundary_clustered_type1_7",
+            &clustered,
+            true,
+        ),
+    ] {
+        c.bench_function(name, |bch| {
+            bch.iter(|| {
+                let target = black_box(&target);
+                black_box(synthesise(
+                    db,
+                    target,
+                    &rest,
+                    &mut selection,
+                    &mut out,
+                    cached,
+                ))
+            })
+        });
+    }
+    // the parts: PCA of six 7-joint trajectories, and seven boundary solves
+    general.select_into(&target, &mut selection);
+    let six: Vec<&Trajectory> = selection
+        .indices
+        .iter()
+        .map(|&i| &general.primitives()[i].trajectory)
+        .collect();
+    c.bench_function("pca3_fit_6x7", |bch| {
+        bch.iter(|| black_box(fit_motion_basis(black_box(&six), 3).expect("valid")))
     });
-    c.bench_function("select_pca3_boundary_clustered_type1_7", |bch| {
+    let basis = fit_motion_basis(&six, 3).expect("valid");
+    c.bench_function("boundary_solve_7", |bch| {
         bch.iter(|| {
-            black_box(synthesise(
-                &clustered,
-                black_box(&target),
-                &mut selection,
-                &mut out,
-            ))
+            for (j, path) in out.iter_mut().enumerate() {
+                let bc = JointBoundary {
+                    q0: rest[j],
+                    qf: rest[j] + 0.3,
+                    slope0: 0.0,
+                    slope1: 0.0,
+                };
+                black_box(solve_boundary(&basis.joints[j], 3, &bc, path).expect("solve"));
+            }
         })
     });
 }

@@ -815,6 +815,7 @@ fn database_field(e: DatabaseError) -> SnapshotError {
         DatabaseError::Spec { .. } => field("structure.spec", e.to_string()),
         DatabaseError::Empty => field("primitives", e.to_string()),
         DatabaseError::GenerationMismatch { .. } => field("primitives", e.to_string()),
+        DatabaseError::Basis { .. } => field("structure.cells", e.to_string()),
     }
 }
 
