@@ -27,7 +27,7 @@
 //! `serde_json` (with `float_roundtrip`) prints the shortest text that parses back to the same `f64`,
 //! so parse → serialise is the identity and a loaded file re-hashes to its stored checksum. The file
 //! on disk is the same value laid out for reading (keys in byte order, one line per sample row, see
-//! [`write_readable`]);
+//! `write_readable`);
 //! whitespace and key order do not enter the checksum.
 
 use std::fmt::Write as _;

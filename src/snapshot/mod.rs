@@ -3,7 +3,7 @@
 //! A [`Snapshot`] is a [`Database`] with everything needed to serve it safely: the robot it was
 //! made for (URDF text, chain, joint names and limits, checked against each other), where it came
 //! from (parent id, evolution parameters and history) and a content checksum. The file layout and
-//! the checksum rule are in [`format`].
+//! the checksum rule are in [`format`](mod@format).
 //!
 //! Loading ([`Snapshot::from_json_bytes`], [`Snapshot::load`]) verifies everything and never
 //! panics: JSON syntax, format name and version, unknown fields, ids and timestamps, the robot (URDF
@@ -137,7 +137,7 @@ pub struct Snapshot {
     pub database: Database,
     /// How the database was evolved, if it was.
     pub evolution: Option<EvolutionRecord>,
-    /// `"sha256:<hex>"` of the canonical bytes (see [`format`]).
+    /// `"sha256:<hex>"` of the canonical bytes (see [`format`](mod@format)).
     pub checksum: String,
 }
 
@@ -385,7 +385,7 @@ impl Snapshot {
         serde_json::to_value(&view).expect("snapshot content serialises to JSON")
     }
 
-    /// The file's bytes: the JSON object laid out for reading (see [`format`]).
+    /// The file's bytes: the JSON object laid out for reading (see [`format`](mod@format)).
     pub fn to_json_bytes(&self) -> Vec<u8> {
         let value = self.to_value(&self.checksum);
         let mut out = Vec::with_capacity(1 << 20);
