@@ -5,6 +5,7 @@
 use clap::{Parser, Subcommand};
 
 pub mod robot;
+pub mod snapshot;
 
 /// evomotion: human-like, torque-efficient reaching motions for robot arms.
 #[derive(Debug, Parser)]
@@ -20,6 +21,8 @@ pub struct Cli {
 pub enum Command {
     /// Robot model: forward kinematics, inverse dynamics, model facts.
     Robot(robot::RobotArgs),
+    /// Snapshot files: inspect, verify, restructure.
+    Snapshot(snapshot::SnapshotArgs),
 }
 
 /// Runs one parsed command line.
@@ -29,5 +32,6 @@ pub enum Command {
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Robot(args) => robot::run(args),
+        Command::Snapshot(args) => snapshot::run(args),
     }
 }
