@@ -115,8 +115,11 @@ pub fn fit_joint_basis_with(
         }
     }
     mean.iter_mut().for_each(|m| *m /= k as f64);
-    // centred stack, k rows × GRID_SAMPLES columns
-    let centred = Mat::<f64>::from_fn(k, GRID_SAMPLES, |row, col| paths[row][col] - mean[col]);
+    // centred stack, k rows × GRID_SAMPLES columns, row-major (each centred path contiguous)
+    let mut centred = Vec::with_capacity(k * GRID_SAMPLES);
+    for path in paths {
+        centred.extend(path.iter().zip(&mean).map(|(y, m)| y - m));
+    }
     let (mut directions, sigmas) = match route {
         PcaRoute::Gram => gram_directions(&centred)?,
         PcaRoute::Svd => svd_directions(&centred)?,
@@ -194,15 +197,13 @@ fn check_paths(paths: &[&[f64]]) -> Result<(), MotionError> {
 }
 
 /// Directions `Yᵀu_i / σ_i` and `σ_i = ‖Yᵀu_i‖`, sorted by decreasing σ (all k of them).
-fn gram_directions(centred: &Mat<f64>) -> Result<(Vec<Vec<f64>>, Vec<f64>), MotionError> {
-    let k = centred.nrows();
+fn gram_directions(centred: &[f64]) -> Result<(Vec<Vec<f64>>, Vec<f64>), MotionError> {
+    let k = centred.len() / GRID_SAMPLES;
+    let row = |a: usize| &centred[a * GRID_SAMPLES..(a + 1) * GRID_SAMPLES];
     let mut gram = Mat::<f64>::zeros(k, k);
     for a in 0..k {
         for b in 0..=a {
-            let mut sum = 0.0;
-            for s in 0..GRID_SAMPLES {
-                sum += centred[(a, s)] * centred[(b, s)];
-            }
+            let sum: f64 = row(a).iter().zip(row(b)).map(|(x, y)| x * y).sum();
             gram[(a, b)] = sum;
             gram[(b, a)] = sum;
         }
@@ -213,14 +214,14 @@ fn gram_directions(centred: &Mat<f64>) -> Result<(Vec<Vec<f64>>, Vec<f64>), Moti
             route: "gram eigendecomposition",
         })?;
     let u = eigen.U();
+    // eigenvalues come in nondecreasing order: walk them from the largest
     let mut pairs: Vec<(f64, Vec<f64>)> = (0..k)
+        .rev()
         .map(|i| {
             let mut p = vec![0.0; GRID_SAMPLES];
             for a in 0..k {
                 let weight = u[(a, i)];
-                for (s, value) in p.iter_mut().enumerate() {
-                    *value += weight * centred[(a, s)];
-                }
+                p.iter_mut().zip(row(a)).for_each(|(v, y)| *v += weight * y);
             }
             let sigma = norm(&p);
             if sigma > 0.0 {
@@ -229,14 +230,19 @@ fn gram_directions(centred: &Mat<f64>) -> Result<(Vec<Vec<f64>>, Vec<f64>), Moti
             (sigma, p)
         })
         .collect();
+    // σ recomputed as ‖Yᵀu‖ can reorder round-off-sized tails; keep σ nonincreasing
     pairs.sort_by(|x, y| y.0.total_cmp(&x.0));
     let (sigmas, directions): (Vec<f64>, Vec<Vec<f64>>) = pairs.into_iter().unzip();
     Ok((directions, sigmas))
 }
 
 /// Right singular vectors and singular values of the centred stack, decreasing σ.
-fn svd_directions(centred: &Mat<f64>) -> Result<(Vec<Vec<f64>>, Vec<f64>), MotionError> {
-    let svd = centred
+fn svd_directions(centred: &[f64]) -> Result<(Vec<Vec<f64>>, Vec<f64>), MotionError> {
+    let k = centred.len() / GRID_SAMPLES;
+    let matrix = Mat::<f64>::from_fn(k, GRID_SAMPLES, |row, col| {
+        centred[row * GRID_SAMPLES + col]
+    });
+    let svd = matrix
         .thin_svd()
         .map_err(|_| MotionError::Decomposition { route: "thin svd" })?;
     let v = svd.V();

@@ -713,3 +713,48 @@ mod tests {
         ));
     }
 }
+
+#[cfg(test)]
+mod properties {
+    use proptest::prelude::*;
+
+    use super::*;
+    use crate::motion::basis::fit_joint_basis;
+
+    fn meets(path: &[f64], bc: &JointBoundary, tolerance: f64) -> bool {
+        let got = JointBoundary::of_path(path);
+        [
+            got.q0 - bc.q0,
+            got.qf - bc.qf,
+            got.slope0 - bc.slope0,
+            got.slope1 - bc.slope1,
+        ]
+        .iter()
+        .all(|e| e.abs() <= tolerance)
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(64))]
+
+        /// Rough (even noisy) paths, any selection size, any boundary: both solves meet it exactly.
+        #[test]
+        fn boundary_conditions_hold_for_arbitrary_selections(
+            paths in prop::collection::vec(prop::collection::vec(-3.0..3.0f64, GRID_SAMPLES), 1..7),
+            values in prop::array::uniform4(-3.0..3.0f64),
+            asked in 0usize..5,
+        ) {
+            let views: Vec<&[f64]> = paths.iter().map(|p| p.as_slice()).collect();
+            let basis = fit_joint_basis(&views, 4).unwrap();
+            let bc = JointBoundary { q0: values[0], qf: values[1], slope0: values[2], slope1: values[3] };
+            let mut out = vec![0.0; GRID_SAMPLES];
+            let used = solve_boundary(&basis, asked, &bc, &mut out).unwrap();
+            prop_assert!(used <= asked.min(basis.rank));
+            prop_assert!(meets(&out, &bc, 1e-9));
+            let line = solve_boundary_line(&basis, asked, &bc, &paths[0]).unwrap();
+            prop_assert!(meets(&line.a, &bc, 1e-9));
+            let zero = JointBoundary { q0: 0.0, qf: 0.0, slope0: 0.0, slope1: 0.0 };
+            prop_assert!(meets(&line.b, &zero, 1e-9));
+            prop_assert!(line.z0.is_finite());
+        }
+    }
+}

@@ -1,0 +1,125 @@
+//! Synthesis kernels: per-joint PCA (both routes) and the boundary solves of a 7-joint request.
+//!
+//! Run: `cargo bench --bench synthesis -- --warm-up-time 1 --measurement-time 3`.
+//! Inputs (random smooth joint paths on the 101-sample grid) are drawn once, outside the timed loops.
+
+use std::hint::black_box;
+
+use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
+use evomotion::motion::{
+    GRID_INTERVALS, GRID_SAMPLES, JointBasis, JointBoundary, PcaRoute, fit_joint_basis,
+    fit_joint_basis_with, solve_boundary, solve_boundary_line,
+};
+use rand::rngs::StdRng;
+use rand::{Rng, SeedableRng};
+
+const JOINTS: usize = 7;
+
+fn smooth_path(rng: &mut StdRng) -> Vec<f64> {
+    let c0: f64 = rng.random_range(-1.0..1.0);
+    let c1: f64 = rng.random_range(-1.0..1.0);
+    let terms: Vec<(f64, f64)> = (0..4)
+        .map(|_| {
+            (
+                rng.random_range(-0.5..0.5),
+                rng.random_range(0.0..std::f64::consts::TAU),
+            )
+        })
+        .collect();
+    (0..GRID_SAMPLES)
+        .map(|k| {
+            let s = k as f64 / GRID_INTERVALS as f64;
+            c0 + c1 * s
+                + terms
+                    .iter()
+                    .enumerate()
+                    .map(|(f, (a, phase))| {
+                        a * ((f + 1) as f64 * std::f64::consts::PI * s + phase).sin()
+                    })
+                    .sum::<f64>()
+        })
+        .collect()
+}
+
+fn pca(c: &mut Criterion) {
+    let mut group = c.benchmark_group("pca_one_joint");
+    let mut rng = StdRng::seed_from_u64(1);
+    for k in [3, 6, 12, 30] {
+        let paths: Vec<Vec<f64>> = (0..k).map(|_| smooth_path(&mut rng)).collect();
+        let views: Vec<&[f64]> = paths.iter().map(|p| p.as_slice()).collect();
+        for (name, route) in [("gram", PcaRoute::Gram), ("svd", PcaRoute::Svd)] {
+            group.bench_with_input(BenchmarkId::new(name, k), &views, |b, views| {
+                b.iter(|| fit_joint_basis_with(black_box(views), 4, route).expect("pca"))
+            });
+        }
+    }
+    group.finish();
+}
+
+/// Seven joint bases from k paths each, and random boundary conditions.
+fn request(k: usize, seed: u64) -> (Vec<JointBasis>, Vec<JointBoundary>, Vec<Vec<f64>>) {
+    let mut rng = StdRng::seed_from_u64(seed);
+    let mut bases = Vec::new();
+    let mut conditions = Vec::new();
+    let mut parents = Vec::new();
+    for _ in 0..JOINTS {
+        let paths: Vec<Vec<f64>> = (0..k).map(|_| smooth_path(&mut rng)).collect();
+        let views: Vec<&[f64]> = paths.iter().map(|p| p.as_slice()).collect();
+        bases.push(fit_joint_basis(&views, 4).expect("pca"));
+        conditions.push(JointBoundary::of_path(&paths[0]));
+        parents.push(paths[0].clone());
+    }
+    (bases, conditions, parents)
+}
+
+fn boundary(c: &mut Criterion) {
+    let mut group = c.benchmark_group("boundary_7_joints");
+    for k in [3, 6] {
+        let (bases, conditions, parents) = request(k, 2 + k as u64);
+        let mut out = vec![vec![0.0; GRID_SAMPLES]; JOINTS];
+        group.bench_function(BenchmarkId::new("online_m3", k), |b| {
+            b.iter(|| {
+                for ((basis, bc), path) in bases.iter().zip(&conditions).zip(out.iter_mut()) {
+                    solve_boundary(black_box(basis), 3, bc, path).expect("solve");
+                }
+            })
+        });
+        group.bench_function(BenchmarkId::new("offline_line_m4", k), |b| {
+            b.iter(|| {
+                for ((basis, bc), parent) in bases.iter().zip(&conditions).zip(&parents) {
+                    black_box(solve_boundary_line(black_box(basis), 4, bc, parent).expect("line"));
+                }
+            })
+        });
+    }
+    group.finish();
+}
+
+fn pca_and_solve(c: &mut Criterion) {
+    // the selection-free part of one online request: 7 PCAs + 7 boundary solves
+    let mut group = c.benchmark_group("pca_and_solve_7_joints");
+    for k in [3, 6, 12] {
+        let mut rng = StdRng::seed_from_u64(40 + k as u64);
+        let joints: Vec<Vec<Vec<f64>>> = (0..JOINTS)
+            .map(|_| (0..k).map(|_| smooth_path(&mut rng)).collect())
+            .collect();
+        let conditions: Vec<JointBoundary> = joints
+            .iter()
+            .map(|paths| JointBoundary::of_path(&paths[0]))
+            .collect();
+        let mut out = vec![0.0; GRID_SAMPLES];
+        group.bench_function(BenchmarkId::from_parameter(k), |b| {
+            b.iter(|| {
+                for (paths, bc) in joints.iter().zip(&conditions) {
+                    let views: Vec<&[f64]> = paths.iter().map(|p| p.as_slice()).collect();
+                    let basis = fit_joint_basis(black_box(&views), 3).expect("pca");
+                    solve_boundary(&basis, 3, bc, &mut out).expect("solve");
+                }
+            })
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, pca, boundary, pca_and_solve);
+criterion_main!(benches);
