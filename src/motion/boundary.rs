@@ -180,12 +180,19 @@ impl Column {
         }
     }
 
-    fn sample(self, basis: &JointBasis, k: usize) -> f64 {
-        match self {
-            Column::Component(i) => basis.components[i][k],
-            Column::Offset => 1.0,
-            Column::Hermite(i) => hermite_table().samples[i][k],
-        }
+    /// `out += weight · column` over the grid.
+    fn add_scaled(self, basis: &JointBasis, weight: f64, out: &mut [f64]) {
+        let samples: &[f64] = match self {
+            Column::Component(i) => &basis.components[i],
+            Column::Offset => {
+                out.iter_mut().for_each(|o| *o += weight);
+                return;
+            }
+            Column::Hermite(i) => &hermite_table().samples[i],
+        };
+        out.iter_mut()
+            .zip(samples)
+            .for_each(|(o, v)| *o += weight * v);
     }
 
     /// Root mean square of the column over the grid.
@@ -302,12 +309,9 @@ fn particular_into(
         .lu()
         .solve(&rhs)
         .ok_or(MotionError::SingularBoundarySystem)?;
-    for (k, o) in out.iter_mut().enumerate() {
-        let mut value = basis.mean[k];
-        for (column, weight) in picks.columns.iter().zip(weights.iter()) {
-            value += weight * column.sample(basis, k);
-        }
-        *o = value;
+    out.copy_from_slice(&basis.mean);
+    for (column, weight) in picks.columns.iter().zip(weights.iter()) {
+        column.add_scaled(basis, *weight, out);
     }
     Ok(())
 }
@@ -395,12 +399,10 @@ pub fn solve_boundary_line(
         let alpha = lu
             .solve(&free.functionals(basis))
             .ok_or(MotionError::SingularBoundarySystem)?;
-        for (k, value) in b.iter_mut().enumerate() {
-            let mut v = free.sample(basis, k);
-            for (column, weight) in picks.columns.iter().zip(alpha.iter()) {
-                v -= weight * column.sample(basis, k);
-            }
-            *value = v;
+        b.iter_mut().for_each(|v| *v = 0.0);
+        free.add_scaled(basis, 1.0, &mut b);
+        for (column, weight) in picks.columns.iter().zip(alpha.iter()) {
+            column.add_scaled(basis, -weight, &mut b);
         }
         let largest = b.iter().fold(0.0_f64, |acc, v| acc.max(v.abs()));
         // a direction that cancels to round-off is no freedom; try the next column
