@@ -180,12 +180,19 @@ impl Column {
         }
     }
 
-    fn sample(self, basis: &JointBasis, k: usize) -> f64 {
-        match self {
-            Column::Component(i) => basis.components[i][k],
-            Column::Offset => 1.0,
-            Column::Hermite(i) => hermite_table().samples[i][k],
-        }
+    /// `out += weight · column` over the grid.
+    fn add_scaled(self, basis: &JointBasis, weight: f64, out: &mut [f64]) {
+        let samples: &[f64] = match self {
+            Column::Component(i) => &basis.components[i],
+            Column::Offset => {
+                out.iter_mut().for_each(|o| *o += weight);
+                return;
+            }
+            Column::Hermite(i) => &hermite_table().samples[i],
+        };
+        out.iter_mut()
+            .zip(samples)
+            .for_each(|(o, v)| *o += weight * v);
     }
 
     /// Root mean square of the column over the grid.
@@ -302,12 +309,9 @@ fn particular_into(
         .lu()
         .solve(&rhs)
         .ok_or(MotionError::SingularBoundarySystem)?;
-    for (k, o) in out.iter_mut().enumerate() {
-        let mut value = basis.mean[k];
-        for (column, weight) in picks.columns.iter().zip(weights.iter()) {
-            value += weight * column.sample(basis, k);
-        }
-        *o = value;
+    out.copy_from_slice(&basis.mean);
+    for (column, weight) in picks.columns.iter().zip(weights.iter()) {
+        column.add_scaled(basis, *weight, out);
     }
     Ok(())
 }
@@ -395,12 +399,10 @@ pub fn solve_boundary_line(
         let alpha = lu
             .solve(&free.functionals(basis))
             .ok_or(MotionError::SingularBoundarySystem)?;
-        for (k, value) in b.iter_mut().enumerate() {
-            let mut v = free.sample(basis, k);
-            for (column, weight) in picks.columns.iter().zip(alpha.iter()) {
-                v -= weight * column.sample(basis, k);
-            }
-            *value = v;
+        b.iter_mut().for_each(|v| *v = 0.0);
+        free.add_scaled(basis, 1.0, &mut b);
+        for (column, weight) in picks.columns.iter().zip(alpha.iter()) {
+            column.add_scaled(basis, -weight, &mut b);
         }
         let largest = b.iter().fold(0.0_f64, |acc, v| acc.max(v.abs()));
         // a direction that cancels to round-off is no freedom; try the next column
@@ -711,5 +713,50 @@ mod tests {
             solve_boundary_line(&basis, 4, &bc, &out[..50]),
             Err(MotionError::SampleCount { .. })
         ));
+    }
+}
+
+#[cfg(test)]
+mod properties {
+    use proptest::prelude::*;
+
+    use super::*;
+    use crate::motion::basis::fit_joint_basis;
+
+    fn meets(path: &[f64], bc: &JointBoundary, tolerance: f64) -> bool {
+        let got = JointBoundary::of_path(path);
+        [
+            got.q0 - bc.q0,
+            got.qf - bc.qf,
+            got.slope0 - bc.slope0,
+            got.slope1 - bc.slope1,
+        ]
+        .iter()
+        .all(|e| e.abs() <= tolerance)
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(64))]
+
+        /// Rough (even noisy) paths, any selection size, any boundary: both solves meet it exactly.
+        #[test]
+        fn boundary_conditions_hold_for_arbitrary_selections(
+            paths in prop::collection::vec(prop::collection::vec(-3.0..3.0f64, GRID_SAMPLES), 1..7),
+            values in prop::array::uniform4(-3.0..3.0f64),
+            asked in 0usize..5,
+        ) {
+            let views: Vec<&[f64]> = paths.iter().map(|p| p.as_slice()).collect();
+            let basis = fit_joint_basis(&views, 4).unwrap();
+            let bc = JointBoundary { q0: values[0], qf: values[1], slope0: values[2], slope1: values[3] };
+            let mut out = vec![0.0; GRID_SAMPLES];
+            let used = solve_boundary(&basis, asked, &bc, &mut out).unwrap();
+            prop_assert!(used <= asked.min(basis.rank));
+            prop_assert!(meets(&out, &bc, 1e-9));
+            let line = solve_boundary_line(&basis, asked, &bc, &paths[0]).unwrap();
+            prop_assert!(meets(&line.a, &bc, 1e-9));
+            let zero = JointBoundary { q0: 0.0, qf: 0.0, slope0: 0.0, slope1: 0.0 };
+            prop_assert!(meets(&line.b, &zero, 1e-9));
+            prop_assert!(line.z0.is_finite());
+        }
     }
 }
