@@ -1,1 +1,198 @@
 //! Human demonstrations: import of motion-capture reaches and retargeting to the robot.
+//!
+//! The pipeline (paper §II-A-1 and its ref. [5]: scale the human arm to the robot's, then
+//! optimisation-based inverse kinematics within joint limits):
+//!
+//! 1. [`dataset`] reads the shipped UE_ADLdatabase subset (`data/human-reaching/ue-adl-database/`):
+//!    the trial index and the 100 Hz fingertip, wrist, elbow and shoulder paths of each reach.
+//! 2. [`mapping`] expresses each frame relative to the subject's shoulder, scales it by the robot's
+//!    shoulder–wrist length over the subject's, rotates the body frame (x right, y forward, z up) into
+//!    the robot's base frame (x forward, y left, z up) and places it at the robot's shoulder.
+//! 3. [`retarget`] solves, frame by frame, a weighted damped-least-squares IK of the robot that tracks
+//!    the mapped elbow, wrist and fingertip within joint limits, warm-started from and regularised
+//!    toward the previous frame.
+//!
+//! Errors are one enum, [`DemosError`]; every error about an input file names the file and the line.
+
+pub mod dataset;
+pub mod mapping;
+
+use std::path::PathBuf;
+
+pub use dataset::{Arm, Dataset, Task, TrialFrames, TrialInfo};
+pub use mapping::{ArmMapping, base_from_body};
+
+/// What can go wrong reading or retargeting demonstrations.
+#[derive(Debug, thiserror::Error)]
+pub enum DemosError {
+    /// A file could not be read or written.
+    #[error("{}: {source}", path.display())]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The I/O error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// A CSV file has no header line.
+    #[error("{}: empty file, expected a header line", path.display())]
+    Empty {
+        /// The file.
+        path: PathBuf,
+    },
+    /// A required column is absent from the header.
+    #[error("{}:{line}: missing column `{column}`", path.display())]
+    MissingColumn {
+        /// The file.
+        path: PathBuf,
+        /// The header's line (1-based).
+        line: usize,
+        /// The column that is needed.
+        column: String,
+    },
+    /// A column name appears twice in the header.
+    #[error("{}:{line}: column `{column}` appears twice", path.display())]
+    DuplicateColumn {
+        /// The file.
+        path: PathBuf,
+        /// The header's line.
+        line: usize,
+        /// The repeated column.
+        column: String,
+    },
+    /// A row has a different number of fields from the header.
+    #[error("{}:{line}: {found} fields, the header has {expected}", path.display())]
+    FieldCount {
+        /// The file.
+        path: PathBuf,
+        /// The row's line.
+        line: usize,
+        /// Fields in the header.
+        expected: usize,
+        /// Fields in this row.
+        found: usize,
+    },
+    /// A field does not parse as the number (or name) it should be.
+    #[error("{}:{line}: column `{column}`: cannot read `{value}`", path.display())]
+    Malformed {
+        /// The file.
+        path: PathBuf,
+        /// The row's line.
+        line: usize,
+        /// The column.
+        column: String,
+        /// The text found.
+        value: String,
+    },
+    /// A number is NaN or infinite.
+    #[error("{}:{line}: column `{column}`: `{value}` is not a finite number", path.display())]
+    NonFinite {
+        /// The file.
+        path: PathBuf,
+        /// The row's line.
+        line: usize,
+        /// The column.
+        column: String,
+        /// The text found.
+        value: String,
+    },
+    /// A length or duration that must be positive is not.
+    #[error("{}:{line}: column `{column}`: {value} must be positive", path.display())]
+    NotPositive {
+        /// The file.
+        path: PathBuf,
+        /// The row's line.
+        line: usize,
+        /// The column.
+        column: String,
+        /// The value found.
+        value: f64,
+    },
+    /// The `arm` column is neither `R` nor `L`.
+    #[error("{}:{line}: unknown arm `{arm}` (expected R or L)", path.display())]
+    UnknownArm {
+        /// The file.
+        path: PathBuf,
+        /// The row's line.
+        line: usize,
+        /// The text found.
+        arm: String,
+    },
+    /// The `task` column is not one of the known tasks.
+    #[error("{}:{line}: unknown task `{task}` (expected forward, across or drink_reach)", path.display())]
+    UnknownTask {
+        /// The file.
+        path: PathBuf,
+        /// The row's line.
+        line: usize,
+        /// The text found.
+        task: String,
+    },
+    /// The same trial is listed twice in the index.
+    #[error("{}:{line}: trial `{trial}` is already listed on line {first_line}", path.display())]
+    DuplicateTrial {
+        /// The index file.
+        path: PathBuf,
+        /// The repeated row's line.
+        line: usize,
+        /// The trial name.
+        trial: String,
+        /// The line of its first row.
+        first_line: usize,
+    },
+    /// The first time is not 0, or a time does not increase.
+    #[error("{}:{line}: time {time} s {}", path.display(),
+        match previous { Some(p) => format!("does not follow {p} s"), None => "is not 0 (first frame)".into() })]
+    BadTime {
+        /// The file.
+        path: PathBuf,
+        /// The row's line.
+        line: usize,
+        /// The time found, s.
+        time: f64,
+        /// The previous row's time, s (`None` for the first row).
+        previous: Option<f64>,
+    },
+    /// A trial has too few frames to be a reach.
+    #[error("{}:{line}: {frames} frames, a trial needs at least {min}", path.display())]
+    TooFewFrames {
+        /// The file (trial file, or the index whose `n_frames` says so).
+        path: PathBuf,
+        /// The last data line (trial file) or the row's line (index).
+        line: usize,
+        /// Frames found.
+        frames: usize,
+        /// The minimum, [`dataset::MIN_FRAMES`].
+        min: usize,
+    },
+    /// A trial file holds a different number of frames from its index row.
+    #[error("{}: {found} frames, but {}:{line} says {expected}", path.display(), index.display())]
+    FrameCountMismatch {
+        /// The trial file.
+        path: PathBuf,
+        /// The index file.
+        index: PathBuf,
+        /// The index row's line.
+        line: usize,
+        /// Frames the index gives.
+        expected: usize,
+        /// Frames in the file.
+        found: usize,
+    },
+    /// No trial of that name in the index.
+    #[error("no trial `{trial}` in {}", path.display())]
+    UnknownTrial {
+        /// The name asked for.
+        trial: String,
+        /// The index searched.
+        path: PathBuf,
+    },
+    /// A length used for scaling is not positive and finite.
+    #[error("{what} length {value} m must be positive and finite")]
+    BadLength {
+        /// Which length.
+        what: &'static str,
+        /// The value, m.
+        value: f64,
+    },
+}
