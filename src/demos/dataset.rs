@@ -183,7 +183,10 @@ impl Dataset {
         let path = dir.join(INDEX_FILE);
         let text = read_text(&path)?;
         let trials = parse_index(&path, &text)?;
-        Ok(Dataset { root: dir.to_path_buf(), trials })
+        Ok(Dataset {
+            root: dir.to_path_buf(),
+            trials,
+        })
     }
 
     /// The data directory.
@@ -290,7 +293,6 @@ fn split_csv(line: &str) -> Vec<String> {
 pub(crate) struct Table<'a> {
     path: &'a Path,
     columns: HashMap<String, usize>,
-    width: usize,
     rows: Vec<(usize, Vec<String>)>,
 }
 
@@ -335,18 +337,8 @@ impl<'a> Table<'a> {
         Ok(Table {
             path,
             columns,
-            width,
             rows,
         })
-    }
-
-    /// The header's column names in file order.
-    pub(crate) fn column_names(&self) -> Vec<&str> {
-        let mut names: Vec<(&str, usize)> =
-            self.columns.iter().map(|(k, v)| (k.as_str(), *v)).collect();
-        names.sort_by_key(|(_, i)| *i);
-        debug_assert_eq!(names.len(), self.width, "columns are unique by construction");
-        names.into_iter().map(|(k, _)| k).collect()
     }
 
     /// Position of a required column (error names the header line, which is line 1 or the first
@@ -774,6 +766,9 @@ target_z_mm,sh_elbow_mean_mm,elbow_wrist_mean_mm,upper_arm_len_mm,forearm_len_mm
         );
         let text = format!("{INDEX_HEADER}\n{}\n", row.replace(",forward,", ",comb,"));
         let e = parse_index(Path::new("i.csv"), &text).unwrap_err();
-        assert!(matches!(e, DemosError::UnknownTask { line: 2, .. }), "{e:?}");
+        assert!(
+            matches!(e, DemosError::UnknownTask { line: 2, .. }),
+            "{e:?}"
+        );
     }
 }

@@ -15,12 +15,25 @@
 //! Errors are one enum, [`DemosError`]; every error about an input file names the file and the line.
 
 pub mod dataset;
+pub mod demonstration;
+pub mod import;
+pub mod joints;
 pub mod mapping;
+pub mod plot;
+pub mod retarget;
 
 use std::path::PathBuf;
 
 pub use dataset::{Arm, Dataset, Task, TrialFrames, TrialInfo};
+pub use demonstration::{Demonstration, ResidualStats, Residuals, resample_to_grid};
+pub use import::{DEFAULT_DATA_DIR, demonstrations, retarget_trial, select_typical};
+pub use joints::{ImportedTrajectory, read_joint_file};
 pub use mapping::{ArmMapping, base_from_body};
+pub use plot::{plot_retargeted, render_svg};
+pub use retarget::{
+    ArmLinks, REACH_TOLERANCE, RetargetConfig, Retargeted, Retargeter, TrackWeights, TrackedPaths,
+    start_posture,
+};
 
 /// What can go wrong reading or retargeting demonstrations.
 #[derive(Debug, thiserror::Error)]
@@ -195,4 +208,129 @@ pub enum DemosError {
         /// The value, m.
         value: f64,
     },
+    /// The robot has no link of that name.
+    #[error("the robot has no link `{link}`")]
+    UnknownLink {
+        /// The link asked for.
+        link: String,
+    },
+    /// The robot has no joint of that name.
+    #[error("the robot has no joint `{joint}`")]
+    UnknownJoint {
+        /// The joint asked for.
+        joint: String,
+    },
+    /// A left-arm trial was given to the right-arm retargeting.
+    #[error(
+        "trial `{trial}` is a left-arm reach; the robot has a right arm and left reaches are not mirrored"
+    )]
+    LeftArm {
+        /// The trial.
+        trial: String,
+    },
+    /// Forward kinematics or a Jacobian failed.
+    #[error("robot: {0}")]
+    Robot(#[from] crate::robot::RobotError),
+    /// A joint-trajectory file with an extension other than `.json` or `.csv`.
+    #[error("{}: unknown joint-trajectory format (expected a .json or .csv file)", path.display())]
+    UnknownFormat {
+        /// The file.
+        path: PathBuf,
+    },
+    /// A JSON file does not parse into the expected shape.
+    #[error("{}:{line}:{column}: {message}", path.display())]
+    Json {
+        /// The file.
+        path: PathBuf,
+        /// Line of the problem.
+        line: usize,
+        /// Column of the problem.
+        column: usize,
+        /// The parser's message.
+        message: String,
+    },
+    /// A joint-trajectory file names other joints than the robot's.
+    #[error("{}: joint_names [{found}] differ from the robot's [{expected}]", path.display())]
+    JointNames {
+        /// The file.
+        path: PathBuf,
+        /// The names in the file, comma-separated.
+        found: String,
+        /// The robot's joint names.
+        expected: String,
+    },
+    /// A user trajectory is unusable.
+    #[error("{}: {location} (`{id}`): {problem}", path.display())]
+    BadTrajectory {
+        /// The file.
+        path: PathBuf,
+        /// The trajectory's id.
+        id: String,
+        /// Where in the file (`primitive 3`, `line 12`).
+        location: String,
+        /// What is wrong.
+        problem: String,
+    },
+    /// Drawing the plot failed.
+    #[error("plot: {message}")]
+    Plot {
+        /// What the plotting library reported.
+        message: String,
+    },
+    /// A trajectory could not be built from the samples.
+    #[error("trajectory of `{id}`: {source}")]
+    Motion {
+        /// The primitive's id.
+        id: String,
+        /// The motion error.
+        #[source]
+        source: crate::motion::MotionError,
+    },
+    /// Nothing to import.
+    #[error("no demonstrations to import")]
+    NothingToImport,
+}
+
+/// Writes `bytes` to `path` atomically: a temporary file in the same folder, fsync, rename, fsync of
+/// the folder. A reader sees the old file or the new one, never a part; on error the temporary file
+/// is removed and `path` is untouched.
+///
+/// # Errors
+/// [`DemosError::Io`] naming the file.
+pub fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> Result<(), DemosError> {
+    use std::io::Write;
+    let io = |source| DemosError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    let name = path.file_name().ok_or_else(|| {
+        io(std::io::Error::new(
+            std::io::ErrorKind::InvalidInput,
+            "not a file path",
+        ))
+    })?;
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    let tmp = dir.join(format!(
+        ".{}.tmp-{}",
+        name.to_string_lossy(),
+        std::process::id()
+    ));
+    let written = (|| {
+        let mut file = std::fs::File::create(&tmp)?;
+        file.write_all(bytes)?;
+        file.sync_all()?;
+        std::fs::rename(&tmp, path)?;
+        if let Ok(d) = std::fs::File::open(&dir) {
+            // a folder fsync is best effort (not every platform allows it)
+            let _ = d.sync_all();
+        }
+        Ok(())
+    })();
+    if written.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    written.map_err(io)
 }

@@ -1,0 +1,721 @@
+//! Retargeting a human reach to the robot: per-frame weighted inverse kinematics on the mapped elbow,
+//! wrist and fingertip.
+//!
+//! Each frame's targets come from [`ArmMapping`] (shoulder-relative, scaled, rotated into the base
+//! frame, placed at the robot's shoulder). Frame `k` is solved for
+//!
+//! ```text
+//! q_k = argmin  Σ_p w_p² ‖x_p(q) − t_p,k‖²  +  μ² ‖q − q_{k−1}‖²      lo ≤ q ≤ hi,  held joints fixed
+//!          q
+//! ```
+//!
+//! with `p` ∈ {fingertip, wrist, elbow} and `x_p(q)` the robot's frame positions by forward
+//! kinematics. The fingertip weight is the highest (it is what reaches the target); the elbow and wrist
+//! keep the human's arm posture (the swivel of the arm about the shoulder–wrist line and the hand's
+//! direction), which is what makes the joint paths human. Human and robot segment proportions differ,
+//! so the three points cannot all be met: the weights decide who gives way (see [`TrackWeights`]).
+//! The `μ` term pulls toward the previous frame so that directions the targets leave free (e.g. the
+//! forearm roll when the wrist is straight) do not wander: the joint paths stay smooth. It biases a
+//! well-determined direction by only `μ²/(w²ℓ²)` of one frame's motion (ℓ ≈ lever arm), i.e. nothing.
+//!
+//! The solver is Levenberg–Marquardt (Gauss–Newton steps on the normal equations with adaptive
+//! damping, a step kept only if it lowers the cost), with joint limits handled by an active set inside
+//! each step: a joint whose step would cross a limit is put on the limit and the step is re-solved
+//! for the others. The waist (and any other held joint) has its column removed, i.e. stays at its held
+//! value; the subjects kept their trunks still. Frames are solved in order, each warm-started from
+//! the previous one; the first frame starts from an arm-hanging posture ([`start_posture`]) and is
+//! solved to convergence. A frame beyond reach simply gets the minimiser, the closest posture.
+//!
+//! Cost: per iteration one forward-kinematics pass and three frame Jacobians, then an `nv × nv`
+//! Cholesky solve; no allocation after [`Retargeter::new`].
+
+use nalgebra::{DMatrix, DVector, Vector3};
+
+use super::DemosError;
+use super::dataset::{Arm, TrialFrames, TrialInfo};
+use super::mapping::ArmMapping;
+use crate::robot::{
+    FrameId, RobotData, RobotModel, forward_kinematics, frame_jacobian, frame_position,
+};
+
+/// A target is *reachable* when a fingertip-only IK of the robot (waist held, within joint limits)
+/// gets within this distance of it, m. See [`Retargeter::reachable`].
+pub const REACH_TOLERANCE: f64 = 1e-3;
+
+/// Links of the robot that correspond to the human's joint centres.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ArmLinks {
+    /// The shoulder point (origin of this link), e.g. `r_shoulder_link1`.
+    pub shoulder: String,
+    /// The elbow point, e.g. `r_elbow_link`.
+    pub elbow: String,
+    /// The wrist point, e.g. `r_hand`.
+    pub wrist: String,
+    /// The fingertip, e.g. `r_fingertip`.
+    pub fingertip: String,
+}
+
+impl Default for ArmLinks {
+    /// The default robot's right arm.
+    fn default() -> Self {
+        ArmLinks {
+            shoulder: "r_shoulder_link1".into(),
+            elbow: "r_elbow_link".into(),
+            wrist: "r_hand".into(),
+            fingertip: "r_fingertip".into(),
+        }
+    }
+}
+
+/// Weights of the tracked points in the IK cost (dimensionless; they multiply position errors in m).
+///
+/// Defaults: fingertip 1, wrist 0.15, elbow 0.15. The scaled human segments do not match the robot's
+/// (the subjects' upper arm is 1.2 times their forearm, the robot's 1.07, so the scaled elbow sits
+/// 1–4 cm off the robot's reachable sphere; the scaled hand is 0–3 cm shorter). With squared weights
+/// 1 : 0.0225 such a conflict is taken up about 98 % by the elbow and wrist, so the fingertip stays
+/// within 2 mm of its path; the elbow and wrist terms still decide the three directions the
+/// fingertip leaves free (the swivel of the arm and the hand's direction), which is what makes the
+/// joint paths human.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct TrackWeights {
+    /// Fingertip weight.
+    pub fingertip: f64,
+    /// Wrist weight.
+    pub wrist: f64,
+    /// Elbow weight.
+    pub elbow: f64,
+}
+
+impl Default for TrackWeights {
+    fn default() -> Self {
+        TrackWeights {
+            fingertip: 1.0,
+            wrist: 0.15,
+            elbow: 0.15,
+        }
+    }
+}
+
+/// Settings of the retargeting IK.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RetargetConfig {
+    /// The robot links that play shoulder, elbow, wrist and fingertip.
+    pub links: ArmLinks,
+    /// Joints held at a fixed value, by name (default: `waist_yaw` at 0 rad).
+    pub held: Vec<(String, f64)>,
+    /// Tracking weights.
+    pub weights: TrackWeights,
+    /// `μ`, the weight of the pull toward the previous frame's posture, m/rad (default 0.01; keep its
+    /// ratio to the elbow and wrist weights, which set the stiffness of the directions it damps).
+    pub smoothing: f64,
+    /// Keep each frame-to-frame change within the joint's velocity limit times the frame interval
+    /// (URDF `<limit velocity>`; default true). The human reaches are a little faster than the robot's
+    /// velocity limits allow in places (mostly the forearm roll near the straight-wrist singularity,
+    /// where a small change of hand direction needs a large roll); with this on, the robot lags there
+    /// and catches up, instead of jumping.
+    pub velocity_limited: bool,
+    /// Iteration limit for frames after the first (default 60).
+    pub max_iterations: usize,
+    /// Iteration limit for the first frame, solved from the start posture (default 1000).
+    pub first_frame_iterations: usize,
+    /// Convergence: largest joint step, rad (default 1e-9).
+    pub step_tolerance: f64,
+}
+
+impl Default for RetargetConfig {
+    fn default() -> Self {
+        RetargetConfig {
+            links: ArmLinks::default(),
+            held: vec![("waist_yaw".into(), 0.0)],
+            weights: TrackWeights::default(),
+            smoothing: 0.01,
+            velocity_limited: true,
+            max_iterations: 60,
+            first_frame_iterations: 1000,
+            step_tolerance: 1e-9,
+        }
+    }
+}
+
+/// Positions of the three tracked points along a trial, base frame, m.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct TrackedPaths {
+    /// Elbow per frame.
+    pub elbow: Vec<Vector3<f64>>,
+    /// Wrist per frame.
+    pub wrist: Vec<Vector3<f64>>,
+    /// Fingertip per frame.
+    pub fingertip: Vec<Vector3<f64>>,
+}
+
+/// One retargeted trial at the capture rate.
+#[derive(Debug, Clone)]
+pub struct Retargeted {
+    /// The trial's index row.
+    pub trial: TrialInfo,
+    /// The mapping used (scale, robot shoulder).
+    pub mapping: ArmMapping,
+    /// Frame times, s.
+    pub times: Vec<f64>,
+    /// Joint postures, one row per frame, `nv` columns (chain order), rad.
+    pub postures: DMatrix<f64>,
+    /// The mapped human points (the IK targets).
+    pub human: TrackedPaths,
+    /// The robot's points at the solved postures.
+    pub robot: TrackedPaths,
+    /// LM iterations used per frame.
+    pub iterations: Vec<usize>,
+}
+
+impl Retargeted {
+    /// Number of frames.
+    pub fn len(&self) -> usize {
+        self.times.len()
+    }
+
+    /// Whether there are no frames (never for a retargeted trial).
+    pub fn is_empty(&self) -> bool {
+        self.times.is_empty()
+    }
+
+    /// Per-frame distances robot − human of (elbow, wrist, fingertip), m.
+    pub fn residuals(&self) -> Vec<[f64; 3]> {
+        (0..self.len())
+            .map(|k| {
+                [
+                    (self.robot.elbow[k] - self.human.elbow[k]).norm(),
+                    (self.robot.wrist[k] - self.human.wrist[k]).norm(),
+                    (self.robot.fingertip[k] - self.human.fingertip[k]).norm(),
+                ]
+            })
+            .collect()
+    }
+
+    /// Largest change of any joint between consecutive frames, rad (per capture interval, 10 ms).
+    pub fn max_joint_step(&self) -> f64 {
+        let p = &self.postures;
+        (1..p.nrows())
+            .flat_map(|k| (0..p.ncols()).map(move |j| (p[(k, j)] - p[(k - 1, j)]).abs()))
+            .fold(0.0, f64::max)
+    }
+}
+
+/// The arm-hanging start posture: every joint at 0 (the default robot's arm hangs straight down,
+/// palm medial), clamped into its limits, and a joint whose limit is at 0 moved 0.1 rad inside (so
+/// that the straight elbow is not started on its stop). Held joints take their held value.
+pub fn start_posture(model: &RobotModel, held: &[(usize, f64)]) -> Vec<f64> {
+    let lo = model.lower_limits();
+    let hi = model.upper_limits();
+    let mut q: Vec<f64> = (0..model.nv())
+        .map(|j| {
+            let x = 0.0f64.clamp(lo[j], hi[j]);
+            if x <= lo[j] {
+                (lo[j] + 0.1).min(0.5 * (lo[j] + hi[j]))
+            } else if x >= hi[j] {
+                (hi[j] - 0.1).max(0.5 * (lo[j] + hi[j]))
+            } else {
+                x
+            }
+        })
+        .collect();
+    for &(j, v) in held {
+        q[j] = v;
+    }
+    q
+}
+
+/// Scratch and resolved frame ids for retargeting with one robot model; reuse it across trials.
+pub struct Retargeter<'m> {
+    model: &'m RobotModel,
+    data: RobotData,
+    config: RetargetConfig,
+    /// Resolved tracked frames: elbow, wrist, fingertip.
+    tracked: [FrameId; 3],
+    shoulder_frame: FrameId,
+    /// Held joints as (index, value).
+    held: Vec<(usize, f64)>,
+    /// Robot shoulder point and shoulder–wrist length at the zero posture.
+    shoulder_base: Vector3<f64>,
+    shoulder_wrist: f64,
+    // scratch
+    normal: DMatrix<f64>,
+    rhs: DVector<f64>,
+    work: DMatrix<f64>,
+    work_rhs: DVector<f64>,
+    step: DVector<f64>,
+    fixed: Vec<bool>,
+    fixed_step: Vec<f64>,
+    q: Vec<f64>,
+    q_trial: Vec<f64>,
+    lo: Vec<f64>,
+    hi: Vec<f64>,
+}
+
+/// The targets of one frame, base frame: elbow, wrist, fingertip.
+pub type FrameTargets = [Vector3<f64>; 3];
+
+impl<'m> Retargeter<'m> {
+    /// Resolves the configured links and held joints on `model` and measures the robot's arm.
+    ///
+    /// # Errors
+    /// [`DemosError::UnknownLink`] / [`DemosError::UnknownJoint`] for a name the model lacks,
+    /// [`DemosError::BadLength`] for a degenerate arm, or a robot error from forward kinematics.
+    pub fn new(model: &'m RobotModel, config: RetargetConfig) -> Result<Self, DemosError> {
+        let frame = |link: &str| {
+            model.frame(link).ok_or_else(|| DemosError::UnknownLink {
+                link: link.to_string(),
+            })
+        };
+        let shoulder_frame = frame(&config.links.shoulder)?;
+        let tracked = [
+            frame(&config.links.elbow)?,
+            frame(&config.links.wrist)?,
+            frame(&config.links.fingertip)?,
+        ];
+        let mut held = Vec::with_capacity(config.held.len());
+        for (name, value) in &config.held {
+            let j = model
+                .joint_names()
+                .iter()
+                .position(|n| n == name)
+                .ok_or_else(|| DemosError::UnknownJoint {
+                    joint: name.clone(),
+                })?;
+            held.push((j, *value));
+        }
+        let nv = model.nv();
+        let mut data = model.make_data();
+        let zero = vec![0.0; nv];
+        forward_kinematics(model, &mut data, &zero)?;
+        let shoulder_base = frame_position(model, &data, shoulder_frame);
+        let elbow = frame_position(model, &data, tracked[0]);
+        let wrist = frame_position(model, &data, tracked[1]);
+        let shoulder_wrist = (elbow - shoulder_base).norm() + (wrist - elbow).norm();
+        if !(shoulder_wrist.is_finite() && shoulder_wrist > 0.0) {
+            return Err(DemosError::BadLength {
+                what: "robot shoulder-wrist",
+                value: shoulder_wrist,
+            });
+        }
+        Ok(Retargeter {
+            model,
+            data,
+            config,
+            tracked,
+            shoulder_frame,
+            held,
+            shoulder_base,
+            shoulder_wrist,
+            normal: DMatrix::zeros(nv, nv),
+            rhs: DVector::zeros(nv),
+            work: DMatrix::zeros(nv, nv),
+            work_rhs: DVector::zeros(nv),
+            step: DVector::zeros(nv),
+            fixed: vec![false; nv],
+            fixed_step: vec![0.0; nv],
+            q: vec![0.0; nv],
+            q_trial: vec![0.0; nv],
+            lo: vec![0.0; nv],
+            hi: vec![0.0; nv],
+        })
+    }
+
+    /// The model.
+    pub fn model(&self) -> &RobotModel {
+        self.model
+    }
+
+    /// The configuration in use.
+    pub fn config(&self) -> &RetargetConfig {
+        &self.config
+    }
+
+    /// The robot's shoulder point at the zero posture, base frame, m.
+    pub fn shoulder_base(&self) -> Vector3<f64> {
+        self.shoulder_base
+    }
+
+    /// The frame of the robot's shoulder link.
+    pub fn shoulder_frame(&self) -> FrameId {
+        self.shoulder_frame
+    }
+
+    /// The robot's shoulder–wrist length (shoulder–elbow + elbow–wrist at the zero posture), m.
+    pub fn shoulder_wrist(&self) -> f64 {
+        self.shoulder_wrist
+    }
+
+    /// The held joints as (index, value).
+    pub fn held(&self) -> &[(usize, f64)] {
+        &self.held
+    }
+
+    /// The robot's (elbow, wrist, fingertip) positions at posture `q`, base frame.
+    ///
+    /// # Errors
+    /// A robot error if `q` has the wrong length or is not finite.
+    pub fn tracked_positions(&mut self, q: &[f64]) -> Result<FrameTargets, DemosError> {
+        forward_kinematics(self.model, &mut self.data, q)?;
+        Ok(self
+            .tracked
+            .map(|f| frame_position(self.model, &self.data, f)))
+    }
+
+    /// Retargets one trial: maps every frame and solves the IK frame by frame.
+    ///
+    /// `subject_shoulder_wrist` is the subject's modelled shoulder–wrist length, m (see
+    /// [`Dataset::subject_shoulder_wrist`](super::Dataset::subject_shoulder_wrist)).
+    ///
+    /// # Errors
+    /// [`DemosError::LeftArm`] for a left-arm trial (the robot's arm is a right arm),
+    /// [`DemosError::BadLength`] for a bad length, or a robot error.
+    pub fn retarget(
+        &mut self,
+        trial: &TrialInfo,
+        frames: &TrialFrames,
+        subject_shoulder_wrist: f64,
+    ) -> Result<Retargeted, DemosError> {
+        if trial.arm != Arm::Right {
+            return Err(DemosError::LeftArm {
+                trial: trial.name.clone(),
+            });
+        }
+        let mapping = ArmMapping::new(
+            self.shoulder_wrist,
+            subject_shoulder_wrist,
+            self.shoulder_base,
+        )?;
+        let n = frames.len();
+        let nv = self.model.nv();
+        let mut human = TrackedPaths::default();
+        for k in 0..n {
+            let s = &frames.shoulder[k];
+            human.elbow.push(mapping.map(&frames.elbow[k], s));
+            human.wrist.push(mapping.map(&frames.wrist[k], s));
+            human.fingertip.push(mapping.map(&frames.fingertip[k], s));
+        }
+        let mut postures = DMatrix::zeros(n, nv);
+        let mut robot = TrackedPaths::default();
+        let mut iterations = Vec::with_capacity(n);
+        let mut previous = start_posture(self.model, &self.held);
+        for k in 0..n {
+            let targets = [human.elbow[k], human.wrist[k], human.fingertip[k]];
+            let (smoothing, limit, rate) = if k == 0 {
+                // the start posture is a guess, not a previous frame: no pull toward it, no rate limit
+                (0.0, self.config.first_frame_iterations, None)
+            } else {
+                let dt = frames.times[k] - frames.times[k - 1];
+                let rate = self.config.velocity_limited.then_some(dt);
+                (self.config.smoothing, self.config.max_iterations, rate)
+            };
+            let weights = self.config.weights;
+            let (q, its) = self.solve(&targets, weights, &previous, smoothing, limit, rate)?;
+            for j in 0..nv {
+                postures[(k, j)] = q[j];
+            }
+            let at = self.tracked_positions(&q)?;
+            robot.elbow.push(at[0]);
+            robot.wrist.push(at[1]);
+            robot.fingertip.push(at[2]);
+            iterations.push(its);
+            previous = q;
+        }
+        Ok(Retargeted {
+            trial: trial.clone(),
+            mapping,
+            times: frames.times.clone(),
+            postures,
+            human,
+            robot,
+            iterations,
+        })
+    }
+
+    /// The closest posture to the fingertip target alone (no elbow or wrist terms, no smoothing),
+    /// from `start`; returns the posture and its fingertip distance to `target`, m. Used to decide
+    /// whether a target is within the robot's reach at all.
+    ///
+    /// # Errors
+    /// A robot error.
+    pub fn reach_fingertip(
+        &mut self,
+        target: &Vector3<f64>,
+        start: &[f64],
+    ) -> Result<(Vec<f64>, f64), DemosError> {
+        let weights = TrackWeights {
+            fingertip: 1.0,
+            wrist: 0.0,
+            elbow: 0.0,
+        };
+        let targets = [*target, *target, *target];
+        let (q, _) = self.solve(
+            &targets,
+            weights,
+            start,
+            0.0,
+            self.config.first_frame_iterations,
+            None,
+        )?;
+        let at = self.tracked_positions(&q)?;
+        Ok((q, (at[2] - target).norm()))
+    }
+
+    /// Whether `target` is within the robot's reach: the fingertip-only IK ([`Self::reach_fingertip`]),
+    /// started from `posture` (e.g. the retargeted last frame) and, failing that, from the
+    /// arm-hanging start posture, gets within [`REACH_TOLERANCE`]. Returns the verdict and the
+    /// closest fingertip distance found, m.
+    ///
+    /// # Errors
+    /// A robot error.
+    pub fn reachable(
+        &mut self,
+        target: &Vector3<f64>,
+        posture: &[f64],
+    ) -> Result<(bool, f64), DemosError> {
+        let (_, d1) = self.reach_fingertip(target, posture)?;
+        if d1 <= REACH_TOLERANCE {
+            return Ok((true, d1));
+        }
+        let start = start_posture(self.model, &self.held);
+        let (_, d2) = self.reach_fingertip(target, &start)?;
+        let d = d1.min(d2);
+        Ok((d <= REACH_TOLERANCE, d))
+    }
+
+    /// Cost of posture `q` (in `self.q_trial` convention): weighted squared tracking error plus the
+    /// smoothing term. Runs forward kinematics.
+    fn cost(
+        &mut self,
+        q: &[f64],
+        targets: &FrameTargets,
+        weights: [f64; 3],
+        previous: &[f64],
+        smoothing: f64,
+    ) -> Result<f64, DemosError> {
+        forward_kinematics(self.model, &mut self.data, q)?;
+        let mut c = 0.0;
+        for p in 0..3 {
+            let x = frame_position(self.model, &self.data, self.tracked[p]);
+            c += weights[p] * weights[p] * (x - targets[p]).norm_squared();
+        }
+        let mu2 = smoothing * smoothing;
+        for j in 0..q.len() {
+            c += mu2 * (q[j] - previous[j]).powi(2);
+        }
+        Ok(c)
+    }
+
+    /// Levenberg–Marquardt with box constraints (active set) from `previous`; returns the solution
+    /// and the iterations used. The box is the joint limits, narrowed to `previous ± v_max·dt` when a
+    /// frame interval `rate_dt` is given.
+    fn solve(
+        &mut self,
+        targets: &FrameTargets,
+        weights: TrackWeights,
+        previous: &[f64],
+        smoothing: f64,
+        max_iterations: usize,
+        rate_dt: Option<f64>,
+    ) -> Result<(Vec<f64>, usize), DemosError> {
+        let w = [weights.elbow, weights.wrist, weights.fingertip];
+        self.lo.copy_from_slice(self.model.lower_limits());
+        self.hi.copy_from_slice(self.model.upper_limits());
+        if let Some(dt) = rate_dt {
+            for (j, v) in self.model.velocity_limits().iter().enumerate() {
+                if v.is_finite() {
+                    self.lo[j] = self.lo[j].max(previous[j] - v * dt);
+                    self.hi[j] = self.hi[j].min(previous[j] + v * dt);
+                }
+            }
+        }
+        self.solve_within(targets, w, previous, smoothing, max_iterations)
+    }
+
+    /// The LM loop inside the box `[self.lo, self.hi]`.
+    fn solve_within(
+        &mut self,
+        targets: &FrameTargets,
+        w: [f64; 3],
+        previous: &[f64],
+        smoothing: f64,
+        max_iterations: usize,
+    ) -> Result<(Vec<f64>, usize), DemosError> {
+        let nv = self.model.nv();
+        self.q.copy_from_slice(previous);
+        for &(j, v) in &self.held {
+            self.q[j] = v;
+        }
+        for j in 0..nv {
+            self.q[j] = self.q[j].clamp(self.lo[j], self.hi[j]);
+        }
+        let mu2 = smoothing * smoothing;
+        let mut damping = 1e-4;
+        let q = std::mem::take(&mut self.q);
+        let cost = self.cost(&q, targets, w, previous, smoothing);
+        self.q = q;
+        let mut cost = cost?;
+        let mut used = 0;
+        for it in 0..max_iterations {
+            used = it + 1;
+            // normal equations at self.q (the last cost() call ran FK at self.q)
+            self.normal.fill(0.0);
+            self.rhs.fill(0.0);
+            for p in 0..3 {
+                if w[p] == 0.0 {
+                    continue;
+                }
+                let w2 = w[p] * w[p];
+                let x = frame_position(self.model, &self.data, self.tracked[p]);
+                let r = targets[p] - x;
+                let jac = frame_jacobian(self.model, &mut self.data, self.tracked[p]);
+                for a in 0..nv {
+                    let ja = Vector3::new(jac[(0, a)], jac[(1, a)], jac[(2, a)]);
+                    self.rhs[a] += w2 * ja.dot(&r);
+                    for b in a..nv {
+                        let jb = Vector3::new(jac[(0, b)], jac[(1, b)], jac[(2, b)]);
+                        self.normal[(a, b)] += w2 * ja.dot(&jb);
+                    }
+                }
+            }
+            for (a, prev) in previous.iter().enumerate() {
+                for b in 0..a {
+                    self.normal[(a, b)] = self.normal[(b, a)];
+                }
+                self.normal[(a, a)] += mu2;
+                self.rhs[a] -= mu2 * (self.q[a] - prev);
+            }
+            // LM: retry with more damping until the cost falls (or damping explodes)
+            let mut accepted = false;
+            let mut max_step = 0.0f64;
+            while damping < 1e6 {
+                self.bounded_step(damping);
+                max_step = self.step.iter().fold(0.0f64, |m, s| m.max(s.abs()));
+                for j in 0..nv {
+                    self.q_trial[j] = self.q[j] + self.step[j];
+                }
+                let q_trial = std::mem::take(&mut self.q_trial);
+                let trial_cost = self.cost(&q_trial, targets, w, previous, smoothing);
+                self.q_trial = q_trial;
+                let trial_cost = trial_cost?;
+                if trial_cost <= cost {
+                    cost = trial_cost;
+                    std::mem::swap(&mut self.q, &mut self.q_trial);
+                    damping = (damping / 3.0).max(1e-9);
+                    accepted = true;
+                    break;
+                }
+                damping *= 10.0;
+                if max_step < self.config.step_tolerance {
+                    break;
+                }
+            }
+            if !accepted {
+                // no descent step left: restore FK at the current point and stop
+                forward_kinematics(self.model, &mut self.data, &self.q)?;
+                break;
+            }
+            if max_step < self.config.step_tolerance {
+                break;
+            }
+        }
+        Ok((self.q.clone(), used))
+    }
+
+    /// Solves `(N + λ I) δ = r` for the step, with held joints fixed at 0 step and joints whose step
+    /// would leave `[lo, hi]` put on the limit (active set, re-solved until no new joint hits one).
+    fn bounded_step(&mut self, damping: f64) {
+        let (lo, hi) = (&self.lo, &self.hi);
+        let nv = self.q.len();
+        self.fixed.fill(false);
+        self.fixed_step.fill(0.0);
+        for &(j, _) in &self.held {
+            self.fixed[j] = true;
+        }
+        let fixed_step = &mut self.fixed_step;
+        loop {
+            // build the reduced system on the work copy of the normal matrix
+            let a = &mut self.work;
+            let b = &mut self.work_rhs;
+            a.copy_from(&self.normal);
+            b.copy_from(&self.rhs);
+            for j in 0..nv {
+                a[(j, j)] += damping * (1.0 + self.normal[(j, j)]);
+            }
+            for j in 0..nv {
+                if self.fixed[j] {
+                    for i in 0..nv {
+                        if !self.fixed[i] {
+                            b[i] -= a[(i, j)] * fixed_step[j];
+                        }
+                    }
+                }
+            }
+            for j in 0..nv {
+                if self.fixed[j] {
+                    for i in 0..nv {
+                        a[(i, j)] = 0.0;
+                        a[(j, i)] = 0.0;
+                    }
+                    a[(j, j)] = 1.0;
+                    b[j] = fixed_step[j];
+                }
+            }
+            cholesky_solve(a, b);
+            let mut hit = false;
+            for j in 0..nv {
+                if self.fixed[j] {
+                    continue;
+                }
+                let x = self.q[j] + b[j];
+                if x < lo[j] {
+                    self.fixed[j] = true;
+                    fixed_step[j] = lo[j] - self.q[j];
+                    hit = true;
+                } else if x > hi[j] {
+                    self.fixed[j] = true;
+                    fixed_step[j] = hi[j] - self.q[j];
+                    hit = true;
+                }
+            }
+            if !hit {
+                self.step.copy_from(b);
+                return;
+            }
+        }
+    }
+}
+
+/// Solves `A x = b` in place for symmetric positive definite `A` (Cholesky, lower factor stored in
+/// `A`); `b` becomes `x`.
+fn cholesky_solve(a: &mut DMatrix<f64>, b: &mut DVector<f64>) {
+    let n = b.len();
+    for j in 0..n {
+        let mut d = a[(j, j)];
+        for k in 0..j {
+            d -= a[(j, k)] * a[(j, k)];
+        }
+        let d = d.max(1e-300).sqrt();
+        a[(j, j)] = d;
+        for i in (j + 1)..n {
+            let mut s = a[(i, j)];
+            for k in 0..j {
+                s -= a[(i, k)] * a[(j, k)];
+            }
+            a[(i, j)] = s / d;
+        }
+    }
+    for i in 0..n {
+        let mut s = b[i];
+        for k in 0..i {
+            s -= a[(i, k)] * b[k];
+        }
+        b[i] = s / a[(i, i)];
+    }
+    for i in (0..n).rev() {
+        let mut s = b[i];
+        for k in (i + 1)..n {
+            s -= a[(k, i)] * b[k];
+        }
+        b[i] = s / a[(i, i)];
+    }
+}
