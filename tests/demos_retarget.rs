@@ -297,12 +297,10 @@ fn track_consistent_targets(config: RetargetConfig) -> f64 {
     let out = r
         .retarget(&trial, &frames, r.shoulder_wrist())
         .expect("retargets");
-    let worst = out
-        .residuals()
+    out.residuals()
         .iter()
         .flat_map(|d| d.iter().copied())
-        .fold(0.0, f64::max);
-    worst
+        .fold(0.0, f64::max)
 }
 
 /// A target beyond reach gets the closest posture: for a point straight ahead at shoulder height,
