@@ -4,6 +4,7 @@
 
 use clap::{Parser, Subcommand};
 
+pub mod demos;
 pub mod robot;
 
 /// evomotion: human-like, torque-efficient reaching motions for robot arms.
@@ -20,6 +21,8 @@ pub struct Cli {
 pub enum Command {
     /// Robot model: forward kinematics, inverse dynamics, model facts.
     Robot(robot::RobotArgs),
+    /// Human demonstrations: show them retargeted, plot one.
+    Demos(demos::DemosArgs),
 }
 
 /// Runs one parsed command line.
@@ -29,5 +32,6 @@ pub enum Command {
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Robot(args) => robot::run(args),
+        Command::Demos(args) => demos::run(args),
     }
 }

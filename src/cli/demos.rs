@@ -1,0 +1,210 @@
+//! `evomotion demos show | plot`: human demonstrations, retargeted to the robot.
+//!
+//! Run from the repository root (the defaults are relative paths there):
+//! - `evomotion demos show [--trial NAME]` prints the demonstrations as JSON: conditions, targets,
+//!   durations, residuals (per frame too for one trial) and a summary over all trials.
+//! - `evomotion demos plot --trial NAME --out FILE.svg` draws human vs robot elbow, wrist and
+//!   fingertip paths (side and top views).
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use clap::{Args, Subcommand};
+use serde_json::json;
+
+use crate::demos::{
+    Arm, DEFAULT_DATA_DIR, Dataset, Demonstration, ResidualStats, RetargetConfig, Retargeter,
+    demonstrations, plot_retargeted, retarget_trial, select_typical,
+};
+use crate::robot::{DEFAULT_BASE_LINK, DEFAULT_TIP_LINK, RobotModel};
+
+/// Arguments of `evomotion demos`.
+#[derive(Debug, Args)]
+pub struct DemosArgs {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: DemosCommand,
+}
+
+/// The `demos` subcommands.
+#[derive(Debug, Subcommand)]
+pub enum DemosCommand {
+    /// Print demonstrations as JSON: conditions, durations, retargeting residuals.
+    Show(ShowArgs),
+    /// Write an SVG of one trial's human vs retargeted fingertip, wrist and elbow paths.
+    Plot(PlotArgs),
+}
+
+/// The robot to retarget to.
+#[derive(Debug, Args)]
+pub struct RobotArgs {
+    /// URDF of the robot (default: the bundled default robot, `robots/mahru_like_arm.urdf`).
+    #[arg(long)]
+    pub urdf: Option<PathBuf>,
+    /// Base link of the chain.
+    #[arg(long, default_value = DEFAULT_BASE_LINK)]
+    pub base: String,
+    /// Tip link of the chain (the fingertip).
+    #[arg(long, default_value = DEFAULT_TIP_LINK)]
+    pub tip: String,
+}
+
+impl RobotArgs {
+    fn load(&self) -> Result<RobotModel> {
+        match &self.urdf {
+            Some(path) => RobotModel::from_urdf_file(path, &self.base, &self.tip)
+                .with_context(|| format!("loading the robot from {}", path.display())),
+            None => RobotModel::from_urdf_str(crate::robot::DEFAULT_URDF, &self.base, &self.tip)
+                .context("building the default robot"),
+        }
+    }
+}
+
+/// Arguments of `demos show`.
+#[derive(Debug, Args)]
+pub struct ShowArgs {
+    /// Folder of the human data.
+    #[arg(long, default_value = DEFAULT_DATA_DIR)]
+    pub data: PathBuf,
+    /// Show only this trial (e.g. `ADL001_forward_R_1`), with per-frame residuals.
+    #[arg(long)]
+    pub trial: Option<String>,
+    /// The robot.
+    #[command(flatten)]
+    pub robot: RobotArgs,
+}
+
+/// Arguments of `demos plot`.
+#[derive(Debug, Args)]
+pub struct PlotArgs {
+    /// Folder of the human data.
+    #[arg(long, default_value = DEFAULT_DATA_DIR)]
+    pub data: PathBuf,
+    /// The trial to draw, e.g. `ADL001_forward_R_1`.
+    #[arg(long)]
+    pub trial: String,
+    /// SVG file to write (atomically).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// The robot.
+    #[command(flatten)]
+    pub robot: RobotArgs,
+}
+
+/// Runs `evomotion demos ...`.
+///
+/// # Errors
+/// Any failure to read the data, retarget, build the database or write the file, with context.
+pub fn run(args: DemosArgs) -> Result<()> {
+    match args.command {
+        DemosCommand::Show(a) => show(&a),
+        DemosCommand::Plot(a) => plot(&a),
+    }
+}
+
+fn load_data(dir: &Path) -> Result<Dataset> {
+    Dataset::load(dir).with_context(|| {
+        format!(
+            "reading the human data in {} (run from the repository root or pass --data)",
+            dir.display()
+        )
+    })
+}
+
+fn show(a: &ShowArgs) -> Result<()> {
+    let model = a.robot.load()?;
+    let data = load_data(&a.data)?;
+    let mut retargeter = Retargeter::new(&model, RetargetConfig::default())
+        .context("setting up retargeting for this robot")?;
+    let out = match &a.trial {
+        Some(name) => {
+            let trial = data.trial(name)?.clone();
+            let (r, d) = retarget_trial(&data, &trial, &mut retargeter)
+                .with_context(|| format!("retargeting {}", trial.name))?;
+            let per_frame: Vec<_> = r
+                .residuals()
+                .iter()
+                .zip(&r.times)
+                .map(|(d, t)| {
+                    json!({"time": t, "elbow_mm": 1e3 * d[0], "wrist_mm": 1e3 * d[1], "fingertip_mm": 1e3 * d[2]})
+                })
+                .collect();
+            json!({
+                "joint_names": model.joint_names(),
+                "trial": d,
+                "scale": r.mapping.scale,
+                "per_frame": per_frame,
+                "grid_samples": (0..d.samples.nrows()).map(|k| d.samples.row(k).iter().copied().collect::<Vec<f64>>()).collect::<Vec<_>>(),
+            })
+        }
+        None => {
+            let demos = demonstrations(&data, &mut retargeter).context("retargeting")?;
+            let selected: Vec<&str> = select_typical(&demos)
+                .iter()
+                .map(|d| d.trial.as_str())
+                .collect();
+            json!({
+                "joint_names": model.joint_names(),
+                "trials": demos,
+                "selected": selected,
+                "summary": summary(&demos),
+            })
+        }
+    };
+    println!("{}", serde_json::to_string_pretty(&out)?);
+    Ok(())
+}
+
+fn plot(a: &PlotArgs) -> Result<()> {
+    let model = a.robot.load()?;
+    let data = load_data(&a.data)?;
+    let trial = data.trial(&a.trial)?.clone();
+    if trial.arm != Arm::Right {
+        anyhow::bail!(
+            "trial {} is a left-arm reach; only right-arm trials are retargeted",
+            trial.name
+        );
+    }
+    let mut retargeter = Retargeter::new(&model, RetargetConfig::default())
+        .context("setting up retargeting for this robot")?;
+    let (r, d) = retarget_trial(&data, &trial, &mut retargeter)
+        .with_context(|| format!("retargeting {}", trial.name))?;
+    plot_retargeted(&r, &a.out).with_context(|| format!("writing {}", a.out.display()))?;
+    println!(
+        "{}",
+        serde_json::to_string_pretty(&json!({"out": a.out.display().to_string(), "trial": d}))?
+    );
+    Ok(())
+}
+
+fn summary(demos: &[Demonstration]) -> serde_json::Value {
+    summary_refs(&demos.iter().collect::<Vec<_>>())
+}
+
+/// Residual statistics over trials: per point, the mean over trials of the per-trial mean and the
+/// largest per-trial maximum; the final fingertip error; unreachable targets; largest joint step.
+fn summary_refs(demos: &[&Demonstration]) -> serde_json::Value {
+    let n = demos.len().max(1) as f64;
+    let pool = |f: fn(&Demonstration) -> ResidualStats| {
+        let mean = demos.iter().map(|d| f(d).mean_mm).sum::<f64>() / n;
+        let rms = (demos.iter().map(|d| f(d).rms_mm.powi(2)).sum::<f64>() / n).sqrt();
+        let max = demos.iter().map(|d| f(d).max_mm).fold(0.0, f64::max);
+        json!({"mean_mm": mean, "rms_mm": rms, "max_mm": max})
+    };
+    let finals: Vec<f64> = demos
+        .iter()
+        .map(|d| d.residuals.final_fingertip_mm)
+        .collect();
+    json!({
+        "trials": demos.len(),
+        "unreachable": demos.iter().filter(|d| !d.reachable).count(),
+        "elbow": pool(|d| d.residuals.elbow),
+        "wrist": pool(|d| d.residuals.wrist),
+        "fingertip": pool(|d| d.residuals.fingertip),
+        "final_fingertip_mm": {
+            "mean": finals.iter().sum::<f64>() / n,
+            "max": finals.iter().copied().fold(0.0, f64::max),
+        },
+        "max_joint_step_rad": demos.iter().map(|d| d.max_joint_step).fold(0.0, f64::max),
+    })
+}
