@@ -4,6 +4,7 @@
 
 use clap::{Parser, Subcommand};
 
+pub mod demos;
 pub mod robot;
 pub mod snapshot;
 
@@ -23,6 +24,8 @@ pub enum Command {
     Robot(robot::RobotArgs),
     /// Snapshot files: inspect, verify, restructure.
     Snapshot(snapshot::SnapshotArgs),
+    /// Human demonstrations: show them retargeted, plot one.
+    Demos(demos::DemosArgs),
 }
 
 /// Runs one parsed command line.
@@ -33,5 +36,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Robot(args) => robot::run(args),
         Command::Snapshot(args) => snapshot::run(args),
+        Command::Demos(args) => demos::run(args),
     }
 }
