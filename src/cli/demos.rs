@@ -1,6 +1,10 @@
-//! `evomotion demos show | plot`: human demonstrations, retargeted to the robot.
+//! `evomotion demos import | show | plot`: human demonstrations, retargeted to the robot.
 //!
 //! Run from the repository root (the defaults are relative paths there):
+//! - `evomotion demos import` retargets the shipped right-arm trials, keeps one per (subject, task)
+//!   (the repetition with the most typical endpoint: 36 primitives) and writes the generation-0
+//!   snapshot `db_snapshots/human.json` (general structure, k = 6). With `--joints FILE.json|FILE.csv`
+//!   it imports a user's own joint trajectories instead (format in `evomotion::demos::joints`).
 //! - `evomotion demos show [--trial NAME]` prints the demonstrations as JSON: conditions, targets,
 //!   durations, residuals (per frame too for one trial) and a summary over all trials.
 //! - `evomotion demos plot --trial NAME --out FILE.svg` draws human vs robot elbow, wrist and
@@ -12,11 +16,14 @@ use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
 use serde_json::json;
 
+use crate::database::StructureSpec;
 use crate::demos::{
     Arm, DEFAULT_DATA_DIR, Dataset, Demonstration, ResidualStats, RetargetConfig, Retargeter,
-    demonstrations, plot_retargeted, retarget_trial, select_typical,
+    build_database, demonstrations, imported_database, plot_retargeted, read_joint_file,
+    retarget_trial, select_typical,
 };
 use crate::robot::{DEFAULT_BASE_LINK, DEFAULT_TIP_LINK, RobotModel};
+use crate::snapshot::Snapshot;
 
 /// Arguments of `evomotion demos`.
 #[derive(Debug, Args)]
@@ -29,6 +36,8 @@ pub struct DemosArgs {
 /// The `demos` subcommands.
 #[derive(Debug, Subcommand)]
 pub enum DemosCommand {
+    /// Retarget the human reaches (or import joint trajectories) and write a generation-0 snapshot.
+    Import(ImportArgs),
     /// Print demonstrations as JSON: conditions, durations, retargeting residuals.
     Show(ShowArgs),
     /// Write an SVG of one trial's human vs retargeted fingertip, wrist and elbow paths.
@@ -58,6 +67,33 @@ impl RobotArgs {
                 .context("building the default robot"),
         }
     }
+}
+
+/// Arguments of `demos import`.
+#[derive(Debug, Args)]
+pub struct ImportArgs {
+    /// Folder of the human data (`trials_index.csv` and `trials/`).
+    #[arg(long, default_value = DEFAULT_DATA_DIR)]
+    pub data: PathBuf,
+    /// Import these joint trajectories (.json or .csv, see `evomotion::demos::joints`) instead of
+    /// retargeting the human data.
+    #[arg(long)]
+    pub joints: Option<PathBuf>,
+    /// Snapshot file to write (atomically).
+    #[arg(long, default_value = "db_snapshots/human.json")]
+    pub out: PathBuf,
+    /// Database structure: general:K, clustered:NXxNYxNZ:PER_CELL, type1 or type2.
+    #[arg(long, default_value = "general:6")]
+    pub structure: String,
+    /// Snapshot id (default: `human-gen0`, or derived from the content with --joints).
+    #[arg(long)]
+    pub id: Option<String>,
+    /// Keep every right-arm trial instead of one per (subject, task).
+    #[arg(long)]
+    pub all_trials: bool,
+    /// The robot.
+    #[command(flatten)]
+    pub robot: RobotArgs,
 }
 
 /// Arguments of `demos show`.
@@ -97,6 +133,7 @@ pub struct PlotArgs {
 /// Any failure to read the data, retarget, build the database or write the file, with context.
 pub fn run(args: DemosArgs) -> Result<()> {
     match args.command {
+        DemosCommand::Import(a) => import(&a),
         DemosCommand::Show(a) => show(&a),
         DemosCommand::Plot(a) => plot(&a),
     }
@@ -109,6 +146,97 @@ fn load_data(dir: &Path) -> Result<Dataset> {
             dir.display()
         )
     })
+}
+
+fn import(a: &ImportArgs) -> Result<()> {
+    let structure: StructureSpec = a
+        .structure
+        .parse()
+        .with_context(|| format!("--structure {}", a.structure))?;
+    let model = a.robot.load()?;
+    let (database, id, description, report) = match &a.joints {
+        Some(file) => {
+            let trajectories = read_joint_file(file, &model)
+                .with_context(|| format!("importing joint trajectories from {}", file.display()))?;
+            let label = file.file_name().map_or_else(
+                || file.display().to_string(),
+                |n| n.to_string_lossy().into_owned(),
+            );
+            let database = imported_database(&model, &label, &trajectories, structure)
+                .context("building the database")?;
+            let report = json!({
+                "source": file.display().to_string(),
+                "primitives": trajectories.iter().map(|t| json!({
+                    "id": t.id, "target": t.target, "condition": t.condition, "duration": t.duration,
+                    "reach_error_mm": 1e3 * (nalgebra::Vector3::from(t.target) - nalgebra::Vector3::from(t.condition)).norm(),
+                })).collect::<Vec<_>>(),
+            });
+            (
+                database,
+                a.id.clone(),
+                format!("generation 0: joint trajectories imported from {label}"),
+                report,
+            )
+        }
+        None => {
+            let data = load_data(&a.data)?;
+            let mut retargeter = Retargeter::new(&model, RetargetConfig::default())
+                .context("setting up retargeting for this robot")?;
+            let demos = demonstrations(&data, &mut retargeter).context("retargeting")?;
+            let chosen: Vec<&Demonstration> = if a.all_trials {
+                demos.iter().collect()
+            } else {
+                select_typical(&demos)
+            };
+            let database =
+                build_database(&model, &chosen, structure).context("building the database")?;
+            let report = json!({
+                "source": a.data.display().to_string(),
+                "retargeted_trials": demos.len(),
+                "selected": chosen.iter().map(|d| d.trial.as_str()).collect::<Vec<_>>(),
+                "summary_all_trials": summary(&demos),
+                "summary_selected": summary_refs(&chosen),
+            });
+            (
+                database,
+                Some(a.id.clone().unwrap_or_else(|| "human-gen0".into())),
+                format!(
+                    "generation 0: {} right-arm human reaches (UE_ADLdatabase, MIT licence, see \
+                     data/human-reaching/ue-adl-database/LICENSE) retargeted to the robot, one per \
+                     subject and task",
+                    chosen.len()
+                ),
+                report,
+            )
+        }
+    };
+    let primitives = database.len();
+    let snapshot = Snapshot::build(
+        id,
+        None,
+        description,
+        model.urdf().to_string(),
+        &a.robot.base,
+        &a.robot.tip,
+        database,
+        None,
+    )
+    .context("building the snapshot")?;
+    if let Some(dir) = a.out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    snapshot
+        .save_atomic(&a.out)
+        .with_context(|| format!("writing {}", a.out.display()))?;
+    let out = json!({
+        "out": a.out.display().to_string(),
+        "id": snapshot.id,
+        "structure": a.structure,
+        "primitives": primitives,
+        "import": report,
+    });
+    println!("{}", serde_json::to_string_pretty(&out)?);
+    Ok(())
 }
 
 fn show(a: &ShowArgs) -> Result<()> {

@@ -14,6 +14,7 @@
 //!
 //! Errors are one enum, [`DemosError`]; every error about an input file names the file and the line.
 
+pub mod build;
 pub mod dataset;
 pub mod demonstration;
 pub mod import;
@@ -24,6 +25,7 @@ pub mod retarget;
 
 use std::path::PathBuf;
 
+pub use build::{build_database, imported_database};
 pub use dataset::{Arm, Dataset, Task, TrialFrames, TrialInfo};
 pub use demonstration::{Demonstration, ResidualStats, Residuals, resample_to_grid};
 pub use import::{DEFAULT_DATA_DIR, demonstrations, retarget_trial, select_typical};
@@ -286,6 +288,9 @@ pub enum DemosError {
         #[source]
         source: crate::motion::MotionError,
     },
+    /// The database could not be assembled.
+    #[error("database: {0}")]
+    Database(#[from] crate::database::DatabaseError),
     /// Nothing to import.
     #[error("no demonstrations to import")]
     NothingToImport,
