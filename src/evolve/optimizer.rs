@@ -1,0 +1,641 @@
+//! Bound-constrained Gauss–Newton / Levenberg–Marquardt for small nonlinear least-squares problems.
+//!
+//! Minimises `f(z) = ½‖r(z)‖²` subject to `lower ≤ z ≤ upper` for a handful of variables (the genetic
+//! operator has one per joint, n = 7) and any number of residuals.
+//!
+//! Each iteration (projected Newton on the box, Bertsekas 1982, with Levenberg–Marquardt damping):
+//! 1. evaluate `r` and the Jacobian `J`, form `g = Jᵀr` and the Gauss–Newton matrix `H = JᵀJ`;
+//! 2. the *active set* holds the variables on a bound whose gradient points out of the box (and the
+//!    fixed ones, `lower == upper`); they stay put;
+//! 3. solve `(H_FF + λ·D_FF) d_F = −g_F` on the free variables (`D = diag H`, Marquardt scaling) by an
+//!    in-place Cholesky factorisation, project `z + d` onto the box, and accept the step if the actual
+//!    decrease is at least 10⁻⁴ of the decrease the quadratic model predicts for the *projected* step;
+//! 4. on acceptance shrink λ (Nielsen's rule), on rejection grow it.
+//!
+//! Stopping rules: the undamped Gauss–Newton decrement `½ g_Fᵀ H_FF⁻¹ g_F` (what a full step could
+//! still gain) is at most `tolerance·f`; an accepted step changes `f` by at most `tolerance·f` or `z`
+//! by at most `tolerance·(‖z‖∞ + tolerance)`; the free set is empty (a vertex where the KKT conditions
+//! hold); `f` is exactly zero; the iteration limit; or the damping exceeds 10¹⁶ with no acceptable step.
+//!
+//! Cost per iteration: one residual + Jacobian evaluation per trial point and an O(n³) solve. After
+//! [`OptimizerWorkspace::new`] nothing allocates.
+
+use nalgebra::DMatrix;
+
+use super::EvolveError;
+
+/// Settings of [`minimize_bounded`].
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct OptimizerOptions {
+    /// Most Gauss–Newton iterations (accepted or rejected trial steps both count once per outer
+    /// iteration). Default 40.
+    pub max_iterations: usize,
+    /// Relative tolerance of the stopping rules (cost decrease, Gauss–Newton decrement, step).
+    /// Default 1e-9.
+    pub tolerance: f64,
+    /// Starting Levenberg–Marquardt damping λ (relative to `diag(JᵀJ)`). Default 1e-3.
+    pub initial_damping: f64,
+}
+
+impl Default for OptimizerOptions {
+    fn default() -> Self {
+        Self {
+            max_iterations: 40,
+            tolerance: 1e-9,
+            initial_damping: 1e-3,
+        }
+    }
+}
+
+/// A nonlinear least-squares problem `min ½‖r(z)‖²`.
+pub trait LeastSquares {
+    /// Number of residuals `m` (length of `r`).
+    fn residual_count(&self) -> usize;
+    /// Number of variables `n` (length of `z`).
+    fn variable_count(&self) -> usize;
+    /// Writes `r(z)` into `residuals` (length `m`) and `∂r/∂z` into `jacobian` (m × n).
+    ///
+    /// # Errors
+    /// Whatever the problem's evaluation reports (e.g. a dynamics dimension error).
+    fn evaluate(
+        &mut self,
+        z: &[f64],
+        residuals: &mut [f64],
+        jacobian: &mut DMatrix<f64>,
+    ) -> Result<(), EvolveError>;
+}
+
+/// Why [`minimize_bounded`] stopped.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum StopReason {
+    /// The Gauss–Newton decrement fell below `tolerance·f` (or the free set was empty, or `f = 0`).
+    Stationary,
+    /// An accepted step changed the cost by at most `tolerance·f`.
+    CostChange,
+    /// An accepted step moved `z` by at most `tolerance·(‖z‖∞ + tolerance)`.
+    Step,
+    /// The iteration limit was reached.
+    MaxIterations,
+    /// No acceptable step even with damping above 10¹⁶ (numerically stationary).
+    DampingExhausted,
+}
+
+/// What [`minimize_bounded`] did.
+#[derive(Debug, Clone, PartialEq)]
+pub struct OptimizerReport {
+    /// `½‖r‖²` at the start point (after projection onto the box).
+    pub initial_cost: f64,
+    /// `½‖r‖²` at the returned point.
+    pub cost: f64,
+    /// Outer iterations performed.
+    pub iterations: usize,
+    /// Residual + Jacobian evaluations, the start included.
+    pub evaluations: usize,
+    /// Why it stopped.
+    pub stop: StopReason,
+}
+
+/// Scratch buffers for [`minimize_bounded`], sized for `m` residuals and `n` variables; reuse it.
+#[derive(Debug, Clone)]
+pub struct OptimizerWorkspace {
+    residuals: Vec<f64>,
+    trial_residuals: Vec<f64>,
+    jacobian: DMatrix<f64>,
+    trial_jacobian: DMatrix<f64>,
+    /// JᵀJ, n × n.
+    normal: DMatrix<f64>,
+    gradient: Vec<f64>,
+    free: Vec<usize>,
+    /// Reduced system matrix, row-major, free × free.
+    reduced: Vec<f64>,
+    reduced_rhs: Vec<f64>,
+    step: Vec<f64>,
+    trial: Vec<f64>,
+}
+
+impl OptimizerWorkspace {
+    /// Buffers for `residuals` residuals and `variables` variables.
+    #[must_use]
+    pub fn new(residuals: usize, variables: usize) -> Self {
+        Self {
+            residuals: vec![0.0; residuals],
+            trial_residuals: vec![0.0; residuals],
+            jacobian: DMatrix::zeros(residuals, variables),
+            trial_jacobian: DMatrix::zeros(residuals, variables),
+            normal: DMatrix::zeros(variables, variables),
+            gradient: vec![0.0; variables],
+            free: Vec::with_capacity(variables),
+            reduced: vec![0.0; variables * variables],
+            reduced_rhs: vec![0.0; variables],
+            step: vec![0.0; variables],
+            trial: vec![0.0; variables],
+        }
+    }
+
+    fn fits(&self, residuals: usize, variables: usize) -> bool {
+        self.residuals.len() == residuals && self.gradient.len() == variables
+    }
+}
+
+/// Minimises `½‖r(z)‖²` over the box `lower ≤ z ≤ upper`, starting from `z` (projected onto the box
+/// first) and leaving the minimiser in `z`.
+///
+/// # Errors
+/// [`EvolveError::Dimension`] if `z`, `lower`, `upper` or the workspace do not match the problem's
+/// sizes; [`EvolveError::InvertedBounds`] if some `lower_i > upper_i` or a bound is NaN;
+/// [`EvolveError::NonFiniteCost`] if the cost at the start point is not finite; any error of
+/// [`LeastSquares::evaluate`].
+pub fn minimize_bounded<P: LeastSquares + ?Sized>(
+    problem: &mut P,
+    z: &mut [f64],
+    lower: &[f64],
+    upper: &[f64],
+    options: &OptimizerOptions,
+    workspace: &mut OptimizerWorkspace,
+) -> Result<OptimizerReport, EvolveError> {
+    let m = problem.residual_count();
+    let n = problem.variable_count();
+    for (name, got) in [
+        ("z", z.len()),
+        ("lower", lower.len()),
+        ("upper", upper.len()),
+    ] {
+        if got != n {
+            return Err(EvolveError::Dimension {
+                name,
+                expected: n,
+                got,
+            });
+        }
+    }
+    if !workspace.fits(m, n) {
+        *workspace = OptimizerWorkspace::new(m, n);
+    }
+    for i in 0..n {
+        // NaN bounds compare as unordered and are refused too
+        if lower[i].is_nan() || upper[i].is_nan() || lower[i] > upper[i] {
+            return Err(EvolveError::InvertedBounds {
+                index: i,
+                lower: lower[i],
+                upper: upper[i],
+            });
+        }
+        z[i] = z[i].clamp(lower[i], upper[i]);
+    }
+    let tol = options.tolerance.max(0.0);
+    let ws = workspace;
+
+    problem.evaluate(z, &mut ws.residuals, &mut ws.jacobian)?;
+    let mut evaluations = 1;
+    let mut cost = half_square_norm(&ws.residuals);
+    if !cost.is_finite() {
+        return Err(EvolveError::NonFiniteCost { cost });
+    }
+    let initial_cost = cost;
+    let mut lambda = options.initial_damping.max(0.0);
+    let mut nu = 2.0;
+    let mut iterations = 0;
+
+    let stop = loop {
+        if cost == 0.0 {
+            break StopReason::Stationary;
+        }
+        if iterations >= options.max_iterations {
+            break StopReason::MaxIterations;
+        }
+        normal_equations(
+            &ws.jacobian,
+            &ws.residuals,
+            &mut ws.normal,
+            &mut ws.gradient,
+        );
+        // active set: on a bound with the gradient pointing out of the box, or fixed
+        ws.free.clear();
+        for i in 0..n {
+            let g = ws.gradient[i];
+            let blocked = lower[i] == upper[i]
+                || (z[i] <= lower[i] && g > 0.0)
+                || (z[i] >= upper[i] && g < 0.0);
+            if !blocked {
+                ws.free.push(i);
+            }
+        }
+        if ws.free.is_empty() {
+            break StopReason::Stationary;
+        }
+        let diag_max = ws
+            .free
+            .iter()
+            .map(|&i| ws.normal[(i, i)])
+            .fold(0.0_f64, f64::max);
+        let diag_floor = (diag_max * 1e-12).max(f64::MIN_POSITIVE);
+        // undamped Gauss–Newton decrement: what a full step on the free set could still gain
+        if reduced_solve(ws, 0.0, diag_floor) {
+            let decrement: f64 = 0.5
+                * ws.free
+                    .iter()
+                    .enumerate()
+                    .map(|(a, &i)| -ws.gradient[i] * ws.reduced_rhs[a])
+                    .sum::<f64>();
+            if decrement <= tol * cost {
+                break StopReason::Stationary;
+            }
+        }
+        iterations += 1;
+
+        // inner loop: grow the damping until a projected step is accepted
+        let outcome = loop {
+            if lambda > 1e16 {
+                break None;
+            }
+            if !reduced_solve(ws, lambda, diag_floor) {
+                lambda = (lambda * 10.0).max(1e-12);
+                continue;
+            }
+            ws.step.fill(0.0);
+            for (a, &i) in ws.free.iter().enumerate() {
+                ws.step[i] = ws.reduced_rhs[a];
+            }
+            for i in 0..n {
+                ws.trial[i] = (z[i] + ws.step[i]).clamp(lower[i], upper[i]);
+                ws.step[i] = ws.trial[i] - z[i];
+            }
+            let predicted = predicted_decrease(&ws.normal, &ws.gradient, &ws.step);
+            if predicted.is_nan() || predicted <= 0.0 {
+                lambda = (lambda * nu).max(1e-12);
+                nu *= 2.0;
+                continue;
+            }
+            problem.evaluate(&ws.trial, &mut ws.trial_residuals, &mut ws.trial_jacobian)?;
+            evaluations += 1;
+            let trial_cost = half_square_norm(&ws.trial_residuals);
+            let rho = (cost - trial_cost) / predicted;
+            if trial_cost.is_finite() && rho > 1e-4 {
+                lambda *= (1.0 - (2.0 * rho - 1.0).powi(3)).max(1.0 / 3.0);
+                nu = 2.0;
+                break Some(trial_cost);
+            }
+            lambda = (lambda * nu).max(1e-12);
+            nu *= 2.0;
+        };
+        let Some(trial_cost) = outcome else {
+            break StopReason::DampingExhausted;
+        };
+        let z_norm = z.iter().fold(0.0_f64, |acc, v| acc.max(v.abs()));
+        let step_norm = ws.step.iter().fold(0.0_f64, |acc, v| acc.max(v.abs()));
+        z.copy_from_slice(&ws.trial);
+        std::mem::swap(&mut ws.residuals, &mut ws.trial_residuals);
+        std::mem::swap(&mut ws.jacobian, &mut ws.trial_jacobian);
+        let change = cost - trial_cost;
+        cost = trial_cost;
+        if change <= tol * cost {
+            break StopReason::CostChange;
+        }
+        if step_norm <= tol * (z_norm + tol) {
+            break StopReason::Step;
+        }
+    };
+
+    Ok(OptimizerReport {
+        initial_cost,
+        cost,
+        iterations,
+        evaluations,
+        stop,
+    })
+}
+
+/// `½‖r‖²`.
+fn half_square_norm(r: &[f64]) -> f64 {
+    0.5 * r.iter().map(|v| v * v).sum::<f64>()
+}
+
+/// `H = JᵀJ`, `g = Jᵀr`.
+fn normal_equations(jac: &DMatrix<f64>, r: &[f64], h: &mut DMatrix<f64>, g: &mut [f64]) {
+    let n = jac.ncols();
+    for i in 0..n {
+        let ci = jac.column(i);
+        g[i] = ci.iter().zip(r).map(|(a, b)| a * b).sum();
+        for j in 0..=i {
+            let v = ci.dot(&jac.column(j));
+            h[(i, j)] = v;
+            h[(j, i)] = v;
+        }
+    }
+}
+
+/// Decrease of the quadratic model for step `s`: `−(gᵀs + ½ sᵀHs)`.
+fn predicted_decrease(h: &DMatrix<f64>, g: &[f64], s: &[f64]) -> f64 {
+    let n = s.len();
+    let mut quad = 0.0;
+    for i in 0..n {
+        for j in 0..n {
+            quad += s[i] * h[(i, j)] * s[j];
+        }
+    }
+    let lin: f64 = g.iter().zip(s).map(|(a, b)| a * b).sum();
+    -(lin + 0.5 * quad)
+}
+
+/// Solves `(H_FF + λ·max(diag H, floor)) d = −g_F` into `reduced_rhs`; false if not positive definite.
+fn reduced_solve(ws: &mut OptimizerWorkspace, lambda: f64, diag_floor: f64) -> bool {
+    let nf = ws.free.len();
+    for (a, &i) in ws.free.iter().enumerate() {
+        for (b, &j) in ws.free.iter().enumerate() {
+            ws.reduced[a * nf + b] = ws.normal[(i, j)];
+        }
+        // a tiny ridge keeps an exactly singular H (a variable the residuals ignore) solvable
+        let d = ws.normal[(i, i)].max(diag_floor);
+        ws.reduced[a * nf + a] += lambda * d + diag_floor;
+        ws.reduced_rhs[a] = -ws.gradient[i];
+    }
+    cholesky_solve(&mut ws.reduced[..nf * nf], nf, &mut ws.reduced_rhs[..nf])
+}
+
+/// In-place Cholesky factorisation of the row-major symmetric `a` (n × n) and solve of `a x = b`
+/// (x overwrites b). Returns false if `a` is not numerically positive definite.
+fn cholesky_solve(a: &mut [f64], n: usize, b: &mut [f64]) -> bool {
+    for j in 0..n {
+        let mut d = a[j * n + j];
+        for k in 0..j {
+            d -= a[j * n + k] * a[j * n + k];
+        }
+        if d.is_nan() || d <= 0.0 || !d.is_finite() {
+            return false;
+        }
+        let d = d.sqrt();
+        a[j * n + j] = d;
+        for i in (j + 1)..n {
+            let mut s = a[i * n + j];
+            for k in 0..j {
+                s -= a[i * n + k] * a[j * n + k];
+            }
+            a[i * n + j] = s / d;
+        }
+    }
+    // forward: L y = b
+    for i in 0..n {
+        let mut s = b[i];
+        for k in 0..i {
+            s -= a[i * n + k] * b[k];
+        }
+        b[i] = s / a[i * n + i];
+    }
+    // backward: Lᵀ x = y
+    for i in (0..n).rev() {
+        let mut s = b[i];
+        for k in (i + 1)..n {
+            s -= a[k * n + i] * b[k];
+        }
+        b[i] = s / a[i * n + i];
+    }
+    true
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Rosenbrock as residuals: r = (10 (z₂ − z₁²), 1 − z₁); minimum 0 at (1, 1).
+    struct Rosenbrock;
+
+    impl LeastSquares for Rosenbrock {
+        fn residual_count(&self) -> usize {
+            2
+        }
+        fn variable_count(&self) -> usize {
+            2
+        }
+        fn evaluate(
+            &mut self,
+            z: &[f64],
+            r: &mut [f64],
+            j: &mut DMatrix<f64>,
+        ) -> Result<(), EvolveError> {
+            r[0] = 10.0 * (z[1] - z[0] * z[0]);
+            r[1] = 1.0 - z[0];
+            j[(0, 0)] = -20.0 * z[0];
+            j[(0, 1)] = 10.0;
+            j[(1, 0)] = -1.0;
+            j[(1, 1)] = 0.0;
+            Ok(())
+        }
+    }
+
+    /// r = A z − b.
+    struct Linear {
+        a: DMatrix<f64>,
+        b: Vec<f64>,
+    }
+
+    impl LeastSquares for Linear {
+        fn residual_count(&self) -> usize {
+            self.a.nrows()
+        }
+        fn variable_count(&self) -> usize {
+            self.a.ncols()
+        }
+        fn evaluate(
+            &mut self,
+            z: &[f64],
+            r: &mut [f64],
+            j: &mut DMatrix<f64>,
+        ) -> Result<(), EvolveError> {
+            for (k, rk) in r.iter_mut().enumerate() {
+                *rk = (0..z.len()).map(|i| self.a[(k, i)] * z[i]).sum::<f64>() - self.b[k];
+            }
+            j.copy_from(&self.a);
+            Ok(())
+        }
+    }
+
+    fn linear_problem() -> Linear {
+        // 5 × 3, full column rank, deterministic entries
+        let a = DMatrix::from_fn(5, 3, |k, i| {
+            ((k * 3 + i) as f64 * 0.7).sin() + if k == i { 2.0 } else { 0.0 }
+        });
+        let b = vec![1.0, -2.0, 0.5, 3.0, -1.0];
+        Linear { a, b }
+    }
+
+    /// Exact box-constrained linear least squares by enumerating every active set
+    /// ({free, at lower, at upper} per variable): the feasible candidate of least cost.
+    fn brute_force_box_ls(p: &Linear, lo: &[f64], hi: &[f64]) -> (Vec<f64>, f64) {
+        let n = p.a.ncols();
+        let mut best = (vec![0.0; n], f64::INFINITY);
+        for code in 0..3usize.pow(n as u32) {
+            let mut state = vec![0; n];
+            let mut c = code;
+            for s in state.iter_mut() {
+                *s = c % 3;
+                c /= 3;
+            }
+            let mut z = vec![0.0; n];
+            let free: Vec<usize> = (0..n).filter(|&i| state[i] == 0).collect();
+            for i in 0..n {
+                z[i] = match state[i] {
+                    1 => lo[i],
+                    2 => hi[i],
+                    _ => 0.0,
+                };
+            }
+            if !free.is_empty() {
+                // min ‖A_F z_F − (b − A_B z_B)‖
+                let af = DMatrix::from_fn(p.a.nrows(), free.len(), |k, a| p.a[(k, free[a])]);
+                let rhs = nalgebra::DVector::from_fn(p.a.nrows(), |k, _| {
+                    p.b[k]
+                        - (0..n)
+                            .filter(|i| state[*i] != 0)
+                            .map(|i| p.a[(k, i)] * z[i])
+                            .sum::<f64>()
+                });
+                let sol = (af.transpose() * &af)
+                    .lu()
+                    .solve(&(af.transpose() * rhs))
+                    .expect("full column rank");
+                for (a, &i) in free.iter().enumerate() {
+                    z[i] = sol[a];
+                }
+            }
+            if (0..n).any(|i| z[i] < lo[i] - 1e-12 || z[i] > hi[i] + 1e-12) {
+                continue;
+            }
+            let cost = 0.5
+                * (0..p.a.nrows())
+                    .map(|k| {
+                        let r = (0..n).map(|i| p.a[(k, i)] * z[i]).sum::<f64>() - p.b[k];
+                        r * r
+                    })
+                    .sum::<f64>();
+            if cost < best.1 {
+                best = (z, cost);
+            }
+        }
+        best
+    }
+
+    fn run(p: &mut dyn LeastSquares, z: &mut [f64], lo: &[f64], hi: &[f64]) -> OptimizerReport {
+        let mut ws = OptimizerWorkspace::new(p.residual_count(), p.variable_count());
+        let options = OptimizerOptions {
+            max_iterations: 200,
+            tolerance: 1e-22,
+            ..OptimizerOptions::default()
+        };
+        minimize_bounded(p, z, lo, hi, &options, &mut ws).expect("optimizer runs")
+    }
+
+    #[test]
+    fn rosenbrock_residuals_reach_the_minimum_from_the_classic_start() {
+        let mut z = [-1.2, 1.0];
+        let inf = f64::INFINITY;
+        let report = run(&mut Rosenbrock, &mut z, &[-inf, -inf], &[inf, inf]);
+        assert!(
+            (z[0] - 1.0).abs() < 1e-8 && (z[1] - 1.0).abs() < 1e-8,
+            "{z:?}"
+        );
+        assert!(report.cost < 1e-16, "{report:?}");
+        assert!(report.initial_cost > 1.0);
+    }
+
+    #[test]
+    fn rosenbrock_with_an_active_bound_stops_on_the_bound_at_the_kkt_point() {
+        // z₁ ≤ 0.5: on the bound the best z₂ is z₁² = 0.25 (first residual zero)
+        let mut z = [-1.2, 1.0];
+        let report = run(&mut Rosenbrock, &mut z, &[-2.0, -2.0], &[0.5, 2.0]);
+        assert_eq!(z[0], 0.5);
+        assert!((z[1] - 0.25).abs() < 1e-9, "{z:?}");
+        assert!((report.cost - 0.125).abs() < 1e-12, "{report:?}");
+    }
+
+    #[test]
+    fn linear_least_squares_without_active_bounds_matches_the_normal_equations() {
+        let mut p = linear_problem();
+        let at = p.a.transpose();
+        let exact = (&at * &p.a)
+            .lu()
+            .solve(&(&at * nalgebra::DVector::from_vec(p.b.clone())))
+            .expect("full rank");
+        let mut z = [0.0; 3];
+        run(&mut p, &mut z, &[-100.0; 3], &[100.0; 3]);
+        for i in 0..3 {
+            assert!((z[i] - exact[i]).abs() < 1e-10, "{z:?} vs {exact}");
+        }
+    }
+
+    #[test]
+    fn linear_least_squares_with_the_optimum_on_bounds_matches_active_set_enumeration() {
+        let mut p = linear_problem();
+        let at = p.a.transpose();
+        let free_opt = (&at * &p.a)
+            .lu()
+            .solve(&(&at * nalgebra::DVector::from_vec(p.b.clone())))
+            .expect("full rank");
+        // cut the box through the unconstrained optimum so that bounds must be active
+        let lo = [free_opt[0] + 0.3, -10.0, free_opt[2] - 10.0];
+        let hi = [10.0, free_opt[1] - 0.2, free_opt[2] - 0.1];
+        let (exact, exact_cost) = brute_force_box_ls(&p, &lo, &hi);
+        let mut z = [5.0, -5.0, free_opt[2] - 5.0];
+        let report = run(&mut p, &mut z, &lo, &hi);
+        for i in 0..3 {
+            assert!((z[i] - exact[i]).abs() < 1e-9, "{z:?} vs {exact:?}");
+        }
+        assert!((report.cost - exact_cost).abs() < 1e-10 * exact_cost.max(1.0));
+        assert!(lo.iter().zip(&z).any(|(l, v)| l == v) || hi.iter().zip(&z).any(|(h, v)| h == v));
+    }
+
+    #[test]
+    fn start_outside_the_box_is_projected_and_fixed_variables_do_not_move() {
+        let mut p = linear_problem();
+        let mut z = [50.0, -50.0, 0.0];
+        let lo = [0.25, -1.0, -1.0];
+        let hi = [0.25, 1.0, 1.0];
+        run(&mut p, &mut z, &lo, &hi);
+        assert_eq!(z[0], 0.25);
+        let (exact, _) = brute_force_box_ls(&p, &lo, &hi);
+        assert!((z[1] - exact[1]).abs() < 1e-9 && (z[2] - exact[2]).abs() < 1e-9);
+    }
+
+    #[test]
+    fn inverted_bounds_and_wrong_lengths_are_typed_errors() {
+        let mut p = linear_problem();
+        let mut ws = OptimizerWorkspace::new(5, 3);
+        let o = OptimizerOptions::default();
+        let mut z = [0.0; 3];
+        let err = minimize_bounded(
+            &mut p,
+            &mut z,
+            &[0.0, 1.0, 0.0],
+            &[1.0, 0.0, 1.0],
+            &o,
+            &mut ws,
+        )
+        .unwrap_err();
+        assert!(
+            matches!(err, EvolveError::InvertedBounds { index: 1, .. }),
+            "{err}"
+        );
+        let mut short = [0.0; 2];
+        let err =
+            minimize_bounded(&mut p, &mut short, &[0.0; 3], &[1.0; 3], &o, &mut ws).unwrap_err();
+        assert!(matches!(
+            err,
+            EvolveError::Dimension {
+                name: "z",
+                expected: 3,
+                got: 2
+            }
+        ));
+    }
+
+    #[test]
+    fn cholesky_solve_solves_a_spd_system_and_rejects_an_indefinite_one() {
+        let mut a = [4.0, 2.0, 2.0, 3.0];
+        let mut b = [2.0, 1.0];
+        assert!(cholesky_solve(&mut a, 2, &mut b));
+        // [[4,2],[2,3]] x = [2,1] → x = [0.5, 0]
+        assert!((b[0] - 0.5).abs() < 1e-15 && b[1].abs() < 1e-15);
+        let mut c = [1.0, 2.0, 2.0, 1.0];
+        let mut d = [1.0, 1.0];
+        assert!(!cholesky_solve(&mut c, 2, &mut d));
+    }
+}
