@@ -4,6 +4,8 @@
 
 use clap::{Parser, Subcommand};
 
+pub mod evolve;
+
 /// evomotion: human-like, torque-efficient reaching motions for robot arms.
 #[derive(Debug, Parser)]
 #[command(name = "evomotion", version, about)]
@@ -15,12 +17,17 @@ pub struct Cli {
 
 /// The subcommands.
 #[derive(Debug, Subcommand)]
-pub enum Command {}
+pub enum Command {
+    /// Evolve a snapshot's database offline (the paper's evolutionary process) and write the result.
+    Evolve(evolve::EvolveArgs),
+}
 
 /// Runs one parsed command line.
 ///
 /// # Errors
 /// Whatever the command reports; the binary prints it and exits non-zero.
 pub fn run(cli: Cli) -> anyhow::Result<()> {
-    match cli.command {}
+    match cli.command {
+        Command::Evolve(args) => evolve::run(args),
+    }
 }

@@ -2,11 +2,19 @@
 //!
 //! - [`optimizer`]: a bound-constrained Gauss–Newton / Levenberg–Marquardt for small least-squares
 //!   problems (the local minimum-torque problem has one variable per joint);
-//! - `operator`: the PCA genetic operator of the paper (eq. 1–4) for one parent;
-//! - `evolution`: generations, survivor selection, history; parallel, deterministic, cancellable.
+//! - [`operator`]: the PCA genetic operator of the paper (eq. 1–4) for one motion;
+//! - [`evolution`]: generations, survivor selection, history; parallel, deterministic, cancellable;
+//!   [`evolve_snapshot`] is the entry point of the CLI and the service's job runner.
 
+pub mod evolution;
+pub mod operator;
 pub mod optimizer;
 
+pub use evolution::{
+    DatabaseEvolution, EvolveOptions, EvolveOutcome, EvolveProgress, GenerationStats,
+    evolve_database, evolve_snapshot, human_drift, offspring,
+};
+pub use operator::{LIMIT_TOLERANCE, LocalOptimum, OPERATOR_COMPONENTS, optimize_motion, within_limits};
 pub use optimizer::{
     LeastSquares, OptimizerOptions, OptimizerReport, OptimizerWorkspace, StopReason,
     minimize_bounded,
@@ -26,9 +34,7 @@ pub enum EvolveError {
         got: usize,
     },
     /// A lower bound exceeds its upper bound (or one of them is NaN).
-    #[error(
-        "bounds of variable {index} are inverted or not numbers: lower {lower} > upper {upper}"
-    )]
+    #[error("bounds of variable {index} are inverted or not numbers: lower {lower} > upper {upper}")]
     InvertedBounds {
         /// Variable index.
         index: usize,
@@ -43,4 +49,53 @@ pub enum EvolveError {
         /// The cost found.
         cost: f64,
     },
+    /// A motion duration is not a positive finite number of seconds.
+    #[error("duration must be a positive finite number of seconds, got {duration}")]
+    Duration {
+        /// The duration given (s).
+        duration: f64,
+    },
+    /// The stopping tolerance is negative or not finite.
+    #[error("tolerance must be a finite number >= 0, got {tolerance}")]
+    Tolerance {
+        /// The tolerance given.
+        tolerance: f64,
+    },
+    /// A parent index is out of range.
+    #[error("parent index {index} is out of range for a database of {count} primitives")]
+    ParentIndex {
+        /// The index given.
+        index: usize,
+        /// Number of primitives.
+        count: usize,
+    },
+    /// The worker pool could not be started.
+    #[error("could not start the evolution worker pool: {problem}")]
+    ThreadPool {
+        /// The pool builder's message.
+        problem: String,
+    },
+    /// The genetic operator failed for one parent.
+    #[error("generation {generation}, offspring of primitive {parent:?}")]
+    Offspring {
+        /// Generation being computed.
+        generation: u32,
+        /// Id of the parent primitive.
+        parent: String,
+        /// What went wrong.
+        #[source]
+        source: Box<EvolveError>,
+    },
+    /// A motion computation (basis, boundary solve, trajectory) refused its input.
+    #[error(transparent)]
+    Motion(#[from] crate::motion::MotionError),
+    /// The dynamics refused its input.
+    #[error(transparent)]
+    Robot(#[from] crate::robot::RobotError),
+    /// The database refused a generation or a structure.
+    #[error(transparent)]
+    Database(#[from] crate::database::DatabaseError),
+    /// The evolved snapshot could not be built.
+    #[error(transparent)]
+    Snapshot(#[from] crate::snapshot::SnapshotError),
 }

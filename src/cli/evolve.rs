@@ -1,0 +1,162 @@
+//! `evomotion evolve`: evolve a snapshot's database offline and write the evolved snapshot.
+//!
+//! Prints the history table (generation, total and mean torque cost, survivors, human drift) on
+//! stdout, or the same rows as JSON with `--json`; shows a progress bar on stderr when stderr is a
+//! terminal.
+
+use std::io::IsTerminal;
+use std::path::PathBuf;
+use std::sync::atomic::AtomicBool;
+
+use anyhow::Context;
+use clap::Args;
+
+use crate::database::StructureSpec;
+use crate::evolve::{EvolveOptions, EvolveProgress, OptimizerOptions, evolve_snapshot};
+use crate::snapshot::{GenerationRow, Snapshot};
+
+/// Arguments of `evomotion evolve`.
+#[derive(Debug, Args)]
+pub struct EvolveArgs {
+    /// Snapshot to evolve (e.g. db_snapshots/human.json).
+    #[arg(long)]
+    pub from: PathBuf,
+    /// Where to write the evolved snapshot (written atomically).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Generation limit.
+    #[arg(long, default_value_t = 6)]
+    pub generations: u32,
+    /// Restructure first: "general:K", "clustered:NXxNYxNZ:PER_CELL", "type1" or "type2"
+    /// (default: keep the input's structure).
+    #[arg(long)]
+    pub structure: Option<StructureSpec>,
+    /// Worker threads (0 = all cores).
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
+    /// Seed recorded in the snapshot (the operator is deterministic and draws no random numbers).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Stop when the relative improvement of the total cost falls below this.
+    #[arg(long, default_value_t = 1e-4)]
+    pub tolerance: f64,
+    /// Gauss–Newton iteration limit per offspring.
+    #[arg(long, default_value_t = OptimizerOptions::default().max_iterations)]
+    pub max_iterations: usize,
+    /// Id of the new snapshot (default: derived from the input's id, structure and generations).
+    #[arg(long)]
+    pub id: Option<String>,
+    /// Creation time to stamp (RFC 3339 UTC, e.g. 2026-12-13T00:00:00Z) instead of now, for
+    /// reproducible shipped files.
+    #[arg(long)]
+    pub created_at: Option<String>,
+    /// Print the history as JSON instead of a table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Runs `evomotion evolve`.
+///
+/// # Errors
+/// If the input cannot be loaded, the evolution fails, or the output cannot be written.
+pub fn run(args: EvolveArgs) -> anyhow::Result<()> {
+    let snapshot = Snapshot::load(&args.from)
+        .with_context(|| format!("loading snapshot {}", args.from.display()))?;
+    let options = EvolveOptions {
+        generations: args.generations,
+        tolerance: args.tolerance,
+        threads: args.threads,
+        seed: args.seed,
+        structure: args.structure,
+        optimizer: OptimizerOptions {
+            max_iterations: args.max_iterations,
+            ..OptimizerOptions::default()
+        },
+        low_priority: false,
+        id: args.id.clone(),
+    };
+    let per_generation = snapshot.database.len() as u64;
+    let bar = if std::io::stderr().is_terminal() {
+        let bar = indicatif::ProgressBar::new(per_generation * u64::from(args.generations));
+        bar.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{bar:40} {pos}/{len} offspring, {elapsed} elapsed, {msg}",
+            )
+            .context("progress bar template")?,
+        );
+        Some(bar)
+    } else {
+        None
+    };
+    let progress = |p: &EvolveProgress| {
+        if let Some(bar) = &bar {
+            match &p.row {
+                None => bar.inc(1),
+                Some(row) => bar.set_message(format!(
+                    "generation {} total cost {:.4}",
+                    row.generation, row.total_cost
+                )),
+            }
+        }
+    };
+    let cancel = AtomicBool::new(false);
+    let outcome = evolve_snapshot(&snapshot, &options, &progress, &cancel)
+        .with_context(|| format!("evolving {}", args.from.display()))?;
+    if let Some(bar) = &bar {
+        bar.finish_and_clear();
+    }
+    let mut evolved = outcome.snapshot;
+    if let Some(created_at) = &args.created_at {
+        evolved = evolved
+            .with_created_at(created_at)
+            .context("stamping the creation time")?;
+    }
+    evolved
+        .save_atomic(&args.out)
+        .with_context(|| format!("writing {}", args.out.display()))?;
+    if args.json {
+        let rows: Vec<_> = outcome.history.iter().map(row_json).collect();
+        let doc = serde_json::json!({
+            "id": evolved.id,
+            "out": args.out.display().to_string(),
+            "history": rows,
+        });
+        println!("{}", serde_json::to_string_pretty(&doc)?);
+    } else {
+        println!("{}", history_table(&outcome.history));
+        println!("wrote {} ({})", args.out.display(), evolved.id);
+    }
+    Ok(())
+}
+
+fn row_json(r: &GenerationRow) -> serde_json::Value {
+    serde_json::json!({
+        "generation": r.generation,
+        "total_cost": r.total_cost,
+        "mean_cost": r.mean_cost,
+        "survivors": r.survivors,
+        "human_drift": r.human_drift,
+    })
+}
+
+/// The history as a fixed-width text table (also used for the README).
+#[must_use]
+pub fn history_table(history: &[GenerationRow]) -> String {
+    let mut out = String::from(
+        "generation  total_cost  mean_cost  drop_vs_gen0  survivors  human_drift_rad\n",
+    );
+    let first = history.first().map_or(0.0, |r| r.total_cost);
+    for r in history {
+        let drop = if first > 0.0 {
+            100.0 * (first - r.total_cost) / first
+        } else {
+            0.0
+        };
+        out.push_str(&format!(
+            "{:>10}  {:>10.4}  {:>9.4}  {:>11.2}%  {:>9}  {:>15.5}\n",
+            r.generation, r.total_cost, r.mean_cost, drop, r.survivors, r.human_drift
+        ));
+    }
+    out.pop();
+    out
+}

@@ -1,0 +1,424 @@
+//! The evolutionary process (paper Fig. 1): generations of offspring, survivor selection, history.
+//!
+//! Generation g (≥ 1) makes one offspring per parent with the genetic operator
+//! ([`offspring`]), computed from generation g − 1 only, so the result does not depend on the
+//! order or the thread count. Survivor selection keeps the offspring iff it is feasible and strictly
+//! cheaper than its parent. The database fitness is the total torque cost; each generation adds a
+//! history row with the total and mean cost, the number of survivors and the human drift (RMS joint
+//! distance, rad, of every sample to the human original). The loop stops after
+//! [`EvolveOptions::generations`] generations or when the relative improvement of the total falls
+//! below [`EvolveOptions::tolerance`].
+//!
+//! Parallelism: each generation's offspring run on a dedicated rayon pool of
+//! [`EvolveOptions::threads`] threads; every worker owns its `RobotData`, results are collected in
+//! parent order, so the outcome is bit for bit the same for any thread count.
+//!
+//! Cancellation: the flag is polled before each offspring. A cancelled run returns
+//! `Ok(EvolveOutcome { cancelled: true, .. })` holding the last *completed* generation (the partial
+//! one is discarded), so a cancelled job still has a consistent, valid database.
+
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+
+use super::EvolveError;
+use super::operator::{LocalOptimum, OPERATOR_COMPONENTS, optimize_motion};
+use super::optimizer::OptimizerOptions;
+use crate::database::{Database, Origin, Primitive, StructureSpec, torque_cost};
+use crate::motion::fit_motion_basis;
+use crate::robot::{RobotData, RobotModel};
+use crate::snapshot::{EvolutionRecord, GenerationRow, Snapshot};
+
+/// Settings of an evolution run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EvolveOptions {
+    /// Generation limit (the paper evolves 6). Default 6.
+    pub generations: u32,
+    /// Stop when `(total_{g−1} − total_g) / total_{g−1}` falls below this. Default 1e-4.
+    pub tolerance: f64,
+    /// Worker threads; 0 = all cores. Default 0.
+    pub threads: usize,
+    /// Recorded in the snapshot's evolution parameters. The operator draws no random numbers (it is
+    /// a deterministic local optimisation), so the seed does not change the result.
+    pub seed: u64,
+    /// Restructure the database before evolving (`None` keeps the input's structure).
+    pub structure: Option<StructureSpec>,
+    /// Settings of the local optimiser.
+    pub optimizer: OptimizerOptions,
+    /// Lower the workers' OS scheduling priority (for a service that must keep answering).
+    pub low_priority: bool,
+    /// Id of the evolved snapshot; `None` derives one from its content (`snap-` + hash digits).
+    pub id: Option<String>,
+}
+
+impl Default for EvolveOptions {
+    fn default() -> Self {
+        Self {
+            generations: 6,
+            tolerance: 1e-4,
+            threads: 0,
+            seed: 0,
+            structure: None,
+            optimizer: OptimizerOptions::default(),
+            low_priority: false,
+            id: None,
+        }
+    }
+}
+
+impl EvolveOptions {
+    /// The run's parameters as recorded in the snapshot's evolution record.
+    #[must_use]
+    pub fn params_json(&self) -> serde_json::Value {
+        serde_json::json!({
+            "generations": self.generations,
+            "tolerance": self.tolerance,
+            "seed": self.seed,
+            "structure": self.structure.map(|s| s.to_string()),
+            "operator_components": OPERATOR_COMPONENTS,
+            "optimizer": self.optimizer,
+        })
+    }
+}
+
+/// The result of [`evolve_snapshot`].
+#[derive(Debug, Clone)]
+pub struct EvolveOutcome {
+    /// The evolved snapshot: a new id, `parent_id` = the input's id, the evolution record.
+    pub snapshot: Snapshot,
+    /// One row per completed generation, generation 0 (the input) first.
+    pub history: Vec<GenerationRow>,
+    /// Operator statistics per completed generation ≥ 1.
+    pub stats: Vec<GenerationStats>,
+    /// True if the run was cancelled; the snapshot then holds the last completed generation.
+    pub cancelled: bool,
+}
+
+/// Progress of a run, reported after each offspring (`row: None`) and after each completed
+/// generation (`row: Some`, generation 0 included).
+#[derive(Debug, Clone, PartialEq)]
+pub struct EvolveProgress {
+    /// The generation being computed (or just completed).
+    pub generation: u32,
+    /// The generation limit.
+    pub generations: u32,
+    /// Offspring finished in this generation so far.
+    pub offspring_done: usize,
+    /// Offspring per generation (= primitives).
+    pub offspring_total: usize,
+    /// The history row, when a generation has just completed.
+    pub row: Option<GenerationRow>,
+}
+
+/// Per-generation operator statistics (not part of the snapshot; for benchmarks and logs).
+#[derive(Debug, Clone, PartialEq)]
+pub struct GenerationStats {
+    /// Generation (≥ 1).
+    pub generation: u32,
+    /// Offspring computed.
+    pub offspring: usize,
+    /// Of those, how many were feasible.
+    pub feasible: usize,
+    /// Total Gauss–Newton iterations over the generation's offspring.
+    pub iterations: usize,
+    /// Most iterations of one offspring.
+    pub max_iterations: usize,
+}
+
+/// The evolved database and its history.
+#[derive(Debug, Clone)]
+pub struct DatabaseEvolution {
+    /// The last completed generation.
+    pub database: Database,
+    /// One row per completed generation, generation 0 (the input) first.
+    pub history: Vec<GenerationRow>,
+    /// Operator statistics per completed generation ≥ 1.
+    pub stats: Vec<GenerationStats>,
+    /// True if the run was cancelled (then `database` is the last completed generation).
+    pub cancelled: bool,
+}
+
+/// One offspring of primitive `parent` of `database` by the PCA genetic operator: its selection,
+/// a four-component basis, its own boundary conditions, the bounded minimum-torque optimisation
+/// started from its best reproduction.
+///
+/// # Errors
+/// [`EvolveError::Dimension`] for a parent index out of range; the errors of [`optimize_motion`] and
+/// of the basis fit.
+pub fn offspring(
+    model: &RobotModel,
+    data: &mut RobotData,
+    database: &Database,
+    parent: usize,
+    options: &OptimizerOptions,
+) -> Result<LocalOptimum, EvolveError> {
+    let primitives = database.primitives();
+    let Some(p) = primitives.get(parent) else {
+        return Err(EvolveError::ParentIndex {
+            index: parent,
+            count: primitives.len(),
+        });
+    };
+    let selection = database.select_for(parent);
+    let members: Vec<_> = selection
+        .indices
+        .iter()
+        .map(|&i| &primitives[i].trajectory)
+        .collect();
+    let basis = fit_motion_basis(&members, OPERATOR_COMPONENTS)?;
+    let boundary = p.trajectory.boundary();
+    optimize_motion(
+        model,
+        data,
+        &basis,
+        &boundary,
+        p.trajectory.duration,
+        &p.trajectory.samples,
+        options,
+    )
+}
+
+/// RMS joint distance (rad) of every primitive's samples to its human original (`human`, or the
+/// samples themselves when it has none, as at generation 0).
+#[must_use]
+pub fn human_drift(database: &Database) -> f64 {
+    let mut sum = 0.0;
+    let mut count = 0usize;
+    for p in database.primitives() {
+        let samples = &p.trajectory.samples;
+        count += samples.len();
+        if let Some(h) = &p.human {
+            sum += samples
+                .iter()
+                .zip(h.iter())
+                .map(|(a, b)| (a - b) * (a - b))
+                .sum::<f64>();
+        }
+    }
+    if count == 0 {
+        0.0
+    } else {
+        (sum / count as f64).sqrt()
+    }
+}
+
+fn history_row(database: &Database, generation: u32, survivors: usize) -> GenerationRow {
+    let total = database.total_cost();
+    GenerationRow {
+        generation,
+        total_cost: total,
+        mean_cost: total / database.len() as f64,
+        survivors,
+        human_drift: human_drift(database),
+    }
+}
+
+/// Runs the evolution of `database` on `model` (see the module docs).
+///
+/// Generation 0 recomputes every primitive's cost with `database::torque_cost`, so survivor
+/// selection compares numbers computed the same way.
+///
+/// # Errors
+/// [`EvolveError::Database`] if restructuring fails; [`EvolveError::ThreadPool`] if the pool cannot
+/// start; [`EvolveError::Offspring`] (the first in parent order) if the operator fails for a parent.
+pub fn evolve_database(
+    model: &RobotModel,
+    database: &Database,
+    options: &EvolveOptions,
+    progress: &(dyn Fn(&EvolveProgress) + Sync),
+    cancel: &AtomicBool,
+) -> Result<DatabaseEvolution, EvolveError> {
+    // faer must not spawn its own parallel work inside our workers
+    faer::set_global_parallelism(faer::Par::Seq);
+    if !(options.tolerance.is_finite() && options.tolerance >= 0.0) {
+        return Err(EvolveError::Tolerance {
+            tolerance: options.tolerance,
+        });
+    }
+    let mut current = match options.structure {
+        Some(spec) => database.restructure(spec)?,
+        None => database.clone(),
+    };
+    // generation 0: costs recomputed by the one cost function
+    let mut data = model.make_data();
+    let mut primitives = current.primitives().to_vec();
+    for p in &mut primitives {
+        p.cost = torque_cost(model, &mut data, &p.trajectory)?;
+    }
+    current = current.with_primitives(primitives)?;
+    let total = current.len();
+    let mut history = vec![history_row(&current, 0, 0)];
+    let mut stats = Vec::new();
+    progress(&EvolveProgress {
+        generation: 0,
+        generations: options.generations,
+        offspring_done: total,
+        offspring_total: total,
+        row: history.last().cloned(),
+    });
+
+    let low_priority = options.low_priority;
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(options.threads)
+        .thread_name(|i| format!("evolve-{i}"))
+        .start_handler(move |_| {
+            if low_priority {
+                lower_current_thread_priority();
+            }
+        })
+        .build()
+        .map_err(|e| EvolveError::ThreadPool {
+            problem: e.to_string(),
+        })?;
+
+    let mut cancelled = false;
+    for generation in 1..=options.generations {
+        if cancel.load(Ordering::Relaxed) {
+            cancelled = true;
+            break;
+        }
+        let done = AtomicUsize::new(0);
+        let parents = &current;
+        let results: Vec<Option<Result<LocalOptimum, EvolveError>>> = pool.install(|| {
+            use rayon::prelude::*;
+            (0..total)
+                .into_par_iter()
+                .map_init(
+                    || model.make_data(),
+                    |data, i| {
+                        if cancel.load(Ordering::Relaxed) {
+                            return None;
+                        }
+                        let result = offspring(model, data, parents, i, &options.optimizer);
+                        let finished = done.fetch_add(1, Ordering::Relaxed) + 1;
+                        progress(&EvolveProgress {
+                            generation,
+                            generations: options.generations,
+                            offspring_done: finished,
+                            offspring_total: total,
+                            row: None,
+                        });
+                        Some(result)
+                    },
+                )
+                .collect()
+        });
+        if results.iter().any(Option::is_none) {
+            cancelled = true;
+            break;
+        }
+
+        // survivor selection, in parent order
+        let mut next = Vec::with_capacity(total);
+        let mut survivors = 0;
+        let mut gen_stats = GenerationStats {
+            generation,
+            offspring: total,
+            feasible: 0,
+            iterations: 0,
+            max_iterations: 0,
+        };
+        for (parent, result) in parents.primitives().iter().zip(results) {
+            let child = result
+                .expect("checked: no offspring was skipped")
+                .map_err(|e| EvolveError::Offspring {
+                    generation,
+                    parent: parent.id.clone(),
+                    source: Box::new(e),
+                })?;
+            gen_stats.iterations += child.iterations;
+            gen_stats.max_iterations = gen_stats.max_iterations.max(child.iterations);
+            if child.feasible {
+                gen_stats.feasible += 1;
+            }
+            if child.feasible && child.cost < parent.cost {
+                survivors += 1;
+                next.push(Primitive {
+                    id: parent.id.clone(),
+                    condition: parent.condition,
+                    trajectory: child.trajectory,
+                    origin: Origin::Evolved { generation },
+                    cost: child.cost,
+                    human: Some(
+                        parent
+                            .human
+                            .clone()
+                            .unwrap_or_else(|| parent.trajectory.samples.clone()),
+                    ),
+                });
+            } else {
+                next.push(parent.clone());
+            }
+        }
+        let previous_total = current.total_cost();
+        current = current.with_primitives(next)?;
+        let row = history_row(&current, generation, survivors);
+        progress(&EvolveProgress {
+            generation,
+            generations: options.generations,
+            offspring_done: total,
+            offspring_total: total,
+            row: Some(row.clone()),
+        });
+        history.push(row);
+        stats.push(gen_stats);
+        let improvement = if previous_total > 0.0 {
+            (previous_total - current.total_cost()) / previous_total
+        } else {
+            0.0
+        };
+        if improvement < options.tolerance {
+            break;
+        }
+    }
+
+    Ok(DatabaseEvolution {
+        database: current,
+        history,
+        stats,
+        cancelled,
+    })
+}
+
+/// Runs the evolution of `snapshot`'s database on its robot and wraps the result in a new snapshot
+/// (parent = `snapshot`). `progress` is called from worker threads; `cancel` is polled before each
+/// offspring. Cancellation is **not** an error: the outcome has `cancelled: true` and holds the last
+/// completed generation (see the module docs).
+///
+/// # Errors
+/// As [`evolve_database`], and [`EvolveError::Snapshot`] if the new snapshot cannot be built.
+pub fn evolve_snapshot(
+    snapshot: &Snapshot,
+    options: &EvolveOptions,
+    progress: &(dyn Fn(&EvolveProgress) + Sync),
+    cancel: &AtomicBool,
+) -> Result<EvolveOutcome, EvolveError> {
+    let run = evolve_database(&snapshot.model, &snapshot.database, options, progress, cancel)?;
+    let generations = run.history.len() - 1;
+    let description = format!(
+        "{} evolved {} generation{} ({} structure){}",
+        snapshot.id,
+        generations,
+        if generations == 1 { "" } else { "s" },
+        run.database.spec(),
+        if run.cancelled { ", cancelled" } else { "" }
+    );
+    let record = EvolutionRecord {
+        params: options.params_json(),
+        history: run.history.clone(),
+    };
+    let evolved = snapshot.derive(options.id.clone(), description, run.database, Some(record))?;
+    Ok(EvolveOutcome {
+        snapshot: evolved,
+        history: run.history,
+        stats: run.stats,
+        cancelled: run.cancelled,
+    })
+}
+
+/// Lowers the calling thread's scheduling priority to the minimum; a refusal by the OS is logged,
+/// not fatal (the run is only slower to yield).
+fn lower_current_thread_priority() {
+    if let Err(e) = thread_priority::set_current_thread_priority(thread_priority::ThreadPriority::Min)
+    {
+        tracing::warn!(error = ?e, "could not lower the evolution worker's priority");
+    }
+}

@@ -1,0 +1,540 @@
+//! The PCA-based genetic operator (paper §II-C, eq. 1–4): one offspring for one parent.
+//!
+//! For parent `m_i`: take its selection `S(c_i)` from the database structure, fit a per-joint PCA
+//! basis with four components, and impose the parent's own boundary conditions. Per joint the
+//! solutions of the four boundary equations in the five coefficients form a line, so the trajectory is
+//! `q_j(s) = a_j(s) + z_j·b_j(s)` with one free scalar `z_j` per joint (`motion::solve_boundary_line`).
+//!
+//! The local problem in `z ∈ Rⁿ` (n = nv):
+//! - **bounds**: `lo_j ≤ a_j(s_k) + z_j b_j(s_k) ≤ hi_j` at every knot, and
+//!   `|a_j′(s_k) + z_j b_j′(s_k)| / T ≤ q̇max_j`, each an interval for `z_j` (their intersection empty
+//!   means the offspring is infeasible);
+//! - **objective**: `J(z) = ½∫₀ᵀ‖τ‖² dt` by the trapezoid rule over the 101 knots, written as least
+//!   squares with residuals `r_{k,i} = √w_k τ_i(t_k)` (`w_k = T/N`, halved at both ends), which is
+//!   exactly `database::torque_cost` of the trajectory at `z`;
+//! - **Jacobian**: column j at knot k is `√w_k δτ` along `δq = b_j(s_k) e_j`, `δq̇ = b_j′(s_k)/T e_j`,
+//!   `δq̈ = b_j″(s_k)/T² e_j` (`b′ = D1 b`, `b″ = D2 b`), from `robot::rnea_derivative`: one directional
+//!   derivative pass per joint per knot;
+//! - **start**: the `z0` that best reproduces the parent, projected onto the bounds.
+//!
+//! Cost of one evaluation: `N+1` knots × `nv` directional RNEA passes (707 for the default arm).
+
+use nalgebra::DMatrix;
+
+use super::EvolveError;
+use super::optimizer::{
+    LeastSquares, OptimizerOptions, OptimizerWorkspace, StopReason, minimize_bounded,
+};
+use crate::motion::{
+    Boundary, GRID_SAMPLES, Interpolant, MotionBasis, Trajectory, solve_boundary_line,
+};
+use crate::robot::{RobotData, RobotModel, rnea_derivative};
+
+/// Principal components per joint in the offline operator (paper eq. 1: m = 4).
+pub const OPERATOR_COMPONENTS: usize = 4;
+
+/// Tolerance (rad, rad/s) within which a knot that the free variable cannot move must already lie
+/// inside its limits, and within which an offspring counts as inside its limits.
+pub const LIMIT_TOLERANCE: f64 = 1e-9;
+
+/// The result of [`optimize_motion`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct LocalOptimum {
+    /// The optimised motion (meets the boundary conditions exactly, same duration).
+    pub trajectory: Trajectory,
+    /// Its torque cost `½∫‖τ‖²dt` (N²·m²·s).
+    pub cost: f64,
+    /// The cost at the start point (the parent's best reproduction, projected onto the bounds).
+    pub initial_cost: f64,
+    /// Gauss–Newton iterations.
+    pub iterations: usize,
+    /// False if some joint's limit interval for `z` is empty (then `trajectory` is the unprojected
+    /// reproduction of the reference and must not be used as an offspring).
+    pub feasible: bool,
+    /// Principal components used per joint by the boundary solve.
+    pub pcs_used: Vec<usize>,
+    /// Why the optimiser stopped (`None` when infeasible: it did not run).
+    pub stop: Option<StopReason>,
+}
+
+/// The local minimum-torque problem of one motion (used by the operator and by `generate` with
+/// `optimize: true`): basis with [`OPERATOR_COMPONENTS`] PCs, the boundary conditions, limits as
+/// bounds on `z`, start at the `z` reproducing `reference` (`GRID_SAMPLES × nv`, rad).
+///
+/// # Errors
+/// [`EvolveError::Dimension`] if the basis, boundary or reference do not have `nv` joints (or the
+/// reference not `GRID_SAMPLES` rows); [`EvolveError::Motion`] from the boundary solve or if the
+/// result is not a valid trajectory; [`EvolveError::Robot`] from the dynamics;
+/// [`EvolveError::NonFiniteCost`] if the start point's cost is not finite.
+pub fn optimize_motion(
+    model: &RobotModel,
+    data: &mut RobotData,
+    basis: &MotionBasis,
+    boundary: &Boundary,
+    duration: f64,
+    reference: &DMatrix<f64>,
+    options: &OptimizerOptions,
+) -> Result<LocalOptimum, EvolveError> {
+    let nv = model.nv();
+    check_len("basis joints", nv, basis.joints.len())?;
+    check_len("boundary q0", nv, boundary.q0.len())?;
+    check_len("boundary qf", nv, boundary.qf.len())?;
+    check_len("boundary qd0", nv, boundary.qd0.len())?;
+    check_len("boundary qdf", nv, boundary.qdf.len())?;
+    check_len("reference rows", GRID_SAMPLES, reference.nrows())?;
+    check_len("reference joints", nv, reference.ncols())?;
+    if !(duration.is_finite() && duration > 0.0) {
+        return Err(EvolveError::Duration { duration });
+    }
+
+    let mut line = LineModel::zeros(nv);
+    let mut pcs_used = Vec::with_capacity(nv);
+    for j in 0..nv {
+        let jb = boundary.joint(j, duration);
+        let column = &reference.as_slice()[j * GRID_SAMPLES..(j + 1) * GRID_SAMPLES];
+        let sol = solve_boundary_line(&basis.joints[j], OPERATOR_COMPONENTS, &jb, column)?;
+        line.a.column_mut(j).copy_from_slice(&sol.a);
+        line.b.column_mut(j).copy_from_slice(&sol.b);
+        line.z0[j] = sol.z0;
+        pcs_used.push(sol.pcs_used);
+    }
+    line.finish();
+
+    let bounds = line.bounds(model, duration);
+    let mut problem = TorqueProblem::new(model, data, &line, duration);
+    let mut z = line.z0.clone();
+    let Some((lower, upper)) = bounds else {
+        let cost = problem.cost_at(&z)?;
+        return Ok(LocalOptimum {
+            trajectory: line.trajectory(&z, duration)?,
+            cost,
+            initial_cost: cost,
+            iterations: 0,
+            feasible: false,
+            pcs_used,
+            stop: None,
+        });
+    };
+    let mut ws = OptimizerWorkspace::new(problem.residual_count(), nv);
+    let report = minimize_bounded(&mut problem, &mut z, &lower, &upper, options, &mut ws)?;
+    let trajectory = line.trajectory(&z, duration)?;
+    let feasible = within_limits(model, &trajectory);
+    Ok(LocalOptimum {
+        trajectory,
+        cost: report.cost,
+        initial_cost: report.initial_cost,
+        iterations: report.iterations,
+        feasible,
+        pcs_used,
+        stop: Some(report.stop),
+    })
+}
+
+/// True if every sample is within the joint limits and every knot velocity within the velocity
+/// limits, both to [`LIMIT_TOLERANCE`].
+#[must_use]
+pub fn within_limits(model: &RobotModel, trajectory: &Trajectory) -> bool {
+    let d1 = Interpolant::grid().d1();
+    let (lo, hi, vmax) = (
+        model.lower_limits(),
+        model.upper_limits(),
+        model.velocity_limits(),
+    );
+    for j in 0..trajectory.nv() {
+        let path = trajectory.joint_path(j);
+        if path
+            .iter()
+            .any(|&q| q < lo[j] - LIMIT_TOLERANCE || q > hi[j] + LIMIT_TOLERANCE)
+        {
+            return false;
+        }
+        if has_velocity_limit(vmax[j]) {
+            for k in 0..GRID_SAMPLES {
+                let v: f64 = (0..GRID_SAMPLES).map(|l| d1[(k, l)] * path[l]).sum::<f64>()
+                    / trajectory.duration;
+                if v.abs() > vmax[j] + LIMIT_TOLERANCE {
+                    return false;
+                }
+            }
+        }
+    }
+    true
+}
+
+/// A velocity limit is enforced only if positive and finite (URDF `velocity="0"` means unspecified).
+fn has_velocity_limit(v: f64) -> bool {
+    v.is_finite() && v > 0.0
+}
+
+fn check_len(name: &'static str, expected: usize, got: usize) -> Result<(), EvolveError> {
+    if expected == got {
+        Ok(())
+    } else {
+        Err(EvolveError::Dimension {
+            name,
+            expected,
+            got,
+        })
+    }
+}
+
+/// The per-joint lines `q_j = a_j + z_j b_j` on the grid, with their normalised-time derivatives.
+#[derive(Debug, Clone)]
+pub(crate) struct LineModel {
+    /// `a` (rad), `GRID_SAMPLES × nv`.
+    pub(crate) a: DMatrix<f64>,
+    /// `b` (rad per unit z), `GRID_SAMPLES × nv`.
+    pub(crate) b: DMatrix<f64>,
+    /// `D1·a`, `D2·a`, `D1·b`, `D2·b`.
+    a1: DMatrix<f64>,
+    a2: DMatrix<f64>,
+    b1: DMatrix<f64>,
+    b2: DMatrix<f64>,
+    /// Start point.
+    pub(crate) z0: Vec<f64>,
+}
+
+impl LineModel {
+    fn zeros(nv: usize) -> Self {
+        let z = || DMatrix::zeros(GRID_SAMPLES, nv);
+        Self {
+            a: z(),
+            b: z(),
+            a1: z(),
+            a2: z(),
+            b1: z(),
+            b2: z(),
+            z0: vec![0.0; nv],
+        }
+    }
+
+    /// Fills the derivative matrices from `a` and `b`.
+    fn finish(&mut self) {
+        let grid = Interpolant::grid();
+        self.a1 = grid.d1() * &self.a;
+        self.a2 = grid.d2() * &self.a;
+        self.b1 = grid.d1() * &self.b;
+        self.b2 = grid.d2() * &self.b;
+    }
+
+    /// Per-joint interval of `z` allowed by the position and velocity limits; `None` if one is empty.
+    fn bounds(&self, model: &RobotModel, duration: f64) -> Option<(Vec<f64>, Vec<f64>)> {
+        let nv = self.a.ncols();
+        let (lo, hi, vmax) = (
+            model.lower_limits(),
+            model.upper_limits(),
+            model.velocity_limits(),
+        );
+        let mut lower = vec![f64::NEG_INFINITY; nv];
+        let mut upper = vec![f64::INFINITY; nv];
+        for j in 0..nv {
+            let b = self.b.column(j);
+            let scale = b.iter().fold(0.0_f64, |m, v| m.max(v.abs()));
+            let mut interval = (f64::NEG_INFINITY, f64::INFINITY);
+            let ok = intersect(
+                &mut interval,
+                self.a.column(j).as_slice(),
+                b.as_slice(),
+                scale,
+                lo[j],
+                hi[j],
+            );
+            if !ok {
+                return None;
+            }
+            if has_velocity_limit(vmax[j]) {
+                // |a′ + z b′| / T ≤ vmax  ⇔  −vmax·T ≤ a′ + z b′ ≤ vmax·T
+                let b1 = self.b1.column(j);
+                let scale1 = b1.iter().fold(0.0_f64, |m, v| m.max(v.abs()));
+                let w = vmax[j] * duration;
+                let ok = intersect(
+                    &mut interval,
+                    self.a1.column(j).as_slice(),
+                    b1.as_slice(),
+                    scale1,
+                    -w,
+                    w,
+                );
+                if !ok {
+                    return None;
+                }
+            }
+            if scale == 0.0 {
+                // no freedom: the joint is fixed at its only solution
+                interval = (self.z0[j], self.z0[j]);
+            }
+            lower[j] = interval.0;
+            upper[j] = interval.1;
+        }
+        Some((lower, upper))
+    }
+
+    /// The trajectory at `z`.
+    fn trajectory(&self, z: &[f64], duration: f64) -> Result<Trajectory, EvolveError> {
+        let mut samples = self.a.clone();
+        for (j, zj) in z.iter().enumerate() {
+            samples.column_mut(j).axpy(*zj, &self.b.column(j), 1.0);
+        }
+        Ok(Trajectory::new(duration, samples)?)
+    }
+}
+
+/// Shrinks `interval` to the `z` with `lo ≤ a_k + z b_k ≤ hi` at every k; false if it empties.
+/// Knots where `|b_k| ≤ 1e-12·scale` cannot be moved by `z`: they must already be inside (to
+/// [`LIMIT_TOLERANCE`]).
+fn intersect(
+    interval: &mut (f64, f64),
+    a: &[f64],
+    b: &[f64],
+    scale: f64,
+    lo: f64,
+    hi: f64,
+) -> bool {
+    let tiny = 1e-12 * scale;
+    for (&ak, &bk) in a.iter().zip(b) {
+        if bk.abs() <= tiny {
+            if ak < lo - LIMIT_TOLERANCE || ak > hi + LIMIT_TOLERANCE {
+                return false;
+            }
+            continue;
+        }
+        let (t1, t2) = ((lo - ak) / bk, (hi - ak) / bk);
+        let (tmin, tmax) = if t1 <= t2 { (t1, t2) } else { (t2, t1) };
+        interval.0 = interval.0.max(tmin);
+        interval.1 = interval.1.min(tmax);
+    }
+    interval.0 <= interval.1
+}
+
+/// `J(z) = ½∫‖τ‖²dt` of the line model as least squares (see the module docs).
+pub(crate) struct TorqueProblem<'a> {
+    model: &'a RobotModel,
+    data: &'a mut RobotData,
+    line: &'a LineModel,
+    inv_t: f64,
+    inv_t2: f64,
+    /// `√w_k`.
+    sqrt_weights: [f64; GRID_SAMPLES],
+    q: Vec<f64>,
+    v: Vec<f64>,
+    acc: Vec<f64>,
+    dq: Vec<f64>,
+    dv: Vec<f64>,
+    da: Vec<f64>,
+}
+
+impl<'a> TorqueProblem<'a> {
+    pub(crate) fn new(
+        model: &'a RobotModel,
+        data: &'a mut RobotData,
+        line: &'a LineModel,
+        duration: f64,
+    ) -> Self {
+        let nv = model.nv();
+        let h = duration / (GRID_SAMPLES - 1) as f64;
+        let mut sqrt_weights = [h.sqrt(); GRID_SAMPLES];
+        sqrt_weights[0] = (0.5 * h).sqrt();
+        sqrt_weights[GRID_SAMPLES - 1] = (0.5 * h).sqrt();
+        Self {
+            model,
+            data,
+            line,
+            inv_t: 1.0 / duration,
+            inv_t2: 1.0 / (duration * duration),
+            sqrt_weights,
+            q: vec![0.0; nv],
+            v: vec![0.0; nv],
+            acc: vec![0.0; nv],
+            dq: vec![0.0; nv],
+            dv: vec![0.0; nv],
+            da: vec![0.0; nv],
+        }
+    }
+
+    /// State at knot k for `z`, into `q`, `v`, `acc`.
+    fn state(&mut self, k: usize, z: &[f64]) {
+        let l = self.line;
+        for j in 0..z.len() {
+            self.q[j] = l.a[(k, j)] + z[j] * l.b[(k, j)];
+            self.v[j] = (l.a1[(k, j)] + z[j] * l.b1[(k, j)]) * self.inv_t;
+            self.acc[j] = (l.a2[(k, j)] + z[j] * l.b2[(k, j)]) * self.inv_t2;
+        }
+    }
+
+    /// The cost `½‖r(z)‖²` alone (one RNEA per knot).
+    pub(crate) fn cost_at(&mut self, z: &[f64]) -> Result<f64, EvolveError> {
+        let mut total = 0.0;
+        for k in 0..GRID_SAMPLES {
+            self.state(k, z);
+            let tau = crate::robot::rnea(self.model, self.data, &self.q, &self.v, &self.acc)?;
+            let w = self.sqrt_weights[k] * self.sqrt_weights[k];
+            total += 0.5 * w * tau.iter().map(|t| t * t).sum::<f64>();
+        }
+        Ok(total)
+    }
+}
+
+impl LeastSquares for TorqueProblem<'_> {
+    fn residual_count(&self) -> usize {
+        GRID_SAMPLES * self.model.nv()
+    }
+
+    fn variable_count(&self) -> usize {
+        self.model.nv()
+    }
+
+    fn evaluate(
+        &mut self,
+        z: &[f64],
+        residuals: &mut [f64],
+        jacobian: &mut DMatrix<f64>,
+    ) -> Result<(), EvolveError> {
+        let nv = self.model.nv();
+        for k in 0..GRID_SAMPLES {
+            self.state(k, z);
+            let sw = self.sqrt_weights[k];
+            let row = k * nv;
+            for j in 0..nv {
+                self.dq.fill(0.0);
+                self.dv.fill(0.0);
+                self.da.fill(0.0);
+                self.dq[j] = self.line.b[(k, j)];
+                self.dv[j] = self.line.b1[(k, j)] * self.inv_t;
+                self.da[j] = self.line.b2[(k, j)] * self.inv_t2;
+                let (tau, dtau) = rnea_derivative(
+                    self.model, self.data, &self.q, &self.v, &self.acc, &self.dq, &self.dv,
+                    &self.da,
+                )?;
+                if j == 0 {
+                    for i in 0..nv {
+                        residuals[row + i] = sw * tau[i];
+                    }
+                }
+                for i in 0..nv {
+                    jacobian[(row + i, j)] = sw * dtau[i];
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+    use crate::database::torque_cost;
+    use crate::motion::fit_motion_basis;
+
+    /// A smooth rest-to-rest reach for `model`, varied by `p`: minimum-jerk between two postures
+    /// inside the limits plus two bumps that vanish with their slope at both ends.
+    pub(crate) fn synthetic_trajectory(model: &RobotModel, p: usize) -> Trajectory {
+        let nv = model.nv();
+        let (lo, hi) = (model.lower_limits(), model.upper_limits());
+        let pf = p as f64;
+        let samples = DMatrix::from_fn(GRID_SAMPLES, nv, |k, j| {
+            let (mid, range) = if lo[j].is_finite() && hi[j].is_finite() {
+                (0.5 * (lo[j] + hi[j]), hi[j] - lo[j])
+            } else {
+                (0.0, 2.0)
+            };
+            let jf = j as f64;
+            let s = k as f64 / (GRID_SAMPLES - 1) as f64;
+            let start = mid + 0.1 * range * (1.3 * pf + jf).sin();
+            let end = mid + 0.12 * range * (0.7 * pf + 2.0 * jf).cos();
+            let min_jerk = s * s * s * (10.0 - 15.0 * s + 6.0 * s * s);
+            let bump = (std::f64::consts::PI * s).sin().powi(2);
+            start
+                + (end - start) * min_jerk
+                + 0.03
+                    * range
+                    * bump
+                    * ((0.9 * pf + jf).sin()
+                        + (1.7 * pf + 0.5 * jf).cos() * (2.0 * std::f64::consts::PI * s).sin())
+        });
+        Trajectory::new(1.0 + 0.1 * (p % 3) as f64, samples).expect("valid synthetic trajectory")
+    }
+
+    fn setup(model: &RobotModel) -> (LineModel, f64) {
+        let trajectories: Vec<Trajectory> = (0..6).map(|p| synthetic_trajectory(model, p)).collect();
+        let refs: Vec<&Trajectory> = trajectories.iter().collect();
+        let basis = fit_motion_basis(&refs, OPERATOR_COMPONENTS).expect("basis");
+        let parent = &trajectories[2];
+        let boundary = parent.boundary();
+        let mut line = LineModel::zeros(model.nv());
+        for j in 0..model.nv() {
+            let sol = solve_boundary_line(
+                &basis.joints[j],
+                OPERATOR_COMPONENTS,
+                &boundary.joint(j, parent.duration),
+                parent.joint_path(j),
+            )
+            .expect("line");
+            line.a.column_mut(j).copy_from_slice(&sol.a);
+            line.b.column_mut(j).copy_from_slice(&sol.b);
+            line.z0[j] = sol.z0;
+        }
+        line.finish();
+        (line, parent.duration)
+    }
+
+    #[test]
+    fn objective_equals_the_database_torque_cost_at_every_z() {
+        let model = RobotModel::default_robot();
+        let mut data = model.make_data();
+        let mut data2 = model.make_data();
+        let (line, duration) = setup(&model);
+        let nv = model.nv();
+        let mut problem = TorqueProblem::new(&model, &mut data, &line, duration);
+        let mut r = vec![0.0; problem.residual_count()];
+        let mut jac = DMatrix::zeros(problem.residual_count(), nv);
+        for trial in 0..3 {
+            let z: Vec<f64> = (0..nv)
+                .map(|j| line.z0[j] + 0.3 * (trial as f64 - 1.0) * (1.0 + j as f64).cos())
+                .collect();
+            problem.evaluate(&z, &mut r, &mut jac).expect("evaluate");
+            let ls = 0.5 * r.iter().map(|v| v * v).sum::<f64>();
+            let direct = problem.cost_at(&z).expect("cost");
+            let reference =
+                torque_cost(&model, &mut data2, &line.trajectory(&z, duration).expect("traj"))
+                    .expect("torque cost");
+            assert!((ls - reference).abs() <= 1e-10 * reference, "{ls} vs {reference}");
+            assert!((direct - reference).abs() <= 1e-10 * reference);
+        }
+    }
+
+    #[test]
+    fn gauss_newton_gradient_matches_finite_differences_of_the_cost() {
+        let model = RobotModel::default_robot();
+        let mut data = model.make_data();
+        let (line, duration) = setup(&model);
+        let nv = model.nv();
+        let mut problem = TorqueProblem::new(&model, &mut data, &line, duration);
+        let m = problem.residual_count();
+        let (mut r, mut jac) = (vec![0.0; m], DMatrix::zeros(m, nv));
+        let z: Vec<f64> = (0..nv).map(|j| line.z0[j] + 0.1 * (j as f64).sin()).collect();
+        problem.evaluate(&z, &mut r, &mut jac).expect("evaluate");
+        for j in 0..nv {
+            let g: f64 = (0..m).map(|i| jac[(i, j)] * r[i]).sum();
+            let h = 1e-5 * (1.0 + z[j].abs());
+            let (mut zp, mut zm) = (z.clone(), z.clone());
+            zp[j] += h;
+            zm[j] -= h;
+            let fd = (problem.cost_at(&zp).unwrap() - problem.cost_at(&zm).unwrap()) / (2.0 * h);
+            let scale = g.abs().max(1e-6 * problem.cost_at(&z).unwrap());
+            assert!((g - fd).abs() <= 1e-5 * scale, "joint {j}: Jᵀr {g} vs fd {fd}");
+        }
+    }
+
+    #[test]
+    fn interval_of_a_line_inside_limits_is_exact() {
+        // a = 0.5, b = s(1−s)·4 peaks at 1 in the middle: z ∈ [−1.5, 0.5] keeps 0.5 + z·b in [−1, 1]
+        let a = [0.5; 5];
+        let b = [0.0, 0.75, 1.0, 0.75, 0.0];
+        let mut iv = (f64::NEG_INFINITY, f64::INFINITY);
+        assert!(intersect(&mut iv, &a, &b, 1.0, -1.0, 1.0));
+        assert!((iv.0 + 1.5).abs() < 1e-15 && (iv.1 - 0.5).abs() < 1e-15, "{iv:?}");
+        // a knot z cannot move, outside the limits: empty
+        let mut iv = (f64::NEG_INFINITY, f64::INFINITY);
+        assert!(!intersect(&mut iv, &[1.5, 0.0], &[0.0, 1.0], 1.0, -1.0, 1.0));
+    }
+}

@@ -1,0 +1,219 @@
+//! The evolution loop end to end on a small database of synthetic reaches for the default arm:
+//! monotone database cost, boundary conditions and limits of every primitive, determinism across
+//! thread counts, cancellation within one offspring, and the `evomotion evolve` command.
+
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+
+use evomotion::database::{Database, Origin, Primitive, StructureSpec, torque_cost};
+use evomotion::evolve::{EvolveOptions, EvolveProgress, evolve_snapshot, within_limits};
+use evomotion::motion::{GRID_SAMPLES, Trajectory};
+use evomotion::robot::RobotModel;
+use evomotion::snapshot::Snapshot;
+use nalgebra::DMatrix;
+
+const PRIMITIVES: usize = 8;
+
+/// A smooth rest-to-rest reach varied by `p` (minimum jerk plus two end-vanishing bumps).
+fn synthetic(model: &RobotModel, p: usize) -> Trajectory {
+    let (lo, hi) = (model.lower_limits(), model.upper_limits());
+    let pf = p as f64;
+    let samples = DMatrix::from_fn(GRID_SAMPLES, model.nv(), |k, j| {
+        let (mid, range) = (0.5 * (lo[j] + hi[j]), hi[j] - lo[j]);
+        let jf = j as f64;
+        let s = k as f64 / (GRID_SAMPLES - 1) as f64;
+        let start = mid + 0.1 * range * (1.3 * pf + jf).sin();
+        let end = mid + 0.12 * range * (0.7 * pf + 2.0 * jf).cos();
+        let min_jerk = s * s * s * (10.0 - 15.0 * s + 6.0 * s * s);
+        let bump = (std::f64::consts::PI * s).sin().powi(2);
+        start
+            + (end - start) * min_jerk
+            + 0.03
+                * range
+                * bump
+                * ((0.9 * pf + jf).sin()
+                    + (1.7 * pf + 0.5 * jf).cos() * (2.0 * std::f64::consts::PI * s).sin())
+    });
+    Trajectory::new(1.0 + 0.1 * (p % 3) as f64, samples).expect("valid synthetic trajectory")
+}
+
+fn small_snapshot() -> Snapshot {
+    let model = RobotModel::default_robot();
+    let mut data = model.make_data();
+    let primitives = (0..PRIMITIVES)
+        .map(|p| {
+            let trajectory = synthetic(&model, p);
+            let cost = torque_cost(&model, &mut data, &trajectory).expect("cost");
+            Primitive {
+            id: format!("reach-{p}"),
+            condition: [
+                0.3 + 0.04 * p as f64,
+                -0.25 + 0.07 * (p % 4) as f64,
+                0.05 * (p % 2) as f64,
+            ],
+            trajectory,
+            origin: Origin::Human {
+                source: format!("synthetic {p}"),
+            },
+            cost,
+            human: None,
+        }})
+        .collect();
+    let database =
+        Database::new(primitives, StructureSpec::General { k: 6 }).expect("small database");
+    Snapshot::build(
+        Some("small-human".into()),
+        None,
+        "synthetic reaches for the evolution tests".into(),
+        model.urdf().to_string(),
+        model.base_link(),
+        model.tip_link(),
+        database,
+        None,
+    )
+    .expect("small snapshot")
+}
+
+fn options(threads: usize, generations: u32) -> EvolveOptions {
+    EvolveOptions {
+        generations,
+        threads,
+        tolerance: 0.0,
+        id: Some("small-evolved".into()),
+        ..EvolveOptions::default()
+    }
+}
+
+fn quiet(_: &EvolveProgress) {}
+
+#[test]
+fn evolution_lowers_the_cost_monotonically_and_keeps_boundaries_and_limits() {
+    let input = small_snapshot();
+    let outcome = evolve_snapshot(&input, &options(1, 3), &quiet, &AtomicBool::new(false))
+        .expect("evolution runs");
+    assert!(!outcome.cancelled);
+    let h = &outcome.history;
+    assert_eq!(h.len(), 4, "generation 0 plus three");
+    assert_eq!(h[0].human_drift, 0.0);
+    for w in h.windows(2) {
+        assert!(w[1].total_cost <= w[0].total_cost, "{h:?}");
+    }
+    assert!(h[1].survivors > 0 && h[3].total_cost < h[0].total_cost, "{h:?}");
+    assert!(h[3].human_drift > 0.0);
+    let evolved = &outcome.snapshot;
+    assert_eq!(evolved.parent_id.as_deref(), Some("small-human"));
+    assert_eq!(evolved.evolution.as_ref().map(|e| e.history.len()), Some(4));
+    let model = RobotModel::default_robot();
+    for (new, old) in evolved.database.primitives().iter().zip(input.database.primitives()) {
+        assert_eq!(new.id, old.id);
+        assert!(within_limits(&model, &new.trajectory), "{}", new.id);
+        let (a, b) = (new.trajectory.boundary(), old.trajectory.boundary());
+        for j in 0..model.nv() {
+            assert!((a.q0[j] - b.q0[j]).abs() <= 1e-9 && (a.qf[j] - b.qf[j]).abs() <= 1e-9);
+            assert!((a.qd0[j] - b.qd0[j]).abs() <= 1e-9 && (a.qdf[j] - b.qdf[j]).abs() <= 1e-9);
+        }
+        if let Origin::Evolved { generation } = new.origin {
+            assert!((1..=3).contains(&generation));
+            assert_eq!(new.human.as_ref(), Some(&old.trajectory.samples));
+            assert!(new.cost < old.cost, "{} !< {}", new.cost, old.cost);
+        }
+    }
+}
+
+#[test]
+fn one_and_two_threads_give_identical_bytes() {
+    let input = small_snapshot();
+    let stamp = "2026-12-13T00:00:00Z";
+    let run = |threads| {
+        evolve_snapshot(&input, &options(threads, 2), &quiet, &AtomicBool::new(false))
+            .expect("evolution runs")
+            .snapshot
+            .with_created_at(stamp)
+            .expect("stamp")
+            .to_json_bytes()
+    };
+    let (one, two) = (run(1), run(2));
+    assert!(one == two, "1-thread and 2-thread snapshots differ");
+}
+
+#[test]
+fn cancellation_from_the_progress_callback_stops_within_one_offspring() {
+    let input = small_snapshot();
+    for threads in [1usize, 2] {
+        let cancel = AtomicBool::new(false);
+        let computed = AtomicUsize::new(0);
+        let progress = |p: &EvolveProgress| {
+            if p.row.is_none() {
+                computed.fetch_add(1, Ordering::SeqCst);
+                cancel.store(true, Ordering::SeqCst);
+            }
+        };
+        let outcome =
+            evolve_snapshot(&input, &options(threads, 3), &progress, &cancel).expect("runs");
+        assert!(outcome.cancelled);
+        assert_eq!(outcome.history.len(), 1, "only generation 0 completed");
+        let n = computed.load(Ordering::SeqCst);
+        // the offspring that set the flag, plus at most one already running on each other worker
+        assert!(n >= 1 && n <= threads, "{threads} threads computed {n} offspring");
+        assert_eq!(
+            outcome.snapshot.database.primitives().len(),
+            PRIMITIVES,
+            "the last completed generation is kept whole"
+        );
+    }
+}
+
+#[test]
+fn progress_reports_every_offspring_and_every_generation_row() {
+    let input = small_snapshot();
+    let seen = Mutex::new((0usize, Vec::new()));
+    let progress = |p: &EvolveProgress| {
+        let mut s = seen.lock().expect("lock");
+        match &p.row {
+            None => s.0 += 1,
+            Some(r) => s.1.push(r.generation),
+        }
+    };
+    let outcome = evolve_snapshot(&input, &options(2, 2), &progress, &AtomicBool::new(false))
+        .expect("runs");
+    let (offspring, rows) = seen.into_inner().expect("lock");
+    assert_eq!(offspring, 2 * PRIMITIVES);
+    assert_eq!(rows, vec![0, 1, 2]);
+    assert_eq!(outcome.history.len(), 3);
+}
+
+#[test]
+fn evolve_command_writes_an_evolved_snapshot_and_prints_the_history() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let from = dir.path().join("small.json");
+    let out = dir.path().join("evolved.json");
+    small_snapshot().save_atomic(&from).expect("save input");
+    let run = std::process::Command::new(env!("CARGO_BIN_EXE_evomotion"))
+        .args(["evolve", "--from"])
+        .arg(&from)
+        .args(["--generations", "2", "--threads", "2", "--seed", "7", "--out"])
+        .arg(&out)
+        .output()
+        .expect("run the binary");
+    let stdout = String::from_utf8_lossy(&run.stdout);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    assert!(stdout.contains("generation") && stdout.contains("human_drift"), "{stdout}");
+    assert_eq!(
+        stdout.lines().filter(|l| l.trim_start().starts_with(char::is_numeric)).count(),
+        3,
+        "{stdout}"
+    );
+    let evolved = Snapshot::load(&out).expect("the written snapshot loads");
+    assert_eq!(evolved.parent_id.as_deref(), Some("small-human"));
+    let record = evolved.evolution.expect("evolution record");
+    assert_eq!(record.params["seed"], 7);
+    assert!(record.history[2].total_cost <= record.history[0].total_cost);
+
+    let missing = std::process::Command::new(env!("CARGO_BIN_EXE_evomotion"))
+        .args(["evolve", "--from", "/nonexistent/none.json", "--out"])
+        .arg(dir.path().join("x.json"))
+        .output()
+        .expect("run the binary");
+    assert!(!missing.status.success());
+    assert!(String::from_utf8_lossy(&missing.stderr).contains("none.json"));
+}
