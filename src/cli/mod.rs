@@ -5,6 +5,7 @@
 use clap::{Parser, Subcommand};
 
 pub mod evolve;
+pub mod robot;
 
 /// evomotion: human-like, torque-efficient reaching motions for robot arms.
 #[derive(Debug, Parser)]
@@ -20,6 +21,8 @@ pub struct Cli {
 pub enum Command {
     /// Evolve a snapshot's database offline (the paper's evolutionary process) and write the result.
     Evolve(evolve::EvolveArgs),
+    /// Robot model: forward kinematics, inverse dynamics, model facts.
+    Robot(robot::RobotArgs),
 }
 
 /// Runs one parsed command line.
@@ -29,5 +32,6 @@ pub enum Command {
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Evolve(args) => evolve::run(args),
+        Command::Robot(args) => robot::run(args),
     }
 }
