@@ -29,8 +29,8 @@ fn options(threads: usize) -> EvolveOptions {
 
 fn evolution(c: &mut Criterion) {
     let path = snapshot_path();
-    let snapshot = Snapshot::load(&path)
-        .unwrap_or_else(|e| panic!("bench input {}: {e}", path.display()));
+    let snapshot =
+        Snapshot::load(&path).unwrap_or_else(|e| panic!("bench input {}: {e}", path.display()));
     let n = snapshot.database.len();
 
     // one untimed run for the per-offspring figures
@@ -40,7 +40,12 @@ fn evolution(c: &mut Criterion) {
     let wall = start.elapsed().as_secs_f64();
     let offspring_total: usize = outcome.stats.iter().map(|s| s.offspring).sum();
     let iterations: usize = outcome.stats.iter().map(|s| s.iterations).sum();
-    let max_iterations = outcome.stats.iter().map(|s| s.max_iterations).max().unwrap_or(0);
+    let max_iterations = outcome
+        .stats
+        .iter()
+        .map(|s| s.max_iterations)
+        .max()
+        .unwrap_or(0);
     eprintln!(
         "{n} primitives, {} generations, 1 thread: {wall:.3} s, {:.2} ms per offspring, \
          {:.2} Gauss-Newton iterations per offspring (max {max_iterations}), total cost {:.4} -> {:.4}",

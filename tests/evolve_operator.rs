@@ -3,8 +3,8 @@
 //! boundary conditions and limits.
 
 use evomotion::database::torque_cost;
-use evomotion::evolve::{OptimizerOptions, optimize_motion, within_limits};
-use evomotion::motion::{GRID_SAMPLES, Interpolant, Trajectory, fit_motion_basis, solve_boundary_line};
+use evomotion::evolve::{OptimizerOptions, boundary_lines, optimize_motion, within_limits};
+use evomotion::motion::{GRID_SAMPLES, Interpolant, Trajectory, fit_motion_basis};
 use evomotion::robot::RobotModel;
 use nalgebra::DMatrix;
 
@@ -71,15 +71,11 @@ fn two_link_optimum_equals_a_brute_force_scan_of_the_free_variables() {
     let (t, nv) = (parent.duration, model.nv());
 
     // the line q_j = a_j + z_j b_j, rebuilt here from the public boundary solve
-    let lines: Vec<_> = (0..nv)
-        .map(|j| {
-            solve_boundary_line(&basis.joints[j], 4, &boundary.joint(j, t), parent.joint_path(j))
-                .expect("line")
-        })
-        .collect();
+    let lines = boundary_lines(&basis, &boundary, t, &parent.samples).expect("lines");
     let at = |z: &[f64]| {
-        let samples =
-            DMatrix::from_fn(GRID_SAMPLES, nv, |k, j| lines[j].a[k] + z[j] * lines[j].b[k]);
+        let samples = DMatrix::from_fn(GRID_SAMPLES, nv, |k, j| {
+            lines[j].a[k] + z[j] * lines[j].b[k]
+        });
         Trajectory::new(t, samples).expect("trajectory")
     };
     let mut cost = |z: &[f64]| -> Option<f64> {
@@ -87,30 +83,30 @@ fn two_link_optimum_equals_a_brute_force_scan_of_the_free_variables() {
         within_limits(&model, &traj).then(|| torque_cost(&model, &mut data, &traj).expect("cost"))
     };
 
-    // brute force: a coarse grid over a wide box, then four refinements around the best point
+    // brute force: a coarse grid over a wide box, then refinements (box shrunk 4× each) around the best
     let mut centre = [lines[0].z0, lines[1].z0];
     let mut half = [
         20.0 / lines[0].b.iter().fold(0.0_f64, |m, v| m.max(v.abs())),
         20.0 / lines[1].b.iter().fold(0.0_f64, |m, v| m.max(v.abs())),
     ];
     let mut best = (f64::INFINITY, centre);
-    for _round in 0..6 {
-        let n = 40;
+    for _round in 0..14 {
+        let n = 30;
         for a in 0..=n {
             for b in 0..=n {
                 let z = [
                     centre[0] + half[0] * (2.0 * a as f64 / n as f64 - 1.0),
                     centre[1] + half[1] * (2.0 * b as f64 / n as f64 - 1.0),
                 ];
-                if let Some(c) = cost(&z) {
-                    if c < best.0 {
-                        best = (c, z);
-                    }
+                if let Some(c) = cost(&z)
+                    && c < best.0
+                {
+                    best = (c, z);
                 }
             }
         }
         centre = best.1;
-        half = [half[0] / 8.0, half[1] / 8.0];
+        half = [half[0] / 4.0, half[1] / 4.0];
     }
 
     let mut data2 = model.make_data();
@@ -129,17 +125,39 @@ fn two_link_optimum_equals_a_brute_force_scan_of_the_free_variables() {
     )
     .expect("optimize");
     assert!(opt.feasible);
-    assert!(opt.cost < opt.initial_cost, "{} !< {}", opt.cost, opt.initial_cost);
+    assert!(
+        opt.cost < opt.initial_cost,
+        "{} !< {}",
+        opt.cost,
+        opt.initial_cost
+    );
     // the optimiser is never worse than the scan, and the scan (≈1e-5 resolution) not much worse
-    assert!(opt.cost <= best.0 * (1.0 + 1e-9), "{} vs scan {}", opt.cost, best.0);
-    assert!(best.0 - opt.cost <= 1e-6 * best.0, "{} vs scan {}", opt.cost, best.0);
+    assert!(
+        opt.cost <= best.0 * (1.0 + 1e-9),
+        "{} vs scan {}",
+        opt.cost,
+        best.0
+    );
+    assert!(
+        best.0 - opt.cost <= 1e-6 * best.0,
+        "{} vs scan {}",
+        opt.cost,
+        best.0
+    );
     // and it is the same point: recover z from the samples
-    for j in 0..nv {
-        let (a, b) = (&lines[j].a, &lines[j].b);
+    for (j, line) in lines.iter().enumerate() {
+        let (a, b) = (&line.a, &line.b);
         let path = opt.trajectory.joint_path(j);
         let bb: f64 = b.iter().map(|v| v * v).sum();
-        let z: f64 = (0..GRID_SAMPLES).map(|k| (path[k] - a[k]) * b[k]).sum::<f64>() / bb;
-        assert!((z - best.1[j]).abs() <= 1e-3 * (1.0 + z.abs()), "joint {j}: {z} vs {}", best.1[j]);
+        let z: f64 = (0..GRID_SAMPLES)
+            .map(|k| (path[k] - a[k]) * b[k])
+            .sum::<f64>()
+            / bb;
+        assert!(
+            (z - best.1[j]).abs() <= 1e-3 * (1.0 + z.abs()),
+            "joint {j}: {z} vs {}",
+            best.1[j]
+        );
     }
     // its reported cost is the database cost of its trajectory
     let direct = torque_cost(&model, &mut data2, &opt.trajectory).expect("cost");

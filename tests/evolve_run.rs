@@ -45,19 +45,20 @@ fn small_snapshot() -> Snapshot {
             let trajectory = synthetic(&model, p);
             let cost = torque_cost(&model, &mut data, &trajectory).expect("cost");
             Primitive {
-            id: format!("reach-{p}"),
-            condition: [
-                0.3 + 0.04 * p as f64,
-                -0.25 + 0.07 * (p % 4) as f64,
-                0.05 * (p % 2) as f64,
-            ],
-            trajectory,
-            origin: Origin::Human {
-                source: format!("synthetic {p}"),
-            },
-            cost,
-            human: None,
-        }})
+                id: format!("reach-{p}"),
+                condition: [
+                    0.3 + 0.04 * p as f64,
+                    -0.25 + 0.07 * (p % 4) as f64,
+                    0.05 * (p % 2) as f64,
+                ],
+                trajectory,
+                origin: Origin::Human {
+                    source: format!("synthetic {p}"),
+                },
+                cost,
+                human: None,
+            }
+        })
         .collect();
     let database =
         Database::new(primitives, StructureSpec::General { k: 6 }).expect("small database");
@@ -98,13 +99,21 @@ fn evolution_lowers_the_cost_monotonically_and_keeps_boundaries_and_limits() {
     for w in h.windows(2) {
         assert!(w[1].total_cost <= w[0].total_cost, "{h:?}");
     }
-    assert!(h[1].survivors > 0 && h[3].total_cost < h[0].total_cost, "{h:?}");
+    assert!(
+        h[1].survivors > 0 && h[3].total_cost < h[0].total_cost,
+        "{h:?}"
+    );
     assert!(h[3].human_drift > 0.0);
     let evolved = &outcome.snapshot;
     assert_eq!(evolved.parent_id.as_deref(), Some("small-human"));
     assert_eq!(evolved.evolution.as_ref().map(|e| e.history.len()), Some(4));
     let model = RobotModel::default_robot();
-    for (new, old) in evolved.database.primitives().iter().zip(input.database.primitives()) {
+    for (new, old) in evolved
+        .database
+        .primitives()
+        .iter()
+        .zip(input.database.primitives())
+    {
         assert_eq!(new.id, old.id);
         assert!(within_limits(&model, &new.trajectory), "{}", new.id);
         let (a, b) = (new.trajectory.boundary(), old.trajectory.boundary());
@@ -125,12 +134,17 @@ fn one_and_two_threads_give_identical_bytes() {
     let input = small_snapshot();
     let stamp = "2026-12-13T00:00:00Z";
     let run = |threads| {
-        evolve_snapshot(&input, &options(threads, 2), &quiet, &AtomicBool::new(false))
-            .expect("evolution runs")
-            .snapshot
-            .with_created_at(stamp)
-            .expect("stamp")
-            .to_json_bytes()
+        evolve_snapshot(
+            &input,
+            &options(threads, 2),
+            &quiet,
+            &AtomicBool::new(false),
+        )
+        .expect("evolution runs")
+        .snapshot
+        .with_created_at(stamp)
+        .expect("stamp")
+        .to_json_bytes()
     };
     let (one, two) = (run(1), run(2));
     assert!(one == two, "1-thread and 2-thread snapshots differ");
@@ -154,7 +168,10 @@ fn cancellation_from_the_progress_callback_stops_within_one_offspring() {
         assert_eq!(outcome.history.len(), 1, "only generation 0 completed");
         let n = computed.load(Ordering::SeqCst);
         // the offspring that set the flag, plus at most one already running on each other worker
-        assert!(n >= 1 && n <= threads, "{threads} threads computed {n} offspring");
+        assert!(
+            n >= 1 && n <= threads,
+            "{threads} threads computed {n} offspring"
+        );
         assert_eq!(
             outcome.snapshot.database.primitives().len(),
             PRIMITIVES,
@@ -174,8 +191,8 @@ fn progress_reports_every_offspring_and_every_generation_row() {
             Some(r) => s.1.push(r.generation),
         }
     };
-    let outcome = evolve_snapshot(&input, &options(2, 2), &progress, &AtomicBool::new(false))
-        .expect("runs");
+    let outcome =
+        evolve_snapshot(&input, &options(2, 2), &progress, &AtomicBool::new(false)).expect("runs");
     let (offspring, rows) = seen.into_inner().expect("lock");
     assert_eq!(offspring, 2 * PRIMITIVES);
     assert_eq!(rows, vec![0, 1, 2]);
@@ -191,15 +208,33 @@ fn evolve_command_writes_an_evolved_snapshot_and_prints_the_history() {
     let run = std::process::Command::new(env!("CARGO_BIN_EXE_evomotion"))
         .args(["evolve", "--from"])
         .arg(&from)
-        .args(["--generations", "2", "--threads", "2", "--seed", "7", "--out"])
+        .args([
+            "--generations",
+            "2",
+            "--threads",
+            "2",
+            "--seed",
+            "7",
+            "--out",
+        ])
         .arg(&out)
         .output()
         .expect("run the binary");
     let stdout = String::from_utf8_lossy(&run.stdout);
-    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
-    assert!(stdout.contains("generation") && stdout.contains("human_drift"), "{stdout}");
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    assert!(
+        stdout.contains("generation") && stdout.contains("human_drift"),
+        "{stdout}"
+    );
     assert_eq!(
-        stdout.lines().filter(|l| l.trim_start().starts_with(char::is_numeric)).count(),
+        stdout
+            .lines()
+            .filter(|l| l.trim_start().starts_with(char::is_numeric))
+            .count(),
         3,
         "{stdout}"
     );
@@ -216,4 +251,40 @@ fn evolve_command_writes_an_evolved_snapshot_and_prints_the_history() {
         .expect("run the binary");
     assert!(!missing.status.success());
     assert!(String::from_utf8_lossy(&missing.stderr).contains("none.json"));
+}
+
+/// The niceness of the calling thread (field 19 of `/proc/thread-self/stat`).
+#[cfg(target_os = "linux")]
+fn thread_niceness() -> i64 {
+    let stat = std::fs::read_to_string("/proc/thread-self/stat").expect("proc stat");
+    // the command name (field 2) may hold spaces; fields after its closing parenthesis are plain
+    let rest = &stat[stat.rfind(')').expect("stat format") + 2..];
+    rest.split_whitespace()
+        .nth(16)
+        .and_then(|v| v.parse().ok())
+        .expect("nice field")
+}
+
+#[cfg(target_os = "linux")]
+#[test]
+fn low_priority_workers_run_at_a_higher_niceness_than_the_caller() {
+    let input = small_snapshot();
+    let caller = thread_niceness();
+    let seen = Mutex::new(Vec::new());
+    let progress = |p: &EvolveProgress| {
+        if p.row.is_none() {
+            seen.lock().expect("lock").push(thread_niceness());
+        }
+    };
+    let options = EvolveOptions {
+        low_priority: true,
+        ..options(2, 1)
+    };
+    evolve_snapshot(&input, &options, &progress, &AtomicBool::new(false)).expect("runs");
+    let seen = seen.into_inner().expect("lock");
+    assert_eq!(seen.len(), PRIMITIVES);
+    assert!(
+        seen.iter().all(|&n| n > caller),
+        "caller {caller}, workers {seen:?}"
+    );
 }

@@ -391,7 +391,13 @@ pub fn evolve_snapshot(
     progress: &(dyn Fn(&EvolveProgress) + Sync),
     cancel: &AtomicBool,
 ) -> Result<EvolveOutcome, EvolveError> {
-    let run = evolve_database(&snapshot.model, &snapshot.database, options, progress, cancel)?;
+    let run = evolve_database(
+        &snapshot.model,
+        &snapshot.database,
+        options,
+        progress,
+        cancel,
+    )?;
     let generations = run.history.len() - 1;
     let description = format!(
         "{} evolved {} generation{} ({} structure){}",
@@ -417,7 +423,8 @@ pub fn evolve_snapshot(
 /// Lowers the calling thread's scheduling priority to the minimum; a refusal by the OS is logged,
 /// not fatal (the run is only slower to yield).
 fn lower_current_thread_priority() {
-    if let Err(e) = thread_priority::set_current_thread_priority(thread_priority::ThreadPriority::Min)
+    if let Err(e) =
+        thread_priority::set_current_thread_priority(thread_priority::ThreadPriority::Min)
     {
         tracing::warn!(error = ?e, "could not lower the evolution worker's priority");
     }

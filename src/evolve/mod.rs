@@ -14,7 +14,10 @@ pub use evolution::{
     DatabaseEvolution, EvolveOptions, EvolveOutcome, EvolveProgress, GenerationStats,
     evolve_database, evolve_snapshot, human_drift, offspring,
 };
-pub use operator::{LIMIT_TOLERANCE, LocalOptimum, OPERATOR_COMPONENTS, optimize_motion, within_limits};
+pub use operator::{
+    LIMIT_TOLERANCE, LocalOptimum, OPERATOR_COMPONENTS, boundary_lines, enforce_boundary,
+    optimize_motion, within_limits,
+};
 pub use optimizer::{
     LeastSquares, OptimizerOptions, OptimizerReport, OptimizerWorkspace, StopReason,
     minimize_bounded,
@@ -34,7 +37,9 @@ pub enum EvolveError {
         got: usize,
     },
     /// A lower bound exceeds its upper bound (or one of them is NaN).
-    #[error("bounds of variable {index} are inverted or not numbers: lower {lower} > upper {upper}")]
+    #[error(
+        "bounds of variable {index} are inverted or not numbers: lower {lower} > upper {upper}"
+    )]
     InvertedBounds {
         /// Variable index.
         index: usize,

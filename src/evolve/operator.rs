@@ -19,14 +19,16 @@
 //!
 //! Cost of one evaluation: `N+1` knots × `nv` directional RNEA passes (707 for the default arm).
 
-use nalgebra::DMatrix;
+use std::sync::OnceLock;
+
+use nalgebra::{DMatrix, Matrix4};
 
 use super::EvolveError;
 use super::optimizer::{
     LeastSquares, OptimizerOptions, OptimizerWorkspace, StopReason, minimize_bounded,
 };
 use crate::motion::{
-    Boundary, GRID_SAMPLES, Interpolant, MotionBasis, Trajectory, solve_boundary_line,
+    Boundary, GRID_SAMPLES, Interpolant, LineSolution, MotionBasis, Trajectory, solve_boundary_line,
 };
 use crate::robot::{RobotData, RobotModel, rnea_derivative};
 
@@ -77,22 +79,14 @@ pub fn optimize_motion(
 ) -> Result<LocalOptimum, EvolveError> {
     let nv = model.nv();
     check_len("basis joints", nv, basis.joints.len())?;
-    check_len("boundary q0", nv, boundary.q0.len())?;
-    check_len("boundary qf", nv, boundary.qf.len())?;
-    check_len("boundary qd0", nv, boundary.qd0.len())?;
-    check_len("boundary qdf", nv, boundary.qdf.len())?;
-    check_len("reference rows", GRID_SAMPLES, reference.nrows())?;
-    check_len("reference joints", nv, reference.ncols())?;
     if !(duration.is_finite() && duration > 0.0) {
         return Err(EvolveError::Duration { duration });
     }
 
+    let lines = boundary_lines(basis, boundary, duration, reference)?;
     let mut line = LineModel::zeros(nv);
     let mut pcs_used = Vec::with_capacity(nv);
-    for j in 0..nv {
-        let jb = boundary.joint(j, duration);
-        let column = &reference.as_slice()[j * GRID_SAMPLES..(j + 1) * GRID_SAMPLES];
-        let sol = solve_boundary_line(&basis.joints[j], OPERATOR_COMPONENTS, &jb, column)?;
+    for (j, sol) in lines.iter().enumerate() {
         line.a.column_mut(j).copy_from_slice(&sol.a);
         line.b.column_mut(j).copy_from_slice(&sol.b);
         line.z0[j] = sol.z0;
@@ -127,6 +121,103 @@ pub fn optimize_motion(
         feasible,
         pcs_used,
         stop: Some(report.stop),
+    })
+}
+
+/// Per joint, the line `q_j = a_j + z_j b_j` of paths of the four-component model that meet the
+/// boundary conditions (`motion::solve_boundary_line`, then [`enforce_boundary`] on `a` and `b`), with
+/// `z0` the best reproduction of `reference` (`GRID_SAMPLES × nv`, rad).
+///
+/// # Errors
+/// [`EvolveError::Dimension`] if the sizes disagree; [`EvolveError::Motion`] from the boundary solve.
+pub fn boundary_lines(
+    basis: &MotionBasis,
+    boundary: &Boundary,
+    duration: f64,
+    reference: &DMatrix<f64>,
+) -> Result<Vec<LineSolution>, EvolveError> {
+    let nv = basis.joints.len();
+    check_len("boundary q0", nv, boundary.q0.len())?;
+    check_len("boundary qf", nv, boundary.qf.len())?;
+    check_len("boundary qd0", nv, boundary.qd0.len())?;
+    check_len("boundary qdf", nv, boundary.qdf.len())?;
+    check_len("reference rows", GRID_SAMPLES, reference.nrows())?;
+    check_len("reference joints", nv, reference.ncols())?;
+    let mut lines = Vec::with_capacity(nv);
+    for j in 0..nv {
+        let jb = boundary.joint(j, duration);
+        let column = &reference.as_slice()[j * GRID_SAMPLES..(j + 1) * GRID_SAMPLES];
+        let mut sol = solve_boundary_line(&basis.joints[j], OPERATOR_COMPONENTS, &jb, column)?;
+        enforce_boundary(&mut sol.a, [jb.q0, jb.qf, jb.slope0, jb.slope1]);
+        enforce_boundary(&mut sol.b, [0.0; 4]);
+        // keep z0 the least-squares reproduction of the reference on the refined line
+        let bb: f64 = sol.b.iter().map(|v| v * v).sum();
+        sol.z0 = if bb > 0.0 {
+            sol.b
+                .iter()
+                .zip(column.iter().zip(&sol.a))
+                .map(|(bk, (r, ak))| bk * (r - ak))
+                .sum::<f64>()
+                / bb
+        } else {
+            0.0
+        };
+        lines.push(sol);
+    }
+    Ok(lines)
+}
+
+/// One step of iterative refinement of the four boundary equations: subtracts from `path` the
+/// combination of quintic Hermite terms that removes its boundary-functional residual against
+/// `target` (`[q(0), q(1), q′(0), q′(1)]`), exactly on the spline.
+///
+/// Why: with rest-to-rest motions every principal component has slope functionals some 10⁴ times
+/// smaller than its value functionals, so the boundary system is ill-conditioned and the free
+/// direction `b` of the boundary line comes back with residuals up to 10⁻⁵ (after its unit
+/// scaling), which `z` then multiplies. The correction is of the size of that residual.
+pub fn enforce_boundary(path: &mut [f64], target: [f64; 4]) {
+    let correctors = boundary_correctors();
+    let l = Interpolant::grid().boundary_functionals(path);
+    for i in 0..4 {
+        let r = l[i] - target[i];
+        if r != 0.0 {
+            for (p, h) in path.iter_mut().zip(&correctors[i]) {
+                *p -= r * h;
+            }
+        }
+    }
+}
+
+/// `ĥ_i`, combinations of the quintic Hermite functions (value 1 at s = 0, slope 1 at s = 0, value
+/// 1 at s = 1, slope 1 at s = 1) whose spline boundary functionals are exactly the unit vectors.
+fn boundary_correctors() -> &'static [[f64; GRID_SAMPLES]; 4] {
+    static TABLE: OnceLock<[[f64; GRID_SAMPLES]; 4]> = OnceLock::new();
+    TABLE.get_or_init(|| {
+        let grid = Interpolant::grid();
+        let hermite: [[f64; GRID_SAMPLES]; 4] = std::array::from_fn(|c| {
+            std::array::from_fn(|k| {
+                let s = k as f64 / (GRID_SAMPLES - 1) as f64;
+                let (s3, s4, s5) = (s.powi(3), s.powi(4), s.powi(5));
+                match c {
+                    0 => 1.0 - 10.0 * s3 + 15.0 * s4 - 6.0 * s5,
+                    1 => s - 6.0 * s3 + 8.0 * s4 - 3.0 * s5,
+                    2 => 10.0 * s3 - 15.0 * s4 + 6.0 * s5,
+                    _ => -4.0 * s3 + 7.0 * s4 - 3.0 * s5,
+                }
+            })
+        });
+        // F[:, c] = L(h_c); ĥ = H F⁻¹ gives L(ĥ_i) = e_i
+        let f = Matrix4::from_fn(|r, c| grid.boundary_functionals(&hermite[c])[r]);
+        let inv = f
+            .try_inverse()
+            .expect("the Hermite functionals are close to the identity, hence invertible");
+        let mut out = [[0.0; GRID_SAMPLES]; 4];
+        for (i, o) in out.iter_mut().enumerate() {
+            for (k, v) in o.iter_mut().enumerate() {
+                *v = (0..4).map(|c| hermite[c][k] * inv[(c, i)]).sum();
+            }
+        }
+        out
     })
 }
 
@@ -354,10 +445,10 @@ impl<'a> TorqueProblem<'a> {
     /// State at knot k for `z`, into `q`, `v`, `acc`.
     fn state(&mut self, k: usize, z: &[f64]) {
         let l = self.line;
-        for j in 0..z.len() {
-            self.q[j] = l.a[(k, j)] + z[j] * l.b[(k, j)];
-            self.v[j] = (l.a1[(k, j)] + z[j] * l.b1[(k, j)]) * self.inv_t;
-            self.acc[j] = (l.a2[(k, j)] + z[j] * l.b2[(k, j)]) * self.inv_t2;
+        for (j, &zj) in z.iter().enumerate() {
+            self.q[j] = l.a[(k, j)] + zj * l.b[(k, j)];
+            self.v[j] = (l.a1[(k, j)] + zj * l.b1[(k, j)]) * self.inv_t;
+            self.acc[j] = (l.a2[(k, j)] + zj * l.b2[(k, j)]) * self.inv_t2;
         }
     }
 
@@ -455,20 +546,16 @@ pub(crate) mod tests {
     }
 
     fn setup(model: &RobotModel) -> (LineModel, f64) {
-        let trajectories: Vec<Trajectory> = (0..6).map(|p| synthetic_trajectory(model, p)).collect();
+        let trajectories: Vec<Trajectory> =
+            (0..6).map(|p| synthetic_trajectory(model, p)).collect();
         let refs: Vec<&Trajectory> = trajectories.iter().collect();
         let basis = fit_motion_basis(&refs, OPERATOR_COMPONENTS).expect("basis");
         let parent = &trajectories[2];
         let boundary = parent.boundary();
+        let lines =
+            boundary_lines(&basis, &boundary, parent.duration, &parent.samples).expect("lines");
         let mut line = LineModel::zeros(model.nv());
-        for j in 0..model.nv() {
-            let sol = solve_boundary_line(
-                &basis.joints[j],
-                OPERATOR_COMPONENTS,
-                &boundary.joint(j, parent.duration),
-                parent.joint_path(j),
-            )
-            .expect("line");
+        for (j, sol) in lines.iter().enumerate() {
             line.a.column_mut(j).copy_from_slice(&sol.a);
             line.b.column_mut(j).copy_from_slice(&sol.b);
             line.z0[j] = sol.z0;
@@ -494,10 +581,16 @@ pub(crate) mod tests {
             problem.evaluate(&z, &mut r, &mut jac).expect("evaluate");
             let ls = 0.5 * r.iter().map(|v| v * v).sum::<f64>();
             let direct = problem.cost_at(&z).expect("cost");
-            let reference =
-                torque_cost(&model, &mut data2, &line.trajectory(&z, duration).expect("traj"))
-                    .expect("torque cost");
-            assert!((ls - reference).abs() <= 1e-10 * reference, "{ls} vs {reference}");
+            let reference = torque_cost(
+                &model,
+                &mut data2,
+                &line.trajectory(&z, duration).expect("traj"),
+            )
+            .expect("torque cost");
+            assert!(
+                (ls - reference).abs() <= 1e-10 * reference,
+                "{ls} vs {reference}"
+            );
             assert!((direct - reference).abs() <= 1e-10 * reference);
         }
     }
@@ -511,7 +604,9 @@ pub(crate) mod tests {
         let mut problem = TorqueProblem::new(&model, &mut data, &line, duration);
         let m = problem.residual_count();
         let (mut r, mut jac) = (vec![0.0; m], DMatrix::zeros(m, nv));
-        let z: Vec<f64> = (0..nv).map(|j| line.z0[j] + 0.1 * (j as f64).sin()).collect();
+        let z: Vec<f64> = (0..nv)
+            .map(|j| line.z0[j] + 0.1 * (j as f64).sin())
+            .collect();
         problem.evaluate(&z, &mut r, &mut jac).expect("evaluate");
         for j in 0..nv {
             let g: f64 = (0..m).map(|i| jac[(i, j)] * r[i]).sum();
@@ -521,8 +616,40 @@ pub(crate) mod tests {
             zm[j] -= h;
             let fd = (problem.cost_at(&zp).unwrap() - problem.cost_at(&zm).unwrap()) / (2.0 * h);
             let scale = g.abs().max(1e-6 * problem.cost_at(&z).unwrap());
-            assert!((g - fd).abs() <= 1e-5 * scale, "joint {j}: Jᵀr {g} vs fd {fd}");
+            assert!(
+                (g - fd).abs() <= 1e-5 * scale,
+                "joint {j}: Jᵀr {g} vs fd {fd}"
+            );
         }
+    }
+
+    #[test]
+    fn boundary_refinement_removes_the_residual_and_barely_moves_the_path() {
+        let grid = Interpolant::grid();
+        let mut path: Vec<f64> = (0..GRID_SAMPLES)
+            .map(|k| (k as f64 * 0.05).sin() + 0.3)
+            .collect();
+        let before = path.clone();
+        let target = grid.boundary_functionals(&path);
+        let nudged = [
+            target[0] + 1e-6,
+            target[1] - 2e-6,
+            target[2] + 3e-5,
+            target[3] - 1e-5,
+        ];
+        enforce_boundary(&mut path, nudged);
+        let after = grid.boundary_functionals(&path);
+        for i in 0..4 {
+            assert!(
+                (after[i] - nudged[i]).abs() < 1e-13,
+                "{after:?} vs {nudged:?}"
+            );
+        }
+        let moved = path
+            .iter()
+            .zip(&before)
+            .fold(0.0_f64, |m, (a, b)| m.max((a - b).abs()));
+        assert!(moved < 1e-4 && moved > 1e-7, "{moved}");
     }
 
     #[test]
@@ -532,9 +659,19 @@ pub(crate) mod tests {
         let b = [0.0, 0.75, 1.0, 0.75, 0.0];
         let mut iv = (f64::NEG_INFINITY, f64::INFINITY);
         assert!(intersect(&mut iv, &a, &b, 1.0, -1.0, 1.0));
-        assert!((iv.0 + 1.5).abs() < 1e-15 && (iv.1 - 0.5).abs() < 1e-15, "{iv:?}");
+        assert!(
+            (iv.0 + 1.5).abs() < 1e-15 && (iv.1 - 0.5).abs() < 1e-15,
+            "{iv:?}"
+        );
         // a knot z cannot move, outside the limits: empty
         let mut iv = (f64::NEG_INFINITY, f64::INFINITY);
-        assert!(!intersect(&mut iv, &[1.5, 0.0], &[0.0, 1.0], 1.0, -1.0, 1.0));
+        assert!(!intersect(
+            &mut iv,
+            &[1.5, 0.0],
+            &[0.0, 1.0],
+            1.0,
+            -1.0,
+            1.0
+        ));
     }
 }

@@ -31,7 +31,7 @@ pub struct OptimizerOptions {
     /// iteration). Default 40.
     pub max_iterations: usize,
     /// Relative tolerance of the stopping rules (cost decrease, Gauss–Newton decrement, step).
-    /// Default 1e-9.
+    /// Default 1e-6 (a torque cost known to six digits; tighter costs iterations, not quality).
     pub tolerance: f64,
     /// Starting Levenberg–Marquardt damping λ (relative to `diag(JᵀJ)`). Default 1e-3.
     pub initial_damping: f64,
@@ -41,7 +41,7 @@ impl Default for OptimizerOptions {
     fn default() -> Self {
         Self {
             max_iterations: 40,
-            tolerance: 1e-9,
+            tolerance: 1e-6,
             initial_damping: 1e-3,
         }
     }
