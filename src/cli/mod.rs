@@ -6,6 +6,7 @@ use clap::{Parser, Subcommand};
 
 pub mod evolve;
 pub mod robot;
+pub mod snapshot;
 
 /// evomotion: human-like, torque-efficient reaching motions for robot arms.
 #[derive(Debug, Parser)]
@@ -23,6 +24,8 @@ pub enum Command {
     Evolve(evolve::EvolveArgs),
     /// Robot model: forward kinematics, inverse dynamics, model facts.
     Robot(robot::RobotArgs),
+    /// Snapshot files: inspect, verify, restructure.
+    Snapshot(snapshot::SnapshotArgs),
 }
 
 /// Runs one parsed command line.
@@ -33,5 +36,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Evolve(args) => evolve::run(args),
         Command::Robot(args) => robot::run(args),
+        Command::Snapshot(args) => snapshot::run(args),
     }
 }
