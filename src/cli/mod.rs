@@ -5,6 +5,7 @@
 use clap::{Parser, Subcommand};
 
 pub mod demos;
+pub mod evolve;
 pub mod robot;
 pub mod snapshot;
 
@@ -20,6 +21,8 @@ pub struct Cli {
 /// The subcommands.
 #[derive(Debug, Subcommand)]
 pub enum Command {
+    /// Evolve a snapshot's database offline (the paper's evolutionary process) and write the result.
+    Evolve(evolve::EvolveArgs),
     /// Robot model: forward kinematics, inverse dynamics, model facts.
     Robot(robot::RobotArgs),
     /// Snapshot files: inspect, verify, restructure.
@@ -34,6 +37,7 @@ pub enum Command {
 /// Whatever the command reports; the binary prints it and exits non-zero.
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
+        Command::Evolve(args) => evolve::run(args),
         Command::Robot(args) => robot::run(args),
         Command::Snapshot(args) => snapshot::run(args),
         Command::Demos(args) => demos::run(args),
