@@ -20,10 +20,10 @@ pub struct RobotArgs {
 #[derive(Debug, Subcommand)]
 pub enum RobotCommand {
     /// Tip positions (base frame, m) for each state's q:
-    /// prints {"joint_names":[..],"tip_positions":[[x,y,z],..]}.
+    /// prints `{"joint_names":[..],"tip_positions":[[x,y,z],..]}`.
     Fk(EvalArgs),
     /// Inverse-dynamics torques (N·m; N for prismatic joints) for each state's q, qd, qdd, gravity
-    /// 9.81 m/s² along −z of the base link: prints {"joint_names":[..],"torques":[[..],..]}.
+    /// 9.81 m/s² along −z of the base link: prints `{"joint_names":[..],"torques":[[..],..]}`.
     Id(EvalArgs),
     /// Joints, kinds, limits and masses of a chain as JSON (unlimited values print as null).
     Info(InfoArgs),
