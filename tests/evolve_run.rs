@@ -116,6 +116,9 @@ fn evolution_lowers_the_cost_monotonically_and_keeps_boundaries_and_limits() {
     {
         assert_eq!(new.id, old.id);
         assert!(within_limits(&model, &new.trajectory), "{}", new.id);
+        let mut data = model.make_data();
+        let cost = torque_cost(&model, &mut data, &new.trajectory).expect("cost");
+        assert_eq!(new.cost, cost, "stored cost is the database torque cost");
         let (a, b) = (new.trajectory.boundary(), old.trajectory.boundary());
         for j in 0..model.nv() {
             assert!((a.q0[j] - b.q0[j]).abs() <= 1e-9 && (a.qf[j] - b.qf[j]).abs() <= 1e-9);

@@ -287,7 +287,14 @@ pub fn evolve_database(
                         if cancel.load(Ordering::Relaxed) {
                             return None;
                         }
-                        let result = offspring(model, data, parents, i, &options.optimizer);
+                        // the stored cost is the database's own `torque_cost` of the offspring
+                        // (the optimiser's sum agrees to rounding), so selection and history
+                        // compare numbers computed one way
+                        let result = offspring(model, data, parents, i, &options.optimizer)
+                            .and_then(|mut child| {
+                                child.cost = torque_cost(model, data, &child.trajectory)?;
+                                Ok(child)
+                            });
                         let finished = done.fetch_add(1, Ordering::Relaxed) + 1;
                         progress(&EvolveProgress {
                             generation,
