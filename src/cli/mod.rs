@@ -2,6 +2,9 @@
 //!
 //! Each area has its own file with its clap arguments and a `run` function; this file only dispatches.
 
+pub mod generate;
+pub mod quality;
+
 use clap::{Parser, Subcommand};
 
 pub mod robot;
@@ -20,6 +23,10 @@ pub struct Cli {
 pub enum Command {
     /// Robot model: forward kinematics, inverse dynamics, model facts.
     Robot(robot::RobotArgs),
+    /// Generate one reach for a target from a snapshot (JSON on stdout, as `POST /generate`).
+    Generate(generate::GenerateArgs),
+    /// Quality evaluations of generation (leave one subject out).
+    Quality(quality::QualityArgs),
 }
 
 /// Runs one parsed command line.
@@ -29,5 +36,7 @@ pub enum Command {
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Robot(args) => robot::run(args),
+        Command::Generate(args) => generate::run(args),
+        Command::Quality(args) => quality::run(args),
     }
 }

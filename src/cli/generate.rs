@@ -1,0 +1,108 @@
+//! `evomotion generate`: one reach from a snapshot, printed as the same JSON `POST /generate` answers.
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+
+use crate::generate::{GenerateRequest, StartState, generate};
+use crate::snapshot::Snapshot;
+
+/// Arguments of `evomotion generate`.
+#[derive(Debug, clap::Args)]
+pub struct GenerateArgs {
+    /// Snapshot file to answer from.
+    #[arg(long, default_value = "db_snapshots/default.json")]
+    pub snapshot: PathBuf,
+    /// Reach target `X,Y,Z` in metres, robot base frame (required unless --request gives it).
+    #[arg(long, value_parser = parse_target, allow_hyphen_values = true)]
+    pub target: Option<[f64; 3]>,
+    /// Time horizon T in seconds (default: distance-weighted mean of the selected primitives').
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Output rate in hertz (default 100).
+    #[arg(long)]
+    pub rate: Option<f64>,
+    /// Start joint positions `q1,...,qn` in rad (default: the database's rest posture).
+    #[arg(long, value_parser = parse_list, allow_hyphen_values = true)]
+    pub start: Option<Vec<f64>>,
+    /// Start joint velocities `v1,...,vn` in rad/s (default zero; needs --start).
+    #[arg(long, value_parser = parse_list, allow_hyphen_values = true, requires = "start")]
+    pub start_velocities: Option<Vec<f64>>,
+    /// End joint velocities `v1,...,vn` in rad/s (default zero).
+    #[arg(long, value_parser = parse_list, allow_hyphen_values = true)]
+    pub end_velocities: Option<Vec<f64>>,
+    /// Run the minimum-torque local optimiser on this motion.
+    #[arg(long)]
+    pub optimize: bool,
+    /// A whole request as a JSON file (the body of `POST /generate`); flags given override its fields.
+    #[arg(long)]
+    pub request: Option<PathBuf>,
+}
+
+fn parse_list(text: &str) -> Result<Vec<f64>, String> {
+    text.split(',')
+        .map(|part| {
+            part.trim()
+                .parse::<f64>()
+                .map_err(|e| format!("{part:?} is not a number: {e}"))
+        })
+        .collect()
+}
+
+fn parse_target(text: &str) -> Result<[f64; 3], String> {
+    let values = parse_list(text)?;
+    <[f64; 3]>::try_from(values.as_slice()).map_err(|_| {
+        format!(
+            "a target is X,Y,Z (three numbers), got {} values",
+            values.len()
+        )
+    })
+}
+
+/// Builds the request from the flags (and the request file), loads the snapshot, prints the answer.
+///
+/// # Errors
+/// An unreadable or invalid request file or snapshot, or the generation's own refusal.
+pub fn run(args: GenerateArgs) -> anyhow::Result<()> {
+    let mut request = match &args.request {
+        Some(path) => {
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("reading the request file {}", path.display()))?;
+            serde_json::from_str::<GenerateRequest>(&text)
+                .with_context(|| format!("parsing the request file {}", path.display()))?
+        }
+        None => {
+            let target = args
+                .target
+                .context("--target X,Y,Z is required (or give --request FILE)")?;
+            GenerateRequest::to_target(target)
+        }
+    };
+    if let Some(target) = args.target {
+        request.target = target;
+    }
+    if args.duration.is_some() {
+        request.duration = args.duration;
+    }
+    if args.rate.is_some() {
+        request.rate_hz = args.rate;
+    }
+    if let Some(positions) = args.start {
+        request.start = Some(StartState {
+            positions,
+            velocities: args.start_velocities,
+        });
+    }
+    if args.end_velocities.is_some() {
+        request.end_velocities = args.end_velocities;
+    }
+    if args.optimize {
+        request.optimize = true;
+    }
+    let snapshot = Snapshot::load(&args.snapshot)
+        .with_context(|| format!("loading the snapshot {}", args.snapshot.display()))?;
+    let response = generate(&snapshot, &request).context("generating the motion")?;
+    let json = serde_json::to_string(&response).context("serialising the answer")?;
+    println!("{json}");
+    Ok(())
+}

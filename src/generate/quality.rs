@@ -1,0 +1,453 @@
+//! Leave-one-subject-out (LOSO) quality of online generation on human demonstrations.
+//!
+//! For each subject in turn: build the database from every *other* subject's primitives (same
+//! structure as the input, or the one asked for), then for each of the held-out subject's reaches
+//! generate a motion for its target with its duration, its start posture and velocities and its end
+//! velocities, and compare it with the subject's real (retargeted) reach. As a baseline, a
+//! minimum-jerk joint interpolation (quintic with the same boundary positions and velocities, zero
+//! boundary accelerations) between the *same* start and final postures as the generated motion is
+//! compared the same way. The final posture is shared so the comparison isolates the *shape* the
+//! database contributes.
+//!
+//! Measures per reach (all on the 101-knot normalised grid, i.e. the same instants of both motions):
+//! - RMS joint distance to the real reach, rad ([`crate::motion::rms_joint_distance`]);
+//! - fingertip path distance: the mean over the knots of ‖FK(q_a(s_k)) − FK(q_b(s_k))‖, metres;
+//! - torque cost ½∫‖τ‖²dt by [`crate::database::torque_cost`] (the cost used everywhere), for the
+//!   generated, the minimum-jerk and the real motion;
+//! - squared-jerk cost, reach error of the generated motion.
+//!
+//! A primitive's subject is the text before the first `_` of its human source (trial file names such
+//! as `ADL001_forward_R_1.csv`); when a database has been evolved, the real reach is the primitive's
+//! kept generation-0 samples (`Primitive::human`), else its samples.
+
+use nalgebra::DMatrix;
+use serde::Serialize;
+use thiserror::Error;
+
+use crate::database::{Database, DatabaseError, Origin, Primitive, StructureSpec, torque_cost};
+use crate::generate::{GenerateError, GenerateRequest, StartState, synthesize};
+use crate::motion::{
+    GRID_SAMPLES, Interpolant, JointBoundary, MotionError, Trajectory, fit_joint_basis,
+    rms_joint_distance, solve_boundary,
+};
+use crate::robot::{RobotData, RobotError, RobotModel, tip_position};
+
+/// Why a LOSO evaluation could not run.
+#[derive(Debug, Error)]
+pub enum QualityError {
+    /// A primitive has no human source to read a subject from.
+    #[error("primitive {primitive} has no human source, so its subject is unknown")]
+    NoSubject {
+        /// Primitive id.
+        primitive: String,
+    },
+    /// Fewer than two subjects: nothing to leave out.
+    #[error("leave-one-subject-out needs at least two subjects, found {found}")]
+    TooFewSubjects {
+        /// Subjects found.
+        found: usize,
+    },
+    /// The database of the remaining subjects could not be built.
+    #[error("building the database without subject {subject}")]
+    Database {
+        /// The subject left out.
+        subject: String,
+        /// Why.
+        #[source]
+        source: DatabaseError,
+    },
+    /// A kinematics or dynamics evaluation failed.
+    #[error("evaluating the robot")]
+    Robot(#[from] RobotError),
+    /// A trajectory could not be built.
+    #[error("building a trajectory")]
+    Motion(#[from] MotionError),
+}
+
+/// One held-out reach.
+#[derive(Debug, Clone, Serialize)]
+pub struct LosoCase {
+    /// The subject left out.
+    pub subject: String,
+    /// The held-out primitive.
+    pub primitive: String,
+    /// Its target, metres.
+    pub target: [f64; 3],
+    /// Its duration, seconds.
+    pub duration: f64,
+    /// Generated vs real: RMS joint distance, rad.
+    pub rms_generated: f64,
+    /// Minimum-jerk vs real: RMS joint distance, rad.
+    pub rms_min_jerk: f64,
+    /// Generated vs real: mean fingertip distance, metres.
+    pub path_generated: f64,
+    /// Minimum-jerk vs real: mean fingertip distance, metres.
+    pub path_min_jerk: f64,
+    /// Torque cost of the generated motion, N²·m²·s.
+    pub torque_generated: f64,
+    /// Torque cost of the minimum-jerk motion, N²·m²·s.
+    pub torque_min_jerk: f64,
+    /// Torque cost of the real reach, N²·m²·s.
+    pub torque_real: f64,
+    /// Squared-jerk cost of the generated motion, rad²/s⁵.
+    pub jerk_generated: f64,
+    /// Squared-jerk cost of the minimum-jerk motion, rad²/s⁵.
+    pub jerk_min_jerk: f64,
+    /// Squared-jerk cost of the real reach, rad²/s⁵.
+    pub jerk_real: f64,
+    /// Reach error of the generated motion, metres.
+    pub reach_error: f64,
+}
+
+/// Means over a set of cases.
+#[derive(Debug, Clone, Serialize)]
+pub struct LosoSummary {
+    /// Who (a subject id, or `all`).
+    pub subject: String,
+    /// Reaches evaluated.
+    pub cases: usize,
+    /// Mean RMS joint distance, generated vs real, rad.
+    pub rms_generated: f64,
+    /// Mean RMS joint distance, minimum-jerk vs real, rad.
+    pub rms_min_jerk: f64,
+    /// Mean fingertip path distance, generated vs real, metres.
+    pub path_generated: f64,
+    /// Mean fingertip path distance, minimum-jerk vs real, metres.
+    pub path_min_jerk: f64,
+    /// Mean torque cost, generated.
+    pub torque_generated: f64,
+    /// Mean torque cost, minimum-jerk.
+    pub torque_min_jerk: f64,
+    /// Mean torque cost, real.
+    pub torque_real: f64,
+}
+
+/// A request that failed, with the reason.
+#[derive(Debug, Clone, Serialize)]
+pub struct LosoFailure {
+    /// The subject left out.
+    pub subject: String,
+    /// The held-out primitive.
+    pub primitive: String,
+    /// The generation error's message.
+    pub error: String,
+}
+
+/// The whole evaluation.
+#[derive(Debug, Clone, Serialize)]
+pub struct LosoReport {
+    /// Structure of every fold's database.
+    pub structure: String,
+    /// Per-reach results.
+    pub cases: Vec<LosoCase>,
+    /// Per-subject means, then the mean over all cases (subject `all`).
+    pub summaries: Vec<LosoSummary>,
+    /// Reaches the generator refused.
+    pub failures: Vec<LosoFailure>,
+}
+
+/// The subject of a primitive: the text before the first `_` of its human source.
+///
+/// # Errors
+/// [`QualityError::NoSubject`] for an evolved-only or unnamed primitive.
+pub fn subject_of(primitive: &Primitive) -> Result<String, QualityError> {
+    match &primitive.origin {
+        Origin::Human { source } if !source.is_empty() => {
+            let name = std::path::Path::new(source)
+                .file_name()
+                .and_then(|n| n.to_str())
+                .unwrap_or(source);
+            Ok(name.split('_').next().unwrap_or(name).to_owned())
+        }
+        _ => Err(QualityError::NoSubject {
+            primitive: primitive.id.clone(),
+        }),
+    }
+}
+
+/// Samples of the real reach of a primitive: its generation-0 samples when kept, else its own.
+fn real_samples(primitive: &Primitive) -> &DMatrix<f64> {
+    primitive
+        .human
+        .as_ref()
+        .unwrap_or(&primitive.trajectory.samples)
+}
+
+/// Quintic interpolation with the given boundary positions and normalised-time slopes, zero curvature
+/// at both ends, sampled on the grid: the minimum-jerk joint motion between two postures.
+///
+/// The quintic's samples are passed through the boundary solve with no components (the quintic as
+/// the "mean", plus the offset and Hermite correction), so the boundary conditions hold exactly for
+/// the shared spline interpolant too (its not-a-knot end slopes differ from the quintic's by ~1e-5).
+///
+/// # Errors
+/// A motion error for non-finite inputs.
+pub fn min_jerk_samples(
+    q0: &[f64],
+    qf: &[f64],
+    slope0: &[f64],
+    slope1: &[f64],
+) -> Result<DMatrix<f64>, MotionError> {
+    let nv = q0.len();
+    let mut samples = DMatrix::<f64>::zeros(GRID_SAMPLES, nv);
+    let mut path = vec![0.0; GRID_SAMPLES];
+    for j in 0..nv {
+        for (k, value) in path.iter_mut().enumerate() {
+            let s = k as f64 / (GRID_SAMPLES - 1) as f64;
+            let (s3, s4, s5) = (s.powi(3), s.powi(4), s.powi(5));
+            let h00 = 1.0 - 10.0 * s3 + 15.0 * s4 - 6.0 * s5;
+            let h10 = s - 6.0 * s3 + 8.0 * s4 - 3.0 * s5;
+            let h01 = 10.0 * s3 - 15.0 * s4 + 6.0 * s5;
+            let h11 = -4.0 * s3 + 7.0 * s4 - 3.0 * s5;
+            *value = h00 * q0[j] + h10 * slope0[j] + h01 * qf[j] + h11 * slope1[j];
+        }
+        let basis = fit_joint_basis(&[&path], 0)?;
+        let bc = JointBoundary {
+            q0: q0[j],
+            qf: qf[j],
+            slope0: slope0[j],
+            slope1: slope1[j],
+        };
+        let mut column = samples.column_mut(j);
+        solve_boundary(&basis, 0, &bc, column.as_mut_slice())?;
+    }
+    Ok(samples)
+}
+
+/// Mean over the knots of the fingertip distance between two motions (same shape), metres.
+///
+/// # Errors
+/// A robot error if a row has the wrong length or is not finite.
+pub fn fingertip_path_distance(
+    model: &RobotModel,
+    data: &mut RobotData,
+    a: &DMatrix<f64>,
+    b: &DMatrix<f64>,
+) -> Result<f64, RobotError> {
+    let nv = model.nv();
+    let mut qa = vec![0.0; nv];
+    let mut qb = vec![0.0; nv];
+    let mut total = 0.0;
+    for k in 0..a.nrows() {
+        for j in 0..nv {
+            qa[j] = a[(k, j)];
+            qb[j] = b[(k, j)];
+        }
+        let ta = tip_position(model, data, &qa)?;
+        let tb = tip_position(model, data, &qb)?;
+        total += (ta - tb).norm();
+    }
+    Ok(total / a.nrows() as f64)
+}
+
+/// Boundary velocities (rad/s) at both ends of a grid path of duration T, by the shared interpolant.
+fn end_velocities(samples: &DMatrix<f64>, duration: f64) -> (Vec<f64>, Vec<f64>) {
+    let d1 = Interpolant::grid().d1();
+    let last = GRID_SAMPLES - 1;
+    let nv = samples.ncols();
+    let mut v0 = vec![0.0; nv];
+    let mut vf = vec![0.0; nv];
+    for j in 0..nv {
+        for k in 0..GRID_SAMPLES {
+            v0[j] += d1[(0, k)] * samples[(k, j)];
+            vf[j] += d1[(last, k)] * samples[(k, j)];
+        }
+        v0[j] /= duration;
+        vf[j] /= duration;
+    }
+    (v0, vf)
+}
+
+/// Runs the leave-one-subject-out evaluation over `database`'s primitives.
+///
+/// `build` turns the remaining subjects' primitives into the fold's database (e.g. `Database::new`
+/// with a structure, or that followed by an evolution); it receives the subject left out.
+///
+/// # Errors
+/// A primitive without a subject, fewer than two subjects, or a fold database that cannot be built.
+/// A request the generator refuses is recorded in `failures`, not an error.
+pub fn leave_one_subject_out<F>(
+    model: &RobotModel,
+    database: &Database,
+    structure: &str,
+    mut build: F,
+) -> Result<LosoReport, QualityError>
+where
+    F: FnMut(&str, Vec<Primitive>) -> Result<Database, DatabaseError>,
+{
+    let primitives = database.primitives();
+    let subjects_of: Vec<String> = primitives
+        .iter()
+        .map(subject_of)
+        .collect::<Result<_, _>>()?;
+    let mut subjects = subjects_of.clone();
+    subjects.sort();
+    subjects.dedup();
+    if subjects.len() < 2 {
+        return Err(QualityError::TooFewSubjects {
+            found: subjects.len(),
+        });
+    }
+    let mut data = model.make_data();
+    let mut cases = Vec::new();
+    let mut failures = Vec::new();
+    for subject in &subjects {
+        let kept: Vec<Primitive> = primitives
+            .iter()
+            .zip(&subjects_of)
+            .filter(|(_, s)| *s != subject)
+            .map(|(p, _)| p.clone())
+            .collect();
+        let fold = build(subject, kept).map_err(|source| QualityError::Database {
+            subject: subject.clone(),
+            source,
+        })?;
+        for (held, _) in primitives
+            .iter()
+            .zip(&subjects_of)
+            .filter(|(_, s)| *s == subject)
+        {
+            match evaluate_case(model, &mut data, &fold, held, subject)? {
+                Ok(case) => cases.push(case),
+                Err(error) => failures.push(LosoFailure {
+                    subject: subject.clone(),
+                    primitive: held.id.clone(),
+                    error: error.to_string(),
+                }),
+            }
+        }
+    }
+    let mut summaries: Vec<LosoSummary> = subjects
+        .iter()
+        .filter_map(|s| {
+            let own: Vec<&LosoCase> = cases.iter().filter(|c| &c.subject == s).collect();
+            summarize(s, &own)
+        })
+        .collect();
+    let all: Vec<&LosoCase> = cases.iter().collect();
+    summaries.extend(summarize("all", &all));
+    Ok(LosoReport {
+        structure: structure.to_owned(),
+        cases,
+        summaries,
+        failures,
+    })
+}
+
+/// One held-out reach: `Ok(Err(_))` when the generator refuses the request.
+fn evaluate_case(
+    model: &RobotModel,
+    data: &mut RobotData,
+    fold: &Database,
+    held: &Primitive,
+    subject: &str,
+) -> Result<Result<LosoCase, GenerateError>, QualityError> {
+    let real = real_samples(held);
+    let duration = held.trajectory.duration;
+    let real_trajectory = Trajectory::new(duration, real.clone())?;
+    let (v0, vf) = end_velocities(real, duration);
+    let q0: Vec<f64> = real.row(0).iter().copied().collect();
+    let request = GenerateRequest {
+        target: held.condition,
+        duration: Some(duration),
+        rate_hz: None,
+        start: Some(StartState {
+            positions: q0.clone(),
+            velocities: Some(v0.clone()),
+        }),
+        end_velocities: Some(vf.clone()),
+        optimize: false,
+    };
+    let synthesis = match synthesize(model, data, fold, &request) {
+        Ok(s) => s,
+        Err(e) => return Ok(Err(e)),
+    };
+    let generated = &synthesis.trajectory;
+    let qf: Vec<f64> = generated
+        .samples
+        .row(GRID_SAMPLES - 1)
+        .iter()
+        .copied()
+        .collect();
+    let slope0: Vec<f64> = v0.iter().map(|v| v * duration).collect();
+    let slope1: Vec<f64> = vf.iter().map(|v| v * duration).collect();
+    let min_jerk = Trajectory::new(duration, min_jerk_samples(&q0, &qf, &slope0, &slope1)?)?;
+    let tip = tip_position(model, data, &qf)?;
+    let reach_error = ((tip[0] - held.condition[0]).powi(2)
+        + (tip[1] - held.condition[1]).powi(2)
+        + (tip[2] - held.condition[2]).powi(2))
+    .sqrt();
+    Ok(Ok(LosoCase {
+        subject: subject.to_owned(),
+        primitive: held.id.clone(),
+        target: held.condition,
+        duration,
+        rms_generated: rms_joint_distance(&generated.samples, real),
+        rms_min_jerk: rms_joint_distance(&min_jerk.samples, real),
+        path_generated: fingertip_path_distance(model, data, &generated.samples, real)?,
+        path_min_jerk: fingertip_path_distance(model, data, &min_jerk.samples, real)?,
+        torque_generated: torque_cost(model, data, generated)?,
+        torque_min_jerk: torque_cost(model, data, &min_jerk)?,
+        torque_real: torque_cost(model, data, &real_trajectory)?,
+        jerk_generated: generated.squared_jerk_cost(),
+        jerk_min_jerk: min_jerk.squared_jerk_cost(),
+        jerk_real: real_trajectory.squared_jerk_cost(),
+        reach_error,
+    }))
+}
+
+fn summarize(subject: &str, cases: &[&LosoCase]) -> Option<LosoSummary> {
+    if cases.is_empty() {
+        return None;
+    }
+    let n = cases.len() as f64;
+    let mean = |f: fn(&LosoCase) -> f64| cases.iter().map(|c| f(c)).sum::<f64>() / n;
+    Some(LosoSummary {
+        subject: subject.to_owned(),
+        cases: cases.len(),
+        rms_generated: mean(|c| c.rms_generated),
+        rms_min_jerk: mean(|c| c.rms_min_jerk),
+        path_generated: mean(|c| c.path_generated),
+        path_min_jerk: mean(|c| c.path_min_jerk),
+        torque_generated: mean(|c| c.torque_generated),
+        torque_min_jerk: mean(|c| c.torque_min_jerk),
+        torque_real: mean(|c| c.torque_real),
+    })
+}
+
+impl LosoReport {
+    /// The summaries as a Markdown table (distances in degrees and millimetres).
+    pub fn markdown(&self) -> String {
+        let mut out = String::new();
+        out.push_str(&format!(
+            "structure `{}`; {} reaches, {} refused\n\n",
+            self.structure,
+            self.cases.len(),
+            self.failures.len()
+        ));
+        out.push_str("| subject | reaches | RMS joint dist. generated (°) | min-jerk (°) | fingertip path dist. generated (mm) | min-jerk (mm) | torque cost generated | min-jerk | real |\n");
+        out.push_str("|---|---:|---:|---:|---:|---:|---:|---:|---:|\n");
+        for s in &self.summaries {
+            out.push_str(&format!(
+                "| {} | {} | {:.2} | {:.2} | {:.1} | {:.1} | {:.2} | {:.2} | {:.2} |\n",
+                s.subject,
+                s.cases,
+                s.rms_generated.to_degrees(),
+                s.rms_min_jerk.to_degrees(),
+                s.path_generated * 1e3,
+                s.path_min_jerk * 1e3,
+                s.torque_generated,
+                s.torque_min_jerk,
+                s.torque_real
+            ));
+        }
+        out
+    }
+}
+
+/// The fold builder for a fixed structure: `Database::new(primitives, spec)`.
+pub fn with_structure(
+    spec: StructureSpec,
+) -> impl FnMut(&str, Vec<Primitive>) -> Result<Database, DatabaseError> {
+    move |_, primitives| Database::new(primitives, spec)
+}

@@ -1,0 +1,108 @@
+//! `evomotion generate` end to end through the built binary: the same JSON the library answers.
+
+mod generate_common;
+
+use std::process::Command;
+
+use evomotion::generate::{GenerateRequest, generate};
+use evomotion::snapshot::Snapshot;
+
+fn binary() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_evomotion"))
+}
+
+#[test]
+fn generate_prints_the_library_answer_as_json() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let path = dir.path().join("synthetic.json");
+    generate_common::synthetic_snapshot("general:6")
+        .save_atomic(&path)
+        .expect("save snapshot");
+    let output = binary()
+        .args(["generate", "--snapshot"])
+        .arg(&path)
+        .args([
+            "--target",
+            "0.36,-0.18,0.1",
+            "--duration",
+            "1.1",
+            "--rate",
+            "50",
+        ])
+        .output()
+        .expect("run evomotion");
+    assert!(
+        output.status.success(),
+        "stderr: {}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let snapshot = Snapshot::load(&path).expect("load snapshot");
+    let mut request = GenerateRequest::to_target([0.36, -0.18, 0.1]);
+    request.duration = Some(1.1);
+    request.rate_hz = Some(50.0);
+    let expected = serde_json::to_string(&generate(&snapshot, &request).expect("generate"))
+        .expect("serialise")
+        + "\n";
+    assert_eq!(String::from_utf8(output.stdout).expect("utf-8"), expected);
+
+    // the same request as a file gives the same bytes
+    let request_path = dir.path().join("request.json");
+    std::fs::write(
+        &request_path,
+        serde_json::to_vec(&request).expect("request json"),
+    )
+    .expect("write request");
+    let from_file = binary()
+        .args(["generate", "--snapshot"])
+        .arg(&path)
+        .arg("--request")
+        .arg(&request_path)
+        .output()
+        .expect("run evomotion");
+    assert!(from_file.status.success());
+    assert_eq!(
+        String::from_utf8(from_file.stdout).expect("utf-8"),
+        expected
+    );
+}
+
+#[test]
+fn generate_refusals_name_the_problem_and_exit_non_zero() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let path = dir.path().join("synthetic.json");
+    generate_common::synthetic_snapshot("general:6")
+        .save_atomic(&path)
+        .expect("save snapshot");
+    let cases: [(&[&str], &str); 4] = [
+        (&["--target", "2.0,-0.15,0.33"], "unreachable"),
+        (
+            &["--target", "0.36,-0.18,0.1", "--duration", "20"],
+            "duration 20 s is out of range",
+        ),
+        (&["--target", "0.36,-0.18"], "three numbers"),
+        (&["--duration", "1"], "--target"),
+    ];
+    for (args, needle) in cases {
+        let output = binary()
+            .args(["generate", "--snapshot"])
+            .arg(&path)
+            .args(args)
+            .output()
+            .expect("run evomotion");
+        assert!(!output.status.success(), "{args:?} was accepted");
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        assert!(
+            stderr.contains(needle),
+            "{args:?}: stderr {stderr:?} lacks {needle:?}"
+        );
+        assert!(output.stdout.is_empty(), "{args:?} printed on stdout");
+    }
+    let missing = binary()
+        .args(["generate", "--snapshot"])
+        .arg(dir.path().join("absent.json"))
+        .args(["--target", "0.3,0,0.1"])
+        .output()
+        .expect("run evomotion");
+    assert!(!missing.status.success());
+    assert!(String::from_utf8_lossy(&missing.stderr).contains("absent.json"));
+}

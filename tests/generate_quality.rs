@@ -1,0 +1,103 @@
+//! Leave-one-subject-out evaluation on the synthetic snapshot (six synthetic "subjects").
+
+mod generate_common;
+
+use evomotion::database::StructureSpec;
+use evomotion::generate::quality::{
+    fingertip_path_distance, leave_one_subject_out, min_jerk_samples, subject_of, with_structure,
+};
+use evomotion::motion::{GRID_SAMPLES, Interpolant};
+
+#[test]
+fn loso_holds_out_every_subject_and_compares_against_both_references() {
+    let snapshot = generate_common::synthetic_snapshot("general:6");
+    let spec: StructureSpec = "general:6".parse().expect("spec");
+    let mut folds = Vec::new();
+    let report = leave_one_subject_out(
+        &snapshot.model,
+        &snapshot.database,
+        "general:6",
+        |subject, kept| {
+            // no primitive of the held-out subject may be in its fold
+            assert!(
+                kept.iter()
+                    .all(|p| subject_of(p).expect("subject") != subject)
+            );
+            folds.push((subject.to_owned(), kept.len()));
+            with_structure(spec)(subject, kept)
+        },
+    )
+    .expect("loso runs");
+    assert_eq!(folds.len(), 6);
+    assert!(folds.iter().all(|(_, n)| *n == 30), "{folds:?}");
+    assert_eq!(report.cases.len() + report.failures.len(), 36);
+    assert!(report.failures.is_empty(), "{:?}", report.failures);
+    for case in &report.cases {
+        assert!(case.reach_error <= 1e-3);
+        assert!(case.rms_generated.is_finite() && case.rms_generated >= 0.0);
+        assert!(case.torque_real > 0.0 && case.torque_generated > 0.0);
+    }
+    let all = report.summaries.last().expect("overall row");
+    assert_eq!(all.subject, "all");
+    assert_eq!(all.cases, 36);
+    // the synthetic reaches are minimum-jerk plus PCA-learnable shape terms: the database
+    // reproduces them better than a plain minimum-jerk interpolation does
+    assert!(
+        all.rms_generated < all.rms_min_jerk,
+        "generated {} vs min-jerk {}",
+        all.rms_generated,
+        all.rms_min_jerk
+    );
+    assert!(report.markdown().contains("| all | 36 |"));
+}
+
+#[test]
+fn min_jerk_samples_meet_their_boundary_conditions() {
+    let q0 = [0.1, -0.2];
+    let qf = [0.5, 0.3];
+    let slope0 = [0.0, 0.4];
+    let slope1 = [-0.2, 0.0];
+    let samples = min_jerk_samples(&q0, &qf, &slope0, &slope1).expect("finite inputs");
+    let last = GRID_SAMPLES - 1;
+    for j in 0..2 {
+        assert!((samples[(0, j)] - q0[j]).abs() < 1e-12);
+        assert!((samples[(last, j)] - qf[j]).abs() < 1e-12);
+        let d1 = Interpolant::grid().d1();
+        let s0: f64 = (0..GRID_SAMPLES)
+            .map(|k| d1[(0, k)] * samples[(k, j)])
+            .sum();
+        let s1: f64 = (0..GRID_SAMPLES)
+            .map(|k| d1[(last, k)] * samples[(k, j)])
+            .sum();
+        assert!((s0 - slope0[j]).abs() < 1e-9, "slope0 {s0}");
+        assert!((s1 - slope1[j]).abs() < 1e-9, "slope1 {s1}");
+        // and it stays the quintic up to the spline's truncation error
+        let s = 0.3_f64;
+        let k = 30;
+        let quintic = q0[j] * (1.0 - 10.0 * s.powi(3) + 15.0 * s.powi(4) - 6.0 * s.powi(5))
+            + slope0[j] * (s - 6.0 * s.powi(3) + 8.0 * s.powi(4) - 3.0 * s.powi(5))
+            + qf[j] * (10.0 * s.powi(3) - 15.0 * s.powi(4) + 6.0 * s.powi(5))
+            + slope1[j] * (-4.0 * s.powi(3) + 7.0 * s.powi(4) - 3.0 * s.powi(5));
+        assert!((samples[(k, j)] - quintic).abs() < 1e-5);
+    }
+}
+
+#[test]
+fn fingertip_path_distance_is_zero_for_identical_motions_and_the_tip_gap_for_fixed_postures() {
+    let model = generate_common::default_model();
+    let mut data = model.make_data();
+    let rest = generate_common::rest_posture();
+    let mut other = rest.clone();
+    other[4] += 0.3;
+    let a = nalgebra::DMatrix::from_fn(GRID_SAMPLES, 7, |_, j| rest[j]);
+    let b = nalgebra::DMatrix::from_fn(GRID_SAMPLES, 7, |_, j| other[j]);
+    assert_eq!(
+        fingertip_path_distance(&model, &mut data, &a, &a).expect("fk"),
+        0.0
+    );
+    let ta = evomotion::robot::tip_position(&model, &mut data, &rest).expect("fk");
+    let tb = evomotion::robot::tip_position(&model, &mut data, &other).expect("fk");
+    let gap = (ta - tb).norm();
+    let d = fingertip_path_distance(&model, &mut data, &a, &b).expect("fk");
+    assert!((d - gap).abs() < 1e-12 && gap > 0.01);
+}
