@@ -25,7 +25,10 @@
 //! 6. **Basis and boundary solve**: per joint, PCA of the selection with three components plus the
 //!    offset, and the 4×4 boundary solve of eq. 5 (`motion::solve_boundary`, which fills a short basis
 //!    with fixed quintic Hermite terms so the boundary conditions always hold exactly; the PCs used
-//!    per joint are reported).
+//!    per joint are reported). Per joint, the solutions with 3, 2, 1 and 0 components are all
+//!    exact; the one departing least from the selection's mean path is kept (ties keep more
+//!    components), so a start or end the neighbours did not share is not met by amplifying
+//!    ill-conditioned components into a wild motion.
 //! 7. **Joint limits.** Every knot of the 101-sample motion and every output sample is checked
 //!    against the joint limits. A joint whose path leaves them is re-solved with one principal
 //!    component fewer (down to none: mean + offset + Hermite correction), which keeps its boundary
@@ -59,8 +62,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::database::{Database, Selection};
 use crate::motion::{
-    self, GRID_SAMPLES, JointBoundary, MotionBasis, Resampled, Trajectory, fit_motion_basis,
-    solve_boundary,
+    self, GRID_SAMPLES, JointBasis, JointBoundary, MotionBasis, Resampled, Trajectory,
+    fit_motion_basis, solve_boundary,
 };
 use crate::robot::{self, IkOptions, RobotData, RobotModel};
 use crate::snapshot::Snapshot;
@@ -589,6 +592,35 @@ fn worst_violation(
     worst
 }
 
+/// The eq.-5 solve of one joint with at most `cap` components: among the exact-boundary solutions
+/// with `cap, cap − 1, …, 0` components, the one whose path departs least (sum of squares over the
+/// knots) from the selection's mean path; ties keep more components. An ill-conditioned set of
+/// components (small boundary values, so large weights) would otherwise amplify into a wild motion
+/// to meet a start or end the neighbours did not share; this keeps the shape the data supports.
+fn solve_joint(
+    basis: &JointBasis,
+    cap: usize,
+    boundary: &JointBoundary,
+    out: &mut [f64],
+    candidate: &mut [f64],
+) -> Result<usize, GenerateError> {
+    let mut best: Option<(f64, usize)> = None;
+    for m in (0..=cap).rev() {
+        let used = solve_boundary(basis, m, boundary, candidate)
+            .map_err(|e| GenerateError::internal("solving the boundary conditions", e))?;
+        let departure: f64 = candidate
+            .iter()
+            .zip(&basis.mean)
+            .map(|(q, mu)| (q - mu).powi(2))
+            .sum();
+        if best.is_none_or(|(d, _)| departure < d) {
+            best = Some((departure, used));
+            out.copy_from_slice(candidate);
+        }
+    }
+    Ok(best.map_or(0, |(_, used)| used))
+}
+
 /// The eq.-5 solve of every joint, re-solving any joint that leaves its limits with fewer components.
 fn solve_within_limits(
     model: &RobotModel,
@@ -603,13 +635,19 @@ fn solve_within_limits(
     let mut pcs_used = vec![0; nv];
     let mut samples = DMatrix::<f64>::zeros(GRID_SAMPLES, nv);
     let mut dirty = vec![true; nv];
+    let mut candidate = vec![0.0; GRID_SAMPLES];
     loop {
         for j in 0..nv {
             if dirty[j] {
                 let mut column = samples.column_mut(j);
                 let out = column.as_mut_slice();
-                pcs_used[j] = solve_boundary(&basis.joints[j], asked[j], &boundaries[j], out)
-                    .map_err(|e| GenerateError::internal("solving the boundary conditions", e))?;
+                pcs_used[j] = solve_joint(
+                    &basis.joints[j],
+                    asked[j],
+                    &boundaries[j],
+                    out,
+                    &mut candidate,
+                )?;
                 dirty[j] = false;
             }
         }
