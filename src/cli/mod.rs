@@ -7,7 +7,10 @@ pub mod quality;
 
 use clap::{Parser, Subcommand};
 
+pub mod demos;
+pub mod evolve;
 pub mod robot;
+pub mod snapshot;
 
 /// evomotion: human-like, torque-efficient reaching motions for robot arms.
 #[derive(Debug, Parser)]
@@ -21,12 +24,18 @@ pub struct Cli {
 /// The subcommands.
 #[derive(Debug, Subcommand)]
 pub enum Command {
+    /// Evolve a snapshot's database offline (the paper's evolutionary process) and write the result.
+    Evolve(evolve::EvolveArgs),
     /// Robot model: forward kinematics, inverse dynamics, model facts.
     Robot(robot::RobotArgs),
     /// Generate one reach for a target from a snapshot (JSON on stdout, as `POST /generate`).
     Generate(generate::GenerateArgs),
     /// Quality evaluations of generation (leave one subject out).
     Quality(quality::QualityArgs),
+    /// Snapshot files: inspect, verify, restructure.
+    Snapshot(snapshot::SnapshotArgs),
+    /// Human demonstrations: show them retargeted, plot one.
+    Demos(demos::DemosArgs),
 }
 
 /// Runs one parsed command line.
@@ -35,8 +44,11 @@ pub enum Command {
 /// Whatever the command reports; the binary prints it and exits non-zero.
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
+        Command::Evolve(args) => evolve::run(args),
         Command::Robot(args) => robot::run(args),
         Command::Generate(args) => generate::run(args),
         Command::Quality(args) => quality::run(args),
+        Command::Snapshot(args) => snapshot::run(args),
+        Command::Demos(args) => demos::run(args),
     }
 }

@@ -1,0 +1,338 @@
+//! `evomotion demos import | show | plot`: human demonstrations, retargeted to the robot.
+//!
+//! Run from the repository root (the defaults are relative paths there):
+//! - `evomotion demos import` retargets the shipped right-arm trials, keeps one per (subject, task)
+//!   (the repetition with the most typical endpoint: 36 primitives) and writes the generation-0
+//!   snapshot `db_snapshots/human.json` (general structure, k = 6). With `--joints FILE.json|FILE.csv`
+//!   it imports a user's own joint trajectories instead (format in `evomotion::demos::joints`).
+//! - `evomotion demos show [--trial NAME]` prints the demonstrations as JSON: conditions, targets,
+//!   durations, residuals (per frame too for one trial) and a summary over all trials.
+//! - `evomotion demos plot --trial NAME --out FILE.svg` draws human vs robot elbow, wrist and
+//!   fingertip paths (side and top views).
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use clap::{Args, Subcommand};
+use serde_json::json;
+
+use crate::database::StructureSpec;
+use crate::demos::{
+    Arm, DEFAULT_DATA_DIR, Dataset, Demonstration, ResidualStats, RetargetConfig, Retargeter,
+    build_database, demonstrations, imported_database, plot_retargeted, read_joint_file,
+    retarget_trial, select_typical,
+};
+use crate::robot::{DEFAULT_BASE_LINK, DEFAULT_TIP_LINK, RobotModel};
+use crate::snapshot::Snapshot;
+
+/// Arguments of `evomotion demos`.
+#[derive(Debug, Args)]
+pub struct DemosArgs {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: DemosCommand,
+}
+
+/// The `demos` subcommands.
+#[derive(Debug, Subcommand)]
+pub enum DemosCommand {
+    /// Retarget the human reaches (or import joint trajectories) and write a generation-0 snapshot.
+    Import(ImportArgs),
+    /// Print demonstrations as JSON: conditions, durations, retargeting residuals.
+    Show(ShowArgs),
+    /// Write an SVG of one trial's human vs retargeted fingertip, wrist and elbow paths.
+    Plot(PlotArgs),
+}
+
+/// The robot to retarget to.
+#[derive(Debug, Args)]
+pub struct RobotArgs {
+    /// URDF of the robot (default: the bundled default robot, `robots/mahru_like_arm.urdf`).
+    #[arg(long)]
+    pub urdf: Option<PathBuf>,
+    /// Base link of the chain.
+    #[arg(long, default_value = DEFAULT_BASE_LINK)]
+    pub base: String,
+    /// Tip link of the chain (the fingertip).
+    #[arg(long, default_value = DEFAULT_TIP_LINK)]
+    pub tip: String,
+}
+
+impl RobotArgs {
+    fn load(&self) -> Result<RobotModel> {
+        match &self.urdf {
+            Some(path) => RobotModel::from_urdf_file(path, &self.base, &self.tip)
+                .with_context(|| format!("loading the robot from {}", path.display())),
+            None => RobotModel::from_urdf_str(crate::robot::DEFAULT_URDF, &self.base, &self.tip)
+                .context("building the default robot"),
+        }
+    }
+}
+
+/// Arguments of `demos import`.
+#[derive(Debug, Args)]
+pub struct ImportArgs {
+    /// Folder of the human data (`trials_index.csv` and `trials/`).
+    #[arg(long, default_value = DEFAULT_DATA_DIR)]
+    pub data: PathBuf,
+    /// Import these joint trajectories (.json or .csv, see `evomotion::demos::joints`) instead of
+    /// retargeting the human data.
+    #[arg(long)]
+    pub joints: Option<PathBuf>,
+    /// Snapshot file to write (atomically).
+    #[arg(long, default_value = "db_snapshots/human.json")]
+    pub out: PathBuf,
+    /// Database structure: general:K, clustered:NXxNYxNZ:PER_CELL, type1 or type2.
+    #[arg(long, default_value = "general:6")]
+    pub structure: String,
+    /// Snapshot id (default: `human-gen0`, or derived from the content with --joints).
+    #[arg(long)]
+    pub id: Option<String>,
+    /// Keep every right-arm trial instead of one per (subject, task).
+    #[arg(long)]
+    pub all_trials: bool,
+    /// The robot.
+    #[command(flatten)]
+    pub robot: RobotArgs,
+}
+
+/// Arguments of `demos show`.
+#[derive(Debug, Args)]
+pub struct ShowArgs {
+    /// Folder of the human data.
+    #[arg(long, default_value = DEFAULT_DATA_DIR)]
+    pub data: PathBuf,
+    /// Show only this trial (e.g. `ADL001_forward_R_1`), with per-frame residuals.
+    #[arg(long)]
+    pub trial: Option<String>,
+    /// The robot.
+    #[command(flatten)]
+    pub robot: RobotArgs,
+}
+
+/// Arguments of `demos plot`.
+#[derive(Debug, Args)]
+pub struct PlotArgs {
+    /// Folder of the human data.
+    #[arg(long, default_value = DEFAULT_DATA_DIR)]
+    pub data: PathBuf,
+    /// The trial to draw, e.g. `ADL001_forward_R_1`.
+    #[arg(long)]
+    pub trial: String,
+    /// SVG file to write (atomically).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// The robot.
+    #[command(flatten)]
+    pub robot: RobotArgs,
+}
+
+/// Runs `evomotion demos ...`.
+///
+/// # Errors
+/// Any failure to read the data, retarget, build the database or write the file, with context.
+pub fn run(args: DemosArgs) -> Result<()> {
+    match args.command {
+        DemosCommand::Import(a) => import(&a),
+        DemosCommand::Show(a) => show(&a),
+        DemosCommand::Plot(a) => plot(&a),
+    }
+}
+
+fn load_data(dir: &Path) -> Result<Dataset> {
+    Dataset::load(dir).with_context(|| {
+        format!(
+            "reading the human data in {} (run from the repository root or pass --data)",
+            dir.display()
+        )
+    })
+}
+
+fn import(a: &ImportArgs) -> Result<()> {
+    let structure: StructureSpec = a
+        .structure
+        .parse()
+        .with_context(|| format!("--structure {}", a.structure))?;
+    let model = a.robot.load()?;
+    let (database, id, description, report) = match &a.joints {
+        Some(file) => {
+            let trajectories = read_joint_file(file, &model)
+                .with_context(|| format!("importing joint trajectories from {}", file.display()))?;
+            let label = file.file_name().map_or_else(
+                || file.display().to_string(),
+                |n| n.to_string_lossy().into_owned(),
+            );
+            let database = imported_database(&model, &label, &trajectories, structure)
+                .context("building the database")?;
+            let report = json!({
+                "source": file.display().to_string(),
+                "primitives": trajectories.iter().map(|t| json!({
+                    "id": t.id, "target": t.target, "condition": t.condition, "duration": t.duration,
+                    "reach_error_mm": 1e3 * (nalgebra::Vector3::from(t.target) - nalgebra::Vector3::from(t.condition)).norm(),
+                })).collect::<Vec<_>>(),
+            });
+            (
+                database,
+                a.id.clone(),
+                format!("generation 0: joint trajectories imported from {label}"),
+                report,
+            )
+        }
+        None => {
+            let data = load_data(&a.data)?;
+            let mut retargeter = Retargeter::new(&model, RetargetConfig::default())
+                .context("setting up retargeting for this robot")?;
+            let demos = demonstrations(&data, &mut retargeter).context("retargeting")?;
+            let chosen: Vec<&Demonstration> = if a.all_trials {
+                demos.iter().collect()
+            } else {
+                select_typical(&demos)
+            };
+            let database =
+                build_database(&model, &chosen, structure).context("building the database")?;
+            let report = json!({
+                "source": a.data.display().to_string(),
+                "retargeted_trials": demos.len(),
+                "selected": chosen.iter().map(|d| d.trial.as_str()).collect::<Vec<_>>(),
+                "summary_all_trials": summary(&demos),
+                "summary_selected": summary_refs(&chosen),
+            });
+            (
+                database,
+                Some(a.id.clone().unwrap_or_else(|| "human-gen0".into())),
+                format!(
+                    "generation 0: {} right-arm human reaches (UE_ADLdatabase, MIT licence, see \
+                     data/human-reaching/ue-adl-database/LICENSE) retargeted to the robot, one per \
+                     subject and task",
+                    chosen.len()
+                ),
+                report,
+            )
+        }
+    };
+    let primitives = database.len();
+    let snapshot = Snapshot::build(
+        id,
+        None,
+        description,
+        model.urdf().to_string(),
+        &a.robot.base,
+        &a.robot.tip,
+        database,
+        None,
+    )
+    .context("building the snapshot")?;
+    if let Some(dir) = a.out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    snapshot
+        .save_atomic(&a.out)
+        .with_context(|| format!("writing {}", a.out.display()))?;
+    let out = json!({
+        "out": a.out.display().to_string(),
+        "id": snapshot.id,
+        "structure": a.structure,
+        "primitives": primitives,
+        "import": report,
+    });
+    println!("{}", serde_json::to_string_pretty(&out)?);
+    Ok(())
+}
+
+fn show(a: &ShowArgs) -> Result<()> {
+    let model = a.robot.load()?;
+    let data = load_data(&a.data)?;
+    let mut retargeter = Retargeter::new(&model, RetargetConfig::default())
+        .context("setting up retargeting for this robot")?;
+    let out = match &a.trial {
+        Some(name) => {
+            let trial = data.trial(name)?.clone();
+            let (r, d) = retarget_trial(&data, &trial, &mut retargeter)
+                .with_context(|| format!("retargeting {}", trial.name))?;
+            let per_frame: Vec<_> = r
+                .residuals()
+                .iter()
+                .zip(&r.times)
+                .map(|(d, t)| {
+                    json!({"time": t, "elbow_mm": 1e3 * d[0], "wrist_mm": 1e3 * d[1], "fingertip_mm": 1e3 * d[2]})
+                })
+                .collect();
+            json!({
+                "joint_names": model.joint_names(),
+                "trial": d,
+                "scale": r.mapping.scale,
+                "per_frame": per_frame,
+                "grid_samples": (0..d.samples.nrows()).map(|k| d.samples.row(k).iter().copied().collect::<Vec<f64>>()).collect::<Vec<_>>(),
+            })
+        }
+        None => {
+            let demos = demonstrations(&data, &mut retargeter).context("retargeting")?;
+            let selected: Vec<&str> = select_typical(&demos)
+                .iter()
+                .map(|d| d.trial.as_str())
+                .collect();
+            json!({
+                "joint_names": model.joint_names(),
+                "trials": demos,
+                "selected": selected,
+                "summary": summary(&demos),
+            })
+        }
+    };
+    println!("{}", serde_json::to_string_pretty(&out)?);
+    Ok(())
+}
+
+fn plot(a: &PlotArgs) -> Result<()> {
+    let model = a.robot.load()?;
+    let data = load_data(&a.data)?;
+    let trial = data.trial(&a.trial)?.clone();
+    if trial.arm != Arm::Right {
+        anyhow::bail!(
+            "trial {} is a left-arm reach; only right-arm trials are retargeted",
+            trial.name
+        );
+    }
+    let mut retargeter = Retargeter::new(&model, RetargetConfig::default())
+        .context("setting up retargeting for this robot")?;
+    let (r, d) = retarget_trial(&data, &trial, &mut retargeter)
+        .with_context(|| format!("retargeting {}", trial.name))?;
+    plot_retargeted(&r, &a.out).with_context(|| format!("writing {}", a.out.display()))?;
+    println!(
+        "{}",
+        serde_json::to_string_pretty(&json!({"out": a.out.display().to_string(), "trial": d}))?
+    );
+    Ok(())
+}
+
+fn summary(demos: &[Demonstration]) -> serde_json::Value {
+    summary_refs(&demos.iter().collect::<Vec<_>>())
+}
+
+/// Residual statistics over trials: per point, the mean over trials of the per-trial mean and the
+/// largest per-trial maximum; the final fingertip error; unreachable targets; largest joint step.
+fn summary_refs(demos: &[&Demonstration]) -> serde_json::Value {
+    let n = demos.len().max(1) as f64;
+    let pool = |f: fn(&Demonstration) -> ResidualStats| {
+        let mean = demos.iter().map(|d| f(d).mean_mm).sum::<f64>() / n;
+        let rms = (demos.iter().map(|d| f(d).rms_mm.powi(2)).sum::<f64>() / n).sqrt();
+        let max = demos.iter().map(|d| f(d).max_mm).fold(0.0, f64::max);
+        json!({"mean_mm": mean, "rms_mm": rms, "max_mm": max})
+    };
+    let finals: Vec<f64> = demos
+        .iter()
+        .map(|d| d.residuals.final_fingertip_mm)
+        .collect();
+    json!({
+        "trials": demos.len(),
+        "unreachable": demos.iter().filter(|d| !d.reachable).count(),
+        "elbow": pool(|d| d.residuals.elbow),
+        "wrist": pool(|d| d.residuals.wrist),
+        "fingertip": pool(|d| d.residuals.fingertip),
+        "final_fingertip_mm": {
+            "mean": finals.iter().sum::<f64>() / n,
+            "max": finals.iter().copied().fold(0.0, f64::max),
+        },
+        "max_joint_step_rad": demos.iter().map(|d| d.max_joint_step).fold(0.0, f64::max),
+    })
+}
