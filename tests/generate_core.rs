@@ -118,8 +118,8 @@ fn default_start_is_the_rest_posture_at_rest_and_ends_at_rest() {
     let rest = snapshot.database.rest_posture();
     let first = &response.points[0];
     let end = response.points.last().expect("points");
-    for j in 0..rest.len() {
-        assert_close(first.positions[j], rest[j], 1e-9, "rest position");
+    for (j, &q) in rest.iter().enumerate() {
+        assert_close(first.positions[j], q, 1e-9, "rest position");
         assert_close(first.velocities[j], 0.0, 1e-9, "start velocity");
         assert_close(end.velocities[j], 0.0, 1e-9, "end velocity");
     }
@@ -387,7 +387,8 @@ fn bad_requests_are_refused_with_the_right_typed_error() {
     let snapshot = general();
     let base = || GenerateRequest::to_target([0.35, -0.15, 0.1]);
     let rest = snapshot.database.rest_posture();
-    let mut cases: Vec<(&str, GenerateRequest, fn(&GenerateError) -> bool)> = Vec::new();
+    type Case = (&'static str, GenerateRequest, fn(&GenerateError) -> bool);
+    let mut cases: Vec<Case> = Vec::new();
     let mut r = base();
     r.target[1] = f64::NAN;
     cases.push((
