@@ -6,6 +6,7 @@
 //! nothing of HTTP; `http` is a thin edge over it and `cli` is the command-line front end.
 
 pub mod cli;
+pub mod config;
 pub mod database;
 pub mod demos;
 pub mod evolve;
@@ -16,3 +17,4 @@ pub mod motion;
 pub mod report;
 pub mod robot;
 pub mod snapshot;
+pub mod telemetry;

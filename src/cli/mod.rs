@@ -2,6 +2,8 @@
 //!
 //! Each area has its own file with its clap arguments and a `run` function; this file only dispatches.
 
+pub mod serve;
+
 use clap::{Parser, Subcommand};
 
 /// evomotion: human-like, torque-efficient reaching motions for robot arms.
@@ -15,12 +17,17 @@ pub struct Cli {
 
 /// The subcommands.
 #[derive(Debug, Subcommand)]
-pub enum Command {}
+pub enum Command {
+    /// Run the HTTP service on the snapshot directory.
+    Serve(serve::ServeArgs),
+}
 
 /// Runs one parsed command line.
 ///
 /// # Errors
 /// Whatever the command reports; the binary prints it and exits non-zero.
 pub fn run(cli: Cli) -> anyhow::Result<()> {
-    match cli.command {}
+    match cli.command {
+        Command::Serve(args) => serve::run(args),
+    }
 }

@@ -1,1 +1,301 @@
-//! The HTTP edge: the only module that names axum.
+//! The HTTP service: a thin axum edge over the core (the only module that names axum).
+//!
+//! [`router`] builds every route from one table ([`routes`] lists it, and the contract test holds it
+//! to `openapi/openapi.yaml`); [`serve`] runs it with graceful shutdown. Every error is a
+//! [`Problem`]; every request takes the active snapshot once at its start.
+
+pub mod auth;
+pub mod json;
+pub mod metrics;
+pub mod problem;
+pub mod routes;
+pub mod state;
+
+use std::future::Future;
+use std::net::SocketAddr;
+use std::sync::Arc;
+use std::time::Duration;
+
+use axum::Router;
+use axum::extract::{DefaultBodyLimit, Request, State};
+use axum::handler::Handler;
+use axum::http::{HeaderValue, Method, StatusCode, Uri, header};
+use axum::middleware::{self, Next};
+use axum::response::{IntoResponse, Response};
+use axum::routing::{MethodFilter, on};
+use tower_http::catch_panic::CatchPanicLayer;
+
+pub use problem::Problem;
+pub use state::{AppState, StartupError};
+
+/// One routed path and method.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RouteEntry {
+    /// Path template as in the OpenAPI document (`/jobs/{id}`).
+    pub path: &'static str,
+    /// The method.
+    pub method: Method,
+}
+
+struct Table {
+    router: Router<Arc<AppState>>,
+    routes: Vec<RouteEntry>,
+}
+
+impl Table {
+    fn at<H, T>(mut self, method: Method, path: &'static str, handler: H) -> Self
+    where
+        H: Handler<T, Arc<AppState>>,
+        T: 'static,
+    {
+        self.router = self.router.route(path, on(filter(&method), handler));
+        self.routes.push(RouteEntry { path, method });
+        self
+    }
+
+    fn at_limited<H, T>(
+        mut self,
+        method: Method,
+        path: &'static str,
+        handler: H,
+        limit: usize,
+    ) -> Self
+    where
+        H: Handler<T, Arc<AppState>>,
+        T: 'static,
+    {
+        self.router = self.router.route(
+            path,
+            on(filter(&method), handler).layer(DefaultBodyLimit::max(limit)),
+        );
+        self.routes.push(RouteEntry { path, method });
+        self
+    }
+}
+
+fn filter(method: &Method) -> MethodFilter {
+    MethodFilter::try_from(method.clone()).expect("route table uses standard methods")
+}
+
+fn table(upload_limit: usize) -> Table {
+    use routes::{generate, health, jobs, snapshots};
+    let t = Table {
+        router: Router::new(),
+        routes: Vec::new(),
+    };
+    t.at(Method::GET, "/healthz", health::healthz)
+        .at(Method::GET, "/readyz", health::readyz)
+        .at(Method::GET, "/metrics", health::metrics)
+        .at(Method::GET, "/openapi.json", health::openapi)
+        .at(Method::POST, "/generate", generate::generate_one)
+        .at(Method::POST, "/generate/batch", generate::generate_batch)
+        .at(Method::POST, "/evolve", jobs::jobs_create)
+        .at(Method::GET, "/jobs", jobs::jobs_list)
+        .at(Method::GET, "/jobs/{id}", jobs::jobs_get)
+        .at(Method::DELETE, "/jobs/{id}", jobs::jobs_cancel)
+        .at(Method::GET, "/jobs/{id}/events", jobs::jobs_events)
+        .at(Method::GET, "/snapshots", snapshots::snapshots_list)
+        .at_limited(
+            Method::POST,
+            "/snapshots",
+            snapshots::snapshots_upload,
+            upload_limit,
+        )
+        .at(Method::GET, "/snapshots/{id}", snapshots::snapshots_get)
+        .at(
+            Method::POST,
+            "/snapshots/{id}/activate",
+            snapshots::snapshots_activate,
+        )
+}
+
+/// Every routed path and method (HEAD is implied by GET and not listed).
+pub fn routes() -> Vec<RouteEntry> {
+    table(1).routes
+}
+
+/// The application: routes, fallbacks (404 and 405 as problems), body limit, request timeout,
+/// panic catcher, metrics.
+pub fn router(state: Arc<AppState>) -> Router {
+    let body_limit = state.config.body_limit_bytes;
+    table(state.config.upload_limit_bytes)
+        .router
+        .fallback(not_found)
+        .method_not_allowed_fallback(method_not_allowed)
+        .layer(DefaultBodyLimit::max(body_limit))
+        .layer(middleware::from_fn_with_state(Arc::clone(&state), timeout))
+        .layer(middleware::from_fn(metrics::track))
+        .layer(CatchPanicLayer::custom(panic_problem))
+        .with_state(state)
+}
+
+/// Serves `state` on `listener` until `shutdown` resolves, then stops accepting, lets in-flight
+/// requests finish, ends event streams, and stops the job workers (waiting up to the configured
+/// grace).
+///
+/// # Errors
+/// The listener's I/O error.
+pub async fn serve(
+    listener: tokio::net::TcpListener,
+    state: Arc<AppState>,
+    shutdown: impl Future<Output = ()> + Send + 'static,
+) -> std::io::Result<()> {
+    let app = router(Arc::clone(&state));
+    let token = state.shutdown.clone();
+    let signal = async move {
+        shutdown.await;
+        token.cancel();
+    };
+    let served = axum::serve(
+        listener,
+        app.into_make_service_with_connect_info::<SocketAddr>(),
+    )
+    .with_graceful_shutdown(signal)
+    .await;
+    state.shutdown.cancel();
+    let grace = state.config.shutdown_grace();
+    let jobs = Arc::clone(&state.jobs);
+    let stopped = tokio::task::spawn_blocking(move || jobs.shutdown(grace))
+        .await
+        .unwrap_or(false);
+    if !stopped {
+        tracing::warn!(
+            grace_secs = grace.as_secs(),
+            "job workers did not stop within the grace period"
+        );
+    }
+    served
+}
+
+/// Resolves on SIGTERM or ctrl-c.
+pub async fn shutdown_signal() {
+    let ctrl_c = async {
+        if let Err(e) = tokio::signal::ctrl_c().await {
+            tracing::error!(error = %e, "cannot listen for ctrl-c");
+            std::future::pending::<()>().await;
+        }
+    };
+    #[cfg(unix)]
+    let terminate = async {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut s) => {
+                s.recv().await;
+            }
+            Err(e) => {
+                tracing::error!(error = %e, "cannot listen for SIGTERM");
+                std::future::pending::<()>().await;
+            }
+        }
+    };
+    #[cfg(not(unix))]
+    let terminate = std::future::pending::<()>();
+    tokio::select! {
+        () = ctrl_c => tracing::info!("ctrl-c: shutting down"),
+        () = terminate => tracing::info!("SIGTERM: shutting down"),
+    }
+}
+
+async fn not_found(uri: Uri) -> Problem {
+    Problem::not_found(format!(
+        "no route for {}; GET /openapi.json lists the routes",
+        uri.path()
+    ))
+    .with_instance(uri.path())
+}
+
+async fn method_not_allowed(method: Method, uri: Uri) -> Response {
+    let allowed = allowed_methods(uri.path());
+    let mut problem = Problem::new(
+        problem::types::METHOD_NOT_ALLOWED,
+        "Method not allowed",
+        StatusCode::METHOD_NOT_ALLOWED,
+        format!(
+            "{} does not answer {method}; it answers {}",
+            uri.path(),
+            allowed.join(", ")
+        ),
+    )
+    .with_instance(uri.path());
+    if let Ok(value) = HeaderValue::from_str(&allowed.join(",")) {
+        problem = problem.with_header(header::ALLOW, value);
+    }
+    problem.into_response()
+}
+
+/// Methods of the table's routes whose template matches `path`.
+fn allowed_methods(path: &str) -> Vec<String> {
+    let mut methods: Vec<String> = routes()
+        .into_iter()
+        .filter(|r| template_matches(r.path, path))
+        .map(|r| r.method.to_string())
+        .collect();
+    if methods.iter().any(|m| m == "GET") {
+        methods.push("HEAD".into());
+    }
+    methods
+}
+
+fn template_matches(template: &str, path: &str) -> bool {
+    let t: Vec<&str> = template.split('/').collect();
+    let p: Vec<&str> = path.split('/').collect();
+    t.len() == p.len()
+        && t.iter()
+            .zip(&p)
+            .all(|(t, p)| (t.starts_with('{') && !p.is_empty()) || t == p)
+}
+
+/// Middleware: answers 503 (a problem) when the handler has not produced a response in time.
+/// Event streams are exempt once their headers are sent (the timeout covers the head only).
+async fn timeout(State(state): State<Arc<AppState>>, request: Request, next: Next) -> Response {
+    let limit: Duration = state.config.request_timeout();
+    match tokio::time::timeout(limit, next.run(request)).await {
+        Ok(response) => response,
+        Err(_) => Problem::new(
+            problem::types::TIMEOUT,
+            "Request timeout",
+            StatusCode::SERVICE_UNAVAILABLE,
+            format!(
+                "the request took longer than {} s; send a smaller request or retry later",
+                limit.as_secs()
+            ),
+        )
+        .with_header(header::RETRY_AFTER, HeaderValue::from_static("1"))
+        .into_response(),
+    }
+}
+
+fn panic_problem(payload: Box<dyn std::any::Any + Send + 'static>) -> Response {
+    let message = payload
+        .downcast_ref::<String>()
+        .map(String::as_str)
+        .or_else(|| payload.downcast_ref::<&str>().copied())
+        .unwrap_or("(no message)");
+    let cause = std::io::Error::other(format!("handler panicked: {message}"));
+    Problem::internal(&cause).into_response()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn templates_match_whole_segments() {
+        assert!(template_matches("/jobs/{id}", "/jobs/abc"));
+        assert!(!template_matches("/jobs/{id}", "/jobs/"));
+        assert!(!template_matches("/jobs/{id}", "/jobs/abc/events"));
+        assert!(template_matches("/jobs/{id}/events", "/jobs/abc/events"));
+        assert!(!template_matches("/generate", "/generate/batch"));
+    }
+
+    #[test]
+    fn route_table_has_no_duplicates() {
+        let routes = routes();
+        for (i, a) in routes.iter().enumerate() {
+            for b in &routes[i + 1..] {
+                assert!(a != b, "{a:?} routed twice");
+            }
+        }
+        assert!(allowed_methods("/snapshots").contains(&"POST".to_owned()));
+        assert!(allowed_methods("/snapshots").contains(&"HEAD".to_owned()));
+    }
+}

@@ -1,1 +1,3 @@
 //! Versioned, self-contained, checksummed database snapshot files.
+
+pub mod store;

@@ -1,0 +1,607 @@
+openapi: 3.0.3
+info:
+  title: evomotion
+  version: 0.1.0
+  description: |
+    Human-like, torque-efficient reaching motions for a robot arm, synthesised in a fraction of a
+    millisecond from an evolved database of motion primitives (a snapshot). Operators evolve
+    databases in background jobs and hot-swap the snapshot the service answers from.
+
+    Units are SI everywhere: metres, seconds, radians, newton-metres. Joint vectors list the
+    joints base to tip, in the order of `joint_names`.
+
+    Every error is `application/problem+json` (RFC 9457) with a `type` from the list in the
+    `Problem` schema and a `detail` that says what to change.
+
+    Admin operations (evolve, cancel, upload, activate) need `Authorization: Bearer <token>`
+    when the server has `EVOMOTION_ADMIN_TOKEN` set, and answer only loopback clients when it
+    has not.
+  license:
+    name: MIT
+servers:
+  - url: http://127.0.0.1:8080
+tags:
+  - name: motion
+  - name: jobs
+  - name: snapshots
+  - name: operations
+paths:
+  /generate:
+    post:
+      tags: [motion]
+      operationId: generate
+      summary: One reaching motion for one target, from the active snapshot.
+      requestBody:
+        required: true
+        content:
+          application/json:
+            schema: { $ref: '#/components/schemas/GenerateRequest' }
+            example: { target: [0.35, -0.25, 0.05], duration: 1.2, rate_hz: 50 }
+      responses:
+        '200':
+          description: The motion (layout of ROS trajectory_msgs/JointTrajectory).
+          content:
+            application/json:
+              schema: { $ref: '#/components/schemas/GenerateResponse' }
+        '400': { $ref: '#/components/responses/Problem' }
+        '413': { $ref: '#/components/responses/Problem' }
+        '415': { $ref: '#/components/responses/Problem' }
+        '422': { $ref: '#/components/responses/Problem' }
+        '500': { $ref: '#/components/responses/Problem' }
+        '503': { $ref: '#/components/responses/Problem' }
+  /generate/batch:
+    post:
+      tags: [motion]
+      operationId: generateBatch
+      summary: Up to 256 requests in one call, answered in order from one snapshot.
+      requestBody:
+        required: true
+        content:
+          application/json:
+            schema: { $ref: '#/components/schemas/BatchRequest' }
+      responses:
+        '200':
+          description: One result per request, in order; each is an answer or a problem.
+          content:
+            application/json:
+              schema: { $ref: '#/components/schemas/BatchResponse' }
+        '400': { $ref: '#/components/responses/Problem' }
+        '413': { $ref: '#/components/responses/Problem' }
+        '415': { $ref: '#/components/responses/Problem' }
+        '422': { $ref: '#/components/responses/Problem' }
+        '500': { $ref: '#/components/responses/Problem' }
+        '503': { $ref: '#/components/responses/Problem' }
+  /evolve:
+    post:
+      tags: [jobs]
+      operationId: evolve
+      summary: Start an evolve job over the worker pool (admin).
+      security: [{ bearer: [] }, {}]
+      requestBody:
+        required: true
+        content:
+          application/json:
+            schema: { $ref: '#/components/schemas/EvolveRequest' }
+            example: { generations: 2, structure: type1, seed: 7, activate: true }
+      responses:
+        '202':
+          description: Admitted; watch it at the `Location`.
+          headers:
+            Location:
+              schema: { type: string }
+              description: /jobs/{id}
+          content:
+            application/json:
+              schema: { $ref: '#/components/schemas/Job' }
+        '400': { $ref: '#/components/responses/Problem' }
+        '401': { $ref: '#/components/responses/Problem' }
+        '403': { $ref: '#/components/responses/Problem' }
+        '404': { $ref: '#/components/responses/Problem' }
+        '413': { $ref: '#/components/responses/Problem' }
+        '415': { $ref: '#/components/responses/Problem' }
+        '422': { $ref: '#/components/responses/Problem' }
+        '429':
+          description: The job queue is full; retry after `Retry-After` seconds.
+          headers:
+            Retry-After:
+              schema: { type: integer }
+          content:
+            application/problem+json:
+              schema: { $ref: '#/components/schemas/Problem' }
+        '500': { $ref: '#/components/responses/Problem' }
+        '503': { $ref: '#/components/responses/Problem' }
+  /jobs:
+    get:
+      tags: [jobs]
+      operationId: listJobs
+      summary: Every job, oldest first (finished ones too, across restarts).
+      responses:
+        '200':
+          description: The jobs.
+          content:
+            application/json:
+              schema: { $ref: '#/components/schemas/JobList' }
+        '500': { $ref: '#/components/responses/Problem' }
+  /jobs/{id}:
+    parameters:
+      - { $ref: '#/components/parameters/JobId' }
+    get:
+      tags: [jobs]
+      operationId: getJob
+      summary: One job with its progress and per-generation history.
+      responses:
+        '200':
+          description: The job.
+          content:
+            application/json:
+              schema: { $ref: '#/components/schemas/Job' }
+        '400': { $ref: '#/components/responses/Problem' }
+        '404': { $ref: '#/components/responses/Problem' }
+        '500': { $ref: '#/components/responses/Problem' }
+    delete:
+      tags: [jobs]
+      operationId: cancelJob
+      summary: Cancel a queued or running job (admin).
+      security: [{ bearer: [] }, {}]
+      responses:
+        '202':
+          description: Cancellation asked for; a running job turns `cancelled` soon after.
+          content:
+            application/json:
+              schema: { $ref: '#/components/schemas/Job' }
+        '400': { $ref: '#/components/responses/Problem' }
+        '401': { $ref: '#/components/responses/Problem' }
+        '403': { $ref: '#/components/responses/Problem' }
+        '404': { $ref: '#/components/responses/Problem' }
+        '409': { $ref: '#/components/responses/Problem' }
+        '500': { $ref: '#/components/responses/Problem' }
+  /jobs/{id}/events:
+    parameters:
+      - { $ref: '#/components/parameters/JobId' }
+    get:
+      tags: [jobs]
+      operationId: jobEvents
+      summary: Server-sent events of a job.
+      description: |
+        `event: progress` with `{id, state, progress, row}` whenever the state or progress
+        changes (`row` is the last completed generation's history row or null), then one
+        `event: state` with the final Job record, then the stream ends.
+      responses:
+        '200':
+          description: The event stream.
+          content:
+            text/event-stream:
+              schema: { type: string }
+        '400': { $ref: '#/components/responses/Problem' }
+        '404': { $ref: '#/components/responses/Problem' }
+        '500': { $ref: '#/components/responses/Problem' }
+  /snapshots:
+    get:
+      tags: [snapshots]
+      operationId: listSnapshots
+      summary: Every stored snapshot, by id.
+      responses:
+        '200':
+          description: The snapshots.
+          content:
+            application/json:
+              schema: { $ref: '#/components/schemas/SnapshotList' }
+        '500': { $ref: '#/components/responses/Problem' }
+    post:
+      tags: [snapshots]
+      operationId: uploadSnapshot
+      summary: Upload a snapshot file (admin); verified before anything is written.
+      security: [{ bearer: [] }, {}]
+      requestBody:
+        required: true
+        description: A snapshot file (format `evomotion-snapshot`, see docs/ARCHITECTURE.md).
+        content:
+          application/json:
+            schema: { type: object }
+      responses:
+        '200':
+          description: The identical snapshot was stored already.
+          content:
+            application/json:
+              schema: { $ref: '#/components/schemas/SnapshotInfo' }
+        '201':
+          description: Stored as `<id>.json`.
+          headers:
+            Location:
+              schema: { type: string }
+              description: /snapshots/{id}
+          content:
+            application/json:
+              schema: { $ref: '#/components/schemas/SnapshotInfo' }
+        '400': { $ref: '#/components/responses/Problem' }
+        '401': { $ref: '#/components/responses/Problem' }
+        '403': { $ref: '#/components/responses/Problem' }
+        '409': { $ref: '#/components/responses/Problem' }
+        '413': { $ref: '#/components/responses/Problem' }
+        '415': { $ref: '#/components/responses/Problem' }
+        '422': { $ref: '#/components/responses/Problem' }
+        '500': { $ref: '#/components/responses/Problem' }
+  /snapshots/{id}:
+    parameters:
+      - { $ref: '#/components/parameters/SnapshotId' }
+    get:
+      tags: [snapshots]
+      operationId: getSnapshot
+      summary: One snapshot with its full summary (robot, structure, primitives, history).
+      responses:
+        '200':
+          description: The snapshot.
+          content:
+            application/json:
+              schema: { $ref: '#/components/schemas/SnapshotDetail' }
+        '400': { $ref: '#/components/responses/Problem' }
+        '404': { $ref: '#/components/responses/Problem' }
+        '500': { $ref: '#/components/responses/Problem' }
+  /snapshots/{id}/activate:
+    parameters:
+      - { $ref: '#/components/parameters/SnapshotId' }
+    post:
+      tags: [snapshots]
+      operationId: activateSnapshot
+      summary: Make a stored snapshot the active one (admin); one atomic swap, no failed request.
+      security: [{ bearer: [] }, {}]
+      responses:
+        '200':
+          description: Now active.
+          content:
+            application/json:
+              schema: { $ref: '#/components/schemas/SnapshotInfo' }
+        '400': { $ref: '#/components/responses/Problem' }
+        '401': { $ref: '#/components/responses/Problem' }
+        '403': { $ref: '#/components/responses/Problem' }
+        '404': { $ref: '#/components/responses/Problem' }
+        '500': { $ref: '#/components/responses/Problem' }
+  /healthz:
+    get:
+      tags: [operations]
+      operationId: healthz
+      summary: Liveness.
+      responses:
+        '200':
+          description: The process serves.
+          content:
+            application/json:
+              schema: { $ref: '#/components/schemas/Health' }
+  /readyz:
+    get:
+      tags: [operations]
+      operationId: readyz
+      summary: Readiness; ready once a snapshot is active.
+      responses:
+        '200':
+          description: Ready.
+          content:
+            application/json:
+              schema: { $ref: '#/components/schemas/Ready' }
+        '503': { $ref: '#/components/responses/Problem' }
+  /metrics:
+    get:
+      tags: [operations]
+      operationId: metrics
+      summary: Prometheus metrics.
+      description: |
+        `http_requests_total{method,route,status}`, `http_request_duration_seconds{method,route}`
+        (histogram), `evomotion_jobs{state}`, `evomotion_active_snapshot{id}` (1 for the active
+        one), `evomotion_snapshots`.
+      responses:
+        '200':
+          description: Text exposition format 0.0.4.
+          content:
+            text/plain:
+              schema: { type: string }
+  /openapi.json:
+    get:
+      tags: [operations]
+      operationId: openapi
+      summary: This document, as JSON.
+      responses:
+        '200':
+          description: The OpenAPI document.
+          content:
+            application/json:
+              schema: { type: object }
+components:
+  securitySchemes:
+    bearer:
+      type: http
+      scheme: bearer
+  parameters:
+    JobId:
+      name: id
+      in: path
+      required: true
+      schema: { type: string }
+    SnapshotId:
+      name: id
+      in: path
+      required: true
+      schema: { type: string }
+  responses:
+    Problem:
+      description: A problem (RFC 9457).
+      content:
+        application/problem+json:
+          schema: { $ref: '#/components/schemas/Problem' }
+  schemas:
+    Problem:
+      type: object
+      required: [type, title, status, detail]
+      properties:
+        type:
+          type: string
+          enum:
+            - urn:evomotion:problem:not-found
+            - urn:evomotion:problem:method-not-allowed
+            - urn:evomotion:problem:malformed-body
+            - urn:evomotion:problem:malformed-path
+            - urn:evomotion:problem:unsupported-media-type
+            - urn:evomotion:problem:body-too-large
+            - urn:evomotion:problem:invalid-request
+            - urn:evomotion:problem:generation-failed
+            - urn:evomotion:problem:invalid-snapshot
+            - urn:evomotion:problem:snapshot-conflict
+            - urn:evomotion:problem:job-finished
+            - urn:evomotion:problem:queue-full
+            - urn:evomotion:problem:unauthorized
+            - urn:evomotion:problem:forbidden
+            - urn:evomotion:problem:not-ready
+            - urn:evomotion:problem:timeout
+            - urn:evomotion:problem:shutting-down
+            - urn:evomotion:problem:internal
+        title: { type: string }
+        status: { type: integer, minimum: 400, maximum: 599 }
+        detail: { type: string, description: What went wrong and what to do about it. }
+        instance: { type: string }
+      additionalProperties: true
+    Vector3:
+      type: array
+      items: { type: number }
+      minItems: 3
+      maxItems: 3
+    JointVector:
+      type: array
+      description: One value per joint, base to tip.
+      items: { type: number }
+    GenerateRequest:
+      type: object
+      additionalProperties: false
+      required: [target]
+      properties:
+        target:
+          allOf: [{ $ref: '#/components/schemas/Vector3' }]
+          description: Reach target, metres, robot base frame.
+        duration:
+          type: number
+          nullable: true
+          minimum: 0.2
+          maximum: 10
+          description: Time horizon T, seconds, 0.2 to 10; default the weighted mean of the selected primitives'.
+        rate_hz:
+          type: number
+          nullable: true
+          minimum: 1
+          maximum: 1000
+          description: Output rate, hertz, 1 to 1000 (default 100); duration × rate_hz + 1 ≤ 10001 points.
+        start:
+          type: object
+          nullable: true
+          additionalProperties: false
+          required: [positions]
+          description: Start state; default the database's rest posture at rest.
+          properties:
+            positions: { $ref: '#/components/schemas/JointVector' }
+            velocities:
+              type: array
+              nullable: true
+              items: { type: number }
+        end_velocities:
+          type: array
+          nullable: true
+          items: { type: number }
+          description: Joint velocities at T, rad/s; default zero.
+        optimize:
+          type: boolean
+          description: Run the minimum-torque local optimiser on this motion (a few ms); default false.
+    TrajectoryPoint:
+      type: object
+      required: [time_from_start, positions, velocities, accelerations, effort]
+      properties:
+        time_from_start: { type: number, description: seconds }
+        positions: { $ref: '#/components/schemas/JointVector' }
+        velocities: { $ref: '#/components/schemas/JointVector' }
+        accelerations: { $ref: '#/components/schemas/JointVector' }
+        effort: { $ref: '#/components/schemas/JointVector' }
+    SnapshotRef:
+      type: object
+      required: [id, checksum]
+      properties:
+        id: { type: string }
+        checksum: { type: string, description: 'sha256:<hex>' }
+    GenerateResponse:
+      type: object
+      required: [snapshot, joint_names, points, measures, provenance, support]
+      properties:
+        snapshot: { $ref: '#/components/schemas/SnapshotRef' }
+        joint_names:
+          type: array
+          items: { type: string }
+        points:
+          type: array
+          items: { $ref: '#/components/schemas/TrajectoryPoint' }
+        measures:
+          type: object
+          required: [reach_error, torque_cost, peak_effort, effort_limit_exceeded, exceeded_joints, squared_jerk_cost, duration]
+          properties:
+            reach_error: { type: number, description: metres }
+            torque_cost: { type: number, description: ½∫‖τ‖²dt }
+            peak_effort: { $ref: '#/components/schemas/JointVector' }
+            effort_limit_exceeded: { type: boolean }
+            exceeded_joints:
+              type: array
+              items: { type: string }
+            squared_jerk_cost: { type: number }
+            duration: { type: number, description: seconds }
+        provenance:
+          type: object
+          required: [structure, primitives, pcs_used, optimized]
+          properties:
+            structure: { type: string }
+            primitives:
+              type: array
+              items: { type: string }
+            cell:
+              type: array
+              nullable: true
+              items: { type: integer }
+            pcs_used:
+              type: array
+              items: { type: integer }
+            optimized: { type: boolean }
+        support:
+          type: object
+          required: [out_of_support, nearest_condition_distance]
+          properties:
+            out_of_support: { type: boolean }
+            nearest_condition_distance: { type: number, description: metres }
+    BatchRequest:
+      type: object
+      additionalProperties: false
+      required: [requests]
+      properties:
+        requests:
+          type: array
+          minItems: 1
+          maxItems: 256
+          items: { $ref: '#/components/schemas/GenerateRequest' }
+    BatchResponse:
+      type: object
+      required: [results]
+      properties:
+        results:
+          type: array
+          items:
+            oneOf:
+              - type: object
+                additionalProperties: false
+                required: [ok]
+                properties:
+                  ok: { $ref: '#/components/schemas/GenerateResponse' }
+              - type: object
+                additionalProperties: false
+                required: [error]
+                properties:
+                  error: { $ref: '#/components/schemas/Problem' }
+    EvolveRequest:
+      type: object
+      additionalProperties: false
+      properties:
+        from: { type: string, nullable: true, description: Snapshot id; default the active one. }
+        generations: { type: integer, nullable: true, minimum: 1, maximum: 1000, description: default 6 }
+        structure:
+          type: string
+          nullable: true
+          description: Restructure first, e.g. `general:6`, `clustered:3x2x1:3`, `type1`, `type2`; default keep.
+        seed: { type: integer, nullable: true, minimum: 0, description: default 0 }
+        tolerance:
+          type: number
+          nullable: true
+          minimum: 0
+          maximum: 1
+          description: Stop when a generation improves the total cost by less than this fraction; default 1e-4.
+        activate: { type: boolean, nullable: true, description: Activate the result on success; default false. }
+    GenerationRow:
+      type: object
+      required: [generation, total_cost, mean_cost, survivors, human_drift]
+      properties:
+        generation: { type: integer }
+        total_cost: { type: number }
+        mean_cost: { type: number }
+        survivors: { type: integer }
+        human_drift: { type: number, description: RMS joint distance to the human originals, rad }
+    Job:
+      type: object
+      required: [id, state, created_at, request, progress, history, activated, cancel_requested]
+      properties:
+        id: { type: string }
+        state:
+          type: string
+          enum: [queued, running, succeeded, failed, cancelled, interrupted]
+        created_at: { type: string }
+        started_at: { type: string, nullable: true }
+        finished_at: { type: string, nullable: true }
+        request:
+          type: object
+          required: [from, generations, seed, tolerance, activate]
+          properties:
+            from: { type: string }
+            generations: { type: integer }
+            structure: { type: string, nullable: true }
+            seed: { type: integer }
+            tolerance: { type: number }
+            activate: { type: boolean }
+        progress:
+          type: object
+          required: [generation, generations, offspring_done, offspring_total, fraction]
+          properties:
+            generation: { type: integer }
+            generations: { type: integer }
+            offspring_done: { type: integer }
+            offspring_total: { type: integer }
+            fraction: { type: number, minimum: 0, maximum: 1 }
+        history:
+          type: array
+          items: { $ref: '#/components/schemas/GenerationRow' }
+        snapshot_id: { type: string, nullable: true, description: The evolved snapshot, once succeeded. }
+        activated: { type: boolean }
+        error: { type: string, nullable: true }
+        cancel_requested: { type: boolean }
+    JobList:
+      type: object
+      required: [jobs]
+      properties:
+        jobs:
+          type: array
+          items: { $ref: '#/components/schemas/Job' }
+    SnapshotInfo:
+      type: object
+      required: [id, created_at, checksum, structure, primitives, size_bytes, active]
+      properties:
+        id: { type: string }
+        created_at: { type: string }
+        parent_id: { type: string, nullable: true }
+        checksum: { type: string }
+        structure: { type: string }
+        primitives: { type: integer }
+        size_bytes: { type: integer }
+        active: { type: boolean }
+    SnapshotDetail:
+      allOf:
+        - { $ref: '#/components/schemas/SnapshotInfo' }
+        - type: object
+          required: [description, summary]
+          properties:
+            description: { type: string }
+            summary: { type: object }
+    SnapshotList:
+      type: object
+      required: [snapshots]
+      properties:
+        snapshots:
+          type: array
+          items: { $ref: '#/components/schemas/SnapshotInfo' }
+    Health:
+      type: object
+      required: [status]
+      properties:
+        status: { type: string, enum: [ok] }
+    Ready:
+      type: object
+      required: [status, snapshot]
+      properties:
+        status: { type: string, enum: [ready] }
+        snapshot: { $ref: '#/components/schemas/SnapshotRef' }

@@ -1,0 +1,95 @@
+#!/usr/bin/env bash
+# Property-based API test: schemathesis (from PyPI, in a venv under target/) against a live
+# `evomotion serve` on a free loopback port, over a temporary copy of db_snapshots/.
+#
+# Every operation of openapi/openapi.yaml gets a bounded number of generated requests (valid and
+# invalid); each answer must be documented (status, content type, headers, schema) and no answer
+# may be a 5xx. Exits non-zero on any failure.
+#
+#   scripts/api_fuzz.sh                    # debug build, 25 examples per operation
+#   API_FUZZ_EXAMPLES=100 API_FUZZ_PROFILE=release scripts/api_fuzz.sh
+#
+# The server runs with EVOMOTION_ADMIN_TOKEN set and schemathesis does not get it, so the admin
+# operations (evolve, cancel, upload, activate) are exercised for their 401 answers and the fuzzer
+# cannot start evolutions. `positive_data_acceptance` is left out: a schema-valid request can still
+# be refused with a 422 for reasons a schema cannot state (an unreachable target, a joint vector
+# whose length is the robot's, a start outside the joint limits).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+SCHEMATHESIS_VERSION=4.32.5
+EXAMPLES=${API_FUZZ_EXAMPLES:-25}
+PROFILE=${API_FUZZ_PROFILE:-debug}
+VENV=target/api-fuzz-venv
+REPORT_DIR=target/api-fuzz
+
+if [ ! -x "$VENV/bin/schemathesis" ] || ! "$VENV/bin/schemathesis" --version | grep -q "$SCHEMATHESIS_VERSION"; then
+  echo "installing schemathesis $SCHEMATHESIS_VERSION into $VENV"
+  python3 -m venv "$VENV"
+  "$VENV/bin/pip" install --quiet --disable-pip-version-check "schemathesis==$SCHEMATHESIS_VERSION"
+fi
+
+if [ "$PROFILE" = release ]; then
+  cargo build --locked --release --bin evomotion
+else
+  cargo build --locked --bin evomotion
+fi
+BIN="${CARGO_TARGET_DIR:-target}/$PROFILE/evomotion"
+
+WORK=$(mktemp -d)
+SERVER_PID=
+cleanup() {
+  if [ -n "$SERVER_PID" ] && kill -0 "$SERVER_PID" 2>/dev/null; then
+    kill -TERM "$SERVER_PID" 2>/dev/null || true
+    wait "$SERVER_PID" 2>/dev/null || true
+  fi
+  rm -rf "$WORK"
+}
+trap cleanup EXIT
+
+mkdir -p "$WORK/snapshots"
+cp db_snapshots/*.json "$WORK/snapshots/"
+PORT=$(python3 -c 'import socket; s = socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1]); s.close()')
+TOKEN=$(python3 -c 'import secrets; print(secrets.token_hex(24))')
+BASE="http://127.0.0.1:$PORT"
+
+EVOMOTION_ADMIN_TOKEN="$TOKEN" RUST_LOG=warn "$BIN" serve \
+  --addr "127.0.0.1:$PORT" --snapshot-dir "$WORK/snapshots" >"$WORK/server.log" 2>&1 &
+SERVER_PID=$!
+
+# wait for readiness (deadline 60 s)
+python3 - "$BASE/readyz" <<'PY'
+import sys, time, urllib.request
+deadline = time.time() + 60
+while True:
+    try:
+        with urllib.request.urlopen(sys.argv[1], timeout=2) as r:
+            if r.status == 200:
+                break
+    except Exception:
+        pass
+    if time.time() > deadline:
+        sys.exit("the server did not become ready within 60 s")
+    time.sleep(0.2)
+PY
+
+status=0
+"$VENV/bin/schemathesis" run "$BASE/openapi.json" \
+  --url "$BASE" \
+  --checks all \
+  --exclude-checks positive_data_acceptance \
+  --phases examples,coverage,fuzzing \
+  --max-examples "$EXAMPLES" \
+  --seed 20261213 \
+  --workers 2 \
+  --request-timeout 30 \
+  --report junit --report-dir "$REPORT_DIR" || status=$?
+
+if ! kill -0 "$SERVER_PID" 2>/dev/null; then
+  echo "the server died during the run; its log:"; cat "$WORK/server.log"; exit 1
+fi
+if grep -q '"level":"ERROR"\|ERROR' "$WORK/server.log"; then
+  echo "the server logged errors during the run:"; grep 'ERROR' "$WORK/server.log" | head -20
+  status=1
+fi
+exit "$status"

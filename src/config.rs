@@ -1,0 +1,310 @@
+//! Service configuration: one [`Config`], from flags and `EVOMOTION_*` environment variables, with
+//! documented defaults and a [`Config::validate`] run once at start.
+//!
+//! Tests build a `Config` in code (every field is public), usually from [`Config::for_dir`].
+
+use std::fmt;
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::str::FromStr;
+use std::time::Duration;
+
+/// Largest accepted request body for JSON routes by default (1 MiB).
+pub const DEFAULT_BODY_LIMIT_BYTES: usize = 1 << 20;
+/// Largest accepted snapshot upload by default (64 MiB).
+pub const DEFAULT_UPLOAD_LIMIT_BYTES: usize = 64 << 20;
+
+/// Configuration of `evomotion serve`.
+#[derive(Clone, Debug, clap::Args)]
+pub struct Config {
+    /// Address to listen on (default 127.0.0.1:8080, loopback only; use 0.0.0.0:8080 for the LAN).
+    #[arg(long, env = "EVOMOTION_ADDR", default_value = "127.0.0.1:8080")]
+    pub addr: SocketAddr,
+
+    /// Directory of snapshot files (`<id>.json`); job records live in its `jobs/` subdirectory
+    /// (default `db_snapshots`).
+    #[arg(long, env = "EVOMOTION_SNAPSHOT_DIR", default_value = "db_snapshots")]
+    pub snapshot_dir: PathBuf,
+
+    /// Snapshot to activate at start: an id in the snapshot directory or a path to a snapshot file
+    /// (imported into the directory). Default: the id remembered from the last activation, else
+    /// `default`. An explicit value that cannot be loaded stops the start.
+    #[arg(long, env = "EVOMOTION_SNAPSHOT")]
+    pub snapshot: Option<String>,
+
+    /// Evolve jobs admitted beyond the running ones before `POST /evolve` answers 429 (default 4).
+    #[arg(long, env = "EVOMOTION_JOB_QUEUE", default_value_t = 4)]
+    pub job_queue: usize,
+
+    /// Job worker threads, i.e. evolve jobs that run at once (default 1).
+    #[arg(long, env = "EVOMOTION_JOB_WORKERS", default_value_t = 1)]
+    pub job_workers: usize,
+
+    /// Threads one evolve job uses for its offspring (default 1, so two cores keep one for requests).
+    #[arg(long, env = "EVOMOTION_EVOLVE_THREADS", default_value_t = 1)]
+    pub evolve_threads: usize,
+
+    /// Nice value (0..=19) of job threads, so evolution yields to request handling (default 10).
+    #[arg(long, env = "EVOMOTION_JOB_NICE", default_value_t = 10)]
+    pub job_nice: i32,
+
+    /// Largest request body on JSON routes, bytes (default 1048576 = 1 MiB).
+    #[arg(long, env = "EVOMOTION_BODY_LIMIT_BYTES", default_value_t = DEFAULT_BODY_LIMIT_BYTES)]
+    pub body_limit_bytes: usize,
+
+    /// Largest snapshot upload (`POST /snapshots`), bytes (default 67108864 = 64 MiB).
+    #[arg(long, env = "EVOMOTION_UPLOAD_LIMIT_BYTES", default_value_t = DEFAULT_UPLOAD_LIMIT_BYTES)]
+    pub upload_limit_bytes: usize,
+
+    /// Time a request may take before it is answered 503, seconds (default 30; event streams are
+    /// exempt once their headers are sent).
+    #[arg(long, env = "EVOMOTION_REQUEST_TIMEOUT_SECS", default_value_t = 30)]
+    pub request_timeout_secs: u64,
+
+    /// Time shutdown waits for in-flight requests and cancelled jobs, seconds (default 10).
+    #[arg(long, env = "EVOMOTION_SHUTDOWN_GRACE_SECS", default_value_t = 10)]
+    pub shutdown_grace_secs: u64,
+
+    /// Log format: `human` or `json` (default human; the level comes from `RUST_LOG`, default info).
+    #[arg(long, env = "EVOMOTION_LOG_FORMAT", default_value = "human")]
+    pub log_format: LogFormat,
+
+    /// Bearer token the admin routes require (evolve, cancel, upload, activate). When unset they
+    /// answer loopback clients only. Read from the environment only, never logged.
+    #[arg(skip = AdminToken::from_env())]
+    pub admin_token: Option<AdminToken>,
+}
+
+/// How log lines are written.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum LogFormat {
+    /// Human-readable lines.
+    Human,
+    /// One JSON object per line.
+    Json,
+}
+
+impl FromStr for LogFormat {
+    type Err = ConfigError;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "human" => Ok(Self::Human),
+            "json" => Ok(Self::Json),
+            other => Err(ConfigError::LogFormat {
+                got: other.to_owned(),
+            }),
+        }
+    }
+}
+
+impl fmt::Display for LogFormat {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            Self::Human => "human",
+            Self::Json => "json",
+        })
+    }
+}
+
+/// The admin bearer token; its `Debug` never shows the value.
+#[derive(Clone, PartialEq, Eq)]
+pub struct AdminToken(String);
+
+impl AdminToken {
+    /// Name of the environment variable the token is read from.
+    pub const ENV: &'static str = "EVOMOTION_ADMIN_TOKEN";
+
+    /// Wraps a token; an empty string means no token.
+    pub fn new(token: impl Into<String>) -> Option<Self> {
+        let token = token.into();
+        (!token.is_empty()).then_some(Self(token))
+    }
+
+    /// Reads [`Self::ENV`]; unset or empty means no token.
+    pub fn from_env() -> Option<Self> {
+        std::env::var(Self::ENV).ok().and_then(Self::new)
+    }
+
+    /// The secret itself, for the constant-time comparison only.
+    pub fn expose(&self) -> &str {
+        &self.0
+    }
+}
+
+impl fmt::Debug for AdminToken {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str("AdminToken(<redacted>)")
+    }
+}
+
+/// A configuration value that cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// `--log-format` is neither `human` nor `json`.
+    #[error("log format must be `human` or `json`, got `{got}`")]
+    LogFormat {
+        /// The value given.
+        got: String,
+    },
+    /// A count or size that must be at least some minimum is smaller.
+    #[error("{name} must be at least {min}, got {got}")]
+    TooSmall {
+        /// The flag.
+        name: &'static str,
+        /// The smallest accepted value.
+        min: u64,
+        /// The value given.
+        got: u64,
+    },
+    /// A count or size that must be at most some maximum is larger.
+    #[error("{name} must be at most {max}, got {got}")]
+    TooLarge {
+        /// The flag.
+        name: &'static str,
+        /// The largest accepted value.
+        max: u64,
+        /// The value given.
+        got: u64,
+    },
+    /// `--job-nice` is outside 0..=19.
+    #[error("job nice value must be within 0..=19, got {got}")]
+    Nice {
+        /// The value given.
+        got: i32,
+    },
+    /// The admin token is too short to be a secret.
+    #[error("{} must be at least 16 characters long", AdminToken::ENV)]
+    ShortToken,
+}
+
+impl Config {
+    /// The defaults, with the snapshot directory `dir`, port 0 on loopback and no admin token:
+    /// what tests and embedders start from.
+    pub fn for_dir(dir: impl Into<PathBuf>) -> Self {
+        Self {
+            addr: SocketAddr::from(([127, 0, 0, 1], 0)),
+            snapshot_dir: dir.into(),
+            snapshot: None,
+            job_queue: 4,
+            job_workers: 1,
+            evolve_threads: 1,
+            job_nice: 10,
+            body_limit_bytes: DEFAULT_BODY_LIMIT_BYTES,
+            upload_limit_bytes: DEFAULT_UPLOAD_LIMIT_BYTES,
+            request_timeout_secs: 30,
+            shutdown_grace_secs: 10,
+            log_format: LogFormat::Human,
+            admin_token: None,
+        }
+    }
+
+    /// Checks every value against its bounds.
+    ///
+    /// # Errors
+    /// The first value out of bounds, by flag name.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let at_least = |name, min: u64, got: u64| {
+            if got < min {
+                Err(ConfigError::TooSmall { name, min, got })
+            } else {
+                Ok(())
+            }
+        };
+        let at_most = |name, max: u64, got: u64| {
+            if got > max {
+                Err(ConfigError::TooLarge { name, max, got })
+            } else {
+                Ok(())
+            }
+        };
+        at_least("--job-workers", 1, self.job_workers as u64)?;
+        at_most("--job-workers", 64, self.job_workers as u64)?;
+        at_most("--job-queue", 1024, self.job_queue as u64)?;
+        at_least("--evolve-threads", 1, self.evolve_threads as u64)?;
+        at_most("--evolve-threads", 256, self.evolve_threads as u64)?;
+        at_least("--body-limit-bytes", 1024, self.body_limit_bytes as u64)?;
+        at_least("--upload-limit-bytes", 1024, self.upload_limit_bytes as u64)?;
+        at_least("--request-timeout-secs", 1, self.request_timeout_secs)?;
+        at_most("--request-timeout-secs", 3600, self.request_timeout_secs)?;
+        at_most("--shutdown-grace-secs", 3600, self.shutdown_grace_secs)?;
+        if !(0..=19).contains(&self.job_nice) {
+            return Err(ConfigError::Nice { got: self.job_nice });
+        }
+        if let Some(token) = &self.admin_token
+            && token.expose().len() < 16
+        {
+            return Err(ConfigError::ShortToken);
+        }
+        Ok(())
+    }
+
+    /// The request timeout.
+    pub fn request_timeout(&self) -> Duration {
+        Duration::from_secs(self.request_timeout_secs)
+    }
+
+    /// How long shutdown waits.
+    pub fn shutdown_grace(&self) -> Duration {
+        Duration::from_secs(self.shutdown_grace_secs)
+    }
+
+    /// The effective configuration as one JSON object for the start-up log line; the admin token
+    /// appears only as whether it is set.
+    pub fn summary(&self) -> serde_json::Value {
+        serde_json::json!({
+            "addr": self.addr.to_string(),
+            "snapshot_dir": self.snapshot_dir.display().to_string(),
+            "snapshot": self.snapshot,
+            "job_queue": self.job_queue,
+            "job_workers": self.job_workers,
+            "evolve_threads": self.evolve_threads,
+            "job_nice": self.job_nice,
+            "body_limit_bytes": self.body_limit_bytes,
+            "upload_limit_bytes": self.upload_limit_bytes,
+            "request_timeout_secs": self.request_timeout_secs,
+            "shutdown_grace_secs": self.shutdown_grace_secs,
+            "log_format": self.log_format.to_string(),
+            "admin_token_set": self.admin_token.is_some(),
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_validate_and_summary_hides_the_token() {
+        let mut config = Config::for_dir("x");
+        config.admin_token = AdminToken::new("a-very-secret-token-value");
+        config.validate().expect("defaults are valid");
+        let text = config.summary().to_string();
+        assert!(!text.contains("a-very-secret-token-value"));
+        assert!(text.contains("\"admin_token_set\":true"));
+        assert!(!format!("{config:?}").contains("a-very-secret-token-value"));
+    }
+
+    #[test]
+    fn out_of_range_values_name_their_flag() {
+        let mut config = Config::for_dir("x");
+        config.job_workers = 0;
+        let err = config.validate().unwrap_err().to_string();
+        assert!(err.contains("--job-workers"), "{err}");
+        let mut config = Config::for_dir("x");
+        config.job_nice = 25;
+        assert!(matches!(
+            config.validate(),
+            Err(ConfigError::Nice { got: 25 })
+        ));
+        let mut config = Config::for_dir("x");
+        config.admin_token = AdminToken::new("short");
+        assert!(matches!(config.validate(), Err(ConfigError::ShortToken)));
+    }
+
+    #[test]
+    fn log_format_parses_only_known_names() {
+        assert_eq!("json".parse::<LogFormat>().unwrap(), LogFormat::Json);
+        assert!("xml".parse::<LogFormat>().is_err());
+        assert_eq!(AdminToken::new(""), None);
+    }
+}

@@ -1,0 +1,108 @@
+//! `POST /generate` and `POST /generate/batch`.
+
+use std::sync::Arc;
+
+use axum::extract::State;
+use axum::http::StatusCode;
+use axum::response::{IntoResponse, Response};
+use serde::Deserialize;
+use serde_json::{Value, json};
+
+use crate::generate::{GenerateError, GenerateRequest, generate};
+use crate::http::json::Json;
+use crate::http::problem::{Problem, types};
+use crate::http::state::AppState;
+
+/// Most requests one batch may hold.
+pub const MAX_BATCH: usize = 256;
+
+/// Body of `POST /generate/batch`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BatchRequest {
+    /// The requests, each as for `POST /generate`.
+    pub requests: Vec<Value>,
+}
+
+impl From<GenerateError> for Problem {
+    fn from(e: GenerateError) -> Self {
+        match &e {
+            GenerateError::NonFinite { .. }
+            | GenerateError::Dimension { .. }
+            | GenerateError::DurationOutOfRange { .. }
+            | GenerateError::RateOutOfRange { .. }
+            | GenerateError::TooManyPoints { .. }
+            | GenerateError::StartOutsideLimits { .. }
+            | GenerateError::StartVelocityOutOfRange { .. }
+            | GenerateError::EndVelocityOutOfRange { .. } => {
+                Problem::invalid_request(e.to_string())
+            }
+            GenerateError::Unreachable { .. }
+            | GenerateError::LeavesJointLimits { .. }
+            | GenerateError::EmptySelection => Problem::new(
+                types::GENERATION_FAILED,
+                "Generation failed",
+                StatusCode::UNPROCESSABLE_ENTITY,
+                e.to_string(),
+            ),
+            GenerateError::Internal { .. } => Problem::internal(&e),
+        }
+    }
+}
+
+/// One motion for one target, from the active snapshot.
+pub async fn generate_one(
+    State(state): State<Arc<AppState>>,
+    Json(request): Json<GenerateRequest>,
+) -> Result<Response, Problem> {
+    let snapshot = state.store.active().ok_or_else(Problem::not_ready)?;
+    // ~0.1 ms of CPU: cheaper inline than a hop to the blocking pool (see benches/README.md)
+    let answer = generate(&snapshot, &request)?;
+    Ok(axum::Json(answer).into_response())
+}
+
+/// Many requests, answered in order from one snapshot, each `{"ok": answer}` or
+/// `{"error": problem}`.
+pub async fn generate_batch(
+    State(state): State<Arc<AppState>>,
+    Json(batch): Json<BatchRequest>,
+) -> Result<Response, Problem> {
+    let count = batch.requests.len();
+    if count == 0 || count > MAX_BATCH {
+        return Err(Problem::invalid_request(format!(
+            "requests must hold 1 to {MAX_BATCH} requests, got {count}; split larger batches"
+        ))
+        .with_extension("max_requests", json!(MAX_BATCH)));
+    }
+    let snapshot = state.store.active().ok_or_else(Problem::not_ready)?;
+    let results = tokio::task::spawn_blocking(move || {
+        batch
+            .requests
+            .into_iter()
+            .enumerate()
+            .map(|(i, value)| {
+                let request = match serde_json::from_value::<GenerateRequest>(value) {
+                    Ok(request) => request,
+                    Err(e) => {
+                        let problem =
+                            Problem::invalid_request(format!("requests[{i}] does not fit: {e}"));
+                        return json!({ "error": problem });
+                    }
+                };
+                match generate(&snapshot, &request) {
+                    Ok(answer) => json!({ "ok": answer }),
+                    Err(e) => {
+                        let problem = Problem::from(e);
+                        if let Some(cause) = &problem.cause {
+                            tracing::error!(index = i, cause, "batch item failed");
+                        }
+                        json!({ "error": problem })
+                    }
+                }
+            })
+            .collect::<Vec<Value>>()
+    })
+    .await
+    .map_err(|e| Problem::internal(&e))?;
+    Ok(axum::Json(json!({ "results": results })).into_response())
+}

@@ -1,0 +1,66 @@
+//! `/healthz`, `/readyz`, `/metrics`, `/openapi.json`.
+
+use std::sync::Arc;
+
+use axum::extract::State;
+use axum::http::{HeaderValue, header};
+use axum::response::{IntoResponse, Response};
+use serde_json::json;
+
+use crate::http::problem::Problem;
+use crate::http::state::AppState;
+
+/// Liveness: 200 while the process serves.
+pub async fn healthz() -> Response {
+    axum::Json(json!({ "status": "ok" })).into_response()
+}
+
+/// Readiness: 200 with the active snapshot's id once one is active, else a 503 problem.
+pub async fn readyz(State(state): State<Arc<AppState>>) -> Result<Response, Problem> {
+    if state.shutdown.is_cancelled() {
+        return Err(Problem::new(
+            crate::http::problem::types::SHUTTING_DOWN,
+            "Shutting down",
+            axum::http::StatusCode::SERVICE_UNAVAILABLE,
+            "the service is shutting down; send requests to another instance",
+        ));
+    }
+    let active = state.store.active().ok_or_else(Problem::not_ready)?;
+    Ok(axum::Json(json!({
+        "status": "ready",
+        "snapshot": { "id": active.id, "checksum": active.checksum },
+    }))
+    .into_response())
+}
+
+/// Prometheus text exposition: request metrics plus jobs by state and the active snapshot.
+pub async fn metrics(State(state): State<Arc<AppState>>) -> Response {
+    for (job_state, count) in state.jobs.registry().counts() {
+        metrics::gauge!("evomotion_jobs", "state" => job_state.as_str()).set(count as f64);
+    }
+    let active = state.store.active_id();
+    let entries = state.store.list();
+    metrics::gauge!("evomotion_snapshots").set(entries.len() as f64);
+    for entry in &entries {
+        let is_active = active.as_deref() == Some(entry.snapshot.id.as_str());
+        metrics::gauge!("evomotion_active_snapshot", "id" => entry.snapshot.id.clone())
+            .set(if is_active { 1.0 } else { 0.0 });
+    }
+    state.metrics.run_upkeep();
+    let mut response = state.metrics.render().into_response();
+    response.headers_mut().insert(
+        header::CONTENT_TYPE,
+        HeaderValue::from_static("text/plain; version=0.0.4; charset=utf-8"),
+    );
+    response
+}
+
+/// The OpenAPI document (`openapi/openapi.yaml`) as JSON.
+pub async fn openapi(State(state): State<Arc<AppState>>) -> Response {
+    let mut response = state.openapi.clone().into_response();
+    response.headers_mut().insert(
+        header::CONTENT_TYPE,
+        HeaderValue::from_static("application/json"),
+    );
+    response
+}

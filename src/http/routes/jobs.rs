@@ -1,0 +1,233 @@
+//! `POST /evolve` (admin) and `/jobs`: list, show, cancel (admin), server-sent events.
+
+use std::convert::Infallible;
+use std::sync::Arc;
+use std::time::Duration;
+
+use axum::extract::State;
+use axum::http::{HeaderValue, StatusCode, header};
+use axum::response::sse::{Event, KeepAlive, Sse};
+use axum::response::{IntoResponse, Response};
+use serde::Deserialize;
+use serde_json::json;
+use tokio::sync::watch;
+
+use crate::database::StructureSpec;
+use crate::http::auth::Admin;
+use crate::http::json::{Json, Path};
+use crate::http::problem::{Problem, types};
+use crate::http::state::AppState;
+use crate::jobs::{JobError, JobProgress, JobSpec, JobState};
+
+/// Most generations one job may run.
+pub const MAX_GENERATIONS: u32 = 1000;
+/// Generations when the request gives none (the paper evolves 6).
+pub const DEFAULT_GENERATIONS: u32 = 6;
+/// Stopping tolerance when the request gives none.
+pub const DEFAULT_TOLERANCE: f64 = 1e-4;
+/// Seconds a client told 429 should wait.
+pub const RETRY_AFTER_SECS: u32 = 30;
+
+/// Body of `POST /evolve`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EvolveBody {
+    /// Snapshot to evolve; default the active one.
+    pub from: Option<String>,
+    /// Generation limit, 1..=1000; default 6.
+    pub generations: Option<u32>,
+    /// Structure to restructure to first (`general:6`, `clustered:3x2x1:3`, `type1`, `type2`).
+    pub structure: Option<String>,
+    /// Seed recorded in the evolved snapshot; default 0.
+    pub seed: Option<u64>,
+    /// Stop when the relative improvement of a generation falls below this; default 1e-4.
+    pub tolerance: Option<f64>,
+    /// Activate the evolved snapshot when the job succeeds; default false.
+    pub activate: Option<bool>,
+}
+
+impl From<JobError> for Problem {
+    fn from(e: JobError) -> Self {
+        match &e {
+            JobError::NotFound { .. } => Problem::not_found(e.to_string()),
+            JobError::QueueFull { capacity } => Problem::new(
+                types::QUEUE_FULL,
+                "Queue full",
+                StatusCode::TOO_MANY_REQUESTS,
+                e.to_string(),
+            )
+            .with_extension("capacity", json!(capacity))
+            .with_header(header::RETRY_AFTER, HeaderValue::from(RETRY_AFTER_SECS)),
+            JobError::Finished { .. } => Problem::new(
+                types::JOB_FINISHED,
+                "Job finished",
+                StatusCode::CONFLICT,
+                e.to_string(),
+            ),
+            JobError::ShuttingDown => Problem::new(
+                types::SHUTTING_DOWN,
+                "Shutting down",
+                StatusCode::SERVICE_UNAVAILABLE,
+                e.to_string(),
+            ),
+            JobError::Io { .. } | JobError::Spawn { .. } => Problem::internal(&e),
+        }
+    }
+}
+
+/// Starts an evolve job (admin): 202 with the job and `Location: /jobs/{id}`; 429 when the queue
+/// is full.
+pub async fn jobs_create(
+    _admin: Admin,
+    State(state): State<Arc<AppState>>,
+    Json(body): Json<EvolveBody>,
+) -> Result<Response, Problem> {
+    let generations = body.generations.unwrap_or(DEFAULT_GENERATIONS);
+    if !(1..=MAX_GENERATIONS).contains(&generations) {
+        return Err(Problem::invalid_request(format!(
+            "generations must be 1 to {MAX_GENERATIONS}, got {generations}"
+        )));
+    }
+    let tolerance = body.tolerance.unwrap_or(DEFAULT_TOLERANCE);
+    if !(tolerance.is_finite() && (0.0..=1.0).contains(&tolerance)) {
+        return Err(Problem::invalid_request(format!(
+            "tolerance must be a number from 0 to 1, got {tolerance}"
+        )));
+    }
+    let structure = match &body.structure {
+        Some(text) => Some(text.parse::<StructureSpec>().map_err(|e| {
+            Problem::invalid_request(format!(
+                "structure `{text}` is not usable: {e}; use e.g. `general:6`, `clustered:3x2x1:3`, \
+                 `type1` or `type2`"
+            ))
+        })?),
+        None => None,
+    };
+    let source =
+        match &body.from {
+            Some(id) => state
+                .store
+                .get(id)
+                .ok_or_else(|| {
+                    Problem::not_found(format!(
+                        "no snapshot with id `{id}` to evolve from; GET /snapshots lists the ids"
+                    ))
+                })?
+                .snapshot,
+            None => state.store.active().ok_or_else(Problem::not_ready)?,
+        };
+    let spec = JobSpec {
+        from: source.id.clone(),
+        generations,
+        structure: structure.map(|s| s.to_string()),
+        seed: body.seed.unwrap_or(0),
+        tolerance,
+        activate: body.activate.unwrap_or(false),
+    };
+    let jobs = Arc::clone(&state.jobs);
+    let record = tokio::task::spawn_blocking(move || jobs.submit(spec, source, structure))
+        .await
+        .map_err(|e| Problem::internal(&e))??;
+    tracing::info!(job = %record.id, from = %record.request.from, "evolve job admitted");
+    let mut response = (StatusCode::ACCEPTED, axum::Json(&record)).into_response();
+    if let Ok(location) = HeaderValue::from_str(&format!("/jobs/{}", record.id)) {
+        response.headers_mut().insert(header::LOCATION, location);
+    }
+    Ok(response)
+}
+
+/// `{"jobs": [...]}`, oldest first.
+pub async fn jobs_list(State(state): State<Arc<AppState>>) -> Response {
+    axum::Json(json!({ "jobs": state.jobs.registry().list() })).into_response()
+}
+
+/// One job's record.
+pub async fn jobs_get(
+    State(state): State<Arc<AppState>>,
+    Path(id): Path<String>,
+) -> Result<Response, Problem> {
+    let record = state
+        .jobs
+        .registry()
+        .get(&id)
+        .ok_or(JobError::NotFound { id })?;
+    Ok(axum::Json(record).into_response())
+}
+
+/// Cancels a queued or running job (admin): 202 with the record (a running job turns
+/// `cancelled` when the evolution next checks its flag); 409 for a finished job.
+pub async fn jobs_cancel(
+    _admin: Admin,
+    State(state): State<Arc<AppState>>,
+    Path(id): Path<String>,
+) -> Result<Response, Problem> {
+    let jobs = Arc::clone(&state.jobs);
+    let record = tokio::task::spawn_blocking(move || jobs.cancel(&id))
+        .await
+        .map_err(|e| Problem::internal(&e))??;
+    Ok((StatusCode::ACCEPTED, axum::Json(record)).into_response())
+}
+
+struct EventWatch {
+    state: Arc<AppState>,
+    id: String,
+    changes: watch::Receiver<u64>,
+    last: Option<(JobState, JobProgress)>,
+    done: bool,
+}
+
+/// Server-sent events of a job: a `progress` event whenever its state or progress changes, then
+/// one `state` event with the final record, then the stream ends.
+pub async fn jobs_events(
+    State(state): State<Arc<AppState>>,
+    Path(id): Path<String>,
+) -> Result<Response, Problem> {
+    let changes = state
+        .jobs
+        .registry()
+        .subscribe(&id)
+        .ok_or_else(|| JobError::NotFound { id: id.clone() })?;
+    let watch = EventWatch {
+        state,
+        id,
+        changes,
+        last: None,
+        done: false,
+    };
+    let stream = futures_util::stream::unfold(watch, |mut w| async move {
+        if w.done {
+            return None;
+        }
+        loop {
+            w.changes.borrow_and_update();
+            let record = w.state.jobs.registry().get(&w.id)?;
+            if record.state.is_finished() {
+                w.done = true;
+                let event = Event::default()
+                    .event("state")
+                    .json_data(&record)
+                    .unwrap_or_else(|_| Event::default().event("state").data("{}"));
+                return Some((Ok::<Event, Infallible>(event), w));
+            }
+            let now = (record.state, record.progress.clone());
+            if w.last.as_ref() != Some(&now) {
+                w.last = Some(now);
+                let data = json!({
+                    "id": record.id,
+                    "state": record.state,
+                    "progress": record.progress,
+                    "row": record.history.last(),
+                });
+                let event = Event::default().event("progress").data(data.to_string());
+                return Some((Ok(event), w));
+            }
+            tokio::select! {
+                changed = w.changes.changed() => if changed.is_err() { return None },
+                () = w.state.shutdown.cancelled() => return None,
+            }
+        }
+    });
+    Ok(Sse::new(stream)
+        .keep_alive(KeepAlive::new().interval(Duration::from_secs(15)))
+        .into_response())
+}

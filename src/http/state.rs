@@ -1,0 +1,104 @@
+//! [`AppState`]: configuration, the snapshot store, the job service, metrics and the contract.
+
+use std::sync::Arc;
+
+use axum::body::Bytes;
+use metrics_exporter_prometheus::PrometheusHandle;
+use tokio_util::sync::CancellationToken;
+
+use crate::config::{Config, ConfigError};
+use crate::jobs::{JobError, JobRegistry, JobService, JobServiceOptions};
+use crate::snapshot::store::{SnapshotStore, StoreError};
+
+/// The OpenAPI document, as written (YAML).
+pub const OPENAPI_YAML: &str = include_str!("../../openapi/openapi.yaml");
+
+/// Everything a handler needs, shared as `Arc<AppState>`.
+#[derive(Debug)]
+pub struct AppState {
+    /// The effective configuration.
+    pub config: Config,
+    /// Snapshots and the active one.
+    pub store: Arc<SnapshotStore>,
+    /// Evolve jobs.
+    pub jobs: Arc<JobService>,
+    /// Prometheus rendering.
+    pub metrics: PrometheusHandle,
+    /// The OpenAPI document as JSON bytes.
+    pub openapi: Bytes,
+    /// Cancelled when the service shuts down (ends event streams).
+    pub shutdown: CancellationToken,
+}
+
+/// Why the service could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum StartupError {
+    /// A configuration value is out of bounds.
+    #[error("configuration: {0}")]
+    Config(#[from] ConfigError),
+    /// The snapshot directory or the requested snapshot is unusable.
+    #[error("snapshot store: {0}")]
+    Store(#[from] StoreError),
+    /// The job records or workers are unusable.
+    #[error("jobs: {0}")]
+    Jobs(#[from] JobError),
+    /// The built-in OpenAPI document does not parse (a build defect).
+    #[error("openapi document: {0}")]
+    OpenApi(#[from] serde_yaml::Error),
+    /// The OpenAPI document does not encode as JSON (a build defect).
+    #[error("openapi document: {0}")]
+    OpenApiJson(#[from] serde_json::Error),
+}
+
+impl AppState {
+    /// Validates the configuration, opens the snapshot store (logging files it skips), activates
+    /// the start snapshot, opens the job records and starts the workers. Blocking: call it before
+    /// the runtime serves, or in `spawn_blocking`.
+    ///
+    /// # Errors
+    /// See [`StartupError`].
+    pub fn new(config: Config) -> Result<Self, StartupError> {
+        config.validate()?;
+        let (store, skipped) = SnapshotStore::open(&config.snapshot_dir)?;
+        for s in &skipped {
+            tracing::warn!(file = %s.path.display(), error = %s.error, "snapshot file skipped");
+        }
+        let store = Arc::new(store);
+        match store.activate_at_start(config.snapshot.as_deref())? {
+            Some(active) => tracing::info!(
+                snapshot = %active.id,
+                structure = %active.database.spec(),
+                primitives = active.database.primitives().len(),
+                "snapshot active"
+            ),
+            None => tracing::warn!(
+                dir = %config.snapshot_dir.display(),
+                "no snapshot to activate: the service is not ready until one is uploaded and activated"
+            ),
+        }
+        let (registry, skipped) = JobRegistry::open(config.snapshot_dir.join("jobs"))?;
+        for s in &skipped {
+            tracing::warn!(file = %s.path.display(), problem = %s.problem, "job record skipped");
+        }
+        let jobs = JobService::start(
+            Arc::new(registry),
+            Arc::clone(&store),
+            &JobServiceOptions {
+                workers: config.job_workers,
+                queue: config.job_queue,
+                evolve_threads: config.evolve_threads,
+                nice: config.job_nice,
+            },
+        )?;
+        let document: serde_json::Value = serde_yaml::from_str(OPENAPI_YAML)?;
+        let openapi = Bytes::from(serde_json::to_vec(&document)?);
+        Ok(Self {
+            config,
+            store,
+            jobs: Arc::new(jobs),
+            metrics: super::metrics::handle(),
+            openapi,
+            shutdown: CancellationToken::new(),
+        })
+    }
+}

@@ -1,0 +1,455 @@
+//! The snapshot store: a directory of verified snapshot files and the one snapshot that is active.
+//!
+//! - [`SnapshotStore::open`] loads every `*.json` in the directory that verifies and reports the
+//!   others (the caller logs them); nothing is ever served from a file that failed verification.
+//! - Inserting (an upload or an evolved result) verifies first, then writes `<id>.json` atomically,
+//!   then makes it visible; an id that exists with different content is a conflict.
+//! - Activation is one atomic pointer swap ([`ArcSwapOption::store`]); a reader takes
+//!   [`SnapshotStore::active`] once and keeps that `Arc` to the end of its request, so every answer
+//!   comes wholly from one snapshot. The active id is remembered in the small file
+//!   [`ACTIVE_FILE`] (written atomically), so a restart comes back on the same snapshot.
+//!
+//! The store does blocking file I/O and CPU-bound verification: call it off async executors.
+
+use std::collections::BTreeMap;
+use std::fs;
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex, RwLock};
+
+use arc_swap::ArcSwapOption;
+
+use super::{Snapshot, SnapshotError, write_atomic};
+
+/// File in the snapshot directory that remembers the active snapshot's id.
+pub const ACTIVE_FILE: &str = "active-snapshot";
+
+/// The id activated at start when none is given or remembered.
+pub const DEFAULT_ID: &str = "default";
+
+/// What the store refuses or fails at.
+#[derive(Debug, thiserror::Error)]
+pub enum StoreError {
+    /// No snapshot with this id is in the store.
+    #[error("no snapshot with id `{id}` in the store; GET /snapshots lists the ids")]
+    NotFound {
+        /// The id asked for.
+        id: String,
+    },
+    /// A different snapshot with this id is in the store already.
+    #[error(
+        "a different snapshot with id `{id}` exists already (checksum {existing}, this one \
+         {incoming}); give the new one another id"
+    )]
+    Conflict {
+        /// The id.
+        id: String,
+        /// Checksum of the stored snapshot.
+        existing: String,
+        /// Checksum of the refused one.
+        incoming: String,
+    },
+    /// The file the snapshot would be written to holds something else (a file that did not verify
+    /// or that carries another id).
+    #[error("{path} exists and is not snapshot `{id}`; move it away first", path = path.display())]
+    PathTaken {
+        /// The id.
+        id: String,
+        /// The occupied file.
+        path: PathBuf,
+    },
+    /// The snapshot is refused (verification) or could not be read or written.
+    #[error(transparent)]
+    Snapshot(#[from] SnapshotError),
+    /// The directory could not be created or listed.
+    #[error("{action} {path}: {source}", path = path.display())]
+    Io {
+        /// What was being done.
+        action: &'static str,
+        /// The directory or file.
+        path: PathBuf,
+        /// The operating system's error.
+        #[source]
+        source: std::io::Error,
+    },
+}
+
+/// A file of the directory that was not loaded, and why.
+#[derive(Debug)]
+pub struct Skipped {
+    /// The file.
+    pub path: PathBuf,
+    /// Why it was skipped.
+    pub error: StoreError,
+}
+
+/// Whether an insert wrote a new snapshot or found the same content already stored.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Inserted {
+    /// A new file was written.
+    Created,
+    /// The identical snapshot (same id and checksum) was already stored; nothing was written.
+    Unchanged,
+}
+
+/// One stored snapshot and its facts, computed once.
+#[derive(Debug, Clone)]
+pub struct Entry {
+    /// The verified snapshot.
+    pub snapshot: Arc<Snapshot>,
+    /// Its file.
+    pub path: PathBuf,
+    /// Its file's size, bytes.
+    pub size_bytes: u64,
+}
+
+/// The store (see the module docs).
+#[derive(Debug)]
+pub struct SnapshotStore {
+    dir: PathBuf,
+    entries: RwLock<BTreeMap<String, Entry>>,
+    active: ArcSwapOption<Snapshot>,
+    /// Serialises writers (insert, activate) so check-then-write cannot race.
+    writer: Mutex<()>,
+}
+
+impl SnapshotStore {
+    /// Opens (creating it if needed) the directory and loads every `*.json` that verifies, in file
+    /// name order; the first file of an id wins. No snapshot is active yet.
+    ///
+    /// # Errors
+    /// [`StoreError::Io`] if the directory cannot be created or listed. Files that fail are
+    /// returned as [`Skipped`], not as an error.
+    pub fn open(dir: impl Into<PathBuf>) -> Result<(Self, Vec<Skipped>), StoreError> {
+        let dir = dir.into();
+        fs::create_dir_all(&dir).map_err(|source| StoreError::Io {
+            action: "creating",
+            path: dir.clone(),
+            source,
+        })?;
+        let listing = fs::read_dir(&dir).map_err(|source| StoreError::Io {
+            action: "listing",
+            path: dir.clone(),
+            source,
+        })?;
+        let mut paths: Vec<PathBuf> = listing
+            .filter_map(Result::ok)
+            .map(|e| e.path())
+            .filter(|p| p.is_file() && p.extension().is_some_and(|e| e == "json"))
+            .collect();
+        paths.sort();
+        let mut entries = BTreeMap::new();
+        let mut skipped = Vec::new();
+        for path in paths {
+            match Snapshot::load(&path) {
+                Ok(snapshot) => {
+                    if let Some(first) = entries.get(&snapshot.id) {
+                        let first: &Entry = first;
+                        skipped.push(Skipped {
+                            error: StoreError::PathTaken {
+                                id: snapshot.id.clone(),
+                                path: first.path.clone(),
+                            },
+                            path,
+                        });
+                        continue;
+                    }
+                    let size_bytes = fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
+                    entries.insert(
+                        snapshot.id.clone(),
+                        Entry {
+                            snapshot: Arc::new(snapshot),
+                            path,
+                            size_bytes,
+                        },
+                    );
+                }
+                Err(e) => skipped.push(Skipped {
+                    path,
+                    error: e.into(),
+                }),
+            }
+        }
+        let store = Self {
+            dir,
+            entries: RwLock::new(entries),
+            active: ArcSwapOption::empty(),
+            writer: Mutex::new(()),
+        };
+        Ok((store, skipped))
+    }
+
+    /// The directory.
+    pub fn dir(&self) -> &Path {
+        &self.dir
+    }
+
+    /// The active snapshot, if any: take it once per request and use only it.
+    pub fn active(&self) -> Option<Arc<Snapshot>> {
+        self.active.load_full()
+    }
+
+    /// The active snapshot's id, if any.
+    pub fn active_id(&self) -> Option<String> {
+        self.active.load().as_ref().map(|s| s.id.clone())
+    }
+
+    /// A stored snapshot by id.
+    pub fn get(&self, id: &str) -> Option<Entry> {
+        self.read().get(id).cloned()
+    }
+
+    /// Every stored snapshot, by id.
+    pub fn list(&self) -> Vec<Entry> {
+        self.read().values().cloned().collect()
+    }
+
+    /// Number of stored snapshots.
+    pub fn len(&self) -> usize {
+        self.read().len()
+    }
+
+    /// Whether the store holds no snapshot.
+    pub fn is_empty(&self) -> bool {
+        self.read().is_empty()
+    }
+
+    /// Verifies `bytes` as a snapshot file and stores it as `<id>.json` (written atomically, the
+    /// bytes unchanged). The same snapshot again is [`Inserted::Unchanged`].
+    ///
+    /// # Errors
+    /// [`StoreError::Snapshot`] if it does not verify (nothing is written),
+    /// [`StoreError::Conflict`] / [`StoreError::PathTaken`] for an id in use,
+    /// [`StoreError::Snapshot`] with an `Io` cause if writing fails.
+    pub fn insert_bytes(&self, bytes: &[u8]) -> Result<(Entry, Inserted), StoreError> {
+        let snapshot = Snapshot::from_json_bytes(bytes)?;
+        self.insert_verified(snapshot, Some(bytes))
+    }
+
+    /// Stores a snapshot made in this process (an evolved result) as `<id>.json`.
+    ///
+    /// # Errors
+    /// As [`SnapshotStore::insert_bytes`], verification aside.
+    pub fn insert(&self, snapshot: Snapshot) -> Result<(Entry, Inserted), StoreError> {
+        self.insert_verified(snapshot, None)
+    }
+
+    fn insert_verified(
+        &self,
+        snapshot: Snapshot,
+        bytes: Option<&[u8]>,
+    ) -> Result<(Entry, Inserted), StoreError> {
+        let _writer = self.writer.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some(existing) = self.get(&snapshot.id) {
+            return if existing.snapshot.checksum == snapshot.checksum {
+                Ok((existing, Inserted::Unchanged))
+            } else {
+                Err(StoreError::Conflict {
+                    id: snapshot.id.clone(),
+                    existing: existing.snapshot.checksum.clone(),
+                    incoming: snapshot.checksum.clone(),
+                })
+            };
+        }
+        let path = self.dir.join(format!("{}.json", snapshot.id));
+        if path.exists() {
+            return Err(StoreError::PathTaken {
+                id: snapshot.id.clone(),
+                path,
+            });
+        }
+        let owned;
+        let bytes = match bytes {
+            Some(b) => b,
+            None => {
+                owned = snapshot.to_json_bytes();
+                &owned
+            }
+        };
+        write_atomic(&path, bytes)?;
+        let entry = Entry {
+            snapshot: Arc::new(snapshot),
+            path,
+            size_bytes: bytes.len() as u64,
+        };
+        self.write()
+            .insert(entry.snapshot.id.clone(), entry.clone());
+        Ok((entry, Inserted::Created))
+    }
+
+    /// Makes the stored snapshot `id` the active one (one atomic swap) and remembers its id.
+    ///
+    /// # Errors
+    /// [`StoreError::NotFound`]; [`StoreError::Snapshot`] (`Io`) if the id cannot be remembered, in
+    /// which case the swap has still happened.
+    pub fn activate(&self, id: &str) -> Result<Arc<Snapshot>, StoreError> {
+        let _writer = self.writer.lock().unwrap_or_else(|e| e.into_inner());
+        let entry = self.get(id).ok_or_else(|| StoreError::NotFound { id: id.into() })?;
+        self.active.store(Some(Arc::clone(&entry.snapshot)));
+        write_atomic(&self.dir.join(ACTIVE_FILE), format!("{id}\n").as_bytes())?;
+        Ok(entry.snapshot)
+    }
+
+    /// The id remembered by the last activation, if the file exists.
+    pub fn remembered_active(&self) -> Option<String> {
+        let text = fs::read_to_string(self.dir.join(ACTIVE_FILE)).ok()?;
+        let id = text.trim();
+        (!id.is_empty()).then(|| id.to_owned())
+    }
+
+    /// Activates the snapshot to serve at start.
+    ///
+    /// `requested` (the `--snapshot` flag) is a stored id or a path to a snapshot file, which is
+    /// verified and imported into the store first. Without it: the remembered id if it is stored,
+    /// else [`DEFAULT_ID`] if stored, else nothing (the service starts not ready).
+    ///
+    /// # Errors
+    /// Only for an explicit `requested` that is neither a stored id nor an importable file.
+    pub fn activate_at_start(
+        &self,
+        requested: Option<&str>,
+    ) -> Result<Option<Arc<Snapshot>>, StoreError> {
+        if let Some(requested) = requested {
+            if self.get(requested).is_some() {
+                return self.activate(requested).map(Some);
+            }
+            let path = Path::new(requested);
+            if path.is_file() {
+                let bytes = fs::read(path).map_err(|source| StoreError::Io {
+                    action: "reading",
+                    path: path.to_path_buf(),
+                    source,
+                })?;
+                let (entry, _) = self.insert_bytes(&bytes)?;
+                return self.activate(&entry.snapshot.id).map(Some);
+            }
+            return Err(StoreError::NotFound {
+                id: requested.to_owned(),
+            });
+        }
+        let candidates = self.remembered_active().into_iter().chain([DEFAULT_ID.into()]);
+        for id in candidates {
+            if self.get(&id).is_some() {
+                return self.activate(&id).map(Some);
+            }
+        }
+        Ok(None)
+    }
+
+    fn read(&self) -> std::sync::RwLockReadGuard<'_, BTreeMap<String, Entry>> {
+        self.entries.read().unwrap_or_else(|e| e.into_inner())
+    }
+
+    fn write(&self) -> std::sync::RwLockWriteGuard<'_, BTreeMap<String, Entry>> {
+        self.entries.write().unwrap_or_else(|e| e.into_inner())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn default_bytes() -> Vec<u8> {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("db_snapshots/default.json");
+        fs::read(path).expect("the shipped default snapshot")
+    }
+
+    fn variant(base: &Snapshot, id: &str, spec: &str) -> Snapshot {
+        let database = base
+            .database
+            .restructure(spec.parse().expect("spec"))
+            .expect("restructure");
+        base.derive(Some(id.into()), "variant".into(), database, None)
+            .expect("derive")
+    }
+
+    #[test]
+    fn open_loads_what_verifies_and_reports_the_rest() {
+        let dir = tempfile::tempdir().unwrap();
+        fs::write(dir.path().join("default.json"), default_bytes()).unwrap();
+        fs::write(dir.path().join("broken.json"), b"{\"format\": 1").unwrap();
+        fs::write(dir.path().join("notes.txt"), b"not a snapshot").unwrap();
+        let (store, skipped) = SnapshotStore::open(dir.path()).unwrap();
+        assert_eq!(store.len(), 1);
+        assert!(store.get("default").is_some());
+        assert_eq!(skipped.len(), 1);
+        assert!(skipped[0].path.ends_with("broken.json"));
+        assert!(store.active().is_none(), "nothing is active before activation");
+    }
+
+    #[test]
+    fn inserts_are_verified_idempotent_and_refuse_id_clashes() {
+        let dir = tempfile::tempdir().unwrap();
+        let (store, _) = SnapshotStore::open(dir.path()).unwrap();
+        let (entry, how) = store.insert_bytes(&default_bytes()).unwrap();
+        assert_eq!(how, Inserted::Created);
+        assert_eq!(
+            fs::read(dir.path().join("default.json")).unwrap(),
+            default_bytes(),
+            "an upload is stored byte for byte"
+        );
+        let (_, how) = store.insert_bytes(&default_bytes()).unwrap();
+        assert_eq!(how, Inserted::Unchanged);
+        let clash = variant(&entry.snapshot, "default", "type1");
+        assert!(matches!(
+            store.insert(clash),
+            Err(StoreError::Conflict { .. })
+        ));
+        let mut tampered = default_bytes();
+        let at = tampered.len() / 2;
+        tampered[at] = if tampered[at] == b'1' { b'2' } else { b'1' };
+        assert!(matches!(
+            store.insert_bytes(&tampered),
+            Err(StoreError::Snapshot(_))
+        ));
+        fs::write(dir.path().join("other.json"), b"occupied").unwrap();
+        let other = variant(&entry.snapshot, "other", "type1");
+        assert!(matches!(
+            store.insert(other),
+            Err(StoreError::PathTaken { .. })
+        ));
+        assert_eq!(store.len(), 1);
+    }
+
+    #[test]
+    fn activation_swaps_and_is_remembered_across_reopening() {
+        let dir = tempfile::tempdir().unwrap();
+        fs::write(dir.path().join("default.json"), default_bytes()).unwrap();
+        {
+            let (store, _) = SnapshotStore::open(dir.path()).unwrap();
+            let base = store.activate_at_start(None).unwrap().expect("default");
+            assert_eq!(base.id, DEFAULT_ID);
+            let held = store.active().unwrap();
+            store.insert(variant(&base, "b", "type1")).unwrap();
+            store.activate("b").unwrap();
+            assert_eq!(store.active_id().as_deref(), Some("b"));
+            assert_eq!(held.id, "default", "a reader keeps the snapshot it took");
+            assert!(matches!(
+                store.activate("missing"),
+                Err(StoreError::NotFound { .. })
+            ));
+        }
+        let (store, _) = SnapshotStore::open(dir.path()).unwrap();
+        assert_eq!(store.remembered_active().as_deref(), Some("b"));
+        let active = store.activate_at_start(None).unwrap().unwrap();
+        assert_eq!(active.id, "b");
+        assert!(matches!(
+            store.activate_at_start(Some("missing")),
+            Err(StoreError::NotFound { .. })
+        ));
+    }
+
+    #[test]
+    fn a_start_snapshot_given_as_a_file_is_imported() {
+        let source = tempfile::tempdir().unwrap();
+        let file = source.path().join("elsewhere.json");
+        fs::write(&file, default_bytes()).unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let (store, _) = SnapshotStore::open(dir.path()).unwrap();
+        let active = store
+            .activate_at_start(Some(file.to_str().unwrap()))
+            .unwrap()
+            .unwrap();
+        assert_eq!(active.id, "default");
+        assert!(dir.path().join("default.json").is_file());
+    }
+}

@@ -1,0 +1,336 @@
+//! Malformed and out-of-range requests: every one a documented 4xx problem, the server healthy after.
+
+use serde_json::json;
+
+use crate::generate::covered_target;
+use crate::helpers::spawn_app;
+
+struct Case {
+    what: &'static str,
+    method: &'static str,
+    template: &'static str,
+    path: &'static str,
+    content_type: Option<&'static str>,
+    body: Vec<u8>,
+    status: u16,
+    kind: &'static str,
+}
+
+fn json_case(
+    what: &'static str,
+    template: &'static str,
+    path: &'static str,
+    body: serde_json::Value,
+    status: u16,
+    kind: &'static str,
+) -> Case {
+    Case {
+        what,
+        method: "POST",
+        template,
+        path,
+        content_type: Some("application/json"),
+        body: serde_json::to_vec(&body).unwrap(),
+        status,
+        kind,
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn malformed_and_out_of_range_requests_are_4xx_problems() {
+    let app = spawn_app().await;
+    let t = covered_target(&app, 0);
+    let nv = app.state.store.active().unwrap().robot.joint_names.len();
+    let invalid = "urn:evomotion:problem:invalid-request";
+    let g = "/generate";
+    let mut cases = vec![
+        Case {
+            what: "not JSON",
+            method: "POST",
+            template: g,
+            path: g,
+            content_type: Some("application/json"),
+            body: b"{\"target\": [0.3, ".to_vec(),
+            status: 400,
+            kind: "urn:evomotion:problem:malformed-body",
+        },
+        Case {
+            what: "wrong media type",
+            method: "POST",
+            template: g,
+            path: g,
+            content_type: Some("text/plain"),
+            body: br#"{"target":[0.3,0.0,0.0]}"#.to_vec(),
+            status: 415,
+            kind: "urn:evomotion:problem:unsupported-media-type",
+        },
+        Case {
+            what: "no media type",
+            method: "POST",
+            template: g,
+            path: g,
+            content_type: None,
+            body: br#"{"target":[0.3,0.0,0.0]}"#.to_vec(),
+            status: 415,
+            kind: "urn:evomotion:problem:unsupported-media-type",
+        },
+        Case {
+            what: "body over 1 MiB",
+            method: "POST",
+            template: g,
+            path: g,
+            content_type: Some("application/json"),
+            body: format!(
+                "{{\"target\":[0.3,0.0,0.0],\"pad\":\"{}\"}}",
+                "x".repeat(1 << 20)
+            )
+            .into_bytes(),
+            status: 413,
+            kind: "urn:evomotion:problem:body-too-large",
+        },
+        Case {
+            what: "number out of range",
+            method: "POST",
+            template: g,
+            path: g,
+            content_type: Some("application/json"),
+            body: br#"{"target":[1e999,0.0,0.0]}"#.to_vec(),
+            status: 400,
+            kind: "urn:evomotion:problem:malformed-body",
+        },
+        json_case("missing target", g, g, json!({}), 422, invalid),
+        json_case(
+            "short target",
+            g,
+            g,
+            json!({"target": [0.3, 0.1]}),
+            422,
+            invalid,
+        ),
+        json_case(
+            "target not numbers",
+            g,
+            g,
+            json!({"target": "here"}),
+            422,
+            invalid,
+        ),
+        json_case(
+            "unknown field",
+            g,
+            g,
+            json!({"target": t, "colour": "red"}),
+            422,
+            invalid,
+        ),
+        json_case(
+            "duration too short",
+            g,
+            g,
+            json!({"target": t, "duration": 0.01}),
+            422,
+            invalid,
+        ),
+        json_case(
+            "duration too long",
+            g,
+            g,
+            json!({"target": t, "duration": 100.0}),
+            422,
+            invalid,
+        ),
+        json_case(
+            "negative duration",
+            g,
+            g,
+            json!({"target": t, "duration": -1.0}),
+            422,
+            invalid,
+        ),
+        json_case(
+            "rate zero",
+            g,
+            g,
+            json!({"target": t, "rate_hz": 0.0}),
+            422,
+            invalid,
+        ),
+        json_case(
+            "rate too high",
+            g,
+            g,
+            json!({"target": t, "rate_hz": 1.0e6}),
+            422,
+            invalid,
+        ),
+        json_case(
+            "start of the wrong length",
+            g,
+            g,
+            json!({"target": t, "start": {"positions": [0.0]}}),
+            422,
+            invalid,
+        ),
+        json_case(
+            "start outside the joint limits",
+            g,
+            g,
+            json!({"target": t, "start": {"positions": vec![100.0; nv]}}),
+            422,
+            invalid,
+        ),
+        json_case(
+            "end velocities of the wrong length",
+            g,
+            g,
+            json!({"target": t, "end_velocities": [0.0, 0.0]}),
+            422,
+            invalid,
+        ),
+        json_case(
+            "unreachable target",
+            g,
+            g,
+            json!({"target": [5.0, 5.0, 5.0]}),
+            422,
+            "urn:evomotion:problem:generation-failed",
+        ),
+        json_case(
+            "empty batch",
+            "/generate/batch",
+            "/generate/batch",
+            json!({"requests": []}),
+            422,
+            invalid,
+        ),
+        json_case(
+            "batch without requests",
+            "/generate/batch",
+            "/generate/batch",
+            json!({"items": []}),
+            422,
+            invalid,
+        ),
+        json_case(
+            "zero generations",
+            "/evolve",
+            "/evolve",
+            json!({"generations": 0}),
+            422,
+            invalid,
+        ),
+        json_case(
+            "too many generations",
+            "/evolve",
+            "/evolve",
+            json!({"generations": 100000}),
+            422,
+            invalid,
+        ),
+        json_case(
+            "unknown structure",
+            "/evolve",
+            "/evolve",
+            json!({"structure": "pyramid:9"}),
+            422,
+            invalid,
+        ),
+        json_case(
+            "negative tolerance",
+            "/evolve",
+            "/evolve",
+            json!({"tolerance": -0.5}),
+            422,
+            invalid,
+        ),
+        json_case(
+            "unknown evolve field",
+            "/evolve",
+            "/evolve",
+            json!({"speed": 1}),
+            422,
+            invalid,
+        ),
+        json_case(
+            "evolve from a missing snapshot",
+            "/evolve",
+            "/evolve",
+            json!({"from": "nope"}),
+            404,
+            "urn:evomotion:problem:not-found",
+        ),
+        json_case(
+            "upload of something else",
+            "/snapshots",
+            "/snapshots",
+            json!({"hello": "world"}),
+            422,
+            "urn:evomotion:problem:invalid-snapshot",
+        ),
+        json_case(
+            "activate a missing snapshot",
+            "/snapshots/{id}/activate",
+            "/snapshots/nope/activate",
+            json!({}),
+            404,
+            "urn:evomotion:problem:not-found",
+        ),
+    ];
+    for (method, template, path) in [
+        ("GET", "/jobs/{id}", "/jobs/nope"),
+        ("DELETE", "/jobs/{id}", "/jobs/nope"),
+        ("GET", "/jobs/{id}/events", "/jobs/nope/events"),
+        ("GET", "/snapshots/{id}", "/snapshots/nope"),
+    ] {
+        cases.push(Case {
+            what: "unknown id",
+            method,
+            template,
+            path,
+            content_type: None,
+            body: Vec::new(),
+            status: 404,
+            kind: "urn:evomotion:problem:not-found",
+        });
+    }
+    // a snapshot file altered after it was written: refused, nothing stored
+    let mut tampered: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(crate::helpers::default_snapshot_path()).unwrap())
+            .unwrap();
+    tampered["id"] = json!("tampered");
+    cases.push(json_case(
+        "upload with a wrong checksum",
+        "/snapshots",
+        "/snapshots",
+        tampered,
+        422,
+        "urn:evomotion:problem:invalid-snapshot",
+    ));
+
+    for case in &cases {
+        let method = reqwest::Method::from_bytes(case.method.as_bytes()).unwrap();
+        let mut request = app
+            .client
+            .request(method, app.url(case.path))
+            .body(case.body.clone());
+        if let Some(ct) = case.content_type {
+            request = request.header("content-type", ct);
+        }
+        let answer = app.checked(case.method, case.template, request).await;
+        assert_eq!(answer.status, case.status, "{}: {answer:#?}", case.what);
+        assert_eq!(answer.body["type"], case.kind, "{}: {answer:#?}", case.what);
+    }
+
+    // nothing was stored, and the server still answers
+    assert!(app.state.store.get("tampered").is_none());
+    assert!(!app.dir().join("tampered.json").exists());
+    assert_eq!(app.get("/healthz", "/healthz").await.status, 200);
+    let ok = app
+        .post("/generate", "/generate", &json!({"target": t}))
+        .await;
+    assert_eq!(ok.status, 200, "{ok:#?}");
+    assert!(
+        app.state.jobs.registry().list().is_empty(),
+        "no refused request made a job"
+    );
+}

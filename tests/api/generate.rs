@@ -1,0 +1,111 @@
+//! `POST /generate` and `POST /generate/batch`.
+
+use evomotion::generate::{GenerateRequest, generate};
+use serde_json::{Value, json};
+
+use crate::helpers::spawn_app;
+
+/// A target the default snapshot covers: the condition of one of its primitives.
+pub fn covered_target(app: &crate::helpers::TestApp, index: usize) -> [f64; 3] {
+    let active = app.state.store.active().expect("active snapshot");
+    let primitives = active.database.primitives();
+    primitives[index % primitives.len()].condition
+}
+
+fn expected(app: &crate::helpers::TestApp, request: &Value) -> Value {
+    let active = app.state.store.active().expect("active snapshot");
+    let request: GenerateRequest = serde_json::from_value(request.clone()).unwrap();
+    serde_json::to_value(generate(&active, &request).expect("in-process generation")).unwrap()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn generate_answers_the_motion_of_the_active_snapshot() {
+    let app = spawn_app().await;
+    let target = covered_target(&app, 0);
+    let request = json!({ "target": target, "duration": 1.0, "rate_hz": 50.0 });
+    let answer = app.post("/generate", "/generate", &request).await;
+    assert_eq!(answer.status, 200, "{answer:#?}");
+    assert_eq!(answer.content_type, "application/json");
+    let body = &answer.body;
+    let active = app.state.store.active().unwrap();
+    assert_eq!(body["snapshot"]["id"], active.id);
+    assert_eq!(body["snapshot"]["checksum"], active.checksum);
+    let joints = body["joint_names"].as_array().unwrap().len();
+    assert_eq!(joints, active.robot.joint_names.len());
+    let points = body["points"].as_array().unwrap();
+    assert_eq!(points.len(), 51, "1 s at 50 Hz, both ends included");
+    assert_eq!(points[0]["time_from_start"], 0.0);
+    assert!((points[50]["time_from_start"].as_f64().unwrap() - 1.0).abs() < 1e-12);
+    for p in points {
+        for field in ["positions", "velocities", "accelerations", "effort"] {
+            assert_eq!(p[field].as_array().unwrap().len(), joints, "{field}");
+        }
+    }
+    assert!(body["measures"]["reach_error"].as_f64().unwrap() < 1e-3);
+    // the service adds nothing and loses nothing: the answer is the library's
+    assert_eq!(*body, expected(&app, &request));
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn batch_answers_each_request_in_order_with_its_own_result_or_problem() {
+    let app = spawn_app().await;
+    let a = json!({ "target": covered_target(&app, 0), "rate_hz": 20.0 });
+    let bad = json!({ "target": covered_target(&app, 1), "duration": 100.0 });
+    let unknown_field = json!({ "target": covered_target(&app, 1), "speed": 3 });
+    let b = json!({ "target": covered_target(&app, 2), "duration": 0.8, "rate_hz": 25.0 });
+    let answer = app
+        .post(
+            "/generate/batch",
+            "/generate/batch",
+            &json!({ "requests": [a, bad, unknown_field, b] }),
+        )
+        .await;
+    assert_eq!(answer.status, 200, "{answer:#?}");
+    let results = answer.body["results"].as_array().unwrap();
+    assert_eq!(results.len(), 4);
+    assert_eq!(results[0]["ok"], expected(&app, &a));
+    assert_eq!(results[1]["error"]["status"], 422);
+    assert!(
+        results[1]["error"]["detail"]
+            .as_str()
+            .unwrap()
+            .contains("duration"),
+        "{:#}",
+        results[1]
+    );
+    assert_eq!(
+        results[2]["error"]["type"],
+        "urn:evomotion:problem:invalid-request"
+    );
+    assert!(
+        results[2]["error"]["detail"]
+            .as_str()
+            .unwrap()
+            .contains("requests[2]")
+    );
+    assert_eq!(results[3]["ok"], expected(&app, &b));
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn batch_size_is_bounded() {
+    let app = spawn_app().await;
+    let one = json!({ "target": covered_target(&app, 0) });
+    let too_many: Vec<Value> = (0..257).map(|_| one.clone()).collect();
+    let answer = app
+        .post(
+            "/generate/batch",
+            "/generate/batch",
+            &json!({ "requests": too_many }),
+        )
+        .await;
+    assert_eq!(answer.status, 422);
+    assert!(answer.body["detail"].as_str().unwrap().contains("256"));
+    let empty = app
+        .post(
+            "/generate/batch",
+            "/generate/batch",
+            &json!({ "requests": [] }),
+        )
+        .await;
+    assert_eq!(empty.status, 422);
+}

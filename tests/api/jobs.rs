@@ -1,0 +1,153 @@
+//! Evolve jobs: evolve → history → activate → generate from the new snapshot; queue full → 429;
+//! cancellation.
+
+use std::time::Duration;
+
+use serde_json::json;
+
+use crate::generate::covered_target;
+use crate::helpers::{TestApp, snapshot_dir, spawn_app, spawn_app_in};
+
+/// A quick job: restructure the default to `type2` (six primitives) and evolve one generation.
+pub fn quick_job(activate: bool) -> serde_json::Value {
+    json!({ "structure": "type2", "generations": 1, "tolerance": 0.0, "seed": 3, "activate": activate })
+}
+
+/// A job that runs until it is cancelled or the process stops.
+pub fn long_job() -> serde_json::Value {
+    json!({ "generations": 1000, "tolerance": 0.0 })
+}
+
+pub async fn submit(app: &TestApp, body: &serde_json::Value) -> String {
+    let answer = app.post("/evolve", "/evolve", body).await;
+    assert_eq!(answer.status, 202, "{answer:#?}");
+    let id = answer.body["id"].as_str().unwrap().to_owned();
+    assert_eq!(answer.headers["location"], format!("/jobs/{id}").as_str());
+    id
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn evolve_then_activate_then_generate_answers_from_the_evolved_snapshot() {
+    let app = spawn_app().await;
+    let id = submit(&app, &quick_job(false)).await;
+
+    let done = app.wait_for_job(&id, Duration::from_secs(300)).await;
+    assert_eq!(done["state"], "succeeded", "{done:#}");
+    let job = app.get("/jobs/{id}", &format!("/jobs/{id}")).await;
+    assert_eq!(job.body, done, "the final event carries the record");
+    let history = job.body["history"].as_array().unwrap();
+    assert_eq!(history.len(), 2, "generation 0 and 1: {history:#?}");
+    assert_eq!(history[0]["generation"], 0);
+    assert_eq!(history[1]["generation"], 1);
+    assert!(
+        history[1]["total_cost"].as_f64().unwrap() <= history[0]["total_cost"].as_f64().unwrap(),
+        "survivor selection never raises the total cost"
+    );
+    assert_eq!(job.body["progress"]["fraction"], 1.0);
+    let evolved = job.body["snapshot_id"].as_str().unwrap().to_owned();
+    assert_eq!(job.body["activated"], false);
+
+    let listed = app.get("/jobs", "/jobs").await;
+    assert_eq!(listed.body["jobs"][0]["id"], id.as_str());
+
+    // stored atomically as <id>.json, verifies, derives from the default
+    let file = app.dir().join(format!("{evolved}.json"));
+    let stored = evomotion::snapshot::Snapshot::load(&file).expect("evolved file verifies");
+    assert_eq!(stored.parent_id.as_deref(), Some("default"));
+    let shown = app
+        .get("/snapshots/{id}", &format!("/snapshots/{evolved}"))
+        .await;
+    assert_eq!(shown.body["structure"], "clustered:2x1x1:3");
+    assert_eq!(shown.body["active"], false);
+    assert_eq!(shown.body["primitives"], 6);
+
+    let activated = app
+        .post(
+            "/snapshots/{id}/activate",
+            &format!("/snapshots/{evolved}/activate"),
+            &json!({}),
+        )
+        .await;
+    assert_eq!(activated.status, 200, "{activated:#?}");
+    assert_eq!(activated.body["active"], true);
+
+    let target = covered_target(&app, 0);
+    let answer = app
+        .post("/generate", "/generate", &json!({ "target": target }))
+        .await;
+    assert_eq!(answer.status, 200, "{answer:#?}");
+    assert_eq!(answer.body["snapshot"]["id"], evolved.as_str());
+    assert_eq!(
+        answer.body["snapshot"]["checksum"],
+        stored.checksum.as_str()
+    );
+    assert_eq!(answer.body["provenance"]["structure"], "clustered:2x1x1:3");
+    let listed = app.get("/snapshots", "/snapshots").await;
+    let actives: Vec<_> = listed.body["snapshots"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|s| s["active"] == true)
+        .map(|s| s["id"].clone())
+        .collect();
+    assert_eq!(actives, vec![json!(evolved)]);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_full_queue_answers_429_and_jobs_can_be_cancelled() {
+    let app = spawn_app_in(snapshot_dir(), |c| {
+        c.job_workers = 1;
+        c.job_queue = 1;
+    })
+    .await;
+    let running = submit(&app, &long_job()).await;
+    let queued = submit(&app, &long_job()).await;
+    let refused = app.post("/evolve", "/evolve", &long_job()).await;
+    assert_eq!(refused.status, 429, "{refused:#?}");
+    assert_eq!(refused.body["type"], "urn:evomotion:problem:queue-full");
+    assert_eq!(refused.body["capacity"], 2);
+    assert_eq!(refused.headers["retry-after"], "30");
+
+    // the queued job is cancelled at once, the running one when the evolution sees the flag
+    let cancel = app
+        .checked(
+            "DELETE",
+            "/jobs/{id}",
+            app.client.delete(app.url(&format!("/jobs/{queued}"))),
+        )
+        .await;
+    assert_eq!(cancel.status, 202, "{cancel:#?}");
+    assert_eq!(cancel.body["state"], "cancelled");
+    let cancel = app
+        .checked(
+            "DELETE",
+            "/jobs/{id}",
+            app.client.delete(app.url(&format!("/jobs/{running}"))),
+        )
+        .await;
+    assert_eq!(cancel.status, 202);
+    assert_eq!(cancel.body["cancel_requested"], true);
+    let done = app.wait_for_job(&running, Duration::from_secs(120)).await;
+    assert_eq!(done["state"], "cancelled", "{done:#}");
+    assert!(done["snapshot_id"].is_null());
+
+    let again = app
+        .checked(
+            "DELETE",
+            "/jobs/{id}",
+            app.client.delete(app.url(&format!("/jobs/{running}"))),
+        )
+        .await;
+    assert_eq!(again.status, 409);
+    assert_eq!(again.body["type"], "urn:evomotion:problem:job-finished");
+
+    // capacity is free again
+    let id = submit(&app, &long_job()).await;
+    app.client
+        .delete(app.url(&format!("/jobs/{id}")))
+        .send()
+        .await
+        .unwrap();
+    let done = app.wait_for_job(&id, Duration::from_secs(120)).await;
+    assert_eq!(done["state"], "cancelled");
+}

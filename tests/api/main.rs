@@ -1,0 +1,11 @@
+//! Integration tests against a real server on an ephemeral port (one binary; see helpers.rs).
+
+mod auth;
+mod contract;
+mod errors;
+mod generate;
+mod helpers;
+mod hot_swap;
+mod jobs;
+mod restart;
+mod schema;
