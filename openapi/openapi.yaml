@@ -378,15 +378,15 @@ components:
         duration:
           type: number
           nullable: true
-          minimum: 0.2
-          maximum: 10
-          description: Time horizon T, seconds, 0.2 to 10; default the weighted mean of the selected primitives'.
+          description: >-
+            Time horizon T, seconds, allowed 0.2 to 10 (checked by the generator, so a batch item out
+            of range gets its own problem); default the weighted mean of the selected primitives'.
         rate_hz:
           type: number
           nullable: true
-          minimum: 1
-          maximum: 1000
-          description: Output rate, hertz, 1 to 1000 (default 100); duration × rate_hz + 1 ≤ 10001 points.
+          description: >-
+            Output rate, hertz, allowed 1 to 1000 (default 100); duration × rate_hz + 1 must not exceed
+            10001 points.
         start:
           type: object
           nullable: true

@@ -283,7 +283,9 @@ impl SnapshotStore {
     /// which case the swap has still happened.
     pub fn activate(&self, id: &str) -> Result<Arc<Snapshot>, StoreError> {
         let _writer = self.writer.lock().unwrap_or_else(|e| e.into_inner());
-        let entry = self.get(id).ok_or_else(|| StoreError::NotFound { id: id.into() })?;
+        let entry = self
+            .get(id)
+            .ok_or_else(|| StoreError::NotFound { id: id.into() })?;
         self.active.store(Some(Arc::clone(&entry.snapshot)));
         write_atomic(&self.dir.join(ACTIVE_FILE), format!("{id}\n").as_bytes())?;
         Ok(entry.snapshot)
@@ -326,7 +328,10 @@ impl SnapshotStore {
                 id: requested.to_owned(),
             });
         }
-        let candidates = self.remembered_active().into_iter().chain([DEFAULT_ID.into()]);
+        let candidates = self
+            .remembered_active()
+            .into_iter()
+            .chain([DEFAULT_ID.into()]);
         for id in candidates {
             if self.get(&id).is_some() {
                 return self.activate(&id).map(Some);
@@ -373,7 +378,10 @@ mod tests {
         assert!(store.get("default").is_some());
         assert_eq!(skipped.len(), 1);
         assert!(skipped[0].path.ends_with("broken.json"));
-        assert!(store.active().is_none(), "nothing is active before activation");
+        assert!(
+            store.active().is_none(),
+            "nothing is active before activation"
+        );
     }
 
     #[test]

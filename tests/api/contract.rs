@@ -171,22 +171,13 @@ fn documented_request_bounds_are_the_ones_enforced() {
         .pointer("/components/schemas/GenerateRequest/properties")
         .unwrap();
     let limits = evomotion::generate::LIMITS;
-    assert_eq!(
-        props["duration"]["minimum"].as_f64(),
-        Some(limits.min_duration)
-    );
-    assert_eq!(
-        props["duration"]["maximum"].as_f64(),
-        Some(limits.max_duration)
-    );
-    assert_eq!(
-        props["rate_hz"]["minimum"].as_f64(),
-        Some(limits.min_rate_hz)
-    );
-    assert_eq!(
-        props["rate_hz"]["maximum"].as_f64(),
-        Some(limits.max_rate_hz)
-    );
+    let text = |field: &str| props[field]["description"].as_str().unwrap().to_owned();
+    let duration = format!("allowed {} to {}", limits.min_duration, limits.max_duration);
+    assert!(text("duration").contains(&duration), "{}", text("duration"));
+    let rate = format!("allowed {} to {}", limits.min_rate_hz, limits.max_rate_hz);
+    assert!(text("rate_hz").contains(&rate), "{}", text("rate_hz"));
+    assert!(text("rate_hz").contains(&format!("default {}", limits.default_rate_hz)));
+    assert!(text("rate_hz").contains(&format!("exceed {} points", limits.max_points)));
     let batch = doc
         .pointer("/components/schemas/BatchRequest/properties/requests/maxItems")
         .and_then(Value::as_u64);

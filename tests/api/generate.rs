@@ -51,18 +51,17 @@ async fn batch_answers_each_request_in_order_with_its_own_result_or_problem() {
     let app = spawn_app().await;
     let a = json!({ "target": covered_target(&app, 0), "rate_hz": 20.0 });
     let bad = json!({ "target": covered_target(&app, 1), "duration": 100.0 });
-    let unknown_field = json!({ "target": covered_target(&app, 1), "speed": 3 });
     let b = json!({ "target": covered_target(&app, 2), "duration": 0.8, "rate_hz": 25.0 });
     let answer = app
         .post(
             "/generate/batch",
             "/generate/batch",
-            &json!({ "requests": [a, bad, unknown_field, b] }),
+            &json!({ "requests": [a, bad, b] }),
         )
         .await;
     assert_eq!(answer.status, 200, "{answer:#?}");
     let results = answer.body["results"].as_array().unwrap();
-    assert_eq!(results.len(), 4);
+    assert_eq!(results.len(), 3);
     assert_eq!(results[0]["ok"], expected(&app, &a));
     assert_eq!(results[1]["error"]["status"], 422);
     assert!(
@@ -73,17 +72,29 @@ async fn batch_answers_each_request_in_order_with_its_own_result_or_problem() {
         "{:#}",
         results[1]
     );
+    assert_eq!(results[2]["ok"], expected(&app, &b));
+
+    // a request without the shape of one refuses the batch, naming it
+    let unknown_field = json!({ "target": covered_target(&app, 1), "speed": 3 });
+    let refused = app
+        .post(
+            "/generate/batch",
+            "/generate/batch",
+            &json!({ "requests": [a, unknown_field] }),
+        )
+        .await;
+    assert_eq!(refused.status, 422, "{refused:#?}");
     assert_eq!(
-        results[2]["error"]["type"],
+        refused.body["type"],
         "urn:evomotion:problem:invalid-request"
     );
+    assert_eq!(refused.body["index"], 1);
     assert!(
-        results[2]["error"]["detail"]
+        refused.body["detail"]
             .as_str()
             .unwrap()
-            .contains("requests[2]")
+            .contains("requests[1]")
     );
-    assert_eq!(results[3]["ok"], expected(&app, &b));
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -62,7 +62,8 @@ pub async fn generate_one(
 }
 
 /// Many requests, answered in order from one snapshot, each `{"ok": answer}` or
-/// `{"error": problem}`.
+/// `{"error": problem}` (a request the generator refuses); a request that does not have the shape
+/// of a generate request refuses the whole batch (422 naming its index).
 pub async fn generate_batch(
     State(state): State<Arc<AppState>>,
     Json(batch): Json<BatchRequest>,
@@ -74,30 +75,32 @@ pub async fn generate_batch(
         ))
         .with_extension("max_requests", json!(MAX_BATCH)));
     }
+    // the shape of every request is checked first: a malformed item refuses the whole batch
+    let mut requests = Vec::with_capacity(count);
+    for (i, value) in batch.requests.into_iter().enumerate() {
+        match serde_json::from_value::<GenerateRequest>(value) {
+            Ok(request) => requests.push(request),
+            Err(e) => {
+                return Err(Problem::invalid_request(format!(
+                    "requests[{i}] does not fit the generate request: {e}"
+                ))
+                .with_extension("index", json!(i)));
+            }
+        }
+    }
     let snapshot = state.store.active().ok_or_else(Problem::not_ready)?;
     let results = tokio::task::spawn_blocking(move || {
-        batch
-            .requests
-            .into_iter()
+        requests
+            .iter()
             .enumerate()
-            .map(|(i, value)| {
-                let request = match serde_json::from_value::<GenerateRequest>(value) {
-                    Ok(request) => request,
-                    Err(e) => {
-                        let problem =
-                            Problem::invalid_request(format!("requests[{i}] does not fit: {e}"));
-                        return json!({ "error": problem });
+            .map(|(i, request)| match generate(&snapshot, request) {
+                Ok(answer) => json!({ "ok": answer }),
+                Err(e) => {
+                    let problem = Problem::from(e);
+                    if let Some(cause) = &problem.cause {
+                        tracing::error!(index = i, cause, "batch item failed");
                     }
-                };
-                match generate(&snapshot, &request) {
-                    Ok(answer) => json!({ "ok": answer }),
-                    Err(e) => {
-                        let problem = Problem::from(e);
-                        if let Some(cause) = &problem.cause {
-                            tracing::error!(index = i, cause, "batch item failed");
-                        }
-                        json!({ "error": problem })
-                    }
+                    json!({ "error": problem })
                 }
             })
             .collect::<Vec<Value>>()
