@@ -65,6 +65,12 @@ pub struct Config {
     #[arg(long, env = "EVOMOTION_SHUTDOWN_GRACE_SECS", default_value_t = 10)]
     pub shutdown_grace_secs: u64,
 
+    /// Run each `POST /generate` on tokio's blocking pool (`true`, the default: measured ~1.5x the
+    /// throughput of inline on the shared 2-core machine, see benches/README.md) or inline on the
+    /// async worker that received it (`false`).
+    #[arg(long, env = "EVOMOTION_GENERATE_OFFLOAD", default_value_t = true, action = clap::ArgAction::Set)]
+    pub generate_offload: bool,
+
     /// Log format: `human` or `json` (default human; the level comes from `RUST_LOG`, default info).
     #[arg(long, env = "EVOMOTION_LOG_FORMAT", default_value = "human")]
     pub log_format: LogFormat,
@@ -193,6 +199,7 @@ impl Config {
             upload_limit_bytes: DEFAULT_UPLOAD_LIMIT_BYTES,
             request_timeout_secs: 30,
             shutdown_grace_secs: 10,
+            generate_offload: true,
             log_format: LogFormat::Human,
             admin_token: None,
         }
@@ -263,6 +270,7 @@ impl Config {
             "upload_limit_bytes": self.upload_limit_bytes,
             "request_timeout_secs": self.request_timeout_secs,
             "shutdown_grace_secs": self.shutdown_grace_secs,
+            "generate_offload": self.generate_offload,
             "log_format": self.log_format.to_string(),
             "admin_token_set": self.admin_token.is_some(),
         })

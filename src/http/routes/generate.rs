@@ -3,7 +3,7 @@
 use std::sync::Arc;
 
 use axum::extract::State;
-use axum::http::StatusCode;
+use axum::http::{HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use serde::Deserialize;
 use serde_json::{Value, json};
@@ -56,7 +56,22 @@ pub async fn generate_one(
     Json(request): Json<GenerateRequest>,
 ) -> Result<Response, Problem> {
     let snapshot = state.store.active().ok_or_else(Problem::not_ready)?;
-    // ~0.1 ms of CPU: cheaper inline than a hop to the blocking pool (see benches/README.md)
+    if state.config.generate_offload {
+        // the answer is serialised here too: most of the CPU goes into the JSON of the points
+        let body = tokio::task::spawn_blocking(move || {
+            generate(&snapshot, &request).map(|answer| serde_json::to_vec(&answer))
+        })
+        .await
+        .map_err(|e| Problem::internal(&e))??
+        .map_err(|e| Problem::internal(&e))?;
+        let mut response = body.into_response();
+        response.headers_mut().insert(
+            header::CONTENT_TYPE,
+            HeaderValue::from_static("application/json"),
+        );
+        return Ok(response);
+    }
+    // inline: saves the hop to the blocking pool, but holds an async worker (benches/README.md)
     let answer = generate(&snapshot, &request)?;
     Ok(axum::Json(answer).into_response())
 }
