@@ -2,9 +2,13 @@
 //!
 //! Each area has its own file with its clap arguments and a `run` function; this file only dispatches.
 
-pub mod serve;
-
 use clap::{Parser, Subcommand};
+
+pub mod demos;
+pub mod evolve;
+pub mod robot;
+pub mod serve;
+pub mod snapshot;
 
 /// evomotion: human-like, torque-efficient reaching motions for robot arms.
 #[derive(Debug, Parser)]
@@ -18,6 +22,14 @@ pub struct Cli {
 /// The subcommands.
 #[derive(Debug, Subcommand)]
 pub enum Command {
+    /// Evolve a snapshot's database offline (the paper's evolutionary process) and write the result.
+    Evolve(evolve::EvolveArgs),
+    /// Robot model: forward kinematics, inverse dynamics, model facts.
+    Robot(robot::RobotArgs),
+    /// Snapshot files: inspect, verify, restructure.
+    Snapshot(snapshot::SnapshotArgs),
+    /// Human demonstrations: show them retargeted, plot one.
+    Demos(demos::DemosArgs),
     /// Run the HTTP service on the snapshot directory.
     Serve(serve::ServeArgs),
 }
@@ -28,6 +40,10 @@ pub enum Command {
 /// Whatever the command reports; the binary prints it and exits non-zero.
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
+        Command::Evolve(args) => evolve::run(args),
+        Command::Robot(args) => robot::run(args),
+        Command::Snapshot(args) => snapshot::run(args),
+        Command::Demos(args) => demos::run(args),
         Command::Serve(args) => serve::run(args),
     }
 }
