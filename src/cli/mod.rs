@@ -10,6 +10,7 @@ use clap::{Parser, Subcommand};
 pub mod demos;
 pub mod evolve;
 pub mod robot;
+pub mod serve;
 pub mod snapshot;
 
 /// evomotion: human-like, torque-efficient reaching motions for robot arms.
@@ -36,6 +37,8 @@ pub enum Command {
     Snapshot(snapshot::SnapshotArgs),
     /// Human demonstrations: show them retargeted, plot one.
     Demos(demos::DemosArgs),
+    /// Run the HTTP service on the snapshot directory.
+    Serve(serve::ServeArgs),
 }
 
 /// Runs one parsed command line.
@@ -50,5 +53,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Quality(args) => quality::run(args),
         Command::Snapshot(args) => snapshot::run(args),
         Command::Demos(args) => demos::run(args),
+        Command::Serve(args) => serve::run(args),
     }
 }
