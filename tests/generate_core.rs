@@ -522,3 +522,36 @@ fn unknown_fields_and_missing_targets_are_refused_by_the_parser() {
     assert!(full.optimize);
     assert_eq!(full.start.expect("start").velocities, None);
 }
+
+#[test]
+fn optimize_keeps_the_boundary_conditions_and_lowers_the_torque_cost() {
+    let snapshot = general();
+    let mut request = GenerateRequest::to_target([0.38, -0.2, 0.1]);
+    request.duration = Some(1.2);
+    let plain = ok(snapshot, &request);
+    request.optimize = true;
+    let optimized = ok(snapshot, &request);
+    assert!(
+        optimized.provenance.optimized,
+        "the optimiser's motion was not used"
+    );
+    assert_eq!(optimized.points.len(), plain.points.len());
+    let (a0, b0) = (&plain.points[0], &optimized.points[0]);
+    let (a1, b1) = (
+        plain.points.last().expect("points"),
+        optimized.points.last().expect("points"),
+    );
+    for j in 0..7 {
+        assert_close(b0.positions[j], a0.positions[j], 1e-9, "optimised q(0)");
+        assert_close(b0.velocities[j], a0.velocities[j], 1e-9, "optimised q̇(0)");
+        assert_close(b1.positions[j], a1.positions[j], 1e-9, "optimised q(T)");
+        assert_close(b1.velocities[j], a1.velocities[j], 1e-9, "optimised q̇(T)");
+    }
+    assert!(
+        optimized.measures.torque_cost < plain.measures.torque_cost,
+        "optimised {} vs eq. 5 {}",
+        optimized.measures.torque_cost,
+        plain.measures.torque_cost
+    );
+    assert!(optimized.measures.reach_error <= 1e-3);
+}
