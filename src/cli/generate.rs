@@ -2,6 +2,8 @@
 
 use std::path::PathBuf;
 
+use std::io::Write;
+
 use anyhow::Context;
 
 use crate::generate::{GenerateRequest, StartState, generate};
@@ -103,6 +105,8 @@ pub fn run(args: GenerateArgs) -> anyhow::Result<()> {
         .with_context(|| format!("loading the snapshot {}", args.snapshot.display()))?;
     let response = generate(&snapshot, &request).context("generating the motion")?;
     let json = serde_json::to_string(&response).context("serialising the answer")?;
-    println!("{json}");
+    // a closed pipe (`| head`) is an error to report, not a panic
+    let mut stdout = std::io::stdout().lock();
+    writeln!(stdout, "{json}").context("writing the answer to stdout")?;
     Ok(())
 }
