@@ -353,9 +353,20 @@ impl SnapshotStore {
 mod tests {
     use super::*;
 
+    /// The shipped default snapshot, or the generation-0 one where no default is shipped.
     fn default_bytes() -> Vec<u8> {
-        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("db_snapshots/default.json");
-        fs::read(path).expect("the shipped default snapshot")
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("db_snapshots");
+        let default = dir.join("default.json");
+        let path = if default.is_file() {
+            default
+        } else {
+            dir.join("human.json")
+        };
+        fs::read(path).expect("a shipped snapshot")
+    }
+
+    fn base_id() -> String {
+        Snapshot::from_json_bytes(&default_bytes()).unwrap().id
     }
 
     fn variant(base: &Snapshot, id: &str, spec: &str) -> Snapshot {
@@ -370,12 +381,12 @@ mod tests {
     #[test]
     fn open_loads_what_verifies_and_reports_the_rest() {
         let dir = tempfile::tempdir().unwrap();
-        fs::write(dir.path().join("default.json"), default_bytes()).unwrap();
+        fs::write(dir.path().join("base.json"), default_bytes()).unwrap();
         fs::write(dir.path().join("broken.json"), b"{\"format\": 1").unwrap();
         fs::write(dir.path().join("notes.txt"), b"not a snapshot").unwrap();
         let (store, skipped) = SnapshotStore::open(dir.path()).unwrap();
         assert_eq!(store.len(), 1);
-        assert!(store.get("default").is_some());
+        assert!(store.get(&base_id()).is_some());
         assert_eq!(skipped.len(), 1);
         assert!(skipped[0].path.ends_with("broken.json"));
         assert!(
@@ -391,13 +402,13 @@ mod tests {
         let (entry, how) = store.insert_bytes(&default_bytes()).unwrap();
         assert_eq!(how, Inserted::Created);
         assert_eq!(
-            fs::read(dir.path().join("default.json")).unwrap(),
+            fs::read(dir.path().join(format!("{}.json", base_id()))).unwrap(),
             default_bytes(),
             "an upload is stored byte for byte"
         );
         let (_, how) = store.insert_bytes(&default_bytes()).unwrap();
         assert_eq!(how, Inserted::Unchanged);
-        let clash = variant(&entry.snapshot, "default", "type1");
+        let clash = variant(&entry.snapshot, &base_id(), "type1");
         assert!(matches!(
             store.insert(clash),
             Err(StoreError::Conflict { .. })
@@ -421,16 +432,19 @@ mod tests {
     #[test]
     fn activation_swaps_and_is_remembered_across_reopening() {
         let dir = tempfile::tempdir().unwrap();
-        fs::write(dir.path().join("default.json"), default_bytes()).unwrap();
+        fs::write(dir.path().join("base.json"), default_bytes()).unwrap();
         {
             let (store, _) = SnapshotStore::open(dir.path()).unwrap();
-            let base = store.activate_at_start(None).unwrap().expect("default");
-            assert_eq!(base.id, DEFAULT_ID);
+            let base = store
+                .activate_at_start(Some(&base_id()))
+                .unwrap()
+                .expect("base");
+            assert_eq!(base.id, base_id());
             let held = store.active().unwrap();
             store.insert(variant(&base, "b", "type1")).unwrap();
             store.activate("b").unwrap();
             assert_eq!(store.active_id().as_deref(), Some("b"));
-            assert_eq!(held.id, "default", "a reader keeps the snapshot it took");
+            assert_eq!(held.id, base_id(), "a reader keeps the snapshot it took");
             assert!(matches!(
                 store.activate("missing"),
                 Err(StoreError::NotFound { .. })
@@ -457,7 +471,7 @@ mod tests {
             .activate_at_start(Some(file.to_str().unwrap()))
             .unwrap()
             .unwrap();
-        assert_eq!(active.id, "default");
-        assert!(dir.path().join("default.json").is_file());
+        assert_eq!(active.id, base_id());
+        assert!(dir.path().join(format!("{}.json", base_id())).is_file());
     }
 }

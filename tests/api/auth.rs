@@ -8,17 +8,18 @@ use crate::helpers::{snapshot_dir, spawn_app, spawn_app_in};
 const TOKEN: &str = "test-admin-token-0123456789";
 
 /// (method, template, path, body) of every admin route.
-fn admin_routes() -> Vec<(&'static str, &'static str, &'static str, serde_json::Value)> {
+fn admin_routes() -> Vec<(&'static str, &'static str, String, serde_json::Value)> {
+    let activate = format!("/snapshots/{}/activate", crate::helpers::base_id());
     vec![
-        ("POST", "/evolve", "/evolve", json!({ "generations": 0 })),
-        ("DELETE", "/jobs/{id}", "/jobs/nope", json!(null)),
-        ("POST", "/snapshots", "/snapshots", json!({})),
         (
             "POST",
-            "/snapshots/{id}/activate",
-            "/snapshots/default/activate",
-            json!({}),
+            "/evolve",
+            "/evolve".into(),
+            json!({ "generations": 0 }),
         ),
+        ("DELETE", "/jobs/{id}", "/jobs/nope".into(), json!(null)),
+        ("POST", "/snapshots", "/snapshots".into(), json!({})),
+        ("POST", "/snapshots/{id}/activate", activate, json!({})),
     ]
 }
 
@@ -30,7 +31,7 @@ async fn with_a_token_every_admin_route_needs_it() {
     .await;
     for (method, template, path, body) in admin_routes() {
         let m = reqwest::Method::from_bytes(method.as_bytes()).unwrap();
-        let request = || app.client.request(m.clone(), app.url(path)).json(&body);
+        let request = || app.client.request(m.clone(), app.url(&path)).json(&body);
         let none = app.checked(method, template, request()).await;
         assert_eq!(none.status, 401, "{method} {path}: {none:#?}");
         assert_eq!(none.body["type"], "urn:evomotion:problem:unauthorized");
@@ -60,7 +61,10 @@ async fn with_a_token_every_admin_route_needs_it() {
     let activate = app
         .send(
             app.client
-                .post(app.url("/snapshots/default/activate"))
+                .post(app.url(&format!(
+                    "/snapshots/{}/activate",
+                    crate::helpers::base_id()
+                )))
                 .bearer_auth(TOKEN),
         )
         .await;
@@ -79,7 +83,7 @@ async fn without_a_token_loopback_clients_are_admitted() {
             .checked(
                 method,
                 template,
-                app.client.request(m, app.url(path)).json(&body),
+                app.client.request(m, app.url(&path)).json(&body),
             )
             .await;
         assert!(

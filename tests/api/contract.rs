@@ -73,7 +73,7 @@ async fn served_document_is_the_yaml_as_json_and_wrong_methods_get_405_problems(
     // every path answers 405 (a problem, with Allow) for each method it does not route
     let routed = routed();
     for (template, _) in &routed {
-        let path = template.replace("{id}", "default");
+        let path = template.replace("{id}", "some-id");
         for method in METHODS {
             let m = method.to_ascii_uppercase();
             if routed.contains(&(template.clone(), m.clone())) {
@@ -115,7 +115,8 @@ async fn operations_routes_answer_as_documented() {
     assert_eq!(app.get("/healthz", "/healthz").await.status, 200);
     let ready = app.get("/readyz", "/readyz").await;
     assert_eq!(ready.status, 200);
-    assert_eq!(ready.body["snapshot"]["id"], "default");
+    let base = crate::helpers::base_id();
+    assert_eq!(ready.body["snapshot"]["id"], base.as_str());
     // a request first, so its route has series in the exposition
     app.get("/snapshots", "/snapshots").await;
     let metrics = app.send(app.client.get(app.url("/metrics"))).await;
@@ -138,7 +139,7 @@ async fn operations_routes_answer_as_documented() {
     );
     assert!(text.contains("evomotion_jobs{state=\"running\"}"), "{text}");
     assert!(
-        text.contains("evomotion_active_snapshot{id=\"default\"} 1"),
+        text.contains(&format!("evomotion_active_snapshot{{id=\"{base}\"}} 1")),
         "{text}"
     );
 }

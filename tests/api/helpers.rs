@@ -14,16 +14,40 @@ use tokio_util::sync::CancellationToken;
 
 use crate::schema;
 
-/// The shipped default snapshot.
+/// The shipped snapshot the tests start from: `db_snapshots/default.json`, or the generation-0
+/// `db_snapshots/human.json` where no default is shipped.
 pub fn default_snapshot_path() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("db_snapshots/default.json")
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("db_snapshots");
+    let default = dir.join("default.json");
+    if default.is_file() {
+        default
+    } else {
+        dir.join("human.json")
+    }
 }
 
-/// A temporary snapshot directory holding a copy of the default snapshot.
+/// The id of [`default_snapshot_path`]'s snapshot.
+pub fn base_id() -> String {
+    let bytes = std::fs::read(default_snapshot_path()).expect("shipped snapshot readable");
+    let value: Value = serde_json::from_slice(&bytes).expect("shipped snapshot is JSON");
+    value["id"].as_str().expect("snapshot id").to_owned()
+}
+
+/// A temporary snapshot directory holding a copy of the shipped snapshot, remembered as the
+/// active one (as if it had been activated before).
 pub fn snapshot_dir() -> TempDir {
     let dir = tempfile::tempdir().expect("temp dir");
-    std::fs::copy(default_snapshot_path(), dir.path().join("default.json"))
-        .expect("copy the default snapshot");
+    let source = default_snapshot_path();
+    std::fs::copy(
+        &source,
+        dir.path().join(source.file_name().expect("file name")),
+    )
+    .expect("copy the shipped snapshot");
+    std::fs::write(
+        dir.path().join(evomotion::snapshot::store::ACTIVE_FILE),
+        format!("{}\n", base_id()),
+    )
+    .expect("remember the active snapshot");
     dir
 }
 

@@ -61,6 +61,7 @@ async fn swapping_every_100_ms_under_4_clients_fails_and_tears_nothing() {
     let expected = Arc::new(expected);
     let requests = Arc::new(requests);
 
+    let base: &'static str = Box::leak(a.id.clone().into_boxed_str());
     let swaps = Arc::new(AtomicUsize::new(0));
     let swapper = {
         let app = Arc::clone(&app);
@@ -69,7 +70,7 @@ async fn swapping_every_100_ms_under_4_clients_fails_and_tears_nothing() {
             let mut tick = tokio::time::interval(Duration::from_millis(100));
             for i in 0..8 {
                 tick.tick().await;
-                let id = if i % 2 == 0 { "swap-b" } else { "default" };
+                let id = if i % 2 == 0 { "swap-b" } else { base };
                 let r = app
                     .client
                     .post(app.url(&format!("/snapshots/{id}/activate")))
@@ -101,8 +102,8 @@ async fn swapping_every_100_ms_under_4_clients_fails_and_tears_nothing() {
                         "failed answer during swaps: {answer:#?}"
                     );
                     let which = match answer.body["snapshot"]["id"].as_str() {
-                        Some("default") => 0,
                         Some("swap-b") => 1,
+                        Some(id) if id == base => 0,
                         other => panic!("answer from unknown snapshot {other:?}"),
                     };
                     assert!(

@@ -53,7 +53,7 @@ async fn evolve_then_activate_then_generate_answers_from_the_evolved_snapshot() 
     // stored atomically as <id>.json, verifies, derives from the default
     let file = app.dir().join(format!("{evolved}.json"));
     let stored = evomotion::snapshot::Snapshot::load(&file).expect("evolved file verifies");
-    assert_eq!(stored.parent_id.as_deref(), Some("default"));
+    assert_eq!(stored.parent_id, Some(crate::helpers::base_id()));
     let shown = app
         .get("/snapshots/{id}", &format!("/snapshots/{evolved}"))
         .await;

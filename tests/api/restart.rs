@@ -81,7 +81,8 @@ async fn a_restart_keeps_snapshots_the_active_one_and_job_records() {
         .map(|s| s["id"].as_str().unwrap())
         .collect();
     let evolved = done["snapshot_id"].as_str().unwrap();
-    for id in ["default", "kept", evolved] {
+    let base = crate::helpers::base_id();
+    for id in [base.as_str(), "kept", evolved] {
         assert!(ids.contains(&id), "{id} kept across the restart: {ids:?}");
     }
     let jobs = app.get("/jobs", "/jobs").await;
