@@ -1,6 +1,6 @@
 //! Human demonstrations: import of motion-capture reaches and retargeting to the robot.
 //!
-//! The pipeline (paper §II-A-1 and its ref. [5]: scale the human arm to the robot's, then
+//! The pipeline (paper §II-A-1 and its ref. \[5\]: scale the human arm to the robot's, then
 //! optimisation-based inverse kinematics within joint limits):
 //!
 //! 1. [`dataset`] reads the shipped UE_ADLdatabase subset (`data/human-reaching/ue-adl-database/`):
