@@ -14,11 +14,15 @@ trap '[ -n "$PID" ] && kill -TERM $PID 2>/dev/null; wait 2>/dev/null; rm -rf "$W
 mkdir -p "$WORK/s"; cp db_snapshots/*.json "$WORK/s/"
 PORT=$(python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1",0)); print(s.getsockname()[1])')
 BASE="http://127.0.0.1:$PORT"
-RUST_LOG=warn "$BIN" serve --addr "127.0.0.1:$PORT" --snapshot-dir "$WORK/s" >"$WORK/log" 2>&1 &
+START=default.json
+[ -f "$WORK/s/$START" ] || START=$(cd "$WORK/s" && ls *.json | head -1)
+RUST_LOG=warn "$BIN" serve --addr "127.0.0.1:$PORT" --snapshot-dir "$WORK/s" --snapshot "$WORK/s/$START" \
+  >"$WORK/log" 2>&1 &
 PID=$!
 for _ in $(seq 100); do curl -fs "$BASE/readyz" >/dev/null && break; sleep 0.1; done
-# a covered target: the middle of the default snapshot's conditions box
-TARGET=$(curl -fs "$BASE/snapshots/default" | python3 -c '
+# a covered target: the middle of the active snapshot's conditions box
+ACTIVE=$(curl -fs "$BASE/readyz" | python3 -c 'import json,sys; print(json.load(sys.stdin)["snapshot"]["id"])')
+TARGET=$(curl -fs "$BASE/snapshots/$ACTIVE" | python3 -c '
 import json, sys
 p = json.load(sys.stdin)["summary"]["primitives"]
 print(json.dumps([(a + b) / 2 for a, b in zip(p["conditions_min"], p["conditions_max"])]))')

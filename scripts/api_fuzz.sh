@@ -53,8 +53,12 @@ PORT=$(python3 -c 'import socket; s = socket.socket(); s.bind(("127.0.0.1", 0));
 TOKEN=$(python3 -c 'import secrets; print(secrets.token_hex(24))')
 BASE="http://127.0.0.1:$PORT"
 
+# serve the shipped default, or the first shipped snapshot where there is no default.json
+START=default.json
+[ -f "$WORK/snapshots/$START" ] || START=$(cd "$WORK/snapshots" && ls *.json | head -1)
 EVOMOTION_ADMIN_TOKEN="$TOKEN" RUST_LOG=warn "$BIN" serve \
-  --addr "127.0.0.1:$PORT" --snapshot-dir "$WORK/snapshots" >"$WORK/server.log" 2>&1 &
+  --addr "127.0.0.1:$PORT" --snapshot-dir "$WORK/snapshots" --snapshot "$WORK/snapshots/$START" \
+  >"$WORK/server.log" 2>&1 &
 SERVER_PID=$!
 
 # wait for readiness (deadline 60 s)
