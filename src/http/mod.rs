@@ -1,6 +1,6 @@
 //! The HTTP service: a thin axum edge over the core (the only module that names axum).
 //!
-//! [`router`] builds every route from one table ([`routes`] lists it, and the contract test holds it
+//! [`router`] builds every route from one table ([`routes()`] lists it, and the contract test holds it
 //! to `openapi/openapi.yaml`); [`serve`] runs it with graceful shutdown. Every error is a
 //! [`Problem`]; every request takes the active snapshot once at its start.
 
