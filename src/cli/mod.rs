@@ -2,6 +2,9 @@
 //!
 //! Each area has its own file with its clap arguments and a `run` function; this file only dispatches.
 
+pub mod generate;
+pub mod quality;
+
 use clap::{Parser, Subcommand};
 
 pub mod demos;
@@ -26,6 +29,10 @@ pub enum Command {
     Evolve(evolve::EvolveArgs),
     /// Robot model: forward kinematics, inverse dynamics, model facts.
     Robot(robot::RobotArgs),
+    /// Generate one reach for a target from a snapshot (JSON on stdout, as `POST /generate`).
+    Generate(generate::GenerateArgs),
+    /// Quality evaluations of generation (leave one subject out).
+    Quality(quality::QualityArgs),
     /// Snapshot files: inspect, verify, restructure.
     Snapshot(snapshot::SnapshotArgs),
     /// Human demonstrations: show them retargeted, plot one.
@@ -42,6 +49,8 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Evolve(args) => evolve::run(args),
         Command::Robot(args) => robot::run(args),
+        Command::Generate(args) => generate::run(args),
+        Command::Quality(args) => quality::run(args),
         Command::Snapshot(args) => snapshot::run(args),
         Command::Demos(args) => demos::run(args),
         Command::Serve(args) => serve::run(args),
