@@ -38,7 +38,10 @@ BIN="${CARGO_TARGET_DIR:-target}/$PROFILE/evomotion"
 
 WORK=$(mktemp -d)
 SERVER_PID=
+# schemathesis keeps a cache in ./.schemathesis; remove it afterwards unless it was there before
+KEEP_CACHE=false; [ -e .schemathesis ] && KEEP_CACHE=true
 cleanup() {
+  $KEEP_CACHE || rm -rf .schemathesis
   if [ -n "$SERVER_PID" ] && kill -0 "$SERVER_PID" 2>/dev/null; then
     kill -TERM "$SERVER_PID" 2>/dev/null || true
     wait "$SERVER_PID" 2>/dev/null || true
