@@ -235,7 +235,7 @@ fn import(a: &ImportArgs) -> Result<()> {
         "primitives": primitives,
         "import": report,
     });
-    println!("{}", serde_json::to_string_pretty(&out)?);
+    super::emit(&serde_json::to_string_pretty(&out)?, true)?;
     Ok(())
 }
 
@@ -279,7 +279,7 @@ fn show(a: &ShowArgs) -> Result<()> {
             })
         }
     };
-    println!("{}", serde_json::to_string_pretty(&out)?);
+    super::emit(&serde_json::to_string_pretty(&out)?, true)?;
     Ok(())
 }
 
@@ -298,10 +298,11 @@ fn plot(a: &PlotArgs) -> Result<()> {
     let (r, d) = retarget_trial(&data, &trial, &mut retargeter)
         .with_context(|| format!("retargeting {}", trial.name))?;
     plot_retargeted(&r, &a.out).with_context(|| format!("writing {}", a.out.display()))?;
-    println!(
-        "{}",
-        serde_json::to_string_pretty(&json!({"out": a.out.display().to_string(), "trial": d}))?
-    );
+    super::emit(
+        &serde_json::to_string_pretty(&json!({"out": a.out.display().to_string(), "trial": d}))?
+            .to_string(),
+        true,
+    )?;
     Ok(())
 }
 

@@ -121,10 +121,13 @@ pub fn run(args: EvolveArgs) -> anyhow::Result<()> {
             "out": args.out.display().to_string(),
             "history": rows,
         });
-        println!("{}", serde_json::to_string_pretty(&doc)?);
+        super::emit(&serde_json::to_string_pretty(&doc)?, true)?;
     } else {
-        println!("{}", history_table(&outcome.history));
-        println!("wrote {} ({})", args.out.display(), evolved.id);
+        super::emit(&history_table(&outcome.history).to_string(), true)?;
+        super::emit(
+            &format!("wrote {} ({})", args.out.display(), evolved.id),
+            true,
+        )?;
     }
     Ok(())
 }

@@ -56,3 +56,28 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Serve(args) => serve::run(args),
     }
 }
+
+/// Writes `text` (and a newline when `newline`) to stdout. A closed pipe (`evomotion … | head`) is
+/// not an error: the reader has what it wanted, so the command ends quietly instead of panicking
+/// the way `println!` does.
+///
+/// # Errors
+/// Any other write error.
+pub fn emit(text: &str, newline: bool) -> anyhow::Result<()> {
+    use std::io::Write as _;
+    let mut stdout = std::io::stdout().lock();
+    let written = stdout
+        .write_all(text.as_bytes())
+        .and_then(|()| {
+            if newline {
+                stdout.write_all(b"\n")
+            } else {
+                Ok(())
+            }
+        })
+        .and_then(|()| stdout.flush());
+    match written {
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),
+        other => Ok(other?),
+    }
+}

@@ -66,12 +66,14 @@ fn loso(args: LosoArgs) -> anyhow::Result<()> {
     )
     .context("running leave-one-subject-out")?;
     if args.markdown {
-        print!("{}", report.markdown());
+        super::emit(&report.markdown().to_string(), false)?;
     } else {
-        println!(
-            "{}",
-            serde_json::to_string_pretty(&report).context("serialising the report")?
-        );
+        super::emit(
+            &serde_json::to_string_pretty(&report)
+                .context("serialising the report")?
+                .to_string(),
+            true,
+        )?;
     }
     Ok(())
 }

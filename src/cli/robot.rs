@@ -176,7 +176,7 @@ pub fn run(args: RobotArgs) -> anyhow::Result<()> {
             info_json(&model)?
         }
     };
-    println!("{out}");
+    super::emit(&out.to_string(), true)?;
     Ok(())
 }
 

@@ -124,9 +124,11 @@ pub fn run(args: SnapshotArgs) -> anyhow::Result<()> {
 }
 
 fn print_json(value: &serde_json::Value) -> anyhow::Result<()> {
-    println!(
-        "{}",
-        serde_json::to_string_pretty(value).context("printing JSON")?
-    );
+    super::emit(
+        &serde_json::to_string_pretty(value)
+            .context("printing JSON")?
+            .to_string(),
+        true,
+    )?;
     Ok(())
 }
