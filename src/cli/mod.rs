@@ -9,6 +9,7 @@ use clap::{Parser, Subcommand};
 
 pub mod demos;
 pub mod evolve;
+pub mod report;
 pub mod robot;
 pub mod snapshot;
 
@@ -36,6 +37,8 @@ pub enum Command {
     Snapshot(snapshot::SnapshotArgs),
     /// Human demonstrations: show them retargeted, plot one.
     Demos(demos::DemosArgs),
+    /// Results: plots and a size/quality table of the general and clustered structures.
+    Report(report::ReportArgs),
 }
 
 /// Runs one parsed command line.
@@ -50,5 +53,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Quality(args) => quality::run(args),
         Command::Snapshot(args) => snapshot::run(args),
         Command::Demos(args) => demos::run(args),
+        Command::Report(args) => report::run(args),
     }
 }

@@ -1,1 +1,458 @@
-//! Reports: plots and tables comparing database structures.
+//! Results and reports (`evomotion report`): the paper's comparison of the general and the clustered
+//! database structures, as SVG plots (cost per generation, joint trajectories and fingertip paths for
+//! two targets, a top view of the workspace) and a table (Markdown and JSON) of size and quality.
+//!
+//! Every number in the table is recomputed from the snapshots: each structure answers the same
+//! validation grid of targets through [`crate::generate::generate`] with one fixed duration and rate,
+//! so the motions of two structures are sampled at the same times and can be compared joint by joint.
+
+mod plots;
+
+use std::path::{Path, PathBuf};
+
+use nalgebra::DMatrix;
+use serde::Serialize;
+
+use crate::generate::{GenerateError, GenerateRequest, GenerateResponse, generate};
+use crate::motion::rms_joint_distance;
+use crate::robot::tip_position;
+use crate::snapshot::Snapshot;
+
+/// Output sampling rate of every motion the report generates, Hz.
+pub const REPORT_RATE_HZ: f64 = 50.0;
+/// Validation grid: targets at the cell centres of this many cells over the conditions' box.
+pub const VALIDATION_GRID: [usize; 3] = [3, 3, 2];
+
+/// What can go wrong while building a report.
+#[derive(Debug, thiserror::Error)]
+pub enum ReportError {
+    /// The general structure could not answer a target the report needs.
+    #[error("structure {structure} could not generate a motion to target {target:?}: {source}")]
+    Generate {
+        /// Label of the structure.
+        structure: String,
+        /// The target, m.
+        target: [f64; 3],
+        /// Why.
+        #[source]
+        source: GenerateError,
+    },
+    /// A snapshot holds no primitives.
+    #[error("snapshot {structure} holds no primitives")]
+    Empty {
+        /// Label of the structure.
+        structure: String,
+    },
+    /// Two snapshots are for different robots.
+    #[error("snapshot {structure} has {got} joints, the general snapshot {expected}")]
+    Robot {
+        /// Label of the structure.
+        structure: String,
+        /// Joints of the general snapshot.
+        expected: usize,
+        /// Joints of this one.
+        got: usize,
+    },
+    /// Drawing a plot failed.
+    #[error("drawing {file} failed: {message}")]
+    Plot {
+        /// The file being drawn.
+        file: String,
+        /// The plotting library's message.
+        message: String,
+    },
+    /// A file could not be written.
+    #[error("cannot write {path}: {message}")]
+    Io {
+        /// The path.
+        path: PathBuf,
+        /// The cause.
+        message: String,
+    },
+}
+
+/// One structure compared in the report.
+#[derive(Debug, Clone)]
+pub struct Labelled<'a> {
+    /// Short label (`general`, `type 1`, `type 2`, `human (gen 0)`).
+    pub label: String,
+    /// The snapshot.
+    pub snapshot: &'a Snapshot,
+}
+
+/// One row of the structure table.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct StructureRow {
+    /// Label of the structure.
+    pub label: String,
+    /// The structure spec (e.g. `clustered:3x2x1:3`).
+    pub structure: String,
+    /// Snapshot id.
+    pub snapshot_id: String,
+    /// Primitives held.
+    pub primitives: usize,
+    /// Size of the snapshot file, bytes.
+    pub bytes: usize,
+    /// Generations evolved (last row of the history; 0 without history).
+    pub generations: u32,
+    /// Total torque cost of the database's primitives (the evolution's objective), N²·m²·s.
+    pub database_cost: f64,
+    /// Validation targets answered.
+    pub answered: usize,
+    /// Validation targets that failed.
+    pub failed: usize,
+    /// Mean torque cost of the generated motions, N²·m²·s.
+    pub torque_cost: f64,
+    /// Mean RMS joint distance to the general structure's motion to the same target, rad.
+    pub similarity_rms: f64,
+    /// Mean squared-jerk cost of the generated motions, rad²/s⁵.
+    pub squared_jerk_cost: f64,
+    /// Mean reach error, m.
+    pub reach_error: f64,
+    /// Largest reach error, m.
+    pub max_reach_error: f64,
+}
+
+/// Everything the report computed (written as `table.json`).
+#[derive(Debug, Clone, Serialize)]
+pub struct Report {
+    /// Duration of every generated motion, s (mean duration of the general structure's primitives).
+    pub duration: f64,
+    /// Output rate, Hz.
+    pub rate_hz: f64,
+    /// Validation targets, m.
+    pub targets: Vec<[f64; 3]>,
+    /// Target A of the trajectory plots, m.
+    pub target_a: [f64; 3],
+    /// Target B of the trajectory plots, m.
+    pub target_b: [f64; 3],
+    /// One row per structure, the general first.
+    pub rows: Vec<StructureRow>,
+    /// Files written (relative to the output folder).
+    pub files: Vec<String>,
+}
+
+/// Axis-aligned box `(min, max)` of a snapshot's conditions, m.
+pub fn condition_box(snapshot: &Snapshot) -> ([f64; 3], [f64; 3]) {
+    let mut lo = [f64::INFINITY; 3];
+    let mut hi = [f64::NEG_INFINITY; 3];
+    for p in snapshot.database.primitives() {
+        for a in 0..3 {
+            lo[a] = lo[a].min(p.condition[a]);
+            hi[a] = hi[a].max(p.condition[a]);
+        }
+    }
+    (lo, hi)
+}
+
+/// Validation targets: the centres of the `n[0]×n[1]×n[2]` equal cells of the box `(lo, hi)`, x
+/// fastest.
+pub fn validation_targets(lo: [f64; 3], hi: [f64; 3], n: [usize; 3]) -> Vec<[f64; 3]> {
+    let mut out = Vec::with_capacity(n[0] * n[1] * n[2]);
+    let at = |a: usize, i: usize| lo[a] + (hi[a] - lo[a]) * (i as f64 + 0.5) / n[a] as f64;
+    for k in 0..n[2] {
+        for j in 0..n[1] {
+            for i in 0..n[0] {
+                out.push([at(0, i), at(1, j), at(2, k)]);
+            }
+        }
+    }
+    out
+}
+
+/// Targets A and B of the trajectory plots: the middle of the box in x and z, at a quarter and at three
+/// quarters of its y extent (a reach to the right and one to the left).
+pub fn targets_a_b(lo: [f64; 3], hi: [f64; 3]) -> ([f64; 3], [f64; 3]) {
+    let mid = |a: usize| 0.5 * (lo[a] + hi[a]);
+    let y = |f: f64| lo[1] + f * (hi[1] - lo[1]);
+    ([mid(0), y(0.25), mid(2)], [mid(0), y(0.75), mid(2)])
+}
+
+/// The request every structure answers for `target`.
+pub fn report_request(target: [f64; 3], duration: f64) -> GenerateRequest {
+    GenerateRequest {
+        target,
+        duration: Some(duration),
+        rate_hz: Some(REPORT_RATE_HZ),
+        start: None,
+        end_velocities: None,
+        optimize: false,
+    }
+}
+
+/// Mean duration of a snapshot's primitives, s.
+pub fn mean_duration(snapshot: &Snapshot) -> f64 {
+    let p = snapshot.database.primitives();
+    p.iter().map(|p| p.trajectory.duration).sum::<f64>() / p.len().max(1) as f64
+}
+
+/// Output positions of a response as a matrix (one row per output sample, one column per joint).
+pub fn positions_matrix(response: &GenerateResponse) -> DMatrix<f64> {
+    let rows = response.points.len();
+    let cols = response.points.first().map_or(0, |p| p.positions.len());
+    DMatrix::from_fn(rows, cols, |r, c| response.points[r].positions[c])
+}
+
+/// Fingertip positions (m) along a response's output samples.
+///
+/// # Errors
+/// [`ReportError::Generate`] never; a forward-kinematics failure on a generated posture is reported as
+/// [`ReportError::Plot`] naming `fingertip`.
+pub fn fingertip_path(
+    snapshot: &Snapshot,
+    response: &GenerateResponse,
+) -> Result<Vec<[f64; 3]>, ReportError> {
+    let mut data = snapshot.model.make_data();
+    response
+        .points
+        .iter()
+        .map(|p| {
+            tip_position(&snapshot.model, &mut data, &p.positions)
+                .map(|v| [v.x, v.y, v.z])
+                .map_err(|e| ReportError::Plot {
+                    file: "fingertip".into(),
+                    message: e.to_string(),
+                })
+        })
+        .collect()
+}
+
+/// Computes the structure table: every structure answers every validation target; `structures[0]` is
+/// the general structure the similarity is measured against. A target the general structure cannot
+/// answer is dropped from the comparison; one another structure cannot answer counts as `failed`.
+///
+/// # Errors
+/// [`ReportError::Empty`] for an empty snapshot, [`ReportError::Robot`] for a different robot.
+pub fn structure_table(
+    structures: &[Labelled<'_>],
+    targets: &[[f64; 3]],
+    duration: f64,
+) -> Result<Vec<StructureRow>, ReportError> {
+    let Some(general) = structures.first() else {
+        return Ok(Vec::new());
+    };
+    let nv = general.snapshot.model.nv();
+    for s in structures {
+        if s.snapshot.database.is_empty() {
+            return Err(ReportError::Empty {
+                structure: s.label.clone(),
+            });
+        }
+        if s.snapshot.model.nv() != nv {
+            return Err(ReportError::Robot {
+                structure: s.label.clone(),
+                expected: nv,
+                got: s.snapshot.model.nv(),
+            });
+        }
+    }
+    let reference: Vec<Option<DMatrix<f64>>> = targets
+        .iter()
+        .map(|t| {
+            generate(general.snapshot, &report_request(*t, duration))
+                .ok()
+                .map(|r| positions_matrix(&r))
+        })
+        .collect();
+    let mut rows = Vec::with_capacity(structures.len());
+    for s in structures {
+        let (mut answered, mut failed) = (0usize, 0usize);
+        let (mut torque, mut jerk, mut reach, mut max_reach, mut sim) =
+            (0.0, 0.0, 0.0, 0.0f64, 0.0);
+        for (t, reference) in targets.iter().zip(&reference) {
+            let Some(reference) = reference else { continue };
+            match generate(s.snapshot, &report_request(*t, duration)) {
+                Ok(r) => {
+                    answered += 1;
+                    torque += r.measures.torque_cost;
+                    jerk += r.measures.squared_jerk_cost;
+                    reach += r.measures.reach_error;
+                    max_reach = max_reach.max(r.measures.reach_error);
+                    sim += rms_joint_distance(&positions_matrix(&r), reference);
+                }
+                Err(_) => failed += 1,
+            }
+        }
+        let n = answered.max(1) as f64;
+        let snap = s.snapshot;
+        rows.push(StructureRow {
+            label: s.label.clone(),
+            structure: snap.database.spec().to_string(),
+            snapshot_id: snap.id.clone(),
+            primitives: snap.database.len(),
+            bytes: snap.size_bytes(),
+            generations: snap
+                .evolution
+                .as_ref()
+                .and_then(|e| e.history.last())
+                .map_or(0, |r| r.generation),
+            database_cost: snap.database.total_cost(),
+            answered,
+            failed,
+            torque_cost: torque / n,
+            similarity_rms: sim / n,
+            squared_jerk_cost: jerk / n,
+            reach_error: reach / n,
+            max_reach_error: max_reach,
+        });
+    }
+    Ok(rows)
+}
+
+/// The table as Markdown.
+pub fn table_markdown(report: &Report) -> String {
+    let mut out = String::new();
+    out.push_str(&format!(
+        "Validation: {} targets (cell centres of a {}×{}×{} grid over the general structure's \
+         conditions), duration {:.3} s, {} Hz; means over the targets answered.\n\n",
+        report.targets.len(),
+        VALIDATION_GRID[0],
+        VALIDATION_GRID[1],
+        VALIDATION_GRID[2],
+        report.duration,
+        report.rate_hz
+    ));
+    out.push_str(
+        "| structure | spec | primitives | bytes | generations | database cost | answered / failed | \
+         torque cost (N²m²s) | RMS to general (rad) | squared jerk (rad²/s⁵) | reach error mean / max (mm) |\n",
+    );
+    out.push_str("|---|---|---|---|---|---|---|---|---|---|---|\n");
+    for r in &report.rows {
+        out.push_str(&format!(
+            "| {} | `{}` | {} | {} | {} | {:.2} | {} / {} | {:.3} | {:.4} | {:.1} | {:.3} / {:.3} |\n",
+            r.label,
+            r.structure,
+            r.primitives,
+            r.bytes,
+            r.generations,
+            r.database_cost,
+            r.answered,
+            r.failed,
+            r.torque_cost,
+            r.similarity_rms,
+            r.squared_jerk_cost,
+            1e3 * r.reach_error,
+            1e3 * r.max_reach_error
+        ));
+    }
+    out
+}
+
+/// The snapshots a report compares.
+#[derive(Debug, Clone, Copy)]
+pub struct ReportInputs<'a> {
+    /// The evolved general structure.
+    pub general: &'a Snapshot,
+    /// The evolved clustered type 1 structure.
+    pub type1: &'a Snapshot,
+    /// The evolved clustered type 2 structure.
+    pub type2: &'a Snapshot,
+    /// The generation-0 (human) snapshot, if any.
+    pub human: Option<&'a Snapshot>,
+}
+
+/// Builds the report and writes it into `out`: `costs.svg`, `trajectories_A.svg`,
+/// `trajectories_B.svg`, `fingertip_paths.svg`, `workspace.svg`, `table.md`, `table.json`.
+///
+/// # Errors
+/// A [`ReportError`] naming the structure, target or file that failed.
+pub fn write_report(inputs: ReportInputs<'_>, out: &Path) -> Result<Report, ReportError> {
+    std::fs::create_dir_all(out).map_err(|e| ReportError::Io {
+        path: out.to_path_buf(),
+        message: e.to_string(),
+    })?;
+    let mut structures = vec![
+        Labelled {
+            label: "general".into(),
+            snapshot: inputs.general,
+        },
+        Labelled {
+            label: "type 1".into(),
+            snapshot: inputs.type1,
+        },
+        Labelled {
+            label: "type 2".into(),
+            snapshot: inputs.type2,
+        },
+    ];
+    if let Some(h) = inputs.human {
+        structures.push(Labelled {
+            label: "human (gen 0)".into(),
+            snapshot: h,
+        });
+    }
+    if inputs.general.database.is_empty() {
+        return Err(ReportError::Empty {
+            structure: "general".into(),
+        });
+    }
+    let (lo, hi) = condition_box(inputs.general);
+    let targets = validation_targets(lo, hi, VALIDATION_GRID);
+    let duration = mean_duration(inputs.general);
+    let (target_a, target_b) = targets_a_b(lo, hi);
+    let rows = structure_table(&structures, &targets, duration)?;
+    let mut files = Vec::new();
+    let mut write = |name: &str, text: String| -> Result<(), ReportError> {
+        let path = out.join(name);
+        crate::snapshot::write_atomic(&path, text.as_bytes()).map_err(|e| ReportError::Io {
+            path: path.clone(),
+            message: e.to_string(),
+        })?;
+        files.push(name.to_string());
+        Ok(())
+    };
+    write("costs.svg", plots::costs_svg(&structures[..3])?)?;
+    let evolved = &structures[..3];
+    let mut motions = Vec::new();
+    for target in [target_a, target_b] {
+        let mut per = Vec::new();
+        for s in evolved {
+            let r = generate(s.snapshot, &report_request(target, duration)).map_err(|source| {
+                ReportError::Generate {
+                    structure: s.label.clone(),
+                    target,
+                    source,
+                }
+            })?;
+            let tip = fingertip_path(s.snapshot, &r)?;
+            per.push((s.label.clone(), r, tip));
+        }
+        motions.push((target, per));
+    }
+    for (name, (target, per)) in ["A", "B"].iter().zip(&motions) {
+        write(
+            &format!("trajectories_{name}.svg"),
+            plots::joints_svg(name, *target, per, &inputs.general.robot.joint_names)?,
+        )?;
+    }
+    write(
+        "fingertip_paths.svg",
+        plots::fingertip_svg(&motions, inputs.general)?,
+    )?;
+    write(
+        "workspace.svg",
+        plots::workspace_svg(evolved, &targets, target_a, target_b)?,
+    )?;
+    let mut report = Report {
+        duration,
+        rate_hz: REPORT_RATE_HZ,
+        targets,
+        target_a,
+        target_b,
+        rows,
+        files: Vec::new(),
+    };
+    write("table.md", table_markdown(&report))?;
+    files.push("table.json".into());
+    report.files = files;
+    let json = serde_json::to_string_pretty(&report).map_err(|e| ReportError::Io {
+        path: out.join("table.json"),
+        message: e.to_string(),
+    })?;
+    let path = out.join("table.json");
+    crate::snapshot::write_atomic(&path, json.as_bytes()).map_err(|e| ReportError::Io {
+        path: path.clone(),
+        message: e.to_string(),
+    })?;
+    Ok(report)
+}
