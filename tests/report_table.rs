@@ -1,0 +1,214 @@
+//! `evomotion report` end to end on the shipped human snapshot: the table's numbers are recomputed
+//! here from the snapshots (independently of the report's own arithmetic), and the SVGs are written
+//! and well-formed.
+
+use std::path::Path;
+
+use evomotion::database::StructureSpec;
+use evomotion::generate::generate;
+use evomotion::report::{
+    REPORT_RATE_HZ, ReportInputs, VALIDATION_GRID, condition_box, mean_duration, report_request,
+    validation_targets, write_report,
+};
+use evomotion::snapshot::{EvolutionRecord, GenerationRow, Snapshot};
+
+fn human() -> Snapshot {
+    Snapshot::load(Path::new("db_snapshots/human.json")).expect("shipped human snapshot loads")
+}
+
+fn restructured(base: &Snapshot, spec: StructureSpec) -> Snapshot {
+    let database = base.database.restructure(spec).expect("restructure");
+    let cost = database.total_cost();
+    let n = database.len();
+    // a one-row history, so the cost plot has something of this structure to show
+    let history = vec![GenerationRow {
+        generation: 0,
+        total_cost: cost,
+        mean_cost: cost / n as f64,
+        survivors: 0,
+        human_drift: 0.0,
+    }];
+    base.derive(
+        None,
+        format!("{spec} of the human snapshot"),
+        database,
+        Some(EvolutionRecord {
+            params: serde_json::Value::Null,
+            history,
+        }),
+    )
+    .expect("derive")
+}
+
+/// Tag balance of an SVG: every start tag closed in order, one root `svg` element, no text outside it.
+fn assert_well_formed(svg: &str, name: &str) {
+    let body = svg.trim();
+    assert!(
+        body.starts_with("<svg") || body.starts_with("<?xml"),
+        "{name}: no svg root"
+    );
+    assert!(body.ends_with("</svg>"), "{name}: not closed");
+    let mut stack: Vec<String> = Vec::new();
+    let mut rest = body;
+    let mut roots = 0;
+    while let Some(start) = rest.find('<') {
+        let end = rest[start..].find('>').expect("unterminated tag") + start;
+        let tag = &rest[start + 1..end];
+        rest = &rest[end + 1..];
+        if tag.starts_with('?') || tag.starts_with('!') {
+            continue;
+        }
+        if let Some(closing) = tag.strip_prefix('/') {
+            let open = stack
+                .pop()
+                .unwrap_or_else(|| panic!("{name}: stray </{closing}>"));
+            assert_eq!(open, closing.trim(), "{name}: mismatched tags");
+        } else if !tag.ends_with('/') {
+            let el = tag.split_whitespace().next().unwrap().to_string();
+            if stack.is_empty() {
+                roots += 1;
+            }
+            stack.push(el);
+        } else if stack.is_empty() {
+            roots += 1;
+        }
+    }
+    assert!(stack.is_empty(), "{name}: unclosed {stack:?}");
+    assert_eq!(roots, 1, "{name}: one root element");
+}
+
+#[test]
+fn table_numbers_are_recomputed_and_svgs_are_well_formed() {
+    let general = human();
+    let type1 = restructured(&general, StructureSpec::TYPE1);
+    let type2 = restructured(&general, StructureSpec::TYPE2);
+    let dir = tempfile::tempdir().unwrap();
+    let report = write_report(
+        ReportInputs {
+            general: &general,
+            type1: &type1,
+            type2: &type2,
+            human: None,
+        },
+        dir.path(),
+    )
+    .expect("report");
+
+    // the validation grid: cell centres of the conditions' box
+    let (lo, hi) = condition_box(&general);
+    for p in general.database.primitives() {
+        for a in 0..3 {
+            assert!(lo[a] <= p.condition[a] && p.condition[a] <= hi[a]);
+        }
+    }
+    let targets = validation_targets(lo, hi, VALIDATION_GRID);
+    assert_eq!(targets.len(), 18);
+    assert_eq!(report.targets, targets);
+    let duration = mean_duration(&general);
+    assert!((report.duration - duration).abs() < 1e-12);
+
+    // general motions, to compare against
+    let reference: Vec<_> = targets
+        .iter()
+        .map(|t| generate(&general, &report_request(*t, duration)).ok())
+        .collect();
+    assert_eq!(report.rows.len(), 3);
+    for (row, snap) in report.rows.iter().zip([&general, &type1, &type2]) {
+        assert_eq!(row.primitives, snap.database.len());
+        assert_eq!(row.bytes, snap.to_json_bytes().len());
+        assert_eq!(row.structure, snap.database.spec().to_string());
+        let (mut n, mut torque, mut jerk, mut reach, mut rms) = (0usize, 0.0, 0.0, 0.0, 0.0);
+        for (t, r0) in targets.iter().zip(&reference) {
+            let Some(r0) = r0 else { continue };
+            let Ok(r) = generate(snap, &report_request(*t, duration)) else {
+                continue;
+            };
+            n += 1;
+            // torque cost ½∫‖τ‖² dt by the trapezoid rule over the output efforts, recomputed here
+            let dt = 1.0 / REPORT_RATE_HZ;
+            let e: Vec<f64> = r
+                .points
+                .iter()
+                .map(|p| 0.5 * p.effort.iter().map(|x| x * x).sum::<f64>())
+                .collect();
+            let last_dt = r.points.last().unwrap().time_from_start
+                - r.points[r.points.len() - 2].time_from_start;
+            let mut j = 0.0;
+            for k in 1..e.len() {
+                let h = r.points[k].time_from_start - r.points[k - 1].time_from_start;
+                assert!(h <= dt + 1e-9 && (k < e.len() - 1 || (h - last_dt).abs() < 1e-12));
+                j += 0.5 * h * (e[k] + e[k - 1]);
+            }
+            assert!(
+                (j - r.measures.torque_cost).abs() <= 1e-6 * j.max(1.0),
+                "torque cost {j} vs {}",
+                r.measures.torque_cost
+            );
+            torque += j;
+            jerk += r.measures.squared_jerk_cost;
+            reach += r.measures.reach_error;
+            let mut sq = 0.0;
+            let mut count = 0usize;
+            for (p, p0) in r.points.iter().zip(&r0.points) {
+                for (a, b) in p.positions.iter().zip(&p0.positions) {
+                    sq += (a - b) * (a - b);
+                    count += 1;
+                }
+            }
+            assert_eq!(r.points.len(), r0.points.len());
+            rms += (sq / count as f64).sqrt();
+        }
+        assert_eq!(row.answered, n);
+        let n = n as f64;
+        let close = |a: f64, b: f64| (a - b).abs() <= 1e-9 * a.abs().max(b.abs()).max(1e-12);
+        assert!(close(row.torque_cost, torque / n), "{}", row.label);
+        assert!(close(row.squared_jerk_cost, jerk / n), "{}", row.label);
+        assert!((row.reach_error - reach / n).abs() < 1e-12, "{}", row.label);
+        assert!(
+            (row.similarity_rms - rms / n).abs() < 1e-12,
+            "{}",
+            row.label
+        );
+        assert!(
+            row.max_reach_error < 1e-3,
+            "{}: reaches its targets",
+            row.label
+        );
+    }
+    assert_eq!(report.rows[0].similarity_rms, 0.0);
+    assert!(report.rows[0].answered > 0);
+    assert!(report.rows[1].primitives < report.rows[0].primitives);
+    assert!(report.rows[2].primitives < report.rows[1].primitives);
+    assert!(report.rows[1].similarity_rms > 0.0);
+
+    // the files: table.json is the report; table.md has one line per structure; SVGs well-formed
+    let json: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.path().join("table.json")).unwrap()).unwrap();
+    assert_eq!(json["rows"].as_array().unwrap().len(), 3);
+    assert_eq!(
+        json["rows"][1]["primitives"].as_u64().unwrap() as usize,
+        type1.database.len()
+    );
+    let md = std::fs::read_to_string(dir.path().join("table.md")).unwrap();
+    for label in ["| general |", "| type 1 |", "| type 2 |"] {
+        assert!(md.contains(label), "table.md lacks {label}");
+    }
+    for name in [
+        "costs.svg",
+        "trajectories_A.svg",
+        "trajectories_B.svg",
+        "fingertip_paths.svg",
+        "workspace.svg",
+    ] {
+        let svg = std::fs::read_to_string(dir.path().join(name)).unwrap();
+        assert_well_formed(&svg, name);
+        assert!(
+            svg.contains("<polyline") || svg.contains("<path"),
+            "{name}: draws lines"
+        );
+    }
+    // the workspace draws one rectangle per cell of each clustered structure
+    let ws = std::fs::read_to_string(dir.path().join("workspace.svg")).unwrap();
+    let cells = type1.database.cell_boxes().len() + type2.database.cell_boxes().len();
+    assert!(ws.matches("<rect").count() >= cells);
+}
