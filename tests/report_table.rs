@@ -175,6 +175,21 @@ fn table_numbers_are_recomputed_and_svgs_are_well_formed() {
             row.label
         );
     }
+    // human-likeness: the general row's LOSO figure is the evaluation's overall mean, recomputed
+    // here as the mean over its per-reach cases
+    let loso = evomotion::generate::quality::leave_one_subject_out(
+        &general.model,
+        &general.database,
+        "general",
+        evomotion::generate::quality::with_structure(*general.database.spec()),
+    )
+    .expect("loso on the human snapshot");
+    let mean = loso.cases.iter().map(|c| c.rms_generated).sum::<f64>() / loso.cases.len() as f64;
+    let got = report.rows[0]
+        .loso_rms
+        .expect("human primitives have subjects");
+    assert!((got - mean).abs() < 1e-9, "loso {got} vs {mean}");
+    assert!(got > 0.0);
     assert_eq!(report.rows[0].similarity_rms, 0.0);
     assert!(report.rows[0].answered > 0);
     assert!(report.rows[1].primitives < report.rows[0].primitives);

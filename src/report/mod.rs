@@ -13,6 +13,7 @@ use std::path::{Path, PathBuf};
 use nalgebra::DMatrix;
 use serde::Serialize;
 
+use crate::generate::quality::{leave_one_subject_out, with_structure};
 use crate::generate::{GenerateError, GenerateRequest, GenerateResponse, generate};
 use crate::motion::rms_joint_distance;
 use crate::robot::tip_position;
@@ -111,6 +112,12 @@ pub struct StructureRow {
     pub reach_error: f64,
     /// Largest reach error, m.
     pub max_reach_error: f64,
+    /// Human-likeness: leave-one-subject-out mean RMS joint distance (rad) between the motion generated
+    /// for each held-out reach (from the other subjects' primitives, same structure) and the real reach;
+    /// `None` when the database's primitives have fewer than two known subjects.
+    pub loso_rms: Option<f64>,
+    /// The same for a minimum-jerk motion between the real reach's end postures, rad (the baseline).
+    pub loso_rms_min_jerk: Option<f64>,
 }
 
 /// Everything the report computed (written as `table.json`).
@@ -275,6 +282,16 @@ pub fn structure_table(
         }
         let n = answered.max(1) as f64;
         let snap = s.snapshot;
+        let spec = *snap.database.spec();
+        let loso = leave_one_subject_out(
+            &snap.model,
+            &snap.database,
+            &spec.to_string(),
+            with_structure(spec),
+        )
+        .ok()
+        .and_then(|r| r.summaries.into_iter().find(|x| x.subject == "all"));
+        let loso = loso.as_ref();
         rows.push(StructureRow {
             label: s.label.clone(),
             structure: snap.database.spec().to_string(),
@@ -294,6 +311,8 @@ pub fn structure_table(
             squared_jerk_cost: jerk / n,
             reach_error: reach / n,
             max_reach_error: max_reach,
+            loso_rms: loso.map(|l| l.rms_generated),
+            loso_rms_min_jerk: loso.map(|l| l.rms_min_jerk),
         });
     }
     Ok(rows)
@@ -314,12 +333,12 @@ pub fn table_markdown(report: &Report) -> String {
     ));
     out.push_str(
         "| structure | spec | primitives | bytes | generations | database cost | answered / failed | \
-         torque cost (N²m²s) | RMS to general (rad) | squared jerk (rad²/s⁵) | reach error mean / max (mm) |\n",
+         torque cost (N²m²s) | RMS to general (rad) | squared jerk (rad²/s⁵) | reach error mean / max (mm) | LOSO RMS to real, generated / min-jerk (rad) |\n",
     );
-    out.push_str("|---|---|---|---|---|---|---|---|---|---|---|\n");
+    out.push_str("|---|---|---|---|---|---|---|---|---|---|---|---|\n");
     for r in &report.rows {
         out.push_str(&format!(
-            "| {} | `{}` | {} | {} | {} | {:.2} | {} / {} | {:.3} | {:.4} | {:.1} | {:.3} / {:.3} |\n",
+            "| {} | `{}` | {} | {} | {} | {:.2} | {} / {} | {:.3} | {:.4} | {:.1} | {:.3} / {:.3} | {} |\n",
             r.label,
             r.structure,
             r.primitives,
@@ -332,7 +351,11 @@ pub fn table_markdown(report: &Report) -> String {
             r.similarity_rms,
             r.squared_jerk_cost,
             1e3 * r.reach_error,
-            1e3 * r.max_reach_error
+            1e3 * r.max_reach_error,
+            match (r.loso_rms, r.loso_rms_min_jerk) {
+                (Some(g), Some(m)) => format!("{g:.4} / {m:.4}"),
+                _ => "n/a".to_string(),
+            }
         ));
     }
     out
