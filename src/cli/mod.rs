@@ -12,6 +12,7 @@ pub mod evolve;
 pub mod report;
 pub mod robot;
 pub mod snapshot;
+pub mod structure;
 
 /// evomotion: human-like, torque-efficient reaching motions for robot arms.
 #[derive(Debug, Parser)]
@@ -39,6 +40,8 @@ pub enum Command {
     Demos(demos::DemosArgs),
     /// Results: plots and a size/quality table of the general and clustered structures.
     Report(report::ReportArgs),
+    /// Database structures: search the smallest one within quality bounds.
+    Structure(structure::StructureArgs),
 }
 
 /// Runs one parsed command line.
@@ -54,5 +57,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Snapshot(args) => snapshot::run(args),
         Command::Demos(args) => demos::run(args),
         Command::Report(args) => report::run(args),
+        Command::Structure(args) => structure::run(args),
     }
 }

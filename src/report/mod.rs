@@ -7,6 +7,7 @@
 //! so the motions of two structures are sampled at the same times and can be compared joint by joint.
 
 mod plots;
+pub mod search;
 
 use std::path::{Path, PathBuf};
 
