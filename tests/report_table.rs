@@ -105,12 +105,13 @@ fn table_numbers_are_recomputed_and_svgs_are_well_formed() {
     assert_eq!(targets.len(), 18);
     assert_eq!(report.targets, targets);
     let duration = mean_duration(&general);
+    let start = general.database.rest_posture();
     assert!((report.duration - duration).abs() < 1e-12);
 
     // general motions, to compare against
     let reference: Vec<_> = targets
         .iter()
-        .map(|t| generate(&general, &report_request(*t, duration)).ok())
+        .map(|t| generate(&general, &report_request(*t, duration, &start)).ok())
         .collect();
     assert_eq!(report.rows.len(), 3);
     for (row, snap) in report.rows.iter().zip([&general, &type1, &type2]) {
@@ -120,7 +121,7 @@ fn table_numbers_are_recomputed_and_svgs_are_well_formed() {
         let (mut n, mut torque, mut jerk, mut reach, mut rms) = (0usize, 0.0, 0.0, 0.0, 0.0);
         for (t, r0) in targets.iter().zip(&reference) {
             let Some(r0) = r0 else { continue };
-            let Ok(r) = generate(snap, &report_request(*t, duration)) else {
+            let Ok(r) = generate(snap, &report_request(*t, duration, &start)) else {
                 continue;
             };
             n += 1;

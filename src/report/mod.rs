@@ -15,7 +15,7 @@ use nalgebra::DMatrix;
 use serde::Serialize;
 
 use crate::generate::quality::{leave_one_subject_out, with_structure};
-use crate::generate::{GenerateError, GenerateRequest, GenerateResponse, generate};
+use crate::generate::{GenerateError, GenerateRequest, GenerateResponse, StartState, generate};
 use crate::motion::rms_joint_distance;
 use crate::robot::tip_position;
 use crate::snapshot::Snapshot;
@@ -176,13 +176,17 @@ pub fn targets_a_b(lo: [f64; 3], hi: [f64; 3]) -> ([f64; 3], [f64; 3]) {
     ([mid(0), y(0.25), mid(2)], [mid(0), y(0.75), mid(2)])
 }
 
-/// The request every structure answers for `target`.
-pub fn report_request(target: [f64; 3], duration: f64) -> GenerateRequest {
+/// The request every structure answers for `target`: one duration, the report's rate, and one common
+/// start posture (at rest), so two structures' motions differ only in their shape.
+pub fn report_request(target: [f64; 3], duration: f64, start: &[f64]) -> GenerateRequest {
     GenerateRequest {
         target,
         duration: Some(duration),
         rate_hz: Some(REPORT_RATE_HZ),
-        start: None,
+        start: Some(StartState {
+            positions: start.to_vec(),
+            velocities: None,
+        }),
         end_velocities: None,
         optimize: false,
     }
@@ -225,8 +229,9 @@ pub fn fingertip_path(
         .collect()
 }
 
-/// Computes the structure table: every structure answers every validation target; `structures[0]` is
-/// the general structure the similarity is measured against. A target the general structure cannot
+/// Computes the structure table: every structure answers every validation target from the general
+/// structure's rest posture; `structures[0]` is the general structure the similarity is measured
+/// against. A target the general structure cannot
 /// answer is dropped from the comparison; one another structure cannot answer counts as `failed`.
 ///
 /// # Errors
@@ -240,6 +245,7 @@ pub fn structure_table(
         return Ok(Vec::new());
     };
     let nv = general.snapshot.model.nv();
+    let start = general.snapshot.database.rest_posture();
     for s in structures {
         if s.snapshot.database.is_empty() {
             return Err(ReportError::Empty {
@@ -257,7 +263,7 @@ pub fn structure_table(
     let reference: Vec<Option<DMatrix<f64>>> = targets
         .iter()
         .map(|t| {
-            generate(general.snapshot, &report_request(*t, duration))
+            generate(general.snapshot, &report_request(*t, duration, &start))
                 .ok()
                 .map(|r| positions_matrix(&r))
         })
@@ -269,7 +275,7 @@ pub fn structure_table(
             (0.0, 0.0, 0.0, 0.0f64, 0.0);
         for (t, reference) in targets.iter().zip(&reference) {
             let Some(reference) = reference else { continue };
-            match generate(s.snapshot, &report_request(*t, duration)) {
+            match generate(s.snapshot, &report_request(*t, duration, &start)) {
                 Ok(r) => {
                     answered += 1;
                     torque += r.measures.torque_cost;
@@ -324,7 +330,8 @@ pub fn table_markdown(report: &Report) -> String {
     let mut out = String::new();
     out.push_str(&format!(
         "Validation: {} targets (cell centres of a {}×{}×{} grid over the general structure's \
-         conditions), duration {:.3} s, {} Hz; means over the targets answered.\n\n",
+         conditions), duration {:.3} s, {} Hz, all from the general structure's rest posture; means over \
+         the targets answered.\n\n",
         report.targets.len(),
         VALIDATION_GRID[0],
         VALIDATION_GRID[1],
@@ -414,6 +421,7 @@ pub fn write_report(inputs: ReportInputs<'_>, out: &Path) -> Result<Report, Repo
     let targets = validation_targets(lo, hi, VALIDATION_GRID);
     let duration = mean_duration(inputs.general);
     let (target_a, target_b) = targets_a_b(lo, hi);
+    let start = inputs.general.database.rest_posture();
     let rows = structure_table(&structures, &targets, duration)?;
     let mut files = Vec::new();
     let mut write = |name: &str, text: String| -> Result<(), ReportError> {
@@ -431,13 +439,13 @@ pub fn write_report(inputs: ReportInputs<'_>, out: &Path) -> Result<Report, Repo
     for target in [target_a, target_b] {
         let mut per = Vec::new();
         for s in evolved {
-            let r = generate(s.snapshot, &report_request(target, duration)).map_err(|source| {
-                ReportError::Generate {
+            let r = generate(s.snapshot, &report_request(target, duration, &start)).map_err(
+                |source| ReportError::Generate {
                     structure: s.label.clone(),
                     target,
                     source,
-                }
-            })?;
+                },
+            )?;
             let tip = fingertip_path(s.snapshot, &r)?;
             per.push((s.label.clone(), r, tip));
         }
