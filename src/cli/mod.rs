@@ -11,6 +11,7 @@ pub mod demos;
 pub mod evolve;
 pub mod report;
 pub mod robot;
+pub mod serve;
 pub mod snapshot;
 pub mod structure;
 
@@ -42,6 +43,8 @@ pub enum Command {
     Report(report::ReportArgs),
     /// Database structures: search the smallest one within quality bounds.
     Structure(structure::StructureArgs),
+    /// Run the HTTP service on the snapshot directory.
+    Serve(serve::ServeArgs),
 }
 
 /// Runs one parsed command line.
@@ -58,5 +61,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Demos(args) => demos::run(args),
         Command::Report(args) => report::run(args),
         Command::Structure(args) => structure::run(args),
+        Command::Serve(args) => serve::run(args),
     }
 }

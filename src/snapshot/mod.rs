@@ -16,6 +16,7 @@
 //! directory: a crash leaves the old file or the new one, never half of either.
 
 pub mod format;
+pub mod store;
 
 use std::fs::{self, File, OpenOptions};
 use std::io::Write as _;

@@ -1,0 +1,126 @@
+//! `POST /generate` and `POST /generate/batch`.
+
+use std::sync::Arc;
+
+use axum::extract::State;
+use axum::http::{HeaderValue, StatusCode, header};
+use axum::response::{IntoResponse, Response};
+use serde::Deserialize;
+use serde_json::{Value, json};
+
+use crate::generate::{GenerateError, GenerateRequest, generate};
+use crate::http::json::Json;
+use crate::http::problem::{Problem, types};
+use crate::http::state::AppState;
+
+/// Most requests one batch may hold.
+pub const MAX_BATCH: usize = 256;
+
+/// Body of `POST /generate/batch`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BatchRequest {
+    /// The requests, each as for `POST /generate`.
+    pub requests: Vec<Value>,
+}
+
+impl From<GenerateError> for Problem {
+    fn from(e: GenerateError) -> Self {
+        match &e {
+            GenerateError::NonFinite { .. }
+            | GenerateError::Dimension { .. }
+            | GenerateError::DurationOutOfRange { .. }
+            | GenerateError::RateOutOfRange { .. }
+            | GenerateError::TooManyPoints { .. }
+            | GenerateError::StartOutsideLimits { .. }
+            | GenerateError::StartVelocityOutOfRange { .. }
+            | GenerateError::EndVelocityOutOfRange { .. } => {
+                Problem::invalid_request(e.to_string())
+            }
+            GenerateError::Unreachable { .. }
+            | GenerateError::LeavesJointLimits { .. }
+            | GenerateError::EmptySelection => Problem::new(
+                types::GENERATION_FAILED,
+                "Generation failed",
+                StatusCode::UNPROCESSABLE_ENTITY,
+                e.to_string(),
+            ),
+            GenerateError::Internal { .. } => Problem::internal(&e),
+        }
+    }
+}
+
+/// One motion for one target, from the active snapshot.
+pub async fn generate_one(
+    State(state): State<Arc<AppState>>,
+    Json(request): Json<GenerateRequest>,
+) -> Result<Response, Problem> {
+    let snapshot = state.store.active().ok_or_else(Problem::not_ready)?;
+    if state.config.generate_offload {
+        // the answer is serialised here too: most of the CPU goes into the JSON of the points
+        let body = tokio::task::spawn_blocking(move || {
+            generate(&snapshot, &request).map(|answer| serde_json::to_vec(&answer))
+        })
+        .await
+        .map_err(|e| Problem::internal(&e))??
+        .map_err(|e| Problem::internal(&e))?;
+        let mut response = body.into_response();
+        response.headers_mut().insert(
+            header::CONTENT_TYPE,
+            HeaderValue::from_static("application/json"),
+        );
+        return Ok(response);
+    }
+    // inline: saves the hop to the blocking pool, but holds an async worker (benches/README.md)
+    let answer = generate(&snapshot, &request)?;
+    Ok(axum::Json(answer).into_response())
+}
+
+/// Many requests, answered in order from one snapshot, each `{"ok": answer}` or
+/// `{"error": problem}` (a request the generator refuses); a request that does not have the shape
+/// of a generate request refuses the whole batch (422 naming its index).
+pub async fn generate_batch(
+    State(state): State<Arc<AppState>>,
+    Json(batch): Json<BatchRequest>,
+) -> Result<Response, Problem> {
+    let count = batch.requests.len();
+    if count == 0 || count > MAX_BATCH {
+        return Err(Problem::invalid_request(format!(
+            "requests must hold 1 to {MAX_BATCH} requests, got {count}; split larger batches"
+        ))
+        .with_extension("max_requests", json!(MAX_BATCH)));
+    }
+    // the shape of every request is checked first: a malformed item refuses the whole batch
+    let mut requests = Vec::with_capacity(count);
+    for (i, value) in batch.requests.into_iter().enumerate() {
+        match serde_json::from_value::<GenerateRequest>(value) {
+            Ok(request) => requests.push(request),
+            Err(e) => {
+                return Err(Problem::invalid_request(format!(
+                    "requests[{i}] does not fit the generate request: {e}"
+                ))
+                .with_extension("index", json!(i)));
+            }
+        }
+    }
+    let snapshot = state.store.active().ok_or_else(Problem::not_ready)?;
+    let results = tokio::task::spawn_blocking(move || {
+        requests
+            .iter()
+            .enumerate()
+            .map(|(i, request)| match generate(&snapshot, request) {
+                Ok(answer) => json!({ "ok": answer }),
+                Err(e) => {
+                    let problem = Problem::from(e);
+                    if let Some(cause) = &problem.cause {
+                        tracing::error!(index = i, cause, "batch item failed");
+                    }
+                    json!({ "error": problem })
+                }
+            })
+            .collect::<Vec<Value>>()
+    })
+    .await
+    .map_err(|e| Problem::internal(&e))?;
+    Ok(axum::Json(json!({ "results": results })).into_response())
+}
