@@ -9,9 +9,11 @@ use clap::{Parser, Subcommand};
 
 pub mod demos;
 pub mod evolve;
+pub mod report;
 pub mod robot;
 pub mod serve;
 pub mod snapshot;
+pub mod structure;
 
 /// evomotion: human-like, torque-efficient reaching motions for robot arms.
 #[derive(Debug, Parser)]
@@ -37,6 +39,10 @@ pub enum Command {
     Snapshot(snapshot::SnapshotArgs),
     /// Human demonstrations: show them retargeted, plot one.
     Demos(demos::DemosArgs),
+    /// Results: plots and a size/quality table of the general and clustered structures.
+    Report(report::ReportArgs),
+    /// Database structures: search the smallest one within quality bounds.
+    Structure(structure::StructureArgs),
     /// Run the HTTP service on the snapshot directory.
     Serve(serve::ServeArgs),
 }
@@ -53,6 +59,8 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Quality(args) => quality::run(args),
         Command::Snapshot(args) => snapshot::run(args),
         Command::Demos(args) => demos::run(args),
+        Command::Report(args) => report::run(args),
+        Command::Structure(args) => structure::run(args),
         Command::Serve(args) => serve::run(args),
     }
 }
