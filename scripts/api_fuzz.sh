@@ -29,12 +29,18 @@ if [ ! -x "$VENV/bin/schemathesis" ] || ! "$VENV/bin/schemathesis" --version | g
   "$VENV/bin/pip" install --quiet --disable-pip-version-check "schemathesis==$SCHEMATHESIS_VERSION"
 fi
 
-if [ "$PROFILE" = release ]; then
-  cargo build --locked --release --bin evomotion
+# API_FUZZ_BIN: a binary already built (scripts/test.sh passes the one `cargo test` just built, which
+# saves a second dependency build whose features differ from the test build's)
+if [ -n "${API_FUZZ_BIN:-}" ] && [ -x "$API_FUZZ_BIN" ]; then
+  BIN="$API_FUZZ_BIN"
 else
-  cargo build --locked --bin evomotion
+  if [ "$PROFILE" = release ]; then
+    cargo build --locked --release --bin evomotion
+  else
+    cargo build --locked --bin evomotion
+  fi
+  BIN="${CARGO_TARGET_DIR:-target}/$PROFILE/evomotion"
 fi
-BIN="${CARGO_TARGET_DIR:-target}/$PROFILE/evomotion"
 
 WORK=$(mktemp -d)
 SERVER_PID=

@@ -28,6 +28,6 @@ echo ok
 
 if [ -x scripts/api_fuzz.sh ]; then
   step "property-based API test (schemathesis) against a live server"
-  scripts/api_fuzz.sh
+  API_FUZZ_BIN="${CARGO_TARGET_DIR:-target}/debug/evomotion" scripts/api_fuzz.sh
 fi
 echo; echo "all checks passed"
