@@ -296,46 +296,21 @@ pub enum DemosError {
     NothingToImport,
 }
 
-/// Writes `bytes` to `path` atomically: a temporary file in the same folder, fsync, rename, fsync of
-/// the folder. A reader sees the old file or the new one, never a part; on error the temporary file
-/// is removed and `path` is untouched.
+/// Writes `bytes` to `path` atomically (the snapshot module's [`crate::snapshot::write_atomic`]: a
+/// temporary file in the same folder, fsync, rename, fsync of the folder). A reader sees the old file
+/// or the new one, never a part; on error `path` is untouched.
 ///
 /// # Errors
 /// [`DemosError::Io`] naming the file.
 pub fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> Result<(), DemosError> {
-    use std::io::Write;
-    let io = |source| DemosError::Io {
-        path: path.to_path_buf(),
-        source,
-    };
-    let name = path.file_name().ok_or_else(|| {
-        io(std::io::Error::new(
-            std::io::ErrorKind::InvalidInput,
-            "not a file path",
-        ))
-    })?;
-    let dir = match path.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
-        _ => PathBuf::from("."),
-    };
-    let tmp = dir.join(format!(
-        ".{}.tmp-{}",
-        name.to_string_lossy(),
-        std::process::id()
-    ));
-    let written = (|| {
-        let mut file = std::fs::File::create(&tmp)?;
-        file.write_all(bytes)?;
-        file.sync_all()?;
-        std::fs::rename(&tmp, path)?;
-        if let Ok(d) = std::fs::File::open(&dir) {
-            // a folder fsync is best effort (not every platform allows it)
-            let _ = d.sync_all();
-        }
-        Ok(())
-    })();
-    if written.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    written.map_err(io)
+    crate::snapshot::write_atomic(path, bytes).map_err(|e| match e {
+        crate::snapshot::SnapshotError::Io { source, .. } => DemosError::Io {
+            path: path.to_path_buf(),
+            source,
+        },
+        other => DemosError::Io {
+            path: path.to_path_buf(),
+            source: std::io::Error::other(other.to_string()),
+        },
+    })
 }
