@@ -101,3 +101,25 @@ fn fingertip_path_distance_is_zero_for_identical_motions_and_the_tip_gap_for_fix
     let d = fingertip_path_distance(&model, &mut data, &a, &b).expect("fk");
     assert!((d - gap).abs() < 1e-12 && gap > 0.01);
 }
+
+#[test]
+fn evolved_primitives_keep_their_ancestors_subject_from_the_id() {
+    use evomotion::database::Origin;
+    use evomotion::generate::quality::QualityError;
+    let snapshot = generate_common::synthetic_snapshot("general:6");
+    let mut evolved = snapshot.database.primitives()[0].clone();
+    evolved.id = "ADL007_forward_R_3".to_owned();
+    evolved.origin = Origin::Evolved { generation: 4 };
+    evolved.human = Some(evolved.trajectory.samples.clone());
+    assert_eq!(subject_of(&evolved).expect("subject from id"), "ADL007");
+    // without its real reach there is nothing to judge it against
+    evolved.human = None;
+    assert!(matches!(
+        subject_of(&evolved),
+        Err(QualityError::NoSubject { primitive }) if primitive == "ADL007_forward_R_3"
+    ));
+    // an id without a subject prefix is no subject either
+    evolved.human = Some(evolved.trajectory.samples.clone());
+    evolved.id = "offspring".to_owned();
+    assert!(subject_of(&evolved).is_err());
+}
