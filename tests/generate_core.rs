@@ -555,3 +555,61 @@ fn optimize_keeps_the_boundary_conditions_and_lowers_the_torque_cost() {
     );
     assert!(optimized.measures.reach_error <= 1e-3);
 }
+
+/// The shipped default snapshot: retargeted human reaches, whose waist never moves.
+fn shipped_default() -> &'static Snapshot {
+    static SNAPSHOT: OnceLock<Snapshot> = OnceLock::new();
+    SNAPSHOT.get_or_init(|| {
+        Snapshot::load(std::path::Path::new(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/db_snapshots/default.json"
+        )))
+        .expect("shipped default snapshot loads")
+    })
+}
+
+#[test]
+fn a_joint_no_selected_primitive_moves_stays_where_the_motion_starts() {
+    let snapshot = shipped_default();
+    // precondition of the test: the humans never turned the waist (joint 0)
+    assert!(snapshot.database.primitives().iter().all(|p| {
+        let path = p.trajectory.joint_path(0);
+        path.iter().all(|&v| v == path[0])
+    }));
+    let rest = snapshot.database.rest_posture();
+    let mut answered = 0;
+    for &x in &[0.25, 0.32, 0.40] {
+        for &y in &[-0.35, -0.2, -0.05] {
+            for &(waist, z) in &[(0.0, 0.05), (0.15, 0.2)] {
+                let mut start = rest.clone();
+                start[0] = waist;
+                let request = GenerateRequest {
+                    target: [x, y, z],
+                    duration: Some(1.2),
+                    rate_hz: Some(100.0),
+                    start: Some(StartState {
+                        positions: start,
+                        velocities: None,
+                    }),
+                    end_velocities: None,
+                    optimize: false,
+                };
+                let Ok(response) = generate(snapshot, &request) else {
+                    continue;
+                };
+                answered += 1;
+                assert!(response.measures.reach_error <= LIMITS.reach_tolerance);
+                for point in &response.points {
+                    assert!(
+                        (point.positions[0] - waist).abs() < 1e-12,
+                        "target {:?}: waist moved to {} at t = {}",
+                        request.target,
+                        point.positions[0],
+                        point.time_from_start
+                    );
+                }
+            }
+        }
+    }
+    assert!(answered >= 12, "only {answered} of 18 targets answered");
+}

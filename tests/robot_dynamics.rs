@@ -406,3 +406,34 @@ fn inverse_kinematics_of_an_unreachable_target_returns_the_closest_posture() {
         sol.residual
     );
 }
+
+#[test]
+fn inverse_kinematics_keeps_locked_joints_at_their_initial_value() {
+    let mut rng = StdRng::seed_from_u64(10);
+    let model = RobotModel::default_robot();
+    let mut data = model.make_data();
+    let mut reached = 0;
+    for _ in 0..20 {
+        let goal_q = random_q(&model, &mut rng);
+        let target = tip_position(&model, &mut data, &goal_q).unwrap();
+        // the waist (joint 0) is locked where the goal has it, so the target stays reachable
+        let mut initial = random_q(&model, &mut rng);
+        initial[0] = goal_q[0];
+        let mut options = IkOptions::new(initial).with_preferred(random_q(&model, &mut rng));
+        options.locked = vec![false; model.nv()];
+        options.locked[0] = true;
+        let sol = inverse_kinematics(&model, &mut data, &target, &options).unwrap();
+        // exactly, through every step and restart
+        assert_eq!(sol.q[0], goal_q[0]);
+        if sol.converged {
+            reached += 1;
+        }
+    }
+    assert!(reached >= 19, "{reached}/20");
+    // a mask of the wrong length is an error naming it
+    let mut options = IkOptions::new(vec![0.0; 7]);
+    options.locked = vec![true; 3];
+    let err =
+        inverse_kinematics(&model, &mut data, &Vector3::new(0.3, -0.2, 0.2), &options).unwrap_err();
+    assert!(err.to_string().contains("locked"), "{err}");
+}

@@ -19,8 +19,10 @@
 //!    End velocities default to zero.
 //! 5. **Final posture** by damped-least-squares IK to the target, started from and pulled toward the
 //!    `w`-weighted mean of the selected primitives' final postures (the humans' redundancy
-//!    resolution). If that start does not converge, each selected primitive's own final posture is
-//!    tried as a start (same pull), and the closest result is kept. A reach error above
+//!    resolution). A joint that no selected primitive moves (the human data's waist) is locked at
+//!    its start value, as the humans held it. If that does not converge, the same IK without
+//!    locks, then each selected primitive's own final posture as a start (same pull, no locks), are
+//!    tried, and the closest result is kept. A reach error above
 //!    [`LIMITS`]`.reach_tolerance` (1 mm) is [`GenerateError::Unreachable`] with the closest distance.
 //! 6. **Basis and boundary solve**: per joint, PCA of the selection with three components plus the
 //!    offset, and the 4×4 boundary solve of eq. 5 (`motion::solve_boundary`, which fills a short basis
@@ -113,6 +115,10 @@ pub const LIMIT_SLACK: f64 = 1e-9;
 /// IK convergence tolerance used for the final posture, metres (well inside the 1 mm reach bound, so
 /// the robot's IK does not spend restarts polishing a posture that is already good).
 const IK_TOLERANCE: f64 = 1e-6;
+
+/// Largest excursion (rad or m) of a joint path that still counts as not moving; such a joint,
+/// motionless in every selected primitive, is locked at its start value in the final-posture IK.
+const MOTIONLESS: f64 = 1e-9;
 
 /// A start state: positions and (optionally) velocities, one per joint in base-to-tip order.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -374,12 +380,28 @@ pub fn synthesize(
             *m += w / weight_sum * samples[(GRID_SAMPLES - 1, j)];
         }
     }
+    // joints no selected primitive moves (a human's waist, say) stay where the motion starts:
+    // the neighbours resolved the redundancy without them, so the IK does too
+    let locked: Vec<bool> = (0..nv)
+        .map(|j| {
+            selection.indices.iter().all(|&i| {
+                let path = primitives[i].trajectory.joint_path(j);
+                path.iter().all(|v| (v - path[0]).abs() <= MOTIONLESS)
+            })
+        })
+        .collect();
+    for (j, m) in mean_final.iter_mut().enumerate() {
+        if locked[j] {
+            *m = q0[j];
+        }
+    }
     clamp_to_limits(model, &mut mean_final);
     let qf = final_posture(
         model,
         data,
         &request.target,
         &mean_final,
+        &locked,
         &selection,
         database,
     )?;
@@ -532,32 +554,41 @@ fn clamp_to_limits(model: &RobotModel, q: &mut [f64]) {
     }
 }
 
-/// IK to the target from and toward `preferred`; falls back to each neighbour's final posture as a
-/// start. Errors with the closest distance when nothing comes within the reach tolerance.
+/// IK to the target from and toward `preferred`, with the `locked` joints held at their
+/// `preferred` value; when that misses, the same without locks, then from each neighbour's final
+/// posture. Errors with the closest distance when nothing comes within the reach tolerance.
 fn final_posture(
     model: &RobotModel,
     data: &mut RobotData,
     target: &[f64; 3],
     preferred: &[f64],
+    locked: &[bool],
     selection: &Selection,
     database: &Database,
 ) -> Result<Vec<f64>, GenerateError> {
     let goal = Vector3::new(target[0], target[1], target[2]);
-    let solve = |data: &mut RobotData, initial: &[f64]| {
+    let solve = |data: &mut RobotData, initial: &[f64], locked: &[bool]| {
         let mut options = IkOptions::new(initial.to_vec());
         options.preferred = Some(preferred.to_vec());
         options.tolerance = IK_TOLERANCE;
+        options.locked = locked.to_vec();
         robot::inverse_kinematics(model, data, &goal, &options)
             .map_err(|e| GenerateError::internal("solving inverse kinematics", e))
     };
-    let mut best = solve(data, preferred)?;
+    let mut best = solve(data, preferred, locked)?;
+    if best.residual > LIMITS.reach_tolerance && locked.contains(&true) {
+        let free = solve(data, preferred, &[])?;
+        if free.residual < best.residual {
+            best = free;
+        }
+    }
     if best.residual > LIMITS.reach_tolerance {
         let primitives = database.primitives();
         for &i in &selection.indices {
             let samples = &primitives[i].trajectory.samples;
             let mut initial: Vec<f64> = samples.row(GRID_SAMPLES - 1).iter().copied().collect();
             clamp_to_limits(model, &mut initial);
-            let candidate = solve(data, &initial)?;
+            let candidate = solve(data, &initial, &[])?;
             if candidate.residual < best.residual {
                 best = candidate;
             }

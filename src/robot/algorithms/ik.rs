@@ -30,6 +30,9 @@ pub struct IkOptions {
     pub max_iterations: usize,
     /// Residual at which to stop (m, > 0).
     pub tolerance: f64,
+    /// Joints held at their `initial` value (clamped into the limits) through every step and
+    /// restart; empty (the default) or length `nv`.
+    pub locked: Vec<bool>,
 }
 
 impl IkOptions {
@@ -42,6 +45,7 @@ impl IkOptions {
             damping: 1e-3,
             max_iterations: 200,
             tolerance: 1e-9,
+            locked: Vec::new(),
         }
     }
     /// The same options with a preferred posture.
@@ -85,6 +89,13 @@ pub fn inverse_kinematics(
     if let Some(p) = &options.preferred {
         check_vec("preferred", p, n)?;
     }
+    if !options.locked.is_empty() && options.locked.len() != n {
+        return Err(RobotError::Dimension {
+            name: "locked",
+            expected: n,
+            got: options.locked.len(),
+        });
+    }
     for (name, value) in [
         ("posture_gain", options.posture_gain),
         ("damping", options.damping),
@@ -115,6 +126,12 @@ pub fn inverse_kinematics(
     for attempt in 0..=RESTARTS {
         if attempt > 0 {
             restart_posture(model, options, attempt, &mut w.q);
+            // locked joints keep their (clamped) initial value in every start
+            for (j, &locked) in options.locked.iter().enumerate() {
+                if locked {
+                    w.q[j] = options.initial[j].clamp(model.lower[j], model.upper[j]);
+                }
+            }
         }
         let (residual, used) = descend(model, data, target, options, &mut w);
         iterations += used;
@@ -217,6 +234,13 @@ fn descend(
         jac,
         ..
     } = w;
+    let locked_mask = options
+        .locked
+        .iter()
+        .take(64)
+        .enumerate()
+        .filter(|(_, locked)| **locked)
+        .fold(0u64, |mask, (j, _)| mask | (1 << j));
     fk_unchecked(model, data, q);
     let mut residual = (target - frame_position(model, data, tip)).norm();
     let mut lambda = options.damping.max(LAMBDA_MIN);
@@ -232,8 +256,8 @@ fn descend(
             if !with_posture && options.preferred.is_none() {
                 break;
             }
-            // frozen joints: at a limit and pushed outward by the unconstrained step
-            let mut frozen = 0u64;
+            // frozen joints: locked, or at a limit and pushed outward by the unconstrained step
+            let mut frozen = locked_mask;
             for _pass in 0..2 {
                 let active = |j: usize| j >= 64 || frozen & (1 << j) == 0;
                 let mut a = Matrix3::<f64>::identity() * (lambda * lambda);
