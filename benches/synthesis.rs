@@ -47,7 +47,11 @@ fn pca(c: &mut Criterion) {
     for k in [3, 6, 12, 30] {
         let paths: Vec<Vec<f64>> = (0..k).map(|_| smooth_path(&mut rng)).collect();
         let views: Vec<&[f64]> = paths.iter().map(|p| p.as_slice()).collect();
-        for (name, route) in [("gram", PcaRoute::Gram), ("svd", PcaRoute::Svd)] {
+        for (name, route) in [
+            ("gram", PcaRoute::Gram),
+            ("gram_small", PcaRoute::GramSmall),
+            ("svd", PcaRoute::Svd),
+        ] {
             group.bench_with_input(BenchmarkId::new(name, k), &views, |b, views| {
                 b.iter(|| fit_joint_basis_with(black_box(views), 4, route).expect("pca"))
             });

@@ -5,14 +5,16 @@
 //! components are the right singular vectors `p_i` (unit length in R¹⁰¹) for the singular values above
 //! the rank tolerance; at most k − 1 of them exist because the rows of `Y` sum to zero.
 //!
-//! Two routes give the same components ([`PcaRoute`]):
+//! Three routes give the same components ([`PcaRoute`]):
 //! - **Gram**: the k×k Gram matrix `G = Y Yᵀ` has eigenpairs `(σ_i², u_i)`; then `p_i = Yᵀ u_i / σ_i`
 //!   with `σ_i = ‖Yᵀ u_i‖` (recomputed from the product, which resolves small singular values far
 //!   better than `√λ_i`), followed by one modified Gram–Schmidt pass to restore orthonormality to
-//!   round-off. Cost O(k² · 101 + k³).
+//!   round-off. Cost O(k² · 101 + k³). The k×k eigendecomposition is faer's (`Gram`) or nalgebra's
+//!   (`GramSmall`): the same tridiagonal QR method, but nalgebra's carries less fixed overhead for
+//!   the handful of rows an online request has, and measured faster for every k up to 30.
 //! - **Svd**: faer's thin SVD of `Y` directly. Cost O(k² · 101) with a larger constant.
 //!
-//! `benches/synthesis.rs` measures both for k = 3, 6, 12, 30 (see `benches/README.md`);
+//! `benches/synthesis.rs` measures all three for k = 3, 6, 12, 30 (see `benches/README.md`);
 //! [`fit_joint_basis`] uses the faster one, [`DEFAULT_PCA_ROUTE`].
 //!
 //! Signs: each component is flipped so that its entry of largest magnitude is positive, so both routes
@@ -34,14 +36,17 @@ pub const RANK_ABSOLUTE_TOLERANCE: f64 = 1e-12;
 /// How the PCA is computed (same result to round-off; they differ in speed).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum PcaRoute {
-    /// Symmetric eigendecomposition of the k×k Gram matrix, components `Yᵀu/σ`.
+    /// Symmetric eigendecomposition of the k×k Gram matrix by faer, components `Yᵀu/σ`.
     Gram,
+    /// The same Gram route with nalgebra's symmetric eigendecomposition, which has less fixed
+    /// overhead for the handful of primitives (k ≲ 12) an online request selects.
+    GramSmall,
     /// Thin SVD of the centred k×101 matrix.
     Svd,
 }
 
 /// The route [`fit_joint_basis`] uses: the faster one measured in `benches/synthesis.rs`.
-pub const DEFAULT_PCA_ROUTE: PcaRoute = PcaRoute::Gram;
+pub const DEFAULT_PCA_ROUTE: PcaRoute = PcaRoute::GramSmall;
 
 /// The PCA of one joint over a selection of paths.
 #[derive(Debug, Clone, PartialEq)]
@@ -104,15 +109,18 @@ pub fn fit_joint_basis_with(
     max_components: usize,
     route: PcaRoute,
 ) -> Result<JointBasis, MotionError> {
-    check_paths(paths)?;
+    check_path_shapes(paths)?;
     let k = paths.len();
     let mut mean = vec![0.0; GRID_SAMPLES];
     let mut scale_squared = 0.0;
     for path in paths {
-        for (m, v) in mean.iter_mut().zip(path.iter()) {
-            *m += v;
-            scale_squared += v * v;
-        }
+        mean.iter_mut().zip(path.iter()).for_each(|(m, v)| *m += v);
+        scale_squared += dot(path, path);
+    }
+    // a NaN or infinity anywhere makes the sum of squares non-finite: only then look for it
+    // (one pass fewer on the hot path; a finite sum that overflowed finds nothing and goes on)
+    if !scale_squared.is_finite() {
+        check_paths_finite(paths)?;
     }
     mean.iter_mut().for_each(|m| *m /= k as f64);
     // centred stack, k rows × GRID_SAMPLES columns, row-major (each centred path contiguous)
@@ -121,7 +129,8 @@ pub fn fit_joint_basis_with(
         centred.extend(path.iter().zip(&mean).map(|(y, m)| y - m));
     }
     let (mut directions, sigmas) = match route {
-        PcaRoute::Gram => gram_directions(&centred)?,
+        PcaRoute::Gram => gram_directions(&centred, gram_eigenvectors_faer)?,
+        PcaRoute::GramSmall => gram_directions(&centred, gram_eigenvectors_nalgebra)?,
         PcaRoute::Svd => svd_directions(&centred)?,
     };
     let sigma_max = sigmas.first().copied().unwrap_or(0.0);
@@ -173,7 +182,7 @@ pub fn fit_motion_basis(
     Ok(MotionBasis { joints })
 }
 
-fn check_paths(paths: &[&[f64]]) -> Result<(), MotionError> {
+fn check_path_shapes(paths: &[&[f64]]) -> Result<(), MotionError> {
     if paths.is_empty() {
         return Err(MotionError::NoPaths);
     }
@@ -185,6 +194,12 @@ fn check_paths(paths: &[&[f64]]) -> Result<(), MotionError> {
                 got: path.len(),
             });
         }
+    }
+    Ok(())
+}
+
+fn check_paths_finite(paths: &[&[f64]]) -> Result<(), MotionError> {
+    for (index, path) in paths.iter().enumerate() {
         if let Some(sample) = path.iter().position(|v| !v.is_finite()) {
             return Err(MotionError::NonFinite {
                 what: format!("path {index}"),
@@ -196,32 +211,50 @@ fn check_paths(paths: &[&[f64]]) -> Result<(), MotionError> {
     Ok(())
 }
 
-/// Directions `Yᵀu_i / σ_i` and `σ_i = ‖Yᵀu_i‖`, sorted by decreasing σ (all k of them).
-fn gram_directions(centred: &[f64]) -> Result<(Vec<Vec<f64>>, Vec<f64>), MotionError> {
+/// The k×k Gram matrix `Y Yᵀ` of the centred stack, column-major (it is symmetric).
+fn gram_matrix(centred: &[f64]) -> (usize, Vec<f64>) {
     let k = centred.len() / GRID_SAMPLES;
     let row = |a: usize| &centred[a * GRID_SAMPLES..(a + 1) * GRID_SAMPLES];
-    let mut gram = Mat::<f64>::zeros(k, k);
+    let mut gram = vec![0.0; k * k];
     for a in 0..k {
         for b in 0..=a {
-            let sum: f64 = row(a).iter().zip(row(b)).map(|(x, y)| x * y).sum();
-            gram[(a, b)] = sum;
-            gram[(b, a)] = sum;
+            let sum = dot(row(a), row(b));
+            gram[a * k + b] = sum;
+            gram[b * k + a] = sum;
         }
     }
-    let eigen = gram
+    (k, gram)
+}
+
+/// Eigenvectors of the Gram matrix by faer's self-adjoint eigendecomposition, column-major k×k.
+fn gram_eigenvectors_faer(k: usize, gram: &[f64]) -> Result<Vec<f64>, MotionError> {
+    let matrix = Mat::<f64>::from_fn(k, k, |a, b| gram[b * k + a]);
+    let eigen = matrix
         .self_adjoint_eigen(Side::Lower)
         .map_err(|_| MotionError::Decomposition {
             route: "gram eigendecomposition",
         })?;
     let u = eigen.U();
-    // eigenvalues come in nondecreasing order: walk them from the largest
+    Ok((0..k * k).map(|index| u[(index % k, index / k)]).collect())
+}
+
+/// Directions `Yᵀu_i / σ_i` and `σ_i = ‖Yᵀu_i‖`, sorted by decreasing σ (all k of them), for the
+/// eigenvectors `u` (column-major k×k, any order) of the Gram matrix.
+fn gram_directions(
+    centred: &[f64],
+    eigenvectors: fn(usize, &[f64]) -> Result<Vec<f64>, MotionError>,
+) -> Result<(Vec<Vec<f64>>, Vec<f64>), MotionError> {
+    let row = |a: usize| &centred[a * GRID_SAMPLES..(a + 1) * GRID_SAMPLES];
+    let (k, gram) = gram_matrix(centred);
+    let u = eigenvectors(k, &gram)?;
     let mut pairs: Vec<(f64, Vec<f64>)> = (0..k)
-        .rev()
         .map(|i| {
             let mut p = vec![0.0; GRID_SAMPLES];
             for a in 0..k {
-                let weight = u[(a, i)];
-                p.iter_mut().zip(row(a)).for_each(|(v, y)| *v += weight * y);
+                let weight = u[i * k + a];
+                for (v, y) in p.iter_mut().zip(row(a)) {
+                    *v += weight * y;
+                }
             }
             let sigma = norm(&p);
             if sigma > 0.0 {
@@ -230,10 +263,22 @@ fn gram_directions(centred: &[f64]) -> Result<(Vec<Vec<f64>>, Vec<f64>), MotionE
             (sigma, p)
         })
         .collect();
-    // σ recomputed as ‖Yᵀu‖ can reorder round-off-sized tails; keep σ nonincreasing
+    // decreasing σ (recomputed as ‖Yᵀu‖, so the eigensolver's order does not matter)
     pairs.sort_by(|x, y| y.0.total_cmp(&x.0));
     let (sigmas, directions): (Vec<f64>, Vec<Vec<f64>>) = pairs.into_iter().unzip();
     Ok((directions, sigmas))
+}
+
+/// Eigenvectors of the Gram matrix by nalgebra's symmetric eigendecomposition (tridiagonalisation
+/// and implicit QR), column-major k×k: less fixed overhead than faer's for k ≲ 12.
+fn gram_eigenvectors_nalgebra(k: usize, gram: &[f64]) -> Result<Vec<f64>, MotionError> {
+    let matrix = nalgebra::DMatrix::<f64>::from_column_slice(k, k, gram);
+    let eigen = nalgebra::SymmetricEigen::try_new(matrix, f64::EPSILON, 0).ok_or(
+        MotionError::Decomposition {
+            route: "gram eigendecomposition",
+        },
+    )?;
+    Ok(eigen.eigenvectors.data.into())
 }
 
 /// Right singular vectors and singular values of the centred stack, decreasing σ.
@@ -261,11 +306,7 @@ fn orthonormalise(vectors: &mut [Vec<f64>]) {
         let (done, rest) = vectors.split_at_mut(i);
         let current = &mut rest[0];
         for previous in done.iter() {
-            let projection: f64 = previous
-                .iter()
-                .zip(current.iter())
-                .map(|(a, b)| a * b)
-                .sum();
+            let projection = dot(previous, current);
             current
                 .iter_mut()
                 .zip(previous)
@@ -276,20 +317,45 @@ fn orthonormalise(vectors: &mut [Vec<f64>]) {
     }
 }
 
-/// Flips `p` so that its entry of largest magnitude is positive.
+/// Flips `p` so that its entry of largest magnitude is positive (the last of equal magnitudes).
 fn fix_sign(p: &mut [f64]) {
-    let largest = p
-        .iter()
-        .copied()
-        .max_by(|a, b| a.abs().total_cmp(&b.abs()))
-        .unwrap_or(0.0);
+    let mut largest = 0.0f64;
+    for &v in p.iter() {
+        if v.abs() >= largest.abs() {
+            largest = v;
+        }
+    }
     if largest < 0.0 {
         p.iter_mut().for_each(|v| *v = -*v);
     }
 }
 
 fn norm(v: &[f64]) -> f64 {
-    v.iter().map(|x| x * x).sum::<f64>().sqrt()
+    dot(v, v).sqrt()
+}
+
+/// `a · b` with four independent partial sums. A plain `zip().sum()` is one chain of dependent
+/// additions (the compiler may not reorder floating-point sums), so it waits out the adder's
+/// latency on every element; four chains keep the adder busy and let the loop vectorise. This is
+/// the inner kernel of the Gram matrix, and measurably the largest part of a small PCA
+/// (`benches/synthesis.rs`, `pca_one_joint`).
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    let n = a.len().min(b.len());
+    let (a, b) = (&a[..n], &b[..n]);
+    let mut lanes = [0.0f64; 4];
+    let (a4, b4) = (a.chunks_exact(4), b.chunks_exact(4));
+    let tail: f64 = a4
+        .remainder()
+        .iter()
+        .zip(b4.remainder())
+        .map(|(x, y)| x * y)
+        .sum();
+    for (x, y) in a4.zip(b4) {
+        for lane in 0..4 {
+            lanes[lane] += x[lane] * y[lane];
+        }
+    }
+    (lanes[0] + lanes[1]) + (lanes[2] + lanes[3]) + tail
 }
 
 #[cfg(test)]
@@ -309,7 +375,7 @@ mod tests {
 
     #[test]
     fn full_rank_basis_reproduces_every_input_path() {
-        for route in [PcaRoute::Gram, PcaRoute::Svd] {
+        for route in [PcaRoute::Gram, PcaRoute::GramSmall, PcaRoute::Svd] {
             let paths = smooth_paths(&mut rng(11), 6);
             let basis = fit_joint_basis_with(&refs(&paths), 10, route).unwrap();
             assert_eq!(basis.rank, 5, "{route:?}");
@@ -363,16 +429,22 @@ mod tests {
     fn gram_and_svd_routes_agree() {
         for k in [2, 3, 6, 12, 30] {
             let paths = smooth_paths(&mut rng(13 + k as u64), k);
-            let gram = fit_joint_basis_with(&refs(&paths), 4, PcaRoute::Gram).unwrap();
             let svd = fit_joint_basis_with(&refs(&paths), 4, PcaRoute::Svd).unwrap();
-            assert_eq!(gram.rank, svd.rank, "k = {k}");
-            assert!(max_diff(&gram.mean, &svd.mean) == 0.0);
-            assert!(
-                max_diff(&gram.singular_values, &svd.singular_values)
-                    < 1e-9 * svd.singular_values[0]
-            );
-            for (a, b) in gram.components.iter().zip(&svd.components) {
-                assert!(max_diff(a, b) < 1e-8, "k = {k}: {}", max_diff(a, b));
+            for route in [PcaRoute::Gram, PcaRoute::GramSmall] {
+                let gram = fit_joint_basis_with(&refs(&paths), 4, route).unwrap();
+                assert_eq!(gram.rank, svd.rank, "k = {k}");
+                assert!(max_diff(&gram.mean, &svd.mean) == 0.0);
+                assert!(
+                    max_diff(&gram.singular_values, &svd.singular_values)
+                        < 1e-9 * svd.singular_values[0]
+                );
+                for (a, b) in gram.components.iter().zip(&svd.components) {
+                    assert!(
+                        max_diff(a, b) < 1e-8,
+                        "{route:?} k = {k}: {}",
+                        max_diff(a, b)
+                    );
+                }
             }
         }
     }
@@ -382,7 +454,7 @@ mod tests {
         let mut paths = smooth_paths(&mut rng(14), 4);
         paths.push(paths[1].clone());
         paths.push(paths[3].clone());
-        for route in [PcaRoute::Gram, PcaRoute::Svd] {
+        for route in [PcaRoute::Gram, PcaRoute::GramSmall, PcaRoute::Svd] {
             let basis = fit_joint_basis_with(&refs(&paths), 10, route).unwrap();
             assert_eq!(basis.rank, 3, "{route:?}");
             assert_eq!(basis.components.len(), 3);
