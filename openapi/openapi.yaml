@@ -256,6 +256,66 @@ paths:
         '403': { $ref: '#/components/responses/Problem' }
         '404': { $ref: '#/components/responses/Problem' }
         '500': { $ref: '#/components/responses/Problem' }
+  /snapshots/{id}/report:
+    parameters:
+      - { $ref: '#/components/parameters/SnapshotId' }
+      - { $ref: '#/components/parameters/GridX' }
+      - { $ref: '#/components/parameters/GridY' }
+      - { $ref: '#/components/parameters/GridZ' }
+    get:
+      tags: [snapshots]
+      operationId: getSnapshotReport
+      summary: The report of one snapshot (size, torque, jerk, reach, human-likeness, similarity, history).
+      description: |
+        Every number is computed from the snapshot (as `evomotion report` does): each target of a
+        validation grid (`nx`×`ny`×`nz` cell centres of the box of the snapshot's conditions) is
+        answered with the primitives' mean duration at 50 Hz from one rest posture, and the means
+        go into `row`. The similarity is the RMS joint distance to the motions of a general
+        structure: the snapshot itself when it is general (so 0), else its own primitives
+        restructured as `general:6` (`similarity_reference` says which). Human-likeness is the
+        leave-one-subject-out RMS against the real reaches (null with fewer than two subjects).
+        The answer lists its plots' URLs. Computed once per snapshot and grid, then cached.
+      responses:
+        '200':
+          description: The report.
+          content:
+            application/json:
+              schema: { $ref: '#/components/schemas/SnapshotReport' }
+        '400': { $ref: '#/components/responses/Problem' }
+        '404': { $ref: '#/components/responses/Problem' }
+        '422': { $ref: '#/components/responses/Problem' }
+        '500': { $ref: '#/components/responses/Problem' }
+        '503': { $ref: '#/components/responses/Problem' }
+  /snapshots/{id}/report/plots/{name}:
+    parameters:
+      - { $ref: '#/components/parameters/SnapshotId' }
+      - name: name
+        in: path
+        required: true
+        description: >-
+          `costs` (total and mean torque cost per generation, human drift; paper Fig. 4),
+          `trajectories_A`, `trajectories_B` (joint angles over time to targets A and B; Fig. 6),
+          `fingertip_paths` (top and side views; Fig. 7), `workspace` (top view of the conditions,
+          cells and validation targets). Another name is a 404 listing these.
+        schema: { type: string }
+      - { $ref: '#/components/parameters/GridX' }
+      - { $ref: '#/components/parameters/GridY' }
+      - { $ref: '#/components/parameters/GridZ' }
+    get:
+      tags: [snapshots]
+      operationId: getSnapshotReportPlot
+      summary: One plot of a snapshot's report, as SVG (the snapshot against its general reference).
+      responses:
+        '200':
+          description: The plot; its title is the `title` the report lists for it.
+          content:
+            image/svg+xml:
+              schema: { type: string }
+        '400': { $ref: '#/components/responses/Problem' }
+        '404': { $ref: '#/components/responses/Problem' }
+        '422': { $ref: '#/components/responses/Problem' }
+        '500': { $ref: '#/components/responses/Problem' }
+        '503': { $ref: '#/components/responses/Problem' }
   /healthz:
     get:
       tags: [operations]
@@ -321,6 +381,24 @@ components:
       in: path
       required: true
       schema: { type: string }
+    GridX:
+      name: nx
+      in: query
+      required: false
+      description: Validation grid cells along x (default 3).
+      schema: { type: integer, minimum: 1, maximum: 8, default: 3 }
+    GridY:
+      name: ny
+      in: query
+      required: false
+      description: Validation grid cells along y (default 3).
+      schema: { type: integer, minimum: 1, maximum: 8, default: 3 }
+    GridZ:
+      name: nz
+      in: query
+      required: false
+      description: Validation grid cells along z (default 2).
+      schema: { type: integer, minimum: 1, maximum: 8, default: 2 }
   responses:
     Problem:
       description: A problem (RFC 9457).
@@ -594,6 +672,93 @@ components:
         snapshots:
           type: array
           items: { $ref: '#/components/schemas/SnapshotInfo' }
+    StructureRow:
+      type: object
+      additionalProperties: false
+      required: [label, structure, snapshot_id, primitives, bytes, generations, database_cost, answered, failed,
+                 torque_cost, similarity_rms, squared_jerk_cost, reach_error, max_reach_error, loso_rms,
+                 loso_rms_min_jerk]
+      properties:
+        label: { type: string }
+        structure: { type: string, description: 'e.g. `general:6`, `clustered:3x2x1:3`' }
+        snapshot_id: { type: string }
+        primitives: { type: integer, minimum: 0 }
+        bytes: { type: integer, minimum: 0, description: size of the snapshot file }
+        generations: { type: integer, minimum: 0, description: generations evolved (last history row) }
+        database_cost: { type: number, description: 'Σ of the primitives'' torque costs, N²·m²·s' }
+        answered: { type: integer, minimum: 0, description: validation targets answered }
+        failed: { type: integer, minimum: 0, description: validation targets the reference answered and this did not }
+        torque_cost: { type: number, description: 'mean ½∫‖τ‖²dt of the motions, N²·m²·s' }
+        similarity_rms: { type: number, description: mean RMS joint distance to the reference's motions, rad }
+        squared_jerk_cost: { type: number, description: 'mean ∫‖q⃛‖²dt, rad²/s⁵' }
+        reach_error: { type: number, description: mean, metres }
+        max_reach_error: { type: number, description: largest, metres }
+        loso_rms:
+          type: number
+          nullable: true
+          description: leave-one-subject-out mean RMS joint distance to the real reaches, rad
+        loso_rms_min_jerk:
+          type: number
+          nullable: true
+          description: the same for minimum-jerk motions between the same postures (baseline), rad
+    SnapshotReport:
+      type: object
+      additionalProperties: false
+      required: [snapshot_id, checksum, row, similarity_reference, validation, target_a, target_b, history,
+                 evolution_params, plots]
+      properties:
+        snapshot_id: { type: string }
+        checksum: { type: string }
+        row: { $ref: '#/components/schemas/StructureRow' }
+        similarity_reference:
+          type: object
+          additionalProperties: false
+          required: [kind, structure, primitives, description]
+          properties:
+            kind:
+              type: string
+              enum: [self, restructured]
+              description: the snapshot itself (general) or its primitives restructured as general
+            structure: { type: string }
+            primitives: { type: integer, minimum: 0 }
+            description: { type: string }
+        validation:
+          type: object
+          additionalProperties: false
+          required: [grid, box_min, box_max, targets, duration, rate_hz, start]
+          properties:
+            grid:
+              type: array
+              items: { type: integer, minimum: 1, maximum: 8 }
+              minItems: 3
+              maxItems: 3
+            box_min: { $ref: '#/components/schemas/Vector3' }
+            box_max: { $ref: '#/components/schemas/Vector3' }
+            targets:
+              type: array
+              items: { $ref: '#/components/schemas/Vector3' }
+            duration: { type: number, description: seconds }
+            rate_hz: { type: number }
+            start: { $ref: '#/components/schemas/JointVector' }
+        target_a: { $ref: '#/components/schemas/Vector3' }
+        target_b: { $ref: '#/components/schemas/Vector3' }
+        history:
+          type: array
+          description: The evolution's per-generation history (paper Fig. 4); empty when not evolved.
+          items: { $ref: '#/components/schemas/GenerationRow' }
+        evolution_params: { type: object, nullable: true }
+        plots:
+          type: array
+          items:
+            type: object
+            additionalProperties: false
+            required: [name, title, url]
+            properties:
+              name:
+                type: string
+                enum: [costs, trajectories_A, trajectories_B, fingertip_paths, workspace]
+              title: { type: string }
+              url: { type: string }
     Health:
       type: object
       required: [status]

@@ -78,7 +78,7 @@ fn filter(method: &Method) -> MethodFilter {
 }
 
 fn table(upload_limit: usize) -> Table {
-    use routes::{generate, health, jobs, snapshots};
+    use routes::{generate, health, jobs, report, snapshots};
     let t = Table {
         router: Router::new(),
         routes: Vec::new(),
@@ -106,6 +106,16 @@ fn table(upload_limit: usize) -> Table {
             Method::POST,
             "/snapshots/{id}/activate",
             snapshots::snapshots_activate,
+        )
+        .at(
+            Method::GET,
+            "/snapshots/{id}/report",
+            report::snapshots_report,
+        )
+        .at(
+            Method::GET,
+            "/snapshots/{id}/report/plots/{name}",
+            report::snapshots_report_plot,
         )
 }
 

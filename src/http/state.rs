@@ -6,6 +6,7 @@ use axum::body::Bytes;
 use metrics_exporter_prometheus::PrometheusHandle;
 use tokio_util::sync::CancellationToken;
 
+use super::routes::report::{REPORT_CACHE_ENTRIES, ReportCache};
 use crate::config::{Config, ConfigError};
 use crate::jobs::{JobError, JobRegistry, JobService, JobServiceOptions};
 use crate::snapshot::store::{SnapshotStore, StoreError};
@@ -28,6 +29,8 @@ pub struct AppState {
     pub openapi: Bytes,
     /// Cancelled when the service shuts down (ends event streams).
     pub shutdown: CancellationToken,
+    /// Computed snapshot reports (`GET /snapshots/{id}/report`).
+    pub reports: Arc<ReportCache>,
 }
 
 /// Why the service could not start.
@@ -99,6 +102,7 @@ impl AppState {
             metrics: super::metrics::handle(),
             openapi,
             shutdown: CancellationToken::new(),
+            reports: Arc::new(ReportCache::new(REPORT_CACHE_ENTRIES)),
         })
     }
 }

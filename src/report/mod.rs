@@ -8,6 +8,9 @@
 
 mod plots;
 pub mod search;
+pub mod single;
+
+pub use single::{SnapshotReport, snapshot_report};
 
 use std::path::{Path, PathBuf};
 
@@ -54,6 +57,22 @@ pub enum ReportError {
         expected: usize,
         /// Joints of this one.
         got: usize,
+    },
+    /// A validation grid dimension is out of range.
+    #[error("validation grid {parameter} must be 1 to {max}, got {got}")]
+    Grid {
+        /// The dimension (`nx`, `ny`, `nz`).
+        parameter: &'static str,
+        /// The value asked for.
+        got: usize,
+        /// The largest allowed.
+        max: usize,
+    },
+    /// The general structure to compare a clustered snapshot with could not be built.
+    #[error("cannot build the general reference structure: {message}")]
+    Reference {
+        /// Why.
+        message: String,
     },
     /// Drawing a plot failed.
     #[error("drawing {file} failed: {message}")]
@@ -229,10 +248,109 @@ pub fn fingertip_path(
         .collect()
 }
 
+/// The general structure's motions to `targets` (output positions, one matrix per target), from
+/// `start` with `duration`: what every structure's similarity is measured against. `None` where the
+/// general structure cannot answer (that target is then left out of every comparison).
+pub fn reference_motions(
+    general: &Snapshot,
+    targets: &[[f64; 3]],
+    duration: f64,
+    start: &[f64],
+) -> Vec<Option<DMatrix<f64>>> {
+    targets
+        .iter()
+        .map(|t| {
+            generate(general, &report_request(*t, duration, start))
+                .ok()
+                .map(|r| positions_matrix(&r))
+        })
+        .collect()
+}
+
+/// Checks that a structure can be compared with a general structure of `nv` joints.
+fn check_comparable(s: &Labelled<'_>, nv: usize) -> Result<(), ReportError> {
+    if s.snapshot.database.is_empty() {
+        return Err(ReportError::Empty {
+            structure: s.label.clone(),
+        });
+    }
+    if s.snapshot.model.nv() != nv {
+        return Err(ReportError::Robot {
+            structure: s.label.clone(),
+            expected: nv,
+            got: s.snapshot.model.nv(),
+        });
+    }
+    Ok(())
+}
+
+/// One row of the structure table: `s` answers every target whose `reference` motion exists (from
+/// `start`, with `duration`), and its means are taken over the targets it answered; one it cannot
+/// answer counts as `failed`. Human-likeness is the leave-one-subject-out evaluation of its own
+/// primitives under its own structure.
+pub fn structure_row(
+    s: &Labelled<'_>,
+    targets: &[[f64; 3]],
+    reference: &[Option<DMatrix<f64>>],
+    duration: f64,
+    start: &[f64],
+) -> StructureRow {
+    let (mut answered, mut failed) = (0usize, 0usize);
+    let (mut torque, mut jerk, mut reach, mut max_reach, mut sim) = (0.0, 0.0, 0.0, 0.0f64, 0.0);
+    for (t, reference) in targets.iter().zip(reference) {
+        let Some(reference) = reference else { continue };
+        match generate(s.snapshot, &report_request(*t, duration, start)) {
+            Ok(r) => {
+                answered += 1;
+                torque += r.measures.torque_cost;
+                jerk += r.measures.squared_jerk_cost;
+                reach += r.measures.reach_error;
+                max_reach = max_reach.max(r.measures.reach_error);
+                sim += rms_joint_distance(&positions_matrix(&r), reference);
+            }
+            Err(_) => failed += 1,
+        }
+    }
+    let n = answered.max(1) as f64;
+    let snap = s.snapshot;
+    let spec = *snap.database.spec();
+    let loso = leave_one_subject_out(
+        &snap.model,
+        &snap.database,
+        &spec.to_string(),
+        with_structure(spec),
+    )
+    .ok()
+    .and_then(|r| r.summaries.into_iter().find(|x| x.subject == "all"));
+    let loso = loso.as_ref();
+    StructureRow {
+        label: s.label.clone(),
+        structure: spec.to_string(),
+        snapshot_id: snap.id.clone(),
+        primitives: snap.database.len(),
+        bytes: snap.size_bytes(),
+        generations: snap
+            .evolution
+            .as_ref()
+            .and_then(|e| e.history.last())
+            .map_or(0, |r| r.generation),
+        database_cost: snap.database.total_cost(),
+        answered,
+        failed,
+        torque_cost: torque / n,
+        similarity_rms: sim / n,
+        squared_jerk_cost: jerk / n,
+        reach_error: reach / n,
+        max_reach_error: max_reach,
+        loso_rms: loso.map(|l| l.rms_generated),
+        loso_rms_min_jerk: loso.map(|l| l.rms_min_jerk),
+    }
+}
+
 /// Computes the structure table: every structure answers every validation target from the general
 /// structure's rest posture; `structures[0]` is the general structure the similarity is measured
-/// against. A target the general structure cannot
-/// answer is dropped from the comparison; one another structure cannot answer counts as `failed`.
+/// against. A target the general structure cannot answer is dropped from the comparison; one another
+/// structure cannot answer counts as `failed` (see [`structure_row`]).
 ///
 /// # Errors
 /// [`ReportError::Empty`] for an empty snapshot, [`ReportError::Robot`] for a different robot.
@@ -245,84 +363,111 @@ pub fn structure_table(
         return Ok(Vec::new());
     };
     let nv = general.snapshot.model.nv();
+    for s in structures {
+        check_comparable(s, nv)?;
+    }
     let start = general.snapshot.database.rest_posture();
-    for s in structures {
-        if s.snapshot.database.is_empty() {
-            return Err(ReportError::Empty {
-                structure: s.label.clone(),
-            });
-        }
-        if s.snapshot.model.nv() != nv {
-            return Err(ReportError::Robot {
-                structure: s.label.clone(),
-                expected: nv,
-                got: s.snapshot.model.nv(),
-            });
-        }
-    }
-    let reference: Vec<Option<DMatrix<f64>>> = targets
+    let reference = reference_motions(general.snapshot, targets, duration, &start);
+    Ok(structures
         .iter()
-        .map(|t| {
-            generate(general.snapshot, &report_request(*t, duration, &start))
-                .ok()
-                .map(|r| positions_matrix(&r))
-        })
-        .collect();
-    let mut rows = Vec::with_capacity(structures.len());
+        .map(|s| structure_row(s, targets, &reference, duration, &start))
+        .collect())
+}
+
+/// Names of the plots [`draw_plots`] makes, in order (the CLI writes each as `<name>.svg`).
+pub const PLOT_NAMES: [&str; 5] = [
+    "costs",
+    "trajectories_A",
+    "trajectories_B",
+    "fingertip_paths",
+    "workspace",
+];
+
+/// One rendered plot.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Plot {
+    /// One of [`PLOT_NAMES`].
+    pub name: &'static str,
+    /// The title drawn at its top.
+    pub title: String,
+    /// The SVG document.
+    pub svg: String,
+}
+
+/// Each structure's motions to `target` (from `start`, with `duration`) with their fingertip paths.
+///
+/// # Errors
+/// [`ReportError::Generate`] naming the structure that cannot answer.
+fn motions_to(
+    structures: &[Labelled<'_>],
+    target: [f64; 3],
+    duration: f64,
+    start: &[f64],
+) -> Result<plots::Motions, ReportError> {
+    let mut per = Vec::with_capacity(structures.len());
     for s in structures {
-        let (mut answered, mut failed) = (0usize, 0usize);
-        let (mut torque, mut jerk, mut reach, mut max_reach, mut sim) =
-            (0.0, 0.0, 0.0, 0.0f64, 0.0);
-        for (t, reference) in targets.iter().zip(&reference) {
-            let Some(reference) = reference else { continue };
-            match generate(s.snapshot, &report_request(*t, duration, &start)) {
-                Ok(r) => {
-                    answered += 1;
-                    torque += r.measures.torque_cost;
-                    jerk += r.measures.squared_jerk_cost;
-                    reach += r.measures.reach_error;
-                    max_reach = max_reach.max(r.measures.reach_error);
-                    sim += rms_joint_distance(&positions_matrix(&r), reference);
+        let r =
+            generate(s.snapshot, &report_request(target, duration, start)).map_err(|source| {
+                ReportError::Generate {
+                    structure: s.label.clone(),
+                    target,
+                    source,
                 }
-                Err(_) => failed += 1,
-            }
-        }
-        let n = answered.max(1) as f64;
-        let snap = s.snapshot;
-        let spec = *snap.database.spec();
-        let loso = leave_one_subject_out(
-            &snap.model,
-            &snap.database,
-            &spec.to_string(),
-            with_structure(spec),
-        )
-        .ok()
-        .and_then(|r| r.summaries.into_iter().find(|x| x.subject == "all"));
-        let loso = loso.as_ref();
-        rows.push(StructureRow {
-            label: s.label.clone(),
-            structure: snap.database.spec().to_string(),
-            snapshot_id: snap.id.clone(),
-            primitives: snap.database.len(),
-            bytes: snap.size_bytes(),
-            generations: snap
-                .evolution
-                .as_ref()
-                .and_then(|e| e.history.last())
-                .map_or(0, |r| r.generation),
-            database_cost: snap.database.total_cost(),
-            answered,
-            failed,
-            torque_cost: torque / n,
-            similarity_rms: sim / n,
-            squared_jerk_cost: jerk / n,
-            reach_error: reach / n,
-            max_reach_error: max_reach,
-            loso_rms: loso.map(|l| l.rms_generated),
-            loso_rms_min_jerk: loso.map(|l| l.rms_min_jerk),
-        });
+            })?;
+        let tip = fingertip_path(s.snapshot, &r)?;
+        per.push((s.label.clone(), r, tip));
     }
-    Ok(rows)
+    Ok(per)
+}
+
+/// Draws the report's plots ([`PLOT_NAMES`]) for up to three structures, the first being the one the
+/// others are compared with: cost per generation and human drift, joint trajectories to targets A
+/// and B (`ab`), fingertip paths to both, and the workspace with each structure's conditions and
+/// cells and the validation `targets`. Every motion starts at `start` and lasts `duration`.
+///
+/// # Errors
+/// [`ReportError::Generate`] if a structure cannot reach A or B; [`ReportError::Plot`] if drawing
+/// fails.
+pub fn draw_plots(
+    structures: &[Labelled<'_>],
+    targets: &[[f64; 3]],
+    ab: [[f64; 3]; 2],
+    duration: f64,
+    start: &[f64],
+) -> Result<Vec<Plot>, ReportError> {
+    let Some(first) = structures.first() else {
+        return Ok(Vec::new());
+    };
+    let labels: Vec<&str> = structures.iter().map(|s| s.label.as_str()).collect();
+    let joints = &first.snapshot.robot.joint_names;
+    let mut out = Vec::with_capacity(PLOT_NAMES.len());
+    out.push(Plot {
+        name: PLOT_NAMES[0],
+        title: plots::COSTS_TITLE.to_string(),
+        svg: plots::costs_svg(plots::COSTS_TITLE, structures)?,
+    });
+    let mut motions = Vec::with_capacity(2);
+    for target in ab {
+        motions.push((target, motions_to(structures, target, duration, start)?));
+    }
+    for ((name, letter), (target, per)) in PLOT_NAMES[1..3].iter().zip(["A", "B"]).zip(&motions) {
+        let title = plots::trajectories_title(letter, *target, &labels);
+        let svg = plots::joints_svg(&title, name, per, joints)?;
+        out.push(Plot { name, title, svg });
+    }
+    let title = plots::fingertip_title(&labels);
+    let svg = plots::fingertip_svg(&title, &motions)?;
+    out.push(Plot {
+        name: PLOT_NAMES[3],
+        title,
+        svg,
+    });
+    out.push(Plot {
+        name: PLOT_NAMES[4],
+        title: plots::WORKSPACE_TITLE.to_string(),
+        svg: plots::workspace_svg(plots::WORKSPACE_TITLE, structures, targets, ab[0], ab[1])?,
+    });
+    Ok(out)
 }
 
 /// The table as Markdown.
@@ -433,38 +578,10 @@ pub fn write_report(inputs: ReportInputs<'_>, out: &Path) -> Result<Report, Repo
         files.push(name.to_string());
         Ok(())
     };
-    write("costs.svg", plots::costs_svg(&structures[..3])?)?;
     let evolved = &structures[..3];
-    let mut motions = Vec::new();
-    for target in [target_a, target_b] {
-        let mut per = Vec::new();
-        for s in evolved {
-            let r = generate(s.snapshot, &report_request(target, duration, &start)).map_err(
-                |source| ReportError::Generate {
-                    structure: s.label.clone(),
-                    target,
-                    source,
-                },
-            )?;
-            let tip = fingertip_path(s.snapshot, &r)?;
-            per.push((s.label.clone(), r, tip));
-        }
-        motions.push((target, per));
+    for plot in draw_plots(evolved, &targets, [target_a, target_b], duration, &start)? {
+        write(&format!("{}.svg", plot.name), plot.svg)?;
     }
-    for (name, (target, per)) in ["A", "B"].iter().zip(&motions) {
-        write(
-            &format!("trajectories_{name}.svg"),
-            plots::joints_svg(name, *target, per, &inputs.general.robot.joint_names)?,
-        )?;
-    }
-    write(
-        "fingertip_paths.svg",
-        plots::fingertip_svg(&motions, inputs.general)?,
-    )?;
-    write(
-        "workspace.svg",
-        plots::workspace_svg(evolved, &targets, target_a, target_b)?,
-    )?;
     let mut report = Report {
         duration,
         rate_hz: REPORT_RATE_HZ,

@@ -5,7 +5,6 @@ use plotters::prelude::*;
 
 use super::{Labelled, ReportError};
 use crate::generate::GenerateResponse;
-use crate::snapshot::Snapshot;
 
 type DrawResult = Result<(), Box<dyn std::error::Error>>;
 /// A labelled, coloured polyline.
@@ -97,7 +96,7 @@ fn lines(
 }
 
 /// Fig. 4: total and mean torque cost per generation, and the human drift, of each structure.
-pub(super) fn costs_svg(structures: &[Labelled<'_>]) -> Result<String, ReportError> {
+pub(super) fn costs_svg(title: &str, structures: &[Labelled<'_>]) -> Result<String, ReportError> {
     let series = |f: fn(&crate::snapshot::GenerationRow) -> f64| -> Vec<Series> {
         structures
             .iter()
@@ -120,10 +119,7 @@ pub(super) fn costs_svg(structures: &[Labelled<'_>]) -> Result<String, ReportErr
             .collect()
     };
     render("costs.svg", (1500, 520), |root| {
-        let root = root.titled(
-            "Torque cost per generation (paper Fig. 4) and human drift (RMS rad from the generation-0 reaches)",
-            ("sans-serif", 17),
-        )?;
+        let root = root.titled(title, ("sans-serif", 17))?;
         let panels = root.split_evenly((1, 3));
         lines(
             &panels[0],
@@ -153,25 +149,19 @@ pub(super) fn costs_svg(structures: &[Labelled<'_>]) -> Result<String, ReportErr
     })
 }
 
-/// Joint trajectories to one target under the three structures (paper Fig. 6).
+/// Joint trajectories to one target under each structure (paper Fig. 6), one panel per joint.
 pub(super) fn joints_svg(
+    title: &str,
     name: &str,
-    target: [f64; 3],
     motions: &[(String, GenerateResponse, Vec<[f64; 3]>)],
     joints: &[String],
 ) -> Result<String, ReportError> {
     let nv = joints.len();
     let cols = 4usize;
     let rows = nv.div_ceil(cols).max(1);
-    let file = format!("trajectories_{name}.svg");
+    let file = format!("{name}.svg");
     render(&file, (1500, 330 * rows as u32 + 40), |root| {
-        let root = root.titled(
-            &format!(
-                "Joint trajectories to target {name} = ({:.3}, {:.3}, {:.3}) m: general, type 1, type 2 (paper Fig. 6)",
-                target[0], target[1], target[2]
-            ),
-            ("sans-serif", 17),
-        )?;
+        let root = root.titled(title, ("sans-serif", 17))?;
         let panels = root.split_evenly((rows, cols));
         for (j, joint) in joints.iter().enumerate() {
             let series: Vec<_> = motions
@@ -194,16 +184,13 @@ pub(super) fn joints_svg(
     })
 }
 
-/// Fingertip paths to A and B under the three structures, top and side views (paper Fig. 7).
+/// Fingertip paths to A and B under each structure, top and side views (paper Fig. 7).
 pub(super) fn fingertip_svg(
+    title: &str,
     motions: &[([f64; 3], Motions)],
-    _general: &Snapshot,
 ) -> Result<String, ReportError> {
     render("fingertip_paths.svg", (1400, 620), |root| {
-        let root = root.titled(
-            "Fingertip paths to targets A and B (crosses) under general, type 1, type 2 (paper Fig. 7)",
-            ("sans-serif", 17),
-        )?;
+        let root = root.titled(title, ("sans-serif", 17))?;
         let panels = root.split_evenly((1, 2));
         for (panel, (axes, caption)) in panels.iter().zip([
             ((0usize, 1usize), "top view: x forward, y left (m)"),
@@ -258,17 +245,14 @@ pub(super) fn fingertip_svg(
 /// Top view (x–y) of the workspace: each structure's conditions and cells, the validation targets
 /// and A, B.
 pub(super) fn workspace_svg(
+    title: &str,
     structures: &[Labelled<'_>],
     targets: &[[f64; 3]],
     a: [f64; 3],
     b: [f64; 3],
 ) -> Result<String, ReportError> {
     render("workspace.svg", (1500, 560), |root| {
-        let root = root.titled(
-            "Workspace, top view (x forward, y left, m): conditions (dots), cells (rectangles), \
-             validation targets (grey +), A and B",
-            ("sans-serif", 17),
-        )?;
+        let root = root.titled(title, ("sans-serif", 17))?;
         let panels = root.split_evenly((1, structures.len().max(1)));
         let all = || {
             structures
@@ -328,4 +312,30 @@ pub(super) fn workspace_svg(
         }
         Ok(())
     })
+}
+
+/// Title of the cost plot.
+pub(super) const COSTS_TITLE: &str = "Torque cost per generation (paper Fig. 4) and human drift (RMS rad from the generation-0 reaches)";
+
+/// Title of the workspace plot.
+pub(super) const WORKSPACE_TITLE: &str = "Workspace, top view (x forward, y left, m): conditions (dots), \
+     cells (rectangles), validation targets (grey +), A and B";
+
+/// Title of the joint-trajectory plot to target `name` under the structures `labels`.
+pub(super) fn trajectories_title(name: &str, target: [f64; 3], labels: &[&str]) -> String {
+    format!(
+        "Joint trajectories to target {name} = ({:.3}, {:.3}, {:.3}) m: {} (paper Fig. 6)",
+        target[0],
+        target[1],
+        target[2],
+        labels.join(", ")
+    )
+}
+
+/// Title of the fingertip-path plot under the structures `labels`.
+pub(super) fn fingertip_title(labels: &[&str]) -> String {
+    format!(
+        "Fingertip paths to targets A and B (crosses) under {} (paper Fig. 7)",
+        labels.join(", ")
+    )
 }

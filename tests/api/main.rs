@@ -7,5 +7,8 @@ mod generate;
 mod helpers;
 mod hot_swap;
 mod jobs;
+mod report;
 mod restart;
 mod schema;
+#[path = "../svg_common/mod.rs"]
+mod svg_common;

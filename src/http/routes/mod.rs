@@ -3,4 +3,5 @@
 pub mod generate;
 pub mod health;
 pub mod jobs;
+pub mod report;
 pub mod snapshots;

@@ -1,0 +1,206 @@
+//! The report of one snapshot (what `GET /snapshots/{id}/report` answers): its structure-table row,
+//! its evolution history and its similarity to a general structure, with the plots that make sense
+//! for one snapshot.
+//!
+//! The row is computed by the same [`structure_row`] as the comparison report, over a validation grid
+//! of targets inside the snapshot's own condition box. The similarity reference is the snapshot
+//! itself when it is general (so its similarity is 0), else the same primitives restructured as the
+//! default general structure ([`StructureSpec::default`]); the answer says which.
+
+use serde::Serialize;
+
+use super::{
+    Labelled, Plot, ReportError, StructureRow, check_comparable, condition_box, draw_plots,
+    mean_duration, reference_motions, structure_row, targets_a_b, validation_targets,
+};
+use crate::database::StructureSpec;
+use crate::snapshot::{GenerationRow, Snapshot};
+
+/// Largest validation grid dimension a single-snapshot report accepts (so at most 8³ = 512 targets,
+/// about two generations each).
+pub const MAX_GRID: usize = 8;
+
+/// What the similarity of a snapshot report was measured against.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SimilarityReference {
+    /// `self` (a general snapshot against itself) or `restructured` (its primitives as the default
+    /// general structure).
+    pub kind: &'static str,
+    /// The reference's structure spec.
+    pub structure: String,
+    /// Primitives the reference holds (the snapshot's own).
+    pub primitives: usize,
+    /// In words.
+    pub description: String,
+}
+
+/// The validation grid a snapshot report used.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Validation {
+    /// Cells per axis of the condition box; the targets are their centres.
+    pub grid: [usize; 3],
+    /// Corner of the snapshot's condition box, m.
+    pub box_min: [f64; 3],
+    /// Opposite corner, m.
+    pub box_max: [f64; 3],
+    /// The targets, m, x fastest.
+    pub targets: Vec<[f64; 3]>,
+    /// Duration of every motion, s (mean duration of the snapshot's primitives).
+    pub duration: f64,
+    /// Output rate, Hz.
+    pub rate_hz: f64,
+    /// Start posture of every motion (the reference's rest posture), rad, at rest.
+    pub start: Vec<f64>,
+}
+
+/// A plot of the report, by name and title.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct PlotRef {
+    /// One of [`super::PLOT_NAMES`].
+    pub name: &'static str,
+    /// The title drawn at its top.
+    pub title: String,
+}
+
+/// The report of one snapshot.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SnapshotReport {
+    /// The snapshot's id.
+    pub snapshot_id: String,
+    /// Its checksum (`sha256:<hex>`).
+    pub checksum: String,
+    /// Its structure-table row; `similarity_rms` is against [`SnapshotReport::similarity_reference`].
+    pub row: StructureRow,
+    /// What the similarity was measured against.
+    pub similarity_reference: SimilarityReference,
+    /// The targets, duration, rate and start posture every motion used.
+    pub validation: Validation,
+    /// Target A of the trajectory plots, m.
+    pub target_a: [f64; 3],
+    /// Target B, m.
+    pub target_b: [f64; 3],
+    /// The evolution's history (the data of paper Fig. 4); empty when the snapshot was not evolved.
+    pub history: Vec<GenerationRow>,
+    /// The evolution's parameters, if it was evolved.
+    pub evolution_params: Option<serde_json::Value>,
+    /// The plots drawn with it.
+    pub plots: Vec<PlotRef>,
+}
+
+/// Builds the report of `snapshot` over the validation grid `grid` (each dimension 1 to
+/// [`MAX_GRID`]), with its plots.
+///
+/// # Errors
+/// [`ReportError::Grid`] for a grid dimension out of range, [`ReportError::Empty`] for a database
+/// without primitives, [`ReportError::Reference`] if the general reference cannot be built,
+/// [`ReportError::Generate`] if a structure cannot reach target A or B, [`ReportError::Plot`] if
+/// drawing fails.
+pub fn snapshot_report(
+    snapshot: &Snapshot,
+    grid: [usize; 3],
+) -> Result<(SnapshotReport, Vec<Plot>), ReportError> {
+    for (axis, &n) in ["nx", "ny", "nz"].iter().zip(&grid) {
+        if !(1..=MAX_GRID).contains(&n) {
+            return Err(ReportError::Grid {
+                parameter: axis,
+                got: n,
+                max: MAX_GRID,
+            });
+        }
+    }
+    let this = Labelled {
+        label: snapshot.id.clone(),
+        snapshot,
+    };
+    check_comparable(&this, snapshot.model.nv())?;
+    let general = StructureSpec::default();
+    let restructured = if snapshot.database.spec().is_clustered() {
+        let database =
+            snapshot
+                .database
+                .restructure(general)
+                .map_err(|e| ReportError::Reference {
+                    message: e.to_string(),
+                })?;
+        let reference = snapshot
+            .derive(
+                None,
+                format!("{general} of the primitives of {}", snapshot.id),
+                database,
+                None,
+            )
+            .map_err(|e| ReportError::Reference {
+                message: e.to_string(),
+            })?;
+        Some(reference)
+    } else {
+        None
+    };
+    let reference = restructured.as_ref().unwrap_or(snapshot);
+    let similarity_reference = match &restructured {
+        Some(r) => SimilarityReference {
+            kind: "restructured",
+            structure: general.to_string(),
+            primitives: r.database.len(),
+            description: format!(
+                "the same {} primitives restructured as the default general structure {general}",
+                r.database.len()
+            ),
+        },
+        None => SimilarityReference {
+            kind: "self",
+            structure: snapshot.database.spec().to_string(),
+            primitives: snapshot.database.len(),
+            description: "the snapshot itself (a general structure), so the similarity is 0"
+                .to_string(),
+        },
+    };
+
+    let (lo, hi) = condition_box(snapshot);
+    let targets = validation_targets(lo, hi, grid);
+    let duration = mean_duration(snapshot);
+    let start = reference.database.rest_posture();
+    let motions = reference_motions(reference, &targets, duration, &start);
+    let row = structure_row(&this, &targets, &motions, duration, &start);
+
+    let (target_a, target_b) = targets_a_b(lo, hi);
+    let mut shown = vec![this.clone()];
+    if let Some(r) = &restructured {
+        shown.push(Labelled {
+            label: format!("{general} reference"),
+            snapshot: r,
+        });
+    }
+    let plots = draw_plots(&shown, &targets, [target_a, target_b], duration, &start)?;
+    let report = SnapshotReport {
+        snapshot_id: snapshot.id.clone(),
+        checksum: snapshot.checksum.clone(),
+        row,
+        similarity_reference,
+        validation: Validation {
+            grid,
+            box_min: lo,
+            box_max: hi,
+            targets,
+            duration,
+            rate_hz: super::REPORT_RATE_HZ,
+            start,
+        },
+        target_a,
+        target_b,
+        history: snapshot
+            .evolution
+            .as_ref()
+            .map(|e| e.history.clone())
+            .unwrap_or_default(),
+        evolution_params: snapshot.evolution.as_ref().map(|e| e.params.clone()),
+        plots: plots
+            .iter()
+            .map(|p| PlotRef {
+                name: p.name,
+                title: p.title.clone(),
+            })
+            .collect(),
+    };
+    Ok((report, plots))
+}
