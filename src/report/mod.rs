@@ -420,16 +420,18 @@ fn motions_to(
     Ok(per)
 }
 
-/// Draws the report's plots ([`PLOT_NAMES`]) for up to three structures, the first being the one the
-/// others are compared with: cost per generation and human drift, joint trajectories to targets A
-/// and B (`ab`), fingertip paths to both, and the workspace with each structure's conditions and
-/// cells and the validation `targets`. Every motion starts at `start` and lasts `duration`.
+/// Draws the report's plots ([`PLOT_NAMES`]): joint trajectories to targets A and B (`ab`) and
+/// fingertip paths to both under each of `structures` (up to three, drawn in that order), and, for
+/// each of `overview` (up to three), the cost per generation with the human drift and a workspace
+/// panel with its conditions, its cells and the validation `targets`. Every motion starts at `start`
+/// and lasts `duration`.
 ///
 /// # Errors
 /// [`ReportError::Generate`] if a structure cannot reach A or B; [`ReportError::Plot`] if drawing
 /// fails.
 pub fn draw_plots(
     structures: &[Labelled<'_>],
+    overview: &[Labelled<'_>],
     targets: &[[f64; 3]],
     ab: [[f64; 3]; 2],
     duration: f64,
@@ -444,7 +446,7 @@ pub fn draw_plots(
     out.push(Plot {
         name: PLOT_NAMES[0],
         title: plots::COSTS_TITLE.to_string(),
-        svg: plots::costs_svg(plots::COSTS_TITLE, structures)?,
+        svg: plots::costs_svg(plots::COSTS_TITLE, overview)?,
     });
     let mut motions = Vec::with_capacity(2);
     for target in ab {
@@ -465,7 +467,7 @@ pub fn draw_plots(
     out.push(Plot {
         name: PLOT_NAMES[4],
         title: plots::WORKSPACE_TITLE.to_string(),
-        svg: plots::workspace_svg(plots::WORKSPACE_TITLE, structures, targets, ab[0], ab[1])?,
+        svg: plots::workspace_svg(plots::WORKSPACE_TITLE, overview, targets, ab[0], ab[1])?,
     });
     Ok(out)
 }
@@ -579,7 +581,14 @@ pub fn write_report(inputs: ReportInputs<'_>, out: &Path) -> Result<Report, Repo
         Ok(())
     };
     let evolved = &structures[..3];
-    for plot in draw_plots(evolved, &targets, [target_a, target_b], duration, &start)? {
+    for plot in draw_plots(
+        evolved,
+        evolved,
+        &targets,
+        [target_a, target_b],
+        duration,
+        &start,
+    )? {
         write(&format!("{}.svg", plot.name), plot.svg)?;
     }
     let mut report = Report {

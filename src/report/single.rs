@@ -171,7 +171,14 @@ pub fn snapshot_report(
             snapshot: r,
         });
     }
-    let plots = draw_plots(&shown, &targets, [target_a, target_b], duration, &start)?;
+    let plots = draw_plots(
+        &shown,
+        &shown[..1],
+        &targets,
+        [target_a, target_b],
+        duration,
+        &start,
+    )?;
     let report = SnapshotReport {
         snapshot_id: snapshot.id.clone(),
         checksum: snapshot.checksum.clone(),

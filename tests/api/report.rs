@@ -209,9 +209,11 @@ async fn every_listed_plot_is_an_svg_with_its_title() {
     // one rectangle per cell of the clustered snapshot
     let workspace = fetch("workspace").await;
     assert!(workspace.matches("<rect").count() >= snapshot.database.cell_boxes().len());
-    // the cost plot shows the snapshot's history
+    // the cost plot shows the snapshot's history, and only its own (the reference has none)
     let costs = fetch("costs").await;
     assert!(costs.contains(&format!("{id} ({})", snapshot.database.spec())));
+    assert!(!costs.contains("reference"));
+    assert!(!workspace.contains("reference"), "one workspace panel");
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
