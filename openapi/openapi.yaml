@@ -258,7 +258,7 @@ paths:
         '500': { $ref: '#/components/responses/Problem' }
   /snapshots/{id}/report:
     parameters:
-      - { $ref: '#/components/parameters/SnapshotId' }
+      - { $ref: '#/components/parameters/ReportSnapshotId' }
       - { $ref: '#/components/parameters/GridX' }
       - { $ref: '#/components/parameters/GridY' }
       - { $ref: '#/components/parameters/GridZ' }
@@ -288,10 +288,11 @@ paths:
         '503': { $ref: '#/components/responses/Problem' }
   /snapshots/{id}/report/plots/{name}:
     parameters:
-      - { $ref: '#/components/parameters/SnapshotId' }
+      - { $ref: '#/components/parameters/ReportSnapshotId' }
       - name: name
         in: path
         required: true
+        example: costs
         description: >-
           `costs` (total and mean torque cost per generation, human drift; paper Fig. 4),
           `trajectories_A`, `trajectories_B` (joint angles over time to targets A and B; Fig. 6),
@@ -380,6 +381,13 @@ components:
       name: id
       in: path
       required: true
+      schema: { type: string }
+    ReportSnapshotId:
+      name: id
+      in: path
+      required: true
+      description: A stored snapshot's id (`GET /snapshots` lists them).
+      example: default
       schema: { type: string }
     GridX:
       name: nx

@@ -60,6 +60,9 @@ pub struct PlotRef {
     pub name: &'static str,
     /// The title drawn at its top.
     pub title: String,
+    /// Where a service serves it (set by the service, absent otherwise).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub url: Option<String>,
 }
 
 /// The report of one snapshot.
@@ -206,6 +209,7 @@ pub fn snapshot_report(
             .map(|p| PlotRef {
                 name: p.name,
                 title: p.title.clone(),
+                url: None,
             })
             .collect(),
     };

@@ -209,16 +209,12 @@ fn plot_url(id: &str, name: &str, grid: [usize; 3]) -> String {
 }
 
 fn compute(snapshot: &Snapshot, grid: [usize; 3]) -> Result<Computed, ReportError> {
-    let (report, plots) = snapshot_report(snapshot, grid)?;
-    // strings, finite numbers and sequences only
-    let mut value = serde_json::to_value(&report).expect("a report serialises to JSON");
-    if let Some(list) = value.get_mut("plots").and_then(|p| p.as_array_mut()) {
-        for plot in list {
-            let name = plot["name"].as_str().unwrap_or_default().to_owned();
-            plot["url"] = json!(plot_url(&snapshot.id, &name, grid));
-        }
+    let (mut report, plots) = snapshot_report(snapshot, grid)?;
+    for plot in &mut report.plots {
+        plot.url = Some(plot_url(&snapshot.id, plot.name, grid));
     }
-    let json = serde_json::to_vec(&value).expect("a JSON value serialises");
+    // plain data: serialising cannot fail (serde_json writes a non-finite number as null)
+    let json = serde_json::to_vec(&report).expect("a report serialises to JSON");
     Ok(Computed { json, plots })
 }
 
