@@ -215,3 +215,76 @@ pub fn snapshot_report(
     };
     Ok((report, plots))
 }
+
+#[cfg(test)]
+mod tests {
+    use std::path::Path;
+
+    use super::*;
+
+    fn shipped(name: &str) -> Snapshot {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("db_snapshots")
+            .join(name);
+        Snapshot::load(&path).expect("shipped snapshot loads")
+    }
+
+    #[test]
+    fn a_grid_dimension_out_of_range_is_refused_by_name() {
+        let snapshot = shipped("clustered_type2.json");
+        for (grid, name, got) in [
+            ([0, 1, 1], "nx", 0),
+            ([1, MAX_GRID + 1, 1], "ny", MAX_GRID + 1),
+            ([1, 1, 0], "nz", 0),
+        ] {
+            match snapshot_report(&snapshot, grid) {
+                Err(ReportError::Grid {
+                    parameter, got: g, ..
+                }) => assert_eq!((parameter, g), (name, got)),
+                other => panic!("{grid:?}: {other:?}"),
+            }
+        }
+    }
+
+    #[test]
+    fn general_is_its_own_reference_and_clustered_is_compared_with_its_primitives_as_general() {
+        let general = shipped("human.json");
+        let (report, plots) = snapshot_report(&general, [1, 2, 1]).expect("report");
+        assert_eq!(report.similarity_reference.kind, "self");
+        assert_eq!(report.row.similarity_rms, 0.0);
+        assert_eq!(report.validation.targets.len(), 2);
+        assert!(
+            report.history.is_empty(),
+            "the human snapshot was not evolved"
+        );
+        let names: Vec<_> = plots.iter().map(|p| p.name).collect();
+        assert_eq!(names, crate::report::PLOT_NAMES);
+        for (plot, listed) in plots.iter().zip(&report.plots) {
+            assert_eq!(plot.title, listed.title);
+            assert!(plot.svg.contains(&plot.title), "{}", plot.name);
+        }
+
+        let clustered = shipped("clustered_type2.json");
+        let (report, _) = snapshot_report(&clustered, [1, 2, 1]).expect("report");
+        assert_eq!(report.similarity_reference.kind, "restructured");
+        assert_eq!(
+            report.similarity_reference.primitives,
+            clustered.database.len()
+        );
+        assert!(report.row.similarity_rms > 0.0);
+        assert_eq!(
+            report.history,
+            clustered.evolution.as_ref().unwrap().history
+        );
+        // the box, and so the targets, are the snapshot's own
+        let (lo, hi) = condition_box(&clustered);
+        assert_eq!(
+            (report.validation.box_min, report.validation.box_max),
+            (lo, hi)
+        );
+        assert_eq!(
+            report.validation.targets,
+            validation_targets(lo, hi, [1, 2, 1])
+        );
+    }
+}
