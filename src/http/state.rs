@@ -6,7 +6,7 @@ use axum::body::Bytes;
 use metrics_exporter_prometheus::PrometheusHandle;
 use tokio_util::sync::CancellationToken;
 
-use super::routes::report::{REPORT_CACHE_ENTRIES, ReportCache};
+use super::routes::report::{REPORT_CACHE_ENTRIES, REPORT_QUEUE, ReportCache};
 use crate::config::{Config, ConfigError};
 use crate::jobs::{JobError, JobRegistry, JobService, JobServiceOptions};
 use crate::snapshot::store::{SnapshotStore, StoreError};
@@ -102,7 +102,7 @@ impl AppState {
             metrics: super::metrics::handle(),
             openapi,
             shutdown: CancellationToken::new(),
-            reports: Arc::new(ReportCache::new(REPORT_CACHE_ENTRIES)),
+            reports: Arc::new(ReportCache::new(REPORT_CACHE_ENTRIES, REPORT_QUEUE)),
         })
     }
 }

@@ -5,9 +5,11 @@
 //! The cache holds at most [`REPORT_CACHE_ENTRIES`] reports (least recently used out first). A
 //! request for a report being computed waits for that computation instead of starting its own; a
 //! computation whose requester has gone (timeout, disconnect) still finishes and fills the cache.
+//! At most [`REPORT_QUEUE`] requests may wait for reports not yet cached; more are answered 429
+//! with `Retry-After`, so a flood of distinct reports cannot pile up work nobody waits for.
 
 use std::collections::HashMap;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 
 use axum::extract::{Query, State};
@@ -26,6 +28,12 @@ use crate::snapshot::store::StoreError;
 
 /// Most reports the cache keeps.
 pub const REPORT_CACHE_ENTRIES: usize = 16;
+
+/// Most requests waiting at once for reports not yet cached.
+pub const REPORT_QUEUE: usize = 32;
+
+/// `Retry-After` of a 429 when the report queue is full, seconds.
+const RETRY_AFTER_SECS: u32 = 1;
 
 /// Media type of the plots.
 pub const SVG: &str = "image/svg+xml";
@@ -95,24 +103,46 @@ struct Entries {
     clock: u64,
 }
 
-/// Reports by snapshot id, checksum and grid, at most `capacity` of them, computed one at a time.
+/// Reports by snapshot id, checksum and grid, at most `capacity` of them, computed one at a time,
+/// with at most `queue` requests waiting for uncached ones.
 #[derive(Debug)]
 pub struct ReportCache {
     entries: Mutex<Entries>,
     capacity: usize,
     permits: Semaphore,
     computations: AtomicU64,
+    waiting: Arc<AtomicUsize>,
+    queue: usize,
+}
+
+/// Releases a place in the queue when the request's task ends, however it ends.
+struct Place(Arc<AtomicUsize>);
+
+impl Drop for Place {
+    fn drop(&mut self) {
+        self.0.fetch_sub(1, Ordering::AcqRel);
+    }
 }
 
 impl ReportCache {
-    /// An empty cache of at most `capacity` (≥ 1) reports.
-    pub fn new(capacity: usize) -> Self {
+    /// An empty cache of at most `capacity` (≥ 1) reports, letting at most `queue` requests wait
+    /// for uncached reports.
+    pub fn new(capacity: usize, queue: usize) -> Self {
         Self {
             entries: Mutex::new(Entries::default()),
             capacity: capacity.max(1),
             permits: Semaphore::new(1),
             computations: AtomicU64::new(0),
+            waiting: Arc::new(AtomicUsize::new(0)),
+            queue,
         }
+    }
+
+    /// A place in the queue, or `None` when it is full.
+    fn place(&self) -> Option<Place> {
+        let before = self.waiting.fetch_add(1, Ordering::AcqRel);
+        let place = Place(Arc::clone(&self.waiting));
+        (before < self.queue).then_some(place)
     }
 
     /// Reports computed so far (cache misses that ran to the computation).
@@ -177,9 +207,23 @@ impl ReportCache {
         if let Some(done) = cell.get() {
             return Ok(Arc::clone(done));
         }
+        let Some(place) = self.place() else {
+            return Err(Problem::new(
+                types::QUEUE_FULL,
+                "Queue full",
+                StatusCode::TOO_MANY_REQUESTS,
+                format!(
+                    "{} requests are already waiting for reports; retry after {RETRY_AFTER_SECS} s",
+                    self.queue
+                ),
+            )
+            .with_extension("capacity", json!(self.queue))
+            .with_header(header::RETRY_AFTER, HeaderValue::from(RETRY_AFTER_SECS)));
+        };
         let cache = Arc::clone(self);
         // a task of its own, so a computation outlives a requester that gives up
         let task = tokio::spawn(async move {
+            let _place = place;
             cell.get_or_try_init(|| async {
                 let _permit = cache
                     .permits
@@ -345,7 +389,7 @@ mod tests {
 
     #[test]
     fn the_cache_keeps_at_most_its_capacity_dropping_the_least_recently_used() {
-        let cache = ReportCache::new(2);
+        let cache = ReportCache::new(2, REPORT_QUEUE);
         let key = |id: &str| Key {
             id: id.into(),
             checksum: "c".into(),
@@ -373,5 +417,44 @@ mod tests {
             plot_url("d", "workspace", [2, 1, 1]),
             "/snapshots/d/report/plots/workspace?nx=2&ny=1&nz=1"
         );
+    }
+
+    #[tokio::test]
+    async fn a_full_queue_answers_429_and_a_cached_report_still_answers() {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("db_snapshots/human.json");
+        let snapshot = Arc::new(Snapshot::load(&path).expect("shipped snapshot"));
+        let open = Arc::new(ReportCache::new(4, 1));
+        let done = open
+            .get(Arc::clone(&snapshot), [1, 1, 1])
+            .await
+            .expect("computed");
+        assert_eq!(open.computations(), 1);
+        assert_eq!(
+            open.waiting.load(Ordering::Acquire),
+            0,
+            "the place is released"
+        );
+        // hold the only place: an uncached report is refused, the cached one is served
+        let held = open.place().expect("a free place");
+        let refused = open
+            .get(Arc::clone(&snapshot), [2, 1, 1])
+            .await
+            .unwrap_err();
+        assert_eq!(refused.status, StatusCode::TOO_MANY_REQUESTS);
+        assert_eq!(refused.kind, types::QUEUE_FULL);
+        assert!(
+            refused
+                .headers
+                .iter()
+                .any(|(h, _)| h == header::RETRY_AFTER)
+        );
+        let again = open
+            .get(Arc::clone(&snapshot), [1, 1, 1])
+            .await
+            .expect("cached");
+        assert!(Arc::ptr_eq(&done, &again));
+        drop(held);
+        open.get(snapshot, [2, 1, 1]).await.expect("a place again");
+        assert_eq!(open.computations(), 2);
     }
 }
