@@ -5,6 +5,10 @@
 //! Every number in the table is recomputed from the snapshots: each structure answers the same
 //! validation grid of targets through [`crate::generate::generate`] with one fixed duration and rate,
 //! so the motions of two structures are sampled at the same times and can be compared joint by joint.
+//!
+//! The same pieces make the report of one snapshot ([`single`], served as
+//! `GET /snapshots/{id}/report`): [`structure_row`] for its row against [`reference_motions`] of a
+//! general structure, and [`draw_plots`] for its plots.
 
 mod plots;
 pub mod search;
