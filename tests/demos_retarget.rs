@@ -5,8 +5,8 @@ use std::path::Path;
 use std::sync::OnceLock;
 
 use evomotion::demos::{
-    ArmMapping, Dataset, Demonstration, RetargetConfig, Retargeted, Retargeter, TrialFrames,
-    demonstrations, retarget_trial, select_typical,
+    ArmMapping, Dataset, Demonstration, GLITCH_FACTOR, RetargetConfig, Retargeted, Retargeter,
+    TrialFrames, demonstrations, glitches, retarget_trial, roughness, select_typical,
 };
 use evomotion::motion::GRID_SAMPLES;
 use evomotion::robot::{RobotModel, forward_kinematics, frame_position};
@@ -213,11 +213,22 @@ fn one_typical_repetition_per_subject_and_task_gives_36_primitives() {
     let demos: Vec<Demonstration> = all().iter().map(|(_, d)| d.clone()).collect();
     let chosen = select_typical(&demos);
     assert_eq!(chosen.len(), 36);
-    // each chosen one is the medoid of its group's targets
+    let glitched: Vec<&str> = glitches(&demos).iter().map(|d| d.trial.as_str()).collect();
+    // the shipped data hold a retargeting glitch (ADL009 across, repetition 4, jumps by ~0.1 rad
+    // between knots), and no group consists only of glitches
+    assert!(glitched.contains(&"ADL009_across_R_4"), "{glitched:?}");
+    assert!(glitched.len() <= 10, "{glitched:?}");
+    let mut roughness_all: Vec<f64> = demos.iter().map(|d| roughness(&d.samples)).collect();
+    roughness_all.sort_by(f64::total_cmp);
+    let median = roughness_all[roughness_all.len() / 2];
+    // each chosen one is no glitch and the medoid of its group's other non-glitch targets
     for c in &chosen {
+        assert!(!glitched.contains(&c.trial.as_str()), "{}", c.trial);
+        assert!(roughness(&c.samples) <= GLITCH_FACTOR * median);
         let group: Vec<&Demonstration> = demos
             .iter()
             .filter(|d| d.subject == c.subject && d.task == c.task)
+            .filter(|d| !glitched.contains(&d.trial.as_str()))
             .collect();
         let spread = |a: &Demonstration| -> f64 {
             group

@@ -19,8 +19,8 @@ use serde_json::json;
 use crate::database::StructureSpec;
 use crate::demos::{
     Arm, DEFAULT_DATA_DIR, Dataset, Demonstration, ResidualStats, RetargetConfig, Retargeter,
-    build_database, demonstrations, imported_database, plot_retargeted, read_joint_file,
-    retarget_trial, select_typical,
+    build_database, demonstrations, glitches, imported_database, plot_retargeted, read_joint_file,
+    retarget_trial, roughness, select_typical,
 };
 use crate::robot::{DEFAULT_BASE_LINK, DEFAULT_TIP_LINK, RobotModel};
 use crate::snapshot::Snapshot;
@@ -83,7 +83,7 @@ pub struct ImportArgs {
     #[arg(long, default_value = "db_snapshots/human.json")]
     pub out: PathBuf,
     /// Database structure: general:K, clustered:NXxNYxNZ:PER_CELL, type1 or type2.
-    #[arg(long, default_value = "general:6")]
+    #[arg(long, default_value = "general:8")]
     pub structure: String,
     /// Snapshot id (default: `human-gen0`, or derived from the content with --joints).
     #[arg(long)]
@@ -194,6 +194,10 @@ fn import(a: &ImportArgs) -> Result<()> {
                 "source": a.data.display().to_string(),
                 "retargeted_trials": demos.len(),
                 "selected": chosen.iter().map(|d| d.trial.as_str()).collect::<Vec<_>>(),
+                "glitches_passed_over": glitches(&demos)
+                    .iter()
+                    .map(|d| json!({"trial": d.trial, "roughness": roughness(&d.samples)}))
+                    .collect::<Vec<_>>(),
                 "summary_all_trials": summary(&demos),
                 "summary_selected": summary_refs(&chosen),
             });

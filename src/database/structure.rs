@@ -27,12 +27,15 @@ use std::str::FromStr;
 
 use super::DatabaseError;
 
-/// Default neighbour count of the general structure.
+/// Default neighbour count of the general structure, chosen by measurement.
 ///
 /// The online model (paper eq. 5) uses three principal components, which needs at least four
-/// primitives (rank ≤ k − 1); six leaves rank to spare when neighbours are near-duplicates and stays
-/// local (the paper's clustered type 1 answers from three, its general structure from "k analogous").
-pub const DEFAULT_GENERAL_K: usize = 6;
+/// primitives (rank ≤ k − 1). Leave-one-subject-out on the shipped human reaches
+/// (`evomotion quality loso --structure general:K`, K = 3…12, README "Choosing k") is most
+/// human-like at k = 8: mean RMS joint distance to the held-out real reaches 12.7° (k = 6: 13.6°,
+/// k = 4: 14.9°, k = 12: 13.6°), every reach answered, and the same or better on the evolved
+/// database. Fewer neighbours follow single noisy reaches; more blur the local shape.
+pub const DEFAULT_GENERAL_K: usize = 8;
 
 /// A database structure and its parameters, as written in a spec string.
 ///

@@ -3,7 +3,9 @@
 //! [`retarget_trial`] runs one trial through [`Retargeter`]; [`demonstrations`] does every right-arm
 //! trial of a data set; [`select_typical`] picks one repetition per (subject, task), the one whose
 //! scaled endpoint is most typical of the five (the medoid: least summed distance to the other
-//! repetitions' endpoints). With 12 subjects × 3 tasks that is 36 primitives whose targets spread over
+//! repetitions' endpoints), passing over retargeting glitches ([`glitches`]: one trial in the
+//! shipped data jumps by up to 0.1 rad between knots, 25× the median roughness, and its jumps
+//! passed into every motion synthesised near it). With 12 subjects × 3 tasks that is 36 primitives whose targets spread over
 //! the table the way different people's reaches do (forward, across, and to a cup), like the paper's
 //! 30 captured motions.
 
@@ -70,9 +72,43 @@ pub fn demonstrations(
         .collect()
 }
 
-/// One demonstration per (subject, task): the repetition whose scaled target is the medoid of its
-/// group's targets (ties: the lower repetition number). Ordered by subject, then task.
+/// A retargeted reach is a glitch when its [`roughness`] exceeds this many times the median
+/// roughness of all the trials: a marker dropout or a posture flip in the retargeting shows as a
+/// jump in the joint paths, tens of times rougher than any smooth human reach.
+pub const GLITCH_FACTOR: f64 = 8.0;
+
+/// Roughness of a joint trajectory on the normalised grid: the largest second difference
+/// `|q_{k+1} − 2q_k + q_{k−1}|` of any joint, rad. A smooth reach of duration `T` has
+/// `≈ q̈ T² / 100²`; one jump of a few hundredths of a radian between knots dominates it.
+pub fn roughness(samples: &DMatrix<f64>) -> f64 {
+    let mut worst = 0.0f64;
+    for column in samples.column_iter() {
+        for k in 1..column.len().saturating_sub(1) {
+            worst = worst.max((column[k + 1] - 2.0 * column[k] + column[k - 1]).abs());
+        }
+    }
+    worst
+}
+
+/// The demonstrations that are glitches ([`GLITCH_FACTOR`] × the median [`roughness`]).
+pub fn glitches(demos: &[Demonstration]) -> Vec<&Demonstration> {
+    let mut values: Vec<f64> = demos.iter().map(|d| roughness(&d.samples)).collect();
+    if values.is_empty() {
+        return Vec::new();
+    }
+    values.sort_by(f64::total_cmp);
+    let limit = GLITCH_FACTOR * values[values.len() / 2];
+    demos
+        .iter()
+        .filter(|d| roughness(&d.samples) > limit)
+        .collect()
+}
+
+/// One demonstration per (subject, task): among the repetitions that are not [`glitches`] (all of
+/// them if every one is), the one whose scaled target is the medoid of the group's targets (ties:
+/// the lower repetition number). Ordered by subject, then task.
 pub fn select_typical(demos: &[Demonstration]) -> Vec<&Demonstration> {
+    let glitched: Vec<&str> = glitches(demos).iter().map(|d| d.trial.as_str()).collect();
     let mut groups: BTreeMap<(&str, Task), Vec<&Demonstration>> = BTreeMap::new();
     for d in demos {
         groups
@@ -82,7 +118,10 @@ pub fn select_typical(demos: &[Demonstration]) -> Vec<&Demonstration> {
     }
     groups
         .into_values()
-        .filter_map(|group| {
+        .filter_map(|mut group| {
+            if group.iter().any(|d| !glitched.contains(&d.trial.as_str())) {
+                group.retain(|d| !glitched.contains(&d.trial.as_str()));
+            }
             let spread = |d: &Demonstration| -> f64 {
                 let a = Vector3::from(d.target);
                 group

@@ -28,7 +28,10 @@ use std::path::PathBuf;
 pub use build::{build_database, imported_database};
 pub use dataset::{Arm, Dataset, Task, TrialFrames, TrialInfo};
 pub use demonstration::{Demonstration, ResidualStats, Residuals, resample_to_grid};
-pub use import::{DEFAULT_DATA_DIR, demonstrations, retarget_trial, select_typical};
+pub use import::{
+    DEFAULT_DATA_DIR, GLITCH_FACTOR, demonstrations, glitches, retarget_trial, roughness,
+    select_typical,
+};
 pub use joints::{ImportedTrajectory, read_joint_file};
 pub use mapping::{ArmMapping, base_from_body};
 pub use plot::{plot_retargeted, render_svg};

@@ -128,6 +128,16 @@ pub fn fit_joint_basis_with(
     for path in paths {
         centred.extend(path.iter().zip(&mean).map(|(y, m)| y - m));
     }
+    // identical paths (a joint none of the selection moves): nothing to decompose, rank 0
+    if centred.iter().all(|&c| c == 0.0) {
+        return Ok(JointBasis {
+            mean,
+            components: Vec::new(),
+            explained: Vec::new(),
+            singular_values: Vec::new(),
+            rank: 0,
+        });
+    }
     let (mut directions, sigmas) = match route {
         PcaRoute::Gram => gram_directions(&centred, gram_eigenvectors_faer)?,
         PcaRoute::GramSmall => gram_directions(&centred, gram_eigenvectors_nalgebra)?,
