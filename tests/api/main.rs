@@ -7,5 +7,8 @@ mod generate;
 mod helpers;
 mod hot_swap;
 mod jobs;
+mod priority;
+mod process;
 mod restart;
 mod schema;
+mod shutdown;
