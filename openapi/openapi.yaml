@@ -287,7 +287,8 @@ paths:
       description: |
         `http_requests_total{method,route,status}`, `http_request_duration_seconds{method,route}`
         (histogram), `evomotion_jobs{state}`, `evomotion_active_snapshot{id}` (1 for the active
-        one), `evomotion_snapshots`.
+        one), `evomotion_snapshots`, `evomotion_batch_items_abandoned_total` (batch items left
+        uncomputed because their request timed out or the client went away).
       responses:
         '200':
           description: Text exposition format 0.0.4.

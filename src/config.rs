@@ -14,6 +14,11 @@ pub const DEFAULT_BODY_LIMIT_BYTES: usize = 1 << 20;
 /// Largest accepted snapshot upload by default (64 MiB).
 pub const DEFAULT_UPLOAD_LIMIT_BYTES: usize = 64 << 20;
 
+/// Shortest request timeout accepted, seconds.
+pub const MIN_REQUEST_TIMEOUT_SECS: f64 = 0.01;
+/// Longest request timeout accepted, seconds.
+pub const MAX_REQUEST_TIMEOUT_SECS: f64 = 3600.0;
+
 /// Configuration of `evomotion serve`.
 #[derive(Clone, Debug, clap::Args)]
 pub struct Config {
@@ -56,10 +61,11 @@ pub struct Config {
     #[arg(long, env = "EVOMOTION_UPLOAD_LIMIT_BYTES", default_value_t = DEFAULT_UPLOAD_LIMIT_BYTES)]
     pub upload_limit_bytes: usize,
 
-    /// Time a request may take before it is answered 503, seconds (default 30; event streams are
-    /// exempt once their headers are sent).
-    #[arg(long, env = "EVOMOTION_REQUEST_TIMEOUT_SECS", default_value_t = 30)]
-    pub request_timeout_secs: u64,
+    /// Time a request may take, body upload included, before it is answered 503 with
+    /// `Retry-After`, seconds, fractions allowed, 0.01 to 3600 (default 30; event streams are exempt
+    /// once their headers are sent). A timed-out batch stops computing its remaining items.
+    #[arg(long, env = "EVOMOTION_REQUEST_TIMEOUT_SECS", default_value_t = 30.0)]
+    pub request_timeout_secs: f64,
 
     /// Time shutdown waits for in-flight requests and cancelled jobs, seconds (default 10).
     #[arg(long, env = "EVOMOTION_SHUTDOWN_GRACE_SECS", default_value_t = 10)]
@@ -178,6 +184,15 @@ pub enum ConfigError {
         /// The value given.
         got: i32,
     },
+    /// `--request-timeout-secs` is outside its bounds or not a number.
+    #[error(
+        "--request-timeout-secs must be a number of seconds from {MIN_REQUEST_TIMEOUT_SECS} to \
+         {MAX_REQUEST_TIMEOUT_SECS}, got {got}"
+    )]
+    Timeout {
+        /// The value given.
+        got: f64,
+    },
     /// The admin token is too short to be a secret.
     #[error("{} must be at least 16 characters long", AdminToken::ENV)]
     ShortToken,
@@ -197,7 +212,7 @@ impl Config {
             job_nice: 10,
             body_limit_bytes: DEFAULT_BODY_LIMIT_BYTES,
             upload_limit_bytes: DEFAULT_UPLOAD_LIMIT_BYTES,
-            request_timeout_secs: 30,
+            request_timeout_secs: 30.0,
             shutdown_grace_secs: 10,
             generate_offload: true,
             log_format: LogFormat::Human,
@@ -231,8 +246,14 @@ impl Config {
         at_most("--evolve-threads", 256, self.evolve_threads as u64)?;
         at_least("--body-limit-bytes", 1024, self.body_limit_bytes as u64)?;
         at_least("--upload-limit-bytes", 1024, self.upload_limit_bytes as u64)?;
-        at_least("--request-timeout-secs", 1, self.request_timeout_secs)?;
-        at_most("--request-timeout-secs", 3600, self.request_timeout_secs)?;
+        if !(self.request_timeout_secs.is_finite()
+            && (MIN_REQUEST_TIMEOUT_SECS..=MAX_REQUEST_TIMEOUT_SECS)
+                .contains(&self.request_timeout_secs))
+        {
+            return Err(ConfigError::Timeout {
+                got: self.request_timeout_secs,
+            });
+        }
         at_most("--shutdown-grace-secs", 3600, self.shutdown_grace_secs)?;
         if !(0..=19).contains(&self.job_nice) {
             return Err(ConfigError::Nice { got: self.job_nice });
@@ -246,8 +267,11 @@ impl Config {
     }
 
     /// The request timeout.
+    ///
+    /// # Panics
+    /// If the value is negative or not finite (which [`Config::validate`] refuses).
     pub fn request_timeout(&self) -> Duration {
-        Duration::from_secs(self.request_timeout_secs)
+        Duration::from_secs_f64(self.request_timeout_secs)
     }
 
     /// How long shutdown waits.
@@ -307,6 +331,22 @@ mod tests {
         let mut config = Config::for_dir("x");
         config.admin_token = AdminToken::new("short");
         assert!(matches!(config.validate(), Err(ConfigError::ShortToken)));
+    }
+
+    #[test]
+    fn request_timeout_takes_fractions_and_refuses_what_is_not_a_usable_duration() {
+        let mut config = Config::for_dir("x");
+        config.request_timeout_secs = 0.25;
+        config
+            .validate()
+            .expect("a quarter second is a usable timeout");
+        assert_eq!(config.request_timeout(), Duration::from_millis(250));
+        for bad in [0.0, 0.001, -1.0, 3601.0, f64::NAN, f64::INFINITY] {
+            config.request_timeout_secs = bad;
+            let err = config.validate().expect_err("refused");
+            assert!(matches!(err, ConfigError::Timeout { .. }), "{bad}: {err}");
+            assert!(err.to_string().contains("--request-timeout-secs"), "{err}");
+        }
     }
 
     #[test]

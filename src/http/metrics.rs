@@ -6,12 +6,15 @@
 //! - `http_request_duration_seconds{method, route}` (histogram, seconds);
 //! - `evomotion_jobs{state}` (gauge: jobs in each state);
 //! - `evomotion_active_snapshot{id}` (gauge: 1 for the active snapshot, 0 for the others);
-//! - `evomotion_snapshots` (gauge: snapshots in the store).
+//! - `evomotion_snapshots` (gauge: snapshots in the store);
+//! - `evomotion_batch_items_abandoned_total` (counter: batch items left uncomputed because their
+//!   request timed out or the client went away).
 
 use std::sync::OnceLock;
 use std::time::Instant;
 
 use axum::extract::{MatchedPath, Request};
+use axum::http::StatusCode;
 use axum::middleware::Next;
 use axum::response::Response;
 use metrics_exporter_prometheus::{Matcher, PrometheusBuilder, PrometheusHandle};
@@ -71,11 +74,15 @@ pub async fn track(request: Request, next: Next) -> Response {
     metrics::histogram!("http_request_duration_seconds", "method" => method.clone(), "route" => route)
         .record(elapsed);
     if status.is_server_error() {
-        let cause = response
-            .extensions()
-            .get::<ProblemCause>()
-            .map_or("", |c| c.0.as_str());
-        tracing::error!(%method, %path, status = status.as_u16(), cause, "request failed");
+        let cause = response.extensions().get::<ProblemCause>();
+        if cause.is_some() || status == StatusCode::INTERNAL_SERVER_ERROR {
+            let cause = cause.map_or("", |c| c.0.as_str());
+            tracing::error!(%method, %path, status = status.as_u16(), cause, "request failed");
+        } else {
+            // a 503 without a cause (timeout, not ready, shutting down) is the service protecting
+            // itself, not a defect
+            tracing::warn!(%method, %path, status = status.as_u16(), "request refused");
+        }
     } else {
         tracing::debug!(%method, %path, status = status.as_u16(), seconds = elapsed, "request");
     }

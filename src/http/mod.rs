@@ -244,8 +244,11 @@ fn template_matches(template: &str, path: &str) -> bool {
             .all(|(t, p)| (t.starts_with('{') && !p.is_empty()) || t == p)
 }
 
-/// Middleware: answers 503 (a problem) when the handler has not produced a response in time.
-/// Event streams are exempt once their headers are sent (the timeout covers the head only).
+/// Middleware: answers 503 (a problem naming the limit, with `Retry-After`) when the handler has
+/// not produced a response in time; the time includes reading the body, so a client that sends its
+/// body too slowly is answered too. The handler's future is dropped, which tells a batch's blocking
+/// work to stop (see `routes::generate`). Event streams are exempt once their headers are sent (the
+/// timeout covers the head only).
 async fn timeout(State(state): State<Arc<AppState>>, request: Request, next: Next) -> Response {
     let limit: Duration = state.config.request_timeout();
     match tokio::time::timeout(limit, next.run(request)).await {
@@ -255,9 +258,14 @@ async fn timeout(State(state): State<Arc<AppState>>, request: Request, next: Nex
             "Request timeout",
             StatusCode::SERVICE_UNAVAILABLE,
             format!(
-                "the request took longer than {} s; send a smaller request or retry later",
-                limit.as_secs()
+                "the request took longer than the request timeout of {} s; send a smaller request \
+                 (a smaller batch, fewer points, no `optimize`) or retry later",
+                state.config.request_timeout_secs
             ),
+        )
+        .with_extension(
+            "timeout_secs",
+            serde_json::json!(state.config.request_timeout_secs),
         )
         .with_header(header::RETRY_AFTER, HeaderValue::from_static("1"))
         .into_response(),

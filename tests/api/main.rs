@@ -12,3 +12,4 @@ mod process;
 mod restart;
 mod schema;
 mod shutdown;
+mod timeout;

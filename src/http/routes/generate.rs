@@ -1,6 +1,7 @@
 //! `POST /generate` and `POST /generate/batch`.
 
 use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use axum::extract::State;
 use axum::http::{HeaderValue, StatusCode, header};
@@ -78,7 +79,9 @@ pub async fn generate_one(
 
 /// Many requests, answered in order from one snapshot, each `{"ok": answer}` or
 /// `{"error": problem}` (a request the generator refuses); a request that does not have the shape
-/// of a generate request refuses the whole batch (422 naming its index).
+/// of a generate request refuses the whole batch (422 naming its index). When the request times
+/// out or the client goes away, the remaining items are not computed (counted in
+/// [`ABANDONED_ITEMS_METRIC`]).
 pub async fn generate_batch(
     State(state): State<Arc<AppState>>,
     Json(batch): Json<BatchRequest>,
@@ -104,11 +107,24 @@ pub async fn generate_batch(
         }
     }
     let snapshot = state.store.active().ok_or_else(Problem::not_ready)?;
+    // dropping this handler (request timeout, client gone) drops the guard, which stops the
+    // blocking work before its next item instead of computing answers nobody reads
+    let abandoned = Arc::new(AtomicBool::new(false));
+    let _guard = AbandonOnDrop(Arc::clone(&abandoned));
     let results = tokio::task::spawn_blocking(move || {
-        requests
-            .iter()
-            .enumerate()
-            .map(|(i, request)| match generate(&snapshot, request) {
+        let mut results = Vec::with_capacity(count);
+        for (i, request) in requests.iter().enumerate() {
+            if abandoned.load(Ordering::Relaxed) {
+                let skipped = count - i;
+                metrics::counter!(ABANDONED_ITEMS_METRIC).increment(skipped as u64);
+                tracing::info!(
+                    done = i,
+                    skipped,
+                    "batch abandoned: its request timed out or its client went away"
+                );
+                return None;
+            }
+            results.push(match generate(&snapshot, request) {
                 Ok(answer) => json!({ "ok": answer }),
                 Err(e) => {
                     let problem = Problem::from(e);
@@ -117,10 +133,27 @@ pub async fn generate_batch(
                     }
                     json!({ "error": problem })
                 }
-            })
-            .collect::<Vec<Value>>()
+            });
+        }
+        Some(results)
     })
     .await
     .map_err(|e| Problem::internal(&e))?;
+    // `None` only once the guard is dropped, i.e. when nobody awaits this any more
+    let results = results.ok_or_else(|| {
+        Problem::internal(&std::io::Error::other("batch abandoned while awaited"))
+    })?;
     Ok(axum::Json(json!({ "results": results })).into_response())
+}
+
+/// Counter of batch items left uncomputed because their request timed out or the client went away.
+pub const ABANDONED_ITEMS_METRIC: &str = "evomotion_batch_items_abandoned_total";
+
+/// Sets its flag when dropped (see [`generate_batch`]).
+struct AbandonOnDrop(Arc<AtomicBool>);
+
+impl Drop for AbandonOnDrop {
+    fn drop(&mut self) {
+        self.0.store(true, Ordering::Relaxed);
+    }
 }
