@@ -93,6 +93,15 @@ paths:
           content:
             application/json:
               schema: { $ref: '#/components/schemas/Job' }
+          links:
+            GetJob:
+              operationId: getJob
+              parameters: { id: '$response.body#/id' }
+              description: The admitted job.
+            CancelJob:
+              operationId: cancelJob
+              parameters: { id: '$response.body#/id' }
+              description: Cancel the admitted job.
         '400': { $ref: '#/components/responses/Problem' }
         '401': { $ref: '#/components/responses/Problem' }
         '403': { $ref: '#/components/responses/Problem' }
@@ -135,6 +144,11 @@ paths:
           content:
             application/json:
               schema: { $ref: '#/components/schemas/Job' }
+          links:
+            CancelJob:
+              operationId: cancelJob
+              parameters: { id: '$response.body#/id' }
+              description: Cancel this job (409 once it has finished).
         '400': { $ref: '#/components/responses/Problem' }
         '404': { $ref: '#/components/responses/Problem' }
         '500': { $ref: '#/components/responses/Problem' }
@@ -186,6 +200,15 @@ paths:
           content:
             application/json:
               schema: { $ref: '#/components/schemas/SnapshotList' }
+          links:
+            GetFirstSnapshot:
+              operationId: getSnapshot
+              parameters: { id: '$response.body#/snapshots/0/id' }
+              description: The first listed snapshot.
+            ActivateFirstSnapshot:
+              operationId: activateSnapshot
+              parameters: { id: '$response.body#/snapshots/0/id' }
+              description: Make the first listed snapshot the active one.
         '500': { $ref: '#/components/responses/Problem' }
     post:
       tags: [snapshots]
@@ -204,6 +227,15 @@ paths:
           content:
             application/json:
               schema: { $ref: '#/components/schemas/SnapshotInfo' }
+          links:
+            GetSnapshot:
+              operationId: getSnapshot
+              parameters: { id: '$response.body#/id' }
+              description: The stored snapshot.
+            ActivateSnapshot:
+              operationId: activateSnapshot
+              parameters: { id: '$response.body#/id' }
+              description: Make the stored snapshot the active one.
         '201':
           description: Stored as `<id>.json`.
           headers:
@@ -213,6 +245,15 @@ paths:
           content:
             application/json:
               schema: { $ref: '#/components/schemas/SnapshotInfo' }
+          links:
+            GetSnapshot:
+              operationId: getSnapshot
+              parameters: { id: '$response.body#/id' }
+              description: The stored snapshot.
+            ActivateSnapshot:
+              operationId: activateSnapshot
+              parameters: { id: '$response.body#/id' }
+              description: Make the stored snapshot the active one.
         '400': { $ref: '#/components/responses/Problem' }
         '401': { $ref: '#/components/responses/Problem' }
         '403': { $ref: '#/components/responses/Problem' }
@@ -234,6 +275,11 @@ paths:
           content:
             application/json:
               schema: { $ref: '#/components/schemas/SnapshotDetail' }
+          links:
+            ActivateSnapshot:
+              operationId: activateSnapshot
+              parameters: { id: '$response.body#/id' }
+              description: Make this snapshot the active one.
         '400': { $ref: '#/components/responses/Problem' }
         '404': { $ref: '#/components/responses/Problem' }
         '500': { $ref: '#/components/responses/Problem' }
@@ -251,6 +297,11 @@ paths:
           content:
             application/json:
               schema: { $ref: '#/components/schemas/SnapshotInfo' }
+          links:
+            GetSnapshot:
+              operationId: getSnapshot
+              parameters: { id: '$response.body#/id' }
+              description: The snapshot now active.
         '400': { $ref: '#/components/responses/Problem' }
         '401': { $ref: '#/components/responses/Problem' }
         '403': { $ref: '#/components/responses/Problem' }
@@ -502,7 +553,14 @@ components:
       additionalProperties: false
       properties:
         from: { type: string, nullable: true, description: Snapshot id; default the active one. }
-        generations: { type: integer, nullable: true, minimum: 1, maximum: 1000, description: default 6 }
+        generations:
+          type: integer
+          nullable: true
+          minimum: 1
+          maximum: 1000
+          description: >-
+            Default 6. A service started with `--max-generations N` answers 422 above N (and
+            defaults to N when N is smaller than 6).
         structure:
           type: string
           nullable: true

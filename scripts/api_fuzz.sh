@@ -9,11 +9,22 @@
 #   scripts/api_fuzz.sh                    # debug build, 25 examples per operation
 #   API_FUZZ_EXAMPLES=100 API_FUZZ_PROFILE=release scripts/api_fuzz.sh
 #
-# The server runs with EVOMOTION_ADMIN_TOKEN set and schemathesis does not get it, so the admin
-# operations (evolve, cancel, upload, activate) are exercised for their 401 answers and the fuzzer
-# cannot start evolutions. `positive_data_acceptance` is left out: a schema-valid request can still
-# be refused with a 422 for reasons a schema cannot state (an unreachable target, a joint vector
-# whose length is the robot's, a start outside the joint limits).
+# The server runs with EVOMOTION_ADMIN_TOKEN set. Two runs:
+#   1. without the token: every operation, the admin ones (evolve, cancel, upload, activate) for
+#      their 401 answers;
+#   2. with `Authorization: Bearer <token>`: every operation authorised, so the fuzzer starts and
+#      cancels evolutions, uploads and activates snapshots (state changes land in the temporary copy
+#      of db_snapshots/), plus the stateful phase, which chains operations along the document's
+#      OpenAPI links (POST /evolve -> GET/DELETE /jobs/{id}, GET /snapshots -> GET and activate
+#      /snapshots/{id}, ...). The server allows at most 2 generations per job and 2 jobs at once
+#      (--max-generations 2, --job-queue 1), so evolutions stay short and the rest answer 429.
+#      GET /jobs/{id}/events is left out of this run: for a real job it streams until the job ends,
+#      which is not a request/response the fuzzer can time (run 1 covers its 404s).
+# Left-out checks: `positive_data_acceptance` (a schema-valid request can still be refused with a
+# 422 for reasons a schema cannot state: an unreachable target, a joint vector whose length is not
+# the robot's, a start outside the joint limits, more generations than --max-generations) and
+# `use_after_free` (DELETE /jobs/{id} cancels a job; the record stays, as jobs are kept as records
+# by design, so a later GET answers 200).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -67,6 +78,7 @@ START=default.json
 [ -f "$WORK/snapshots/$START" ] || START=$(cd "$WORK/snapshots" && ls *.json | head -1)
 EVOMOTION_ADMIN_TOKEN="$TOKEN" RUST_LOG=warn "$BIN" serve \
   --addr "127.0.0.1:$PORT" --snapshot-dir "$WORK/snapshots" --snapshot "$WORK/snapshots/$START" \
+  --max-generations 2 --job-queue 1 \
   >"$WORK/server.log" 2>&1 &
 SERVER_PID=$!
 
@@ -86,17 +98,42 @@ while True:
     time.sleep(0.2)
 PY
 
+fuzz() {
+  "$VENV/bin/schemathesis" run "$BASE/openapi.json" \
+    --url "$BASE" \
+    --checks all \
+    --exclude-checks ${API_FUZZ_EXCLUDE:-positive_data_acceptance,use_after_free} \
+    --max-examples "$EXAMPLES" \
+    --seed "${API_FUZZ_SEED:-20261213}" \
+    --workers 2 \
+    --request-timeout 30 \
+    --report junit --report-dir "$REPORT_DIR" \
+    "$@"
+}
+
 status=0
-"$VENV/bin/schemathesis" run "$BASE/openapi.json" \
-  --url "$BASE" \
-  --checks all \
-  --exclude-checks positive_data_acceptance \
-  --phases examples,coverage,fuzzing \
-  --max-examples "$EXAMPLES" \
-  --seed 20261213 \
-  --workers 2 \
-  --request-timeout 30 \
-  --report junit --report-dir "$REPORT_DIR" || status=$?
+echo "== run 1: without the admin token"
+fuzz --phases examples,coverage,fuzzing --report-junit-path "$REPORT_DIR/unauthorised.xml" || status=$?
+echo "== run 2: with the admin token, stateful phase on"
+fuzz --phases examples,coverage,fuzzing,stateful --report-junit-path "$REPORT_DIR/authorised.xml" \
+  --header "Authorization: Bearer $TOKEN" --exclude-operation-id jobEvents || status=$?
+
+# what the authorised run did to the server: it must have admitted evolve jobs, or it did not
+# exercise the admin routes at all
+python3 - "$BASE" <<'PY' || status=1
+import collections, json, sys, urllib.request
+base = sys.argv[1]
+def get(path):
+    with urllib.request.urlopen(base + path, timeout=10) as r:
+        return json.load(r)
+jobs = get("/jobs")["jobs"]
+states = collections.Counter(j["state"] for j in jobs)
+snapshots = get("/snapshots")["snapshots"]
+active = [s["id"] for s in snapshots if s["active"]]
+print(f"after the runs: {len(jobs)} evolve jobs {dict(states)}, {len(snapshots)} snapshots, active {active}")
+if not jobs:
+    sys.exit("the authorised run admitted no evolve job: the admin routes were not exercised")
+PY
 
 if ! kill -0 "$SERVER_PID" 2>/dev/null; then
   echo "the server died during the run; its log:"; cat "$WORK/server.log"; exit 1

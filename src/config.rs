@@ -49,6 +49,11 @@ pub struct Config {
     #[arg(long, env = "EVOMOTION_EVOLVE_THREADS", default_value_t = 1)]
     pub evolve_threads: usize,
 
+    /// Most generations one evolve job may ask for, 1 to 1000 (default 1000); a larger
+    /// `generations` is answered 422. Lets an operator bound what one job may cost.
+    #[arg(long, env = "EVOMOTION_MAX_GENERATIONS", default_value_t = 1000)]
+    pub max_generations: u32,
+
     /// Nice value (0..=19) of job threads, so evolution yields to request handling (default 10).
     #[arg(long, env = "EVOMOTION_JOB_NICE", default_value_t = 10)]
     pub job_nice: i32,
@@ -209,6 +214,7 @@ impl Config {
             job_queue: 4,
             job_workers: 1,
             evolve_threads: 1,
+            max_generations: 1000,
             job_nice: 10,
             body_limit_bytes: DEFAULT_BODY_LIMIT_BYTES,
             upload_limit_bytes: DEFAULT_UPLOAD_LIMIT_BYTES,
@@ -242,6 +248,8 @@ impl Config {
         at_least("--job-workers", 1, self.job_workers as u64)?;
         at_most("--job-workers", 64, self.job_workers as u64)?;
         at_most("--job-queue", 1024, self.job_queue as u64)?;
+        at_least("--max-generations", 1, u64::from(self.max_generations))?;
+        at_most("--max-generations", 1000, u64::from(self.max_generations))?;
         at_least("--evolve-threads", 1, self.evolve_threads as u64)?;
         at_most("--evolve-threads", 256, self.evolve_threads as u64)?;
         at_least("--body-limit-bytes", 1024, self.body_limit_bytes as u64)?;
@@ -289,6 +297,7 @@ impl Config {
             "job_queue": self.job_queue,
             "job_workers": self.job_workers,
             "evolve_threads": self.evolve_threads,
+            "max_generations": self.max_generations,
             "job_nice": self.job_nice,
             "body_limit_bytes": self.body_limit_bytes,
             "upload_limit_bytes": self.upload_limit_bytes,

@@ -127,6 +127,17 @@ pub enum GenerateError {
         /// Upper limit, rad.
         upper: f64,
     },
+    /// The target is so far from the robot that its distances to the database's conditions
+    /// overflow, so no primitive can be weighed.
+    #[error(
+        "target [{}, {}, {}] m is too far away to be weighed against the database's conditions; \
+         a reach target lies within the arm's reach of the robot's base (about a metre)",
+        target[0], target[1], target[2]
+    )]
+    TargetTooFar {
+        /// The target, metres, base frame.
+        target: [f64; 3],
+    },
     /// The snapshot's database holds no primitive to learn from.
     #[error("the snapshot's database selected no primitive for this target")]
     EmptySelection,

@@ -315,6 +315,12 @@ pub fn synthesize(
     if selection.indices.is_empty() {
         return Err(GenerateError::EmptySelection);
     }
+    // a target whose distances overflow would weigh every primitive 0 (0/0 below)
+    if !selection.distances.iter().any(|d| d.is_finite()) {
+        return Err(GenerateError::TargetTooFar {
+            target: request.target,
+        });
+    }
     let primitives = database.primitives();
     let weights: Vec<f64> = selection
         .distances

@@ -155,3 +155,36 @@ async fn a_full_queue_answers_429_and_jobs_can_be_cancelled() {
     let done = app.wait_for_job(&id, Duration::from_secs(120)).await;
     assert_eq!(done["state"], "cancelled");
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_service_bounded_to_fewer_generations_refuses_more_and_defaults_within_the_bound() {
+    let app = spawn_app_in(snapshot_dir(), |c| c.max_generations = 2).await;
+    let refused = app
+        .post("/evolve", "/evolve", &json!({ "generations": 3 }))
+        .await;
+    assert_eq!(refused.status, 422, "{refused:#?}");
+    assert_eq!(
+        refused.body["type"],
+        "urn:evomotion:problem:invalid-request"
+    );
+    assert_eq!(refused.body["max_generations"], 2);
+    assert!(
+        refused.body["detail"]
+            .as_str()
+            .unwrap()
+            .contains("1 to 2 (this service's --max-generations), got 3"),
+        "{refused:#?}"
+    );
+
+    // without `generations` the default (6) is brought within the bound
+    let id = submit(&app, &json!({ "structure": "type2", "tolerance": 0.0 })).await;
+    let job = app.get("/jobs/{id}", &format!("/jobs/{id}")).await;
+    assert_eq!(job.body["request"]["generations"], 2, "{job:#?}");
+    let done = app.wait_for_job(&id, Duration::from_secs(300)).await;
+    assert_eq!(done["state"], "succeeded", "{done:#}");
+    assert_eq!(
+        done["history"].as_array().unwrap().len(),
+        3,
+        "generations 0, 1, 2"
+    );
+}

@@ -9,6 +9,7 @@ mod hot_swap;
 mod jobs;
 mod priority;
 mod process;
+mod regressions;
 mod restart;
 mod schema;
 mod shutdown;

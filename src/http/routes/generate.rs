@@ -35,9 +35,8 @@ impl From<GenerateError> for Problem {
             | GenerateError::TooManyPoints { .. }
             | GenerateError::StartOutsideLimits { .. }
             | GenerateError::StartVelocityOutOfRange { .. }
-            | GenerateError::EndVelocityOutOfRange { .. } => {
-                Problem::invalid_request(e.to_string())
-            }
+            | GenerateError::EndVelocityOutOfRange { .. }
+            | GenerateError::TargetTooFar { .. } => Problem::invalid_request(e.to_string()),
             GenerateError::Unreachable { .. }
             | GenerateError::LeavesJointLimits { .. }
             | GenerateError::EmptySelection => Problem::new(

@@ -19,7 +19,7 @@ use crate::http::problem::{Problem, types};
 use crate::http::state::AppState;
 use crate::jobs::{JobError, JobProgress, JobSpec, JobState};
 
-/// Most generations one job may run.
+/// Most generations one job may run (a service may allow fewer: `--max-generations`).
 pub const MAX_GENERATIONS: u32 = 1000;
 /// Generations when the request gives none (the paper evolves 6).
 pub const DEFAULT_GENERATIONS: u32 = 6;
@@ -34,7 +34,8 @@ pub const RETRY_AFTER_SECS: u32 = 30;
 pub struct EvolveBody {
     /// Snapshot to evolve; default the active one.
     pub from: Option<String>,
-    /// Generation limit, 1..=1000; default 6.
+    /// Generation limit, 1..=1000 (or the service's `--max-generations`); default 6 (or that
+    /// maximum when it is smaller).
     pub generations: Option<u32>,
     /// Structure to restructure to first (`general:6`, `clustered:3x2x1:3`, `type1`, `type2`).
     pub structure: Option<String>,
@@ -82,11 +83,13 @@ pub async fn jobs_create(
     State(state): State<Arc<AppState>>,
     Json(body): Json<EvolveBody>,
 ) -> Result<Response, Problem> {
-    let generations = body.generations.unwrap_or(DEFAULT_GENERATIONS);
-    if !(1..=MAX_GENERATIONS).contains(&generations) {
+    let max = state.config.max_generations.min(MAX_GENERATIONS);
+    let generations = body.generations.unwrap_or(DEFAULT_GENERATIONS.min(max));
+    if !(1..=max).contains(&generations) {
         return Err(Problem::invalid_request(format!(
-            "generations must be 1 to {MAX_GENERATIONS}, got {generations}"
-        )));
+            "generations must be 1 to {max} (this service's --max-generations), got {generations}"
+        ))
+        .with_extension("max_generations", json!(max)));
     }
     let tolerance = body.tolerance.unwrap_or(DEFAULT_TOLERANCE);
     if !(tolerance.is_finite() && (0.0..=1.0).contains(&tolerance)) {
