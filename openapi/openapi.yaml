@@ -54,6 +54,10 @@ paths:
       tags: [motion]
       operationId: generateBatch
       summary: Up to 256 requests in one call, answered in order from one snapshot.
+      description: >-
+        The answers of one batch may hold at most 100010 trajectory points in all (ten full-size
+        answers); a batch whose answers would hold more is refused with a 422 naming the request
+        at which the budget ran out (`index`, `max_points`).
       requestBody:
         required: true
         content:

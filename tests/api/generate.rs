@@ -120,3 +120,40 @@ async fn batch_size_is_bounded() {
         .await;
     assert_eq!(empty.status, 422);
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn batch_answers_are_bounded_in_points_and_the_document_says_the_bound() {
+    use evomotion::generate::LIMITS;
+    use evomotion::http::routes::generate::MAX_BATCH_POINTS;
+    let app = spawn_app().await;
+    // each answer is full size (10 s at 1000 Hz); ten fit the budget exactly, the eleventh does not
+    let full = |i: usize| {
+        json!({ "target": covered_target(&app, i), "duration": LIMITS.max_duration,
+                "rate_hz": LIMITS.max_rate_hz })
+    };
+    assert_eq!(MAX_BATCH_POINTS, 10 * LIMITS.max_points);
+    let requests: Vec<Value> = (0..12).map(full).collect();
+    let answer = app
+        .post(
+            "/generate/batch",
+            "/generate/batch",
+            &json!({ "requests": requests }),
+        )
+        .await;
+    assert_eq!(answer.status, 422, "{answer:#?}");
+    assert_eq!(answer.body["type"], "urn:evomotion:problem:invalid-request");
+    assert_eq!(answer.body["index"], 10, "{answer:#?}");
+    assert_eq!(answer.body["max_points"], MAX_BATCH_POINTS);
+    let detail = answer.body["detail"].as_str().unwrap();
+    assert!(
+        detail.contains(&format!("requests[0..=10] make {}", 11 * LIMITS.max_points)),
+        "{detail}"
+    );
+    let described = app.doc["paths"]["/generate/batch"]["post"]["description"]
+        .as_str()
+        .unwrap();
+    assert!(
+        described.contains(&format!("at most {MAX_BATCH_POINTS} trajectory points")),
+        "{described}"
+    );
+}

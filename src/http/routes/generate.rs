@@ -78,9 +78,9 @@ pub async fn generate_one(
 
 /// Many requests, answered in order from one snapshot, each `{"ok": answer}` or
 /// `{"error": problem}` (a request the generator refuses); a request that does not have the shape
-/// of a generate request refuses the whole batch (422 naming its index). When the request times
-/// out or the client goes away, the remaining items are not computed (counted in
-/// [`ABANDONED_ITEMS_METRIC`]).
+/// of a generate request refuses the whole batch (422 naming its index), and so do answers that
+/// would hold more than [`MAX_BATCH_POINTS`] points in all. When the request times out or the
+/// client goes away, the remaining items are not computed (counted in [`ABANDONED_ITEMS_METRIC`]).
 pub async fn generate_batch(
     State(state): State<Arc<AppState>>,
     Json(batch): Json<BatchRequest>,
@@ -110,8 +110,11 @@ pub async fn generate_batch(
     // blocking work before its next item instead of computing answers nobody reads
     let abandoned = Arc::new(AtomicBool::new(false));
     let _guard = AbandonOnDrop(Arc::clone(&abandoned));
-    let results = tokio::task::spawn_blocking(move || {
-        let mut results = Vec::with_capacity(count);
+    let ended = tokio::task::spawn_blocking(move || {
+        // each answer is serialised as soon as it is made, so the batch holds its JSON only
+        let mut body = Vec::with_capacity(64 * 1024);
+        body.extend_from_slice(b"{\"results\":[");
+        let mut points = 0usize;
         for (i, request) in requests.iter().enumerate() {
             if abandoned.load(Ordering::Relaxed) {
                 let skipped = count - i;
@@ -121,28 +124,83 @@ pub async fn generate_batch(
                     skipped,
                     "batch abandoned: its request timed out or its client went away"
                 );
-                return None;
+                return BatchEnd::Abandoned;
             }
-            results.push(match generate(&snapshot, request) {
-                Ok(answer) => json!({ "ok": answer }),
+            if i > 0 {
+                body.push(b',');
+            }
+            let written = match generate(&snapshot, request) {
+                Ok(answer) => {
+                    points += answer.points.len();
+                    if points > MAX_BATCH_POINTS {
+                        return BatchEnd::TooManyPoints { index: i, points };
+                    }
+                    serde_json::to_writer(&mut body, &BatchOk { ok: &answer })
+                }
                 Err(e) => {
                     let problem = Problem::from(e);
                     if let Some(cause) = &problem.cause {
                         tracing::error!(index = i, cause, "batch item failed");
                     }
-                    json!({ "error": problem })
+                    serde_json::to_writer(&mut body, &BatchErr { error: &problem })
                 }
-            });
+            };
+            if let Err(e) = written {
+                return BatchEnd::Failed(e);
+            }
         }
-        Some(results)
+        body.extend_from_slice(b"]}");
+        BatchEnd::Done(body)
     })
     .await
     .map_err(|e| Problem::internal(&e))?;
-    // `None` only once the guard is dropped, i.e. when nobody awaits this any more
-    let results = results.ok_or_else(|| {
-        Problem::internal(&std::io::Error::other("batch abandoned while awaited"))
-    })?;
-    Ok(axum::Json(json!({ "results": results })).into_response())
+    match ended {
+        BatchEnd::Done(body) => {
+            let mut response = body.into_response();
+            response.headers_mut().insert(
+                header::CONTENT_TYPE,
+                HeaderValue::from_static("application/json"),
+            );
+            Ok(response)
+        }
+        BatchEnd::TooManyPoints { index, points } => Err(Problem::invalid_request(format!(
+            "the batch's answers would hold more than {MAX_BATCH_POINTS} trajectory points in all \
+             (requests[0..={index}] make {points}); split the batch or lower rate_hz or duration"
+        ))
+        .with_extension("index", json!(index))
+        .with_extension("max_points", json!(MAX_BATCH_POINTS))),
+        BatchEnd::Failed(e) => Err(Problem::internal(&e)),
+        // only once the guard is dropped, i.e. when nobody awaits this any more
+        BatchEnd::Abandoned => Err(Problem::internal(&std::io::Error::other(
+            "batch abandoned while awaited",
+        ))),
+    }
+}
+
+/// Most trajectory points the answers of one batch may hold in all (ten full-size answers), so a
+/// small request cannot make the service build gigabytes of JSON.
+pub const MAX_BATCH_POINTS: usize = 10 * crate::generate::LIMITS.max_points;
+
+/// How the blocking part of a batch ended.
+enum BatchEnd {
+    /// The whole answer body.
+    Done(Vec<u8>),
+    /// The points budget ran out at item `index`.
+    TooManyPoints { index: usize, points: usize },
+    /// An answer did not serialise.
+    Failed(serde_json::Error),
+    /// Nobody awaits the answer any more.
+    Abandoned,
+}
+
+#[derive(serde::Serialize)]
+struct BatchOk<'a> {
+    ok: &'a crate::generate::GenerateResponse,
+}
+
+#[derive(serde::Serialize)]
+struct BatchErr<'a> {
+    error: &'a Problem,
 }
 
 /// Counter of batch items left uncomputed because their request timed out or the client went away.
