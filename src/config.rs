@@ -54,7 +54,9 @@ pub struct Config {
     #[arg(long, env = "EVOMOTION_MAX_GENERATIONS", default_value_t = 1000)]
     pub max_generations: u32,
 
-    /// Nice value (0..=19) of job threads, so evolution yields to request handling (default 10).
+    /// Nice value (0..=19) of the job worker threads, so evolution yields to request handling
+    /// (default 10); the evolution's own compute threads go lower still, to the lowest priority
+    /// (nice 19).
     #[arg(long, env = "EVOMOTION_JOB_NICE", default_value_t = 10)]
     pub job_nice: i32,
 

@@ -26,7 +26,8 @@ pub struct JobServiceOptions {
     pub queue: usize,
     /// Threads each evolution uses for its offspring.
     pub evolve_threads: usize,
-    /// Nice value of the worker threads (and so of the evolution threads they start).
+    /// Nice value of the worker threads (the evolution threads they start inherit it, then drop
+    /// to the lowest priority, nice 19: `EvolveOptions::low_priority`).
     pub nice: i32,
 }
 

@@ -74,22 +74,26 @@ async fn evolve_threads_run_at_a_lower_os_priority_than_request_threads() {
             .map(|(_, nice)| *nice)
             .collect()
     };
+    // relative to the process's own nice value, in case the tests themselves run niced
+    let base = of("evomotion");
+    assert_eq!(base.len(), 1, "one main thread: {threads:?}");
+    let base = base[0];
     let http = of("http-worker");
     let workers = of("job-worker-");
     let evolve = of("evolve-");
     assert!(!http.is_empty(), "{threads:?}");
     assert!(
-        http.iter().chain(&of("evomotion")).all(|&n| n == 0),
-        "request threads keep the default priority: {threads:?}"
+        http.iter().all(|&n| n == base),
+        "request threads keep the process's priority: {threads:?}"
     );
     assert_eq!(
         workers,
-        vec![7],
-        "the one job worker runs at --job-nice: {threads:?}"
+        vec![base.max(7)],
+        "the one job worker runs at --job-nice 7: {threads:?}"
     );
     assert!(
-        evolve.iter().all(|&n| n >= 7),
-        "evolution threads run at the job nice value or lower priority: {threads:?}"
+        !evolve.is_empty() && evolve.iter().all(|&n| n == 19),
+        "evolution threads run at the lowest priority, nice 19: {threads:?}"
     );
 
     server.signal(Signal::TERM);
