@@ -11,7 +11,7 @@ pub mod problem;
 pub mod routes;
 pub mod state;
 
-use std::future::Future;
+use std::future::{Future, IntoFuture};
 use std::net::SocketAddr;
 use std::sync::Arc;
 use std::time::Duration;
@@ -130,8 +130,9 @@ pub fn router(state: Arc<AppState>) -> Router {
 }
 
 /// Serves `state` on `listener` until `shutdown` resolves, then stops accepting, lets in-flight
-/// requests finish, ends event streams, and stops the job workers (waiting up to the configured
-/// grace).
+/// requests finish, ends event streams, and stops the job workers. Connections get the configured
+/// grace to finish (one that is still open then, e.g. a client stuck inside its request head, is
+/// dropped), and the job workers get the grace again.
 ///
 /// # Errors
 /// The listener's I/O error.
@@ -146,14 +147,29 @@ pub async fn serve(
         shutdown.await;
         token.cancel();
     };
-    let served = axum::serve(
+    let grace = state.config.shutdown_grace();
+    let draining = axum::serve(
         listener,
         app.into_make_service_with_connect_info::<SocketAddr>(),
     )
     .with_graceful_shutdown(signal)
-    .await;
+    .into_future();
+    let overdue = async {
+        state.shutdown.cancelled().await;
+        tokio::time::sleep(grace).await;
+    };
+    let served = tokio::select! {
+        served = draining => served,
+        () = overdue => {
+            // the connection tasks end with the runtime
+            tracing::warn!(
+                grace_secs = grace.as_secs_f64(),
+                "connections still open after the grace period are dropped"
+            );
+            Ok(())
+        }
+    };
     state.shutdown.cancel();
-    let grace = state.config.shutdown_grace();
     let jobs = Arc::clone(&state.jobs);
     let stopped = tokio::task::spawn_blocking(move || jobs.shutdown(grace))
         .await
