@@ -6,15 +6,18 @@
 # invalid); each answer must be documented (status, content type, headers, schema) and no answer
 # may be a 5xx. Exits non-zero on any failure.
 #
-#   scripts/api_fuzz.sh                    # debug build, 25 examples per operation
+#   scripts/api_fuzz.sh                    # debug build, 25 examples per operation (~15 s)
 #   API_FUZZ_EXAMPLES=100 API_FUZZ_PROFILE=release scripts/api_fuzz.sh
+#   API_FUZZ_SEED=1 scripts/api_fuzz.sh    # another seed (default 20261213)
+#   API_FUZZ_EXCLUDE=positive_data_acceptance scripts/api_fuzz.sh   # other left-out checks
 #
 # The server runs with EVOMOTION_ADMIN_TOKEN set. Two runs:
 #   1. without the token: every operation, the admin ones (evolve, cancel, upload, activate) for
 #      their 401 answers;
 #   2. with `Authorization: Bearer <token>`: every operation authorised, so the fuzzer starts and
-#      cancels evolutions, uploads and activates snapshots (state changes land in the temporary copy
-#      of db_snapshots/), plus the stateful phase, which chains operations along the document's
+#      cancels evolutions and activates snapshots (state changes land in the temporary copy of
+#      db_snapshots/; its uploads are all refused, as a generated object is no verified snapshot),
+#      plus the stateful phase, which chains operations along the document's
 #      OpenAPI links (POST /evolve -> GET/DELETE /jobs/{id}, GET /snapshots -> GET and activate
 #      /snapshots/{id}, ...). The server allows at most 2 generations per job and 2 jobs at once
 #      (--max-generations 2, --job-queue 1), so evolutions stay short and the rest answer 429.
