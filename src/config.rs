@@ -14,10 +14,10 @@ pub const DEFAULT_BODY_LIMIT_BYTES: usize = 1 << 20;
 /// Largest accepted snapshot upload by default (64 MiB).
 pub const DEFAULT_UPLOAD_LIMIT_BYTES: usize = 64 << 20;
 
-/// Shortest request timeout accepted, seconds.
-pub const MIN_REQUEST_TIMEOUT_SECS: f64 = 0.01;
-/// Longest request timeout accepted, seconds.
-pub const MAX_REQUEST_TIMEOUT_SECS: f64 = 3600.0;
+/// Shortest request or header timeout accepted, seconds.
+pub const MIN_TIMEOUT_SECS: f64 = 0.01;
+/// Longest request or header timeout accepted, seconds.
+pub const MAX_TIMEOUT_SECS: f64 = 3600.0;
 
 /// Configuration of `evomotion serve`.
 #[derive(Clone, Debug, clap::Args)]
@@ -73,6 +73,11 @@ pub struct Config {
     /// once their headers are sent). A timed-out batch stops computing its remaining items.
     #[arg(long, env = "EVOMOTION_REQUEST_TIMEOUT_SECS", default_value_t = 30.0)]
     pub request_timeout_secs: f64,
+
+    /// Time a client may take to send a request head, and an idle keep-alive connection may stay
+    /// open, seconds, fractions allowed, 0.01 to 3600 (default 30); then the connection is closed.
+    #[arg(long, env = "EVOMOTION_HEADER_TIMEOUT_SECS", default_value_t = 30.0)]
+    pub header_timeout_secs: f64,
 
     /// Time shutdown waits for in-flight requests and cancelled jobs, seconds (default 10).
     #[arg(long, env = "EVOMOTION_SHUTDOWN_GRACE_SECS", default_value_t = 10)]
@@ -191,12 +196,13 @@ pub enum ConfigError {
         /// The value given.
         got: i32,
     },
-    /// `--request-timeout-secs` is outside its bounds or not a number.
+    /// A timeout is outside its bounds or not a number.
     #[error(
-        "--request-timeout-secs must be a number of seconds from {MIN_REQUEST_TIMEOUT_SECS} to \
-         {MAX_REQUEST_TIMEOUT_SECS}, got {got}"
+        "{name} must be a number of seconds from {MIN_TIMEOUT_SECS} to {MAX_TIMEOUT_SECS}, got {got}"
     )]
     Timeout {
+        /// The flag.
+        name: &'static str,
         /// The value given.
         got: f64,
     },
@@ -221,6 +227,7 @@ impl Config {
             body_limit_bytes: DEFAULT_BODY_LIMIT_BYTES,
             upload_limit_bytes: DEFAULT_UPLOAD_LIMIT_BYTES,
             request_timeout_secs: 30.0,
+            header_timeout_secs: 30.0,
             shutdown_grace_secs: 10,
             generate_offload: true,
             log_format: LogFormat::Human,
@@ -256,13 +263,13 @@ impl Config {
         at_most("--evolve-threads", 256, self.evolve_threads as u64)?;
         at_least("--body-limit-bytes", 1024, self.body_limit_bytes as u64)?;
         at_least("--upload-limit-bytes", 1024, self.upload_limit_bytes as u64)?;
-        if !(self.request_timeout_secs.is_finite()
-            && (MIN_REQUEST_TIMEOUT_SECS..=MAX_REQUEST_TIMEOUT_SECS)
-                .contains(&self.request_timeout_secs))
-        {
-            return Err(ConfigError::Timeout {
-                got: self.request_timeout_secs,
-            });
+        for (name, got) in [
+            ("--request-timeout-secs", self.request_timeout_secs),
+            ("--header-timeout-secs", self.header_timeout_secs),
+        ] {
+            if !(got.is_finite() && (MIN_TIMEOUT_SECS..=MAX_TIMEOUT_SECS).contains(&got)) {
+                return Err(ConfigError::Timeout { name, got });
+            }
         }
         at_most("--shutdown-grace-secs", 3600, self.shutdown_grace_secs)?;
         if !(0..=19).contains(&self.job_nice) {
@@ -282,6 +289,14 @@ impl Config {
     /// If the value is negative or not finite (which [`Config::validate`] refuses).
     pub fn request_timeout(&self) -> Duration {
         Duration::from_secs_f64(self.request_timeout_secs)
+    }
+
+    /// The header (and keep-alive idle) timeout.
+    ///
+    /// # Panics
+    /// If the value is negative or not finite (which [`Config::validate`] refuses).
+    pub fn header_timeout(&self) -> Duration {
+        Duration::from_secs_f64(self.header_timeout_secs)
     }
 
     /// How long shutdown waits.
@@ -304,6 +319,7 @@ impl Config {
             "body_limit_bytes": self.body_limit_bytes,
             "upload_limit_bytes": self.upload_limit_bytes,
             "request_timeout_secs": self.request_timeout_secs,
+            "header_timeout_secs": self.header_timeout_secs,
             "shutdown_grace_secs": self.shutdown_grace_secs,
             "generate_offload": self.generate_offload,
             "log_format": self.log_format.to_string(),
@@ -358,6 +374,10 @@ mod tests {
             assert!(matches!(err, ConfigError::Timeout { .. }), "{bad}: {err}");
             assert!(err.to_string().contains("--request-timeout-secs"), "{err}");
         }
+        config.request_timeout_secs = 1.0;
+        config.header_timeout_secs = -0.5;
+        let err = config.validate().expect_err("refused");
+        assert!(err.to_string().contains("--header-timeout-secs"), "{err}");
     }
 
     #[test]

@@ -11,18 +11,21 @@ pub mod problem;
 pub mod routes;
 pub mod state;
 
-use std::future::{Future, IntoFuture};
-use std::net::SocketAddr;
+use std::future::Future;
 use std::sync::Arc;
 use std::time::Duration;
 
 use axum::Router;
-use axum::extract::{DefaultBodyLimit, Request, State};
+use axum::extract::{ConnectInfo, DefaultBodyLimit, Request, State};
 use axum::handler::Handler;
 use axum::http::{HeaderValue, Method, StatusCode, Uri, header};
 use axum::middleware::{self, Next};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{MethodFilter, on};
+use hyper_util::rt::{TokioExecutor, TokioIo, TokioTimer};
+use hyper_util::server::conn::auto::Builder as ConnectionBuilder;
+use hyper_util::service::TowerToHyperService;
+use tower::ServiceExt as _;
 use tower_http::catch_panic::CatchPanicLayer;
 
 pub use problem::Problem;
@@ -131,11 +134,15 @@ pub fn router(state: Arc<AppState>) -> Router {
 
 /// Serves `state` on `listener` until `shutdown` resolves, then stops accepting, lets in-flight
 /// requests finish, ends event streams, and stops the job workers. Connections get the configured
-/// grace to finish (one that is still open then, e.g. a client stuck inside its request head, is
-/// dropped), and the job workers get the grace again.
+/// grace to finish (one that is still open then is dropped), and the job workers get the grace
+/// again.
+///
+/// Each connection is served by hyper with a header timeout (`--header-timeout-secs`): a client
+/// that does not finish a request head in time, or a keep-alive connection idle that long, is
+/// closed, so slow or silent clients cannot hold connections open for ever.
 ///
 /// # Errors
-/// The listener's I/O error.
+/// None so far: accept errors are logged and retried (after 1 s unless the error is the client's).
 pub async fn serve(
     listener: tokio::net::TcpListener,
     state: Arc<AppState>,
@@ -143,33 +150,71 @@ pub async fn serve(
 ) -> std::io::Result<()> {
     let app = router(Arc::clone(&state));
     let token = state.shutdown.clone();
-    let signal = async move {
-        shutdown.await;
-        token.cancel();
-    };
     let grace = state.config.shutdown_grace();
-    let draining = axum::serve(
-        listener,
-        app.into_make_service_with_connect_info::<SocketAddr>(),
-    )
-    .with_graceful_shutdown(signal)
-    .into_future();
-    let overdue = async {
-        state.shutdown.cancelled().await;
-        tokio::time::sleep(grace).await;
-    };
-    let served = tokio::select! {
-        served = draining => served,
-        () = overdue => {
-            // the connection tasks end with the runtime
-            tracing::warn!(
-                grace_secs = grace.as_secs_f64(),
-                "connections still open after the grace period are dropped"
+    let header_timeout = state.config.header_timeout();
+    // every connection task holds a receiver: `closed()` resolves once all of them have ended
+    let (close_tx, close_rx) = tokio::sync::watch::channel(());
+    let mut shutdown = std::pin::pin!(shutdown);
+    loop {
+        let (stream, peer) = tokio::select! {
+            accepted = listener.accept() => match accepted {
+                Ok(accepted) => accepted,
+                Err(e) => {
+                    accept_error(&e).await;
+                    continue;
+                }
+            },
+            () = &mut shutdown => break,
+        };
+        let service = app
+            .clone()
+            .map_request(move |request: Request<hyper::body::Incoming>| {
+                let mut request = request.map(axum::body::Body::new);
+                request.extensions_mut().insert(ConnectInfo(peer));
+                request
+            });
+        let token = token.clone();
+        let close_rx = close_rx.clone();
+        tokio::spawn(async move {
+            let mut builder = ConnectionBuilder::new(TokioExecutor::new());
+            builder
+                .http1()
+                .timer(TokioTimer::new())
+                .header_read_timeout(header_timeout);
+            let connection = builder.serve_connection_with_upgrades(
+                TokioIo::new(stream),
+                TowerToHyperService::new(service),
             );
-            Ok(())
-        }
-    };
-    state.shutdown.cancel();
+            let mut connection = std::pin::pin!(connection);
+            tokio::select! {
+                served = connection.as_mut() => {
+                    if let Err(e) = served {
+                        tracing::debug!(%peer, error = %e, "connection ended with an error");
+                    }
+                }
+                () = token.cancelled() => {
+                    // finish the request in flight, then close
+                    connection.as_mut().graceful_shutdown();
+                    let _ = connection.as_mut().await;
+                }
+            }
+            drop(close_rx);
+        });
+    }
+    token.cancel();
+    drop(listener);
+    drop(close_rx);
+    if tokio::time::timeout(grace, close_tx.closed())
+        .await
+        .is_err()
+    {
+        // their tasks end with the runtime
+        tracing::warn!(
+            grace_secs = grace.as_secs_f64(),
+            open = close_tx.receiver_count(),
+            "connections still open after the grace period are dropped"
+        );
+    }
     let jobs = Arc::clone(&state.jobs);
     let stopped = tokio::task::spawn_blocking(move || jobs.shutdown(grace))
         .await
@@ -180,7 +225,21 @@ pub async fn serve(
             "job workers did not stop within the grace period"
         );
     }
-    served
+    Ok(())
+}
+
+/// An accept error: the client's (reset before it was accepted) is skipped; any other (e.g. out of
+/// file descriptors) is logged and the loop waits a second before accepting again.
+async fn accept_error(e: &std::io::Error) {
+    use std::io::ErrorKind;
+    if matches!(
+        e.kind(),
+        ErrorKind::ConnectionRefused | ErrorKind::ConnectionAborted | ErrorKind::ConnectionReset
+    ) {
+        return;
+    }
+    tracing::error!(error = %e, "accept failed; retrying in 1 s");
+    tokio::time::sleep(Duration::from_secs(1)).await;
 }
 
 /// Resolves on SIGTERM or ctrl-c.

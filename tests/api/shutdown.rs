@@ -143,28 +143,21 @@ async fn ctrl_c_finishes_the_request_in_flight_refuses_new_ones_and_interrupts_t
     graceful_shutdown_on(Signal::INT, "ctrl-c: shutting down").await;
 }
 
-/// Found while checking slow clients for this issue (7): a client that had sent part of its
-/// request head kept the graceful shutdown waiting for ever, so SIGTERM never ended the process.
-/// Now connections get the grace period, and what is still open then is dropped.
+/// Found while checking slow clients for this issue (7): a client that never finished its request
+/// kept the graceful shutdown waiting, for ever when it was stuck in its request head, until the
+/// request timeout (30 s by default) when stuck in its body, so SIGTERM did not end the process
+/// in its grace period. Now connections get the grace period, and what is still open then is
+/// dropped. (The stuck body is the deterministic case: `100 Continue` says the handler runs.)
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn regression_7_a_client_stuck_in_its_request_head_does_not_hold_shutdown_past_the_grace() {
+async fn regression_7_a_client_that_never_finishes_its_request_does_not_hold_shutdown_past_the_grace()
+ {
     let mut server = spawn_serve(snapshot_dir(), &["--shutdown-grace-secs", "1"]).await;
     let mut stuck = TcpStream::connect(server.addr).await.expect("connect");
-    write(
-        &mut stuck,
-        b"POST /generate HTTP/1.1\r\nHost: localhost\r\n",
-    )
-    .await;
-    // connections are accepted in order: once a later one is answered, this one was accepted too
-    let health = server
-        .client
-        .get(server.url("/healthz"))
-        .send()
-        .await
-        .expect("healthz");
-    assert_eq!(health.status(), 200);
+    write(&mut stuck, post_head("/generate", 100, true).as_bytes()).await;
+    read_continue(&mut stuck).await;
 
     server.signal(Signal::TERM);
+    // well inside the 30 s request timeout, which would otherwise end the request
     let status = server.wait_exit(Duration::from_secs(10)).await;
     let logs = server.logs();
     assert!(status.success(), "exit status {status:?}; log:\n{logs}");

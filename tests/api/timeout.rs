@@ -130,3 +130,91 @@ async fn a_timed_out_batch_stops_computing_its_remaining_items() {
     );
     assert_healthy(&app).await;
 }
+
+/// Reads until the server closes the connection (up to 10 s); returns what it sent before.
+async fn read_until_closed(stream: &mut TcpStream) -> Vec<u8> {
+    use tokio::io::AsyncReadExt;
+    let read = async {
+        let mut seen = Vec::new();
+        let mut chunk = [0u8; 1024];
+        loop {
+            match stream.read(&mut chunk).await {
+                Ok(0) | Err(_) => return seen,
+                Ok(n) => seen.extend_from_slice(&chunk[..n]),
+            }
+        }
+    };
+    tokio::time::timeout(Duration::from_secs(10), read)
+        .await
+        .expect("the server closes the connection")
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_client_slow_with_its_request_head_or_idle_is_disconnected_after_the_header_timeout() {
+    let app = spawn_app_in(snapshot_dir(), |c| c.header_timeout_secs = 0.3).await;
+    // a head that never ends: before the fix such a client held its connection for ever
+    let mut slow = TcpStream::connect(app.addr).await.expect("connect");
+    write(&mut slow, b"POST /generate HTTP/1.1\r\nHost: localhost\r\n").await;
+    let answered = read_until_closed(&mut slow).await;
+    assert!(
+        answered.is_empty() || answered.starts_with(b"HTTP/1.1 408"),
+        "closed without an answer (or with 408): {:?}",
+        String::from_utf8_lossy(&answered)
+    );
+
+    // a keep-alive connection left idle after a whole request is closed too
+    let mut idle = TcpStream::connect(app.addr).await.expect("connect");
+    write(
+        &mut idle,
+        b"GET /healthz HTTP/1.1\r\nHost: localhost\r\n\r\n",
+    )
+    .await;
+    let answer = read_response(&mut idle).await;
+    assert_eq!(answer.status, 200, "{answer:?}");
+    assert_eq!(answer.json()["status"], "ok");
+    let more = read_until_closed(&mut idle).await;
+    assert!(more.is_empty(), "{:?}", String::from_utf8_lossy(&more));
+
+    assert_healthy(&app).await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_event_stream_outlives_the_header_timeout() {
+    let app = spawn_app_in(snapshot_dir(), |c| c.header_timeout_secs = 0.3).await;
+    let id = crate::jobs::submit(&app, &crate::jobs::long_job()).await;
+    let mut stream = app
+        .client
+        .get(app.url(&format!("/jobs/{id}/events")))
+        .send()
+        .await
+        .expect("events");
+    assert_eq!(stream.status(), 200);
+    let opened = tokio::time::Instant::now();
+    let mut text = String::new();
+    let read = async {
+        // progress events keep coming while the job runs; read past three header timeouts
+        while opened.elapsed() < Duration::from_secs_f64(0.9) {
+            let chunk = stream.chunk().await.expect("chunk").expect("stream open");
+            text.push_str(&String::from_utf8_lossy(&chunk));
+        }
+        app.client
+            .delete(app.url(&format!("/jobs/{id}")))
+            .send()
+            .await
+            .expect("cancel");
+        while !text.contains("event: state") {
+            let chunk = stream
+                .chunk()
+                .await
+                .expect("chunk")
+                .expect("the stream ends only after the state event");
+            text.push_str(&String::from_utf8_lossy(&chunk));
+        }
+    };
+    tokio::time::timeout(Duration::from_secs(60), read)
+        .await
+        .expect("the job is cancelled and its stream ends");
+    assert!(text.contains("event: progress"), "{text}");
+    let state = text.split("event: state").nth(1).unwrap();
+    assert!(state.contains("\"state\":\"cancelled\""), "{state}");
+}
