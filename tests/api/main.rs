@@ -10,7 +10,10 @@ mod jobs;
 mod priority;
 mod process;
 mod regressions;
+mod report;
 mod restart;
 mod schema;
 mod shutdown;
+#[path = "../svg_common/mod.rs"]
+mod svg_common;
 mod timeout;
