@@ -14,6 +14,11 @@ pub const DEFAULT_BODY_LIMIT_BYTES: usize = 1 << 20;
 /// Largest accepted snapshot upload by default (64 MiB).
 pub const DEFAULT_UPLOAD_LIMIT_BYTES: usize = 64 << 20;
 
+/// Shortest request or header timeout accepted, seconds.
+pub const MIN_TIMEOUT_SECS: f64 = 0.01;
+/// Longest request or header timeout accepted, seconds.
+pub const MAX_TIMEOUT_SECS: f64 = 3600.0;
+
 /// Configuration of `evomotion serve`.
 #[derive(Clone, Debug, clap::Args)]
 pub struct Config {
@@ -44,7 +49,14 @@ pub struct Config {
     #[arg(long, env = "EVOMOTION_EVOLVE_THREADS", default_value_t = 1)]
     pub evolve_threads: usize,
 
-    /// Nice value (0..=19) of job threads, so evolution yields to request handling (default 10).
+    /// Most generations one evolve job may ask for, 1 to 1000 (default 1000); a larger
+    /// `generations` is answered 422. Lets an operator bound what one job may cost.
+    #[arg(long, env = "EVOMOTION_MAX_GENERATIONS", default_value_t = 1000)]
+    pub max_generations: u32,
+
+    /// Nice value (0..=19) of the job worker threads, so evolution yields to request handling
+    /// (default 10); the evolution's own compute threads go lower still, to the lowest priority
+    /// (nice 19).
     #[arg(long, env = "EVOMOTION_JOB_NICE", default_value_t = 10)]
     pub job_nice: i32,
 
@@ -56,10 +68,16 @@ pub struct Config {
     #[arg(long, env = "EVOMOTION_UPLOAD_LIMIT_BYTES", default_value_t = DEFAULT_UPLOAD_LIMIT_BYTES)]
     pub upload_limit_bytes: usize,
 
-    /// Time a request may take before it is answered 503, seconds (default 30; event streams are
-    /// exempt once their headers are sent).
-    #[arg(long, env = "EVOMOTION_REQUEST_TIMEOUT_SECS", default_value_t = 30)]
-    pub request_timeout_secs: u64,
+    /// Time a request may take, body upload included, before it is answered 503 with
+    /// `Retry-After`, seconds, fractions allowed, 0.01 to 3600 (default 30; event streams are exempt
+    /// once their headers are sent). A timed-out batch stops computing its remaining items.
+    #[arg(long, env = "EVOMOTION_REQUEST_TIMEOUT_SECS", default_value_t = 30.0)]
+    pub request_timeout_secs: f64,
+
+    /// Time a client may take to send a request head, and an idle keep-alive connection may stay
+    /// open, seconds, fractions allowed, 0.01 to 3600 (default 30); then the connection is closed.
+    #[arg(long, env = "EVOMOTION_HEADER_TIMEOUT_SECS", default_value_t = 30.0)]
+    pub header_timeout_secs: f64,
 
     /// Time shutdown waits for in-flight requests and cancelled jobs, seconds (default 10).
     #[arg(long, env = "EVOMOTION_SHUTDOWN_GRACE_SECS", default_value_t = 10)]
@@ -178,6 +196,16 @@ pub enum ConfigError {
         /// The value given.
         got: i32,
     },
+    /// A timeout is outside its bounds or not a number.
+    #[error(
+        "{name} must be a number of seconds from {MIN_TIMEOUT_SECS} to {MAX_TIMEOUT_SECS}, got {got}"
+    )]
+    Timeout {
+        /// The flag.
+        name: &'static str,
+        /// The value given.
+        got: f64,
+    },
     /// The admin token is too short to be a secret.
     #[error("{} must be at least 16 characters long", AdminToken::ENV)]
     ShortToken,
@@ -194,10 +222,12 @@ impl Config {
             job_queue: 4,
             job_workers: 1,
             evolve_threads: 1,
+            max_generations: 1000,
             job_nice: 10,
             body_limit_bytes: DEFAULT_BODY_LIMIT_BYTES,
             upload_limit_bytes: DEFAULT_UPLOAD_LIMIT_BYTES,
-            request_timeout_secs: 30,
+            request_timeout_secs: 30.0,
+            header_timeout_secs: 30.0,
             shutdown_grace_secs: 10,
             generate_offload: true,
             log_format: LogFormat::Human,
@@ -227,12 +257,20 @@ impl Config {
         at_least("--job-workers", 1, self.job_workers as u64)?;
         at_most("--job-workers", 64, self.job_workers as u64)?;
         at_most("--job-queue", 1024, self.job_queue as u64)?;
+        at_least("--max-generations", 1, u64::from(self.max_generations))?;
+        at_most("--max-generations", 1000, u64::from(self.max_generations))?;
         at_least("--evolve-threads", 1, self.evolve_threads as u64)?;
         at_most("--evolve-threads", 256, self.evolve_threads as u64)?;
         at_least("--body-limit-bytes", 1024, self.body_limit_bytes as u64)?;
         at_least("--upload-limit-bytes", 1024, self.upload_limit_bytes as u64)?;
-        at_least("--request-timeout-secs", 1, self.request_timeout_secs)?;
-        at_most("--request-timeout-secs", 3600, self.request_timeout_secs)?;
+        for (name, got) in [
+            ("--request-timeout-secs", self.request_timeout_secs),
+            ("--header-timeout-secs", self.header_timeout_secs),
+        ] {
+            if !(got.is_finite() && (MIN_TIMEOUT_SECS..=MAX_TIMEOUT_SECS).contains(&got)) {
+                return Err(ConfigError::Timeout { name, got });
+            }
+        }
         at_most("--shutdown-grace-secs", 3600, self.shutdown_grace_secs)?;
         if !(0..=19).contains(&self.job_nice) {
             return Err(ConfigError::Nice { got: self.job_nice });
@@ -246,8 +284,19 @@ impl Config {
     }
 
     /// The request timeout.
+    ///
+    /// # Panics
+    /// If the value is negative or not finite (which [`Config::validate`] refuses).
     pub fn request_timeout(&self) -> Duration {
-        Duration::from_secs(self.request_timeout_secs)
+        Duration::from_secs_f64(self.request_timeout_secs)
+    }
+
+    /// The header (and keep-alive idle) timeout.
+    ///
+    /// # Panics
+    /// If the value is negative or not finite (which [`Config::validate`] refuses).
+    pub fn header_timeout(&self) -> Duration {
+        Duration::from_secs_f64(self.header_timeout_secs)
     }
 
     /// How long shutdown waits.
@@ -265,10 +314,12 @@ impl Config {
             "job_queue": self.job_queue,
             "job_workers": self.job_workers,
             "evolve_threads": self.evolve_threads,
+            "max_generations": self.max_generations,
             "job_nice": self.job_nice,
             "body_limit_bytes": self.body_limit_bytes,
             "upload_limit_bytes": self.upload_limit_bytes,
             "request_timeout_secs": self.request_timeout_secs,
+            "header_timeout_secs": self.header_timeout_secs,
             "shutdown_grace_secs": self.shutdown_grace_secs,
             "generate_offload": self.generate_offload,
             "log_format": self.log_format.to_string(),
@@ -307,6 +358,26 @@ mod tests {
         let mut config = Config::for_dir("x");
         config.admin_token = AdminToken::new("short");
         assert!(matches!(config.validate(), Err(ConfigError::ShortToken)));
+    }
+
+    #[test]
+    fn request_timeout_takes_fractions_and_refuses_what_is_not_a_usable_duration() {
+        let mut config = Config::for_dir("x");
+        config.request_timeout_secs = 0.25;
+        config
+            .validate()
+            .expect("a quarter second is a usable timeout");
+        assert_eq!(config.request_timeout(), Duration::from_millis(250));
+        for bad in [0.0, 0.001, -1.0, 3601.0, f64::NAN, f64::INFINITY] {
+            config.request_timeout_secs = bad;
+            let err = config.validate().expect_err("refused");
+            assert!(matches!(err, ConfigError::Timeout { .. }), "{bad}: {err}");
+            assert!(err.to_string().contains("--request-timeout-secs"), "{err}");
+        }
+        config.request_timeout_secs = 1.0;
+        config.header_timeout_secs = -0.5;
+        let err = config.validate().expect_err("refused");
+        assert!(err.to_string().contains("--header-timeout-secs"), "{err}");
     }
 
     #[test]

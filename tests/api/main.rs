@@ -7,8 +7,13 @@ mod generate;
 mod helpers;
 mod hot_swap;
 mod jobs;
+mod priority;
+mod process;
+mod regressions;
 mod report;
 mod restart;
 mod schema;
+mod shutdown;
 #[path = "../svg_common/mod.rs"]
 mod svg_common;
+mod timeout;
