@@ -57,6 +57,10 @@ fn synthesise(
 fn bench_selection(c: &mut Criterion) {
     let general = synthetic::database(36, StructureSpec::General { k: 6 });
     let clustered = general.restructure(StructureSpec::TYPE1).expect("type 1");
+    // the default general structure (k = DEFAULT_GENERAL_K = 8)
+    let general_default = general
+        .restructure(StructureSpec::default())
+        .expect("default general");
     // a target between the stored conditions
     let a = general.primitives()[3].condition;
     let b = general.primitives()[17].condition;
@@ -83,6 +87,11 @@ fn bench_selection(c: &mut Criterion) {
     let rest = general.rest_posture();
     for (name, db, cached) in [
         ("select_pca3_boundary_general_k6_36x7", &general, false),
+        (
+            "select_pca3_boundary_general_default_k8_36x7",
+            &general_default,
+            false,
+        ),
         ("select_pca3_boundary_clustered_type1_7", &clustered, false),
         (
             "select_cellbasis_boundary_clustered_type1_7",

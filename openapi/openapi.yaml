@@ -620,6 +620,11 @@ components:
               type: array
               items: { type: integer }
             optimized: { type: boolean }
+            optimization_note:
+              type: string
+              description: >-
+                Present when `optimize` was asked for and the eq.-5 motion is returned instead:
+                why (no feasible optimum, a costlier optimum, or limits left between knots).
         support:
           type: object
           required: [out_of_support, nearest_condition_distance]

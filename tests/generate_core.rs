@@ -533,8 +533,11 @@ fn optimize_keeps_the_boundary_conditions_and_lowers_the_torque_cost() {
     let optimized = ok(snapshot, &request);
     assert!(
         optimized.provenance.optimized,
-        "the optimiser's motion was not used"
+        "the optimiser's motion was not used: {:?}",
+        optimized.provenance.optimization_note
     );
+    assert_eq!(optimized.provenance.optimization_note, None);
+    assert_eq!(plain.provenance.optimization_note, None);
     assert_eq!(optimized.points.len(), plain.points.len());
     let (a0, b0) = (&plain.points[0], &optimized.points[0]);
     let (a1, b1) = (
@@ -612,4 +615,27 @@ fn a_joint_no_selected_primitive_moves_stays_where_the_motion_starts() {
         }
     }
     assert!(answered >= 12, "only {answered} of 18 targets answered");
+}
+
+#[test]
+fn an_optimisation_that_is_not_used_says_why() {
+    let mut request = non_rest_request();
+    request.optimize = true;
+    let response = ok(general(), &request);
+    // this start and end, at 250 Hz, make the optimum overshoot a wrist limit between knots (the
+    // optimiser bounds the knots only), so the eq.-5 motion comes back, exactly, with the reason
+    assert!(!response.provenance.optimized);
+    let note = response
+        .provenance
+        .optimization_note
+        .as_deref()
+        .expect("a note saying why");
+    assert!(
+        note.contains("leaves the limits of joint") && note.contains("250 Hz"),
+        "{note}"
+    );
+    request.optimize = false;
+    let plain = ok(general(), &request);
+    assert_eq!(response.points, plain.points);
+    assert_eq!(response.measures, plain.measures);
 }

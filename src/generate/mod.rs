@@ -47,7 +47,8 @@
 //! 10. **`optimize: true`**: the evolution's local optimiser ([`crate::evolve::optimize_motion`]) runs
 //!     on a four-component basis of the same selection with the eq.-5 motion as its reference and
 //!     start; its result is returned when it is feasible and no costlier than the eq.-5 motion,
-//!     otherwise the eq.-5 motion is returned with `provenance.optimized = false`.
+//!     otherwise the eq.-5 motion is returned with `provenance.optimized = false` and
+//!     `provenance.optimization_note` saying which of those failed.
 //!
 //! Cost: one IK solve, seven small PCAs (k×k Gram eigenproblems), seven 4×4 solves and one RNEA per
 //! output sample; see `benches/README.md` for measured times.
@@ -219,6 +220,9 @@ pub struct Provenance {
     pub pcs_used: Vec<usize>,
     /// Whether the returned motion is the local optimiser's.
     pub optimized: bool,
+    /// When `optimize` was asked for but the eq.-5 motion is returned: why (absent otherwise).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub optimization_note: Option<String>,
 }
 
 /// How well the database covers the target.
@@ -259,6 +263,8 @@ pub struct Synthesis {
     pub pcs_used: Vec<usize>,
     /// Whether `trajectory` is the local optimiser's result.
     pub optimized: bool,
+    /// Why the optimiser's result was not used, when it was asked for and not used.
+    pub optimization_note: Option<String>,
     /// The output rate resolved from the request, hertz.
     pub rate_hz: f64,
     /// The target, metres.
@@ -436,6 +442,7 @@ pub fn synthesize(
         selection,
         pcs_used,
         optimized: false,
+        optimization_note: None,
         rate_hz,
         target: request.target,
         samples,
@@ -775,7 +782,20 @@ fn optimize_synthesis(
         &crate::evolve::OptimizerOptions::default(),
     )
     .map_err(|e| GenerateError::internal("optimising the motion", e))?;
-    if !optimum.feasible || optimum.cost > eq5_cost {
+    if !optimum.feasible {
+        synthesis.optimization_note = Some(
+            "the optimiser found no motion that meets the boundary conditions within the joint \
+             limits; the eq.-5 motion is returned"
+                .to_owned(),
+        );
+        return Ok(());
+    }
+    if optimum.cost > eq5_cost {
+        synthesis.optimization_note = Some(format!(
+            "the optimised motion costs more ({:.4} N²·m²·s) than the eq.-5 motion ({eq5_cost:.4}); \
+             the eq.-5 motion is returned",
+            optimum.cost
+        ));
         return Ok(());
     }
     let resampled = optimum
@@ -787,6 +807,12 @@ fn optimize_synthesis(
     for q in &resampled.positions {
         for j in 0..q.len() {
             if q[j] < lower[j] - LIMIT_SLACK || q[j] > upper[j] + LIMIT_SLACK {
+                synthesis.optimization_note = Some(format!(
+                    "the optimised motion leaves the limits of joint {} between knots at {} Hz; \
+                     the eq.-5 motion is returned",
+                    model.joint_names()[j],
+                    synthesis.rate_hz
+                ));
                 return Ok(());
             }
         }
@@ -890,6 +916,7 @@ fn respond(
             cell: synthesis.selection.cell,
             pcs_used: synthesis.pcs_used,
             optimized: synthesis.optimized,
+            optimization_note: synthesis.optimization_note,
         },
         support,
     })

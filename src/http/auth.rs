@@ -126,8 +126,9 @@ impl FromRequestParts<Arc<AppState>> for Admin {
             .extensions
             .get::<ConnectInfo<SocketAddr>>()
             .map(|ConnectInfo(addr)| addr.ip())
-            // Without connection info (an in-process call) there is no remote peer.
-            .unwrap_or(IpAddr::from([127, 0, 0, 1]));
+            // Without connection info the peer is unknown, and an unknown peer is not trusted as
+            // loopback (the unspecified address is not loopback): failing closed.
+            .unwrap_or(IpAddr::from([0, 0, 0, 0]));
         let authorization = parts
             .headers
             .get(header::AUTHORIZATION)
