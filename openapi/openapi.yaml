@@ -54,6 +54,10 @@ paths:
       tags: [motion]
       operationId: generateBatch
       summary: Up to 256 requests in one call, answered in order from one snapshot.
+      description: >-
+        The answers of one batch may hold at most 100010 trajectory points in all (ten full-size
+        answers); a batch whose answers would hold more is refused with a 422 naming the request
+        at which the budget ran out (`index`, `max_points`).
       requestBody:
         required: true
         content:
@@ -93,6 +97,15 @@ paths:
           content:
             application/json:
               schema: { $ref: '#/components/schemas/Job' }
+          links:
+            GetJob:
+              operationId: getJob
+              parameters: { id: '$response.body#/id' }
+              description: The admitted job.
+            CancelJob:
+              operationId: cancelJob
+              parameters: { id: '$response.body#/id' }
+              description: Cancel the admitted job.
         '400': { $ref: '#/components/responses/Problem' }
         '401': { $ref: '#/components/responses/Problem' }
         '403': { $ref: '#/components/responses/Problem' }
@@ -135,6 +148,11 @@ paths:
           content:
             application/json:
               schema: { $ref: '#/components/schemas/Job' }
+          links:
+            CancelJob:
+              operationId: cancelJob
+              parameters: { id: '$response.body#/id' }
+              description: Cancel this job (409 once it has finished).
         '400': { $ref: '#/components/responses/Problem' }
         '404': { $ref: '#/components/responses/Problem' }
         '500': { $ref: '#/components/responses/Problem' }
@@ -186,6 +204,15 @@ paths:
           content:
             application/json:
               schema: { $ref: '#/components/schemas/SnapshotList' }
+          links:
+            GetFirstSnapshot:
+              operationId: getSnapshot
+              parameters: { id: '$response.body#/snapshots/0/id' }
+              description: The first listed snapshot.
+            ActivateFirstSnapshot:
+              operationId: activateSnapshot
+              parameters: { id: '$response.body#/snapshots/0/id' }
+              description: Make the first listed snapshot the active one.
         '500': { $ref: '#/components/responses/Problem' }
     post:
       tags: [snapshots]
@@ -204,6 +231,15 @@ paths:
           content:
             application/json:
               schema: { $ref: '#/components/schemas/SnapshotInfo' }
+          links:
+            GetSnapshot:
+              operationId: getSnapshot
+              parameters: { id: '$response.body#/id' }
+              description: The stored snapshot.
+            ActivateSnapshot:
+              operationId: activateSnapshot
+              parameters: { id: '$response.body#/id' }
+              description: Make the stored snapshot the active one.
         '201':
           description: Stored as `<id>.json`.
           headers:
@@ -213,6 +249,15 @@ paths:
           content:
             application/json:
               schema: { $ref: '#/components/schemas/SnapshotInfo' }
+          links:
+            GetSnapshot:
+              operationId: getSnapshot
+              parameters: { id: '$response.body#/id' }
+              description: The stored snapshot.
+            ActivateSnapshot:
+              operationId: activateSnapshot
+              parameters: { id: '$response.body#/id' }
+              description: Make the stored snapshot the active one.
         '400': { $ref: '#/components/responses/Problem' }
         '401': { $ref: '#/components/responses/Problem' }
         '403': { $ref: '#/components/responses/Problem' }
@@ -234,6 +279,11 @@ paths:
           content:
             application/json:
               schema: { $ref: '#/components/schemas/SnapshotDetail' }
+          links:
+            ActivateSnapshot:
+              operationId: activateSnapshot
+              parameters: { id: '$response.body#/id' }
+              description: Make this snapshot the active one.
         '400': { $ref: '#/components/responses/Problem' }
         '404': { $ref: '#/components/responses/Problem' }
         '500': { $ref: '#/components/responses/Problem' }
@@ -251,6 +301,11 @@ paths:
           content:
             application/json:
               schema: { $ref: '#/components/schemas/SnapshotInfo' }
+          links:
+            GetSnapshot:
+              operationId: getSnapshot
+              parameters: { id: '$response.body#/id' }
+              description: The snapshot now active.
         '400': { $ref: '#/components/responses/Problem' }
         '401': { $ref: '#/components/responses/Problem' }
         '403': { $ref: '#/components/responses/Problem' }
@@ -364,7 +419,8 @@ paths:
       description: |
         `http_requests_total{method,route,status}`, `http_request_duration_seconds{method,route}`
         (histogram), `evomotion_jobs{state}`, `evomotion_active_snapshot{id}` (1 for the active
-        one), `evomotion_snapshots`.
+        one), `evomotion_snapshots`, `evomotion_batch_items_abandoned_total` (batch items left
+        uncomputed because their request timed out or the client went away).
       responses:
         '200':
           description: Text exposition format 0.0.4.
@@ -603,7 +659,14 @@ components:
       additionalProperties: false
       properties:
         from: { type: string, nullable: true, description: Snapshot id; default the active one. }
-        generations: { type: integer, nullable: true, minimum: 1, maximum: 1000, description: default 6 }
+        generations:
+          type: integer
+          nullable: true
+          minimum: 1
+          maximum: 1000
+          description: >-
+            Default 6. A service started with `--max-generations N` answers 422 above N (and
+            defaults to N when N is smaller than 6).
         structure:
           type: string
           nullable: true

@@ -12,17 +12,20 @@ pub mod routes;
 pub mod state;
 
 use std::future::Future;
-use std::net::SocketAddr;
 use std::sync::Arc;
 use std::time::Duration;
 
 use axum::Router;
-use axum::extract::{DefaultBodyLimit, Request, State};
+use axum::extract::{ConnectInfo, DefaultBodyLimit, Request, State};
 use axum::handler::Handler;
 use axum::http::{HeaderValue, Method, StatusCode, Uri, header};
 use axum::middleware::{self, Next};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{MethodFilter, on};
+use hyper_util::rt::{TokioExecutor, TokioIo, TokioTimer};
+use hyper_util::server::conn::auto::Builder as ConnectionBuilder;
+use hyper_util::service::TowerToHyperService;
+use tower::ServiceExt as _;
 use tower_http::catch_panic::CatchPanicLayer;
 
 pub use problem::Problem;
@@ -140,11 +143,16 @@ pub fn router(state: Arc<AppState>) -> Router {
 }
 
 /// Serves `state` on `listener` until `shutdown` resolves, then stops accepting, lets in-flight
-/// requests finish, ends event streams, and stops the job workers (waiting up to the configured
-/// grace).
+/// requests finish, ends event streams, and stops the job workers. Connections get the configured
+/// grace to finish (one that is still open then is dropped), and the job workers get the grace
+/// again.
+///
+/// Each connection is served by hyper with a header timeout (`--header-timeout-secs`): a client
+/// that does not finish a request head in time, or a keep-alive connection idle that long, is
+/// closed, so slow or silent clients cannot hold connections open for ever.
 ///
 /// # Errors
-/// The listener's I/O error.
+/// None so far: accept errors are logged and retried (after 1 s unless the error is the client's).
 pub async fn serve(
     listener: tokio::net::TcpListener,
     state: Arc<AppState>,
@@ -152,18 +160,71 @@ pub async fn serve(
 ) -> std::io::Result<()> {
     let app = router(Arc::clone(&state));
     let token = state.shutdown.clone();
-    let signal = async move {
-        shutdown.await;
-        token.cancel();
-    };
-    let served = axum::serve(
-        listener,
-        app.into_make_service_with_connect_info::<SocketAddr>(),
-    )
-    .with_graceful_shutdown(signal)
-    .await;
-    state.shutdown.cancel();
     let grace = state.config.shutdown_grace();
+    let header_timeout = state.config.header_timeout();
+    // every connection task holds a receiver: `closed()` resolves once all of them have ended
+    let (close_tx, close_rx) = tokio::sync::watch::channel(());
+    let mut shutdown = std::pin::pin!(shutdown);
+    loop {
+        let (stream, peer) = tokio::select! {
+            accepted = listener.accept() => match accepted {
+                Ok(accepted) => accepted,
+                Err(e) => {
+                    accept_error(&e).await;
+                    continue;
+                }
+            },
+            () = &mut shutdown => break,
+        };
+        let service = app
+            .clone()
+            .map_request(move |request: Request<hyper::body::Incoming>| {
+                let mut request = request.map(axum::body::Body::new);
+                request.extensions_mut().insert(ConnectInfo(peer));
+                request
+            });
+        let token = token.clone();
+        let close_rx = close_rx.clone();
+        tokio::spawn(async move {
+            let mut builder = ConnectionBuilder::new(TokioExecutor::new());
+            builder
+                .http1()
+                .timer(TokioTimer::new())
+                .header_read_timeout(header_timeout);
+            let connection = builder.serve_connection_with_upgrades(
+                TokioIo::new(stream),
+                TowerToHyperService::new(service),
+            );
+            let mut connection = std::pin::pin!(connection);
+            tokio::select! {
+                served = connection.as_mut() => {
+                    if let Err(e) = served {
+                        tracing::debug!(%peer, error = %e, "connection ended with an error");
+                    }
+                }
+                () = token.cancelled() => {
+                    // finish the request in flight, then close
+                    connection.as_mut().graceful_shutdown();
+                    let _ = connection.as_mut().await;
+                }
+            }
+            drop(close_rx);
+        });
+    }
+    token.cancel();
+    drop(listener);
+    drop(close_rx);
+    if tokio::time::timeout(grace, close_tx.closed())
+        .await
+        .is_err()
+    {
+        // their tasks end with the runtime
+        tracing::warn!(
+            grace_secs = grace.as_secs_f64(),
+            open = close_tx.receiver_count(),
+            "connections still open after the grace period are dropped"
+        );
+    }
     let jobs = Arc::clone(&state.jobs);
     let stopped = tokio::task::spawn_blocking(move || jobs.shutdown(grace))
         .await
@@ -174,7 +235,21 @@ pub async fn serve(
             "job workers did not stop within the grace period"
         );
     }
-    served
+    Ok(())
+}
+
+/// An accept error: the client's (reset before it was accepted) is skipped; any other (e.g. out of
+/// file descriptors) is logged and the loop waits a second before accepting again.
+async fn accept_error(e: &std::io::Error) {
+    use std::io::ErrorKind;
+    if matches!(
+        e.kind(),
+        ErrorKind::ConnectionRefused | ErrorKind::ConnectionAborted | ErrorKind::ConnectionReset
+    ) {
+        return;
+    }
+    tracing::error!(error = %e, "accept failed; retrying in 1 s");
+    tokio::time::sleep(Duration::from_secs(1)).await;
 }
 
 /// Resolves on SIGTERM or ctrl-c.
@@ -254,8 +329,11 @@ fn template_matches(template: &str, path: &str) -> bool {
             .all(|(t, p)| (t.starts_with('{') && !p.is_empty()) || t == p)
 }
 
-/// Middleware: answers 503 (a problem) when the handler has not produced a response in time.
-/// Event streams are exempt once their headers are sent (the timeout covers the head only).
+/// Middleware: answers 503 (a problem naming the limit, with `Retry-After`) when the handler has
+/// not produced a response in time; the time includes reading the body, so a client that sends its
+/// body too slowly is answered too. The handler's future is dropped, which tells a batch's blocking
+/// work to stop (see `routes::generate`). Event streams are exempt once their headers are sent (the
+/// timeout covers the head only).
 async fn timeout(State(state): State<Arc<AppState>>, request: Request, next: Next) -> Response {
     let limit: Duration = state.config.request_timeout();
     match tokio::time::timeout(limit, next.run(request)).await {
@@ -265,9 +343,14 @@ async fn timeout(State(state): State<Arc<AppState>>, request: Request, next: Nex
             "Request timeout",
             StatusCode::SERVICE_UNAVAILABLE,
             format!(
-                "the request took longer than {} s; send a smaller request or retry later",
-                limit.as_secs()
+                "the request took longer than the request timeout of {} s; send a smaller request \
+                 (a smaller batch, fewer points, no `optimize`) or retry later",
+                state.config.request_timeout_secs
             ),
+        )
+        .with_extension(
+            "timeout_secs",
+            serde_json::json!(state.config.request_timeout_secs),
         )
         .with_header(header::RETRY_AFTER, HeaderValue::from_static("1"))
         .into_response(),
