@@ -106,3 +106,58 @@ fn generate_refusals_name_the_problem_and_exit_non_zero() {
     assert!(!missing.status.success());
     assert!(String::from_utf8_lossy(&missing.stderr).contains("absent.json"));
 }
+
+#[test]
+fn start_and_end_state_flags_give_the_library_answer() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let path = dir.path().join("synthetic.json");
+    let snapshot = generate_common::synthetic_snapshot("general:6");
+    snapshot.save_atomic(&path).expect("save snapshot");
+    let start: Vec<f64> = generate_common::rest_posture()
+        .iter()
+        .map(|q| q + 0.02)
+        .collect();
+    let velocities = [0.1, -0.1, 0.05, 0.0, 0.0, -0.05, 0.1];
+    let list = |values: &[f64]| {
+        values
+            .iter()
+            .map(|v| v.to_string())
+            .collect::<Vec<_>>()
+            .join(",")
+    };
+    let output = binary()
+        .args(["generate", "--snapshot"])
+        .arg(&path)
+        .args(["--target", "0.36,-0.18,0.1", "--duration", "1.1"])
+        .args(["--start", &list(&start)])
+        .args(["--start-velocities", &list(&velocities)])
+        .args(["--end-velocities", &list(&velocities)])
+        .output()
+        .expect("run evomotion");
+    assert!(
+        output.status.success(),
+        "stderr: {}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let snapshot = Snapshot::load(&path).expect("load snapshot");
+    let mut request = GenerateRequest::to_target([0.36, -0.18, 0.1]);
+    request.duration = Some(1.1);
+    request.start = Some(evomotion::generate::StartState {
+        positions: start.clone(),
+        velocities: Some(velocities.to_vec()),
+    });
+    request.end_velocities = Some(velocities.to_vec());
+    let expected = serde_json::to_string(&generate(&snapshot, &request).expect("generate"))
+        .expect("serialise")
+        + "\n";
+    assert_eq!(String::from_utf8(output.stdout).expect("utf-8"), expected);
+    // a list that is not numbers is a usage error naming it, not a panic
+    let bad = binary()
+        .args(["generate", "--snapshot"])
+        .arg(&path)
+        .args(["--target", "0.36,-0.18,0.1", "--start", "0.1,x"])
+        .output()
+        .expect("run evomotion");
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("\"x\" is not a number"));
+}

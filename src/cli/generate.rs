@@ -25,20 +25,30 @@ pub struct GenerateArgs {
     #[arg(long)]
     pub rate: Option<f64>,
     /// Start joint positions `q1,...,qn` in rad (default: the database's rest posture).
-    #[arg(long, value_parser = parse_list, allow_hyphen_values = true)]
-    pub start: Option<Vec<f64>>,
+    #[arg(long, value_parser = parse_joint_values, allow_hyphen_values = true)]
+    pub start: Option<JointValues>,
     /// Start joint velocities `v1,...,vn` in rad/s (default zero; needs --start).
-    #[arg(long, value_parser = parse_list, allow_hyphen_values = true, requires = "start")]
-    pub start_velocities: Option<Vec<f64>>,
+    #[arg(long, value_parser = parse_joint_values, allow_hyphen_values = true, requires = "start")]
+    pub start_velocities: Option<JointValues>,
     /// End joint velocities `v1,...,vn` in rad/s (default zero).
-    #[arg(long, value_parser = parse_list, allow_hyphen_values = true)]
-    pub end_velocities: Option<Vec<f64>>,
+    #[arg(long, value_parser = parse_joint_values, allow_hyphen_values = true)]
+    pub end_velocities: Option<JointValues>,
     /// Run the minimum-torque local optimiser on this motion.
     #[arg(long)]
     pub optimize: bool,
     /// A whole request as a JSON file (the body of `POST /generate`); flags given override its fields.
     #[arg(long)]
     pub request: Option<PathBuf>,
+}
+
+/// One value per joint, parsed from `a,b,c`. A newtype, because clap's derive reads a bare
+/// `Option<Vec<_>>` field as a repeated argument, which does not match a parser returning the
+/// whole list (it panicked on `--start` before).
+#[derive(Debug, Clone, PartialEq)]
+pub struct JointValues(pub Vec<f64>);
+
+fn parse_joint_values(text: &str) -> Result<JointValues, String> {
+    parse_list(text).map(JointValues)
 }
 
 fn parse_list(text: &str) -> Result<Vec<f64>, String> {
@@ -89,14 +99,14 @@ pub fn run(args: GenerateArgs) -> anyhow::Result<()> {
     if args.rate.is_some() {
         request.rate_hz = args.rate;
     }
-    if let Some(positions) = args.start {
+    if let Some(JointValues(positions)) = args.start {
         request.start = Some(StartState {
             positions,
-            velocities: args.start_velocities,
+            velocities: args.start_velocities.map(|JointValues(v)| v),
         });
     }
-    if args.end_velocities.is_some() {
-        request.end_velocities = args.end_velocities;
+    if let Some(JointValues(velocities)) = args.end_velocities {
+        request.end_velocities = Some(velocities);
     }
     if args.optimize {
         request.optimize = true;

@@ -319,7 +319,7 @@ pub(super) const COSTS_TITLE: &str = "Torque cost per generation (paper Fig. 4) 
 
 /// Title of the workspace plot.
 pub(super) const WORKSPACE_TITLE: &str = "Workspace, top view (x forward, y left, m): conditions (dots), \
-     cells (rectangles), validation targets (grey +), A and B";
+     cells (rectangles), validation targets (grey ×), A and B (black ×)";
 
 /// Title of the joint-trajectory plot to target `name` under the structures `labels`.
 pub(super) fn trajectories_title(name: &str, target: [f64; 3], labels: &[&str]) -> String {
