@@ -327,7 +327,7 @@ paths:
         answered with the primitives' mean duration at 50 Hz from one rest posture, and the means
         go into `row`. The similarity is the RMS joint distance to the motions of a general
         structure: the snapshot itself when it is general (so 0), else its own primitives
-        restructured as the default general structure `general:8` (`similarity_reference` says which). Human-likeness is the
+        restructured as the default general structure `general:6` (`similarity_reference` says which). Human-likeness is the
         leave-one-subject-out RMS against the real reaches (null with fewer than two subjects).
         The answer lists its plots' URLs. Computed once per snapshot and grid, then cached.
       responses:

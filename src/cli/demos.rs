@@ -83,7 +83,7 @@ pub struct ImportArgs {
     #[arg(long, default_value = "db_snapshots/human.json")]
     pub out: PathBuf,
     /// Database structure: general:K, clustered:NXxNYxNZ:PER_CELL, type1 or type2.
-    #[arg(long, default_value = "general:8")]
+    #[arg(long, default_value = "general:6")]
     pub structure: String,
     /// Snapshot id (default: `human-gen0`, or derived from the content with --joints).
     #[arg(long)]

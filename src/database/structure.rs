@@ -27,15 +27,18 @@ use std::str::FromStr;
 
 use super::DatabaseError;
 
-/// Default neighbour count of the general structure, chosen by measurement.
+/// Default neighbour count of the general structure, chosen by measurement of quality and speed.
 ///
 /// The online model (paper eq. 5) uses three principal components, which needs at least four
 /// primitives (rank ≤ k − 1). Leave-one-subject-out on the shipped human reaches
-/// (`evomotion quality loso --structure general:K`, K = 3…12, README "Choosing k") is most
-/// human-like at k = 8: mean RMS joint distance to the held-out real reaches 12.7° (k = 6: 13.6°,
-/// k = 4: 14.9°, k = 12: 13.6°), every reach answered, and the same or better on the evolved
-/// database. Fewer neighbours follow single noisy reaches; more blur the local shape.
-pub const DEFAULT_GENERAL_K: usize = 8;
+/// (`evomotion quality loso --structure general:K`, K = 3…12, README "Choosing k") gives a mean
+/// RMS joint distance to the held-out real reaches of 12.7° at k = 8 and 13.6° at k = 6 (k = 4:
+/// 14.9°, k = 12: 13.6°): k = 8 is nominally the most human-like, but the difference is about one
+/// standard error of the 36-reach mean (per-reach distances spread 8–18°). The cost is not within
+/// noise: select + PCA + boundary solve takes 29.9 µs at k = 6 and 43.1 µs at k = 8, and a whole
+/// request 129 µs p50 at k = 8 (`benches/selection.rs`, `benches/generate.rs`, quiet machine). So
+/// k = 6: inside the 30 µs budget, at a human-likeness k = 8 does not measurably beat.
+pub const DEFAULT_GENERAL_K: usize = 6;
 
 /// A database structure and its parameters, as written in a spec string.
 ///

@@ -204,7 +204,7 @@ async fn every_listed_plot_is_an_svg_with_its_title() {
     let fetch = |name: &str| text(format!("/snapshots/{id}/report/plots/{name}{QUERY}"));
     // the snapshot is drawn against its general reference
     let trajectories = fetch("trajectories_A").await;
-    assert!(trajectories.contains("general:8 reference"));
+    assert!(trajectories.contains("general:6 reference"));
     assert!(trajectories.contains(&id));
     // one rectangle per cell of the clustered snapshot
     let workspace = fetch("workspace").await;
