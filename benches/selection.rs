@@ -57,10 +57,10 @@ fn synthesise(
 fn bench_selection(c: &mut Criterion) {
     let general = synthetic::database(36, StructureSpec::General { k: 6 });
     let clustered = general.restructure(StructureSpec::TYPE1).expect("type 1");
-    // the default general structure (k = DEFAULT_GENERAL_K = 8)
+    // k = 8, the more human-like but slower choice of DEFAULT_GENERAL_K's doc
     let general_default = general
-        .restructure(StructureSpec::default())
-        .expect("default general");
+        .restructure(StructureSpec::General { k: 8 })
+        .expect("general k = 8");
     // a target between the stored conditions
     let a = general.primitives()[3].condition;
     let b = general.primitives()[17].condition;
@@ -88,7 +88,7 @@ fn bench_selection(c: &mut Criterion) {
     for (name, db, cached) in [
         ("select_pca3_boundary_general_k6_36x7", &general, false),
         (
-            "select_pca3_boundary_general_default_k8_36x7",
+            "select_pca3_boundary_general_k8_36x7",
             &general_default,
             false,
         ),

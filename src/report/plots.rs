@@ -49,7 +49,13 @@ fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {
     if !lo.is_finite() {
         return (0.0, 1.0);
     }
-    let pad = ((hi - lo) * 0.08).max(1e-6 * hi.abs().max(1.0));
+    // a constant series (the waist the humans never turned) gets a readable ±0.05 window, so its
+    // axis ticks are distinct numbers rather than a column of "0.0"
+    let pad = if hi - lo < 1e-6 {
+        0.05
+    } else {
+        (hi - lo) * 0.08
+    };
     (lo - pad, hi + pad)
 }
 
