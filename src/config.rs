@@ -89,6 +89,12 @@ pub struct Config {
     #[arg(long, env = "EVOMOTION_GENERATE_OFFLOAD", default_value_t = true, action = clap::ArgAction::Set)]
     pub generate_offload: bool,
 
+    /// How many offloaded `POST /generate` computations run at once (default 0: one more than the
+    /// cores). The rest wait in arrival order. On this 2-core machine 3 measured p99 8.3–9.8 ms at
+    /// 5300–5550 req/s under 32 connections, against 12.6 ms at 5129 req/s unbounded (benches/README.md).
+    #[arg(long, env = "EVOMOTION_GENERATE_CONCURRENCY", default_value_t = 0)]
+    pub generate_concurrency: usize,
+
     /// Log format: `human` or `json` (default human; the level comes from `RUST_LOG`, default info).
     #[arg(long, env = "EVOMOTION_LOG_FORMAT", default_value = "human")]
     pub log_format: LogFormat,
@@ -230,8 +236,17 @@ impl Config {
             header_timeout_secs: 30.0,
             shutdown_grace_secs: 10,
             generate_offload: true,
+            generate_concurrency: 0,
             log_format: LogFormat::Human,
             admin_token: None,
+        }
+    }
+
+    /// `--generate-concurrency`, with 0 resolved to one more than the cores.
+    pub fn effective_generate_concurrency(&self) -> usize {
+        match self.generate_concurrency {
+            0 => std::thread::available_parallelism().map_or(2, |n| n.get()) + 1,
+            n => n,
         }
     }
 
@@ -260,6 +275,11 @@ impl Config {
         at_least("--max-generations", 1, u64::from(self.max_generations))?;
         at_most("--max-generations", 1000, u64::from(self.max_generations))?;
         at_least("--evolve-threads", 1, self.evolve_threads as u64)?;
+        at_most(
+            "--generate-concurrency",
+            1024,
+            self.generate_concurrency as u64,
+        )?;
         at_most("--evolve-threads", 256, self.evolve_threads as u64)?;
         at_least("--body-limit-bytes", 1024, self.body_limit_bytes as u64)?;
         at_least("--upload-limit-bytes", 1024, self.upload_limit_bytes as u64)?;
@@ -322,6 +342,7 @@ impl Config {
             "header_timeout_secs": self.header_timeout_secs,
             "shutdown_grace_secs": self.shutdown_grace_secs,
             "generate_offload": self.generate_offload,
+            "generate_concurrency": self.effective_generate_concurrency(),
             "log_format": self.log_format.to_string(),
             "admin_token_set": self.admin_token.is_some(),
         })
@@ -358,6 +379,20 @@ mod tests {
         let mut config = Config::for_dir("x");
         config.admin_token = AdminToken::new("short");
         assert!(matches!(config.validate(), Err(ConfigError::ShortToken)));
+        let mut config = Config::for_dir("x");
+        config.generate_concurrency = 5000;
+        let err = config.validate().unwrap_err().to_string();
+        assert!(err.contains("--generate-concurrency"), "{err}");
+    }
+
+    #[test]
+    fn generate_concurrency_zero_means_one_more_than_the_cores() {
+        let mut config = Config::for_dir("x");
+        let cores = std::thread::available_parallelism().map_or(2, |n| n.get());
+        assert_eq!(config.effective_generate_concurrency(), cores + 1);
+        assert_eq!(config.summary()["generate_concurrency"], cores + 1);
+        config.generate_concurrency = 1;
+        assert_eq!(config.effective_generate_concurrency(), 1);
     }
 
     #[test]

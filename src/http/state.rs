@@ -31,6 +31,12 @@ pub struct AppState {
     pub shutdown: CancellationToken,
     /// Computed snapshot reports (`GET /snapshots/{id}/report`).
     pub reports: Arc<ReportCache>,
+    /// Admission to the `/generate` computation on the blocking pool
+    /// (`--generate-concurrency` permits, default cores + 1), so requests wait their turn in
+    /// order (first come, first served) instead of all sharing the cores at once, which stretches
+    /// every request and most of all the tail; it also bounds the blocking threads `/generate`
+    /// can hold.
+    pub compute: Arc<tokio::sync::Semaphore>,
 }
 
 /// Why the service could not start.
@@ -95,6 +101,9 @@ impl AppState {
         )?;
         let document: serde_json::Value = serde_yaml::from_str(OPENAPI_YAML)?;
         let openapi = Bytes::from(serde_json::to_vec(&document)?);
+        let compute = Arc::new(tokio::sync::Semaphore::new(
+            config.effective_generate_concurrency(),
+        ));
         Ok(Self {
             config,
             store,
@@ -103,6 +112,7 @@ impl AppState {
             openapi,
             shutdown: CancellationToken::new(),
             reports: Arc::new(ReportCache::new(REPORT_CACHE_ENTRIES, REPORT_QUEUE)),
+            compute,
         })
     }
 }

@@ -157,3 +157,27 @@ async fn batch_answers_are_bounded_in_points_and_the_document_says_the_bound() {
         "{described}"
     );
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn concurrent_requests_beyond_the_compute_permits_wait_their_turn_and_all_succeed() {
+    let app = crate::helpers::spawn_app_in(crate::helpers::snapshot_dir(), |c| {
+        c.generate_concurrency = 1;
+    })
+    .await;
+    assert_eq!(app.state.compute.available_permits(), 1);
+    let requests: Vec<Value> = (0..8)
+        .map(|i| json!({ "target": covered_target(&app, i), "duration": 1.0, "rate_hz": 20.0 }))
+        .collect();
+    let answers = futures_util::future::join_all(
+        requests
+            .iter()
+            .map(|request| app.post("/generate", "/generate", request)),
+    )
+    .await;
+    for (request, answer) in requests.iter().zip(&answers) {
+        assert_eq!(answer.status, 200, "{answer:#?}");
+        assert_eq!(answer.body, expected(&app, request));
+    }
+    // every permit came back
+    assert_eq!(app.state.compute.available_permits(), 1);
+}

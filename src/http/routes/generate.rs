@@ -58,7 +58,12 @@ pub async fn generate_one(
     let snapshot = state.store.active().ok_or_else(Problem::not_ready)?;
     if state.config.generate_offload {
         // the answer is serialised here too: most of the CPU goes into the JSON of the points
+        let permit = Arc::clone(&state.compute)
+            .acquire_owned()
+            .await
+            .map_err(|e| Problem::internal(&e))?;
         let body = tokio::task::spawn_blocking(move || {
+            let _permit = permit;
             generate(&snapshot, &request).map(|answer| serde_json::to_vec(&answer))
         })
         .await
