@@ -1,4 +1,4 @@
-//! Synthesis kernels: per-joint PCA (both routes) and the boundary solves of a 7-joint request.
+//! Synthesis kernels: per-joint PCA (every route) and the boundary solves of a 7-joint request.
 //!
 //! Run: `cargo bench --bench synthesis -- --warm-up-time 1 --measurement-time 3`.
 //! Inputs (random smooth joint paths on the 101-sample grid) are drawn once, outside the timed loops.
@@ -10,36 +10,16 @@ use evomotion::motion::{
     GRID_INTERVALS, GRID_SAMPLES, JointBasis, JointBoundary, PcaRoute, fit_joint_basis,
     fit_joint_basis_with, solve_boundary, solve_boundary_line,
 };
+use rand::SeedableRng;
 use rand::rngs::StdRng;
-use rand::{Rng, SeedableRng};
+
+// the motion tests' path generator (its `super::{GRID_INTERVALS, GRID_SAMPLES}` are imported above)
+#[path = "../src/motion/test_paths.rs"]
+#[allow(dead_code, reason = "the bench uses smooth_path only")]
+mod test_paths;
+use test_paths::smooth_path;
 
 const JOINTS: usize = 7;
-
-fn smooth_path(rng: &mut StdRng) -> Vec<f64> {
-    let c0: f64 = rng.random_range(-1.0..1.0);
-    let c1: f64 = rng.random_range(-1.0..1.0);
-    let terms: Vec<(f64, f64)> = (0..4)
-        .map(|_| {
-            (
-                rng.random_range(-0.5..0.5),
-                rng.random_range(0.0..std::f64::consts::TAU),
-            )
-        })
-        .collect();
-    (0..GRID_SAMPLES)
-        .map(|k| {
-            let s = k as f64 / GRID_INTERVALS as f64;
-            c0 + c1 * s
-                + terms
-                    .iter()
-                    .enumerate()
-                    .map(|(f, (a, phase))| {
-                        a * ((f + 1) as f64 * std::f64::consts::PI * s + phase).sin()
-                    })
-                    .sum::<f64>()
-        })
-        .collect()
-}
 
 fn pca(c: &mut Criterion) {
     let mut group = c.benchmark_group("pca_one_joint");

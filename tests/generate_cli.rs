@@ -11,6 +11,25 @@ fn binary() -> Command {
     Command::new(env!("CARGO_BIN_EXE_evomotion"))
 }
 
+/// Asserts the run succeeded and printed exactly the library's answer to `request` on the snapshot
+/// file at `path`, one JSON line.
+fn assert_prints_library_answer(
+    output: std::process::Output,
+    path: &std::path::Path,
+    request: &GenerateRequest,
+) {
+    assert!(
+        output.status.success(),
+        "stderr: {}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let snapshot = Snapshot::load(path).expect("load snapshot");
+    let expected = serde_json::to_string(&generate(&snapshot, request).expect("generate"))
+        .expect("serialise")
+        + "\n";
+    assert_eq!(String::from_utf8(output.stdout).expect("utf-8"), expected);
+}
+
 #[test]
 fn generate_prints_the_library_answer_as_json() {
     let dir = tempfile::tempdir().expect("temp dir");
@@ -31,19 +50,10 @@ fn generate_prints_the_library_answer_as_json() {
         ])
         .output()
         .expect("run evomotion");
-    assert!(
-        output.status.success(),
-        "stderr: {}",
-        String::from_utf8_lossy(&output.stderr)
-    );
-    let snapshot = Snapshot::load(&path).expect("load snapshot");
     let mut request = GenerateRequest::to_target([0.36, -0.18, 0.1]);
     request.duration = Some(1.1);
     request.rate_hz = Some(50.0);
-    let expected = serde_json::to_string(&generate(&snapshot, &request).expect("generate"))
-        .expect("serialise")
-        + "\n";
-    assert_eq!(String::from_utf8(output.stdout).expect("utf-8"), expected);
+    assert_prints_library_answer(output, &path, &request);
 
     // the same request as a file gives the same bytes
     let request_path = dir.path().join("request.json");
@@ -59,11 +69,7 @@ fn generate_prints_the_library_answer_as_json() {
         .arg(&request_path)
         .output()
         .expect("run evomotion");
-    assert!(from_file.status.success());
-    assert_eq!(
-        String::from_utf8(from_file.stdout).expect("utf-8"),
-        expected
-    );
+    assert_prints_library_answer(from_file, &path, &request);
 }
 
 #[test]
@@ -134,12 +140,6 @@ fn start_and_end_state_flags_give_the_library_answer() {
         .args(["--end-velocities", &list(&velocities)])
         .output()
         .expect("run evomotion");
-    assert!(
-        output.status.success(),
-        "stderr: {}",
-        String::from_utf8_lossy(&output.stderr)
-    );
-    let snapshot = Snapshot::load(&path).expect("load snapshot");
     let mut request = GenerateRequest::to_target([0.36, -0.18, 0.1]);
     request.duration = Some(1.1);
     request.start = Some(evomotion::generate::StartState {
@@ -147,10 +147,7 @@ fn start_and_end_state_flags_give_the_library_answer() {
         velocities: Some(velocities.to_vec()),
     });
     request.end_velocities = Some(velocities.to_vec());
-    let expected = serde_json::to_string(&generate(&snapshot, &request).expect("generate"))
-        .expect("serialise")
-        + "\n";
-    assert_eq!(String::from_utf8(output.stdout).expect("utf-8"), expected);
+    assert_prints_library_answer(output, &path, &request);
     // a list that is not numbers is a usage error naming it, not a panic
     let bad = binary()
         .args(["generate", "--snapshot"])

@@ -92,15 +92,17 @@ pub fn roughness(samples: &DMatrix<f64>) -> f64 {
 
 /// The demonstrations that are glitches ([`GLITCH_FACTOR`] × the median [`roughness`]).
 pub fn glitches(demos: &[Demonstration]) -> Vec<&Demonstration> {
-    let mut values: Vec<f64> = demos.iter().map(|d| roughness(&d.samples)).collect();
-    if values.is_empty() {
+    let values: Vec<f64> = demos.iter().map(|d| roughness(&d.samples)).collect();
+    let mut sorted = values.clone();
+    sorted.sort_by(f64::total_cmp);
+    let Some(&median) = sorted.get(sorted.len() / 2) else {
         return Vec::new();
-    }
-    values.sort_by(f64::total_cmp);
-    let limit = GLITCH_FACTOR * values[values.len() / 2];
+    };
     demos
         .iter()
-        .filter(|d| roughness(&d.samples) > limit)
+        .zip(&values)
+        .filter(|(_, r)| **r > GLITCH_FACTOR * median)
+        .map(|(d, _)| d)
         .collect()
 }
 
