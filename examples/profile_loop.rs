@@ -1,0 +1,87 @@
+//! A plain loop of one hot path, to profile with callgrind (instruction counts do not depend on
+//! what else the machine is doing):
+//!
+//! ```sh
+//! cargo build --release --example profile_loop
+//! valgrind --tool=callgrind target/release/examples/profile_loop generate 1000
+//! valgrind --tool=callgrind target/release/examples/profile_loop pca 20000
+//! callgrind_annotate --inclusive=yes callgrind.out.*
+//! ```
+//!
+//! `generate`: `generate::generate` on `db_snapshots/default.json` for its 36 conditions shifted by
+//! (+2, −2, +1) cm, 1 s at 100 Hz, cycled (the requests of `benches/generate.rs`). `pca`:
+//! `fit_joint_basis` of six smooth 101-sample paths, three components.
+
+use std::path::Path;
+use std::time::Instant;
+
+use evomotion::generate::{GenerateRequest, generate};
+use evomotion::motion::{GRID_SAMPLES, fit_joint_basis};
+use evomotion::snapshot::Snapshot;
+
+fn main() {
+    let mut args = std::env::args().skip(1);
+    let what = args.next().unwrap_or_else(|| "generate".to_owned());
+    let count: usize = args
+        .next()
+        .map(|a| a.parse().expect("the count is a whole number"))
+        .unwrap_or(1000);
+    let start = Instant::now();
+    let checksum = match what.as_str() {
+        "generate" => generate_loop(count),
+        "pca" => pca_loop(count),
+        other => panic!("unknown loop `{other}`: use `generate` or `pca`"),
+    };
+    eprintln!(
+        "{what}: {count} calls, {:.1} µs per call (checksum {checksum})",
+        start.elapsed().as_secs_f64() * 1e6 / count as f64
+    );
+}
+
+fn generate_loop(count: usize) -> f64 {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("db_snapshots/default.json");
+    let snapshot = Snapshot::load(&path).expect("the shipped default snapshot loads");
+    let requests: Vec<GenerateRequest> = snapshot
+        .database
+        .primitives()
+        .iter()
+        .map(|p| {
+            let c = p.condition;
+            let mut request = GenerateRequest::to_target([c[0] + 0.02, c[1] - 0.02, c[2] + 0.01]);
+            request.duration = Some(1.0);
+            request.rate_hz = Some(100.0);
+            request
+        })
+        .filter(|r| generate(&snapshot, r).is_ok())
+        .collect();
+    (0..count)
+        .map(|i| {
+            generate(&snapshot, &requests[i % requests.len()])
+                .expect("a reachable request")
+                .measures
+                .torque_cost
+        })
+        .sum()
+}
+
+fn pca_loop(count: usize) -> f64 {
+    let paths: Vec<Vec<f64>> = (0..6)
+        .map(|i| {
+            let f = i as f64;
+            (0..GRID_SAMPLES)
+                .map(|s| {
+                    let s = s as f64 / (GRID_SAMPLES - 1) as f64;
+                    (3.0 * s * (f + 1.0)).sin() + 0.1 * f * s * s
+                })
+                .collect()
+        })
+        .collect();
+    let views: Vec<&[f64]> = paths.iter().map(Vec::as_slice).collect();
+    (0..count)
+        .map(|_| {
+            fit_joint_basis(std::hint::black_box(&views), 3)
+                .expect("finite paths")
+                .components[0][3]
+        })
+        .sum()
+}
