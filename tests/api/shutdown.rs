@@ -52,6 +52,9 @@ async fn wait_until_refused(server: &ServeProcess) {
             match TcpStream::connect(server.addr).await {
                 Ok(stream) => drop(stream),
                 Err(e) if e.kind() == ErrorKind::ConnectionRefused => return,
+                // a connection still in the backlog when the listener closed is reset: the
+                // listener is going; the next attempt tells whether it is gone
+                Err(e) if e.kind() == ErrorKind::ConnectionReset => {}
                 Err(e) => panic!("connect failed otherwise than refused: {e}"),
             }
             tokio::time::sleep(Duration::from_millis(5)).await;
