@@ -92,7 +92,7 @@ fn boundary_conditions_hold_for_a_non_rest_start_and_non_zero_end_velocities() {
         }
         // and the returned samples carry the same boundary state
         let response = ok(snapshot, &request);
-        let first = &response.points[0];
+        let first = response.points.first().expect("points");
         let end = response.points.last().expect("points");
         assert_eq!(first.time_from_start, 0.0);
         assert_close(end.time_from_start, 1.3, 1e-12, "last time");
@@ -116,7 +116,7 @@ fn default_start_is_the_rest_posture_at_rest_and_ends_at_rest() {
     let snapshot = general();
     let response = ok(snapshot, &GenerateRequest::to_target([0.35, -0.15, 0.1]));
     let rest = snapshot.database.rest_posture();
-    let first = &response.points[0];
+    let first = response.points.first().expect("points");
     let end = response.points.last().expect("points");
     for (j, &q) in rest.iter().enumerate() {
         assert_close(first.positions[j], q, 1e-9, "rest position");
@@ -133,7 +133,7 @@ fn reach_error_is_within_one_millimetre_on_a_grid_of_reachable_targets() {
         for target in workspace_targets() {
             let response = ok(snapshot, &GenerateRequest::to_target(target));
             let end = response.points.last().expect("points");
-            let tip = tip_position(model, &mut data, &end.positions).expect("fk");
+            let tip = tip_position(model, &mut data, end.positions).expect("fk");
             let error = ((tip[0] - target[0]).powi(2)
                 + (tip[1] - target[1]).powi(2)
                 + (tip[2] - target[2]).powi(2))
@@ -188,24 +188,19 @@ fn effort_is_inverse_dynamics_of_exactly_the_returned_samples() {
         let tau = rnea(
             model,
             &mut data,
-            &point.positions,
-            &point.velocities,
-            &point.accelerations,
+            point.positions,
+            point.velocities,
+            point.accelerations,
         )
         .expect("rnea");
-        assert_eq!(
-            tau,
-            point.effort.as_slice(),
-            "effort at t = {}",
-            point.time_from_start
-        );
+        assert_eq!(tau, point.effort, "effort at t = {}", point.time_from_start);
         for (p, t) in peak.iter_mut().zip(tau) {
             *p = p.max(t.abs());
         }
     }
     assert_eq!(peak, response.measures.peak_effort);
     let times: Vec<f64> = response.points.iter().map(|p| p.time_from_start).collect();
-    let efforts: Vec<Vec<f64>> = response.points.iter().map(|p| p.effort.clone()).collect();
+    let efforts: Vec<Vec<f64>> = response.points.iter().map(|p| p.effort.to_vec()).collect();
     let cost = trapezoid_torque_cost(&times, &efforts);
     assert_close(
         response.measures.torque_cost,
@@ -235,7 +230,7 @@ fn velocities_and_accelerations_agree_with_finite_differences_of_positions() {
     request.rate_hz = Some(1000.0);
     let response = ok(snapshot, &request);
     let h = 1e-3;
-    let points = &response.points;
+    let points: Vec<_> = response.points.iter().collect();
     let mut worst_v = 0.0_f64;
     let mut worst_a = 0.0_f64;
     let mut scale_v = 0.0_f64;
@@ -296,7 +291,7 @@ fn the_output_is_sampled_at_the_rate_with_the_last_point_exactly_at_t() {
         assert_eq!(point_count(duration, rate), expected);
         let last = response.points.last().expect("points");
         assert_eq!(last.time_from_start, duration);
-        for (k, p) in response.points[..expected - 1].iter().enumerate() {
+        for (k, p) in response.points.iter().take(expected - 1).enumerate() {
             assert_close(p.time_from_start, k as f64 / rate, 1e-12, "sample time");
         }
         assert_eq!(response.measures.duration, duration);
@@ -539,7 +534,10 @@ fn optimize_keeps_the_boundary_conditions_and_lowers_the_torque_cost() {
     assert_eq!(optimized.provenance.optimization_note, None);
     assert_eq!(plain.provenance.optimization_note, None);
     assert_eq!(optimized.points.len(), plain.points.len());
-    let (a0, b0) = (&plain.points[0], &optimized.points[0]);
+    let (a0, b0) = (
+        plain.points.first().expect("points"),
+        optimized.points.first().expect("points"),
+    );
     let (a1, b1) = (
         plain.points.last().expect("points"),
         optimized.points.last().expect("points"),

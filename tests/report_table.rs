@@ -98,11 +98,11 @@ fn table_numbers_are_recomputed_and_svgs_are_well_formed() {
                 .iter()
                 .map(|p| 0.5 * p.effort.iter().map(|x| x * x).sum::<f64>())
                 .collect();
-            let last_dt = r.points.last().unwrap().time_from_start
-                - r.points[r.points.len() - 2].time_from_start;
+            let times: Vec<f64> = r.points.iter().map(|p| p.time_from_start).collect();
+            let last_dt = times[times.len() - 1] - times[times.len() - 2];
             let mut j = 0.0;
             for k in 1..e.len() {
-                let h = r.points[k].time_from_start - r.points[k - 1].time_from_start;
+                let h = times[k] - times[k - 1];
                 assert!(h <= dt + 1e-9 && (k < e.len() - 1 || (h - last_dt).abs() < 1e-12));
                 j += 0.5 * h * (e[k] + e[k - 1]);
             }
@@ -117,7 +117,7 @@ fn table_numbers_are_recomputed_and_svgs_are_well_formed() {
             let mut sq = 0.0;
             let mut count = 0usize;
             for (p, p0) in r.points.iter().zip(&r0.points) {
-                for (a, b) in p.positions.iter().zip(&p0.positions) {
+                for (a, b) in p.positions.iter().zip(p0.positions) {
                     sq += (a - b) * (a - b);
                     count += 1;
                 }

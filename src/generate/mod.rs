@@ -65,8 +65,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::database::{Database, Selection};
 use crate::motion::{
-    self, GRID_SAMPLES, JointBasis, JointBoundary, MotionBasis, Resampled, Trajectory,
-    fit_motion_basis, solve_boundary,
+    self, GRID_SAMPLES, JointBasis, JointBoundary, MotionBasis, Prepared, Resampled, Trajectory,
+    fit_motion_basis, solve_boundary_prepared,
 };
 use crate::robot::{self, IkOptions, RobotData, RobotModel};
 use crate::snapshot::Snapshot;
@@ -173,19 +173,94 @@ pub struct SnapshotRef {
     pub checksum: String,
 }
 
-/// One output sample (ROS `JointTrajectoryPoint`).
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct TrajectoryPoint {
+/// One output sample (ROS `JointTrajectoryPoint`), borrowed from [`Points`].
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct TrajectoryPoint<'a> {
     /// Time since the start of the motion, seconds.
     pub time_from_start: f64,
     /// Joint positions, rad.
-    pub positions: Vec<f64>,
+    pub positions: &'a [f64],
     /// Joint velocities, rad/s.
-    pub velocities: Vec<f64>,
+    pub velocities: &'a [f64],
     /// Joint accelerations, rad/s².
-    pub accelerations: Vec<f64>,
+    pub accelerations: &'a [f64],
     /// Joint torques by inverse dynamics of exactly this sample, N·m.
-    pub effort: Vec<f64>,
+    pub effort: &'a [f64],
+}
+
+/// The samples of an answer, from t = 0 to t = T inclusive. Stored flat (one allocation per
+/// quantity rather than four per sample, which measurably cost a tenth of a request); serialises
+/// as the JSON array of [`TrajectoryPoint`] objects.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Points {
+    samples: Resampled,
+    /// Sample-major like `samples`: sample `k`, joint `j` at `k · nv + j`.
+    effort: Vec<f64>,
+}
+
+impl Points {
+    /// Number of samples.
+    pub fn len(&self) -> usize {
+        self.samples.len()
+    }
+
+    /// Whether there are no samples (never, for an answer).
+    pub fn is_empty(&self) -> bool {
+        self.samples.is_empty()
+    }
+
+    /// Sample `k`, if there is one.
+    pub fn get(&self, k: usize) -> Option<TrajectoryPoint<'_>> {
+        (k < self.len()).then(|| {
+            let nv = self.samples.nv;
+            TrajectoryPoint {
+                time_from_start: self.samples.times[k],
+                positions: self.samples.position(k),
+                velocities: self.samples.velocity(k),
+                accelerations: self.samples.acceleration(k),
+                effort: &self.effort[k * nv..(k + 1) * nv],
+            }
+        })
+    }
+
+    /// The first sample (t = 0).
+    pub fn first(&self) -> Option<TrajectoryPoint<'_>> {
+        self.get(0)
+    }
+
+    /// The last sample (t = T).
+    pub fn last(&self) -> Option<TrajectoryPoint<'_>> {
+        self.len().checked_sub(1).and_then(|k| self.get(k))
+    }
+
+    /// The samples in time order.
+    pub fn iter(&self) -> impl ExactSizeIterator<Item = TrajectoryPoint<'_>> + '_ {
+        (0..self.len()).map(|k| self.get(k).expect("k < len"))
+    }
+
+    /// Positions, velocities and accelerations of all samples, flat.
+    pub fn samples(&self) -> &Resampled {
+        &self.samples
+    }
+
+    /// Efforts of all samples, flat and sample-major (sample `k`, joint `j` at `k · nv + j`).
+    pub fn effort(&self) -> &[f64] {
+        &self.effort
+    }
+}
+
+impl<'a> IntoIterator for &'a Points {
+    type Item = TrajectoryPoint<'a>;
+    type IntoIter = Box<dyn ExactSizeIterator<Item = TrajectoryPoint<'a>> + 'a>;
+    fn into_iter(self) -> Self::IntoIter {
+        Box::new(self.iter())
+    }
+}
+
+impl Serialize for Points {
+    fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        serializer.collect_seq(self.iter())
+    }
 }
 
 /// Quality measures of the returned motion.
@@ -243,7 +318,7 @@ pub struct GenerateResponse {
     /// Joint names, base to tip.
     pub joint_names: Vec<String>,
     /// The samples, from t = 0 to t = T inclusive.
-    pub points: Vec<TrajectoryPoint>,
+    pub points: Points,
     /// Quality measures.
     pub measures: Measures,
     /// Provenance.
@@ -648,10 +723,13 @@ fn solve_joint(
     out: &mut [f64],
     candidate: &mut [f64],
 ) -> Result<usize, GenerateError> {
+    let boundary_error = |e| GenerateError::internal("solving the boundary conditions", e);
+    // the basis's functionals once, for all of the solves below
+    let prepared = Prepared::new(basis, cap).map_err(boundary_error)?;
     let mut best: Option<(f64, usize)> = None;
     for m in (0..=cap).rev() {
-        let used = solve_boundary(basis, m, boundary, candidate)
-            .map_err(|e| GenerateError::internal("solving the boundary conditions", e))?;
+        let used = solve_boundary_prepared(basis, &prepared, m, boundary, candidate)
+            .map_err(boundary_error)?;
         let departure: f64 = candidate
             .iter()
             .zip(&basis.mean)
@@ -711,7 +789,7 @@ fn solve_within_limits(
             let outputs = resampled
                 .times
                 .iter()
-                .zip(&resampled.positions)
+                .zip(resampled.positions.chunks_exact(nv))
                 .map(|(&t, q)| (t, q[j]));
             if let Some((_, time, value)) =
                 worst_violation(lower[j], upper[j], knots.chain(outputs))
@@ -804,7 +882,7 @@ fn optimize_synthesis(
         .map_err(|e| GenerateError::internal("sampling the optimised trajectory", e))?;
     // the optimiser bounds z by the limits at the knots; the output samples are checked here too
     let (lower, upper) = (model.lower_limits(), model.upper_limits());
-    for q in &resampled.positions {
+    for q in resampled.positions.chunks_exact(resampled.nv) {
         for j in 0..q.len() {
             if q[j] < lower[j] - LIMIT_SLACK || q[j] > upper[j] + LIMIT_SLACK {
                 synthesis.optimization_note = Some(format!(
@@ -835,25 +913,28 @@ fn respond(
     let support = support(database, &synthesis.target);
     let squared_jerk_cost = synthesis.trajectory.squared_jerk_cost();
     let duration = synthesis.trajectory.duration;
-    let Resampled {
-        times,
-        positions,
-        velocities,
-        accelerations,
-    } = synthesis.samples;
-    let mut points = Vec::with_capacity(times.len());
+    let samples = synthesis.samples;
+    let count = samples.len();
+    let mut effort = vec![0.0; count * nv];
     let mut peak_effort = vec![0.0_f64; nv];
     // ½∫‖τ‖²dt by the trapezoid rule over exactly the returned samples
     let mut torque_cost = 0.0;
     let mut previous: Option<(f64, f64)> = None;
-    for (((time, q), v), a) in times
-        .into_iter()
-        .zip(positions)
-        .zip(velocities)
-        .zip(accelerations)
+    for (k, (&time, out)) in samples
+        .times
+        .iter()
+        .zip(effort.chunks_exact_mut(nv))
+        .enumerate()
     {
-        let tau = robot::rnea(model, data, &q, &v, &a)
-            .map_err(|e| GenerateError::internal("computing inverse dynamics", e))?;
+        let tau = robot::rnea(
+            model,
+            data,
+            samples.position(k),
+            samples.velocity(k),
+            samples.acceleration(k),
+        )
+        .map_err(|e| GenerateError::internal("computing inverse dynamics", e))?;
+        out.copy_from_slice(tau);
         let squared: f64 = tau.iter().map(|t| t * t).sum();
         if let Some((t_prev, s_prev)) = previous {
             torque_cost += 0.25 * (time - t_prev) * (s_prev + squared);
@@ -862,18 +943,13 @@ fn respond(
         for (p, t) in peak_effort.iter_mut().zip(tau) {
             *p = p.max(t.abs());
         }
-        let effort = tau.to_vec();
-        points.push(TrajectoryPoint {
-            time_from_start: time,
-            positions: q,
-            velocities: v,
-            accelerations: a,
-            effort,
-        });
     }
-    let last = points.last().expect("a motion has at least two samples");
-    let tip = robot::tip_position(model, data, &last.positions)
+    let last = count
+        .checked_sub(1)
+        .expect("a motion has at least two samples");
+    let tip = robot::tip_position(model, data, samples.position(last))
         .map_err(|e| GenerateError::internal("computing the reach error", e))?;
+    let points = Points { samples, effort };
     let target = Vector3::new(
         synthesis.target[0],
         synthesis.target[1],

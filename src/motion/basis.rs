@@ -122,7 +122,8 @@ pub fn fit_joint_basis_with(
     if !scale_squared.is_finite() {
         check_paths_finite(paths)?;
     }
-    mean.iter_mut().for_each(|m| *m /= k as f64);
+    let inv_k = 1.0 / k as f64;
+    mean.iter_mut().for_each(|m| *m *= inv_k);
     // centred stack, k rows × GRID_SAMPLES columns, row-major (each centred path contiguous)
     let mut centred = Vec::with_capacity(k * GRID_SAMPLES);
     for path in paths {
@@ -138,7 +139,11 @@ pub fn fit_joint_basis_with(
             rank: 0,
         });
     }
-    let (mut directions, sigmas) = match route {
+    let Directions {
+        flat,
+        sigmas,
+        order,
+    } = match route {
         PcaRoute::Gram => gram_directions(&centred, gram_eigenvectors_faer)?,
         PcaRoute::GramSmall => gram_directions(&centred, gram_eigenvectors_nalgebra)?,
         PcaRoute::Svd => svd_directions(&centred)?,
@@ -148,7 +153,11 @@ pub fn fit_joint_basis_with(
         (RANK_RELATIVE_TOLERANCE * sigma_max).max(RANK_ABSOLUTE_TOLERANCE * scale_squared.sqrt());
     let rank = sigmas.iter().take_while(|&&s| s > tolerance).count();
     let kept = rank.min(max_components);
-    directions.truncate(kept);
+    // only the kept directions become vectors of their own
+    let mut directions: Vec<Vec<f64>> = order[..kept]
+        .iter()
+        .map(|&i| flat[i * GRID_SAMPLES..(i + 1) * GRID_SAMPLES].to_vec())
+        .collect();
     orthonormalise(&mut directions);
     directions.iter_mut().for_each(|p| fix_sign(p));
     let total: f64 = sigmas[..rank].iter().map(|s| s * s).sum();
@@ -160,6 +169,16 @@ pub fn fit_joint_basis_with(
         singular_values: sigmas[..rank].to_vec(),
         rank,
     })
+}
+
+/// Unit directions in R¹⁰¹ of a centred stack, with their singular values.
+struct Directions {
+    /// Direction `i` at `flat[i·GRID_SAMPLES ..]`, in the decomposition's own order.
+    flat: Vec<f64>,
+    /// The singular values, decreasing.
+    sigmas: Vec<f64>,
+    /// `order[r]`: the index in `flat` of the direction with the `r`-th largest singular value.
+    order: Vec<usize>,
 }
 
 /// One [`JointBasis`] per joint from k trajectories (their samples only; durations are not used).
@@ -248,35 +267,40 @@ fn gram_eigenvectors_faer(k: usize, gram: &[f64]) -> Result<Vec<f64>, MotionErro
     Ok((0..k * k).map(|index| u[(index % k, index / k)]).collect())
 }
 
-/// Directions `Yᵀu_i / σ_i` and `σ_i = ‖Yᵀu_i‖`, sorted by decreasing σ (all k of them), for the
+/// Directions `Yᵀu_i / σ_i` and `σ_i = ‖Yᵀu_i‖` (all k of them, ordered by decreasing σ), for the
 /// eigenvectors `u` (column-major k×k, any order) of the Gram matrix.
 fn gram_directions(
     centred: &[f64],
     eigenvectors: fn(usize, &[f64]) -> Result<Vec<f64>, MotionError>,
-) -> Result<(Vec<Vec<f64>>, Vec<f64>), MotionError> {
+) -> Result<Directions, MotionError> {
     let row = |a: usize| &centred[a * GRID_SAMPLES..(a + 1) * GRID_SAMPLES];
     let (k, gram) = gram_matrix(centred);
     let u = eigenvectors(k, &gram)?;
-    let mut pairs: Vec<(f64, Vec<f64>)> = (0..k)
-        .map(|i| {
-            let mut p = vec![0.0; GRID_SAMPLES];
-            for a in 0..k {
-                let weight = u[i * k + a];
-                for (v, y) in p.iter_mut().zip(row(a)) {
-                    *v += weight * y;
-                }
+    let mut flat = vec![0.0; k * GRID_SAMPLES];
+    let mut sigmas = Vec::with_capacity(k);
+    for (i, p) in flat.chunks_exact_mut(GRID_SAMPLES).enumerate() {
+        for a in 0..k {
+            let weight = u[i * k + a];
+            for (v, y) in p.iter_mut().zip(row(a)) {
+                *v += weight * y;
             }
-            let sigma = norm(&p);
-            if sigma > 0.0 {
-                p.iter_mut().for_each(|v| *v /= sigma);
-            }
-            (sigma, p)
-        })
-        .collect();
-    // decreasing σ (recomputed as ‖Yᵀu‖, so the eigensolver's order does not matter)
-    pairs.sort_by(|x, y| y.0.total_cmp(&x.0));
-    let (sigmas, directions): (Vec<f64>, Vec<Vec<f64>>) = pairs.into_iter().unzip();
-    Ok((directions, sigmas))
+        }
+        let sigma = norm(p);
+        if sigma > 0.0 {
+            let inverse = 1.0 / sigma;
+            p.iter_mut().for_each(|v| *v *= inverse);
+        }
+        sigmas.push(sigma);
+    }
+    // decreasing σ (recomputed as ‖Yᵀu‖, so the eigensolver's order does not matter); stable
+    let mut order: Vec<usize> = (0..k).collect();
+    order.sort_by(|&x, &y| sigmas[y].total_cmp(&sigmas[x]));
+    let sigmas = order.iter().map(|&i| sigmas[i]).collect();
+    Ok(Directions {
+        flat,
+        sigmas,
+        order,
+    })
 }
 
 /// Eigenvectors of the Gram matrix by nalgebra's symmetric eigendecomposition (tridiagonalisation
@@ -292,7 +316,7 @@ fn gram_eigenvectors_nalgebra(k: usize, gram: &[f64]) -> Result<Vec<f64>, Motion
 }
 
 /// Right singular vectors and singular values of the centred stack, decreasing σ.
-fn svd_directions(centred: &[f64]) -> Result<(Vec<Vec<f64>>, Vec<f64>), MotionError> {
+fn svd_directions(centred: &[f64]) -> Result<Directions, MotionError> {
     let k = centred.len() / GRID_SAMPLES;
     let matrix = Mat::<f64>::from_fn(k, GRID_SAMPLES, |row, col| {
         centred[row * GRID_SAMPLES + col]
@@ -303,11 +327,14 @@ fn svd_directions(centred: &[f64]) -> Result<(Vec<Vec<f64>>, Vec<f64>), MotionEr
     let v = svd.V();
     let s = svd.S().column_vector();
     let count = v.ncols();
-    let directions = (0..count)
-        .map(|i| (0..GRID_SAMPLES).map(|row| v[(row, i)]).collect())
+    let flat = (0..count)
+        .flat_map(|i| (0..GRID_SAMPLES).map(move |row| v[(row, i)]))
         .collect();
-    let sigmas = (0..count).map(|i| s[i]).collect();
-    Ok((directions, sigmas))
+    Ok(Directions {
+        flat,
+        sigmas: (0..count).map(|i| s[i]).collect(),
+        order: (0..count).collect(),
+    })
 }
 
 /// Modified Gram–Schmidt, in order, in place (the inputs are already orthonormal up to round-off).
@@ -322,8 +349,8 @@ fn orthonormalise(vectors: &mut [Vec<f64>]) {
                 .zip(previous)
                 .for_each(|(c, p)| *c -= projection * p);
         }
-        let length = norm(current);
-        current.iter_mut().for_each(|c| *c /= length);
+        let inverse = 1.0 / norm(current);
+        current.iter_mut().for_each(|c| *c *= inverse);
     }
 }
 
@@ -349,7 +376,7 @@ fn norm(v: &[f64]) -> f64 {
 /// latency on every element; four chains keep the adder busy and let the loop vectorise. This is
 /// the inner kernel of the Gram matrix, and measurably the largest part of a small PCA
 /// (`benches/synthesis.rs`, `pca_one_joint`).
-fn dot(a: &[f64], b: &[f64]) -> f64 {
+pub(crate) fn dot(a: &[f64], b: &[f64]) -> f64 {
     let n = a.len().min(b.len());
     let (a, b) = (&a[..n], &b[..n]);
     let mut lanes = [0.0f64; 4];

@@ -169,11 +169,9 @@ enum Column {
 }
 
 impl Column {
-    fn functionals(self, basis: &JointBasis) -> Vector4<f64> {
+    fn functionals(self, prepared: &Prepared) -> Vector4<f64> {
         match self {
-            Column::Component(i) => {
-                Vector4::from(Interpolant::grid().boundary_functionals(&basis.components[i]))
-            }
+            Column::Component(i) => prepared.components[i].0,
             // a constant has zero spline slope exactly (all second differences vanish)
             Column::Offset => Vector4::new(1.0, 1.0, 0.0, 0.0),
             Column::Hermite(i) => hermite_table().functionals[i],
@@ -196,12 +194,9 @@ impl Column {
     }
 
     /// Root mean square of the column over the grid.
-    fn rms(self, basis: &JointBasis) -> f64 {
+    fn rms(self, prepared: &Prepared) -> f64 {
         match self {
-            Column::Component(i) => {
-                let p = &basis.components[i];
-                (p.iter().map(|v| v * v).sum::<f64>() / GRID_SAMPLES as f64).sqrt()
-            }
+            Column::Component(i) => prepared.components[i].1,
             Column::Offset => 1.0,
             Column::Hermite(i) => hermite_table().rms[i],
         }
@@ -209,6 +204,44 @@ impl Column {
 
     fn is_component(self) -> bool {
         matches!(self, Column::Component(_))
+    }
+}
+
+/// What the solves of one joint need from its basis, computed (and checked) once: the boundary
+/// functionals and RMS of the first `m` components, and the functionals of the mean.
+#[derive(Debug, Clone)]
+pub struct Prepared {
+    components: Vec<(Vector4<f64>, f64)>,
+    mean_functionals: Vector4<f64>,
+}
+
+impl Prepared {
+    /// Checks the mean and the first `max_components` components of `basis` (length, finiteness)
+    /// and computes their functionals, for any number of [`solve_boundary_prepared`] calls with at
+    /// most that many components.
+    ///
+    /// # Errors
+    /// [`MotionError::MalformedBasis`] for a basis of the wrong shape or with non-finite values.
+    pub fn new(basis: &JointBasis, max_components: usize) -> Result<Self, MotionError> {
+        let m = max_components.min(basis.components.len());
+        check_basis(basis, m)?;
+        let interpolant = Interpolant::grid();
+        let components = basis.components[..m]
+            .iter()
+            .map(|p| {
+                let rms = (p.iter().map(|v| v * v).sum::<f64>() / GRID_SAMPLES as f64).sqrt();
+                (Vector4::from(interpolant.boundary_functionals(p)), rms)
+            })
+            .collect();
+        Ok(Prepared {
+            components,
+            mean_functionals: Vector4::from(interpolant.boundary_functionals(&basis.mean)),
+        })
+    }
+
+    /// Components prepared (the most a solve with this table may use).
+    pub fn component_count(&self) -> usize {
+        self.components.len()
     }
 }
 
@@ -227,7 +260,7 @@ struct Picks {
     first_unpicked: [Option<Column>; 9],
 }
 
-fn pick_columns(basis: &JointBasis, m: usize) -> Result<Picks, MotionError> {
+fn pick_columns(prepared: &Prepared, m: usize) -> Result<Picks, MotionError> {
     let mut columns = [Column::Offset; 4];
     let mut matrix = Matrix4::zeros();
     let mut orthonormal = [Vector4::zeros(); 4];
@@ -235,7 +268,7 @@ fn pick_columns(basis: &JointBasis, m: usize) -> Result<Picks, MotionError> {
     let mut unpicked = [None; 9];
     let mut unpicked_count = 0;
     for column in ordered_columns(m) {
-        let f = column.functionals(basis);
+        let f = column.functionals(prepared);
         let independent = picked < 4 && {
             let mut residual = f;
             // two projection passes: classical Gram–Schmidt twice is orthogonal to round-off
@@ -244,7 +277,7 @@ fn pick_columns(basis: &JointBasis, m: usize) -> Result<Picks, MotionError> {
                     residual -= q * q.dot(&residual);
                 }
             }
-            let size = column.rms(basis);
+            let size = column.rms(prepared);
             if size > 0.0 && residual.norm() > INDEPENDENCE_TOLERANCE * size {
                 orthonormal[picked] = residual / residual.norm();
                 true
@@ -298,12 +331,12 @@ fn check_vector(values: &[f64], field: impl Fn() -> String) -> Result<(), Motion
 /// Solves `A w = bc − L(μ)` for the picked columns and writes `μ + Σ w_i c_i` into `out`.
 fn particular_into(
     basis: &JointBasis,
+    prepared: &Prepared,
     picks: &Picks,
     bc: Vector4<f64>,
     out: &mut [f64],
 ) -> Result<(), MotionError> {
-    let interpolant = Interpolant::grid();
-    let rhs = bc - Vector4::from(interpolant.boundary_functionals(&basis.mean));
+    let rhs = bc - prepared.mean_functionals;
     let weights = picks
         .matrix
         .lu()
@@ -342,6 +375,23 @@ pub fn solve_boundary(
     bc: &JointBoundary,
     out: &mut [f64],
 ) -> Result<usize, MotionError> {
+    let prepared = Prepared::new(basis, max_components)?;
+    solve_boundary_prepared(basis, &prepared, max_components, bc, out)
+}
+
+/// [`solve_boundary`] with the basis's functionals computed once ([`Prepared::new`]), for callers
+/// that solve one joint several times (the online fallback to fewer components): `m =
+/// min(max_components, prepared components)`. Same result as [`solve_boundary`], to the bit.
+///
+/// # Errors
+/// As [`solve_boundary`]; `prepared` must come from this `basis` (its components are read here).
+pub fn solve_boundary_prepared(
+    basis: &JointBasis,
+    prepared: &Prepared,
+    max_components: usize,
+    bc: &JointBoundary,
+    out: &mut [f64],
+) -> Result<usize, MotionError> {
     if out.len() != GRID_SAMPLES {
         return Err(MotionError::BufferLength {
             what: "out",
@@ -349,11 +399,10 @@ pub fn solve_boundary(
             got: out.len(),
         });
     }
-    let m = max_components.min(basis.components.len());
-    check_basis(basis, m)?;
+    let m = max_components.min(prepared.component_count());
     let target = bc.values()?;
-    let picks = pick_columns(basis, m)?;
-    particular_into(basis, &picks, target, out)?;
+    let picks = pick_columns(prepared, m)?;
+    particular_into(basis, prepared, &picks, target, out)?;
     Ok(picks.columns.iter().filter(|c| c.is_component()).count())
 }
 
@@ -384,12 +433,12 @@ pub fn solve_boundary_line(
             joint: 0,
         });
     }
-    let m = max_components.min(basis.components.len());
-    check_basis(basis, m)?;
+    let prepared = Prepared::new(basis, max_components)?;
+    let m = prepared.component_count();
     let target = bc.values()?;
-    let picks = pick_columns(basis, m)?;
+    let picks = pick_columns(&prepared, m)?;
     let mut a = vec![0.0; GRID_SAMPLES];
-    particular_into(basis, &picks, target, &mut a)?;
+    particular_into(basis, &prepared, &picks, target, &mut a)?;
     let mut pcs_used = picks.columns.iter().filter(|c| c.is_component()).count();
 
     let lu = picks.matrix.lu();
@@ -397,7 +446,7 @@ pub fn solve_boundary_line(
     for free in picks.first_unpicked.iter().flatten() {
         // b = c − Σ α_i c_i with A α = L(c), so L(b) = L(c) − A α = 0
         let alpha = lu
-            .solve(&free.functionals(basis))
+            .solve(&free.functionals(&prepared))
             .ok_or(MotionError::SingularBoundarySystem)?;
         b.iter_mut().for_each(|v| *v = 0.0);
         free.add_scaled(basis, 1.0, &mut b);
@@ -461,6 +510,33 @@ mod tests {
             slope0: r.random_range(-2.0..2.0),
             slope1: r.random_range(-2.0..2.0),
         }
+    }
+
+    #[test]
+    fn prepared_solves_equal_fresh_solves_to_the_bit() {
+        let mut r = rng(41);
+        for k in [1, 2, 4, 6, 9] {
+            let basis = basis_of(&smooth_paths(&mut r, k), 3);
+            let prepared = Prepared::new(&basis, 3).unwrap();
+            let bc = random_bc(&mut r);
+            for m in 0..=3 {
+                let (mut fresh, mut reused) = (vec![0.0; GRID_SAMPLES], vec![0.0; GRID_SAMPLES]);
+                let a = solve_boundary(&basis, m, &bc, &mut fresh).unwrap();
+                let b = solve_boundary_prepared(&basis, &prepared, m, &bc, &mut reused).unwrap();
+                assert_eq!(a, b, "k = {k}, m = {m}: components used");
+                let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&fresh), bits(&reused), "k = {k}, m = {m}: path");
+            }
+        }
+        // a table prepared for fewer components caps the solve there
+        let basis = basis_of(&smooth_paths(&mut r, 6), 3);
+        let one = Prepared::new(&basis, 1).unwrap();
+        let mut out = vec![0.0; GRID_SAMPLES];
+        let used = solve_boundary_prepared(&basis, &one, 3, &random_bc(&mut r), &mut out).unwrap();
+        assert!(
+            used <= 1,
+            "used {used} components from a one-component table"
+        );
     }
 
     #[test]

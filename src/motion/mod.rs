@@ -29,7 +29,8 @@ pub use basis::{
     RANK_RELATIVE_TOLERANCE, fit_joint_basis, fit_joint_basis_with, fit_motion_basis,
 };
 pub use boundary::{
-    INDEPENDENCE_TOLERANCE, JointBoundary, LineSolution, solve_boundary, solve_boundary_line,
+    INDEPENDENCE_TOLERANCE, JointBoundary, LineSolution, Prepared, solve_boundary,
+    solve_boundary_line, solve_boundary_prepared,
 };
 pub use error::MotionError;
 pub use measures::{

@@ -23,6 +23,7 @@ use std::sync::OnceLock;
 
 use nalgebra::DMatrix;
 
+use super::basis::dot;
 use super::boundary::JointBoundary;
 use super::error::MotionError;
 use super::{GRID_INTERVALS, GRID_SAMPLES};
@@ -31,6 +32,8 @@ use super::{GRID_INTERVALS, GRID_SAMPLES};
 pub const MAX_RESAMPLED_SAMPLES: usize = 1_000_000;
 
 const H: f64 = 1.0 / GRID_INTERVALS as f64;
+const H_SIXTH: f64 = H / 6.0;
+const H_SQUARED_SIXTH: f64 = H * H / 6.0;
 /// Unknowns of the interior tridiagonal system: `M_2 ..= M_{N−2}`.
 const INTERIOR: usize = GRID_INTERVALS - 3;
 
@@ -140,17 +143,9 @@ impl Interpolant {
             GRID_SAMPLES,
             "curvatures must have GRID_SAMPLES samples"
         );
-        let scaled = s.clamp(0.0, 1.0) * GRID_INTERVALS as f64;
-        // interval k = [s_k, s_{k+1}], local coordinate u ∈ [0, 1]
-        let k = (scaled.floor() as usize).min(GRID_INTERVALS - 1);
-        let u = scaled - k as f64;
-        let (a, b) = (1.0 - u, u);
-        let (y0, y1, m0, m1) = (y[k], y[k + 1], m[k], m[k + 1]);
-        let value = a * y0 + b * y1 + ((a * a * a - a) * m0 + (b * b * b - b) * m1) * H * H / 6.0;
-        let slope =
-            (y1 - y0) / H + (-(3.0 * a * a - 1.0) * m0 + (3.0 * b * b - 1.0) * m1) * H / 6.0;
-        let curvature = a * m0 + b * m1;
-        (value, slope, curvature)
+        let weights = SplineWeights::at(s);
+        let k = weights.interval;
+        weights.apply(y[k], y[k + 1], m[k], m[k + 1])
     }
 
     /// Knot derivatives in normalised time of one joint path: `d1_out = D1·y`, `d2_out = D2·y`.
@@ -219,8 +214,51 @@ impl Interpolant {
     }
 }
 
-fn dot(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| x * y).sum()
+/// The cubic weights of the spline at one normalised time `s`: which interval `[s_k, s_{k+1}]` it
+/// falls in and the coefficients of `y_k, y_{k+1}, m_k, m_{k+1}` in the value, slope and curvature.
+/// Computed once per output time and applied to every joint.
+struct SplineWeights {
+    interval: usize,
+    a: f64,
+    b: f64,
+    /// `(a³ − a)·h²/6`, `(b³ − b)·h²/6`: curvature weights in the value.
+    value_m: (f64, f64),
+    /// `−(3a² − 1)·h/6`, `(3b² − 1)·h/6`: curvature weights in the slope.
+    slope_m: (f64, f64),
+}
+
+impl SplineWeights {
+    /// `s` outside `[0, 1]` is clamped to it.
+    #[inline(always)]
+    fn at(s: f64) -> Self {
+        let scaled = s.clamp(0.0, 1.0) * GRID_INTERVALS as f64;
+        // interval k = [s_k, s_{k+1}], local coordinate u ∈ [0, 1]
+        let interval = (scaled.floor() as usize).min(GRID_INTERVALS - 1);
+        let u = scaled - interval as f64;
+        let (a, b) = (1.0 - u, u);
+        SplineWeights {
+            interval,
+            a,
+            b,
+            value_m: (
+                (a * a * a - a) * H_SQUARED_SIXTH,
+                (b * b * b - b) * H_SQUARED_SIXTH,
+            ),
+            slope_m: (
+                -(3.0 * a * a - 1.0) * H_SIXTH,
+                (3.0 * b * b - 1.0) * H_SIXTH,
+            ),
+        }
+    }
+
+    /// Value, slope and curvature (normalised time) from the interval's samples and curvatures.
+    #[inline(always)]
+    fn apply(&self, y0: f64, y1: f64, m0: f64, m1: f64) -> (f64, f64, f64) {
+        let value = self.a * y0 + self.b * y1 + self.value_m.0 * m0 + self.value_m.1 * m1;
+        let slope = (y1 - y0) * GRID_INTERVALS as f64 + self.slope_m.0 * m0 + self.slope_m.1 * m1;
+        let curvature = self.a * m0 + self.b * m1;
+        (value, slope, curvature)
+    }
 }
 
 /// A joint trajectory: duration `T` (s) and joint samples on the normalised grid.
@@ -235,17 +273,56 @@ pub struct Trajectory {
     pub samples: DMatrix<f64>,
 }
 
-/// A trajectory sampled at an output rate: one entry per output time, each a joint vector.
+/// A trajectory sampled at an output rate: one entry per output time, each a joint vector, stored
+/// flat and sample-major (sample `k`, joint `j` at index `k · nv + j`), one allocation per quantity.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Resampled {
     /// Output times (s), from 0 to `T` inclusive.
     pub times: Vec<f64>,
-    /// Joint positions (rad) at each time.
-    pub positions: Vec<Vec<f64>>,
-    /// Joint velocities (rad/s) at each time.
-    pub velocities: Vec<Vec<f64>>,
-    /// Joint accelerations (rad/s²) at each time.
-    pub accelerations: Vec<Vec<f64>>,
+    /// Joints per sample.
+    pub nv: usize,
+    /// Joint positions (rad), `times.len() · nv`.
+    pub positions: Vec<f64>,
+    /// Joint velocities (rad/s), `times.len() · nv`.
+    pub velocities: Vec<f64>,
+    /// Joint accelerations (rad/s²), `times.len() · nv`.
+    pub accelerations: Vec<f64>,
+}
+
+impl Resampled {
+    /// Number of samples.
+    pub fn len(&self) -> usize {
+        self.times.len()
+    }
+
+    /// Whether there are no samples.
+    pub fn is_empty(&self) -> bool {
+        self.times.is_empty()
+    }
+
+    /// Joint positions of sample `k` (rad).
+    ///
+    /// # Panics
+    /// If `k >= len()`.
+    pub fn position(&self, k: usize) -> &[f64] {
+        &self.positions[k * self.nv..(k + 1) * self.nv]
+    }
+
+    /// Joint velocities of sample `k` (rad/s).
+    ///
+    /// # Panics
+    /// If `k >= len()`.
+    pub fn velocity(&self, k: usize) -> &[f64] {
+        &self.velocities[k * self.nv..(k + 1) * self.nv]
+    }
+
+    /// Joint accelerations of sample `k` (rad/s²).
+    ///
+    /// # Panics
+    /// If `k >= len()`.
+    pub fn acceleration(&self, k: usize) -> &[f64] {
+        &self.accelerations[k * self.nv..(k + 1) * self.nv]
+    }
 }
 
 /// Boundary state of a trajectory in physical units.
@@ -415,30 +492,27 @@ impl Trajectory {
             );
         }
         let inv_t = 1.0 / self.duration;
+        let count = times.len();
         let mut resampled = Resampled {
-            times: Vec::with_capacity(times.len()),
-            positions: Vec::with_capacity(times.len()),
-            velocities: Vec::with_capacity(times.len()),
-            accelerations: Vec::with_capacity(times.len()),
+            times: Vec::new(),
+            nv,
+            positions: Vec::with_capacity(count * nv),
+            velocities: Vec::with_capacity(count * nv),
+            accelerations: Vec::with_capacity(count * nv),
         };
+        let (y, m) = (self.samples.as_slice(), curvatures.as_slice());
+        let inv_t2 = inv_t * inv_t;
         for &t in &times {
-            let s = t * inv_t;
-            let mut position = Vec::with_capacity(nv);
-            let mut velocity = Vec::with_capacity(nv);
-            let mut acceleration = Vec::with_capacity(nv);
+            // the interval and its cubic weights are the same for every joint (see `eval`)
+            let weights = SplineWeights::at(t * inv_t);
+            let k = weights.interval;
             for joint in 0..nv {
-                let (value, slope, curvature) = interpolant.eval(
-                    self.samples.column(joint).as_slice(),
-                    curvatures.column(joint).as_slice(),
-                    s,
-                );
-                position.push(value);
-                velocity.push(slope * inv_t);
-                acceleration.push(curvature * inv_t * inv_t);
+                let at = joint * GRID_SAMPLES + k;
+                let (value, slope, curvature) = weights.apply(y[at], y[at + 1], m[at], m[at + 1]);
+                resampled.positions.push(value);
+                resampled.velocities.push(slope * inv_t);
+                resampled.accelerations.push(curvature * inv_t2);
             }
-            resampled.positions.push(position);
-            resampled.velocities.push(velocity);
-            resampled.accelerations.push(acceleration);
         }
         resampled.times = times;
         Ok(resampled)
@@ -585,9 +659,9 @@ mod tests {
         let (q, qd, qdd) = trajectory.knot_states();
         for k in 0..GRID_SAMPLES {
             for j in 0..2 {
-                assert!((out.positions[k][j] - q[(k, j)]).abs() < 1e-12);
-                assert!((out.velocities[k][j] - qd[(k, j)]).abs() < 1e-9);
-                assert!((out.accelerations[k][j] - qdd[(k, j)]).abs() < 1e-7);
+                assert!((out.position(k)[j] - q[(k, j)]).abs() < 1e-12);
+                assert!((out.velocity(k)[j] - qd[(k, j)]).abs() < 1e-9);
+                assert!((out.acceleration(k)[j] - qdd[(k, j)]).abs() < 1e-7);
             }
         }
     }
@@ -598,22 +672,22 @@ mod tests {
         let out = trajectory.resample(100.0).unwrap();
         let dt = 0.01;
         assert_eq!(out.times.len(), 151);
-        let peak = |rows: &[Vec<f64>]| rows.iter().flatten().fold(0.0_f64, |m, v| m.max(v.abs()));
+        let peak = |values: &[f64]| values.iter().fold(0.0_f64, |m, v| m.max(v.abs()));
         let peak_acceleration = peak(&out.accelerations);
         // the central-difference velocity error is at most dt²/6 · max|q⃛|; jerk from the accelerations
         let peak_jerk = (1..out.times.len())
             .flat_map(|k| (0..2).map(move |j| (k, j)))
             .fold(0.0_f64, |m, (k, j)| {
-                m.max((out.accelerations[k][j] - out.accelerations[k - 1][j]).abs() / dt)
+                m.max((out.acceleration(k)[j] - out.acceleration(k - 1)[j]).abs() / dt)
             });
         for k in 1..out.times.len() - 1 {
             assert!((out.times[k] - k as f64 * dt).abs() < 1e-12);
             for j in 0..2 {
-                let p = |i: usize| out.positions[i][j];
+                let p = |i: usize| out.position(i)[j];
                 // central differences: O(dt²) truncation
                 let velocity = (p(k + 1) - p(k - 1)) / (2.0 * dt);
                 let acceleration = (p(k + 1) - 2.0 * p(k) + p(k - 1)) / (dt * dt);
-                let (v, a) = (out.velocities[k][j], out.accelerations[k][j]);
+                let (v, a) = (out.velocity(k)[j], out.acceleration(k)[j]);
                 assert!(
                     (velocity - v).abs() < dt * dt / 3.0 * peak_jerk,
                     "velocity {k},{j}: {velocity} vs {v}"
@@ -638,7 +712,7 @@ mod tests {
                 .windows(2)
                 .all(|w| w[1] > w[0] && w[1] - w[0] <= 0.01 + 1e-12)
         );
-        let last = out.positions.last().unwrap();
+        let last = out.position(out.len() - 1);
         assert!((last[0] - trajectory.samples[(GRID_INTERVALS, 0)]).abs() < 1e-12);
     }
 

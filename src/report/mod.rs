@@ -223,9 +223,8 @@ pub fn mean_duration(snapshot: &Snapshot) -> f64 {
 
 /// Output positions of a response as a matrix (one row per output sample, one column per joint).
 pub fn positions_matrix(response: &GenerateResponse) -> DMatrix<f64> {
-    let rows = response.points.len();
-    let cols = response.points.first().map_or(0, |p| p.positions.len());
-    DMatrix::from_fn(rows, cols, |r, c| response.points[r].positions[c])
+    let samples = response.points.samples();
+    DMatrix::from_fn(samples.len(), samples.nv, |r, c| samples.position(r)[c])
 }
 
 /// Fingertip positions (m) along a response's output samples.
@@ -242,7 +241,7 @@ pub fn fingertip_path(
         .points
         .iter()
         .map(|p| {
-            tip_position(&snapshot.model, &mut data, &p.positions)
+            tip_position(&snapshot.model, &mut data, p.positions)
                 .map(|v| [v.x, v.y, v.z])
                 .map_err(|e| ReportError::Plot {
                     file: "fingertip".into(),
