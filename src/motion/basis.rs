@@ -306,13 +306,33 @@ fn gram_directions(
 /// Eigenvectors of the Gram matrix by nalgebra's symmetric eigendecomposition (tridiagonalisation
 /// and implicit QR), column-major k×k: less fixed overhead than faer's for k ≲ 12.
 fn gram_eigenvectors_nalgebra(k: usize, gram: &[f64]) -> Result<Vec<f64>, MotionError> {
-    let matrix = nalgebra::DMatrix::<f64>::from_column_slice(k, k, gram);
+    // the sizes an online selection has run on stack matrices (no heap traffic inside the solver)
+    macro_rules! fixed {
+        ($($n:literal),*) => {
+            match k {
+                $($n => return eigenvectors_of(nalgebra::SMatrix::<f64, $n, $n>::from_column_slice(gram)),)*
+                _ => {}
+            }
+        };
+    }
+    fixed!(2, 3, 4, 5, 6, 7, 8);
+    eigenvectors_of(nalgebra::DMatrix::<f64>::from_column_slice(k, k, gram))
+}
+
+/// Column-major eigenvectors of a symmetric matrix by nalgebra's solver.
+fn eigenvectors_of<D>(matrix: nalgebra::OMatrix<f64, D, D>) -> Result<Vec<f64>, MotionError>
+where
+    D: nalgebra::Dim + nalgebra::DimSub<nalgebra::U1>,
+    nalgebra::DefaultAllocator: nalgebra::allocator::Allocator<D, D>
+        + nalgebra::allocator::Allocator<nalgebra::DimDiff<D, nalgebra::U1>>
+        + nalgebra::allocator::Allocator<D>,
+{
     let eigen = nalgebra::SymmetricEigen::try_new(matrix, f64::EPSILON, 0).ok_or(
         MotionError::Decomposition {
             route: "gram eigendecomposition",
         },
     )?;
-    Ok(eigen.eigenvectors.data.into())
+    Ok(eigen.eigenvectors.as_slice().to_vec())
 }
 
 /// Right singular vectors and singular values of the centred stack, decreasing σ.
@@ -464,7 +484,7 @@ mod tests {
 
     #[test]
     fn gram_and_svd_routes_agree() {
-        for k in [2, 3, 6, 12, 30] {
+        for k in [2, 3, 4, 5, 6, 7, 8, 9, 12, 30] {
             let paths = smooth_paths(&mut rng(13 + k as u64), k);
             let svd = fit_joint_basis_with(&refs(&paths), 4, PcaRoute::Svd).unwrap();
             for route in [PcaRoute::Gram, PcaRoute::GramSmall] {
