@@ -375,7 +375,9 @@ impl Trajectory {
         if samples.ncols() == 0 {
             return Err(MotionError::NoJoints);
         }
-        for (joint, column) in samples.column_iter().enumerate() {
+        // one branch-free pass on the common path; the column walk only to name a bad sample
+        let finite = samples.iter().fold(true, |ok, v| ok & v.is_finite());
+        for (joint, column) in samples.column_iter().enumerate().filter(|_| !finite) {
             if let Some(sample) = column.iter().position(|v| !v.is_finite()) {
                 return Err(MotionError::NonFinite {
                     what: "trajectory samples".into(),
