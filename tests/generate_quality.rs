@@ -123,3 +123,131 @@ fn evolved_primitives_keep_their_ancestors_subject_from_the_id() {
     evolved.id = "offspring".to_owned();
     assert!(subject_of(&evolved).is_err());
 }
+
+#[test]
+fn held_out_people_are_judged_exactly_as_their_loso_fold() {
+    use evomotion::database::Database;
+    use evomotion::generate::quality::{QualityError, held_out_people};
+    let snapshot = generate_common::synthetic_snapshot("general:6");
+    let spec: StructureSpec = "general:6".parse().expect("spec");
+    let primitives = snapshot.database.primitives();
+    let subject = subject_of(&primitives[0]).expect("subject");
+    let (new, seen): (Vec<_>, Vec<_>) = primitives
+        .iter()
+        .cloned()
+        .partition(|p| subject_of(p).expect("subject") == subject);
+    let database = Database::new(seen, spec).expect("database of the other people");
+    let report = held_out_people(&snapshot.model, &database, "general:6", &new, false)
+        .expect("held-out evaluation");
+    // the database without that person is exactly LOSO's fold for them: same cases, same numbers
+    let loso = leave_one_subject_out(
+        &snapshot.model,
+        &snapshot.database,
+        "general:6",
+        with_structure(spec),
+    )
+    .expect("loso runs");
+    let fold: Vec<_> = loso.cases.iter().filter(|c| c.subject == subject).collect();
+    assert_eq!(report.cases.len(), new.len());
+    assert_eq!(report.cases.len(), fold.len());
+    for (a, b) in report.cases.iter().zip(fold) {
+        assert_eq!(a.primitive, b.primitive);
+        assert_eq!(
+            serde_json::to_value(a).expect("json"),
+            serde_json::to_value(b).expect("json")
+        );
+    }
+    let all = report.summaries.last().expect("overall row");
+    assert_eq!((all.subject.as_str(), all.cases), ("all", new.len()));
+
+    // people the database has seen are refused, by name, unless allowed
+    let seen_error = held_out_people(
+        &snapshot.model,
+        &snapshot.database,
+        "general:6",
+        &new,
+        false,
+    )
+    .expect_err("the whole database has seen them");
+    assert!(
+        matches!(&seen_error, QualityError::SubjectsSeen { subjects } if subjects == &vec![subject.clone()])
+    );
+    assert!(seen_error.to_string().contains("--allow-seen"));
+    let allowed = held_out_people(&snapshot.model, &snapshot.database, "general:6", &new, true)
+        .expect("allowed");
+    assert_eq!(allowed.cases.len() + allowed.failures.len(), new.len());
+    assert!(matches!(
+        held_out_people(&snapshot.model, &database, "general:6", &[], false),
+        Err(QualityError::NoReaches)
+    ));
+}
+
+#[test]
+fn quality_holdout_cli_prints_the_library_report() {
+    use evomotion::database::Database;
+    use evomotion::generate::quality::held_out_people;
+    use evomotion::snapshot::Snapshot;
+    let dir = tempfile::tempdir().expect("temp dir");
+    let snapshot = generate_common::synthetic_snapshot("general:6");
+    let spec: StructureSpec = "general:6".parse().expect("spec");
+    let primitives = snapshot.database.primitives();
+    let subject = subject_of(&primitives[0]).expect("subject");
+    let (new, seen): (Vec<_>, Vec<_>) = primitives
+        .iter()
+        .cloned()
+        .partition(|p| subject_of(p).expect("subject") == subject);
+    let save = |name: &str, primitives: Vec<_>| {
+        let database = Database::new(primitives, spec).expect("database");
+        let built = Snapshot::build(
+            Some(name.to_owned()),
+            None,
+            format!("{name} (quality holdout test)"),
+            snapshot.model.urdf().to_string(),
+            "base_link",
+            "r_fingertip",
+            database,
+            None,
+        )
+        .expect("snapshot builds");
+        let path = dir.path().join(format!("{name}.json"));
+        built.save_atomic(&path).expect("save");
+        (path, built)
+    };
+    let (db_path, db) = save("seen", seen);
+    let (reaches_path, _) = save("new", new.clone());
+    let output = std::process::Command::new(env!("CARGO_BIN_EXE_evomotion"))
+        .args(["quality", "holdout", "--snapshot"])
+        .arg(&db_path)
+        .arg("--reaches")
+        .arg(&reaches_path)
+        .arg("--markdown")
+        .output()
+        .expect("run evomotion");
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let expected = held_out_people(&db.model, &db.database, "general:6", &new, false)
+        .expect("library report")
+        .markdown();
+    assert_eq!(
+        String::from_utf8(output.stdout).expect("utf-8").trim_end(),
+        expected.trim_end()
+    );
+
+    // reaches of people the snapshot has seen: a clear refusal, non-zero exit
+    let refused = std::process::Command::new(env!("CARGO_BIN_EXE_evomotion"))
+        .args(["quality", "holdout", "--snapshot"])
+        .arg(&reaches_path)
+        .arg("--reaches")
+        .arg(&reaches_path)
+        .output()
+        .expect("run evomotion");
+    assert!(!refused.status.success());
+    let stderr = String::from_utf8_lossy(&refused.stderr);
+    assert!(
+        stderr.contains("also in the database") && stderr.contains(&subject),
+        "{stderr}"
+    );
+}

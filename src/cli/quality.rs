@@ -1,11 +1,14 @@
-//! `evomotion quality loso`: leave-one-subject-out quality of online generation on human data.
+//! `evomotion quality loso | holdout`: quality of online generation against real human reaches —
+//! leave one subject out of the shipped data, or people the snapshot has never seen.
 
 use std::path::PathBuf;
 
 use anyhow::Context;
 
-use crate::database::StructureSpec;
-use crate::generate::quality::{leave_one_subject_out, with_structure};
+use crate::database::{Database, StructureSpec};
+use crate::generate::quality::{
+    LosoReport, held_out_people, leave_one_subject_out, with_structure,
+};
 use crate::snapshot::Snapshot;
 
 /// Arguments of `evomotion quality`.
@@ -22,6 +25,31 @@ pub enum QualityCommand {
     /// Leave one subject out: build the database without each subject in turn, generate for their
     /// reaches, compare with their real reaches and with minimum-jerk interpolation.
     Loso(LosoArgs),
+    /// Held-out people: generate from a snapshot for the real reaches of people it has not seen
+    /// (a snapshot of their reaches, e.g. from `evomotion demos import --data THEIR_FOLDER --out
+    /// FILE`), and compare the same way as `loso`.
+    Holdout(HoldoutArgs),
+}
+
+/// Arguments of `evomotion quality holdout`.
+#[derive(Debug, clap::Args)]
+pub struct HoldoutArgs {
+    /// Snapshot to generate from.
+    #[arg(long, default_value = "db_snapshots/default.json")]
+    pub snapshot: PathBuf,
+    /// Snapshot of the held-out people's reaches, retargeted to the same robot (every primitive is
+    /// one real reach; its subject is the text before the first `_` of its trial or id).
+    #[arg(long)]
+    pub reaches: PathBuf,
+    /// Structure to generate with (default: the snapshot's), e.g. `general:6`, `type1`.
+    #[arg(long)]
+    pub structure: Option<String>,
+    /// Evaluate even when some of the reaches' people are also in the snapshot.
+    #[arg(long)]
+    pub allow_seen: bool,
+    /// Print the summary as a Markdown table instead of the full JSON report.
+    #[arg(long)]
+    pub markdown: bool,
 }
 
 /// Arguments of `evomotion quality loso`.
@@ -45,7 +73,58 @@ pub struct LosoArgs {
 pub fn run(args: QualityArgs) -> anyhow::Result<()> {
     match args.command {
         QualityCommand::Loso(args) => loso(args),
+        QualityCommand::Holdout(args) => holdout(args),
     }
+}
+
+fn holdout(args: HoldoutArgs) -> anyhow::Result<()> {
+    let snapshot = Snapshot::load(&args.snapshot)
+        .with_context(|| format!("loading the snapshot {}", args.snapshot.display()))?;
+    let reaches = Snapshot::load(&args.reaches)
+        .with_context(|| format!("loading the reaches {}", args.reaches.display()))?;
+    if reaches.model.joint_names() != snapshot.model.joint_names() {
+        anyhow::bail!(
+            "the reaches in {} are for the joints {:?}, the snapshot's robot has {:?}: retarget \
+             them to the snapshot's robot",
+            args.reaches.display(),
+            reaches.model.joint_names(),
+            snapshot.model.joint_names()
+        );
+    }
+    let database = match &args.structure {
+        Some(text) => {
+            let spec: StructureSpec = text
+                .parse()
+                .with_context(|| format!("parsing the structure {text:?}"))?;
+            Database::new(snapshot.database.primitives().to_vec(), spec)
+                .with_context(|| format!("restructuring the snapshot as {spec}"))?
+        }
+        None => snapshot.database.clone(),
+    };
+    let structure = database.spec().to_string();
+    let report = held_out_people(
+        &snapshot.model,
+        &database,
+        &structure,
+        reaches.database.primitives(),
+        args.allow_seen,
+    )
+    .context("evaluating the held-out reaches")?;
+    print_report(&report, args.markdown)
+}
+
+fn print_report(report: &LosoReport, markdown: bool) -> anyhow::Result<()> {
+    if markdown {
+        super::emit(&report.markdown().to_string(), false)?;
+    } else {
+        super::emit(
+            &serde_json::to_string_pretty(report)
+                .context("serialising the report")?
+                .to_string(),
+            true,
+        )?;
+    }
+    Ok(())
 }
 
 fn loso(args: LosoArgs) -> anyhow::Result<()> {
@@ -65,15 +144,5 @@ fn loso(args: LosoArgs) -> anyhow::Result<()> {
         with_structure(spec),
     )
     .context("running leave-one-subject-out")?;
-    if args.markdown {
-        super::emit(&report.markdown().to_string(), false)?;
-    } else {
-        super::emit(
-            &serde_json::to_string_pretty(&report)
-                .context("serialising the report")?
-                .to_string(),
-            true,
-        )?;
-    }
-    Ok(())
+    print_report(&report, args.markdown)
 }

@@ -62,6 +62,19 @@ pub enum QualityError {
     /// A trajectory could not be built.
     #[error("building a trajectory")]
     Motion(#[from] MotionError),
+    /// Held-out reaches of people the database has already seen.
+    #[error(
+        "the reaches of {} are also in the database; a held-out evaluation needs people the \
+         database has not seen (`--allow-seen` evaluates them anyway)",
+        subjects.join(", ")
+    )]
+    SubjectsSeen {
+        /// The subjects found on both sides.
+        subjects: Vec<String>,
+    },
+    /// No reaches to evaluate.
+    #[error("no held-out reaches to evaluate")]
+    NoReaches,
 }
 
 /// One held-out reach.
@@ -328,21 +341,63 @@ where
             }
         }
     }
-    let mut summaries: Vec<LosoSummary> = subjects
-        .iter()
-        .filter_map(|s| {
-            let own: Vec<&LosoCase> = cases.iter().filter(|c| &c.subject == s).collect();
-            summarize(s, &own)
-        })
-        .collect();
-    let all: Vec<&LosoCase> = cases.iter().collect();
-    summaries.extend(summarize("all", &all));
-    Ok(LosoReport {
-        structure: structure.to_owned(),
-        cases,
-        summaries,
-        failures,
-    })
+    Ok(LosoReport::new(structure, &subjects, cases, failures))
+}
+
+/// Held-out people: for every reach in `reaches` (the primitives of real reaches of people the
+/// database has not seen, e.g. `evomotion demos import --data THEIR_FOLDER`), generate from the
+/// whole `database` for its target, duration and boundary state, and compare with the real reach
+/// and with minimum-jerk exactly as [`leave_one_subject_out`] does for each fold. `structure` is
+/// only reported. The report's `subject` fields are the held-out people.
+///
+/// # Errors
+/// [`QualityError::NoReaches`] for an empty `reaches`, [`QualityError::NoSubject`] for a reach
+/// without a subject, [`QualityError::SubjectsSeen`] when a reach's subject also has a primitive
+/// in the database (unless `allow_seen`), and the robot and motion errors of the measures.
+pub fn held_out_people(
+    model: &RobotModel,
+    database: &Database,
+    structure: &str,
+    reaches: &[Primitive],
+    allow_seen: bool,
+) -> Result<LosoReport, QualityError> {
+    if reaches.is_empty() {
+        return Err(QualityError::NoReaches);
+    }
+    let subjects_of: Vec<String> = reaches.iter().map(subject_of).collect::<Result<_, _>>()?;
+    let mut subjects = subjects_of.clone();
+    subjects.sort();
+    subjects.dedup();
+    if !allow_seen {
+        // a database primitive without a subject (imported joint trajectories) names nobody
+        let seen: Vec<String> = database
+            .primitives()
+            .iter()
+            .filter_map(|p| subject_of(p).ok())
+            .collect();
+        let both: Vec<String> = subjects
+            .iter()
+            .filter(|s| seen.contains(s))
+            .cloned()
+            .collect();
+        if !both.is_empty() {
+            return Err(QualityError::SubjectsSeen { subjects: both });
+        }
+    }
+    let mut data = model.make_data();
+    let mut cases = Vec::new();
+    let mut failures = Vec::new();
+    for (held, subject) in reaches.iter().zip(&subjects_of) {
+        match evaluate_case(model, &mut data, database, held, subject)? {
+            Ok(case) => cases.push(case),
+            Err(error) => failures.push(LosoFailure {
+                subject: subject.clone(),
+                primitive: held.id.clone(),
+                error: error.to_string(),
+            }),
+        }
+    }
+    Ok(LosoReport::new(structure, &subjects, cases, failures))
 }
 
 /// One held-out reach: `Ok(Err(_))` when the generator refuses the request.
@@ -427,6 +482,30 @@ fn summarize(subject: &str, cases: &[&LosoCase]) -> Option<LosoSummary> {
 }
 
 impl LosoReport {
+    /// A report from its cases: per-subject means in `subjects` order, then the mean over all.
+    fn new(
+        structure: &str,
+        subjects: &[String],
+        cases: Vec<LosoCase>,
+        failures: Vec<LosoFailure>,
+    ) -> Self {
+        let mut summaries: Vec<LosoSummary> = subjects
+            .iter()
+            .filter_map(|s| {
+                let own: Vec<&LosoCase> = cases.iter().filter(|c| &c.subject == s).collect();
+                summarize(s, &own)
+            })
+            .collect();
+        let all: Vec<&LosoCase> = cases.iter().collect();
+        summaries.extend(summarize("all", &all));
+        LosoReport {
+            structure: structure.to_owned(),
+            cases,
+            summaries,
+            failures,
+        }
+    }
+
     /// The summaries as a Markdown table (distances in degrees and millimetres).
     pub fn markdown(&self) -> String {
         let mut out = String::new();
