@@ -178,3 +178,50 @@ fn demos_import_joints_from_json() {
     assert!(!out2.exists());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `--subjects` and `--exclude-subjects` split the people (for held-out evaluations); an unknown
+/// subject is refused by name and nothing is written.
+#[test]
+fn demos_import_splits_by_subject() {
+    let dir = temp_dir("subjects");
+    let import = |flag: &str, name: &str| {
+        let out = dir.join(name);
+        let run = evomotion()
+            .args(["demos", "import", flag, "ADL011,ADL012", "--out"])
+            .arg(&out)
+            .output()
+            .expect("runs");
+        assert!(
+            run.status.success(),
+            "{}",
+            String::from_utf8_lossy(&run.stderr)
+        );
+        Snapshot::load(&out).expect("the written snapshot loads")
+    };
+    let subject = |id: &str| id.split('_').next().unwrap_or_default().to_owned();
+    let two = import("--subjects", "two.json");
+    let rest = import("--exclude-subjects", "rest.json");
+    assert_eq!((two.database.len(), rest.database.len()), (6, 30));
+    assert!(
+        two.database
+            .primitives()
+            .iter()
+            .all(|p| ["ADL011", "ADL012"].contains(&subject(&p.id).as_str()))
+    );
+    assert!(
+        rest.database
+            .primitives()
+            .iter()
+            .all(|p| !["ADL011", "ADL012"].contains(&subject(&p.id).as_str()))
+    );
+    let out = dir.join("nobody.json");
+    let run = evomotion()
+        .args(["demos", "import", "--subjects", "ADL099", "--out"])
+        .arg(&out)
+        .output()
+        .expect("runs");
+    assert!(!run.status.success());
+    assert!(String::from_utf8_lossy(&run.stderr).contains("\"ADL099\" has no right-arm trials"));
+    assert!(!out.exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -91,6 +91,12 @@ pub struct ImportArgs {
     /// Keep every right-arm trial instead of one per (subject, task).
     #[arg(long)]
     pub all_trials: bool,
+    /// Import only these subjects' trials (comma-separated ids, e.g. `ADL011,ADL012`).
+    #[arg(long, value_delimiter = ',', conflicts_with = "exclude_subjects")]
+    pub subjects: Vec<String>,
+    /// Import every subject's trials except these (comma-separated ids).
+    #[arg(long, value_delimiter = ',')]
+    pub exclude_subjects: Vec<String>,
     /// The robot.
     #[command(flatten)]
     pub robot: RobotArgs,
@@ -182,7 +188,28 @@ fn import(a: &ImportArgs) -> Result<()> {
             let data = load_data(&a.data)?;
             let mut retargeter = Retargeter::new(&model, RetargetConfig::default())
                 .context("setting up retargeting for this robot")?;
-            let demos = demonstrations(&data, &mut retargeter).context("retargeting")?;
+            let mut demos = demonstrations(&data, &mut retargeter).context("retargeting")?;
+            let known: std::collections::BTreeSet<String> =
+                demos.iter().map(|d| d.subject.clone()).collect();
+            if let Some(unknown) = a
+                .subjects
+                .iter()
+                .chain(&a.exclude_subjects)
+                .find(|s| !known.contains(*s))
+            {
+                anyhow::bail!(
+                    "subject {unknown:?} has no right-arm trials in {} (subjects there: {})",
+                    a.data.display(),
+                    known.iter().cloned().collect::<Vec<_>>().join(", ")
+                );
+            }
+            demos.retain(|d| {
+                (a.subjects.is_empty() || a.subjects.contains(&d.subject))
+                    && !a.exclude_subjects.contains(&d.subject)
+            });
+            if demos.is_empty() {
+                anyhow::bail!("--exclude-subjects leaves no trials to import");
+            }
             let chosen: Vec<&Demonstration> = if a.all_trials {
                 demos.iter().collect()
             } else {
@@ -207,8 +234,16 @@ fn import(a: &ImportArgs) -> Result<()> {
                 format!(
                     "generation 0: {} right-arm human reaches (UE_ADLdatabase, MIT licence, see \
                      data/human-reaching/ue-adl-database/LICENSE) retargeted to the robot, one per \
-                     subject and task",
-                    chosen.len()
+                     subject and task{}",
+                    chosen.len(),
+                    if a.subjects.is_empty() && a.exclude_subjects.is_empty() {
+                        String::new()
+                    } else {
+                        let mut subjects: Vec<&str> =
+                            chosen.iter().map(|d| d.subject.as_str()).collect();
+                        subjects.dedup();
+                        format!("; subjects {}", subjects.join(", "))
+                    }
                 ),
                 report,
             )
