@@ -5,7 +5,7 @@
 use criterion::{Criterion, criterion_group, criterion_main};
 use evomotion::robot::{
     IkOptions, RobotModel, forward_kinematics, inverse_kinematics, mass_matrix, rnea,
-    rnea_derivative, tip_jacobian, tip_position,
+    rnea_derivative, rnea_many, tip_jacobian, tip_position,
 };
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
@@ -151,5 +151,46 @@ fn dynamics_fastest_chunk(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, dynamics, dynamics_fastest_chunk);
+/// One generated motion's effort: 101 samples (1 s at 100 Hz) through `rnea` one by one and through
+/// `rnea_many` (four samples per pass, the last one scalar); both produce the same bits.
+fn dynamics_batch(c: &mut Criterion) {
+    let model = RobotModel::default_robot();
+    let n = model.nv();
+    let mut data = model.make_data();
+    let mut rng = StdRng::seed_from_u64(42);
+    let count = 101;
+    let (mut q, mut v, mut a) = (Vec::new(), Vec::new(), Vec::new());
+    for _ in 0..count {
+        let [qs, vs, as_] = random_state(&model, &mut rng);
+        q.extend(qs);
+        v.extend(vs);
+        a.extend(as_);
+    }
+    let mut tau = vec![0.0; count * n];
+    c.bench_function("rnea_loop_101x7dof", |b| {
+        b.iter(|| {
+            for s in 0..count {
+                let r = s * n..(s + 1) * n;
+                let t = rnea(
+                    &model,
+                    &mut data,
+                    black_box(&q[r.clone()]),
+                    &v[r.clone()],
+                    &a[r.clone()],
+                )
+                .unwrap();
+                tau[r].copy_from_slice(t);
+            }
+            black_box(tau[0]);
+        })
+    });
+    c.bench_function("rnea_many_101x7dof", |b| {
+        b.iter(|| {
+            rnea_many(&model, &mut data, black_box(&q), &v, &a, &mut tau).unwrap();
+            black_box(tau[0]);
+        })
+    });
+}
+
+criterion_group!(benches, dynamics, dynamics_fastest_chunk, dynamics_batch);
 criterion_main!(benches);

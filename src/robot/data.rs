@@ -1,7 +1,7 @@
 //! [`RobotData`]: every intermediate and result of one evaluation, sized once for a model and reused
 //! so that the algorithms allocate nothing.
 
-use super::dual::{Dual, Real};
+use super::dual::{Dual, Lanes4, Real};
 use super::model::{Pose, RobotModel};
 use super::spatial::{Force, Inertia, M3, Motion, V3};
 use nalgebra::{DMatrix, Matrix6xX};
@@ -44,6 +44,8 @@ impl<T: Real> Scratch<T> {
 pub struct RobotData {
     pub(crate) real: Scratch<f64>,
     pub(crate) dual: Scratch<Dual>,
+    /// Four samples per pass, for `rnea_many`.
+    pub(crate) lanes: Scratch<Lanes4>,
     pub(crate) tau: Vec<f64>,
     pub(crate) dtau: Vec<f64>,
     /// World (base-frame) pose of each body after `forward_kinematics`.
@@ -61,6 +63,7 @@ impl RobotData {
         RobotData {
             real: Scratch::new(n),
             dual: Scratch::new(n),
+            lanes: Scratch::new(n),
             tau: vec![0.0; n],
             dtau: vec![0.0; n],
             world: vec![Pose::identity(); n],

@@ -7,7 +7,8 @@
 use std::fmt::Debug;
 use std::ops::{Add, AddAssign, Mul, Neg, Sub, SubAssign};
 
-/// The scalar operations the kinematics and dynamics passes need; implemented for `f64` and [`Dual`].
+/// The scalar operations the kinematics and dynamics passes need; implemented for `f64`, [`Dual`] and
+/// (inside the crate) four-sample lanes for batched passes.
 pub trait Real:
     Copy
     + Debug
@@ -132,6 +133,99 @@ impl Real for Dual {
     #[inline(always)]
     fn value(self) -> f64 {
         self.re
+    }
+}
+
+/// Number of samples a [`Lanes4`] carries.
+pub(crate) const LANES: usize = 4;
+
+/// Four independent `f64` samples (lanes) moved through a pass together: every operation is applied
+/// lane by lane with exactly the `f64` operation, so lane `k` of a [`Real`]-generic computation is
+/// bitwise the `f64` computation of sample `k`. The element-wise array operations let LLVM use SIMD
+/// registers (two lanes per SSE2 instruction on baseline x86-64).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub(crate) struct Lanes4(pub [f64; LANES]);
+
+impl Lanes4 {
+    /// `f` applied lane by lane to `self` and `o`.
+    #[inline(always)]
+    fn zip(self, o: Lanes4, f: impl Fn(f64, f64) -> f64) -> Lanes4 {
+        Lanes4(std::array::from_fn(|k| f(self.0[k], o.0[k])))
+    }
+}
+
+impl Add for Lanes4 {
+    type Output = Lanes4;
+    #[inline(always)]
+    fn add(self, o: Lanes4) -> Lanes4 {
+        self.zip(o, |x, y| x + y)
+    }
+}
+
+impl Sub for Lanes4 {
+    type Output = Lanes4;
+    #[inline(always)]
+    fn sub(self, o: Lanes4) -> Lanes4 {
+        self.zip(o, |x, y| x - y)
+    }
+}
+
+impl Mul for Lanes4 {
+    type Output = Lanes4;
+    #[inline(always)]
+    fn mul(self, o: Lanes4) -> Lanes4 {
+        self.zip(o, |x, y| x * y)
+    }
+}
+
+impl Mul<f64> for Lanes4 {
+    type Output = Lanes4;
+    #[inline(always)]
+    fn mul(self, k: f64) -> Lanes4 {
+        Lanes4(self.0.map(|x| x * k))
+    }
+}
+
+impl Neg for Lanes4 {
+    type Output = Lanes4;
+    #[inline(always)]
+    fn neg(self) -> Lanes4 {
+        Lanes4(self.0.map(|x| -x))
+    }
+}
+
+impl AddAssign for Lanes4 {
+    #[inline(always)]
+    fn add_assign(&mut self, o: Lanes4) {
+        *self = *self + o;
+    }
+}
+
+impl SubAssign for Lanes4 {
+    #[inline(always)]
+    fn sub_assign(&mut self, o: Lanes4) {
+        *self = *self - o;
+    }
+}
+
+impl Real for Lanes4 {
+    #[inline(always)]
+    fn constant(value: f64) -> Self {
+        Lanes4([value; LANES])
+    }
+    #[inline(always)]
+    fn sin_cos(self) -> (Self, Self) {
+        let mut s = [0.0; LANES];
+        let mut c = [0.0; LANES];
+        for k in 0..LANES {
+            (s[k], c[k]) = self.0[k].sin_cos();
+        }
+        (Lanes4(s), Lanes4(c))
+    }
+    /// Lane 0 (the lanes are independent samples; none is "the" value).
+    #[inline(always)]
+    fn value(self) -> f64 {
+        self.0[0]
     }
 }
 

@@ -8,7 +8,7 @@
 //! (tip → base): `τ_i = S_iᵀ f_i`, `f_{i−1} += X_iᵀ f_i`. O(n) per call, no allocation.
 
 use crate::robot::data::{RobotData, Scratch};
-use crate::robot::dual::{Dual, Real};
+use crate::robot::dual::{Dual, LANES, Lanes4, Real};
 use crate::robot::error::{RobotError, check_vec};
 use crate::robot::model::RobotModel;
 use crate::robot::spatial::{Force, Motion, V3};
@@ -109,6 +109,104 @@ pub fn rnea<'d>(
     Ok(&data.real.tau)
 }
 
+/// Inverse dynamics of many samples at once: `tau` receives, for every sample, bitwise the torques
+/// [`rnea`] gives for that sample alone.
+///
+/// Layout: sample-major flat slices, sample `s` of joint `j` at index `s * nv + j`. `q`, `v`, `a` and
+/// `tau` have the same length, a multiple of `nv`; the sample count is that length over `nv` (0 is
+/// allowed: nothing is computed). Samples go through the pass four at a time (one lane each, the same
+/// IEEE operations in the same order as [`rnea`]); the last `count % 4` run through the scalar pass.
+/// Allocates nothing; `data`'s single-sample results are overwritten.
+///
+/// # Errors
+/// [`RobotError::Dimension`] if `q`'s length is not a multiple of `nv` (`expected` is the nearest
+/// multiple, at least `nv`) or `v`, `a` or `tau` differs in length from `q` (`expected` is `q`'s
+/// length); [`RobotError::NonFinite`] for NaN or an infinity in `q`, `v` or `a`, whose `index` is the
+/// flat index `s * nv + j` of the first bad entry. `tau` is untouched on error.
+///
+/// ```
+/// use evomotion::robot::{RobotModel, rnea, rnea_many};
+/// let model = RobotModel::default_robot();
+/// let mut data = model.make_data();
+/// let q: Vec<f64> = (0..14).map(|i| 0.05 * i as f64).collect();
+/// let (v, a) = (vec![0.3; 14], vec![-1.0; 14]);
+/// let mut tau = vec![0.0; 14];
+/// rnea_many(&model, &mut data, &q, &v, &a, &mut tau).unwrap();
+/// let second = rnea(&model, &mut data, &q[7..], &v[7..], &a[7..]).unwrap();
+/// assert_eq!(&tau[7..], second);
+/// ```
+pub fn rnea_many(
+    model: &RobotModel,
+    data: &mut RobotData,
+    q: &[f64],
+    v: &[f64],
+    a: &[f64],
+    tau: &mut [f64],
+) -> Result<(), RobotError> {
+    let n = model.nv();
+    let len = q.len();
+    if n == 0 || !len.is_multiple_of(n) {
+        return Err(RobotError::Dimension {
+            name: "q",
+            expected: (len + n / 2).checked_div(n).unwrap_or(0).max(1) * n,
+            got: len,
+        });
+    }
+    check_vec("q", q, len)?;
+    check_vec("v", v, len)?;
+    check_vec("a", a, len)?;
+    if tau.len() != len {
+        return Err(RobotError::Dimension {
+            name: "tau",
+            expected: len,
+            got: tau.len(),
+        });
+    }
+    let block = LANES * n;
+    let whole = len / block * block;
+    // four samples per pass: lane k of joint j is sample (base + k), joint j
+    let lanes = &mut data.lanes;
+    for (((q4, v4), a4), t4) in q[..whole]
+        .chunks_exact(block)
+        .zip(v[..whole].chunks_exact(block))
+        .zip(a[..whole].chunks_exact(block))
+        .zip(tau[..whole].chunks_exact_mut(block))
+    {
+        for j in 0..n {
+            lanes.q[j] = gather(q4, n, j);
+            lanes.v[j] = gather(v4, n, j);
+            lanes.a[j] = gather(a4, n, j);
+        }
+        rnea_pass(model, lanes);
+        for (j, t) in lanes.tau.iter().enumerate() {
+            for (k, &x) in t.0.iter().enumerate() {
+                t4[k * n + j] = x;
+            }
+        }
+    }
+    // the remaining count % 4 samples, one scalar pass each
+    let real = &mut data.real;
+    for (((q1, v1), a1), t1) in q[whole..]
+        .chunks_exact(n)
+        .zip(v[whole..].chunks_exact(n))
+        .zip(a[whole..].chunks_exact(n))
+        .zip(tau[whole..].chunks_exact_mut(n))
+    {
+        real.q.copy_from_slice(q1);
+        real.v.copy_from_slice(v1);
+        real.a.copy_from_slice(a1);
+        rnea_pass(model, real);
+        t1.copy_from_slice(&real.tau);
+    }
+    Ok(())
+}
+
+/// Joint `j` of the four samples of a sample-major block of `4 · n` values.
+#[inline(always)]
+fn gather(block: &[f64], n: usize, j: usize) -> Lanes4 {
+    Lanes4(std::array::from_fn(|k| block[k * n + j]))
+}
+
 /// τ and its exact directional derivative `δτ = ∂τ/∂q·dq + ∂τ/∂q̇·dv + ∂τ/∂q̈·da` in one
 /// dual-number pass. Returns `(τ, δτ)`.
 ///
@@ -165,4 +263,219 @@ pub fn gravity_torques<'d>(
     s.a.fill(0.0);
     rnea_pass(model, s);
     Ok(&data.real.tau)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::rngs::StdRng;
+    use rand::{Rng, SeedableRng};
+
+    const FIXTURES: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/robots");
+
+    /// The default robot (axis-aligned revolute joints), the mixed chain (a prismatic joint, tilted
+    /// and non-unit axes, rpy placements) and the humanoid chain.
+    fn chains() -> Vec<RobotModel> {
+        let fixture = |file: &str, base: &str, tip: &str| {
+            RobotModel::from_urdf_file(&std::path::Path::new(FIXTURES).join(file), base, tip)
+                .expect("fixture loads")
+        };
+        vec![
+            RobotModel::default_robot(),
+            fixture("mixed_chain.urdf", "base", "tool"),
+            fixture("humanoid_upper.urdf", "torso", "l_hand"),
+        ]
+    }
+
+    /// `count` random samples within the joint limits (continuous joints within ±3 rad), flat.
+    fn random_samples(model: &RobotModel, count: usize, rng: &mut StdRng) -> [Vec<f64>; 3] {
+        let n = model.nv();
+        let mut q = Vec::with_capacity(count * n);
+        for _ in 0..count {
+            for j in 0..n {
+                let lo = model.lower_limits()[j].max(-3.0);
+                let hi = model.upper_limits()[j].min(3.0);
+                q.push(rng.random_range(lo..=hi));
+            }
+        }
+        let v = (0..count * n)
+            .map(|_| rng.random_range(-3.0..=3.0))
+            .collect();
+        let a = (0..count * n)
+            .map(|_| rng.random_range(-10.0..=10.0))
+            .collect();
+        [q, v, a]
+    }
+
+    #[test]
+    fn rnea_many_is_bitwise_rnea_of_each_sample() {
+        let mut rng = StdRng::seed_from_u64(6);
+        for model in chains() {
+            let n = model.nv();
+            let mut data = model.make_data();
+            for count in (0..=9).chain([101]) {
+                let [q, v, a] = random_samples(&model, count, &mut rng);
+                let mut tau = vec![f64::NAN; count * n];
+                rnea_many(&model, &mut data, &q, &v, &a, &mut tau).unwrap();
+                for s in 0..count {
+                    let r = s * n..(s + 1) * n;
+                    let one = rnea(
+                        &model,
+                        &mut data,
+                        &q[r.clone()],
+                        &v[r.clone()],
+                        &a[r.clone()],
+                    )
+                    .unwrap();
+                    for j in 0..n {
+                        assert_eq!(
+                            tau[s * n + j].to_bits(),
+                            one[j].to_bits(),
+                            "{}: count {count}, sample {s}, joint {j}: {} vs {}",
+                            model.robot_name(),
+                            tau[s * n + j],
+                            one[j]
+                        );
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn rnea_many_samples_do_not_leak_into_each_other() {
+        // the same sample in every position of a batch gives the same torques wherever it sits
+        let model = RobotModel::default_robot();
+        let n = model.nv();
+        let mut data = model.make_data();
+        let mut rng = StdRng::seed_from_u64(7);
+        let [q, v, a] = random_samples(&model, 9, &mut rng);
+        let mut tau = vec![0.0; 9 * n];
+        rnea_many(&model, &mut data, &q, &v, &a, &mut tau).unwrap();
+        for s in 0..9 {
+            let (mut q2, mut v2, mut a2) = (q.clone(), v.clone(), a.clone());
+            for x in [&mut q2, &mut v2, &mut a2] {
+                // move sample s to position 8 - s
+                let t = s * n..(s + 1) * n;
+                let row: Vec<f64> = x[t].to_vec();
+                x[(8 - s) * n..(9 - s) * n].copy_from_slice(&row);
+            }
+            let mut tau2 = vec![0.0; 9 * n];
+            rnea_many(&model, &mut data, &q2, &v2, &a2, &mut tau2).unwrap();
+            assert_eq!(tau[s * n..(s + 1) * n], tau2[(8 - s) * n..(9 - s) * n]);
+        }
+    }
+
+    #[test]
+    fn rnea_many_of_rest_states_is_gravity_torques() {
+        let model = RobotModel::default_robot();
+        let n = model.nv();
+        let mut data = model.make_data();
+        let mut rng = StdRng::seed_from_u64(8);
+        let [q, _, _] = random_samples(&model, 5, &mut rng);
+        let zero = vec![0.0; 5 * n];
+        let mut tau = vec![0.0; 5 * n];
+        rnea_many(&model, &mut data, &q, &zero, &zero, &mut tau).unwrap();
+        for s in 0..5 {
+            let g = gravity_torques(&model, &mut data, &q[s * n..(s + 1) * n]).unwrap();
+            assert_eq!(&tau[s * n..(s + 1) * n], g);
+            assert!(
+                g.iter().any(|x| x.abs() > 0.1),
+                "gravity loads the arm: {g:?}"
+            );
+        }
+    }
+
+    #[test]
+    fn rnea_many_rejects_bad_lengths_naming_the_argument() {
+        let model = RobotModel::default_robot();
+        let mut data = model.make_data();
+        let ok = vec![0.1; 14];
+        let mut tau = vec![0.0; 14];
+        let err = rnea_many(
+            &model,
+            &mut data,
+            &ok[..13],
+            &ok[..13],
+            &ok[..13],
+            &mut tau[..13],
+        );
+        assert_eq!(
+            err,
+            Err(RobotError::Dimension {
+                name: "q",
+                expected: 14,
+                got: 13
+            })
+        );
+        let err = rnea_many(
+            &model,
+            &mut data,
+            &ok[..3],
+            &ok[..3],
+            &ok[..3],
+            &mut tau[..3],
+        );
+        assert_eq!(
+            err,
+            Err(RobotError::Dimension {
+                name: "q",
+                expected: 7,
+                got: 3
+            })
+        );
+        for (name, got) in [("v", 7), ("a", 13)] {
+            let short = &ok[..got];
+            let (v, a) = if name == "v" {
+                (short, &ok[..])
+            } else {
+                (&ok[..], short)
+            };
+            assert_eq!(
+                rnea_many(&model, &mut data, &ok, v, a, &mut tau),
+                Err(RobotError::Dimension {
+                    name,
+                    expected: 14,
+                    got
+                })
+            );
+        }
+        let mut long = vec![0.0; 21];
+        assert_eq!(
+            rnea_many(&model, &mut data, &ok, &ok, &ok, &mut long),
+            Err(RobotError::Dimension {
+                name: "tau",
+                expected: 14,
+                got: 21
+            })
+        );
+        assert!(long.iter().all(|&x| x == 0.0), "tau untouched on error");
+        assert_eq!(rnea_many(&model, &mut data, &[], &[], &[], &mut []), Ok(()));
+    }
+
+    #[test]
+    fn rnea_many_rejects_non_finite_input_at_its_flat_index() {
+        let model = RobotModel::default_robot();
+        let mut data = model.make_data();
+        let ok = vec![0.1; 35];
+        let mut tau = vec![0.0; 35];
+        for (name, index, bad) in [
+            ("q", 30, f64::NAN),
+            ("v", 9, f64::INFINITY),
+            ("a", 0, f64::NEG_INFINITY),
+        ] {
+            let mut x = ok.clone();
+            x[index] = bad;
+            let (q, v, a) = match name {
+                "q" => (&x, &ok, &ok),
+                "v" => (&ok, &x, &ok),
+                _ => (&ok, &ok, &x),
+            };
+            let err = rnea_many(&model, &mut data, q, v, a, &mut tau).unwrap_err();
+            assert_eq!(err, RobotError::NonFinite { name, index });
+            // sample 4, joint 2 for q: the message names the flat index
+            assert_eq!(err.to_string(), format!("{name}[{index}] is not finite"));
+        }
+        assert!(tau.iter().all(|&x| x == 0.0), "tau untouched on error");
+    }
 }
