@@ -16,6 +16,8 @@ pub(crate) struct Scratch<T> {
     pub rot: Vec<M3<T>>,
     /// Body i origin in parent coordinates.
     pub trans: Vec<V3<T>>,
+    /// `(sin, cos)` of body i's joint rotation when it is an axis turn (`AxisTurn`), else unused.
+    pub turn: Vec<(T, T)>,
     pub vel: Vec<Motion<T>>,
     pub acc: Vec<Motion<T>>,
     pub force: Vec<Force<T>>,
@@ -30,6 +32,7 @@ impl<T: Real> Scratch<T> {
             a: vec![T::default(); n],
             rot: vec![M3::identity(); n],
             trans: vec![V3::zero(); n],
+            turn: vec![(T::default(), T::default()); n],
             vel: vec![Motion::default(); n],
             acc: vec![Motion::default(); n],
             force: vec![Force::default(); n],

@@ -69,6 +69,16 @@ impl<T: Real> V3<T> {
     pub fn scale(self, s: T) -> Self {
         Self::new(self.x * s, self.y * s, self.z * s)
     }
+    /// `[x, y, z]`.
+    #[inline(always)]
+    pub(crate) fn to_array(self) -> [T; 3] {
+        [self.x, self.y, self.z]
+    }
+    /// From `[x, y, z]`.
+    #[inline(always)]
+    pub(crate) fn from_array(a: [T; 3]) -> Self {
+        Self::new(a[0], a[1], a[2])
+    }
 }
 
 impl V3<f64> {
@@ -281,6 +291,78 @@ impl M3<f64> {
     /// Whether all entries are finite.
     pub fn is_finite(&self) -> bool {
         self.m.iter().flatten().all(|x| x.is_finite())
+    }
+}
+
+/// A rotation by angle θ about coordinate axis `K` (0 = x, 1 = y, 2 = z), held as `(sin θ, cos θ)`: the
+/// joint rotation of a revolute joint whose frame is aligned with its parent's and whose axis is
+/// `±e_K` (`sin` carries the axis sign). Applying it touches only the two coordinates it mixes, where
+/// a full 3×3 product would spend five of nine products on exact zeros and ones.
+#[derive(Clone, Copy, Debug, Default)]
+pub(crate) struct AxisTurn<T, const K: usize> {
+    /// sin θ.
+    pub sin: T,
+    /// cos θ.
+    pub cos: T,
+}
+
+impl<T: Real, const K: usize> AxisTurn<T, K> {
+    /// The coordinates the rotation mixes, in the order that makes it `+θ` about `e_K`.
+    pub(crate) const PLANE: (usize, usize) = ((K + 1) % 3, (K + 2) % 3);
+
+    /// `R · v`.
+    #[inline(always)]
+    pub fn mul_vec(&self, v: V3<T>) -> V3<T> {
+        let (i, j) = Self::PLANE;
+        let a = v.to_array();
+        let mut r = a;
+        r[i] = self.cos * a[i] - self.sin * a[j];
+        r[j] = self.sin * a[i] + self.cos * a[j];
+        V3::from_array(r)
+    }
+    /// `Rᵀ · v`.
+    #[inline(always)]
+    pub fn tr_mul_vec(&self, v: V3<T>) -> V3<T> {
+        let (i, j) = Self::PLANE;
+        let a = v.to_array();
+        let mut r = a;
+        r[i] = self.cos * a[i] + self.sin * a[j];
+        r[j] = self.cos * a[j] - self.sin * a[i];
+        V3::from_array(r)
+    }
+    /// `v × (w · e_K)`: the cross product with a vector along the axis, computed on its two
+    /// non-zero coordinates (the `K` coordinate of the result is zero).
+    #[inline(always)]
+    pub fn cross_axis(v: V3<T>, w: T) -> (T, T) {
+        let (i, j) = Self::PLANE;
+        let a = v.to_array();
+        (a[j] * w, -(a[i] * w))
+    }
+    /// Motion transform parent → child for this rotation and a translation `trans` of the child
+    /// origin (`None`: the origins coincide); as [`Motion::to_child`].
+    #[inline(always)]
+    pub fn motion_to_child(&self, m: &Motion<T>, trans: Option<V3<T>>) -> Motion<T> {
+        let lin = match trans {
+            Some(t) => m.lin - t.cross(m.ang),
+            None => m.lin,
+        };
+        Motion {
+            ang: self.tr_mul_vec(m.ang),
+            lin: self.tr_mul_vec(lin),
+        }
+    }
+    /// Force transform child → parent; as [`Force::to_parent`].
+    #[inline(always)]
+    pub fn force_to_parent(&self, f: &Force<T>, trans: Option<V3<T>>) -> Force<T> {
+        let lin = self.mul_vec(f.lin);
+        let ang = self.mul_vec(f.ang);
+        Force {
+            ang: match trans {
+                Some(t) => ang + t.cross(lin),
+                None => ang,
+            },
+            lin,
+        }
     }
 }
 

@@ -10,12 +10,135 @@
 use crate::robot::data::{RobotData, Scratch};
 use crate::robot::dual::{Dual, LANES, Lanes4, Real};
 use crate::robot::error::{RobotError, check_vec};
-use crate::robot::model::RobotModel;
-use crate::robot::spatial::{Force, Motion, V3};
+use crate::robot::model::{Body, RobotModel};
+use crate::robot::spatial::{AxisTurn, Force, Motion, V3};
 
 use super::kinematics::joint_transform;
 
-/// One RNEA pass over `s.q`, `s.v`, `s.a`, writing `s.tau`.
+/// `Some((k, sign))` when body `i`'s joint is revolute, its frame at zero position is its parent's
+/// (up to translation) and its axis is exactly `sign · e_k`: the joint rotation is an [`AxisTurn`].
+#[inline(always)]
+fn turn_axis(body: &Body) -> Option<(usize, f64)> {
+    if body.prismatic || !body.aligned {
+        return None;
+    }
+    match body.axis.to_array() {
+        [x, 0.0, 0.0] if x.abs() == 1.0 => Some((0, x)),
+        [0.0, y, 0.0] if y.abs() == 1.0 => Some((1, y)),
+        [0.0, 0.0, z] if z.abs() == 1.0 => Some((2, z)),
+        _ => None,
+    }
+}
+
+/// Body `i`'s origin in its parent's coordinates for an axis turn, `None` when the origins coincide.
+#[inline(always)]
+fn turn_translation<T: Real>(body: &Body) -> Option<V3<T>> {
+    let t = body.placement.trans;
+    (t != V3::zero()).then(|| V3::lift(t))
+}
+
+/// `f_i = I_i a_i + v_i ×* I_i v_i`.
+#[inline(always)]
+fn body_force<T: Real>(body: &Body, v: &Motion<T>, a: &Motion<T>) -> Force<T> {
+    let h = body.inertia.apply(v);
+    let ia = body.inertia.apply(a);
+    let bias = v.cross_force(&h);
+    Force {
+        ang: ia.ang + bias.ang,
+        lin: ia.lin + bias.lin,
+    }
+}
+
+/// Forward step of body `i` whose joint is an axis turn about `sign · e_K`: the general step with
+/// the products by the rotation's and the axis's exact zeros and ones left out.
+#[inline(always)]
+fn forward_turn<T: Real, const K: usize>(
+    body: &Body,
+    sign: f64,
+    i: usize,
+    s: &mut Scratch<T>,
+    base_acc: &Motion<T>,
+) {
+    let (sin, cos) = s.q[i].sin_cos();
+    let turn = AxisTurn::<T, K> {
+        sin: sin * sign,
+        cos,
+    };
+    let trans = turn_translation(body);
+    let (mut v, mut a) = if i == 0 {
+        (Motion::default(), turn.motion_to_child(base_acc, trans))
+    } else {
+        (
+            turn.motion_to_child(&s.vel[i - 1], trans),
+            turn.motion_to_child(&s.acc[i - 1], trans),
+        )
+    };
+    let (pi, pj) = AxisTurn::<T, K>::PLANE;
+    // S q̇ and S q̈ are (sign · q̇) e_K and (sign · q̈) e_K
+    let w = s.v[i] * sign;
+    let mut ang = v.ang.to_array();
+    ang[K] += w;
+    v.ang = V3::from_array(ang);
+    let mut acc_ang = a.ang.to_array();
+    let (ci, cj) = AxisTurn::<T, K>::cross_axis(v.ang, w);
+    acc_ang[K] += s.a[i] * sign;
+    acc_ang[pi] += ci;
+    acc_ang[pj] += cj;
+    a.ang = V3::from_array(acc_ang);
+    let mut acc_lin = a.lin.to_array();
+    let (li, lj) = AxisTurn::<T, K>::cross_axis(v.lin, w);
+    acc_lin[pi] += li;
+    acc_lin[pj] += lj;
+    a.lin = V3::from_array(acc_lin);
+    s.force[i] = body_force(body, &v, &a);
+    s.turn[i] = (turn.sin, turn.cos);
+    s.vel[i] = v;
+    s.acc[i] = a;
+}
+
+/// Forward step of body `i` for any joint.
+#[inline(always)]
+fn forward_general<T: Real>(body: &Body, i: usize, s: &mut Scratch<T>, base_acc: &Motion<T>) {
+    let (rot, trans) = joint_transform(body, s.q[i]);
+    let (mut v, mut a) = if i == 0 {
+        (Motion::default(), base_acc.to_child(&rot, trans))
+    } else {
+        (
+            s.vel[i - 1].to_child(&rot, trans),
+            s.acc[i - 1].to_child(&rot, trans),
+        )
+    };
+    let axis = body.axis;
+    let sq = axis.times(s.v[i]);
+    let sa = axis.times(s.a[i]);
+    if body.prismatic {
+        v.lin += sq;
+        a.lin += sa + v.ang.cross(sq);
+    } else {
+        v.ang += sq;
+        a.ang += sa + v.ang.cross(sq);
+        a.lin += v.lin.cross(sq);
+    }
+    s.force[i] = body_force(body, &v, &a);
+    s.rot[i] = rot;
+    s.trans[i] = trans;
+    s.vel[i] = v;
+    s.acc[i] = a;
+}
+
+/// Body `i`'s force `f` in its parent's frame, for an axis turn about `e_K`.
+#[inline(always)]
+fn turn_force_to_parent<T: Real, const K: usize>(
+    body: &Body,
+    turn: (T, T),
+    f: &Force<T>,
+) -> Force<T> {
+    let (sin, cos) = turn;
+    AxisTurn::<T, K> { sin, cos }.force_to_parent(f, turn_translation(body))
+}
+
+/// One RNEA pass over `s.q`, `s.v`, `s.a`, writing `s.tau`. Joints that are axis turns (the default
+/// robot's, every one) take the sparse step; the others the general one.
 #[inline(always)]
 pub(crate) fn rnea_pass<T: Real>(model: &RobotModel, s: &mut Scratch<T>) {
     let n = model.nv();
@@ -26,49 +149,37 @@ pub(crate) fn rnea_pass<T: Real>(model: &RobotModel, s: &mut Scratch<T>) {
     // forward pass: base → tip
     for i in 0..n {
         let body = &model.bodies[i];
-        let (rot, trans) = joint_transform(body, s.q[i]);
-        let (mut v, mut a) = if i == 0 {
-            (Motion::default(), base_acc.to_child(&rot, trans))
-        } else {
-            (
-                s.vel[i - 1].to_child(&rot, trans),
-                s.acc[i - 1].to_child(&rot, trans),
-            )
-        };
-        let axis = body.axis;
-        let sq = axis.times(s.v[i]);
-        let sa = axis.times(s.a[i]);
-        if body.prismatic {
-            v.lin += sq;
-            a.lin += sa + v.ang.cross(sq);
-        } else {
-            v.ang += sq;
-            a.ang += sa + v.ang.cross(sq);
-            a.lin += v.lin.cross(sq);
+        match turn_axis(body) {
+            Some((0, sign)) => forward_turn::<T, 0>(body, sign, i, s, &base_acc),
+            Some((1, sign)) => forward_turn::<T, 1>(body, sign, i, s, &base_acc),
+            Some((_, sign)) => forward_turn::<T, 2>(body, sign, i, s, &base_acc),
+            None => forward_general(body, i, s, &base_acc),
         }
-        let h = body.inertia.apply(&v);
-        let ia = body.inertia.apply(&a);
-        let bias = v.cross_force(&h);
-        s.force[i] = Force {
-            ang: ia.ang + bias.ang,
-            lin: ia.lin + bias.lin,
-        };
-        s.rot[i] = rot;
-        s.trans[i] = trans;
-        s.vel[i] = v;
-        s.acc[i] = a;
     }
     // backward pass: tip → base
     for i in (0..n).rev() {
         let body = &model.bodies[i];
         let f = s.force[i];
-        s.tau[i] = if body.prismatic {
-            f.lin.dot_f(body.axis)
-        } else {
-            f.ang.dot_f(body.axis)
+        let fp = match turn_axis(body) {
+            Some((k, sign)) => {
+                s.tau[i] = f.ang.to_array()[k] * sign;
+                match k {
+                    _ if i == 0 => None,
+                    0 => Some(turn_force_to_parent::<T, 0>(body, s.turn[i], &f)),
+                    1 => Some(turn_force_to_parent::<T, 1>(body, s.turn[i], &f)),
+                    _ => Some(turn_force_to_parent::<T, 2>(body, s.turn[i], &f)),
+                }
+            }
+            None => {
+                s.tau[i] = if body.prismatic {
+                    f.lin.dot_f(body.axis)
+                } else {
+                    f.ang.dot_f(body.axis)
+                };
+                (i > 0).then(|| f.to_parent(&s.rot[i], s.trans[i]))
+            }
         };
-        if i > 0 {
-            let fp = f.to_parent(&s.rot[i], s.trans[i]);
+        if let Some(fp) = fp {
             let parent = &mut s.force[i - 1];
             parent.ang += fp.ang;
             parent.lin += fp.lin;
