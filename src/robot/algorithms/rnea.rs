@@ -59,7 +59,7 @@ fn forward_turn<T: Real, const K: usize>(
     s: &mut Scratch<T>,
     base_acc: &Motion<T>,
 ) {
-    let (sin, cos) = s.q[i].sin_cos();
+    let (sin, cos) = s.q[i].sin_cos_poly();
     let turn = AxisTurn::<T, K> {
         sin: sin * sign,
         cos,
