@@ -6,6 +6,13 @@
 //! `a_i = X_i a_{i−1} + S_i q̈_i + v_i ×ₘ S_i q̇_i`, `f_i = I_i a_i + v_i ×* I_i v_i`, with the base at
 //! rest and accelerating by `−g` (gravity enters as a fictitious base acceleration). Backward pass
 //! (tip → base): `τ_i = S_iᵀ f_i`, `f_{i−1} += X_iᵀ f_i`. O(n) per call, no allocation.
+//!
+//! A revolute joint whose frame is its parent's up to translation and whose axis is `±e_k` (every
+//! joint of the default robot) takes a sparse step: its rotation is a plane rotation
+//! ([`AxisTurn`]) with `(sin, cos)` from [`sin_cos_poly`](crate::robot::dual::sin_cos_poly), and the
+//! products by the exact zeros and ones of the rotation and the axis are left out. Other joints take
+//! the general step. [`rnea_many`] runs the same pass over four samples at once ([`Lanes4`]: the same
+//! IEEE operations lane by lane), so its torques are bitwise those of [`rnea`].
 
 use crate::robot::data::{RobotData, Scratch};
 use crate::robot::dual::{Dual, LANES, Lanes4, Real};
@@ -226,7 +233,8 @@ pub fn rnea<'d>(
 /// Layout: sample-major flat slices, sample `s` of joint `j` at index `s * nv + j`. `q`, `v`, `a` and
 /// `tau` have the same length, a multiple of `nv`; the sample count is that length over `nv` (0 is
 /// allowed: nothing is computed). Samples go through the pass four at a time (one lane each, the same
-/// IEEE operations in the same order as [`rnea`]); the last `count % 4` run through the scalar pass.
+/// IEEE operations in the same order as [`rnea`]); of the last `count % 4`, a single one takes the
+/// scalar pass, two or three share one more four-lane pass.
 /// Allocates nothing; `data`'s single-sample results are overwritten.
 ///
 /// # Errors
@@ -284,38 +292,64 @@ pub fn rnea_many(
         .zip(tau[..whole].chunks_exact_mut(block))
     {
         for j in 0..n {
-            lanes.q[j] = gather(q4, n, j);
-            lanes.v[j] = gather(v4, n, j);
-            lanes.a[j] = gather(a4, n, j);
+            lanes.q[j] = gather(q4, n, j, LANES);
+            lanes.v[j] = gather(v4, n, j, LANES);
+            lanes.a[j] = gather(a4, n, j, LANES);
         }
         rnea_pass(model, lanes);
-        for (j, t) in lanes.tau.iter().enumerate() {
-            for (k, &x) in t.0.iter().enumerate() {
-                t4[k * n + j] = x;
-            }
-        }
+        scatter(&lanes.tau, n, t4);
     }
-    // the remaining count % 4 samples, one scalar pass each
-    let real = &mut data.real;
-    for (((q1, v1), a1), t1) in q[whole..]
-        .chunks_exact(n)
-        .zip(v[whole..].chunks_exact(n))
-        .zip(a[whole..].chunks_exact(n))
-        .zip(tau[whole..].chunks_exact_mut(n))
-    {
-        real.q.copy_from_slice(q1);
-        real.v.copy_from_slice(v1);
-        real.a.copy_from_slice(a1);
-        rnea_pass(model, real);
-        t1.copy_from_slice(&real.tau);
+    let rest = (len - whole) / n;
+    if rest >= TAIL_LANES_FROM {
+        // two or three left: one four-lane pass, the spare lanes repeating the last sample, costs
+        // less than two or three scalar passes (benches/README.md)
+        for j in 0..n {
+            lanes.q[j] = gather(&q[whole..], n, j, rest);
+            lanes.v[j] = gather(&v[whole..], n, j, rest);
+            lanes.a[j] = gather(&a[whole..], n, j, rest);
+        }
+        rnea_pass(model, lanes);
+        scatter(&lanes.tau, n, &mut tau[whole..]);
+    } else {
+        // one left: a scalar pass
+        let real = &mut data.real;
+        for (((q1, v1), a1), t1) in q[whole..]
+            .chunks_exact(n)
+            .zip(v[whole..].chunks_exact(n))
+            .zip(a[whole..].chunks_exact(n))
+            .zip(tau[whole..].chunks_exact_mut(n))
+        {
+            real.q.copy_from_slice(q1);
+            real.v.copy_from_slice(v1);
+            real.a.copy_from_slice(a1);
+            rnea_pass(model, real);
+            t1.copy_from_slice(&real.tau);
+        }
     }
     Ok(())
 }
 
-/// Joint `j` of the four samples of a sample-major block of `4 · n` values.
+/// From this many samples left over (count % 4), they share one padded four-lane pass instead of
+/// one scalar pass each: a lane pass costs about two scalar passes.
+const TAIL_LANES_FROM: usize = 2;
+
+/// Joint `j` of the first `count` (1..=4) samples of a sample-major block of `count · n` values, in
+/// lanes `0..count`; the spare lanes repeat the last sample (any finite state would do: lanes are
+/// independent).
 #[inline(always)]
-fn gather(block: &[f64], n: usize, j: usize) -> Lanes4 {
-    Lanes4(std::array::from_fn(|k| block[k * n + j]))
+fn gather(block: &[f64], n: usize, j: usize, count: usize) -> Lanes4 {
+    Lanes4(std::array::from_fn(|k| block[k.min(count - 1) * n + j]))
+}
+
+/// Writes lane `k` of `tau` (one `Lanes4` per joint) to sample `k` of the sample-major `out`, for
+/// as many samples as `out` holds (at most four).
+#[inline(always)]
+fn scatter(tau: &[Lanes4], n: usize, out: &mut [f64]) {
+    for (k, sample) in out.chunks_exact_mut(n).enumerate() {
+        for (t, x) in sample.iter_mut().zip(tau) {
+            *t = x.0[k];
+        }
+    }
 }
 
 /// τ and its exact directional derivative `δτ = ∂τ/∂q·dq + ∂τ/∂q̇·dv + ∂τ/∂q̈·da` in one
