@@ -281,50 +281,36 @@ pub fn rnea_many(
             got: tau.len(),
         });
     }
-    let block = LANES * n;
-    let whole = len / block * block;
-    // four samples per pass: lane k of joint j is sample (base + k), joint j
-    let lanes = &mut data.lanes;
-    for (((q4, v4), a4), t4) in q[..whole]
-        .chunks_exact(block)
-        .zip(v[..whole].chunks_exact(block))
-        .zip(a[..whole].chunks_exact(block))
-        .zip(tau[..whole].chunks_exact_mut(block))
-    {
-        for j in 0..n {
-            lanes.q[j] = gather(q4, n, j, LANES);
-            lanes.v[j] = gather(v4, n, j, LANES);
-            lanes.a[j] = gather(a4, n, j, LANES);
-        }
-        rnea_pass(model, lanes);
-        scatter(&lanes.tau, n, t4);
-    }
-    let rest = (len - whole) / n;
-    if rest >= TAIL_LANES_FROM {
-        // two or three left: one four-lane pass, the spare lanes repeating the last sample, costs
-        // less than two or three scalar passes (benches/README.md)
-        for j in 0..n {
-            lanes.q[j] = gather(&q[whole..], n, j, rest);
-            lanes.v[j] = gather(&v[whole..], n, j, rest);
-            lanes.a[j] = gather(&a[whole..], n, j, rest);
-        }
-        rnea_pass(model, lanes);
-        scatter(&lanes.tau, n, &mut tau[whole..]);
+    let count = len / n;
+    let rest = count % LANES;
+    // two or three left over share one more four-lane pass, the spare lanes repeating the last
+    // sample: it costs less than two or three scalar passes (benches/README.md); one stays scalar
+    let lane_samples = if rest >= TAIL_LANES_FROM {
+        count
     } else {
-        // one left: a scalar pass
-        let real = &mut data.real;
-        for (((q1, v1), a1), t1) in q[whole..]
-            .chunks_exact(n)
-            .zip(v[whole..].chunks_exact(n))
-            .zip(a[whole..].chunks_exact(n))
-            .zip(tau[whole..].chunks_exact_mut(n))
-        {
-            real.q.copy_from_slice(q1);
-            real.v.copy_from_slice(v1);
-            real.a.copy_from_slice(a1);
-            rnea_pass(model, real);
-            t1.copy_from_slice(&real.tau);
+        count - rest
+    };
+    let lanes = &mut data.lanes;
+    for first in (0..lane_samples).step_by(LANES) {
+        // lane k of joint j is sample (first + k), joint j
+        let in_pass = (lane_samples - first).min(LANES);
+        let at = first * n;
+        for j in 0..n {
+            lanes.q[j] = gather(&q[at..], n, j, in_pass);
+            lanes.v[j] = gather(&v[at..], n, j, in_pass);
+            lanes.a[j] = gather(&a[at..], n, j, in_pass);
         }
+        rnea_pass(model, lanes);
+        scatter(&lanes.tau, n, &mut tau[at..at + in_pass * n]);
+    }
+    if lane_samples < count {
+        let at = lane_samples * n;
+        let real = &mut data.real;
+        real.q.copy_from_slice(&q[at..]);
+        real.v.copy_from_slice(&v[at..]);
+        real.a.copy_from_slice(&a[at..]);
+        rnea_pass(model, real);
+        tau[at..].copy_from_slice(&real.tau);
     }
     Ok(())
 }
