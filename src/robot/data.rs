@@ -1,7 +1,7 @@
 //! [`RobotData`]: every intermediate and result of one evaluation, sized once for a model and reused
 //! so that the algorithms allocate nothing.
 
-use super::dual::{Dual, Real};
+use super::dual::{Dual, Lanes4, Real};
 use super::model::{Pose, RobotModel};
 use super::spatial::{Force, Inertia, M3, Motion, V3};
 use nalgebra::{DMatrix, Matrix6xX};
@@ -16,6 +16,8 @@ pub(crate) struct Scratch<T> {
     pub rot: Vec<M3<T>>,
     /// Body i origin in parent coordinates.
     pub trans: Vec<V3<T>>,
+    /// `(sin, cos)` of body i's joint rotation when it is an axis turn (`AxisTurn`), else unused.
+    pub turn: Vec<(T, T)>,
     pub vel: Vec<Motion<T>>,
     pub acc: Vec<Motion<T>>,
     pub force: Vec<Force<T>>,
@@ -30,6 +32,7 @@ impl<T: Real> Scratch<T> {
             a: vec![T::default(); n],
             rot: vec![M3::identity(); n],
             trans: vec![V3::zero(); n],
+            turn: vec![(T::default(), T::default()); n],
             vel: vec![Motion::default(); n],
             acc: vec![Motion::default(); n],
             force: vec![Force::default(); n],
@@ -44,6 +47,8 @@ impl<T: Real> Scratch<T> {
 pub struct RobotData {
     pub(crate) real: Scratch<f64>,
     pub(crate) dual: Scratch<Dual>,
+    /// Four samples per pass, for `rnea_many`.
+    pub(crate) lanes: Scratch<Lanes4>,
     pub(crate) tau: Vec<f64>,
     pub(crate) dtau: Vec<f64>,
     /// World (base-frame) pose of each body after `forward_kinematics`.
@@ -61,6 +66,7 @@ impl RobotData {
         RobotData {
             real: Scratch::new(n),
             dual: Scratch::new(n),
+            lanes: Scratch::new(n),
             tau: vec![0.0; n],
             dtau: vec![0.0; n],
             world: vec![Pose::identity(); n],
