@@ -796,6 +796,17 @@ fn solve_within_limits(
             .map_err(|e| GenerateError::internal("sampling the trajectory", e))?;
         let mut refused = None;
         for j in 0..nv {
+            // the common case in one branch-free pass: the whole path inside the limits
+            let column = samples.column(j);
+            let (low, high) = column
+                .iter()
+                .chain(resampled.positions.iter().skip(j).step_by(nv))
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &q| {
+                    (lo.min(q), hi.max(q))
+                });
+            if low >= lower[j] - LIMIT_SLACK && high <= upper[j] + LIMIT_SLACK {
+                continue;
+            }
             let knots = (0..GRID_SAMPLES).map(|k| {
                 (
                     duration * k as f64 / (GRID_SAMPLES - 1) as f64,
@@ -931,26 +942,22 @@ fn respond(
     let duration = synthesis.trajectory.duration;
     let samples = synthesis.samples;
     let count = samples.len();
+    // inverse dynamics of exactly the returned samples, four per pass (bitwise `rnea` per sample)
     let mut effort = vec![0.0; count * nv];
+    robot::rnea_many(
+        model,
+        data,
+        &samples.positions,
+        &samples.velocities,
+        &samples.accelerations,
+        &mut effort,
+    )
+    .map_err(|e| GenerateError::internal("computing inverse dynamics", e))?;
     let mut peak_effort = vec![0.0_f64; nv];
     // ½∫‖τ‖²dt by the trapezoid rule over exactly the returned samples
     let mut torque_cost = 0.0;
     let mut previous: Option<(f64, f64)> = None;
-    for (k, (&time, out)) in samples
-        .times
-        .iter()
-        .zip(effort.chunks_exact_mut(nv))
-        .enumerate()
-    {
-        let tau = robot::rnea(
-            model,
-            data,
-            samples.position(k),
-            samples.velocity(k),
-            samples.acceleration(k),
-        )
-        .map_err(|e| GenerateError::internal("computing inverse dynamics", e))?;
-        out.copy_from_slice(tau);
+    for (&time, tau) in samples.times.iter().zip(effort.chunks_exact(nv)) {
         let squared: f64 = tau.iter().map(|t| t * t).sum();
         if let Some((t_prev, s_prev)) = previous {
             torque_cost += 0.25 * (time - t_prev) * (s_prev + squared);

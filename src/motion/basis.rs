@@ -130,7 +130,7 @@ pub fn fit_joint_basis_with(
         centred.extend(path.iter().zip(&mean).map(|(y, m)| y - m));
     }
     // identical paths (a joint none of the selection moves): nothing to decompose, rank 0
-    if centred.iter().all(|&c| c == 0.0) {
+    if !centred.iter().fold(false, |moved, &c| moved | (c != 0.0)) {
         return Ok(JointBasis {
             mean,
             components: Vec::new(),
@@ -279,8 +279,18 @@ fn gram_directions(
     let mut flat = vec![0.0; k * GRID_SAMPLES];
     let mut sigmas = Vec::with_capacity(k);
     for (i, p) in flat.chunks_exact_mut(GRID_SAMPLES).enumerate() {
-        for a in 0..k {
-            let weight = u[i * k + a];
+        let weights = &u[i * k..(i + 1) * k];
+        // four rows of Y per sweep over p: a quarter of the loads and stores of p
+        let mut a = 0;
+        while a + 4 <= k {
+            let (w0, w1, w2, w3) = (weights[a], weights[a + 1], weights[a + 2], weights[a + 3]);
+            let (y0, y1, y2, y3) = (row(a), row(a + 1), row(a + 2), row(a + 3));
+            for (t, v) in p.iter_mut().enumerate() {
+                *v += (w0 * y0[t] + w1 * y1[t]) + (w2 * y2[t] + w3 * y3[t]);
+            }
+            a += 4;
+        }
+        for (a, &weight) in weights.iter().enumerate().skip(a) {
             for (v, y) in p.iter_mut().zip(row(a)) {
                 *v += weight * y;
             }

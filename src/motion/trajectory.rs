@@ -495,29 +495,35 @@ impl Trajectory {
         }
         let inv_t = 1.0 / self.duration;
         let count = times.len();
-        let mut resampled = Resampled {
-            times: Vec::new(),
-            nv,
-            positions: Vec::with_capacity(count * nv),
-            velocities: Vec::with_capacity(count * nv),
-            accelerations: Vec::with_capacity(count * nv),
-        };
+        let mut positions = vec![0.0; count * nv];
+        let mut velocities = vec![0.0; count * nv];
+        let mut accelerations = vec![0.0; count * nv];
         let (y, m) = (self.samples.as_slice(), curvatures.as_slice());
         let inv_t2 = inv_t * inv_t;
-        for &t in &times {
+        for (((&t, q), v), a) in times
+            .iter()
+            .zip(positions.chunks_exact_mut(nv))
+            .zip(velocities.chunks_exact_mut(nv))
+            .zip(accelerations.chunks_exact_mut(nv))
+        {
             // the interval and its cubic weights are the same for every joint (see `eval`)
             let weights = SplineWeights::at(t * inv_t);
             let k = weights.interval;
-            for joint in 0..nv {
+            for (joint, ((q, v), a)) in q.iter_mut().zip(v).zip(a).enumerate() {
                 let at = joint * GRID_SAMPLES + k;
                 let (value, slope, curvature) = weights.apply(y[at], y[at + 1], m[at], m[at + 1]);
-                resampled.positions.push(value);
-                resampled.velocities.push(slope * inv_t);
-                resampled.accelerations.push(curvature * inv_t2);
+                *q = value;
+                *v = slope * inv_t;
+                *a = curvature * inv_t2;
             }
         }
-        resampled.times = times;
-        Ok(resampled)
+        Ok(Resampled {
+            times,
+            nv,
+            positions,
+            velocities,
+            accelerations,
+        })
     }
 
     /// Squared-jerk cost `∫₀ᵀ ‖q⃛‖² dt` (rad²/s⁵) of the spline (its jerk is piecewise constant).
