@@ -5,18 +5,23 @@
 //! cargo build --release --example profile_loop
 //! valgrind --tool=callgrind target/release/examples/profile_loop generate 1000
 //! valgrind --tool=callgrind target/release/examples/profile_loop pca 20000
+//! valgrind --tool=callgrind target/release/examples/profile_loop rnea 2000
+//! valgrind --tool=callgrind target/release/examples/profile_loop rnea_many 2000
 //! callgrind_annotate --inclusive=yes callgrind.out.*
 //! ```
 //!
 //! `generate`: `generate::generate` on `db_snapshots/default.json` for its 36 conditions shifted by
 //! (+2, −2, +1) cm, 1 s at 100 Hz, cycled (the requests of `benches/generate.rs`). `pca`:
-//! `fit_joint_basis` of six smooth 101-sample paths, three components.
+//! `fit_joint_basis` of six smooth 101-sample paths, three components. `rnea` / `rnea_many`: the
+//! effort of one answer, 101 samples of the default robot (a smooth motion inside the limits), by
+//! `robot::rnea` once per sample or one `robot::rnea_many`; divide the instructions by count × 101.
 
 use std::path::Path;
 use std::time::Instant;
 
 use evomotion::generate::{GenerateRequest, generate};
 use evomotion::motion::{GRID_SAMPLES, fit_joint_basis};
+use evomotion::robot::{RobotModel, rnea, rnea_many};
 use evomotion::snapshot::Snapshot;
 
 fn main() {
@@ -30,7 +35,9 @@ fn main() {
     let checksum = match what.as_str() {
         "generate" => generate_loop(count),
         "pca" => pca_loop(count),
-        other => panic!("unknown loop `{other}`: use `generate` or `pca`"),
+        "rnea" => rnea_loop(count, false),
+        "rnea_many" => rnea_loop(count, true),
+        other => panic!("unknown loop `{other}`: use `generate`, `pca`, `rnea` or `rnea_many`"),
     };
     eprintln!(
         "{what}: {count} calls, {:.1} µs per call (checksum {checksum})",
@@ -84,4 +91,47 @@ fn pca_loop(count: usize) -> f64 {
                 .components[0][3]
         })
         .sum()
+}
+
+fn rnea_loop(count: usize, batched: bool) -> f64 {
+    let model = RobotModel::default_robot();
+    let mut data = model.make_data();
+    let nv = model.nv();
+    let (lower, upper) = (model.lower_limits(), model.upper_limits());
+    let samples = 101;
+    let mut q = vec![0.0; samples * nv];
+    let mut v = vec![0.0; samples * nv];
+    let mut a = vec![0.0; samples * nv];
+    for s in 0..samples {
+        let t = s as f64 / (samples - 1) as f64;
+        for j in 0..nv {
+            let (mid, half) = (0.5 * (lower[j] + upper[j]), 0.4 * (upper[j] - lower[j]));
+            let w = 2.0 + j as f64;
+            q[s * nv + j] = mid + half * (w * t).sin();
+            v[s * nv + j] = half * w * (w * t).cos();
+            a[s * nv + j] = -half * w * w * (w * t).sin();
+        }
+    }
+    let mut tau = vec![0.0; samples * nv];
+    let mut total = 0.0;
+    for _ in 0..count {
+        if batched {
+            rnea_many(&model, &mut data, &q, &v, &a, &mut tau).expect("finite samples");
+        } else {
+            for s in 0..samples {
+                let range = s * nv..(s + 1) * nv;
+                let out = rnea(
+                    &model,
+                    &mut data,
+                    &q[range.clone()],
+                    &v[range.clone()],
+                    &a[range.clone()],
+                )
+                .expect("finite sample");
+                tau[range].copy_from_slice(out);
+            }
+        }
+        total += std::hint::black_box(&tau)[nv];
+    }
+    total
 }

@@ -35,11 +35,12 @@ use super::DatabaseError;
 /// RMS joint distance to the held-out real reaches of 12.7° at k = 8 and 13.6° at k = 6 (k = 4:
 /// 14.9°, k = 12: 13.6°). Paired on the same 35 reaches, k = 6 is 1.0° ± 0.5° farther from the real
 /// reach (23 of 35 farther), and on the report's validation grid the same primitives cost more
-/// torque (14.7 vs 11.4) and jerk at k = 6: k = 8 is measurably the better motion. It is also 44 %
-/// slower: select + PCA + boundary solve takes 29.9 µs at k = 6 and 43.1 µs at k = 8, over the
-/// 30 µs real-time budget (`cargo bench --bench selection`, quiet machine). The default is k = 6
-/// for the budget; a deployment that can spend 13 µs more per request gets the better motions with
-/// `evomotion snapshot restructure --structure general:8` (or `POST /evolve` with that structure).
+/// torque (14.7 vs 11.4) and jerk at k = 6: k = 8 is measurably the better motion. It is also 40 %
+/// slower: select + PCA + boundary solve takes 27.8 µs at k = 6 and 38.8 µs at k = 8, over the
+/// 30 µs real-time budget (`cargo bench --bench selection`, quiet machine); a whole request takes
+/// 74.5 vs 84.8 µs p50. The default is k = 6 for the budget; a deployment that can spend 11 µs
+/// more per request gets the better motions with `evomotion snapshot restructure --structure
+/// general:8` (or `POST /evolve` with that structure).
 pub const DEFAULT_GENERAL_K: usize = 6;
 
 /// A database structure and its parameters, as written in a spec string.
