@@ -7,6 +7,7 @@
 //! valgrind --tool=callgrind target/release/examples/profile_loop pca 20000
 //! valgrind --tool=callgrind target/release/examples/profile_loop rnea 2000
 //! valgrind --tool=callgrind target/release/examples/profile_loop rnea_many 2000
+//! target/release/examples/profile_loop json 5000
 //! callgrind_annotate --inclusive=yes callgrind.out.*
 //! ```
 //!
@@ -14,7 +15,8 @@
 //! (+2, −2, +1) cm, 1 s at 100 Hz, cycled (the requests of `benches/generate.rs`). `pca`:
 //! `fit_joint_basis` of six smooth 101-sample paths, three components. `rnea` / `rnea_many`: the
 //! effort of one answer, 101 samples of the default robot (a smooth motion inside the limits), by
-//! `robot::rnea` once per sample or one `robot::rnea_many`; divide the instructions by count × 101.
+//! `robot::rnea` once per sample or one `robot::rnea_many`; divide the instructions by count × 101. `json`: `serde_json::to_vec` of one answer (1 s at
+//! 100 Hz), what the service spends on a `/generate` body besides the computation.
 
 use std::path::Path;
 use std::time::Instant;
@@ -35,6 +37,7 @@ fn main() {
     let checksum = match what.as_str() {
         "generate" => generate_loop(count),
         "pca" => pca_loop(count),
+        "json" => json_loop(count),
         "rnea" => rnea_loop(count, false),
         "rnea_many" => rnea_loop(count, true),
         other => panic!("unknown loop `{other}`: use `generate`, `pca`, `rnea` or `rnea_many`"),
@@ -134,4 +137,27 @@ fn rnea_loop(count: usize, batched: bool) -> f64 {
         total += std::hint::black_box(&tau)[nv];
     }
     total
+}
+
+fn json_loop(count: usize) -> f64 {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("db_snapshots/default.json");
+    let snapshot = Snapshot::load(&path).expect("the shipped default snapshot loads");
+    let c = snapshot.database.primitives()[0].condition;
+    let mut request = GenerateRequest::to_target([c[0] + 0.02, c[1] - 0.02, c[2] + 0.01]);
+    request.duration = Some(1.0);
+    let answer = generate(&snapshot, &request).expect("a reachable request");
+    let start = Instant::now();
+    let bytes: usize = (0..count)
+        .map(|_| {
+            serde_json::to_vec(std::hint::black_box(&answer))
+                .expect("json")
+                .len()
+        })
+        .sum();
+    eprintln!(
+        "json: {:.1} µs per answer of {} bytes",
+        start.elapsed().as_secs_f64() * 1e6 / count.max(1) as f64,
+        bytes / count.max(1)
+    );
+    bytes as f64
 }
