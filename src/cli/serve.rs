@@ -32,6 +32,8 @@ pub fn run(args: ServeArgs) -> anyhow::Result<()> {
         .context("starting the async runtime")?;
     runtime.block_on(async move {
         let addr = config.addr;
+        // signal handlers first: from here on SIGTERM and ctrl-c shut down gracefully
+        let shutdown = http::shutdown_signal();
         let state = tokio::task::spawn_blocking(move || AppState::new(config))
             .await
             .context("starting the service")?
@@ -41,7 +43,7 @@ pub fn run(args: ServeArgs) -> anyhow::Result<()> {
             .with_context(|| format!("binding {addr}"))?;
         let local = listener.local_addr().context("reading the bound address")?;
         tracing::info!(addr = %local, "listening");
-        http::serve(listener, Arc::new(state), http::shutdown_signal())
+        http::serve(listener, Arc::new(state), shutdown)
             .await
             .context("serving")?;
         tracing::info!("stopped");

@@ -252,31 +252,48 @@ async fn accept_error(e: &std::io::Error) {
     tokio::time::sleep(Duration::from_secs(1)).await;
 }
 
-/// Resolves on SIGTERM or ctrl-c.
-pub async fn shutdown_signal() {
-    let ctrl_c = async {
-        if let Err(e) = tokio::signal::ctrl_c().await {
-            tracing::error!(error = %e, "cannot listen for ctrl-c");
-            std::future::pending::<()>().await;
-        }
-    };
+/// A future that resolves on SIGTERM or ctrl-c (SIGINT).
+///
+/// The handlers are registered when this is *called*, not when the future is first polled: call it
+/// before the listener is announced, so that a signal sent as soon as the service says it is
+/// listening ends it gracefully (registered on first poll, a SIGTERM in that window still killed
+/// the process, seen once in CI). Must be called inside the tokio runtime.
+pub fn shutdown_signal() -> impl Future<Output = ()> + Send + 'static {
     #[cfg(unix)]
-    let terminate = async {
-        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
-            Ok(mut s) => {
-                s.recv().await;
+    {
+        use tokio::signal::unix::{SignalKind, signal};
+        let wait = |registered: std::io::Result<tokio::signal::unix::Signal>,
+                    name: &'static str| async move {
+            match registered {
+                Ok(mut s) => {
+                    s.recv().await;
+                }
+                Err(e) => {
+                    tracing::error!(error = %e, "cannot listen for {name}");
+                    std::future::pending::<()>().await;
+                }
             }
-            Err(e) => {
-                tracing::error!(error = %e, "cannot listen for SIGTERM");
-                std::future::pending::<()>().await;
+        };
+        let ctrl_c = wait(signal(SignalKind::interrupt()), "ctrl-c");
+        let terminate = wait(signal(SignalKind::terminate()), "SIGTERM");
+        async move {
+            tokio::select! {
+                () = ctrl_c => tracing::info!("ctrl-c: shutting down"),
+                () = terminate => tracing::info!("SIGTERM: shutting down"),
             }
         }
-    };
+    }
     #[cfg(not(unix))]
-    let terminate = std::future::pending::<()>();
-    tokio::select! {
-        () = ctrl_c => tracing::info!("ctrl-c: shutting down"),
-        () = terminate => tracing::info!("SIGTERM: shutting down"),
+    {
+        async {
+            match tokio::signal::ctrl_c().await {
+                Ok(()) => tracing::info!("ctrl-c: shutting down"),
+                Err(e) => {
+                    tracing::error!(error = %e, "cannot listen for ctrl-c");
+                    std::future::pending::<()>().await;
+                }
+            }
+        }
     }
 }
 

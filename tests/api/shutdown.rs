@@ -170,3 +170,20 @@ async fn regression_7_a_client_that_never_finishes_its_request_does_not_hold_shu
     );
     drop(stuck);
 }
+
+/// Seen once in CI: a SIGTERM sent as soon as the server logged `listening` killed it (exit by
+/// signal 15), because the signal handlers were installed only when the accept loop first polled
+/// its shutdown future. They are now installed before the snapshot loads, so a signal at any point
+/// after startup is a graceful stop. (With the handlers installed on first poll, this test failed
+/// in 4 runs of 4.)
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn sigterm_as_soon_as_the_server_listens_is_a_graceful_stop() {
+    for _ in 0..3 {
+        let mut server = spawn_serve(snapshot_dir(), &["--shutdown-grace-secs", "1"]).await;
+        server.signal(Signal::TERM);
+        let status = server.wait_exit(Duration::from_secs(10)).await;
+        let logs = server.logs();
+        assert!(status.success(), "exit status {status:?}; log:\n{logs}");
+        assert!(logs.contains("SIGTERM: shutting down"), "{logs}");
+    }
+}
