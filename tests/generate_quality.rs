@@ -124,18 +124,30 @@ fn evolved_primitives_keep_their_ancestors_subject_from_the_id() {
     assert!(subject_of(&evolved).is_err());
 }
 
+/// The first primitive's subject, that subject's primitives, and everyone else's.
+fn split_first_subject(
+    snapshot: &evomotion::snapshot::Snapshot,
+) -> (
+    String,
+    Vec<evomotion::database::Primitive>,
+    Vec<evomotion::database::Primitive>,
+) {
+    let primitives = snapshot.database.primitives();
+    let subject = subject_of(&primitives[0]).expect("subject");
+    let (new, seen) = primitives
+        .iter()
+        .cloned()
+        .partition(|p| subject_of(p).expect("subject") == subject);
+    (subject, new, seen)
+}
+
 #[test]
 fn held_out_people_are_judged_exactly_as_their_loso_fold() {
     use evomotion::database::Database;
     use evomotion::generate::quality::{QualityError, held_out_people};
     let snapshot = generate_common::synthetic_snapshot("general:6");
     let spec: StructureSpec = "general:6".parse().expect("spec");
-    let primitives = snapshot.database.primitives();
-    let subject = subject_of(&primitives[0]).expect("subject");
-    let (new, seen): (Vec<_>, Vec<_>) = primitives
-        .iter()
-        .cloned()
-        .partition(|p| subject_of(p).expect("subject") == subject);
+    let (subject, new, seen) = split_first_subject(&snapshot);
     let database = Database::new(seen, spec).expect("database of the other people");
     let report = held_out_people(&snapshot.model, &database, "general:6", &new, false)
         .expect("held-out evaluation");
@@ -190,12 +202,7 @@ fn quality_holdout_cli_prints_the_library_report() {
     let dir = tempfile::tempdir().expect("temp dir");
     let snapshot = generate_common::synthetic_snapshot("general:6");
     let spec: StructureSpec = "general:6".parse().expect("spec");
-    let primitives = snapshot.database.primitives();
-    let subject = subject_of(&primitives[0]).expect("subject");
-    let (new, seen): (Vec<_>, Vec<_>) = primitives
-        .iter()
-        .cloned()
-        .partition(|p| subject_of(p).expect("subject") == subject);
+    let (subject, new, seen) = split_first_subject(&snapshot);
     let save = |name: &str, primitives: Vec<_>| {
         let database = Database::new(primitives, spec).expect("database");
         let built = Snapshot::build(

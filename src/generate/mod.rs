@@ -730,33 +730,14 @@ fn solve_joint(
     for m in (0..=cap).rev() {
         let used = solve_boundary_prepared(basis, &prepared, m, boundary, candidate)
             .map_err(boundary_error)?;
-        let departure = squared_distance(candidate, &basis.mean);
+        // four-lane sum: a single chain of dependent additions would wait out the adder's latency
+        let departure = motion::squared_distance(candidate, &basis.mean);
         if best.is_none_or(|(d, _)| departure < d) {
             best = Some((departure, used));
             out.copy_from_slice(candidate);
         }
     }
     Ok(best.map_or(0, |(_, used)| used))
-}
-
-/// `‖a − b‖²` with four independent partial sums (a single chain of dependent additions would
-/// wait out the adder's latency on every sample; this runs 28 times per request).
-fn squared_distance(a: &[f64], b: &[f64]) -> f64 {
-    let mut lanes = [0.0f64; 4];
-    let (a4, b4) = (a.chunks_exact(4), b.chunks_exact(4));
-    let tail: f64 = a4
-        .remainder()
-        .iter()
-        .zip(b4.remainder())
-        .map(|(x, y)| (x - y) * (x - y))
-        .sum();
-    for (x, y) in a4.zip(b4) {
-        for lane in 0..4 {
-            let d = x[lane] - y[lane];
-            lanes[lane] += d * d;
-        }
-    }
-    (lanes[0] + lanes[1]) + (lanes[2] + lanes[3]) + tail
 }
 
 /// The eq.-5 solve of every joint, re-solving any joint that leaves its limits with fewer components.

@@ -331,14 +331,15 @@ where
             .zip(&subjects_of)
             .filter(|(_, s)| *s == subject)
         {
-            match evaluate_case(model, &mut data, &fold, held, subject)? {
-                Ok(case) => cases.push(case),
-                Err(error) => failures.push(LosoFailure {
-                    subject: subject.clone(),
-                    primitive: held.id.clone(),
-                    error: error.to_string(),
-                }),
-            }
+            evaluate_into(
+                model,
+                &mut data,
+                &fold,
+                held,
+                subject,
+                &mut cases,
+                &mut failures,
+            )?;
         }
     }
     Ok(LosoReport::new(structure, &subjects, cases, failures))
@@ -388,16 +389,38 @@ pub fn held_out_people(
     let mut cases = Vec::new();
     let mut failures = Vec::new();
     for (held, subject) in reaches.iter().zip(&subjects_of) {
-        match evaluate_case(model, &mut data, database, held, subject)? {
-            Ok(case) => cases.push(case),
-            Err(error) => failures.push(LosoFailure {
-                subject: subject.clone(),
-                primitive: held.id.clone(),
-                error: error.to_string(),
-            }),
-        }
+        evaluate_into(
+            model,
+            &mut data,
+            database,
+            held,
+            subject,
+            &mut cases,
+            &mut failures,
+        )?;
     }
     Ok(LosoReport::new(structure, &subjects, cases, failures))
+}
+
+/// [`evaluate_case`] of one reach, recorded as a case or, when the generator refuses it, a failure.
+fn evaluate_into(
+    model: &RobotModel,
+    data: &mut RobotData,
+    database: &Database,
+    held: &Primitive,
+    subject: &str,
+    cases: &mut Vec<LosoCase>,
+    failures: &mut Vec<LosoFailure>,
+) -> Result<(), QualityError> {
+    match evaluate_case(model, data, database, held, subject)? {
+        Ok(case) => cases.push(case),
+        Err(error) => failures.push(LosoFailure {
+            subject: subject.to_owned(),
+            primitive: held.id.clone(),
+            error: error.to_string(),
+        }),
+    }
+    Ok(())
 }
 
 /// One held-out reach: `Ok(Err(_))` when the generator refuses the request.

@@ -407,6 +407,18 @@ fn norm(v: &[f64]) -> f64 {
 /// the inner kernel of the Gram matrix, and measurably the largest part of a small PCA
 /// (`benches/synthesis.rs`, `pca_one_joint`).
 pub(crate) fn dot(a: &[f64], b: &[f64]) -> f64 {
+    four_lane_sum(a, b, |x, y| x * y)
+}
+
+/// `‖a − b‖²` over the common length, with four independent partial sums like [`dot`].
+pub fn squared_distance(a: &[f64], b: &[f64]) -> f64 {
+    four_lane_sum(a, b, |x, y| (x - y) * (x - y))
+}
+
+/// `Σ term(a_i, b_i)` over the common length in four independent partial sums, combined as
+/// `(s0 + s1) + (s2 + s3) + tail`.
+#[inline(always)]
+fn four_lane_sum(a: &[f64], b: &[f64], term: impl Fn(f64, f64) -> f64) -> f64 {
     let n = a.len().min(b.len());
     let (a, b) = (&a[..n], &b[..n]);
     let mut lanes = [0.0f64; 4];
@@ -415,11 +427,11 @@ pub(crate) fn dot(a: &[f64], b: &[f64]) -> f64 {
         .remainder()
         .iter()
         .zip(b4.remainder())
-        .map(|(x, y)| x * y)
+        .map(|(&x, &y)| term(x, y))
         .sum();
     for (x, y) in a4.zip(b4) {
         for lane in 0..4 {
-            lanes[lane] += x[lane] * y[lane];
+            lanes[lane] += term(x[lane], y[lane]);
         }
     }
     (lanes[0] + lanes[1]) + (lanes[2] + lanes[3]) + tail

@@ -27,6 +27,7 @@ pub const GRID_SAMPLES: usize = GRID_INTERVALS + 1;
 pub use basis::{
     DEFAULT_PCA_ROUTE, JointBasis, MotionBasis, PcaRoute, RANK_ABSOLUTE_TOLERANCE,
     RANK_RELATIVE_TOLERANCE, fit_joint_basis, fit_joint_basis_with, fit_motion_basis,
+    squared_distance,
 };
 pub use boundary::{
     INDEPENDENCE_TOLERANCE, JointBoundary, LineSolution, Prepared, solve_boundary,
