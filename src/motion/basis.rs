@@ -410,7 +410,7 @@ pub(crate) fn dot(a: &[f64], b: &[f64]) -> f64 {
     four_lane_sum(a, b, |x, y| x * y)
 }
 
-/// `‖a − b‖²` over the common length, with four independent partial sums like [`dot`].
+/// `‖a − b‖²` over the common length, with four independent partial sums (as the PCA's dot products).
 pub fn squared_distance(a: &[f64], b: &[f64]) -> f64 {
     four_lane_sum(a, b, |x, y| (x - y) * (x - y))
 }
