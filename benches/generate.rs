@@ -10,6 +10,10 @@
 
 #[path = "../tests/generate_common/mod.rs"]
 mod generate_common;
+#[path = "common/requests.rs"]
+mod requests;
+
+use requests::requests;
 
 use std::hint::black_box;
 use std::path::Path;
@@ -32,23 +36,6 @@ fn snapshot() -> (Snapshot, String) {
         generate_common::synthetic_snapshot("general:6"),
         "synthetic general:6".to_owned(),
     )
-}
-
-fn requests(snapshot: &Snapshot, optimize: bool) -> Vec<GenerateRequest> {
-    snapshot
-        .database
-        .primitives()
-        .iter()
-        .map(|p| {
-            let c = p.condition;
-            let mut request = GenerateRequest::to_target([c[0] + 0.02, c[1] - 0.02, c[2] + 0.01]);
-            request.duration = Some(1.0);
-            request.rate_hz = Some(100.0);
-            request.optimize = optimize;
-            request
-        })
-        .filter(|r| generate(snapshot, r).is_ok())
-        .collect()
 }
 
 /// p50 and p99 of `count` single requests (µs), through `generate` (fresh robot scratch per call).

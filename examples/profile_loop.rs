@@ -21,6 +21,9 @@
 use std::path::Path;
 use std::time::Instant;
 
+#[path = "../benches/common/requests.rs"]
+mod requests;
+
 use evomotion::generate::{GenerateRequest, generate};
 use evomotion::motion::{GRID_SAMPLES, fit_joint_basis};
 use evomotion::robot::{RobotModel, rnea, rnea_many};
@@ -51,19 +54,7 @@ fn main() {
 fn generate_loop(count: usize) -> f64 {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("db_snapshots/default.json");
     let snapshot = Snapshot::load(&path).expect("the shipped default snapshot loads");
-    let requests: Vec<GenerateRequest> = snapshot
-        .database
-        .primitives()
-        .iter()
-        .map(|p| {
-            let c = p.condition;
-            let mut request = GenerateRequest::to_target([c[0] + 0.02, c[1] - 0.02, c[2] + 0.01]);
-            request.duration = Some(1.0);
-            request.rate_hz = Some(100.0);
-            request
-        })
-        .filter(|r| generate(&snapshot, r).is_ok())
-        .collect();
+    let requests = requests::requests(&snapshot, false);
     (0..count)
         .map(|i| {
             generate(&snapshot, &requests[i % requests.len()])

@@ -234,8 +234,11 @@ impl Points {
     }
 
     /// The samples in time order.
-    pub fn iter(&self) -> impl ExactSizeIterator<Item = TrajectoryPoint<'_>> + '_ {
-        (0..self.len()).map(|k| self.get(k).expect("k < len"))
+    pub fn iter(&self) -> PointsIter<'_> {
+        PointsIter {
+            points: self,
+            next: 0,
+        }
     }
 
     /// Positions, velocities and accelerations of all samples, flat.
@@ -249,11 +252,33 @@ impl Points {
     }
 }
 
+/// The samples of [`Points`] in time order.
+#[derive(Debug, Clone)]
+pub struct PointsIter<'a> {
+    points: &'a Points,
+    next: usize,
+}
+
+impl<'a> Iterator for PointsIter<'a> {
+    type Item = TrajectoryPoint<'a>;
+    fn next(&mut self) -> Option<TrajectoryPoint<'a>> {
+        let point = self.points.get(self.next)?;
+        self.next += 1;
+        Some(point)
+    }
+    fn size_hint(&self) -> (usize, Option<usize>) {
+        let left = self.points.len().saturating_sub(self.next);
+        (left, Some(left))
+    }
+}
+
+impl ExactSizeIterator for PointsIter<'_> {}
+
 impl<'a> IntoIterator for &'a Points {
     type Item = TrajectoryPoint<'a>;
-    type IntoIter = Box<dyn ExactSizeIterator<Item = TrajectoryPoint<'a>> + 'a>;
-    fn into_iter(self) -> Self::IntoIter {
-        Box::new(self.iter())
+    type IntoIter = PointsIter<'a>;
+    fn into_iter(self) -> PointsIter<'a> {
+        self.iter()
     }
 }
 

@@ -300,13 +300,7 @@ where
     F: FnMut(&str, Vec<Primitive>) -> Result<Database, DatabaseError>,
 {
     let primitives = database.primitives();
-    let subjects_of: Vec<String> = primitives
-        .iter()
-        .map(subject_of)
-        .collect::<Result<_, _>>()?;
-    let mut subjects = subjects_of.clone();
-    subjects.sort();
-    subjects.dedup();
+    let (subjects_of, subjects) = subjects(primitives)?;
     if subjects.len() < 2 {
         return Err(QualityError::TooFewSubjects {
             found: subjects.len(),
@@ -365,10 +359,7 @@ pub fn held_out_people(
     if reaches.is_empty() {
         return Err(QualityError::NoReaches);
     }
-    let subjects_of: Vec<String> = reaches.iter().map(subject_of).collect::<Result<_, _>>()?;
-    let mut subjects = subjects_of.clone();
-    subjects.sort();
-    subjects.dedup();
+    let (subjects_of, subjects) = subjects(reaches)?;
     if !allow_seen {
         // a database primitive without a subject (imported joint trajectories) names nobody
         let seen: Vec<String> = database
@@ -400,6 +391,18 @@ pub fn held_out_people(
         )?;
     }
     Ok(LosoReport::new(structure, &subjects, cases, failures))
+}
+
+/// Each primitive's subject, and the distinct subjects in order.
+fn subjects(primitives: &[Primitive]) -> Result<(Vec<String>, Vec<String>), QualityError> {
+    let each: Vec<String> = primitives
+        .iter()
+        .map(subject_of)
+        .collect::<Result<_, _>>()?;
+    let mut distinct = each.clone();
+    distinct.sort();
+    distinct.dedup();
+    Ok((each, distinct))
 }
 
 /// [`evaluate_case`] of one reach, recorded as a case or, when the generator refuses it, a failure.
