@@ -16,7 +16,7 @@ Usage:
       --bin $CARGO_TARGET_DIR/debug/evomotion [--write-goldens]
 
 --write-goldens writes tests/fixtures/robots/golden_<name>.json for our own URDFs (Pinocchio's
-values, which `tests/robot_golden.rs` checks our library against without Python).
+values, which `tests/it/robot_golden.rs` checks our library against without Python).
 """
 
 import argparse

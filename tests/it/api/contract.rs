@@ -4,8 +4,8 @@ use std::collections::BTreeSet;
 
 use serde_json::Value;
 
-use crate::helpers::spawn_app;
-use crate::schema::document;
+use crate::api::helpers::spawn_app;
+use crate::api::schema::document;
 
 const METHODS: [&str; 5] = ["get", "post", "put", "delete", "patch"];
 
@@ -115,7 +115,7 @@ async fn operations_routes_answer_as_documented() {
     assert_eq!(app.get("/healthz", "/healthz").await.status, 200);
     let ready = app.get("/readyz", "/readyz").await;
     assert_eq!(ready.status, 200);
-    let base = crate::helpers::base_id();
+    let base = crate::api::helpers::base_id();
     assert_eq!(ready.body["snapshot"]["id"], base.as_str());
     // a request first, so its route has series in the exposition
     app.get("/snapshots", "/snapshots").await;
@@ -147,7 +147,7 @@ async fn operations_routes_answer_as_documented() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn an_empty_directory_starts_not_ready() {
     let dir = tempfile::tempdir().unwrap();
-    let app = crate::helpers::spawn_app_in(dir, |_| {}).await;
+    let app = crate::api::helpers::spawn_app_in(dir, |_| {}).await;
     let ready = app.get("/readyz", "/readyz").await;
     assert_eq!(ready.status, 503);
     assert_eq!(ready.body["type"], "urn:evomotion:problem:not-ready");

@@ -5,8 +5,8 @@ use std::time::Duration;
 
 use serde_json::json;
 
-use crate::generate::covered_target;
-use crate::helpers::{TestApp, snapshot_dir, spawn_app, spawn_app_in};
+use crate::api::generate::covered_target;
+use crate::api::helpers::{TestApp, snapshot_dir, spawn_app, spawn_app_in};
 
 /// A quick job: restructure the default to `type2` (six primitives) and evolve one generation.
 pub fn quick_job(activate: bool) -> serde_json::Value {
@@ -53,7 +53,7 @@ async fn evolve_then_activate_then_generate_answers_from_the_evolved_snapshot() 
     // stored atomically as <id>.json, verifies, derives from the default
     let file = app.dir().join(format!("{evolved}.json"));
     let stored = evomotion::snapshot::Snapshot::load(&file).expect("evolved file verifies");
-    assert_eq!(stored.parent_id, Some(crate::helpers::base_id()));
+    assert_eq!(stored.parent_id, Some(crate::api::helpers::base_id()));
     let shown = app
         .get("/snapshots/{id}", &format!("/snapshots/{evolved}"))
         .await;

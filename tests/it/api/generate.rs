@@ -3,16 +3,16 @@
 use evomotion::generate::{GenerateRequest, generate};
 use serde_json::{Value, json};
 
-use crate::helpers::spawn_app;
+use crate::api::helpers::spawn_app;
 
 /// A target the default snapshot covers: the condition of one of its primitives.
-pub fn covered_target(app: &crate::helpers::TestApp, index: usize) -> [f64; 3] {
+pub fn covered_target(app: &crate::api::helpers::TestApp, index: usize) -> [f64; 3] {
     let active = app.state.store.active().expect("active snapshot");
     let primitives = active.database.primitives();
     primitives[index % primitives.len()].condition
 }
 
-fn expected(app: &crate::helpers::TestApp, request: &Value) -> Value {
+fn expected(app: &crate::api::helpers::TestApp, request: &Value) -> Value {
     let active = app.state.store.active().expect("active snapshot");
     let request: GenerateRequest = serde_json::from_value(request.clone()).unwrap();
     serde_json::to_value(generate(&active, &request).expect("in-process generation")).unwrap()
@@ -160,7 +160,7 @@ async fn batch_answers_are_bounded_in_points_and_the_document_says_the_bound() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn concurrent_requests_beyond_the_compute_permits_wait_their_turn_and_all_succeed() {
-    let app = crate::helpers::spawn_app_in(crate::helpers::snapshot_dir(), |c| {
+    let app = crate::api::helpers::spawn_app_in(crate::api::helpers::snapshot_dir(), |c| {
         c.generate_concurrency = 1;
     })
     .await;

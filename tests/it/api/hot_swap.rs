@@ -9,8 +9,8 @@ use evomotion::generate::{GenerateRequest, generate};
 use evomotion::snapshot::Snapshot;
 use serde_json::{Value, json};
 
-use crate::generate::covered_target;
-use crate::helpers::spawn_app;
+use crate::api::generate::covered_target;
+use crate::api::helpers::spawn_app;
 
 /// The default snapshot restructured to `spec` under a new id (same robot, other primitives).
 pub fn variant(base: &Snapshot, id: &str, spec: &str) -> Snapshot {

@@ -1,4 +1,4 @@
-//! Integration tests against a real server on an ephemeral port (one binary; see helpers.rs).
+//! Integration tests against a real server on an ephemeral port (see helpers.rs).
 
 mod auth;
 mod contract;
@@ -14,6 +14,4 @@ mod report;
 mod restart;
 mod schema;
 mod shutdown;
-#[path = "../svg_common/mod.rs"]
-mod svg_common;
 mod timeout;

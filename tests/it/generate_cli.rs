@@ -1,6 +1,6 @@
 //! `evomotion generate` end to end through the built binary: the same JSON the library answers.
 
-mod generate_common;
+use crate::generate_common;
 
 use std::process::Command;
 

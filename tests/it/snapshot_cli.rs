@@ -1,8 +1,7 @@
 //! `evomotion snapshot inspect|verify|restructure`, end to end through the real binary on a fixture
 //! snapshot generated here.
 
-#[path = "fixtures/snapshots/synthetic.rs"]
-mod synthetic;
+use crate::synthetic;
 
 use std::path::Path;
 use std::process::{Command, Output};

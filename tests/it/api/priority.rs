@@ -7,9 +7,9 @@ use std::time::Duration;
 
 use rustix::process::Signal;
 
-use crate::helpers::snapshot_dir;
-use crate::process::spawn_serve;
-use crate::shutdown::start_long_job;
+use crate::api::helpers::snapshot_dir;
+use crate::api::process::spawn_serve;
+use crate::api::shutdown::start_long_job;
 
 /// (thread name, nice value) of every thread of process `pid`.
 fn thread_nice_values(pid: i32) -> Vec<(String, i32)> {
@@ -43,7 +43,7 @@ async fn evolve_threads_run_at_a_lower_os_priority_than_request_threads() {
     let mut server = spawn_serve(snapshot_dir(), &["--job-nice", "7"]).await;
     start_long_job(&server).await;
     // a generate answered on the blocking pool, so request threads of both kinds exist
-    let target = crate::shutdown::shipped_target();
+    let target = crate::api::shutdown::shipped_target();
     let answer = server
         .client
         .post(server.url("/generate"))

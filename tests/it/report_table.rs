@@ -12,7 +12,7 @@ use evomotion::report::{
 };
 use evomotion::snapshot::{EvolutionRecord, GenerationRow, Snapshot};
 
-mod svg_common;
+use crate::svg_common;
 use svg_common::assert_well_formed;
 
 fn human() -> Snapshot {

@@ -2,7 +2,7 @@
 
 use serde_json::json;
 
-use crate::helpers::spawn_app;
+use crate::api::helpers::spawn_app;
 
 /// Issue 7 (found by schemathesis, seed 1, as a batch item logged "internal error while solving
 /// inverse kinematics: initial[0] is not finite"): a target so far away that its distances to the

@@ -1,6 +1,6 @@
 //! Leave-one-subject-out evaluation on the synthetic snapshot (six synthetic "subjects").
 
-mod generate_common;
+use crate::generate_common;
 
 use evomotion::database::StructureSpec;
 use evomotion::generate::quality::{

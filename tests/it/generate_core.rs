@@ -1,6 +1,6 @@
 //! Online generation (eq. 5) on a synthetic snapshot of real reaches of the default robot.
 
-mod generate_common;
+use crate::generate_common;
 
 use std::sync::OnceLock;
 
@@ -8,7 +8,7 @@ use evomotion::generate::{
     GenerateError, GenerateRequest, GenerateResponse, LIMITS, StartState, generate, point_count,
     synthesize,
 };
-use evomotion::motion::{GRID_SAMPLES, Interpolant, trapezoid_torque_cost};
+use evomotion::motion::{GRID_SAMPLES, Interpolant};
 use evomotion::robot::{rnea, tip_position};
 use evomotion::snapshot::Snapshot;
 use generate_common::synthetic_snapshot;
@@ -201,7 +201,14 @@ fn effort_is_inverse_dynamics_of_exactly_the_returned_samples() {
     assert_eq!(peak, response.measures.peak_effort);
     let times: Vec<f64> = response.points.iter().map(|p| p.time_from_start).collect();
     let efforts: Vec<Vec<f64>> = response.points.iter().map(|p| p.effort.to_vec()).collect();
-    let cost = trapezoid_torque_cost(&times, &efforts);
+    // the trapezoid rule written out here, independently of the library's quadrature
+    let squared = |tau: &Vec<f64>| tau.iter().map(|t| t * t).sum::<f64>();
+    let cost = 0.5
+        * (1..times.len())
+            .map(|k| {
+                0.5 * (times[k] - times[k - 1]) * (squared(&efforts[k - 1]) + squared(&efforts[k]))
+            })
+            .sum::<f64>();
     assert_close(
         response.measures.torque_cost,
         cost,

@@ -7,10 +7,10 @@ use std::time::Duration;
 use serde_json::{Value, json};
 use tokio::net::TcpStream;
 
-use crate::generate::covered_target;
-use crate::helpers::{TestApp, snapshot_dir, spawn_app_in};
-use crate::process::{post_head, read_response, write};
-use crate::schema;
+use crate::api::generate::covered_target;
+use crate::api::helpers::{TestApp, snapshot_dir, spawn_app_in};
+use crate::api::process::{post_head, read_response, write};
+use crate::api::schema;
 
 const TIMEOUT_SECS: f64 = 0.2;
 
@@ -181,7 +181,7 @@ async fn a_client_slow_with_its_request_head_or_idle_is_disconnected_after_the_h
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn an_event_stream_outlives_the_header_timeout() {
     let app = spawn_app_in(snapshot_dir(), |c| c.header_timeout_secs = 0.3).await;
-    let id = crate::jobs::submit(&app, &crate::jobs::long_job()).await;
+    let id = crate::api::jobs::submit(&app, &crate::api::jobs::long_job()).await;
     let mut stream = app
         .client
         .get(app.url(&format!("/jobs/{id}/events")))

@@ -15,7 +15,7 @@ use evomotion::report::{
 use evomotion::snapshot::Snapshot;
 use serde_json::{Value, json};
 
-use crate::helpers::{TestApp, base_id, spawn_app};
+use crate::api::helpers::{TestApp, base_id, spawn_app};
 use crate::svg_common::assert_well_formed;
 
 const REPORT: &str = "/snapshots/{id}/report";

@@ -3,13 +3,13 @@
 
 use serde_json::json;
 
-use crate::helpers::{snapshot_dir, spawn_app, spawn_app_in};
+use crate::api::helpers::{snapshot_dir, spawn_app, spawn_app_in};
 
 const TOKEN: &str = "test-admin-token-0123456789";
 
 /// (method, template, path, body) of every admin route.
 fn admin_routes() -> Vec<(&'static str, &'static str, String, serde_json::Value)> {
-    let activate = format!("/snapshots/{}/activate", crate::helpers::base_id());
+    let activate = format!("/snapshots/{}/activate", crate::api::helpers::base_id());
     vec![
         (
             "POST",
@@ -63,7 +63,7 @@ async fn with_a_token_every_admin_route_needs_it() {
             app.client
                 .post(app.url(&format!(
                     "/snapshots/{}/activate",
-                    crate::helpers::base_id()
+                    crate::api::helpers::base_id()
                 )))
                 .bearer_auth(TOKEN),
         )

@@ -4,9 +4,9 @@ use std::time::Duration;
 
 use serde_json::json;
 
-use crate::helpers::{snapshot_dir, spawn_app_in};
-use crate::hot_swap::variant;
-use crate::jobs::{long_job, quick_job, submit};
+use crate::api::helpers::{snapshot_dir, spawn_app_in};
+use crate::api::hot_swap::variant;
+use crate::api::jobs::{long_job, quick_job, submit};
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_restart_keeps_snapshots_the_active_one_and_job_records() {
@@ -81,7 +81,7 @@ async fn a_restart_keeps_snapshots_the_active_one_and_job_records() {
         .map(|s| s["id"].as_str().unwrap())
         .collect();
     let evolved = done["snapshot_id"].as_str().unwrap();
-    let base = crate::helpers::base_id();
+    let base = crate::api::helpers::base_id();
     for id in [base.as_str(), "kept", evolved] {
         assert!(ids.contains(&id), "{id} kept across the restart: {ids:?}");
     }

@@ -2,8 +2,7 @@
 //! message naming the field, atomic writes that never replace a good file with a refused one, and
 //! a parser that never panics (proptest).
 
-#[path = "fixtures/snapshots/synthetic.rs"]
-mod synthetic;
+use crate::synthetic;
 
 use std::sync::OnceLock;
 

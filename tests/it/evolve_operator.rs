@@ -8,7 +8,7 @@ use evomotion::motion::{GRID_SAMPLES, Interpolant, Trajectory, fit_motion_basis}
 use evomotion::robot::RobotModel;
 use nalgebra::DMatrix;
 
-mod evolve_common;
+use crate::evolve_common;
 use evolve_common::synthetic;
 
 /// A planar 2-link arm swinging in the x–z plane (joints about y, links along x), under gravity.

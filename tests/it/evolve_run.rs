@@ -10,7 +10,7 @@ use evomotion::evolve::{EvolveOptions, EvolveProgress, evolve_snapshot, within_l
 use evomotion::robot::RobotModel;
 use evomotion::snapshot::Snapshot;
 
-mod evolve_common;
+use crate::evolve_common;
 use evolve_common::synthetic;
 
 const PRIMITIVES: usize = 8;

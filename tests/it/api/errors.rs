@@ -2,8 +2,8 @@
 
 use serde_json::json;
 
-use crate::generate::covered_target;
-use crate::helpers::spawn_app;
+use crate::api::generate::covered_target;
+use crate::api::helpers::spawn_app;
 
 struct Case {
     what: &'static str,
@@ -295,7 +295,7 @@ async fn malformed_and_out_of_range_requests_are_4xx_problems() {
     }
     // a snapshot file altered after it was written: refused, nothing stored
     let mut tampered: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(crate::helpers::default_snapshot_path()).unwrap())
+        serde_json::from_slice(&std::fs::read(crate::api::helpers::default_snapshot_path()).unwrap())
             .unwrap();
     tampered["id"] = json!("tampered");
     cases.push(json_case(

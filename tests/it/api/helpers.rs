@@ -12,7 +12,7 @@ use serde_json::Value;
 use tempfile::TempDir;
 use tokio_util::sync::CancellationToken;
 
-use crate::schema;
+use crate::api::schema;
 
 /// The shipped snapshot the tests start from: `db_snapshots/default.json`, or the generation-0
 /// `db_snapshots/human.json` where no default is shipped.

@@ -1,0 +1,26 @@
+//! The integration tests, one binary so that the crate and its dependencies link once.
+//!
+//! Each module is one area; `api` starts real servers on ephemeral ports, the `*_cli` modules run
+//! the built `evomotion` binary, the rest call the library on shipped and generated data.
+
+mod api;
+mod demos_cli;
+mod demos_retarget;
+mod evolve_common;
+mod evolve_operator;
+mod evolve_run;
+mod generate_cli;
+mod generate_common;
+mod generate_core;
+mod generate_quality;
+mod golden;
+mod report_search;
+mod report_table;
+mod robot_cli;
+mod robot_dynamics;
+mod robot_golden;
+mod robot_urdf;
+mod snapshot_cli;
+mod snapshot_files;
+mod svg_common;
+mod synthetic;
