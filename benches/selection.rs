@@ -3,7 +3,7 @@
 //! selection alone, and the full verified load of a 36-primitive snapshot file. The database is the synthetic fixture of the snapshot tests (minimum-jerk
 //! reaches of the default robot), built once outside the timed loop.
 
-#[path = "../tests/fixtures/snapshots/synthetic.rs"]
+#[path = "../tests/it/synthetic.rs"]
 mod synthetic;
 
 use std::hint::black_box;
