@@ -15,7 +15,15 @@ info:
 
     Admin operations (evolve, cancel, upload, activate) need `Authorization: Bearer <token>`
     when the server has `EVOMOTION_ADMIN_TOKEN` set, and answer only loopback clients when it
-    has not.
+    has not; a request with two `Authorization` headers is refused (400).
+
+    Any route may answer, before routing, 400 (a bad, negative or repeated `Content-Length`,
+    `Transfer-Encoding` with `Content-Length`, a version other than HTTP/1.0 or HTTP/1.1),
+    413 (a declared `Content-Length` over the route's limit, at once), 414 (a request line over
+    16 KiB), 431 (a head over 64 KiB or with more than 100 headers), and 503 with `Retry-After`
+    when every connection the service can hold is busy; each as a problem, and the connection
+    is then closed. A disk that refuses a write is answered 507 (no space left) or 503 (a
+    read-only snapshot directory), naming the operating system's error, and changes nothing.
   license:
     name: MIT
 servers:
@@ -123,6 +131,7 @@ paths:
               schema: { $ref: '#/components/schemas/Problem' }
         '500': { $ref: '#/components/responses/Problem' }
         '503': { $ref: '#/components/responses/Problem' }
+        '507': { $ref: '#/components/responses/Problem' }
   /jobs:
     get:
       tags: [jobs]
@@ -193,6 +202,16 @@ paths:
         '400': { $ref: '#/components/responses/Problem' }
         '404': { $ref: '#/components/responses/Problem' }
         '500': { $ref: '#/components/responses/Problem' }
+        '503':
+          description: |
+            Too many event streams are open, in all (`--max-event-streams`) or on this job
+            (`--max-event-streams-per-job`); retry after `Retry-After` seconds or poll the job.
+          headers:
+            Retry-After:
+              schema: { type: integer }
+          content:
+            application/problem+json:
+              schema: { $ref: '#/components/schemas/Problem' }
   /snapshots:
     get:
       tags: [snapshots]
@@ -266,6 +285,8 @@ paths:
         '415': { $ref: '#/components/responses/Problem' }
         '422': { $ref: '#/components/responses/Problem' }
         '500': { $ref: '#/components/responses/Problem' }
+        '503': { $ref: '#/components/responses/Problem' }
+        '507': { $ref: '#/components/responses/Problem' }
   /snapshots/{id}:
     parameters:
       - { $ref: '#/components/parameters/SnapshotId' }
@@ -311,6 +332,8 @@ paths:
         '403': { $ref: '#/components/responses/Problem' }
         '404': { $ref: '#/components/responses/Problem' }
         '500': { $ref: '#/components/responses/Problem' }
+        '503': { $ref: '#/components/responses/Problem' }
+        '507': { $ref: '#/components/responses/Problem' }
   /snapshots/{id}/report:
     parameters:
       - { $ref: '#/components/parameters/ReportSnapshotId' }
@@ -511,6 +534,12 @@ components:
             - urn:evomotion:problem:timeout
             - urn:evomotion:problem:shutting-down
             - urn:evomotion:problem:internal
+            - urn:evomotion:problem:malformed-request
+            - urn:evomotion:problem:uri-too-long
+            - urn:evomotion:problem:headers-too-large
+            - urn:evomotion:problem:insufficient-storage
+            - urn:evomotion:problem:read-only
+            - urn:evomotion:problem:overloaded
         title: { type: string }
         status: { type: integer, minimum: 400, maximum: 599 }
         detail: { type: string, description: What went wrong and what to do about it. }

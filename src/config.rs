@@ -95,6 +95,30 @@ pub struct Config {
     #[arg(long, env = "EVOMOTION_GENERATE_CONCURRENCY", default_value_t = 0)]
     pub generate_concurrency: usize,
 
+    /// Most open client connections (default 0: the open-file limit, raised to its hard limit at
+    /// start, less a reserve of descriptors for files). At the cap, idle connections and those
+    /// still sending their request head are closed to make room; `/healthz` is answered even then.
+    #[arg(long, env = "EVOMOTION_MAX_CONNECTIONS", default_value_t = 0)]
+    pub max_connections: usize,
+
+    /// Most `GET /jobs/{id}/events` streams open at once (default 256); beyond it 503 with
+    /// `Retry-After`.
+    #[arg(long, env = "EVOMOTION_MAX_EVENT_STREAMS", default_value_t = 256)]
+    pub max_event_streams: usize,
+
+    /// Most event streams open at once on one job (default 16); beyond it 503 with `Retry-After`.
+    #[arg(
+        long,
+        env = "EVOMOTION_MAX_EVENT_STREAMS_PER_JOB",
+        default_value_t = 16
+    )]
+    pub max_event_streams_per_job: usize,
+
+    /// Snapshot uploads received at once (default 2); the others wait their turn. Each is streamed
+    /// to a temporary file while it is hashed, then verified from that file.
+    #[arg(long, env = "EVOMOTION_UPLOAD_CONCURRENCY", default_value_t = 2)]
+    pub upload_concurrency: usize,
+
     /// Log format: `human` or `json` (default human; the level comes from `RUST_LOG`, default info).
     #[arg(long, env = "EVOMOTION_LOG_FORMAT", default_value = "human")]
     pub log_format: LogFormat,
@@ -215,6 +239,13 @@ pub enum ConfigError {
     /// The admin token is too short to be a secret.
     #[error("{} must be at least 16 characters long", AdminToken::ENV)]
     ShortToken,
+    /// The admin token starts or ends with whitespace, which no `Authorization` header can carry
+    /// (the header value is trimmed), so it could never match.
+    #[error(
+        "{} starts or ends with whitespace, which no Authorization header can carry; remove it",
+        AdminToken::ENV
+    )]
+    TokenWhitespace,
 }
 
 impl Config {
@@ -237,6 +268,10 @@ impl Config {
             shutdown_grace_secs: 10,
             generate_offload: true,
             generate_concurrency: 0,
+            max_connections: 0,
+            max_event_streams: 256,
+            max_event_streams_per_job: 16,
+            upload_concurrency: 2,
             log_format: LogFormat::Human,
             admin_token: None,
         }
@@ -295,10 +330,21 @@ impl Config {
         if !(0..=19).contains(&self.job_nice) {
             return Err(ConfigError::Nice { got: self.job_nice });
         }
-        if let Some(token) = &self.admin_token
-            && token.expose().len() < 16
-        {
-            return Err(ConfigError::ShortToken);
+        at_least(
+            "--max-event-streams-per-job",
+            1,
+            self.max_event_streams_per_job as u64,
+        )?;
+        at_least("--max-event-streams", 1, self.max_event_streams as u64)?;
+        at_least("--upload-concurrency", 1, self.upload_concurrency as u64)?;
+        at_most("--upload-concurrency", 64, self.upload_concurrency as u64)?;
+        if let Some(token) = &self.admin_token {
+            if token.expose().trim() != token.expose() {
+                return Err(ConfigError::TokenWhitespace);
+            }
+            if token.expose().len() < 16 {
+                return Err(ConfigError::ShortToken);
+            }
         }
         Ok(())
     }
@@ -343,6 +389,10 @@ impl Config {
             "shutdown_grace_secs": self.shutdown_grace_secs,
             "generate_offload": self.generate_offload,
             "generate_concurrency": self.effective_generate_concurrency(),
+            "max_connections": self.max_connections,
+            "max_event_streams": self.max_event_streams,
+            "max_event_streams_per_job": self.max_event_streams_per_job,
+            "upload_concurrency": self.upload_concurrency,
             "log_format": self.log_format.to_string(),
             "admin_token_set": self.admin_token.is_some(),
         })
@@ -379,6 +429,13 @@ mod tests {
         let mut config = Config::for_dir("x");
         config.admin_token = AdminToken::new("short");
         assert!(matches!(config.validate(), Err(ConfigError::ShortToken)));
+        for padded in [" a-very-secret-token-value", "a-very-secret-token-value\n"] {
+            config.admin_token = AdminToken::new(padded);
+            assert!(
+                matches!(config.validate(), Err(ConfigError::TokenWhitespace)),
+                "{padded:?} is refused"
+            );
+        }
         let mut config = Config::for_dir("x");
         config.generate_concurrency = 5000;
         let err = config.validate().unwrap_err().to_string();

@@ -25,6 +25,14 @@ pub fn run(args: ServeArgs) -> anyhow::Result<()> {
     crate::telemetry::init(config.log_format);
     config.validate().context("invalid configuration")?;
     tracing::info!(config = %config.summary(), "starting evomotion serve");
+    match http::edge::raise_open_file_limit() {
+        Ok((before, after)) => tracing::info!(
+            soft_before = before,
+            soft = after,
+            "open-file limit (RLIMIT_NOFILE) raised to its hard limit"
+        ),
+        Err(e) => tracing::warn!(error = %e, "could not raise the open-file limit"),
+    }
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .thread_name("http-worker")
@@ -34,14 +42,16 @@ pub fn run(args: ServeArgs) -> anyhow::Result<()> {
         let addr = config.addr;
         // signal handlers first: from here on SIGTERM and ctrl-c shut down gracefully
         let shutdown = http::shutdown_signal();
-        let state = tokio::task::spawn_blocking(move || AppState::new(config))
-            .await
-            .context("starting the service")?
-            .context("starting the service")?;
+        // the port first, then the directory's lock (in AppState::new): nothing in the snapshot
+        // directory is written unless both are held
         let listener = tokio::net::TcpListener::bind(addr)
             .await
             .with_context(|| format!("binding {addr}"))?;
         let local = listener.local_addr().context("reading the bound address")?;
+        let state = tokio::task::spawn_blocking(move || AppState::new(config))
+            .await
+            .context("starting the service")?
+            .context("starting the service")?;
         tracing::info!(addr = %local, "listening");
         http::serve(listener, Arc::new(state), shutdown)
             .await

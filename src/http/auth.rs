@@ -129,10 +129,18 @@ impl FromRequestParts<Arc<AppState>> for Admin {
             // Without connection info the peer is unknown, and an unknown peer is not trusted as
             // loopback (the unspecified address is not loopback): failing closed.
             .unwrap_or(IpAddr::from([0, 0, 0, 0]));
-        let authorization = parts
-            .headers
-            .get(header::AUTHORIZATION)
-            .and_then(|v| v.to_str().ok());
+        // two credentials are ambiguous (a proxy may have added one): refuse rather than pick
+        let mut all = parts.headers.get_all(header::AUTHORIZATION).iter();
+        let first = all.next();
+        if all.next().is_some() {
+            return Err(Problem::new(
+                types::MALFORMED_REQUEST,
+                "Malformed request",
+                StatusCode::BAD_REQUEST,
+                "the request carries more than one Authorization header; send exactly one",
+            ));
+        }
+        let authorization = first.and_then(|v| v.to_str().ok());
         admit(state.config.admin_token.as_ref(), authorization, peer)?;
         Ok(Self)
     }

@@ -96,22 +96,31 @@ fn from_bytes_rejection(e: &BytesRejection) -> Problem {
 #[derive(Debug, Clone)]
 pub struct Body(pub axum::body::Bytes);
 
+/// Refuses (415) a request whose `Content-Type` is not JSON (`application/json` or `…+json`).
+///
+/// # Errors
+/// The 415 problem.
+pub fn require_json(headers: &axum::http::HeaderMap) -> Result<(), Problem> {
+    let json = headers
+        .get(axum::http::header::CONTENT_TYPE)
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.split(';').next())
+        .is_some_and(|mime| {
+            let mime = mime.trim().to_ascii_lowercase();
+            mime == "application/json" || mime.ends_with("+json")
+        });
+    if json {
+        Ok(())
+    } else {
+        Err(unsupported_media_type())
+    }
+}
+
 impl<S: Send + Sync> FromRequest<S> for Body {
     type Rejection = Problem;
 
     async fn from_request(req: Request, state: &S) -> Result<Self, Self::Rejection> {
-        let json = req
-            .headers()
-            .get(axum::http::header::CONTENT_TYPE)
-            .and_then(|v| v.to_str().ok())
-            .and_then(|v| v.split(';').next())
-            .is_some_and(|mime| {
-                let mime = mime.trim().to_ascii_lowercase();
-                mime == "application/json" || mime.ends_with("+json")
-            });
-        if !json {
-            return Err(unsupported_media_type());
-        }
+        require_json(req.headers())?;
         match axum::body::Bytes::from_request(req, state).await {
             Ok(bytes) => Ok(Self(bytes)),
             Err(e) => Err(from_bytes_rejection(&e)),

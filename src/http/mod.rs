@@ -5,6 +5,7 @@
 //! [`Problem`]; every request takes the active snapshot once at its start.
 
 pub mod auth;
+pub mod edge;
 pub mod json;
 pub mod metrics;
 pub mod problem;
@@ -137,6 +138,7 @@ pub fn router(state: Arc<AppState>) -> Router {
         .method_not_allowed_fallback(method_not_allowed)
         .layer(DefaultBodyLimit::max(body_limit))
         .layer(middleware::from_fn_with_state(Arc::clone(&state), timeout))
+        .layer(middleware::from_fn(close_after_chunked))
         .layer(middleware::from_fn(metrics::track))
         .layer(CatchPanicLayer::custom(panic_problem))
         .with_state(state)
@@ -162,6 +164,18 @@ pub async fn serve(
     let token = state.shutdown.clone();
     let grace = state.config.shutdown_grace();
     let header_timeout = state.config.header_timeout();
+    let limits = edge::BodyLimits {
+        body: state.config.body_limit_bytes as u64,
+        upload: state.config.upload_limit_bytes as u64,
+    };
+    let (cap, overflow) = edge::connection_cap(state.config.max_connections);
+    tracing::info!(
+        max_connections = cap,
+        overflow,
+        "connection cap (below the open-file limit, with a reserve)"
+    );
+    let connections = Arc::new(edge::Connections::default());
+    let overflow = Arc::new(tokio::sync::Semaphore::new(overflow));
     // every connection task holds a receiver: `closed()` resolves once all of them have ended
     let (close_tx, close_rx) = tokio::sync::watch::channel(());
     let mut shutdown = std::pin::pin!(shutdown);
@@ -176,13 +190,34 @@ pub async fn serve(
             },
             () = &mut shutdown => break,
         };
-        let service = app
-            .clone()
-            .map_request(move |request: Request<hyper::body::Incoming>| {
-                let mut request = request.map(axum::body::Body::new);
-                request.extensions_mut().insert(ConnectInfo(peer));
-                request
-            });
+        if connections.len() >= cap && !connections.evict_one() {
+            // every connection is busy: a few more are answered (healthz 200, else 503)
+            match Arc::clone(&overflow).try_acquire_owned() {
+                Ok(permit) => {
+                    tokio::spawn(async move {
+                        edge::answer_overflow(stream).await;
+                        drop(permit);
+                    });
+                }
+                Err(_) => drop(stream),
+            }
+            continue;
+        }
+        let registered = connections.register();
+        let conn = Arc::clone(&registered.state);
+        let app = app.clone();
+        let service = tower::service_fn(move |request: Request<hyper::body::Incoming>| {
+            let busy = conn.busy();
+            let mut request = request.map(axum::body::Body::new);
+            request.extensions_mut().insert(ConnectInfo(peer));
+            request.extensions_mut().insert(Arc::clone(&conn));
+            let app = app.clone();
+            async move {
+                let response = app.oneshot(request).await;
+                drop(busy);
+                response
+            }
+        });
         let token = token.clone();
         let close_rx = close_rx.clone();
         tokio::spawn(async move {
@@ -191,8 +226,9 @@ pub async fn serve(
                 .http1()
                 .timer(TokioTimer::new())
                 .header_read_timeout(header_timeout);
+            let io = edge::EdgeIo::new(stream, limits, Arc::clone(&registered.state));
             let connection = builder.serve_connection_with_upgrades(
-                TokioIo::new(stream),
+                TokioIo::new(io),
                 TowerToHyperService::new(service),
             );
             let mut connection = std::pin::pin!(connection);
@@ -207,7 +243,13 @@ pub async fn serve(
                     connection.as_mut().graceful_shutdown();
                     let _ = connection.as_mut().await;
                 }
+                () = registered.evict.cancelled() => {
+                    // closed to make room at the connection cap: it was idle or sending a head
+                    connection.as_mut().graceful_shutdown();
+                    let _ = connection.as_mut().await;
+                }
             }
+            drop(registered);
             drop(close_rx);
         });
     }
@@ -239,7 +281,8 @@ pub async fn serve(
 }
 
 /// An accept error: the client's (reset before it was accepted) is skipped; any other (e.g. out of
-/// file descriptors) is logged and the loop waits a second before accepting again.
+/// file descriptors, which the connection cap is there to prevent) is logged and the loop waits
+/// 100 ms before accepting again.
 async fn accept_error(e: &std::io::Error) {
     use std::io::ErrorKind;
     if matches!(
@@ -248,8 +291,8 @@ async fn accept_error(e: &std::io::Error) {
     ) {
         return;
     }
-    tracing::error!(error = %e, "accept failed; retrying in 1 s");
-    tokio::time::sleep(Duration::from_secs(1)).await;
+    tracing::error!(error = %e, "accept failed; retrying in 100 ms");
+    tokio::time::sleep(Duration::from_millis(100)).await;
 }
 
 /// A future that resolves on SIGTERM or ctrl-c (SIGINT).
@@ -372,6 +415,20 @@ async fn timeout(State(state): State<Arc<AppState>>, request: Request, next: Nex
         .with_header(header::RETRY_AFTER, HeaderValue::from_static("1"))
         .into_response(),
     }
+}
+
+/// Middleware: a request with a chunked body is answered with `Connection: close` (RFC 9112 §6.3
+/// lets chunked win, then closes): the edge reader counts only `Content-Length` bodies, so the
+/// next head on that connection would go unchecked.
+async fn close_after_chunked(request: Request, next: Next) -> Response {
+    let chunked = request.headers().contains_key(header::TRANSFER_ENCODING);
+    let mut response = next.run(request).await;
+    if chunked {
+        response
+            .headers_mut()
+            .insert(header::CONNECTION, HeaderValue::from_static("close"));
+    }
+    response
 }
 
 fn panic_problem(payload: Box<dyn std::any::Any + Send + 'static>) -> Response {

@@ -51,6 +51,20 @@ pub mod types {
     pub const SHUTTING_DOWN: &str = "urn:evomotion:problem:shutting-down";
     /// Something failed inside the service (500).
     pub const INTERNAL: &str = "urn:evomotion:problem:internal";
+    /// The request head is not acceptable HTTP/1.1: a bad, negative or repeated `Content-Length`,
+    /// `Transfer-Encoding` with `Content-Length`, another HTTP version, two `Authorization`
+    /// headers (400).
+    pub const MALFORMED_REQUEST: &str = "urn:evomotion:problem:malformed-request";
+    /// The request target is longer than the service reads (414).
+    pub const URI_TOO_LONG: &str = "urn:evomotion:problem:uri-too-long";
+    /// The request's header section is larger, or has more headers, than the service reads (431).
+    pub const HEADERS_TOO_LARGE: &str = "urn:evomotion:problem:headers-too-large";
+    /// The disk refused a write: no space left (507).
+    pub const INSUFFICIENT_STORAGE: &str = "urn:evomotion:problem:insufficient-storage";
+    /// The snapshot directory is read-only or refuses writes (503).
+    pub const READ_ONLY: &str = "urn:evomotion:problem:read-only";
+    /// Too many connections or event streams are open; retry after `Retry-After` seconds (503).
+    pub const OVERLOADED: &str = "urn:evomotion:problem:overloaded";
 
     /// Every type above, for the contract test.
     pub const ALL: &[&str] = &[
@@ -72,6 +86,12 @@ pub mod types {
         TIMEOUT,
         SHUTTING_DOWN,
         INTERNAL,
+        MALFORMED_REQUEST,
+        URI_TOO_LONG,
+        HEADERS_TOO_LARGE,
+        INSUFFICIENT_STORAGE,
+        READ_ONLY,
+        OVERLOADED,
     ];
 }
 
@@ -152,6 +172,46 @@ impl Problem {
         );
         p.cause = Some(chain);
         p
+    }
+
+    /// A write the disk refused, named with the operating system's error: 507 when it is out of
+    /// space (or quota), 503 when the directory is read-only or not writable; `None` for any
+    /// other error (a fault of the service, answered 500).
+    ///
+    /// `what` says what was being stored, `error` is the whole error whose chain ends in
+    /// `source`.
+    pub fn storage(
+        what: &str,
+        source: &std::io::Error,
+        error: &(dyn std::error::Error + 'static),
+    ) -> Option<Self> {
+        use rustix::io::Errno;
+        let os = Errno::from_io_error(source)?;
+        let (kind, title, status, advice) = match os {
+            Errno::NOSPC | Errno::DQUOT => (
+                types::INSUFFICIENT_STORAGE,
+                "Insufficient storage",
+                StatusCode::INSUFFICIENT_STORAGE,
+                "free space in the snapshot directory and retry; nothing was changed",
+            ),
+            Errno::ROFS | Errno::ACCESS | Errno::PERM => (
+                types::READ_ONLY,
+                "Read-only snapshot directory",
+                StatusCode::SERVICE_UNAVAILABLE,
+                "the snapshot directory is read-only (or not writable by the service), so it \
+                 serves what it holds and refuses admin writes; nothing was changed",
+            ),
+            _ => return None,
+        };
+        Some(
+            Self::new(
+                kind,
+                title,
+                status,
+                format!("the disk refused to store {what}: {error}; {advice}"),
+            )
+            .with_extension("os_error", serde_json::json!(source.to_string())),
+        )
     }
 
     /// 503 while no snapshot is active.

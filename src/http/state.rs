@@ -9,7 +9,7 @@ use tokio_util::sync::CancellationToken;
 use super::routes::report::{REPORT_CACHE_ENTRIES, REPORT_QUEUE, ReportCache};
 use crate::config::{Config, ConfigError};
 use crate::jobs::{JobError, JobRegistry, JobService, JobServiceOptions};
-use crate::snapshot::store::{SnapshotStore, StoreError};
+use crate::snapshot::store::{DirLock, SnapshotStore, StoreError};
 
 /// The OpenAPI document, as written (YAML).
 pub const OPENAPI_YAML: &str = include_str!("../../openapi/openapi.yaml");
@@ -37,6 +37,14 @@ pub struct AppState {
     /// every request and most of all the tail; it also bounds the blocking threads `/generate`
     /// can hold.
     pub compute: Arc<tokio::sync::Semaphore>,
+    /// Admission to receiving a snapshot upload (`--upload-concurrency` permits), so that only so
+    /// many large bodies are read, written and verified at once.
+    pub uploads: Arc<tokio::sync::Semaphore>,
+    /// Open event streams, in all and per job (`--max-event-streams`,
+    /// `--max-event-streams-per-job`).
+    pub streams: Arc<super::edge::StreamCaps>,
+    /// The exclusive lock on the snapshot directory, held while the state lives.
+    _lock: DirLock,
 }
 
 /// Why the service could not start.
@@ -68,6 +76,28 @@ impl AppState {
     /// See [`StartupError`].
     pub fn new(config: Config) -> Result<Self, StartupError> {
         config.validate()?;
+        // the lock first: nothing in the directory is changed before this process owns it
+        let lock = DirLock::acquire(&config.snapshot_dir)?;
+        for dir in [
+            config.snapshot_dir.clone(),
+            config.snapshot_dir.join("jobs"),
+        ] {
+            for stale in crate::snapshot::remove_temp_files(&dir) {
+                match &stale.removed {
+                    Ok(()) => tracing::info!(
+                        file = %stale.path.display(),
+                        size_bytes = stale.size_bytes,
+                        "removed a temporary file left by an interrupted write"
+                    ),
+                    Err(e) => tracing::warn!(
+                        file = %stale.path.display(),
+                        size_bytes = stale.size_bytes,
+                        error = %e,
+                        "could not remove a temporary file left by an interrupted write"
+                    ),
+                }
+            }
+        }
         let (store, skipped) = SnapshotStore::open(&config.snapshot_dir)?;
         for s in &skipped {
             tracing::warn!(file = %s.path.display(), error = %s.error, "snapshot file skipped");
@@ -104,7 +134,15 @@ impl AppState {
         let compute = Arc::new(tokio::sync::Semaphore::new(
             config.effective_generate_concurrency(),
         ));
+        let uploads = Arc::new(tokio::sync::Semaphore::new(config.upload_concurrency));
+        let streams = Arc::new(super::edge::StreamCaps::new(
+            config.max_event_streams,
+            config.max_event_streams_per_job,
+        ));
         Ok(Self {
+            uploads,
+            streams,
+            _lock: lock,
             config,
             store,
             jobs: Arc::new(jobs),

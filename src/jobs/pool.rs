@@ -136,7 +136,14 @@ impl JobService {
             });
         }
         let id = uuid::Uuid::new_v4().to_string();
-        let record = self.registry.create(id.clone(), spec);
+        // the record is on disk before the job is admitted (and before 202 is answered)
+        let record = match self.registry.create(id.clone(), spec) {
+            Ok(record) => record,
+            Err(e) => {
+                self.in_flight.fetch_sub(1, Ordering::SeqCst);
+                return Err(e);
+            }
+        };
         let sent = self
             .sender
             .lock()

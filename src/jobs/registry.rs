@@ -33,6 +33,9 @@ struct Inner {
 pub struct JobRegistry {
     dir: PathBuf,
     inner: Mutex<Inner>,
+    /// Why the record directory could not be made (a read-only snapshot directory): no job can be
+    /// admitted, since its record could not be written.
+    unwritable: Option<i32>,
 }
 
 impl std::fmt::Debug for JobRegistry {
@@ -60,19 +63,34 @@ impl JobRegistry {
     /// [`JobError::Io`] if the directory cannot be created or listed.
     pub fn open(dir: impl Into<PathBuf>) -> Result<(Self, Vec<SkippedRecord>), JobError> {
         let dir = dir.into();
-        fs::create_dir_all(&dir).map_err(|source| JobError::Io {
-            action: "creating",
-            path: dir.clone(),
-            source,
-        })?;
-        let listing = fs::read_dir(&dir).map_err(|source| JobError::Io {
-            action: "listing",
-            path: dir.clone(),
-            source,
-        })?;
+        let mut unwritable = None;
+        if !dir.is_dir()
+            && let Err(source) = fs::create_dir_all(&dir)
+        {
+            if !crate::snapshot::store::read_only(&source) {
+                return Err(JobError::Io {
+                    action: "creating",
+                    path: dir.clone(),
+                    source,
+                });
+            }
+            tracing::warn!(dir = %dir.display(), error = %source, "job record directory cannot be made: evolve jobs are refused");
+            unwritable = source.raw_os_error();
+        }
+        let listing: Vec<_> = if unwritable.is_some() {
+            Vec::new()
+        } else {
+            fs::read_dir(&dir)
+                .map_err(|source| JobError::Io {
+                    action: "listing",
+                    path: dir.clone(),
+                    source,
+                })?
+                .collect()
+        };
         let mut skipped = Vec::new();
         let mut records = Vec::new();
-        for path in listing.filter_map(Result::ok).map(|e| e.path()) {
+        for path in listing.into_iter().filter_map(Result::ok).map(|e| e.path()) {
             if !(path.is_file() && path.extension().is_some_and(|e| e == "json")) {
                 continue;
             }
@@ -97,6 +115,7 @@ impl JobRegistry {
                 slots: HashMap::new(),
                 next_seq: 0,
             }),
+            unwritable,
         };
         let mut to_rewrite = Vec::new();
         {
@@ -113,7 +132,9 @@ impl JobRegistry {
             }
         }
         for id in to_rewrite {
-            registry.persist(&id);
+            if let Err(e) = registry.persist(&id) {
+                tracing::error!(job = id, error = %e, "could not rewrite job record as interrupted");
+            }
         }
         Ok((registry, skipped))
     }
@@ -123,8 +144,19 @@ impl JobRegistry {
         &self.dir
     }
 
-    /// Registers a new queued job and writes its record.
-    pub fn create(&self, id: String, request: JobSpec) -> JobRecord {
+    /// Registers a new queued job and writes its record; the job exists only once its record is
+    /// on disk.
+    ///
+    /// # Errors
+    /// [`JobError::Io`] when the record cannot be written (the job is then not registered).
+    pub fn create(&self, id: String, request: JobSpec) -> Result<JobRecord, JobError> {
+        if let Some(code) = self.unwritable {
+            return Err(JobError::Io {
+                action: "creating",
+                path: self.dir.clone(),
+                source: std::io::Error::from_raw_os_error(code),
+            });
+        }
         let record = JobRecord {
             id: id.clone(),
             state: JobState::Queued,
@@ -148,8 +180,11 @@ impl JobRegistry {
             inner.next_seq += 1;
             inner.slots.insert(id.clone(), slot(record.clone(), seq));
         }
-        self.persist(&id);
-        record
+        if let Err(e) = self.persist(&id) {
+            self.lock().slots.remove(&id);
+            return Err(e);
+        }
+        Ok(record)
     }
 
     /// A job's record.
@@ -313,7 +348,9 @@ impl JobRegistry {
     /// Changes a record, signals watchers and writes the record to disk.
     fn update(&self, id: &str, change: impl FnOnce(&mut JobRecord)) -> Option<JobRecord> {
         let record = self.update_in_memory(id, change)?;
-        self.persist(id);
+        if let Err(e) = self.persist(id) {
+            tracing::error!(job = id, error = %e, "could not write job record");
+        }
         Some(record)
     }
 
@@ -327,30 +364,45 @@ impl JobRegistry {
     }
 
     /// Writes the job's current record atomically; an older version never overwrites a newer one.
-    /// A failed write is logged: the job goes on, only its record on disk is stale.
-    fn persist(&self, id: &str) {
+    /// The callers of a running job log a failed write and go on (only its record on disk is
+    /// stale); [`JobRegistry::create`] refuses the job instead.
+    fn persist(&self, id: &str) -> Result<(), JobError> {
         let (version, bytes, written) = {
             let inner = self.lock();
             let Some(slot) = inner.slots.get(id) else {
-                return;
+                return Ok(());
             };
-            let bytes = match serde_json::to_vec_pretty(&slot.record) {
-                Ok(b) => b,
-                Err(e) => {
-                    tracing::error!(job = id, error = %e, "could not encode job record");
-                    return;
-                }
-            };
+            let bytes = serde_json::to_vec_pretty(&slot.record).map_err(|e| JobError::Io {
+                action: "encoding",
+                path: self.dir.join(format!("{id}.json")),
+                source: std::io::Error::other(e),
+            })?;
             (slot.version, bytes, Arc::clone(&slot.written))
         };
         let mut last = written.lock().unwrap_or_else(|e| e.into_inner());
         if *last > version {
-            return;
+            return Ok(());
         }
         let path = self.dir.join(format!("{id}.json"));
         match write_atomic(&path, &bytes) {
-            Ok(()) => *last = version,
-            Err(e) => tracing::error!(job = id, error = %e, "could not write job record"),
+            Ok(()) => {
+                *last = version;
+                Ok(())
+            }
+            Err(crate::snapshot::SnapshotError::Io {
+                action,
+                path,
+                source,
+            }) => Err(JobError::Io {
+                action,
+                path,
+                source,
+            }),
+            Err(other) => Err(JobError::Io {
+                action: "writing",
+                path,
+                source: std::io::Error::other(other.to_string()),
+            }),
         }
     }
 
@@ -402,9 +454,9 @@ mod tests {
         {
             let (jobs, skipped) = JobRegistry::open(dir.path()).unwrap();
             assert!(skipped.is_empty());
-            jobs.create("a".into(), spec());
-            jobs.create("b".into(), spec());
-            jobs.create("c".into(), spec());
+            jobs.create("a".into(), spec()).unwrap();
+            jobs.create("b".into(), spec()).unwrap();
+            jobs.create("c".into(), spec()).unwrap();
             assert!(jobs.start("a"));
             jobs.progress("a", 0, 4, 4, Some(&row(0)));
             jobs.progress("a", 1, 2, 4, None);
@@ -441,7 +493,7 @@ mod tests {
     fn cancel_refuses_finished_and_unknown_jobs() {
         let dir = tempfile::tempdir().unwrap();
         let (jobs, _) = JobRegistry::open(dir.path()).unwrap();
-        jobs.create("a".into(), spec());
+        jobs.create("a".into(), spec()).unwrap();
         assert!(jobs.start("a"));
         let flag = jobs.cancel_flag("a").unwrap();
         let (r, was_queued) = jobs.cancel("a").unwrap();
@@ -469,7 +521,7 @@ mod tests {
     fn progress_fraction_counts_generations_and_offspring() {
         let dir = tempfile::tempdir().unwrap();
         let (jobs, _) = JobRegistry::open(dir.path()).unwrap();
-        jobs.create("a".into(), spec());
+        jobs.create("a".into(), spec()).unwrap();
         let mut rx = jobs.subscribe("a").unwrap();
         jobs.progress("a", 2, 2, 4, None);
         assert!(rx.has_changed().unwrap());

@@ -20,6 +20,10 @@ use arc_swap::ArcSwapOption;
 
 use super::{Snapshot, SnapshotError, write_atomic};
 
+/// Lock file in the snapshot directory, held (`flock`, exclusive) for the life of the process
+/// that serves the directory; it holds that process's pid.
+pub const LOCK_FILE: &str = ".evomotion.lock";
+
 /// File in the snapshot directory that remembers the active snapshot's id.
 pub const ACTIVE_FILE: &str = "active-snapshot";
 
@@ -60,6 +64,19 @@ pub enum StoreError {
     /// The snapshot is refused (verification) or could not be read or written.
     #[error(transparent)]
     Snapshot(#[from] SnapshotError),
+    /// Another process holds the directory's lock ([`LOCK_FILE`]).
+    #[error(
+        "the snapshot directory {dir} is in use by another evomotion process (pid {holder}); stop \
+         it or give this one another --snapshot-dir",
+        dir = dir.display(),
+        holder = holder.map_or_else(|| "unknown".to_owned(), |p| p.to_string())
+    )]
+    Locked {
+        /// The directory.
+        dir: PathBuf,
+        /// The pid written in the lock file by its holder, when readable.
+        holder: Option<u32>,
+    },
     /// The directory could not be created or listed.
     #[error("{action} {path}: {source}", path = path.display())]
     Io {
@@ -102,6 +119,104 @@ pub struct Entry {
     pub size_bytes: u64,
 }
 
+/// Where the bytes of a new snapshot file come from.
+enum Source<'a> {
+    /// The uploaded file's bytes, stored unchanged.
+    Bytes(&'a [u8]),
+    /// Encoded from the snapshot (made in this process).
+    Encode,
+    /// A complete temporary file of the directory, renamed into place.
+    TempFile(&'a Path),
+}
+
+/// The exclusive lock on a snapshot directory ([`LOCK_FILE`], `flock`), held while this value
+/// lives (the kernel releases it when the process ends, however it ends).
+#[derive(Debug)]
+pub struct DirLock {
+    /// The open lock file (`None` in a read-only directory that has no lock file to open).
+    _file: Option<fs::File>,
+}
+
+impl DirLock {
+    /// Takes the lock on `dir` (created if missing) without waiting, then writes this process's
+    /// pid into the lock file. In a read-only directory the lock file is locked if it exists
+    /// (`flock` needs no write access), and otherwise nothing is locked: no process can change
+    /// that directory anyway.
+    ///
+    /// # Errors
+    /// [`StoreError::Locked`] naming the holder's pid when another process holds it;
+    /// [`StoreError::Io`] when the directory or lock file cannot be made or opened.
+    pub fn acquire(dir: &Path) -> Result<Self, StoreError> {
+        use rustix::fs::{FlockOperation, flock};
+        use std::io::{Read as _, Seek as _, Write as _};
+        let io = |action: &'static str, path: &Path| {
+            let path = path.to_path_buf();
+            move |source| StoreError::Io {
+                action,
+                path,
+                source,
+            }
+        };
+        if !dir.is_dir() {
+            fs::create_dir_all(dir).map_err(io("creating", dir))?;
+        }
+        let path = dir.join(LOCK_FILE);
+        let opened = fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .open(&path);
+        let (mut file, writable) = match opened {
+            Ok(file) => (file, true),
+            Err(e) if read_only(&e) => match fs::File::open(&path) {
+                Ok(file) => (file, false),
+                Err(_) => {
+                    tracing::warn!(
+                        dir = %dir.display(),
+                        error = %e,
+                        "read-only snapshot directory without a lock file: not locked"
+                    );
+                    return Ok(Self { _file: None });
+                }
+            },
+            Err(e) => return Err(io("opening", &path)(e)),
+        };
+        if let Err(e) = flock(&file, FlockOperation::NonBlockingLockExclusive) {
+            if e == rustix::io::Errno::WOULDBLOCK {
+                let mut text = String::new();
+                let _ = file.read_to_string(&mut text);
+                return Err(StoreError::Locked {
+                    dir: dir.to_path_buf(),
+                    holder: text.trim().parse().ok(),
+                });
+            }
+            return Err(io("locking", &path)(e.into()));
+        }
+        if writable {
+            // the pid is for the message a second instance gives; a full disk only loses that
+            let pid = format!("{}\n", std::process::id());
+            if let Err(e) = file
+                .set_len(0)
+                .and_then(|()| file.rewind())
+                .and_then(|()| file.write_all(pid.as_bytes()))
+            {
+                tracing::warn!(file = %path.display(), error = %e, "could not write the pid into the lock file");
+            }
+        }
+        Ok(Self { _file: Some(file) })
+    }
+}
+
+/// Whether an I/O error says the file system or directory refuses writes.
+pub fn read_only(e: &std::io::Error) -> bool {
+    use rustix::io::Errno;
+    matches!(
+        Errno::from_io_error(e),
+        Some(Errno::ROFS | Errno::ACCESS | Errno::PERM)
+    )
+}
+
 /// The store (see the module docs).
 #[derive(Debug)]
 pub struct SnapshotStore {
@@ -121,11 +236,13 @@ impl SnapshotStore {
     /// returned as [`Skipped`], not as an error.
     pub fn open(dir: impl Into<PathBuf>) -> Result<(Self, Vec<Skipped>), StoreError> {
         let dir = dir.into();
-        fs::create_dir_all(&dir).map_err(|source| StoreError::Io {
-            action: "creating",
-            path: dir.clone(),
-            source,
-        })?;
+        if !dir.is_dir() {
+            fs::create_dir_all(&dir).map_err(|source| StoreError::Io {
+                action: "creating",
+                path: dir.clone(),
+                source,
+            })?;
+        }
         let listing = fs::read_dir(&dir).map_err(|source| StoreError::Io {
             action: "listing",
             path: dir.clone(),
@@ -222,7 +339,23 @@ impl SnapshotStore {
     /// [`StoreError::Snapshot`] with an `Io` cause if writing fails.
     pub fn insert_bytes(&self, bytes: &[u8]) -> Result<(Entry, Inserted), StoreError> {
         let snapshot = Snapshot::from_json_bytes(bytes)?;
-        self.insert_verified(snapshot, Some(bytes))
+        self.insert_verified(snapshot, Source::Bytes(bytes))
+    }
+
+    /// Verifies the complete, synced file `temp` (a temporary file of this directory, see
+    /// [`super::temp_path`]) as a snapshot and stores it as `<id>.json` by renaming it, so an
+    /// upload received to disk is never copied again. `temp` is removed in every other case.
+    ///
+    /// # Errors
+    /// As [`SnapshotStore::insert_bytes`].
+    pub fn insert_temp_file(&self, temp: &Path) -> Result<(Entry, Inserted), StoreError> {
+        let inserted = Snapshot::load(temp)
+            .map_err(StoreError::from)
+            .and_then(|snapshot| self.insert_verified(snapshot, Source::TempFile(temp)));
+        if !matches!(inserted, Ok((_, Inserted::Created))) {
+            let _ = fs::remove_file(temp);
+        }
+        inserted
     }
 
     /// Stores a snapshot made in this process (an evolved result) as `<id>.json`.
@@ -230,13 +363,13 @@ impl SnapshotStore {
     /// # Errors
     /// As [`SnapshotStore::insert_bytes`], verification aside.
     pub fn insert(&self, snapshot: Snapshot) -> Result<(Entry, Inserted), StoreError> {
-        self.insert_verified(snapshot, None)
+        self.insert_verified(snapshot, Source::Encode)
     }
 
     fn insert_verified(
         &self,
         snapshot: Snapshot,
-        bytes: Option<&[u8]>,
+        source: Source<'_>,
     ) -> Result<(Entry, Inserted), StoreError> {
         let _writer = self.writer.lock().unwrap_or_else(|e| e.into_inner());
         if let Some(existing) = self.get(&snapshot.id) {
@@ -257,38 +390,87 @@ impl SnapshotStore {
                 path,
             });
         }
-        let owned;
-        let bytes = match bytes {
-            Some(b) => b,
-            None => {
-                owned = snapshot.to_json_bytes();
-                &owned
+        let size_bytes = match source {
+            Source::Bytes(bytes) => {
+                write_atomic(&path, bytes)?;
+                bytes.len() as u64
+            }
+            Source::Encode => {
+                let bytes = snapshot.to_json_bytes();
+                write_atomic(&path, &bytes)?;
+                bytes.len() as u64
+            }
+            Source::TempFile(temp) => {
+                let io = |action: &'static str, at: &Path| {
+                    let at = at.to_path_buf();
+                    move |source| SnapshotError::Io {
+                        action,
+                        path: at,
+                        source,
+                    }
+                };
+                let size = fs::metadata(temp).map_err(io("reading", temp))?.len();
+                fs::rename(temp, &path).map_err(io("renaming onto", &path))?;
+                fs::File::open(&self.dir)
+                    .and_then(|d| d.sync_all())
+                    .map_err(io("syncing directory", &self.dir))?;
+                size
             }
         };
-        write_atomic(&path, bytes)?;
         let entry = Entry {
             snapshot: Arc::new(snapshot),
             path,
-            size_bytes: bytes.len() as u64,
+            size_bytes,
         };
         self.write()
             .insert(entry.snapshot.id.clone(), entry.clone());
         Ok((entry, Inserted::Created))
     }
 
-    /// Makes the stored snapshot `id` the active one (one atomic swap) and remembers its id.
+    /// Makes the stored snapshot `id` the active one and remembers its id: the id is written to
+    /// [`ACTIVE_FILE`] first (atomically), then the active snapshot is swapped (one atomic store),
+    /// so a write the disk refuses changes nothing, and what is served is what a restart comes
+    /// back with.
     ///
     /// # Errors
-    /// [`StoreError::NotFound`]; [`StoreError::Snapshot`] (`Io`) if the id cannot be remembered, in
-    /// which case the swap has still happened.
+    /// [`StoreError::NotFound`]; [`StoreError::Snapshot`] (`Io`) if the id cannot be remembered,
+    /// in which case nothing changed (the old snapshot is still active and remembered).
     pub fn activate(&self, id: &str) -> Result<Arc<Snapshot>, StoreError> {
         let _writer = self.writer.lock().unwrap_or_else(|e| e.into_inner());
         let entry = self
             .get(id)
             .ok_or_else(|| StoreError::NotFound { id: id.into() })?;
+        if self.remembered_active().as_deref() != Some(id) {
+            write_atomic(&self.dir.join(ACTIVE_FILE), format!("{id}\n").as_bytes())?;
+        }
         self.active.store(Some(Arc::clone(&entry.snapshot)));
-        write_atomic(&self.dir.join(ACTIVE_FILE), format!("{id}\n").as_bytes())?;
         Ok(entry.snapshot)
+    }
+
+    /// At start only: activates `id`, and if the disk refuses to remember it (a read-only
+    /// directory), serves it all the same with a warning, since no client was told otherwise and a
+    /// restart with the same flags activates the same snapshot again.
+    fn activate_for_start(&self, id: &str) -> Result<Arc<Snapshot>, StoreError> {
+        match self.activate(id) {
+            Err(StoreError::Snapshot(SnapshotError::Io {
+                action,
+                path,
+                source,
+            })) => {
+                tracing::warn!(
+                    snapshot = id,
+                    file = %path.display(),
+                    error = %source,
+                    "{action} the active-snapshot pointer failed; serving it without remembering it"
+                );
+                let entry = self
+                    .get(id)
+                    .ok_or_else(|| StoreError::NotFound { id: id.into() })?;
+                self.active.store(Some(Arc::clone(&entry.snapshot)));
+                Ok(entry.snapshot)
+            }
+            other => other,
+        }
     }
 
     /// The id remembered by the last activation, if the file exists.
@@ -312,7 +494,7 @@ impl SnapshotStore {
     ) -> Result<Option<Arc<Snapshot>>, StoreError> {
         if let Some(requested) = requested {
             if self.get(requested).is_some() {
-                return self.activate(requested).map(Some);
+                return self.activate_for_start(requested).map(Some);
             }
             let path = Path::new(requested);
             if path.is_file() {
@@ -322,7 +504,7 @@ impl SnapshotStore {
                     source,
                 })?;
                 let (entry, _) = self.insert_bytes(&bytes)?;
-                return self.activate(&entry.snapshot.id).map(Some);
+                return self.activate_for_start(&entry.snapshot.id).map(Some);
             }
             return Err(StoreError::NotFound {
                 id: requested.to_owned(),
@@ -334,7 +516,7 @@ impl SnapshotStore {
             .chain([DEFAULT_ID.into()]);
         for id in candidates {
             if self.get(&id).is_some() {
-                return self.activate(&id).map(Some);
+                return self.activate_for_start(&id).map(Some);
             }
         }
         Ok(None)

@@ -7,7 +7,7 @@ use axum::extract::State;
 use axum::http::{HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use serde::Deserialize;
-use serde_json::{Value, json};
+use serde_json::json;
 
 use crate::generate::{GenerateError, GenerateRequest, generate};
 use crate::http::json::Json;
@@ -21,8 +21,9 @@ pub const MAX_BATCH: usize = 256;
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct BatchRequest {
-    /// The requests, each as for `POST /generate`.
-    pub requests: Vec<Value>,
+    /// The requests, each as for `POST /generate`, kept as their raw text so that each is parsed
+    /// as `POST /generate` parses its body (a duplicate key is refused, not the last one kept).
+    pub requests: Vec<Box<serde_json::value::RawValue>>,
 }
 
 impl From<GenerateError> for Problem {
@@ -100,7 +101,7 @@ pub async fn generate_batch(
     // the shape of every request is checked first: a malformed item refuses the whole batch
     let mut requests = Vec::with_capacity(count);
     for (i, value) in batch.requests.into_iter().enumerate() {
-        match serde_json::from_value::<GenerateRequest>(value) {
+        match serde_json::from_str::<GenerateRequest>(value.get()) {
             Ok(request) => requests.push(request),
             Err(e) => {
                 return Err(Problem::invalid_request(format!(

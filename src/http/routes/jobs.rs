@@ -71,7 +71,9 @@ impl From<JobError> for Problem {
                 StatusCode::SERVICE_UNAVAILABLE,
                 e.to_string(),
             ),
-            JobError::Io { .. } | JobError::Spawn { .. } => Problem::internal(&e),
+            JobError::Io { source, .. } => Problem::storage("the job record", source, &e)
+                .unwrap_or_else(|| Problem::internal(&e)),
+            JobError::Spawn { .. } => Problem::internal(&e),
         }
     }
 }
@@ -172,6 +174,10 @@ pub async fn jobs_cancel(
 }
 
 struct EventWatch {
+    /// Its place among the open streams (freed when the stream ends).
+    _permit: crate::http::edge::StreamPermit,
+    /// Keeps its connection from being closed to make room at the connection cap.
+    _busy: Option<crate::http::edge::BusyGuard>,
     state: Arc<AppState>,
     id: String,
     changes: watch::Receiver<u64>,
@@ -180,9 +186,11 @@ struct EventWatch {
 }
 
 /// Server-sent events of a job: a `progress` event whenever its state or progress changes, then
-/// one `state` event with the final record, then the stream ends.
+/// one `state` event with the final record, then the stream ends. 503 with `Retry-After` beyond
+/// `--max-event-streams` open streams, or `--max-event-streams-per-job` on this job.
 pub async fn jobs_events(
     State(state): State<Arc<AppState>>,
+    conn: Option<axum::Extension<Arc<crate::http::edge::ConnState>>>,
     Path(id): Path<String>,
 ) -> Result<Response, Problem> {
     let changes = state
@@ -190,7 +198,10 @@ pub async fn jobs_events(
         .registry()
         .subscribe(&id)
         .ok_or_else(|| JobError::NotFound { id: id.clone() })?;
+    let permit = state.streams.admit(&id)?;
     let watch = EventWatch {
+        _permit: permit,
+        _busy: conn.map(|axum::Extension(c)| c.busy()),
         state,
         id,
         changes,

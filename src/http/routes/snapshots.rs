@@ -8,7 +8,7 @@ use axum::response::{IntoResponse, Response};
 use serde_json::{Value, json};
 
 use crate::http::auth::Admin;
-use crate::http::json::{Body, Path};
+use crate::http::json::{Path, require_json};
 use crate::http::problem::{Problem, types};
 use crate::http::state::AppState;
 use crate::snapshot::SnapshotError;
@@ -28,7 +28,8 @@ impl From<SnapshotError> for Problem {
                 StatusCode::UNPROCESSABLE_ENTITY,
                 format!("the snapshot file is refused: {e}"),
             ),
-            SnapshotError::Io { .. } => Problem::internal(&e),
+            SnapshotError::Io { source, .. } => Problem::storage("the snapshot", source, &e)
+                .unwrap_or_else(|| Problem::internal(&e)),
         }
     }
 }
@@ -44,7 +45,9 @@ impl From<StoreError> for Problem {
                 e.to_string(),
             ),
             StoreError::Snapshot(inner) => Problem::from(inner),
-            StoreError::Io { .. } => Problem::internal(&e),
+            StoreError::Locked { .. } => Problem::internal(&e),
+            StoreError::Io { ref source, .. } => Problem::storage("the snapshot", source, &e)
+                .unwrap_or_else(|| Problem::internal(&e)),
         }
     }
 }
@@ -98,15 +101,84 @@ pub async fn snapshots_get(
     Ok(axum::Json(body).into_response())
 }
 
-/// Uploads a snapshot file (admin): verified off the async threads, then written atomically as
-/// `<id>.json`. 201 when new, 200 when the identical snapshot is stored already.
+/// Uploads a snapshot file (admin): at most `--upload-concurrency` at once (the others wait
+/// their turn), each streamed to a temporary file in the snapshot directory while it is hashed,
+/// then verified from that file off the async threads and renamed to `<id>.json`. 201 when new,
+/// 200 when the identical snapshot is stored already; a disk that refuses the file is answered
+/// 507 (full) or 503 (read-only) naming the operating system's error.
 pub async fn snapshots_upload(
     _admin: Admin,
     State(state): State<Arc<AppState>>,
-    Body(bytes): Body,
+    request: axum::extract::Request,
 ) -> Result<Response, Problem> {
+    use futures_util::StreamExt as _;
+    use sha2::{Digest as _, Sha256};
+    use tokio::io::AsyncWriteExt as _;
+    require_json(request.headers())?;
+    let _permit = Arc::clone(&state.uploads)
+        .acquire_owned()
+        .await
+        .map_err(|e| Problem::internal(&e))?;
+    let limit = state.config.upload_limit_bytes as u64;
+    let temp = crate::snapshot::temp_path(state.store.dir(), "upload");
+    let io = |action: &'static str, path: &std::path::Path| {
+        let path = path.to_path_buf();
+        move |source| {
+            Problem::from(SnapshotError::Io {
+                action,
+                path,
+                source,
+            })
+        }
+    };
+    let mut file = tokio::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .open(&temp)
+        .await
+        .map_err(io("creating", &temp))?;
+    // removes the temporary file if this handler fails or is dropped (timeout, client gone)
+    let mut cleanup = RemoveOnDrop(Some(temp.clone()));
+    let mut hasher = Sha256::new();
+    let mut size = 0u64;
+    let mut body = request.into_body().into_data_stream();
+    while let Some(chunk) = body.next().await {
+        let chunk = chunk.map_err(|e| {
+            Problem::new(
+                types::MALFORMED_BODY,
+                "Malformed body",
+                StatusCode::BAD_REQUEST,
+                format!("the body could not be read: {e}"),
+            )
+        })?;
+        size += chunk.len() as u64;
+        if size > limit {
+            return Err(Problem::new(
+                types::BODY_TOO_LARGE,
+                "Body too large",
+                StatusCode::PAYLOAD_TOO_LARGE,
+                format!(
+                    "the upload is larger than --upload-limit-bytes ({limit} bytes); send a \
+                     smaller snapshot"
+                ),
+            )
+            .with_extension("limit_bytes", json!(limit)));
+        }
+        hasher.update(&chunk);
+        file.write_all(&chunk).await.map_err(io("writing", &temp))?;
+    }
+    file.sync_all().await.map_err(io("syncing", &temp))?;
+    drop(file);
+    let sha256: String = hasher
+        .finalize()
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect();
     let store = Arc::clone(&state.store);
-    let (entry, inserted) = tokio::task::spawn_blocking(move || store.insert_bytes(&bytes))
+    let verify = temp.clone();
+    // from here the store removes or renames the temporary file itself
+    cleanup.0 = None;
+    let (entry, inserted) = tokio::task::spawn_blocking(move || store.insert_temp_file(&verify))
         .await
         .map_err(|e| Problem::internal(&e))??;
     let active = state.store.active_id();
@@ -114,12 +186,23 @@ pub async fn snapshots_upload(
         Inserted::Created => StatusCode::CREATED,
         Inserted::Unchanged => StatusCode::OK,
     };
-    tracing::info!(snapshot = %entry.snapshot.id, ?inserted, "snapshot uploaded");
+    tracing::info!(snapshot = %entry.snapshot.id, ?inserted, size_bytes = size, %sha256, "snapshot uploaded");
     let mut response = (status, axum::Json(info(&entry, active.as_deref()))).into_response();
     if let Ok(location) = HeaderValue::from_str(&format!("/snapshots/{}", entry.snapshot.id)) {
         response.headers_mut().insert(header::LOCATION, location);
     }
     Ok(response)
+}
+
+/// Removes its file when dropped, unless disarmed (`.0 = None`).
+struct RemoveOnDrop(Option<std::path::PathBuf>);
+
+impl Drop for RemoveOnDrop {
+    fn drop(&mut self) {
+        if let Some(path) = self.0.take() {
+            let _ = std::fs::remove_file(path);
+        }
+    }
 }
 
 /// Makes a stored snapshot the active one (admin): one atomic swap; requests already running

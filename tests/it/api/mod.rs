@@ -3,6 +3,7 @@
 mod auth;
 mod contract;
 mod errors;
+mod faults;
 mod generate;
 mod helpers;
 mod hot_swap;
