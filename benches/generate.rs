@@ -8,7 +8,7 @@
 //!
 //! Run: `cargo bench --bench generate -- --warm-up-time 1 --measurement-time 3`.
 
-#[path = "../tests/generate_common/mod.rs"]
+#[path = "../tests/it/generate_common/mod.rs"]
 mod generate_common;
 #[path = "common/requests.rs"]
 mod requests;
@@ -20,7 +20,7 @@ use std::path::Path;
 use std::time::Instant;
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use evomotion::generate::{GenerateRequest, generate, generate_with, synthesize};
+use evomotion::generate::{GenerateRequest, generate, synthesize};
 use evomotion::snapshot::Snapshot;
 
 fn snapshot() -> (Snapshot, String) {
@@ -69,12 +69,6 @@ fn bench(c: &mut Criterion) {
         })
     });
     let mut data = snapshot.model.make_data();
-    c.bench_function("generate_with reused scratch 1 s at 100 Hz", |b| {
-        b.iter(|| {
-            i = (i + 1) % plain.len();
-            black_box(generate_with(&snapshot, &plain[i], &mut data).expect("generate"))
-        })
-    });
     let model = snapshot.model.as_ref();
     c.bench_function("synthesize only (no effort, no response)", |b| {
         b.iter(|| {
