@@ -72,6 +72,10 @@ pub struct ConnState {
     phase: AtomicU8,
     /// Requests in flight and event streams open on this connection.
     busy: AtomicUsize,
+    /// Requests answered (their response produced).
+    answered: AtomicUsize,
+    /// The reader waiting for every request before a refused head to be answered.
+    waiting: Mutex<Option<std::task::Waker>>,
 }
 
 const PHASE_IDLE: u8 = 0;
@@ -89,6 +93,38 @@ impl ConnState {
     /// Whether closing it loses no request: nothing in flight and no head complete.
     fn evictable(&self) -> bool {
         self.busy.load(Ordering::SeqCst) == 0 && self.phase.load(Ordering::SeqCst) != PHASE_REQUEST
+    }
+}
+
+impl ConnState {
+    /// Marks a request in flight until the guard is dropped, when it counts as answered.
+    pub fn request(self: &Arc<Self>) -> RequestGuard {
+        RequestGuard {
+            _busy: self.busy(),
+            state: Arc::clone(self),
+        }
+    }
+}
+
+/// See [`ConnState::request`].
+#[derive(Debug)]
+pub struct RequestGuard {
+    _busy: BusyGuard,
+    state: Arc<ConnState>,
+}
+
+impl Drop for RequestGuard {
+    fn drop(&mut self) {
+        self.state.answered.fetch_add(1, Ordering::SeqCst);
+        if let Some(waker) = self
+            .state
+            .waiting
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .take()
+        {
+            waker.wake();
+        }
     }
 }
 
@@ -258,6 +294,8 @@ pub struct EdgeIo {
     scanned: usize,
     /// The answer to a refused head, written once hyper lets go.
     refused: Option<Vec<u8>>,
+    /// Heads handed to hyper.
+    heads: usize,
     limits: BodyLimits,
     state: Arc<ConnState>,
 }
@@ -274,6 +312,7 @@ impl EdgeIo {
             passthrough: false,
             scanned: 0,
             refused: None,
+            heads: 0,
             limits,
             state,
         }
@@ -308,6 +347,7 @@ impl EdgeIo {
                 Ok(Some((len, framing))) => {
                     self.scanned = 0;
                     self.cleared += len;
+                    self.heads += 1;
                     self.state.phase.store(PHASE_REQUEST, Ordering::SeqCst);
                     match framing {
                         Framing::Length(n) => self.body_left = n,
@@ -347,7 +387,15 @@ impl AsyncRead for EdgeIo {
                 return Poll::Ready(Ok(()));
             }
             if this.refused.is_some() {
-                // the end of input for hyper: it finishes what it has, then lets go
+                // the end of input for hyper, once every request before the refused head is
+                // answered (pipelined ones may still sit in hyper's buffer); then it lets go
+                if this.state.answered.load(Ordering::SeqCst) < this.heads {
+                    *this.state.waiting.lock().unwrap_or_else(|e| e.into_inner()) =
+                        Some(cx.waker().clone());
+                    if this.state.answered.load(Ordering::SeqCst) < this.heads {
+                        return Poll::Pending;
+                    }
+                }
                 return Poll::Ready(Ok(()));
             }
             // body bytes straight into hyper's buffer when that cannot run past the body
@@ -463,6 +511,10 @@ async fn write_and_close(mut stream: TcpStream, answer: Vec<u8>) {
 /// Checks the head at the front of `pending` (see the module docs): `Ok(None)` while it is
 /// incomplete and within the limits, `Ok(Some((length, framing)))` when it is complete and
 /// acceptable, the problem otherwise. `scanned` is where the search for its end resumes.
+#[allow(
+    clippy::result_large_err,
+    reason = "the Problem is the HTTP answer itself, built once per refusal"
+)]
 fn check_head(
     pending: &[u8],
     scanned: &mut usize,
@@ -762,6 +814,10 @@ impl StreamCaps {
     ///
     /// # Errors
     /// A 503 problem with `Retry-After` naming the cap that is reached.
+    #[allow(
+        clippy::result_large_err,
+        reason = "the Problem is the HTTP answer itself, built once per refusal"
+    )]
     pub fn admit(self: &Arc<Self>, job: &str) -> Result<StreamPermit, Problem> {
         let mut open = self.open.lock().unwrap_or_else(|e| e.into_inner());
         if open.0 >= self.total {

@@ -100,6 +100,10 @@ pub struct Body(pub axum::body::Bytes);
 ///
 /// # Errors
 /// The 415 problem.
+#[allow(
+    clippy::result_large_err,
+    reason = "the Problem is the HTTP answer itself, built once per refusal"
+)]
 pub fn require_json(headers: &axum::http::HeaderMap) -> Result<(), Problem> {
     let json = headers
         .get(axum::http::header::CONTENT_TYPE)

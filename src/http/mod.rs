@@ -207,7 +207,7 @@ pub async fn serve(
         let conn = Arc::clone(&registered.state);
         let app = app.clone();
         let service = tower::service_fn(move |request: Request<hyper::body::Incoming>| {
-            let busy = conn.busy();
+            let busy = conn.request();
             let mut request = request.map(axum::body::Body::new);
             request.extensions_mut().insert(ConnectInfo(peer));
             request.extensions_mut().insert(Arc::clone(&conn));

@@ -113,7 +113,6 @@ pub async fn snapshots_upload(
 ) -> Result<Response, Problem> {
     use futures_util::StreamExt as _;
     use sha2::{Digest as _, Sha256};
-    use tokio::io::AsyncWriteExt as _;
     require_json(request.headers())?;
     let _permit = Arc::clone(&state.uploads)
         .acquire_owned()
@@ -131,19 +130,28 @@ pub async fn snapshots_upload(
             })
         }
     };
-    let mut file = tokio::fs::OpenOptions::new()
-        .write(true)
-        .create_new(true)
-        .open(&temp)
+    // std's File on the blocking pool, a batch at a time: tokio's File keeps only the kind of a
+    // failed write, and the problem must name the operating system's error
+    let opened = {
+        let temp = temp.clone();
+        tokio::task::spawn_blocking(move || {
+            std::fs::OpenOptions::new()
+                .write(true)
+                .create_new(true)
+                .open(&temp)
+        })
         .await
-        .map_err(io("creating", &temp))?;
+        .map_err(|e| Problem::internal(&e))?
+    };
+    let mut file = opened.map_err(io("creating", &temp))?;
     // removes the temporary file if this handler fails or is dropped (timeout, client gone)
     let mut cleanup = RemoveOnDrop(Some(temp.clone()));
     let mut hasher = Sha256::new();
     let mut size = 0u64;
+    let mut batch: Vec<u8> = Vec::with_capacity(UPLOAD_BATCH_BYTES);
     let mut body = request.into_body().into_data_stream();
-    while let Some(chunk) = body.next().await {
-        let chunk = chunk.map_err(|e| {
+    loop {
+        let chunk = body.next().await.transpose().map_err(|e| {
             Problem::new(
                 types::MALFORMED_BODY,
                 "Malformed body",
@@ -151,24 +159,44 @@ pub async fn snapshots_upload(
                 format!("the body could not be read: {e}"),
             )
         })?;
-        size += chunk.len() as u64;
-        if size > limit {
-            return Err(Problem::new(
-                types::BODY_TOO_LARGE,
-                "Body too large",
-                StatusCode::PAYLOAD_TOO_LARGE,
-                format!(
-                    "the upload is larger than --upload-limit-bytes ({limit} bytes); send a \
-                     smaller snapshot"
-                ),
-            )
-            .with_extension("limit_bytes", json!(limit)));
+        let done = chunk.is_none();
+        if let Some(chunk) = chunk {
+            size += chunk.len() as u64;
+            if size > limit {
+                return Err(Problem::new(
+                    types::BODY_TOO_LARGE,
+                    "Body too large",
+                    StatusCode::PAYLOAD_TOO_LARGE,
+                    format!(
+                        "the upload is larger than --upload-limit-bytes ({limit} bytes); send a \
+                         smaller snapshot"
+                    ),
+                )
+                .with_extension("limit_bytes", json!(limit)));
+            }
+            hasher.update(&chunk);
+            batch.extend_from_slice(&chunk);
         }
-        hasher.update(&chunk);
-        file.write_all(&chunk).await.map_err(io("writing", &temp))?;
+        if batch.len() >= UPLOAD_BATCH_BYTES || (done && !batch.is_empty()) {
+            let written = tokio::task::spawn_blocking(move || {
+                use std::io::Write as _;
+                let result = file.write_all(&batch);
+                batch.clear();
+                (file, batch, result)
+            })
+            .await
+            .map_err(|e| Problem::internal(&e))?;
+            (file, batch) = (written.0, written.1);
+            written.2.map_err(io("writing", &temp))?;
+        }
+        if done {
+            break;
+        }
     }
-    file.sync_all().await.map_err(io("syncing", &temp))?;
-    drop(file);
+    let synced = tokio::task::spawn_blocking(move || file.sync_all())
+        .await
+        .map_err(|e| Problem::internal(&e))?;
+    synced.map_err(io("syncing", &temp))?;
     let sha256: String = hasher
         .finalize()
         .iter()
@@ -193,6 +221,9 @@ pub async fn snapshots_upload(
     }
     Ok(response)
 }
+
+/// Bytes of an upload collected before they are written to its temporary file.
+const UPLOAD_BATCH_BYTES: usize = 1 << 20;
 
 /// Removes its file when dropped, unless disarmed (`.0 = None`).
 struct RemoveOnDrop(Option<std::path::PathBuf>);

@@ -107,15 +107,27 @@ async fn slow_connections_and_event_streams_beyond_the_caps_leave_healthz_and_ge
             .contains("--max-event-streams)")
     );
     generate_answers(&server).await;
-    // a closed stream frees its place
+    // a closed stream frees its place (once the server sees the connection close)
     drop(streams.pop());
-    let reopened = server
-        .client
-        .get(server.url(&format!("/jobs/{}/events", jobs[1])))
-        .send()
-        .await
-        .unwrap();
-    assert_eq!(reopened.status(), 200);
+    let reopened = tokio::time::timeout(std::time::Duration::from_secs(20), async {
+        loop {
+            let response = server
+                .client
+                .get(server.url(&format!("/jobs/{}/events", jobs[1])))
+                .send()
+                .await
+                .unwrap();
+            if response.status() == 200 {
+                return response;
+            }
+            tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+        }
+    })
+    .await;
+    assert!(
+        reopened.is_ok(),
+        "a place is free again after a stream closed"
+    );
     assert!(
         !server.logs().contains("accept failed"),
         "the cap kept accept below the descriptor limit: {}",

@@ -30,7 +30,6 @@ pub struct Server {
     pub child: tokio::process::Child,
     pub pid: i32,
     pub addr: SocketAddr,
-    pub dir: PathBuf,
     pub client: reqwest::Client,
     logs: Arc<Mutex<Vec<String>>>,
 }
@@ -124,7 +123,6 @@ impl Server {
             child,
             pid,
             addr,
-            dir: dir.to_path_buf(),
             client: reqwest::Client::builder()
                 .no_proxy()
                 .build()

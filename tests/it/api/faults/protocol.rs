@@ -3,7 +3,6 @@
 
 use std::time::Duration;
 
-use serde_json::json;
 use tokio::io::AsyncWriteExt as _;
 use tokio::net::TcpStream;
 
@@ -218,7 +217,6 @@ async fn duplicate_keys_in_batch_items_and_two_authorization_headers_are_refused
         one.status, 200,
         "one header with the token is admitted: {one:#?}"
     );
-    let _ = json!(null);
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
