@@ -565,6 +565,14 @@ components:
         optimize:
           type: boolean
           description: Run the minimum-torque local optimiser on this motion (a few ms); default false.
+        synthesis:
+          type: string
+          enum: [conditioned, eq5]
+          description: >-
+            How the path is drawn from the selected primitives' principal components: `conditioned`
+            (default) uses every component as a Gaussian prior and meets the boundary conditions with
+            the coefficients of least prior-weighted norm; `eq5` is the paper's exact solve with three
+            components and an offset.
     TrajectoryPoint:
       type: object
       required: [time_from_start, positions, velocities, accelerations, effort]
@@ -619,6 +627,10 @@ components:
             pcs_used:
               type: array
               items: { type: integer }
+            synthesis:
+              type: string
+              enum: [conditioned, eq5]
+              description: The synthesis mode that drew the path.
             optimized: { type: boolean }
             optimization_note:
               type: string
@@ -676,7 +688,14 @@ components:
           type: string
           nullable: true
           description: Restructure first, e.g. `general:6`, `clustered:3x2x1:3`, `type1`, `type2`; default keep.
-        seed: { type: integer, nullable: true, minimum: 0, description: default 0 }
+        seed:
+          type: integer
+          nullable: true
+          minimum: 0
+          description: >-
+            Only recorded in the evolved snapshot's evolution parameters (default 0): the genetic
+            operator is a deterministic local optimisation and draws no random numbers, so the seed
+            does not change the result.
         tolerance:
           type: number
           nullable: true

@@ -14,6 +14,25 @@ pub const DEFAULT_BODY_LIMIT_BYTES: usize = 1 << 20;
 /// Largest accepted snapshot upload by default (64 MiB).
 pub const DEFAULT_UPLOAD_LIMIT_BYTES: usize = 64 << 20;
 
+/// Default listen address (loopback only).
+pub const DEFAULT_ADDR: &str = "127.0.0.1:8080";
+/// Default snapshot directory.
+pub const DEFAULT_SNAPSHOT_DIR: &str = "db_snapshots";
+/// Default evolve jobs admitted beyond the running ones.
+pub const DEFAULT_JOB_QUEUE: usize = 4;
+/// Default job worker threads.
+pub const DEFAULT_JOB_WORKERS: usize = 1;
+/// Default threads of one evolve job.
+pub const DEFAULT_EVOLVE_THREADS: usize = 1;
+/// Default nice value of the job worker threads.
+pub const DEFAULT_JOB_NICE: i32 = 10;
+/// Default request timeout, seconds.
+pub const DEFAULT_REQUEST_TIMEOUT_SECS: f64 = 30.0;
+/// Default header and keep-alive timeout, seconds.
+pub const DEFAULT_HEADER_TIMEOUT_SECS: f64 = 30.0;
+/// Default shutdown grace, seconds.
+pub const DEFAULT_SHUTDOWN_GRACE_SECS: u64 = 10;
+
 /// Shortest request or header timeout accepted, seconds.
 pub const MIN_TIMEOUT_SECS: f64 = 0.01;
 /// Longest request or header timeout accepted, seconds.
@@ -23,12 +42,12 @@ pub const MAX_TIMEOUT_SECS: f64 = 3600.0;
 #[derive(Clone, Debug, clap::Args)]
 pub struct Config {
     /// Address to listen on (default 127.0.0.1:8080, loopback only; use 0.0.0.0:8080 for the LAN).
-    #[arg(long, env = "EVOMOTION_ADDR", default_value = "127.0.0.1:8080")]
+    #[arg(long, env = "EVOMOTION_ADDR", default_value = DEFAULT_ADDR)]
     pub addr: SocketAddr,
 
     /// Directory of snapshot files (`<id>.json`); job records live in its `jobs/` subdirectory
     /// (default `db_snapshots`).
-    #[arg(long, env = "EVOMOTION_SNAPSHOT_DIR", default_value = "db_snapshots")]
+    #[arg(long, env = "EVOMOTION_SNAPSHOT_DIR", default_value = DEFAULT_SNAPSHOT_DIR)]
     pub snapshot_dir: PathBuf,
 
     /// Snapshot to activate at start: an id in the snapshot directory or a path to a snapshot file
@@ -38,26 +57,26 @@ pub struct Config {
     pub snapshot: Option<String>,
 
     /// Evolve jobs admitted beyond the running ones before `POST /evolve` answers 429 (default 4).
-    #[arg(long, env = "EVOMOTION_JOB_QUEUE", default_value_t = 4)]
+    #[arg(long, env = "EVOMOTION_JOB_QUEUE", default_value_t = DEFAULT_JOB_QUEUE)]
     pub job_queue: usize,
 
     /// Job worker threads, i.e. evolve jobs that run at once (default 1).
-    #[arg(long, env = "EVOMOTION_JOB_WORKERS", default_value_t = 1)]
+    #[arg(long, env = "EVOMOTION_JOB_WORKERS", default_value_t = DEFAULT_JOB_WORKERS)]
     pub job_workers: usize,
 
     /// Threads one evolve job uses for its offspring (default 1, so two cores keep one for requests).
-    #[arg(long, env = "EVOMOTION_EVOLVE_THREADS", default_value_t = 1)]
+    #[arg(long, env = "EVOMOTION_EVOLVE_THREADS", default_value_t = DEFAULT_EVOLVE_THREADS)]
     pub evolve_threads: usize,
 
     /// Most generations one evolve job may ask for, 1 to 1000 (default 1000); a larger
     /// `generations` is answered 422. Lets an operator bound what one job may cost.
-    #[arg(long, env = "EVOMOTION_MAX_GENERATIONS", default_value_t = 1000)]
+    #[arg(long, env = "EVOMOTION_MAX_GENERATIONS", default_value_t = crate::evolve::MAX_GENERATIONS)]
     pub max_generations: u32,
 
     /// Nice value (0..=19) of the job worker threads, so evolution yields to request handling
     /// (default 10); the evolution's own compute threads go lower still, to the lowest priority
     /// (nice 19).
-    #[arg(long, env = "EVOMOTION_JOB_NICE", default_value_t = 10)]
+    #[arg(long, env = "EVOMOTION_JOB_NICE", default_value_t = DEFAULT_JOB_NICE)]
     pub job_nice: i32,
 
     /// Largest request body on JSON routes, bytes (default 1048576 = 1 MiB).
@@ -71,16 +90,16 @@ pub struct Config {
     /// Time a request may take, body upload included, before it is answered 503 with
     /// `Retry-After`, seconds, fractions allowed, 0.01 to 3600 (default 30; event streams are exempt
     /// once their headers are sent). A timed-out batch stops computing its remaining items.
-    #[arg(long, env = "EVOMOTION_REQUEST_TIMEOUT_SECS", default_value_t = 30.0)]
+    #[arg(long, env = "EVOMOTION_REQUEST_TIMEOUT_SECS", default_value_t = DEFAULT_REQUEST_TIMEOUT_SECS)]
     pub request_timeout_secs: f64,
 
     /// Time a client may take to send a request head, and an idle keep-alive connection may stay
     /// open, seconds, fractions allowed, 0.01 to 3600 (default 30); then the connection is closed.
-    #[arg(long, env = "EVOMOTION_HEADER_TIMEOUT_SECS", default_value_t = 30.0)]
+    #[arg(long, env = "EVOMOTION_HEADER_TIMEOUT_SECS", default_value_t = DEFAULT_HEADER_TIMEOUT_SECS)]
     pub header_timeout_secs: f64,
 
     /// Time shutdown waits for in-flight requests and cancelled jobs, seconds (default 10).
-    #[arg(long, env = "EVOMOTION_SHUTDOWN_GRACE_SECS", default_value_t = 10)]
+    #[arg(long, env = "EVOMOTION_SHUTDOWN_GRACE_SECS", default_value_t = DEFAULT_SHUTDOWN_GRACE_SECS)]
     pub shutdown_grace_secs: u64,
 
     /// Run each `POST /generate` on tokio's blocking pool (`true`, the default: measured ~1.5x the
@@ -89,9 +108,8 @@ pub struct Config {
     #[arg(long, env = "EVOMOTION_GENERATE_OFFLOAD", default_value_t = true, action = clap::ArgAction::Set)]
     pub generate_offload: bool,
 
-    /// How many offloaded `POST /generate` computations run at once (default 0: one more than the
-    /// cores). The rest wait in arrival order. On this 2-core machine 3 measured p99 8.3–9.8 ms at
-    /// 5300–5550 req/s under 32 connections, against 12.6 ms at 5129 req/s unbounded (benches/README.md).
+    /// How many CPU-bound request computations (`/generate`, `/generate/batch` items, reports) run
+    /// at once (default 0: one more than the cores). The rest wait in arrival order.
     #[arg(long, env = "EVOMOTION_GENERATE_CONCURRENCY", default_value_t = 0)]
     pub generate_concurrency: usize,
 
@@ -225,16 +243,16 @@ impl Config {
             addr: SocketAddr::from(([127, 0, 0, 1], 0)),
             snapshot_dir: dir.into(),
             snapshot: None,
-            job_queue: 4,
-            job_workers: 1,
-            evolve_threads: 1,
-            max_generations: 1000,
-            job_nice: 10,
+            job_queue: DEFAULT_JOB_QUEUE,
+            job_workers: DEFAULT_JOB_WORKERS,
+            evolve_threads: DEFAULT_EVOLVE_THREADS,
+            max_generations: crate::evolve::MAX_GENERATIONS,
+            job_nice: DEFAULT_JOB_NICE,
             body_limit_bytes: DEFAULT_BODY_LIMIT_BYTES,
             upload_limit_bytes: DEFAULT_UPLOAD_LIMIT_BYTES,
-            request_timeout_secs: 30.0,
-            header_timeout_secs: 30.0,
-            shutdown_grace_secs: 10,
+            request_timeout_secs: DEFAULT_REQUEST_TIMEOUT_SECS,
+            header_timeout_secs: DEFAULT_HEADER_TIMEOUT_SECS,
+            shutdown_grace_secs: DEFAULT_SHUTDOWN_GRACE_SECS,
             generate_offload: true,
             generate_concurrency: 0,
             log_format: LogFormat::Human,
@@ -273,7 +291,11 @@ impl Config {
         at_most("--job-workers", 64, self.job_workers as u64)?;
         at_most("--job-queue", 1024, self.job_queue as u64)?;
         at_least("--max-generations", 1, u64::from(self.max_generations))?;
-        at_most("--max-generations", 1000, u64::from(self.max_generations))?;
+        at_most(
+            "--max-generations",
+            u64::from(crate::evolve::MAX_GENERATIONS),
+            u64::from(self.max_generations),
+        )?;
         at_least("--evolve-threads", 1, self.evolve_threads as u64)?;
         at_most(
             "--generate-concurrency",

@@ -25,7 +25,7 @@ pub struct EvolveArgs {
     #[arg(long)]
     pub out: PathBuf,
     /// Generation limit.
-    #[arg(long, default_value_t = 6)]
+    #[arg(long, default_value_t = EvolveOptions::default().generations)]
     pub generations: u32,
     /// Restructure first: "general:K", "clustered:NXxNYxNZ:PER_CELL", "type1" or "type2"
     /// (default: keep the input's structure).
@@ -38,7 +38,7 @@ pub struct EvolveArgs {
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Stop when the relative improvement of the total cost falls below this.
-    #[arg(long, default_value_t = 1e-4)]
+    #[arg(long, default_value_t = EvolveOptions::default().tolerance)]
     pub tolerance: f64,
     /// Gauss–Newton iteration limit per offspring.
     #[arg(long, default_value_t = OptimizerOptions::default().max_iterations)]

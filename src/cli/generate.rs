@@ -6,7 +6,7 @@ use std::io::Write;
 
 use anyhow::Context;
 
-use crate::generate::{GenerateRequest, StartState, generate};
+use crate::generate::{GenerateRequest, StartState, SynthesisMode, generate};
 use crate::snapshot::Snapshot;
 
 /// Arguments of `evomotion generate`.
@@ -36,6 +36,9 @@ pub struct GenerateArgs {
     /// Run the minimum-torque local optimiser on this motion.
     #[arg(long)]
     pub optimize: bool,
+    /// Synthesis mode: `conditioned` (the default) or `eq5` (the paper's exact solve).
+    #[arg(long)]
+    pub synthesis: Option<SynthesisMode>,
     /// A whole request as a JSON file (the body of `POST /generate`); flags given override its fields.
     #[arg(long)]
     pub request: Option<PathBuf>,
@@ -110,6 +113,9 @@ pub fn run(args: GenerateArgs) -> anyhow::Result<()> {
     }
     if args.optimize {
         request.optimize = true;
+    }
+    if let Some(mode) = args.synthesis {
+        request.synthesis = mode;
     }
     let snapshot = Snapshot::load(&args.snapshot)
         .with_context(|| format!("loading the snapshot {}", args.snapshot.display()))?;

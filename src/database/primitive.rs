@@ -7,8 +7,8 @@
 use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
 
-use crate::motion::{GRID_SAMPLES, Trajectory, grid_trapezoid_weights};
-use crate::robot::{RobotData, RobotError, RobotModel, rnea};
+use crate::motion::{self, GRID_SAMPLES, Trajectory, grid_times};
+use crate::robot::{RobotData, RobotError, RobotModel, rnea_many};
 
 /// Where a primitive came from.
 ///
@@ -125,21 +125,29 @@ pub fn torque_cost(
 ) -> Result<f64, RobotError> {
     let (q, qd, qdd) = trajectory.knot_states();
     let nv = q.ncols();
-    let mut qk = vec![0.0; nv];
-    let mut vk = vec![0.0; nv];
-    let mut ak = vec![0.0; nv];
-    let weights = grid_trapezoid_weights(trajectory.duration);
-    let mut total = 0.0;
-    for (k, weight) in weights.iter().enumerate().take(q.nrows()) {
-        for j in 0..nv {
-            qk[j] = q[(k, j)];
-            vk[j] = qd[(k, j)];
-            ak[j] = qdd[(k, j)];
-        }
-        let tau = rnea(model, data, &qk, &vk, &ak)?;
-        total += weight * tau.iter().map(|t| t * t).sum::<f64>();
+    if nv != model.nv() {
+        return Err(RobotError::Dimension {
+            name: "trajectory joints",
+            expected: model.nv(),
+            got: nv,
+        });
     }
-    Ok(0.5 * total)
+    // sample-major copies (the transposes' column-major storage), as rnea_many takes them
+    let (q, qd, qdd) = (q.transpose(), qd.transpose(), qdd.transpose());
+    let mut efforts = vec![0.0; GRID_SAMPLES * nv];
+    rnea_many(
+        model,
+        data,
+        q.as_slice(),
+        qd.as_slice(),
+        qdd.as_slice(),
+        &mut efforts,
+    )?;
+    Ok(motion::torque_cost(
+        &grid_times(trajectory.duration),
+        &efforts,
+        nv,
+    ))
 }
 
 #[cfg(test)]

@@ -333,7 +333,7 @@ fn validate(
                     format!("sample {}: joint `{name}` is not finite", k + 1),
                 ));
             }
-            if x < lo[j] - 1e-9 || x > hi[j] + 1e-9 {
+            if !model.within_joint_limits(j, x) {
                 return Err(bad(
                     path,
                     &raw,

@@ -27,6 +27,9 @@ use crate::motion::fit_motion_basis;
 use crate::robot::{RobotData, RobotModel};
 use crate::snapshot::{EvolutionRecord, GenerationRow, Snapshot};
 
+/// Most generations one run may ask for (a service may allow fewer: `--max-generations`).
+pub const MAX_GENERATIONS: u32 = 1000;
+
 /// Settings of an evolution run.
 #[derive(Debug, Clone, PartialEq)]
 pub struct EvolveOptions {

@@ -12,11 +12,11 @@ pub mod optimizer;
 
 pub use evolution::{
     DatabaseEvolution, EvolveOptions, EvolveOutcome, EvolveProgress, GenerationStats,
-    evolve_database, evolve_snapshot, human_drift, offspring,
+    MAX_GENERATIONS, evolve_database, evolve_snapshot, human_drift, offspring,
 };
 pub use operator::{
-    LIMIT_TOLERANCE, LocalOptimum, OPERATOR_COMPONENTS, boundary_lines, enforce_boundary,
-    optimize_motion, within_limits,
+    LocalOptimum, OPERATOR_COMPONENTS, boundary_lines, enforce_boundary, optimize_motion,
+    within_limits,
 };
 pub use optimizer::{
     LeastSquares, OptimizerOptions, OptimizerReport, OptimizerWorkspace, StopReason,

@@ -30,14 +30,10 @@ use super::optimizer::{
 use crate::motion::{
     Boundary, GRID_SAMPLES, Interpolant, LineSolution, MotionBasis, Trajectory, solve_boundary_line,
 };
-use crate::robot::{RobotData, RobotModel, rnea_derivative};
+use crate::robot::{LIMIT_TOLERANCE, RobotData, RobotModel, rnea_derivative};
 
 /// Principal components per joint in the offline operator (paper eq. 1: m = 4).
 pub const OPERATOR_COMPONENTS: usize = 4;
-
-/// Tolerance (rad, rad/s) within which a knot that the free variable cannot move must already lie
-/// inside its limits, and within which an offspring counts as inside its limits.
-pub const LIMIT_TOLERANCE: f64 = 1e-9;
 
 /// The result of [`optimize_motion`].
 #[derive(Debug, Clone, PartialEq)]
@@ -222,7 +218,7 @@ fn boundary_correctors() -> &'static [[f64; GRID_SAMPLES]; 4] {
 }
 
 /// True if every sample is within the joint limits and every knot velocity within the velocity
-/// limits, both to [`LIMIT_TOLERANCE`].
+/// limits, both to [`LIMIT_TOLERANCE`] (rad, rad/s).
 #[must_use]
 pub fn within_limits(model: &RobotModel, trajectory: &Trajectory) -> bool {
     let d1 = Interpolant::grid().d1();
@@ -372,7 +368,7 @@ impl LineModel {
 
 /// Shrinks `interval` to the `z` with `lo ≤ a_k + z b_k ≤ hi` at every k; false if it empties.
 /// Knots where `|b_k| ≤ 1e-12·scale` cannot be moved by `z`: they must already be inside (to
-/// [`LIMIT_TOLERANCE`]).
+/// [`LIMIT_TOLERANCE`] (rad, rad/s)).
 fn intersect(
     interval: &mut (f64, f64),
     a: &[f64],
@@ -402,6 +398,7 @@ pub(crate) struct TorqueProblem<'a> {
     model: &'a RobotModel,
     data: &'a mut RobotData,
     line: &'a LineModel,
+    duration: f64,
     inv_t: f64,
     inv_t2: f64,
     /// `√w_k`.
@@ -430,6 +427,7 @@ impl<'a> TorqueProblem<'a> {
             model,
             data,
             line,
+            duration,
             inv_t: 1.0 / duration,
             inv_t2: 1.0 / (duration * duration),
             sqrt_weights,
@@ -454,14 +452,18 @@ impl<'a> TorqueProblem<'a> {
 
     /// The cost `½‖r(z)‖²` alone (one RNEA per knot).
     pub(crate) fn cost_at(&mut self, z: &[f64]) -> Result<f64, EvolveError> {
-        let mut total = 0.0;
-        for k in 0..GRID_SAMPLES {
+        let nv = self.model.nv();
+        let mut efforts = vec![0.0; GRID_SAMPLES * nv];
+        for (k, tau_k) in efforts.chunks_exact_mut(nv).enumerate() {
             self.state(k, z);
             let tau = crate::robot::rnea(self.model, self.data, &self.q, &self.v, &self.acc)?;
-            let w = self.sqrt_weights[k] * self.sqrt_weights[k];
-            total += 0.5 * w * tau.iter().map(|t| t * t).sum::<f64>();
+            tau_k.copy_from_slice(tau);
         }
-        Ok(total)
+        Ok(crate::motion::torque_cost(
+            &crate::motion::grid_times(self.duration),
+            &efforts,
+            nv,
+        ))
     }
 }
 

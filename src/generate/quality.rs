@@ -449,6 +449,7 @@ fn evaluate_case(
         }),
         end_velocities: Some(vf.clone()),
         optimize: false,
+        synthesis: Default::default(),
     };
     let synthesis = match synthesize(model, data, fold, &request) {
         Ok(s) => s,

@@ -1,4 +1,4 @@
-//! Quality measures of motions: torque cost, peak torque, squared jerk, RMS joint distance.
+//! Quality measures of motions: torque cost, squared jerk, RMS joint distance.
 //!
 //! Quadrature is the trapezoid rule over whatever samples the torques were evaluated on (the 101
 //! grid samples inside the evolution, the output samples of a generated answer), as
@@ -9,49 +9,34 @@ use nalgebra::DMatrix;
 use super::trajectory::Trajectory;
 use super::{GRID_INTERVALS, GRID_SAMPLES};
 
-/// Torque cost `J = ½∫‖τ‖² dt` (N²m²s) by the trapezoid rule: `efforts[k]` is the joint torque vector
-/// (N m) at `times[k]` (s, nondecreasing).
+/// Torque cost `J = ½∫‖τ‖² dt` (N²·m²·s) by the trapezoid rule over samples: `efforts` holds `nv`
+/// joint torques (N·m) per sample, sample-major (sample `k`, joint `j` at `k · nv + j`), at `times`
+/// (s, nondecreasing). The one quadrature of the torque cost: primitives (at their 101 knots),
+/// the evolution's objective and generated answers (at their output samples) all use it.
 ///
 /// # Panics
-/// If `times` and `efforts` differ in length (an internal invariant: both come from one resampling).
-pub fn trapezoid_torque_cost(times: &[f64], efforts: &[Vec<f64>]) -> f64 {
-    assert_eq!(times.len(), efforts.len(), "one effort vector per time");
-    let squared = |tau: &Vec<f64>| tau.iter().map(|t| t * t).sum::<f64>();
+/// If `efforts` does not hold `nv` values per time (an internal invariant: both come from one
+/// resampling or one grid).
+pub fn torque_cost(times: &[f64], efforts: &[f64], nv: usize) -> f64 {
+    assert_eq!(efforts.len(), times.len() * nv, "nv efforts per time");
+    if nv == 0 {
+        return 0.0;
+    }
     let mut integral = 0.0;
-    for k in 1..times.len() {
-        integral +=
-            0.5 * (times[k] - times[k - 1]) * (squared(&efforts[k - 1]) + squared(&efforts[k]));
+    let mut previous: Option<(f64, f64)> = None;
+    for (&time, tau) in times.iter().zip(efforts.chunks_exact(nv)) {
+        let squared: f64 = tau.iter().map(|t| t * t).sum();
+        if let Some((t_prev, s_prev)) = previous {
+            integral += (time - t_prev) * (s_prev + squared);
+        }
+        previous = Some((time, squared));
     }
-    0.5 * integral
+    0.25 * integral
 }
 
-/// Trapezoid weights `w_k` for samples at `times` (s): `∫f dt ≈ Σ_k w_k f(t_k)`.
-pub fn trapezoid_weights(times: &[f64]) -> Vec<f64> {
-    let mut weights = vec![0.0; times.len()];
-    for k in 1..times.len() {
-        let half = 0.5 * (times[k] - times[k - 1]);
-        weights[k - 1] += half;
-        weights[k] += half;
-    }
-    weights
-}
-
-/// Trapezoid weights (s) of the 101 grid samples of a motion of `duration` seconds:
-/// `T/N` inside, `T/(2N)` at both ends.
-pub fn grid_trapezoid_weights(duration: f64) -> [f64; GRID_SAMPLES] {
-    let step = duration / GRID_INTERVALS as f64;
-    let mut weights = [step; GRID_SAMPLES];
-    weights[0] = 0.5 * step;
-    weights[GRID_INTERVALS] = 0.5 * step;
-    weights
-}
-
-/// Largest joint torque magnitude `max_{k,j} |τ_j(t_k)|` (N m); 0 for no samples.
-pub fn peak_abs_torque(efforts: &[Vec<f64>]) -> f64 {
-    efforts
-        .iter()
-        .flatten()
-        .fold(0.0_f64, |peak, t| peak.max(t.abs()))
+/// The 101 knot times (s) of a motion of `duration` seconds, `t_k = k · T / N`.
+pub fn grid_times(duration: f64) -> [f64; GRID_SAMPLES] {
+    std::array::from_fn(|k| duration * k as f64 / GRID_INTERVALS as f64)
 }
 
 /// Squared-jerk cost `∫₀ᵀ ‖q⃛‖² dt` (rad²/s⁵) of a trajectory's spline (see

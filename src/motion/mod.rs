@@ -11,10 +11,13 @@
 //! - `basis`: per-joint PCA ([`JointBasis`], [`MotionBasis`]);
 //! - `boundary`: the paper's eq. 5 (online, 4×4) and eq. 1 (offline, a line of solutions), exact
 //!   boundary conditions at any basis rank;
-//! - `measures`: torque cost, peak torque, squared jerk, RMS joint distance.
+//! - `conditioning`: the PCA as a Gaussian prior, boundary conditions met by the coefficients of
+//!   least prior-weighted norm ([`condition_joint`]);
+//! - `measures`: torque cost, squared jerk, RMS joint distance.
 
 mod basis;
 mod boundary;
+mod conditioning;
 mod error;
 mod measures;
 mod trajectory;
@@ -33,11 +36,9 @@ pub use boundary::{
     INDEPENDENCE_TOLERANCE, JointBoundary, LineSolution, Prepared, solve_boundary,
     solve_boundary_line, solve_boundary_prepared,
 };
+pub use conditioning::{DEFAULT_BREADTH, Prior, condition_joint, hermite_path};
 pub use error::MotionError;
-pub use measures::{
-    grid_trapezoid_weights, peak_abs_torque, rms_joint_distance, squared_jerk_cost,
-    trapezoid_torque_cost, trapezoid_weights,
-};
+pub use measures::{grid_times, rms_joint_distance, squared_jerk_cost, torque_cost};
 pub use trajectory::{Boundary, Interpolant, MAX_RESAMPLED_SAMPLES, Resampled, Trajectory};
 
 #[cfg(test)]

@@ -40,5 +40,6 @@ pub use data::RobotData;
 pub use dual::{Dual, Real};
 pub use error::{RobotError, UrdfError};
 pub use model::{
-    DEFAULT_BASE_LINK, DEFAULT_TIP_LINK, DEFAULT_URDF, FrameId, GRAVITY, JointKind, RobotModel,
+    DEFAULT_BASE_LINK, DEFAULT_TIP_LINK, DEFAULT_URDF, FrameId, GRAVITY, JointKind,
+    LIMIT_TOLERANCE, RobotModel,
 };

@@ -125,6 +125,9 @@ pub const DEFAULT_BASE_LINK: &str = "base_link";
 pub const DEFAULT_TIP_LINK: &str = "r_fingertip";
 /// Standard gravity used for every model (m/s²), along −z of the base link frame.
 pub const GRAVITY: f64 = 9.81;
+/// Round-off slack of every joint-limit check on stored or computed motions, rad or m (the one
+/// tolerance: snapshots, generation, evolution and demonstrations all check limits with it).
+pub const LIMIT_TOLERANCE: f64 = 1e-9;
 
 impl RobotModel {
     /// The default robot (`robots/mahru_like_arm.urdf`, `base_link` → `r_fingertip`, 7 joints).
@@ -248,6 +251,14 @@ impl RobotModel {
         for ((x, lo), hi) in q.iter_mut().zip(&self.lower).zip(&self.upper) {
             *x = x.clamp(*lo, *hi);
         }
+    }
+    /// How far `q` lies outside joint `j`'s position limits (rad or m; zero or negative inside).
+    pub fn limit_excess(&self, j: usize, q: f64) -> f64 {
+        (self.lower[j] - q).max(q - self.upper[j])
+    }
+    /// Whether `q` is within joint `j`'s position limits up to [`LIMIT_TOLERANCE`] (false for NaN).
+    pub fn within_joint_limits(&self, j: usize, q: f64) -> bool {
+        q >= self.lower[j] - LIMIT_TOLERANCE && q <= self.upper[j] + LIMIT_TOLERANCE
     }
     /// Whether `q` (of length `nv`) lies within the position limits.
     pub fn within_limits(&self, q: &[f64]) -> bool {

@@ -9,7 +9,7 @@
 //! panics: JSON syntax, format name and version, unknown fields, ids and timestamps, the robot (URDF
 //! parses, the chain base → tip exists, joint names and limits in the file equal the URDF's), shapes
 //! (`GRID_SAMPLES` × nv), finiteness, samples within the joint limits (tolerance
-//! [`LIMIT_TOLERANCE`]), durations > 0, unique ids, the structure against the primitives, the stored
+//! [`crate::robot::LIMIT_TOLERANCE`]), durations > 0, unique ids, the structure against the primitives, the stored
 //! rest posture, and finally the checksum. Each refusal names the field by its JSON path, e.g.
 //! `primitives[3].samples[17][2]`. Saving ([`Snapshot::save_atomic`], [`write_atomic`]) writes a
 //! temporary file in the target's directory, fsyncs it, renames it over the target and fsyncs the
@@ -34,7 +34,6 @@ use crate::robot::{RobotModel, UrdfError};
 use format::{FORMAT, FORMAT_VERSION, FileData, FileView, PrimitiveView, Rows, StructureView};
 
 /// How far (rad or m) a sample may lie outside its joint's limits and still load.
-pub const LIMIT_TOLERANCE: f64 = 1e-9;
 
 /// One generation of an evolution run, as kept in the history.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -888,7 +887,9 @@ fn check_database_against_robot(
                 for j in 0..nv {
                     let v = m[(k, j)];
                     let (lo, hi) = (robot.lower[j], robot.upper[j]);
-                    if !(v >= lo - LIMIT_TOLERANCE && v <= hi + LIMIT_TOLERANCE) {
+                    if !(v >= lo - crate::robot::LIMIT_TOLERANCE
+                        && v <= hi + crate::robot::LIMIT_TOLERANCE)
+                    {
                         return Err(field(
                             format!("primitives[{i}].{name}[{k}][{j}]"),
                             format!(

@@ -57,6 +57,7 @@ fn non_rest_request() -> GenerateRequest {
         }),
         end_velocities: Some((0..nv).map(|j| -0.05 * (j as f64 - 3.0)).collect()),
         optimize: false,
+        synthesis: Default::default(),
     }
 }
 
@@ -601,6 +602,7 @@ fn a_joint_no_selected_primitive_moves_stays_where_the_motion_starts() {
                     }),
                     end_velocities: None,
                     optimize: false,
+                    synthesis: Default::default(),
                 };
                 let Ok(response) = generate(snapshot, &request) else {
                     continue;

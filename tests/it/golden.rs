@@ -1,5 +1,7 @@
 //! Golden answers: 37 requests on each of the four shipped snapshots (148 answers, refusals included)
-//! against `tests/fixtures/golden/answers.json`, so a restructuring is proven answer for answer.
+//! per synthesis mode, so a restructuring is proven answer for answer: the default (`conditioned`)
+//! against `tests/fixtures/golden/answers.json`, the paper's eq. 5 (`"synthesis": "eq5"`) against
+//! `tests/fixtures/golden/answers_eq5.json`.
 //!
 //! Each answer is kept as its JSON with `points` replaced by a digest: the point count, and per
 //! quantity (`positions`, `velocities`, `accelerations`, `effort`) the sum, the sum of squares and
@@ -11,12 +13,12 @@
 //! fixture and says so in its commit:
 //!
 //! ```sh
-//! EVOMOTION_BLESS=1 cargo test --test it golden::
+//! EVOMOTION_BLESS=1 cargo test --test it golden::the_148
 //! ```
 
 use std::path::{Path, PathBuf};
 
-use evomotion::generate::{GenerateRequest, StartState, generate};
+use evomotion::generate::{GenerateRequest, StartState, SynthesisMode, generate};
 use evomotion::snapshot::Snapshot;
 use serde_json::{Map, Value, json};
 
@@ -31,8 +33,14 @@ const SNAPSHOTS: [&str; 4] = [
 /// Relative agreement asked of every number.
 const TOLERANCE: f64 = 1e-9;
 
-fn fixture_path() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/golden/answers.json")
+fn fixture_path(mode: SynthesisMode) -> PathBuf {
+    let name = match mode {
+        SynthesisMode::Conditioned => "answers.json",
+        SynthesisMode::Eq5 => "answers_eq5.json",
+    };
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures/golden")
+        .join(name)
 }
 
 /// The 37 requests: a grid over the table, then durations, rates, start states, end velocities,
@@ -176,13 +184,14 @@ fn record(snapshot: &Snapshot, request: &GenerateRequest) -> Value {
     }
 }
 
-fn answers() -> Value {
+fn answers(mode: SynthesisMode) -> Value {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("db_snapshots");
     let mut all = Map::new();
     for file in SNAPSHOTS {
         let snapshot = Snapshot::load(&dir.join(file)).expect("a shipped snapshot loads");
         let mut answers = Map::new();
-        for (name, request) in requests() {
+        for (name, mut request) in requests() {
+            request.synthesis = mode;
             answers.insert(name, record(&snapshot, &request));
         }
         all.insert(file.to_owned(), Value::Object(answers));
@@ -194,7 +203,10 @@ fn answers() -> Value {
 fn differences(path: &str, expected: &Value, got: &Value, out: &mut Vec<String>) {
     match (expected, got) {
         (Value::Number(a), Value::Number(b)) => {
-            let (a, b) = (a.as_f64().unwrap_or(f64::NAN), b.as_f64().unwrap_or(f64::NAN));
+            let (a, b) = (
+                a.as_f64().unwrap_or(f64::NAN),
+                b.as_f64().unwrap_or(f64::NAN),
+            );
             let scale = a.abs().max(b.abs()).max(1e-12);
             if (a - b).abs() > TOLERANCE * scale {
                 out.push(format!("{path}: expected {a:e}, got {b:e}"));
@@ -202,7 +214,11 @@ fn differences(path: &str, expected: &Value, got: &Value, out: &mut Vec<String>)
         }
         (Value::Array(a), Value::Array(b)) => {
             if a.len() != b.len() {
-                out.push(format!("{path}: {} items expected, {} got", a.len(), b.len()));
+                out.push(format!(
+                    "{path}: {} items expected, {} got",
+                    a.len(),
+                    b.len()
+                ));
             } else {
                 for (i, (x, y)) in a.iter().zip(b).enumerate() {
                     differences(&format!("{path}[{i}]"), x, y, out);
@@ -225,10 +241,9 @@ fn differences(path: &str, expected: &Value, got: &Value, out: &mut Vec<String>)
     }
 }
 
-#[test]
-fn the_148_golden_answers_are_unchanged() {
-    let got = answers();
-    let path = fixture_path();
+fn check(mode: SynthesisMode) {
+    let got = answers(mode);
+    let path = fixture_path(mode);
     if std::env::var_os("EVOMOTION_BLESS").is_some() {
         std::fs::create_dir_all(path.parent().expect("a folder")).expect("fixture folder");
         let text = serde_json::to_string_pretty(&got).expect("serialises") + "\n";
@@ -236,9 +251,12 @@ fn the_148_golden_answers_are_unchanged() {
         eprintln!("golden answers written to {}", path.display());
         return;
     }
-    let text = std::fs::read_to_string(&path).expect(
-        "tests/fixtures/golden/answers.json exists (EVOMOTION_BLESS=1 cargo test --test it golden:: makes it)",
-    );
+    let text = std::fs::read_to_string(&path).unwrap_or_else(|e| {
+        panic!(
+            "{} ({e}; EVOMOTION_BLESS=1 cargo test --test it golden::the_148 makes it)",
+            path.display()
+        )
+    });
     let expected: Value = serde_json::from_str(&text).expect("the fixture is JSON");
     let mut out = Vec::new();
     differences("", &expected, &got, &mut out);
@@ -259,4 +277,14 @@ fn the_148_golden_answers_are_unchanged() {
         out.len(),
         out.iter().take(20).cloned().collect::<Vec<_>>().join("\n")
     );
+}
+
+#[test]
+fn the_148_golden_answers_are_unchanged() {
+    check(SynthesisMode::Conditioned);
+}
+
+#[test]
+fn the_148_golden_answers_of_the_papers_eq5_are_unchanged() {
+    check(SynthesisMode::Eq5);
 }

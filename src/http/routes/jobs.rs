@@ -13,18 +13,13 @@ use serde_json::json;
 use tokio::sync::watch;
 
 use crate::database::StructureSpec;
+use crate::evolve::{EvolveOptions, MAX_GENERATIONS};
 use crate::http::auth::Admin;
 use crate::http::json::{Json, Path};
 use crate::http::problem::{Problem, types};
 use crate::http::state::AppState;
 use crate::jobs::{JobError, JobProgress, JobSpec, JobState};
 
-/// Most generations one job may run (a service may allow fewer: `--max-generations`).
-pub const MAX_GENERATIONS: u32 = 1000;
-/// Generations when the request gives none (the paper evolves 6).
-pub const DEFAULT_GENERATIONS: u32 = 6;
-/// Stopping tolerance when the request gives none.
-pub const DEFAULT_TOLERANCE: f64 = 1e-4;
 /// Seconds a client told 429 should wait.
 pub const RETRY_AFTER_SECS: u32 = 30;
 
@@ -84,14 +79,15 @@ pub async fn jobs_create(
     Json(body): Json<EvolveBody>,
 ) -> Result<Response, Problem> {
     let max = state.config.max_generations.min(MAX_GENERATIONS);
-    let generations = body.generations.unwrap_or(DEFAULT_GENERATIONS.min(max));
+    let defaults = EvolveOptions::default();
+    let generations = body.generations.unwrap_or(defaults.generations.min(max));
     if !(1..=max).contains(&generations) {
         return Err(Problem::invalid_request(format!(
             "generations must be 1 to {max} (this service's --max-generations), got {generations}"
         ))
         .with_extension("max_generations", json!(max)));
     }
-    let tolerance = body.tolerance.unwrap_or(DEFAULT_TOLERANCE);
+    let tolerance = body.tolerance.unwrap_or(defaults.tolerance);
     if !(tolerance.is_finite() && (0.0..=1.0).contains(&tolerance)) {
         return Err(Problem::invalid_request(format!(
             "tolerance must be a number from 0 to 1, got {tolerance}"

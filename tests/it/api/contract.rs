@@ -191,6 +191,6 @@ fn documented_request_bounds_are_the_ones_enforced() {
         .and_then(Value::as_u64);
     assert_eq!(
         generations,
-        Some(u64::from(evomotion::http::routes::jobs::MAX_GENERATIONS))
+        Some(u64::from(evomotion::evolve::MAX_GENERATIONS))
     );
 }

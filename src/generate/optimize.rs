@@ -1,0 +1,86 @@
+//! Stage 5 (only with `optimize: true`): the minimum-torque local optimiser on one motion, whose
+//! result replaces the synthesis only when it is feasible and no costlier.
+
+use super::GenerateError;
+use super::basis;
+use super::plan::Plan;
+use super::solve::Synthesis;
+use crate::database::Database;
+use crate::motion;
+use crate::robot::{RobotData, RobotModel};
+
+/// Principal components per joint for the optional optimisation (eq. 1).
+pub const OPTIMIZE_COMPONENTS: usize = 4;
+
+/// The optimiser's motion when it is feasible, inside the limits at the output rate and no
+/// costlier than `synthesis`; otherwise `synthesis` with `optimization_note` saying why not.
+///
+/// # Errors
+/// `Internal` when a validated basis or robot still breaks a computation.
+pub fn optimize(
+    model: &RobotModel,
+    data: &mut RobotData,
+    database: &Database,
+    plan: &Plan,
+    mut synthesis: Synthesis,
+) -> Result<Synthesis, GenerateError> {
+    let basis = basis::fit(database, &plan.selection, OPTIMIZE_COMPONENTS)?;
+    let boundary = motion::Boundary {
+        q0: plan.q0.clone(),
+        qf: plan.qf.clone(),
+        qd0: plan.qd0.clone(),
+        qdf: plan.qdf.clone(),
+    };
+    let reference = &synthesis.trajectory.samples;
+    let eq5_cost = crate::database::torque_cost(model, data, &synthesis.trajectory)
+        .map_err(|e| GenerateError::internal("costing the eq.-5 motion", e))?;
+    let optimum = crate::evolve::optimize_motion(
+        model,
+        data,
+        &basis,
+        &boundary,
+        synthesis.trajectory.duration,
+        reference,
+        &crate::evolve::OptimizerOptions::default(),
+    )
+    .map_err(|e| GenerateError::internal("optimising the motion", e))?;
+    if !optimum.feasible {
+        synthesis.optimization_note = Some(
+            "the optimiser found no motion that meets the boundary conditions within the joint \
+             limits; the eq.-5 motion is returned"
+                .to_owned(),
+        );
+        return Ok(synthesis);
+    }
+    if optimum.cost > eq5_cost {
+        synthesis.optimization_note = Some(format!(
+            "the optimised motion costs more ({:.4} N²·m²·s) than the eq.-5 motion ({eq5_cost:.4}); \
+             the eq.-5 motion is returned",
+            optimum.cost
+        ));
+        return Ok(synthesis);
+    }
+    let resampled = optimum
+        .trajectory
+        .resample(synthesis.rate_hz)
+        .map_err(|e| GenerateError::internal("sampling the optimised trajectory", e))?;
+    // the optimiser bounds z by the limits at the knots; the output samples are checked here too
+    for q in resampled.positions.chunks_exact(resampled.nv) {
+        for j in 0..q.len() {
+            if !model.within_joint_limits(j, q[j]) {
+                synthesis.optimization_note = Some(format!(
+                    "the optimised motion leaves the limits of joint {} between knots at {} Hz; \
+                     the eq.-5 motion is returned",
+                    model.joint_names()[j],
+                    synthesis.rate_hz
+                ));
+                return Ok(synthesis);
+            }
+        }
+    }
+    synthesis.trajectory = optimum.trajectory;
+    synthesis.samples = resampled;
+    synthesis.pcs_used = optimum.pcs_used;
+    synthesis.optimized = true;
+    Ok(synthesis)
+}

@@ -1,0 +1,229 @@
+//! Stage 2, the plan: which primitives inform the motion, its duration, and its boundary states,
+//! the final posture by IK pulled toward the neighbours' final postures.
+
+use nalgebra::Vector3;
+
+use super::GenerateError;
+use super::request::{GenerateRequest, LIMITS, point_count};
+use crate::database::{Database, Selection};
+use crate::motion::{GRID_SAMPLES, JointBoundary};
+use crate::robot::{self, IkOptions, RobotData, RobotModel};
+
+/// ε of the selection weights `1 / (d + ε)`, metres.
+pub const WEIGHT_EPSILON: f64 = 0.01;
+/// IK convergence tolerance used for the final posture, metres (well inside the 1 mm reach bound, so
+/// the robot's IK does not spend restarts polishing a posture that is already good).
+const IK_TOLERANCE: f64 = 1e-6;
+
+/// Largest excursion (rad or m) of a joint path that still counts as not moving; such a joint,
+/// motionless in every selected primitive, is locked at its start value in the final-posture IK.
+const MOTIONLESS: f64 = 1e-9;
+
+/// What a motion must do and from which primitives: the output of the plan stage.
+#[derive(Debug, Clone)]
+pub struct Plan {
+    /// The primitives that inform the motion.
+    pub selection: Selection,
+    /// The target, metres.
+    pub target: [f64; 3],
+    /// T, seconds.
+    pub duration: f64,
+    /// The output rate, hertz.
+    pub rate_hz: f64,
+    /// Start positions, rad.
+    pub q0: Vec<f64>,
+    /// Start velocities, rad/s.
+    pub qd0: Vec<f64>,
+    /// Final positions (IK to the target), rad.
+    pub qf: Vec<f64>,
+    /// Final velocities, rad/s.
+    pub qdf: Vec<f64>,
+}
+
+impl Plan {
+    /// The four boundary conditions of each joint in normalised time (slopes are `T · q̇`).
+    pub fn boundaries(&self) -> Vec<JointBoundary> {
+        (0..self.q0.len())
+            .map(|j| JointBoundary {
+                q0: self.q0[j],
+                qf: self.qf[j],
+                slope0: self.duration * self.qd0[j],
+                slope1: self.duration * self.qdf[j],
+            })
+            .collect()
+    }
+}
+
+/// Plans one validated request on a robot and a database.
+///
+/// # Errors
+/// An empty selection, a target too far for the weights, a duration or point count out of range,
+/// or an unreachable target.
+pub fn plan(
+    model: &RobotModel,
+    data: &mut RobotData,
+    database: &Database,
+    request: &GenerateRequest,
+) -> Result<Plan, GenerateError> {
+    let nv = model.nv();
+    let rate_hz = request.rate_hz.unwrap_or(LIMITS.default_rate_hz);
+
+    // selection and its weights
+    let selection = database.select(&request.target);
+    if selection.indices.is_empty() {
+        return Err(GenerateError::EmptySelection);
+    }
+    // a target whose distances overflow would weigh every primitive 0 (0/0 below)
+    if !selection.distances.iter().any(|d| d.is_finite()) {
+        return Err(GenerateError::TargetTooFar {
+            target: request.target,
+        });
+    }
+    let primitives = database.primitives();
+    let weights: Vec<f64> = selection
+        .distances
+        .iter()
+        .map(|d| 1.0 / (d + WEIGHT_EPSILON))
+        .collect();
+    let weight_sum: f64 = weights.iter().sum();
+
+    // duration: asked for, or the weighted mean of the neighbours'
+    let duration = match request.duration {
+        Some(t) => t,
+        None => {
+            selection
+                .indices
+                .iter()
+                .zip(&weights)
+                .map(|(&i, w)| w * primitives[i].trajectory.duration)
+                .sum::<f64>()
+                / weight_sum
+        }
+    };
+    if !(LIMITS.min_duration..=LIMITS.max_duration).contains(&duration) {
+        return Err(GenerateError::DurationOutOfRange {
+            value: duration,
+            min: LIMITS.min_duration,
+            max: LIMITS.max_duration,
+        });
+    }
+    let points = point_count(duration, rate_hz);
+    if points > LIMITS.max_points {
+        return Err(GenerateError::TooManyPoints {
+            points,
+            max: LIMITS.max_points,
+            duration,
+            rate_hz,
+        });
+    }
+
+    // boundary states
+    let (q0, qd0) = match &request.start {
+        Some(start) => (
+            start.positions.clone(),
+            start.velocities.clone().unwrap_or_else(|| vec![0.0; nv]),
+        ),
+        None => (database.rest_posture(), vec![0.0; nv]),
+    };
+    let qdf = request
+        .end_velocities
+        .clone()
+        .unwrap_or_else(|| vec![0.0; nv]);
+
+    // final posture: IK pulled toward the neighbours' weighted mean final posture
+    let mut mean_final = vec![0.0; nv];
+    for (&i, w) in selection.indices.iter().zip(&weights) {
+        let samples = &primitives[i].trajectory.samples;
+        for (j, m) in mean_final.iter_mut().enumerate() {
+            *m += w / weight_sum * samples[(GRID_SAMPLES - 1, j)];
+        }
+    }
+    // joints no selected primitive moves (a human's waist, say) stay where the motion starts:
+    // the neighbours resolved the redundancy without them, so the IK does too
+    let locked: Vec<bool> = (0..nv)
+        .map(|j| {
+            selection.indices.iter().all(|&i| {
+                let path = primitives[i].trajectory.joint_path(j);
+                path.iter().all(|v| (v - path[0]).abs() <= MOTIONLESS)
+            })
+        })
+        .collect();
+    for (j, m) in mean_final.iter_mut().enumerate() {
+        if locked[j] {
+            *m = q0[j];
+        }
+    }
+    model.clamp_to_limits(&mut mean_final);
+    let qf = final_posture(
+        model,
+        data,
+        &request.target,
+        &mean_final,
+        &locked,
+        &selection,
+        database,
+    )?;
+    Ok(Plan {
+        selection,
+        target: request.target,
+        duration,
+        rate_hz,
+        q0,
+        qd0,
+        qf,
+        qdf,
+    })
+}
+
+/// IK to the target from and toward `preferred`, with the `locked` joints held at their
+/// `preferred` value; when that misses, the same without locks, then from each neighbour's final
+/// posture. Errors with the closest distance when nothing comes within the reach tolerance.
+fn final_posture(
+    model: &RobotModel,
+    data: &mut RobotData,
+    target: &[f64; 3],
+    preferred: &[f64],
+    locked: &[bool],
+    selection: &Selection,
+    database: &Database,
+) -> Result<Vec<f64>, GenerateError> {
+    let goal = Vector3::new(target[0], target[1], target[2]);
+    let solve = |data: &mut RobotData, initial: &[f64], locked: &[bool]| {
+        let mut options = IkOptions::new(initial.to_vec());
+        options.preferred = Some(preferred.to_vec());
+        options.tolerance = IK_TOLERANCE;
+        options.locked = locked.to_vec();
+        robot::inverse_kinematics(model, data, &goal, &options)
+            .map_err(|e| GenerateError::internal("solving inverse kinematics", e))
+    };
+    let mut best = solve(data, preferred, locked)?;
+    if best.residual > LIMITS.reach_tolerance && locked.contains(&true) {
+        let free = solve(data, preferred, &[])?;
+        if free.residual < best.residual {
+            best = free;
+        }
+    }
+    if best.residual > LIMITS.reach_tolerance {
+        let primitives = database.primitives();
+        for &i in &selection.indices {
+            let samples = &primitives[i].trajectory.samples;
+            let mut initial: Vec<f64> = samples.row(GRID_SAMPLES - 1).iter().copied().collect();
+            model.clamp_to_limits(&mut initial);
+            let candidate = solve(data, &initial, &[])?;
+            if candidate.residual < best.residual {
+                best = candidate;
+            }
+            if best.residual <= LIMITS.reach_tolerance {
+                break;
+            }
+        }
+    }
+    if best.residual > LIMITS.reach_tolerance {
+        return Err(GenerateError::Unreachable {
+            target: *target,
+            closest_distance: best.residual,
+            tolerance: LIMITS.reach_tolerance,
+        });
+    }
+    Ok(best.q)
+}

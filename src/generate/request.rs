@@ -1,0 +1,229 @@
+//! Stage 1, the request: its types, its stated bounds and the validation of its own numbers.
+
+use serde::{Deserialize, Serialize};
+
+use super::GenerateError;
+use crate::robot::RobotModel;
+
+/// The stated bounds of a request (also what the OpenAPI document and the error messages say).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct RequestLimits {
+    /// Shortest allowed duration, seconds.
+    pub min_duration: f64,
+    /// Longest allowed duration, seconds.
+    pub max_duration: f64,
+    /// Lowest allowed output rate, hertz.
+    pub min_rate_hz: f64,
+    /// Highest allowed output rate, hertz.
+    pub max_rate_hz: f64,
+    /// Output rate when the request gives none, hertz.
+    pub default_rate_hz: f64,
+    /// Most trajectory points one answer may hold.
+    pub max_points: usize,
+    /// Largest accepted reach error ‖FK(q(T)) − target‖ after IK, metres.
+    pub reach_tolerance: f64,
+}
+
+/// The bounds every request is checked against.
+pub const LIMITS: RequestLimits = RequestLimits {
+    min_duration: 0.2,
+    max_duration: 10.0,
+    min_rate_hz: 1.0,
+    max_rate_hz: 1000.0,
+    default_rate_hz: 100.0,
+    max_points: 10_001,
+    reach_tolerance: 1e-3,
+};
+
+/// A start state: positions and (optionally) velocities, one per joint in base-to-tip order.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StartState {
+    /// Joint positions, rad.
+    pub positions: Vec<f64>,
+    /// Joint velocities, rad/s (zero when absent).
+    pub velocities: Option<Vec<f64>>,
+}
+
+/// One generation request (the body of `POST /generate`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GenerateRequest {
+    /// Reach target, metres, robot base frame.
+    pub target: [f64; 3],
+    /// Time horizon T, seconds; default: the distance-weighted mean of the selected primitives'.
+    pub duration: Option<f64>,
+    /// Output sampling rate, hertz; default [`LIMITS`]`.default_rate_hz`.
+    pub rate_hz: Option<f64>,
+    /// Start state; default: the database's rest posture at rest.
+    pub start: Option<StartState>,
+    /// Joint velocities at T, rad/s; default zero.
+    pub end_velocities: Option<Vec<f64>>,
+    /// Run the minimum-torque local optimiser on this one motion (a few milliseconds).
+    #[serde(default)]
+    pub optimize: bool,
+    /// How the path is drawn from the selection's principal components; default `conditioned`.
+    #[serde(default)]
+    pub synthesis: SynthesisMode,
+}
+
+/// How a motion is synthesised from the selection's principal components.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SynthesisMode {
+    /// The PCA as a Gaussian prior: every component the selection supports, the boundary
+    /// conditions met by the coefficients of least prior-weighted norm (the default).
+    #[default]
+    Conditioned,
+    /// The paper's eq. 5: three components and an offset, solved exactly (4×4 per joint), one
+    /// component fewer wherever a path leaves its joint limits.
+    Eq5,
+}
+
+impl std::str::FromStr for SynthesisMode {
+    type Err = String;
+    fn from_str(text: &str) -> Result<Self, String> {
+        match text {
+            "conditioned" => Ok(SynthesisMode::Conditioned),
+            "eq5" => Ok(SynthesisMode::Eq5),
+            other => Err(format!(
+                "unknown synthesis mode {other:?}: use conditioned or eq5"
+            )),
+        }
+    }
+}
+
+impl SynthesisMode {
+    /// The name used in requests and provenance.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            SynthesisMode::Conditioned => "conditioned",
+            SynthesisMode::Eq5 => "eq5",
+        }
+    }
+}
+
+impl GenerateRequest {
+    /// A request with only a target; everything else takes its default.
+    pub fn to_target(target: [f64; 3]) -> Self {
+        GenerateRequest {
+            target,
+            duration: None,
+            rate_hz: None,
+            start: None,
+            end_velocities: None,
+            optimize: false,
+            synthesis: SynthesisMode::default(),
+        }
+    }
+}
+
+/// Number of output samples for T seconds at `rate_hz`: `t_k = k / rate` for `k = 0..=⌊T·rate⌋`,
+/// then `T` itself, unless the last grid time is within a millionth of a period of `T` (then that
+/// one becomes `T`) — the rule of [`Trajectory::output_times`].
+pub fn point_count(duration: f64, rate_hz: f64) -> usize {
+    let whole = (duration * rate_hz).floor();
+    let gap = duration - whole / rate_hz;
+    if gap <= 1e-6 / rate_hz && whole > 0.0 {
+        whole as usize + 1
+    } else {
+        whole as usize + 2
+    }
+}
+
+/// Checks finiteness, dimensions, ranges and limits of the request's own numbers.
+///
+/// # Errors
+/// The first [`GenerateError`] found, naming the field and what is allowed.
+pub fn validate(model: &RobotModel, request: &GenerateRequest) -> Result<(), GenerateError> {
+    let nv = model.nv();
+    for (i, &v) in request.target.iter().enumerate() {
+        finite(&format!("target[{i}]"), v)?;
+    }
+    if let Some(t) = request.duration {
+        finite("duration", t)?;
+        if !(LIMITS.min_duration..=LIMITS.max_duration).contains(&t) {
+            return Err(GenerateError::DurationOutOfRange {
+                value: t,
+                min: LIMITS.min_duration,
+                max: LIMITS.max_duration,
+            });
+        }
+    }
+    if let Some(r) = request.rate_hz {
+        finite("rate_hz", r)?;
+        if !(LIMITS.min_rate_hz..=LIMITS.max_rate_hz).contains(&r) {
+            return Err(GenerateError::RateOutOfRange {
+                value: r,
+                min: LIMITS.min_rate_hz,
+                max: LIMITS.max_rate_hz,
+            });
+        }
+    }
+    let names = model.joint_names();
+    let velocity_limits = model.velocity_limits();
+    if let Some(start) = &request.start {
+        vector("start.positions", &start.positions, nv)?;
+        let (lower, upper) = (model.lower_limits(), model.upper_limits());
+        for (j, &q) in start.positions.iter().enumerate() {
+            if q < lower[j] || q > upper[j] {
+                return Err(GenerateError::StartOutsideLimits {
+                    joint: names[j].clone(),
+                    value: q,
+                    lower: lower[j],
+                    upper: upper[j],
+                });
+            }
+        }
+        if let Some(v) = &start.velocities {
+            vector("start.velocities", v, nv)?;
+            for (j, &qd) in v.iter().enumerate() {
+                if qd.abs() > velocity_limits[j] {
+                    return Err(GenerateError::StartVelocityOutOfRange {
+                        joint: names[j].clone(),
+                        value: qd,
+                        limit: velocity_limits[j],
+                    });
+                }
+            }
+        }
+    }
+    if let Some(v) = &request.end_velocities {
+        vector("end_velocities", v, nv)?;
+        for (j, &qd) in v.iter().enumerate() {
+            if qd.abs() > velocity_limits[j] {
+                return Err(GenerateError::EndVelocityOutOfRange {
+                    joint: names[j].clone(),
+                    value: qd,
+                    limit: velocity_limits[j],
+                });
+            }
+        }
+    }
+    Ok(())
+}
+
+fn finite(field: &str, value: f64) -> Result<(), GenerateError> {
+    if value.is_finite() {
+        Ok(())
+    } else {
+        Err(GenerateError::NonFinite {
+            field: field.to_owned(),
+            value,
+        })
+    }
+}
+
+fn vector(field: &str, values: &[f64], nv: usize) -> Result<(), GenerateError> {
+    if values.len() != nv {
+        return Err(GenerateError::Dimension {
+            field: field.to_owned(),
+            expected: nv,
+            got: values.len(),
+        });
+    }
+    for (i, &v) in values.iter().enumerate() {
+        finite(&format!("{field}[{i}]"), v)?;
+    }
+    Ok(())
+}

@@ -1,0 +1,264 @@
+//! Stage 4, the solve within limits: per joint, a path through the basis that meets the boundary
+//! conditions exactly, re-solved more conservatively wherever it leaves its joint limits.
+//!
+//! Two modes ([`SynthesisMode`]):
+//! - **conditioned** (the default): the PCA as a Gaussian prior, every component the selection
+//!   supports, the boundary conditions met by the coefficients of least prior-weighted norm
+//!   ([`crate::motion::condition_joint`]). A joint that leaves its limits is re-solved with its
+//!   components' variances scaled by 1/4, then with none (the mean plus smooth corrections), then
+//!   as the quintic Hermite blend of its boundary conditions (which stays between its end values
+//!   for a rest-to-rest joint);
+//! - **eq5** (the paper's exact solve): three components plus the offset, 4×4 per joint, and one
+//!   component fewer wherever a path leaves its limits.
+
+use nalgebra::DMatrix;
+
+use super::plan::Plan;
+use super::request::SynthesisMode;
+use super::{GenerateError, ONLINE_COMPONENTS};
+use crate::database::Selection;
+use crate::motion::{
+    self, GRID_SAMPLES, JointBasis, JointBoundary, MotionBasis, Prepared, Prior, Resampled,
+    Trajectory, condition_joint, hermite_path, solve_boundary_prepared,
+};
+use crate::robot::{LIMIT_TOLERANCE, RobotModel};
+
+/// The motion of one request before it is sampled for output.
+#[derive(Debug, Clone)]
+pub struct Synthesis {
+    /// The motion on the 101-knot grid.
+    pub trajectory: Trajectory,
+    /// The primitives that informed it.
+    pub selection: Selection,
+    /// Principal components used per joint.
+    pub pcs_used: Vec<usize>,
+    /// The synthesis mode that drew the path.
+    pub mode: SynthesisMode,
+    /// Whether `trajectory` is the local optimiser's result.
+    pub optimized: bool,
+    /// Why the optimiser's result was not used, when it was asked for and not used.
+    pub optimization_note: Option<String>,
+    /// The output rate resolved from the request, hertz.
+    pub rate_hz: f64,
+    /// The target, metres.
+    pub target: [f64; 3],
+    /// The output samples (positions, velocities, accelerations at `rate_hz`).
+    pub samples: Resampled,
+}
+
+/// Solves the plan's boundary conditions on the basis within the joint limits.
+///
+/// # Errors
+/// [`GenerateError::LeavesJointLimits`] when even the mean path with no components leaves a
+/// joint's limits; `Internal` when a validated basis still breaks a solve.
+pub fn solve(
+    model: &RobotModel,
+    basis: &MotionBasis,
+    plan: &Plan,
+    mode: SynthesisMode,
+) -> Result<Synthesis, GenerateError> {
+    let (trajectory, samples, pcs_used) = solve_within_limits(
+        model,
+        basis,
+        &plan.boundaries(),
+        plan.selection.indices.len(),
+        mode,
+        plan.duration,
+        plan.rate_hz,
+    )?;
+    Ok(Synthesis {
+        trajectory,
+        selection: plan.selection.clone(),
+        pcs_used,
+        mode,
+        optimized: false,
+        optimization_note: None,
+        rate_hz: plan.rate_hz,
+        target: plan.target,
+        samples,
+    })
+}
+
+/// Worst limit violation of one joint over knots and output samples: (excess, time, value).
+fn worst_violation(
+    lower: f64,
+    upper: f64,
+    values: impl Iterator<Item = (f64, f64)>,
+) -> Option<(f64, f64, f64)> {
+    let mut worst: Option<(f64, f64, f64)> = None;
+    for (t, q) in values {
+        let excess = (lower - q).max(q - upper);
+        if excess > LIMIT_TOLERANCE && worst.is_none_or(|w| excess > w.0) {
+            worst = Some((excess, t, q));
+        }
+    }
+    worst
+}
+
+/// The eq.-5 solve of one joint with at most `cap` components: among the exact-boundary solutions
+/// with `cap, cap − 1, …, 0` components, the one whose path departs least (sum of squares over the
+/// knots) from the selection's mean path; ties keep more components. An ill-conditioned set of
+/// components (small boundary values, so large weights) would otherwise amplify into a wild motion
+/// to meet a start or end the neighbours did not share; this keeps the shape the data supports.
+fn solve_joint(
+    basis: &JointBasis,
+    cap: usize,
+    boundary: &JointBoundary,
+    out: &mut [f64],
+    candidate: &mut [f64],
+) -> Result<usize, GenerateError> {
+    let boundary_error = |e| GenerateError::internal("solving the boundary conditions", e);
+    // the basis's functionals once, for all of the solves below
+    let prepared = Prepared::new(basis, cap).map_err(boundary_error)?;
+    let mut best: Option<(f64, usize)> = None;
+    for m in (0..=cap).rev() {
+        let used = solve_boundary_prepared(basis, &prepared, m, boundary, candidate)
+            .map_err(boundary_error)?;
+        // four-lane sum: a single chain of dependent additions would wait out the adder's latency
+        let departure = motion::squared_distance(candidate, &basis.mean);
+        if best.is_none_or(|(d, _)| departure < d) {
+            best = Some((departure, used));
+            out.copy_from_slice(candidate);
+        }
+    }
+    Ok(best.map_or(0, |(_, used)| used))
+}
+
+/// Component-variance factors of the conditioned mode's attempts inside the joint limits; after
+/// the last, the joint is the quintic Hermite blend of its boundary conditions.
+const CONDITIONED_SCALES: [f64; 3] = [1.0, 0.25, 0.0];
+
+/// One joint's path at one attempt (`asked`: eq. 5's component cap, or the conditioned mode's
+/// attempt index); returns the components used.
+fn solve_attempt(
+    mode: SynthesisMode,
+    basis: &JointBasis,
+    selected: usize,
+    asked: usize,
+    boundary: &JointBoundary,
+    out: &mut [f64],
+    candidate: &mut [f64],
+) -> Result<usize, GenerateError> {
+    match mode {
+        SynthesisMode::Eq5 => solve_joint(basis, asked, boundary, out, candidate),
+        SynthesisMode::Conditioned => match CONDITIONED_SCALES.get(asked) {
+            Some(&component_scale) => {
+                let prior = Prior {
+                    component_scale,
+                    ..Prior::default()
+                };
+                condition_joint(basis, selected, boundary, &prior, out)
+                    .map_err(|e| GenerateError::internal("conditioning the boundary conditions", e))
+            }
+            None => {
+                hermite_path(boundary, out);
+                Ok(0)
+            }
+        },
+    }
+}
+
+/// The next, more conservative attempt for a joint that left its limits, or `None` when none is
+/// left (then the request is refused).
+fn next_attempt(mode: SynthesisMode, asked: usize, used: usize) -> Option<usize> {
+    match mode {
+        SynthesisMode::Eq5 => used.checked_sub(1),
+        SynthesisMode::Conditioned => (asked < CONDITIONED_SCALES.len()).then_some(asked + 1),
+    }
+}
+
+/// The solve of every joint, re-solving any joint that leaves its limits more conservatively.
+fn solve_within_limits(
+    model: &RobotModel,
+    basis: &MotionBasis,
+    boundaries: &[JointBoundary],
+    selected: usize,
+    mode: SynthesisMode,
+    duration: f64,
+    rate_hz: f64,
+) -> Result<(Trajectory, Resampled, Vec<usize>), GenerateError> {
+    let nv = model.nv();
+    let (lower, upper) = (model.lower_limits(), model.upper_limits());
+    let first = match mode {
+        SynthesisMode::Eq5 => ONLINE_COMPONENTS,
+        SynthesisMode::Conditioned => 0,
+    };
+    let mut asked = vec![first; nv];
+    let mut pcs_used = vec![0; nv];
+    let mut samples = DMatrix::<f64>::zeros(GRID_SAMPLES, nv);
+    let mut dirty = vec![true; nv];
+    let mut candidate = vec![0.0; GRID_SAMPLES];
+    loop {
+        for j in 0..nv {
+            if dirty[j] {
+                let mut column = samples.column_mut(j);
+                let out = column.as_mut_slice();
+                pcs_used[j] = solve_attempt(
+                    mode,
+                    &basis.joints[j],
+                    selected,
+                    asked[j],
+                    &boundaries[j],
+                    out,
+                    &mut candidate,
+                )?;
+                dirty[j] = false;
+            }
+        }
+        let trajectory = Trajectory::new(duration, samples.clone())
+            .map_err(|e| GenerateError::internal("building the trajectory", e))?;
+        let resampled = trajectory
+            .resample(rate_hz)
+            .map_err(|e| GenerateError::internal("sampling the trajectory", e))?;
+        let mut refused = None;
+        for j in 0..nv {
+            // the common case in one branch-free pass: the whole path inside the limits
+            let column = samples.column(j);
+            let (low, high) = column
+                .iter()
+                .chain(resampled.positions.iter().skip(j).step_by(nv))
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &q| {
+                    (lo.min(q), hi.max(q))
+                });
+            if low >= lower[j] - LIMIT_TOLERANCE && high <= upper[j] + LIMIT_TOLERANCE {
+                continue;
+            }
+            let knots = (0..GRID_SAMPLES).map(|k| {
+                (
+                    duration * k as f64 / (GRID_SAMPLES - 1) as f64,
+                    samples[(k, j)],
+                )
+            });
+            let outputs = resampled
+                .times
+                .iter()
+                .zip(resampled.positions.chunks_exact(nv))
+                .map(|(&t, q)| (t, q[j]));
+            if let Some((_, time, value)) =
+                worst_violation(lower[j], upper[j], knots.chain(outputs))
+            {
+                match next_attempt(mode, asked[j], pcs_used[j]) {
+                    None => {
+                        refused.get_or_insert(GenerateError::LeavesJointLimits {
+                            joint: model.joint_names()[j].clone(),
+                            time,
+                            value,
+                            lower: lower[j],
+                            upper: upper[j],
+                        });
+                    }
+                    Some(next) => {
+                        asked[j] = next;
+                        dirty[j] = true;
+                    }
+                }
+            }
+        }
+        if let Some(error) = refused {
+            return Err(error);
+        }
+        if !dirty.iter().any(|&d| d) {
+            return Ok((trajectory, resampled, pcs_used));
+        }
+    }
+}

@@ -1,0 +1,390 @@
+//! Prior-weighted synthesis: the PCA of a selection as a Gaussian prior over joint paths, with the
+//! boundary conditions met exactly by the coefficients of least prior-weighted norm.
+//!
+//! Per joint, a path is `q(s) = μ(s) + Σ_i x_i c_i(s)` over the columns
+//! `c = [p_1 … p_r, 1, h(s), g_0(s), g_1(s)]`: every principal component the selection supports
+//! (`r = rank ≤ k − 1`, not only three), an offset, the minimum-jerk ramp `h(s) = 10s³ − 15s⁴ + 6s⁵`
+//! and the two quintic slope terms `g_0(s) = s − 6s³ + 8s⁴ − 3s⁵`, `g_1(s) = −4s³ + 7s⁴ − 3s⁵` (slope 1 at
+//! one end, value, slope and curvature 0 elsewhere at the ends). The prior is `x ~ N(0, Λ)` with
+//! `Λ_ii = σ_i² / k` for component `i` (its variance among the k selected paths) and
+//! `τ² = breadth · v̄` for each of the four smooth terms, `v̄ = Σ_i σ_i² / (k · N+1)` being the selection's
+//! mean pointwise variance (rad²). The four boundary conditions `A x = b` (values and slopes at both
+//! ends, the interpolant's own functionals, so they hold for the spline to round-off) are met by the
+//! mean of the prior conditioned on them:
+//!
+//! `x = Λ Aᵀ (A Λ Aᵀ)⁻¹ b`,
+//!
+//! the `x` of least `Σ_i x_i² / Λ_ii` with `A x = b`. This is what a ProMP does in its weight space:
+//! each direction is used in proportion to how much the demonstrations vary along it, so a start or
+//! end the neighbours did not share is met by the shapes that co-vary with it, and what they cannot
+//! carry goes to the smooth terms. The four smooth terms' functionals span R⁴, so `A Λ Aᵀ` is positive
+//! definite at any rank (one 4×4 Cholesky solve per joint).
+//!
+//! Cost per joint: two 101-long dot products per component for its slope functionals, one 4×4
+//! solve, and `O(101 · (r + 4))` to assemble the path; no allocation beyond the caller's buffers.
+
+use std::sync::OnceLock;
+
+use nalgebra::{Matrix4, Vector4};
+
+use super::basis::JointBasis;
+use super::boundary::JointBoundary;
+use super::error::MotionError;
+use super::trajectory::Interpolant;
+use super::{GRID_INTERVALS, GRID_SAMPLES};
+
+/// Default prior variance of each smooth term relative to the selection's mean pointwise variance:
+/// as broad as the demonstrations' own variation, so the smooth terms and the components share what
+/// the boundary conditions ask (leave-one-subject-out figures of this default: `docs/RESULTS.md`).
+pub const DEFAULT_BREADTH: f64 = 1.0;
+
+/// Floor of the smooth terms' prior variance, rad², so a selection whose paths coincide (rank 0)
+/// still meets its boundary conditions through the smooth terms.
+const VARIANCE_FLOOR: f64 = 1e-8;
+
+/// The four smooth terms sampled on the grid with their boundary functionals.
+struct SmoothTerms {
+    columns: [[f64; GRID_SAMPLES]; 4],
+    functionals: [[f64; 4]; 4],
+}
+
+fn smooth_terms() -> &'static SmoothTerms {
+    static TERMS: OnceLock<SmoothTerms> = OnceLock::new();
+    TERMS.get_or_init(|| {
+        let s = |k: usize| k as f64 / GRID_INTERVALS as f64;
+        let columns = [
+            [1.0; GRID_SAMPLES],
+            std::array::from_fn(|k| {
+                let s = s(k);
+                s * s * s * (10.0 - 15.0 * s + 6.0 * s * s)
+            }),
+            std::array::from_fn(|k| {
+                let s = s(k);
+                s - 6.0 * s.powi(3) + 8.0 * s.powi(4) - 3.0 * s.powi(5)
+            }),
+            std::array::from_fn(|k| {
+                let s = s(k);
+                -4.0 * s.powi(3) + 7.0 * s.powi(4) - 3.0 * s.powi(5)
+            }),
+        ];
+        let interpolant = Interpolant::grid();
+        let functionals = std::array::from_fn(|i| interpolant.boundary_functionals(&columns[i]));
+        SmoothTerms {
+            columns,
+            functionals,
+        }
+    })
+}
+
+/// Settings of the prior.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Prior {
+    /// Prior variance of each smooth term over the selection's mean pointwise variance.
+    pub breadth: f64,
+    /// Factor on every component's variance (1 = the selection's own; smaller pulls the path
+    /// toward the mean with smooth corrections, the fallback inside the joint limits).
+    pub component_scale: f64,
+}
+
+impl Default for Prior {
+    fn default() -> Self {
+        Prior {
+            breadth: DEFAULT_BREADTH,
+            component_scale: 1.0,
+        }
+    }
+}
+
+/// The conditioned path of one joint into `out` (`GRID_SAMPLES` long); returns the number of
+/// principal components it draws on (the selection's rank, or 0 when `component_scale` is 0).
+///
+/// `k` is the number of selected paths the basis was fitted on (the variances are `σ_i² / k`).
+///
+/// # Errors
+/// [`MotionError::Decomposition`] if the 4×4 system is not positive definite (non-finite input).
+///
+/// # Panics
+/// If `out` is not `GRID_SAMPLES` long (an internal invariant).
+pub fn condition_joint(
+    basis: &JointBasis,
+    k: usize,
+    boundary: &JointBoundary,
+    prior: &Prior,
+    out: &mut [f64],
+) -> Result<usize, MotionError> {
+    assert_eq!(
+        out.len(),
+        GRID_SAMPLES,
+        "out must have GRID_SAMPLES samples"
+    );
+    let interpolant = Interpolant::grid();
+    let terms = smooth_terms();
+    let count = k.max(1) as f64;
+    let used = if prior.component_scale > 0.0 {
+        basis.components.len()
+    } else {
+        0
+    };
+    let variances: Vec<f64> = basis.singular_values[..used]
+        .iter()
+        .map(|s| prior.component_scale * s * s / count)
+        .collect();
+    let mean_variance =
+        basis.singular_values.iter().map(|s| s * s).sum::<f64>() / (count * GRID_SAMPLES as f64);
+    let smooth_variance = (prior.breadth * mean_variance).max(VARIANCE_FLOOR);
+
+    // A Λ Aᵀ and the right-hand side b = conditions − L(μ)
+    let mut s = Matrix4::<f64>::zeros();
+    let mut functionals = Vec::with_capacity(used);
+    for (component, &variance) in basis.components[..used].iter().zip(&variances) {
+        let f = interpolant.boundary_functionals(component);
+        for r in 0..4 {
+            for c in 0..4 {
+                s[(r, c)] += variance * f[r] * f[c];
+            }
+        }
+        functionals.push(f);
+    }
+    for f in &terms.functionals {
+        for r in 0..4 {
+            for c in 0..4 {
+                s[(r, c)] += smooth_variance * f[r] * f[c];
+            }
+        }
+    }
+    let mean = interpolant.boundary_functionals(&basis.mean);
+    let b = Vector4::new(
+        boundary.q0 - mean[0],
+        boundary.qf - mean[1],
+        boundary.slope0 - mean[2],
+        boundary.slope1 - mean[3],
+    );
+    let y = s
+        .cholesky()
+        .ok_or(MotionError::Decomposition {
+            route: "cholesky of the conditioned boundary system",
+        })?
+        .solve(&b);
+
+    // x_i = Λ_ii · L(c_i)ᵀ y, and the path μ + Σ x_i c_i
+    out.copy_from_slice(&basis.mean);
+    for ((component, &variance), f) in basis.components[..used]
+        .iter()
+        .zip(&variances)
+        .zip(&functionals)
+    {
+        let x = variance * (f[0] * y[0] + f[1] * y[1] + f[2] * y[2] + f[3] * y[3]);
+        out.iter_mut().zip(component).for_each(|(o, c)| *o += x * c);
+    }
+    for (column, f) in terms.columns.iter().zip(&terms.functionals) {
+        let x = smooth_variance * (f[0] * y[0] + f[1] * y[1] + f[2] * y[2] + f[3] * y[3]);
+        out.iter_mut().zip(column).for_each(|(o, c)| *o += x * c);
+    }
+    Ok(used)
+}
+
+/// The quintic Hermite blend of one joint's boundary conditions into `out` (`GRID_SAMPLES` long):
+/// `q0 (1 − h) + qf h + slope0 g_0 + slope1 g_1`, zero curvature at both ends. For a joint at rest
+/// at both ends it is the minimum-jerk path and stays between its end values.
+///
+/// # Panics
+/// If `out` is not `GRID_SAMPLES` long (an internal invariant).
+pub fn hermite_path(boundary: &JointBoundary, out: &mut [f64]) {
+    assert_eq!(
+        out.len(),
+        GRID_SAMPLES,
+        "out must have GRID_SAMPLES samples"
+    );
+    let [one, ramp, slope0, slope1] = &smooth_terms().columns;
+    for k in 0..GRID_SAMPLES {
+        out[k] = boundary.q0 * one[k]
+            + (boundary.qf - boundary.q0) * ramp[k]
+            + boundary.slope0 * slope0[k]
+            + boundary.slope1 * slope1[k];
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::motion::fit_joint_basis;
+    use crate::motion::test_paths::{rng, smooth_paths};
+
+    fn meets(out: &[f64], bc: &JointBoundary) -> f64 {
+        let f = Interpolant::grid().boundary_functionals(out);
+        (f[0] - bc.q0)
+            .abs()
+            .max((f[1] - bc.qf).abs())
+            .max((f[2] - bc.slope0).abs())
+            .max((f[3] - bc.slope1).abs())
+    }
+
+    #[test]
+    fn conditioned_paths_meet_their_boundary_conditions_exactly_at_every_rank() {
+        for k in [1, 2, 3, 6, 12] {
+            let paths = smooth_paths(&mut rng(7), k);
+            let views: Vec<&[f64]> = paths.iter().map(Vec::as_slice).collect();
+            let basis = fit_joint_basis(&views, GRID_SAMPLES).expect("pca");
+            for bc in [
+                JointBoundary {
+                    q0: 0.1,
+                    qf: 0.9,
+                    slope0: 0.0,
+                    slope1: 0.0,
+                },
+                JointBoundary {
+                    q0: -0.4,
+                    qf: 1.3,
+                    slope0: 0.7,
+                    slope1: -0.2,
+                },
+            ] {
+                let mut out = vec![0.0; GRID_SAMPLES];
+                let used = condition_joint(&basis, k, &bc, &Prior::default(), &mut out)
+                    .expect("conditioned");
+                assert_eq!(used, basis.components.len());
+                assert!(
+                    meets(&out, &bc) < 1e-9,
+                    "k = {k}: off by {}",
+                    meets(&out, &bc)
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn a_boundary_the_selection_shares_returns_one_of_its_paths_when_the_others_are_its_mirror() {
+        // two paths symmetric about their mean: the first component is their difference, so asking
+        // for the first path's own boundary conditions returns the first path (the smooth terms are
+        // not needed: the component alone meets all four, at the least prior-weighted norm)
+        let paths = smooth_paths(&mut rng(3), 2);
+        let views: Vec<&[f64]> = paths.iter().map(Vec::as_slice).collect();
+        let basis = fit_joint_basis(&views, GRID_SAMPLES).expect("pca");
+        let bc = JointBoundary::of_path(&paths[0]);
+        let prior = Prior {
+            breadth: 1e-9,
+            component_scale: 1.0,
+        };
+        let mut out = vec![0.0; GRID_SAMPLES];
+        condition_joint(&basis, 2, &bc, &prior, &mut out).expect("conditioned");
+        let worst = out
+            .iter()
+            .zip(&paths[0])
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        assert!(worst < 1e-6, "{worst}");
+    }
+
+    #[test]
+    fn the_solution_has_the_least_prior_weighted_norm_among_exact_ones() {
+        // perturb the conditioned coefficients along the null space of A: the norm only grows
+        let paths = smooth_paths(&mut rng(11), 6);
+        let views: Vec<&[f64]> = paths.iter().map(Vec::as_slice).collect();
+        let basis = fit_joint_basis(&views, GRID_SAMPLES).expect("pca");
+        let bc = JointBoundary {
+            q0: 0.2,
+            qf: 1.1,
+            slope0: 0.1,
+            slope1: 0.0,
+        };
+        let prior = Prior::default();
+        let mut out = vec![0.0; GRID_SAMPLES];
+        condition_joint(&basis, 6, &bc, &prior, &mut out).expect("conditioned");
+        // Mahalanobis norm of a path's departure from the mean, computed in the column space by
+        // least squares (the columns are independent on the grid)
+        let terms = smooth_terms();
+        let mut columns: Vec<Vec<f64>> = basis.components.clone();
+        columns.extend(terms.columns.iter().map(|c| c.to_vec()));
+        let n = columns.len();
+        let design = nalgebra::DMatrix::from_fn(GRID_SAMPLES, n, |r, c| columns[c][r]);
+        let coefficients = |path: &[f64]| {
+            let d = nalgebra::DVector::from_iterator(
+                GRID_SAMPLES,
+                path.iter().zip(&basis.mean).map(|(p, m)| p - m),
+            );
+            design
+                .clone()
+                .svd(true, true)
+                .solve(&d, 1e-12)
+                .expect("lsq")
+        };
+        let variances: Vec<f64> = basis
+            .singular_values
+            .iter()
+            .map(|s| s * s / 6.0)
+            .chain(std::iter::repeat_n(
+                prior.breadth * basis.singular_values.iter().map(|s| s * s).sum::<f64>()
+                    / (6.0 * GRID_SAMPLES as f64),
+                4,
+            ))
+            .collect();
+        let norm = |x: &nalgebra::DVector<f64>| {
+            x.iter()
+                .zip(&variances)
+                .map(|(x, v)| x * x / v)
+                .sum::<f64>()
+        };
+        let x = coefficients(&out);
+        let best = norm(&x);
+        // the null space of the boundary functionals over the columns
+        let interpolant = Interpolant::grid();
+        let a = nalgebra::DMatrix::from_fn(4, n, |r, c| {
+            interpolant.boundary_functionals(&columns[c])[r]
+        });
+        let svd = a.svd(false, true);
+        let vt = svd.v_t.expect("v");
+        for row in 4..vt.nrows().min(n) {
+            let direction = vt.row(row).transpose();
+            for step in [-0.3, -0.01, 0.01, 0.3] {
+                let moved = &x + &direction * step;
+                assert!(norm(&moved) >= best * (1.0 - 1e-9), "step {step} row {row}");
+            }
+        }
+    }
+
+    #[test]
+    fn the_hermite_path_meets_its_boundary_conditions_and_stays_between_rest_ends() {
+        let bc = JointBoundary {
+            q0: 0.3,
+            qf: -0.5,
+            slope0: 0.0,
+            slope1: 0.0,
+        };
+        let mut out = vec![0.0; GRID_SAMPLES];
+        hermite_path(&bc, &mut out);
+        assert!(meets(&out, &bc) < 1e-9);
+        assert!(
+            out.iter()
+                .all(|&q| (-0.5 - 1e-12..=0.3 + 1e-12).contains(&q))
+        );
+        let moving = JointBoundary {
+            q0: 0.3,
+            qf: -0.5,
+            slope0: 0.4,
+            slope1: -0.9,
+        };
+        hermite_path(&moving, &mut out);
+        assert!(meets(&out, &moving) < 1e-9);
+    }
+
+    #[test]
+    fn a_zero_component_scale_gives_the_mean_with_smooth_corrections_only() {
+        let paths = smooth_paths(&mut rng(5), 4);
+        let views: Vec<&[f64]> = paths.iter().map(Vec::as_slice).collect();
+        let basis = fit_joint_basis(&views, GRID_SAMPLES).expect("pca");
+        let bc = JointBoundary {
+            q0: 0.0,
+            qf: 1.0,
+            slope0: 0.0,
+            slope1: 0.0,
+        };
+        let prior = Prior {
+            breadth: 1.0,
+            component_scale: 0.0,
+        };
+        let mut out = vec![0.0; GRID_SAMPLES];
+        let used = condition_joint(&basis, 4, &bc, &prior, &mut out).expect("conditioned");
+        assert_eq!(used, 0);
+        assert!(meets(&out, &bc) < 1e-9);
+    }
+}
