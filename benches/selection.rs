@@ -15,30 +15,21 @@ use evomotion::motion::{
 };
 use evomotion::snapshot::Snapshot;
 
-/// One request: select, fit the basis (or take the cell's cached one), solve every joint's boundary
-/// conditions.
+/// One request: select, fit the basis, solve every joint's boundary conditions.
 fn synthesise(
     db: &Database,
     target: &[f64; 3],
     rest: &[f64],
     selection: &mut Selection,
     out: &mut [Vec<f64>],
-    use_cell_basis: bool,
 ) -> usize {
     db.select_into(target, selection);
-    let fitted;
-    let basis = match selection.cell.and_then(|c| db.cell_basis(c)) {
-        Some(cached) if use_cell_basis => cached,
-        _ => {
-            let trajectories: Vec<&Trajectory> = selection
-                .indices
-                .iter()
-                .map(|&i| &db.primitives()[i].trajectory)
-                .collect();
-            fitted = fit_motion_basis(&trajectories, 3).expect("valid selection");
-            &fitted
-        }
-    };
+    let trajectories: Vec<&Trajectory> = selection
+        .indices
+        .iter()
+        .map(|&i| &db.primitives()[i].trajectory)
+        .collect();
+    let basis = fit_motion_basis(&trajectories, 3).expect("valid selection");
     // start at the rest posture, end at the nearest neighbour's final posture, at rest
     let nearest = &db.primitives()[selection.indices[0]].trajectory.samples;
     let mut used = 0;
@@ -85,31 +76,15 @@ fn bench_selection(c: &mut Criterion) {
         })
     });
     let rest = general.rest_posture();
-    for (name, db, cached) in [
-        ("select_pca3_boundary_general_k6_36x7", &general, false),
-        (
-            "select_pca3_boundary_general_k8_36x7",
-            &general_default,
-            false,
-        ),
-        ("select_pca3_boundary_clustered_type1_7", &clustered, false),
-        (
-            "select_cellbasis_boundary_clustered_type1_7",
-            &clustered,
-            true,
-        ),
+    for (name, db) in [
+        ("select_pca3_boundary_general_k6_36x7", &general),
+        ("select_pca3_boundary_general_k8_36x7", &general_default),
+        ("select_pca3_boundary_clustered_type1_7", &clustered),
     ] {
         c.bench_function(name, |bch| {
             bch.iter(|| {
                 let target = black_box(&target);
-                black_box(synthesise(
-                    db,
-                    target,
-                    &rest,
-                    &mut selection,
-                    &mut out,
-                    cached,
-                ))
+                black_box(synthesise(db, target, &rest, &mut selection, &mut out))
             })
         });
     }

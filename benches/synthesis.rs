@@ -1,4 +1,5 @@
-//! Synthesis kernels: per-joint PCA (every route) and the boundary solves of a 7-joint request.
+//! Synthesis kernels: per-joint PCA (ours, beside faer's thin SVD of the same stack for reference) and
+//! the boundary solves of a 7-joint request.
 //!
 //! Run: `cargo bench --bench synthesis -- --warm-up-time 1 --measurement-time 3`.
 //! Inputs (random smooth joint paths on the 101-sample grid) are drawn once, outside the timed loops.
@@ -7,8 +8,8 @@ use std::hint::black_box;
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use evomotion::motion::{
-    GRID_INTERVALS, GRID_SAMPLES, JointBasis, JointBoundary, PcaRoute, fit_joint_basis,
-    fit_joint_basis_with, solve_boundary, solve_boundary_line,
+    GRID_INTERVALS, GRID_SAMPLES, JointBasis, JointBoundary, fit_joint_basis, solve_boundary,
+    solve_boundary_line,
 };
 use rand::SeedableRng;
 use rand::rngs::StdRng;
@@ -27,15 +28,21 @@ fn pca(c: &mut Criterion) {
     for k in [3, 6, 12, 30] {
         let paths: Vec<Vec<f64>> = (0..k).map(|_| smooth_path(&mut rng)).collect();
         let views: Vec<&[f64]> = paths.iter().map(|p| p.as_slice()).collect();
-        for (name, route) in [
-            ("gram", PcaRoute::Gram),
-            ("gram_small", PcaRoute::GramSmall),
-            ("svd", PcaRoute::Svd),
-        ] {
-            group.bench_with_input(BenchmarkId::new(name, k), &views, |b, views| {
-                b.iter(|| fit_joint_basis_with(black_box(views), 4, route).expect("pca"))
-            });
-        }
+        group.bench_with_input(BenchmarkId::new("gram_small", k), &views, |b, views| {
+            b.iter(|| fit_joint_basis(black_box(views), 4).expect("pca"))
+        });
+        // the reference the product's route was chosen against: faer's thin SVD of the centred
+        // stack (decomposition only, no mean, signs or explained variance)
+        group.bench_with_input(BenchmarkId::new("faer_thin_svd", k), &paths, |b, paths| {
+            b.iter(|| {
+                let mean: Vec<f64> = (0..GRID_SAMPLES)
+                    .map(|t| paths.iter().map(|p| p[t]).sum::<f64>() / k as f64)
+                    .collect();
+                let matrix =
+                    faer::Mat::<f64>::from_fn(k, GRID_SAMPLES, |r, c| paths[r][c] - mean[c]);
+                black_box(matrix.thin_svd().expect("faer svd"))
+            })
+        });
     }
     group.finish();
 }

@@ -6,7 +6,6 @@
 use std::fmt;
 use std::net::SocketAddr;
 use std::path::PathBuf;
-use std::str::FromStr;
 use std::time::Duration;
 
 /// Largest accepted request body for JSON routes by default (1 MiB).
@@ -114,7 +113,7 @@ pub struct Config {
     pub generate_concurrency: usize,
 
     /// Log format: `human` or `json` (default human; the level comes from `RUST_LOG`, default info).
-    #[arg(long, env = "EVOMOTION_LOG_FORMAT", default_value = "human")]
+    #[arg(long, env = "EVOMOTION_LOG_FORMAT", value_enum, default_value_t = LogFormat::Human)]
     pub log_format: LogFormat,
 
     /// Bearer token the admin routes require (evolve, cancel, upload, activate). When unset they
@@ -123,35 +122,13 @@ pub struct Config {
     pub admin_token: Option<AdminToken>,
 }
 
-/// How log lines are written.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+/// How log lines are written (parsed by clap: `human` or `json`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum LogFormat {
     /// Human-readable lines.
     Human,
     /// One JSON object per line.
     Json,
-}
-
-impl FromStr for LogFormat {
-    type Err = ConfigError;
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        match s {
-            "human" => Ok(Self::Human),
-            "json" => Ok(Self::Json),
-            other => Err(ConfigError::LogFormat {
-                got: other.to_owned(),
-            }),
-        }
-    }
-}
-
-impl fmt::Display for LogFormat {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(match self {
-            Self::Human => "human",
-            Self::Json => "json",
-        })
-    }
 }
 
 /// The admin bearer token; its `Debug` never shows the value.
@@ -188,12 +165,6 @@ impl fmt::Debug for AdminToken {
 /// A configuration value that cannot be used.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
-    /// `--log-format` is neither `human` nor `json`.
-    #[error("log format must be `human` or `json`, got `{got}`")]
-    LogFormat {
-        /// The value given.
-        got: String,
-    },
     /// A count or size that must be at least some minimum is smaller.
     #[error("{name} must be at least {min}, got {got}")]
     TooSmall {
@@ -365,7 +336,7 @@ impl Config {
             "shutdown_grace_secs": self.shutdown_grace_secs,
             "generate_offload": self.generate_offload,
             "generate_concurrency": self.effective_generate_concurrency(),
-            "log_format": self.log_format.to_string(),
+            "log_format": format!("{:?}", self.log_format).to_lowercase(),
             "admin_token_set": self.admin_token.is_some(),
         })
     }
@@ -439,8 +410,9 @@ mod tests {
 
     #[test]
     fn log_format_parses_only_known_names() {
-        assert_eq!("json".parse::<LogFormat>().unwrap(), LogFormat::Json);
-        assert!("xml".parse::<LogFormat>().is_err());
+        use clap::ValueEnum;
+        assert_eq!(LogFormat::from_str("json", false).unwrap(), LogFormat::Json);
+        assert!(LogFormat::from_str("xml", false).is_err());
         assert_eq!(AdminToken::new(""), None);
     }
 }

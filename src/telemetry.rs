@@ -1,5 +1,6 @@
 //! Tracing subscriber setup, shared by the binary and the tests: human or JSON lines on stderr, the
-//! level from `RUST_LOG` (default `info`).
+//! level from `RUST_LOG` (default `info`); and the one walk of an error's chain of causes that logs
+//! and problems use.
 
 use tracing_subscriber::EnvFilter;
 
@@ -33,4 +34,19 @@ pub fn init_for_tests() {
     if std::env::var_os("TEST_LOG").is_some() {
         init(LogFormat::Human);
     }
+}
+
+/// An error and its causes, outermost first.
+pub fn error_sources<'a>(
+    e: &'a (dyn std::error::Error + 'static),
+) -> impl Iterator<Item = &'a (dyn std::error::Error + 'static)> {
+    std::iter::successors(Some(e), |e| e.source())
+}
+
+/// An error and its causes as one line, `outer: cause: root cause`.
+pub fn error_chain(e: &(dyn std::error::Error + 'static)) -> String {
+    error_sources(e)
+        .map(ToString::to_string)
+        .collect::<Vec<_>>()
+        .join(": ")
 }

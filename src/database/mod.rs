@@ -19,12 +19,6 @@ use std::collections::HashMap;
 
 use structure::distance2;
 
-use crate::motion::{MotionBasis, Trajectory, fit_motion_basis};
-
-/// Principal components per joint kept in the cached cell bases: the offline operator's four
-/// (paper eq. 1); the online model (eq. 5) uses the first three of them.
-pub const CELL_BASIS_COMPONENTS: usize = 4;
-
 /// Why a database, a structure spec or a cluster layout was refused.
 #[derive(Debug, thiserror::Error, Clone, PartialEq)]
 pub enum DatabaseError {
@@ -77,15 +71,6 @@ pub enum DatabaseError {
         /// What is inconsistent.
         problem: String,
     },
-    /// The PCA of a clustered cell's primitives failed.
-    #[error("pca of cell {cell}: {source}")]
-    Basis {
-        /// Linear index of the cell.
-        cell: usize,
-        /// Why the PCA failed.
-        #[source]
-        source: crate::motion::MotionError,
-    },
     /// A new generation does not correspond one-to-one to the database's primitives.
     #[error("new generation, primitive {index}: {problem}")]
     GenerationMismatch {
@@ -130,8 +115,6 @@ pub struct Database {
     cell_of_primitive: Vec<usize>,
     /// Each primitive's condition, contiguous for the selection loop.
     conditions: Vec<[f64; 3]>,
-    /// Clustered: the PCA basis of each cell's kept primitives, computed once (`None` when empty).
-    cell_bases: Vec<Option<MotionBasis>>,
     nv: usize,
 }
 
@@ -235,28 +218,14 @@ impl Database {
             }
         }
         let nv = primitives[0].nv();
-        let cell_bases = cell_bases(&primitives, layout.as_ref())?;
         Ok(Database {
             primitives,
             spec,
             layout,
             cell_of_primitive,
             conditions,
-            cell_bases,
             nv,
         })
-    }
-
-    /// The PCA basis (up to [`CELL_BASIS_COMPONENTS`] components per joint) of the kept primitives
-    /// of a clustered cell, computed once at construction, so that a request answered by a cell
-    /// needs no PCA of its own. `None` for a general structure, an empty cell or a cell outside the
-    /// grid. Pass [`Selection::cell`] of a clustered selection.
-    pub fn cell_basis(&self, cell: [usize; 3]) -> Option<&MotionBasis> {
-        let layout = self.layout.as_ref()?;
-        if (0..3).any(|a| cell[a] >= layout.dims[a]) {
-            return None;
-        }
-        self.cell_bases.get(layout.linear(cell))?.as_ref()
     }
 
     /// The primitives, in database order (the indices of [`Selection::indices`]).
@@ -415,14 +384,12 @@ impl Database {
             return Err(DatabaseError::GenerationMismatch { index, problem });
         }
         check_primitives(&primitives)?;
-        let cell_bases = cell_bases(&primitives, self.layout.as_ref())?;
         Ok(Database {
             primitives,
             spec: self.spec,
             layout: self.layout.clone(),
             cell_of_primitive: self.cell_of_primitive.clone(),
             conditions: self.conditions.clone(),
-            cell_bases,
             nv: self.nv,
         })
     }
@@ -495,31 +462,6 @@ impl Database {
         out.distances
             .extend(out.indices.iter().map(|&i| self.key(condition, i).sqrt()));
     }
-}
-
-/// The PCA basis of every cell's kept primitives (empty for no layout).
-fn cell_bases(
-    primitives: &[Primitive],
-    layout: Option<&ClusterLayout>,
-) -> Result<Vec<Option<MotionBasis>>, DatabaseError> {
-    let Some(layout) = layout else {
-        return Ok(Vec::new());
-    };
-    layout
-        .cells
-        .iter()
-        .enumerate()
-        .map(|(cell, kept)| {
-            if kept.is_empty() {
-                return Ok(None);
-            }
-            let trajectories: Vec<&Trajectory> =
-                kept.iter().map(|&i| &primitives[i].trajectory).collect();
-            fit_motion_basis(&trajectories, CELL_BASIS_COMPONENTS)
-                .map(Some)
-                .map_err(|source| DatabaseError::Basis { cell, source })
-        })
-        .collect()
 }
 
 fn check_primitives(primitives: &[Primitive]) -> Result<(), DatabaseError> {
@@ -669,48 +611,6 @@ mod tests {
         assert_eq!(ids(&db, &sel), vec!["p0", "p2"]);
         assert_eq!(sel.cell, Some([0, 0, 0]));
         assert_eq!(db.cell_boxes().len(), 2);
-    }
-
-    #[test]
-    fn cell_bases_are_the_pca_of_each_cells_kept_primitives() {
-        let prims = line(&[0.0, 0.5, 0.9, 2.5, 3.0]);
-        let spec = StructureSpec::Clustered {
-            nx: 3,
-            ny: 1,
-            nz: 1,
-            per_cell: 3,
-        };
-        let db = Database::new(prims, spec).unwrap();
-        for cell in 0..3 {
-            let grid = db.layout().unwrap().unlinear(cell);
-            let kept = &db.layout().unwrap().cells[cell];
-            match db.cell_basis(grid) {
-                None => assert!(kept.is_empty()),
-                Some(basis) => {
-                    let trajectories: Vec<&Trajectory> = kept
-                        .iter()
-                        .map(|&i| &db.primitives()[i].trajectory)
-                        .collect();
-                    assert_eq!(
-                        basis,
-                        &fit_motion_basis(&trajectories, CELL_BASIS_COMPONENTS).unwrap()
-                    );
-                }
-            }
-        }
-        assert!(
-            db.cell_basis([1, 0, 0]).is_none(),
-            "the middle cell is empty"
-        );
-        assert!(db.cell_basis([0, 0, 0]).is_some());
-        assert!(db.cell_basis([3, 0, 0]).is_none(), "outside the grid");
-        let general = db.restructure(StructureSpec::default()).unwrap();
-        assert!(general.cell_basis([0, 0, 0]).is_none());
-        // a new generation gets the bases of its own samples
-        let mut next = db.primitives().to_vec();
-        next[0].trajectory.samples[(50, 0)] += 0.05;
-        let evolved = db.with_primitives(next).unwrap();
-        assert_ne!(evolved.cell_basis([0, 0, 0]), db.cell_basis([0, 0, 0]));
     }
 
     #[test]

@@ -229,8 +229,6 @@ pub fn evolve_database(
     progress: &(dyn Fn(&EvolveProgress) + Sync),
     cancel: &AtomicBool,
 ) -> Result<DatabaseEvolution, EvolveError> {
-    // faer must not spawn its own parallel work inside our workers
-    faer::set_global_parallelism(faer::Par::Seq);
     if !(options.tolerance.is_finite() && options.tolerance >= 0.0) {
         return Err(EvolveError::Tolerance {
             tolerance: options.tolerance,
@@ -433,9 +431,9 @@ pub fn evolve_snapshot(
 /// Lowers the calling thread's scheduling priority to the minimum; a refusal by the OS is logged,
 /// not fatal (the run is only slower to yield).
 fn lower_current_thread_priority() {
-    if let Err(e) =
-        thread_priority::set_current_thread_priority(thread_priority::ThreadPriority::Min)
-    {
-        tracing::warn!(error = ?e, "could not lower the evolution worker's priority");
+    // the same mechanism as the job workers' (per-thread nice value), at the lowest priority
+    let tid = rustix::thread::gettid();
+    if let Err(e) = rustix::process::setpriority_process(Some(tid), 19) {
+        tracing::warn!(error = %e, "could not lower the evolution worker's priority");
     }
 }

@@ -66,8 +66,8 @@ pub fn optimize(
         .map_err(|e| GenerateError::internal("sampling the optimised trajectory", e))?;
     // the optimiser bounds z by the limits at the knots; the output samples are checked here too
     for q in resampled.positions.chunks_exact(resampled.nv) {
-        for j in 0..q.len() {
-            if !model.within_joint_limits(j, q[j]) {
+        for (j, &value) in q.iter().enumerate() {
+            if !model.within_joint_limits(j, value) {
                 synthesis.optimization_note = Some(format!(
                     "the optimised motion leaves the limits of joint {} between knots at {} Hz; \
                      the eq.-5 motion is returned",

@@ -55,13 +55,9 @@ impl From<JsonRejection> for Problem {
 
 /// The innermost message of an axum rejection (serde's, with its line and column).
 fn inner(e: &(dyn std::error::Error + 'static)) -> String {
-    let mut last = e.to_string();
-    let mut next = e.source();
-    while let Some(s) = next {
-        last = s.to_string();
-        next = s.source();
-    }
-    last
+    crate::telemetry::error_sources(e)
+        .last()
+        .map_or_else(|| e.to_string(), ToString::to_string)
 }
 
 fn unsupported_media_type() -> Problem {

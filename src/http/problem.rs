@@ -137,13 +137,7 @@ impl Problem {
 
     /// 500 with a generic detail; `cause` (the error chain) is logged only.
     pub fn internal(cause: &(dyn std::error::Error + 'static)) -> Self {
-        let mut chain = cause.to_string();
-        let mut next = cause.source();
-        while let Some(e) = next {
-            chain.push_str(": ");
-            chain.push_str(&e.to_string());
-            next = e.source();
-        }
+        let chain = crate::telemetry::error_chain(cause);
         let mut p = Self::new(
             types::INTERNAL,
             "Internal error",

@@ -303,7 +303,7 @@ impl Worker {
             Ok(outcome) => outcome,
             Err(e) => {
                 tracing::warn!(job = %id, error = %e, "evolve job failed");
-                return Some(End::failed(None, error_chain(&e)));
+                return Some(End::failed(None, crate::telemetry::error_chain(&e)));
             }
         };
         let history = Some(outcome.history);
@@ -380,17 +380,6 @@ impl End {
             error: Some(error),
         }
     }
-}
-
-fn error_chain(e: &(dyn std::error::Error + 'static)) -> String {
-    let mut text = e.to_string();
-    let mut next = e.source();
-    while let Some(s) = next {
-        text.push_str(": ");
-        text.push_str(&s.to_string());
-        next = s.source();
-    }
-    text
 }
 
 /// Lowers the calling thread's scheduling priority (Linux: per-thread nice value, inherited by the

@@ -5,23 +5,16 @@
 //! components are the right singular vectors `p_i` (unit length in R¹⁰¹) for the singular values above
 //! the rank tolerance; at most k − 1 of them exist because the rows of `Y` sum to zero.
 //!
-//! Three routes give the same components ([`PcaRoute`]):
-//! - **Gram**: the k×k Gram matrix `G = Y Yᵀ` has eigenpairs `(σ_i², u_i)`; then `p_i = Yᵀ u_i / σ_i`
-//!   with `σ_i = ‖Yᵀ u_i‖` (recomputed from the product, which resolves small singular values far
-//!   better than `√λ_i`), followed by one modified Gram–Schmidt pass to restore orthonormality to
-//!   round-off. Cost O(k² · 101 + k³). The k×k eigendecomposition is faer's (`Gram`) or nalgebra's
-//!   (`GramSmall`): the same tridiagonal QR method, but nalgebra's carries less fixed overhead for
-//!   the handful of rows an online request has, and measured faster for every k up to 30.
-//! - **Svd**: faer's thin SVD of `Y` directly. Cost O(k² · 101) with a larger constant.
+//! The route: the k×k Gram matrix `G = Y Yᵀ` has eigenpairs `(σ_i², u_i)`; then `p_i = Yᵀ u_i / σ_i`
+//! with `σ_i = ‖Yᵀ u_i‖` (recomputed from the product, which resolves small singular values far
+//! better than `√λ_i`), followed by one modified Gram–Schmidt pass to restore orthonormality to
+//! round-off. Cost O(k² · 101 + k³). The k×k eigendecomposition is nalgebra's (on stack matrices for
+//! k ≤ 8): for the handful of rows a request selects it measured faster than faer's eigensolver and
+//! faer's thin SVD of `Y` at every k up to 30 (`benches/synthesis.rs`, `benches/README.md`); the
+//! tests hold it to faer's thin SVD as an independent implementation.
 //!
-//! `benches/synthesis.rs` measures all three for k = 3, 6, 12, 30 (see `benches/README.md`);
-//! [`fit_joint_basis`] uses the faster one, [`DEFAULT_PCA_ROUTE`].
-//!
-//! Signs: each component is flipped so that its entry of largest magnitude is positive, so both routes
-//! (and repeated fits) return identical components. faer is built without rayon here, so every call
-//! is sequential (`Par::Seq`); no nested thread pools.
-
-use faer::{Mat, Side};
+//! Signs: each component is flipped so that its entry of largest magnitude is positive, so repeated
+//! fits, and any correct decomposition, return identical components.
 
 use super::GRID_SAMPLES;
 use super::error::MotionError;
@@ -32,21 +25,6 @@ pub const RANK_RELATIVE_TOLERANCE: f64 = 1e-9;
 /// Singular values at or below `RANK_ABSOLUTE_TOLERANCE · ‖Y₀‖_F` (the uncentred stack) do not count
 /// either: paths equal to round-off have rank 0.
 pub const RANK_ABSOLUTE_TOLERANCE: f64 = 1e-12;
-
-/// How the PCA is computed (same result to round-off; they differ in speed).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum PcaRoute {
-    /// Symmetric eigendecomposition of the k×k Gram matrix by faer, components `Yᵀu/σ`.
-    Gram,
-    /// The same Gram route with nalgebra's symmetric eigendecomposition, which has less fixed
-    /// overhead for the handful of primitives (k ≲ 12) an online request selects.
-    GramSmall,
-    /// Thin SVD of the centred k×101 matrix.
-    Svd,
-}
-
-/// The route [`fit_joint_basis`] uses: the faster one measured in `benches/synthesis.rs`.
-pub const DEFAULT_PCA_ROUTE: PcaRoute = PcaRoute::GramSmall;
 
 /// The PCA of one joint over a selection of paths.
 #[derive(Debug, Clone, PartialEq)]
@@ -80,7 +58,7 @@ pub struct MotionBasis {
 }
 
 /// PCA of one joint over k paths (each `GRID_SAMPLES` long), keeping at most `max_components`
-/// components, by [`DEFAULT_PCA_ROUTE`].
+/// components.
 ///
 /// # Errors
 /// [`MotionError::NoPaths`] for k = 0, [`MotionError::SampleCount`] for a path of the wrong length,
@@ -97,18 +75,6 @@ pub struct MotionBasis {
 /// assert!((basis.explained[0] - 1.0).abs() < 1e-12);
 /// ```
 pub fn fit_joint_basis(paths: &[&[f64]], max_components: usize) -> Result<JointBasis, MotionError> {
-    fit_joint_basis_with(paths, max_components, DEFAULT_PCA_ROUTE)
-}
-
-/// [`fit_joint_basis`] by a chosen route.
-///
-/// # Errors
-/// As [`fit_joint_basis`].
-pub fn fit_joint_basis_with(
-    paths: &[&[f64]],
-    max_components: usize,
-    route: PcaRoute,
-) -> Result<JointBasis, MotionError> {
     check_path_shapes(paths)?;
     let k = paths.len();
     let mut mean = vec![0.0; GRID_SAMPLES];
@@ -143,11 +109,7 @@ pub fn fit_joint_basis_with(
         flat,
         sigmas,
         order,
-    } = match route {
-        PcaRoute::Gram => gram_directions(&centred, gram_eigenvectors_faer)?,
-        PcaRoute::GramSmall => gram_directions(&centred, gram_eigenvectors_nalgebra)?,
-        PcaRoute::Svd => svd_directions(&centred)?,
-    };
+    } = gram_directions(&centred)?;
     let sigma_max = sigmas.first().copied().unwrap_or(0.0);
     let tolerance =
         (RANK_RELATIVE_TOLERANCE * sigma_max).max(RANK_ABSOLUTE_TOLERANCE * scale_squared.sqrt());
@@ -255,27 +217,12 @@ fn gram_matrix(centred: &[f64]) -> (usize, Vec<f64>) {
     (k, gram)
 }
 
-/// Eigenvectors of the Gram matrix by faer's self-adjoint eigendecomposition, column-major k×k.
-fn gram_eigenvectors_faer(k: usize, gram: &[f64]) -> Result<Vec<f64>, MotionError> {
-    let matrix = Mat::<f64>::from_fn(k, k, |a, b| gram[b * k + a]);
-    let eigen = matrix
-        .self_adjoint_eigen(Side::Lower)
-        .map_err(|_| MotionError::Decomposition {
-            route: "gram eigendecomposition",
-        })?;
-    let u = eigen.U();
-    Ok((0..k * k).map(|index| u[(index % k, index / k)]).collect())
-}
-
 /// Directions `Yᵀu_i / σ_i` and `σ_i = ‖Yᵀu_i‖` (all k of them, ordered by decreasing σ), for the
 /// eigenvectors `u` (column-major k×k, any order) of the Gram matrix.
-fn gram_directions(
-    centred: &[f64],
-    eigenvectors: fn(usize, &[f64]) -> Result<Vec<f64>, MotionError>,
-) -> Result<Directions, MotionError> {
+fn gram_directions(centred: &[f64]) -> Result<Directions, MotionError> {
     let row = |a: usize| &centred[a * GRID_SAMPLES..(a + 1) * GRID_SAMPLES];
     let (k, gram) = gram_matrix(centred);
-    let u = eigenvectors(k, &gram)?;
+    let u = gram_eigenvectors(k, &gram)?;
     let mut flat = vec![0.0; k * GRID_SAMPLES];
     let mut sigmas = Vec::with_capacity(k);
     for (i, p) in flat.chunks_exact_mut(GRID_SAMPLES).enumerate() {
@@ -314,8 +261,8 @@ fn gram_directions(
 }
 
 /// Eigenvectors of the Gram matrix by nalgebra's symmetric eigendecomposition (tridiagonalisation
-/// and implicit QR), column-major k×k: less fixed overhead than faer's for k ≲ 12.
-fn gram_eigenvectors_nalgebra(k: usize, gram: &[f64]) -> Result<Vec<f64>, MotionError> {
+/// and implicit QR), column-major k×k.
+fn gram_eigenvectors(k: usize, gram: &[f64]) -> Result<Vec<f64>, MotionError> {
     // the sizes an online selection has run on stack matrices (no heap traffic inside the solver)
     macro_rules! fixed {
         ($($n:literal),*) => {
@@ -343,28 +290,6 @@ where
         },
     )?;
     Ok(eigen.eigenvectors.as_slice().to_vec())
-}
-
-/// Right singular vectors and singular values of the centred stack, decreasing σ.
-fn svd_directions(centred: &[f64]) -> Result<Directions, MotionError> {
-    let k = centred.len() / GRID_SAMPLES;
-    let matrix = Mat::<f64>::from_fn(k, GRID_SAMPLES, |row, col| {
-        centred[row * GRID_SAMPLES + col]
-    });
-    let svd = matrix
-        .thin_svd()
-        .map_err(|_| MotionError::Decomposition { route: "thin svd" })?;
-    let v = svd.V();
-    let s = svd.S().column_vector();
-    let count = v.ncols();
-    let flat = (0..count)
-        .flat_map(|i| (0..GRID_SAMPLES).map(move |row| v[(row, i)]))
-        .collect();
-    Ok(Directions {
-        flat,
-        sigmas: (0..count).map(|i| s[i]).collect(),
-        order: (0..count).collect(),
-    })
 }
 
 /// Modified Gram–Schmidt, in order, in place (the inputs are already orthonormal up to round-off).
@@ -452,30 +377,49 @@ mod tests {
         a.iter().zip(b).map(|(x, y)| x * y).sum()
     }
 
+    /// faer's thin SVD of the centred stack, an independent implementation: singular values and
+    /// right singular vectors (signs fixed as the product does), decreasing σ.
+    fn faer_svd(paths: &[Vec<f64>]) -> (Vec<f64>, Vec<Vec<f64>>) {
+        let k = paths.len();
+        let mean: Vec<f64> = (0..GRID_SAMPLES)
+            .map(|t| paths.iter().map(|p| p[t]).sum::<f64>() / k as f64)
+            .collect();
+        let matrix = faer::Mat::<f64>::from_fn(k, GRID_SAMPLES, |r, c| paths[r][c] - mean[c]);
+        let svd = matrix.thin_svd().expect("faer svd");
+        let (v, s) = (svd.V(), svd.S().column_vector());
+        let sigmas = (0..v.ncols()).map(|i| s[i]).collect();
+        let vectors = (0..v.ncols())
+            .map(|i| {
+                let mut p: Vec<f64> = (0..GRID_SAMPLES).map(|r| v[(r, i)]).collect();
+                fix_sign(&mut p);
+                p
+            })
+            .collect();
+        (sigmas, vectors)
+    }
+
     #[test]
     fn full_rank_basis_reproduces_every_input_path() {
-        for route in [PcaRoute::Gram, PcaRoute::GramSmall, PcaRoute::Svd] {
-            let paths = smooth_paths(&mut rng(11), 6);
-            let basis = fit_joint_basis_with(&refs(&paths), 10, route).unwrap();
-            assert_eq!(basis.rank, 5, "{route:?}");
-            assert_eq!(basis.components.len(), 5);
-            for path in &paths {
-                // project the centred path on the components and add the mean back
-                let centred: Vec<f64> = path.iter().zip(&basis.mean).map(|(y, m)| y - m).collect();
-                let mut rebuilt = basis.mean.clone();
-                for p in &basis.components {
-                    let weight = dot(&centred, p);
-                    rebuilt
-                        .iter_mut()
-                        .zip(p)
-                        .for_each(|(r, v)| *r += weight * v);
-                }
-                assert!(
-                    max_diff(&rebuilt, path) < 1e-12,
-                    "{route:?}: {}",
-                    max_diff(&rebuilt, path)
-                );
+        let paths = smooth_paths(&mut rng(11), 6);
+        let basis = fit_joint_basis(&refs(&paths), 10).unwrap();
+        assert_eq!(basis.rank, 5);
+        assert_eq!(basis.components.len(), 5);
+        for path in &paths {
+            // project the centred path on the components and add the mean back
+            let centred: Vec<f64> = path.iter().zip(&basis.mean).map(|(y, m)| y - m).collect();
+            let mut rebuilt = basis.mean.clone();
+            for p in &basis.components {
+                let weight = dot(&centred, p);
+                rebuilt
+                    .iter_mut()
+                    .zip(p)
+                    .for_each(|(r, v)| *r += weight * v);
             }
+            assert!(
+                max_diff(&rebuilt, path) < 1e-12,
+                "{}",
+                max_diff(&rebuilt, path)
+            );
         }
     }
 
@@ -505,25 +449,19 @@ mod tests {
     }
 
     #[test]
-    fn gram_and_svd_routes_agree() {
+    fn the_gram_route_agrees_with_faers_thin_svd() {
         for k in [2, 3, 4, 5, 6, 7, 8, 9, 12, 30] {
             let paths = smooth_paths(&mut rng(13 + k as u64), k);
-            let svd = fit_joint_basis_with(&refs(&paths), 4, PcaRoute::Svd).unwrap();
-            for route in [PcaRoute::Gram, PcaRoute::GramSmall] {
-                let gram = fit_joint_basis_with(&refs(&paths), 4, route).unwrap();
-                assert_eq!(gram.rank, svd.rank, "k = {k}");
-                assert!(max_diff(&gram.mean, &svd.mean) == 0.0);
-                assert!(
-                    max_diff(&gram.singular_values, &svd.singular_values)
-                        < 1e-9 * svd.singular_values[0]
-                );
-                for (a, b) in gram.components.iter().zip(&svd.components) {
-                    assert!(
-                        max_diff(a, b) < 1e-8,
-                        "{route:?} k = {k}: {}",
-                        max_diff(a, b)
-                    );
-                }
+            let (sigmas, vectors) = faer_svd(&paths);
+            let gram = fit_joint_basis(&refs(&paths), 4).unwrap();
+            let rank = sigmas.iter().take_while(|&&s| s > 1e-9 * sigmas[0]).count();
+            assert_eq!(gram.rank, rank, "k = {k}");
+            assert!(
+                max_diff(&gram.singular_values, &sigmas[..rank]) < 1e-9 * sigmas[0],
+                "k = {k}"
+            );
+            for (a, b) in gram.components.iter().zip(&vectors) {
+                assert!(max_diff(a, b) < 1e-8, "k = {k}: {}", max_diff(a, b));
             }
         }
     }
@@ -533,11 +471,9 @@ mod tests {
         let mut paths = smooth_paths(&mut rng(14), 4);
         paths.push(paths[1].clone());
         paths.push(paths[3].clone());
-        for route in [PcaRoute::Gram, PcaRoute::GramSmall, PcaRoute::Svd] {
-            let basis = fit_joint_basis_with(&refs(&paths), 10, route).unwrap();
-            assert_eq!(basis.rank, 3, "{route:?}");
-            assert_eq!(basis.components.len(), 3);
-        }
+        let basis = fit_joint_basis(&refs(&paths), 10).unwrap();
+        assert_eq!(basis.rank, 3);
+        assert_eq!(basis.components.len(), 3);
         // three copies of one path, and a single path, have no variation at all
         let same = vec![paths[0].clone(); 3];
         assert_eq!(fit_joint_basis(&refs(&same), 4).unwrap().rank, 0);

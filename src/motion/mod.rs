@@ -28,9 +28,8 @@ pub const GRID_INTERVALS: usize = 100;
 pub const GRID_SAMPLES: usize = GRID_INTERVALS + 1;
 
 pub use basis::{
-    DEFAULT_PCA_ROUTE, JointBasis, MotionBasis, PcaRoute, RANK_ABSOLUTE_TOLERANCE,
-    RANK_RELATIVE_TOLERANCE, fit_joint_basis, fit_joint_basis_with, fit_motion_basis,
-    squared_distance,
+    JointBasis, MotionBasis, RANK_ABSOLUTE_TOLERANCE, RANK_RELATIVE_TOLERANCE, fit_joint_basis,
+    fit_motion_basis, squared_distance,
 };
 pub use boundary::{
     INDEPENDENCE_TOLERANCE, JointBoundary, LineSolution, Prepared, solve_boundary,

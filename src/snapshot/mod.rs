@@ -33,8 +33,6 @@ use crate::motion::{GRID_SAMPLES, Trajectory};
 use crate::robot::{RobotModel, UrdfError};
 use format::{FORMAT, FORMAT_VERSION, FileData, FileView, PrimitiveView, Rows, StructureView};
 
-/// How far (rad or m) a sample may lie outside its joint's limits and still load.
-
 /// One generation of an evolution run, as kept in the history.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -815,7 +813,6 @@ fn database_field(e: DatabaseError) -> SnapshotError {
         DatabaseError::Spec { .. } => field("structure.spec", e.to_string()),
         DatabaseError::Empty => field("primitives", e.to_string()),
         DatabaseError::GenerationMismatch { .. } => field("primitives", e.to_string()),
-        DatabaseError::Basis { .. } => field("structure.cells", e.to_string()),
     }
 }
 
