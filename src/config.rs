@@ -83,6 +83,14 @@ pub struct Config {
     #[arg(long, env = "EVOMOTION_SHUTDOWN_GRACE_SECS", default_value_t = 10)]
     pub shutdown_grace_secs: u64,
 
+    /// Time after SIGTERM or ctrl-c during which the service still accepts and serves while
+    /// `/readyz` answers 503, so a load balancer's health checks take it out of rotation before the
+    /// listener closes, seconds, at most 3600 (default 0: the listener closes at once). Set it above
+    /// the balancer's detection time (deploy/haproxy/haproxy.cfg and deploy/kubernetes/ use 3).
+    /// The shutdown grace starts after it.
+    #[arg(long, env = "EVOMOTION_DRAIN_SECS", default_value_t = 0)]
+    pub drain_secs: u64,
+
     /// Run each `POST /generate` on tokio's blocking pool (`true`, the default: measured ~1.5x the
     /// throughput of inline on the shared 2-core machine, see benches/README.md) or inline on the
     /// async worker that received it (`false`).
@@ -235,6 +243,7 @@ impl Config {
             request_timeout_secs: 30.0,
             header_timeout_secs: 30.0,
             shutdown_grace_secs: 10,
+            drain_secs: 0,
             generate_offload: true,
             generate_concurrency: 0,
             log_format: LogFormat::Human,
@@ -292,6 +301,7 @@ impl Config {
             }
         }
         at_most("--shutdown-grace-secs", 3600, self.shutdown_grace_secs)?;
+        at_most("--drain-secs", 3600, self.drain_secs)?;
         if !(0..=19).contains(&self.job_nice) {
             return Err(ConfigError::Nice { got: self.job_nice });
         }
@@ -324,6 +334,11 @@ impl Config {
         Duration::from_secs(self.shutdown_grace_secs)
     }
 
+    /// How long the service drains (still serving, not ready) before it stops accepting.
+    pub fn drain(&self) -> Duration {
+        Duration::from_secs(self.drain_secs)
+    }
+
     /// The effective configuration as one JSON object for the start-up log line; the admin token
     /// appears only as whether it is set.
     pub fn summary(&self) -> serde_json::Value {
@@ -341,6 +356,7 @@ impl Config {
             "request_timeout_secs": self.request_timeout_secs,
             "header_timeout_secs": self.header_timeout_secs,
             "shutdown_grace_secs": self.shutdown_grace_secs,
+            "drain_secs": self.drain_secs,
             "generate_offload": self.generate_offload,
             "generate_concurrency": self.effective_generate_concurrency(),
             "log_format": self.log_format.to_string(),
@@ -383,6 +399,10 @@ mod tests {
         config.generate_concurrency = 5000;
         let err = config.validate().unwrap_err().to_string();
         assert!(err.contains("--generate-concurrency"), "{err}");
+        let mut config = Config::for_dir("x");
+        config.drain_secs = 3601;
+        let err = config.validate().unwrap_err().to_string();
+        assert!(err.contains("--drain-secs"), "{err}");
     }
 
     #[test]

@@ -13,6 +13,7 @@ pub mod state;
 
 use std::future::Future;
 use std::sync::Arc;
+use std::sync::atomic::Ordering;
 use std::time::Duration;
 
 use axum::Router;
@@ -142,7 +143,9 @@ pub fn router(state: Arc<AppState>) -> Router {
         .with_state(state)
 }
 
-/// Serves `state` on `listener` until `shutdown` resolves, then stops accepting, lets in-flight
+/// Serves `state` on `listener` until `shutdown` resolves, then drains: `/readyz` answers 503 while
+/// connections are still accepted and served for `--drain-secs` (so a load balancer's health checks
+/// take the service out of rotation before its listener closes), then stops accepting, lets in-flight
 /// requests finish, ends event streams, and stops the job workers. Connections get the configured
 /// grace to finish (one that is still open then is dropped), and the job workers get the grace
 /// again.
@@ -164,6 +167,19 @@ pub async fn serve(
     let header_timeout = state.config.header_timeout();
     // every connection task holds a receiver: `closed()` resolves once all of them have ended
     let (close_tx, close_rx) = tokio::sync::watch::channel(());
+    let drain = state.config.drain();
+    let draining = Arc::clone(&state);
+    let shutdown = async move {
+        shutdown.await;
+        draining.draining.store(true, Ordering::Relaxed);
+        if !drain.is_zero() {
+            tracing::info!(
+                drain_secs = drain.as_secs(),
+                "draining: /readyz answers 503, requests are still served until the drain ends"
+            );
+            tokio::time::sleep(drain).await;
+        }
+    };
     let mut shutdown = std::pin::pin!(shutdown);
     loop {
         let (stream, peer) = tokio::select! {

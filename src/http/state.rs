@@ -29,6 +29,9 @@ pub struct AppState {
     pub openapi: Bytes,
     /// Cancelled when the service shuts down (ends event streams).
     pub shutdown: CancellationToken,
+    /// Set on SIGTERM or ctrl-c: from then on `/readyz` answers 503 while the service still serves
+    /// for `--drain-secs`, then [`AppState::shutdown`] follows.
+    pub draining: std::sync::atomic::AtomicBool,
     /// Computed snapshot reports (`GET /snapshots/{id}/report`).
     pub reports: Arc<ReportCache>,
     /// Admission to the `/generate` computation on the blocking pool
@@ -111,6 +114,7 @@ impl AppState {
             metrics: super::metrics::handle(),
             openapi,
             shutdown: CancellationToken::new(),
+            draining: std::sync::atomic::AtomicBool::new(false),
             reports: Arc::new(ReportCache::new(REPORT_CACHE_ENTRIES, REPORT_QUEUE)),
             compute,
         })

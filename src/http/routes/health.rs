@@ -1,6 +1,7 @@
 //! `/healthz`, `/readyz`, `/metrics`, `/openapi.json`.
 
 use std::sync::Arc;
+use std::sync::atomic::Ordering;
 
 use axum::extract::State;
 use axum::http::{HeaderValue, header};
@@ -15,9 +16,11 @@ pub async fn healthz() -> Response {
     axum::Json(json!({ "status": "ok" })).into_response()
 }
 
-/// Readiness: 200 with the active snapshot's id once one is active, else a 503 problem.
+/// Readiness: 200 with the active snapshot's id once one is active, else a 503 problem; a 503 too
+/// from the shutdown signal on, through the drain (`--drain-secs`, when the service still serves)
+/// and the grace period.
 pub async fn readyz(State(state): State<Arc<AppState>>) -> Result<Response, Problem> {
-    if state.shutdown.is_cancelled() {
+    if state.shutdown.is_cancelled() || state.draining.load(Ordering::Relaxed) {
         return Err(Problem::new(
             crate::http::problem::types::SHUTTING_DOWN,
             "Shutting down",

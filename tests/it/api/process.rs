@@ -30,9 +30,14 @@ pub struct ServeProcess {
 /// Starts `evomotion serve` over `dir` with the extra flags `extra`, and waits (up to 60 s) until it
 /// logs the address it listens on.
 pub async fn spawn_serve(dir: TempDir, extra: &[&str]) -> ServeProcess {
+    spawn_serve_at(dir, "127.0.0.1:0", extra).await
+}
+
+/// [`spawn_serve`] on the address `addr` (a replica restarted on its port).
+pub async fn spawn_serve_at(dir: TempDir, addr: &str, extra: &[&str]) -> ServeProcess {
     let mut child = tokio::process::Command::new(env!("CARGO_BIN_EXE_evomotion"))
         .arg("serve")
-        .args(["--addr", "127.0.0.1:0", "--log-format", "json"])
+        .args(["--addr", addr, "--log-format", "json"])
         .arg("--snapshot-dir")
         .arg(dir.path())
         .args(extra)
