@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
 # The whole test suite: formatting, lints, unit + integration tests, docs, the architecture rule,
-# and the property-based API test against a live server. Needs only Rust (and python3 for the API test).
+# the property-based API test against a live server, and the deployment files (HAProxy config,
+# Kubernetes base). Needs Rust, python3 (API test, manifest validation) and kubectl; installs haproxy
+# with apt when it is missing and the script runs as root.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -11,6 +13,22 @@ cargo fmt --all -- --check
 
 step "cargo clippy --all-targets -- -D warnings"
 cargo clippy --all-targets --locked -- -D warnings
+
+step "system packages the integration tests use"
+# haproxy: tests/it/api/haproxy.rs runs the shipped deploy/haproxy/haproxy.cfg (Debian's package)
+missing=()
+command -v haproxy >/dev/null || [ -x /usr/sbin/haproxy ] || missing+=(haproxy)
+if [ ${#missing[@]} -eq 0 ]; then
+  echo "present"
+elif [ "$(id -u)" -eq 0 ] && command -v apt-get >/dev/null; then
+  apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends "${missing[@]}"
+else
+  echo "missing ${missing[*]} and not root with apt-get: the tests that need it print why they skip"
+fi
+if command -v haproxy >/dev/null || [ -x /usr/sbin/haproxy ]; then
+  PATH="$PATH:/usr/sbin" haproxy -c -q -f deploy/haproxy/haproxy.cfg && echo "deploy/haproxy/haproxy.cfg is valid"
+fi
 
 step "cargo test"
 cargo test --locked
@@ -25,6 +43,9 @@ if grep -rnE '^\s*use (axum|tokio|hyper|tower)|(axum|tokio|hyper|tower_http)::' 
   echo "the core must not name axum, tokio, hyper or tower (STYLE.md §1)"; exit 1
 fi
 echo ok
+
+step "Kubernetes base: kubectl kustomize, validated against the API schemas"
+scripts/kube_validate.sh
 
 if [ -x scripts/api_fuzz.sh ]; then
   step "property-based API test (schemathesis) against a live server"

@@ -2,8 +2,10 @@
 
 mod auth;
 mod contract;
+mod drain;
 mod errors;
 mod generate;
+mod haproxy;
 mod helpers;
 mod hot_swap;
 mod jobs;

@@ -1,0 +1,11 @@
+# Voluntary disruptions (node drains, upgrades) take one replica at a time.
+apiVersion: policy/v1
+kind: PodDisruptionBudget
+metadata:
+  name: evomotion
+spec:
+  maxUnavailable: 1
+  selector:
+    matchLabels:
+      app.kubernetes.io/name: evomotion
+      app.kubernetes.io/component: server

@@ -1,0 +1,331 @@
+//! The shipped `deploy/haproxy/haproxy.cfg` in front of three real `evomotion serve` processes,
+//! each on its own copy of `db_snapshots/`: no `/generate` request through HAProxy fails while one
+//! replica is restarted (SIGTERM, drained, stopped, started again on its port).
+//!
+//! HAProxy is Debian's `haproxy` package (`scripts/test.sh` installs it); where its binary is
+//! absent the test prints why and passes without running. The config is the very file shipped,
+//! its addresses given through the environment variables it reads.
+
+use std::net::TcpListener;
+use std::path::{Path, PathBuf};
+use std::process::Stdio;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::time::{Duration, Instant};
+
+use rustix::process::Signal;
+use serde_json::{Value, json};
+use tempfile::TempDir;
+use tokio::io::{AsyncBufReadExt, BufReader};
+
+use crate::api::process::{ServeProcess, spawn_serve_at};
+use crate::api::shutdown::shipped_target;
+
+/// Each replica drains for this long after SIGTERM (the value docs/DEPLOY.md gives).
+const DRAIN_SECS: &str = "3";
+/// Clients sending `/generate` through HAProxy at once.
+const CLIENTS: usize = 4;
+/// How long the load runs at least.
+const LOAD: Duration = Duration::from_secs(10);
+
+/// `haproxy` on the `PATH`, or in `/usr/sbin` (where Debian puts it, often off a user's `PATH`).
+fn haproxy_binary() -> Option<PathBuf> {
+    let path = std::env::var_os("PATH").unwrap_or_default();
+    std::env::split_paths(&path)
+        .chain([PathBuf::from("/usr/sbin")])
+        .map(|dir| dir.join("haproxy"))
+        .find(|candidate| candidate.is_file())
+}
+
+/// A loopback address nobody listens on now (bound, read, released).
+fn free_addr() -> String {
+    let listener = TcpListener::bind("127.0.0.1:0").expect("bind port 0");
+    listener.local_addr().expect("local addr").to_string()
+}
+
+/// A temporary directory holding a copy of every shipped snapshot file.
+fn shipped_snapshots_copy() -> TempDir {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("db_snapshots");
+    for entry in std::fs::read_dir(&shipped).expect("db_snapshots/ readable") {
+        let path = entry.expect("directory entry").path();
+        if path.extension().is_some_and(|e| e == "json") {
+            std::fs::copy(&path, dir.path().join(path.file_name().expect("file name")))
+                .expect("copy a shipped snapshot");
+        }
+    }
+    dir
+}
+
+async fn start_replica(dir: TempDir, addr: &str) -> ServeProcess {
+    spawn_serve_at(
+        dir,
+        addr,
+        &["--drain-secs", DRAIN_SECS, "--shutdown-grace-secs", "5"],
+    )
+    .await
+}
+
+/// HAProxy's view of one server (`status` column of the stats CSV: `UP`, `DOWN`, `UP 1/2`, ...).
+async fn server_status(client: &reqwest::Client, stats: &str, server: &str) -> Option<String> {
+    let csv = client
+        .get(format!("http://{stats}/stats;csv"))
+        .send()
+        .await
+        .ok()?
+        .text()
+        .await
+        .ok()?;
+    let header: Vec<&str> = csv
+        .lines()
+        .next()?
+        .trim_start_matches("# ")
+        .split(',')
+        .collect();
+    let column = header.iter().position(|c| *c == "status")?;
+    csv.lines()
+        .map(|l| l.split(',').collect::<Vec<_>>())
+        .find(|row| row.first() == Some(&"evomotion") && row.get(1) == Some(&server))
+        .and_then(|row| row.get(column).map(|s| (*s).to_owned()))
+}
+
+/// Polls HAProxy's stats until `server`'s status satisfies `check`, up to `deadline`.
+async fn wait_for_status(
+    client: &reqwest::Client,
+    stats: &str,
+    server: &str,
+    deadline: Duration,
+    check: impl Fn(&str) -> bool,
+) {
+    let wait = async {
+        loop {
+            if server_status(client, stats, server)
+                .await
+                .is_some_and(|s| check(&s))
+            {
+                return;
+            }
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+    };
+    let last = tokio::time::timeout(deadline, wait).await;
+    assert!(
+        last.is_ok(),
+        "HAProxy did not report {server} as expected within {deadline:?}; last status {:?}",
+        server_status(client, stats, server).await
+    );
+}
+
+/// `http_requests_total` of `POST /generate` answered 200 by one replica (its `/metrics`).
+async fn generate_count(server: &ServeProcess) -> u64 {
+    let text = server
+        .client
+        .get(server.url("/metrics"))
+        .send()
+        .await
+        .expect("GET /metrics")
+        .text()
+        .await
+        .expect("metrics text");
+    text.lines()
+        .filter(|l| {
+            l.starts_with("http_requests_total{")
+                && l.contains("route=\"/generate\"")
+                && l.contains("method=\"POST\"")
+                && l.contains("status=\"200\"")
+        })
+        .filter_map(|l| l.rsplit(' ').next()?.parse::<f64>().ok())
+        .map(|v| v as u64)
+        .sum()
+}
+
+/// What the load saw.
+#[derive(Default)]
+struct Tally {
+    ok: AtomicU64,
+    failed: AtomicU64,
+    failures: std::sync::Mutex<Vec<String>>,
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn no_generate_request_through_haproxy_fails_while_a_replica_restarts() {
+    let Some(haproxy) = haproxy_binary() else {
+        eprintln!(
+            "skipped: no haproxy binary on PATH or in /usr/sbin (scripts/test.sh installs \
+             Debian's haproxy package)"
+        );
+        return;
+    };
+
+    let addrs: Vec<String> = (0..3).map(|_| free_addr()).collect();
+    let mut replicas = Vec::new();
+    for addr in &addrs {
+        replicas.push(start_replica(shipped_snapshots_copy(), addr).await);
+    }
+    let lb = free_addr();
+    let stats = free_addr();
+    let config = Path::new(env!("CARGO_MANIFEST_DIR")).join("deploy/haproxy/haproxy.cfg");
+    let mut proxy = tokio::process::Command::new(&haproxy)
+        .arg("-db")
+        .arg("-f")
+        .arg(&config)
+        .env("EVOMOTION_LB_ADDR", &lb)
+        .env("EVOMOTION_LB_STATS_ADDR", &stats)
+        .env("EVOMOTION_REPLICA_1", &addrs[0])
+        .env("EVOMOTION_REPLICA_2", &addrs[1])
+        .env("EVOMOTION_REPLICA_3", &addrs[2])
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .kill_on_drop(true)
+        .spawn()
+        .expect("start haproxy");
+    let proxy_log = Arc::new(std::sync::Mutex::new(Vec::<String>::new()));
+    let sink = Arc::clone(&proxy_log);
+    let stderr = proxy.stderr.take().expect("piped stderr");
+    tokio::spawn(async move {
+        let mut lines = BufReader::new(stderr).lines();
+        while let Ok(Some(line)) = lines.next_line().await {
+            sink.lock().unwrap().push(line);
+        }
+    });
+
+    let client = reqwest::Client::builder()
+        .no_proxy()
+        .timeout(Duration::from_secs(30))
+        .build()
+        .expect("client");
+    for server in ["replica1", "replica2", "replica3"] {
+        wait_for_status(&client, &stats, server, Duration::from_secs(30), |s| {
+            s == "UP"
+        })
+        .await;
+    }
+
+    // the load: CLIENTS connections sending /generate through HAProxy until told to stop; every
+    // answer must be the 200 the same request gets from any replica (one snapshot, deterministic)
+    let body = json!({ "target": shipped_target(), "rate_hz": 20.0 });
+    let reference: Value = client
+        .post(format!("http://{lb}/generate"))
+        .json(&body)
+        .send()
+        .await
+        .expect("first request through HAProxy")
+        .json()
+        .await
+        .expect("a motion");
+    assert!(
+        reference["points"].as_array().is_some_and(|p| p.len() > 2),
+        "{reference:#}"
+    );
+    let stop = Arc::new(AtomicBool::new(false));
+    let tally = Arc::new(Tally::default());
+    let load: Vec<_> = (0..CLIENTS)
+        .map(|_| {
+            let (client, stop, tally) = (client.clone(), Arc::clone(&stop), Arc::clone(&tally));
+            let (url, body, reference) = (
+                format!("http://{lb}/generate"),
+                body.clone(),
+                reference.clone(),
+            );
+            tokio::spawn(async move {
+                while !stop.load(Ordering::Relaxed) {
+                    let outcome = match client.post(&url).json(&body).send().await {
+                        Ok(response) if response.status() == 200 => {
+                            match response.json::<Value>().await {
+                                Ok(answer) if answer == reference => Ok(()),
+                                Ok(answer) => Err(format!("another answer: {answer}")),
+                                Err(e) => Err(format!("body: {e}")),
+                            }
+                        }
+                        Ok(response) => {
+                            let status = response.status();
+                            Err(format!(
+                                "{status}: {}",
+                                response.text().await.unwrap_or_default()
+                            ))
+                        }
+                        Err(e) => Err(format!("request: {e:?}")),
+                    };
+                    match outcome {
+                        Ok(()) => tally.ok.fetch_add(1, Ordering::Relaxed),
+                        Err(e) => {
+                            tally.failures.lock().unwrap().push(e);
+                            tally.failed.fetch_add(1, Ordering::Relaxed)
+                        }
+                    };
+                }
+            })
+        })
+        .collect();
+    let started = Instant::now();
+
+    // let the load reach all three, then restart replica 2 under it
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    let mut restarted = replicas.remove(1);
+    let served_before = generate_count(&restarted).await;
+    restarted.signal(Signal::TERM);
+    wait_for_status(&client, &stats, "replica2", Duration::from_secs(20), |s| {
+        s.starts_with("DOWN")
+    })
+    .await;
+    let status = restarted.wait_exit(Duration::from_secs(30)).await;
+    let logs = restarted.logs();
+    assert!(status.success(), "exit status {status:?}; log:\n{logs}");
+    assert!(logs.contains("draining"), "the replica drained:\n{logs}");
+    let ServeProcess { dir, .. } = restarted;
+    let restarted = start_replica(dir, &addrs[1]).await;
+    wait_for_status(&client, &stats, "replica2", Duration::from_secs(30), |s| {
+        s == "UP"
+    })
+    .await;
+
+    // the load goes on until LOAD has passed and the restarted replica has answered through HAProxy
+    let back = async {
+        loop {
+            if started.elapsed() >= LOAD && generate_count(&restarted).await > 0 {
+                return;
+            }
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+    };
+    let served_again = tokio::time::timeout(Duration::from_secs(60), back).await;
+    stop.store(true, Ordering::Relaxed);
+    for task in load {
+        task.await.expect("load task");
+    }
+    assert!(
+        served_again.is_ok(),
+        "HAProxy sent no request to the restarted replica within 60 s"
+    );
+
+    let ok = tally.ok.load(Ordering::Relaxed);
+    let failed = tally.failed.load(Ordering::Relaxed);
+    let failures = tally.failures.lock().unwrap().clone();
+    assert_eq!(
+        failed,
+        0,
+        "{failed} of {} requests failed through HAProxy; first ones: {:#?}\nHAProxy log:\n{}",
+        ok + failed,
+        &failures[..failures.len().min(5)],
+        proxy_log.lock().unwrap().join("\n")
+    );
+    assert!(
+        served_before > 0,
+        "the replica that was restarted served before"
+    );
+    for replica in &replicas {
+        assert!(
+            generate_count(replica).await > 0,
+            "every replica took part of the load"
+        );
+    }
+    eprintln!(
+        "through HAProxy: {ok} /generate answers, 0 failed, in {:.1} s",
+        started.elapsed().as_secs_f64()
+    );
+    assert!(
+        proxy.try_wait().expect("haproxy status").is_none(),
+        "HAProxy still runs"
+    );
+}
