@@ -19,7 +19,7 @@ step "cargo doc (warnings are errors)"
 RUSTDOCFLAGS="-D warnings" cargo doc --no-deps --locked --quiet
 
 step "the domain core does not import the web edge"
-core="src/robot src/motion src/database src/demos src/evolve src/generate.rs src/generate src/snapshot/format.rs src/snapshot/mod.rs src/report"
+core="src/robot src/motion src/database src/demos src/evolve src/generate.rs src/generate src/quality src/snapshot/format.rs src/snapshot/mod.rs src/report"
 existing=$(ls -d $core 2>/dev/null || true)
 if grep -rnE '^\s*use (axum|tokio|hyper|tower)|(axum|tokio|hyper|tower_http)::' $existing; then
   echo "the core must not name axum, tokio, hyper or tower (STYLE.md §1)"; exit 1

@@ -2,8 +2,8 @@
 //! primitives that starts as human demonstrations and is evolved offline for low joint torque
 //! (see `docs/ARCHITECTURE.md`).
 //!
-//! The domain core (`robot`, `motion`, `database`, `demos`, `evolve`, `snapshot`, `generate`) knows
-//! nothing of HTTP; `http` is a thin edge over it and `cli` is the command-line front end.
+//! The domain core (`robot`, `motion`, `database`, `demos`, `evolve`, `snapshot`, `generate`,
+//! `quality`) knows nothing of HTTP; `http` is a thin edge over it and `cli` is the command-line front end.
 
 pub mod cli;
 pub mod config;
@@ -14,6 +14,7 @@ pub mod generate;
 pub mod http;
 pub mod jobs;
 pub mod motion;
+pub mod quality;
 pub mod report;
 pub mod robot;
 pub mod snapshot;

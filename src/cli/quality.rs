@@ -6,9 +6,7 @@ use std::path::PathBuf;
 use anyhow::Context;
 
 use crate::database::{Database, StructureSpec};
-use crate::generate::quality::{
-    LosoReport, held_out_people, leave_one_subject_out, with_structure,
-};
+use crate::quality::{LosoReport, held_out_people, leave_one_subject_out, with_structure};
 use crate::snapshot::Snapshot;
 
 /// Arguments of `evomotion quality`.

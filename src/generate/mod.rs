@@ -54,7 +54,6 @@
 //! output sample; see `benches/README.md` for measured times.
 
 mod error;
-pub mod quality;
 
 pub use error::GenerateError;
 

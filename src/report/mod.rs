@@ -21,9 +21,9 @@ use std::path::{Path, PathBuf};
 use nalgebra::DMatrix;
 use serde::Serialize;
 
-use crate::generate::quality::{leave_one_subject_out, with_structure};
 use crate::generate::{GenerateError, GenerateRequest, GenerateResponse, StartState, generate};
 use crate::motion::rms_joint_distance;
+use crate::quality::{leave_one_subject_out, with_structure};
 use crate::robot::tip_position;
 use crate::snapshot::Snapshot;
 

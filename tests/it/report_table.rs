@@ -144,11 +144,11 @@ fn table_numbers_are_recomputed_and_svgs_are_well_formed() {
     }
     // human-likeness: the general row's LOSO figure is the evaluation's overall mean, recomputed
     // here as the mean over its per-reach cases
-    let loso = evomotion::generate::quality::leave_one_subject_out(
+    let loso = evomotion::quality::leave_one_subject_out(
         &general.model,
         &general.database,
         "general",
-        evomotion::generate::quality::with_structure(*general.database.spec()),
+        evomotion::quality::with_structure(*general.database.spec()),
     )
     .expect("loso on the human snapshot");
     let mean = loso.cases.iter().map(|c| c.rms_generated).sum::<f64>() / loso.cases.len() as f64;

@@ -3,10 +3,10 @@
 use crate::generate_common;
 
 use evomotion::database::StructureSpec;
-use evomotion::generate::quality::{
+use evomotion::motion::{GRID_SAMPLES, Interpolant};
+use evomotion::quality::{
     fingertip_path_distance, leave_one_subject_out, min_jerk_samples, subject_of, with_structure,
 };
-use evomotion::motion::{GRID_SAMPLES, Interpolant};
 
 #[test]
 fn loso_holds_out_every_subject_and_compares_against_both_references() {
@@ -105,7 +105,7 @@ fn fingertip_path_distance_is_zero_for_identical_motions_and_the_tip_gap_for_fix
 #[test]
 fn evolved_primitives_keep_their_ancestors_subject_from_the_id() {
     use evomotion::database::Origin;
-    use evomotion::generate::quality::QualityError;
+    use evomotion::quality::QualityError;
     let snapshot = generate_common::synthetic_snapshot("general:6");
     let mut evolved = snapshot.database.primitives()[0].clone();
     evolved.id = "ADL007_forward_R_3".to_owned();
@@ -144,7 +144,7 @@ fn split_first_subject(
 #[test]
 fn held_out_people_are_judged_exactly_as_their_loso_fold() {
     use evomotion::database::Database;
-    use evomotion::generate::quality::{QualityError, held_out_people};
+    use evomotion::quality::{QualityError, held_out_people};
     let snapshot = generate_common::synthetic_snapshot("general:6");
     let spec: StructureSpec = "general:6".parse().expect("spec");
     let (subject, new, seen) = split_first_subject(&snapshot);
@@ -197,7 +197,7 @@ fn held_out_people_are_judged_exactly_as_their_loso_fold() {
 #[test]
 fn quality_holdout_cli_prints_the_library_report() {
     use evomotion::database::Database;
-    use evomotion::generate::quality::held_out_people;
+    use evomotion::quality::held_out_people;
     use evomotion::snapshot::Snapshot;
     let dir = tempfile::tempdir().expect("temp dir");
     let snapshot = generate_common::synthetic_snapshot("general:6");

@@ -1,4 +1,5 @@
-//! Leave-one-subject-out (LOSO) quality of online generation on human demonstrations.
+//! Leave-one-subject-out (LOSO) and held-out-people quality of online generation on human
+//! demonstrations: an offline evaluation, kept out of the online `generate` path.
 //!
 //! For each subject in turn: build the database from every *other* subject's primitives (same
 //! structure as the input, or the one asked for), then for each of the held-out subject's reaches
