@@ -6,7 +6,9 @@ use std::path::PathBuf;
 use anyhow::Context;
 
 use crate::database::{Database, StructureSpec};
+use crate::quality::peers::PeerFile;
 use crate::quality::{LosoReport, held_out_people, leave_one_subject_out, with_structure};
+use crate::robot::RobotModel;
 use crate::snapshot::Snapshot;
 
 /// Arguments of `evomotion quality`.
@@ -48,6 +50,9 @@ pub struct HoldoutArgs {
     /// Print the summary as a Markdown table instead of the full JSON report.
     #[arg(long)]
     pub markdown: bool,
+    /// Case export and peers.
+    #[command(flatten)]
+    pub peers: PeerArgs,
 }
 
 /// Arguments of `evomotion quality loso`.
@@ -62,6 +67,52 @@ pub struct LosoArgs {
     /// Print the summary as a Markdown table instead of the full JSON report.
     #[arg(long)]
     pub markdown: bool,
+    /// Case export and peers.
+    #[command(flatten)]
+    pub peers: PeerArgs,
+}
+
+/// What the evaluations give to outside methods and take back from them (`scripts/promp_peer.sh`).
+#[derive(Debug, clap::Args)]
+pub struct PeerArgs {
+    /// Write every answered reach (fold, training primitive ids and samples, start posture, chosen
+    /// final posture, duration) to this JSON file, for an outside method to answer the same reaches.
+    #[arg(long, value_name = "FILE")]
+    pub cases_out: Option<PathBuf>,
+    /// An outside method's answers to the reaches of a `--cases-out` file of the same evaluation
+    /// (101-knot joint paths, one per reach), measured as the generated motions are and added as a
+    /// column named NAME. Repeat for several.
+    #[arg(long, value_name = "NAME=FILE", value_parser = parse_peer)]
+    pub peer: Vec<(String, PathBuf)>,
+}
+
+fn parse_peer(text: &str) -> Result<(String, PathBuf), String> {
+    match text.split_once('=') {
+        Some((name, file)) if !name.is_empty() && !file.is_empty() => {
+            Ok((name.to_owned(), PathBuf::from(file)))
+        }
+        _ => Err(format!("expected NAME=FILE, got {text:?}")),
+    }
+}
+
+/// Adds the peers to the report and writes the case export, as asked.
+fn with_peers(model: &RobotModel, report: &mut LosoReport, args: &PeerArgs) -> anyhow::Result<()> {
+    for (name, path) in &args.peer {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("reading the peer {name} from {}", path.display()))?;
+        let file: PeerFile = serde_json::from_str(&text)
+            .with_context(|| format!("parsing the peer {name} from {}", path.display()))?;
+        report
+            .add_peer(model, name, &file)
+            .with_context(|| format!("adding the peer {name} from {}", path.display()))?;
+    }
+    if let Some(path) = &args.cases_out {
+        let json =
+            serde_json::to_vec(&report.case_export(model)).context("serialising the cases")?;
+        crate::snapshot::write_atomic(path, &json)
+            .with_context(|| format!("writing the cases to {}", path.display()))?;
+    }
+    Ok(())
 }
 
 /// Runs a quality evaluation and prints its report.
@@ -100,7 +151,7 @@ fn holdout(args: HoldoutArgs) -> anyhow::Result<()> {
         None => snapshot.database.clone(),
     };
     let structure = database.spec().to_string();
-    let report = held_out_people(
+    let mut report = held_out_people(
         &snapshot.model,
         &database,
         &structure,
@@ -108,6 +159,7 @@ fn holdout(args: HoldoutArgs) -> anyhow::Result<()> {
         args.allow_seen,
     )
     .context("evaluating the held-out reaches")?;
+    with_peers(&snapshot.model, &mut report, &args.peers)?;
     print_report(&report, args.markdown)
 }
 
@@ -135,12 +187,13 @@ fn loso(args: LosoArgs) -> anyhow::Result<()> {
         None => *snapshot.database.spec(),
     };
     let structure = spec.to_string();
-    let report = leave_one_subject_out(
+    let mut report = leave_one_subject_out(
         &snapshot.model,
         &snapshot.database,
         &structure,
         with_structure(spec),
     )
     .context("running leave-one-subject-out")?;
+    with_peers(&snapshot.model, &mut report, &args.peers)?;
     print_report(&report, args.markdown)
 }

@@ -1,4 +1,5 @@
-//! Quality measures of motions: torque cost, peak torque, squared jerk, RMS joint distance.
+//! Quality measures of motions: torque cost, peak torque, squared jerk, RMS joint distance,
+//! acceleration roughness.
 //!
 //! Quadrature is the trapezoid rule over whatever samples the torques were evaluated on (the 101
 //! grid samples inside the evolution, the output samples of a generated answer), as
@@ -76,4 +77,43 @@ pub fn rms_joint_distance(a: &DMatrix<f64>, b: &DMatrix<f64>) -> f64 {
     }
     let sum: f64 = a.iter().zip(b.iter()).map(|(x, y)| (x - y).powi(2)).sum();
     (sum / a.len() as f64).sqrt()
+}
+
+/// Acceleration roughness of a motion sampled at a fixed rate (dimensionless): the RMS of the
+/// sample-to-sample change of the accelerations over the RMS of the accelerations, every joint pooled,
+///
+/// ```text
+/// ρ = √( Σ_k Σ_j (a_{k+1,j} − a_{k,j})² / (K − 1) )  /  √( Σ_k Σ_j a_{k,j}² / K )
+/// ```
+///
+/// `accelerations` holds `K` samples of `nv` joints, row after row (as [`Resampled`]'s). It is 0 for
+/// a path of constant acceleration, `2 sin(π f / f_s)` for a sine of frequency `f` sampled at `f_s`
+/// (0.063 for 1 Hz at 100 Hz), and about √2 ≈ 1.41 for white noise (successive samples independent).
+/// Measured at 100 Hz (DESIGN.md §6): a human reach low-passed at 6 Hz gives about 0.2, frame-scale
+/// noise of the retargeting 0.7–1.0. 0 when there are fewer than 2 samples or every acceleration is 0.
+///
+/// [`Resampled`]: super::trajectory::Resampled
+///
+/// # Panics
+/// If `nv` is 0 or does not divide `accelerations.len()` (an internal invariant).
+pub fn acceleration_roughness(accelerations: &[f64], nv: usize) -> f64 {
+    assert!(
+        nv > 0 && accelerations.len() % nv == 0,
+        "accelerations are whole samples of nv joints"
+    );
+    let samples = accelerations.len() / nv;
+    if samples < 2 {
+        return 0.0;
+    }
+    let level = accelerations.iter().map(|a| a * a).sum::<f64>() / samples as f64;
+    if level == 0.0 {
+        return 0.0;
+    }
+    let change = accelerations
+        .iter()
+        .zip(&accelerations[nv..])
+        .map(|(a, b)| (b - a).powi(2))
+        .sum::<f64>()
+        / (samples - 1) as f64;
+    (change / level).sqrt()
 }

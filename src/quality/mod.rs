@@ -15,15 +15,34 @@
 //! - fingertip path distance: the mean over the knots of ‖FK(q_a(s_k)) − FK(q_b(s_k))‖, metres;
 //! - torque cost ½∫‖τ‖²dt by [`crate::database::torque_cost`] (the cost used everywhere), for the
 //!   generated, the minimum-jerk and the real motion;
-//! - squared-jerk cost, reach error of the generated motion.
+//! - squared-jerk cost, reach error of the generated motion;
+//! - fingertip path distance with each path's chord removed, the RMS over the knots ([`paths`]), mm in
+//!   the tables: the human-likeness measure of issue 14, beside the mean distance above;
+//! - acceleration roughness at 100 Hz ([`paths::roughness`]) of the generated, minimum-jerk and real
+//!   motion;
+//! - another person doing the same task: the chord-removed distance from the real reach to the real
+//!   reach of the training set's primitive of another person with the same task (the id without its
+//!   subject and trial number, e.g. `forward_R`) whose target is nearest, a reference of how much
+//!   people differ.
+//!
+//! Outside methods (the ProMP peer of `scripts/promp_peer.py`) answer the same reaches from the case
+//! export and are measured the same way ([`peers`], [`LosoReport::add_peer`]).
 //!
 //! A primitive's subject is the text before the first `_` of its human source (trial file names such
 //! as `ADL001_forward_R_1.csv`); when a database has been evolved, the real reach is the primitive's
 //! kept generation-0 samples (`Primitive::human`), else its samples.
 
+pub mod paths;
+pub mod peers;
+
+use std::collections::BTreeMap;
+
 use nalgebra::DMatrix;
 use serde::Serialize;
 use thiserror::Error;
+
+use paths::{chord_removed_rms, fingertip_path, roughness};
+use peers::{CaseExport, CaseInput, PEER_END_TOLERANCE, PeerError, PeerFile, TrainingPrimitive};
 
 use crate::database::{Database, DatabaseError, Origin, Primitive, StructureSpec, torque_cost};
 use crate::generate::{GenerateError, GenerateRequest, StartState, synthesize};
@@ -76,6 +95,9 @@ pub enum QualityError {
     /// No reaches to evaluate.
     #[error("no held-out reaches to evaluate")]
     NoReaches,
+    /// A peer's answers cannot be compared.
+    #[error(transparent)]
+    Peer(#[from] PeerError),
 }
 
 /// One held-out reach.
@@ -111,6 +133,55 @@ pub struct LosoCase {
     pub jerk_real: f64,
     /// Reach error of the generated motion, metres.
     pub reach_error: f64,
+    /// Generated vs real: chord-removed RMS fingertip distance, metres.
+    pub chord_generated: f64,
+    /// Minimum-jerk vs real: chord-removed RMS fingertip distance, metres.
+    pub chord_min_jerk: f64,
+    /// Acceleration roughness at 100 Hz of the generated motion.
+    pub roughness_generated: f64,
+    /// Acceleration roughness at 100 Hz of the minimum-jerk motion.
+    pub roughness_min_jerk: f64,
+    /// Acceleration roughness at 100 Hz of the real reach.
+    pub roughness_real: f64,
+    /// The training set's nearest-target reach of another person with the same task, if any.
+    pub other_person: Option<String>,
+    /// Its real reach vs this real reach: chord-removed RMS fingertip distance, metres.
+    pub chord_other_person: Option<f64>,
+    /// Outside methods' answers to this reach, measured as the generated one, by peer name.
+    #[serde(skip_serializing_if = "BTreeMap::is_empty")]
+    pub peers: BTreeMap<String, PeerMeasures>,
+}
+
+/// An outside method's answer to one reach, measured as the generated motion is.
+#[derive(Debug, Clone, Serialize)]
+pub struct PeerMeasures {
+    /// RMS joint distance to the real reach, rad.
+    pub rms: f64,
+    /// Mean fingertip distance to the real reach, metres.
+    pub path: f64,
+    /// Chord-removed RMS fingertip distance to the real reach, metres.
+    pub chord: f64,
+    /// Torque cost, N²·m²·s.
+    pub torque: f64,
+    /// Squared-jerk cost, rad²/s⁵.
+    pub jerk: f64,
+    /// Acceleration roughness at 100 Hz.
+    pub roughness: f64,
+}
+
+/// Means of a peer's measures over a set of cases.
+#[derive(Debug, Clone, Serialize)]
+pub struct PeerSummary {
+    /// Mean RMS joint distance to the real reach, rad.
+    pub rms: f64,
+    /// Mean fingertip path distance, metres.
+    pub path: f64,
+    /// Mean chord-removed fingertip distance, metres.
+    pub chord: f64,
+    /// Mean torque cost.
+    pub torque: f64,
+    /// Mean acceleration roughness at 100 Hz.
+    pub roughness: f64,
 }
 
 /// Means over a set of cases.
@@ -134,6 +205,24 @@ pub struct LosoSummary {
     pub torque_min_jerk: f64,
     /// Mean torque cost, real.
     pub torque_real: f64,
+    /// Mean chord-removed fingertip distance, generated vs real, metres.
+    pub chord_generated: f64,
+    /// Mean chord-removed fingertip distance, minimum-jerk vs real, metres.
+    pub chord_min_jerk: f64,
+    /// Mean acceleration roughness at 100 Hz, generated.
+    pub roughness_generated: f64,
+    /// Mean acceleration roughness at 100 Hz, minimum-jerk.
+    pub roughness_min_jerk: f64,
+    /// Mean acceleration roughness at 100 Hz, real.
+    pub roughness_real: f64,
+    /// Mean chord-removed fingertip distance between the real reach and another person's doing the
+    /// same task, over the cases that have one, metres.
+    pub chord_other_person: Option<f64>,
+    /// Cases with another person's reach of the same task in their training set.
+    pub other_person_cases: usize,
+    /// Each peer's means, by name.
+    #[serde(skip_serializing_if = "BTreeMap::is_empty")]
+    pub peers: BTreeMap<String, PeerSummary>,
 }
 
 /// A request that failed, with the reason.
@@ -158,6 +247,25 @@ pub struct LosoReport {
     pub summaries: Vec<LosoSummary>,
     /// Reaches the generator refused.
     pub failures: Vec<LosoFailure>,
+    /// The outside methods added ([`LosoReport::add_peer`]): name → what made the answers.
+    #[serde(skip_serializing_if = "BTreeMap::is_empty")]
+    pub peers: BTreeMap<String, String>,
+    /// The distinct subjects, in order (for the summaries).
+    #[serde(skip)]
+    subjects: Vec<String>,
+    /// Per case, what a peer needs to answer it and the real reach to measure the answer against.
+    #[serde(skip)]
+    records: Vec<CaseRecord>,
+    /// Every training primitive of any case, by key.
+    #[serde(skip)]
+    training: BTreeMap<String, TrainingPrimitive>,
+}
+
+/// What a peer needs for one case, and the real reach it is measured against.
+#[derive(Debug, Clone)]
+struct CaseRecord {
+    input: CaseInput,
+    real: DMatrix<f64>,
 }
 
 /// The subject of a primitive: the text before the first `_` of its human source.
@@ -188,6 +296,15 @@ pub fn subject_of(primitive: &Primitive) -> Result<String, QualityError> {
     found.ok_or_else(|| QualityError::NoSubject {
         primitive: primitive.id.clone(),
     })
+}
+
+/// The task of a primitive id: the id without its subject prefix and its trial number
+/// (`ADL001_drink_reach_R_3` → `drink_reach_R`); `None` for an id without both.
+pub fn task_of(id: &str) -> Option<&str> {
+    let (_, rest) = id.split_once('_')?;
+    let (task, trial) = rest.rsplit_once('_')?;
+    (!task.is_empty() && !trial.is_empty() && trial.bytes().all(|b| b.is_ascii_digit()))
+        .then_some(task)
 }
 
 /// Samples of the real reach of a primitive: its generation-0 samples when kept, else its own.
@@ -308,8 +425,7 @@ where
         });
     }
     let mut data = model.make_data();
-    let mut cases = Vec::new();
-    let mut failures = Vec::new();
+    let mut out = Evaluated::default();
     for subject in &subjects {
         let kept: Vec<Primitive> = primitives
             .iter()
@@ -326,18 +442,10 @@ where
             .zip(&subjects_of)
             .filter(|(_, s)| *s == subject)
         {
-            evaluate_into(
-                model,
-                &mut data,
-                &fold,
-                held,
-                subject,
-                &mut cases,
-                &mut failures,
-            )?;
+            evaluate_into(model, &mut data, &fold, held, subject, &mut out)?;
         }
     }
-    Ok(LosoReport::new(structure, &subjects, cases, failures))
+    Ok(LosoReport::new(structure, subjects, out))
 }
 
 /// Held-out people: for every reach in `reaches` (the primitives of real reaches of people the
@@ -378,20 +486,11 @@ pub fn held_out_people(
         }
     }
     let mut data = model.make_data();
-    let mut cases = Vec::new();
-    let mut failures = Vec::new();
+    let mut out = Evaluated::default();
     for (held, subject) in reaches.iter().zip(&subjects_of) {
-        evaluate_into(
-            model,
-            &mut data,
-            database,
-            held,
-            subject,
-            &mut cases,
-            &mut failures,
-        )?;
+        evaluate_into(model, &mut data, database, held, subject, &mut out)?;
     }
-    Ok(LosoReport::new(structure, &subjects, cases, failures))
+    Ok(LosoReport::new(structure, subjects, out))
 }
 
 /// Each primitive's subject, and the distinct subjects in order.
@@ -406,6 +505,59 @@ fn subjects(primitives: &[Primitive]) -> Result<(Vec<String>, Vec<String>), Qual
     Ok((each, distinct))
 }
 
+/// What an evaluation has gathered so far.
+#[derive(Default)]
+struct Evaluated {
+    cases: Vec<LosoCase>,
+    failures: Vec<LosoFailure>,
+    records: Vec<CaseRecord>,
+    training: BTreeMap<String, TrainingPrimitive>,
+}
+
+impl Evaluated {
+    /// The keys of `database`'s primitives in the training table, adding those not there yet: the
+    /// id, or `subject/id` when the table already holds other samples under that id.
+    fn add_training(&mut self, subject: &str, database: &Database) -> Vec<String> {
+        database
+            .primitives()
+            .iter()
+            .map(|p| {
+                let entry = TrainingPrimitive {
+                    id: p.id.clone(),
+                    duration: p.trajectory.duration,
+                    samples: rows(&p.trajectory.samples),
+                };
+                match self.training.get(&p.id) {
+                    None => {
+                        self.training.insert(p.id.clone(), entry);
+                        p.id.clone()
+                    }
+                    Some(held) if *held == entry => p.id.clone(),
+                    Some(_) => {
+                        let key = format!("{subject}/{}", p.id);
+                        self.training.insert(
+                            key.clone(),
+                            TrainingPrimitive {
+                                id: key.clone(),
+                                ..entry
+                            },
+                        );
+                        key
+                    }
+                }
+            })
+            .collect()
+    }
+}
+
+/// The rows of a sample matrix.
+fn rows(samples: &DMatrix<f64>) -> Vec<Vec<f64>> {
+    samples
+        .row_iter()
+        .map(|row| row.iter().copied().collect())
+        .collect()
+}
+
 /// [`evaluate_case`] of one reach, recorded as a case or, when the generator refuses it, a failure.
 fn evaluate_into(
     model: &RobotModel,
@@ -413,12 +565,26 @@ fn evaluate_into(
     database: &Database,
     held: &Primitive,
     subject: &str,
-    cases: &mut Vec<LosoCase>,
-    failures: &mut Vec<LosoFailure>,
+    out: &mut Evaluated,
 ) -> Result<(), QualityError> {
     match evaluate_case(model, data, database, held, subject)? {
-        Ok(case) => cases.push(case),
-        Err(error) => failures.push(LosoFailure {
+        Ok((case, q0, qf)) => {
+            let training = out.add_training(subject, database);
+            out.records.push(CaseRecord {
+                input: CaseInput {
+                    subject: subject.to_owned(),
+                    primitive: held.id.clone(),
+                    target: held.condition,
+                    duration: case.duration,
+                    q0,
+                    qf,
+                    training,
+                },
+                real: real_samples(held).clone(),
+            });
+            out.cases.push(case);
+        }
+        Err(error) => out.failures.push(LosoFailure {
             subject: subject.to_owned(),
             primitive: held.id.clone(),
             error: error.to_string(),
@@ -427,6 +593,9 @@ fn evaluate_into(
     Ok(())
 }
 
+/// A case, its start posture and the final posture generation chose.
+type CaseAndEnds = (LosoCase, Vec<f64>, Vec<f64>);
+
 /// One held-out reach: `Ok(Err(_))` when the generator refuses the request.
 fn evaluate_case(
     model: &RobotModel,
@@ -434,7 +603,7 @@ fn evaluate_case(
     fold: &Database,
     held: &Primitive,
     subject: &str,
-) -> Result<Result<LosoCase, GenerateError>, QualityError> {
+) -> Result<Result<CaseAndEnds, GenerateError>, QualityError> {
     let real = real_samples(held);
     let duration = held.trajectory.duration;
     let real_trajectory = Trajectory::new(duration, real.clone())?;
@@ -470,7 +639,21 @@ fn evaluate_case(
         + (tip[1] - held.condition[1]).powi(2)
         + (tip[2] - held.condition[2]).powi(2))
     .sqrt();
-    Ok(Ok(LosoCase {
+    let real_path = fingertip_path(model, data, real)?;
+    let chord = |data: &mut RobotData, samples: &DMatrix<f64>| -> Result<f64, QualityError> {
+        Ok(chord_removed_rms(
+            &fingertip_path(model, data, samples)?,
+            &real_path,
+        ))
+    };
+    let chord_generated = chord(data, &generated.samples)?;
+    let chord_min_jerk = chord(data, &min_jerk.samples)?;
+    let other = other_person(fold, held, subject);
+    let chord_other_person = match other {
+        Some(p) => Some(chord(data, real_samples(p))?),
+        None => None,
+    };
+    let case = LosoCase {
         subject: subject.to_owned(),
         primitive: held.id.clone(),
         target: held.condition,
@@ -486,7 +669,37 @@ fn evaluate_case(
         jerk_min_jerk: min_jerk.squared_jerk_cost(),
         jerk_real: real_trajectory.squared_jerk_cost(),
         reach_error,
-    }))
+        chord_generated,
+        chord_min_jerk,
+        roughness_generated: roughness(generated)?,
+        roughness_min_jerk: roughness(&min_jerk)?,
+        roughness_real: roughness(&real_trajectory)?,
+        other_person: other.map(|p| p.id.clone()),
+        chord_other_person,
+        peers: BTreeMap::new(),
+    };
+    Ok(Ok((case, q0, qf)))
+}
+
+/// The primitive of `database` of another person than `subject` with `held`'s task whose target is
+/// nearest to `held`'s (the first of equals); `None` if there is none.
+fn other_person<'d>(
+    database: &'d Database,
+    held: &Primitive,
+    subject: &str,
+) -> Option<&'d Primitive> {
+    let task = task_of(&held.id)?;
+    let distance = |p: &Primitive| -> f64 {
+        (0..3)
+            .map(|i| (p.condition[i] - held.condition[i]).powi(2))
+            .sum()
+    };
+    database
+        .primitives()
+        .iter()
+        .filter(|p| task_of(&p.id) == Some(task))
+        .filter(|p| subject_of(p).is_ok_and(|s| s != subject))
+        .min_by(|a, b| distance(a).total_cmp(&distance(b)))
 }
 
 fn summarize(subject: &str, cases: &[&LosoCase]) -> Option<LosoSummary> {
@@ -494,46 +707,177 @@ fn summarize(subject: &str, cases: &[&LosoCase]) -> Option<LosoSummary> {
         return None;
     }
     let n = cases.len() as f64;
-    let mean = |f: fn(&LosoCase) -> f64| cases.iter().map(|c| f(c)).sum::<f64>() / n;
+    let mean = |f: &dyn Fn(&LosoCase) -> f64| cases.iter().map(|c| f(c)).sum::<f64>() / n;
+    let others: Vec<f64> = cases.iter().filter_map(|c| c.chord_other_person).collect();
+    // a peer's mean only over a set where every case has its answer (add_peer sees to that)
+    let names: Vec<&String> = cases[0].peers.keys().collect();
+    let peers = names
+        .into_iter()
+        .filter(|name| cases.iter().all(|c| c.peers.contains_key(*name)))
+        .map(|name| {
+            let of = |f: fn(&PeerMeasures) -> f64| mean(&|c: &LosoCase| f(&c.peers[name]));
+            let summary = PeerSummary {
+                rms: of(|p| p.rms),
+                path: of(|p| p.path),
+                chord: of(|p| p.chord),
+                torque: of(|p| p.torque),
+                roughness: of(|p| p.roughness),
+            };
+            (name.clone(), summary)
+        })
+        .collect();
     Some(LosoSummary {
         subject: subject.to_owned(),
         cases: cases.len(),
-        rms_generated: mean(|c| c.rms_generated),
-        rms_min_jerk: mean(|c| c.rms_min_jerk),
-        path_generated: mean(|c| c.path_generated),
-        path_min_jerk: mean(|c| c.path_min_jerk),
-        torque_generated: mean(|c| c.torque_generated),
-        torque_min_jerk: mean(|c| c.torque_min_jerk),
-        torque_real: mean(|c| c.torque_real),
+        rms_generated: mean(&|c| c.rms_generated),
+        rms_min_jerk: mean(&|c| c.rms_min_jerk),
+        path_generated: mean(&|c| c.path_generated),
+        path_min_jerk: mean(&|c| c.path_min_jerk),
+        torque_generated: mean(&|c| c.torque_generated),
+        torque_min_jerk: mean(&|c| c.torque_min_jerk),
+        torque_real: mean(&|c| c.torque_real),
+        chord_generated: mean(&|c| c.chord_generated),
+        chord_min_jerk: mean(&|c| c.chord_min_jerk),
+        roughness_generated: mean(&|c| c.roughness_generated),
+        roughness_min_jerk: mean(&|c| c.roughness_min_jerk),
+        roughness_real: mean(&|c| c.roughness_real),
+        chord_other_person: (!others.is_empty())
+            .then(|| others.iter().sum::<f64>() / others.len() as f64),
+        other_person_cases: others.len(),
+        peers,
     })
+}
+
+/// Per-subject means in `subjects` order, then the mean over all (subject `all`).
+fn summaries(subjects: &[String], cases: &[LosoCase]) -> Vec<LosoSummary> {
+    let mut summaries: Vec<LosoSummary> = subjects
+        .iter()
+        .filter_map(|s| {
+            let own: Vec<&LosoCase> = cases.iter().filter(|c| &c.subject == s).collect();
+            summarize(s, &own)
+        })
+        .collect();
+    let all: Vec<&LosoCase> = cases.iter().collect();
+    summaries.extend(summarize("all", &all));
+    summaries
 }
 
 impl LosoReport {
     /// A report from its cases: per-subject means in `subjects` order, then the mean over all.
-    fn new(
-        structure: &str,
-        subjects: &[String],
-        cases: Vec<LosoCase>,
-        failures: Vec<LosoFailure>,
-    ) -> Self {
-        let mut summaries: Vec<LosoSummary> = subjects
-            .iter()
-            .filter_map(|s| {
-                let own: Vec<&LosoCase> = cases.iter().filter(|c| &c.subject == s).collect();
-                summarize(s, &own)
-            })
-            .collect();
-        let all: Vec<&LosoCase> = cases.iter().collect();
-        summaries.extend(summarize("all", &all));
+    fn new(structure: &str, subjects: Vec<String>, out: Evaluated) -> Self {
         LosoReport {
             structure: structure.to_owned(),
-            cases,
-            summaries,
-            failures,
+            summaries: summaries(&subjects, &out.cases),
+            cases: out.cases,
+            failures: out.failures,
+            peers: BTreeMap::new(),
+            subjects,
+            records: out.records,
+            training: out.training,
         }
     }
 
-    /// The summaries as a Markdown table (distances in degrees and millimetres).
+    /// What an outside method needs to answer every case of this report (`--cases-out`): per case
+    /// the fold, the training primitives' keys, `q0`, the chosen `qf`, the duration; each training
+    /// primitive's samples once. `model` names the joints.
+    pub fn case_export(&self, model: &RobotModel) -> CaseExport {
+        CaseExport {
+            format: peers::CASES_FORMAT.to_owned(),
+            structure: self.structure.clone(),
+            grid_samples: GRID_SAMPLES,
+            joint_names: model.joint_names().to_vec(),
+            primitives: self.training.values().cloned().collect(),
+            cases: self.records.iter().map(|r| r.input.clone()).collect(),
+        }
+    }
+
+    /// Adds an outside method's answers as the peer `name`: every case must have exactly one
+    /// answer (101 knots of the robot's joints, finite) that starts at the case's `q0` and ends at
+    /// its `qf` within [`PEER_END_TOLERANCE`]; each is measured as the generated motion is (RMS joint
+    /// and fingertip distances to the real reach, chord-removed distance, torque cost, squared jerk,
+    /// roughness at 100 Hz) and the summaries gain the peer's means.
+    ///
+    /// # Errors
+    /// [`QualityError::Peer`] for a name that is empty or taken, a file of another format, a case
+    /// without an answer, an answer to no case, a duplicate, a wrong shape, a value that is not
+    /// finite, or ends away from the case's postures; robot and motion errors of the measures. The
+    /// report is unchanged on error.
+    pub fn add_peer(
+        &mut self,
+        model: &RobotModel,
+        name: &str,
+        file: &PeerFile,
+    ) -> Result<(), QualityError> {
+        if name.is_empty() || self.peers.contains_key(name) {
+            return Err(PeerError::Name {
+                peer: name.to_owned(),
+            }
+            .into());
+        }
+        let mut answers = file.by_case(name, model.nv())?;
+        let mut data = model.make_data();
+        let mut measured = Vec::with_capacity(self.records.len());
+        for record in &self.records {
+            let input = &record.input;
+            let answer = answers
+                .remove(&(input.subject.clone(), input.primitive.clone()))
+                .ok_or_else(|| PeerError::Missing {
+                    peer: name.to_owned(),
+                    subject: input.subject.clone(),
+                    primitive: input.primitive.clone(),
+                })?;
+            let samples = DMatrix::from_fn(GRID_SAMPLES, model.nv(), |k, j| answer.samples[k][j]);
+            for (which, row, posture) in [
+                ("starts", 0, &input.q0),
+                ("ends", GRID_SAMPLES - 1, &input.qf),
+            ] {
+                let gap = (0..model.nv())
+                    .map(|j| (samples[(row, j)] - posture[j]).abs())
+                    .fold(0.0, f64::max);
+                if gap > PEER_END_TOLERANCE {
+                    return Err(PeerError::Ends {
+                        peer: name.to_owned(),
+                        primitive: input.primitive.clone(),
+                        which,
+                        gap,
+                    }
+                    .into());
+                }
+            }
+            let trajectory = Trajectory::new(input.duration, samples)?;
+            let real = &record.real;
+            let real_path = fingertip_path(model, &mut data, real)?;
+            measured.push(PeerMeasures {
+                rms: rms_joint_distance(&trajectory.samples, real),
+                path: fingertip_path_distance(model, &mut data, &trajectory.samples, real)?,
+                chord: chord_removed_rms(
+                    &fingertip_path(model, &mut data, &trajectory.samples)?,
+                    &real_path,
+                ),
+                torque: torque_cost(model, &mut data, &trajectory)?,
+                jerk: trajectory.squared_jerk_cost(),
+                roughness: roughness(&trajectory)?,
+            });
+        }
+        if let Some(((subject, primitive), _)) = answers.into_iter().next() {
+            return Err(PeerError::Unknown {
+                peer: name.to_owned(),
+                subject,
+                primitive,
+            }
+            .into());
+        }
+        for (case, m) in self.cases.iter_mut().zip(measured) {
+            case.peers.insert(name.to_owned(), m);
+        }
+        self.peers.insert(name.to_owned(), file.method.clone());
+        self.summaries = summaries(&self.subjects, &self.cases);
+        Ok(())
+    }
+
+    /// The summaries as Markdown (distances in degrees and millimetres): the per-subject table,
+    /// then the mean over all reaches per method (generated, minimum jerk, each peer, the real
+    /// reach, another person doing the same task).
     pub fn markdown(&self) -> String {
         let mut out = String::new();
         out.push_str(&format!(
@@ -557,6 +901,77 @@ impl LosoReport {
                 s.torque_min_jerk,
                 s.torque_real
             ));
+        }
+        if let Some(all) = self.summaries.last() {
+            out.push('\n');
+            out.push_str(&self.methods_table(all));
+        }
+        out
+    }
+
+    /// One summary as a table of methods (columns) and measures (rows).
+    fn methods_table(&self, s: &LosoSummary) -> String {
+        let peers: Vec<(&String, &PeerSummary)> = s.peers.iter().collect();
+        let mut out = format!(
+            "| mean over {} reaches | generated | minimum jerk (quintic)",
+            s.cases
+        );
+        for (name, _) in &peers {
+            out.push_str(&format!(" | {name}"));
+        }
+        out.push_str(" | real | another person, same task |\n|---|---:|---:|");
+        out.push_str(&"---:|".repeat(peers.len() + 2));
+        out.push('\n');
+        let other = |f: f64| format!("{f:.1} ({} reaches)", s.other_person_cases);
+        let rows: [(&str, f64, f64, fn(&PeerSummary) -> f64, String, String); 5] = [
+            (
+                "fingertip path distance to the real reach, chord-removed RMS (mm)",
+                s.chord_generated * 1e3,
+                s.chord_min_jerk * 1e3,
+                |p| p.chord * 1e3,
+                "0".to_owned(),
+                s.chord_other_person
+                    .map_or_else(String::new, |c| other(c * 1e3)),
+            ),
+            (
+                "fingertip path distance to the real reach, mean (mm)",
+                s.path_generated * 1e3,
+                s.path_min_jerk * 1e3,
+                |p| p.path * 1e3,
+                "0".to_owned(),
+                String::new(),
+            ),
+            (
+                "RMS joint distance to the real reach (°)",
+                s.rms_generated.to_degrees(),
+                s.rms_min_jerk.to_degrees(),
+                |p| p.rms.to_degrees(),
+                "0".to_owned(),
+                String::new(),
+            ),
+            (
+                "torque cost ½∫‖τ‖²dt (N²m²s)",
+                s.torque_generated,
+                s.torque_min_jerk,
+                |p| p.torque,
+                format!("{:.2}", s.torque_real),
+                String::new(),
+            ),
+            (
+                "acceleration roughness at 100 Hz",
+                s.roughness_generated,
+                s.roughness_min_jerk,
+                |p| p.roughness,
+                format!("{:.2}", s.roughness_real),
+                String::new(),
+            ),
+        ];
+        for (label, generated, min_jerk, peer, real, other) in rows {
+            out.push_str(&format!("| {label} | {generated:.2} | {min_jerk:.2}"));
+            for (_, p) in &peers {
+                out.push_str(&format!(" | {:.2}", peer(p)));
+            }
+            out.push_str(&format!(" | {real} | {other} |\n"));
         }
         out
     }

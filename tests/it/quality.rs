@@ -258,3 +258,446 @@ fn quality_holdout_cli_prints_the_library_report() {
         "{stderr}"
     );
 }
+
+// ---- the hand-path measure, roughness, the other person, and the peer round trip ----
+
+use evomotion::quality::paths::{
+    chord_removed, chord_removed_rms, fingertip_chord_distance, fingertip_path, roughness,
+};
+use evomotion::quality::peers::{
+    CASES_FORMAT, CaseExport, PEER_FORMAT, PeerError, PeerFile, PeerTrajectory,
+};
+use nalgebra::{DMatrix, Vector3};
+
+/// A curved path on the 101 knots (no straight segment anywhere).
+fn curved_path() -> Vec<Vector3<f64>> {
+    (0..GRID_SAMPLES)
+        .map(|k| {
+            let s = k as f64 / (GRID_SAMPLES - 1) as f64;
+            Vector3::new(0.3 + 0.2 * s, 0.1 * (3.0 * s).sin(), 0.05 * s * s)
+        })
+        .collect()
+}
+
+#[test]
+fn chord_removed_distance_of_a_path_and_itself_plus_a_chord_is_zero() {
+    let a = curved_path();
+    // the same path moved and sheared by a straight line from start to end: only the chord differs
+    let b: Vec<Vector3<f64>> = a
+        .iter()
+        .enumerate()
+        .map(|(k, p)| {
+            let s = k as f64 / (GRID_SAMPLES - 1) as f64;
+            p + Vector3::new(0.1, -0.2, 0.3) + s * Vector3::new(-0.05, 0.4, 0.02)
+        })
+        .collect();
+    assert!(chord_removed_rms(&a, &a) == 0.0);
+    assert!(
+        chord_removed_rms(&a, &b) < 1e-15,
+        "{}",
+        chord_removed_rms(&a, &b)
+    );
+    // the chord-removed path starts and ends at zero
+    let c = chord_removed(&a);
+    assert!(c[0].norm() < 1e-15 && c[GRID_SAMPLES - 1].norm() < 1e-15);
+}
+
+#[test]
+fn chord_removed_distance_of_a_known_bump_is_its_rms() {
+    // b = a + h sin(πs) e plus any chord: the distance is h √(mean_k sin²(π k/100)) = h √(50/101)
+    let a = curved_path();
+    let h = 0.02;
+    let direction = Vector3::new(1.0, 2.0, -2.0) / 3.0;
+    let b: Vec<Vector3<f64>> = a
+        .iter()
+        .enumerate()
+        .map(|(k, p)| {
+            let s = k as f64 / (GRID_SAMPLES - 1) as f64;
+            p + h * (std::f64::consts::PI * s).sin() * direction + s * Vector3::new(0.0, 0.1, 0.0)
+        })
+        .collect();
+    let expected = h * (50.0_f64 / 101.0).sqrt();
+    let d = chord_removed_rms(&a, &b);
+    assert!((d - expected).abs() < 1e-12, "{d} vs {expected}");
+    // a constant offset is a chord too (p(0) and p(1) move with it): no distance
+    let shifted: Vec<Vector3<f64>> = a.iter().map(|p| p + Vector3::new(0.0, 0.0, 0.5)).collect();
+    assert!(chord_removed_rms(&a, &shifted) < 1e-15);
+}
+
+#[test]
+fn fingertip_chord_distance_follows_the_robot_and_is_zero_for_one_motion() {
+    let model = generate_common::default_model();
+    let mut data = model.make_data();
+    let rest = generate_common::rest_posture();
+    let mut bent = rest.clone();
+    bent[3] += 0.4;
+    // a: rest to bent by minimum jerk; b: the same with the elbow bowing out in the middle
+    let qa = min_jerk_samples(&rest, &bent, &[0.0; 7], &[0.0; 7]).expect("quintic");
+    let mut qb = qa.clone();
+    for k in 0..GRID_SAMPLES {
+        let s = k as f64 / (GRID_SAMPLES - 1) as f64;
+        qb[(k, 2)] += 0.2 * (std::f64::consts::PI * s).sin();
+    }
+    assert_eq!(
+        fingertip_chord_distance(&model, &mut data, &qa, &qa).expect("fk"),
+        0.0
+    );
+    let d = fingertip_chord_distance(&model, &mut data, &qa, &qb).expect("fk");
+    // by hand: same ends, so the chords agree and it is the RMS of the tip gaps
+    let pa = fingertip_path(&model, &mut data, &qa).expect("fk");
+    let pb = fingertip_path(&model, &mut data, &qb).expect("fk");
+    let by_hand = (pa
+        .iter()
+        .zip(&pb)
+        .map(|(x, y)| (x - y).norm_squared())
+        .sum::<f64>()
+        / GRID_SAMPLES as f64)
+        .sqrt();
+    assert!((d - by_hand).abs() < 1e-12 && d > 0.005, "{d} vs {by_hand}");
+}
+
+#[test]
+fn roughness_is_zero_for_constant_acceleration_and_two_sin_pi_f_over_fs_for_a_sine() {
+    use evomotion::motion::acceleration_roughness;
+    let constant: Vec<f64> = (0..101).flat_map(|_| [2.0, -0.5]).collect();
+    assert_eq!(acceleration_roughness(&constant, 2), 0.0);
+    let w = 2.0 * std::f64::consts::PI;
+    let sine: Vec<f64> = (0..=200)
+        .map(|k| -w * w * (w * k as f64 / 100.0).sin())
+        .collect();
+    let r = acceleration_roughness(&sine, 1);
+    let exact = 2.0 * (std::f64::consts::PI / 100.0).sin();
+    assert!((r - exact).abs() < 1e-3, "{r} vs {exact}");
+    // white-noise-like alternation is rough: a_k = (-1)^k gives 2
+    let alternating: Vec<f64> = (0..100)
+        .map(|k| if k % 2 == 0 { 1.0 } else { -1.0 })
+        .collect();
+    assert!((acceleration_roughness(&alternating, 1) - 2.0).abs() < 0.02);
+    // a 1 s quintic through the shared spline, at 100 Hz: smooth
+    let q = min_jerk_samples(&[0.0], &[1.0], &[0.0], &[0.0]).expect("quintic");
+    let t = evomotion::motion::Trajectory::new(1.0, q).expect("trajectory");
+    let smooth = roughness(&t).expect("resample");
+    assert!(smooth > 0.0 && smooth < 0.1, "{smooth}");
+}
+
+#[test]
+fn task_is_the_id_without_subject_and_trial() {
+    use evomotion::quality::task_of;
+    assert_eq!(task_of("ADL001_drink_reach_R_3"), Some("drink_reach_R"));
+    assert_eq!(task_of("ADL009_across_R_4"), Some("across_R"));
+    assert_eq!(task_of("syn-00"), None);
+    assert_eq!(task_of("ADL001_forward"), None);
+    assert_eq!(task_of("ADL001_forward_R_x"), None);
+}
+
+/// The synthetic snapshot with trial-style ids (`SYN03_grid_R_9`), so every reach has a task.
+fn synthetic_with_tasks() -> evomotion::snapshot::Snapshot {
+    use evomotion::database::{Database, Origin};
+    let mut snapshot = generate_common::synthetic_snapshot("general:6");
+    let primitives: Vec<_> = snapshot
+        .database
+        .primitives()
+        .iter()
+        .cloned()
+        .map(|mut p| {
+            if let Origin::Human { source } = &p.origin {
+                p.id = source.trim_end_matches(".csv").to_owned();
+            }
+            p
+        })
+        .collect();
+    snapshot.database = Database::new(primitives, *snapshot.database.spec()).expect("database");
+    snapshot
+}
+
+#[test]
+fn another_person_is_the_nearest_target_of_the_same_task_in_the_fold() {
+    let snapshot = synthetic_with_tasks();
+    let spec: StructureSpec = "general:6".parse().expect("spec");
+    let report = leave_one_subject_out(
+        &snapshot.model,
+        &snapshot.database,
+        "general:6",
+        with_structure(spec),
+    )
+    .expect("loso runs");
+    let mut data = snapshot.model.make_data();
+    let primitives = snapshot.database.primitives();
+    let by_id = |id: &str| primitives.iter().find(|p| p.id == id).expect("primitive");
+    for case in &report.cases {
+        let other = by_id(
+            case.other_person
+                .as_deref()
+                .expect("every reach has a task"),
+        );
+        let other_subject = subject_of(other).expect("subject");
+        assert_ne!(other_subject, case.subject);
+        // nearest by brute force over the other subjects' primitives
+        let d = |p: &evomotion::database::Primitive| {
+            (0..3)
+                .map(|i| (p.condition[i] - case.target[i]).powi(2))
+                .sum::<f64>()
+        };
+        let nearest = primitives
+            .iter()
+            .filter(|p| subject_of(p).expect("subject") != case.subject)
+            .map(d)
+            .fold(f64::INFINITY, f64::min);
+        assert_eq!(d(other), nearest);
+        let expected = fingertip_chord_distance(
+            &snapshot.model,
+            &mut data,
+            &other.trajectory.samples,
+            &by_id(&case.primitive).trajectory.samples,
+        )
+        .expect("fk");
+        assert!((case.chord_other_person.expect("distance") - expected).abs() < 1e-12);
+    }
+    let all = report.summaries.last().expect("overall row");
+    assert_eq!(all.other_person_cases, report.cases.len());
+    assert!(report.markdown().contains("another person, same task"));
+}
+
+/// A peer that answers every exported case by a quintic between its q0 and qf at rest.
+fn quintic_peer(export: &CaseExport) -> PeerFile {
+    let trajectories = export
+        .cases
+        .iter()
+        .map(|c| {
+            let nv = c.q0.len();
+            let q =
+                min_jerk_samples(&c.q0, &c.qf, &vec![0.0; nv], &vec![0.0; nv]).expect("quintic");
+            PeerTrajectory {
+                subject: c.subject.clone(),
+                primitive: c.primitive.clone(),
+                samples: (0..GRID_SAMPLES)
+                    .map(|k| (0..nv).map(|j| q[(k, j)]).collect())
+                    .collect(),
+            }
+        })
+        .collect();
+    PeerFile {
+        format: PEER_FORMAT.to_owned(),
+        method: "quintic at rest (test)".to_owned(),
+        trajectories,
+    }
+}
+
+#[test]
+fn case_export_and_peer_answers_round_trip_and_are_measured_like_the_generated_motion() {
+    use evomotion::database::torque_cost;
+    use evomotion::quality::QualityError;
+    let snapshot = synthetic_with_tasks();
+    let spec: StructureSpec = "general:6".parse().expect("spec");
+    let mut report = leave_one_subject_out(
+        &snapshot.model,
+        &snapshot.database,
+        "general:6",
+        with_structure(spec),
+    )
+    .expect("loso runs");
+    let export = report.case_export(&snapshot.model);
+    // the export survives JSON, and says what each fold trained on
+    let text = serde_json::to_string(&export).expect("json");
+    let back: CaseExport = serde_json::from_str(&text).expect("parse");
+    assert_eq!(back, export);
+    assert_eq!(export.format, CASES_FORMAT);
+    assert_eq!(export.cases.len(), report.cases.len());
+    assert_eq!(export.primitives.len(), 36);
+    let primitives = snapshot.database.primitives();
+    let mut data = snapshot.model.make_data();
+    for (case, input) in report.cases.iter().zip(&export.cases) {
+        assert_eq!(
+            (&case.subject, &case.primitive),
+            (&input.subject, &input.primitive)
+        );
+        assert_eq!(input.training.len(), 30);
+        assert!(
+            input
+                .training
+                .iter()
+                .all(|id| !id.starts_with(&input.subject))
+        );
+        let held = primitives
+            .iter()
+            .find(|p| p.id == input.primitive)
+            .expect("held");
+        assert_eq!(
+            input.q0,
+            held.trajectory
+                .samples
+                .row(0)
+                .iter()
+                .copied()
+                .collect::<Vec<_>>()
+        );
+        let tip =
+            evomotion::robot::tip_position(&snapshot.model, &mut data, &input.qf).expect("fk");
+        let target = Vector3::from(input.target);
+        assert!((tip - target).norm() < 1e-3);
+    }
+    let some = &export.primitives[0];
+    let original = primitives
+        .iter()
+        .find(|p| p.id == some.id)
+        .expect("primitive");
+    assert_eq!(some.samples[17][2], original.trajectory.samples[(17, 2)]);
+
+    // a peer's answers come back measured with the generated motion's measures
+    let peer = quintic_peer(&export);
+    let peer: PeerFile =
+        serde_json::from_str(&serde_json::to_string(&peer).expect("json")).expect("parse");
+    report
+        .add_peer(&snapshot.model, "rest-quintic", &peer)
+        .expect("peer fits");
+    for (case, answer) in report.cases.iter().zip(&peer.trajectories) {
+        let m = &case.peers["rest-quintic"];
+        let q = DMatrix::from_fn(GRID_SAMPLES, 7, |k, j| answer.samples[k][j]);
+        let real = &primitives
+            .iter()
+            .find(|p| p.id == case.primitive)
+            .expect("real")
+            .trajectory;
+        assert!((m.rms - evomotion::motion::rms_joint_distance(&q, &real.samples)).abs() < 1e-15);
+        let chord =
+            fingertip_chord_distance(&snapshot.model, &mut data, &q, &real.samples).expect("fk");
+        assert!((m.chord - chord).abs() < 1e-15);
+        let t = evomotion::motion::Trajectory::new(case.duration, q).expect("trajectory");
+        assert!(
+            (m.torque - torque_cost(&snapshot.model, &mut data, &t).expect("rnea")).abs() < 1e-12
+        );
+        assert!((m.roughness - roughness(&t).expect("resample")).abs() < 1e-15);
+    }
+    let all = report.summaries.last().expect("overall row");
+    let mean_chord = report
+        .cases
+        .iter()
+        .map(|c| c.peers["rest-quintic"].chord)
+        .sum::<f64>()
+        / report.cases.len() as f64;
+    assert!((all.peers["rest-quintic"].chord - mean_chord).abs() < 1e-15);
+    let table = report.markdown();
+    assert!(table.contains("| rest-quintic |"), "{table}");
+    assert!(
+        serde_json::to_value(&report).expect("json")["peers"]["rest-quintic"]
+            == "quintic at rest (test)"
+    );
+
+    // answers that do not fit are refused by name, and the report stays as it was
+    let mut missing = quintic_peer(&export);
+    let dropped = missing.trajectories.pop().expect("one");
+    let err = report
+        .add_peer(&snapshot.model, "short", &missing)
+        .expect_err("one missing");
+    assert!(
+        matches!(err, QualityError::Peer(PeerError::Missing { ref primitive, .. }) if *primitive == dropped.primitive)
+    );
+    let mut moved = quintic_peer(&export);
+    moved.trajectories[3].samples[100][4] += 0.01;
+    let err = report
+        .add_peer(&snapshot.model, "moved", &moved)
+        .expect_err("wrong end");
+    assert!(
+        matches!(
+            err,
+            QualityError::Peer(PeerError::Ends { which: "ends", .. })
+        ),
+        "{err}"
+    );
+    let mut short = quintic_peer(&export);
+    short.trajectories[0].samples.pop();
+    assert!(matches!(
+        report.add_peer(&snapshot.model, "rows", &short),
+        Err(QualityError::Peer(PeerError::Shape { rows: 100, .. }))
+    ));
+    let mut other_format = quintic_peer(&export);
+    other_format.format = "something/2".to_owned();
+    assert!(matches!(
+        report.add_peer(&snapshot.model, "format", &other_format),
+        Err(QualityError::Peer(PeerError::Format { .. }))
+    ));
+    assert!(matches!(
+        report.add_peer(&snapshot.model, "rest-quintic", &peer),
+        Err(QualityError::Peer(PeerError::Name { .. }))
+    ));
+    assert_eq!(report.peers.len(), 1);
+    assert!(report.cases.iter().all(|c| c.peers.len() == 1));
+}
+
+#[test]
+fn quality_cli_writes_cases_and_reads_a_peer_back() {
+    use evomotion::database::Database;
+    use evomotion::snapshot::Snapshot;
+    let dir = tempfile::tempdir().expect("temp dir");
+    let snapshot = synthetic_with_tasks();
+    let spec: StructureSpec = "general:6".parse().expect("spec");
+    let (_, new, seen) = split_first_subject(&snapshot);
+    let save = |name: &str, primitives: Vec<_>| {
+        let built = Snapshot::build(
+            Some(name.to_owned()),
+            None,
+            format!("{name} (quality peer test)"),
+            snapshot.model.urdf().to_string(),
+            "base_link",
+            "r_fingertip",
+            Database::new(primitives, spec).expect("database"),
+            None,
+        )
+        .expect("snapshot builds");
+        let path = dir.path().join(format!("{name}.json"));
+        built.save_atomic(&path).expect("save");
+        path
+    };
+    let db = save("seen", seen);
+    let reaches = save("new", new.clone());
+    let cases = dir.path().join("cases.json");
+    let run = |extra: &[&std::ffi::OsStr]| {
+        std::process::Command::new(env!("CARGO_BIN_EXE_evomotion"))
+            .args(["quality", "holdout", "--snapshot"])
+            .arg(&db)
+            .arg("--reaches")
+            .arg(&reaches)
+            .args(extra)
+            .output()
+            .expect("run evomotion")
+    };
+    let out = run(&["--cases-out".as_ref(), cases.as_os_str()]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let export: CaseExport =
+        serde_json::from_slice(&std::fs::read(&cases).expect("cases written")).expect("parse");
+    assert_eq!(export.cases.len(), new.len());
+    assert!(export.cases.iter().all(|c| c.training.len() == 30));
+    let peer_path = dir.path().join("peer.json");
+    std::fs::write(
+        &peer_path,
+        serde_json::to_vec(&quintic_peer(&export)).expect("json"),
+    )
+    .expect("write");
+    let arg = format!("quintic0={}", peer_path.display());
+    let out = run(&["--peer".as_ref(), arg.as_ref(), "--markdown".as_ref()]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let table = String::from_utf8(out.stdout).expect("utf-8");
+    assert!(
+        table.contains("| quintic0 |") && table.contains("chord-removed RMS"),
+        "{table}"
+    );
+    // a peer file for other reaches: a clear refusal, non-zero exit
+    let mut wrong = quintic_peer(&export);
+    wrong.trajectories[0].primitive = "nobody".to_owned();
+    std::fs::write(&peer_path, serde_json::to_vec(&wrong).expect("json")).expect("write");
+    let out = run(&["--peer".as_ref(), arg.as_ref()]);
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("has no trajectory for reach"), "{stderr}");
+    let out = run(&["--peer".as_ref(), "no-equals-sign".as_ref()]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("NAME=FILE"));
+}
