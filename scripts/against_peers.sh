@@ -1,0 +1,70 @@
+#!/usr/bin/env bash
+# docs/RESULTS.md "Against peers": generated vs the ProMP peer (DFKI movement_primitives 0.9.1, through
+# scripts/promp_peer.sh) vs minimum jerk (quintic) vs the real reach, on
+#   1. leave-one-subject-out on db_snapshots/human.json,
+#   2. leave-one-subject-out on db_snapshots/default.json (ProMP trained on the evolved primitives, and
+#      a second ProMP trained on the same ids' human reaches of human.json),
+#   3. the 4-unseen-people split: ADL009-ADL012 held out of import and evolution; generated from the
+#      8 people's database and from its evolution (6 generations), each with a ProMP trained on the
+#      database it is compared with.
+# Each table is the `--markdown` output of `evomotion quality loso|holdout --peer ...`; the case
+# exports, peer files and snapshots stay in the work folder for inspection.
+#
+#   scripts/against_peers.sh [WORK_DIR]          # default target/against-peers
+#   EVOMOTION_BIN=target/release/evomotion scripts/against_peers.sh
+#
+# Takes minutes: every ProMP is learned by the package's EM (one per LOSO fold), and the first run
+# builds the Python venv (see scripts/promp_peer.sh).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+WORK=${1:-target/against-peers}
+mkdir -p "$WORK"
+if [ -n "${EVOMOTION_BIN:-}" ]; then
+  BIN=$EVOMOTION_BIN
+else
+  cargo build --locked --bin evomotion
+  BIN=${CARGO_TARGET_DIR:-target}/debug/evomotion
+fi
+STAMP=2026-12-13T00:00:00Z
+
+# loso NAME SNAPSHOT [EXTRA_PEER_CASES]: cases, ProMP, table
+loso() {
+  local name=$1 snapshot=$2 human_cases=${3:-}
+  "$BIN" quality loso --snapshot "$snapshot" --cases-out "$WORK/$name-cases.json" >/dev/null
+  scripts/promp_peer.sh "$WORK/$name-cases.json" --out "$WORK/$name-promp.json"
+  local peers=(--peer "promp=$WORK/$name-promp.json")
+  if [ -n "$human_cases" ]; then
+    scripts/promp_peer.sh "$WORK/$name-cases.json" --primitives-from "$human_cases" \
+      --out "$WORK/$name-promp-human.json"
+    peers+=(--peer "promp-human=$WORK/$name-promp-human.json")
+  fi
+  "$BIN" quality loso --snapshot "$snapshot" "${peers[@]}" --markdown >"$WORK/$name.md"
+}
+
+# holdout NAME SNAPSHOT REACHES
+holdout() {
+  local name=$1 snapshot=$2 reaches=$3
+  "$BIN" quality holdout --snapshot "$snapshot" --reaches "$reaches" \
+    --cases-out "$WORK/$name-cases.json" >/dev/null
+  scripts/promp_peer.sh "$WORK/$name-cases.json" --out "$WORK/$name-promp.json"
+  "$BIN" quality holdout --snapshot "$snapshot" --reaches "$reaches" \
+    --peer "promp=$WORK/$name-promp.json" --markdown >"$WORK/$name.md"
+}
+
+loso loso-human db_snapshots/human.json
+loso loso-default db_snapshots/default.json "$WORK/loso-human-cases.json"
+
+"$BIN" demos import --exclude-subjects ADL009,ADL010,ADL011,ADL012 --id seen-8 \
+  --out "$WORK/seen8.json" >/dev/null
+"$BIN" demos import --subjects ADL009,ADL010,ADL011,ADL012 --id new-4 \
+  --out "$WORK/new4.json" >/dev/null
+"$BIN" evolve --from "$WORK/seen8.json" --generations 6 --id seen-8-evolved \
+  --created-at "$STAMP" --out "$WORK/seen8-evolved.json" >/dev/null
+holdout unseen4-human "$WORK/seen8.json" "$WORK/new4.json"
+holdout unseen4-evolved "$WORK/seen8-evolved.json" "$WORK/new4.json"
+
+for name in loso-human loso-default unseen4-human unseen4-evolved; do
+  printf '\n## %s\n\n' "$name"
+  cat "$WORK/$name.md"
+done
