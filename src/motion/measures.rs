@@ -83,7 +83,7 @@ pub fn rms_joint_distance(a: &DMatrix<f64>, b: &DMatrix<f64>) -> f64 {
 /// If `nv` is 0 or does not divide `accelerations.len()` (an internal invariant).
 pub fn acceleration_roughness(accelerations: &[f64], nv: usize) -> f64 {
     assert!(
-        nv > 0 && accelerations.len() % nv == 0,
+        nv > 0 && accelerations.len().is_multiple_of(nv),
         "accelerations are whole samples of nv joints"
     );
     let samples = accelerations.len() / nv;

@@ -593,6 +593,16 @@ fn evaluate_into(
     Ok(())
 }
 
+/// A row of the methods table: label, generated, minimum jerk, a peer's value, real, another person.
+type MethodsRow = (
+    &'static str,
+    f64,
+    f64,
+    fn(&PeerSummary) -> f64,
+    String,
+    String,
+);
+
 /// A case, its start posture and the final posture generation chose.
 type CaseAndEnds = (LosoCase, Vec<f64>, Vec<f64>);
 
@@ -924,7 +934,7 @@ impl LosoReport {
         out.push_str(&"---:|".repeat(peers.len() + 2));
         out.push('\n');
         let other = |f: f64| format!("{f:.1} ({} reaches)", s.other_person_cases);
-        let rows: [(&str, f64, f64, fn(&PeerSummary) -> f64, String, String); 5] = [
+        let rows: [MethodsRow; 5] = [
             (
                 "fingertip path distance to the real reach, chord-removed RMS (mm)",
                 s.chord_generated * 1e3,
