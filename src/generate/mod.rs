@@ -65,7 +65,6 @@ pub mod basis;
 mod error;
 pub mod optimize;
 pub mod plan;
-pub mod quality;
 pub mod request;
 pub mod respond;
 pub mod solve;

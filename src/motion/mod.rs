@@ -13,7 +13,7 @@
 //!   boundary conditions at any basis rank;
 //! - `conditioning`: the PCA as a Gaussian prior, boundary conditions met by the coefficients of
 //!   least prior-weighted norm ([`condition_joint`]);
-//! - `measures`: torque cost, squared jerk, RMS joint distance.
+//! - `measures`: torque cost, squared jerk, RMS joint distance, acceleration roughness.
 
 mod basis;
 mod boundary;
@@ -37,7 +37,9 @@ pub use boundary::{
 };
 pub use conditioning::{DEFAULT_BREADTH, Prior, condition_joint, hermite_path};
 pub use error::MotionError;
-pub use measures::{grid_times, rms_joint_distance, squared_jerk_cost, torque_cost};
+pub use measures::{
+    acceleration_roughness, grid_times, rms_joint_distance, squared_jerk_cost, torque_cost,
+};
 pub use trajectory::{Boundary, Interpolant, MAX_RESAMPLED_SAMPLES, Resampled, Trajectory};
 
 #[cfg(test)]
