@@ -6,13 +6,31 @@
 use std::fmt;
 use std::net::SocketAddr;
 use std::path::PathBuf;
-use std::str::FromStr;
 use std::time::Duration;
 
 /// Largest accepted request body for JSON routes by default (1 MiB).
 pub const DEFAULT_BODY_LIMIT_BYTES: usize = 1 << 20;
 /// Largest accepted snapshot upload by default (64 MiB).
 pub const DEFAULT_UPLOAD_LIMIT_BYTES: usize = 64 << 20;
+
+/// Default listen address (loopback only).
+pub const DEFAULT_ADDR: &str = "127.0.0.1:8080";
+/// Default snapshot directory.
+pub const DEFAULT_SNAPSHOT_DIR: &str = "db_snapshots";
+/// Default evolve jobs admitted beyond the running ones.
+pub const DEFAULT_JOB_QUEUE: usize = 4;
+/// Default job worker threads.
+pub const DEFAULT_JOB_WORKERS: usize = 1;
+/// Default threads of one evolve job.
+pub const DEFAULT_EVOLVE_THREADS: usize = 1;
+/// Default nice value of the job worker threads.
+pub const DEFAULT_JOB_NICE: i32 = 10;
+/// Default request timeout, seconds.
+pub const DEFAULT_REQUEST_TIMEOUT_SECS: f64 = 30.0;
+/// Default header and keep-alive timeout, seconds.
+pub const DEFAULT_HEADER_TIMEOUT_SECS: f64 = 30.0;
+/// Default shutdown grace, seconds.
+pub const DEFAULT_SHUTDOWN_GRACE_SECS: u64 = 10;
 
 /// Shortest request or header timeout accepted, seconds.
 pub const MIN_TIMEOUT_SECS: f64 = 0.01;
@@ -23,12 +41,12 @@ pub const MAX_TIMEOUT_SECS: f64 = 3600.0;
 #[derive(Clone, Debug, clap::Args)]
 pub struct Config {
     /// Address to listen on (default 127.0.0.1:8080, loopback only; use 0.0.0.0:8080 for the LAN).
-    #[arg(long, env = "EVOMOTION_ADDR", default_value = "127.0.0.1:8080")]
+    #[arg(long, env = "EVOMOTION_ADDR", default_value = DEFAULT_ADDR)]
     pub addr: SocketAddr,
 
     /// Directory of snapshot files (`<id>.json`); job records live in its `jobs/` subdirectory
     /// (default `db_snapshots`).
-    #[arg(long, env = "EVOMOTION_SNAPSHOT_DIR", default_value = "db_snapshots")]
+    #[arg(long, env = "EVOMOTION_SNAPSHOT_DIR", default_value = DEFAULT_SNAPSHOT_DIR)]
     pub snapshot_dir: PathBuf,
 
     /// Snapshot to activate at start: an id in the snapshot directory or a path to a snapshot file
@@ -38,26 +56,26 @@ pub struct Config {
     pub snapshot: Option<String>,
 
     /// Evolve jobs admitted beyond the running ones before `POST /evolve` answers 429 (default 4).
-    #[arg(long, env = "EVOMOTION_JOB_QUEUE", default_value_t = 4)]
+    #[arg(long, env = "EVOMOTION_JOB_QUEUE", default_value_t = DEFAULT_JOB_QUEUE)]
     pub job_queue: usize,
 
     /// Job worker threads, i.e. evolve jobs that run at once (default 1).
-    #[arg(long, env = "EVOMOTION_JOB_WORKERS", default_value_t = 1)]
+    #[arg(long, env = "EVOMOTION_JOB_WORKERS", default_value_t = DEFAULT_JOB_WORKERS)]
     pub job_workers: usize,
 
     /// Threads one evolve job uses for its offspring (default 1, so two cores keep one for requests).
-    #[arg(long, env = "EVOMOTION_EVOLVE_THREADS", default_value_t = 1)]
+    #[arg(long, env = "EVOMOTION_EVOLVE_THREADS", default_value_t = DEFAULT_EVOLVE_THREADS)]
     pub evolve_threads: usize,
 
     /// Most generations one evolve job may ask for, 1 to 1000 (default 1000); a larger
     /// `generations` is answered 422. Lets an operator bound what one job may cost.
-    #[arg(long, env = "EVOMOTION_MAX_GENERATIONS", default_value_t = 1000)]
+    #[arg(long, env = "EVOMOTION_MAX_GENERATIONS", default_value_t = crate::evolve::MAX_GENERATIONS)]
     pub max_generations: u32,
 
     /// Nice value (0..=19) of the job worker threads, so evolution yields to request handling
     /// (default 10); the evolution's own compute threads go lower still, to the lowest priority
     /// (nice 19).
-    #[arg(long, env = "EVOMOTION_JOB_NICE", default_value_t = 10)]
+    #[arg(long, env = "EVOMOTION_JOB_NICE", default_value_t = DEFAULT_JOB_NICE)]
     pub job_nice: i32,
 
     /// Largest request body on JSON routes, bytes (default 1048576 = 1 MiB).
@@ -71,17 +89,26 @@ pub struct Config {
     /// Time a request may take, body upload included, before it is answered 503 with
     /// `Retry-After`, seconds, fractions allowed, 0.01 to 3600 (default 30; event streams are exempt
     /// once their headers are sent). A timed-out batch stops computing its remaining items.
-    #[arg(long, env = "EVOMOTION_REQUEST_TIMEOUT_SECS", default_value_t = 30.0)]
+    #[arg(long, env = "EVOMOTION_REQUEST_TIMEOUT_SECS", default_value_t = DEFAULT_REQUEST_TIMEOUT_SECS)]
     pub request_timeout_secs: f64,
 
     /// Time a client may take to send a request head, and an idle keep-alive connection may stay
     /// open, seconds, fractions allowed, 0.01 to 3600 (default 30); then the connection is closed.
-    #[arg(long, env = "EVOMOTION_HEADER_TIMEOUT_SECS", default_value_t = 30.0)]
+    #[arg(long, env = "EVOMOTION_HEADER_TIMEOUT_SECS", default_value_t = DEFAULT_HEADER_TIMEOUT_SECS)]
     pub header_timeout_secs: f64,
 
     /// Time shutdown waits for in-flight requests and cancelled jobs, seconds (default 10).
-    #[arg(long, env = "EVOMOTION_SHUTDOWN_GRACE_SECS", default_value_t = 10)]
+    #[arg(long, env = "EVOMOTION_SHUTDOWN_GRACE_SECS", default_value_t = DEFAULT_SHUTDOWN_GRACE_SECS)]
     pub shutdown_grace_secs: u64,
+
+    /// Time after SIGTERM or ctrl-c during which the service still accepts and serves while
+    /// `/readyz` answers 503, so a load balancer's health checks take it out of rotation before the
+    /// listener closes, seconds, at most 3600 (default 0: the listener closes at once). Set it above
+    /// the balancer's detection time (docs/DEPLOY.md: 3 behind deploy/haproxy/haproxy.cfg, 10 on
+    /// Kubernetes).
+    /// The shutdown grace starts after it.
+    #[arg(long, env = "EVOMOTION_DRAIN_SECS", default_value_t = 0)]
+    pub drain_secs: u64,
 
     /// Run each `POST /generate` on tokio's blocking pool (`true`, the default: measured ~1.5x the
     /// throughput of inline on the shared 2-core machine, see benches/README.md) or inline on the
@@ -89,9 +116,8 @@ pub struct Config {
     #[arg(long, env = "EVOMOTION_GENERATE_OFFLOAD", default_value_t = true, action = clap::ArgAction::Set)]
     pub generate_offload: bool,
 
-    /// How many offloaded `POST /generate` computations run at once (default 0: one more than the
-    /// cores). The rest wait in arrival order. On this 2-core machine 3 measured p99 8.3–9.8 ms at
-    /// 5300–5550 req/s under 32 connections, against 12.6 ms at 5129 req/s unbounded (benches/README.md).
+    /// How many CPU-bound request computations (`/generate`, `/generate/batch` items, reports) run
+    /// at once (default 0: one more than the cores). The rest wait in arrival order.
     #[arg(long, env = "EVOMOTION_GENERATE_CONCURRENCY", default_value_t = 0)]
     pub generate_concurrency: usize,
 
@@ -120,7 +146,7 @@ pub struct Config {
     pub upload_concurrency: usize,
 
     /// Log format: `human` or `json` (default human; the level comes from `RUST_LOG`, default info).
-    #[arg(long, env = "EVOMOTION_LOG_FORMAT", default_value = "human")]
+    #[arg(long, env = "EVOMOTION_LOG_FORMAT", value_enum, default_value_t = LogFormat::Human)]
     pub log_format: LogFormat,
 
     /// Bearer token the admin routes require (evolve, cancel, upload, activate). When unset they
@@ -129,35 +155,13 @@ pub struct Config {
     pub admin_token: Option<AdminToken>,
 }
 
-/// How log lines are written.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+/// How log lines are written (parsed by clap: `human` or `json`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum LogFormat {
     /// Human-readable lines.
     Human,
     /// One JSON object per line.
     Json,
-}
-
-impl FromStr for LogFormat {
-    type Err = ConfigError;
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        match s {
-            "human" => Ok(Self::Human),
-            "json" => Ok(Self::Json),
-            other => Err(ConfigError::LogFormat {
-                got: other.to_owned(),
-            }),
-        }
-    }
-}
-
-impl fmt::Display for LogFormat {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(match self {
-            Self::Human => "human",
-            Self::Json => "json",
-        })
-    }
 }
 
 /// The admin bearer token; its `Debug` never shows the value.
@@ -194,12 +198,6 @@ impl fmt::Debug for AdminToken {
 /// A configuration value that cannot be used.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
-    /// `--log-format` is neither `human` nor `json`.
-    #[error("log format must be `human` or `json`, got `{got}`")]
-    LogFormat {
-        /// The value given.
-        got: String,
-    },
     /// A count or size that must be at least some minimum is smaller.
     #[error("{name} must be at least {min}, got {got}")]
     TooSmall {
@@ -256,16 +254,17 @@ impl Config {
             addr: SocketAddr::from(([127, 0, 0, 1], 0)),
             snapshot_dir: dir.into(),
             snapshot: None,
-            job_queue: 4,
-            job_workers: 1,
-            evolve_threads: 1,
-            max_generations: 1000,
-            job_nice: 10,
+            job_queue: DEFAULT_JOB_QUEUE,
+            job_workers: DEFAULT_JOB_WORKERS,
+            evolve_threads: DEFAULT_EVOLVE_THREADS,
+            max_generations: crate::evolve::MAX_GENERATIONS,
+            job_nice: DEFAULT_JOB_NICE,
             body_limit_bytes: DEFAULT_BODY_LIMIT_BYTES,
             upload_limit_bytes: DEFAULT_UPLOAD_LIMIT_BYTES,
-            request_timeout_secs: 30.0,
-            header_timeout_secs: 30.0,
-            shutdown_grace_secs: 10,
+            request_timeout_secs: DEFAULT_REQUEST_TIMEOUT_SECS,
+            header_timeout_secs: DEFAULT_HEADER_TIMEOUT_SECS,
+            shutdown_grace_secs: DEFAULT_SHUTDOWN_GRACE_SECS,
+            drain_secs: 0,
             generate_offload: true,
             generate_concurrency: 0,
             max_connections: 0,
@@ -308,7 +307,11 @@ impl Config {
         at_most("--job-workers", 64, self.job_workers as u64)?;
         at_most("--job-queue", 1024, self.job_queue as u64)?;
         at_least("--max-generations", 1, u64::from(self.max_generations))?;
-        at_most("--max-generations", 1000, u64::from(self.max_generations))?;
+        at_most(
+            "--max-generations",
+            u64::from(crate::evolve::MAX_GENERATIONS),
+            u64::from(self.max_generations),
+        )?;
         at_least("--evolve-threads", 1, self.evolve_threads as u64)?;
         at_most(
             "--generate-concurrency",
@@ -327,6 +330,7 @@ impl Config {
             }
         }
         at_most("--shutdown-grace-secs", 3600, self.shutdown_grace_secs)?;
+        at_most("--drain-secs", 3600, self.drain_secs)?;
         if !(0..=19).contains(&self.job_nice) {
             return Err(ConfigError::Nice { got: self.job_nice });
         }
@@ -370,6 +374,11 @@ impl Config {
         Duration::from_secs(self.shutdown_grace_secs)
     }
 
+    /// How long the service drains (still serving, not ready) before it stops accepting.
+    pub fn drain(&self) -> Duration {
+        Duration::from_secs(self.drain_secs)
+    }
+
     /// The effective configuration as one JSON object for the start-up log line; the admin token
     /// appears only as whether it is set.
     pub fn summary(&self) -> serde_json::Value {
@@ -387,13 +396,14 @@ impl Config {
             "request_timeout_secs": self.request_timeout_secs,
             "header_timeout_secs": self.header_timeout_secs,
             "shutdown_grace_secs": self.shutdown_grace_secs,
+            "drain_secs": self.drain_secs,
             "generate_offload": self.generate_offload,
             "generate_concurrency": self.effective_generate_concurrency(),
             "max_connections": self.max_connections,
             "max_event_streams": self.max_event_streams,
             "max_event_streams_per_job": self.max_event_streams_per_job,
             "upload_concurrency": self.upload_concurrency,
-            "log_format": self.log_format.to_string(),
+            "log_format": format!("{:?}", self.log_format).to_lowercase(),
             "admin_token_set": self.admin_token.is_some(),
         })
     }
@@ -440,6 +450,10 @@ mod tests {
         config.generate_concurrency = 5000;
         let err = config.validate().unwrap_err().to_string();
         assert!(err.contains("--generate-concurrency"), "{err}");
+        let mut config = Config::for_dir("x");
+        config.drain_secs = 3601;
+        let err = config.validate().unwrap_err().to_string();
+        assert!(err.contains("--drain-secs"), "{err}");
     }
 
     #[test]
@@ -474,8 +488,9 @@ mod tests {
 
     #[test]
     fn log_format_parses_only_known_names() {
-        assert_eq!("json".parse::<LogFormat>().unwrap(), LogFormat::Json);
-        assert!("xml".parse::<LogFormat>().is_err());
+        use clap::ValueEnum;
+        assert_eq!(LogFormat::from_str("json", false).unwrap(), LogFormat::Json);
+        assert!(LogFormat::from_str("xml", false).is_err());
         assert_eq!(AdminToken::new(""), None);
     }
 }

@@ -21,9 +21,9 @@ use std::path::{Path, PathBuf};
 use nalgebra::DMatrix;
 use serde::Serialize;
 
-use crate::generate::quality::{leave_one_subject_out, with_structure};
 use crate::generate::{GenerateError, GenerateRequest, GenerateResponse, StartState, generate};
 use crate::motion::rms_joint_distance;
+use crate::quality::{leave_one_subject_out, with_structure};
 use crate::robot::tip_position;
 use crate::snapshot::Snapshot;
 
@@ -212,6 +212,7 @@ pub fn report_request(target: [f64; 3], duration: f64, start: &[f64]) -> Generat
         }),
         end_velocities: None,
         optimize: false,
+        synthesis: Default::default(),
     }
 }
 

@@ -2,9 +2,11 @@
 
 mod auth;
 mod contract;
+mod drain;
 mod errors;
 mod faults;
 mod generate;
+mod haproxy;
 mod helpers;
 mod hot_swap;
 mod jobs;
