@@ -873,6 +873,10 @@ mod tests {
         upload: 4096,
     };
 
+    #[expect(
+        clippy::result_large_err,
+        reason = "the refusal is the problem written to the socket, as check_head returns it"
+    )]
     fn check(head: &str) -> Result<Option<(usize, Framing)>, Problem> {
         let mut scanned = 0;
         check_head(head.as_bytes(), &mut scanned, LIMITS)
