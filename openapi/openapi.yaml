@@ -420,7 +420,9 @@ paths:
         `http_requests_total{method,route,status}`, `http_request_duration_seconds{method,route}`
         (histogram), `evomotion_jobs{state}`, `evomotion_active_snapshot{id}` (1 for the active
         one), `evomotion_snapshots`, `evomotion_batch_items_abandoned_total` (batch items left
-        uncomputed because their request timed out or the client went away).
+        uncomputed because their request timed out or the client went away),
+        `evomotion_store_up{backend}` (1 while the store answers),
+        `evomotion_replica_active_snapshot{replica,id}` (1 for the snapshot this replica serves).
       responses:
         '200':
           description: Text exposition format 0.0.4.
@@ -510,6 +512,7 @@ components:
             - urn:evomotion:problem:not-ready
             - urn:evomotion:problem:timeout
             - urn:evomotion:problem:shutting-down
+            - urn:evomotion:problem:store-unavailable
             - urn:evomotion:problem:internal
         title: { type: string }
         status: { type: integer, minimum: 400, maximum: 599 }
@@ -860,5 +863,18 @@ components:
       type: object
       required: [status, snapshot]
       properties:
-        status: { type: string, enum: [ready] }
+        status:
+          type: string
+          enum: [ready, degraded]
+          description: |
+            `degraded` on a PostgreSQL store that is unreachable: `/generate` answers from the
+            snapshot in memory; admin routes answer 503 `store-unavailable` until it returns.
         snapshot: { $ref: '#/components/schemas/SnapshotRef' }
+        store:
+          type: object
+          description: The store (`--store`); present on a PostgreSQL store.
+          required: [backend, healthy, replica]
+          properties:
+            backend: { type: string, enum: [postgres] }
+            healthy: { type: boolean }
+            replica: { type: string, description: This replica's name (the owner of the jobs it runs). }

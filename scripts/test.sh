@@ -1,10 +1,22 @@
 #!/usr/bin/env bash
 # The whole test suite: formatting, lints, unit + integration tests, docs, the architecture rule,
-# and the property-based API test against a live server. Needs only Rust (and python3 for the API test).
+# and the property-based API test against a live server. Needs Rust, python3 for the API test, and
+# Debian's postgresql package for the fleet tests (installed here with apt when missing).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
 step() { printf '\n== %s\n' "$*"; }
+
+step "PostgreSQL server binaries (the fleet tests start a throwaway cluster)"
+if ! ls /usr/lib/postgresql/*/bin/initdb >/dev/null 2>&1; then
+  if [ "$(id -u)" -eq 0 ]; then
+    apt-get update
+    DEBIAN_FRONTEND=noninteractive apt-get install -y postgresql
+  else
+    echo "PostgreSQL is missing: run as root, or apt-get install -y postgresql"; exit 1
+  fi
+fi
+echo ok
 
 step "cargo fmt --check"
 cargo fmt --all -- --check

@@ -31,6 +31,19 @@ pub struct Config {
     #[arg(long, env = "EVOMOTION_SNAPSHOT_DIR", default_value = "db_snapshots")]
     pub snapshot_dir: PathBuf,
 
+    /// Where snapshots, the active pointer and jobs live: a directory (the default: the snapshot
+    /// directory, `--snapshot-dir`, as a single service) or a PostgreSQL URL
+    /// (`postgres://user@host:port/db`) that several replicas share; then `--snapshot-dir` is only
+    /// imported from at start (files the database lacks).
+    #[arg(long, env = "EVOMOTION_STORE")]
+    pub store: Option<String>,
+
+    /// With a PostgreSQL store: how long a replica's claim on a running job lasts without a
+    /// heartbeat before another replica records the job `interrupted`, seconds, 1 to 3600
+    /// (default 30; the heartbeat renews it every third of that).
+    #[arg(long, env = "EVOMOTION_JOB_LEASE_SECS", default_value_t = 30.0)]
+    pub job_lease_secs: f64,
+
     /// Snapshot to activate at start: an id in the snapshot directory or a path to a snapshot file
     /// (imported into the directory). Default: the id remembered from the last activation, else
     /// `default`. An explicit value that cannot be loaded stops the start.
@@ -212,6 +225,12 @@ pub enum ConfigError {
         /// The value given.
         got: f64,
     },
+    /// `--job-lease-secs` is outside 1..=3600 or not a number.
+    #[error("--job-lease-secs must be a number of seconds from 1 to 3600, got {got}")]
+    LeaseSecs {
+        /// The value given.
+        got: f64,
+    },
     /// The admin token is too short to be a secret.
     #[error("{} must be at least 16 characters long", AdminToken::ENV)]
     ShortToken,
@@ -225,6 +244,8 @@ impl Config {
             addr: SocketAddr::from(([127, 0, 0, 1], 0)),
             snapshot_dir: dir.into(),
             snapshot: None,
+            store: None,
+            job_lease_secs: 30.0,
             job_queue: 4,
             job_workers: 1,
             evolve_threads: 1,
@@ -292,6 +313,11 @@ impl Config {
             }
         }
         at_most("--shutdown-grace-secs", 3600, self.shutdown_grace_secs)?;
+        if !(self.job_lease_secs.is_finite() && (1.0..=3600.0).contains(&self.job_lease_secs)) {
+            return Err(ConfigError::LeaseSecs {
+                got: self.job_lease_secs,
+            });
+        }
         if !(0..=19).contains(&self.job_nice) {
             return Err(ConfigError::Nice { got: self.job_nice });
         }
@@ -331,6 +357,8 @@ impl Config {
             "addr": self.addr.to_string(),
             "snapshot_dir": self.snapshot_dir.display().to_string(),
             "snapshot": self.snapshot,
+            "store": crate::fleet::StoreUrl::describe(self.store.as_deref()),
+            "job_lease_secs": self.job_lease_secs,
             "job_queue": self.job_queue,
             "job_workers": self.job_workers,
             "evolve_threads": self.evolve_threads,

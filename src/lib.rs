@@ -10,6 +10,7 @@ pub mod config;
 pub mod database;
 pub mod demos;
 pub mod evolve;
+pub mod fleet;
 pub mod generate;
 pub mod http;
 pub mod jobs;

@@ -1,4 +1,5 @@
-//! `evomotion snapshot inspect|verify|restructure`: look into, check and restructure snapshot files.
+//! `evomotion snapshot inspect|verify|restructure|push|pull`: look into, check and restructure
+//! snapshot files, and move them in and out of a PostgreSQL store.
 //!
 //! Every command prints one JSON document on stdout. `verify` exits 0 with `{"ok":true,…}` or
 //! exits 1 with `{"ok":false,…,"error":…}` naming the problem (also on stderr).
@@ -32,6 +33,26 @@ pub enum SnapshotCommand {
     Verify {
         /// The snapshot file.
         file: PathBuf,
+    },
+    /// Store a snapshot file in a PostgreSQL store (verified first; the same snapshot again is a
+    /// no-op, another snapshot under a stored id is refused).
+    Push {
+        /// The snapshot file.
+        file: PathBuf,
+        /// The store: `postgres://user@host:port/db`.
+        #[arg(long, env = "EVOMOTION_STORE")]
+        store: String,
+    },
+    /// Write a snapshot of a PostgreSQL store to a file (verified, written atomically).
+    Pull {
+        /// The snapshot id.
+        id: String,
+        /// The store: `postgres://user@host:port/db`.
+        #[arg(long, env = "EVOMOTION_STORE")]
+        store: String,
+        /// Where to write it.
+        #[arg(long)]
+        out: PathBuf,
     },
     /// Write a copy of a snapshot with another database structure (its parent is the source).
     Restructure {
@@ -79,6 +100,53 @@ pub fn run(args: SnapshotArgs) -> anyhow::Result<()> {
                 Err(anyhow::Error::new(e).context(format!("verifying snapshot {}", file.display())))
             }
         },
+        SnapshotCommand::Push { file, store } => {
+            let bytes =
+                std::fs::read(&file).with_context(|| format!("reading {}", file.display()))?;
+            let snapshot = Snapshot::from_json_bytes(&bytes)
+                .with_context(|| format!("verifying snapshot {}", file.display()))?;
+            let url = postgres_url(&store)?;
+            let inserted = block_on(async {
+                let pool = crate::fleet::connect(&url, 1).await?;
+                let client = pool.get().await?;
+                let by = format!(
+                    "evomotion snapshot push ({})",
+                    crate::fleet::replica::replica_name()
+                );
+                crate::fleet::snapshots::insert(&client, &snapshot, &bytes, &by).await
+            })?
+            .context("storing the snapshot")?;
+            print_json(&json!({
+                "ok": true,
+                "id": snapshot.id,
+                "checksum": snapshot.checksum,
+                "stored": match inserted {
+                    crate::snapshot::store::Inserted::Created => "created",
+                    crate::snapshot::store::Inserted::Unchanged => "unchanged",
+                },
+                "bytes": bytes.len(),
+            }))
+        }
+        SnapshotCommand::Pull { id, store, out } => {
+            let url = postgres_url(&store)?;
+            let bytes = block_on(async {
+                let pool = crate::fleet::connect(&url, 1).await?;
+                let client = pool.get().await?;
+                crate::fleet::snapshots::content(&client, &id).await
+            })?
+            .with_context(|| format!("reading snapshot `{id}` from the store"))?;
+            let snapshot = Snapshot::from_json_bytes(&bytes)
+                .with_context(|| format!("verifying stored snapshot `{id}`"))?;
+            crate::snapshot::write_atomic(&out, &bytes)
+                .with_context(|| format!("writing {}", out.display()))?;
+            print_json(&json!({
+                "ok": true,
+                "id": snapshot.id,
+                "checksum": snapshot.checksum,
+                "out": out,
+                "bytes": bytes.len(),
+            }))
+        }
         SnapshotCommand::Restructure {
             from,
             structure,
@@ -121,6 +189,27 @@ pub fn run(args: SnapshotArgs) -> anyhow::Result<()> {
             }))
         }
     }
+}
+
+/// `--store` for push and pull: only a PostgreSQL URL (a directory store is a plain copy).
+fn postgres_url(store: &str) -> anyhow::Result<String> {
+    match crate::fleet::StoreUrl::parse(Some(store), std::path::Path::new("")) {
+        crate::fleet::StoreUrl::Postgres(url) => Ok(url),
+        crate::fleet::StoreUrl::Directory(_) => anyhow::bail!(
+            "--store must be a postgres:// URL (a directory store needs no push or pull: copy the \
+             file), got `{}`",
+            crate::fleet::StoreUrl::describe(Some(store))
+        ),
+    }
+}
+
+/// Runs `future` on a small runtime of its own.
+fn block_on<T>(future: impl std::future::Future<Output = T>) -> anyhow::Result<T> {
+    let runtime = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .context("starting the async runtime")?;
+    Ok(runtime.block_on(future))
 }
 
 fn print_json(value: &serde_json::Value) -> anyhow::Result<()> {

@@ -225,6 +225,11 @@ pub async fn serve(
             "connections still open after the grace period are dropped"
         );
     }
+    if let Some(fleet) = &state.fleet
+        && !fleet.drain(grace).await
+    {
+        tracing::warn!("fleet jobs did not record their end within the grace period");
+    }
     let jobs = Arc::clone(&state.jobs);
     let stopped = tokio::task::spawn_blocking(move || jobs.shutdown(grace))
         .await

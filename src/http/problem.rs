@@ -49,6 +49,8 @@ pub mod types {
     pub const TIMEOUT: &str = "urn:evomotion:problem:timeout";
     /// The service is shutting down (503).
     pub const SHUTTING_DOWN: &str = "urn:evomotion:problem:shutting-down";
+    /// The PostgreSQL store is unreachable; retry after the `Retry-After` seconds (503).
+    pub const STORE_UNAVAILABLE: &str = "urn:evomotion:problem:store-unavailable";
     /// Something failed inside the service (500).
     pub const INTERNAL: &str = "urn:evomotion:problem:internal";
 
@@ -71,6 +73,7 @@ pub mod types {
         NOT_READY,
         TIMEOUT,
         SHUTTING_DOWN,
+        STORE_UNAVAILABLE,
         INTERNAL,
     ];
 }

@@ -37,6 +37,8 @@ pub struct AppState {
     /// every request and most of all the tail; it also bounds the blocking threads `/generate`
     /// can hold.
     pub compute: Arc<tokio::sync::Semaphore>,
+    /// The fleet store (`--store postgres://…`), `None` on the directory store.
+    pub fleet: Option<Arc<crate::fleet::Fleet>>,
 }
 
 /// Why the service could not start.
@@ -48,6 +50,9 @@ pub enum StartupError {
     /// The snapshot directory or the requested snapshot is unusable.
     #[error("snapshot store: {0}")]
     Store(#[from] StoreError),
+    /// The PostgreSQL store is unusable.
+    #[error("fleet store: {0}")]
+    Fleet(#[from] crate::fleet::FleetError),
     /// The job records or workers are unusable.
     #[error("jobs: {0}")]
     Jobs(#[from] JobError),
@@ -68,7 +73,12 @@ impl AppState {
     /// See [`StartupError`].
     pub fn new(config: Config) -> Result<Self, StartupError> {
         config.validate()?;
-        let (store, skipped) = SnapshotStore::open(&config.snapshot_dir)?;
+        let snapshot_dir =
+            match crate::fleet::StoreUrl::parse(config.store.as_deref(), &config.snapshot_dir) {
+                crate::fleet::StoreUrl::Postgres(url) => return Self::new_fleet(config, url),
+                crate::fleet::StoreUrl::Directory(dir) => dir,
+            };
+        let (store, skipped) = SnapshotStore::open(&snapshot_dir)?;
         for s in &skipped {
             tracing::warn!(file = %s.path.display(), error = %s.error, "snapshot file skipped");
         }
@@ -81,11 +91,11 @@ impl AppState {
                 "snapshot active"
             ),
             None => tracing::warn!(
-                dir = %config.snapshot_dir.display(),
+                dir = %snapshot_dir.display(),
                 "no snapshot to activate: the service is not ready until one is uploaded and activated"
             ),
         }
-        let (registry, skipped) = JobRegistry::open(config.snapshot_dir.join("jobs"))?;
+        let (registry, skipped) = JobRegistry::open(snapshot_dir.join("jobs"))?;
         for s in &skipped {
             tracing::warn!(file = %s.path.display(), problem = %s.problem, "job record skipped");
         }
@@ -113,6 +123,65 @@ impl AppState {
             shutdown: CancellationToken::new(),
             reports: Arc::new(ReportCache::new(REPORT_CACHE_ENTRIES, REPORT_QUEUE)),
             compute,
+            fleet: None,
+        })
+    }
+
+    /// [`AppState::new`] on a PostgreSQL store: the replica's serving copy and the fleet tasks.
+    /// The directory job service exists but is idle (jobs run through the fleet); its records and
+    /// the snapshot cache's directory are a private scratch directory under the temp dir, so the
+    /// snapshot directory may be read-only.
+    fn new_fleet(config: Config, url: String) -> Result<Self, StartupError> {
+        let runtime = tokio::runtime::Handle::try_current().map_err(|e| {
+            crate::fleet::FleetError::Unavailable(format!("the fleet store needs a runtime: {e}"))
+        })?;
+        let scratch = std::env::temp_dir().join(format!(
+            "evomotion-replica-{}",
+            uuid::Uuid::new_v4().simple()
+        ));
+        let (store, _) = SnapshotStore::open(scratch.join("snapshots"))?;
+        let store = Arc::new(store);
+        let shutdown = CancellationToken::new();
+        let fleet = crate::fleet::Fleet::start(
+            crate::fleet::replica::FleetOptions {
+                url,
+                import_dir: config.snapshot_dir.clone(),
+                requested: config.snapshot.clone(),
+                lease_secs: config.job_lease_secs,
+                workers: config.job_workers,
+                queue: config.job_queue,
+                evolve_threads: config.evolve_threads,
+            },
+            Arc::clone(&store),
+            shutdown.clone(),
+            &runtime,
+        )?;
+        let (registry, _) = JobRegistry::open(scratch.join("jobs"))?;
+        let jobs = JobService::start(
+            Arc::new(registry),
+            Arc::clone(&store),
+            &JobServiceOptions {
+                workers: 1,
+                queue: 0,
+                evolve_threads: 1,
+                nice: config.job_nice,
+            },
+        )?;
+        let document: serde_json::Value = serde_yaml::from_str(OPENAPI_YAML)?;
+        let openapi = Bytes::from(serde_json::to_vec(&document)?);
+        let compute = Arc::new(tokio::sync::Semaphore::new(
+            config.effective_generate_concurrency(),
+        ));
+        Ok(Self {
+            config,
+            store,
+            jobs: Arc::new(jobs),
+            metrics: super::metrics::handle(),
+            openapi,
+            shutdown,
+            reports: Arc::new(ReportCache::new(REPORT_CACHE_ENTRIES, REPORT_QUEUE)),
+            compute,
+            fleet: Some(fleet),
         })
     }
 }

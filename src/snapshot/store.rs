@@ -291,6 +291,26 @@ impl SnapshotStore {
         Ok(entry.snapshot)
     }
 
+    /// Holds an already verified snapshot in memory only (no file is written): how a replica on a
+    /// PostgreSQL store keeps its copy of what the database holds (`crate::fleet`). Replaces an
+    /// entry of the same id.
+    pub fn cache(&self, snapshot: Arc<Snapshot>, size_bytes: u64) -> Entry {
+        let entry = Entry {
+            path: PathBuf::from(format!("postgres:{}", snapshot.id)),
+            snapshot,
+            size_bytes,
+        };
+        self.write()
+            .insert(entry.snapshot.id.clone(), entry.clone());
+        entry
+    }
+
+    /// Makes `snapshot` the active one in memory only (one atomic swap; nothing is remembered on
+    /// disk): the fleet's activation, whose record is in the database.
+    pub fn swap_active(&self, snapshot: Arc<Snapshot>) {
+        self.active.store(Some(snapshot));
+    }
+
     /// The id remembered by the last activation, if the file exists.
     pub fn remembered_active(&self) -> Option<String> {
         let text = fs::read_to_string(self.dir.join(ACTIVE_FILE)).ok()?;

@@ -194,7 +194,10 @@ fn answers() -> Value {
 fn differences(path: &str, expected: &Value, got: &Value, out: &mut Vec<String>) {
     match (expected, got) {
         (Value::Number(a), Value::Number(b)) => {
-            let (a, b) = (a.as_f64().unwrap_or(f64::NAN), b.as_f64().unwrap_or(f64::NAN));
+            let (a, b) = (
+                a.as_f64().unwrap_or(f64::NAN),
+                b.as_f64().unwrap_or(f64::NAN),
+            );
             let scale = a.abs().max(b.abs()).max(1e-12);
             if (a - b).abs() > TOLERANCE * scale {
                 out.push(format!("{path}: expected {a:e}, got {b:e}"));
@@ -202,7 +205,11 @@ fn differences(path: &str, expected: &Value, got: &Value, out: &mut Vec<String>)
         }
         (Value::Array(a), Value::Array(b)) => {
             if a.len() != b.len() {
-                out.push(format!("{path}: {} items expected, {} got", a.len(), b.len()));
+                out.push(format!(
+                    "{path}: {} items expected, {} got",
+                    a.len(),
+                    b.len()
+                ));
             } else {
                 for (i, (x, y)) in a.iter().zip(b).enumerate() {
                     differences(&format!("{path}[{i}]"), x, y, out);

@@ -9,6 +9,7 @@ mod demos_retarget;
 mod evolve_common;
 mod evolve_operator;
 mod evolve_run;
+mod fleet;
 mod generate_cli;
 mod generate_common;
 mod generate_core;

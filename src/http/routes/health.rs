@@ -26,17 +26,47 @@ pub async fn readyz(State(state): State<Arc<AppState>>) -> Result<Response, Prob
         ));
     }
     let active = state.store.active().ok_or_else(Problem::not_ready)?;
-    Ok(axum::Json(json!({
+    let mut body = json!({
         "status": "ready",
         "snapshot": { "id": active.id, "checksum": active.checksum },
-    }))
-    .into_response())
+    });
+    if let Some(fleet) = &state.fleet {
+        // degraded, not unready: /generate still answers from the snapshot in memory
+        let healthy = fleet.is_healthy();
+        if !healthy {
+            body["status"] = json!("degraded");
+        }
+        body["store"] = json!({
+            "backend": "postgres",
+            "healthy": healthy,
+            "replica": fleet.replica(),
+        });
+    }
+    Ok(axum::Json(body).into_response())
 }
 
 /// Prometheus text exposition: request metrics plus jobs by state and the active snapshot.
 pub async fn metrics(State(state): State<Arc<AppState>>) -> Response {
-    for (job_state, count) in state.jobs.registry().counts() {
-        metrics::gauge!("evomotion_jobs", "state" => job_state.as_str()).set(count as f64);
+    match &state.fleet {
+        None => {
+            for (job_state, count) in state.jobs.registry().counts() {
+                metrics::gauge!("evomotion_jobs", "state" => job_state.as_str()).set(count as f64);
+            }
+            metrics::gauge!("evomotion_store_up", "backend" => "directory").set(1.0);
+        }
+        Some(fleet) => {
+            // fleet-wide counts; left as they were while the store is unreachable
+            if fleet.is_healthy()
+                && let Ok(counts) = fleet.job_counts().await
+            {
+                for (job_state, count) in counts {
+                    metrics::gauge!("evomotion_jobs", "state" => job_state.as_str())
+                        .set(count as f64);
+                }
+            }
+            let up = if fleet.is_healthy() { 1.0 } else { 0.0 };
+            metrics::gauge!("evomotion_store_up", "backend" => "postgres").set(up);
+        }
     }
     let active = state.store.active_id();
     let entries = state.store.list();
@@ -45,6 +75,14 @@ pub async fn metrics(State(state): State<Arc<AppState>>) -> Response {
         let is_active = active.as_deref() == Some(entry.snapshot.id.as_str());
         metrics::gauge!("evomotion_active_snapshot", "id" => entry.snapshot.id.clone())
             .set(if is_active { 1.0 } else { 0.0 });
+        if let Some(fleet) = &state.fleet {
+            metrics::gauge!(
+                "evomotion_replica_active_snapshot",
+                "replica" => fleet.replica().to_owned(),
+                "id" => entry.snapshot.id.clone()
+            )
+            .set(if is_active { 1.0 } else { 0.0 });
+        }
     }
     state.metrics.run_upkeep();
     let mut response = state.metrics.render().into_response();

@@ -127,6 +127,9 @@ pub async fn jobs_create(
         tolerance,
         activate: body.activate.unwrap_or(false),
     };
+    if let Some(fleet) = &state.fleet {
+        return super::fleet::submit(fleet, spec).await;
+    }
     let jobs = Arc::clone(&state.jobs);
     let record = tokio::task::spawn_blocking(move || jobs.submit(spec, source, structure))
         .await
@@ -140,8 +143,11 @@ pub async fn jobs_create(
 }
 
 /// `{"jobs": [...]}`, oldest first.
-pub async fn jobs_list(State(state): State<Arc<AppState>>) -> Response {
-    axum::Json(json!({ "jobs": state.jobs.registry().list() })).into_response()
+pub async fn jobs_list(State(state): State<Arc<AppState>>) -> Result<Response, Problem> {
+    if let Some(fleet) = &state.fleet {
+        return super::fleet::list(fleet).await;
+    }
+    Ok(axum::Json(json!({ "jobs": state.jobs.registry().list() })).into_response())
 }
 
 /// One job's record.
@@ -149,6 +155,9 @@ pub async fn jobs_get(
     State(state): State<Arc<AppState>>,
     Path(id): Path<String>,
 ) -> Result<Response, Problem> {
+    if let Some(fleet) = &state.fleet {
+        return super::fleet::get(fleet, &id).await;
+    }
     let record = state
         .jobs
         .registry()
@@ -164,6 +173,9 @@ pub async fn jobs_cancel(
     State(state): State<Arc<AppState>>,
     Path(id): Path<String>,
 ) -> Result<Response, Problem> {
+    if let Some(fleet) = &state.fleet {
+        return super::fleet::cancel(fleet, &id).await;
+    }
     let jobs = Arc::clone(&state.jobs);
     let record = tokio::task::spawn_blocking(move || jobs.cancel(&id))
         .await
@@ -185,6 +197,9 @@ pub async fn jobs_events(
     State(state): State<Arc<AppState>>,
     Path(id): Path<String>,
 ) -> Result<Response, Problem> {
+    if let Some(fleet) = state.fleet.clone() {
+        return super::fleet::events(state, fleet, id).await;
+    }
     let changes = state
         .jobs
         .registry()

@@ -1,5 +1,6 @@
 //! Route handlers, one module per resource; each is registered in [`super::router`]'s table.
 
+pub mod fleet;
 pub mod generate;
 pub mod health;
 pub mod jobs;

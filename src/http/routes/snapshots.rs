@@ -105,6 +105,9 @@ pub async fn snapshots_upload(
     State(state): State<Arc<AppState>>,
     Body(bytes): Body,
 ) -> Result<Response, Problem> {
+    if let Some(fleet) = &state.fleet {
+        return super::fleet::upload(fleet, bytes.to_vec()).await;
+    }
     let store = Arc::clone(&state.store);
     let (entry, inserted) = tokio::task::spawn_blocking(move || store.insert_bytes(&bytes))
         .await
@@ -129,6 +132,9 @@ pub async fn snapshots_activate(
     State(state): State<Arc<AppState>>,
     Path(id): Path<String>,
 ) -> Result<Response, Problem> {
+    if let Some(fleet) = &state.fleet {
+        return super::fleet::activate(fleet, &id).await;
+    }
     let store = Arc::clone(&state.store);
     let activated = tokio::task::spawn_blocking(move || store.activate(&id))
         .await

@@ -294,9 +294,10 @@ async fn malformed_and_out_of_range_requests_are_4xx_problems() {
         });
     }
     // a snapshot file altered after it was written: refused, nothing stored
-    let mut tampered: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(crate::api::helpers::default_snapshot_path()).unwrap())
-            .unwrap();
+    let mut tampered: serde_json::Value = serde_json::from_slice(
+        &std::fs::read(crate::api::helpers::default_snapshot_path()).unwrap(),
+    )
+    .unwrap();
     tampered["id"] = json!("tampered");
     cases.push(json_case(
         "upload with a wrong checksum",

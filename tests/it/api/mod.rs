@@ -8,7 +8,7 @@ mod helpers;
 mod hot_swap;
 mod jobs;
 mod priority;
-mod process;
+pub mod process;
 mod regressions;
 mod report;
 mod restart;

@@ -14,7 +14,9 @@ use serde_json::{Value, json};
 use tokio::net::TcpStream;
 
 use crate::api::helpers::{default_snapshot_path, snapshot_dir};
-use crate::api::process::{ServeProcess, post_head, read_continue, read_response, spawn_serve, write};
+use crate::api::process::{
+    ServeProcess, post_head, read_continue, read_response, spawn_serve, write,
+};
 
 const GRACE_SECS: u64 = 10;
 
