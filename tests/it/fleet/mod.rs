@@ -499,6 +499,7 @@ async fn push_and_pull_round_trip_byte_for_byte_and_a_clashing_id_is_refused_by_
     let (ok, pushed, err) = cli(&["snapshot", "push", file, "--store", &pg.url]);
     assert!(ok, "{err}");
     assert_eq!(pushed["stored"], "created");
+    let id = pushed["id"].as_str().expect("id").to_owned();
     let (ok, again, _) = cli(&["snapshot", "push", file, "--store", &pg.url]);
     assert!(ok);
     assert_eq!(again["stored"], "unchanged");
@@ -507,7 +508,7 @@ async fn push_and_pull_round_trip_byte_for_byte_and_a_clashing_id_is_refused_by_
     let (ok, _, err) = cli(&[
         "snapshot",
         "pull",
-        "clustered_type2",
+        &id,
         "--store",
         &pg.url,
         "--out",
@@ -561,7 +562,7 @@ async fn push_and_pull_round_trip_byte_for_byte_and_a_clashing_id_is_refused_by_
     std::fs::copy(&clash_path, dir.path().join("clustered_type2.json")).unwrap();
     let lease = LEASE_SECS.to_string();
     let r = spawn_serve(dir, &["--store", &pg.url, "--job-lease-secs", &lease]).await;
-    let (_, shown) = get(&r, "/snapshots/clustered_type2").await;
+    let (_, shown) = get(&r, &format!("/snapshots/{id}")).await;
     assert_eq!(
         shown["checksum"],
         base.checksum.as_str(),
