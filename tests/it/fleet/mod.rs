@@ -554,7 +554,7 @@ async fn push_and_pull_round_trip_byte_for_byte_and_a_clashing_id_is_refused_by_
     ]);
     assert!(!ok);
     assert!(
-        err.contains("a different snapshot with id `clustered_type2`"),
+        err.contains(&format!("a different snapshot with id `{id}`")),
         "{err}"
     );
 
