@@ -389,6 +389,7 @@ async fn a_killed_replica_s_job_is_interrupted_within_the_lease_and_the_others_k
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_postgres_restart_under_load_fails_no_generate_and_admin_routes_recover() {
     let pg = Postgres::start();
+    let human = Snapshot::load(&shipped("human.json")).expect("shipped").id;
     let [a, b, c] = three(&pg).await;
     let stop = Arc::new(AtomicBool::new(false));
     let tasks = load(&[&a, &b, &c], 1, Arc::clone(&stop));
@@ -404,7 +405,7 @@ async fn a_postgres_restart_under_load_fails_no_generate_and_admin_routes_recove
     }
     let response = b
         .client
-        .post(b.url("/snapshots/human/activate"))
+        .post(b.url(&format!("/snapshots/{human}/activate")))
         .send()
         .await
         .expect("activate");
@@ -435,7 +436,7 @@ async fn a_postgres_restart_under_load_fails_no_generate_and_admin_routes_recove
     pg.start_server();
     let end = Instant::now() + Duration::from_secs(30);
     loop {
-        let (status, body) = activate(&b, "human").await;
+        let (status, body) = activate(&b, &human).await;
         if status == 200 {
             break;
         }
@@ -447,7 +448,7 @@ async fn a_postgres_restart_under_load_fails_no_generate_and_admin_routes_recove
     }
     for r in [&a, &b, &c] {
         eventually(r, "/readyz", Duration::from_secs(10), |v| {
-            v["status"] == "ready" && v["snapshot"]["id"] == "human"
+            v["status"] == "ready" && v["snapshot"]["id"] == human.as_str()
         })
         .await
         .expect("every replica recovers and follows the activation");
@@ -472,7 +473,7 @@ async fn a_postgres_restart_under_load_fails_no_generate_and_admin_routes_recove
     let name = replica_name(&a).await;
     assert!(
         metrics.contains(&format!(
-            "evomotion_replica_active_snapshot{{replica=\"{name}\",id=\"human\"}} 1"
+            "evomotion_replica_active_snapshot{{replica=\"{name}\",id=\"{human}\"}} 1"
         )),
         "{metrics}"
     );
