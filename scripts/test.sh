@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # The whole test suite: formatting, lints, unit + integration tests, docs, the architecture rule,
 # the property-based API test against a live server, and the deployment files (HAProxy config,
-# Kubernetes base). Needs Rust, python3 (API test, manifest validation) and kubectl; installs haproxy
-# with apt when it is missing and the script runs as root.
+# Kubernetes base). Needs Rust, python3 (API test, manifest validation) and kubectl; installs Debian's
+# haproxy and postgresql (the fleet tests start a throwaway cluster) with apt when they are missing
+# and the script runs as root.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -15,9 +16,11 @@ step "cargo clippy --all-targets -- -D warnings"
 cargo clippy --all-targets --locked -- -D warnings
 
 step "system packages the integration tests use"
-# haproxy: tests/it/api/haproxy.rs runs the shipped deploy/haproxy/haproxy.cfg (Debian's package)
+# haproxy: tests/it/api/haproxy.rs runs the shipped deploy/haproxy/haproxy.cfg (Debian's package);
+# postgresql: tests/it/fleet/ start a throwaway cluster with its initdb and pg_ctl
 missing=()
 command -v haproxy >/dev/null || [ -x /usr/sbin/haproxy ] || missing+=(haproxy)
+ls /usr/lib/postgresql/*/bin/initdb >/dev/null 2>&1 || missing+=(postgresql)
 if [ ${#missing[@]} -eq 0 ]; then
   echo "present"
 elif [ "$(id -u)" -eq 0 ] && command -v apt-get >/dev/null; then

@@ -202,6 +202,11 @@ pub async fn snapshots_upload(
         .iter()
         .map(|b| format!("{b:02x}"))
         .collect();
+    if let Some(fleet) = &state.fleet {
+        // the fleet verifies and stores the bytes in the database; the temporary file goes
+        let bytes = tokio::fs::read(&temp).await.map_err(io("reading", &temp))?;
+        return super::fleet::upload(fleet, bytes).await;
+    }
     let store = Arc::clone(&state.store);
     let verify = temp.clone();
     // from here the store removes or renames the temporary file itself
@@ -243,6 +248,9 @@ pub async fn snapshots_activate(
     State(state): State<Arc<AppState>>,
     Path(id): Path<String>,
 ) -> Result<Response, Problem> {
+    if let Some(fleet) = &state.fleet {
+        return super::fleet::activate(fleet, &id).await;
+    }
     let store = Arc::clone(&state.store);
     let activated = tokio::task::spawn_blocking(move || store.activate(&id))
         .await
