@@ -90,7 +90,20 @@ pub fn roughness(samples: &DMatrix<f64>) -> f64 {
     worst
 }
 
-/// The demonstrations that are glitches ([`GLITCH_FACTOR`] × the median [`roughness`]).
+/// The check after retargeting: the largest acceleration roughness
+/// ([`crate::motion::acceleration_roughness`] of the trial's grid spline at 100 Hz,
+/// [`Demonstration::smoothness`]) a demonstration may have to become a primitive. A 6 Hz low-passed
+/// human reach measures about 0.2 (DESIGN.md §6); frame-scale oscillation left by the IK
+/// measures 0.7–1.0. [`select_typical`] passes over rougher trials and `demos import` lists them.
+pub const ROUGHNESS_BOUND: f64 = 0.20;
+
+/// Whether `d` is above [`ROUGHNESS_BOUND`] (or its roughness could not be measured).
+pub fn too_rough(d: &Demonstration) -> bool {
+    !(d.smoothness.acceleration_roughness <= ROUGHNESS_BOUND)
+}
+
+/// The demonstrations that are glitches ([`GLITCH_FACTOR`] × the median [`roughness`]) or
+/// [`too_rough`].
 pub fn glitches(demos: &[Demonstration]) -> Vec<&Demonstration> {
     let values: Vec<f64> = demos.iter().map(|d| roughness(&d.samples)).collect();
     let mut sorted = values.clone();
@@ -101,7 +114,7 @@ pub fn glitches(demos: &[Demonstration]) -> Vec<&Demonstration> {
     demos
         .iter()
         .zip(&values)
-        .filter(|(_, r)| **r > GLITCH_FACTOR * median)
+        .filter(|(d, r)| **r > GLITCH_FACTOR * median || too_rough(d))
         .map(|(d, _)| d)
         .collect()
 }

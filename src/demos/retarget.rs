@@ -26,6 +26,21 @@
 //! the previous one; the first frame starts from an arm-hanging posture ([`start_posture`]) and is
 //! solved to convergence. A frame beyond reach simply gets the minimiser, the closest posture.
 //!
+//! **Smoothing.** Before anything is mapped, the elbow, wrist, fingertip and shoulder marker paths
+//! are low-passed zero-phase at [`RetargetConfig::lowpass_hz`] (6 Hz, [`super::filter`]). The IK
+//! then adds a temporal regulariser, a pull of weight `μ₂` toward the constant-velocity prediction
+//! `2 q_{k−1} − q_{k−2}` (a penalty on the frame's joint acceleration). The two pulls together are one
+//! pull of weight `√(μ² + μ₂²)` toward `(μ² q_{k−1} + μ₂² (2 q_{k−1} − q_{k−2})) / (μ² + μ₂²)`, from
+//! which each frame is also warm-started. Along a direction the tracked points fix with stiffness
+//! `w²ℓ²` the frame's solution is `α·(IK target) + (1 − α)·(prediction)` with
+//! `1 − α = μ₂² / (w²ℓ² + μ₂²)`: for the fingertip (`w = 1`, `ℓ ≈ 0.5 m`, `μ₂ = 0.1`) 4 %; for a
+//! direction only the elbow and wrist weights decide (the swivel, the forearm roll) about 80 %, a
+//! stable second-order recursion (poles of modulus `√(1 − α)` ≈ 0.9 per 10 ms frame, a time scale of
+//! about 0.1 s) that follows constant-velocity motion without lag and turns frame-to-frame jumps
+//! between nearly equal solutions into smooth transitions. The price on the shipped data is 1.6 mm
+//! more mean wrist residual (15.5 → 17.2 mm) and none at the fingertip. The check after it is
+//! [`super::import::ROUGHNESS_BOUND`].
+//!
 //! Cost: per iteration one forward-kinematics pass and three frame Jacobians, then an `nv × nv`
 //! Cholesky solve; no allocation after [`Retargeter::new`].
 
@@ -33,6 +48,7 @@ use nalgebra::{DMatrix, DVector, Vector3};
 
 use super::DemosError;
 use super::dataset::{Arm, TrialFrames, TrialInfo};
+use super::filter::{DEFAULT_CUTOFF_HZ, ZeroPhaseLowpass};
 use super::mapping::ArmMapping;
 use crate::robot::{
     FrameId, RobotData, RobotModel, forward_kinematics, frame_jacobian, frame_position,
@@ -120,6 +136,16 @@ pub struct RetargetConfig {
     pub first_frame_iterations: usize,
     /// Convergence: largest joint step, rad (default 1e-9).
     pub step_tolerance: f64,
+    /// Cutoff of the zero-phase low-pass applied to the elbow, wrist, fingertip and shoulder marker
+    /// paths before they are mapped and tracked, Hz (default 6, [`DEFAULT_CUTOFF_HZ`]; `None`: track
+    /// the raw markers). See [`super::filter`].
+    pub lowpass_hz: Option<f64>,
+    /// `μ₂`, the weight of the pull toward the constant-velocity prediction `2 q_{k−1} − q_{k−2}`,
+    /// m/rad (default 0.1, the smallest of 0.02, 0.05, 0.1 that leaves every (subject, task) of the
+    /// shipped data a repetition within [`super::import::ROUGHNESS_BOUND`]): a penalty on each frame's joint acceleration, the temporal
+    /// regularisation that keeps directions the targets leave free (or that jump between two nearly
+    /// equal IK solutions) from oscillating at the frame scale. See the module docs.
+    pub acceleration_smoothing: f64,
 }
 
 impl Default for RetargetConfig {
@@ -133,6 +159,8 @@ impl Default for RetargetConfig {
             max_iterations: 60,
             first_frame_iterations: 1000,
             step_tolerance: 1e-9,
+            lowpass_hz: Some(DEFAULT_CUTOFF_HZ),
+            acceleration_smoothing: 0.1,
         }
     }
 }
@@ -387,6 +415,8 @@ impl<'m> Retargeter<'m> {
         )?;
         let n = frames.len();
         let nv = self.model.nv();
+        let filtered = self.lowpass(trial, frames)?;
+        let frames = filtered.as_ref().unwrap_or(frames);
         let mut human = TrackedPaths::default();
         for k in 0..n {
             let s = &frames.shoulder[k];
@@ -398,6 +428,8 @@ impl<'m> Retargeter<'m> {
         let mut robot = TrackedPaths::default();
         let mut iterations = Vec::with_capacity(n);
         let mut previous = start_posture(self.model, &self.held);
+        let mut before: Option<Vec<f64>> = None;
+        let mut reference = vec![0.0; nv];
         for k in 0..n {
             let targets = [human.elbow[k], human.wrist[k], human.fingertip[k]];
             let (smoothing, limit, rate) = if k == 0 {
@@ -408,8 +440,30 @@ impl<'m> Retargeter<'m> {
                 let rate = self.config.velocity_limited.then_some(dt);
                 (self.config.smoothing, self.config.max_iterations, rate)
             };
+            // μ₁² ‖q − q_{k−1}‖² + μ₂² ‖q − (2q_{k−1} − q_{k−2})‖² is one pull of weight
+            // √(μ₁² + μ₂²) toward the weighted mean of the two postures (plus a constant)
+            let (pull, smoothing) = match (&before, k) {
+                (Some(b), k) if k >= 2 => {
+                    let (m1, m2) = (
+                        self.config.smoothing.powi(2),
+                        self.config.acceleration_smoothing.powi(2),
+                    );
+                    let total = m1 + m2;
+                    for j in 0..nv {
+                        let predicted = 2.0 * previous[j] - b[j];
+                        reference[j] = if total > 0.0 {
+                            (m1 * previous[j] + m2 * predicted) / total
+                        } else {
+                            previous[j]
+                        };
+                    }
+                    (&reference, total.sqrt())
+                }
+                _ => (&previous, smoothing),
+            };
             let weights = self.config.weights;
-            let (q, its) = self.solve(&targets, weights, &previous, smoothing, limit, rate)?;
+            let (q, its) =
+                self.solve(&targets, weights, &previous, pull, smoothing, limit, rate)?;
             for j in 0..nv {
                 postures[(k, j)] = q[j];
             }
@@ -418,7 +472,7 @@ impl<'m> Retargeter<'m> {
             robot.wrist.push(at[1]);
             robot.fingertip.push(at[2]);
             iterations.push(its);
-            previous = q;
+            before = Some(std::mem::replace(&mut previous, q));
         }
         Ok(Retargeted {
             trial: trial.clone(),
@@ -429,6 +483,37 @@ impl<'m> Retargeter<'m> {
             robot,
             iterations,
         })
+    }
+
+    /// The marker paths low-passed at [`RetargetConfig::lowpass_hz`] (`None` when no filter is
+    /// configured). The rate is the trial's mean frame rate, `(n − 1) / t_last` (the shipped trials
+    /// are at 100 Hz).
+    ///
+    /// # Errors
+    /// [`DemosError::BadCutoff`] if the cutoff is not below the trial's Nyquist frequency.
+    fn lowpass(
+        &self,
+        trial: &TrialInfo,
+        frames: &TrialFrames,
+    ) -> Result<Option<TrialFrames>, DemosError> {
+        let Some(cutoff_hz) = self.config.lowpass_hz else {
+            return Ok(None);
+        };
+        let n = frames.len();
+        let rate_hz = (n - 1) as f64 / frames.times[n - 1];
+        let filter =
+            ZeroPhaseLowpass::new(cutoff_hz, rate_hz).ok_or_else(|| DemosError::BadCutoff {
+                trial: trial.name.clone(),
+                cutoff_hz,
+                rate_hz,
+            })?;
+        Ok(Some(TrialFrames {
+            times: frames.times.clone(),
+            fingertip: filter.apply_points(&frames.fingertip),
+            wrist: filter.apply_points(&frames.wrist),
+            elbow: filter.apply_points(&frames.elbow),
+            shoulder: filter.apply_points(&frames.shoulder),
+        }))
     }
 
     /// The closest posture to the fingertip target alone (no elbow or wrist terms, no smoothing),
@@ -451,6 +536,7 @@ impl<'m> Retargeter<'m> {
         let (q, _) = self.solve(
             &targets,
             weights,
+            start,
             start,
             0.0,
             self.config.first_frame_iterations,
@@ -505,14 +591,20 @@ impl<'m> Retargeter<'m> {
         Ok(c)
     }
 
-    /// Levenberg–Marquardt with box constraints (active set) from `previous`; returns the solution
-    /// and the iterations used. The box is the joint limits, narrowed to `previous ± v_max·dt` when a
-    /// frame interval `rate_dt` is given.
+    /// Levenberg–Marquardt with box constraints (active set) from `pull` (clamped into the box),
+    /// with the smoothing term pulling toward `pull`; returns the solution and the iterations used.
+    /// The box is the joint limits, narrowed to `previous ± v_max·dt` when a frame interval `rate_dt`
+    /// is given.
+    #[expect(
+        clippy::too_many_arguments,
+        reason = "one private solver entry; the box (previous) and the pull target differ since the acceleration term"
+    )]
     fn solve(
         &mut self,
         targets: &FrameTargets,
         weights: TrackWeights,
         previous: &[f64],
+        pull: &[f64],
         smoothing: f64,
         max_iterations: usize,
         rate_dt: Option<f64>,
@@ -528,7 +620,7 @@ impl<'m> Retargeter<'m> {
                 }
             }
         }
-        self.solve_within(targets, w, previous, smoothing, max_iterations)
+        self.solve_within(targets, w, pull, smoothing, max_iterations)
     }
 
     /// The LM loop inside the box `[self.lo, self.hi]`.

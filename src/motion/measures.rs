@@ -1,4 +1,5 @@
-//! Quality measures of motions: torque cost, peak torque, squared jerk, RMS joint distance.
+//! Quality measures of motions: torque cost, peak torque, squared jerk, RMS joint distance,
+//! acceleration roughness.
 //!
 //! Quadrature is the trapezoid rule over whatever samples the torques were evaluated on (the 101
 //! grid samples inside the evolution, the output samples of a generated answer), as
@@ -76,4 +77,85 @@ pub fn rms_joint_distance(a: &DMatrix<f64>, b: &DMatrix<f64>) -> f64 {
     }
     let sum: f64 = a.iter().zip(b.iter()).map(|(x, y)| (x - y).powi(2)).sum();
     (sum / a.len() as f64).sqrt()
+}
+
+/// Acceleration roughness of a motion sampled at a fixed rate (dimensionless): the RMS of the
+/// sample-to-sample change of the accelerations over the RMS of the accelerations, every joint pooled,
+///
+/// ```text
+/// ρ = √( Σ_k Σ_j (a_{k+1,j} − a_{k,j})² / (K − 1) )  /  √( Σ_k Σ_j a_{k,j}² / K )
+/// ```
+///
+/// `accelerations` holds `K` samples of `nv` joints, row after row (as [`Resampled`]'s). It is 0 for
+/// a path of constant acceleration, `2 sin(π f / f_s)` for a sine of frequency `f` sampled at `f_s`
+/// (0.063 for 1 Hz at 100 Hz), and about √2 ≈ 1.41 for white noise (successive samples independent).
+/// Measured at 100 Hz (DESIGN.md §6): a human reach low-passed at 6 Hz gives about 0.2, frame-scale
+/// noise of the retargeting 0.7–1.0. 0 when there are fewer than 2 samples or every acceleration is 0.
+///
+/// [`Resampled`]: super::trajectory::Resampled
+///
+/// # Panics
+/// If `nv` is 0 or does not divide `accelerations.len()` (an internal invariant).
+pub fn acceleration_roughness(accelerations: &[f64], nv: usize) -> f64 {
+    assert!(
+        nv > 0 && accelerations.len() % nv == 0,
+        "accelerations are whole samples of nv joints"
+    );
+    let samples = accelerations.len() / nv;
+    if samples < 2 {
+        return 0.0;
+    }
+    let level = accelerations.iter().map(|a| a * a).sum::<f64>() / samples as f64;
+    if level == 0.0 {
+        return 0.0;
+    }
+    let change = accelerations
+        .iter()
+        .zip(&accelerations[nv..])
+        .map(|(a, b)| (b - a).powi(2))
+        .sum::<f64>()
+        / (samples - 1) as f64;
+    (change / level).sqrt()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn roughness_of_a_smooth_path_is_zero() {
+        // constant acceleration (a parabola), two joints
+        let a: Vec<f64> = (0..101).flat_map(|_| [2.0, -0.5]).collect();
+        assert_eq!(acceleration_roughness(&a, 2), 0.0);
+        assert_eq!(acceleration_roughness(&[0.0; 20], 2), 0.0);
+    }
+
+    #[test]
+    fn roughness_of_a_1_hz_sine_at_100_hz_is_0_06() {
+        // accelerations of sin(2π t) over two periods at 100 Hz
+        let w = 2.0 * std::f64::consts::PI;
+        let a: Vec<f64> = (0..=200)
+            .map(|k| -w * w * (w * k as f64 / 100.0).sin())
+            .collect();
+        let r = acceleration_roughness(&a, 1);
+        let exact = 2.0 * (std::f64::consts::PI / 100.0).sin();
+        assert!((r - exact).abs() < 1e-3, "{r} vs {exact}");
+        assert!((r - 0.063).abs() < 0.001, "{r}");
+    }
+
+    #[test]
+    fn roughness_of_white_noise_is_about_1_4() {
+        // deterministic pseudo-random uniform noise (LCG), 3 joints × 20000 samples
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let a: Vec<f64> = (0..60_000)
+            .map(|_| {
+                state = state
+                    .wrapping_mul(6_364_136_223_846_793_005)
+                    .wrapping_add(1_442_695_040_888_963_407);
+                (state >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+            })
+            .collect();
+        let r = acceleration_roughness(&a, 3);
+        assert!((r - 2f64.sqrt()).abs() < 0.02, "{r}");
+    }
 }

@@ -11,7 +11,7 @@
 //! - `basis`: per-joint PCA ([`JointBasis`], [`MotionBasis`]);
 //! - `boundary`: the paper's eq. 5 (online, 4×4) and eq. 1 (offline, a line of solutions), exact
 //!   boundary conditions at any basis rank;
-//! - `measures`: torque cost, peak torque, squared jerk, RMS joint distance.
+//! - `measures`: torque cost, peak torque, squared jerk, RMS joint distance, acceleration roughness.
 
 mod basis;
 mod boundary;
@@ -35,8 +35,8 @@ pub use boundary::{
 };
 pub use error::MotionError;
 pub use measures::{
-    grid_trapezoid_weights, peak_abs_torque, rms_joint_distance, squared_jerk_cost,
-    trapezoid_torque_cost, trapezoid_weights,
+    acceleration_roughness, grid_trapezoid_weights, peak_abs_torque, rms_joint_distance,
+    squared_jerk_cost, trapezoid_torque_cost, trapezoid_weights,
 };
 pub use trajectory::{Boundary, Interpolant, MAX_RESAMPLED_SAMPLES, Resampled, Trajectory};
 
