@@ -102,8 +102,7 @@ pub fn too_rough(d: &Demonstration) -> bool {
     !(d.smoothness.acceleration_roughness <= ROUGHNESS_BOUND)
 }
 
-/// The demonstrations that are glitches ([`GLITCH_FACTOR`] × the median [`roughness`]) or
-/// [`too_rough`].
+/// The demonstrations that are glitches ([`GLITCH_FACTOR`] × the median [`roughness`]).
 pub fn glitches(demos: &[Demonstration]) -> Vec<&Demonstration> {
     let values: Vec<f64> = demos.iter().map(|d| roughness(&d.samples)).collect();
     let mut sorted = values.clone();
@@ -114,16 +113,26 @@ pub fn glitches(demos: &[Demonstration]) -> Vec<&Demonstration> {
     demos
         .iter()
         .zip(&values)
-        .filter(|(d, r)| **r > GLITCH_FACTOR * median || too_rough(d))
+        .filter(|(_, r)| **r > GLITCH_FACTOR * median)
         .map(|(d, _)| d)
         .collect()
 }
 
-/// One demonstration per (subject, task): among the repetitions that are not [`glitches`] (all of
+/// One demonstration per (subject, task): among the repetitions that are not [`glitches`] nor
+/// [`too_rough`] (all of
 /// them if every one is), the one whose scaled target is the medoid of the group's targets (ties:
 /// the lower repetition number). Ordered by subject, then task.
 pub fn select_typical(demos: &[Demonstration]) -> Vec<&Demonstration> {
-    let glitched: Vec<&str> = glitches(demos).iter().map(|d| d.trial.as_str()).collect();
+    let glitched: Vec<&str> = glitches(demos)
+        .iter()
+        .map(|d| d.trial.as_str())
+        .chain(
+            demos
+                .iter()
+                .filter(|d| too_rough(d))
+                .map(|d| d.trial.as_str()),
+        )
+        .collect();
     let mut groups: BTreeMap<(&str, Task), Vec<&Demonstration>> = BTreeMap::new();
     for d in demos {
         groups

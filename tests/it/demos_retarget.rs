@@ -249,8 +249,11 @@ fn one_typical_repetition_per_subject_and_task_gives_36_primitives() {
 #[test]
 fn consistent_targets_are_tracked_exactly() {
     for (smoothing, bound) in [(0.0, 1e-6), (RetargetConfig::default().smoothing, 1e-3)] {
+        // the IK alone: no marker filter, no acceleration pull (they smooth the targets on purpose)
         let config = RetargetConfig {
             smoothing,
+            acceleration_smoothing: 0.0,
+            lowpass_hz: None,
             ..RetargetConfig::default()
         };
         let worst = track_consistent_targets(config);
