@@ -8,7 +8,7 @@ use std::sync::atomic::AtomicBool;
 use std::time::Instant;
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use evomotion::evolve::{EvolveOptions, OptimizerOptions, evolve_snapshot, offspring};
+use evomotion::evolve::{BandOptions, EvolveOptions, evolve_snapshot, offspring_in_band};
 use evomotion::snapshot::Snapshot;
 
 fn snapshot_path() -> PathBuf {
@@ -78,12 +78,12 @@ fn evolution(c: &mut Criterion) {
     let mut group = c.benchmark_group("operator");
     group.bench_function("one_offspring_of_primitive_0", |b| {
         b.iter(|| {
-            offspring(
+            offspring_in_band(
                 model,
                 &mut data,
                 &snapshot.database,
                 0,
-                &OptimizerOptions::default(),
+                &BandOptions::default(),
             )
             .expect("offspring")
         });

@@ -703,6 +703,15 @@ components:
           maximum: 1
           description: Stop when a generation improves the total cost by less than this fraction; default 1e-4.
         activate: { type: boolean, nullable: true, description: Activate the result on success; default false. }
+        max_path_deviation_mm:
+          type: number
+          nullable: true
+          minimum: 0
+          exclusiveMinimum: true
+          maximum: 500
+          description: >-
+            Band of each offspring's fingertip path around its human ancestor's (chord-removed RMS
+            fingertip distance, mm); survivors must stay inside it. Default 10.
     GenerationRow:
       type: object
       required: [generation, total_cost, mean_cost, survivors, human_drift]
@@ -712,6 +721,11 @@ components:
         mean_cost: { type: number }
         survivors: { type: integer }
         human_drift: { type: number, description: RMS joint distance to the human originals, rad }
+        mean_path_deviation_mm:
+          type: number
+          description: >-
+            Mean over the primitives of the chord-removed RMS fingertip distance to the human
+            originals, mm (absent in histories of format-version-1 snapshots).
     Job:
       type: object
       required: [id, state, created_at, request, progress, history, activated, cancel_requested]
@@ -733,6 +747,7 @@ components:
             seed: { type: integer }
             tolerance: { type: number }
             activate: { type: boolean }
+            max_path_deviation_mm: { type: number }
         progress:
           type: object
           required: [generation, generations, offspring_done, offspring_total, fraction]

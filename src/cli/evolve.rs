@@ -12,7 +12,10 @@ use anyhow::Context;
 use clap::Args;
 
 use crate::database::StructureSpec;
-use crate::evolve::{EvolveOptions, EvolveProgress, OptimizerOptions, evolve_snapshot};
+use crate::evolve::{
+    BandOptions, DEFAULT_MAX_PATH_DEVIATION_MM, EvolveOptions, EvolveProgress, OptimizerOptions,
+    evolve_snapshot,
+};
 use crate::snapshot::{GenerationRow, Snapshot};
 
 /// Arguments of `evomotion evolve`.
@@ -41,8 +44,12 @@ pub struct EvolveArgs {
     #[arg(long, default_value_t = EvolveOptions::default().tolerance)]
     pub tolerance: f64,
     /// Gauss–Newton iteration limit per offspring.
-    #[arg(long, default_value_t = OptimizerOptions::default().max_iterations)]
+    #[arg(long, default_value_t = BandOptions::default().max_iterations)]
     pub max_iterations: usize,
+    /// Band of each offspring's fingertip path around its human ancestor's: chord-removed RMS
+    /// fingertip distance, mm, in (0, 500].
+    #[arg(long, default_value_t = DEFAULT_MAX_PATH_DEVIATION_MM)]
+    pub max_path_deviation_mm: f64,
     /// Id of the new snapshot (default: derived from the input's id, structure and generations).
     #[arg(long)]
     pub id: Option<String>,
@@ -68,9 +75,11 @@ pub fn run(args: EvolveArgs) -> anyhow::Result<()> {
         threads: args.threads,
         seed: args.seed,
         structure: args.structure,
-        optimizer: OptimizerOptions {
+        optimizer: OptimizerOptions::default(),
+        band: BandOptions {
+            max_path_deviation_mm: args.max_path_deviation_mm,
             max_iterations: args.max_iterations,
-            ..OptimizerOptions::default()
+            ..BandOptions::default()
         },
         low_priority: false,
         id: args.id.clone(),
@@ -139,6 +148,7 @@ fn row_json(r: &GenerationRow) -> serde_json::Value {
         "mean_cost": r.mean_cost,
         "survivors": r.survivors,
         "human_drift": r.human_drift,
+        "mean_path_deviation_mm": r.mean_path_deviation_mm,
     })
 }
 
@@ -146,7 +156,7 @@ fn row_json(r: &GenerationRow) -> serde_json::Value {
 #[must_use]
 pub fn history_table(history: &[GenerationRow]) -> String {
     let mut out = String::from(
-        "generation  total_cost  mean_cost  drop_vs_gen0  survivors  human_drift_rad\n",
+        "generation  total_cost  mean_cost  drop_vs_gen0  survivors  human_drift_rad  hand_path_mm\n",
     );
     let first = history.first().map_or(0.0, |r| r.total_cost);
     for r in history {
@@ -156,8 +166,15 @@ pub fn history_table(history: &[GenerationRow]) -> String {
             0.0
         };
         out.push_str(&format!(
-            "{:>10}  {:>10.4}  {:>9.4}  {:>11.2}%  {:>9}  {:>15.5}\n",
-            r.generation, r.total_cost, r.mean_cost, drop, r.survivors, r.human_drift
+            "{:>10}  {:>10.4}  {:>9.4}  {:>11.2}%  {:>9}  {:>15.5}  {:>12}\n",
+            r.generation,
+            r.total_cost,
+            r.mean_cost,
+            drop,
+            r.survivors,
+            r.human_drift,
+            r.mean_path_deviation_mm
+                .map_or_else(|| "-".to_owned(), |d| format!("{d:.2}"))
         ));
     }
     out.pop();

@@ -1,11 +1,15 @@
 //! The evolutionary process (paper Fig. 1): generations of offspring, survivor selection, history.
 //!
-//! Generation g (≥ 1) makes one offspring per parent with the genetic operator
-//! ([`offspring`]), computed from generation g − 1 only, so the result does not depend on the
-//! order or the thread count. Survivor selection keeps the offspring iff it is feasible and strictly
-//! cheaper than its parent. The database fitness is the total torque cost; each generation adds a
-//! history row with the total and mean cost, the number of survivors and the human drift (RMS joint
-//! distance, rad, of every sample to the human original). The loop stops after
+//! Generation g (≥ 1) makes one offspring per parent with the human-anchored genetic operator
+//! ([`offspring_in_band`], see [`super::band`]), computed from generation g − 1 only, so the result
+//! does not depend on the order or the thread count. Survivor selection keeps the offspring iff it
+//! is feasible (joint, velocity and effort limits), its fingertip path is inside the band of
+//! [`EvolveOptions::band`] around its **human ancestor's** (not its parent's, so the band does not
+//! creep over generations), and it is strictly cheaper than its parent. The paper's one-scalar-per-
+//! joint operator stays available as [`offspring`]. The database fitness is the total torque cost;
+//! each generation adds a history row with the total and mean cost, the number of survivors, the
+//! human drift (RMS joint distance, rad, of every sample to the human original) and the mean
+//! hand-path deviation from the human originals (chord-removed RMS fingertip distance, mm). The loop stops after
 //! [`EvolveOptions::generations`] generations or when the relative improvement of the total falls
 //! below [`EvolveOptions::tolerance`].
 //!
@@ -20,6 +24,9 @@
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
 use super::EvolveError;
+use super::band::{
+    BandOptimum, BandOptions, correction_directions, hand_path, optimize_in_band, path_deviation_mm,
+};
 use super::operator::{LocalOptimum, OPERATOR_COMPONENTS, optimize_motion};
 use super::optimizer::OptimizerOptions;
 use crate::database::{Database, Origin, Primitive, StructureSpec, torque_cost};
@@ -44,8 +51,10 @@ pub struct EvolveOptions {
     pub seed: u64,
     /// Restructure the database before evolving (`None` keeps the input's structure).
     pub structure: Option<StructureSpec>,
-    /// Settings of the local optimiser.
+    /// Settings of the paper's local optimiser ([`offspring`]; recorded, not used by the run).
     pub optimizer: OptimizerOptions,
+    /// The human-anchored operator: band (`max_path_deviation_mm`), directions, iterations.
+    pub band: BandOptions,
     /// Lower the workers' OS scheduling priority (for a service that must keep answering).
     pub low_priority: bool,
     /// Id of the evolved snapshot; `None` derives one from its content (`snap-` + hash digits).
@@ -61,6 +70,7 @@ impl Default for EvolveOptions {
             seed: 0,
             structure: None,
             optimizer: OptimizerOptions::default(),
+            band: BandOptions::default(),
             low_priority: false,
             id: None,
         }
@@ -76,8 +86,9 @@ impl EvolveOptions {
             "tolerance": self.tolerance,
             "seed": self.seed,
             "structure": self.structure.map(|s| s.to_string()),
-            "operator_components": OPERATOR_COMPONENTS,
-            "optimizer": self.optimizer,
+            "operator": "band",
+            "max_path_deviation_mm": self.band.max_path_deviation_mm,
+            "band": self.band,
         })
     }
 }
@@ -179,6 +190,65 @@ pub fn offspring(
     )
 }
 
+/// One offspring of primitive `parent` by the human-anchored operator: directions from its
+/// selection's basis (every component up to `options.components`, plus bumps), the least-torque
+/// motion within the band around its human ancestor's hand path, started from the parent.
+///
+/// # Errors
+/// [`EvolveError::ParentIndex`] for an index out of range; the errors of [`optimize_in_band`] and
+/// of the basis fit.
+pub fn offspring_in_band(
+    model: &RobotModel,
+    data: &mut RobotData,
+    database: &Database,
+    parent: usize,
+    options: &BandOptions,
+) -> Result<BandOptimum, EvolveError> {
+    let primitives = database.primitives();
+    let Some(p) = primitives.get(parent) else {
+        return Err(EvolveError::ParentIndex {
+            index: parent,
+            count: primitives.len(),
+        });
+    };
+    let selection = database.select_for(parent);
+    let members: Vec<_> = selection
+        .indices
+        .iter()
+        .map(|&i| &primitives[i].trajectory)
+        .collect();
+    let basis = fit_motion_basis(&members, options.components)?;
+    let directions = correction_directions(&basis, options.components, options.bumps);
+    let ancestor = p.human.as_ref().unwrap_or(&p.trajectory.samples);
+    let anchor = hand_path(model, data, ancestor)?;
+    optimize_in_band(model, data, &directions, &p.trajectory, &anchor, options)
+}
+
+/// Mean over the primitives of the chord-removed RMS fingertip distance (mm) to the human
+/// original (0 for a primitive that is its own original).
+///
+/// # Errors
+/// [`EvolveError::Robot`] if the kinematics refuses a sample.
+pub fn mean_path_deviation_mm(
+    model: &RobotModel,
+    data: &mut RobotData,
+    database: &Database,
+) -> Result<f64, EvolveError> {
+    let primitives = database.primitives();
+    if primitives.is_empty() {
+        return Ok(0.0);
+    }
+    let mut sum = 0.0;
+    for p in primitives {
+        if let Some(h) = &p.human {
+            let a = hand_path(model, data, &p.trajectory.samples)?;
+            let b = hand_path(model, data, h)?;
+            sum += path_deviation_mm(&a, &b);
+        }
+    }
+    Ok(sum / primitives.len() as f64)
+}
+
 /// RMS joint distance (rad) of every primitive's samples to its human original (`human`, or the
 /// samples themselves when it has none, as at generation 0).
 #[must_use]
@@ -203,15 +273,22 @@ pub fn human_drift(database: &Database) -> f64 {
     }
 }
 
-fn history_row(database: &Database, generation: u32, survivors: usize) -> GenerationRow {
+fn history_row(
+    model: &RobotModel,
+    data: &mut RobotData,
+    database: &Database,
+    generation: u32,
+    survivors: usize,
+) -> Result<GenerationRow, EvolveError> {
     let total = database.total_cost();
-    GenerationRow {
+    Ok(GenerationRow {
         generation,
         total_cost: total,
         mean_cost: total / database.len() as f64,
         survivors,
         human_drift: human_drift(database),
-    }
+        mean_path_deviation_mm: Some(mean_path_deviation_mm(model, data, database)?),
+    })
 }
 
 /// Runs the evolution of `database` on `model` (see the module docs).
@@ -236,6 +313,7 @@ pub fn evolve_database(
             tolerance: options.tolerance,
         });
     }
+    options.band.validate()?;
     let mut current = match options.structure {
         Some(spec) => database.restructure(spec)?,
         None => database.clone(),
@@ -248,7 +326,7 @@ pub fn evolve_database(
     }
     current = current.with_primitives(primitives)?;
     let total = current.len();
-    let mut history = vec![history_row(&current, 0, 0)];
+    let mut history = vec![history_row(model, &mut data, &current, 0, 0)?];
     let mut stats = Vec::new();
     progress(&EvolveProgress {
         generation: 0,
@@ -280,7 +358,7 @@ pub fn evolve_database(
         }
         let done = AtomicUsize::new(0);
         let parents = &current;
-        let results: Vec<Option<Result<LocalOptimum, EvolveError>>> = pool.install(|| {
+        let results: Vec<Option<Result<BandOptimum, EvolveError>>> = pool.install(|| {
             use rayon::prelude::*;
             (0..total)
                 .into_par_iter()
@@ -293,7 +371,7 @@ pub fn evolve_database(
                         // the stored cost is the database's own `torque_cost` of the offspring
                         // (the optimiser's sum agrees to rounding), so selection and history
                         // compare numbers computed one way
-                        let result = offspring(model, data, parents, i, &options.optimizer)
+                        let result = offspring_in_band(model, data, parents, i, &options.band)
                             .and_then(|mut child| {
                                 child.cost = torque_cost(model, data, &child.trajectory)?;
                                 Ok(child)
@@ -339,7 +417,10 @@ pub fn evolve_database(
             if child.feasible {
                 gen_stats.feasible += 1;
             }
-            if child.feasible && child.cost < parent.cost {
+            // the operator only accepts steps inside the limits and the band; checked again here
+            // against the ancestor with the same measure the history uses
+            let in_band = child.path_deviation_mm <= options.band.max_path_deviation_mm;
+            if child.feasible && in_band && child.cost < parent.cost {
                 survivors += 1;
                 next.push(Primitive {
                     id: parent.id.clone(),
@@ -360,7 +441,7 @@ pub fn evolve_database(
         }
         let previous_total = current.total_cost();
         current = current.with_primitives(next)?;
-        let row = history_row(&current, generation, survivors);
+        let row = history_row(model, &mut data, &current, generation, survivors)?;
         progress(&EvolveProgress {
             generation,
             generations: options.generations,

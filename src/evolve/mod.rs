@@ -3,16 +3,24 @@
 //! - [`optimizer`]: a bound-constrained Gauss–Newton / Levenberg–Marquardt for small least-squares
 //!   problems (the local minimum-torque problem has one variable per joint);
 //! - [`operator`]: the PCA genetic operator of the paper (eq. 1–4) for one motion;
+//! - [`band`]: the human-anchored operator the evolution uses: least torque with every component of
+//!   the selection and smooth bumps free, the fingertip path within a band of its human ancestor's;
 //! - [`evolution`]: generations, survivor selection, history; parallel, deterministic, cancellable;
 //!   [`evolve_snapshot`] is the entry point of the CLI and the service's job runner.
 
+pub mod band;
 pub mod evolution;
 pub mod operator;
 pub mod optimizer;
 
+pub use band::{
+    BandOptimum, BandOptions, DEFAULT_MAX_PATH_DEVIATION_MM, MAX_PATH_DEVIATION_LIMIT_MM,
+    check_band, correction_directions, hand_path, optimize_in_band, path_deviation_mm,
+};
 pub use evolution::{
     DatabaseEvolution, EvolveOptions, EvolveOutcome, EvolveProgress, GenerationStats,
-    MAX_GENERATIONS, evolve_database, evolve_snapshot, human_drift, offspring,
+    MAX_GENERATIONS, evolve_database, evolve_snapshot, human_drift, mean_path_deviation_mm,
+    offspring, offspring_in_band,
 };
 pub use operator::{
     LocalOptimum, OPERATOR_COMPONENTS, boundary_lines, enforce_boundary, optimize_motion,
@@ -73,6 +81,14 @@ pub enum EvolveError {
         index: usize,
         /// Number of primitives.
         count: usize,
+    },
+    /// `max_path_deviation_mm` is not a usable band.
+    #[error("max_path_deviation_mm must be a finite number > 0 and <= {max} mm, got {value}")]
+    PathDeviation {
+        /// The value given (mm).
+        value: f64,
+        /// The largest accepted value (mm).
+        max: f64,
     },
     /// The worker pool could not be started.
     #[error("could not start the evolution worker pool: {problem}")]

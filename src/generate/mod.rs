@@ -44,11 +44,11 @@
 //!    database's conditions grown by [`SUPPORT_MARGIN`] (5 cm) on every side, **or** farther than
 //!    [`SUPPORT_RADIUS`] (10 cm) from the nearest condition (a hole inside the box). Either way the
 //!    motion is still generated; the flag and the nearest distance tell the caller how much to trust it.
-//! 10. **`optimize: true`**: the evolution's local optimiser ([`crate::evolve::optimize_motion`]) runs
-//!     on a four-component basis of the same selection with the eq.-5 motion as its reference and
-//!     start; its result is returned when it is feasible and no costlier than the eq.-5 motion,
-//!     otherwise the eq.-5 motion is returned with `provenance.optimized = false` and
-//!     `provenance.optimization_note` saying which of those failed.
+//! 10. **`optimize: true`**: least torque within the hand band around the synthesis's own fingertip
+//!     path ([`crate::evolve::optimize_in_band`], the evolution's operator; see [`optimize`]); its
+//!     result is returned only when it is inside the limits at the output rate and cheaper over the
+//!     returned samples, otherwise the synthesis is returned with `provenance.optimized = false`
+//!     and `provenance.optimization_note` saying why.
 //!
 //! # The pipeline
 //!

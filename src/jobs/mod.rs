@@ -82,6 +82,14 @@ pub struct JobSpec {
     pub tolerance: f64,
     /// Activate the evolved snapshot when the job succeeds.
     pub activate: bool,
+    /// Band of each offspring's fingertip path around its human ancestor's (chord-removed RMS,
+    /// mm); records written before the field existed read as the default.
+    #[serde(default = "default_max_path_deviation_mm")]
+    pub max_path_deviation_mm: f64,
+}
+
+fn default_max_path_deviation_mm() -> f64 {
+    crate::evolve::DEFAULT_MAX_PATH_DEVIATION_MM
 }
 
 /// Progress of a job.

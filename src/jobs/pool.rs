@@ -287,6 +287,10 @@ impl Worker {
             seed: spec.seed,
             structure: ticket.structure,
             low_priority: true,
+            band: crate::evolve::BandOptions {
+                max_path_deviation_mm: spec.max_path_deviation_mm,
+                ..crate::evolve::BandOptions::default()
+            },
             ..EvolveOptions::default()
         };
         let registry = &self.registry;

@@ -383,6 +383,7 @@ mod tests {
             seed: 7,
             tolerance: 0.0,
             activate: false,
+            max_path_deviation_mm: 10.0,
         }
     }
 
@@ -393,6 +394,7 @@ mod tests {
             mean_cost: 1.0,
             survivors: 3,
             human_drift: 0.01 * f64::from(generation),
+            mean_path_deviation_mm: Some(0.5 * f64::from(generation)),
         }
     }
 

@@ -15,7 +15,7 @@
 //!                     | {"kind":"evolved","generation":g}, "cost": J,
 //!                     "samples": [[q × nv] × 101], "human"?: [[q × nv] × 101] } ],
 //!   "evolution": null | { "params": {...}, "history": [ {generation, total_cost, mean_cost, survivors,
-//!                                                       human_drift} ] },
+//!                                                       human_drift, mean_path_deviation_mm?} ] },
 //!   "checksum": "sha256:<64 lowercase hex>" }
 //! ```
 //!
@@ -44,8 +44,10 @@ use crate::database::Origin;
 
 /// The value of the `format` field.
 pub const FORMAT: &str = "evomotion-snapshot";
-/// The format version this build reads and writes.
-pub const FORMAT_VERSION: u32 = 1;
+/// The newest format version this build reads and writes. Version 2 adds
+/// `evolution.history[].mean_path_deviation_mm`; version 1 files (without it) still load, and a
+/// snapshot without it is still written as version 1.
+pub const FORMAT_VERSION: u32 = 2;
 /// Longest accepted snapshot id.
 pub const MAX_ID_LEN: usize = 100;
 

@@ -33,8 +33,6 @@ use crate::motion::{GRID_SAMPLES, Trajectory};
 use crate::robot::{RobotModel, UrdfError};
 use format::{FORMAT, FORMAT_VERSION, FileData, FileView, PrimitiveView, Rows, StructureView};
 
-/// How far (rad or m) a sample may lie outside its joint's limits and still load.
-
 /// One generation of an evolution run, as kept in the history.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -49,6 +47,10 @@ pub struct GenerationRow {
     pub survivors: usize,
     /// RMS joint distance from the human originals, rad.
     pub human_drift: f64,
+    /// Mean over the primitives of the chord-removed RMS fingertip distance to the human
+    /// originals, mm (absent in files of format version 1; its presence makes a file version 2).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mean_path_deviation_mm: Option<f64>,
 }
 
 /// How a database was evolved: the run's parameters and its per-generation history.
@@ -168,7 +170,7 @@ pub enum SnapshotError {
         message: String,
     },
     /// The file's `format_version` is not one this build reads.
-    #[error("format_version {found} is not supported (this build reads version {supported})")]
+    #[error("format_version {found} is not supported (this build reads versions 1 to {supported})")]
     UnsupportedVersion {
         /// The version in the file, as written.
         found: String,
@@ -344,13 +346,25 @@ impl Snapshot {
         Ok(snapshot)
     }
 
+    /// The format version this snapshot is written with: [`FORMAT_VERSION`] (2) when its history
+    /// carries the hand-path deviation, else 1, so a file of the old shape stays byte-identical.
+    #[must_use]
+    pub fn format_version(&self) -> u32 {
+        let v2 = self.evolution.as_ref().is_some_and(|e| {
+            e.history
+                .iter()
+                .any(|row| row.mean_path_deviation_mm.is_some())
+        });
+        if v2 { FORMAT_VERSION } else { 1 }
+    }
+
     /// The file object as a JSON value, with `checksum` as given.
     fn to_value(&self, checksum: &str) -> Value {
         let rest = self.database.rest_posture();
         let layout = self.database.layout();
         let view = FileView {
             format: FORMAT,
-            format_version: FORMAT_VERSION,
+            format_version: self.format_version(),
             id: &self.id,
             created_at: &self.created_at,
             parent_id: self.parent_id.as_deref(),
@@ -504,7 +518,7 @@ impl Snapshot {
             "parent_id": self.parent_id,
             "description": self.description,
             "checksum": self.checksum,
-            "format_version": FORMAT_VERSION,
+            "format_version": self.format_version(),
             "robot": {
                 "name": self.robot.name,
                 "base_link": self.robot.base_link,
@@ -628,7 +642,12 @@ fn check_header(value: &Value) -> Result<(), SnapshotError> {
         None => return Err(field("format", "missing: not an evomotion snapshot")),
     }
     match map.get("format_version") {
-        Some(v) if v.as_u64() == Some(u64::from(FORMAT_VERSION)) => Ok(()),
+        Some(v)
+            if v.as_u64()
+                .is_some_and(|v| (1..=u64::from(FORMAT_VERSION)).contains(&v)) =>
+        {
+            Ok(())
+        }
         Some(v) => Err(SnapshotError::UnsupportedVersion {
             found: v.to_string(),
             supported: FORMAT_VERSION,
@@ -911,6 +930,10 @@ fn check_evolution(evolution: &EvolutionRecord) -> Result<(), SnapshotError> {
             ("total_cost", row.total_cost),
             ("mean_cost", row.mean_cost),
             ("human_drift", row.human_drift),
+            (
+                "mean_path_deviation_mm",
+                row.mean_path_deviation_mm.unwrap_or(0.0),
+            ),
         ] {
             if !v.is_finite() {
                 return Err(field(

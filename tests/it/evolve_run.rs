@@ -196,6 +196,8 @@ fn evolve_command_writes_an_evolved_snapshot_and_prints_the_history() {
             "2",
             "--seed",
             "7",
+            "--max-path-deviation-mm",
+            "6",
             "--out",
         ])
         .arg(&out)
@@ -223,6 +225,8 @@ fn evolve_command_writes_an_evolved_snapshot_and_prints_the_history() {
     assert_eq!(evolved.parent_id.as_deref(), Some("small-human"));
     let record = evolved.evolution.expect("evolution record");
     assert_eq!(record.params["seed"], 7);
+    assert_eq!(record.params["max_path_deviation_mm"], 6.0);
+    assert!(stdout.contains("hand_path_mm"), "{stdout}");
     assert!(record.history[2].total_cost <= record.history[0].total_cost);
 
     let missing = std::process::Command::new(env!("CARGO_BIN_EXE_evomotion"))
@@ -268,4 +272,72 @@ fn low_priority_workers_run_at_a_higher_niceness_than_the_caller() {
         seen.iter().all(|&n| n > caller),
         "caller {caller}, workers {seen:?}"
     );
+}
+
+/// Issue 14: survivors stay inside the hand band around their human ancestor, the history carries
+/// the mean hand-path deviation, and a snapshot that carries it is format version 2 and reloads.
+#[test]
+fn survivors_stay_in_the_hand_band_and_the_history_records_the_mean_deviation() {
+    use evomotion::evolve::{BandOptions, hand_path, path_deviation_mm};
+    let input = small_snapshot();
+    let band = 4.0;
+    let mut opts = options(1, 2);
+    opts.band = BandOptions {
+        max_path_deviation_mm: band,
+        ..BandOptions::default()
+    };
+    let outcome =
+        evolve_snapshot(&input, &opts, &quiet, &AtomicBool::new(false)).expect("evolution runs");
+    let h = &outcome.history;
+    assert_eq!(h[0].mean_path_deviation_mm, Some(0.0));
+    assert!(h[2].total_cost < h[0].total_cost, "{h:?}");
+    let model = RobotModel::default_robot();
+    let mut data = model.make_data();
+    let mut sum = 0.0;
+    for (new, old) in outcome
+        .snapshot
+        .database
+        .primitives()
+        .iter()
+        .zip(input.database.primitives())
+    {
+        let a = hand_path(&model, &mut data, &new.trajectory.samples).expect("fk");
+        let b = hand_path(&model, &mut data, &old.trajectory.samples).expect("fk");
+        let d = path_deviation_mm(&a, &b);
+        assert!(
+            d <= band + 1e-9,
+            "{}: {d} mm outside the {band} mm band",
+            new.id
+        );
+        sum += d;
+    }
+    let mean = sum / PRIMITIVES as f64;
+    let recorded = h[2].mean_path_deviation_mm.expect("recorded");
+    assert!(
+        recorded > 0.0 && (recorded - mean).abs() < 1e-9,
+        "{recorded} vs {mean}"
+    );
+
+    let bytes = outcome.snapshot.to_json_bytes();
+    let value: serde_json::Value = serde_json::from_slice(&bytes).expect("json");
+    assert_eq!(value["format_version"], 2);
+    let back = Snapshot::from_json_bytes(&bytes).expect("a version-2 file loads");
+    assert_eq!(back.evolution, outcome.snapshot.evolution);
+    // a snapshot without the new field keeps the old shape and version
+    let value: serde_json::Value = serde_json::from_slice(&input.to_json_bytes()).expect("json");
+    assert_eq!(value["format_version"], 1);
+}
+
+#[test]
+fn a_band_that_is_not_a_positive_number_is_refused_before_any_work() {
+    let input = small_snapshot();
+    for bad in [0.0, -3.0, f64::INFINITY, 1e4] {
+        let mut opts = options(1, 1);
+        opts.band.max_path_deviation_mm = bad;
+        let err = evolve_snapshot(&input, &opts, &quiet, &AtomicBool::new(false)).unwrap_err();
+        assert!(
+            err.to_string().contains("max_path_deviation_mm"),
+            "{bad}: {err}"
+        );
+    }
 }

@@ -646,3 +646,68 @@ fn an_optimisation_that_is_not_used_says_why() {
     assert_eq!(response.points, plain.points);
     assert_eq!(response.measures, plain.measures);
 }
+
+/// Issue 14 item 4: on a grid of requests (targets, durations, rates) `optimize: true` never
+/// answers a costlier motion than the synthesis it starts from, keeps the boundary conditions, and
+/// keeps the fingertip within the band around the synthesised hand path.
+#[test]
+fn optimize_is_never_costlier_than_the_synthesis_on_a_grid_of_requests() {
+    use evomotion::evolve::{DEFAULT_MAX_PATH_DEVIATION_MM, path_deviation_mm};
+    let model = evomotion::robot::RobotModel::default_robot();
+    let mut data = model.make_data();
+    let mut optimized = 0;
+    let mut total = 0;
+    for snapshot in [general(), shipped_default()] {
+        for (i, target) in workspace_targets().into_iter().enumerate().step_by(3) {
+            let (duration, rate) = [(1.0, 100.0), (1.4, 250.0), (0.8, 60.0)][i % 3];
+            let mut request = GenerateRequest::to_target(target);
+            request.duration = Some(duration);
+            request.rate_hz = Some(rate);
+            let Ok(plain) = generate(snapshot, &request) else {
+                continue;
+            };
+            request.optimize = true;
+            let opt = ok(snapshot, &request);
+            total += 1;
+            assert!(
+                opt.measures.torque_cost <= plain.measures.torque_cost,
+                "{target:?}: optimised {} > synthesis {}",
+                opt.measures.torque_cost,
+                plain.measures.torque_cost
+            );
+            assert_eq!(opt.points.len(), plain.points.len());
+            let (a, b) = (plain.points.last().unwrap(), opt.points.last().unwrap());
+            for j in 0..7 {
+                assert_close(b.positions[j], a.positions[j], 1e-9, "q(T)");
+                assert_close(b.velocities[j], a.velocities[j], 1e-9, "q̇(T)");
+            }
+            if opt.provenance.optimized {
+                optimized += 1;
+                assert!(opt.measures.torque_cost < plain.measures.torque_cost);
+                if rate == 100.0 && duration == 1.0 {
+                    // 101 samples: exactly the optimiser's knots
+                    let mut path = |r: &GenerateResponse| -> Vec<_> {
+                        r.points
+                            .iter()
+                            .map(|p| tip_position(&model, &mut data, p.positions).unwrap())
+                            .collect()
+                    };
+                    let (a, b) = (path(&opt), path(&plain));
+                    let d = path_deviation_mm(&a, &b);
+                    assert!(
+                        d <= DEFAULT_MAX_PATH_DEVIATION_MM + 1e-6,
+                        "{target:?}: {d} mm"
+                    );
+                }
+            } else {
+                assert!(opt.provenance.optimization_note.is_some());
+                assert_eq!(opt.measures.torque_cost, plain.measures.torque_cost);
+            }
+        }
+    }
+    assert!(total >= 6, "only {total} requests answered");
+    assert!(
+        optimized * 2 >= total,
+        "the optimiser won only {optimized} of {total}"
+    );
+}

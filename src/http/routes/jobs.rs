@@ -40,6 +40,9 @@ pub struct EvolveBody {
     pub tolerance: Option<f64>,
     /// Activate the evolved snapshot when the job succeeds; default false.
     pub activate: Option<bool>,
+    /// Band of each offspring's fingertip path around its human ancestor's (chord-removed RMS,
+    /// mm), `(0, 500]`; default `evolve::DEFAULT_MAX_PATH_DEVIATION_MM`.
+    pub max_path_deviation_mm: Option<f64>,
 }
 
 impl From<JobError> for Problem {
@@ -93,6 +96,11 @@ pub async fn jobs_create(
             "tolerance must be a number from 0 to 1, got {tolerance}"
         )));
     }
+    let max_path_deviation_mm = body
+        .max_path_deviation_mm
+        .unwrap_or(crate::evolve::DEFAULT_MAX_PATH_DEVIATION_MM);
+    crate::evolve::check_band(max_path_deviation_mm)
+        .map_err(|e| Problem::invalid_request(e.to_string()))?;
     let structure = match &body.structure {
         Some(text) => Some(text.parse::<StructureSpec>().map_err(|e| {
             Problem::invalid_request(format!(
@@ -122,6 +130,7 @@ pub async fn jobs_create(
         seed: body.seed.unwrap_or(0),
         tolerance,
         activate: body.activate.unwrap_or(false),
+        max_path_deviation_mm,
     };
     let jobs = Arc::clone(&state.jobs);
     let record = tokio::task::spawn_blocking(move || jobs.submit(spec, source, structure))

@@ -188,3 +188,40 @@ async fn a_service_bounded_to_fewer_generations_refuses_more_and_defaults_within
         "generations 0, 1, 2"
     );
 }
+
+/// Issue 14: `POST /evolve` takes `max_path_deviation_mm`; a bad band is a 422 problem, a good one
+/// is echoed in the job's request and the history carries the mean hand-path deviation.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn evolve_takes_a_hand_band_and_the_history_reports_the_deviation() {
+    let app = spawn_app().await;
+    for bad in [json!(0), json!(-2.5), json!(900), json!("wide")] {
+        let refused = app
+            .post(
+                "/evolve",
+                "/evolve",
+                &json!({ "structure": "type2", "max_path_deviation_mm": bad }),
+            )
+            .await;
+        assert!(
+            refused.status == 422 || refused.status == 400,
+            "{bad}: {refused:#?}"
+        );
+        assert!(
+            refused.body["detail"]
+                .as_str()
+                .unwrap()
+                .contains("max_path_deviation_mm"),
+            "{refused:#?}"
+        );
+    }
+    let mut body = quick_job(false);
+    body["max_path_deviation_mm"] = json!(7.5);
+    let id = submit(&app, &body).await;
+    let done = app.wait_for_job(&id, Duration::from_secs(300)).await;
+    assert_eq!(done["state"], "succeeded", "{done:#}");
+    assert_eq!(done["request"]["max_path_deviation_mm"], 7.5);
+    let history = done["history"].as_array().unwrap();
+    assert_eq!(history[0]["mean_path_deviation_mm"], 0.0);
+    let last = history[1]["mean_path_deviation_mm"].as_f64().unwrap();
+    assert!((0.0..=7.5).contains(&last), "{history:#?}");
+}
