@@ -51,9 +51,9 @@ use crate::robot::{RobotData, RobotModel, rnea_derivative, tip_jacobian};
 
 /// Default band of the hand path around its human ancestor, mm (chord-removed RMS).
 ///
-/// Chosen by measurement (docs/RESULTS.md, "evolution in a hand band"): two people doing the same
-/// reach differ by about 24 mm; the band must leave the synthesised hand well inside the
-/// 1.05 × ProMP target, and 10 mm is where the evolved default's torque saving flattens out.
+/// A first choice, not yet a measured one (README, "Not built yet"): two people doing the same reach
+/// differ by about 24 mm and the ProMP on the human database is 23 mm from people, so a band of
+/// 10 mm added in quadrature to a ~21 mm synthesis stays under the 1.05 × ProMP target.
 pub const DEFAULT_MAX_PATH_DEVIATION_MM: f64 = 10.0;
 
 /// Largest accepted `max_path_deviation_mm`, mm (beyond half a metre the anchor means nothing).
