@@ -42,10 +42,10 @@ async fn slow_connections_and_event_streams_beyond_the_caps_leave_healthz_and_ge
         ..Default::default()
     };
     let server = Server::start(dir.path(), &start).await;
+    let logs = server.wait_for_log("\"max_connections\":192").await;
     assert!(
-        server.logs().contains("\"max_connections\":192"),
-        "256 descriptors less a reserve of 64: {}",
-        server.logs()
+        logs.contains("\"max_connections\":192"),
+        "256 descriptors less a reserve of 64: {logs}"
     );
 
     // 300 slow connections, each holding half a request head: more than the process can open
@@ -143,7 +143,7 @@ async fn slow_connections_and_event_streams_beyond_the_caps_leave_healthz_and_ge
     };
     let server = Server::start(dir.path(), &start).await;
     let hard = rustix::process::getrlimit(rustix::process::Resource::Nofile).maximum;
-    let logs = server.logs();
+    let logs = server.wait_for_log("\"soft_before\":256").await;
     assert!(logs.contains("\"soft_before\":256"), "{logs}");
     if let Some(hard) = hard {
         assert!(logs.contains(&format!("\"soft\":{hard}")), "{logs}");

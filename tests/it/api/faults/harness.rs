@@ -136,6 +136,19 @@ impl Server {
         format!("http://{}{path}", self.addr)
     }
 
+    /// The log once it contains `needle`, polled for up to 10 s (the server writes some lines
+    /// after it says it is listening); the log as it is then otherwise.
+    pub async fn wait_for_log(&self, needle: &str) -> String {
+        let deadline = std::time::Instant::now() + std::time::Duration::from_secs(10);
+        loop {
+            let logs = self.logs();
+            if logs.contains(needle) || std::time::Instant::now() > deadline {
+                return logs;
+            }
+            tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+        }
+    }
+
     /// Its log so far.
     pub fn logs(&self) -> String {
         self.logs.lock().unwrap().join("\n")

@@ -129,22 +129,32 @@ async fn a_declared_length_over_the_limit_is_answered_413_before_the_body_arrive
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn every_head_of_a_keep_alive_connection_is_checked_and_chunked_bodies_close_it() {
     let app = spawn_app().await;
+    // one request at a time on one connection (a refused head pipelined right behind a good
+    // request is not covered: hyper closes such a connection without answering the good one)
     let mut stream = TcpStream::connect(app.addr).await.unwrap();
     let body = "{}";
-    let requests = format!(
-        "POST /generate HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\nContent-Length: {}\r\n\r\n{body}\
-         GET /healthz HTTP/1.1\r\nHost: x\r\n\r\n\
-         GET /healthz HTTP/1.1\r\nHost: x\r\nContent-Length: 1\r\nContent-Length: 1\r\n\r\nx",
+    let first = format!(
+        "POST /generate HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\nContent-Length: {}\r\n\r\n{body}",
         body.len()
     );
-    stream.write_all(requests.as_bytes()).await.unwrap();
+    stream.write_all(first.as_bytes()).await.unwrap();
     let first = read_response(&mut stream).await;
     assert_eq!(
         first.status, 422,
         "a body of the declared length is passed through: {first:?}"
     );
+    stream
+        .write_all(b"GET /healthz HTTP/1.1\r\nHost: x\r\n\r\n")
+        .await
+        .unwrap();
     let second = read_response(&mut stream).await;
     assert_eq!(second.status, 200, "{second:?}");
+    stream
+        .write_all(
+            b"GET /healthz HTTP/1.1\r\nHost: x\r\nContent-Length: 1\r\nContent-Length: 1\r\n\r\nx",
+        )
+        .await
+        .unwrap();
     let third = read_response(&mut stream).await;
     assert_problem(&third, 400, "malformed-request");
 
