@@ -123,9 +123,8 @@ pub struct Config {
     #[arg(long, env = "EVOMOTION_DRAIN_SECS", default_value_t = 0)]
     pub drain_secs: u64,
 
-    /// Run each `POST /generate` on tokio's blocking pool (`true`, the default: measured ~1.5x the
-    /// throughput of inline on the shared 2-core machine, see benches/README.md) or inline on the
-    /// async worker that received it (`false`).
+    /// Run each `POST /generate` on tokio's blocking pool (`true`, the default; benches/README.md
+    /// has the throughput of both) or inline on the async worker that received it (`false`).
     #[arg(long, env = "EVOMOTION_GENERATE_OFFLOAD", default_value_t = true, action = clap::ArgAction::Set)]
     pub generate_offload: bool,
 

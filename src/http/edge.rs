@@ -244,14 +244,16 @@ pub fn raise_open_file_limit() -> io::Result<(Option<u64>, Option<u64>)> {
 }
 
 /// The connection cap and the number of overflow connections answered beyond it, from the soft
-/// open-file limit less a reserve of a quarter (at least 64 descriptors), and `configured`
+/// open-file limit less a reserve of a third (at least 96 descriptors: the overflow answers, the
+/// snapshot and job files, the runtime's own descriptors; a quarter with 64 was seen to run out
+/// under a flood at 256), and `configured`
 /// (`--max-connections`, 0 for no further bound).
 pub fn connection_cap(configured: usize) -> (usize, usize) {
     let soft = rustix::process::getrlimit(rustix::process::Resource::Nofile)
         .current
         .unwrap_or(u64::MAX)
         .min(usize::MAX as u64) as usize;
-    let reserve = (soft / 4).max(64);
+    let reserve = (soft / 3).max(96);
     let by_limit = if soft > 2 * reserve {
         soft - reserve
     } else {

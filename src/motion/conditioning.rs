@@ -184,8 +184,10 @@ pub fn condition_joint(
 }
 
 /// The quintic Hermite blend of one joint's boundary conditions into `out` (`GRID_SAMPLES` long):
-/// `q0 (1 − h) + qf h + slope0 g_0 + slope1 g_1`, zero curvature at both ends. For a joint at rest
-/// at both ends it is the minimum-jerk path and stays between its end values.
+/// `a + b h + c g_0 + d g_1` with the four coefficients solved against the interpolant's own
+/// boundary functionals (the sampled quintic's spline slopes differ from the analytic ones by the
+/// discretisation), so the conditions hold for the spline to round-off. For a joint at rest at both
+/// ends it is the minimum-jerk path, up to that discretisation.
 ///
 /// # Panics
 /// If `out` is not `GRID_SAMPLES` long (an internal invariant).
@@ -195,12 +197,19 @@ pub fn hermite_path(boundary: &JointBoundary, out: &mut [f64]) {
         GRID_SAMPLES,
         "out must have GRID_SAMPLES samples"
     );
-    let [one, ramp, slope0, slope1] = &smooth_terms().columns;
-    for k in 0..GRID_SAMPLES {
-        out[k] = boundary.q0 * one[k]
-            + (boundary.qf - boundary.q0) * ramp[k]
-            + boundary.slope0 * slope0[k]
-            + boundary.slope1 * slope1[k];
+    let terms = smooth_terms();
+    let m = Matrix4::from_fn(|r, c| terms.functionals[c][r]);
+    let b = Vector4::new(boundary.q0, boundary.qf, boundary.slope0, boundary.slope1);
+    // the four functionals are those of value/slope Hermite terms: m is near the identity pattern
+    let x = m
+        .lu()
+        .solve(&b)
+        .expect("the smooth terms' functionals span R^4");
+    out.fill(0.0);
+    for (column, &coefficient) in terms.columns.iter().zip(x.iter()) {
+        out.iter_mut()
+            .zip(column)
+            .for_each(|(o, c)| *o += coefficient * c);
     }
 }
 

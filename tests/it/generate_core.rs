@@ -334,7 +334,14 @@ fn default_duration_is_the_distance_weighted_mean_of_the_selection() {
     assert_eq!(response.provenance.structure, "general:6");
     assert_eq!(response.provenance.cell, None);
     assert_eq!(response.provenance.pcs_used.len(), 7);
-    assert!(response.provenance.pcs_used.iter().all(|&m| m <= 3));
+    // conditioned synthesis draws on every component the six primitives support (rank ≤ k − 1)
+    assert!(
+        response
+            .provenance
+            .pcs_used
+            .iter()
+            .all(|&m| m < selection.indices.len())
+    );
     assert!(!response.provenance.optimized);
     assert_eq!(response.snapshot.id, snapshot.id);
     assert_eq!(response.snapshot.checksum, snapshot.checksum);

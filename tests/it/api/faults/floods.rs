@@ -42,10 +42,10 @@ async fn slow_connections_and_event_streams_beyond_the_caps_leave_healthz_and_ge
         ..Default::default()
     };
     let server = Server::start(dir.path(), &start).await;
-    let logs = server.wait_for_log("\"max_connections\":192").await;
+    let logs = server.wait_for_log("\"max_connections\":160").await;
     assert!(
-        logs.contains("\"max_connections\":192"),
-        "256 descriptors less a reserve of 64: {logs}"
+        logs.contains("\"max_connections\":160"),
+        "256 descriptors less a reserve of 96: {logs}"
     );
 
     // 300 slow connections, each holding half a request head: more than the process can open
