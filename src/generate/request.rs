@@ -120,7 +120,7 @@ impl GenerateRequest {
 
 /// Number of output samples for T seconds at `rate_hz`: `t_k = k / rate` for `k = 0..=⌊T·rate⌋`,
 /// then `T` itself, unless the last grid time is within a millionth of a period of `T` (then that
-/// one becomes `T`) — the rule of [`Trajectory::output_times`].
+/// one becomes `T`) — the rule of [`crate::motion::Trajectory::output_times`].
 pub fn point_count(duration: f64, rate_hz: f64) -> usize {
     let whole = (duration * rate_hz).floor();
     let gap = duration - whole / rate_hz;
