@@ -81,7 +81,13 @@ async fn sigterm_with_a_drain_answers_readyz_503_while_new_connections_are_still
     );
 
     let status = server.wait_exit(Duration::from_secs(20)).await;
-    let logs = server.logs();
+    // the log reader may still be draining the pipe when the process has exited
+    let deadline = std::time::Instant::now() + Duration::from_secs(5);
+    let mut logs = server.logs();
+    while !logs.contains("\"stopped\"") && std::time::Instant::now() < deadline {
+        tokio::time::sleep(Duration::from_millis(50)).await;
+        logs = server.logs();
+    }
     assert!(status.success(), "exit status {status:?}; log:\n{logs}");
     let drained = logs
         .find("draining: /readyz answers 503")
