@@ -139,31 +139,7 @@ impl AppState {
                 nice: config.job_nice,
             },
         )?;
-        let document: serde_json::Value = serde_yaml::from_str(OPENAPI_YAML)?;
-        let openapi = Bytes::from(serde_json::to_vec(&document)?);
-        let compute = Arc::new(tokio::sync::Semaphore::new(
-            config.effective_generate_concurrency(),
-        ));
-        let uploads = Arc::new(tokio::sync::Semaphore::new(config.upload_concurrency));
-        let streams = Arc::new(super::edge::StreamCaps::new(
-            config.max_event_streams,
-            config.max_event_streams_per_job,
-        ));
-        Ok(Self {
-            uploads,
-            streams,
-            _lock: lock,
-            config,
-            store,
-            jobs: Arc::new(jobs),
-            metrics: super::metrics::handle(),
-            openapi,
-            shutdown: CancellationToken::new(),
-            draining: std::sync::atomic::AtomicBool::new(false),
-            reports: Arc::new(ReportCache::new(REPORT_CACHE_ENTRIES, REPORT_QUEUE)),
-            compute,
-            fleet: None,
-        })
+        Self::assemble(config, store, jobs, lock, CancellationToken::new(), None)
     }
 
     /// [`AppState::new`] on a PostgreSQL store: the replica's serving copy and the fleet tasks.
@@ -207,6 +183,18 @@ impl AppState {
                 nice: config.job_nice,
             },
         )?;
+        Self::assemble(config, store, jobs, lock, shutdown, Some(fleet))
+    }
+
+    /// The parts both stores share: the OpenAPI bytes, the admission semaphores and stream caps.
+    fn assemble(
+        config: Config,
+        store: Arc<SnapshotStore>,
+        jobs: JobService,
+        lock: DirLock,
+        shutdown: CancellationToken,
+        fleet: Option<Arc<crate::fleet::Fleet>>,
+    ) -> Result<Self, StartupError> {
         let document: serde_json::Value = serde_yaml::from_str(OPENAPI_YAML)?;
         let openapi = Bytes::from(serde_json::to_vec(&document)?);
         let compute = Arc::new(tokio::sync::Semaphore::new(
@@ -230,7 +218,7 @@ impl AppState {
             draining: std::sync::atomic::AtomicBool::new(false),
             reports: Arc::new(ReportCache::new(REPORT_CACHE_ENTRIES, REPORT_QUEUE)),
             compute,
-            fleet: Some(fleet),
+            fleet,
         })
     }
 }
