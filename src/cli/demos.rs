@@ -17,13 +17,53 @@ use clap::{Args, Subcommand};
 use serde_json::json;
 
 use crate::database::StructureSpec;
+use crate::demos::filter::DEFAULT_CUTOFF_HZ;
+use crate::demos::trial_ik::{DEFAULT_ACCELERATION_WEIGHT, TrialIkConfig};
 use crate::demos::{
-    Arm, DEFAULT_DATA_DIR, Dataset, Demonstration, ResidualStats, RetargetConfig, Retargeter,
-    build_database, demonstrations, glitches, imported_database, plot_retargeted, read_joint_file,
-    retarget_trial, roughness, select_typical,
+    Arm, DEFAULT_DATA_DIR, Dataset, Demonstration, ROUGHNESS_BOUND, ResidualStats, RetargetConfig,
+    Retargeter, build_database, demonstrations, glitches, imported_database, plot_retargeted,
+    read_joint_file, retarget_trial, roughness, select_typical,
 };
 use crate::robot::{DEFAULT_BASE_LINK, DEFAULT_TIP_LINK, RobotModel};
 use crate::snapshot::Snapshot;
+
+/// How the human reaches are smoothed during retargeting (shared by `import`, `show` and `plot`).
+#[derive(Debug, Args)]
+pub struct SmoothingArgs {
+    /// Cutoff of the zero-phase Butterworth low-pass on the marker paths, Hz (0: no filter).
+    #[arg(long, default_value_t = DEFAULT_CUTOFF_HZ)]
+    pub cutoff_hz: f64,
+    /// Weight α of ∫‖q̈‖²dt in the whole-trial refinement of the IK, m²s⁴/rad² (0: frame-by-frame IK
+    /// only).
+    #[arg(long, default_value_t = DEFAULT_ACCELERATION_WEIGHT)]
+    pub acceleration_weight: f64,
+    /// Let the frame-by-frame IK change a joint faster than its velocity limit between frames.
+    #[arg(long)]
+    pub no_velocity_limit: bool,
+}
+
+impl SmoothingArgs {
+    /// The retargeting configuration these flags give.
+    fn config(&self) -> Result<RetargetConfig> {
+        for (flag, value) in [
+            ("--cutoff-hz", self.cutoff_hz),
+            ("--acceleration-weight", self.acceleration_weight),
+        ] {
+            if !(value.is_finite() && value >= 0.0) {
+                anyhow::bail!("{flag} {value} must be 0 (off) or positive");
+            }
+        }
+        Ok(RetargetConfig {
+            lowpass_hz: (self.cutoff_hz > 0.0).then_some(self.cutoff_hz),
+            trial_ik: (self.acceleration_weight > 0.0).then(|| TrialIkConfig {
+                acceleration_weight: self.acceleration_weight,
+                ..TrialIkConfig::default()
+            }),
+            velocity_limited: !self.no_velocity_limit,
+            ..RetargetConfig::default()
+        })
+    }
+}
 
 /// Arguments of `evomotion demos`.
 #[derive(Debug, Args)]
@@ -97,6 +137,9 @@ pub struct ImportArgs {
     /// Import every subject's trials except these (comma-separated ids).
     #[arg(long, value_delimiter = ',')]
     pub exclude_subjects: Vec<String>,
+    /// Smoothing of the reaches.
+    #[command(flatten)]
+    pub smoothing: SmoothingArgs,
     /// The robot.
     #[command(flatten)]
     pub robot: RobotArgs,
@@ -111,6 +154,9 @@ pub struct ShowArgs {
     /// Show only this trial (e.g. `ADL001_forward_R_1`), with per-frame residuals.
     #[arg(long)]
     pub trial: Option<String>,
+    /// Smoothing of the reaches.
+    #[command(flatten)]
+    pub smoothing: SmoothingArgs,
     /// The robot.
     #[command(flatten)]
     pub robot: RobotArgs,
@@ -128,6 +174,9 @@ pub struct PlotArgs {
     /// SVG file to write (atomically).
     #[arg(long)]
     pub out: PathBuf,
+    /// Smoothing of the reaches.
+    #[command(flatten)]
+    pub smoothing: SmoothingArgs,
     /// The robot.
     #[command(flatten)]
     pub robot: RobotArgs,
@@ -186,7 +235,7 @@ fn import(a: &ImportArgs) -> Result<()> {
         }
         None => {
             let data = load_data(&a.data)?;
-            let mut retargeter = Retargeter::new(&model, RetargetConfig::default())
+            let mut retargeter = Retargeter::new(&model, a.smoothing.config()?)
                 .context("setting up retargeting for this robot")?;
             let mut demos = demonstrations(&data, &mut retargeter).context("retargeting")?;
             let known: std::collections::BTreeSet<String> =
@@ -223,7 +272,8 @@ fn import(a: &ImportArgs) -> Result<()> {
                 "selected": chosen.iter().map(|d| d.trial.as_str()).collect::<Vec<_>>(),
                 "glitches_passed_over": glitches(&demos)
                     .iter()
-                    .map(|d| json!({"trial": d.trial, "roughness": roughness(&d.samples)}))
+                    .map(|d| json!({"trial": d.trial, "roughness": roughness(&d.samples),
+                        "acceleration_roughness": d.smoothness.acceleration_roughness}))
                     .collect::<Vec<_>>(),
                 "summary_all_trials": summary(&demos),
                 "summary_selected": summary_refs(&chosen),
@@ -281,7 +331,7 @@ fn import(a: &ImportArgs) -> Result<()> {
 fn show(a: &ShowArgs) -> Result<()> {
     let model = a.robot.load()?;
     let data = load_data(&a.data)?;
-    let mut retargeter = Retargeter::new(&model, RetargetConfig::default())
+    let mut retargeter = Retargeter::new(&model, a.smoothing.config()?)
         .context("setting up retargeting for this robot")?;
     let out = match &a.trial {
         Some(name) => {
@@ -332,7 +382,7 @@ fn plot(a: &PlotArgs) -> Result<()> {
             trial.name
         );
     }
-    let mut retargeter = Retargeter::new(&model, RetargetConfig::default())
+    let mut retargeter = Retargeter::new(&model, a.smoothing.config()?)
         .context("setting up retargeting for this robot")?;
     let (r, d) = retarget_trial(&data, &trial, &mut retargeter)
         .with_context(|| format!("retargeting {}", trial.name))?;
@@ -374,5 +424,13 @@ fn summary_refs(demos: &[&Demonstration]) -> serde_json::Value {
             "max": finals.iter().copied().fold(0.0, f64::max),
         },
         "max_joint_step_rad": demos.iter().map(|d| d.max_joint_step).fold(0.0, f64::max),
+        "acceleration_roughness": {
+            "mean": demos.iter().map(|d| d.smoothness.acceleration_roughness).sum::<f64>() / n,
+            "max": demos.iter().map(|d| d.smoothness.acceleration_roughness).fold(0.0, f64::max),
+            "above_bound": demos.iter().filter(|d| crate::demos::too_rough(d)).count(),
+            "bound": ROUGHNESS_BOUND,
+        },
+        "peak_velocity_rad_s": demos.iter().map(|d| d.smoothness.peak_velocity).fold(0.0, f64::max),
+        "peak_acceleration_rad_s2": demos.iter().map(|d| d.smoothness.peak_acceleration).fold(0.0, f64::max),
     })
 }

@@ -10,6 +10,8 @@
 //!   (Catmull–Rom on the frame times). It is linear in the frames, C¹, and its error on a 100 Hz,
 //!   10 Hz-low-passed signal is far below the IK's own; linear interpolation would leave kinks that
 //!   the grid spline turns into spurious accelerations.
+//! - **Smoothness**: the acceleration roughness and peak `|q̇|`, `|q̈|` of the motion the primitive
+//!   will carry (the spline through the samples, resampled at 100 Hz), the check after retargeting.
 //! - **Residuals**: distances between the robot's and the mapped human's elbow, wrist and fingertip,
 //!   per frame and summarised (mean, RMS, max), in millimetres.
 
@@ -17,7 +19,7 @@ use nalgebra::DMatrix;
 
 use super::dataset::Task;
 use super::retarget::Retargeted;
-use crate::motion::GRID_SAMPLES;
+use crate::motion::{GRID_SAMPLES, Trajectory, acceleration_roughness};
 
 /// Summary of one residual over a trial, mm.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
@@ -62,6 +64,36 @@ pub struct Residuals {
     pub final_fingertip_mm: f64,
 }
 
+/// Smoothness of a demonstration's joint paths: the spline through its grid samples, resampled at
+/// [`SMOOTHNESS_RATE_HZ`].
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Smoothness {
+    /// [`acceleration_roughness`] (0 smooth, 0.06 a 1 Hz sine, ≈1.4 white noise).
+    pub acceleration_roughness: f64,
+    /// Largest `|q̇|` of any joint, rad/s.
+    pub peak_velocity: f64,
+    /// Largest `|q̈|` of any joint, rad/s².
+    pub peak_acceleration: f64,
+}
+
+/// The rate at which [`Smoothness`] is measured, Hz (the capture rate of the shipped data).
+pub const SMOOTHNESS_RATE_HZ: f64 = 100.0;
+
+impl Smoothness {
+    /// The smoothness of the motion of `duration` s through the grid `samples` (`GRID_SAMPLES` rows).
+    /// `None` if they do not make a trajectory (wrong row count, non-finite values or duration).
+    pub fn of_samples(duration: f64, samples: &DMatrix<f64>) -> Option<Self> {
+        let trajectory = Trajectory::new(duration, samples.clone()).ok()?;
+        let r = trajectory.resample(SMOOTHNESS_RATE_HZ).ok()?;
+        let peak = |v: &[f64]| v.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+        Some(Smoothness {
+            acceleration_roughness: acceleration_roughness(&r.accelerations, r.nv),
+            peak_velocity: peak(&r.velocities),
+            peak_acceleration: peak(&r.accelerations),
+        })
+    }
+}
+
 /// One human demonstration retargeted to the robot.
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct Demonstration {
@@ -90,6 +122,9 @@ pub struct Demonstration {
     pub reachable: bool,
     /// Retargeting residuals.
     pub residuals: Residuals,
+    /// Smoothness of the joint paths as the primitive carries them (the grid samples' spline resampled
+    /// at 100 Hz, [`crate::motion::Trajectory::resample`]).
+    pub smoothness: Smoothness,
     /// Joint samples on the normalised grid: `GRID_SAMPLES` rows × `nv` columns, rad.
     #[serde(skip)]
     pub samples: DMatrix<f64>,
@@ -104,6 +139,14 @@ impl Demonstration {
         let condition = r.robot.fingertip[last];
         let target = r.human.fingertip[last];
         let duration = r.times[last];
+        let samples = resample_to_grid(&r.times, &r.postures, GRID_SAMPLES);
+        // a retargeted trial has finite postures and a positive duration (the data are checked on
+        // reading), so the trajectory exists; NaN would only mark a broken invariant
+        let smoothness = Smoothness::of_samples(duration, &samples).unwrap_or(Smoothness {
+            acceleration_roughness: f64::NAN,
+            peak_velocity: f64::NAN,
+            peak_acceleration: f64::NAN,
+        });
         Demonstration {
             trial: r.trial.name.clone(),
             subject: r.trial.subject.clone(),
@@ -122,7 +165,8 @@ impl Demonstration {
                 fingertip: ResidualStats::of_metres(residuals.iter().map(|d| d[2])),
                 final_fingertip_mm: 1e3 * (condition - target).norm(),
             },
-            samples: resample_to_grid(&r.times, &r.postures, GRID_SAMPLES),
+            smoothness,
+            samples,
         }
     }
 }

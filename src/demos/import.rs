@@ -90,6 +90,14 @@ pub fn roughness(samples: &DMatrix<f64>) -> f64 {
     worst
 }
 
+pub use crate::motion::ROUGHNESS_BOUND;
+
+/// Whether `d` is above [`ROUGHNESS_BOUND`] (or its roughness could not be measured).
+pub fn too_rough(d: &Demonstration) -> bool {
+    let r = d.smoothness.acceleration_roughness;
+    r.is_nan() || r > ROUGHNESS_BOUND
+}
+
 /// The demonstrations that are glitches ([`GLITCH_FACTOR`] × the median [`roughness`]).
 pub fn glitches(demos: &[Demonstration]) -> Vec<&Demonstration> {
     let values: Vec<f64> = demos.iter().map(|d| roughness(&d.samples)).collect();
@@ -106,11 +114,21 @@ pub fn glitches(demos: &[Demonstration]) -> Vec<&Demonstration> {
         .collect()
 }
 
-/// One demonstration per (subject, task): among the repetitions that are not [`glitches`] (all of
+/// One demonstration per (subject, task): among the repetitions that are not [`glitches`] nor
+/// [`too_rough`] (all of
 /// them if every one is), the one whose scaled target is the medoid of the group's targets (ties:
 /// the lower repetition number). Ordered by subject, then task.
 pub fn select_typical(demos: &[Demonstration]) -> Vec<&Demonstration> {
-    let glitched: Vec<&str> = glitches(demos).iter().map(|d| d.trial.as_str()).collect();
+    let glitched: Vec<&str> = glitches(demos)
+        .iter()
+        .map(|d| d.trial.as_str())
+        .chain(
+            demos
+                .iter()
+                .filter(|d| too_rough(d))
+                .map(|d| d.trial.as_str()),
+        )
+        .collect();
     let mut groups: BTreeMap<(&str, Task), Vec<&Demonstration>> = BTreeMap::new();
     for d in demos {
         groups

@@ -17,20 +17,24 @@
 pub mod build;
 pub mod dataset;
 pub mod demonstration;
+pub mod filter;
 pub mod import;
 pub mod joints;
 pub mod mapping;
 pub mod plot;
 pub mod retarget;
+pub mod trial_ik;
 
 use std::path::PathBuf;
 
 pub use build::{build_database, imported_database};
 pub use dataset::{Arm, Dataset, Task, TrialFrames, TrialInfo};
-pub use demonstration::{Demonstration, ResidualStats, Residuals, resample_to_grid};
+pub use demonstration::{
+    Demonstration, ResidualStats, Residuals, SMOOTHNESS_RATE_HZ, Smoothness, resample_to_grid,
+};
 pub use import::{
-    DEFAULT_DATA_DIR, GLITCH_FACTOR, demonstrations, glitches, retarget_trial, roughness,
-    select_typical,
+    DEFAULT_DATA_DIR, GLITCH_FACTOR, ROUGHNESS_BOUND, demonstrations, glitches, retarget_trial,
+    roughness, select_typical, too_rough,
 };
 pub use joints::{ImportedTrajectory, read_joint_file};
 pub use mapping::{ArmMapping, base_from_body};
@@ -297,6 +301,18 @@ pub enum DemosError {
     /// Nothing to import.
     #[error("no demonstrations to import")]
     NothingToImport,
+    /// The marker filter's cutoff is not usable at the trial's frame rate.
+    #[error(
+        "trial `{trial}`: low-pass cutoff {cutoff_hz} Hz must be positive and below half the frame rate ({rate_hz} Hz)"
+    )]
+    BadCutoff {
+        /// The trial.
+        trial: String,
+        /// The cutoff asked for, Hz.
+        cutoff_hz: f64,
+        /// The trial's frame rate, Hz.
+        rate_hz: f64,
+    },
 }
 
 /// Writes `bytes` to `path` atomically (the snapshot module's [`crate::snapshot::write_atomic`]: a

@@ -3,7 +3,9 @@
 //! (x forward, z up, looking from the robot's right) and from above (x forward, y left). The robot's
 //! shoulder, the scaled human target and the reached condition are marked, and the straight segments
 //! shoulder–elbow–wrist–fingertip of the robot are drawn at the first and last frames so the arm's
-//! posture is visible. The SVG is rendered in memory and written atomically.
+//! posture is visible. Below them, the joint velocities and accelerations against time of the motion
+//! the primitive carries (the spline through the grid samples, at 100 Hz), with the trial's
+//! acceleration roughness. The SVG is rendered in memory and written atomically.
 
 use std::path::Path;
 
@@ -12,11 +14,17 @@ use plotters::element::DashedPathElement;
 use plotters::prelude::*;
 
 use super::DemosError;
+use super::demonstration::{SMOOTHNESS_RATE_HZ, Smoothness, resample_to_grid};
 use super::retarget::Retargeted;
 use super::write_atomic;
+use crate::motion::{GRID_SAMPLES, Resampled, Trajectory};
 
 const WIDTH: u32 = 1300;
-const HEIGHT: u32 = 700;
+/// Height of the path views with their legend, px.
+const PATHS_HEIGHT: u32 = 700;
+/// Height of the joint velocity and acceleration panels, px.
+const KINEMATICS_HEIGHT: u32 = 420;
+const HEIGHT: u32 = PATHS_HEIGHT + KINEMATICS_HEIGHT;
 const MARGIN: u32 = 12;
 const X_LABELS: u32 = 36;
 const Y_LABELS: u32 = 48;
@@ -71,7 +79,8 @@ fn draw(r: &Retargeted, svg: &mut String) -> DrawResult {
         1e3 * (r.robot.fingertip[last] - r.human.fingertip[last]).norm()
     );
     let root = root.titled(&title, ("sans-serif", 16))?;
-    let (charts, legend_area) = root.split_vertically(HEIGHT - 40 - LEGEND_HEIGHT);
+    let (charts, rest) = root.split_vertically(PATHS_HEIGHT - 40 - LEGEND_HEIGHT);
+    let (legend_area, kinematics) = rest.split_vertically(LEGEND_HEIGHT);
     let (left, right) = charts.split_horizontally(WIDTH / 2);
     // side view: (x, z); top view: (x, y)
     panel(
@@ -82,11 +91,76 @@ fn draw(r: &Retargeted, svg: &mut String) -> DrawResult {
     )?;
     panel(r, &right, "top view: x forward, y left [m]", |p| (p.x, p.y))?;
     legend(&legend_area)?;
+    let samples = resample_to_grid(&r.times, &r.postures, GRID_SAMPLES);
+    let smooth = Smoothness::of_samples(r.times[last], &samples);
+    let motion = Trajectory::new(r.times[last], samples)?.resample(SMOOTHNESS_RATE_HZ)?;
+    let roughness = smooth.map_or(f64::NAN, |s| s.acceleration_roughness);
+    let (vel_area, acc_area) = kinematics.split_horizontally(WIDTH / 2);
+    series_panel(
+        &vel_area,
+        "joint velocities q̇ [rad/s] against time [s] (the primitive's spline at 100 Hz)",
+        &motion,
+        &motion.velocities,
+    )?;
+    series_panel(
+        &acc_area,
+        &format!("joint accelerations q̈ [rad/s²] against time [s]; roughness {roughness:.3}"),
+        &motion,
+        &motion.accelerations,
+    )?;
     root.present()?;
     Ok(())
 }
 
 const LEGEND_HEIGHT: u32 = 70;
+
+/// One line per joint of `values` (`motion.len()` rows of `motion.nv`) against time.
+fn series_panel<DB: DrawingBackend>(
+    area: &DrawingArea<DB, plotters::coord::Shift>,
+    caption: &str,
+    motion: &Resampled,
+    values: &[f64],
+) -> DrawResult
+where
+    DB::ErrorType: 'static,
+{
+    let nv = motion.nv;
+    let t1 = motion.times.last().copied().unwrap_or(1.0);
+    let peak = values.iter().fold(1e-9f64, |m, v| m.max(v.abs())) * 1.05;
+    let mut chart = ChartBuilder::on(area)
+        .caption(caption, ("sans-serif", 14))
+        .margin(MARGIN)
+        .x_label_area_size(X_LABELS)
+        .y_label_area_size(Y_LABELS)
+        .build_cartesian_2d(0.0..t1, -peak..peak)?;
+    chart.configure_mesh().x_labels(8).y_labels(8).draw()?;
+    for j in 0..nv {
+        let colour = Palette99::pick(j);
+        chart
+            .draw_series(LineSeries::new(
+                motion
+                    .times
+                    .iter()
+                    .enumerate()
+                    .map(|(k, t)| (*t, values[k * nv + j])),
+                colour.stroke_width(2),
+            ))?
+            .label(format!("joint {j}"))
+            .legend(move |(x, y)| {
+                PathElement::new(
+                    vec![(x, y), (x + 16, y)],
+                    Palette99::pick(j).stroke_width(2),
+                )
+            });
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK.mix(0.3))
+        .label_font(("sans-serif", 11))
+        .draw()?;
+    Ok(())
+}
 
 /// The legend, drawn once below both views, in three columns.
 fn legend<DB: DrawingBackend>(area: &DrawingArea<DB, plotters::coord::Shift>) -> DrawResult

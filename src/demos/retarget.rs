@@ -26,6 +26,17 @@
 //! the previous one; the first frame starts from an arm-hanging posture ([`start_posture`]) and is
 //! solved to convergence. A frame beyond reach simply gets the minimiser, the closest posture.
 //!
+//! **Smoothing** (DESIGN.md §6: signals are smoothed before anything is differentiated). Before
+//! anything is mapped, the elbow, wrist, fingertip and shoulder marker paths are low-passed
+//! zero-phase at [`RetargetConfig::lowpass_hz`] (6 Hz, [`super::filter`]). Filtered markers are not
+//! enough: where the targets leave a direction nearly free (the elbow swivel, the forearm roll near
+//! the 2-DoF wrist near the posture where its axes line up) the frame-by-frame IK wanders between
+//! nearly equal solutions, and the velocity limit makes it lag and catch up, both at the frame
+//! scale. So the frame IK's postures are only the start of a whole-trial refinement
+//! ([`RetargetConfig::trial_ik`], [`super::trial_ik`]): the same tracking over all frames at once
+//! plus a penalty on `∫‖q̈‖²dt`, a smoothing spline in joint space that neither lags nor leads. The
+//! check after it is [`super::import::ROUGHNESS_BOUND`].
+//!
 //! Cost: per iteration one forward-kinematics pass and three frame Jacobians, then an `nv × nv`
 //! Cholesky solve; no allocation after [`Retargeter::new`].
 
@@ -33,7 +44,9 @@ use nalgebra::{DMatrix, DVector, Vector3};
 
 use super::DemosError;
 use super::dataset::{Arm, TrialFrames, TrialInfo};
+use super::filter::{DEFAULT_CUTOFF_HZ, ZeroPhaseLowpass};
 use super::mapping::ArmMapping;
+use super::trial_ik::{TrialIkConfig, TrialProblem};
 use crate::robot::{
     FrameId, RobotData, RobotModel, forward_kinematics, frame_jacobian, frame_position,
 };
@@ -120,6 +133,13 @@ pub struct RetargetConfig {
     pub first_frame_iterations: usize,
     /// Convergence: largest joint step, rad (default 1e-9).
     pub step_tolerance: f64,
+    /// Cutoff of the zero-phase low-pass applied to the elbow, wrist, fingertip and shoulder marker
+    /// paths before they are mapped and tracked, Hz (default 6, [`DEFAULT_CUTOFF_HZ`]; `None`: track
+    /// the raw markers). See [`super::filter`].
+    pub lowpass_hz: Option<f64>,
+    /// The whole-trial refinement of the frame-by-frame solutions (default on; `None`: keep the
+    /// frame IK's postures). See [`super::trial_ik`].
+    pub trial_ik: Option<TrialIkConfig>,
 }
 
 impl Default for RetargetConfig {
@@ -133,6 +153,8 @@ impl Default for RetargetConfig {
             max_iterations: 60,
             first_frame_iterations: 1000,
             step_tolerance: 1e-9,
+            lowpass_hz: Some(DEFAULT_CUTOFF_HZ),
+            trial_ik: Some(TrialIkConfig::default()),
         }
     }
 }
@@ -387,6 +409,16 @@ impl<'m> Retargeter<'m> {
         )?;
         let n = frames.len();
         let nv = self.model.nv();
+        let rate_hz = (n - 1) as f64 / frames.times[n - 1];
+        let marker_filter = self.filter(trial, self.config.lowpass_hz, rate_hz)?;
+        let filtered = marker_filter.map(|f| TrialFrames {
+            times: frames.times.clone(),
+            fingertip: f.apply_points(&frames.fingertip),
+            wrist: f.apply_points(&frames.wrist),
+            elbow: f.apply_points(&frames.elbow),
+            shoulder: f.apply_points(&frames.shoulder),
+        });
+        let frames = filtered.as_ref().unwrap_or(frames);
         let mut human = TrackedPaths::default();
         for k in 0..n {
             let s = &frames.shoulder[k];
@@ -420,6 +452,39 @@ impl<'m> Retargeter<'m> {
             iterations.push(its);
             previous = q;
         }
+        if let Some(trial_ik) = self.config.trial_ik {
+            let targets: Vec<FrameTargets> = (0..n)
+                .map(|k| [human.elbow[k], human.wrist[k], human.fingertip[k]])
+                .collect();
+            let free: Vec<usize> = (0..nv)
+                .filter(|j| !self.held.iter().any(|(h, _)| h == j))
+                .collect();
+            let w = self.config.weights;
+            let mut problem = TrialProblem {
+                model: self.model,
+                data: &mut self.data,
+                tracked: self.tracked,
+                weights: [w.elbow, w.wrist, w.fingertip],
+                free: &free,
+                dt: 1.0 / rate_hz,
+            };
+            problem.refine(&targets, &mut postures, &trial_ik)?;
+            robot = TrackedPaths::default();
+            let mut q = vec![0.0; nv];
+            for k in 0..n {
+                for (j, x) in q.iter_mut().enumerate() {
+                    *x = postures[(k, j)];
+                }
+                self.model.clamp_to_limits(&mut q);
+                for (j, x) in q.iter().enumerate() {
+                    postures[(k, j)] = *x;
+                }
+                let at = self.tracked_positions(&q)?;
+                robot.elbow.push(at[0]);
+                robot.wrist.push(at[1]);
+                robot.fingertip.push(at[2]);
+            }
+        }
         Ok(Retargeted {
             trial: trial.clone(),
             mapping,
@@ -429,6 +494,30 @@ impl<'m> Retargeter<'m> {
             robot,
             iterations,
         })
+    }
+
+    /// The zero-phase low-pass at `cutoff_hz` for frames at `rate_hz` (`None` when no cutoff is
+    /// configured). The rate is the trial's mean frame rate, `(n − 1) / t_last` (the shipped trials
+    /// are at 100 Hz).
+    ///
+    /// # Errors
+    /// [`DemosError::BadCutoff`] if the cutoff is not below the trial's Nyquist frequency.
+    fn filter(
+        &self,
+        trial: &TrialInfo,
+        cutoff_hz: Option<f64>,
+        rate_hz: f64,
+    ) -> Result<Option<ZeroPhaseLowpass>, DemosError> {
+        let Some(cutoff_hz) = cutoff_hz else {
+            return Ok(None);
+        };
+        ZeroPhaseLowpass::new(cutoff_hz, rate_hz)
+            .map(Some)
+            .ok_or_else(|| DemosError::BadCutoff {
+                trial: trial.name.clone(),
+                cutoff_hz,
+                rate_hz,
+            })
     }
 
     /// The closest posture to the fingertip target alone (no elbow or wrist terms, no smoothing),

@@ -64,6 +64,13 @@ pub fn rms_joint_distance(a: &DMatrix<f64>, b: &DMatrix<f64>) -> f64 {
     (sum / a.len() as f64).sqrt()
 }
 
+/// The check after retargeting: the largest acceleration roughness
+/// ([`acceleration_roughness`] of the trial's grid spline at 100 Hz,
+/// `demos::Demonstration::smoothness`) a demonstration may have to become a primitive. A 6 Hz low-passed
+/// human reach measures about 0.2 (DESIGN.md §6); frame-scale oscillation left by the IK
+/// measures 0.7–1.0. `demos::select_typical` passes over rougher trials and `demos import` lists them.
+pub const ROUGHNESS_BOUND: f64 = 0.20;
+
 /// Acceleration roughness of a motion sampled at a fixed rate (dimensionless): the RMS of the
 /// sample-to-sample change of the accelerations over the RMS of the accelerations, every joint pooled,
 ///
@@ -101,4 +108,46 @@ pub fn acceleration_roughness(accelerations: &[f64], nv: usize) -> f64 {
         .sum::<f64>()
         / (samples - 1) as f64;
     (change / level).sqrt()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn roughness_of_a_smooth_path_is_zero() {
+        // constant acceleration (a parabola), two joints
+        let a: Vec<f64> = (0..101).flat_map(|_| [2.0, -0.5]).collect();
+        assert_eq!(acceleration_roughness(&a, 2), 0.0);
+        assert_eq!(acceleration_roughness(&[0.0; 20], 2), 0.0);
+    }
+
+    #[test]
+    fn roughness_of_a_1_hz_sine_at_100_hz_is_0_06() {
+        // accelerations of sin(2π t) over two periods at 100 Hz
+        let w = 2.0 * std::f64::consts::PI;
+        let a: Vec<f64> = (0..=200)
+            .map(|k| -w * w * (w * k as f64 / 100.0).sin())
+            .collect();
+        let r = acceleration_roughness(&a, 1);
+        let exact = 2.0 * (std::f64::consts::PI / 100.0).sin();
+        assert!((r - exact).abs() < 1e-3, "{r} vs {exact}");
+        assert!((r - 0.063).abs() < 0.001, "{r}");
+    }
+
+    #[test]
+    fn roughness_of_white_noise_is_about_1_4() {
+        // deterministic pseudo-random uniform noise (LCG), 3 joints × 20000 samples
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let a: Vec<f64> = (0..60_000)
+            .map(|_| {
+                state = state
+                    .wrapping_mul(6_364_136_223_846_793_005)
+                    .wrapping_add(1_442_695_040_888_963_407);
+                (state >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+            })
+            .collect();
+        let r = acceleration_roughness(&a, 3);
+        assert!((r - 2f64.sqrt()).abs() < 0.02, "{r}");
+    }
 }

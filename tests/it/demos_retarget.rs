@@ -214,10 +214,9 @@ fn one_typical_repetition_per_subject_and_task_gives_36_primitives() {
     let chosen = select_typical(&demos);
     assert_eq!(chosen.len(), 36);
     let glitched: Vec<&str> = glitches(&demos).iter().map(|d| d.trial.as_str()).collect();
-    // the shipped data hold a retargeting glitch (ADL009 across, repetition 4, jumps by ~0.1 rad
-    // between knots), and no group consists only of glitches
-    assert!(glitched.contains(&"ADL009_across_R_4"), "{glitched:?}");
-    assert!(glitched.len() <= 10, "{glitched:?}");
+    // the frame-by-frame IK leaves a glitch in the shipped data (ADL009 across, repetition 4,
+    // jumps by ~0.1 rad between knots); the whole-trial refinement removes it, so none is left
+    assert!(glitched.is_empty(), "{glitched:?}");
     let mut roughness_all: Vec<f64> = demos.iter().map(|d| roughness(&d.samples)).collect();
     roughness_all.sort_by(f64::total_cmp);
     let median = roughness_all[roughness_all.len() / 2];
@@ -249,8 +248,11 @@ fn one_typical_repetition_per_subject_and_task_gives_36_primitives() {
 #[test]
 fn consistent_targets_are_tracked_exactly() {
     for (smoothing, bound) in [(0.0, 1e-6), (RetargetConfig::default().smoothing, 1e-3)] {
+        // the IK alone: no marker or joint filter (they smooth the targets on purpose)
         let config = RetargetConfig {
             smoothing,
+            lowpass_hz: None,
+            trial_ik: None,
             ..RetargetConfig::default()
         };
         let worst = track_consistent_targets(config);

@@ -5,7 +5,9 @@
 
 mod api;
 mod demos_cli;
+mod demos_filter;
 mod demos_retarget;
+mod demos_smooth;
 mod evolve_common;
 mod evolve_operator;
 mod evolve_run;
