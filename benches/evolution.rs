@@ -84,6 +84,7 @@ fn evolution(c: &mut Criterion) {
                 &snapshot.database,
                 0,
                 &OptimizerOptions::default(),
+                EvolveOptions::default().max_path_deviation_mm,
             )
             .expect("offspring")
         });

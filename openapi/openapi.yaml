@@ -734,6 +734,16 @@ components:
           minimum: 0
           maximum: 1
           description: Stop when a generation improves the total cost by less than this fraction; default 1e-4.
+        max_path_deviation_mm:
+          type: number
+          nullable: true
+          exclusiveMinimum: true
+          minimum: 0
+          maximum: 1000
+          description: >-
+            The human anchor (mm, default 10): an offspring replaces its parent only if its
+            fingertip path stays within this chord-removed RMS distance of its human ancestor's,
+            besides being feasible and cheaper.
         activate: { type: boolean, nullable: true, description: Activate the result on success; default false. }
     GenerationRow:
       type: object
@@ -744,6 +754,9 @@ components:
         mean_cost: { type: number }
         survivors: { type: integer }
         human_drift: { type: number, description: RMS joint distance to the human originals, rad }
+        mean_path_deviation_mm:
+          type: number
+          description: Mean chord-removed RMS fingertip distance to the human originals, mm (absent in runs recorded before it existed)
     Job:
       type: object
       required: [id, state, created_at, request, progress, history, activated, cancel_requested]
@@ -764,6 +777,7 @@ components:
             structure: { type: string, nullable: true }
             seed: { type: integer }
             tolerance: { type: number }
+            max_path_deviation_mm: { type: number, nullable: true }
             activate: { type: boolean }
         progress:
           type: object

@@ -12,7 +12,9 @@ use anyhow::Context;
 use clap::Args;
 
 use crate::database::StructureSpec;
-use crate::evolve::{EvolveOptions, EvolveProgress, OptimizerOptions, evolve_snapshot};
+use crate::evolve::{
+    DEFAULT_MAX_PATH_DEVIATION_MM, EvolveOptions, EvolveProgress, OptimizerOptions, evolve_snapshot,
+};
 use crate::snapshot::{GenerationRow, Snapshot};
 
 /// Arguments of `evomotion evolve`.
@@ -50,6 +52,10 @@ pub struct EvolveArgs {
     /// reproducible shipped files.
     #[arg(long)]
     pub created_at: Option<String>,
+    /// The human anchor, mm: an offspring survives only if its fingertip path stays within this
+    /// chord-removed RMS distance of its human ancestor's (`inf`: no band, the paper's operator).
+    #[arg(long, default_value_t = DEFAULT_MAX_PATH_DEVIATION_MM)]
+    pub max_path_deviation_mm: f64,
     /// Print the history as JSON instead of a table.
     #[arg(long)]
     pub json: bool,
@@ -62,6 +68,11 @@ pub struct EvolveArgs {
 pub fn run(args: EvolveArgs) -> anyhow::Result<()> {
     let snapshot = Snapshot::load(&args.from)
         .with_context(|| format!("loading snapshot {}", args.from.display()))?;
+    let band = args.max_path_deviation_mm;
+    if band.is_nan() || band <= 0.0 {
+        anyhow::bail!("--max-path-deviation-mm {band} must be above 0 (mm), or inf for no band");
+    }
+    let band = band.is_finite().then_some(band);
     let options = EvolveOptions {
         generations: args.generations,
         tolerance: args.tolerance,
@@ -74,6 +85,7 @@ pub fn run(args: EvolveArgs) -> anyhow::Result<()> {
         },
         low_priority: false,
         id: args.id.clone(),
+        max_path_deviation_mm: band,
     };
     let per_generation = snapshot.database.len() as u64;
     let bar = if std::io::stderr().is_terminal() {

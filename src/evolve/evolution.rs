@@ -20,10 +20,11 @@
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
 use super::EvolveError;
-use super::operator::{LocalOptimum, OPERATOR_COMPONENTS, optimize_motion};
+use super::operator::{HandAnchor, LocalOptimum, OPERATOR_COMPONENTS, optimize_motion};
 use super::optimizer::OptimizerOptions;
 use crate::database::{Database, Origin, Primitive, StructureSpec, torque_cost};
-use crate::motion::fit_motion_basis;
+use crate::motion::{ROUGHNESS_BOUND, fit_motion_basis};
+use crate::quality::paths::{chord_removed_rms, fingertip_path, roughness};
 use crate::robot::{RobotData, RobotModel};
 use crate::snapshot::{EvolutionRecord, GenerationRow, Snapshot};
 
@@ -50,7 +51,27 @@ pub struct EvolveOptions {
     pub low_priority: bool,
     /// Id of the evolved snapshot; `None` derives one from its content (`snap-` + hash digits).
     pub id: Option<String>,
+    /// The human anchor: an offspring survives only if its fingertip path stays within this
+    /// chord-removed RMS distance of its human ancestor's, mm (see [`offspring`]). `None`: the
+    /// paper's operator, torque alone. Default [`DEFAULT_MAX_PATH_DEVIATION_MM`].
+    pub max_path_deviation_mm: Option<f64>,
 }
+
+/// Default [`EvolveOptions::max_path_deviation_mm`], mm: the band inside which an evolved
+/// primitive's hand stays around its human ancestor's (docs/RESULTS.md "Evolution inside a hand
+/// band" shows the sweep that chose it).
+pub const DEFAULT_MAX_PATH_DEVIATION_MM: f64 = 10.0;
+
+/// The largest acceleration roughness an offspring in a hand band may have to survive: 0.9 ×
+/// [`ROUGHNESS_BOUND`], the check every human primitive passes, so that motions synthesised from
+/// several evolved neighbours stay within the bound too (with the bound itself, one of the 36
+/// leave-one-subject-out answers on the evolved default measured 0.200).
+pub const EVOLVED_ROUGHNESS_BOUND: f64 = 0.9 * ROUGHNESS_BOUND;
+
+/// Weights of the hand penalty ([`HandAnchor::weight`], N·m per metre) tried in turn by
+/// [`offspring`]: the first whose optimum lies inside the band is kept, so each offspring saves as
+/// much torque as the band allows with the weakest pull toward its ancestor's hand.
+pub const ANCHOR_WEIGHTS: [f64; 5] = [25.0, 100.0, 400.0, 1600.0, 6400.0];
 
 impl Default for EvolveOptions {
     fn default() -> Self {
@@ -63,6 +84,7 @@ impl Default for EvolveOptions {
             optimizer: OptimizerOptions::default(),
             low_priority: false,
             id: None,
+            max_path_deviation_mm: Some(DEFAULT_MAX_PATH_DEVIATION_MM),
         }
     }
 }
@@ -78,6 +100,7 @@ impl EvolveOptions {
             "structure": self.structure.map(|s| s.to_string()),
             "operator_components": OPERATOR_COMPONENTS,
             "optimizer": self.optimizer,
+            "max_path_deviation_mm": self.max_path_deviation_mm,
         })
     }
 }
@@ -143,6 +166,12 @@ pub struct DatabaseEvolution {
 /// a four-component basis, its own boundary conditions, the bounded minimum-torque optimisation
 /// started from its best reproduction.
 ///
+/// With a band (`max_path_deviation_mm`), the fingertip is held near the parent's human
+/// ancestor's fingertip path by a penalty ([`HandAnchor`]) of the first of [`ANCHOR_WEIGHTS`] whose
+/// optimum lies within the band (chord-removed RMS, [`crate::quality::paths`]); the result's
+/// `path_deviation_mm` is its distance, and it is marked infeasible when no weight brings it inside
+/// or when its acceleration roughness exceeds [`EVOLVED_ROUGHNESS_BOUND`].
+///
 /// # Errors
 /// [`EvolveError::Dimension`] for a parent index out of range; the errors of [`optimize_motion`] and
 /// of the basis fit.
@@ -152,6 +181,7 @@ pub fn offspring(
     database: &Database,
     parent: usize,
     options: &OptimizerOptions,
+    max_path_deviation_mm: Option<f64>,
 ) -> Result<LocalOptimum, EvolveError> {
     let primitives = database.primitives();
     let Some(p) = primitives.get(parent) else {
@@ -168,15 +198,66 @@ pub fn offspring(
         .collect();
     let basis = fit_motion_basis(&members, OPERATOR_COMPONENTS)?;
     let boundary = p.trajectory.boundary();
-    optimize_motion(
+    let optimize = |data: &mut RobotData, anchor: Option<&HandAnchor<'_>>| {
+        optimize_motion(
+            model,
+            data,
+            &basis,
+            &boundary,
+            p.trajectory.duration,
+            &p.trajectory.samples,
+            options,
+            anchor,
+        )
+    };
+    let Some(band_mm) = max_path_deviation_mm else {
+        return optimize(data, None);
+    };
+    let ancestor = fingertip_path(
         model,
         data,
-        &basis,
-        &boundary,
-        p.trajectory.duration,
-        &p.trajectory.samples,
-        options,
-    )
+        p.human.as_ref().unwrap_or(&p.trajectory.samples),
+    )?;
+    let mut last = None;
+    for weight in ANCHOR_WEIGHTS {
+        let anchor = HandAnchor {
+            path: &ancestor,
+            weight,
+        };
+        let mut child = optimize(data, Some(&anchor))?;
+        let path = fingertip_path(model, data, &child.trajectory.samples)?;
+        let deviation_mm = 1e3 * chord_removed_rms(&path, &ancestor);
+        child.path_deviation_mm = Some(deviation_mm);
+        if deviation_mm <= band_mm {
+            // the check after retargeting applies to evolved primitives too, with a margin
+            if roughness(&child.trajectory)? > EVOLVED_ROUGHNESS_BOUND {
+                child.feasible = false;
+            }
+            return Ok(child);
+        }
+        last = Some(child);
+    }
+    let mut child = last.expect("ANCHOR_WEIGHTS is not empty");
+    child.feasible = false;
+    Ok(child)
+}
+
+/// Mean chord-removed RMS fingertip distance (mm) of every primitive to its human original (0 at
+/// generation 0, when every primitive is its own original).
+///
+/// # Errors
+/// A robot error from the kinematics.
+pub fn mean_path_deviation_mm(model: &RobotModel, database: &Database) -> Result<f64, EvolveError> {
+    let mut data = model.make_data();
+    let mut sum = 0.0;
+    for p in database.primitives() {
+        if let Some(h) = &p.human {
+            let a = fingertip_path(model, &mut data, &p.trajectory.samples)?;
+            let b = fingertip_path(model, &mut data, h)?;
+            sum += 1e3 * chord_removed_rms(&a, &b);
+        }
+    }
+    Ok(sum / database.len().max(1) as f64)
 }
 
 /// RMS joint distance (rad) of every primitive's samples to its human original (`human`, or the
@@ -203,15 +284,21 @@ pub fn human_drift(database: &Database) -> f64 {
     }
 }
 
-fn history_row(database: &Database, generation: u32, survivors: usize) -> GenerationRow {
+fn history_row(
+    model: &RobotModel,
+    database: &Database,
+    generation: u32,
+    survivors: usize,
+) -> Result<GenerationRow, EvolveError> {
     let total = database.total_cost();
-    GenerationRow {
+    Ok(GenerationRow {
         generation,
         total_cost: total,
         mean_cost: total / database.len() as f64,
         survivors,
         human_drift: human_drift(database),
-    }
+        mean_path_deviation_mm: Some(mean_path_deviation_mm(model, database)?),
+    })
 }
 
 /// Runs the evolution of `database` on `model` (see the module docs).
@@ -246,7 +333,7 @@ pub fn evolve_database(
     }
     current = current.with_primitives(primitives)?;
     let total = current.len();
-    let mut history = vec![history_row(&current, 0, 0)];
+    let mut history = vec![history_row(model, &current, 0, 0)?];
     let mut stats = Vec::new();
     progress(&EvolveProgress {
         generation: 0,
@@ -291,11 +378,18 @@ pub fn evolve_database(
                         // the stored cost is the database's own `torque_cost` of the offspring
                         // (the optimiser's sum agrees to rounding), so selection and history
                         // compare numbers computed one way
-                        let result = offspring(model, data, parents, i, &options.optimizer)
-                            .and_then(|mut child| {
-                                child.cost = torque_cost(model, data, &child.trajectory)?;
-                                Ok(child)
-                            });
+                        let result = offspring(
+                            model,
+                            data,
+                            parents,
+                            i,
+                            &options.optimizer,
+                            options.max_path_deviation_mm,
+                        )
+                        .and_then(|mut child| {
+                            child.cost = torque_cost(model, data, &child.trajectory)?;
+                            Ok(child)
+                        });
                         let finished = done.fetch_add(1, Ordering::Relaxed) + 1;
                         progress(&EvolveProgress {
                             generation,
@@ -337,6 +431,7 @@ pub fn evolve_database(
             if child.feasible {
                 gen_stats.feasible += 1;
             }
+            // survivors: feasible (limits, and inside the hand band when there is one), cheaper
             if child.feasible && child.cost < parent.cost {
                 survivors += 1;
                 next.push(Primitive {
@@ -358,7 +453,7 @@ pub fn evolve_database(
         }
         let previous_total = current.total_cost();
         current = current.with_primitives(next)?;
-        let row = history_row(&current, generation, survivors);
+        let row = history_row(model, &current, generation, survivors)?;
         progress(&EvolveProgress {
             generation,
             generations: options.generations,

@@ -11,12 +11,13 @@ pub mod operator;
 pub mod optimizer;
 
 pub use evolution::{
-    DatabaseEvolution, EvolveOptions, EvolveOutcome, EvolveProgress, GenerationStats,
-    MAX_GENERATIONS, evolve_database, evolve_snapshot, human_drift, offspring,
+    ANCHOR_WEIGHTS, DEFAULT_MAX_PATH_DEVIATION_MM, DatabaseEvolution, EvolveOptions, EvolveOutcome,
+    EvolveProgress, GenerationStats, MAX_GENERATIONS, evolve_database, evolve_snapshot,
+    human_drift, mean_path_deviation_mm, offspring,
 };
 pub use operator::{
-    LocalOptimum, OPERATOR_COMPONENTS, boundary_lines, enforce_boundary, optimize_motion,
-    within_limits,
+    HandAnchor, LocalOptimum, OPERATOR_COMPONENTS, boundary_lines, enforce_boundary,
+    optimize_motion, within_limits,
 };
 pub use optimizer::{
     LeastSquares, OptimizerOptions, OptimizerReport, OptimizerWorkspace, StopReason,

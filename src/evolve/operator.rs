@@ -21,7 +21,7 @@
 
 use std::sync::OnceLock;
 
-use nalgebra::{DMatrix, Matrix4};
+use nalgebra::{DMatrix, Matrix4, Vector3};
 
 use super::EvolveError;
 use super::optimizer::{
@@ -30,7 +30,13 @@ use super::optimizer::{
 use crate::motion::{
     Boundary, GRID_SAMPLES, Interpolant, LineSolution, MotionBasis, Trajectory, solve_boundary_line,
 };
-use crate::robot::{LIMIT_TOLERANCE, RobotData, RobotModel, rnea_derivative};
+use crate::robot::{
+    LIMIT_TOLERANCE, RobotData, RobotModel, forward_kinematics, frame_jacobian, frame_position,
+    rnea_derivative,
+};
+
+/// `β` of the anchored problem ([`HandAnchor`]), (N·m·s²/rad)²: `√β` = 0.1 kg·m².
+pub const ACCELERATION_PENALTY: f64 = 0.1;
 
 /// Principal components per joint in the offline operator (paper eq. 1: m = 4).
 pub const OPERATOR_COMPONENTS: usize = 4;
@@ -53,6 +59,26 @@ pub struct LocalOptimum {
     pub pcs_used: Vec<usize>,
     /// Why the optimiser stopped (`None` when infeasible: it did not run).
     pub stop: Option<StopReason>,
+    /// Chord-removed RMS fingertip distance to the human ancestor, mm, when the offspring was held
+    /// in a hand band ([`crate::evolve::offspring`]); `None` otherwise.
+    pub path_deviation_mm: Option<f64>,
+}
+
+/// The human anchor of the local problem: the fingertip is held near `path` (one point per knot, m,
+/// base frame) by the penalty `½ weight² ∫‖x_tip(t) − path(t)‖² dt`, added to the torque cost with
+/// the same trapezoid weights (so `weight` is in N·m per metre of hand deviation). The anchored
+/// problem also carries `½ β ∫‖q̈‖² dt` ([`ACCELERATION_PENALTY`]).
+///
+/// Why the second term: the light wrist joints barely change the torque, so without it the
+/// optimum swings them as fast as the bounds allow (RMS wrist accelerations of 30 rad/s², acceleration
+/// roughness 0.26); `β` is the torque of a 0.1 kg·m² rotor on every joint, a fraction of a percent of
+/// the arm's own torque cost, that decides what the torque leaves undecided.
+#[derive(Debug, Clone, Copy)]
+pub struct HandAnchor<'p> {
+    /// The ancestor's fingertip path, `GRID_SAMPLES` points.
+    pub path: &'p [Vector3<f64>],
+    /// Penalty weight, N·m/m.
+    pub weight: f64,
 }
 
 /// The local minimum-torque problem of one motion (used by the operator and by `generate` with
@@ -64,6 +90,10 @@ pub struct LocalOptimum {
 /// reference not `GRID_SAMPLES` rows); [`EvolveError::Motion`] from the boundary solve or if the
 /// result is not a valid trajectory; [`EvolveError::Robot`] from the dynamics;
 /// [`EvolveError::NonFiniteCost`] if the start point's cost is not finite.
+#[expect(
+    clippy::too_many_arguments,
+    reason = "the local problem's inputs; the anchor is optional and the rest are one motion's data"
+)]
 pub fn optimize_motion(
     model: &RobotModel,
     data: &mut RobotData,
@@ -72,6 +102,7 @@ pub fn optimize_motion(
     duration: f64,
     reference: &DMatrix<f64>,
     options: &OptimizerOptions,
+    anchor: Option<&HandAnchor<'_>>,
 ) -> Result<LocalOptimum, EvolveError> {
     let nv = model.nv();
     check_len("basis joints", nv, basis.joints.len())?;
@@ -90,8 +121,12 @@ pub fn optimize_motion(
     }
     line.finish();
 
+    if let Some(a) = anchor {
+        check_len("anchor path", GRID_SAMPLES, a.path.len())?;
+    }
     let bounds = line.bounds(model, duration);
     let mut problem = TorqueProblem::new(model, data, &line, duration);
+    problem.anchor = anchor.map(|a| (a.path, a.weight));
     let mut z = line.z0.clone();
     let Some((lower, upper)) = bounds else {
         let cost = problem.cost_at(&z)?;
@@ -103,20 +138,28 @@ pub fn optimize_motion(
             feasible: false,
             pcs_used,
             stop: None,
+            path_deviation_mm: None,
         });
     };
     let mut ws = OptimizerWorkspace::new(problem.residual_count(), nv);
     let report = minimize_bounded(&mut problem, &mut z, &lower, &upper, options, &mut ws)?;
+    // with an anchor the optimiser's cost includes the hand term: report the torque alone
+    let (cost, initial_cost) = if anchor.is_some() {
+        (problem.cost_at(&z)?, problem.cost_at(&line.z0)?)
+    } else {
+        (report.cost, report.initial_cost)
+    };
     let trajectory = line.trajectory(&z, duration)?;
     let feasible = within_limits(model, &trajectory);
     Ok(LocalOptimum {
         trajectory,
-        cost: report.cost,
-        initial_cost: report.initial_cost,
+        cost,
+        initial_cost,
         iterations: report.iterations,
         feasible,
         pcs_used,
         stop: Some(report.stop),
+        path_deviation_mm: None,
     })
 }
 
@@ -409,6 +452,8 @@ pub(crate) struct TorqueProblem<'a> {
     dq: Vec<f64>,
     dv: Vec<f64>,
     da: Vec<f64>,
+    /// The hand anchor: path and weight ([`HandAnchor`]).
+    anchor: Option<(&'a [Vector3<f64>], f64)>,
 }
 
 impl<'a> TorqueProblem<'a> {
@@ -437,6 +482,7 @@ impl<'a> TorqueProblem<'a> {
             dq: vec![0.0; nv],
             dv: vec![0.0; nv],
             da: vec![0.0; nv],
+            anchor: None,
         }
     }
 
@@ -469,7 +515,8 @@ impl<'a> TorqueProblem<'a> {
 
 impl LeastSquares for TorqueProblem<'_> {
     fn residual_count(&self) -> usize {
-        GRID_SAMPLES * self.model.nv()
+        let nv = self.model.nv();
+        GRID_SAMPLES * (nv + if self.anchor.is_some() { 3 + nv } else { 0 })
     }
 
     fn variable_count(&self) -> usize {
@@ -505,6 +552,29 @@ impl LeastSquares for TorqueProblem<'_> {
                 }
                 for i in 0..nv {
                     jacobian[(row + i, j)] = sw * dtau[i];
+                }
+            }
+            if let Some((path, weight)) = self.anchor {
+                let row = GRID_SAMPLES * (nv + 3) + nv * k;
+                let c = sw * ACCELERATION_PENALTY.sqrt();
+                for j in 0..nv {
+                    residuals[row + j] = c * self.acc[j];
+                    for i in 0..nv {
+                        jacobian[(row + j, i)] = 0.0;
+                    }
+                    jacobian[(row + j, j)] = c * self.line.b2[(k, j)] * self.inv_t2;
+                }
+                let row = GRID_SAMPLES * nv + 3 * k;
+                let c = sw * weight;
+                forward_kinematics(self.model, self.data, &self.q)?;
+                let tip = self.model.tip_frame();
+                let d = frame_position(self.model, self.data, tip) - path[k];
+                let jac = frame_jacobian(self.model, self.data, tip);
+                for i in 0..3 {
+                    residuals[row + i] = c * d[i];
+                    for j in 0..nv {
+                        jacobian[(row + i, j)] = c * jac[(i, j)] * self.line.b[(k, j)];
+                    }
                 }
             }
         }

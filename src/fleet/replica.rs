@@ -669,6 +669,7 @@ impl Fleet {
             seed: spec.seed,
             structure,
             low_priority: true,
+            max_path_deviation_mm: spec.max_path_deviation_mm,
             ..EvolveOptions::default()
         };
         let cancel = Arc::new(AtomicBool::new(false));

@@ -42,6 +42,7 @@ pub fn optimize(
         synthesis.trajectory.duration,
         reference,
         &crate::evolve::OptimizerOptions::default(),
+        None,
     )
     .map_err(|e| GenerateError::internal("optimising the motion", e))?;
     if !optimum.feasible {

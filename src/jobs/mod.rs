@@ -80,6 +80,10 @@ pub struct JobSpec {
     pub seed: u64,
     /// Relative improvement below which the evolution stops early (0 = run every generation).
     pub tolerance: f64,
+    /// The hand band of the evolution, mm ([`crate::evolve::EvolveOptions::max_path_deviation_mm`];
+    /// absent in records written before it existed, which ran without one).
+    #[serde(default)]
+    pub max_path_deviation_mm: Option<f64>,
     /// Activate the evolved snapshot when the job succeeds.
     pub activate: bool,
 }

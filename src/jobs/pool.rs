@@ -294,6 +294,7 @@ impl Worker {
             seed: spec.seed,
             structure: ticket.structure,
             low_priority: true,
+            max_path_deviation_mm: spec.max_path_deviation_mm,
             ..EvolveOptions::default()
         };
         let registry = &self.registry;

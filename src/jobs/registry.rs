@@ -434,6 +434,7 @@ mod tests {
             structure: None,
             seed: 7,
             tolerance: 0.0,
+            max_path_deviation_mm: Some(10.0),
             activate: false,
         }
     }
@@ -445,6 +446,7 @@ mod tests {
             mean_cost: 1.0,
             survivors: 3,
             human_drift: 0.01 * f64::from(generation),
+            mean_path_deviation_mm: None,
         }
     }
 

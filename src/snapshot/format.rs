@@ -44,8 +44,12 @@ use crate::database::Origin;
 
 /// The value of the `format` field.
 pub const FORMAT: &str = "evomotion-snapshot";
-/// The format version this build reads and writes.
-pub const FORMAT_VERSION: u32 = 1;
+/// The newest format version this build reads and writes. Version 2 adds the optional
+/// `mean_path_deviation_mm` to the evolution history rows; a snapshot without it is written as
+/// version 1, byte for byte as before (so the checksums of version-1 files do not change).
+pub const FORMAT_VERSION: u32 = 2;
+/// The oldest format version this build reads.
+pub const OLDEST_FORMAT_VERSION: u32 = 1;
 /// Longest accepted snapshot id.
 pub const MAX_ID_LEN: usize = 100;
 

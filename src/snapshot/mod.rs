@@ -31,7 +31,10 @@ use serde_json::{Value, json};
 use crate::database::{ClusterLayout, Database, DatabaseError, Origin, Primitive, StructureSpec};
 use crate::motion::{GRID_SAMPLES, Trajectory};
 use crate::robot::{RobotModel, UrdfError};
-use format::{FORMAT, FORMAT_VERSION, FileData, FileView, PrimitiveView, Rows, StructureView};
+use format::{
+    FORMAT, FORMAT_VERSION, FileData, FileView, OLDEST_FORMAT_VERSION, PrimitiveView, Rows,
+    StructureView,
+};
 
 /// One generation of an evolution run, as kept in the history.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -47,6 +50,10 @@ pub struct GenerationRow {
     pub survivors: usize,
     /// RMS joint distance from the human originals, rad.
     pub human_drift: f64,
+    /// Mean chord-removed RMS fingertip distance from the human originals, mm (format version 2;
+    /// absent in version-1 files).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mean_path_deviation_mm: Option<f64>,
 }
 
 /// How a database was evolved: the run's parameters and its per-generation history.
@@ -166,7 +173,7 @@ pub enum SnapshotError {
         message: String,
     },
     /// The file's `format_version` is not one this build reads.
-    #[error("format_version {found} is not supported (this build reads version {supported})")]
+    #[error("format_version {found} is not supported (this build reads versions 1 to {supported})")]
     UnsupportedVersion {
         /// The version in the file, as written.
         found: String,
@@ -342,13 +349,28 @@ impl Snapshot {
         Ok(snapshot)
     }
 
+    /// The format version this snapshot is written in: 2 when its evolution history carries
+    /// `mean_path_deviation_mm`, else 1 ([`FORMAT_VERSION`]).
+    pub fn format_version(&self) -> u32 {
+        let v2 = self.evolution.as_ref().is_some_and(|e| {
+            e.history
+                .iter()
+                .any(|row| row.mean_path_deviation_mm.is_some())
+        });
+        if v2 {
+            FORMAT_VERSION
+        } else {
+            OLDEST_FORMAT_VERSION
+        }
+    }
+
     /// The file object as a JSON value, with `checksum` as given.
     fn to_value(&self, checksum: &str) -> Value {
         let rest = self.database.rest_posture();
         let layout = self.database.layout();
         let view = FileView {
             format: FORMAT,
-            format_version: FORMAT_VERSION,
+            format_version: self.format_version(),
             id: &self.id,
             created_at: &self.created_at,
             parent_id: self.parent_id.as_deref(),
@@ -502,7 +524,7 @@ impl Snapshot {
             "parent_id": self.parent_id,
             "description": self.description,
             "checksum": self.checksum,
-            "format_version": FORMAT_VERSION,
+            "format_version": self.format_version(),
             "robot": {
                 "name": self.robot.name,
                 "base_link": self.robot.base_link,
@@ -683,7 +705,13 @@ fn check_header(value: &Value) -> Result<(), SnapshotError> {
         None => return Err(field("format", "missing: not an evomotion snapshot")),
     }
     match map.get("format_version") {
-        Some(v) if v.as_u64() == Some(u64::from(FORMAT_VERSION)) => Ok(()),
+        Some(v)
+            if v.as_u64().is_some_and(|v| {
+                (u64::from(OLDEST_FORMAT_VERSION)..=u64::from(FORMAT_VERSION)).contains(&v)
+            }) =>
+        {
+            Ok(())
+        }
         Some(v) => Err(SnapshotError::UnsupportedVersion {
             found: v.to_string(),
             supported: FORMAT_VERSION,

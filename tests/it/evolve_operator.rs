@@ -102,6 +102,7 @@ fn two_link_optimum_equals_a_brute_force_scan_of_the_free_variables() {
         t,
         &parent.samples,
         &options,
+        None,
     )
     .expect("optimize");
     assert!(opt.feasible);
@@ -162,6 +163,7 @@ fn default_arm_offspring_meet_their_boundary_conditions_and_limits() {
             parent.duration,
             &parent.samples,
             &OptimizerOptions::default(),
+            None,
         )
         .expect("optimize");
         assert!(opt.feasible);

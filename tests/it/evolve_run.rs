@@ -269,3 +269,55 @@ fn low_priority_workers_run_at_a_higher_niceness_than_the_caller() {
         "caller {caller}, workers {seen:?}"
     );
 }
+
+/// The human anchor: evolving the shipped human database with a hand band keeps every evolved
+/// primitive's fingertip path within the band of its human ancestor's, records the mean deviation
+/// per generation, writes format version 2, and lowers the torque.
+#[test]
+fn a_hand_band_keeps_every_evolved_hand_near_its_human_ancestor() {
+    use evomotion::quality::paths::fingertip_chord_distance;
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("db_snapshots");
+    let human = Snapshot::load(&dir.join("human.json")).expect("human.json");
+    assert_eq!(
+        human.format_version(),
+        1,
+        "an unevolved snapshot stays version 1"
+    );
+    let band_mm = 6.0;
+    let options = EvolveOptions {
+        generations: 1,
+        tolerance: 0.0,
+        threads: 2,
+        max_path_deviation_mm: Some(band_mm),
+        ..EvolveOptions::default()
+    };
+    let outcome =
+        evolve_snapshot(&human, &options, &|_| {}, &AtomicBool::new(false)).expect("evolves");
+    let evolved = &outcome.snapshot;
+    let model = &evolved.model;
+    let mut data = model.make_data();
+    let mut survivors = 0;
+    for p in evolved.database.primitives() {
+        let Some(h) = &p.human else { continue };
+        survivors += 1;
+        let mm = 1e3
+            * fingertip_chord_distance(model, &mut data, &p.trajectory.samples, h)
+                .expect("fingertip paths");
+        assert!(
+            mm <= band_mm + 1e-9,
+            "{}: {mm:.2} mm outside the band",
+            p.id
+        );
+        assert!(within_limits(model, &p.trajectory), "{}", p.id);
+    }
+    assert!(survivors > 0, "some offspring survive inside the band");
+    let history = &outcome.history;
+    assert_eq!(history[0].mean_path_deviation_mm, Some(0.0));
+    let deviation = history[1].mean_path_deviation_mm.expect("recorded");
+    assert!(deviation > 0.0 && deviation <= band_mm, "{deviation}");
+    assert!(history[1].total_cost < history[0].total_cost);
+    assert_eq!(evolved.format_version(), 2);
+    let reloaded =
+        Snapshot::from_json_bytes(&evolved.to_json_bytes()).expect("version 2 reads back");
+    assert_eq!(reloaded.checksum, evolved.checksum);
+}

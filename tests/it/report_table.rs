@@ -30,6 +30,7 @@ fn restructured(base: &Snapshot, spec: StructureSpec) -> Snapshot {
         mean_cost: cost / n as f64,
         survivors: 0,
         human_drift: 0.0,
+        mean_path_deviation_mm: None,
     }];
     base.derive(
         None,

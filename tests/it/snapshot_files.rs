@@ -395,14 +395,14 @@ fn a_tampered_cluster_layout_is_refused() {
 #[test]
 fn versions_and_formats_this_build_does_not_read_are_refused() {
     let mut value = value_of(general());
-    value["format_version"] = 2.into();
+    value["format_version"] = 3.into();
     let (err, message) = refused(&value);
     assert!(
         matches!(err, SnapshotError::UnsupportedVersion { .. }),
         "{message}"
     );
     assert!(
-        message.contains("format_version 2") && message.contains("version 1"),
+        message.contains("format_version 3") && message.contains("versions 1 to 2"),
         "{message}"
     );
     let mut value = value_of(general());

@@ -13,7 +13,7 @@ use serde_json::json;
 use tokio::sync::watch;
 
 use crate::database::StructureSpec;
-use crate::evolve::{EvolveOptions, MAX_GENERATIONS};
+use crate::evolve::{DEFAULT_MAX_PATH_DEVIATION_MM, EvolveOptions, MAX_GENERATIONS};
 use crate::http::auth::Admin;
 use crate::http::json::{Json, Path};
 use crate::http::problem::{Problem, types};
@@ -38,6 +38,9 @@ pub struct EvolveBody {
     pub seed: Option<u64>,
     /// Stop when the relative improvement of a generation falls below this; default 1e-4.
     pub tolerance: Option<f64>,
+    /// The hand band, mm (0 < x ≤ 1000); default
+    /// [`crate::evolve::DEFAULT_MAX_PATH_DEVIATION_MM`].
+    pub max_path_deviation_mm: Option<f64>,
     /// Activate the evolved snapshot when the job succeeds; default false.
     pub activate: Option<bool>,
 }
@@ -95,6 +98,15 @@ pub async fn jobs_create(
             "tolerance must be a number from 0 to 1, got {tolerance}"
         )));
     }
+    let band = body
+        .max_path_deviation_mm
+        .or(defaults.max_path_deviation_mm)
+        .unwrap_or(DEFAULT_MAX_PATH_DEVIATION_MM);
+    if !(band.is_finite() && band > 0.0 && band <= 1000.0) {
+        return Err(Problem::invalid_request(format!(
+            "max_path_deviation_mm must be a number above 0 and at most 1000 (mm), got {band}"
+        )));
+    }
     let structure = match &body.structure {
         Some(text) => Some(text.parse::<StructureSpec>().map_err(|e| {
             Problem::invalid_request(format!(
@@ -123,6 +135,7 @@ pub async fn jobs_create(
         structure: structure.map(|s| s.to_string()),
         seed: body.seed.unwrap_or(0),
         tolerance,
+        max_path_deviation_mm: Some(band),
         activate: body.activate.unwrap_or(false),
     };
     if let Some(fleet) = &state.fleet {

@@ -188,3 +188,33 @@ async fn a_service_bounded_to_fewer_generations_refuses_more_and_defaults_within
         "generations 0, 1, 2"
     );
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_hand_band_that_is_not_a_positive_length_is_refused_and_a_good_one_is_recorded() {
+    let app = spawn_app_in(snapshot_dir(), |_| {}).await;
+    for bad in [json!(0), json!(-5.0), json!(1e6)] {
+        let refused = app
+            .post(
+                "/evolve",
+                "/evolve",
+                &json!({ "generations": 1, "max_path_deviation_mm": bad }),
+            )
+            .await;
+        assert_eq!(refused.status, 422, "{bad}: {refused:#?}");
+        assert!(
+            refused.body["detail"]
+                .as_str()
+                .unwrap()
+                .contains("max_path_deviation_mm must be a number above 0"),
+            "{refused:#?}"
+        );
+    }
+    let id = submit(
+        &app,
+        &json!({ "structure": "type2", "generations": 1, "max_path_deviation_mm": 7.5 }),
+    )
+    .await;
+    let done = app.wait_for_job(&id, Duration::from_secs(120)).await;
+    assert_eq!(done["request"]["max_path_deviation_mm"], 7.5, "{done:#?}");
+    assert_eq!(done["state"], "succeeded", "{done:#?}");
+}
