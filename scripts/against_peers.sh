@@ -55,7 +55,7 @@ holdout() {
 loso loso-human db_snapshots/human.json
 loso loso-default db_snapshots/default.json "$WORK/loso-human-cases.json"
 
-"$BIN" demos import --exclude-subjects ADL009,ADL010,ADL011,ADL012 --id seen-8 \
+"$BIN" demos import --exclude-subjects ADL009,ADL010,ADL011,ADL012 --structure general:9 --id seen-8 \
   --out "$WORK/seen8.json" >/dev/null
 "$BIN" demos import --subjects ADL009,ADL010,ADL011,ADL012 --id new-4 \
   --out "$WORK/new4.json" >/dev/null
