@@ -50,6 +50,38 @@ pub struct AppState {
     _lock: DirLock,
     /// The fleet store (`--store postgres://…`), `None` on the directory store.
     pub fleet: Option<Arc<crate::fleet::Fleet>>,
+    /// The fleet replica's private scratch directory, removed when the state is dropped (last,
+    /// after the lock in it); `None` on the directory store.
+    _scratch: Option<ScratchDir>,
+}
+
+/// A directory under the temp dir that is removed, with everything in it, when this value is
+/// dropped: on a clean stop, and on a start-up that fails after it was made.
+#[derive(Debug)]
+struct ScratchDir(std::path::PathBuf);
+
+impl ScratchDir {
+    /// A new, empty `evomotion-replica-<uuid>` under [`std::env::temp_dir`] (`$TMPDIR`).
+    fn create() -> Result<Self, StoreError> {
+        let path = std::env::temp_dir().join(format!(
+            "evomotion-replica-{}",
+            uuid::Uuid::new_v4().simple()
+        ));
+        std::fs::create_dir(&path).map_err(|source| StoreError::Io {
+            action: "creating",
+            path: path.clone(),
+            source,
+        })?;
+        Ok(Self(path))
+    }
+}
+
+impl Drop for ScratchDir {
+    fn drop(&mut self) {
+        if let Err(e) = std::fs::remove_dir_all(&self.0) {
+            tracing::warn!(dir = %self.0.display(), error = %e, "could not remove the scratch directory");
+        }
+    }
 }
 
 /// Why the service could not start.
@@ -144,18 +176,15 @@ impl AppState {
 
     /// [`AppState::new`] on a PostgreSQL store: the replica's serving copy and the fleet tasks.
     /// The directory job service exists but is idle (jobs run through the fleet); its records and
-    /// the snapshot cache's directory are a private scratch directory under the temp dir, so the
-    /// snapshot directory may be read-only.
+    /// the snapshot cache's directory are a private scratch directory under the temp dir (removed
+    /// again when the state is dropped), so the snapshot directory may be read-only.
     fn new_fleet(config: Config, url: String) -> Result<Self, StartupError> {
         let runtime = tokio::runtime::Handle::try_current().map_err(|e| {
             crate::fleet::FleetError::Unavailable(format!("the fleet store needs a runtime: {e}"))
         })?;
-        let scratch = std::env::temp_dir().join(format!(
-            "evomotion-replica-{}",
-            uuid::Uuid::new_v4().simple()
-        ));
-        let (store, _) = SnapshotStore::open(scratch.join("snapshots"))?;
-        let lock = DirLock::acquire(&scratch.join("snapshots"))?;
+        let scratch = ScratchDir::create()?;
+        let lock = DirLock::acquire(&scratch.0.join("snapshots"))?;
+        let (store, _) = SnapshotStore::open(scratch.0.join("snapshots"))?;
         let store = Arc::new(store);
         let shutdown = CancellationToken::new();
         let fleet = crate::fleet::Fleet::start(
@@ -172,7 +201,7 @@ impl AppState {
             shutdown.clone(),
             &runtime,
         )?;
-        let (registry, _) = JobRegistry::open(scratch.join("jobs"))?;
+        let (registry, _) = JobRegistry::open(scratch.0.join("jobs"))?;
         let jobs = JobService::start(
             Arc::new(registry),
             Arc::clone(&store),
@@ -183,7 +212,9 @@ impl AppState {
                 nice: config.job_nice,
             },
         )?;
-        Self::assemble(config, store, jobs, lock, shutdown, Some(fleet))
+        let mut state = Self::assemble(config, store, jobs, lock, shutdown, Some(fleet))?;
+        state._scratch = Some(scratch);
+        Ok(state)
     }
 
     /// The parts both stores share: the OpenAPI bytes, the admission semaphores and stream caps.
@@ -219,6 +250,7 @@ impl AppState {
             reports: Arc::new(ReportCache::new(REPORT_CACHE_ENTRIES, REPORT_QUEUE)),
             compute,
             fleet,
+            _scratch: None,
         })
     }
 }

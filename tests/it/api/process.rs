@@ -35,6 +35,16 @@ pub async fn spawn_serve(dir: TempDir, extra: &[&str]) -> ServeProcess {
 
 /// [`spawn_serve`] on the address `addr` (a replica restarted on its port).
 pub async fn spawn_serve_at(dir: TempDir, addr: &str, extra: &[&str]) -> ServeProcess {
+    spawn_serve_with(dir, addr, extra, &[]).await
+}
+
+/// [`spawn_serve_at`] with extra environment variables (`TMPDIR`, say).
+pub async fn spawn_serve_with(
+    dir: TempDir,
+    addr: &str,
+    extra: &[&str],
+    envs: &[(&str, &std::ffi::OsStr)],
+) -> ServeProcess {
     let mut child = tokio::process::Command::new(env!("CARGO_BIN_EXE_evomotion"))
         .arg("serve")
         .args(["--addr", addr, "--log-format", "json"])
@@ -43,6 +53,7 @@ pub async fn spawn_serve_at(dir: TempDir, addr: &str, extra: &[&str]) -> ServePr
         .args(extra)
         .env("RUST_LOG", "info")
         .env_remove(evomotion::config::AdminToken::ENV)
+        .envs(envs.iter().copied())
         .stdin(Stdio::null())
         .stdout(Stdio::null())
         .stderr(Stdio::piped())

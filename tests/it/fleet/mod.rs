@@ -14,7 +14,7 @@ use std::time::{Duration, Instant};
 use serde_json::{Value, json};
 use tempfile::TempDir;
 
-use crate::api::process::{ServeProcess, spawn_serve};
+use crate::api::process::{ServeProcess, spawn_serve_with};
 use evomotion::snapshot::Snapshot;
 use pg::Postgres;
 
@@ -28,7 +28,7 @@ fn shipped(name: &str) -> std::path::PathBuf {
 }
 
 /// A temp dir with copies of the shipped snapshots (the import source of a replica).
-fn import_dir() -> TempDir {
+pub fn import_dir() -> TempDir {
     let dir = tempfile::tempdir().expect("temp dir");
     for entry in std::fs::read_dir(shipped("")).expect("db_snapshots") {
         let path = entry.expect("entry").path();
@@ -40,6 +40,12 @@ fn import_dir() -> TempDir {
 }
 
 async fn replica(pg: &Postgres, extra: &[&str]) -> ServeProcess {
+    replica_in(pg, import_dir(), "127.0.0.1:0", extra).await
+}
+
+/// A replica on `pg` at `addr`, importing from `dir` (a restart passes its old process's `dir`
+/// and address), with the test lease and the flags `extra`.
+pub async fn replica_in(pg: &Postgres, dir: TempDir, addr: &str, extra: &[&str]) -> ServeProcess {
     let lease = LEASE_SECS.to_string();
     let mut args = vec![
         "--store",
@@ -48,7 +54,11 @@ async fn replica(pg: &Postgres, extra: &[&str]) -> ServeProcess {
         lease.as_str(),
     ];
     args.extend_from_slice(extra);
-    spawn_serve(import_dir(), &args).await
+    // its scratch directory inside `dir`, so a replica killed with SIGKILL (as every one is when
+    // its test ends) leaves nothing in the machine's temp dir
+    let tmp = dir.path().join("tmp");
+    std::fs::create_dir_all(&tmp).expect("the replica's TMPDIR");
+    spawn_serve_with(dir, addr, &args, &[("TMPDIR", tmp.as_os_str())]).await
 }
 
 async fn three(pg: &Postgres) -> [ServeProcess; 3] {
@@ -479,6 +489,44 @@ async fn a_postgres_restart_under_load_fails_no_generate_and_admin_routes_recove
     );
 }
 
+/// Issue #15: a replica on a PostgreSQL store made a private scratch directory
+/// (`$TMPDIR/evomotion-replica-<uuid>`, its idle job records and upload temp files) and never
+/// removed it, so every start left one behind. A clean stop must leave `$TMPDIR` as it found it.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn regression_15_a_postgres_replica_leaves_nothing_in_tmpdir_after_a_clean_stop() {
+    let pg = Postgres::start();
+    let tmp = tempfile::tempdir().expect("temp dir");
+    let lease = LEASE_SECS.to_string();
+    let mut r = spawn_serve_with(
+        import_dir(),
+        "127.0.0.1:0",
+        &["--store", &pg.url, "--job-lease-secs", &lease],
+        &[("TMPDIR", tmp.path().as_os_str())],
+    )
+    .await;
+    let (status, ready) = get(&r, "/readyz").await;
+    assert_eq!(status, 200, "{ready}");
+    let listing = |dir: &Path| -> Vec<String> {
+        std::fs::read_dir(dir)
+            .expect("read TMPDIR")
+            .map(|e| e.expect("entry").file_name().to_string_lossy().into_owned())
+            .collect()
+    };
+    let during = listing(tmp.path());
+    assert!(
+        during.iter().any(|n| n.starts_with("evomotion-replica-")),
+        "the replica works in $TMPDIR while it runs: {during:?}"
+    );
+    r.signal(rustix::process::Signal::TERM);
+    let exit = r.wait_exit(Duration::from_secs(30)).await;
+    assert!(exit.success(), "{exit:?}\n{}", r.logs());
+    assert_eq!(
+        listing(tmp.path()),
+        Vec::<String>::new(),
+        "left in $TMPDIR after a clean stop"
+    );
+}
+
 fn cli(args: &[&str]) -> (bool, Value, String) {
     let output = std::process::Command::new(env!("CARGO_BIN_EXE_evomotion"))
         .args(args)
@@ -561,8 +609,7 @@ async fn push_and_pull_round_trip_byte_for_byte_and_a_clashing_id_is_refused_by_
 
     let dir = import_dir();
     std::fs::copy(&clash_path, dir.path().join("clustered_type2.json")).unwrap();
-    let lease = LEASE_SECS.to_string();
-    let r = spawn_serve(dir, &["--store", &pg.url, "--job-lease-secs", &lease]).await;
+    let r = replica_in(&pg, dir, "127.0.0.1:0", &[]).await;
     let (_, shown) = get(&r, &format!("/snapshots/{id}")).await;
     assert_eq!(
         shown["checksum"],
