@@ -1,14 +1,9 @@
 //! The snapshot and job routes on a PostgreSQL store (`--store postgres://…`): the handlers in
-//! `snapshots.rs` and `jobs.rs` hand over to these when `AppState::fleet` is set. Answers are the
-//! same as on the directory store; the database being unreachable is a 503 problem with
-//! `Retry-After`.
-
-use std::convert::Infallible;
-use std::sync::Arc;
-use std::time::Duration;
+//! `snapshots.rs` and `jobs.rs` hand over to these when `AppState::fleet` is set (the job event
+//! stream is one loop for both stores, in `jobs.rs`). Answers are the same as on the directory
+//! store; the database being unreachable is a 503 problem with `Retry-After`.
 
 use axum::http::{HeaderValue, StatusCode, header};
-use axum::response::sse::{Event, KeepAlive, Sse};
 use axum::response::{IntoResponse, Response};
 use serde_json::json;
 
@@ -16,8 +11,7 @@ use crate::fleet::{Fleet, FleetError, RETRY_AFTER_SECS};
 use crate::http::problem::{Problem, types};
 use crate::http::routes::jobs::RETRY_AFTER_SECS as QUEUE_RETRY_AFTER_SECS;
 use crate::http::routes::snapshots::info;
-use crate::http::state::AppState;
-use crate::jobs::{JobProgress, JobSpec, JobState};
+use crate::jobs::JobSpec;
 use crate::snapshot::store::Inserted;
 
 impl From<FleetError> for Problem {
@@ -116,69 +110,4 @@ pub async fn get(fleet: &Fleet, id: &str) -> Result<Response, Problem> {
 pub async fn cancel(fleet: &Fleet, id: &str) -> Result<Response, Problem> {
     let record = fleet.cancel(id).await?;
     Ok((StatusCode::ACCEPTED, axum::Json(record)).into_response())
-}
-
-/// `GET /jobs/{id}/events` on the fleet store: the record is re-read on every job notification
-/// (and every second), so the stream works from any replica.
-pub async fn events(
-    state: Arc<AppState>,
-    fleet: Arc<Fleet>,
-    id: String,
-) -> Result<Response, Problem> {
-    fleet.job(&id).await?;
-    struct Watch {
-        state: Arc<AppState>,
-        fleet: Arc<Fleet>,
-        id: String,
-        changes: tokio::sync::watch::Receiver<u64>,
-        last: Option<(JobState, JobProgress)>,
-        done: bool,
-    }
-    let watch = Watch {
-        changes: fleet.job_changes(),
-        state,
-        fleet,
-        id,
-        last: None,
-        done: false,
-    };
-    let stream = futures_util::stream::unfold(watch, |mut w| async move {
-        if w.done {
-            return None;
-        }
-        loop {
-            w.changes.borrow_and_update();
-            if let Ok(job) = w.fleet.job(&w.id).await {
-                let record = job.record;
-                if record.state.is_finished() {
-                    w.done = true;
-                    let event = Event::default()
-                        .event("state")
-                        .json_data(&record)
-                        .unwrap_or_else(|_| Event::default().event("state").data("{}"));
-                    return Some((Ok::<Event, Infallible>(event), w));
-                }
-                let now = (record.state, record.progress.clone());
-                if w.last.as_ref() != Some(&now) {
-                    w.last = Some(now);
-                    let data = json!({
-                        "id": record.id,
-                        "state": record.state,
-                        "progress": record.progress,
-                        "row": record.history.last(),
-                    });
-                    let event = Event::default().event("progress").data(data.to_string());
-                    return Some((Ok(event), w));
-                }
-            }
-            tokio::select! {
-                _ = w.changes.changed() => {}
-                () = tokio::time::sleep(Duration::from_secs(1)) => {}
-                () = w.state.shutdown.cancelled() => return None,
-            }
-        }
-    });
-    Ok(Sse::new(stream)
-        .keep_alive(KeepAlive::new().interval(Duration::from_secs(15)))
-        .into_response())
 }

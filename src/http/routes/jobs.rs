@@ -14,11 +14,12 @@ use tokio::sync::watch;
 
 use crate::database::StructureSpec;
 use crate::evolve::{EvolveOptions, MAX_GENERATIONS};
+use crate::fleet::FleetError;
 use crate::http::auth::Admin;
 use crate::http::json::{Json, Path};
 use crate::http::problem::{Problem, types};
 use crate::http::state::AppState;
-use crate::jobs::{JobError, JobProgress, JobSpec, JobState};
+use crate::jobs::{JobError, JobProgress, JobRecord, JobSpec, JobState};
 
 /// Seconds a client told 429 should wait.
 pub const RETRY_AFTER_SECS: u32 = 30;
@@ -181,12 +182,61 @@ pub async fn jobs_cancel(
     Ok((StatusCode::ACCEPTED, axum::Json(record)).into_response())
 }
 
+/// Where an event stream reads its job.
+enum EventSource {
+    /// The directory store's registry: every change of the record wakes the stream.
+    Registry,
+    /// The fleet store: the record is re-read on every job notification (from any replica) and
+    /// every [`FLEET_RECHECK`], so the stream works from any replica and survives a lost
+    /// notification or a database restart.
+    Fleet(Arc<crate::fleet::Fleet>),
+}
+
+/// Re-read period of a fleet job's event stream (the backstop to notifications).
+const FLEET_RECHECK: Duration = Duration::from_secs(1);
+
+/// One read of the job an event stream follows.
+enum Read {
+    /// Its record now (boxed: a record is large beside the other variants).
+    Record(Box<JobRecord>),
+    /// It no longer exists: the stream ends.
+    Gone,
+    /// The store cannot answer now (the database is down): the stream waits and reads again.
+    Unreadable,
+}
+
+impl EventSource {
+    async fn read(&self, state: &AppState, id: &str) -> Read {
+        match self {
+            Self::Registry => state
+                .jobs
+                .registry()
+                .get(id)
+                .map_or(Read::Gone, |r| Read::Record(Box::new(r))),
+            Self::Fleet(fleet) => match fleet.job(id).await {
+                Ok(job) => Read::Record(Box::new(job.record)),
+                Err(FleetError::JobNotFound { .. }) => Read::Gone,
+                Err(_) => Read::Unreadable,
+            },
+        }
+    }
+
+    /// Waits for the next re-read that does not come from a change notification.
+    async fn recheck(&self) {
+        match self {
+            Self::Registry => std::future::pending().await,
+            Self::Fleet(_) => tokio::time::sleep(FLEET_RECHECK).await,
+        }
+    }
+}
+
 struct EventWatch {
     /// Its place among the open streams (freed when the stream ends).
     _permit: crate::http::edge::StreamPermit,
     /// Keeps its connection from being closed to make room at the connection cap.
     _busy: Option<crate::http::edge::BusyGuard>,
     state: Arc<AppState>,
+    source: EventSource,
     id: String,
     changes: watch::Receiver<u64>,
     last: Option<(JobState, JobProgress)>,
@@ -195,25 +245,35 @@ struct EventWatch {
 
 /// Server-sent events of a job: a `progress` event whenever its state or progress changes, then
 /// one `state` event with the final record, then the stream ends. 503 with `Retry-After` beyond
-/// `--max-event-streams` open streams, or `--max-event-streams-per-job` on this job.
+/// `--max-event-streams` open streams, or `--max-event-streams-per-job` on this job. The same
+/// stream on both stores; on the fleet store it works from every replica (see [`EventSource`]).
 pub async fn jobs_events(
     State(state): State<Arc<AppState>>,
     conn: Option<axum::Extension<Arc<crate::http::edge::ConnState>>>,
     Path(id): Path<String>,
 ) -> Result<Response, Problem> {
-    if let Some(fleet) = state.fleet.clone() {
-        return super::fleet::events(state, fleet, id).await;
-    }
-    let changes = state
-        .jobs
-        .registry()
-        .subscribe(&id)
-        .ok_or_else(|| JobError::NotFound { id: id.clone() })?;
+    let (source, changes) = match state.fleet.clone() {
+        Some(fleet) => {
+            // subscribed before the first read, so no change between them is missed
+            let changes = fleet.job_changes();
+            fleet.job(&id).await?;
+            (EventSource::Fleet(fleet), changes)
+        }
+        None => {
+            let changes = state
+                .jobs
+                .registry()
+                .subscribe(&id)
+                .ok_or_else(|| JobError::NotFound { id: id.clone() })?;
+            (EventSource::Registry, changes)
+        }
+    };
     let permit = state.streams.admit(&id)?;
     let watch = EventWatch {
         _permit: permit,
         _busy: conn.map(|axum::Extension(c)| c.busy()),
         state,
+        source,
         id,
         changes,
         last: None,
@@ -225,29 +285,35 @@ pub async fn jobs_events(
         }
         loop {
             w.changes.borrow_and_update();
-            let record = w.state.jobs.registry().get(&w.id)?;
-            if record.state.is_finished() {
-                w.done = true;
-                let event = Event::default()
-                    .event("state")
-                    .json_data(&record)
-                    .unwrap_or_else(|_| Event::default().event("state").data("{}"));
-                return Some((Ok::<Event, Infallible>(event), w));
-            }
-            let now = (record.state, record.progress.clone());
-            if w.last.as_ref() != Some(&now) {
-                w.last = Some(now);
-                let data = json!({
-                    "id": record.id,
-                    "state": record.state,
-                    "progress": record.progress,
-                    "row": record.history.last(),
-                });
-                let event = Event::default().event("progress").data(data.to_string());
-                return Some((Ok(event), w));
+            match w.source.read(&w.state, &w.id).await {
+                Read::Gone => return None,
+                Read::Unreadable => {}
+                Read::Record(record) if record.state.is_finished() => {
+                    w.done = true;
+                    let event = Event::default()
+                        .event("state")
+                        .json_data(&record)
+                        .unwrap_or_else(|_| Event::default().event("state").data("{}"));
+                    return Some((Ok::<Event, Infallible>(event), w));
+                }
+                Read::Record(record) => {
+                    let now = (record.state, record.progress.clone());
+                    if w.last.as_ref() != Some(&now) {
+                        w.last = Some(now);
+                        let data = json!({
+                            "id": record.id,
+                            "state": record.state,
+                            "progress": record.progress,
+                            "row": record.history.last(),
+                        });
+                        let event = Event::default().event("progress").data(data.to_string());
+                        return Some((Ok(event), w));
+                    }
+                }
             }
             tokio::select! {
                 changed = w.changes.changed() => if changed.is_err() { return None },
+                () = w.source.recheck() => {}
                 () = w.state.shutdown.cancelled() => return None,
             }
         }

@@ -184,6 +184,37 @@ fn load(
     tasks
 }
 
+/// Reads `GET /jobs/{id}/events` on `r` until its `state` event; returns that event's record.
+async fn events_until_state(r: &ServeProcess, id: &str, deadline: Duration) -> Value {
+    let read = async {
+        let mut response = r
+            .client
+            .get(r.url(&format!("/jobs/{id}/events")))
+            .send()
+            .await
+            .expect("events request");
+        assert_eq!(response.status(), 200);
+        let mut text = String::new();
+        loop {
+            let chunk = response
+                .chunk()
+                .await
+                .expect("event chunk")
+                .expect("the stream ends only after the state event");
+            text.push_str(&String::from_utf8_lossy(&chunk));
+            if let Some(at) = text.find("event: state\ndata: ") {
+                let rest = &text[at + "event: state\ndata: ".len()..];
+                if let Some(end) = rest.find('\n') {
+                    return serde_json::from_str::<Value>(&rest[..end]).expect("state record");
+                }
+            }
+        }
+    };
+    tokio::time::timeout(deadline, read)
+        .await
+        .expect("the state event within the deadline")
+}
+
 async fn replica_name(r: &ServeProcess) -> String {
     let (_, ready) = get(r, "/readyz").await;
     ready["store"]["replica"]
@@ -297,6 +328,8 @@ async fn three_replicas_follow_one_activation_log_under_load_and_run_a_job_once(
             "{list}"
         );
     }
+    // followed from B as server-sent events (the one event loop of both stores)
+    let streamed = events_until_state(&b, &id, Duration::from_secs(120)).await;
     let done = eventually(&c, &format!("/jobs/{id}"), Duration::from_secs(120), |v| {
         v["state"] == "succeeded" || v["state"] == "failed"
     })
@@ -308,6 +341,8 @@ async fn three_replicas_follow_one_activation_log_under_load_and_run_a_job_once(
         replica_name(&b).await,
         replica_name(&c).await,
     ];
+    assert_eq!(streamed["state"], "succeeded", "{streamed}");
+    assert_eq!(streamed["snapshot_id"], done["snapshot_id"]);
     let owner = done["owner"].as_str().expect("owner");
     assert!(names.iter().any(|n| n == owner), "{owner} not in {names:?}");
     let started = [&a, &b, &c]
