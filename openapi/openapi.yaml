@@ -287,6 +287,34 @@ paths:
         '500': { $ref: '#/components/responses/Problem' }
         '503': { $ref: '#/components/responses/Problem' }
         '507': { $ref: '#/components/responses/Problem' }
+  /snapshots/active/history:
+    get:
+      tags: [snapshots]
+      operationId: getActivationHistory
+      summary: The active pointer's history, newest first (which snapshot, its checksum, when, by whom).
+      description: |
+        On a PostgreSQL store (`--store postgres://…`) this is the fleet's activation log, the
+        same from every replica. On the directory store it is the history file
+        `activation-history.jsonl` of the snapshot directory, which keeps the last 1000
+        activations: each `POST /snapshots/{id}/activate` (`activated_by` `http`), each evolve
+        job's activation (`job <id>`) and each start that changed the remembered snapshot
+        (`start`). The path is a fixed segment, matched before `/snapshots/{id}`; a snapshot whose
+        id is `active` keeps every `/snapshots/{id}/…` route.
+      parameters:
+        - name: limit
+          in: query
+          required: false
+          description: Activations to list, newest first (default 100).
+          schema: { type: integer, minimum: 1, maximum: 1000, default: 100 }
+      responses:
+        '200':
+          description: The history.
+          content:
+            application/json:
+              schema: { $ref: '#/components/schemas/ActivationHistory' }
+        '400': { $ref: '#/components/responses/Problem' }
+        '500': { $ref: '#/components/responses/Problem' }
+        '503': { $ref: '#/components/responses/Problem' }
   /snapshots/{id}:
     parameters:
       - { $ref: '#/components/parameters/SnapshotId' }
@@ -800,6 +828,36 @@ components:
         primitives: { type: integer }
         size_bytes: { type: integer }
         active: { type: boolean }
+    ActivationHistory:
+      type: object
+      required: [store, active_id, activations]
+      properties:
+        store:
+          type: string
+          enum: [directory, postgres]
+          description: Where the history is kept (`--store`).
+        active_id:
+          type: string
+          nullable: true
+          description: The snapshot this replica serves now (null when none is active).
+        activations:
+          type: array
+          description: Newest first.
+          items: { $ref: '#/components/schemas/Activation' }
+    Activation:
+      type: object
+      required: [seq, snapshot_id, checksum, activated_at, activated_by]
+      properties:
+        seq: { type: integer, minimum: 1, description: Position in the history; higher is newer. }
+        snapshot_id: { type: string }
+        checksum: { type: string, nullable: true, description: The activated snapshot's checksum. }
+        activated_at: { type: string, format: date-time, description: 'RFC 3339 UTC, milliseconds.' }
+        activated_by:
+          type: string
+          nullable: true
+          description: |
+            Who activated: the replica's name on PostgreSQL (as `/readyz` `store.replica` shows);
+            `http`, `start` or `job <id>` on the directory store.
     SnapshotDetail:
       allOf:
         - { $ref: '#/components/schemas/SnapshotInfo' }

@@ -433,6 +433,18 @@ impl Fleet {
         self.snapshot(id).await
     }
 
+    /// The fleet's activation history, newest first (at most `limit` entries).
+    ///
+    /// # Errors
+    /// The database unreachable.
+    pub async fn activation_history(
+        &self,
+        limit: usize,
+    ) -> Result<Vec<crate::snapshot::store::ActivationRecord>, FleetError> {
+        let limit = i64::try_from(limit).unwrap_or(i64::MAX);
+        db_snapshots::activation_log(&self.client().await?, limit).await
+    }
+
     /// Queues an evolve job fleet-wide.
     ///
     /// # Errors

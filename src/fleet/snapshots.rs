@@ -10,7 +10,7 @@ use deadpool_postgres::GenericClient;
 
 use super::FleetError;
 use crate::snapshot::Snapshot;
-use crate::snapshot::store::Inserted;
+use crate::snapshot::store::{ActivationRecord, Inserted};
 
 /// `NOTIFY` channel of activations (payload: the activation's sequence number).
 pub const ACTIVE_CHANNEL: &str = "evomotion_active";
@@ -143,6 +143,38 @@ pub async fn history(c: &impl GenericClient, limit: i64) -> Result<Vec<Activatio
         .map(|r| Activation {
             seq: r.get(0),
             snapshot_id: r.get(1),
+        })
+        .collect())
+}
+
+/// The activation log newest first, at most `limit` entries, with each snapshot's checksum (rows
+/// of `snapshots` never change, so it is the one activated) and who activated it.
+///
+/// # Errors
+/// Connection/database errors.
+pub async fn activation_log(
+    c: &impl GenericClient,
+    limit: i64,
+) -> Result<Vec<ActivationRecord>, FleetError> {
+    let rows = c
+        .query(
+            "SELECT a.seq, a.snapshot_id, s.checksum,
+                    to_char(a.activated_at AT TIME ZONE 'UTC',
+                            'YYYY-MM-DD\"T\"HH24:MI:SS.MS\"Z\"'),
+                    a.activated_by
+             FROM activations a LEFT JOIN snapshots s ON s.id = a.snapshot_id
+             ORDER BY a.seq DESC LIMIT $1",
+            &[&limit],
+        )
+        .await?;
+    Ok(rows
+        .iter()
+        .map(|r| ActivationRecord {
+            seq: r.get(0),
+            snapshot_id: r.get(1),
+            checksum: r.get(2),
+            activated_at: r.get(3),
+            activated_by: Some(r.get(4)),
         })
         .collect())
 }

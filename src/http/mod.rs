@@ -106,6 +106,13 @@ fn table(upload_limit: usize) -> Table {
             snapshots::snapshots_upload,
             upload_limit,
         )
+        // a static segment: matched before `/snapshots/{id}`, and a snapshot whose id is
+        // `active` keeps every `/snapshots/{id}/…` route (the router backtracks)
+        .at(
+            Method::GET,
+            "/snapshots/active/history",
+            snapshots::snapshots_history,
+        )
         .at(Method::GET, "/snapshots/{id}", snapshots::snapshots_get)
         .at(
             Method::POST,

@@ -345,7 +345,7 @@ impl Worker {
             }
         };
         if spec.activate
-            && let Err(e) = self.store.activate(&snapshot_id)
+            && let Err(e) = self.store.activate_by(&snapshot_id, &format!("job {id}"))
         {
             tracing::error!(job = %id, error = %e, "could not activate the evolved snapshot");
             return Some(End {

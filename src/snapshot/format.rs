@@ -261,6 +261,19 @@ pub fn now_rfc3339() -> String {
     rfc3339_from_unix(secs)
 }
 
+/// The current time as RFC 3339 UTC with milliseconds, e.g. `2026-12-13T04:12:25.120Z`.
+pub fn now_rfc3339_millis() -> String {
+    let now = SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .unwrap_or_default();
+    let whole = rfc3339_from_unix(now.as_secs());
+    format!(
+        "{}.{:03}Z",
+        whole.trim_end_matches('Z'),
+        now.subsec_millis()
+    )
+}
+
 /// RFC 3339 UTC text of a Unix time in whole seconds.
 pub fn rfc3339_from_unix(secs: u64) -> String {
     let days = (secs / 86_400) as i64;

@@ -8,6 +8,9 @@
 //!   [`SnapshotStore::active`] once and keeps that `Arc` to the end of its request, so every answer
 //!   comes wholly from one snapshot. The active id is remembered in the small file
 //!   [`ACTIVE_FILE`] (written atomically), so a restart comes back on the same snapshot.
+//! - Every activation is also appended to the history [`HISTORY_FILE`] (one JSON line each, the
+//!   last [`HISTORY_KEPT`] kept; the whole file rewritten atomically, so it is never torn), which
+//!   `GET /snapshots/active/history` shows newest first.
 //!
 //! The store does blocking file I/O and CPU-bound verification: call it off async executors.
 
@@ -29,6 +32,36 @@ pub const ACTIVE_FILE: &str = "active-snapshot";
 
 /// The id activated at start when none is given or remembered.
 pub const DEFAULT_ID: &str = "default";
+
+/// File in the snapshot directory that keeps the activation history: one JSON line per
+/// activation ([`ActivationRecord`]), oldest first.
+pub const HISTORY_FILE: &str = "activation-history.jsonl";
+
+/// Activations the directory store's history keeps (the oldest beyond are dropped).
+pub const HISTORY_KEPT: usize = 1000;
+
+/// Who activated, on the directory store: the start-up (`--snapshot`, the remembered id or
+/// `default`, when that changed the remembered pointer).
+pub const BY_START: &str = "start";
+
+/// Who activated, on the directory store: `POST /snapshots/{id}/activate`.
+pub const BY_HTTP: &str = "http";
+
+/// One activation of the active pointer's history.
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct ActivationRecord {
+    /// Position in the history (increases with every activation).
+    pub seq: i64,
+    /// The snapshot activated.
+    pub snapshot_id: String,
+    /// Its checksum (`None` where the store no longer knows it).
+    pub checksum: Option<String>,
+    /// When, RFC 3339 UTC.
+    pub activated_at: String,
+    /// Who: a replica's name on PostgreSQL; [`BY_START`], [`BY_HTTP`] or `job <id>` on the
+    /// directory store.
+    pub activated_by: Option<String>,
+}
 
 /// What the store refuses or fails at.
 #[derive(Debug, thiserror::Error)]
@@ -436,6 +469,21 @@ impl SnapshotStore {
     /// [`StoreError::NotFound`]; [`StoreError::Snapshot`] (`Io`) if the id cannot be remembered,
     /// in which case nothing changed (the old snapshot is still active and remembered).
     pub fn activate(&self, id: &str) -> Result<Arc<Snapshot>, StoreError> {
+        self.activate_by(id, BY_HTTP)
+    }
+
+    /// [`SnapshotStore::activate`], recording `by` as who activated in the history
+    /// ([`HISTORY_FILE`]). The history is written after the pointer: a history the disk refuses
+    /// is logged, and the activation stands.
+    ///
+    /// # Errors
+    /// As [`SnapshotStore::activate`].
+    pub fn activate_by(&self, id: &str, by: &str) -> Result<Arc<Snapshot>, StoreError> {
+        self.activate_recorded(id, Some(by))
+    }
+
+    /// Activates `id`; appends to the history when `by` is given.
+    fn activate_recorded(&self, id: &str, by: Option<&str>) -> Result<Arc<Snapshot>, StoreError> {
         let _writer = self.writer.lock().unwrap_or_else(|e| e.into_inner());
         let entry = self
             .get(id)
@@ -443,15 +491,67 @@ impl SnapshotStore {
         if self.remembered_active().as_deref() != Some(id) {
             write_atomic(&self.dir.join(ACTIVE_FILE), format!("{id}\n").as_bytes())?;
         }
+        if let Some(by) = by
+            && let Err(e) = self.append_history(&entry.snapshot, by)
+        {
+            tracing::warn!(
+                snapshot = id,
+                error = %e,
+                "the activation is not in the history file; it is active all the same"
+            );
+        }
         self.active.store(Some(Arc::clone(&entry.snapshot)));
         Ok(entry.snapshot)
+    }
+
+    /// The activation history, newest first, at most `limit` entries. Lines of the file that do
+    /// not parse are skipped; a missing file is an empty history.
+    pub fn history(&self, limit: usize) -> Vec<ActivationRecord> {
+        let mut records = self.read_history();
+        records.reverse();
+        records.truncate(limit);
+        records
+    }
+
+    fn read_history(&self) -> Vec<ActivationRecord> {
+        fs::read_to_string(self.dir.join(HISTORY_FILE))
+            .map(|text| {
+                text.lines()
+                    .filter_map(|l| serde_json::from_str(l).ok())
+                    .collect()
+            })
+            .unwrap_or_default()
+    }
+
+    /// Appends one activation (holding the writer lock): the kept history plus the new line,
+    /// written to a temporary file and renamed over [`HISTORY_FILE`].
+    fn append_history(&self, snapshot: &Snapshot, by: &str) -> Result<(), SnapshotError> {
+        let mut records = self.read_history();
+        let seq = records.last().map_or(1, |r| r.seq + 1);
+        records.push(ActivationRecord {
+            seq,
+            snapshot_id: snapshot.id.clone(),
+            checksum: Some(snapshot.checksum.clone()),
+            activated_at: super::format::now_rfc3339_millis(),
+            activated_by: Some(by.to_owned()),
+        });
+        let skip = records.len().saturating_sub(HISTORY_KEPT);
+        let mut text = String::new();
+        for r in &records[skip..] {
+            text.push_str(&serde_json::to_string(r).expect("an activation record encodes"));
+            text.push('\n');
+        }
+        write_atomic(&self.dir.join(HISTORY_FILE), text.as_bytes())
     }
 
     /// At start only: activates `id`, and if the disk refuses to remember it (a read-only
     /// directory), serves it all the same with a warning, since no client was told otherwise and a
     /// restart with the same flags activates the same snapshot again.
     fn activate_for_start(&self, id: &str) -> Result<Arc<Snapshot>, StoreError> {
-        match self.activate(id) {
+        // recorded in the history only when it moves the remembered pointer (a first start, or
+        // --snapshot naming another one), not on every restart
+        let by = (self.remembered_active().as_deref() != Some(id)).then_some(BY_START);
+        match self.activate_recorded(id, by) {
             Err(StoreError::Snapshot(SnapshotError::Io {
                 action,
                 path,

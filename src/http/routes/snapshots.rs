@@ -101,6 +101,99 @@ pub async fn snapshots_get(
     Ok(axum::Json(body).into_response())
 }
 
+/// Entries `GET /snapshots/active/history` answers without `limit`.
+pub const HISTORY_DEFAULT_LIMIT: usize = 100;
+
+/// The most `limit` may ask for (also what the directory store keeps).
+pub const HISTORY_MAX_LIMIT: usize = crate::snapshot::store::HISTORY_KEPT;
+
+/// A query parameter of the history route that cannot be used (a 400 naming it).
+#[derive(Debug)]
+struct BadParameter {
+    parameter: String,
+    detail: String,
+}
+
+impl From<BadParameter> for Problem {
+    fn from(e: BadParameter) -> Self {
+        Problem::new(
+            types::INVALID_REQUEST,
+            "Invalid request",
+            StatusCode::BAD_REQUEST,
+            e.detail,
+        )
+        .with_extension("parameter", json!(e.parameter))
+    }
+}
+
+/// `limit` of the history route: a whole number from 1 to [`HISTORY_MAX_LIMIT`], given at most
+/// once, and no other parameter.
+fn history_limit(uri: &axum::http::Uri) -> Result<usize, BadParameter> {
+    let bad = |parameter: &str, detail: String| BadParameter {
+        parameter: parameter.to_owned(),
+        detail,
+    };
+    let pairs = axum::extract::Query::<Vec<(String, String)>>::try_from_uri(uri)
+        .map_err(|e| bad("query", format!("the query string is not usable: {e}")))?
+        .0;
+    let mut limit = None;
+    for (key, value) in pairs {
+        if key != "limit" {
+            return Err(bad(
+                &key,
+                format!("unknown query parameter `{key}`; this route takes limit"),
+            ));
+        }
+        if limit.is_some() {
+            return Err(bad("limit", "limit is given more than once".into()));
+        }
+        limit = Some(
+            value
+                .parse::<usize>()
+                .ok()
+                .filter(|n| (1..=HISTORY_MAX_LIMIT).contains(n))
+                .ok_or_else(|| {
+                    bad(
+                        "limit",
+                        format!(
+                            "limit must be a whole number from 1 to {HISTORY_MAX_LIMIT} \
+                             (activations to list, newest first), got `{value}`"
+                        ),
+                    )
+                })?,
+        );
+    }
+    Ok(limit.unwrap_or(HISTORY_DEFAULT_LIMIT))
+}
+
+/// The active pointer's history, newest first: `{"store": …, "activations": [...]}`, each with
+/// the snapshot id, its checksum, when (RFC 3339) and who activated it. On PostgreSQL it is the
+/// fleet's activation log (every replica answers the same); on the directory store the history
+/// file ([`crate::snapshot::store::HISTORY_FILE`], the last
+/// [`crate::snapshot::store::HISTORY_KEPT`]).
+pub async fn snapshots_history(
+    State(state): State<Arc<AppState>>,
+    uri: axum::http::Uri,
+) -> Result<Response, Problem> {
+    let limit = history_limit(&uri)?;
+    let (backend, activations) = match &state.fleet {
+        Some(fleet) => ("postgres", fleet.activation_history(limit).await?),
+        None => {
+            let store = Arc::clone(&state.store);
+            let records = tokio::task::spawn_blocking(move || store.history(limit))
+                .await
+                .map_err(|e| Problem::internal(&e))?;
+            ("directory", records)
+        }
+    };
+    Ok(axum::Json(json!({
+        "store": backend,
+        "active_id": state.store.active_id(),
+        "activations": activations,
+    }))
+    .into_response())
+}
+
 /// Uploads a snapshot file (admin): at most `--upload-concurrency` at once (the others wait
 /// their turn), each streamed to a temporary file in the snapshot directory while it is hashed,
 /// then verified from that file off the async threads and renamed to `<id>.json`. 201 when new,
@@ -252,9 +345,11 @@ pub async fn snapshots_activate(
         return super::fleet::activate(fleet, &id).await;
     }
     let store = Arc::clone(&state.store);
-    let activated = tokio::task::spawn_blocking(move || store.activate(&id))
-        .await
-        .map_err(|e| Problem::internal(&e))??;
+    let activated = tokio::task::spawn_blocking(move || {
+        store.activate_by(&id, crate::snapshot::store::BY_HTTP)
+    })
+    .await
+    .map_err(|e| Problem::internal(&e))??;
     tracing::info!(snapshot = %activated.id, "snapshot activated");
     let entry = state.store.get(&activated.id).ok_or_else(|| {
         Problem::from(StoreError::NotFound {

@@ -8,6 +8,7 @@ mod faults;
 mod generate;
 mod haproxy;
 mod helpers;
+mod history;
 mod hot_swap;
 mod jobs;
 mod priority;

@@ -307,6 +307,44 @@ async fn three_replicas_follow_one_activation_log_under_load_and_run_a_job_once(
         .expect("every replica ends on the last activation");
     }
 
+    // the activation log, the same from every replica: newest first, with each snapshot's
+    // checksum and the replica that activated it (A, B, C in turn)
+    let names = [
+        replica_name(&a).await,
+        replica_name(&b).await,
+        replica_name(&c).await,
+    ];
+    let checksums: std::collections::HashMap<String, String> = copies
+        .iter()
+        .map(|(id, bytes)| {
+            let s = Snapshot::from_json_bytes(bytes).expect("copy verifies");
+            (id.clone(), s.checksum)
+        })
+        .collect();
+    let n = order.len();
+    let mut logs = Vec::new();
+    for r in [&a, &b, &c] {
+        let (status, history) = get(r, &format!("/snapshots/active/history?limit={n}")).await;
+        assert_eq!(status, 200, "{history}");
+        assert_eq!(history["store"], "postgres");
+        logs.push(history["activations"].clone());
+    }
+    assert!(logs.iter().all(|l| *l == logs[0]), "one log for the fleet");
+    let log = logs[0].as_array().expect("activations");
+    assert_eq!(log.len(), n);
+    for (k, entry) in log.iter().enumerate() {
+        let i = n - 1 - k;
+        let id = order[i];
+        assert_eq!(entry["snapshot_id"], id, "{entry}");
+        assert_eq!(entry["checksum"], checksums[id].as_str(), "{entry}");
+        assert_eq!(entry["activated_by"], names[i % 3].as_str(), "{entry}");
+        evomotion::snapshot::format::check_rfc3339_utc(entry["activated_at"].as_str().unwrap())
+            .unwrap_or_else(|e| panic!("{e}"));
+    }
+    let (status, problem) = get(&b, "/snapshots/active/history?limit=0").await;
+    assert_eq!(status, 400, "{problem}");
+    assert_eq!(problem["parameter"], "limit");
+
     // a job posted to A is seen from B and C and run exactly once
     let (status, job) = post(
         &a,
@@ -336,11 +374,6 @@ async fn three_replicas_follow_one_activation_log_under_load_and_run_a_job_once(
     .await
     .expect("the job ends");
     assert_eq!(done["state"], "succeeded", "{done}");
-    let names = [
-        replica_name(&a).await,
-        replica_name(&b).await,
-        replica_name(&c).await,
-    ];
     assert_eq!(streamed["state"], "succeeded", "{streamed}");
     assert_eq!(streamed["snapshot_id"], done["snapshot_id"]);
     let owner = done["owner"].as_str().expect("owner");
