@@ -1,8 +1,8 @@
 //! Issue #15, a fleet: real `evomotion serve` processes (`CARGO_BIN_EXE_evomotion`) on loopback over
 //! one throwaway PostgreSQL cluster (see `pg.rs`).
 //!
-//! Loads are bounded: ~10 s of `/generate` while activations alternate (the issue's 30 s, cut for
-//! CI time), a few seconds around a PostgreSQL restart.
+//! Loads are bounded: the issue's 30 s of `/generate` while activations alternate every 0.5 s, a
+//! few seconds around a PostgreSQL restart.
 
 mod pg;
 
@@ -242,15 +242,16 @@ async fn three_replicas_follow_one_activation_log_under_load_and_run_a_job_once(
         );
     }
 
-    // 21 distinct snapshots uploaded through A; B and C see them
-    let copies = numbered(21);
+    // 61 distinct snapshots uploaded through A (the first to check the 1 s, then 60 activations
+    // every 0.5 s: the issue's 30 s of load); B and C see them
+    let copies = numbered(61);
     for (_, bytes) in &copies {
         assert_eq!(upload(&a, bytes.clone()).await, 201);
     }
     assert_eq!(upload(&b, copies[0].1.clone()).await, 200, "the same again");
     for r in [&b, &c] {
-        eventually(r, "/snapshots/fleet-20", Duration::from_secs(10), |v| {
-            v["id"] == "fleet-20"
+        eventually(r, "/snapshots/fleet-60", Duration::from_secs(20), |v| {
+            v["id"] == "fleet-60"
         })
         .await
         .expect("an upload through A reaches B and C");
@@ -267,7 +268,7 @@ async fn three_replicas_follow_one_activation_log_under_load_and_run_a_job_once(
             .expect("B and C serve the activation within 1 s");
     }
 
-    // ~10 s of load over the three while activations alternate A, B, C every 0.5 s
+    // 30 s of load over the three while activations alternate A, B, C every 0.5 s
     let stop = Arc::new(AtomicBool::new(false));
     let tasks = load(&[&a, &b, &c], 2, Arc::clone(&stop));
     let order: Vec<&str> = copies.iter().map(|(id, _)| id.as_str()).collect();
@@ -298,10 +299,10 @@ async fn three_replicas_follow_one_activation_log_under_load_and_run_a_job_once(
         );
         answers += ids.len();
     }
-    assert!(answers > 60, "the load ran ({answers} answers)");
+    assert!(answers > 180, "the load ran ({answers} answers)");
     for r in [&a, &b, &c] {
         eventually(r, "/readyz", Duration::from_secs(2), |v| {
-            v["snapshot"]["id"] == "fleet-20"
+            v["snapshot"]["id"] == "fleet-60"
         })
         .await
         .expect("every replica ends on the last activation");
