@@ -1,6 +1,7 @@
-//! The shipped `deploy/haproxy/haproxy.cfg` in front of three real `evomotion serve` processes,
-//! each on its own copy of `db_snapshots/`: no `/generate` request through HAProxy fails while one
-//! replica is restarted (SIGTERM, drained, stopped, started again on its port).
+//! The shipped `deploy/haproxy/haproxy.cfg` in front of a real fleet: three `evomotion serve`
+//! processes on one throwaway PostgreSQL store (the `fleet` harness: `fleet::pg`,
+//! `fleet::replica_in`). No `/generate` request through HAProxy fails while one replica is
+//! restarted (SIGTERM, drained, stopped, started again on its port, back in the fleet).
 //!
 //! HAProxy is Debian's `haproxy` package (`scripts/test.sh` installs it); where its binary is
 //! absent the test prints why and passes without running. The config is the very file shipped,
@@ -18,8 +19,10 @@ use serde_json::{Value, json};
 use tempfile::TempDir;
 use tokio::io::{AsyncBufReadExt, BufReader};
 
-use crate::api::process::{ServeProcess, spawn_serve_at};
+use crate::api::process::ServeProcess;
 use crate::api::shutdown::shipped_target;
+use crate::fleet::pg::Postgres;
+use crate::fleet::{import_dir, replica_in};
 
 /// Each replica drains for this long after SIGTERM (the value docs/DEPLOY.md gives).
 const DRAIN_SECS: &str = "3";
@@ -43,22 +46,10 @@ fn free_addr() -> String {
     listener.local_addr().expect("local addr").to_string()
 }
 
-/// A temporary directory holding a copy of every shipped snapshot file.
-fn shipped_snapshots_copy() -> TempDir {
-    let dir = tempfile::tempdir().expect("temp dir");
-    let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("db_snapshots");
-    for entry in std::fs::read_dir(&shipped).expect("db_snapshots/ readable") {
-        let path = entry.expect("directory entry").path();
-        if path.extension().is_some_and(|e| e == "json") {
-            std::fs::copy(&path, dir.path().join(path.file_name().expect("file name")))
-                .expect("copy a shipped snapshot");
-        }
-    }
-    dir
-}
-
-async fn start_replica(dir: TempDir, addr: &str) -> ServeProcess {
-    spawn_serve_at(
+/// A fleet replica on `pg` at `addr`, draining as docs/DEPLOY.md says.
+async fn start_replica(pg: &Postgres, dir: TempDir, addr: &str) -> ServeProcess {
+    replica_in(
+        pg,
         dir,
         addr,
         &["--drain-secs", DRAIN_SECS, "--shutdown-grace-secs", "5"],
@@ -157,10 +148,26 @@ async fn no_generate_request_through_haproxy_fails_while_a_replica_restarts() {
         return;
     };
 
+    let pg = Postgres::start();
     let addrs: Vec<String> = (0..3).map(|_| free_addr()).collect();
-    let mut replicas = Vec::new();
-    for addr in &addrs {
-        replicas.push(start_replica(shipped_snapshots_copy(), addr).await);
+    let (r1, r2, r3) = tokio::join!(
+        start_replica(&pg, import_dir(), &addrs[0]),
+        start_replica(&pg, import_dir(), &addrs[1]),
+        start_replica(&pg, import_dir(), &addrs[2]),
+    );
+    let mut replicas = vec![r1, r2, r3];
+    for r in &replicas {
+        let ready: Value = r
+            .client
+            .get(r.url("/readyz"))
+            .send()
+            .await
+            .expect("readyz")
+            .json()
+            .await
+            .expect("readyz body");
+        assert_eq!(ready["store"]["backend"], "postgres", "{ready}");
+        assert_eq!(ready["snapshot"]["id"], "default", "{ready}");
     }
     let lb = free_addr();
     let stats = free_addr();
@@ -203,7 +210,8 @@ async fn no_generate_request_through_haproxy_fails_while_a_replica_restarts() {
     }
 
     // the load: CLIENTS connections sending /generate through HAProxy until told to stop; every
-    // answer must be the 200 the same request gets from any replica (one snapshot, deterministic)
+    // answer must be the 200 the same request gets from any replica (one store, one active
+    // snapshot, deterministic)
     let body = json!({ "target": shipped_target(), "rate_hz": 20.0 });
     let reference: Value = client
         .post(format!("http://{lb}/generate"))
@@ -274,11 +282,25 @@ async fn no_generate_request_through_haproxy_fails_while_a_replica_restarts() {
     assert!(status.success(), "exit status {status:?}; log:\n{logs}");
     assert!(logs.contains("draining"), "the replica drained:\n{logs}");
     let ServeProcess { dir, .. } = restarted;
-    let restarted = start_replica(dir, &addrs[1]).await;
+    let restarted = start_replica(&pg, dir, &addrs[1]).await;
     wait_for_status(&client, &stats, "replica2", Duration::from_secs(30), |s| {
         s == "UP"
     })
     .await;
+    let rejoined: Value = restarted
+        .client
+        .get(restarted.url("/readyz"))
+        .send()
+        .await
+        .expect("readyz")
+        .json()
+        .await
+        .expect("readyz body");
+    assert_eq!(rejoined["store"]["healthy"], true, "{rejoined}");
+    assert_eq!(
+        rejoined["snapshot"]["id"], "default",
+        "back on the fleet's snapshot"
+    );
 
     // the load goes on until LOAD has passed and the restarted replica has answered through HAProxy
     let back = async {

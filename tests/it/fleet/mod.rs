@@ -2,9 +2,10 @@
 //! one throwaway PostgreSQL cluster (see `pg.rs`).
 //!
 //! Loads are bounded: the 30 s of `/generate` while activations alternate every 0.5 s, a
-//! few seconds around a PostgreSQL restart.
+//! few seconds around a PostgreSQL restart. `api::haproxy` puts three replicas of this harness
+//! behind the shipped HAProxy config.
 
-mod pg;
+pub mod pg;
 
 use std::path::Path;
 use std::sync::Arc;
