@@ -343,6 +343,26 @@ async fn three_replicas_follow_one_activation_log_under_load_and_run_a_job_once(
         evomotion::snapshot::format::check_rfc3339_utc(entry["activated_at"].as_str().unwrap())
             .unwrap_or_else(|e| panic!("{e}"));
     }
+    // what an operator watches: each replica's active snapshot and the store's health
+    for (r, name) in [&a, &b, &c].iter().zip(&names) {
+        let metrics = r
+            .client
+            .get(r.url("/metrics"))
+            .send()
+            .await
+            .expect("metrics")
+            .text()
+            .await
+            .expect("text");
+        let (last, before) = (order[n - 1], order[n - 2]);
+        for line in [
+            "evomotion_store_up{backend=\"postgres\"} 1".to_owned(),
+            format!("evomotion_replica_active_snapshot{{replica=\"{name}\",id=\"{last}\"}} 1"),
+            format!("evomotion_replica_active_snapshot{{replica=\"{name}\",id=\"{before}\"}} 0"),
+        ] {
+            assert!(metrics.lines().any(|l| l == line), "{line} in\n{metrics}");
+        }
+    }
     let (status, problem) = get(&b, "/snapshots/active/history?limit=0").await;
     assert_eq!(status, 400, "{problem}");
     assert_eq!(problem["parameter"], "limit");
