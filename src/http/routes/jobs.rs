@@ -246,7 +246,8 @@ struct EventWatch {
 /// Server-sent events of a job: a `progress` event whenever its state or progress changes, then
 /// one `state` event with the final record, then the stream ends. 503 with `Retry-After` beyond
 /// `--max-event-streams` open streams, or `--max-event-streams-per-job` on this job. The same
-/// stream on both stores; on the fleet store it works from every replica (see [`EventSource`]).
+/// stream on both stores; on the fleet store it works from every replica (the record is re-read
+/// on every job notification and every second).
 pub async fn jobs_events(
     State(state): State<Arc<AppState>>,
     conn: Option<axum::Extension<Arc<crate::http::edge::ConnState>>>,
