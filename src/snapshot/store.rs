@@ -763,6 +763,53 @@ mod tests {
     }
 
     #[test]
+    fn the_history_keeps_activations_newest_first_and_a_restart_on_the_same_one_adds_none() {
+        let dir = tempfile::tempdir().unwrap();
+        fs::write(dir.path().join("base.json"), default_bytes()).unwrap();
+        {
+            let (store, _) = SnapshotStore::open(dir.path()).unwrap();
+            let base = store.activate_at_start(Some(&base_id())).unwrap().unwrap();
+            store.insert(variant(&base, "b", "type1")).unwrap();
+            store.activate("b").unwrap();
+            store.activate_by(&base.id, "job 7").unwrap();
+            store.activate("b").unwrap();
+        }
+        let (store, _) = SnapshotStore::open(dir.path()).unwrap();
+        store.activate_at_start(None).unwrap().unwrap();
+        let history = store.history(10);
+        let seen: Vec<(i64, &str, &str)> = history
+            .iter()
+            .map(|r| {
+                (
+                    r.seq,
+                    r.snapshot_id.as_str(),
+                    r.activated_by.as_deref().unwrap(),
+                )
+            })
+            .collect();
+        let base = base_id();
+        assert_eq!(
+            seen,
+            [
+                (4, "b", BY_HTTP),
+                (3, base.as_str(), "job 7"),
+                (2, "b", BY_HTTP),
+                (1, base.as_str(), BY_START),
+            ],
+            "the restart on the remembered `b` is not an activation"
+        );
+        assert_eq!(store.history(2).len(), 2);
+        let b = store.get("b").unwrap();
+        assert_eq!(
+            history[0].checksum.as_deref(),
+            Some(b.snapshot.checksum.as_str())
+        );
+        for r in &history {
+            super::super::format::check_rfc3339_utc(&r.activated_at).unwrap();
+        }
+    }
+
+    #[test]
     fn a_start_snapshot_given_as_a_file_is_imported() {
         let source = tempfile::tempdir().unwrap();
         let file = source.path().join("elsewhere.json");
