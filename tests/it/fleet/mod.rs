@@ -1,10 +1,11 @@
 //! Issue #15, a fleet: real `evomotion serve` processes (`CARGO_BIN_EXE_evomotion`) on loopback over
 //! one throwaway PostgreSQL cluster (see `pg.rs`).
 //!
-//! Loads are bounded: ~10 s of `/generate` while activations alternate (the issue's 30 s, cut for
-//! CI time), a few seconds around a PostgreSQL restart.
+//! Loads are bounded: the issue's 30 s of `/generate` while activations alternate every 0.5 s, a
+//! few seconds around a PostgreSQL restart. `api::haproxy` puts three replicas of this harness
+//! behind the shipped HAProxy config.
 
-mod pg;
+pub mod pg;
 
 use std::path::Path;
 use std::sync::Arc;
@@ -14,7 +15,7 @@ use std::time::{Duration, Instant};
 use serde_json::{Value, json};
 use tempfile::TempDir;
 
-use crate::api::process::{ServeProcess, spawn_serve};
+use crate::api::process::{ServeProcess, spawn_serve_with};
 use evomotion::snapshot::Snapshot;
 use pg::Postgres;
 
@@ -28,7 +29,7 @@ fn shipped(name: &str) -> std::path::PathBuf {
 }
 
 /// A temp dir with copies of the shipped snapshots (the import source of a replica).
-fn import_dir() -> TempDir {
+pub fn import_dir() -> TempDir {
     let dir = tempfile::tempdir().expect("temp dir");
     for entry in std::fs::read_dir(shipped("")).expect("db_snapshots") {
         let path = entry.expect("entry").path();
@@ -40,6 +41,12 @@ fn import_dir() -> TempDir {
 }
 
 async fn replica(pg: &Postgres, extra: &[&str]) -> ServeProcess {
+    replica_in(pg, import_dir(), "127.0.0.1:0", extra).await
+}
+
+/// A replica on `pg` at `addr`, importing from `dir` (a restart passes its old process's `dir`
+/// and address), with the test lease and the flags `extra`.
+pub async fn replica_in(pg: &Postgres, dir: TempDir, addr: &str, extra: &[&str]) -> ServeProcess {
     let lease = LEASE_SECS.to_string();
     let mut args = vec![
         "--store",
@@ -48,7 +55,11 @@ async fn replica(pg: &Postgres, extra: &[&str]) -> ServeProcess {
         lease.as_str(),
     ];
     args.extend_from_slice(extra);
-    spawn_serve(import_dir(), &args).await
+    // its scratch directory inside `dir`, so a replica killed with SIGKILL (as every one is when
+    // its test ends) leaves nothing in the machine's temp dir
+    let tmp = dir.path().join("tmp");
+    std::fs::create_dir_all(&tmp).expect("the replica's TMPDIR");
+    spawn_serve_with(dir, addr, &args, &[("TMPDIR", tmp.as_os_str())]).await
 }
 
 async fn three(pg: &Postgres) -> [ServeProcess; 3] {
@@ -174,6 +185,37 @@ fn load(
     tasks
 }
 
+/// Reads `GET /jobs/{id}/events` on `r` until its `state` event; returns that event's record.
+async fn events_until_state(r: &ServeProcess, id: &str, deadline: Duration) -> Value {
+    let read = async {
+        let mut response = r
+            .client
+            .get(r.url(&format!("/jobs/{id}/events")))
+            .send()
+            .await
+            .expect("events request");
+        assert_eq!(response.status(), 200);
+        let mut text = String::new();
+        loop {
+            let chunk = response
+                .chunk()
+                .await
+                .expect("event chunk")
+                .expect("the stream ends only after the state event");
+            text.push_str(&String::from_utf8_lossy(&chunk));
+            if let Some(at) = text.find("event: state\ndata: ") {
+                let rest = &text[at + "event: state\ndata: ".len()..];
+                if let Some(end) = rest.find('\n') {
+                    return serde_json::from_str::<Value>(&rest[..end]).expect("state record");
+                }
+            }
+        }
+    };
+    tokio::time::timeout(deadline, read)
+        .await
+        .expect("the state event within the deadline")
+}
+
 async fn replica_name(r: &ServeProcess) -> String {
     let (_, ready) = get(r, "/readyz").await;
     ready["store"]["replica"]
@@ -201,15 +243,16 @@ async fn three_replicas_follow_one_activation_log_under_load_and_run_a_job_once(
         );
     }
 
-    // 21 distinct snapshots uploaded through A; B and C see them
-    let copies = numbered(21);
+    // 61 distinct snapshots uploaded through A (the first to check the 1 s, then 60 activations
+    // every 0.5 s: the issue's 30 s of load); B and C see them
+    let copies = numbered(61);
     for (_, bytes) in &copies {
         assert_eq!(upload(&a, bytes.clone()).await, 201);
     }
     assert_eq!(upload(&b, copies[0].1.clone()).await, 200, "the same again");
     for r in [&b, &c] {
-        eventually(r, "/snapshots/fleet-20", Duration::from_secs(10), |v| {
-            v["id"] == "fleet-20"
+        eventually(r, "/snapshots/fleet-60", Duration::from_secs(20), |v| {
+            v["id"] == "fleet-60"
         })
         .await
         .expect("an upload through A reaches B and C");
@@ -226,7 +269,7 @@ async fn three_replicas_follow_one_activation_log_under_load_and_run_a_job_once(
             .expect("B and C serve the activation within 1 s");
     }
 
-    // ~10 s of load over the three while activations alternate A, B, C every 0.5 s
+    // 30 s of load over the three while activations alternate A, B, C every 0.5 s
     let stop = Arc::new(AtomicBool::new(false));
     let tasks = load(&[&a, &b, &c], 2, Arc::clone(&stop));
     let order: Vec<&str> = copies.iter().map(|(id, _)| id.as_str()).collect();
@@ -257,14 +300,72 @@ async fn three_replicas_follow_one_activation_log_under_load_and_run_a_job_once(
         );
         answers += ids.len();
     }
-    assert!(answers > 60, "the load ran ({answers} answers)");
+    assert!(answers > 180, "the load ran ({answers} answers)");
     for r in [&a, &b, &c] {
         eventually(r, "/readyz", Duration::from_secs(2), |v| {
-            v["snapshot"]["id"] == "fleet-20"
+            v["snapshot"]["id"] == "fleet-60"
         })
         .await
         .expect("every replica ends on the last activation");
     }
+
+    // the activation log, the same from every replica: newest first, with each snapshot's
+    // checksum and the replica that activated it (A, B, C in turn)
+    let names = [
+        replica_name(&a).await,
+        replica_name(&b).await,
+        replica_name(&c).await,
+    ];
+    let checksums: std::collections::HashMap<String, String> = copies
+        .iter()
+        .map(|(id, bytes)| {
+            let s = Snapshot::from_json_bytes(bytes).expect("copy verifies");
+            (id.clone(), s.checksum)
+        })
+        .collect();
+    let n = order.len();
+    let mut logs = Vec::new();
+    for r in [&a, &b, &c] {
+        let (status, history) = get(r, &format!("/snapshots/active/history?limit={n}")).await;
+        assert_eq!(status, 200, "{history}");
+        assert_eq!(history["store"], "postgres");
+        logs.push(history["activations"].clone());
+    }
+    assert!(logs.iter().all(|l| *l == logs[0]), "one log for the fleet");
+    let log = logs[0].as_array().expect("activations");
+    assert_eq!(log.len(), n);
+    for (k, entry) in log.iter().enumerate() {
+        let i = n - 1 - k;
+        let id = order[i];
+        assert_eq!(entry["snapshot_id"], id, "{entry}");
+        assert_eq!(entry["checksum"], checksums[id].as_str(), "{entry}");
+        assert_eq!(entry["activated_by"], names[i % 3].as_str(), "{entry}");
+        evomotion::snapshot::format::check_rfc3339_utc(entry["activated_at"].as_str().unwrap())
+            .unwrap_or_else(|e| panic!("{e}"));
+    }
+    // what an operator watches: each replica's active snapshot and the store's health
+    for (r, name) in [&a, &b, &c].iter().zip(&names) {
+        let metrics = r
+            .client
+            .get(r.url("/metrics"))
+            .send()
+            .await
+            .expect("metrics")
+            .text()
+            .await
+            .expect("text");
+        let (last, before) = (order[n - 1], order[n - 2]);
+        for line in [
+            "evomotion_store_up{backend=\"postgres\"} 1".to_owned(),
+            format!("evomotion_replica_active_snapshot{{replica=\"{name}\",id=\"{last}\"}} 1"),
+            format!("evomotion_replica_active_snapshot{{replica=\"{name}\",id=\"{before}\"}} 0"),
+        ] {
+            assert!(metrics.lines().any(|l| l == line), "{line} in\n{metrics}");
+        }
+    }
+    let (status, problem) = get(&b, "/snapshots/active/history?limit=0").await;
+    assert_eq!(status, 400, "{problem}");
+    assert_eq!(problem["parameter"], "limit");
 
     // a job posted to A is seen from B and C and run exactly once
     let (status, job) = post(
@@ -287,17 +388,16 @@ async fn three_replicas_follow_one_activation_log_under_load_and_run_a_job_once(
             "{list}"
         );
     }
+    // followed from B as server-sent events (the one event loop of both stores)
+    let streamed = events_until_state(&b, &id, Duration::from_secs(120)).await;
     let done = eventually(&c, &format!("/jobs/{id}"), Duration::from_secs(120), |v| {
         v["state"] == "succeeded" || v["state"] == "failed"
     })
     .await
     .expect("the job ends");
     assert_eq!(done["state"], "succeeded", "{done}");
-    let names = [
-        replica_name(&a).await,
-        replica_name(&b).await,
-        replica_name(&c).await,
-    ];
+    assert_eq!(streamed["state"], "succeeded", "{streamed}");
+    assert_eq!(streamed["snapshot_id"], done["snapshot_id"]);
     let owner = done["owner"].as_str().expect("owner");
     assert!(names.iter().any(|n| n == owner), "{owner} not in {names:?}");
     let started = [&a, &b, &c]
@@ -479,6 +579,44 @@ async fn a_postgres_restart_under_load_fails_no_generate_and_admin_routes_recove
     );
 }
 
+/// Issue #15: a replica on a PostgreSQL store made a private scratch directory
+/// (`$TMPDIR/evomotion-replica-<uuid>`, its idle job records and upload temp files) and never
+/// removed it, so every start left one behind. A clean stop must leave `$TMPDIR` as it found it.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn regression_15_a_postgres_replica_leaves_nothing_in_tmpdir_after_a_clean_stop() {
+    let pg = Postgres::start();
+    let tmp = tempfile::tempdir().expect("temp dir");
+    let lease = LEASE_SECS.to_string();
+    let mut r = spawn_serve_with(
+        import_dir(),
+        "127.0.0.1:0",
+        &["--store", &pg.url, "--job-lease-secs", &lease],
+        &[("TMPDIR", tmp.path().as_os_str())],
+    )
+    .await;
+    let (status, ready) = get(&r, "/readyz").await;
+    assert_eq!(status, 200, "{ready}");
+    let listing = |dir: &Path| -> Vec<String> {
+        std::fs::read_dir(dir)
+            .expect("read TMPDIR")
+            .map(|e| e.expect("entry").file_name().to_string_lossy().into_owned())
+            .collect()
+    };
+    let during = listing(tmp.path());
+    assert!(
+        during.iter().any(|n| n.starts_with("evomotion-replica-")),
+        "the replica works in $TMPDIR while it runs: {during:?}"
+    );
+    r.signal(rustix::process::Signal::TERM);
+    let exit = r.wait_exit(Duration::from_secs(30)).await;
+    assert!(exit.success(), "{exit:?}\n{}", r.logs());
+    assert_eq!(
+        listing(tmp.path()),
+        Vec::<String>::new(),
+        "left in $TMPDIR after a clean stop"
+    );
+}
+
 fn cli(args: &[&str]) -> (bool, Value, String) {
     let output = std::process::Command::new(env!("CARGO_BIN_EXE_evomotion"))
         .args(args)
@@ -561,8 +699,7 @@ async fn push_and_pull_round_trip_byte_for_byte_and_a_clashing_id_is_refused_by_
 
     let dir = import_dir();
     std::fs::copy(&clash_path, dir.path().join("clustered_type2.json")).unwrap();
-    let lease = LEASE_SECS.to_string();
-    let r = spawn_serve(dir, &["--store", &pg.url, "--job-lease-secs", &lease]).await;
+    let r = replica_in(&pg, dir, "127.0.0.1:0", &[]).await;
     let (_, shown) = get(&r, &format!("/snapshots/{id}")).await;
     assert_eq!(
         shown["checksum"],
