@@ -31,7 +31,7 @@ fn evolution(c: &mut Criterion) {
     let path = snapshot_path();
     let snapshot =
         Snapshot::load(&path).unwrap_or_else(|e| panic!("bench input {}: {e}", path.display()));
-    let n = snapshot.database.len();
+    let n = snapshot.database().len();
 
     // one untimed run for the per-offspring figures
     let start = Instant::now();
@@ -73,7 +73,7 @@ fn evolution(c: &mut Criterion) {
     }
     group.finish();
 
-    let model = &snapshot.model;
+    let model = &snapshot.model();
     let mut data = model.make_data();
     let mut group = c.benchmark_group("operator");
     group.bench_function("one_offspring_of_primitive_0", |b| {
@@ -81,7 +81,7 @@ fn evolution(c: &mut Criterion) {
             offspring(
                 model,
                 &mut data,
-                &snapshot.database,
+                snapshot.database(),
                 0,
                 &OptimizerOptions::default(),
             )

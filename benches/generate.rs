@@ -68,13 +68,13 @@ fn bench(c: &mut Criterion) {
             black_box(generate(&snapshot, &plain[i]).expect("generate"))
         })
     });
-    let mut data = snapshot.model.make_data();
-    let model = snapshot.model.as_ref();
+    let mut data = snapshot.model().make_data();
+    let model = snapshot.model().as_ref();
     c.bench_function("synthesize only (no effort, no response)", |b| {
         b.iter(|| {
             i = (i + 1) % plain.len();
             black_box(
-                synthesize(model, &mut data, &snapshot.database, &plain[i]).expect("synthesize"),
+                synthesize(model, &mut data, snapshot.database(), &plain[i]).expect("synthesize"),
             )
         })
     });

@@ -27,11 +27,11 @@ fn synthesise(
     let trajectories: Vec<&Trajectory> = selection
         .indices
         .iter()
-        .map(|&i| &db.primitives()[i].trajectory)
+        .map(|&i| db.primitives()[i].trajectory())
         .collect();
     let basis = fit_motion_basis(&trajectories, 3).expect("valid selection");
     // start at the rest posture, end at the nearest neighbour's final posture, at rest
-    let nearest = &db.primitives()[selection.indices[0]].trajectory.samples;
+    let nearest = db.primitives()[selection.indices[0]].trajectory().samples();
     let mut used = 0;
     for (j, path) in out.iter_mut().enumerate() {
         let bc = JointBoundary {
@@ -53,8 +53,8 @@ fn bench_selection(c: &mut Criterion) {
         .restructure(StructureSpec::General { k: 8 })
         .expect("general k = 8");
     // a target between the stored conditions
-    let a = general.primitives()[3].condition;
-    let b = general.primitives()[17].condition;
+    let a = general.primitives()[3].condition();
+    let b = general.primitives()[17].condition();
     let target = [
         0.5 * (a[0] + b[0]),
         0.5 * (a[1] + b[1]),
@@ -93,7 +93,7 @@ fn bench_selection(c: &mut Criterion) {
     let six: Vec<&Trajectory> = selection
         .indices
         .iter()
-        .map(|&i| &general.primitives()[i].trajectory)
+        .map(|&i| general.primitives()[i].trajectory())
         .collect();
     c.bench_function("pca3_fit_6x7", |bch| {
         bch.iter(|| black_box(fit_motion_basis(black_box(&six), 3).expect("valid")))

@@ -133,7 +133,7 @@ fn rnea_loop(count: usize, batched: bool) -> f64 {
 fn json_loop(count: usize) -> f64 {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("db_snapshots/default.json");
     let snapshot = Snapshot::load(&path).expect("the shipped default snapshot loads");
-    let c = snapshot.database.primitives()[0].condition;
+    let c = snapshot.database().primitives()[0].condition();
     let mut request = GenerateRequest::to_target([c[0] + 0.02, c[1] - 0.02, c[2] + 0.01]);
     request.duration = Some(1.0);
     let answer = generate(&snapshot, &request).expect("a reachable request");

@@ -8,11 +8,11 @@ use evomotion::snapshot::Snapshot;
 /// One request per primitive of `snapshot`, kept when it is answered.
 pub fn requests(snapshot: &Snapshot, optimize: bool) -> Vec<GenerateRequest> {
     snapshot
-        .database
+        .database()
         .primitives()
         .iter()
         .map(|p| {
-            let c = p.condition;
+            let c = p.condition();
             let mut request = GenerateRequest::to_target([c[0] + 0.02, c[1] - 0.02, c[2] + 0.01]);
             request.duration = Some(1.0);
             request.rate_hz = Some(100.0);

@@ -269,7 +269,7 @@ fn import(a: &ImportArgs) -> Result<()> {
         .with_context(|| format!("writing {}", a.out.display()))?;
     let out = json!({
         "out": a.out.display().to_string(),
-        "id": snapshot.id,
+        "id": snapshot.id(),
         "structure": a.structure,
         "primitives": primitives,
         "import": report,

@@ -75,7 +75,7 @@ pub fn run(args: EvolveArgs) -> anyhow::Result<()> {
         low_priority: false,
         id: args.id.clone(),
     };
-    let per_generation = snapshot.database.len() as u64;
+    let per_generation = snapshot.database().len() as u64;
     let bar = if std::io::stderr().is_terminal() {
         let bar = indicatif::ProgressBar::new(per_generation * u64::from(args.generations));
         bar.set_style(
@@ -117,7 +117,7 @@ pub fn run(args: EvolveArgs) -> anyhow::Result<()> {
     if args.json {
         let rows: Vec<_> = outcome.history.iter().map(row_json).collect();
         let doc = serde_json::json!({
-            "id": evolved.id,
+            "id": evolved.id(),
             "out": args.out.display().to_string(),
             "history": rows,
         });
@@ -125,7 +125,7 @@ pub fn run(args: EvolveArgs) -> anyhow::Result<()> {
     } else {
         super::emit(&history_table(&outcome.history).to_string(), true)?;
         super::emit(
-            &format!("wrote {} ({})", args.out.display(), evolved.id),
+            &format!("wrote {} ({})", args.out.display(), evolved.id()),
             true,
         )?;
     }

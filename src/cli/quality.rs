@@ -131,13 +131,13 @@ fn holdout(args: HoldoutArgs) -> anyhow::Result<()> {
         .with_context(|| format!("loading the snapshot {}", args.snapshot.display()))?;
     let reaches = Snapshot::load(&args.reaches)
         .with_context(|| format!("loading the reaches {}", args.reaches.display()))?;
-    if reaches.model.joint_names() != snapshot.model.joint_names() {
+    if reaches.model().joint_names() != snapshot.model().joint_names() {
         anyhow::bail!(
             "the reaches in {} are for the joints {:?}, the snapshot's robot has {:?}: retarget \
              them to the snapshot's robot",
             args.reaches.display(),
-            reaches.model.joint_names(),
-            snapshot.model.joint_names()
+            reaches.model().joint_names(),
+            snapshot.model().joint_names()
         );
     }
     let database = match &args.structure {
@@ -145,21 +145,21 @@ fn holdout(args: HoldoutArgs) -> anyhow::Result<()> {
             let spec: StructureSpec = text
                 .parse()
                 .with_context(|| format!("parsing the structure {text:?}"))?;
-            Database::new(snapshot.database.primitives().to_vec(), spec)
+            Database::new(snapshot.database().primitives().to_vec(), spec)
                 .with_context(|| format!("restructuring the snapshot as {spec}"))?
         }
-        None => snapshot.database.clone(),
+        None => snapshot.database().clone(),
     };
     let structure = database.spec().to_string();
     let mut report = held_out_people(
-        &snapshot.model,
+        snapshot.model(),
         &database,
         &structure,
-        reaches.database.primitives(),
+        reaches.database().primitives(),
         args.allow_seen,
     )
     .context("evaluating the held-out reaches")?;
-    with_peers(&snapshot.model, &mut report, &args.peers)?;
+    with_peers(snapshot.model(), &mut report, &args.peers)?;
     print_report(&report, args.markdown)
 }
 
@@ -184,16 +184,16 @@ fn loso(args: LosoArgs) -> anyhow::Result<()> {
         Some(text) => text
             .parse()
             .with_context(|| format!("parsing the structure {text:?}"))?,
-        None => *snapshot.database.spec(),
+        None => *snapshot.database().spec(),
     };
     let structure = spec.to_string();
     let mut report = leave_one_subject_out(
-        &snapshot.model,
-        &snapshot.database,
+        snapshot.model(),
+        snapshot.database(),
         &structure,
         with_structure(spec),
     )
     .context("running leave-one-subject-out")?;
-    with_peers(&snapshot.model, &mut report, &args.peers)?;
+    with_peers(snapshot.model(), &mut report, &args.peers)?;
     print_report(&report, args.markdown)
 }

@@ -89,11 +89,11 @@ pub fn run(args: SnapshotArgs) -> anyhow::Result<()> {
             Ok(snapshot) => print_json(&json!({
                 "ok": true,
                 "file": file,
-                "id": snapshot.id,
-                "checksum": snapshot.checksum,
-                "structure": snapshot.database.spec().to_string(),
-                "primitives": snapshot.database.len(),
-                "robot": snapshot.robot.name,
+                "id": snapshot.id(),
+                "checksum": snapshot.checksum(),
+                "structure": snapshot.database().spec().to_string(),
+                "primitives": snapshot.database().len(),
+                "robot": snapshot.robot().name,
             })),
             Err(e) => {
                 print_json(&json!({ "ok": false, "file": file, "error": e.to_string() }))?;
@@ -118,8 +118,8 @@ pub fn run(args: SnapshotArgs) -> anyhow::Result<()> {
             .context("storing the snapshot")?;
             print_json(&json!({
                 "ok": true,
-                "id": snapshot.id,
-                "checksum": snapshot.checksum,
+                "id": snapshot.id(),
+                "checksum": snapshot.checksum(),
                 "stored": match inserted {
                     crate::snapshot::store::Inserted::Created => "created",
                     crate::snapshot::store::Inserted::Unchanged => "unchanged",
@@ -141,8 +141,8 @@ pub fn run(args: SnapshotArgs) -> anyhow::Result<()> {
                 .with_context(|| format!("writing {}", out.display()))?;
             print_json(&json!({
                 "ok": true,
-                "id": snapshot.id,
-                "checksum": snapshot.checksum,
+                "id": snapshot.id(),
+                "checksum": snapshot.checksum(),
                 "out": out,
                 "bytes": bytes.len(),
             }))
@@ -158,20 +158,20 @@ pub fn run(args: SnapshotArgs) -> anyhow::Result<()> {
                 .with_context(|| format!("loading snapshot {}", from.display()))?;
             let spec: StructureSpec = structure.parse().context("reading --structure")?;
             let database = source
-                .database
+                .database()
                 .restructure(spec)
                 .context("restructuring the database")?;
             let description = description.unwrap_or_else(|| {
                 format!(
                     "{} restructured from {} ({}, {} primitives) to {spec}",
-                    source.description,
-                    source.id,
-                    source.database.spec(),
-                    source.database.len()
+                    source.description(),
+                    source.id(),
+                    source.database().spec(),
+                    source.database().len()
                 )
             });
             let snapshot = source
-                .derive(id, description, database, source.evolution.clone())
+                .derive(id, description, database, source.evolution().cloned())
                 .context("building the restructured snapshot")?;
             snapshot
                 .save_atomic(&out)
@@ -179,13 +179,13 @@ pub fn run(args: SnapshotArgs) -> anyhow::Result<()> {
             print_json(&json!({
                 "ok": true,
                 "out": out,
-                "id": snapshot.id,
-                "parent_id": snapshot.parent_id,
+                "id": snapshot.id(),
+                "parent_id": snapshot.parent_id(),
                 "structure": spec.to_string(),
-                "primitives": snapshot.database.len(),
-                "source_primitives": source.database.len(),
+                "primitives": snapshot.database().len(),
+                "source_primitives": source.database().len(),
                 "bytes": snapshot.size_bytes(),
-                "checksum": snapshot.checksum,
+                "checksum": snapshot.checksum(),
             }))
         }
     }

@@ -12,7 +12,7 @@
 pub mod primitive;
 pub mod structure;
 
-pub use primitive::{Origin, Primitive, torque_cost};
+pub use primitive::{Origin, Primitive, PrimitiveError, torque_cost};
 pub use structure::{ClusterLayout, DEFAULT_GENERAL_K, StructureSpec};
 
 use std::collections::HashMap;
@@ -138,7 +138,7 @@ impl Database {
                 nz,
                 per_cell,
             } => {
-                let conditions: Vec<[f64; 3]> = primitives.iter().map(|p| p.condition).collect();
+                let conditions: Vec<[f64; 3]> = primitives.iter().map(|p| p.condition()).collect();
                 let layout = ClusterLayout::build(&conditions, [nx, ny, nz], per_cell)?;
                 // keep the chosen primitives, in their original order, and renumber the cells
                 let mut keep = vec![false; primitives.len()];
@@ -195,7 +195,7 @@ impl Database {
                 },
                 Some(layout),
             ) => {
-                let conditions: Vec<[f64; 3]> = primitives.iter().map(|p| p.condition).collect();
+                let conditions: Vec<[f64; 3]> = primitives.iter().map(|p| p.condition()).collect();
                 layout.check(&conditions, [nx, ny, nz], per_cell)?;
                 Self::assemble(primitives, spec, Some(layout))
             }
@@ -207,7 +207,7 @@ impl Database {
         spec: StructureSpec,
         layout: Option<ClusterLayout>,
     ) -> Result<Database, DatabaseError> {
-        let conditions: Vec<[f64; 3]> = primitives.iter().map(|p| p.condition).collect();
+        let conditions: Vec<[f64; 3]> = primitives.iter().map(|p| p.condition()).collect();
         let mut cell_of_primitive = Vec::new();
         if let Some(layout) = &layout {
             cell_of_primitive = vec![0; primitives.len()];
@@ -344,7 +344,7 @@ impl Database {
         let mut mean = vec![0.0; self.nv];
         for p in &self.primitives {
             for (j, m) in mean.iter_mut().enumerate() {
-                *m += p.trajectory.samples[(0, j)];
+                *m += p.trajectory().samples()[(0, j)];
             }
         }
         let n = self.primitives.len() as f64;
@@ -369,12 +369,13 @@ impl Database {
             });
         }
         for (index, (new, old)) in primitives.iter().zip(&self.primitives).enumerate() {
-            let problem = if new.id != old.id {
-                format!("id {:?} where the database has {:?}", new.id, old.id)
-            } else if new.condition != old.condition {
+            let problem = if new.id() != old.id() {
+                format!("id {:?} where the database has {:?}", new.id(), old.id())
+            } else if new.condition() != old.condition() {
                 format!(
                     "condition {:?} differs from the database's {:?}",
-                    new.condition, old.condition
+                    new.condition(),
+                    old.condition()
                 )
             } else if new.nv() != self.nv {
                 format!("{} joints, the database has {}", new.nv(), self.nv)
@@ -406,12 +407,12 @@ impl Database {
 
     /// Index of the primitive with the given id.
     pub fn index_of(&self, id: &str) -> Option<usize> {
-        self.primitives.iter().position(|p| p.id == id)
+        self.primitives.iter().position(|p| p.id() == id)
     }
 
     /// Sum of the primitives' torque costs (the database fitness), N²·m²·s.
     pub fn total_cost(&self) -> f64 {
-        self.primitives.iter().map(|p| p.cost).sum()
+        self.primitives.iter().map(|p| p.cost()).sum()
     }
 
     fn nearest_index(&self, condition: &[f64; 3]) -> usize {
@@ -470,7 +471,7 @@ fn check_primitives(primitives: &[Primitive]) -> Result<(), DatabaseError> {
     if nv == 0 {
         return Err(DatabaseError::Primitive {
             index: 0,
-            id: first.id.clone(),
+            id: first.id().to_string(),
             field: "samples".into(),
             problem: "has no joint columns".into(),
         });
@@ -484,21 +485,14 @@ fn check_primitives(primitives: &[Primitive]) -> Result<(), DatabaseError> {
                 got: p.nv(),
             });
         }
-        p.check(nv)
-            .map_err(|(field, problem)| DatabaseError::Primitive {
-                index,
-                id: p.id.clone(),
-                field,
-                problem,
-            })?;
-        if let Some(&first) = ids.get(p.id.as_str()) {
+        if let Some(&first) = ids.get(p.id()) {
             return Err(DatabaseError::DuplicateId {
-                id: p.id.clone(),
+                id: p.id().to_string(),
                 first,
                 second: index,
             });
         }
-        ids.insert(&p.id, index);
+        ids.insert(p.id(), index);
     }
     Ok(())
 }
@@ -516,16 +510,27 @@ mod tests {
             let s = k as f64 / (GRID_SAMPLES - 1) as f64;
             start + 0.1 * (j as f64 + 1.0) * s * s * (3.0 - 2.0 * s)
         });
-        Primitive {
-            id: id.into(),
+        Primitive::new(
+            id,
             condition,
-            trajectory: Trajectory::new(1.0, samples).unwrap(),
-            origin: Origin::Human {
+            Trajectory::new(1.0, samples).unwrap(),
+            Origin::Human {
                 source: format!("{id}.csv"),
             },
-            cost: 1.0,
-            human: None,
-        }
+            1.0,
+        )
+        .unwrap()
+    }
+
+    /// `p` with another id, condition or trajectory (the rest kept).
+    fn edited(
+        p: &Primitive,
+        id: &str,
+        condition: [f64; 3],
+        trajectory: Option<Trajectory>,
+    ) -> Primitive {
+        let trajectory = trajectory.unwrap_or_else(|| p.trajectory().clone());
+        Primitive::new(id, condition, trajectory, p.origin().clone(), p.cost()).unwrap()
     }
 
     fn line(xs: &[f64]) -> Vec<Primitive> {
@@ -538,7 +543,7 @@ mod tests {
     fn ids(db: &Database, sel: &Selection) -> Vec<String> {
         sel.indices
             .iter()
-            .map(|&i| db.primitives()[i].id.clone())
+            .map(|&i| db.primitives()[i].id().to_string())
             .collect()
     }
 
@@ -601,12 +606,12 @@ mod tests {
         };
         let db = Database::new(prims, spec).unwrap();
         // left centre x = 1: nearest is p2 (x=1.0); farthest from it is p0 → p1 dropped
-        let kept: Vec<&str> = db.primitives().iter().map(|p| p.id.as_str()).collect();
+        let kept: Vec<&str> = db.primitives().iter().map(|p| p.id()).collect();
         assert_eq!(kept, vec!["p0", "p2", "p3"]);
         let layout = db.layout().unwrap();
         assert_eq!(layout.cells, vec![vec![1, 0], vec![2]]);
         // the samples moved with their ids
-        assert_eq!(db.primitives()[1].trajectory.samples[(0, 0)], 0.02);
+        assert_eq!(db.primitives()[1].trajectory().samples()[(0, 0)], 0.02);
         let sel = db.select(&[0.2, 0.0, 0.0]);
         assert_eq!(ids(&db, &sel), vec!["p0", "p2"]);
         assert_eq!(sel.cell, Some([0, 0, 0]));
@@ -712,20 +717,27 @@ mod tests {
         };
         let db = Database::new(line(&[0.0, 0.9, 1.0, 4.0]), spec).unwrap();
         let mut next = db.primitives().to_vec();
-        next[0].origin = Origin::Evolved { generation: 1 };
-        next[0].cost = 0.5;
+        next[0] = Primitive::new(
+            next[0].id(),
+            next[0].condition(),
+            next[0].trajectory().clone(),
+            Origin::Evolved { generation: 1 },
+            0.5,
+        )
+        .unwrap();
         let evolved = db.with_primitives(next.clone()).unwrap();
         assert_eq!(evolved.layout(), db.layout());
-        assert_eq!(evolved.primitives()[0].cost, 0.5);
+        assert_eq!(evolved.primitives()[0].cost(), 0.5);
         let mut renamed = next.clone();
-        renamed[1].id = "other".into();
+        renamed[1] = edited(&next[1], "other", next[1].condition(), None);
         let err = db.with_primitives(renamed).unwrap_err().to_string();
         assert!(
             err.contains("primitive 1") && err.contains("other"),
             "{err}"
         );
         let mut moved = next.clone();
-        moved[2].condition[1] = 0.1;
+        let [x, _, z] = next[2].condition();
+        moved[2] = edited(&next[2], next[2].id(), [x, 0.1, z], None);
         assert!(matches!(
             db.with_primitives(moved),
             Err(DatabaseError::GenerationMismatch { index: 2, .. })
@@ -740,7 +752,7 @@ mod tests {
             DatabaseError::Empty
         );
         let mut dup = line(&[0.0, 1.0]);
-        dup[1].id = "p0".into();
+        dup[1] = edited(&dup[1], "p0", dup[1].condition(), None);
         assert!(matches!(
             Database::new(dup, StructureSpec::default()),
             Err(DatabaseError::DuplicateId {
@@ -750,7 +762,8 @@ mod tests {
             })
         ));
         let mut joints = line(&[0.0, 1.0]);
-        joints[1].trajectory = Trajectory::new(1.0, DMatrix::zeros(GRID_SAMPLES, 3)).unwrap();
+        let three = Trajectory::new(1.0, DMatrix::zeros(GRID_SAMPLES, 3)).unwrap();
+        joints[1] = edited(&joints[1], "p1", joints[1].condition(), Some(three));
         assert!(matches!(
             Database::new(joints, StructureSpec::default()),
             Err(DatabaseError::JointCount {
@@ -759,27 +772,6 @@ mod tests {
                 got: 3
             })
         ));
-        let mut nan = line(&[0.0, 1.0]);
-        nan[1].condition[2] = f64::NAN;
-        let err = Database::new(nan, StructureSpec::default())
-            .unwrap_err()
-            .to_string();
-        assert!(
-            err.contains("primitive 1") && err.contains("condition[2]"),
-            "{err}"
-        );
-        let mut duration = line(&[0.0, 1.0]);
-        duration[0].trajectory.duration = -1.0;
-        let err = Database::new(duration, StructureSpec::default())
-            .unwrap_err()
-            .to_string();
-        assert!(err.contains("duration"), "{err}");
-        let mut human = line(&[0.0, 1.0]);
-        human[0].human = Some(DMatrix::zeros(5, 2));
-        let err = Database::new(human, StructureSpec::default())
-            .unwrap_err()
-            .to_string();
-        assert!(err.contains("human") && err.contains("5×2"), "{err}");
         let err = Database::new(line(&[0.0]), StructureSpec::General { k: 0 }).unwrap_err();
         assert!(matches!(err, DatabaseError::Spec { .. }));
     }

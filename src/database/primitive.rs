@@ -29,58 +29,154 @@ pub enum Origin {
 }
 
 /// One motion primitive: a condition and the joint trajectory that reaches it.
+///
+/// Valid by construction ([`Primitive::new`], [`Primitive::with_human`]): a non-empty id, a finite
+/// condition, a finite non-negative cost and human samples of the trajectory's shape.
 #[derive(Debug, Clone)]
 pub struct Primitive {
     /// Identifier, unique within a database (kept across generations).
-    pub id: String,
+    id: String,
     /// The condition: reach target, m, base frame.
-    pub condition: [f64; 3],
+    condition: [f64; 3],
     /// Joint samples (`GRID_SAMPLES` × nv, column j = joint j) and duration (s).
-    pub trajectory: Trajectory,
+    trajectory: Trajectory,
     /// Human demonstration or evolved offspring.
-    pub origin: Origin,
+    origin: Origin,
     /// Torque cost `½∫‖τ‖² dt`, N²·m²·s, as computed by [`torque_cost`].
-    pub cost: f64,
+    cost: f64,
     /// The generation-0 (human) samples, kept once the primitive has evolved, to measure drift.
-    pub human: Option<DMatrix<f64>>,
+    human: Option<DMatrix<f64>>,
+}
+
+/// Why a primitive was refused: the offending field and the problem.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("primitive {id:?} {field}: {problem}")]
+pub struct PrimitiveError {
+    /// The primitive's id as given.
+    pub id: String,
+    /// The offending field: `id`, `condition[1]`, `cost`, `human`, `human[17][2]`.
+    pub field: String,
+    /// What is wrong with it.
+    pub problem: String,
+}
+
+impl PrimitiveError {
+    /// The same refusal as a database error for the primitive at `index` of a list.
+    pub fn at(self, index: usize) -> super::DatabaseError {
+        super::DatabaseError::Primitive {
+            index,
+            id: self.id,
+            field: self.field,
+            problem: self.problem,
+        }
+    }
 }
 
 impl Primitive {
-    /// Number of joints (columns of the samples).
-    pub fn nv(&self) -> usize {
-        self.trajectory.samples.ncols()
+    /// A primitive without human samples (see [`Primitive::with_human`]).
+    ///
+    /// # Errors
+    /// [`PrimitiveError`] for an empty id, a non-finite condition or a cost that is not finite
+    /// and non-negative (the trajectory is valid by its own construction).
+    pub fn new(
+        id: impl Into<String>,
+        condition: [f64; 3],
+        trajectory: Trajectory,
+        origin: Origin,
+        cost: f64,
+    ) -> Result<Self, PrimitiveError> {
+        let id = id.into();
+        let refuse = |field: String, problem: String| PrimitiveError {
+            id: id.clone(),
+            field,
+            problem,
+        };
+        if id.is_empty() {
+            return Err(refuse("id".into(), "must not be empty".into()));
+        }
+        if let Some(a) = condition.iter().position(|v| !v.is_finite()) {
+            return Err(refuse(format!("condition[{a}]"), "must be finite".into()));
+        }
+        if !(cost.is_finite() && cost >= 0.0) {
+            return Err(refuse(
+                "cost".into(),
+                format!("must be finite and non-negative, got {cost}"),
+            ));
+        }
+        Ok(Primitive {
+            id,
+            condition,
+            trajectory,
+            origin,
+            cost,
+            human: None,
+        })
     }
 
-    /// Checks what a database relies on: finite condition, positive finite duration,
-    /// `GRID_SAMPLES` × `nv` finite samples, finite non-negative cost, human samples of the same shape.
+    /// The same primitive keeping `human`, its generation-0 samples (to measure drift).
     ///
-    /// Returns the offending sub-field (`"condition"`, `"duration"`, `"samples[17][2]"`, `"cost"`,
-    /// `"human"`…) and the problem.
-    pub(crate) fn check(&self, nv: usize) -> Result<(), (String, String)> {
-        if self.id.is_empty() {
-            return Err(("id".into(), "must not be empty".into()));
+    /// # Errors
+    /// [`PrimitiveError`] (field `human`) unless `human` has the trajectory's shape and is finite.
+    pub fn with_human(self, human: DMatrix<f64>) -> Result<Self, PrimitiveError> {
+        check_samples("human", &human, self.nv()).map_err(|(field, problem)| PrimitiveError {
+            id: self.id.clone(),
+            field,
+            problem,
+        })?;
+        Ok(Primitive {
+            human: Some(human),
+            ..self
+        })
+    }
+
+    /// The same primitive with another torque cost (N²·m²·s), e.g. recomputed by [`torque_cost`].
+    ///
+    /// # Errors
+    /// [`PrimitiveError`] (field `cost`) unless `cost` is finite and non-negative.
+    pub fn with_cost(self, cost: f64) -> Result<Self, PrimitiveError> {
+        if !(cost.is_finite() && cost >= 0.0) {
+            return Err(PrimitiveError {
+                id: self.id,
+                field: "cost".into(),
+                problem: format!("must be finite and non-negative, got {cost}"),
+            });
         }
-        if let Some(a) = self.condition.iter().position(|v| !v.is_finite()) {
-            return Err((format!("condition[{a}]"), "must be finite".into()));
-        }
-        let duration = self.trajectory.duration;
-        if !(duration.is_finite() && duration > 0.0) {
-            return Err((
-                "duration".into(),
-                format!("must be finite and positive, got {duration}"),
-            ));
-        }
-        check_samples("samples", &self.trajectory.samples, nv)?;
-        if !(self.cost.is_finite() && self.cost >= 0.0) {
-            return Err((
-                "cost".into(),
-                format!("must be finite and non-negative, got {}", self.cost),
-            ));
-        }
-        if let Some(human) = &self.human {
-            check_samples("human", human, nv)?;
-        }
-        Ok(())
+        Ok(Primitive { cost, ..self })
+    }
+
+    /// Identifier, unique within a database (kept across generations).
+    pub fn id(&self) -> &str {
+        &self.id
+    }
+
+    /// The condition: reach target, m, base frame.
+    pub fn condition(&self) -> [f64; 3] {
+        self.condition
+    }
+
+    /// Joint samples and duration.
+    pub fn trajectory(&self) -> &Trajectory {
+        &self.trajectory
+    }
+
+    /// Human demonstration or evolved offspring.
+    pub fn origin(&self) -> &Origin {
+        &self.origin
+    }
+
+    /// Torque cost `½∫‖τ‖² dt`, N²·m²·s, as computed by [`torque_cost`].
+    pub fn cost(&self) -> f64 {
+        self.cost
+    }
+
+    /// The generation-0 (human) samples, kept once the primitive has evolved.
+    pub fn human(&self) -> Option<&DMatrix<f64>> {
+        self.human.as_ref()
+    }
+
+    /// Number of joints (columns of the samples).
+    pub fn nv(&self) -> usize {
+        self.trajectory.nv()
     }
 }
 
@@ -144,7 +240,7 @@ pub fn torque_cost(
         &mut efforts,
     )?;
     Ok(motion::torque_cost(
-        &grid_times(trajectory.duration),
+        &grid_times(trajectory.duration()),
         &efforts,
         nv,
     ))
@@ -224,6 +320,48 @@ mod tests {
             "{cost} vs {}",
             0.5 * duration * g2
         );
+    }
+
+    fn human(id: &str) -> Origin {
+        Origin::Human { source: id.into() }
+    }
+
+    #[test]
+    fn a_primitive_refuses_what_a_database_cannot_use_naming_the_field() {
+        let trajectory = Trajectory::new(1.0, DMatrix::zeros(GRID_SAMPLES, 2)).unwrap();
+        let refused = |r: Result<Primitive, PrimitiveError>| r.unwrap_err().field;
+        let new = |id: &str, condition, cost| {
+            Primitive::new(id, condition, trajectory.clone(), human(id), cost)
+        };
+        assert_eq!(refused(new("", [0.0; 3], 1.0)), "id");
+        assert_eq!(refused(new("a", [0.0, 0.0, f64::NAN], 1.0)), "condition[2]");
+        assert_eq!(refused(new("a", [0.0; 3], -1.0)), "cost");
+        assert_eq!(refused(new("a", [0.0; 3], f64::INFINITY)), "cost");
+        let ok = new("a", [0.1, 0.2, 0.3], 2.5).unwrap();
+        assert_eq!(
+            (ok.id(), ok.condition(), ok.cost()),
+            ("a", [0.1, 0.2, 0.3], 2.5)
+        );
+        assert!(ok.human().is_none());
+        let err = ok.clone().with_human(DMatrix::zeros(5, 2)).unwrap_err();
+        assert_eq!(err.field, "human");
+        assert!(err.to_string().contains("5×2"), "{err}");
+        let mut bad = DMatrix::zeros(GRID_SAMPLES, 2);
+        bad[(17, 1)] = f64::NAN;
+        assert_eq!(refused(ok.clone().with_human(bad)), "human[17][1]");
+        assert_eq!(refused(ok.clone().with_cost(f64::NAN)), "cost");
+        let kept = ok.with_human(DMatrix::zeros(GRID_SAMPLES, 2)).unwrap();
+        assert_eq!(kept.human().map(|h| h.shape()), Some((GRID_SAMPLES, 2)));
+        assert_eq!(kept.with_cost(0.0).unwrap().cost(), 0.0);
+    }
+
+    #[test]
+    fn a_trajectory_cannot_be_given_a_bad_duration() {
+        let trajectory = Trajectory::new(1.0, DMatrix::zeros(GRID_SAMPLES, 1)).unwrap();
+        for bad in [-1.0, 0.0, f64::NAN, f64::INFINITY] {
+            assert!(trajectory.clone().with_duration(bad).is_err(), "{bad}");
+        }
+        assert_eq!(trajectory.with_duration(2.0).unwrap().duration(), 2.0);
     }
 
     #[test]

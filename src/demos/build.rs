@@ -82,14 +82,9 @@ fn assemble(
                 source,
             })?;
         let cost = torque_cost(model, &mut data, &trajectory)?;
-        primitives.push(Primitive {
-            id,
-            condition,
-            trajectory,
-            origin: Origin::Human { source },
-            cost,
-            human: None,
-        });
+        let primitive = Primitive::new(id, condition, trajectory, Origin::Human { source }, cost)
+            .map_err(|e| e.at(primitives.len()))?;
+        primitives.push(primitive);
     }
     Ok(Database::new(primitives, structure)?)
 }

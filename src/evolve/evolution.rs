@@ -164,17 +164,17 @@ pub fn offspring(
     let members: Vec<_> = selection
         .indices
         .iter()
-        .map(|&i| &primitives[i].trajectory)
+        .map(|&i| primitives[i].trajectory())
         .collect();
     let basis = fit_motion_basis(&members, OPERATOR_COMPONENTS)?;
-    let boundary = p.trajectory.boundary();
+    let boundary = p.trajectory().boundary();
     optimize_motion(
         model,
         data,
         &basis,
         &boundary,
-        p.trajectory.duration,
-        &p.trajectory.samples,
+        p.trajectory().duration(),
+        p.trajectory().samples(),
         options,
     )
 }
@@ -186,9 +186,9 @@ pub fn human_drift(database: &Database) -> f64 {
     let mut sum = 0.0;
     let mut count = 0usize;
     for p in database.primitives() {
-        let samples = &p.trajectory.samples;
+        let samples = &p.trajectory().samples();
         count += samples.len();
-        if let Some(h) = &p.human {
+        if let Some(h) = &p.human() {
             sum += samples
                 .iter()
                 .zip(h.iter())
@@ -240,9 +240,14 @@ pub fn evolve_database(
     };
     // generation 0: costs recomputed by the one cost function
     let mut data = model.make_data();
-    let mut primitives = current.primitives().to_vec();
-    for p in &mut primitives {
-        p.cost = torque_cost(model, &mut data, &p.trajectory)?;
+    let mut primitives = Vec::with_capacity(current.len());
+    for p in current.primitives() {
+        let cost = torque_cost(model, &mut data, p.trajectory())?;
+        primitives.push(
+            p.clone()
+                .with_cost(cost)
+                .map_err(|e| e.at(primitives.len()))?,
+        );
     }
     current = current.with_primitives(primitives)?;
     let total = current.len();
@@ -329,7 +334,7 @@ pub fn evolve_database(
                 .expect("checked: no offspring was skipped")
                 .map_err(|e| EvolveError::Offspring {
                     generation,
-                    parent: parent.id.clone(),
+                    parent: parent.id().to_string(),
                     source: Box::new(e),
                 })?;
             gen_stats.iterations += child.iterations;
@@ -337,21 +342,22 @@ pub fn evolve_database(
             if child.feasible {
                 gen_stats.feasible += 1;
             }
-            if child.feasible && child.cost < parent.cost {
+            if child.feasible && child.cost < parent.cost() {
                 survivors += 1;
-                next.push(Primitive {
-                    id: parent.id.clone(),
-                    condition: parent.condition,
-                    trajectory: child.trajectory,
-                    origin: Origin::Evolved { generation },
-                    cost: child.cost,
-                    human: Some(
-                        parent
-                            .human
-                            .clone()
-                            .unwrap_or_else(|| parent.trajectory.samples.clone()),
-                    ),
-                });
+                let human = parent
+                    .human()
+                    .unwrap_or_else(|| parent.trajectory().samples())
+                    .clone();
+                let offspring = Primitive::new(
+                    parent.id(),
+                    parent.condition(),
+                    child.trajectory,
+                    Origin::Evolved { generation },
+                    child.cost,
+                )
+                .and_then(|p| p.with_human(human))
+                .map_err(|e| e.at(next.len()))?;
+                next.push(offspring);
             } else {
                 next.push(parent.clone());
             }
@@ -400,8 +406,8 @@ pub fn evolve_snapshot(
     cancel: &AtomicBool,
 ) -> Result<EvolveOutcome, EvolveError> {
     let run = evolve_database(
-        &snapshot.model,
-        &snapshot.database,
+        snapshot.model(),
+        snapshot.database(),
         options,
         progress,
         cancel,
@@ -409,7 +415,7 @@ pub fn evolve_snapshot(
     let generations = run.history.len() - 1;
     let description = format!(
         "{} evolved {} generation{} ({} structure){}",
-        snapshot.id,
+        snapshot.id(),
         generations,
         if generations == 1 { "" } else { "s" },
         run.database.spec(),

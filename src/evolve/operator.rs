@@ -238,7 +238,7 @@ pub fn within_limits(model: &RobotModel, trajectory: &Trajectory) -> bool {
         if has_velocity_limit(vmax[j]) {
             for k in 0..GRID_SAMPLES {
                 let v: f64 = (0..GRID_SAMPLES).map(|l| d1[(k, l)] * path[l]).sum::<f64>()
-                    / trajectory.duration;
+                    / trajectory.duration();
                 if v.abs() > vmax[j] + LIMIT_TOLERANCE {
                     return false;
                 }
@@ -555,7 +555,7 @@ pub(crate) mod tests {
         let parent = &trajectories[2];
         let boundary = parent.boundary();
         let lines =
-            boundary_lines(&basis, &boundary, parent.duration, &parent.samples).expect("lines");
+            boundary_lines(&basis, &boundary, parent.duration(), parent.samples()).expect("lines");
         let mut line = LineModel::zeros(model.nv());
         for (j, sol) in lines.iter().enumerate() {
             line.a.column_mut(j).copy_from_slice(&sol.a);
@@ -563,7 +563,7 @@ pub(crate) mod tests {
             line.z0[j] = sol.z0;
         }
         line.finish();
-        (line, parent.duration)
+        (line, parent.duration())
     }
 
     #[test]

@@ -216,7 +216,7 @@ impl Fleet {
         })?;
         match fleet.cache.active() {
             Some(active) => tracing::info!(
-                snapshot = %active.id,
+                snapshot = %active.id(),
                 replica = %fleet.replica,
                 "snapshot active (fleet store)"
             ),
@@ -280,11 +280,11 @@ impl Fleet {
         for (snapshot, bytes) in files {
             match db_snapshots::insert(&client, &snapshot, &bytes, &self.replica).await {
                 Ok(Inserted::Created) => {
-                    tracing::info!(snapshot = %snapshot.id, "snapshot imported into the store");
+                    tracing::info!(snapshot = %snapshot.id(), "snapshot imported into the store");
                 }
                 Ok(Inserted::Unchanged) => {}
                 Err(e @ FleetError::Conflict { .. }) => tracing::error!(
-                    snapshot = %snapshot.id,
+                    snapshot = %snapshot.id(),
                     error = %e,
                     "snapshot file not imported: the store holds another snapshot with this id"
                 ),
@@ -310,7 +310,7 @@ impl Fleet {
         let id = match (&self.options.requested, requested_file) {
             (_, Some((snapshot, bytes))) => {
                 db_snapshots::insert(&tx, &snapshot, &bytes, &self.replica).await?;
-                snapshot.id
+                snapshot.id().to_string()
             }
             (Some(id), None) => id.clone(),
             (None, None) => {
@@ -340,7 +340,7 @@ impl Fleet {
             if self
                 .cache
                 .get(&id)
-                .is_some_and(|e| e.snapshot.checksum == checksum)
+                .is_some_and(|e| e.snapshot.checksum() == checksum)
             {
                 continue;
             }
@@ -776,7 +776,7 @@ impl Fleet {
                 let end = End {
                     state: JobState::Succeeded,
                     history: Some(outcome.history),
-                    snapshot_id: Some(snapshot.id.clone()),
+                    snapshot_id: Some(snapshot.id().to_string()),
                     activated: spec.activate,
                     error: None,
                 };
@@ -837,7 +837,7 @@ impl Fleet {
         if let Some((snapshot, bytes)) = evolved {
             db_snapshots::insert(&tx, snapshot, bytes, &self.replica).await?;
             if end.activated {
-                db_snapshots::activate(&tx, &snapshot.id, &self.replica).await?;
+                db_snapshots::activate(&tx, snapshot.id(), &self.replica).await?;
             }
         }
         if !db_jobs::finish(&tx, id, &self.replica, end).await? {

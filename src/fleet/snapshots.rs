@@ -37,7 +37,7 @@ pub async fn insert(
     bytes: &[u8],
     by: &str,
 ) -> Result<Inserted, FleetError> {
-    let primitives = i32::try_from(snapshot.database.primitives().len()).unwrap_or(i32::MAX);
+    let primitives = i32::try_from(snapshot.database().primitives().len()).unwrap_or(i32::MAX);
     let size = i64::try_from(bytes.len()).unwrap_or(i64::MAX);
     let written = c
         .execute(
@@ -46,12 +46,12 @@ pub async fn insert(
              VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10)
              ON CONFLICT (id) DO NOTHING",
             &[
-                &snapshot.id,
-                &snapshot.checksum,
-                &snapshot.created_at,
-                &snapshot.parent_id,
-                &snapshot.description,
-                &snapshot.database.spec().to_string(),
+                &snapshot.id(),
+                &snapshot.checksum(),
+                &snapshot.created_at(),
+                &snapshot.parent_id(),
+                &snapshot.description(),
+                &snapshot.database().spec().to_string(),
                 &primitives,
                 &size,
                 &bytes,
@@ -62,7 +62,7 @@ pub async fn insert(
     if written == 1 {
         c.execute(
             "SELECT pg_notify($1, $2)",
-            &[&SNAPSHOTS_CHANNEL, &snapshot.id],
+            &[&SNAPSHOTS_CHANNEL, &snapshot.id()],
         )
         .await?;
         return Ok(Inserted::Created);
@@ -70,17 +70,17 @@ pub async fn insert(
     let existing: String = c
         .query_one(
             "SELECT checksum FROM snapshots WHERE id = $1",
-            &[&snapshot.id],
+            &[&snapshot.id()],
         )
         .await?
         .get(0);
-    if existing == snapshot.checksum {
+    if existing == snapshot.checksum() {
         Ok(Inserted::Unchanged)
     } else {
         Err(FleetError::Conflict {
-            id: snapshot.id.clone(),
+            id: snapshot.id().to_string(),
             existing,
-            incoming: snapshot.checksum.clone(),
+            incoming: snapshot.checksum().to_string(),
         })
     }
 }

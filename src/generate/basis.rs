@@ -20,7 +20,7 @@ pub fn fit(
     let trajectories: Vec<&Trajectory> = selection
         .indices
         .iter()
-        .map(|&i| &primitives[i].trajectory)
+        .map(|&i| primitives[i].trajectory())
         .collect();
     fit_motion_basis(&trajectories, components)
         .map_err(|e| GenerateError::internal("fitting the principal components", e))

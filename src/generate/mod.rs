@@ -93,14 +93,14 @@ pub fn generate(
     snapshot: &Snapshot,
     request: &GenerateRequest,
 ) -> Result<GenerateResponse, GenerateError> {
-    let model = snapshot.model.as_ref();
+    let model = snapshot.model().as_ref();
     let mut data = model.make_data();
-    let synthesis = synthesize(model, &mut data, &snapshot.database, request)?;
+    let synthesis = synthesize(model, &mut data, snapshot.database(), request)?;
     let reference = SnapshotRef {
-        id: snapshot.id.clone(),
-        checksum: snapshot.checksum.clone(),
+        id: snapshot.id().to_string(),
+        checksum: snapshot.checksum().to_string(),
     };
-    respond::respond(model, &mut data, &snapshot.database, reference, synthesis)
+    respond::respond(model, &mut data, snapshot.database(), reference, synthesis)
 }
 
 /// The motion of one request on a robot and a database, before it is answered (no snapshot needed:

@@ -31,7 +31,7 @@ pub fn optimize(
         qd0: plan.qd0.clone(),
         qdf: plan.qdf.clone(),
     };
-    let reference = &synthesis.trajectory.samples;
+    let reference = &synthesis.trajectory.samples();
     let eq5_cost = crate::database::torque_cost(model, data, &synthesis.trajectory)
         .map_err(|e| GenerateError::internal("costing the eq.-5 motion", e))?;
     let optimum = crate::evolve::optimize_motion(
@@ -39,7 +39,7 @@ pub fn optimize(
         data,
         &basis,
         &boundary,
-        synthesis.trajectory.duration,
+        synthesis.trajectory.duration(),
         reference,
         &crate::evolve::OptimizerOptions::default(),
     )

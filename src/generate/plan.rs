@@ -95,7 +95,7 @@ pub fn plan(
                 .indices
                 .iter()
                 .zip(&weights)
-                .map(|(&i, w)| w * primitives[i].trajectory.duration)
+                .map(|(&i, w)| w * primitives[i].trajectory().duration())
                 .sum::<f64>()
                 / weight_sum
         }
@@ -133,7 +133,7 @@ pub fn plan(
     // final posture: IK pulled toward the neighbours' weighted mean final posture
     let mut mean_final = vec![0.0; nv];
     for (&i, w) in selection.indices.iter().zip(&weights) {
-        let samples = &primitives[i].trajectory.samples;
+        let samples = &primitives[i].trajectory().samples();
         for (j, m) in mean_final.iter_mut().enumerate() {
             *m += w / weight_sum * samples[(GRID_SAMPLES - 1, j)];
         }
@@ -143,7 +143,7 @@ pub fn plan(
     let locked: Vec<bool> = (0..nv)
         .map(|j| {
             selection.indices.iter().all(|&i| {
-                let path = primitives[i].trajectory.joint_path(j);
+                let path = primitives[i].trajectory().joint_path(j);
                 path.iter().all(|v| (v - path[0]).abs() <= MOTIONLESS)
             })
         })
@@ -206,7 +206,7 @@ fn final_posture(
     if best.residual > LIMITS.reach_tolerance {
         let primitives = database.primitives();
         for &i in &selection.indices {
-            let samples = &primitives[i].trajectory.samples;
+            let samples = &primitives[i].trajectory().samples();
             let mut initial: Vec<f64> = samples.row(GRID_SAMPLES - 1).iter().copied().collect();
             model.clamp_to_limits(&mut initial);
             let candidate = solve(data, &initial, &[])?;

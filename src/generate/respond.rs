@@ -220,7 +220,7 @@ pub fn respond(
     let nv = model.nv();
     let support = support(database, &synthesis.target);
     let squared_jerk_cost = synthesis.trajectory.squared_jerk_cost();
-    let duration = synthesis.trajectory.duration;
+    let duration = synthesis.trajectory.duration();
     let samples = synthesis.samples;
     let count = samples.len();
     // inverse dynamics of exactly the returned samples, four per pass (bitwise `rnea` per sample)
@@ -282,7 +282,7 @@ pub fn respond(
                 .selection
                 .indices
                 .iter()
-                .map(|&i| primitives[i].id.clone())
+                .map(|&i| primitives[i].id().to_string())
                 .collect(),
             cell: synthesis.selection.cell,
             pcs_used: synthesis.pcs_used,
@@ -300,7 +300,7 @@ pub fn support(database: &Database, target: &[f64; 3]) -> Support {
     let mut hi = [f64::NEG_INFINITY; 3];
     let mut nearest = f64::INFINITY;
     for p in database.primitives() {
-        let c = &p.condition;
+        let c = &p.condition();
         let mut d2 = 0.0;
         for a in 0..3 {
             lo[a] = lo[a].min(c[a]);

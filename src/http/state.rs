@@ -115,9 +115,9 @@ impl AppState {
         let store = Arc::new(store);
         match store.activate_at_start(config.snapshot.as_deref())? {
             Some(active) => tracing::info!(
-                snapshot = %active.id,
-                structure = %active.database.spec(),
-                primitives = active.database.primitives().len(),
+                snapshot = %active.id(),
+                structure = %active.database().spec(),
+                primitives = active.database().primitives().len(),
                 "snapshot active"
             ),
             None => tracing::warn!(

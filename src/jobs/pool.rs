@@ -335,7 +335,7 @@ impl Worker {
             });
         }
         let snapshot_id = match self.store.insert(outcome.snapshot) {
-            Ok((entry, _)) => entry.snapshot.id.clone(),
+            Ok((entry, _)) => entry.snapshot.id().to_string(),
             Err(e) => {
                 tracing::error!(job = %id, error = %e, "could not store the evolved snapshot");
                 return Some(End::failed(

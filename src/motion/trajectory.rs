@@ -268,9 +268,9 @@ impl SplineWeights {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Trajectory {
     /// Duration `T` (s), positive and finite.
-    pub duration: f64,
-    /// Joint positions (rad), `GRID_SAMPLES × nv`, column per joint.
-    pub samples: DMatrix<f64>,
+    duration: f64,
+    /// Joint positions (rad), `GRID_SAMPLES × nv`, at least one column, all finite.
+    samples: DMatrix<f64>,
 }
 
 /// A trajectory sampled at an output rate: one entry per output time, each a joint vector, stored
@@ -387,6 +387,33 @@ impl Trajectory {
             }
         }
         Ok(Trajectory { duration, samples })
+    }
+
+    /// Duration `T` (s), positive and finite.
+    pub fn duration(&self) -> f64 {
+        self.duration
+    }
+
+    /// Joint positions (rad), `GRID_SAMPLES × nv`, column per joint, all finite.
+    pub fn samples(&self) -> &DMatrix<f64> {
+        &self.samples
+    }
+
+    /// The duration (s) and the samples, giving up the trajectory (e.g. to edit the samples and
+    /// build a new one with [`Trajectory::new`], which checks them again).
+    pub fn into_parts(self) -> (f64, DMatrix<f64>) {
+        (self.duration, self.samples)
+    }
+
+    /// The same samples over another duration (s).
+    ///
+    /// # Errors
+    /// [`MotionError::InvalidDuration`] unless `duration` is positive and finite.
+    pub fn with_duration(self, duration: f64) -> Result<Self, MotionError> {
+        if !(duration.is_finite() && duration > 0.0) {
+            return Err(MotionError::InvalidDuration { duration });
+        }
+        Ok(Trajectory { duration, ..self })
     }
 
     /// Number of joints (columns).

@@ -282,7 +282,7 @@ pub fn subject_of(primitive: &Primitive) -> Result<String, QualityError> {
         let (subject, _) = name.split_once('_')?;
         (!subject.is_empty()).then(|| subject.to_owned())
     };
-    let found = match &primitive.origin {
+    let found = match &primitive.origin() {
         Origin::Human { source } if !source.is_empty() => {
             let name = std::path::Path::new(source)
                 .file_name()
@@ -290,11 +290,11 @@ pub fn subject_of(primitive: &Primitive) -> Result<String, QualityError> {
                 .unwrap_or(source);
             Some(name.split('_').next().unwrap_or(name).to_owned())
         }
-        Origin::Evolved { .. } if primitive.human.is_some() => before_underscore(&primitive.id),
+        Origin::Evolved { .. } if primitive.human().is_some() => before_underscore(primitive.id()),
         _ => None,
     };
     found.ok_or_else(|| QualityError::NoSubject {
-        primitive: primitive.id.clone(),
+        primitive: primitive.id().to_string(),
     })
 }
 
@@ -310,9 +310,9 @@ pub fn task_of(id: &str) -> Option<&str> {
 /// Samples of the real reach of a primitive: its generation-0 samples when kept, else its own.
 fn real_samples(primitive: &Primitive) -> &DMatrix<f64> {
     primitive
-        .human
+        .human()
         .as_ref()
-        .unwrap_or(&primitive.trajectory.samples)
+        .unwrap_or(&primitive.trajectory().samples())
 }
 
 /// Quintic interpolation with the given boundary positions and normalised-time slopes, zero curvature
@@ -523,18 +523,18 @@ impl Evaluated {
             .iter()
             .map(|p| {
                 let entry = TrainingPrimitive {
-                    id: p.id.clone(),
-                    duration: p.trajectory.duration,
-                    samples: rows(&p.trajectory.samples),
+                    id: p.id().to_string(),
+                    duration: p.trajectory().duration(),
+                    samples: rows(p.trajectory().samples()),
                 };
-                match self.training.get(&p.id) {
+                match self.training.get(p.id()) {
                     None => {
-                        self.training.insert(p.id.clone(), entry);
-                        p.id.clone()
+                        self.training.insert(p.id().to_string(), entry);
+                        p.id().to_string()
                     }
-                    Some(held) if *held == entry => p.id.clone(),
+                    Some(held) if *held == entry => p.id().to_string(),
                     Some(_) => {
-                        let key = format!("{subject}/{}", p.id);
+                        let key = format!("{subject}/{}", p.id());
                         self.training.insert(
                             key.clone(),
                             TrainingPrimitive {
@@ -573,8 +573,8 @@ fn evaluate_into(
             out.records.push(CaseRecord {
                 input: CaseInput {
                     subject: subject.to_owned(),
-                    primitive: held.id.clone(),
-                    target: held.condition,
+                    primitive: held.id().to_string(),
+                    target: held.condition(),
                     duration: case.duration,
                     q0,
                     qf,
@@ -586,7 +586,7 @@ fn evaluate_into(
         }
         Err(error) => out.failures.push(LosoFailure {
             subject: subject.to_owned(),
-            primitive: held.id.clone(),
+            primitive: held.id().to_string(),
             error: error.to_string(),
         }),
     }
@@ -615,12 +615,12 @@ fn evaluate_case(
     subject: &str,
 ) -> Result<Result<CaseAndEnds, GenerateError>, QualityError> {
     let real = real_samples(held);
-    let duration = held.trajectory.duration;
+    let duration = held.trajectory().duration();
     let real_trajectory = Trajectory::new(duration, real.clone())?;
     let (v0, vf) = end_velocities(real, duration);
     let q0: Vec<f64> = real.row(0).iter().copied().collect();
     let request = GenerateRequest {
-        target: held.condition,
+        target: held.condition(),
         duration: Some(duration),
         rate_hz: None,
         start: Some(StartState {
@@ -637,7 +637,7 @@ fn evaluate_case(
     };
     let generated = &synthesis.trajectory;
     let qf: Vec<f64> = generated
-        .samples
+        .samples()
         .row(GRID_SAMPLES - 1)
         .iter()
         .copied()
@@ -646,9 +646,9 @@ fn evaluate_case(
     let slope1: Vec<f64> = vf.iter().map(|v| v * duration).collect();
     let min_jerk = Trajectory::new(duration, min_jerk_samples(&q0, &qf, &slope0, &slope1)?)?;
     let tip = tip_position(model, data, &qf)?;
-    let reach_error = ((tip[0] - held.condition[0]).powi(2)
-        + (tip[1] - held.condition[1]).powi(2)
-        + (tip[2] - held.condition[2]).powi(2))
+    let reach_error = ((tip[0] - held.condition()[0]).powi(2)
+        + (tip[1] - held.condition()[1]).powi(2)
+        + (tip[2] - held.condition()[2]).powi(2))
     .sqrt();
     let real_path = fingertip_path(model, data, real)?;
     let chord = |data: &mut RobotData, samples: &DMatrix<f64>| -> Result<f64, QualityError> {
@@ -657,8 +657,8 @@ fn evaluate_case(
             &real_path,
         ))
     };
-    let chord_generated = chord(data, &generated.samples)?;
-    let chord_min_jerk = chord(data, &min_jerk.samples)?;
+    let chord_generated = chord(data, generated.samples())?;
+    let chord_min_jerk = chord(data, min_jerk.samples())?;
     let other = other_person(fold, held, subject);
     let chord_other_person = match other {
         Some(p) => Some(chord(data, real_samples(p))?),
@@ -666,13 +666,13 @@ fn evaluate_case(
     };
     let case = LosoCase {
         subject: subject.to_owned(),
-        primitive: held.id.clone(),
-        target: held.condition,
+        primitive: held.id().to_string(),
+        target: held.condition(),
         duration,
-        rms_generated: rms_joint_distance(&generated.samples, real),
-        rms_min_jerk: rms_joint_distance(&min_jerk.samples, real),
-        path_generated: fingertip_path_distance(model, data, &generated.samples, real)?,
-        path_min_jerk: fingertip_path_distance(model, data, &min_jerk.samples, real)?,
+        rms_generated: rms_joint_distance(generated.samples(), real),
+        rms_min_jerk: rms_joint_distance(min_jerk.samples(), real),
+        path_generated: fingertip_path_distance(model, data, generated.samples(), real)?,
+        path_min_jerk: fingertip_path_distance(model, data, min_jerk.samples(), real)?,
         torque_generated: torque_cost(model, data, generated)?,
         torque_min_jerk: torque_cost(model, data, &min_jerk)?,
         torque_real: torque_cost(model, data, &real_trajectory)?,
@@ -685,7 +685,7 @@ fn evaluate_case(
         roughness_generated: roughness(generated)?,
         roughness_min_jerk: roughness(&min_jerk)?,
         roughness_real: roughness(&real_trajectory)?,
-        other_person: other.map(|p| p.id.clone()),
+        other_person: other.map(|p| p.id().to_string()),
         chord_other_person,
         peers: BTreeMap::new(),
     };
@@ -699,16 +699,16 @@ fn other_person<'d>(
     held: &Primitive,
     subject: &str,
 ) -> Option<&'d Primitive> {
-    let task = task_of(&held.id)?;
+    let task = task_of(held.id())?;
     let distance = |p: &Primitive| -> f64 {
         (0..3)
-            .map(|i| (p.condition[i] - held.condition[i]).powi(2))
+            .map(|i| (p.condition()[i] - held.condition()[i]).powi(2))
             .sum()
     };
     database
         .primitives()
         .iter()
-        .filter(|p| task_of(&p.id) == Some(task))
+        .filter(|p| task_of(p.id()) == Some(task))
         .filter(|p| subject_of(p).is_ok_and(|s| s != subject))
         .min_by(|a, b| distance(a).total_cmp(&distance(b)))
 }
@@ -859,10 +859,10 @@ impl LosoReport {
             let real = &record.real;
             let real_path = fingertip_path(model, &mut data, real)?;
             measured.push(PeerMeasures {
-                rms: rms_joint_distance(&trajectory.samples, real),
-                path: fingertip_path_distance(model, &mut data, &trajectory.samples, real)?,
+                rms: rms_joint_distance(trajectory.samples(), real),
+                path: fingertip_path_distance(model, &mut data, trajectory.samples(), real)?,
                 chord: chord_removed_rms(
-                    &fingertip_path(model, &mut data, &trajectory.samples)?,
+                    &fingertip_path(model, &mut data, trajectory.samples())?,
                     &real_path,
                 ),
                 torque: torque_cost(model, &mut data, &trajectory)?,

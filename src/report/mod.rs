@@ -167,10 +167,10 @@ pub struct Report {
 pub fn condition_box(snapshot: &Snapshot) -> ([f64; 3], [f64; 3]) {
     let mut lo = [f64::INFINITY; 3];
     let mut hi = [f64::NEG_INFINITY; 3];
-    for p in snapshot.database.primitives() {
+    for p in snapshot.database().primitives() {
         for a in 0..3 {
-            lo[a] = lo[a].min(p.condition[a]);
-            hi[a] = hi[a].max(p.condition[a]);
+            lo[a] = lo[a].min(p.condition()[a]);
+            hi[a] = hi[a].max(p.condition()[a]);
         }
     }
     (lo, hi)
@@ -218,8 +218,8 @@ pub fn report_request(target: [f64; 3], duration: f64, start: &[f64]) -> Generat
 
 /// Mean duration of a snapshot's primitives, s.
 pub fn mean_duration(snapshot: &Snapshot) -> f64 {
-    let p = snapshot.database.primitives();
-    p.iter().map(|p| p.trajectory.duration).sum::<f64>() / p.len().max(1) as f64
+    let p = snapshot.database().primitives();
+    p.iter().map(|p| p.trajectory().duration()).sum::<f64>() / p.len().max(1) as f64
 }
 
 /// Output positions of a response as a matrix (one row per output sample, one column per joint).
@@ -237,12 +237,12 @@ pub fn fingertip_path(
     snapshot: &Snapshot,
     response: &GenerateResponse,
 ) -> Result<Vec<[f64; 3]>, ReportError> {
-    let mut data = snapshot.model.make_data();
+    let mut data = snapshot.model().make_data();
     response
         .points
         .iter()
         .map(|p| {
-            tip_position(&snapshot.model, &mut data, p.positions)
+            tip_position(snapshot.model(), &mut data, p.positions)
                 .map(|v| [v.x, v.y, v.z])
                 .map_err(|e| ReportError::Plot {
                     file: "fingertip".into(),
@@ -273,16 +273,16 @@ pub fn reference_motions(
 
 /// Checks that a structure can be compared with a general structure of `nv` joints.
 fn check_comparable(s: &Labelled<'_>, nv: usize) -> Result<(), ReportError> {
-    if s.snapshot.database.is_empty() {
+    if s.snapshot.database().is_empty() {
         return Err(ReportError::Empty {
             structure: s.label.clone(),
         });
     }
-    if s.snapshot.model.nv() != nv {
+    if s.snapshot.model().nv() != nv {
         return Err(ReportError::Robot {
             structure: s.label.clone(),
             expected: nv,
-            got: s.snapshot.model.nv(),
+            got: s.snapshot.model().nv(),
         });
     }
     Ok(())
@@ -317,10 +317,10 @@ pub fn structure_row(
     }
     let n = answered.max(1) as f64;
     let snap = s.snapshot;
-    let spec = *snap.database.spec();
+    let spec = *snap.database().spec();
     let loso = leave_one_subject_out(
-        &snap.model,
-        &snap.database,
+        snap.model(),
+        snap.database(),
         &spec.to_string(),
         with_structure(spec),
     )
@@ -330,15 +330,15 @@ pub fn structure_row(
     StructureRow {
         label: s.label.clone(),
         structure: spec.to_string(),
-        snapshot_id: snap.id.clone(),
-        primitives: snap.database.len(),
+        snapshot_id: snap.id().to_string(),
+        primitives: snap.database().len(),
         bytes: snap.size_bytes(),
         generations: snap
-            .evolution
+            .evolution()
             .as_ref()
             .and_then(|e| e.history.last())
             .map_or(0, |r| r.generation),
-        database_cost: snap.database.total_cost(),
+        database_cost: snap.database().total_cost(),
         answered,
         failed,
         torque_cost: torque / n,
@@ -366,11 +366,11 @@ pub fn structure_table(
     let Some(general) = structures.first() else {
         return Ok(Vec::new());
     };
-    let nv = general.snapshot.model.nv();
+    let nv = general.snapshot.model().nv();
     for s in structures {
         check_comparable(s, nv)?;
     }
-    let start = general.snapshot.database.rest_posture();
+    let start = general.snapshot.database().rest_posture();
     let reference = reference_motions(general.snapshot, targets, duration, &start);
     Ok(structures
         .iter()
@@ -445,7 +445,7 @@ pub fn draw_plots(
         return Ok(Vec::new());
     };
     let labels: Vec<&str> = structures.iter().map(|s| s.label.as_str()).collect();
-    let joints = &first.snapshot.robot.joint_names;
+    let joints = &first.snapshot.robot().joint_names;
     let mut out = Vec::with_capacity(PLOT_NAMES.len());
     out.push(Plot {
         name: PLOT_NAMES[0],
@@ -563,7 +563,7 @@ pub fn write_report(inputs: ReportInputs<'_>, out: &Path) -> Result<Report, Repo
             snapshot: h,
         });
     }
-    if inputs.general.database.is_empty() {
+    if inputs.general.database().is_empty() {
         return Err(ReportError::Empty {
             structure: "general".into(),
         });
@@ -572,7 +572,7 @@ pub fn write_report(inputs: ReportInputs<'_>, out: &Path) -> Result<Report, Repo
     let targets = validation_targets(lo, hi, VALIDATION_GRID);
     let duration = mean_duration(inputs.general);
     let (target_a, target_b) = targets_a_b(lo, hi);
-    let start = inputs.general.database.rest_posture();
+    let start = inputs.general.database().rest_posture();
     let rows = structure_table(&structures, &targets, duration)?;
     let mut files = Vec::new();
     let mut write = |name: &str, text: String| -> Result<(), ReportError> {

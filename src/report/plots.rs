@@ -110,12 +110,12 @@ pub(super) fn costs_svg(title: &str, structures: &[Labelled<'_>]) -> Result<Stri
             .map(|(s, c)| {
                 let rows = s
                     .snapshot
-                    .evolution
+                    .evolution()
                     .as_ref()
                     .map(|e| e.history.as_slice())
                     .unwrap_or(&[]);
                 (
-                    format!("{} ({})", s.label, s.snapshot.database.spec()),
+                    format!("{} ({})", s.label, s.snapshot.database().spec()),
                     c,
                     rows.iter()
                         .map(|r| (f64::from(r.generation), f(r)))
@@ -263,10 +263,16 @@ pub(super) fn workspace_svg(
         let all = || {
             structures
                 .iter()
-                .flat_map(|s| s.snapshot.database.primitives().iter().map(|p| p.condition))
+                .flat_map(|s| {
+                    s.snapshot
+                        .database()
+                        .primitives()
+                        .iter()
+                        .map(|p| p.condition())
+                })
                 .chain(structures.iter().flat_map(|s| {
                     s.snapshot
-                        .database
+                        .database()
                         .cell_boxes()
                         .into_iter()
                         .flat_map(|(lo, hi)| [lo, hi])
@@ -276,7 +282,7 @@ pub(super) fn workspace_svg(
         let xr = range(all().map(|p| p[0]));
         let yr = range(all().map(|p| p[1]));
         for ((panel, s), c) in panels.iter().zip(structures).zip(COLOURS) {
-            let db = &s.snapshot.database;
+            let db = &s.snapshot.database();
             let mut chart = ChartBuilder::on(panel)
                 .caption(
                     format!("{}: {} ({} primitives)", s.label, db.spec(), db.len()),
@@ -301,7 +307,7 @@ pub(super) fn workspace_svg(
             chart.draw_series(
                 db.primitives()
                     .iter()
-                    .map(|p| Circle::new((p.condition[0], p.condition[1]), 4, c.filled())),
+                    .map(|p| Circle::new((p.condition()[0], p.condition()[1]), 4, c.filled())),
             )?;
             for (t, name) in [(a, "A"), (b, "B")] {
                 chart.draw_series(std::iter::once(Cross::new(

@@ -80,7 +80,7 @@ pub fn search(
     from: &Snapshot,
     bounds: SearchBounds,
 ) -> Result<(SearchOutcome, Option<Snapshot>), ReportError> {
-    if from.database.is_empty() {
+    if from.database().is_empty() {
         return Err(ReportError::Empty {
             structure: "from".into(),
         });
@@ -99,15 +99,15 @@ pub fn search(
     .remove(0);
     let mut snaps = Vec::new();
     for spec in candidate_specs() {
-        let Ok(db) = from.database.restructure(spec) else {
+        let Ok(db) = from.database().restructure(spec) else {
             continue;
         };
-        let Ok(snap) = from.derive(None, format!("{spec} of {}", from.id), db, None) else {
+        let Ok(snap) = from.derive(None, format!("{spec} of {}", from.id()), db, None) else {
             continue;
         };
         snaps.push(snap);
     }
-    snaps.sort_by_key(|s| (s.database.len(), s.size_bytes()));
+    snaps.sort_by_key(|s| (s.database().len(), s.size_bytes()));
     let mut candidates = Vec::with_capacity(snaps.len());
     for snap in &snaps {
         let rows = structure_table(
@@ -117,7 +117,7 @@ pub fn search(
                     snapshot: from,
                 },
                 Labelled {
-                    label: snap.database.spec().to_string(),
+                    label: snap.database().spec().to_string(),
                     snapshot: snap,
                 },
             ],

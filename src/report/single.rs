@@ -112,15 +112,15 @@ pub fn snapshot_report(
         }
     }
     let this = Labelled {
-        label: snapshot.id.clone(),
+        label: snapshot.id().to_string(),
         snapshot,
     };
-    check_comparable(&this, snapshot.model.nv())?;
+    check_comparable(&this, snapshot.model().nv())?;
     let general = StructureSpec::default();
-    let restructured = if snapshot.database.spec().is_clustered() {
+    let restructured = if snapshot.database().spec().is_clustered() {
         let database =
             snapshot
-                .database
+                .database()
                 .restructure(general)
                 .map_err(|e| ReportError::Reference {
                     message: e.to_string(),
@@ -128,7 +128,7 @@ pub fn snapshot_report(
         let reference = snapshot
             .derive(
                 None,
-                format!("{general} of the primitives of {}", snapshot.id),
+                format!("{general} of the primitives of {}", snapshot.id()),
                 database,
                 None,
             )
@@ -144,16 +144,16 @@ pub fn snapshot_report(
         Some(r) => SimilarityReference {
             kind: "restructured",
             structure: general.to_string(),
-            primitives: r.database.len(),
+            primitives: r.database().len(),
             description: format!(
                 "the same {} primitives restructured as the default general structure {general}",
-                r.database.len()
+                r.database().len()
             ),
         },
         None => SimilarityReference {
             kind: "self",
-            structure: snapshot.database.spec().to_string(),
-            primitives: snapshot.database.len(),
+            structure: snapshot.database().spec().to_string(),
+            primitives: snapshot.database().len(),
             description: "the snapshot itself (a general structure), so the similarity is 0"
                 .to_string(),
         },
@@ -162,7 +162,7 @@ pub fn snapshot_report(
     let (lo, hi) = condition_box(snapshot);
     let targets = validation_targets(lo, hi, grid);
     let duration = mean_duration(snapshot);
-    let start = reference.database.rest_posture();
+    let start = reference.database().rest_posture();
     let motions = reference_motions(reference, &targets, duration, &start);
     let row = structure_row(&this, &targets, &motions, duration, &start);
 
@@ -183,8 +183,8 @@ pub fn snapshot_report(
         &start,
     )?;
     let report = SnapshotReport {
-        snapshot_id: snapshot.id.clone(),
-        checksum: snapshot.checksum.clone(),
+        snapshot_id: snapshot.id().to_string(),
+        checksum: snapshot.checksum().to_string(),
         row,
         similarity_reference,
         validation: Validation {
@@ -199,11 +199,11 @@ pub fn snapshot_report(
         target_a,
         target_b,
         history: snapshot
-            .evolution
+            .evolution()
             .as_ref()
             .map(|e| e.history.clone())
             .unwrap_or_default(),
-        evolution_params: snapshot.evolution.as_ref().map(|e| e.params.clone()),
+        evolution_params: snapshot.evolution().map(|e| e.params.clone()),
         plots: plots
             .iter()
             .map(|p| PlotRef {
@@ -269,13 +269,10 @@ mod tests {
         assert_eq!(report.similarity_reference.kind, "restructured");
         assert_eq!(
             report.similarity_reference.primitives,
-            clustered.database.len()
+            clustered.database().len()
         );
         assert!(report.row.similarity_rms > 0.0);
-        assert_eq!(
-            report.history,
-            clustered.evolution.as_ref().unwrap().history
-        );
+        assert_eq!(report.history, clustered.evolution().unwrap().history);
         // the box, and so the targets, are the snapshot's own
         let (lo, hi) = condition_box(&clustered);
         assert_eq!(

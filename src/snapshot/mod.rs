@@ -28,7 +28,9 @@ use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
 
-use crate::database::{ClusterLayout, Database, DatabaseError, Origin, Primitive, StructureSpec};
+use crate::database::{
+    ClusterLayout, Database, DatabaseError, Origin, Primitive, PrimitiveError, StructureSpec,
+};
 use crate::motion::{GRID_SAMPLES, Trajectory};
 use crate::robot::{RobotModel, UrdfError};
 use format::{FORMAT, FORMAT_VERSION, FileData, FileView, PrimitiveView, Rows, StructureView};
@@ -120,23 +122,23 @@ impl RobotSpec {
 #[derive(Debug, Clone)]
 pub struct Snapshot {
     /// Identifier (a safe file name, see [`format::check_id`]).
-    pub id: String,
+    id: String,
     /// Creation time, RFC 3339 UTC.
-    pub created_at: String,
+    created_at: String,
     /// The snapshot this one was made from (evolved or restructured), if any.
-    pub parent_id: Option<String>,
+    parent_id: Option<String>,
     /// Free text for people.
-    pub description: String,
+    description: String,
     /// The robot as stored.
-    pub robot: RobotSpec,
+    robot: RobotSpec,
     /// The robot model built from `robot.urdf` (not serialised).
-    pub model: Arc<RobotModel>,
+    model: Arc<RobotModel>,
     /// The primitives and their structure.
-    pub database: Database,
+    database: Database,
     /// How the database was evolved, if it was.
-    pub evolution: Option<EvolutionRecord>,
+    evolution: Option<EvolutionRecord>,
     /// `"sha256:<hex>"` of the canonical bytes (see [`format`](mod@format)).
-    pub checksum: String,
+    checksum: String,
 }
 
 /// Why a snapshot was refused (or could not be read or written).
@@ -226,6 +228,51 @@ fn path_text(path: &serde_path_to_error::Path) -> String {
 }
 
 impl Snapshot {
+    /// Identifier (a safe file name, see [`format::check_id`]).
+    pub fn id(&self) -> &str {
+        &self.id
+    }
+
+    /// Creation time, RFC 3339 UTC.
+    pub fn created_at(&self) -> &str {
+        &self.created_at
+    }
+
+    /// The snapshot this one was made from (evolved or restructured), if any.
+    pub fn parent_id(&self) -> Option<&str> {
+        self.parent_id.as_deref()
+    }
+
+    /// Free text for people.
+    pub fn description(&self) -> &str {
+        &self.description
+    }
+
+    /// The robot as stored.
+    pub fn robot(&self) -> &RobotSpec {
+        &self.robot
+    }
+
+    /// The robot model built from `robot.urdf`, checked against [`Snapshot::robot`].
+    pub fn model(&self) -> &Arc<RobotModel> {
+        &self.model
+    }
+
+    /// The primitives and their structure.
+    pub fn database(&self) -> &Database {
+        &self.database
+    }
+
+    /// How the database was evolved, if it was.
+    pub fn evolution(&self) -> Option<&EvolutionRecord> {
+        self.evolution.as_ref()
+    }
+
+    /// `"sha256:<hex>"` of the canonical bytes (see [`format`](mod@format)).
+    pub fn checksum(&self) -> &str {
+        &self.checksum
+    }
+
     /// Builds a snapshot from parts: builds the robot from `urdf` (chain `base_link` → `tip_link`),
     /// checks the database against it (joint count, samples within limits), stamps `created_at` now
     /// and computes the checksum. `id` is the given one or, if `None`, derived from the content
@@ -367,13 +414,13 @@ impl Snapshot {
                 .primitives()
                 .iter()
                 .map(|p| PrimitiveView {
-                    id: &p.id,
-                    condition: p.condition,
-                    duration: p.trajectory.duration,
-                    origin: &p.origin,
-                    cost: p.cost,
-                    samples: Rows(&p.trajectory.samples),
-                    human: p.human.as_ref().map(Rows),
+                    id: p.id(),
+                    condition: p.condition(),
+                    duration: p.trajectory().duration(),
+                    origin: p.origin(),
+                    cost: p.cost(),
+                    samples: Rows(p.trajectory().samples()),
+                    human: p.human().map(Rows),
                 })
                 .collect(),
             evolution: self.evolution.as_ref(),
@@ -459,16 +506,16 @@ impl Snapshot {
         let prims = db.primitives();
         let human = prims
             .iter()
-            .filter(|p| matches!(p.origin, Origin::Human { .. }))
+            .filter(|p| matches!(p.origin(), Origin::Human { .. }))
             .count();
         let last_generation = prims
             .iter()
-            .filter_map(|p| match p.origin {
+            .filter_map(|p| match p.origin() {
                 Origin::Evolved { generation } => Some(generation),
                 Origin::Human { .. } => None,
             })
             .max();
-        let durations = prims.iter().map(|p| p.trajectory.duration);
+        let durations = prims.iter().map(|p| p.trajectory().duration());
         let (dmin, dmax) = durations.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), d| {
             (a.min(d), b.max(d))
         });
@@ -476,8 +523,8 @@ impl Snapshot {
         let mut cmax = [f64::NEG_INFINITY; 3];
         for p in prims {
             for a in 0..3 {
-                cmin[a] = cmin[a].min(p.condition[a]);
-                cmax[a] = cmax[a].max(p.condition[a]);
+                cmin[a] = cmin[a].min(p.condition()[a]);
+                cmax[a] = cmax[a].max(p.condition()[a]);
             }
         }
         let cells: Vec<Value> = match db.layout() {
@@ -488,7 +535,7 @@ impl Snapshot {
                         "cell": layout.unlinear(c),
                         "min": min,
                         "max": max,
-                        "primitives": layout.cells[c].iter().map(|&i| &prims[i].id).collect::<Vec<_>>(),
+                        "primitives": layout.cells[c].iter().map(|&i| prims[i].id()).collect::<Vec<_>>(),
                     })
                 })
                 .collect(),
@@ -521,14 +568,14 @@ impl Snapshot {
                 "human": human,
                 "evolved": prims.len() - human,
                 "last_generation": last_generation,
-                "with_human_samples": prims.iter().filter(|p| p.human.is_some()).count(),
+                "with_human_samples": prims.iter().filter(|p| p.human().is_some()).count(),
                 "total_cost": total,
                 "mean_cost": total / prims.len() as f64,
                 "duration_min": dmin,
                 "duration_max": dmax,
                 "conditions_min": cmin,
                 "conditions_max": cmax,
-                "ids": prims.iter().map(|p| &p.id).collect::<Vec<_>>(),
+                "ids": prims.iter().map(|p| p.id()).collect::<Vec<_>>(),
             },
             "sizes": {
                 "bytes": bytes,
@@ -735,14 +782,13 @@ fn from_data(data: FileData) -> Result<Snapshot, SnapshotError> {
         }
         let trajectory = Trajectory::new(p.duration, samples)
             .map_err(|e| field(format!("primitives[{i}]"), e.to_string()))?;
-        primitives.push(Primitive {
-            id: p.id,
-            condition: p.condition,
-            trajectory,
-            origin: p.origin,
-            cost: p.cost,
-            human,
-        });
+        let refused = |e: PrimitiveError| field(at(&e.field), e.problem);
+        let mut primitive =
+            Primitive::new(p.id, p.condition, trajectory, p.origin, p.cost).map_err(refused)?;
+        if let Some(human) = human {
+            primitive = primitive.with_human(human).map_err(refused)?;
+        }
+        primitives.push(primitive);
     }
     if primitives.is_empty() {
         return Err(field("primitives", "must hold at least one primitive"));
@@ -932,8 +978,8 @@ fn check_database_against_robot(
     }
     for (i, p) in database.primitives().iter().enumerate() {
         let mats = [
-            ("samples", Some(&p.trajectory.samples)),
-            ("human", p.human.as_ref()),
+            ("samples", Some(p.trajectory().samples())),
+            ("human", p.human()),
         ];
         for (name, m) in mats {
             let Some(m) = m else { continue };

@@ -36,13 +36,13 @@ fn demos_import_writes_a_snapshot_that_loads() {
     assert_eq!(report["primitives"], 36);
     assert_eq!(report["import"]["summary_all_trials"]["trials"], 180);
     let snapshot = Snapshot::load(&out).expect("the written snapshot loads and verifies");
-    assert_eq!(snapshot.database.len(), 36);
+    assert_eq!(snapshot.database().len(), 36);
     assert!(
         snapshot
-            .database
+            .database()
             .primitives()
             .iter()
-            .all(|p| p.cost > 0.0 && p.condition.iter().all(|c| c.is_finite()))
+            .all(|p| p.cost() > 0.0 && p.condition().iter().all(|c| c.is_finite()))
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -156,7 +156,7 @@ fn demos_import_joints_from_json() {
         String::from_utf8_lossy(&run.stderr)
     );
     let snapshot = Snapshot::load(&out).expect("loads");
-    assert_eq!(snapshot.database.len(), 2);
+    assert_eq!(snapshot.database().len(), 2);
 
     let mut wrong = body.clone();
     wrong["primitives"][1]["target"] = serde_json::json!([0.0, 0.0, 0.0]);
@@ -201,18 +201,18 @@ fn demos_import_splits_by_subject() {
     let subject = |id: &str| id.split('_').next().unwrap_or_default().to_owned();
     let two = import("--subjects", "two.json");
     let rest = import("--exclude-subjects", "rest.json");
-    assert_eq!((two.database.len(), rest.database.len()), (6, 30));
+    assert_eq!((two.database().len(), rest.database().len()), (6, 30));
     assert!(
-        two.database
+        two.database()
             .primitives()
             .iter()
-            .all(|p| ["ADL011", "ADL012"].contains(&subject(&p.id).as_str()))
+            .all(|p| ["ADL011", "ADL012"].contains(&subject(p.id()).as_str()))
     );
     assert!(
-        rest.database
+        rest.database()
             .primitives()
             .iter()
-            .all(|p| !["ADL011", "ADL012"].contains(&subject(&p.id).as_str()))
+            .all(|p| !["ADL011", "ADL012"].contains(&subject(p.id()).as_str()))
     );
     let out = dir.join("nobody.json");
     let run = evomotion()

@@ -48,10 +48,10 @@ fn two_link_optimum_equals_a_brute_force_scan_of_the_free_variables() {
     let basis = fit_motion_basis(&refs, 4).expect("basis");
     let parent = &family[1];
     let boundary = parent.boundary();
-    let (t, nv) = (parent.duration, model.nv());
+    let (t, nv) = (parent.duration(), model.nv());
 
     // the line q_j = a_j + z_j b_j, rebuilt here from the public boundary solve
-    let lines = boundary_lines(&basis, &boundary, t, &parent.samples).expect("lines");
+    let lines = boundary_lines(&basis, &boundary, t, parent.samples()).expect("lines");
     let at = |z: &[f64]| {
         let samples = DMatrix::from_fn(GRID_SAMPLES, nv, |k, j| {
             lines[j].a[k] + z[j] * lines[j].b[k]
@@ -100,7 +100,7 @@ fn two_link_optimum_equals_a_brute_force_scan_of_the_free_variables() {
         &basis,
         &boundary,
         t,
-        &parent.samples,
+        parent.samples(),
         &options,
     )
     .expect("optimize");
@@ -159,8 +159,8 @@ fn default_arm_offspring_meet_their_boundary_conditions_and_limits() {
             &mut data,
             &basis,
             &boundary,
-            parent.duration,
-            &parent.samples,
+            parent.duration(),
+            parent.samples(),
             &OptimizerOptions::default(),
         )
         .expect("optimize");

@@ -22,20 +22,20 @@ fn small_snapshot() -> Snapshot {
         .map(|p| {
             let trajectory = synthetic(&model, p);
             let cost = torque_cost(&model, &mut data, &trajectory).expect("cost");
-            Primitive {
-                id: format!("reach-{p}"),
-                condition: [
+            Primitive::new(
+                format!("reach-{p}"),
+                [
                     0.3 + 0.04 * p as f64,
                     -0.25 + 0.07 * (p % 4) as f64,
                     0.05 * (p % 2) as f64,
                 ],
                 trajectory,
-                origin: Origin::Human {
+                Origin::Human {
                     source: format!("synthetic {p}"),
                 },
                 cost,
-                human: None,
-            }
+            )
+            .expect("valid primitive")
         })
         .collect();
     let database =
@@ -83,29 +83,29 @@ fn evolution_lowers_the_cost_monotonically_and_keeps_boundaries_and_limits() {
     );
     assert!(h[3].human_drift > 0.0);
     let evolved = &outcome.snapshot;
-    assert_eq!(evolved.parent_id.as_deref(), Some("small-human"));
-    assert_eq!(evolved.evolution.as_ref().map(|e| e.history.len()), Some(4));
+    assert_eq!(evolved.parent_id(), Some("small-human"));
+    assert_eq!(evolved.evolution().map(|e| e.history.len()), Some(4));
     let model = RobotModel::default_robot();
     for (new, old) in evolved
-        .database
+        .database()
         .primitives()
         .iter()
-        .zip(input.database.primitives())
+        .zip(input.database().primitives())
     {
-        assert_eq!(new.id, old.id);
-        assert!(within_limits(&model, &new.trajectory), "{}", new.id);
+        assert_eq!(new.id(), old.id());
+        assert!(within_limits(&model, new.trajectory()), "{}", new.id());
         let mut data = model.make_data();
-        let cost = torque_cost(&model, &mut data, &new.trajectory).expect("cost");
-        assert_eq!(new.cost, cost, "stored cost is the database torque cost");
-        let (a, b) = (new.trajectory.boundary(), old.trajectory.boundary());
+        let cost = torque_cost(&model, &mut data, new.trajectory()).expect("cost");
+        assert_eq!(new.cost(), cost, "stored cost is the database torque cost");
+        let (a, b) = (new.trajectory().boundary(), old.trajectory().boundary());
         for j in 0..model.nv() {
             assert!((a.q0[j] - b.q0[j]).abs() <= 1e-9 && (a.qf[j] - b.qf[j]).abs() <= 1e-9);
             assert!((a.qd0[j] - b.qd0[j]).abs() <= 1e-9 && (a.qdf[j] - b.qdf[j]).abs() <= 1e-9);
         }
-        if let Origin::Evolved { generation } = new.origin {
-            assert!((1..=3).contains(&generation));
-            assert_eq!(new.human.as_ref(), Some(&old.trajectory.samples));
-            assert!(new.cost < old.cost, "{} !< {}", new.cost, old.cost);
+        if let Origin::Evolved { generation } = new.origin() {
+            assert!((1..=3).contains(generation));
+            assert_eq!(new.human(), Some(old.trajectory().samples()));
+            assert!(new.cost() < old.cost(), "{} !< {}", new.cost(), old.cost());
         }
     }
 }
@@ -154,7 +154,7 @@ fn cancellation_from_the_progress_callback_stops_within_one_offspring() {
             "{threads} threads computed {n} offspring"
         );
         assert_eq!(
-            outcome.snapshot.database.primitives().len(),
+            outcome.snapshot.database().primitives().len(),
             PRIMITIVES,
             "the last completed generation is kept whole"
         );
@@ -220,8 +220,8 @@ fn evolve_command_writes_an_evolved_snapshot_and_prints_the_history() {
         "{stdout}"
     );
     let evolved = Snapshot::load(&out).expect("the written snapshot loads");
-    assert_eq!(evolved.parent_id.as_deref(), Some("small-human"));
-    let record = evolved.evolution.expect("evolution record");
+    assert_eq!(evolved.parent_id(), Some("small-human"));
+    let record = evolved.evolution().expect("evolution record");
     assert_eq!(record.params["seed"], 7);
     assert!(record.history[2].total_cost <= record.history[0].total_cost);
 

@@ -75,12 +75,12 @@ fn boundary_conditions_hold_for_a_non_rest_start_and_non_zero_end_velocities() {
             .end_velocities
             .clone()
             .expect("end velocities given");
-        let model = snapshot.model.as_ref();
+        let model = snapshot.model().as_ref();
         let mut data = model.make_data();
         let synthesis =
-            synthesize(model, &mut data, &snapshot.database, &request).expect("synthesis");
-        let t = synthesis.trajectory.duration;
-        let samples = &synthesis.trajectory.samples;
+            synthesize(model, &mut data, snapshot.database(), &request).expect("synthesis");
+        let t = synthesis.trajectory.duration();
+        let samples = &synthesis.trajectory.samples();
         let d1 = Interpolant::grid().d1();
         let last = GRID_SAMPLES - 1;
         for j in 0..model.nv() {
@@ -116,7 +116,7 @@ fn boundary_conditions_hold_for_a_non_rest_start_and_non_zero_end_velocities() {
 fn default_start_is_the_rest_posture_at_rest_and_ends_at_rest() {
     let snapshot = general();
     let response = ok(snapshot, &GenerateRequest::to_target([0.35, -0.15, 0.1]));
-    let rest = snapshot.database.rest_posture();
+    let rest = snapshot.database().rest_posture();
     let first = response.points.first().expect("points");
     let end = response.points.last().expect("points");
     for (j, &q) in rest.iter().enumerate() {
@@ -129,7 +129,7 @@ fn default_start_is_the_rest_posture_at_rest_and_ends_at_rest() {
 #[test]
 fn reach_error_is_within_one_millimetre_on_a_grid_of_reachable_targets() {
     for snapshot in [general(), clustered()] {
-        let model = snapshot.model.as_ref();
+        let model = snapshot.model().as_ref();
         let mut data = model.make_data();
         for target in workspace_targets() {
             let response = ok(snapshot, &GenerateRequest::to_target(target));
@@ -153,7 +153,7 @@ fn reach_error_is_within_one_millimetre_on_a_grid_of_reachable_targets() {
 #[test]
 fn every_sample_lies_within_the_joint_limits() {
     for snapshot in [general(), clustered()] {
-        let model = snapshot.model.as_ref();
+        let model = snapshot.model().as_ref();
         let (lower, upper) = (model.lower_limits(), model.upper_limits());
         let mut requests: Vec<GenerateRequest> = workspace_targets()
             .into_iter()
@@ -181,7 +181,7 @@ fn every_sample_lies_within_the_joint_limits() {
 #[test]
 fn effort_is_inverse_dynamics_of_exactly_the_returned_samples() {
     let snapshot = general();
-    let model = snapshot.model.as_ref();
+    let model = snapshot.model().as_ref();
     let mut data = model.make_data();
     let response = ok(snapshot, &non_rest_request());
     let mut peak = vec![0.0_f64; model.nv()];
@@ -316,19 +316,19 @@ fn default_duration_is_the_distance_weighted_mean_of_the_selection() {
     let snapshot = general();
     let target = [0.33, -0.25, 0.08];
     let response = ok(snapshot, &GenerateRequest::to_target(target));
-    let selection = snapshot.database.select(&target);
-    let primitives = snapshot.database.primitives();
+    let selection = snapshot.database().select(&target);
+    let primitives = snapshot.database().primitives();
     let (mut num, mut den) = (0.0, 0.0);
     for (&i, &d) in selection.indices.iter().zip(&selection.distances) {
         let w = 1.0 / (d + evomotion::generate::WEIGHT_EPSILON);
-        num += w * primitives[i].trajectory.duration;
+        num += w * primitives[i].trajectory().duration();
         den += w;
     }
     assert_close(response.measures.duration, num / den, 1e-12, "duration");
     let ids: Vec<String> = selection
         .indices
         .iter()
-        .map(|&i| primitives[i].id.clone())
+        .map(|&i| primitives[i].id().to_string())
         .collect();
     assert_eq!(response.provenance.primitives, ids);
     assert_eq!(response.provenance.structure, "general:6");
@@ -343,8 +343,8 @@ fn default_duration_is_the_distance_weighted_mean_of_the_selection() {
             .all(|&m| m < selection.indices.len())
     );
     assert!(!response.provenance.optimized);
-    assert_eq!(response.snapshot.id, snapshot.id);
-    assert_eq!(response.snapshot.checksum, snapshot.checksum);
+    assert_eq!(response.snapshot.id, snapshot.id());
+    assert_eq!(response.snapshot.checksum, snapshot.checksum());
 }
 
 #[test]
@@ -352,7 +352,7 @@ fn clustered_answers_name_their_cell_and_use_at_most_two_components() {
     let snapshot = clustered();
     let target = [0.35, -0.15, 0.1];
     let response = ok(snapshot, &GenerateRequest::to_target(target));
-    let selection = snapshot.database.select(&target);
+    let selection = snapshot.database().select(&target);
     assert!(selection.cell.is_some());
     assert_eq!(response.provenance.cell, selection.cell);
     // three primitives per cell: rank ≤ 2 after centring
@@ -373,13 +373,13 @@ fn support_flags_targets_far_from_every_condition() {
     let outside = ok(snapshot, &GenerateRequest::to_target(target));
     assert!(outside.support.out_of_support);
     let nearest = snapshot
-        .database
+        .database()
         .primitives()
         .iter()
         .map(|p| {
-            ((p.condition[0] - target[0]).powi(2)
-                + (p.condition[1] - target[1]).powi(2)
-                + (p.condition[2] - target[2]).powi(2))
+            ((p.condition()[0] - target[0]).powi(2)
+                + (p.condition()[1] - target[1]).powi(2)
+                + (p.condition()[2] - target[2]).powi(2))
             .sqrt()
         })
         .fold(f64::INFINITY, f64::min);
@@ -396,7 +396,7 @@ fn support_flags_targets_far_from_every_condition() {
 fn bad_requests_are_refused_with_the_right_typed_error() {
     let snapshot = general();
     let base = || GenerateRequest::to_target([0.35, -0.15, 0.1]);
-    let rest = snapshot.database.rest_posture();
+    let rest = snapshot.database().rest_posture();
     type Case = (&'static str, GenerateRequest, fn(&GenerateError) -> bool);
     let mut cases: Vec<Case> = Vec::new();
     let mut r = base();
@@ -588,11 +588,11 @@ fn shipped_default() -> &'static Snapshot {
 fn a_joint_no_selected_primitive_moves_stays_where_the_motion_starts() {
     let snapshot = shipped_default();
     // precondition of the test: the humans never turned the waist (joint 0)
-    assert!(snapshot.database.primitives().iter().all(|p| {
-        let path = p.trajectory.joint_path(0);
+    assert!(snapshot.database().primitives().iter().all(|p| {
+        let path = p.trajectory().joint_path(0);
         path.iter().all(|&v| v == path[0])
     }));
-    let rest = snapshot.database.rest_posture();
+    let rest = snapshot.database().rest_posture();
     let mut answered = 0;
     for &x in &[0.25, 0.32, 0.40] {
         for &y in &[-0.35, -0.2, -0.05] {

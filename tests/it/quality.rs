@@ -2,7 +2,7 @@
 
 use crate::generate_common;
 
-use evomotion::database::StructureSpec;
+use evomotion::database::{Primitive, StructureSpec};
 use evomotion::motion::{GRID_SAMPLES, Interpolant};
 use evomotion::quality::{
     fingertip_path_distance, leave_one_subject_out, min_jerk_samples, subject_of, with_structure,
@@ -14,8 +14,8 @@ fn loso_holds_out_every_subject_and_compares_against_both_references() {
     let spec: StructureSpec = "general:6".parse().expect("spec");
     let mut folds = Vec::new();
     let report = leave_one_subject_out(
-        &snapshot.model,
-        &snapshot.database,
+        snapshot.model(),
+        snapshot.database(),
         "general:6",
         |subject, kept| {
             // no primitive of the held-out subject may be in its fold
@@ -107,20 +107,31 @@ fn evolved_primitives_keep_their_ancestors_subject_from_the_id() {
     use evomotion::database::Origin;
     use evomotion::quality::QualityError;
     let snapshot = generate_common::synthetic_snapshot("general:6");
-    let mut evolved = snapshot.database.primitives()[0].clone();
-    evolved.id = "ADL007_forward_R_3".to_owned();
-    evolved.origin = Origin::Evolved { generation: 4 };
-    evolved.human = Some(evolved.trajectory.samples.clone());
+    let first = &snapshot.database().primitives()[0];
+    let evolved_as = |id: &str| {
+        Primitive::new(
+            id,
+            first.condition(),
+            first.trajectory().clone(),
+            Origin::Evolved { generation: 4 },
+            first.cost(),
+        )
+        .expect("primitive")
+    };
+    let with_human = |p: Primitive| {
+        p.with_human(first.trajectory().samples().clone())
+            .expect("human")
+    };
+    let evolved = with_human(evolved_as("ADL007_forward_R_3"));
     assert_eq!(subject_of(&evolved).expect("subject from id"), "ADL007");
     // without its real reach there is nothing to judge it against
-    evolved.human = None;
+    let evolved = evolved_as("ADL007_forward_R_3");
     assert!(matches!(
         subject_of(&evolved),
         Err(QualityError::NoSubject { primitive }) if primitive == "ADL007_forward_R_3"
     ));
     // an id without a subject prefix is no subject either
-    evolved.human = Some(evolved.trajectory.samples.clone());
-    evolved.id = "offspring".to_owned();
+    let evolved = with_human(evolved_as("offspring"));
     assert!(subject_of(&evolved).is_err());
 }
 
@@ -132,7 +143,7 @@ fn split_first_subject(
     Vec<evomotion::database::Primitive>,
     Vec<evomotion::database::Primitive>,
 ) {
-    let primitives = snapshot.database.primitives();
+    let primitives = snapshot.database().primitives();
     let subject = subject_of(&primitives[0]).expect("subject");
     let (new, seen) = primitives
         .iter()
@@ -149,12 +160,12 @@ fn held_out_people_are_judged_exactly_as_their_loso_fold() {
     let spec: StructureSpec = "general:6".parse().expect("spec");
     let (subject, new, seen) = split_first_subject(&snapshot);
     let database = Database::new(seen, spec).expect("database of the other people");
-    let report = held_out_people(&snapshot.model, &database, "general:6", &new, false)
+    let report = held_out_people(snapshot.model(), &database, "general:6", &new, false)
         .expect("held-out evaluation");
     // the database without that person is exactly LOSO's fold for them: same cases, same numbers
     let loso = leave_one_subject_out(
-        &snapshot.model,
-        &snapshot.database,
+        snapshot.model(),
+        snapshot.database(),
         "general:6",
         with_structure(spec),
     )
@@ -174,8 +185,8 @@ fn held_out_people_are_judged_exactly_as_their_loso_fold() {
 
     // people the database has seen are refused, by name, unless allowed
     let seen_error = held_out_people(
-        &snapshot.model,
-        &snapshot.database,
+        snapshot.model(),
+        snapshot.database(),
         "general:6",
         &new,
         false,
@@ -185,11 +196,17 @@ fn held_out_people_are_judged_exactly_as_their_loso_fold() {
         matches!(&seen_error, QualityError::SubjectsSeen { subjects } if subjects == &vec![subject.clone()])
     );
     assert!(seen_error.to_string().contains("--allow-seen"));
-    let allowed = held_out_people(&snapshot.model, &snapshot.database, "general:6", &new, true)
-        .expect("allowed");
+    let allowed = held_out_people(
+        snapshot.model(),
+        snapshot.database(),
+        "general:6",
+        &new,
+        true,
+    )
+    .expect("allowed");
     assert_eq!(allowed.cases.len() + allowed.failures.len(), new.len());
     assert!(matches!(
-        held_out_people(&snapshot.model, &database, "general:6", &[], false),
+        held_out_people(snapshot.model(), &database, "general:6", &[], false),
         Err(QualityError::NoReaches)
     ));
 }
@@ -209,7 +226,7 @@ fn quality_holdout_cli_prints_the_library_report() {
             Some(name.to_owned()),
             None,
             format!("{name} (quality holdout test)"),
-            snapshot.model.urdf().to_string(),
+            snapshot.model().urdf().to_string(),
             "base_link",
             "r_fingertip",
             database,
@@ -235,7 +252,7 @@ fn quality_holdout_cli_prints_the_library_report() {
         "{}",
         String::from_utf8_lossy(&output.stderr)
     );
-    let expected = held_out_people(&db.model, &db.database, "general:6", &new, false)
+    let expected = held_out_people(db.model(), db.database(), "general:6", &new, false)
         .expect("library report")
         .markdown();
     assert_eq!(
@@ -393,21 +410,32 @@ fn task_is_the_id_without_subject_and_trial() {
 /// The synthetic snapshot with trial-style ids (`SYN03_grid_R_9`), so every reach has a task.
 fn synthetic_with_tasks() -> evomotion::snapshot::Snapshot {
     use evomotion::database::{Database, Origin};
-    let mut snapshot = generate_common::synthetic_snapshot("general:6");
+    let snapshot = generate_common::synthetic_snapshot("general:6");
     let primitives: Vec<_> = snapshot
-        .database
+        .database()
         .primitives()
         .iter()
-        .cloned()
-        .map(|mut p| {
-            if let Origin::Human { source } = &p.origin {
-                p.id = source.trim_end_matches(".csv").to_owned();
-            }
-            p
+        .map(|p| match p.origin() {
+            Origin::Human { source } => Primitive::new(
+                source.trim_end_matches(".csv"),
+                p.condition(),
+                p.trajectory().clone(),
+                p.origin().clone(),
+                p.cost(),
+            )
+            .expect("primitive"),
+            Origin::Evolved { .. } => p.clone(),
         })
         .collect();
-    snapshot.database = Database::new(primitives, *snapshot.database.spec()).expect("database");
+    let database = Database::new(primitives, *snapshot.database().spec()).expect("database");
     snapshot
+        .derive(
+            Some("synthetic-tasks".to_owned()),
+            "the synthetic reaches with trial-style ids".to_owned(),
+            database,
+            None,
+        )
+        .expect("snapshot")
 }
 
 #[test]
@@ -415,15 +443,15 @@ fn another_person_is_the_nearest_target_of_the_same_task_in_the_fold() {
     let snapshot = synthetic_with_tasks();
     let spec: StructureSpec = "general:6".parse().expect("spec");
     let report = leave_one_subject_out(
-        &snapshot.model,
-        &snapshot.database,
+        snapshot.model(),
+        snapshot.database(),
         "general:6",
         with_structure(spec),
     )
     .expect("loso runs");
-    let mut data = snapshot.model.make_data();
-    let primitives = snapshot.database.primitives();
-    let by_id = |id: &str| primitives.iter().find(|p| p.id == id).expect("primitive");
+    let mut data = snapshot.model().make_data();
+    let primitives = snapshot.database().primitives();
+    let by_id = |id: &str| primitives.iter().find(|p| p.id() == id).expect("primitive");
     for case in &report.cases {
         let other = by_id(
             case.other_person
@@ -435,7 +463,7 @@ fn another_person_is_the_nearest_target_of_the_same_task_in_the_fold() {
         // nearest by brute force over the other subjects' primitives
         let d = |p: &evomotion::database::Primitive| {
             (0..3)
-                .map(|i| (p.condition[i] - case.target[i]).powi(2))
+                .map(|i| (p.condition()[i] - case.target[i]).powi(2))
                 .sum::<f64>()
         };
         let nearest = primitives
@@ -445,10 +473,10 @@ fn another_person_is_the_nearest_target_of_the_same_task_in_the_fold() {
             .fold(f64::INFINITY, f64::min);
         assert_eq!(d(other), nearest);
         let expected = fingertip_chord_distance(
-            &snapshot.model,
+            snapshot.model(),
             &mut data,
-            &other.trajectory.samples,
-            &by_id(&case.primitive).trajectory.samples,
+            other.trajectory().samples(),
+            by_id(&case.primitive).trajectory().samples(),
         )
         .expect("fk");
         assert!((case.chord_other_person.expect("distance") - expected).abs() < 1e-12);
@@ -490,13 +518,13 @@ fn case_export_and_peer_answers_round_trip_and_are_measured_like_the_generated_m
     let snapshot = synthetic_with_tasks();
     let spec: StructureSpec = "general:6".parse().expect("spec");
     let mut report = leave_one_subject_out(
-        &snapshot.model,
-        &snapshot.database,
+        snapshot.model(),
+        snapshot.database(),
         "general:6",
         with_structure(spec),
     )
     .expect("loso runs");
-    let export = report.case_export(&snapshot.model);
+    let export = report.case_export(snapshot.model());
     // the export survives JSON, and says what each fold trained on
     let text = serde_json::to_string(&export).expect("json");
     let back: CaseExport = serde_json::from_str(&text).expect("parse");
@@ -504,8 +532,8 @@ fn case_export_and_peer_answers_round_trip_and_are_measured_like_the_generated_m
     assert_eq!(export.format, CASES_FORMAT);
     assert_eq!(export.cases.len(), report.cases.len());
     assert_eq!(export.primitives.len(), 36);
-    let primitives = snapshot.database.primitives();
-    let mut data = snapshot.model.make_data();
+    let primitives = snapshot.database().primitives();
+    let mut data = snapshot.model().make_data();
     for (case, input) in report.cases.iter().zip(&export.cases) {
         assert_eq!(
             (&case.subject, &case.primitive),
@@ -520,51 +548,54 @@ fn case_export_and_peer_answers_round_trip_and_are_measured_like_the_generated_m
         );
         let held = primitives
             .iter()
-            .find(|p| p.id == input.primitive)
+            .find(|p| p.id() == input.primitive)
             .expect("held");
         assert_eq!(
             input.q0,
-            held.trajectory
-                .samples
+            held.trajectory()
+                .samples()
                 .row(0)
                 .iter()
                 .copied()
                 .collect::<Vec<_>>()
         );
         let tip =
-            evomotion::robot::tip_position(&snapshot.model, &mut data, &input.qf).expect("fk");
+            evomotion::robot::tip_position(snapshot.model(), &mut data, &input.qf).expect("fk");
         let target = Vector3::from(input.target);
         assert!((tip - target).norm() < 1e-3);
     }
     let some = &export.primitives[0];
     let original = primitives
         .iter()
-        .find(|p| p.id == some.id)
+        .find(|p| p.id() == some.id)
         .expect("primitive");
-    assert_eq!(some.samples[17][2], original.trajectory.samples[(17, 2)]);
+    assert_eq!(
+        some.samples[17][2],
+        original.trajectory().samples()[(17, 2)]
+    );
 
     // a peer's answers come back measured with the generated motion's measures
     let peer = quintic_peer(&export);
     let peer: PeerFile =
         serde_json::from_str(&serde_json::to_string(&peer).expect("json")).expect("parse");
     report
-        .add_peer(&snapshot.model, "rest-quintic", &peer)
+        .add_peer(snapshot.model(), "rest-quintic", &peer)
         .expect("peer fits");
     for (case, answer) in report.cases.iter().zip(&peer.trajectories) {
         let m = &case.peers["rest-quintic"];
         let q = DMatrix::from_fn(GRID_SAMPLES, 7, |k, j| answer.samples[k][j]);
         let real = &primitives
             .iter()
-            .find(|p| p.id == case.primitive)
+            .find(|p| p.id() == case.primitive)
             .expect("real")
-            .trajectory;
-        assert!((m.rms - evomotion::motion::rms_joint_distance(&q, &real.samples)).abs() < 1e-15);
+            .trajectory();
+        assert!((m.rms - evomotion::motion::rms_joint_distance(&q, real.samples())).abs() < 1e-15);
         let chord =
-            fingertip_chord_distance(&snapshot.model, &mut data, &q, &real.samples).expect("fk");
+            fingertip_chord_distance(snapshot.model(), &mut data, &q, real.samples()).expect("fk");
         assert!((m.chord - chord).abs() < 1e-15);
         let t = evomotion::motion::Trajectory::new(case.duration, q).expect("trajectory");
         assert!(
-            (m.torque - torque_cost(&snapshot.model, &mut data, &t).expect("rnea")).abs() < 1e-12
+            (m.torque - torque_cost(snapshot.model(), &mut data, &t).expect("rnea")).abs() < 1e-12
         );
         assert!((m.roughness - roughness(&t).expect("resample")).abs() < 1e-15);
     }
@@ -587,7 +618,7 @@ fn case_export_and_peer_answers_round_trip_and_are_measured_like_the_generated_m
     let mut missing = quintic_peer(&export);
     let dropped = missing.trajectories.pop().expect("one");
     let err = report
-        .add_peer(&snapshot.model, "short", &missing)
+        .add_peer(snapshot.model(), "short", &missing)
         .expect_err("one missing");
     assert!(
         matches!(err, QualityError::Peer(PeerError::Missing { ref primitive, .. }) if *primitive == dropped.primitive)
@@ -595,7 +626,7 @@ fn case_export_and_peer_answers_round_trip_and_are_measured_like_the_generated_m
     let mut moved = quintic_peer(&export);
     moved.trajectories[3].samples[100][4] += 0.01;
     let err = report
-        .add_peer(&snapshot.model, "moved", &moved)
+        .add_peer(snapshot.model(), "moved", &moved)
         .expect_err("wrong end");
     assert!(
         matches!(
@@ -607,17 +638,17 @@ fn case_export_and_peer_answers_round_trip_and_are_measured_like_the_generated_m
     let mut short = quintic_peer(&export);
     short.trajectories[0].samples.pop();
     assert!(matches!(
-        report.add_peer(&snapshot.model, "rows", &short),
+        report.add_peer(snapshot.model(), "rows", &short),
         Err(QualityError::Peer(PeerError::Shape { rows: 100, .. }))
     ));
     let mut other_format = quintic_peer(&export);
     other_format.format = "something/2".to_owned();
     assert!(matches!(
-        report.add_peer(&snapshot.model, "format", &other_format),
+        report.add_peer(snapshot.model(), "format", &other_format),
         Err(QualityError::Peer(PeerError::Format { .. }))
     ));
     assert!(matches!(
-        report.add_peer(&snapshot.model, "rest-quintic", &peer),
+        report.add_peer(snapshot.model(), "rest-quintic", &peer),
         Err(QualityError::Peer(PeerError::Name { .. }))
     ));
     assert_eq!(report.peers.len(), 1);
@@ -637,7 +668,7 @@ fn quality_cli_writes_cases_and_reads_a_peer_back() {
             Some(name.to_owned()),
             None,
             format!("{name} (quality peer test)"),
-            snapshot.model.urdf().to_string(),
+            snapshot.model().urdf().to_string(),
             "base_link",
             "r_fingertip",
             Database::new(primitives, spec).expect("database"),

@@ -38,9 +38,9 @@ fn the_answer_is_the_smallest_candidate_within_bounds() {
     assert!(ok(chosen));
     assert!(outcome.candidates[..i].iter().all(|c| !ok(&c.row)));
     let snap = answer.unwrap();
-    assert_eq!(snap.database.spec().to_string(), chosen.structure);
-    assert_eq!(snap.database.len(), chosen.primitives);
-    assert!(chosen.primitives < from.database.len());
+    assert_eq!(snap.database().spec().to_string(), chosen.structure);
+    assert_eq!(snap.database().len(), chosen.primitives);
+    assert!(chosen.primitives < from.database().len());
 
     // no clustered structure reproduces the general motions exactly
     let (none, answer) = search(

@@ -20,7 +20,7 @@ fn human() -> Snapshot {
 }
 
 fn restructured(base: &Snapshot, spec: StructureSpec) -> Snapshot {
-    let database = base.database.restructure(spec).expect("restructure");
+    let database = base.database().restructure(spec).expect("restructure");
     let cost = database.total_cost();
     let n = database.len();
     // a one-row history, so the cost plot has something of this structure to show
@@ -62,16 +62,16 @@ fn table_numbers_are_recomputed_and_svgs_are_well_formed() {
 
     // the validation grid: cell centres of the conditions' box
     let (lo, hi) = condition_box(&general);
-    for p in general.database.primitives() {
+    for p in general.database().primitives() {
         for a in 0..3 {
-            assert!(lo[a] <= p.condition[a] && p.condition[a] <= hi[a]);
+            assert!(lo[a] <= p.condition()[a] && p.condition()[a] <= hi[a]);
         }
     }
     let targets = validation_targets(lo, hi, VALIDATION_GRID);
     assert_eq!(targets.len(), 18);
     assert_eq!(report.targets, targets);
     let duration = mean_duration(&general);
-    let start = general.database.rest_posture();
+    let start = general.database().rest_posture();
     assert!((report.duration - duration).abs() < 1e-12);
 
     // general motions, to compare against
@@ -81,9 +81,9 @@ fn table_numbers_are_recomputed_and_svgs_are_well_formed() {
         .collect();
     assert_eq!(report.rows.len(), 3);
     for (row, snap) in report.rows.iter().zip([&general, &type1, &type2]) {
-        assert_eq!(row.primitives, snap.database.len());
+        assert_eq!(row.primitives, snap.database().len());
         assert_eq!(row.bytes, snap.to_json_bytes().len());
-        assert_eq!(row.structure, snap.database.spec().to_string());
+        assert_eq!(row.structure, snap.database().spec().to_string());
         let (mut n, mut torque, mut jerk, mut reach, mut rms) = (0usize, 0.0, 0.0, 0.0, 0.0);
         for (t, r0) in targets.iter().zip(&reference) {
             let Some(r0) = r0 else { continue };
@@ -145,10 +145,10 @@ fn table_numbers_are_recomputed_and_svgs_are_well_formed() {
     // human-likeness: the general row's LOSO figure is the evaluation's overall mean, recomputed
     // here as the mean over its per-reach cases
     let loso = evomotion::quality::leave_one_subject_out(
-        &general.model,
-        &general.database,
+        general.model(),
+        general.database(),
         "general",
-        evomotion::quality::with_structure(*general.database.spec()),
+        evomotion::quality::with_structure(*general.database().spec()),
     )
     .expect("loso on the human snapshot");
     let mean = loso.cases.iter().map(|c| c.rms_generated).sum::<f64>() / loso.cases.len() as f64;
@@ -169,7 +169,7 @@ fn table_numbers_are_recomputed_and_svgs_are_well_formed() {
     assert_eq!(json["rows"].as_array().unwrap().len(), 3);
     assert_eq!(
         json["rows"][1]["primitives"].as_u64().unwrap() as usize,
-        type1.database.len()
+        type1.database().len()
     );
     let md = std::fs::read_to_string(dir.path().join("table.md")).unwrap();
     for label in ["| general |", "| type 1 |", "| type 2 |"] {
@@ -191,6 +191,6 @@ fn table_numbers_are_recomputed_and_svgs_are_well_formed() {
     }
     // the workspace draws one rectangle per cell of each clustered structure
     let ws = std::fs::read_to_string(dir.path().join("workspace.svg")).unwrap();
-    let cells = type1.database.cell_boxes().len() + type2.database.cell_boxes().len();
+    let cells = type1.database().cell_boxes().len() + type2.database().cell_boxes().len();
     assert!(ws.matches("<rect").count() >= cells);
 }

@@ -46,8 +46,8 @@ fn inspect_prints_robot_structure_primitives_sizes_and_history() {
     );
     let summary = stdout_json(&out);
     assert_eq!(summary["id"], "fixture-1");
-    assert_eq!(summary["checksum"], snapshot.checksum.as_str());
-    assert_eq!(summary["robot"]["name"], snapshot.robot.name.as_str());
+    assert_eq!(summary["checksum"], snapshot.checksum());
+    assert_eq!(summary["robot"]["name"], snapshot.robot().name.as_str());
     assert_eq!(summary["robot"]["joints"], 7);
     assert_eq!(summary["structure"]["spec"], "general:6");
     assert_eq!(summary["primitives"]["count"], 30);
@@ -72,7 +72,7 @@ fn verify_says_ok_for_a_good_file_and_names_the_problem_of_a_bad_one() {
     );
     let report = stdout_json(&out);
     assert_eq!(report["ok"], true);
-    assert_eq!(report["checksum"], snapshot.checksum.as_str());
+    assert_eq!(report["checksum"], snapshot.checksum());
 
     let mut value: Value = serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
     value["primitives"][7]["samples"][3] = serde_json::json!([0.0, 0.0]);
@@ -121,16 +121,16 @@ fn restructure_writes_a_verified_smaller_child_snapshot() {
     assert_eq!(report["structure"], "clustered:3x2x1:3");
     assert_eq!(report["parent_id"], "fixture-1");
     let child = Snapshot::load(&out_path).unwrap();
-    assert_eq!(child.parent_id.as_deref(), Some("fixture-1"));
-    assert!(child.database.len() <= 18 && child.database.len() < snapshot.database.len());
-    assert_eq!(report["primitives"], child.database.len());
-    assert_eq!(child.evolution, snapshot.evolution);
+    assert_eq!(child.parent_id(), Some("fixture-1"));
+    assert!(child.database().len() <= 18 && child.database().len() < snapshot.database().len());
+    assert_eq!(report["primitives"], child.database().len());
+    assert_eq!(child.evolution(), snapshot.evolution());
     // every kept primitive is one of the source's, unchanged
-    for p in child.database.primitives() {
-        let i = snapshot.database.index_of(&p.id).unwrap();
+    for p in child.database().primitives() {
+        let i = snapshot.database().index_of(p.id()).unwrap();
         assert_eq!(
-            p.trajectory.samples,
-            snapshot.database.primitives()[i].trajectory.samples
+            p.trajectory().samples(),
+            snapshot.database().primitives()[i].trajectory().samples()
         );
     }
     // and back to general over what was kept
@@ -153,8 +153,8 @@ fn restructure_writes_a_verified_smaller_child_snapshot() {
         String::from_utf8_lossy(&out.stderr)
     );
     let back = Snapshot::load(&general_path).unwrap();
-    assert_eq!(back.id, "back-to-general");
-    assert_eq!(back.database.len(), child.database.len());
+    assert_eq!(back.id(), "back-to-general");
+    assert_eq!(back.database().len(), child.database().len());
 
     let out = evomotion(&[
         "snapshot",

@@ -49,27 +49,38 @@ fn refused_resealed(value: &mut Value) -> (SnapshotError, String) {
 }
 
 fn assert_bitwise_equal(a: &Snapshot, b: &Snapshot) {
-    assert_eq!(a.database.len(), b.database.len());
-    for (p, q) in a.database.primitives().iter().zip(b.database.primitives()) {
-        assert_eq!(p.id, q.id);
-        assert_eq!(p.condition.map(f64::to_bits), q.condition.map(f64::to_bits));
+    assert_eq!(a.database().len(), b.database().len());
+    for (p, q) in a
+        .database()
+        .primitives()
+        .iter()
+        .zip(b.database().primitives())
+    {
+        assert_eq!(p.id(), q.id());
         assert_eq!(
-            p.trajectory.duration.to_bits(),
-            q.trajectory.duration.to_bits()
+            p.condition().map(f64::to_bits),
+            q.condition().map(f64::to_bits)
         );
-        assert_eq!(p.cost.to_bits(), q.cost.to_bits());
-        assert_eq!(p.origin, q.origin);
+        assert_eq!(
+            p.trajectory().duration().to_bits(),
+            q.trajectory().duration().to_bits()
+        );
+        assert_eq!(p.cost().to_bits(), q.cost().to_bits());
+        assert_eq!(p.origin(), q.origin());
         let bits = |m: &nalgebra::DMatrix<f64>| m.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
-        assert_eq!(bits(&p.trajectory.samples), bits(&q.trajectory.samples));
-        assert_eq!(p.human.as_ref().map(bits), q.human.as_ref().map(bits));
+        assert_eq!(
+            bits(p.trajectory().samples()),
+            bits(q.trajectory().samples())
+        );
+        assert_eq!(p.human().map(bits), q.human().map(bits));
     }
-    assert_eq!(a.database.spec(), b.database.spec());
-    assert_eq!(a.database.layout(), b.database.layout());
-    assert_eq!(a.robot, b.robot);
-    assert_eq!(a.evolution, b.evolution);
+    assert_eq!(a.database().spec(), b.database().spec());
+    assert_eq!(a.database().layout(), b.database().layout());
+    assert_eq!(a.robot(), b.robot());
+    assert_eq!(a.evolution(), b.evolution());
     assert_eq!(
-        (&a.id, &a.created_at, &a.parent_id, &a.description),
-        (&b.id, &b.created_at, &b.parent_id, &b.description)
+        (&a.id(), &a.created_at(), &a.parent_id(), &a.description()),
+        (&b.id(), &b.created_at(), &b.parent_id(), &b.description())
     );
 }
 
@@ -79,11 +90,11 @@ fn save_then_load_is_bitwise_exact_with_the_same_checksum() {
     for snapshot in [general(), clustered()] {
         let path = dir
             .path()
-            .join(format!("{}.json", snapshot.database.spec()));
+            .join(format!("{}.json", snapshot.database().spec()));
         snapshot.save_atomic(&path).unwrap();
         let loaded = Snapshot::load(&path).unwrap();
         assert_bitwise_equal(snapshot, &loaded);
-        assert_eq!(loaded.checksum, snapshot.checksum);
+        assert_eq!(loaded.checksum(), snapshot.checksum());
         // parse → serialise is the identity on our files
         assert_eq!(loaded.to_json_bytes(), std::fs::read(&path).unwrap());
         assert_eq!(
@@ -103,21 +114,21 @@ fn save_then_load_is_bitwise_exact_with_the_same_checksum() {
 fn the_checksum_is_sha256_of_the_canonical_bytes() {
     let snapshot = general();
     let value = value_of(snapshot);
-    assert_eq!(format::checksum_of(&value), snapshot.checksum);
-    assert!(format::is_sha256_tag(&snapshot.checksum));
+    assert_eq!(format::checksum_of(&value), snapshot.checksum());
+    assert!(format::is_sha256_tag(snapshot.checksum()));
     // compact re-serialisation with other whitespace loads and has the same checksum
     let compact = serde_json::to_vec(&value).unwrap();
     assert_eq!(
-        Snapshot::from_json_bytes(&compact).unwrap().checksum,
-        snapshot.checksum
+        Snapshot::from_json_bytes(&compact).unwrap().checksum(),
+        snapshot.checksum()
     );
 }
 
 #[test]
 fn a_clustered_snapshot_keeps_its_cells_through_the_file() {
     let snapshot = clustered();
-    assert_eq!(snapshot.database.spec(), &StructureSpec::TYPE1);
-    let layout = snapshot.database.layout().unwrap();
+    assert_eq!(snapshot.database().spec(), &StructureSpec::TYPE1);
+    let layout = snapshot.database().layout().unwrap();
     assert_eq!(layout.cells.len(), 6);
     assert!(layout.cells.iter().all(|c| c.len() <= 3));
     let value = value_of(snapshot);
@@ -125,7 +136,7 @@ fn a_clustered_snapshot_keeps_its_cells_through_the_file() {
     assert_eq!(value["structure"]["cells"].as_array().unwrap().len(), 6);
     assert_eq!(
         value["primitives"].as_array().unwrap().len(),
-        snapshot.database.len()
+        snapshot.database().len()
     );
 }
 
@@ -273,7 +284,7 @@ fn a_changed_robot_is_refused_naming_what_changed() {
 fn a_sample_outside_the_limits_is_refused_even_with_a_recomputed_checksum() {
     let snapshot = general();
     let mut value = value_of(snapshot);
-    let upper = snapshot.robot.upper[3];
+    let upper = snapshot.robot().upper[3];
     value["primitives"][4]["samples"][50][3] = serde_json::json!(upper + 0.5);
     let (err, message) = refused_resealed(&mut value);
     assert!(matches!(err, SnapshotError::Field { .. }), "{message}");
@@ -291,10 +302,10 @@ fn a_sample_outside_the_limits_is_refused_even_with_a_recomputed_checksum() {
     rest_fix.unwrap();
     // a human sample is checked too
     let human_index = snapshot
-        .database
+        .database()
         .primitives()
         .iter()
-        .position(|p| p.human.is_some())
+        .position(|p| p.human().is_some())
         .unwrap();
     let mut value = value_of(snapshot);
     value["primitives"][human_index]["human"][10][0] = serde_json::json!(-10.0);
@@ -447,7 +458,7 @@ fn a_refused_install_never_replaces_the_good_file() {
     // a good install replaces it
     let other = clustered().to_json_bytes();
     let installed = Snapshot::install(&other, &path).unwrap();
-    assert_eq!(installed.checksum, clustered().checksum);
+    assert_eq!(installed.checksum(), clustered().checksum());
     assert_eq!(std::fs::read(&path).unwrap(), other);
 }
 
@@ -475,27 +486,27 @@ fn a_failed_save_leaves_the_existing_file_and_no_temporary() {
 fn derived_ids_come_from_the_content_and_parents_are_recorded() {
     let source = general();
     let db = source
-        .database
+        .database()
         .restructure(StructureSpec::General { k: 4 })
         .unwrap();
     let child = source.derive(None, "k=4".into(), db.clone(), None).unwrap();
     assert!(
-        child.id.starts_with("snap-") && child.id.len() == 21,
+        child.id().starts_with("snap-") && child.id().len() == 21,
         "{}",
-        child.id
+        child.id()
     );
-    assert_eq!(child.parent_id.as_deref(), Some("fixture-1"));
+    assert_eq!(child.parent_id(), Some("fixture-1"));
     let reloaded = Snapshot::from_json_bytes(&child.to_json_bytes()).unwrap();
-    assert_eq!(reloaded.id, child.id);
+    assert_eq!(reloaded.id(), child.id());
     let stamped = child
         .clone()
         .with_created_at("2026-01-01T00:00:00Z")
         .unwrap();
-    assert_ne!(stamped.checksum, child.checksum);
+    assert_ne!(stamped.checksum(), child.checksum());
     assert_eq!(
         Snapshot::from_json_bytes(&stamped.to_json_bytes())
             .unwrap()
-            .created_at,
+            .created_at(),
         "2026-01-01T00:00:00Z"
     );
     assert!(
@@ -513,11 +524,11 @@ fn summary_reports_robot_structure_primitives_sizes_and_history() {
     assert_eq!(summary["robot"]["tip_link"], "r_fingertip");
     assert_eq!(summary["structure"]["spec"], "clustered:3x2x1:3");
     assert_eq!(summary["structure"]["cells"].as_array().unwrap().len(), 6);
-    assert_eq!(summary["primitives"]["count"], snapshot.database.len());
+    assert_eq!(summary["primitives"]["count"], snapshot.database().len());
     assert_eq!(summary["sizes"]["bytes"], snapshot.to_json_bytes().len());
     assert_eq!(summary["history"].as_array().unwrap().len(), 2);
     let total = summary["primitives"]["total_cost"].as_f64().unwrap();
-    assert!((total - snapshot.database.total_cost()).abs() < 1e-9 * total);
+    assert!((total - snapshot.database().total_cost()).abs() < 1e-9 * total);
 }
 
 /// The committed version-1 file keeps loading and re-serialises byte for byte: a change of format
@@ -536,9 +547,9 @@ fn the_committed_v1_fixture_still_loads_byte_for_byte() {
     }
     let bytes = std::fs::read(&path).unwrap();
     let snapshot = Snapshot::from_json_bytes(&bytes).unwrap();
-    assert_eq!(snapshot.id, "fixture-1");
-    assert_eq!(snapshot.created_at, "2026-12-13T00:00:00Z");
-    assert_eq!(snapshot.database.len(), 3);
+    assert_eq!(snapshot.id(), "fixture-1");
+    assert_eq!(snapshot.created_at(), "2026-12-13T00:00:00Z");
+    assert_eq!(snapshot.database().len(), 3);
     assert_eq!(snapshot.to_json_bytes(), bytes);
 }
 

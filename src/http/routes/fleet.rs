@@ -73,9 +73,9 @@ pub async fn upload(fleet: &Fleet, bytes: Vec<u8>) -> Result<Response, Problem> 
         Inserted::Created => StatusCode::CREATED,
         Inserted::Unchanged => StatusCode::OK,
     };
-    tracing::info!(snapshot = %entry.snapshot.id, ?inserted, "snapshot uploaded (fleet)");
+    tracing::info!(snapshot = %entry.snapshot.id(), ?inserted, "snapshot uploaded (fleet)");
     let mut response = (status, axum::Json(info(&entry, active.as_deref()))).into_response();
-    if let Ok(location) = HeaderValue::from_str(&format!("/snapshots/{}", entry.snapshot.id)) {
+    if let Ok(location) = HeaderValue::from_str(&format!("/snapshots/{}", entry.snapshot.id())) {
         response.headers_mut().insert(header::LOCATION, location);
     }
     Ok(response)
@@ -84,8 +84,8 @@ pub async fn upload(fleet: &Fleet, bytes: Vec<u8>) -> Result<Response, Problem> 
 /// `POST /snapshots/{id}/activate` on the fleet store: every replica follows.
 pub async fn activate(fleet: &Fleet, id: &str) -> Result<Response, Problem> {
     let entry = fleet.activate(id).await?;
-    tracing::info!(snapshot = %entry.snapshot.id, "snapshot activated fleet-wide");
-    Ok(axum::Json(info(&entry, Some(entry.snapshot.id.as_str()))).into_response())
+    tracing::info!(snapshot = %entry.snapshot.id(), "snapshot activated fleet-wide");
+    Ok(axum::Json(info(&entry, Some(entry.snapshot.id()))).into_response())
 }
 
 /// `POST /evolve` on the fleet store: queued in the database, run by whichever replica claims it.

@@ -31,7 +31,7 @@ pub async fn readyz(State(state): State<Arc<AppState>>) -> Result<Response, Prob
     let active = state.store.active().ok_or_else(Problem::not_ready)?;
     let mut body = json!({
         "status": "ready",
-        "snapshot": { "id": active.id, "checksum": active.checksum },
+        "snapshot": { "id": active.id(), "checksum": active.checksum() },
     });
     if let Some(fleet) = &state.fleet {
         // degraded, not unready: /generate still answers from the snapshot in memory
@@ -75,14 +75,14 @@ pub async fn metrics(State(state): State<Arc<AppState>>) -> Response {
     let entries = state.store.list();
     metrics::gauge!("evomotion_snapshots").set(entries.len() as f64);
     for entry in &entries {
-        let is_active = active.as_deref() == Some(entry.snapshot.id.as_str());
-        metrics::gauge!("evomotion_active_snapshot", "id" => entry.snapshot.id.clone())
+        let is_active = active.as_deref() == Some(entry.snapshot.id());
+        metrics::gauge!("evomotion_active_snapshot", "id" => entry.snapshot.id().to_string())
             .set(if is_active { 1.0 } else { 0.0 });
         if let Some(fleet) = &state.fleet {
             metrics::gauge!(
                 "evomotion_replica_active_snapshot",
                 "replica" => fleet.replica().to_owned(),
-                "id" => entry.snapshot.id.clone()
+                "id" => entry.snapshot.id().to_string()
             )
             .set(if is_active { 1.0 } else { 0.0 });
         }

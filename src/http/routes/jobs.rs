@@ -118,7 +118,7 @@ pub async fn jobs_create(
             None => state.store.active().ok_or_else(Problem::not_ready)?,
         };
     let spec = JobSpec {
-        from: source.id.clone(),
+        from: source.id().to_string(),
         generations,
         structure: structure.map(|s| s.to_string()),
         seed: body.seed.unwrap_or(0),

@@ -200,8 +200,8 @@ impl ReportCache {
         grid: [usize; 3],
     ) -> Result<Arc<Computed>, Problem> {
         let cell = self.cell(Key {
-            id: snapshot.id.clone(),
-            checksum: snapshot.checksum.clone(),
+            id: snapshot.id().to_string(),
+            checksum: snapshot.checksum().to_string(),
             grid,
         });
         if let Some(done) = cell.get() {
@@ -255,7 +255,7 @@ fn plot_url(id: &str, name: &str, grid: [usize; 3]) -> String {
 fn compute(snapshot: &Snapshot, grid: [usize; 3]) -> Result<Computed, ReportError> {
     let (mut report, plots) = snapshot_report(snapshot, grid)?;
     for plot in &mut report.plots {
-        plot.url = Some(plot_url(&snapshot.id, plot.name, grid));
+        plot.url = Some(plot_url(snapshot.id(), plot.name, grid));
     }
     // plain data: serialising cannot fail (serde_json writes a non-finite number as null)
     let json = serde_json::to_vec(&report).expect("a report serialises to JSON");

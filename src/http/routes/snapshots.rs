@@ -56,14 +56,14 @@ impl From<StoreError> for Problem {
 pub fn info(entry: &Entry, active_id: Option<&str>) -> Value {
     let s = &entry.snapshot;
     json!({
-        "id": s.id,
-        "created_at": s.created_at,
-        "parent_id": s.parent_id,
-        "checksum": s.checksum,
-        "structure": s.database.spec().to_string(),
-        "primitives": s.database.primitives().len(),
+        "id": s.id(),
+        "created_at": s.created_at(),
+        "parent_id": s.parent_id(),
+        "checksum": s.checksum(),
+        "structure": s.database().spec().to_string(),
+        "primitives": s.database().primitives().len(),
         "size_bytes": entry.size_bytes,
-        "active": active_id == Some(s.id.as_str()),
+        "active": active_id == Some(s.id()),
     })
 }
 
@@ -96,7 +96,7 @@ pub async fn snapshots_get(
             .map_err(|e| Problem::internal(&e))?
     };
     let mut body = info(&entry, active.as_deref());
-    body["description"] = json!(entry.snapshot.description);
+    body["description"] = json!(entry.snapshot.description());
     body["summary"] = summary;
     Ok(axum::Json(body).into_response())
 }
@@ -219,9 +219,9 @@ pub async fn snapshots_upload(
         Inserted::Created => StatusCode::CREATED,
         Inserted::Unchanged => StatusCode::OK,
     };
-    tracing::info!(snapshot = %entry.snapshot.id, ?inserted, size_bytes = size, %sha256, "snapshot uploaded");
+    tracing::info!(snapshot = %entry.snapshot.id(), ?inserted, size_bytes = size, %sha256, "snapshot uploaded");
     let mut response = (status, axum::Json(info(&entry, active.as_deref()))).into_response();
-    if let Ok(location) = HeaderValue::from_str(&format!("/snapshots/{}", entry.snapshot.id)) {
+    if let Ok(location) = HeaderValue::from_str(&format!("/snapshots/{}", entry.snapshot.id())) {
         response.headers_mut().insert(header::LOCATION, location);
     }
     Ok(response)
@@ -255,11 +255,11 @@ pub async fn snapshots_activate(
     let activated = tokio::task::spawn_blocking(move || store.activate(&id))
         .await
         .map_err(|e| Problem::internal(&e))??;
-    tracing::info!(snapshot = %activated.id, "snapshot activated");
-    let entry = state.store.get(&activated.id).ok_or_else(|| {
+    tracing::info!(snapshot = %activated.id(), "snapshot activated");
+    let entry = state.store.get(activated.id()).ok_or_else(|| {
         Problem::from(StoreError::NotFound {
-            id: activated.id.clone(),
+            id: activated.id().to_string(),
         })
     })?;
-    Ok(axum::Json(info(&entry, Some(activated.id.as_str()))).into_response())
+    Ok(axum::Json(info(&entry, Some(activated.id()))).into_response())
 }

@@ -40,7 +40,7 @@ fn json_case(
 async fn malformed_and_out_of_range_requests_are_4xx_problems() {
     let app = spawn_app().await;
     let t = covered_target(&app, 0);
-    let nv = app.state.store.active().unwrap().robot.joint_names.len();
+    let nv = app.state.store.active().unwrap().robot().joint_names.len();
     let invalid = "urn:evomotion:problem:invalid-request";
     let g = "/generate";
     let mut cases = vec![

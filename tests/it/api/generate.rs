@@ -8,8 +8,8 @@ use crate::api::helpers::spawn_app;
 /// A target the default snapshot covers: the condition of one of its primitives.
 pub fn covered_target(app: &crate::api::helpers::TestApp, index: usize) -> [f64; 3] {
     let active = app.state.store.active().expect("active snapshot");
-    let primitives = active.database.primitives();
-    primitives[index % primitives.len()].condition
+    let primitives = active.database().primitives();
+    primitives[index % primitives.len()].condition()
 }
 
 fn expected(app: &crate::api::helpers::TestApp, request: &Value) -> Value {
@@ -28,10 +28,10 @@ async fn generate_answers_the_motion_of_the_active_snapshot() {
     assert_eq!(answer.content_type, "application/json");
     let body = &answer.body;
     let active = app.state.store.active().unwrap();
-    assert_eq!(body["snapshot"]["id"], active.id);
-    assert_eq!(body["snapshot"]["checksum"], active.checksum);
+    assert_eq!(body["snapshot"]["id"], active.id());
+    assert_eq!(body["snapshot"]["checksum"], active.checksum());
     let joints = body["joint_names"].as_array().unwrap().len();
-    assert_eq!(joints, active.robot.joint_names.len());
+    assert_eq!(joints, active.robot().joint_names.len());
     let points = body["points"].as_array().unwrap();
     assert_eq!(points.len(), 51, "1 s at 50 Hz, both ends included");
     assert_eq!(points[0]["time_from_start"], 0.0);

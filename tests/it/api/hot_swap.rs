@@ -15,10 +15,10 @@ use crate::api::helpers::spawn_app;
 /// The default snapshot restructured to `spec` under a new id (same robot, other primitives).
 pub fn variant(base: &Snapshot, id: &str, spec: &str) -> Snapshot {
     let spec: StructureSpec = spec.parse().expect("structure spec");
-    let database = base.database.restructure(spec).expect("restructure");
+    let database = base.database().restructure(spec).expect("restructure");
     base.derive(
         Some(id.to_owned()),
-        format!("{} as {spec}", base.id),
+        format!("{} as {spec}", base.id()),
         database,
         None,
     )
@@ -61,7 +61,7 @@ async fn swapping_every_100_ms_under_4_clients_fails_and_tears_nothing() {
     let expected = Arc::new(expected);
     let requests = Arc::new(requests);
 
-    let base: &'static str = Box::leak(a.id.clone().into_boxed_str());
+    let base: &'static str = Box::leak(a.id().to_string().into_boxed_str());
     let swaps = Arc::new(AtomicUsize::new(0));
     let swapper = {
         let app = Arc::clone(&app);

@@ -53,7 +53,10 @@ async fn evolve_then_activate_then_generate_answers_from_the_evolved_snapshot() 
     // stored atomically as <id>.json, verifies, derives from the default
     let file = app.dir().join(format!("{evolved}.json"));
     let stored = evomotion::snapshot::Snapshot::load(&file).expect("evolved file verifies");
-    assert_eq!(stored.parent_id, Some(crate::api::helpers::base_id()));
+    assert_eq!(
+        stored.parent_id(),
+        Some(crate::api::helpers::base_id().as_str())
+    );
     let shown = app
         .get("/snapshots/{id}", &format!("/snapshots/{evolved}"))
         .await;
@@ -81,10 +84,7 @@ async fn evolve_then_activate_then_generate_answers_from_the_evolved_snapshot() 
         .await;
     assert_eq!(answer.status, 200, "{answer:#?}");
     assert_eq!(answer.body["snapshot"]["id"], evolved.as_str());
-    assert_eq!(
-        answer.body["snapshot"]["checksum"],
-        stored.checksum.as_str()
-    );
+    assert_eq!(answer.body["snapshot"]["checksum"], stored.checksum());
     assert_eq!(answer.body["provenance"]["structure"], "clustered:2x1x1:3");
     let listed = app.get("/snapshots", "/snapshots").await;
     let actives: Vec<_> = listed.body["snapshots"]

@@ -32,7 +32,7 @@ fn stored(app: &TestApp, id: &str) -> Arc<Snapshot> {
 fn store_type1(app: &TestApp) -> String {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("db_snapshots/clustered_type1.json");
     let snapshot = Snapshot::load(&path).expect("shipped type 1 snapshot loads");
-    let id = snapshot.id.clone();
+    let id = snapshot.id().to_string();
     app.state.store.insert(snapshot).expect("stored");
     id
 }
@@ -41,7 +41,7 @@ fn store_type1(app: &TestApp) -> String {
 /// direct generation (targets the reference cannot answer left out, as the report does).
 fn mean_rms(snapshot: &Snapshot, reference: &Snapshot, targets: &[[f64; 3]]) -> f64 {
     let duration = mean_duration(snapshot);
-    let start = reference.database.rest_posture();
+    let start = reference.database().rest_posture();
     let (mut sum, mut n) = (0.0, 0usize);
     for t in targets {
         let Ok(r) = generate(reference, &report_request(*t, duration, &start)) else {
@@ -83,7 +83,7 @@ async fn the_report_of_a_general_snapshot_is_its_own_row_with_similarity_zero() 
     let body = &answer.body;
 
     let snapshot = stored(&app, &id);
-    assert!(!snapshot.database.spec().is_clustered());
+    assert!(!snapshot.database().spec().is_clustered());
     let (lo, hi) = condition_box(&snapshot);
     let targets = validation_targets(lo, hi, GRID);
     let duration = mean_duration(&snapshot);
@@ -104,8 +104,8 @@ async fn the_report_of_a_general_snapshot_is_its_own_row_with_similarity_zero() 
         serde_json::to_value(&targets).unwrap()
     );
     assert_eq!(body["validation"]["grid"], json!(GRID));
-    assert_eq!(body["checksum"], snapshot.checksum.as_str());
-    let history = &snapshot.evolution.as_ref().expect("evolved").history;
+    assert_eq!(body["checksum"], snapshot.checksum());
+    let history = &snapshot.evolution().expect("evolved").history;
     assert!(!history.is_empty());
     assert_eq!(body["history"], serde_json::to_value(history).unwrap());
     // evolved primitives keep their human ancestor's subject, so the LOSO number exists
@@ -129,14 +129,14 @@ async fn a_clustered_snapshot_is_compared_with_its_primitives_as_the_general_str
         .derive(
             None,
             "reference".into(),
-            snapshot.database.restructure(general).unwrap(),
+            snapshot.database().restructure(general).unwrap(),
             None,
         )
         .unwrap();
     let reference_row = &body["similarity_reference"];
     assert_eq!(reference_row["kind"], "restructured");
     assert_eq!(reference_row["structure"], general.to_string());
-    assert_eq!(reference_row["primitives"], snapshot.database.len());
+    assert_eq!(reference_row["primitives"], snapshot.database().len());
 
     let (lo, hi) = condition_box(&snapshot);
     let targets = validation_targets(lo, hi, GRID);
@@ -165,9 +165,9 @@ async fn a_clustered_snapshot_is_compared_with_its_primitives_as_the_general_str
     );
     assert_eq!(
         body["row"]["structure"],
-        snapshot.database.spec().to_string()
+        snapshot.database().spec().to_string()
     );
-    assert_eq!(body["row"]["primitives"], snapshot.database.len());
+    assert_eq!(body["row"]["primitives"], snapshot.database().len());
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -208,10 +208,10 @@ async fn every_listed_plot_is_an_svg_with_its_title() {
     assert!(trajectories.contains(&id));
     // one rectangle per cell of the clustered snapshot
     let workspace = fetch("workspace").await;
-    assert!(workspace.matches("<rect").count() >= snapshot.database.cell_boxes().len());
+    assert!(workspace.matches("<rect").count() >= snapshot.database().cell_boxes().len());
     // the cost plot shows the snapshot's history, and only its own (the reference has none)
     let costs = fetch("costs").await;
-    assert!(costs.contains(&format!("{id} ({})", snapshot.database.spec())));
+    assert!(costs.contains(&format!("{id} ({})", snapshot.database().spec())));
     assert!(!costs.contains("reference"));
     assert!(!workspace.contains("reference"), "one workspace panel");
 }

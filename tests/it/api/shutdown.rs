@@ -24,7 +24,7 @@ const GRACE_SECS: u64 = 10;
 pub fn shipped_target() -> Value {
     let snapshot =
         evomotion::snapshot::Snapshot::load(&default_snapshot_path()).expect("shipped snapshot");
-    json!(snapshot.database.primitives()[0].condition)
+    json!(snapshot.database().primitives()[0].condition())
 }
 
 /// Starts an evolve job that runs until it is stopped and waits until it runs; returns its id.

@@ -105,7 +105,7 @@ fn numbered(n: usize) -> Vec<(String, Vec<u8>)> {
                 .derive(
                     Some(id.clone()),
                     format!("fleet test copy {i}"),
-                    base.database.clone(),
+                    base.database().clone(),
                     None,
                 )
                 .expect("derive");
@@ -389,7 +389,10 @@ async fn a_killed_replica_s_job_is_interrupted_within_the_lease_and_the_others_k
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_postgres_restart_under_load_fails_no_generate_and_admin_routes_recover() {
     let pg = Postgres::start();
-    let human = Snapshot::load(&shipped("human.json")).expect("shipped").id;
+    let human = Snapshot::load(&shipped("human.json"))
+        .expect("shipped")
+        .id()
+        .to_string();
     let [a, b, c] = three(&pg).await;
     let stop = Arc::new(AtomicBool::new(false));
     let tasks = load(&[&a, &b, &c], 1, Arc::clone(&stop));
@@ -537,13 +540,13 @@ async fn push_and_pull_round_trip_byte_for_byte_and_a_clashing_id_is_refused_by_
     let base = Snapshot::load(Path::new(file)).unwrap();
     let clash = base
         .derive(
-            Some(base.id.clone()),
+            Some(base.id().to_string()),
             "not the stored one".into(),
-            base.database.clone(),
+            base.database().clone(),
             None,
         )
         .unwrap();
-    assert_ne!(clash.checksum, base.checksum);
+    assert_ne!(clash.checksum(), base.checksum());
     let clash_path = out.path().join("clash.json");
     clash.save_atomic(&clash_path).unwrap();
     let (ok, _, err) = cli(&[
@@ -564,11 +567,7 @@ async fn push_and_pull_round_trip_byte_for_byte_and_a_clashing_id_is_refused_by_
     let lease = LEASE_SECS.to_string();
     let r = spawn_serve(dir, &["--store", &pg.url, "--job-lease-secs", &lease]).await;
     let (_, shown) = get(&r, &format!("/snapshots/{id}")).await;
-    assert_eq!(
-        shown["checksum"],
-        base.checksum.as_str(),
-        "the stored one is kept"
-    );
+    assert_eq!(shown["checksum"], base.checksum(), "the stored one is kept");
     assert!(
         r.logs()
             .contains("the store holds another snapshot with this id"),

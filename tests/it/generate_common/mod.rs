@@ -115,16 +115,17 @@ pub fn synthetic_primitives(model: &RobotModel) -> Vec<Primitive> {
         let trajectory = Trajectory::new(duration, samples).expect("valid trajectory");
         let condition_tip = tip_position(model, &mut data, &qf).expect("fk of the final posture");
         let cost = torque_cost(model, &mut data, &trajectory).expect("torque cost");
-        primitives.push(Primitive {
-            id: format!("syn-{index:02}"),
-            condition: [condition_tip[0], condition_tip[1], condition_tip[2]],
+        let primitive = Primitive::new(
+            format!("syn-{index:02}"),
+            [condition_tip[0], condition_tip[1], condition_tip[2]],
             trajectory,
-            origin: Origin::Human {
+            Origin::Human {
                 source: format!("SYN{:02}_grid_R_{}.csv", index % 6, index),
             },
             cost,
-            human: None,
-        });
+        )
+        .expect("valid primitive");
+        primitives.push(primitive);
     }
     primitives
 }
@@ -155,5 +156,5 @@ pub fn synthetic_snapshot(structure: &str) -> Snapshot {
 
 /// A shared model handle for tests that need one next to a snapshot.
 pub fn shared_model(snapshot: &Snapshot) -> Arc<RobotModel> {
-    Arc::clone(&snapshot.model)
+    Arc::clone(snapshot.model())
 }

@@ -11,7 +11,7 @@ use super::harness::{Server, Start, seeded_dir};
 fn covered_target() -> Value {
     let bytes = std::fs::read(crate::api::helpers::default_snapshot_path()).unwrap();
     let snapshot = evomotion::snapshot::Snapshot::from_json_bytes(&bytes).unwrap();
-    json!(snapshot.database.primitives()[0].condition)
+    json!(snapshot.database().primitives()[0].condition())
 }
 
 async fn generate_answers(server: &Server) {
