@@ -8,7 +8,10 @@
 //! - `evomotion_active_snapshot{id}` (gauge: 1 for the active snapshot, 0 for the others);
 //! - `evomotion_snapshots` (gauge: snapshots in the store);
 //! - `evomotion_batch_items_abandoned_total` (counter: batch items left uncomputed because their
-//!   request timed out or the client went away).
+//!   request timed out or the client went away);
+//! - `evomotion_compute_in_flight`, `evomotion_compute_waiting` (gauges: request computations
+//!   running under a `--generate-concurrency` permit, and waiting for one; see
+//!   [`super::compute`]).
 
 use std::sync::OnceLock;
 use std::time::Instant;

@@ -5,6 +5,7 @@
 //! [`Problem`]; every request takes the active snapshot once at its start.
 
 pub mod auth;
+pub mod compute;
 pub mod edge;
 pub mod json;
 pub mod metrics;

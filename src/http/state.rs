@@ -6,6 +6,7 @@ use axum::body::Bytes;
 use metrics_exporter_prometheus::PrometheusHandle;
 use tokio_util::sync::CancellationToken;
 
+use super::compute::Compute;
 use super::routes::report::{REPORT_CACHE_ENTRIES, REPORT_QUEUE, ReportCache};
 use crate::config::{Config, ConfigError};
 use crate::jobs::{JobError, JobRegistry, JobService, JobServiceOptions};
@@ -34,12 +35,9 @@ pub struct AppState {
     pub draining: std::sync::atomic::AtomicBool,
     /// Computed snapshot reports (`GET /snapshots/{id}/report`).
     pub reports: Arc<ReportCache>,
-    /// Admission to the `/generate` computation on the blocking pool
-    /// (`--generate-concurrency` permits, default cores + 1), so requests wait their turn in
-    /// order (first come, first served) instead of all sharing the cores at once, which stretches
-    /// every request and most of all the tail; it also bounds the blocking threads `/generate`
-    /// can hold.
-    pub compute: Arc<tokio::sync::Semaphore>,
+    /// The one admission to CPU work on the request path (`/generate`, `/generate/batch` items,
+    /// reports): `--generate-concurrency` permits, see [`Compute`].
+    pub compute: Arc<Compute>,
     /// Admission to receiving a snapshot upload (`--upload-concurrency` permits), so that only so
     /// many large bodies are read, written and verified at once.
     pub uploads: Arc<tokio::sync::Semaphore>,
@@ -197,9 +195,7 @@ impl AppState {
     ) -> Result<Self, StartupError> {
         let document: serde_json::Value = serde_yaml::from_str(OPENAPI_YAML)?;
         let openapi = Bytes::from(serde_json::to_vec(&document)?);
-        let compute = Arc::new(tokio::sync::Semaphore::new(
-            config.effective_generate_concurrency(),
-        ));
+        let compute = Arc::new(Compute::new(config.effective_generate_concurrency()));
         let uploads = Arc::new(tokio::sync::Semaphore::new(config.upload_concurrency));
         let streams = Arc::new(super::edge::StreamCaps::new(
             config.max_event_streams,

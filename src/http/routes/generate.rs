@@ -1,7 +1,6 @@
 //! `POST /generate` and `POST /generate/batch`.
 
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
 
 use axum::extract::State;
 use axum::http::{HeaderValue, StatusCode, header};
@@ -59,17 +58,11 @@ pub async fn generate_one(
     let snapshot = state.store.active().ok_or_else(Problem::not_ready)?;
     if state.config.generate_offload {
         // the answer is serialised here too: most of the CPU goes into the JSON of the points
-        let permit = Arc::clone(&state.compute)
-            .acquire_owned()
-            .await
+        let body = state
+            .compute
+            .run(move || generate(&snapshot, &request).map(|answer| serde_json::to_vec(&answer)))
+            .await??
             .map_err(|e| Problem::internal(&e))?;
-        let body = tokio::task::spawn_blocking(move || {
-            let _permit = permit;
-            generate(&snapshot, &request).map(|answer| serde_json::to_vec(&answer))
-        })
-        .await
-        .map_err(|e| Problem::internal(&e))??
-        .map_err(|e| Problem::internal(&e))?;
         let mut response = body.into_response();
         response.headers_mut().insert(
             header::CONTENT_TYPE,
@@ -85,8 +78,9 @@ pub async fn generate_one(
 /// Many requests, answered in order from one snapshot, each `{"ok": answer}` or
 /// `{"error": problem}` (a request the generator refuses); a request that does not have the shape
 /// of a generate request refuses the whole batch (422 naming its index), and so do answers that
-/// would hold more than [`MAX_BATCH_POINTS`] points in all. When the request times out or the
-/// client goes away, the remaining items are not computed (counted in [`ABANDONED_ITEMS_METRIC`]).
+/// would hold more than [`MAX_BATCH_POINTS`] points in all. Each item is computed under its own
+/// compute permit ([`crate::http::compute`]). When the request times out or the client goes away,
+/// the remaining items are not computed (counted in [`ABANDONED_ITEMS_METRIC`]).
 pub async fn generate_batch(
     State(state): State<Arc<AppState>>,
     Json(batch): Json<BatchRequest>,
@@ -112,92 +106,83 @@ pub async fn generate_batch(
         }
     }
     let snapshot = state.store.active().ok_or_else(Problem::not_ready)?;
-    // dropping this handler (request timeout, client gone) drops the guard, which stops the
-    // blocking work before its next item instead of computing answers nobody reads
-    let abandoned = Arc::new(AtomicBool::new(false));
-    let _guard = AbandonOnDrop(Arc::clone(&abandoned));
-    let ended = tokio::task::spawn_blocking(move || {
-        // each answer is serialised as soon as it is made, so the batch holds its JSON only
-        let mut body = Vec::with_capacity(64 * 1024);
-        body.extend_from_slice(b"{\"results\":[");
-        let mut points = 0usize;
-        for (i, request) in requests.iter().enumerate() {
-            if abandoned.load(Ordering::Relaxed) {
-                let skipped = count - i;
-                metrics::counter!(ABANDONED_ITEMS_METRIC).increment(skipped as u64);
-                tracing::info!(
-                    done = i,
-                    skipped,
-                    "batch abandoned: its request timed out or its client went away"
-                );
-                return BatchEnd::Abandoned;
+    // dropping this handler (request timeout, client gone) drops the guard, which counts the
+    // items not yet computed; the item under way finishes on the blocking pool (with its permit)
+    let mut left = Unfinished(count);
+    // each answer is serialised as soon as it is made, so the batch holds its JSON only
+    let mut body = Vec::with_capacity(64 * 1024);
+    body.extend_from_slice(b"{\"results\":[");
+    let mut points = 0usize;
+    for (i, request) in requests.into_iter().enumerate() {
+        let snapshot = Arc::clone(&snapshot);
+        // one permit per item (see crate::http::compute): the batch queues again for each
+        let computed = state
+            .compute
+            .run(move || batch_item(i, &snapshot, &request))
+            .await;
+        let (item_points, item) = match computed {
+            Ok((item_points, Ok(item))) => (item_points, item),
+            // a failure, not an abandonment: nothing is counted as skipped
+            Ok((_, Err(e))) => {
+                left.0 = 0;
+                return Err(Problem::internal(&e));
             }
-            if i > 0 {
-                body.push(b',');
+            Err(problem) => {
+                left.0 = 0;
+                return Err(problem);
             }
-            let written = match generate(&snapshot, request) {
-                Ok(answer) => {
-                    points += answer.points.len();
-                    if points > MAX_BATCH_POINTS {
-                        return BatchEnd::TooManyPoints { index: i, points };
-                    }
-                    serde_json::to_writer(&mut body, &BatchOk { ok: &answer })
-                }
-                Err(e) => {
-                    let problem = Problem::from(e);
-                    if let Some(cause) = &problem.cause {
-                        tracing::error!(index = i, cause, "batch item failed");
-                    }
-                    serde_json::to_writer(&mut body, &BatchErr { error: &problem })
-                }
-            };
-            if let Err(e) = written {
-                return BatchEnd::Failed(e);
-            }
+        };
+        left.0 -= 1;
+        points += item_points;
+        if points > MAX_BATCH_POINTS {
+            left.0 = 0;
+            return Err(Problem::invalid_request(format!(
+                "the batch's answers would hold more than {MAX_BATCH_POINTS} trajectory points \
+                 in all (requests[0..={i}] make {points}); split the batch or lower rate_hz or \
+                 duration"
+            ))
+            .with_extension("index", json!(i))
+            .with_extension("max_points", json!(MAX_BATCH_POINTS)));
         }
-        body.extend_from_slice(b"]}");
-        BatchEnd::Done(body)
-    })
-    .await
-    .map_err(|e| Problem::internal(&e))?;
-    match ended {
-        BatchEnd::Done(body) => {
-            let mut response = body.into_response();
-            response.headers_mut().insert(
-                header::CONTENT_TYPE,
-                HeaderValue::from_static("application/json"),
-            );
-            Ok(response)
+        if i > 0 {
+            body.push(b',');
         }
-        BatchEnd::TooManyPoints { index, points } => Err(Problem::invalid_request(format!(
-            "the batch's answers would hold more than {MAX_BATCH_POINTS} trajectory points in all \
-             (requests[0..={index}] make {points}); split the batch or lower rate_hz or duration"
-        ))
-        .with_extension("index", json!(index))
-        .with_extension("max_points", json!(MAX_BATCH_POINTS))),
-        BatchEnd::Failed(e) => Err(Problem::internal(&e)),
-        // only once the guard is dropped, i.e. when nobody awaits this any more
-        BatchEnd::Abandoned => Err(Problem::internal(&std::io::Error::other(
-            "batch abandoned while awaited",
-        ))),
+        body.extend_from_slice(&item);
+    }
+    body.extend_from_slice(b"]}");
+    let mut response = body.into_response();
+    response.headers_mut().insert(
+        header::CONTENT_TYPE,
+        HeaderValue::from_static("application/json"),
+    );
+    Ok(response)
+}
+
+/// One batch item, computed and serialised: its answer's point count (0 for a refusal) and its
+/// JSON, `{"ok": answer}` or `{"error": problem}`.
+fn batch_item(
+    index: usize,
+    snapshot: &crate::snapshot::Snapshot,
+    request: &GenerateRequest,
+) -> (usize, Result<Vec<u8>, serde_json::Error>) {
+    match generate(snapshot, request) {
+        Ok(answer) => (
+            answer.points.len(),
+            serde_json::to_vec(&BatchOk { ok: &answer }),
+        ),
+        Err(e) => {
+            let problem = Problem::from(e);
+            if let Some(cause) = &problem.cause {
+                tracing::error!(index, cause, "batch item failed");
+            }
+            (0, serde_json::to_vec(&BatchErr { error: &problem }))
+        }
     }
 }
 
 /// Most trajectory points the answers of one batch may hold in all (ten full-size answers), so a
 /// small request cannot make the service build gigabytes of JSON.
 pub const MAX_BATCH_POINTS: usize = 10 * crate::generate::LIMITS.max_points;
-
-/// How the blocking part of a batch ended.
-enum BatchEnd {
-    /// The whole answer body.
-    Done(Vec<u8>),
-    /// The points budget ran out at item `index`.
-    TooManyPoints { index: usize, points: usize },
-    /// An answer did not serialise.
-    Failed(serde_json::Error),
-    /// Nobody awaits the answer any more.
-    Abandoned,
-}
 
 #[derive(serde::Serialize)]
 struct BatchOk<'a> {
@@ -212,11 +197,19 @@ struct BatchErr<'a> {
 /// Counter of batch items left uncomputed because their request timed out or the client went away.
 pub const ABANDONED_ITEMS_METRIC: &str = "evomotion_batch_items_abandoned_total";
 
-/// Sets its flag when dropped (see [`generate_batch`]).
-struct AbandonOnDrop(Arc<AtomicBool>);
+/// The items of a batch not yet computed; counted in [`ABANDONED_ITEMS_METRIC`] if the batch is
+/// dropped before they are (see [`generate_batch`]).
+struct Unfinished(usize);
 
-impl Drop for AbandonOnDrop {
+impl Drop for Unfinished {
     fn drop(&mut self) {
-        self.0.store(true, Ordering::Relaxed);
+        let skipped = self.0;
+        if skipped > 0 {
+            metrics::counter!(ABANDONED_ITEMS_METRIC).increment(skipped as u64);
+            tracing::info!(
+                skipped,
+                "batch abandoned: its request timed out or its client went away"
+            );
+        }
     }
 }

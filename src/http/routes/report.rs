@@ -1,6 +1,7 @@
 //! `GET /snapshots/{id}/report` (JSON) and `GET /snapshots/{id}/report/plots/{name}` (SVG): the
-//! report of one snapshot ([`crate::report::snapshot_report`]), computed on tokio's blocking pool,
-//! one computation at a time, and cached per snapshot id, checksum and grid.
+//! report of one snapshot ([`crate::report::snapshot_report`]), computed under the compute
+//! admission ([`Compute::run_long`]: one report at a time, holding one of the
+//! `--generate-concurrency` permits), and cached per snapshot id, checksum and grid.
 //!
 //! The cache holds at most [`REPORT_CACHE_ENTRIES`] reports (least recently used out first). A
 //! request for a report being computed waits for that computation instead of starting its own; a
@@ -16,8 +17,9 @@ use axum::extract::{Query, State};
 use axum::http::{HeaderValue, StatusCode, Uri, header};
 use axum::response::{IntoResponse, Response};
 use serde_json::json;
-use tokio::sync::{OnceCell, Semaphore};
+use tokio::sync::OnceCell;
 
+use crate::http::compute::Compute;
 use crate::http::json::Path;
 use crate::http::problem::{Problem, types};
 use crate::http::state::AppState;
@@ -109,7 +111,6 @@ struct Entries {
 pub struct ReportCache {
     entries: Mutex<Entries>,
     capacity: usize,
-    permits: Semaphore,
     computations: AtomicU64,
     waiting: Arc<AtomicUsize>,
     queue: usize,
@@ -131,7 +132,6 @@ impl ReportCache {
         Self {
             entries: Mutex::new(Entries::default()),
             capacity: capacity.max(1),
-            permits: Semaphore::new(1),
             computations: AtomicU64::new(0),
             waiting: Arc::new(AtomicUsize::new(0)),
             queue,
@@ -196,6 +196,7 @@ impl ReportCache {
     /// computed now on the blocking pool.
     async fn get(
         self: &Arc<Self>,
+        admission: &Arc<Compute>,
         snapshot: Arc<Snapshot>,
         grid: [usize; 3],
     ) -> Result<Arc<Computed>, Problem> {
@@ -221,19 +222,18 @@ impl ReportCache {
             .with_header(header::RETRY_AFTER, HeaderValue::from(RETRY_AFTER_SECS)));
         };
         let cache = Arc::clone(self);
+        let admission = Arc::clone(admission);
         // a task of its own, so a computation outlives a requester that gives up
         let task = tokio::spawn(async move {
             let _place = place;
             cell.get_or_try_init(|| async {
-                let _permit = cache
-                    .permits
-                    .acquire()
-                    .await
-                    .map_err(|e| Problem::internal(&e))?;
-                cache.computations.fetch_add(1, Ordering::Relaxed);
-                let computed = tokio::task::spawn_blocking(move || compute(&snapshot, grid))
-                    .await
-                    .map_err(|e| Problem::internal(&e))??;
+                let counter = Arc::clone(&cache);
+                let computed = admission
+                    .run_long(move || {
+                        counter.computations.fetch_add(1, Ordering::Relaxed);
+                        compute(&snapshot, grid)
+                    })
+                    .await??;
                 Ok::<_, Problem>(Arc::new(computed))
             })
             .await
@@ -320,7 +320,7 @@ pub async fn snapshots_report(
 ) -> Result<Response, Problem> {
     let grid = grid_of(&uri)?;
     let snapshot = stored(&state, id)?;
-    let computed = state.reports.get(snapshot, grid).await?;
+    let computed = state.reports.get(&state.compute, snapshot, grid).await?;
     let mut response = computed.json.clone().into_response();
     response.headers_mut().insert(
         header::CONTENT_TYPE,
@@ -344,7 +344,7 @@ pub async fn snapshots_report_plot(
         ))
         .with_extension("plots", json!(PLOT_NAMES)));
     }
-    let computed = state.reports.get(snapshot, grid).await?;
+    let computed = state.reports.get(&state.compute, snapshot, grid).await?;
     let plot = computed
         .plots
         .iter()
@@ -424,8 +424,9 @@ mod tests {
         let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("db_snapshots/human.json");
         let snapshot = Arc::new(Snapshot::load(&path).expect("shipped snapshot"));
         let open = Arc::new(ReportCache::new(4, 1));
+        let admission = Arc::new(Compute::new(2));
         let done = open
-            .get(Arc::clone(&snapshot), [1, 1, 1])
+            .get(&admission, Arc::clone(&snapshot), [1, 1, 1])
             .await
             .expect("computed");
         assert_eq!(open.computations(), 1);
@@ -437,7 +438,7 @@ mod tests {
         // hold the only place: an uncached report is refused, the cached one is served
         let held = open.place().expect("a free place");
         let refused = open
-            .get(Arc::clone(&snapshot), [2, 1, 1])
+            .get(&admission, Arc::clone(&snapshot), [2, 1, 1])
             .await
             .unwrap_err();
         assert_eq!(refused.status, StatusCode::TOO_MANY_REQUESTS);
@@ -449,12 +450,14 @@ mod tests {
                 .any(|(h, _)| h == header::RETRY_AFTER)
         );
         let again = open
-            .get(Arc::clone(&snapshot), [1, 1, 1])
+            .get(&admission, Arc::clone(&snapshot), [1, 1, 1])
             .await
             .expect("cached");
         assert!(Arc::ptr_eq(&done, &again));
         drop(held);
-        open.get(snapshot, [2, 1, 1]).await.expect("a place again");
+        open.get(&admission, snapshot, [2, 1, 1])
+            .await
+            .expect("a place again");
         assert_eq!(open.computations(), 2);
     }
 }

@@ -181,3 +181,65 @@ async fn concurrent_requests_beyond_the_compute_permits_wait_their_turn_and_all_
     // every permit came back
     assert_eq!(app.state.compute.available_permits(), 1);
 }
+
+/// Issue 13: `/generate/batch` used to run all its items on the blocking pool without a compute
+/// permit (up to 256 items outside `--generate-concurrency`); each item now waits for one.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn regression_13_batch_items_wait_for_a_compute_permit() {
+    let app = crate::api::helpers::spawn_app_in(crate::api::helpers::snapshot_dir(), |c| {
+        c.generate_concurrency = 1;
+    })
+    .await;
+    let compute = std::sync::Arc::clone(&app.state.compute);
+    assert_eq!(compute.capacity(), 1);
+    // hold the only permit with work that ends when told to
+    let (release, held) = std::sync::mpsc::channel::<()>();
+    let holder = {
+        let compute = std::sync::Arc::clone(&compute);
+        tokio::spawn(async move { compute.run(move || held.recv().is_ok()).await })
+    };
+    let deadline = std::time::Duration::from_secs(30);
+    let until = |what: &'static str, check: Box<dyn Fn() -> bool + Send>| async move {
+        tokio::time::timeout(deadline, async {
+            while !check() {
+                tokio::task::yield_now().await;
+            }
+        })
+        .await
+        .unwrap_or_else(|_| panic!("{what} within {deadline:?}"));
+    };
+    let c = std::sync::Arc::clone(&compute);
+    until("the holder runs", Box::new(move || c.in_flight() == 1)).await;
+
+    let requests: Vec<Value> = (0..4)
+        .map(|i| json!({ "target": covered_target(&app, i), "duration": 1.0, "rate_hz": 20.0 }))
+        .collect();
+    let batch = {
+        let client = app.client.clone();
+        let url = app.url("/generate/batch");
+        let body = json!({ "requests": requests });
+        tokio::spawn(async move {
+            let answer = client.post(url).json(&body).send().await.expect("sent");
+            let status = answer.status().as_u16();
+            (status, answer.json::<Value>().await.expect("json"))
+        })
+    };
+    // the batch's first item queues for the permit and nothing of it runs
+    let c = std::sync::Arc::clone(&compute);
+    until("a batch item waits", Box::new(move || c.waiting() == 1)).await;
+    assert_eq!(compute.in_flight(), 1, "only the holder runs");
+    assert!(!batch.is_finished(), "no answer while the permit is held");
+
+    release.send(()).expect("the holder listens");
+    assert!(holder.await.expect("task").expect("work"));
+    let (status, body) = batch.await.expect("batch task");
+    assert_eq!(status, 200, "{body:#?}");
+    let results = body["results"].as_array().expect("results");
+    assert_eq!(results.len(), requests.len());
+    for (request, result) in requests.iter().zip(results) {
+        assert_eq!(result["ok"], expected(&app, request));
+    }
+    assert_eq!(compute.peak_in_flight(), 1, "never beyond the one permit");
+    assert_eq!(compute.available_permits(), 1);
+    assert_eq!(compute.waiting(), 0);
+}
