@@ -10,6 +10,7 @@ pub mod edge;
 pub mod json;
 pub mod metrics;
 pub mod problem;
+pub mod reports;
 pub mod routes;
 pub mod state;
 

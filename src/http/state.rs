@@ -7,7 +7,7 @@ use metrics_exporter_prometheus::PrometheusHandle;
 use tokio_util::sync::CancellationToken;
 
 use super::compute::Compute;
-use super::routes::report::{REPORT_CACHE_ENTRIES, REPORT_QUEUE, ReportCache};
+use super::reports::{REPORT_CACHE_ENTRIES, REPORT_QUEUE, ReportCache};
 use crate::config::{Config, ConfigError};
 use crate::jobs::{JobError, JobRegistry, JobService, JobServiceOptions};
 use crate::snapshot::store::{DirLock, SnapshotStore, StoreError};
