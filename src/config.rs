@@ -123,11 +123,6 @@ pub struct Config {
     #[arg(long, env = "EVOMOTION_DRAIN_SECS", default_value_t = 0)]
     pub drain_secs: u64,
 
-    /// Run each `POST /generate` on tokio's blocking pool (`true`, the default; benches/README.md
-    /// has the throughput of both) or inline on the async worker that received it (`false`).
-    #[arg(long, env = "EVOMOTION_GENERATE_OFFLOAD", default_value_t = true, action = clap::ArgAction::Set)]
-    pub generate_offload: bool,
-
     /// How many CPU-bound request computations (`/generate`, `/generate/batch` items, reports) run
     /// at once (default 0: one more than the cores). The rest wait in arrival order.
     #[arg(long, env = "EVOMOTION_GENERATE_CONCURRENCY", default_value_t = 0)]
@@ -285,7 +280,6 @@ impl Config {
             header_timeout_secs: DEFAULT_HEADER_TIMEOUT_SECS,
             shutdown_grace_secs: DEFAULT_SHUTDOWN_GRACE_SECS,
             drain_secs: 0,
-            generate_offload: true,
             generate_concurrency: 0,
             max_connections: 0,
             max_event_streams: 256,
@@ -424,7 +418,6 @@ impl Config {
             "header_timeout_secs": self.header_timeout_secs,
             "shutdown_grace_secs": self.shutdown_grace_secs,
             "drain_secs": self.drain_secs,
-            "generate_offload": self.generate_offload,
             "generate_concurrency": self.effective_generate_concurrency(),
             "max_connections": self.max_connections,
             "max_event_streams": self.max_event_streams,

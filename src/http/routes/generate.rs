@@ -50,29 +50,26 @@ impl From<GenerateError> for Problem {
     }
 }
 
-/// One motion for one target, from the active snapshot.
+/// One motion for one target, from the active snapshot, computed under the compute admission
+/// ([`crate::http::compute`]).
 pub async fn generate_one(
     State(state): State<Arc<AppState>>,
     Json(request): Json<GenerateRequest>,
 ) -> Result<Response, Problem> {
     let snapshot = state.store.active().ok_or_else(Problem::not_ready)?;
-    if state.config.generate_offload {
-        // the answer is serialised here too: most of the CPU goes into the JSON of the points
-        let body = state
-            .compute
-            .run(move || generate(&snapshot, &request).map(|answer| serde_json::to_vec(&answer)))
-            .await??
-            .map_err(|e| Problem::internal(&e))?;
-        let mut response = body.into_response();
-        response.headers_mut().insert(
-            header::CONTENT_TYPE,
-            HeaderValue::from_static("application/json"),
-        );
-        return Ok(response);
-    }
-    // inline: saves the hop to the blocking pool, but holds an async worker (benches/README.md)
-    let answer = generate(&snapshot, &request)?;
-    Ok(axum::Json(answer).into_response())
+    // the answer is serialised on the blocking pool too: most of the CPU goes into the JSON of
+    // the points
+    let body = state
+        .compute
+        .run(move || generate(&snapshot, &request).map(|answer| serde_json::to_vec(&answer)))
+        .await??
+        .map_err(|e| Problem::internal(&e))?;
+    let mut response = body.into_response();
+    response.headers_mut().insert(
+        header::CONTENT_TYPE,
+        HeaderValue::from_static("application/json"),
+    );
+    Ok(response)
 }
 
 /// Many requests, answered in order from one snapshot, each `{"ok": answer}` or
