@@ -29,7 +29,7 @@
 //! Cost: per iteration one forward-kinematics pass and three frame Jacobians, then an `nv × nv`
 //! Cholesky solve; no allocation after [`Retargeter::new`].
 
-use nalgebra::{DMatrix, DVector, Vector3};
+use nalgebra::{Cholesky, DMatrix, DVector, Vector3};
 
 use super::DemosError;
 use super::dataset::{Arm, TrialFrames, TrialInfo};
@@ -660,7 +660,13 @@ impl<'m> Retargeter<'m> {
                     b[j] = fixed_step[j];
                 }
             }
-            cholesky_solve(a, b);
+            // nalgebra's Cholesky in the work matrix's own storage (no allocation); a pivot that is
+            // not positive is replaced by 1e-300, so the factorisation always succeeds
+            let factor =
+                Cholesky::new_with_substitute(std::mem::replace(a, DMatrix::zeros(0, 0)), 1e-300)
+                    .expect("with a positive substitute pivot the factorisation succeeds");
+            factor.solve_mut(b);
+            *a = factor.unpack_dirty();
             let mut hit = false;
             for j in 0..nv {
                 if self.fixed[j] {
@@ -682,40 +688,5 @@ impl<'m> Retargeter<'m> {
                 return;
             }
         }
-    }
-}
-
-/// Solves `A x = b` in place for symmetric positive definite `A` (Cholesky, lower factor stored in
-/// `A`); `b` becomes `x`.
-fn cholesky_solve(a: &mut DMatrix<f64>, b: &mut DVector<f64>) {
-    let n = b.len();
-    for j in 0..n {
-        let mut d = a[(j, j)];
-        for k in 0..j {
-            d -= a[(j, k)] * a[(j, k)];
-        }
-        let d = d.max(1e-300).sqrt();
-        a[(j, j)] = d;
-        for i in (j + 1)..n {
-            let mut s = a[(i, j)];
-            for k in 0..j {
-                s -= a[(i, k)] * a[(j, k)];
-            }
-            a[(i, j)] = s / d;
-        }
-    }
-    for i in 0..n {
-        let mut s = b[i];
-        for k in 0..i {
-            s -= a[(i, k)] * b[k];
-        }
-        b[i] = s / a[(i, i)];
-    }
-    for i in (0..n).rev() {
-        let mut s = b[i];
-        for k in (i + 1)..n {
-            s -= a[(k, i)] * b[k];
-        }
-        b[i] = s / a[(i, i)];
     }
 }

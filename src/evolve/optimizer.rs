@@ -8,7 +8,7 @@
 //! 2. the *active set* holds the variables on a bound whose gradient points out of the box (and the
 //!    fixed ones, `lower == upper`); they stay put;
 //! 3. solve `(H_FF + λ·D_FF) d_F = −g_F` on the free variables (`D = diag H`, Marquardt scaling) by an
-//!    in-place Cholesky factorisation, project `z + d` onto the box, and accept the step if the actual
+//!    Cholesky factorisation (nalgebra's, in the workspace's storage), project `z + d` onto the box, and accept the step if the actual
 //!    decrease is at least 10⁻⁴ of the decrease the quadratic model predicts for the *projected* step;
 //! 4. on acceptance shrink λ (Nielsen's rule), on rejection grow it.
 //!
@@ -20,7 +20,7 @@
 //! Cost per iteration: one residual + Jacobian evaluation per trial point and an O(n³) solve. After
 //! [`OptimizerWorkspace::new`] nothing allocates.
 
-use nalgebra::DMatrix;
+use nalgebra::{Cholesky, DMatrix, DVectorViewMut};
 
 use super::EvolveError;
 
@@ -106,8 +106,9 @@ pub struct OptimizerWorkspace {
     normal: DMatrix<f64>,
     gradient: Vec<f64>,
     free: Vec<usize>,
-    /// Reduced system matrix, row-major, free × free.
-    reduced: Vec<f64>,
+    /// Reduced system: the free × free block of the damped normal matrix, bordered by the identity
+    /// for the variables on a bound (n × n, so its size never changes; the factor overwrites it).
+    reduced: DMatrix<f64>,
     reduced_rhs: Vec<f64>,
     step: Vec<f64>,
     trial: Vec<f64>,
@@ -125,7 +126,7 @@ impl OptimizerWorkspace {
             normal: DMatrix::zeros(variables, variables),
             gradient: vec![0.0; variables],
             free: Vec::with_capacity(variables),
-            reduced: vec![0.0; variables * variables],
+            reduced: DMatrix::zeros(variables, variables),
             reduced_rhs: vec![0.0; variables],
             step: vec![0.0; variables],
             trial: vec![0.0; variables],
@@ -337,59 +338,46 @@ fn predicted_decrease(h: &DMatrix<f64>, g: &[f64], s: &[f64]) -> f64 {
     -(lin + 0.5 * quad)
 }
 
-/// Solves `(H_FF + λ·max(diag H, floor)) d = −g_F` into `reduced_rhs`; false if not positive definite.
+/// Solves `(H_FF + λ·max(diag H, floor)) d = −g_F` into `reduced_rhs[..free]`; false if not
+/// positive definite.
 fn reduced_solve(ws: &mut OptimizerWorkspace, lambda: f64, diag_floor: f64) -> bool {
     let nf = ws.free.len();
+    ws.reduced.fill(0.0);
     for (a, &i) in ws.free.iter().enumerate() {
         for (b, &j) in ws.free.iter().enumerate() {
-            ws.reduced[a * nf + b] = ws.normal[(i, j)];
+            ws.reduced[(a, b)] = ws.normal[(i, j)];
         }
         // a tiny ridge keeps an exactly singular H (a variable the residuals ignore) solvable
         let d = ws.normal[(i, i)].max(diag_floor);
-        ws.reduced[a * nf + a] += lambda * d + diag_floor;
+        ws.reduced[(a, a)] += lambda * d + diag_floor;
         ws.reduced_rhs[a] = -ws.gradient[i];
     }
-    cholesky_solve(&mut ws.reduced[..nf * nf], nf, &mut ws.reduced_rhs[..nf])
+    // the bound variables: identity rows with a zero right-hand side, after the free block, so
+    // the free block factors exactly as it would alone
+    for a in nf..ws.reduced.nrows() {
+        ws.reduced[(a, a)] = 1.0;
+        ws.reduced_rhs[a] = 0.0;
+    }
+    cholesky_solve(&mut ws.reduced, &mut ws.reduced_rhs)
 }
 
-/// In-place Cholesky factorisation of the row-major symmetric `a` (n × n) and solve of `a x = b`
-/// (x overwrites b). Returns false if `a` is not numerically positive definite.
-fn cholesky_solve(a: &mut [f64], n: usize, b: &mut [f64]) -> bool {
-    for j in 0..n {
-        let mut d = a[j * n + j];
-        for k in 0..j {
-            d -= a[j * n + k] * a[j * n + k];
+/// Solves `a x = b` for symmetric `a` with nalgebra's [`Cholesky`] (x overwrites b). Returns false
+/// if `a` is not numerically positive definite. The factor is computed in `a`'s own storage and
+/// handed back, so nothing allocates, except after a refusal (which rebuilds `a`).
+fn cholesky_solve(a: &mut DMatrix<f64>, b: &mut [f64]) -> bool {
+    let n = a.nrows();
+    match Cholesky::new(std::mem::replace(a, DMatrix::zeros(0, 0))) {
+        Some(factor) => {
+            factor.solve_mut(&mut DVectorViewMut::from_slice(b, n));
+            let finite = factor.l_dirty().diagonal().iter().all(|d| d.is_finite());
+            *a = factor.unpack_dirty();
+            finite && b.iter().all(|v| v.is_finite())
         }
-        if d.is_nan() || d <= 0.0 || !d.is_finite() {
-            return false;
-        }
-        let d = d.sqrt();
-        a[j * n + j] = d;
-        for i in (j + 1)..n {
-            let mut s = a[i * n + j];
-            for k in 0..j {
-                s -= a[i * n + k] * a[j * n + k];
-            }
-            a[i * n + j] = s / d;
+        None => {
+            *a = DMatrix::zeros(n, n);
+            false
         }
     }
-    // forward: L y = b
-    for i in 0..n {
-        let mut s = b[i];
-        for k in 0..i {
-            s -= a[i * n + k] * b[k];
-        }
-        b[i] = s / a[i * n + i];
-    }
-    // backward: Lᵀ x = y
-    for i in (0..n).rev() {
-        let mut s = b[i];
-        for k in (i + 1)..n {
-            s -= a[k * n + i] * b[k];
-        }
-        b[i] = s / a[i * n + i];
-    }
-    true
 }
 
 #[cfg(test)]
@@ -629,13 +617,17 @@ mod tests {
 
     #[test]
     fn cholesky_solve_solves_a_spd_system_and_rejects_an_indefinite_one() {
-        let mut a = [4.0, 2.0, 2.0, 3.0];
+        let mut a = DMatrix::from_row_slice(2, 2, &[4.0, 2.0, 2.0, 3.0]);
         let mut b = [2.0, 1.0];
-        assert!(cholesky_solve(&mut a, 2, &mut b));
+        assert!(cholesky_solve(&mut a, &mut b));
         // [[4,2],[2,3]] x = [2,1] → x = [0.5, 0]
         assert!((b[0] - 0.5).abs() < 1e-15 && b[1].abs() < 1e-15);
-        let mut c = [1.0, 2.0, 2.0, 1.0];
+        assert_eq!(a.shape(), (2, 2), "the storage is handed back");
+        let mut c = DMatrix::from_row_slice(2, 2, &[1.0, 2.0, 2.0, 1.0]);
         let mut d = [1.0, 1.0];
-        assert!(!cholesky_solve(&mut c, 2, &mut d));
+        assert!(!cholesky_solve(&mut c, &mut d));
+        assert_eq!(c.shape(), (2, 2), "the storage is rebuilt after a refusal");
+        let mut e = DMatrix::from_row_slice(2, 2, &[f64::INFINITY, 0.0, 0.0, 1.0]);
+        assert!(!cholesky_solve(&mut e, &mut [1.0, 1.0]));
     }
 }
