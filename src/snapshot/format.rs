@@ -31,8 +31,8 @@
 //! whitespace and key order do not enter the checksum.
 
 use std::fmt::Write as _;
-use std::time::{SystemTime, UNIX_EPOCH};
 
+use jiff::Timestamp;
 use nalgebra::DMatrix;
 use serde::ser::SerializeSeq;
 use serde::{Deserialize, Serialize, Serializer};
@@ -254,115 +254,33 @@ pub fn check_id(id: &str) -> Result<(), String> {
 
 /// The current time as RFC 3339 UTC with whole seconds, e.g. `2026-12-13T04:12:25Z`.
 pub fn now_rfc3339() -> String {
-    let secs = SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map(|d| d.as_secs())
-        .unwrap_or(0);
-    rfc3339_from_unix(secs)
+    Timestamp::from_second(Timestamp::now().as_second())
+        .unwrap_or(Timestamp::UNIX_EPOCH)
+        .to_string()
 }
 
-/// RFC 3339 UTC text of a Unix time in whole seconds.
+/// RFC 3339 UTC text of a Unix time in whole seconds (times beyond year 9999 are written as the
+/// last second jiff represents).
 pub fn rfc3339_from_unix(secs: u64) -> String {
-    let days = (secs / 86_400) as i64;
-    let rem = secs % 86_400;
-    let (y, m, d) = civil_from_days(days);
-    format!(
-        "{y:04}-{m:02}-{d:02}T{:02}:{:02}:{:02}Z",
-        rem / 3600,
-        rem / 60 % 60,
-        rem % 60
-    )
+    i64::try_from(secs)
+        .ok()
+        .and_then(|secs| Timestamp::from_second(secs).ok())
+        .unwrap_or(Timestamp::MAX)
+        .to_string()
 }
 
-/// Proleptic Gregorian date of a day count since 1970-01-01 (era arithmetic on 400-year cycles).
-fn civil_from_days(days: i64) -> (i64, u32, u32) {
-    let z = days + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z.rem_euclid(146_097);
-    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let d = (doy - (153 * mp + 2) / 5 + 1) as u32;
-    let m = if mp < 10 { mp + 3 } else { mp - 9 } as u32;
-    let y = yoe + era * 400 + i64::from(m <= 2);
-    (y, m, d)
-}
-
-/// Checks RFC 3339 UTC: `YYYY-MM-DDTHH:MM:SS[.fraction]Z` with valid ranges (leap second 60 allowed).
+/// Checks RFC 3339 UTC: `YYYY-MM-DDTHH:MM:SS[.fraction]Z` with valid ranges (parsed by jiff's
+/// `strtime`, so a date that does not exist, such as February 30, is refused).
 ///
 /// # Errors
-/// The problem, in words.
+/// The problem, in words (jiff's reason included).
 pub fn check_rfc3339_utc(text: &str) -> Result<(), String> {
-    let bad = || {
-        Err(format!(
-            "{text:?} is not an RFC 3339 UTC time like 2026-12-13T04:12:25Z"
-        ))
-    };
-    let b = text.as_bytes();
-    if b.len() < 20 || !b.ends_with(b"Z") {
-        return bad();
-    }
-    let digits = |r: std::ops::Range<usize>| -> Option<u32> {
-        let s = text.get(r)?;
-        if s.bytes().all(|c| c.is_ascii_digit()) {
-            s.parse().ok()
-        } else {
-            None
-        }
-    };
-    let sep = |i: usize, c: u8| b.get(i) == Some(&c);
-    if !(sep(4, b'-')
-        && sep(7, b'-')
-        && (sep(10, b'T') || sep(10, b't'))
-        && sep(13, b':')
-        && sep(16, b':'))
-    {
-        return bad();
-    }
-    let (Some(y), Some(mo), Some(d), Some(h), Some(mi), Some(s)) = (
-        digits(0..4),
-        digits(5..7),
-        digits(8..10),
-        digits(11..13),
-        digits(14..16),
-        digits(17..19),
-    ) else {
-        return bad();
-    };
-    let leap = (y % 4 == 0 && y % 100 != 0) || y % 400 == 0;
-    let month_days = [
-        31,
-        if leap { 29 } else { 28 },
-        31,
-        30,
-        31,
-        30,
-        31,
-        31,
-        30,
-        31,
-        30,
-        31,
-    ];
-    if !(1..=12).contains(&mo)
-        || d == 0
-        || d > month_days[mo as usize - 1]
-        || h > 23
-        || mi > 59
-        || s > 60
-    {
-        return bad();
-    }
-    let rest = &text[19..text.len() - 1];
-    if !rest.is_empty() {
-        let Some(frac) = rest.strip_prefix('.') else {
-            return bad();
-        };
-        if frac.is_empty() || !frac.bytes().all(|c| c.is_ascii_digit()) {
-            return bad();
-        }
-    }
-    Ok(())
+    jiff::fmt::strtime::parse("%Y-%m-%dT%H:%M:%S%.fZ", text)
+        .and_then(|time| time.to_datetime())
+        .map(|_| ())
+        .map_err(|e| {
+            format!("{text:?} is not an RFC 3339 UTC time like 2026-12-13T04:12:25Z ({e})")
+        })
 }
 
 /// Lays out a JSON value for reading: objects and arrays of containers one item per line (two-space
@@ -477,6 +395,13 @@ mod tests {
     #[test]
     fn rfc3339_check_refuses_malformed_times() {
         check_rfc3339_utc("2026-12-13T04:12:25.123Z").unwrap();
+        check_rfc3339_utc("2024-02-29T23:59:59.000000001Z").unwrap();
+        // the refusal says what a good time looks like and why this one is not
+        let err = check_rfc3339_utc("2026-02-30T00:00:00Z").unwrap_err();
+        assert!(
+            err.contains("2026-12-13T04:12:25Z") && err.contains("2026-02-30"),
+            "{err}"
+        );
         for bad in [
             "2026-12-13 04:12:25Z",
             "2026-12-13T04:12:25+01:00",
@@ -485,6 +410,8 @@ mod tests {
             "2026-13-01T00:00:00Z",
             "2026-12-13T24:00:00Z",
             "2026-12-13T04:12:25.Z",
+            "2026-12-13T04:12:25",
+            "2026-12-13T04:12:25Zjunk",
             "yesterday",
             "",
         ] {
