@@ -194,18 +194,18 @@ pub fn offspring(
     let members: Vec<_> = selection
         .indices
         .iter()
-        .map(|&i| &primitives[i].trajectory)
+        .map(|&i| primitives[i].trajectory())
         .collect();
     let basis = fit_motion_basis(&members, OPERATOR_COMPONENTS)?;
-    let boundary = p.trajectory.boundary();
+    let boundary = p.trajectory().boundary();
     let optimize = |data: &mut RobotData, anchor: Option<&HandAnchor<'_>>| {
         optimize_motion(
             model,
             data,
             &basis,
             &boundary,
-            p.trajectory.duration,
-            &p.trajectory.samples,
+            p.trajectory().duration(),
+            p.trajectory().samples(),
             options,
             anchor,
         )
@@ -213,11 +213,7 @@ pub fn offspring(
     let Some(band_mm) = max_path_deviation_mm else {
         return optimize(data, None);
     };
-    let ancestor = fingertip_path(
-        model,
-        data,
-        p.human.as_ref().unwrap_or(&p.trajectory.samples),
-    )?;
+    let ancestor = fingertip_path(model, data, p.human().unwrap_or(p.trajectory().samples()))?;
     let mut last = None;
     for weight in ANCHOR_WEIGHTS {
         let anchor = HandAnchor {
@@ -225,7 +221,7 @@ pub fn offspring(
             weight,
         };
         let mut child = optimize(data, Some(&anchor))?;
-        let path = fingertip_path(model, data, &child.trajectory.samples)?;
+        let path = fingertip_path(model, data, child.trajectory.samples())?;
         let deviation_mm = 1e3 * chord_removed_rms(&path, &ancestor);
         child.path_deviation_mm = Some(deviation_mm);
         if deviation_mm <= band_mm {
@@ -251,8 +247,8 @@ pub fn mean_path_deviation_mm(model: &RobotModel, database: &Database) -> Result
     let mut data = model.make_data();
     let mut sum = 0.0;
     for p in database.primitives() {
-        if let Some(h) = &p.human {
-            let a = fingertip_path(model, &mut data, &p.trajectory.samples)?;
+        if let Some(h) = p.human() {
+            let a = fingertip_path(model, &mut data, p.trajectory().samples())?;
             let b = fingertip_path(model, &mut data, h)?;
             sum += 1e3 * chord_removed_rms(&a, &b);
         }
@@ -267,9 +263,9 @@ pub fn human_drift(database: &Database) -> f64 {
     let mut sum = 0.0;
     let mut count = 0usize;
     for p in database.primitives() {
-        let samples = &p.trajectory.samples;
+        let samples = &p.trajectory().samples();
         count += samples.len();
-        if let Some(h) = &p.human {
+        if let Some(h) = &p.human() {
             sum += samples
                 .iter()
                 .zip(h.iter())
@@ -327,9 +323,14 @@ pub fn evolve_database(
     };
     // generation 0: costs recomputed by the one cost function
     let mut data = model.make_data();
-    let mut primitives = current.primitives().to_vec();
-    for p in &mut primitives {
-        p.cost = torque_cost(model, &mut data, &p.trajectory)?;
+    let mut primitives = Vec::with_capacity(current.len());
+    for p in current.primitives() {
+        let cost = torque_cost(model, &mut data, p.trajectory())?;
+        primitives.push(
+            p.clone()
+                .with_cost(cost)
+                .map_err(|e| e.at(primitives.len()))?,
+        );
     }
     current = current.with_primitives(primitives)?;
     let total = current.len();
@@ -423,7 +424,7 @@ pub fn evolve_database(
                 .expect("checked: no offspring was skipped")
                 .map_err(|e| EvolveError::Offspring {
                     generation,
-                    parent: parent.id.clone(),
+                    parent: parent.id().to_string(),
                     source: Box::new(e),
                 })?;
             gen_stats.iterations += child.iterations;
@@ -432,21 +433,22 @@ pub fn evolve_database(
                 gen_stats.feasible += 1;
             }
             // survivors: feasible (limits, and inside the hand band when there is one), cheaper
-            if child.feasible && child.cost < parent.cost {
+            if child.feasible && child.cost < parent.cost() {
                 survivors += 1;
-                next.push(Primitive {
-                    id: parent.id.clone(),
-                    condition: parent.condition,
-                    trajectory: child.trajectory,
-                    origin: Origin::Evolved { generation },
-                    cost: child.cost,
-                    human: Some(
-                        parent
-                            .human
-                            .clone()
-                            .unwrap_or_else(|| parent.trajectory.samples.clone()),
-                    ),
-                });
+                let human = parent
+                    .human()
+                    .unwrap_or_else(|| parent.trajectory().samples())
+                    .clone();
+                let offspring = Primitive::new(
+                    parent.id(),
+                    parent.condition(),
+                    child.trajectory,
+                    Origin::Evolved { generation },
+                    child.cost,
+                )
+                .and_then(|p| p.with_human(human))
+                .map_err(|e| e.at(next.len()))?;
+                next.push(offspring);
             } else {
                 next.push(parent.clone());
             }
@@ -495,8 +497,8 @@ pub fn evolve_snapshot(
     cancel: &AtomicBool,
 ) -> Result<EvolveOutcome, EvolveError> {
     let run = evolve_database(
-        &snapshot.model,
-        &snapshot.database,
+        snapshot.model(),
+        snapshot.database(),
         options,
         progress,
         cancel,
@@ -504,7 +506,7 @@ pub fn evolve_snapshot(
     let generations = run.history.len() - 1;
     let description = format!(
         "{} evolved {} generation{} ({} structure){}",
-        snapshot.id,
+        snapshot.id(),
         generations,
         if generations == 1 { "" } else { "s" },
         run.database.spec(),

@@ -5,10 +5,12 @@
 //! [`Problem`]; every request takes the active snapshot once at its start.
 
 pub mod auth;
+pub mod compute;
 pub mod edge;
 pub mod json;
 pub mod metrics;
 pub mod problem;
+pub mod reports;
 pub mod routes;
 pub mod state;
 

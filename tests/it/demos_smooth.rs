@@ -53,20 +53,20 @@ fn smoothness(t: &Trajectory, rate_hz: f64) -> (f64, f64, f64) {
 fn every_shipped_primitive_is_smooth_and_its_derivatives_agree_with_central_differences() {
     for name in SNAPSHOTS {
         let snapshot = shipped(name);
-        for p in snapshot.database.primitives() {
-            let (roughness, _, _) = smoothness(&p.trajectory, 100.0);
+        for p in snapshot.database().primitives() {
+            let (roughness, _, _) = smoothness(p.trajectory(), 100.0);
             assert!(
                 roughness <= ROUGHNESS_BOUND,
                 "{name} {}: acceleration roughness {roughness:.3} > {ROUGHNESS_BOUND}",
-                p.id
+                p.id()
             );
             for rate in [100.0, 500.0] {
-                let (_, velocity, acceleration) = smoothness(&p.trajectory, rate);
+                let (_, velocity, acceleration) = smoothness(p.trajectory(), rate);
                 assert!(
                     velocity <= 0.01 && acceleration <= 0.03,
                     "{name} {} at {rate} Hz: velocity {:.2} %, acceleration {:.2} % of peak off \
                      the central differences",
-                    p.id,
+                    p.id(),
                     100.0 * velocity,
                     100.0 * acceleration
                 );
@@ -81,11 +81,11 @@ fn every_shipped_primitive_is_smooth_and_its_derivatives_agree_with_central_diff
 fn every_answer_to_an_unseen_persons_reach_is_smooth() {
     for name in ["human.json", "default.json"] {
         let snapshot = shipped(name);
-        let spec: StructureSpec = *snapshot.database.spec();
+        let spec: StructureSpec = *snapshot.database().spec();
         let structure = spec.to_string();
         let report = leave_one_subject_out(
-            &snapshot.model,
-            &snapshot.database,
+            snapshot.model(),
+            snapshot.database(),
             &structure,
             with_structure(spec),
         )

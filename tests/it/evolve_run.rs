@@ -22,20 +22,20 @@ fn small_snapshot() -> Snapshot {
         .map(|p| {
             let trajectory = synthetic(&model, p);
             let cost = torque_cost(&model, &mut data, &trajectory).expect("cost");
-            Primitive {
-                id: format!("reach-{p}"),
-                condition: [
+            Primitive::new(
+                format!("reach-{p}"),
+                [
                     0.3 + 0.04 * p as f64,
                     -0.25 + 0.07 * (p % 4) as f64,
                     0.05 * (p % 2) as f64,
                 ],
                 trajectory,
-                origin: Origin::Human {
+                Origin::Human {
                     source: format!("synthetic {p}"),
                 },
                 cost,
-                human: None,
-            }
+            )
+            .expect("valid primitive")
         })
         .collect();
     let database =
@@ -83,29 +83,29 @@ fn evolution_lowers_the_cost_monotonically_and_keeps_boundaries_and_limits() {
     );
     assert!(h[3].human_drift > 0.0);
     let evolved = &outcome.snapshot;
-    assert_eq!(evolved.parent_id.as_deref(), Some("small-human"));
-    assert_eq!(evolved.evolution.as_ref().map(|e| e.history.len()), Some(4));
+    assert_eq!(evolved.parent_id(), Some("small-human"));
+    assert_eq!(evolved.evolution().map(|e| e.history.len()), Some(4));
     let model = RobotModel::default_robot();
     for (new, old) in evolved
-        .database
+        .database()
         .primitives()
         .iter()
-        .zip(input.database.primitives())
+        .zip(input.database().primitives())
     {
-        assert_eq!(new.id, old.id);
-        assert!(within_limits(&model, &new.trajectory), "{}", new.id);
+        assert_eq!(new.id(), old.id());
+        assert!(within_limits(&model, new.trajectory()), "{}", new.id());
         let mut data = model.make_data();
-        let cost = torque_cost(&model, &mut data, &new.trajectory).expect("cost");
-        assert_eq!(new.cost, cost, "stored cost is the database torque cost");
-        let (a, b) = (new.trajectory.boundary(), old.trajectory.boundary());
+        let cost = torque_cost(&model, &mut data, new.trajectory()).expect("cost");
+        assert_eq!(new.cost(), cost, "stored cost is the database torque cost");
+        let (a, b) = (new.trajectory().boundary(), old.trajectory().boundary());
         for j in 0..model.nv() {
             assert!((a.q0[j] - b.q0[j]).abs() <= 1e-9 && (a.qf[j] - b.qf[j]).abs() <= 1e-9);
             assert!((a.qd0[j] - b.qd0[j]).abs() <= 1e-9 && (a.qdf[j] - b.qdf[j]).abs() <= 1e-9);
         }
-        if let Origin::Evolved { generation } = new.origin {
-            assert!((1..=3).contains(&generation));
-            assert_eq!(new.human.as_ref(), Some(&old.trajectory.samples));
-            assert!(new.cost < old.cost, "{} !< {}", new.cost, old.cost);
+        if let Origin::Evolved { generation } = new.origin() {
+            assert!((1..=3).contains(generation));
+            assert_eq!(new.human(), Some(old.trajectory().samples()));
+            assert!(new.cost() < old.cost(), "{} !< {}", new.cost(), old.cost());
         }
     }
 }
@@ -154,7 +154,7 @@ fn cancellation_from_the_progress_callback_stops_within_one_offspring() {
             "{threads} threads computed {n} offspring"
         );
         assert_eq!(
-            outcome.snapshot.database.primitives().len(),
+            outcome.snapshot.database().primitives().len(),
             PRIMITIVES,
             "the last completed generation is kept whole"
         );
@@ -220,8 +220,8 @@ fn evolve_command_writes_an_evolved_snapshot_and_prints_the_history() {
         "{stdout}"
     );
     let evolved = Snapshot::load(&out).expect("the written snapshot loads");
-    assert_eq!(evolved.parent_id.as_deref(), Some("small-human"));
-    let record = evolved.evolution.expect("evolution record");
+    assert_eq!(evolved.parent_id(), Some("small-human"));
+    let record = evolved.evolution().expect("evolution record");
     assert_eq!(record.params["seed"], 7);
     assert!(record.history[2].total_cost <= record.history[0].total_cost);
 
@@ -294,21 +294,21 @@ fn a_hand_band_keeps_every_evolved_hand_near_its_human_ancestor() {
     let outcome =
         evolve_snapshot(&human, &options, &|_| {}, &AtomicBool::new(false)).expect("evolves");
     let evolved = &outcome.snapshot;
-    let model = &evolved.model;
+    let model = evolved.model();
     let mut data = model.make_data();
     let mut survivors = 0;
-    for p in evolved.database.primitives() {
-        let Some(h) = &p.human else { continue };
+    for p in evolved.database().primitives() {
+        let Some(h) = p.human() else { continue };
         survivors += 1;
         let mm = 1e3
-            * fingertip_chord_distance(model, &mut data, &p.trajectory.samples, h)
+            * fingertip_chord_distance(model, &mut data, p.trajectory().samples(), h)
                 .expect("fingertip paths");
         assert!(
             mm <= band_mm + 1e-9,
             "{}: {mm:.2} mm outside the band",
-            p.id
+            p.id()
         );
-        assert!(within_limits(model, &p.trajectory), "{}", p.id);
+        assert!(within_limits(model, p.trajectory()), "{}", p.id());
     }
     assert!(survivors > 0, "some offspring survive inside the band");
     let history = &outcome.history;
@@ -319,5 +319,5 @@ fn a_hand_band_keeps_every_evolved_hand_near_its_human_ancestor() {
     assert_eq!(evolved.format_version(), 2);
     let reloaded =
         Snapshot::from_json_bytes(&evolved.to_json_bytes()).expect("version 2 reads back");
-    assert_eq!(reloaded.checksum, evolved.checksum);
+    assert_eq!(reloaded.checksum(), evolved.checksum());
 }

@@ -58,15 +58,12 @@ async fn the_history_lists_activations_newest_first_and_survives_a_restart() {
     let base = app.state.store.active().expect("active");
     let b = variant(&base, "history-b", "type1");
     upload(&app, &b).await;
-    for id in ["history-b", base.id.as_str(), "history-b"] {
+    for id in ["history-b", base.id(), "history-b"] {
         activate(&app, id).await;
     }
     let history = app.get(HISTORY, HISTORY).await;
     assert_eq!(history.status, 200, "{history:#?}");
-    assert_eq!(
-        ids(&history.body),
-        ["history-b", base.id.as_str(), "history-b"]
-    );
+    assert_eq!(ids(&history.body), ["history-b", base.id(), "history-b"]);
     let activations = history.body["activations"].as_array().unwrap();
     let seqs: Vec<i64> = activations
         .iter()
@@ -78,17 +75,17 @@ async fn the_history_lists_activations_newest_first_and_survives_a_restart() {
     );
     for a in activations {
         let expected = if a["snapshot_id"] == "history-b" {
-            &b.checksum
+            b.checksum()
         } else {
-            &base.checksum
+            base.checksum()
         };
-        assert_eq!(a["checksum"], expected.as_str(), "{a}");
+        assert_eq!(a["checksum"], expected, "{a}");
         assert_eq!(a["activated_by"], "http", "{a}");
         let at = a["activated_at"].as_str().expect("activated_at");
         check_rfc3339_utc(at).unwrap_or_else(|e| panic!("{e}"));
     }
     let two = app.get(HISTORY, &format!("{HISTORY}?limit=2")).await;
-    assert_eq!(ids(&two.body), ["history-b", base.id.as_str()]);
+    assert_eq!(ids(&two.body), ["history-b", base.id()]);
 
     // the history is a file of the snapshot directory: a restart keeps it and adds nothing
     let dir = app.stop().await;

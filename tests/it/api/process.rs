@@ -112,6 +112,18 @@ impl ServeProcess {
         self.logs.lock().unwrap().join("\n")
     }
 
+    /// The logs once they contain `needle`, or after 5 s (the reader thread may still be draining
+    /// the pipe when the process has exited).
+    pub async fn logs_with(&self, needle: &str) -> String {
+        let deadline = std::time::Instant::now() + std::time::Duration::from_secs(5);
+        let mut logs = self.logs();
+        while !logs.contains(needle) && std::time::Instant::now() < deadline {
+            tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+            logs = self.logs();
+        }
+        logs
+    }
+
     /// Sends `signal` to the process.
     pub fn signal(&self, signal: rustix::process::Signal) {
         let pid = rustix::process::Pid::from_raw(self.pid).expect("positive pid");

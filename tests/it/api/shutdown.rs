@@ -24,7 +24,7 @@ const GRACE_SECS: u64 = 10;
 pub fn shipped_target() -> Value {
     let snapshot =
         evomotion::snapshot::Snapshot::load(&default_snapshot_path()).expect("shipped snapshot");
-    json!(snapshot.database.primitives()[0].condition)
+    json!(snapshot.database().primitives()[0].condition())
 }
 
 /// Starts an evolve job that runs until it is stopped and waits until it runs; returns its id.
@@ -184,7 +184,7 @@ async fn sigterm_as_soon_as_the_server_listens_is_a_graceful_stop() {
         let mut server = spawn_serve(snapshot_dir(), &["--shutdown-grace-secs", "1"]).await;
         server.signal(Signal::TERM);
         let status = server.wait_exit(Duration::from_secs(10)).await;
-        let logs = server.logs();
+        let logs = server.logs_with("SIGTERM: shutting down").await;
         assert!(status.success(), "exit status {status:?}; log:\n{logs}");
         assert!(logs.contains("SIGTERM: shutting down"), "{logs}");
     }
