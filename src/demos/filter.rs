@@ -33,7 +33,7 @@
 //!
 //! No crate: sci-rs 0.4 has `butter` and `sosfiltfilt`, but pulls a second nalgebra (0.33 beside
 //! our 0.35), ndarray, lstsq and kalmanfilt into the build, and its `sosfiltfilt` has only odd
-//! padding with scipy's 9-sample default. One biquad is a few lines; [`tests`] and
+//! padding with scipy's 9-sample default. One biquad is a few lines; its unit tests and
 //! `tests/it/demos_filter.rs` check it against scipy.signal's values
 //! (`tests/fixtures/filter/scipy_sosfiltfilt.json`, made by `scripts/oracle/scipy_filter.py`).
 
