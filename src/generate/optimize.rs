@@ -1,5 +1,6 @@
 //! Stage 5 (only with `optimize: true`): the minimum-torque local optimiser on one motion, whose
-//! result replaces the synthesis only when it is feasible and no costlier.
+//! result replaces the synthesis only when it is feasible, no costlier and no rougher than
+//! [`motion::ROUGHNESS_BOUND`].
 
 use super::GenerateError;
 use super::basis;
@@ -58,6 +59,21 @@ pub fn optimize(
             "the optimised motion costs more ({:.4} N²·m²·s) than the eq.-5 motion ({eq5_cost:.4}); \
              the eq.-5 motion is returned",
             optimum.cost
+        ));
+        return Ok(synthesis);
+    }
+    // every answer is as smooth as the primitives (issue 14 item 1): the unanchored optimiser can
+    // buy torque with a fast swing of a light joint
+    let at_100_hz = optimum
+        .trajectory
+        .resample(100.0)
+        .map_err(|e| GenerateError::internal("measuring the optimised motion", e))?;
+    let roughness = motion::acceleration_roughness(&at_100_hz.accelerations, at_100_hz.nv);
+    if roughness > motion::ROUGHNESS_BOUND {
+        synthesis.optimization_note = Some(format!(
+            "the optimised motion is rougher (acceleration roughness {roughness:.2} at 100 Hz) than \
+             the bound every primitive meets ({}); the eq.-5 motion is returned",
+            motion::ROUGHNESS_BOUND
         ));
         return Ok(synthesis);
     }

@@ -653,3 +653,31 @@ fn an_optimisation_that_is_not_used_says_why() {
     assert_eq!(response.points, plain.points);
     assert_eq!(response.measures, plain.measures);
 }
+
+/// `optimize: true` never returns a motion rougher than the bound every primitive meets: on the
+/// shipped default the unanchored optimiser's motion for this target swings a light joint
+/// (roughness 0.22), so the synthesis is returned with a note saying why.
+#[test]
+fn optimize_never_returns_a_motion_rougher_than_the_primitives() {
+    let snapshot = shipped_default();
+    let mut request = GenerateRequest::to_target([0.45, -0.09, 0.08]);
+    request.rate_hz = Some(100.0);
+    request.optimize = true;
+    let answer = ok(snapshot, &request);
+    let accelerations: Vec<f64> = answer
+        .points
+        .iter()
+        .flat_map(|p| p.accelerations.iter().copied())
+        .collect();
+    let roughness = evomotion::motion::acceleration_roughness(&accelerations, 7);
+    assert!(
+        roughness <= evomotion::motion::ROUGHNESS_BOUND,
+        "{roughness}"
+    );
+    assert!(!answer.provenance.optimized);
+    let note = answer
+        .provenance
+        .optimization_note
+        .expect("a note says why");
+    assert!(note.contains("rougher"), "{note}");
+}
