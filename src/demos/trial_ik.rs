@@ -178,11 +178,7 @@ impl TrialProblem<'_> {
                 *x = postures[(k, j)];
             }
             forward_kinematics(self.model, self.data, &q)?;
-            let goal = if k + 1 == n {
-                GOAL_WEIGHT * GOAL_WEIGHT
-            } else {
-                1.0
-            };
+            let goal = goal_factor(k, n);
             for (p, y) in target.iter().enumerate() {
                 let x = frame_position(self.model, self.data, self.tracked[p]);
                 total += goal * dt * self.weights[p].powi(2) * (x - y).norm_squared();
@@ -231,11 +227,7 @@ impl TrialProblem<'_> {
                 *x = postures[(k, j)];
             }
             forward_kinematics(self.model, self.data, &q)?;
-            let goal = if k + 1 == n {
-                GOAL_WEIGHT * GOAL_WEIGHT
-            } else {
-                1.0
-            };
+            let goal = goal_factor(k, n);
             for (p, y) in target.iter().enumerate() {
                 let w2 = goal * dt * self.weights[p].powi(2);
                 if w2 == 0.0 {
@@ -302,6 +294,15 @@ impl TrialProblem<'_> {
             }
         }
         Ok(())
+    }
+}
+
+/// The tracking factor of frame `k` of `n`: [`GOAL_WEIGHT`]² on the last frame, else 1.
+fn goal_factor(k: usize, n: usize) -> f64 {
+    if k + 1 == n {
+        GOAL_WEIGHT * GOAL_WEIGHT
+    } else {
+        1.0
     }
 }
 
