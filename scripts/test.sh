@@ -34,7 +34,15 @@ if command -v haproxy >/dev/null || [ -x /usr/sbin/haproxy ]; then
 fi
 
 step "cargo test"
-cargo test --locked
+# the log is kept so that a failure's panic messages can be printed again at the very end, where a
+# CI page that shows only the last lines (after long backtraces) still shows them
+test_log=$(mktemp)
+trap 'rm -f "$test_log"' EXIT
+if ! cargo test --locked 2>&1 | tee "$test_log"; then
+  echo; echo "== the failed tests' panic messages (repeated from above)"
+  grep -A8 -E "^---- |panicked at" "$test_log" | grep -vE "^ +[0-9]+: |^ +at " | head -n 120
+  exit 1
+fi
 
 step "cargo doc (warnings are errors)"
 RUSTDOCFLAGS="-D warnings" cargo doc --no-deps --locked --quiet

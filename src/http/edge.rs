@@ -146,11 +146,14 @@ impl Drop for BusyGuard {
     }
 }
 
-/// The open connections, for the cap.
+/// The open connections, for the cap. A connection counts until its task has ended and its
+/// descriptor is closed, also after it was chosen to be closed at the cap.
 #[derive(Debug, Default)]
 pub struct Connections {
     open: Mutex<BTreeMap<u64, (Arc<ConnState>, CancellationToken)>>,
     next: AtomicUsize,
+    /// Notified whenever a connection is unregistered.
+    closed: tokio::sync::Notify,
 }
 
 /// A registered connection; dropping it unregisters it.
@@ -167,6 +170,7 @@ pub struct Registered {
 impl Drop for Registered {
     fn drop(&mut self) {
         self.connections.lock().remove(&self.id);
+        self.connections.closed.notify_waiters();
     }
 }
 
@@ -202,22 +206,39 @@ impl Connections {
     }
 
     /// Asks the oldest connection that is idle or still sending its head to close; returns
-    /// whether one was found. The connection is removed from the count at once.
+    /// whether one was found. It still counts until its task has dropped it (its descriptor is
+    /// still open until then): [`Connections::wait_below`] waits for that.
     pub fn evict_one(&self) -> bool {
-        let mut open = self.lock();
+        let open = self.lock();
         let victim = open
-            .iter()
-            .find(|(_, (state, evict))| !evict.is_cancelled() && state.evictable())
-            .map(|(id, _)| *id);
+            .values()
+            .find(|(state, evict)| !evict.is_cancelled() && state.evictable());
         match victim {
-            Some(id) => {
-                if let Some((_, evict)) = open.remove(&id) {
-                    evict.cancel();
-                }
+            Some((_, evict)) => {
+                evict.cancel();
                 true
             }
             None => false,
         }
+    }
+
+    /// Waits until fewer than `cap` connections are open, or `deadline` has passed. The accept
+    /// loop waits here after choosing a connection to close, so that new connections do not
+    /// outrun the closing of old ones: without it, on a loaded machine, a burst of accepts at the
+    /// cap held the descriptors of every connection chosen but not yet closed, and ran out of
+    /// them.
+    pub async fn wait_below(&self, cap: usize, deadline: Duration) {
+        let _ = tokio::time::timeout(deadline, async {
+            loop {
+                // created before the check, so an unregistration between them is not missed
+                let closed = self.closed.notified();
+                if self.len() < cap {
+                    return;
+                }
+                closed.await;
+            }
+        })
+        .await;
     }
 }
 
@@ -988,6 +1009,31 @@ mod tests {
         assert!(connections.evict_one());
         assert!(idle.evict.is_cancelled());
         assert!(!busy.evict.is_cancelled());
+        assert_eq!(connections.len(), 2, "counted until its task drops it");
         assert!(!connections.evict_one(), "only a busy one is left");
+        drop(idle);
+        assert_eq!(connections.len(), 1);
+    }
+
+    #[tokio::test]
+    async fn the_accept_loop_waits_until_a_chosen_connection_is_closed() {
+        let connections = Arc::new(Connections::default());
+        let idle = connections.register();
+        assert!(connections.evict_one());
+        let waiter = {
+            let connections = Arc::clone(&connections);
+            tokio::spawn(async move {
+                connections.wait_below(1, Duration::from_secs(30)).await;
+                connections.len()
+            })
+        };
+        tokio::time::sleep(Duration::from_millis(50)).await;
+        assert!(!waiter.is_finished(), "the chosen connection is still open");
+        drop(idle);
+        let open = tokio::time::timeout(Duration::from_secs(5), waiter)
+            .await
+            .expect("woken when it was dropped")
+            .unwrap();
+        assert_eq!(open, 0);
     }
 }

@@ -215,18 +215,24 @@ pub async fn serve(
             },
             () = &mut shutdown => break,
         };
-        if connections.len() >= cap && !connections.evict_one() {
-            // every connection is busy: a few more are answered (healthz 200, else 503)
-            match Arc::clone(&overflow).try_acquire_owned() {
-                Ok(permit) => {
-                    tokio::spawn(async move {
-                        edge::answer_overflow(stream).await;
-                        drop(permit);
-                    });
+        if connections.len() >= cap {
+            if connections.evict_one() {
+                // one idle or slow connection closes to make room: wait until its descriptor is
+                // closed (bounded, as a closing connection may still be flushing an answer)
+                connections.wait_below(cap, EVICTION_WAIT).await;
+            } else {
+                // every connection is busy: a few more are answered (healthz 200, else 503)
+                match Arc::clone(&overflow).try_acquire_owned() {
+                    Ok(permit) => {
+                        tokio::spawn(async move {
+                            edge::answer_overflow(stream).await;
+                            drop(permit);
+                        });
+                    }
+                    Err(_) => drop(stream),
                 }
-                Err(_) => drop(stream),
+                continue;
             }
-            continue;
         }
         let registered = connections.register();
         let conn = Arc::clone(&registered.state);
@@ -309,6 +315,9 @@ pub async fn serve(
     }
     Ok(())
 }
+
+/// Longest the accept loop waits, at the connection cap, for the connection it chose to close.
+const EVICTION_WAIT: Duration = Duration::from_secs(1);
 
 /// An accept error: the client's (reset before it was accepted) is skipped; any other (e.g. out of
 /// file descriptors, which the connection cap is there to prevent) is logged and the loop waits

@@ -87,8 +87,11 @@ async fn slow_connections_and_event_streams_beyond_the_caps_leave_healthz_and_ge
             }
         }
     }
-    assert_eq!(streams.len(), 24, "16 on the first job and 8 on the second");
-    assert_eq!(refused.len(), 8);
+    assert_eq!(
+        (streams.len(), refused.len()),
+        (24, 8),
+        "16 on the first job and 8 on the second, 8 refused: {refused:?}"
+    );
     for (retry, body) in &refused {
         assert!(retry.is_some(), "a refusal says when to retry: {body}");
         assert_eq!(body["status"], 503);
@@ -116,7 +119,7 @@ async fn slow_connections_and_event_streams_beyond_the_caps_leave_healthz_and_ge
                 .get(server.url(&format!("/jobs/{}/events", jobs[1])))
                 .send()
                 .await
-                .unwrap();
+                .expect("an events request while waiting for a free place");
             if response.status() == 200 {
                 return response;
             }
@@ -126,7 +129,8 @@ async fn slow_connections_and_event_streams_beyond_the_caps_leave_healthz_and_ge
     .await;
     assert!(
         reopened.is_ok(),
-        "a place is free again after a stream closed"
+        "a place is free again after a stream closed; the server's log: {}",
+        server.logs()
     );
     assert!(
         !server.logs().contains("accept failed"),
