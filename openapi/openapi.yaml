@@ -624,7 +624,20 @@ components:
           description: Joint velocities at T, rad/s; default zero.
         optimize:
           type: boolean
-          description: Run the minimum-torque local optimiser on this motion (a few ms); default false.
+          description: >-
+            Run the minimum-torque local optimiser on this motion (a few ms), its fingertip held
+            within `max_path_deviation_mm` of the synthesised motion's; default false. The optimised
+            motion is returned only when it is feasible, inside the band, no costlier and no rougher
+            than the primitives; otherwise the synthesised one, with `provenance.optimization_note`.
+        max_path_deviation_mm:
+          type: number
+          nullable: true
+          exclusiveMinimum: true
+          minimum: 0
+          maximum: 1000
+          description: >-
+            With `optimize`: the band (mm, default 10) the optimised fingertip path stays within,
+            as chord-removed RMS distance to the synthesised motion's. Ignored without `optimize`.
         synthesis:
           type: string
           enum: [conditioned, eq5]
@@ -695,8 +708,14 @@ components:
             optimization_note:
               type: string
               description: >-
-                Present when `optimize` was asked for and the eq.-5 motion is returned instead:
-                why (no feasible optimum, a costlier optimum, or limits left between knots).
+                Present when `optimize` was asked for and the synthesised motion is returned
+                instead: why (no optimum inside the hand band, no feasible optimum, a costlier or
+                rougher optimum, or limits left between knots).
+            path_deviation_mm:
+              type: number
+              description: >-
+                Present when the optimiser's motion is returned: the chord-removed RMS distance of
+                its fingertip path to the synthesised motion's, mm (within `max_path_deviation_mm`).
         support:
           type: object
           required: [out_of_support, nearest_condition_distance]

@@ -198,8 +198,8 @@ pub fn offspring(
         .collect();
     let basis = fit_motion_basis(&members, OPERATOR_COMPONENTS)?;
     let boundary = p.trajectory().boundary();
-    let optimize = |data: &mut RobotData, anchor: Option<&HandAnchor<'_>>| {
-        optimize_motion(
+    let Some(band_mm) = max_path_deviation_mm else {
+        return optimize_motion(
             model,
             data,
             &basis,
@@ -207,28 +207,72 @@ pub fn offspring(
             p.trajectory().duration(),
             p.trajectory().samples(),
             options,
-            anchor,
-        )
-    };
-    let Some(band_mm) = max_path_deviation_mm else {
-        return optimize(data, None);
+            None,
+        );
     };
     let ancestor = fingertip_path(model, data, p.human().unwrap_or(p.trajectory().samples()))?;
+    let mut child = optimize_in_band(
+        model,
+        data,
+        &basis,
+        &boundary,
+        p.trajectory().duration(),
+        p.trajectory().samples(),
+        options,
+        &ancestor,
+        band_mm,
+    )?;
+    // the check after retargeting applies to evolved primitives too, with a margin
+    if child.feasible && roughness(&child.trajectory)? > EVOLVED_ROUGHNESS_BOUND {
+        child.feasible = false;
+    }
+    Ok(child)
+}
+
+/// The local minimum-torque problem of [`optimize_motion`] with the fingertip held within
+/// `band_mm` (chord-removed RMS, [`crate::quality::paths`]) of `anchor` (`GRID_SAMPLES` points, m):
+/// the penalty of a [`HandAnchor`] of the first of [`ANCHOR_WEIGHTS`] whose optimum lies inside the
+/// band. The result's `path_deviation_mm` is its distance; it is marked infeasible when no weight
+/// brings it inside. Used by the genetic operator ([`offspring`], the anchor is the human ancestor)
+/// and by `generate` with `optimize: true` (the anchor is the synthesised motion).
+///
+/// # Errors
+/// The errors of [`optimize_motion`] and of the kinematics.
+#[expect(
+    clippy::too_many_arguments,
+    reason = "the inputs of optimize_motion, plus the anchor path and its band"
+)]
+pub fn optimize_in_band(
+    model: &RobotModel,
+    data: &mut RobotData,
+    basis: &crate::motion::MotionBasis,
+    boundary: &crate::motion::Boundary,
+    duration: f64,
+    reference: &nalgebra::DMatrix<f64>,
+    options: &OptimizerOptions,
+    anchor: &[nalgebra::Vector3<f64>],
+    band_mm: f64,
+) -> Result<LocalOptimum, EvolveError> {
     let mut last = None;
     for weight in ANCHOR_WEIGHTS {
-        let anchor = HandAnchor {
-            path: &ancestor,
+        let hand = HandAnchor {
+            path: anchor,
             weight,
         };
-        let mut child = optimize(data, Some(&anchor))?;
+        let mut child = optimize_motion(
+            model,
+            data,
+            basis,
+            boundary,
+            duration,
+            reference,
+            options,
+            Some(&hand),
+        )?;
         let path = fingertip_path(model, data, child.trajectory.samples())?;
-        let deviation_mm = 1e3 * chord_removed_rms(&path, &ancestor);
+        let deviation_mm = 1e3 * chord_removed_rms(&path, anchor);
         child.path_deviation_mm = Some(deviation_mm);
         if deviation_mm <= band_mm {
-            // the check after retargeting applies to evolved primitives too, with a margin
-            if roughness(&child.trajectory)? > EVOLVED_ROUGHNESS_BOUND {
-                child.feasible = false;
-            }
             return Ok(child);
         }
         last = Some(child);

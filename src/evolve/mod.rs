@@ -13,7 +13,7 @@ pub mod optimizer;
 pub use evolution::{
     ANCHOR_WEIGHTS, DEFAULT_MAX_PATH_DEVIATION_MM, DatabaseEvolution, EvolveOptions, EvolveOutcome,
     EvolveProgress, GenerationStats, MAX_GENERATIONS, evolve_database, evolve_snapshot,
-    human_drift, mean_path_deviation_mm, offspring,
+    human_drift, mean_path_deviation_mm, offspring, optimize_in_band,
 };
 pub use operator::{
     HandAnchor, LocalOptimum, OPERATOR_COMPONENTS, boundary_lines, enforce_boundary,

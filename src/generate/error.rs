@@ -95,6 +95,14 @@ pub enum GenerateError {
         /// The joint's velocity limit, rad/s.
         limit: f64,
     },
+    /// `max_path_deviation_mm` is not a length in the accepted range.
+    #[error("max_path_deviation_mm must be a number above 0 and at most {max} (mm), got {value}")]
+    BandOutOfRange {
+        /// The band asked for, mm.
+        value: f64,
+        /// Largest accepted band, mm.
+        max: f64,
+    },
     /// No posture within the joint limits puts the tip on the target.
     #[error(
         "target [{}, {}, {}] m is unreachable: the closest tip position found is {closest_distance} m \

@@ -1,6 +1,11 @@
-//! Stage 5 (only with `optimize: true`): the minimum-torque local optimiser on one motion, whose
-//! result replaces the synthesis only when it is feasible, no costlier and no rougher than
+//! Stage 5 (only with `optimize: true`): the minimum-torque local optimiser on one motion, its
+//! fingertip held within a band of the synthesised motion's, whose result replaces the synthesis
+//! only when it is feasible, inside the band, no costlier and no rougher than
 //! [`motion::ROUGHNESS_BOUND`].
+//!
+//! Why the band: without it the optimiser buys torque by moving the hand elsewhere (the evolution's
+//! sweep in docs/RESULTS.md: 197 mm from people without a band); with it, torque is saved through
+//! the arm's redundancy and timing, and the hand keeps the path the human primitives gave it.
 
 use super::GenerateError;
 use super::basis;
@@ -13,8 +18,9 @@ use crate::robot::{RobotData, RobotModel};
 /// Principal components per joint for the optional optimisation (eq. 1).
 pub const OPTIMIZE_COMPONENTS: usize = 4;
 
-/// The optimiser's motion when it is feasible, inside the limits at the output rate and no
-/// costlier than `synthesis`; otherwise `synthesis` with `optimization_note` saying why not.
+/// The optimiser's motion when it is feasible, its fingertip within `band_mm` (chord-removed RMS)
+/// of the synthesis's, inside the limits at the output rate, no costlier than `synthesis` and no
+/// rougher than the bound; otherwise `synthesis` with `optimization_note` saying why not.
 ///
 /// # Errors
 /// `Internal` when a validated basis or robot still breaks a computation.
@@ -24,6 +30,7 @@ pub fn optimize(
     database: &Database,
     plan: &Plan,
     mut synthesis: Synthesis,
+    band_mm: f64,
 ) -> Result<Synthesis, GenerateError> {
     let basis = basis::fit(database, &plan.selection, OPTIMIZE_COMPONENTS)?;
     let boundary = motion::Boundary {
@@ -33,9 +40,11 @@ pub fn optimize(
         qdf: plan.qdf.clone(),
     };
     let reference = &synthesis.trajectory.samples();
-    let eq5_cost = crate::database::torque_cost(model, data, &synthesis.trajectory)
-        .map_err(|e| GenerateError::internal("costing the eq.-5 motion", e))?;
-    let optimum = crate::evolve::optimize_motion(
+    let synthesis_cost = crate::database::torque_cost(model, data, &synthesis.trajectory)
+        .map_err(|e| GenerateError::internal("costing the synthesised motion", e))?;
+    let anchor = crate::quality::paths::fingertip_path(model, data, reference)
+        .map_err(|e| GenerateError::internal("the synthesised hand path", e))?;
+    let optimum = crate::evolve::optimize_in_band(
         model,
         data,
         &basis,
@@ -43,21 +52,30 @@ pub fn optimize(
         synthesis.trajectory.duration(),
         reference,
         &crate::evolve::OptimizerOptions::default(),
-        None,
+        &anchor,
+        band_mm,
     )
     .map_err(|e| GenerateError::internal("optimising the motion", e))?;
+    let deviation_mm = optimum.path_deviation_mm.unwrap_or(f64::INFINITY);
+    if deviation_mm > band_mm {
+        synthesis.optimization_note = Some(format!(
+            "no optimised motion kept the fingertip within {band_mm} mm of the synthesised \
+             motion's (the closest: {deviation_mm:.3} mm); the synthesised motion is returned"
+        ));
+        return Ok(synthesis);
+    }
     if !optimum.feasible {
         synthesis.optimization_note = Some(
             "the optimiser found no motion that meets the boundary conditions within the joint \
-             limits; the eq.-5 motion is returned"
+             limits; the synthesised motion is returned"
                 .to_owned(),
         );
         return Ok(synthesis);
     }
-    if optimum.cost > eq5_cost {
+    if optimum.cost > synthesis_cost {
         synthesis.optimization_note = Some(format!(
-            "the optimised motion costs more ({:.4} N²·m²·s) than the eq.-5 motion ({eq5_cost:.4}); \
-             the eq.-5 motion is returned",
+            "the optimised motion costs more ({:.4} N²·m²·s) than the synthesised motion ({synthesis_cost:.4}); \
+             the synthesised motion is returned",
             optimum.cost
         ));
         return Ok(synthesis);
@@ -72,7 +90,7 @@ pub fn optimize(
     if roughness > motion::ROUGHNESS_BOUND {
         synthesis.optimization_note = Some(format!(
             "the optimised motion is rougher (acceleration roughness {roughness:.2} at 100 Hz) than \
-             the bound every primitive meets ({}); the eq.-5 motion is returned",
+             the bound every primitive meets ({}); the synthesised motion is returned",
             motion::ROUGHNESS_BOUND
         ));
         return Ok(synthesis);
@@ -87,7 +105,7 @@ pub fn optimize(
             if !model.within_joint_limits(j, value) {
                 synthesis.optimization_note = Some(format!(
                     "the optimised motion leaves the limits of joint {} between knots at {} Hz; \
-                     the eq.-5 motion is returned",
+                     the synthesised motion is returned",
                     model.joint_names()[j],
                     synthesis.rate_hz
                 ));
@@ -99,5 +117,6 @@ pub fn optimize(
     synthesis.samples = resampled;
     synthesis.pcs_used = optimum.pcs_used;
     synthesis.optimized = true;
+    synthesis.optimized_path_deviation_mm = Some(deviation_mm);
     Ok(synthesis)
 }

@@ -24,6 +24,13 @@ pub struct RequestLimits {
     pub reach_tolerance: f64,
 }
 
+/// The hand band of `optimize: true` when the request gives none, mm: the evolution's default
+/// band ([`crate::evolve::DEFAULT_MAX_PATH_DEVIATION_MM`]), which kept the hand as human as the
+/// ProMP peer on the leave-one-subject-out reaches (docs/RESULTS.md).
+pub const DEFAULT_OPTIMIZE_BAND_MM: f64 = crate::evolve::DEFAULT_MAX_PATH_DEVIATION_MM;
+/// Largest accepted `max_path_deviation_mm`, mm (as for `POST /evolve`).
+pub const MAX_BAND_MM: f64 = 1000.0;
+
 /// The bounds every request is checked against.
 pub const LIMITS: RequestLimits = RequestLimits {
     min_duration: 0.2,
@@ -59,9 +66,15 @@ pub struct GenerateRequest {
     pub start: Option<StartState>,
     /// Joint velocities at T, rad/s; default zero.
     pub end_velocities: Option<Vec<f64>>,
-    /// Run the minimum-torque local optimiser on this one motion (a few milliseconds).
+    /// Run the minimum-torque local optimiser on this one motion (a few milliseconds), with the
+    /// fingertip held within `max_path_deviation_mm` of the synthesised motion's.
     #[serde(default)]
     pub optimize: bool,
+    /// With `optimize`: the band (chord-removed RMS fingertip distance to the synthesised motion,
+    /// mm) the optimised hand stays within; default [`DEFAULT_OPTIMIZE_BAND_MM`]. Ignored without
+    /// `optimize`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_path_deviation_mm: Option<f64>,
     /// How the path is drawn from the selection's principal components; default `conditioned`.
     #[serde(default)]
     pub synthesis: SynthesisMode,
@@ -113,6 +126,7 @@ impl GenerateRequest {
             start: None,
             end_velocities: None,
             optimize: false,
+            max_path_deviation_mm: None,
             synthesis: SynthesisMode::default(),
         }
     }
@@ -159,6 +173,14 @@ pub fn validate(model: &RobotModel, request: &GenerateRequest) -> Result<(), Gen
                 max: LIMITS.max_rate_hz,
             });
         }
+    }
+    if let Some(band) = request.max_path_deviation_mm
+        && !(band.is_finite() && band > 0.0 && band <= MAX_BAND_MM)
+    {
+        return Err(GenerateError::BandOutOfRange {
+            value: band,
+            max: MAX_BAND_MM,
+        });
     }
     let names = model.joint_names();
     let velocity_limits = model.velocity_limits();

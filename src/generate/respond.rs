@@ -177,6 +177,10 @@ pub struct Provenance {
     /// When `optimize` was asked for but the eq.-5 motion is returned: why (absent otherwise).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub optimization_note: Option<String>,
+    /// When the optimiser's motion is returned: the chord-removed RMS distance of its fingertip
+    /// path to the synthesised motion's, mm, within the request's `max_path_deviation_mm`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub path_deviation_mm: Option<f64>,
 }
 
 /// How well the database covers the target.
@@ -289,6 +293,7 @@ pub fn respond(
             synthesis: synthesis.mode,
             optimized: synthesis.optimized,
             optimization_note: synthesis.optimization_note,
+            path_deviation_mm: synthesis.optimized_path_deviation_mm,
         },
         support,
     })

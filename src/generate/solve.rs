@@ -38,6 +38,9 @@ pub struct Synthesis {
     pub optimized: bool,
     /// Why the optimiser's result was not used, when it was asked for and not used.
     pub optimization_note: Option<String>,
+    /// With `optimize`, when the optimiser's motion is returned: its fingertip's chord-removed RMS
+    /// distance to the synthesised motion's, mm.
+    pub optimized_path_deviation_mm: Option<f64>,
     /// The output rate resolved from the request, hertz.
     pub rate_hz: f64,
     /// The target, metres.
@@ -73,6 +76,7 @@ pub fn solve(
         mode,
         optimized: false,
         optimization_note: None,
+        optimized_path_deviation_mm: None,
         rate_hz: plan.rate_hz,
         target: plan.target,
         samples,

@@ -629,6 +629,7 @@ fn evaluate_case(
         }),
         end_velocities: Some(vf.clone()),
         optimize: false,
+        max_path_deviation_mm: None,
         synthesis: Default::default(),
     };
     let synthesis = match synthesize(model, data, fold, &request) {

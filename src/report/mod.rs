@@ -212,6 +212,7 @@ pub fn report_request(target: [f64; 3], duration: f64, start: &[f64]) -> Generat
         }),
         end_velocities: None,
         optimize: false,
+        max_path_deviation_mm: None,
         synthesis: Default::default(),
     }
 }

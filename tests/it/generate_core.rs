@@ -57,6 +57,7 @@ fn non_rest_request() -> GenerateRequest {
         }),
         end_velocities: Some((0..nv).map(|j| -0.05 * (j as f64 - 3.0)).collect()),
         optimize: false,
+        max_path_deviation_mm: None,
         synthesis: Default::default(),
     }
 }
@@ -609,6 +610,7 @@ fn a_joint_no_selected_primitive_moves_stays_where_the_motion_starts() {
                     }),
                     end_velocities: None,
                     optimize: false,
+                    max_path_deviation_mm: None,
                     synthesis: Default::default(),
                 };
                 let Ok(response) = generate(snapshot, &request) else {
@@ -635,17 +637,18 @@ fn a_joint_no_selected_primitive_moves_stays_where_the_motion_starts() {
 fn an_optimisation_that_is_not_used_says_why() {
     let mut request = non_rest_request();
     request.optimize = true;
+    // a band no optimum can keep: the synthesised motion comes back, exactly, with the reason
+    request.max_path_deviation_mm = Some(1e-3);
     let response = ok(general(), &request);
-    // this start and end, at 250 Hz, make the optimum overshoot a wrist limit between knots (the
-    // optimiser bounds the knots only), so the eq.-5 motion comes back, exactly, with the reason
     assert!(!response.provenance.optimized);
+    assert_eq!(response.provenance.path_deviation_mm, None);
     let note = response
         .provenance
         .optimization_note
         .as_deref()
         .expect("a note saying why");
     assert!(
-        note.contains("leaves the limits of joint") && note.contains("250 Hz"),
+        note.contains("within 0.001 mm of the synthesised motion"),
         "{note}"
     );
     request.optimize = false;
@@ -680,4 +683,97 @@ fn optimize_never_returns_a_motion_rougher_than_the_primitives() {
         .optimization_note
         .expect("a note says why");
     assert!(note.contains("rougher"), "{note}");
+}
+
+/// Fingertip path of an answer's points (m, base frame).
+fn answer_hand(snapshot: &Snapshot, answer: &GenerateResponse) -> Vec<nalgebra::Vector3<f64>> {
+    let model = snapshot.model();
+    let mut data = model.make_data();
+    answer
+        .points
+        .iter()
+        .map(|p| tip_position(model, &mut data, p.positions).expect("fingertip"))
+        .collect()
+}
+
+/// `optimize: true` holds the fingertip within `max_path_deviation_mm` of the synthesised motion's
+/// (measured here on the returned samples, not the optimiser's knots), never returns a costlier
+/// motion, and on the shipped default's own reach targets it does save torque on some of them.
+#[test]
+fn optimize_keeps_the_hand_within_its_band_of_the_synthesis_and_never_costs_more() {
+    let snapshot = shipped_default();
+    let targets: Vec<[f64; 3]> = snapshot
+        .database()
+        .primitives()
+        .iter()
+        .step_by(3)
+        .map(|p| {
+            let c = p.condition();
+            [c[0] + 0.01, c[1] - 0.01, c[2]]
+        })
+        .collect();
+    let mut saved = 0;
+    for band in [10.0, 3.0] {
+        for &target in &targets {
+            let mut request = GenerateRequest::to_target(target);
+            request.rate_hz = Some(100.0);
+            let Ok(plain) = generate(snapshot, &request) else {
+                continue;
+            };
+            request.optimize = true;
+            request.max_path_deviation_mm = Some(band);
+            let answer = ok(snapshot, &request);
+            assert!(
+                answer.measures.torque_cost <= plain.measures.torque_cost,
+                "{target:?}: {} > {}",
+                answer.measures.torque_cost,
+                plain.measures.torque_cost
+            );
+            if !answer.provenance.optimized {
+                assert!(answer.provenance.optimization_note.is_some());
+                assert_eq!(answer.points, plain.points);
+                continue;
+            }
+            saved += 1;
+            let stated = answer
+                .provenance
+                .path_deviation_mm
+                .expect("an optimised answer states its hand deviation");
+            assert!(stated <= band, "{target:?}: stated {stated} mm > {band}");
+            let measured = 1e3
+                * evomotion::quality::paths::chord_removed_rms(
+                    &answer_hand(snapshot, &answer),
+                    &answer_hand(snapshot, &plain),
+                );
+            // the band is measured on the 101 knots; the output samples lie between them
+            assert!(
+                measured <= band * 1.05 + 0.2,
+                "{target:?}: {measured} mm from the synthesis at 100 Hz, band {band}"
+            );
+            assert!(answer.measures.reach_error <= 1e-3);
+        }
+    }
+    assert!(
+        saved > 0,
+        "the optimiser saved torque on none of the reaches"
+    );
+}
+
+#[test]
+fn a_hand_band_that_is_not_a_positive_length_is_refused_naming_it() {
+    for band in [0.0, -1.0, 1000.5, f64::NAN, f64::INFINITY] {
+        let mut request = GenerateRequest::to_target([0.35, -0.15, 0.1]);
+        request.optimize = true;
+        request.max_path_deviation_mm = Some(band);
+        let e = generate(general(), &request).expect_err("a bad band is refused");
+        assert!(
+            matches!(e, GenerateError::BandOutOfRange { max, .. } if max == 1000.0),
+            "{band}: {e}"
+        );
+        assert!(e.to_string().contains("max_path_deviation_mm"), "{e}");
+    }
+    let parsed: GenerateRequest =
+        serde_json::from_str(r#"{"target":[0.3,0,0.1],"optimize":true,"max_path_deviation_mm":5}"#)
+            .expect("a band parses");
+    assert_eq!(parsed.max_path_deviation_mm, Some(5.0));
 }

@@ -32,6 +32,7 @@ impl From<GenerateError> for Problem {
             | GenerateError::Dimension { .. }
             | GenerateError::DurationOutOfRange { .. }
             | GenerateError::RateOutOfRange { .. }
+            | GenerateError::BandOutOfRange { .. }
             | GenerateError::TooManyPoints { .. }
             | GenerateError::StartOutsideLimits { .. }
             | GenerateError::StartVelocityOutOfRange { .. }

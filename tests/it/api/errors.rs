@@ -164,6 +164,14 @@ async fn malformed_and_out_of_range_requests_are_4xx_problems() {
             invalid,
         ),
         json_case(
+            "hand band of zero",
+            g,
+            g,
+            json!({"target": t, "optimize": true, "max_path_deviation_mm": 0.0}),
+            422,
+            invalid,
+        ),
+        json_case(
             "start of the wrong length",
             g,
             g,
