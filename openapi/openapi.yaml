@@ -625,7 +625,7 @@ components:
         optimize:
           type: boolean
           description: >-
-            Run the minimum-torque local optimiser on this motion (a few ms), its fingertip held
+            Run the torque-aware correction on this motion (tens of ms), its fingertip held
             within `max_path_deviation_mm` of the synthesised motion's; default false. The optimised
             motion is returned only when it is feasible, inside the band, no costlier and no rougher
             than the primitives; otherwise the synthesised one, with `provenance.optimization_note`.

@@ -40,6 +40,9 @@ loso() {
     peers+=(--peer "promp-human=$WORK/$name-promp-human.json")
   fi
   "$BIN" quality loso --snapshot "$snapshot" "${peers[@]}" --markdown >"$WORK/$name.md"
+  # the same reaches asked with optimize: true (same start and final postures, so the same peers)
+  "$BIN" quality loso --snapshot "$snapshot" "${peers[@]}" --optimize --markdown \
+    >"$WORK/$name-optimize.md"
 }
 
 # holdout NAME SNAPSHOT REACHES
@@ -50,6 +53,8 @@ holdout() {
   scripts/promp_peer.sh "$WORK/$name-cases.json" --out "$WORK/$name-promp.json"
   "$BIN" quality holdout --snapshot "$snapshot" --reaches "$reaches" \
     --peer "promp=$WORK/$name-promp.json" --markdown >"$WORK/$name.md"
+  "$BIN" quality holdout --snapshot "$snapshot" --reaches "$reaches" \
+    --peer "promp=$WORK/$name-promp.json" --optimize --markdown >"$WORK/$name-optimize.md"
 }
 
 loso loso-human db_snapshots/human.json
@@ -67,4 +72,6 @@ holdout unseen4-evolved "$WORK/seen8-evolved.json" "$WORK/new4.json"
 for name in loso-human loso-default unseen4-human unseen4-evolved; do
   printf '\n## %s\n\n' "$name"
   cat "$WORK/$name.md"
+  printf '\n## %s, optimize: true (hand band 10 mm)\n\n' "$name"
+  cat "$WORK/$name-optimize.md"
 done

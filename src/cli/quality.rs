@@ -7,7 +7,9 @@ use anyhow::Context;
 
 use crate::database::{Database, StructureSpec};
 use crate::quality::peers::PeerFile;
-use crate::quality::{LosoReport, held_out_people, leave_one_subject_out, with_structure};
+use crate::quality::{
+    Evaluation, LosoReport, held_out_people_with, leave_one_subject_out_with, with_structure,
+};
 use crate::robot::RobotModel;
 use crate::snapshot::Snapshot;
 
@@ -53,6 +55,9 @@ pub struct HoldoutArgs {
     /// Case export and peers.
     #[command(flatten)]
     pub peers: PeerArgs,
+    /// How the generated motions are asked for.
+    #[command(flatten)]
+    pub generation: GenerationArgs,
 }
 
 /// Arguments of `evomotion quality loso`.
@@ -70,6 +75,28 @@ pub struct LosoArgs {
     /// Case export and peers.
     #[command(flatten)]
     pub peers: PeerArgs,
+    /// How the generated motions are asked for.
+    #[command(flatten)]
+    pub generation: GenerationArgs,
+}
+
+/// How the evaluated motions are asked for.
+#[derive(Debug, clap::Args)]
+pub struct GenerationArgs {
+    /// Ask every reach with `optimize: true` (the torque-aware correction of the synthesis).
+    #[arg(long)]
+    pub optimize: bool,
+    /// With `--optimize`: the hand band, mm (chord-removed RMS to the synthesised motion).
+    #[arg(long, default_value_t = crate::generate::DEFAULT_OPTIMIZE_BAND_MM)]
+    pub max_path_deviation_mm: f64,
+}
+
+impl GenerationArgs {
+    fn evaluation(&self) -> Evaluation {
+        Evaluation {
+            optimize_band_mm: self.optimize.then_some(self.max_path_deviation_mm),
+        }
+    }
 }
 
 /// What the evaluations give to outside methods and take back from them (`scripts/promp_peer.sh`).
@@ -151,12 +178,13 @@ fn holdout(args: HoldoutArgs) -> anyhow::Result<()> {
         None => snapshot.database().clone(),
     };
     let structure = database.spec().to_string();
-    let mut report = held_out_people(
+    let mut report = held_out_people_with(
         snapshot.model(),
         &database,
         &structure,
         reaches.database().primitives(),
         args.allow_seen,
+        args.generation.evaluation(),
     )
     .context("evaluating the held-out reaches")?;
     with_peers(snapshot.model(), &mut report, &args.peers)?;
@@ -187,11 +215,12 @@ fn loso(args: LosoArgs) -> anyhow::Result<()> {
         None => *snapshot.database().spec(),
     };
     let structure = spec.to_string();
-    let mut report = leave_one_subject_out(
+    let mut report = leave_one_subject_out_with(
         snapshot.model(),
         snapshot.database(),
         &structure,
         with_structure(spec),
+        args.generation.evaluation(),
     )
     .context("running leave-one-subject-out")?;
     with_peers(snapshot.model(), &mut report, &args.peers)?;

@@ -6,10 +6,12 @@
 //! - [`evolution`]: generations, survivor selection, history; parallel, deterministic, cancellable;
 //!   [`evolve_snapshot`] is the entry point of the CLI and the service's job runner.
 
+pub mod correction;
 pub mod evolution;
 pub mod operator;
 pub mod optimizer;
 
+pub use correction::{CORRECTION_FUNCTIONS, Correction, correct_in_band};
 pub use evolution::{
     ANCHOR_WEIGHTS, DEFAULT_MAX_PATH_DEVIATION_MM, DatabaseEvolution, EvolveOptions, EvolveOutcome,
     EvolveProgress, GenerationStats, MAX_GENERATIONS, evolve_database, evolve_snapshot,

@@ -44,10 +44,11 @@
 //!    database's conditions grown by [`SUPPORT_MARGIN`] (5 cm) on every side, **or** farther than
 //!    [`SUPPORT_RADIUS`] (10 cm) from the nearest condition (a hole inside the box). Either way the
 //!    motion is still generated; the flag and the nearest distance tell the caller how much to trust it.
-//! 10. **`optimize: true`**: the evolution's local optimiser runs on a four-component basis of the
-//!     same selection with the synthesised motion as its reference and start, its fingertip held
-//!     within `max_path_deviation_mm` (default [`DEFAULT_OPTIMIZE_BAND_MM`], chord-removed RMS) of the
-//!     synthesised motion's ([`crate::evolve::optimize_in_band`]); its result is returned when it is
+//! 10. **`optimize: true`**: the torque-aware correction ([`crate::evolve::correct_in_band`]) starts
+//!     at the synthesised motion and adds smooth corrections per joint that keep its boundary
+//!     conditions, its fingertip held within `max_path_deviation_mm` (default
+//!     [`DEFAULT_OPTIMIZE_BAND_MM`], chord-removed RMS) of the synthesised motion's; its result is
+//!     returned when it is
 //!     feasible, inside the band, no costlier and no rougher than the primitives
 //!     ([`crate::motion::ROUGHNESS_BOUND`]), otherwise the synthesised motion is returned with
 //!     `provenance.optimized = false` and `provenance.optimization_note` saying which of those
@@ -74,7 +75,6 @@ pub mod solve;
 
 pub use basis::ONLINE_COMPONENTS;
 pub use error::GenerateError;
-pub use optimize::OPTIMIZE_COMPONENTS;
 pub use plan::{Plan, WEIGHT_EPSILON};
 pub use request::{
     DEFAULT_OPTIMIZE_BAND_MM, GenerateRequest, LIMITS, MAX_BAND_MM, RequestLimits, StartState,
@@ -133,7 +133,7 @@ pub fn synthesize(
         let band_mm = request
             .max_path_deviation_mm
             .unwrap_or(DEFAULT_OPTIMIZE_BAND_MM);
-        optimize::optimize(model, data, database, &plan, synthesis, band_mm)
+        optimize::optimize(model, data, synthesis, band_mm)
     } else {
         Ok(synthesis)
     }

@@ -1,6 +1,7 @@
-//! Stage 5 (only with `optimize: true`): the minimum-torque local optimiser on one motion, its
-//! fingertip held within a band of the synthesised motion's, whose result replaces the synthesis
-//! only when it is feasible, inside the band, no costlier and no rougher than
+//! Stage 5 (only with `optimize: true`): the torque-aware correction of the synthesised motion
+//! ([`crate::evolve::correct_in_band`]: smooth corrections per joint that keep the boundary
+//! conditions, its fingertip held within a band of the synthesised motion's), whose result replaces
+//! the synthesis only when it is feasible, inside the band, no costlier and no rougher than
 //! [`motion::ROUGHNESS_BOUND`].
 //!
 //! Why the band: without it the optimiser buys torque by moving the hand elsewhere (the evolution's
@@ -8,15 +9,9 @@
 //! the arm's redundancy and timing, and the hand keeps the path the human primitives gave it.
 
 use super::GenerateError;
-use super::basis;
-use super::plan::Plan;
 use super::solve::Synthesis;
-use crate::database::Database;
 use crate::motion;
 use crate::robot::{RobotData, RobotModel};
-
-/// Principal components per joint for the optional optimisation (eq. 1).
-pub const OPTIMIZE_COMPONENTS: usize = 4;
 
 /// The optimiser's motion when it is feasible, its fingertip within `band_mm` (chord-removed RMS)
 /// of the synthesis's, inside the limits at the output rate, no costlier than `synthesis` and no
@@ -27,36 +22,23 @@ pub const OPTIMIZE_COMPONENTS: usize = 4;
 pub fn optimize(
     model: &RobotModel,
     data: &mut RobotData,
-    database: &Database,
-    plan: &Plan,
     mut synthesis: Synthesis,
     band_mm: f64,
 ) -> Result<Synthesis, GenerateError> {
-    let basis = basis::fit(database, &plan.selection, OPTIMIZE_COMPONENTS)?;
-    let boundary = motion::Boundary {
-        q0: plan.q0.clone(),
-        qf: plan.qf.clone(),
-        qd0: plan.qd0.clone(),
-        qdf: plan.qdf.clone(),
-    };
-    let reference = &synthesis.trajectory.samples();
     let synthesis_cost = crate::database::torque_cost(model, data, &synthesis.trajectory)
         .map_err(|e| GenerateError::internal("costing the synthesised motion", e))?;
-    let anchor = crate::quality::paths::fingertip_path(model, data, reference)
+    let anchor = crate::quality::paths::fingertip_path(model, data, synthesis.trajectory.samples())
         .map_err(|e| GenerateError::internal("the synthesised hand path", e))?;
-    let optimum = crate::evolve::optimize_in_band(
+    let optimum = crate::evolve::correct_in_band(
         model,
         data,
-        &basis,
-        &boundary,
-        synthesis.trajectory.duration(),
-        reference,
-        &crate::evolve::OptimizerOptions::default(),
+        &synthesis.trajectory,
         &anchor,
         band_mm,
+        &crate::evolve::OptimizerOptions::default(),
     )
     .map_err(|e| GenerateError::internal("optimising the motion", e))?;
-    let deviation_mm = optimum.path_deviation_mm.unwrap_or(f64::INFINITY);
+    let deviation_mm = optimum.path_deviation_mm;
     if deviation_mm > band_mm {
         synthesis.optimization_note = Some(format!(
             "no optimised motion kept the fingertip within {band_mm} mm of the synthesised \
@@ -115,7 +97,6 @@ pub fn optimize(
     }
     synthesis.trajectory = optimum.trajectory;
     synthesis.samples = resampled;
-    synthesis.pcs_used = optimum.pcs_used;
     synthesis.optimized = true;
     synthesis.optimized_path_deviation_mm = Some(deviation_mm);
     Ok(synthesis)

@@ -66,7 +66,7 @@ pub struct GenerateRequest {
     pub start: Option<StartState>,
     /// Joint velocities at T, rad/s; default zero.
     pub end_velocities: Option<Vec<f64>>,
-    /// Run the minimum-torque local optimiser on this one motion (a few milliseconds), with the
+    /// Run the torque-aware correction on this one motion (tens of milliseconds), with the
     /// fingertip held within `max_path_deviation_mm` of the synthesised motion's.
     #[serde(default)]
     pub optimize: bool,

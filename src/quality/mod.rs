@@ -412,7 +412,31 @@ pub fn leave_one_subject_out<F>(
     model: &RobotModel,
     database: &Database,
     structure: &str,
+    build: F,
+) -> Result<LosoReport, QualityError>
+where
+    F: FnMut(&str, Vec<Primitive>) -> Result<Database, DatabaseError>,
+{
+    leave_one_subject_out_with(model, database, structure, build, Evaluation::default())
+}
+
+/// How the evaluated motions are asked for.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Evaluation {
+    /// Ask every reach with `optimize: true` and this hand band (mm); `None`: the plain synthesis.
+    pub optimize_band_mm: Option<f64>,
+}
+
+/// [`leave_one_subject_out`] with the generated motions asked for as `evaluation` says.
+///
+/// # Errors
+/// As [`leave_one_subject_out`].
+pub fn leave_one_subject_out_with<F>(
+    model: &RobotModel,
+    database: &Database,
+    structure: &str,
     mut build: F,
+    evaluation: Evaluation,
 ) -> Result<LosoReport, QualityError>
 where
     F: FnMut(&str, Vec<Primitive>) -> Result<Database, DatabaseError>,
@@ -442,7 +466,7 @@ where
             .zip(&subjects_of)
             .filter(|(_, s)| *s == subject)
         {
-            evaluate_into(model, &mut data, &fold, held, subject, &mut out)?;
+            evaluate_into(model, &mut data, &fold, held, subject, evaluation, &mut out)?;
         }
     }
     Ok(LosoReport::new(structure, subjects, out))
@@ -464,6 +488,28 @@ pub fn held_out_people(
     structure: &str,
     reaches: &[Primitive],
     allow_seen: bool,
+) -> Result<LosoReport, QualityError> {
+    held_out_people_with(
+        model,
+        database,
+        structure,
+        reaches,
+        allow_seen,
+        Evaluation::default(),
+    )
+}
+
+/// [`held_out_people`] with the generated motions asked for as `evaluation` says.
+///
+/// # Errors
+/// As [`held_out_people`].
+pub fn held_out_people_with(
+    model: &RobotModel,
+    database: &Database,
+    structure: &str,
+    reaches: &[Primitive],
+    allow_seen: bool,
+    evaluation: Evaluation,
 ) -> Result<LosoReport, QualityError> {
     if reaches.is_empty() {
         return Err(QualityError::NoReaches);
@@ -488,7 +534,9 @@ pub fn held_out_people(
     let mut data = model.make_data();
     let mut out = Evaluated::default();
     for (held, subject) in reaches.iter().zip(&subjects_of) {
-        evaluate_into(model, &mut data, database, held, subject, &mut out)?;
+        evaluate_into(
+            model, &mut data, database, held, subject, evaluation, &mut out,
+        )?;
     }
     Ok(LosoReport::new(structure, subjects, out))
 }
@@ -565,9 +613,10 @@ fn evaluate_into(
     database: &Database,
     held: &Primitive,
     subject: &str,
+    evaluation: Evaluation,
     out: &mut Evaluated,
 ) -> Result<(), QualityError> {
-    match evaluate_case(model, data, database, held, subject)? {
+    match evaluate_case(model, data, database, held, subject, evaluation)? {
         Ok((case, q0, qf)) => {
             let training = out.add_training(subject, database);
             out.records.push(CaseRecord {
@@ -613,6 +662,7 @@ fn evaluate_case(
     fold: &Database,
     held: &Primitive,
     subject: &str,
+    evaluation: Evaluation,
 ) -> Result<Result<CaseAndEnds, GenerateError>, QualityError> {
     let real = real_samples(held);
     let duration = held.trajectory().duration();
@@ -628,8 +678,8 @@ fn evaluate_case(
             velocities: Some(v0.clone()),
         }),
         end_velocities: Some(vf.clone()),
-        optimize: false,
-        max_path_deviation_mm: None,
+        optimize: evaluation.optimize_band_mm.is_some(),
+        max_path_deviation_mm: evaluation.optimize_band_mm,
         synthesis: Default::default(),
     };
     let synthesis = match synthesize(model, data, fold, &request) {

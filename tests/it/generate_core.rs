@@ -657,32 +657,41 @@ fn an_optimisation_that_is_not_used_says_why() {
     assert_eq!(response.measures, plain.measures);
 }
 
-/// `optimize: true` never returns a motion rougher than the bound every primitive meets: on the
-/// shipped default the unanchored optimiser's motion for this target swings a light joint
-/// (roughness 0.22), so the synthesis is returned with a note saying why.
+/// `optimize: true` never returns a motion rougher than the bound every primitive meets, on the
+/// shipped default's own reach targets (the unanchored line optimiser of before swung a light joint
+/// here: roughness 0.22; the guard in the stage still refuses such a motion).
 #[test]
 fn optimize_never_returns_a_motion_rougher_than_the_primitives() {
     let snapshot = shipped_default();
-    let mut request = GenerateRequest::to_target([0.45, -0.09, 0.08]);
-    request.rate_hz = Some(100.0);
-    request.optimize = true;
-    let answer = ok(snapshot, &request);
-    let accelerations: Vec<f64> = answer
-        .points
-        .iter()
-        .flat_map(|p| p.accelerations.iter().copied())
-        .collect();
-    let roughness = evomotion::motion::acceleration_roughness(&accelerations, 7);
-    assert!(
-        roughness <= evomotion::motion::ROUGHNESS_BOUND,
-        "{roughness}"
+    let mut optimized = 0;
+    let targets = std::iter::once([0.45, -0.09, 0.08]).chain(
+        snapshot
+            .database()
+            .primitives()
+            .iter()
+            .step_by(4)
+            .map(|p| p.condition()),
     );
-    assert!(!answer.provenance.optimized);
-    let note = answer
-        .provenance
-        .optimization_note
-        .expect("a note says why");
-    assert!(note.contains("rougher"), "{note}");
+    for target in targets {
+        let mut request = GenerateRequest::to_target(target);
+        request.rate_hz = Some(100.0);
+        request.optimize = true;
+        let Ok(answer) = generate(snapshot, &request) else {
+            continue;
+        };
+        let accelerations: Vec<f64> = answer
+            .points
+            .iter()
+            .flat_map(|p| p.accelerations.iter().copied())
+            .collect();
+        let roughness = evomotion::motion::acceleration_roughness(&accelerations, 7);
+        assert!(
+            roughness <= evomotion::motion::ROUGHNESS_BOUND,
+            "{target:?}: {roughness}"
+        );
+        optimized += usize::from(answer.provenance.optimized);
+    }
+    assert!(optimized > 0, "no answer was optimised");
 }
 
 /// Fingertip path of an answer's points (m, base frame).

@@ -1,0 +1,523 @@
+//! The torque-aware correction of one motion: the least torque near a given motion, with its
+//! fingertip held within a band of a given hand path (used by `generate` with `optimize: true`).
+//!
+//! The genetic operator ([`super::optimize_motion`]) moves one coefficient per joint along the
+//! boundary line of a four-component basis: seven numbers for a whole motion, and a start point
+//! that is the basis's best reproduction of the motion, not the motion. Around a synthesised motion
+//! that start is already some millimetres of hand path away, and the seven directions rarely lead
+//! to less torque inside a band. Here the motion itself is the start, and each joint gets
+//! [`CORRECTION_FUNCTIONS`] smooth corrections of its own:
+//!
+//! `q_j(s) = a_j(s) + Σ_m z_{jm} φ_m(s)`, with `φ_m(s) = s²(1−s)² P_m(2s − 1)` (Legendre
+//! polynomials), each made exact on the spline's boundary functionals (`enforce_boundary` with
+//! zero targets), so every `z` keeps the start's positions and velocities at both ends exactly.
+//! At `z = 0` the motion is the start and the hand deviation is zero.
+//!
+//! The objective, as least squares over the knots with the trapezoid weights `w_k`:
+//! `½∫‖τ‖²dt + ½ω²∫‖x_tip − x_anchor‖²dt + ½β∫‖q̈‖²dt + ½λ²Σ_k w_k (excess of q, q̇ over their
+//! limits less a margin)²`, with `β` = [`super::operator::ACCELERATION_PENALTY`] as in the
+//! anchored operator. Limits are penalties here (a polytope in `z`, not a box), and the result is
+//! checked against the hard limits afterwards ([`super::within_limits`]). The hand weight `ω` runs
+//! through [`super::ANCHOR_WEIGHTS`], weak to strong, until the optimum's chord-removed RMS hand
+//! distance to the anchor is inside the band: the weakest weight that keeps the hand inside is the
+//! one that leaves the torque the most freedom.
+//!
+//! Cost: `nv · CORRECTION_FUNCTIONS` directional RNEA derivatives per knot per iteration (28 × 101
+//! for the 7-joint arm), a 28-variable Gauss–Newton solve, up to five weights.
+
+use std::sync::OnceLock;
+
+use nalgebra::{DMatrix, Vector3};
+
+use super::EvolveError;
+use super::operator::{ACCELERATION_PENALTY, enforce_boundary, within_limits};
+use super::optimizer::{LeastSquares, OptimizerOptions, OptimizerWorkspace, minimize_bounded};
+use crate::motion::{GRID_SAMPLES, Interpolant, Trajectory};
+use crate::quality::paths::{chord_removed_rms, fingertip_path};
+use crate::robot::{
+    RobotData, RobotModel, forward_kinematics, frame_jacobian, frame_position, rnea_derivative,
+};
+
+/// Smooth corrections per joint (`φ_0 … φ_3`: polynomials of degree 4 to 7).
+pub const CORRECTION_FUNCTIONS: usize = 4;
+/// Hand weights tried, weak to strong, N·m per metre of hand deviation: the first whose optimum
+/// is inside the band is returned.
+pub const CORRECTION_WEIGHTS: [f64; 7] = [25.0, 50.0, 100.0, 200.0, 400.0, 1600.0, 6400.0];
+/// Weight of the limit penalty, N·m per rad (and per rad/s): a violation costs as much torque as
+/// 10³ N·m per radian, so the optimum stays inside, and the check after it makes sure.
+const LIMIT_WEIGHT: f64 = 1e3;
+/// The penalty starts this far inside a joint's position limits, rad.
+const LIMIT_MARGIN: f64 = 1e-3;
+/// The penalty starts at this fraction of a joint's velocity limit.
+const VELOCITY_MARGIN: f64 = 0.95;
+
+/// The result of [`correct_in_band`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct Correction {
+    /// The corrected motion (the start's boundary conditions and duration).
+    pub trajectory: Trajectory,
+    /// Its torque cost `½∫‖τ‖²dt` on the knots (N²·m²·s).
+    pub cost: f64,
+    /// The start's torque cost on the knots.
+    pub initial_cost: f64,
+    /// Chord-removed RMS distance of its fingertip path to the anchor, mm.
+    pub path_deviation_mm: f64,
+    /// The hand weight of the returned optimum, N·m/m.
+    pub weight: f64,
+    /// Whether it is inside the band and within the joint and velocity limits.
+    pub feasible: bool,
+}
+
+/// `φ_m` on the grid, exact on the boundary functionals, scaled to a largest value of 1.
+fn correction_functions() -> &'static [[f64; GRID_SAMPLES]; CORRECTION_FUNCTIONS] {
+    static TABLE: OnceLock<[[f64; GRID_SAMPLES]; CORRECTION_FUNCTIONS]> = OnceLock::new();
+    TABLE.get_or_init(|| {
+        std::array::from_fn(|m| {
+            let mut phi: [f64; GRID_SAMPLES] = std::array::from_fn(|k| {
+                let s = k as f64 / (GRID_SAMPLES - 1) as f64;
+                s * s * (1.0 - s) * (1.0 - s) * legendre(m, 2.0 * s - 1.0)
+            });
+            enforce_boundary(&mut phi, [0.0; 4]);
+            let peak = phi.iter().fold(0.0_f64, |p, v| p.max(v.abs()));
+            for v in &mut phi {
+                *v /= peak;
+            }
+            phi
+        })
+    })
+}
+
+/// The Legendre polynomial `P_m(x)` (Bonnet's recursion).
+fn legendre(m: usize, x: f64) -> f64 {
+    let (mut p0, mut p1) = (1.0, x);
+    if m == 0 {
+        return p0;
+    }
+    for n in 1..m {
+        let n = n as f64;
+        let p2 = ((2.0 * n + 1.0) * x * p1 - n * p0) / (n + 1.0);
+        p0 = p1;
+        p1 = p2;
+    }
+    p1
+}
+
+/// The corrections with their normalised-time derivatives on the knots.
+struct Basis {
+    phi: [[f64; GRID_SAMPLES]; CORRECTION_FUNCTIONS],
+    phi1: [[f64; GRID_SAMPLES]; CORRECTION_FUNCTIONS],
+    phi2: [[f64; GRID_SAMPLES]; CORRECTION_FUNCTIONS],
+}
+
+impl Basis {
+    fn new() -> Self {
+        let grid = Interpolant::grid();
+        let phi = *correction_functions();
+        let derivative = |d: &DMatrix<f64>, f: &[f64; GRID_SAMPLES]| {
+            let column = d * nalgebra::DVector::from_column_slice(f);
+            std::array::from_fn(|k| column[k])
+        };
+        Self {
+            phi,
+            phi1: std::array::from_fn(|m| derivative(grid.d1(), &phi[m])),
+            phi2: std::array::from_fn(|m| derivative(grid.d2(), &phi[m])),
+        }
+    }
+}
+
+/// The least-squares problem of one correction at one hand weight.
+struct CorrectionProblem<'a> {
+    model: &'a RobotModel,
+    data: &'a mut RobotData,
+    basis: &'a Basis,
+    /// The start on the knots and its normalised-time derivatives.
+    a: &'a DMatrix<f64>,
+    a1: &'a DMatrix<f64>,
+    a2: &'a DMatrix<f64>,
+    anchor: &'a [Vector3<f64>],
+    weight: f64,
+    inv_t: f64,
+    inv_t2: f64,
+    sqrt_weights: [f64; GRID_SAMPLES],
+    q: Vec<f64>,
+    v: Vec<f64>,
+    acc: Vec<f64>,
+    dq: Vec<f64>,
+    dv: Vec<f64>,
+    da: Vec<f64>,
+}
+
+/// Residual rows per knot: torque (nv), hand (3), acceleration (nv), position limits (nv),
+/// velocity limits (nv).
+fn rows_per_knot(nv: usize) -> usize {
+    4 * nv + 3
+}
+
+impl CorrectionProblem<'_> {
+    fn state(&mut self, k: usize, z: &[f64]) {
+        let nv = self.model.nv();
+        for j in 0..nv {
+            let (mut q, mut v, mut acc) = (self.a[(k, j)], self.a1[(k, j)], self.a2[(k, j)]);
+            for m in 0..CORRECTION_FUNCTIONS {
+                let zm = z[j * CORRECTION_FUNCTIONS + m];
+                q += zm * self.basis.phi[m][k];
+                v += zm * self.basis.phi1[m][k];
+                acc += zm * self.basis.phi2[m][k];
+            }
+            self.q[j] = q;
+            self.v[j] = v * self.inv_t;
+            self.acc[j] = acc * self.inv_t2;
+        }
+    }
+}
+
+/// `c·(x − hi)` above `hi`, `c·(x − lo)` below `lo`, else 0; and whether it is active.
+fn excess(x: f64, lo: f64, hi: f64, c: f64) -> (f64, bool) {
+    if x > hi {
+        (c * (x - hi), true)
+    } else if x < lo {
+        (c * (x - lo), true)
+    } else {
+        (0.0, false)
+    }
+}
+
+impl LeastSquares for CorrectionProblem<'_> {
+    fn residual_count(&self) -> usize {
+        GRID_SAMPLES * rows_per_knot(self.model.nv())
+    }
+
+    fn variable_count(&self) -> usize {
+        self.model.nv() * CORRECTION_FUNCTIONS
+    }
+
+    fn evaluate(
+        &mut self,
+        z: &[f64],
+        residuals: &mut [f64],
+        jacobian: &mut DMatrix<f64>,
+    ) -> Result<(), EvolveError> {
+        let nv = self.model.nv();
+        let rows = rows_per_knot(nv);
+        jacobian.fill(0.0);
+        let (lower, upper, vmax) = (
+            self.model.lower_limits(),
+            self.model.upper_limits(),
+            self.model.velocity_limits(),
+        );
+        for k in 0..GRID_SAMPLES {
+            self.state(k, z);
+            let sw = self.sqrt_weights[k];
+            let row = k * rows;
+            // torque
+            for j in 0..nv {
+                for m in 0..CORRECTION_FUNCTIONS {
+                    self.dq.fill(0.0);
+                    self.dv.fill(0.0);
+                    self.da.fill(0.0);
+                    self.dq[j] = self.basis.phi[m][k];
+                    self.dv[j] = self.basis.phi1[m][k] * self.inv_t;
+                    self.da[j] = self.basis.phi2[m][k] * self.inv_t2;
+                    let (tau, dtau) = rnea_derivative(
+                        self.model, self.data, &self.q, &self.v, &self.acc, &self.dq, &self.dv,
+                        &self.da,
+                    )?;
+                    if j == 0 && m == 0 {
+                        for i in 0..nv {
+                            residuals[row + i] = sw * tau[i];
+                        }
+                    }
+                    let column = j * CORRECTION_FUNCTIONS + m;
+                    for i in 0..nv {
+                        jacobian[(row + i, column)] = sw * dtau[i];
+                    }
+                }
+            }
+            // hand
+            let hand = row + nv;
+            let c = sw * self.weight;
+            forward_kinematics(self.model, self.data, &self.q)?;
+            let tip = self.model.tip_frame();
+            let d = frame_position(self.model, self.data, tip) - self.anchor[k];
+            let jac = frame_jacobian(self.model, self.data, tip);
+            for i in 0..3 {
+                residuals[hand + i] = c * d[i];
+                for j in 0..nv {
+                    for m in 0..CORRECTION_FUNCTIONS {
+                        jacobian[(hand + i, j * CORRECTION_FUNCTIONS + m)] =
+                            c * jac[(i, j)] * self.basis.phi[m][k];
+                    }
+                }
+            }
+            // acceleration, position and velocity limits: one joint each
+            let (accel, limit, speed) = (hand + 3, hand + 3 + nv, hand + 3 + 2 * nv);
+            let ca = sw * ACCELERATION_PENALTY.sqrt();
+            let cl = sw * LIMIT_WEIGHT;
+            for j in 0..nv {
+                residuals[accel + j] = ca * self.acc[j];
+                let (r, q_active) = excess(
+                    self.q[j],
+                    lower[j] + LIMIT_MARGIN,
+                    upper[j] - LIMIT_MARGIN,
+                    cl,
+                );
+                residuals[limit + j] = r;
+                let bound = VELOCITY_MARGIN * vmax[j];
+                let (r, v_active) = if bound.is_finite() && bound > 0.0 {
+                    excess(self.v[j], -bound, bound, cl)
+                } else {
+                    (0.0, false)
+                };
+                residuals[speed + j] = r;
+                for m in 0..CORRECTION_FUNCTIONS {
+                    let column = j * CORRECTION_FUNCTIONS + m;
+                    jacobian[(accel + j, column)] = ca * self.basis.phi2[m][k] * self.inv_t2;
+                    if q_active {
+                        jacobian[(limit + j, column)] = cl * self.basis.phi[m][k];
+                    }
+                    if v_active {
+                        jacobian[(speed + j, column)] = cl * self.basis.phi1[m][k] * self.inv_t;
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The least-torque correction of `start` whose fingertip stays within `band_mm` (chord-removed
+/// RMS) of `anchor` (`GRID_SAMPLES` points, m, base frame): see the module docs. When no weight
+/// brings the optimum inside the band, the strongest weight's optimum is returned marked
+/// infeasible; the caller keeps `start` then.
+///
+/// # Errors
+/// [`EvolveError::Dimension`] for an anchor of the wrong length or a start of the wrong joint
+/// count; [`EvolveError::Robot`] from the dynamics; [`EvolveError::Motion`] if a corrected path is
+/// not a valid trajectory.
+pub fn correct_in_band(
+    model: &RobotModel,
+    data: &mut RobotData,
+    start: &Trajectory,
+    anchor: &[Vector3<f64>],
+    band_mm: f64,
+    options: &OptimizerOptions,
+) -> Result<Correction, EvolveError> {
+    let nv = model.nv();
+    for (name, expected, got) in [
+        ("anchor path", GRID_SAMPLES, anchor.len()),
+        ("start joints", nv, start.samples().ncols()),
+    ] {
+        if expected != got {
+            return Err(EvolveError::Dimension {
+                name,
+                expected,
+                got,
+            });
+        }
+    }
+    let duration = start.duration();
+    let grid = Interpolant::grid();
+    let a = start.samples().clone();
+    let (a1, a2) = (grid.d1() * &a, grid.d2() * &a);
+    let basis = Basis::new();
+    let h = duration / (GRID_SAMPLES - 1) as f64;
+    let mut sqrt_weights = [h.sqrt(); GRID_SAMPLES];
+    sqrt_weights[0] = (0.5 * h).sqrt();
+    sqrt_weights[GRID_SAMPLES - 1] = (0.5 * h).sqrt();
+    let initial_cost = crate::database::torque_cost(model, data, start)?;
+    let n = nv * CORRECTION_FUNCTIONS;
+    let (lower, upper) = (vec![f64::NEG_INFINITY; n], vec![f64::INFINITY; n]);
+    let mut workspace = OptimizerWorkspace::new(GRID_SAMPLES * rows_per_knot(nv), n);
+    let mut last = None;
+    for weight in CORRECTION_WEIGHTS {
+        let mut z = vec![0.0; n];
+        let mut problem = CorrectionProblem {
+            model,
+            data: &mut *data,
+            basis: &basis,
+            a: &a,
+            a1: &a1,
+            a2: &a2,
+            anchor,
+            weight,
+            inv_t: 1.0 / duration,
+            inv_t2: 1.0 / (duration * duration),
+            sqrt_weights,
+            q: vec![0.0; nv],
+            v: vec![0.0; nv],
+            acc: vec![0.0; nv],
+            dq: vec![0.0; nv],
+            dv: vec![0.0; nv],
+            da: vec![0.0; nv],
+        };
+        minimize_bounded(
+            &mut problem,
+            &mut z,
+            &lower,
+            &upper,
+            options,
+            &mut workspace,
+        )?;
+        let mut samples = a.clone();
+        for j in 0..nv {
+            for m in 0..CORRECTION_FUNCTIONS {
+                let zm = z[j * CORRECTION_FUNCTIONS + m];
+                for (k, value) in samples.column_mut(j).iter_mut().enumerate() {
+                    *value += zm * basis.phi[m][k];
+                }
+            }
+        }
+        let trajectory = Trajectory::new(duration, samples)?;
+        let path = fingertip_path(model, data, trajectory.samples())?;
+        let path_deviation_mm = 1e3 * chord_removed_rms(&path, anchor);
+        let cost = crate::database::torque_cost(model, data, &trajectory)?;
+        let inside = path_deviation_mm <= band_mm;
+        let correction = Correction {
+            feasible: inside && within_limits(model, &trajectory),
+            trajectory,
+            cost,
+            initial_cost,
+            path_deviation_mm,
+            weight,
+        };
+        if inside {
+            return Ok(correction);
+        }
+        last = Some(correction);
+    }
+    Ok(last.expect("ANCHOR_WEIGHTS is not empty"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::evolve::operator::tests::synthetic_trajectory;
+    use crate::robot::RobotModel;
+
+    fn model() -> RobotModel {
+        RobotModel::default_robot()
+    }
+
+    #[test]
+    fn corrections_vanish_with_their_slope_at_both_ends_on_the_spline() {
+        let grid = Interpolant::grid();
+        for phi in correction_functions() {
+            let l = grid.boundary_functionals(phi);
+            for v in l {
+                assert!(v.abs() < 1e-12, "{l:?}");
+            }
+            assert!((phi.iter().fold(0.0_f64, |p, v| p.max(v.abs())) - 1.0).abs() < 1e-12);
+        }
+        assert!((legendre(3, 0.5) - (-0.4375)).abs() < 1e-15);
+    }
+
+    #[test]
+    fn the_jacobian_matches_finite_differences_of_the_residuals() {
+        let model = model();
+        let mut data = model.make_data();
+        let start = synthetic_trajectory(&model, 1);
+        let anchor: Vec<Vector3<f64>> = fingertip_path(&model, &mut data, start.samples())
+            .unwrap()
+            .iter()
+            .map(|x| x + Vector3::new(0.01, -0.02, 0.005))
+            .collect();
+        let grid = Interpolant::grid();
+        let a = start.samples().clone();
+        let (a1, a2) = (grid.d1() * &a, grid.d2() * &a);
+        let basis = Basis::new();
+        let nv = model.nv();
+        let duration = start.duration();
+        let mut problem = CorrectionProblem {
+            model: &model,
+            data: &mut data,
+            basis: &basis,
+            a: &a,
+            a1: &a1,
+            a2: &a2,
+            anchor: &anchor,
+            weight: 100.0,
+            inv_t: 1.0 / duration,
+            inv_t2: 1.0 / (duration * duration),
+            sqrt_weights: [0.1; GRID_SAMPLES],
+            q: vec![0.0; nv],
+            v: vec![0.0; nv],
+            acc: vec![0.0; nv],
+            dq: vec![0.0; nv],
+            dv: vec![0.0; nv],
+            da: vec![0.0; nv],
+        };
+        let (m, n) = (problem.residual_count(), problem.variable_count());
+        let z: Vec<f64> = (0..n).map(|i| 0.01 * ((i as f64) * 0.7).sin()).collect();
+        let mut r = vec![0.0; m];
+        let mut jac = DMatrix::zeros(m, n);
+        problem.evaluate(&z, &mut r, &mut jac).unwrap();
+        let (mut rp, mut rm) = (vec![0.0; m], vec![0.0; m]);
+        let mut scratch = DMatrix::zeros(m, n);
+        let eps = 1e-6;
+        for c in 0..n {
+            let mut zp = z.clone();
+            zp[c] += eps;
+            problem.evaluate(&zp, &mut rp, &mut scratch).unwrap();
+            let mut zm = z.clone();
+            zm[c] -= eps;
+            problem.evaluate(&zm, &mut rm, &mut scratch).unwrap();
+            for i in 0..m {
+                let fd = (rp[i] - rm[i]) / (2.0 * eps);
+                let scale = 1.0 + fd.abs().max(jac[(i, c)].abs());
+                assert!(
+                    (fd - jac[(i, c)]).abs() <= 1e-5 * scale,
+                    "row {i} column {c}: analytic {} vs central difference {fd}",
+                    jac[(i, c)]
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn a_correction_keeps_the_ends_the_band_and_never_leaves_the_start_costlier() {
+        let model = model();
+        let mut data = model.make_data();
+        for p in 0..3 {
+            let start = synthetic_trajectory(&model, p);
+            let anchor = fingertip_path(&model, &mut data, start.samples()).unwrap();
+            let out = correct_in_band(
+                &model,
+                &mut data,
+                &start,
+                &anchor,
+                5.0,
+                &OptimizerOptions::default(),
+            )
+            .unwrap();
+            let (s, c) = (start.samples(), out.trajectory.samples());
+            let grid = Interpolant::grid();
+            for j in 0..model.nv() {
+                let (ls, lc) = (
+                    grid.boundary_functionals(s.column(j).as_slice()),
+                    grid.boundary_functionals(c.column(j).as_slice()),
+                );
+                for i in 0..4 {
+                    assert!((ls[i] - lc[i]).abs() < 1e-9, "joint {j}: {ls:?} vs {lc:?}");
+                }
+            }
+            assert!(out.path_deviation_mm <= 5.0 || !out.feasible);
+            let recomputed =
+                1e3 * chord_removed_rms(&fingertip_path(&model, &mut data, c).unwrap(), &anchor);
+            assert!((recomputed - out.path_deviation_mm).abs() < 1e-9);
+            assert!(
+                (out.initial_cost
+                    - crate::database::torque_cost(&model, &mut data, &start).unwrap())
+                .abs()
+                    < 1e-12
+            );
+            if out.feasible {
+                assert!(
+                    out.cost < out.initial_cost,
+                    "reach {p}: {} ≥ {}",
+                    out.cost,
+                    out.initial_cost
+                );
+            }
+        }
+    }
+}
