@@ -28,6 +28,9 @@
 //! Outside methods (the ProMP peer of `scripts/promp_peer.py`) answer the same reaches from the case
 //! export and are measured the same way ([`peers`], [`LosoReport::add_peer`]).
 //!
+//! [`leave_one_subject_out_with`] and [`LosoOptions::optimize`] answer every reach as `/generate`
+//! with `optimize: true` does (the `optimize` point of the report's trade-off).
+//!
 //! A primitive's subject is the text before the first `_` of its human source (trial file names such
 //! as `ADL001_forward_R_1.csv`); when a database has been evolved, the real reach is the primitive's
 //! kept generation-0 samples (`Primitive::human`), else its samples.
@@ -150,6 +153,11 @@ pub struct LosoCase {
     /// Outside methods' answers to this reach, measured as the generated one, by peer name.
     #[serde(skip_serializing_if = "BTreeMap::is_empty")]
     pub peers: BTreeMap<String, PeerMeasures>,
+    /// With [`LosoOptions::optimize`]: whether the generated motion is the local optimiser's result
+    /// (`false`: the optimiser's motion was refused and the synthesis was kept, as `/generate` does);
+    /// absent otherwise.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub optimized: Option<bool>,
 }
 
 /// An outside method's answer to one reach, measured as the generated motion is.
@@ -400,6 +408,16 @@ fn end_velocities(samples: &DMatrix<f64>, duration: f64) -> (Vec<f64>, Vec<f64>)
     (v0, vf)
 }
 
+/// How the held-out reaches of an evaluation are answered.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct LosoOptions {
+    /// Answer every reach with `optimize: true`: the minimum-torque local optimiser after the
+    /// synthesis, exactly as `/generate` runs it (its motion replaces the synthesis only when it is
+    /// feasible, no costlier and smooth enough; each case records which was kept in
+    /// [`LosoCase::optimized`]). Costs one Gauss–Newton solve per reach.
+    pub optimize: bool,
+}
+
 /// Runs the leave-one-subject-out evaluation over `database`'s primitives.
 ///
 /// `build` turns the remaining subjects' primitives into the fold's database (e.g. `Database::new`
@@ -412,7 +430,25 @@ pub fn leave_one_subject_out<F>(
     model: &RobotModel,
     database: &Database,
     structure: &str,
+    build: F,
+) -> Result<LosoReport, QualityError>
+where
+    F: FnMut(&str, Vec<Primitive>) -> Result<Database, DatabaseError>,
+{
+    leave_one_subject_out_with(model, database, structure, build, LosoOptions::default())
+}
+
+/// [`leave_one_subject_out`], answering the held-out reaches as `options` says (e.g. with the
+/// optimiser).
+///
+/// # Errors
+/// As [`leave_one_subject_out`].
+pub fn leave_one_subject_out_with<F>(
+    model: &RobotModel,
+    database: &Database,
+    structure: &str,
     mut build: F,
+    options: LosoOptions,
 ) -> Result<LosoReport, QualityError>
 where
     F: FnMut(&str, Vec<Primitive>) -> Result<Database, DatabaseError>,
@@ -442,7 +478,7 @@ where
             .zip(&subjects_of)
             .filter(|(_, s)| *s == subject)
         {
-            evaluate_into(model, &mut data, &fold, held, subject, &mut out)?;
+            evaluate_into(model, &mut data, &fold, held, subject, options, &mut out)?;
         }
     }
     Ok(LosoReport::new(structure, subjects, out))
@@ -488,7 +524,15 @@ pub fn held_out_people(
     let mut data = model.make_data();
     let mut out = Evaluated::default();
     for (held, subject) in reaches.iter().zip(&subjects_of) {
-        evaluate_into(model, &mut data, database, held, subject, &mut out)?;
+        evaluate_into(
+            model,
+            &mut data,
+            database,
+            held,
+            subject,
+            LosoOptions::default(),
+            &mut out,
+        )?;
     }
     Ok(LosoReport::new(structure, subjects, out))
 }
@@ -565,9 +609,10 @@ fn evaluate_into(
     database: &Database,
     held: &Primitive,
     subject: &str,
+    options: LosoOptions,
     out: &mut Evaluated,
 ) -> Result<(), QualityError> {
-    match evaluate_case(model, data, database, held, subject)? {
+    match evaluate_case(model, data, database, held, subject, options)? {
         Ok((case, q0, qf)) => {
             let training = out.add_training(subject, database);
             out.records.push(CaseRecord {
@@ -613,6 +658,7 @@ fn evaluate_case(
     fold: &Database,
     held: &Primitive,
     subject: &str,
+    options: LosoOptions,
 ) -> Result<Result<CaseAndEnds, GenerateError>, QualityError> {
     let real = real_samples(held);
     let duration = held.trajectory().duration();
@@ -628,7 +674,7 @@ fn evaluate_case(
             velocities: Some(v0.clone()),
         }),
         end_velocities: Some(vf.clone()),
-        optimize: false,
+        optimize: options.optimize,
         synthesis: Default::default(),
     };
     let synthesis = match synthesize(model, data, fold, &request) {
@@ -688,6 +734,7 @@ fn evaluate_case(
         other_person: other.map(|p| p.id().to_string()),
         chord_other_person,
         peers: BTreeMap::new(),
+        optimized: options.optimize.then_some(synthesis.optimized),
     };
     Ok(Ok((case, q0, qf)))
 }

@@ -732,3 +732,61 @@ fn quality_cli_writes_cases_and_reads_a_peer_back() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("NAME=FILE"));
 }
+
+/// `LosoOptions::optimize` answers every held-out reach as `/generate` with `optimize: true` does:
+/// each case says whether the optimiser's motion was kept, a kept one never costs more than the
+/// synthesis of the same reach, and a refused one is the synthesis itself.
+#[test]
+fn loso_with_optimize_records_each_optimised_answer_and_never_costs_more() {
+    use evomotion::quality::{LosoOptions, leave_one_subject_out_with};
+
+    let snapshot =
+        evomotion::snapshot::Snapshot::load(std::path::Path::new("db_snapshots/human.json"))
+            .expect("shipped human snapshot");
+    let spec = *snapshot.database().spec();
+    let run = |optimize: bool| {
+        leave_one_subject_out_with(
+            snapshot.model(),
+            snapshot.database(),
+            "human",
+            with_structure(spec),
+            LosoOptions { optimize },
+        )
+        .expect("loso runs")
+    };
+    let (plain, optimized) = (run(false), run(true));
+    assert_eq!(plain.cases.len(), optimized.cases.len());
+    assert!(plain.cases.iter().all(|c| c.optimized.is_none()));
+    let mut kept = 0;
+    for (p, o) in plain.cases.iter().zip(&optimized.cases) {
+        assert_eq!((&p.subject, &p.primitive), (&o.subject, &o.primitive));
+        match o.optimized {
+            Some(true) => {
+                kept += 1;
+                assert!(
+                    o.torque_generated <= p.torque_generated,
+                    "{}: {} > {}",
+                    o.primitive,
+                    o.torque_generated,
+                    p.torque_generated
+                );
+            }
+            Some(false) => {
+                assert_eq!(o.torque_generated, p.torque_generated, "{}", o.primitive);
+                assert_eq!(o.chord_generated, p.chord_generated, "{}", o.primitive);
+            }
+            None => panic!(
+                "{}: an optimised evaluation records the choice",
+                o.primitive
+            ),
+        }
+        // the quintic between the same two postures does not depend on the optimiser (its final
+        // posture is read from the answer's last knot, which the optimiser meets to rounding)
+        assert!(
+            (o.torque_min_jerk - p.torque_min_jerk).abs() <= 1e-12 * p.torque_min_jerk,
+            "{}",
+            o.primitive
+        );
+    }
+    assert!(kept > 0, "the optimiser's motion is kept for some reaches");
+}
