@@ -381,6 +381,24 @@ paths:
         restructured as the default general structure `general:6` (`similarity_reference` says which). Human-likeness is the
         leave-one-subject-out RMS against the real reaches (null with fewer than two subjects).
         The answer lists its plots' URLs. Computed once per snapshot and grid, then cached.
+
+        `pareto` holds the numbers of the plot `pareto` (issue 14 item 5): torque cost against the
+        hand's distance to people, one point per method. Points of kind `loso` come from leave one
+        subject out on the snapshot's primitives: `distance_mm` is the mean chord-removed RMS
+        fingertip distance between a method's motion and the held-out person's real reach (the
+        measure of docs/RESULTS.md), `torque_cost` the mean ½∫‖τ‖²dt, `n` the reaches; the methods
+        are `generated`, `quintic` (minimum jerk between the same two postures), `real reaches`,
+        `optimize` (`optimize: true`; `note` says how many answers the optimiser changed),
+        `human database` (the generation-0 ancestors, for an evolved snapshot) and, for a clustered
+        snapshot, the `generated` point of its general reference. Points of kind `history` are the
+        evolution's own record per generation: `distance_mm` is then the mean deviation of each
+        primitive from its own human ancestor and `torque_cost` the primitives' mean cost (not a
+        distance to other people). The ProMP peer (a Python program) and the sweep of
+        `max_path_deviation_mm` (one evolution per band) are not computed by the service: they
+        appear in the CLI report only (`evomotion report --peer promp=FILE`), as the plot notes.
+        `answer` summarises the plot `answer`: the service's answer to `POST /generate` with the
+        body `answer.request` (the centre of the conditions' box, every other field default).
+        The first report of a snapshot takes a few seconds (one optimisation per held-out reach).
       responses:
         '200':
           description: The report.
@@ -411,7 +429,11 @@ paths:
           `costs` (total and mean torque cost per generation, human drift; paper Fig. 4),
           `trajectories_A`, `trajectories_B` (joint angles over time to targets A and B; Fig. 6),
           `fingertip_paths` (top and side views; Fig. 7), `workspace` (top view of the conditions,
-          cells and validation targets). Another name is a 404 listing these.
+          cells and validation targets), `pareto` (torque cost against the hand's distance to people,
+          a point per method, and the snapshot's history per generation; the numbers are the
+          report's `pareto`; ProMP and the band sweep are in the CLI report only), `answer` (q, q̇,
+          q̈ and τ against time of the answer to the report's `answer.request`). Another name is a
+          404 listing these.
         schema: { type: string }
       - { $ref: '#/components/parameters/GridX' }
       - { $ref: '#/components/parameters/GridY' }
@@ -920,7 +942,7 @@ components:
       type: object
       additionalProperties: false
       required: [snapshot_id, checksum, row, similarity_reference, validation, target_a, target_b, history,
-                 evolution_params, plots]
+                 evolution_params, plots, pareto, answer]
       properties:
         snapshot_id: { type: string }
         checksum: { type: string }
@@ -971,9 +993,56 @@ components:
             properties:
               name:
                 type: string
-                enum: [costs, trajectories_A, trajectories_B, fingertip_paths, workspace]
+                enum: [costs, trajectories_A, trajectories_B, fingertip_paths, workspace, pareto, answer]
               title: { type: string }
               url: { type: string }
+        pareto:
+          type: array
+          description: The points of the plot `pareto` (see the route's description).
+          items: { $ref: '#/components/schemas/ParetoPoint' }
+        answer: { $ref: '#/components/schemas/AnswerSummary' }
+    ParetoPoint:
+      type: object
+      additionalProperties: false
+      required: [method, structure, kind, distance_mm, torque_cost, n]
+      properties:
+        method:
+          type: string
+          description: >-
+            `generated`, `quintic`, `real reaches`, `optimize`, `human database` (kind `loso`), or
+            `generation G` (kind `history`); in the CLI report also a peer's name and the sweep's
+            `band B mm` / `no band`.
+        structure: { type: string, description: the database it is of, with its structure }
+        kind:
+          type: string
+          enum: [loso, sweep, history]
+          description: >-
+            `loso` and `sweep`: distance to the held-out person's real reach; `history`: each
+            primitive's distance to its own human ancestor.
+        distance_mm: { type: number, minimum: 0, description: mean chord-removed RMS fingertip distance, mm }
+        torque_cost: { type: number, minimum: 0, description: mean ½∫‖τ‖²dt, N²·m²·s }
+        n: { type: integer, minimum: 0, description: reaches (primitives for `history`) }
+        band_mm: { type: number, description: the band of a sweep point, mm (absent for no band) }
+        generation: { type: integer, minimum: 0 }
+        note: { type: string }
+    AnswerSummary:
+      type: object
+      additionalProperties: false
+      required: [request, target, points, duration, torque_cost, acceleration_roughness, peak_acceleration,
+                 peak_effort]
+      properties:
+        request:
+          type: object
+          description: The body of `POST /generate` that gives this answer from the snapshot.
+        target: { $ref: '#/components/schemas/Vector3' }
+        points: { type: integer, minimum: 1 }
+        duration: { type: number, description: seconds }
+        torque_cost: { type: number, description: ½∫‖τ‖²dt over the output samples, N²·m²·s }
+        acceleration_roughness:
+          type: number
+          description: of the output samples at 100 Hz (the bound every primitive meets is 0.20)
+        peak_acceleration: { type: number, description: largest |q̈|, rad/s² }
+        peak_effort: { type: number, description: largest |τ|, N·m }
     Health:
       type: object
       required: [status]

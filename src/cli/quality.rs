@@ -86,7 +86,7 @@ pub struct PeerArgs {
     pub peer: Vec<(String, PathBuf)>,
 }
 
-fn parse_peer(text: &str) -> Result<(String, PathBuf), String> {
+pub(crate) fn parse_peer(text: &str) -> Result<(String, PathBuf), String> {
     match text.split_once('=') {
         Some((name, file)) if !name.is_empty() && !file.is_empty() => {
             Ok((name.to_owned(), PathBuf::from(file)))

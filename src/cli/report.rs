@@ -1,17 +1,19 @@
-//! `evomotion report`: plots and a structure table comparing the general and the clustered databases.
+//! `evomotion report`: plots and a structure table comparing the general and the clustered databases,
+//! with the trade-off of torque against the hand's distance to people and a representative answer.
 
 use std::path::PathBuf;
 
 use anyhow::Context;
 use clap::Args;
 
-use crate::report::{ReportInputs, write_report};
+use crate::quality::peers::PeerFile;
+use crate::report::{ReportInputs, ReportOptions, SweepOptions, write_report_with};
 use crate::snapshot::Snapshot;
 
 /// Arguments of `evomotion report`.
 #[derive(Debug, Args)]
 pub struct ReportArgs {
-    /// Folder to write the SVGs, table.md and table.json into (created if missing).
+    /// Folder to write the SVGs, table.md, pareto.md and table.json into (created if missing).
     #[arg(long)]
     pub out: PathBuf,
     /// The evolved general structure.
@@ -23,15 +25,42 @@ pub struct ReportArgs {
     /// The evolved clustered type 2 structure.
     #[arg(long, default_value = "db_snapshots/clustered_type2.json")]
     pub type2: PathBuf,
-    /// The generation-0 (human) snapshot; a table row of its own when the file exists.
+    /// The generation-0 (human) snapshot; a table row of its own when the file exists, and the
+    /// database the band sweep evolves.
     #[arg(long, default_value = "db_snapshots/human.json")]
     pub human: PathBuf,
+    /// An outside method's answers to the general structure's leave-one-subject-out reaches (the
+    /// `--cases-out` file of `evomotion quality loso --snapshot <general>` answered by
+    /// `scripts/promp_peer.sh`, as `scripts/against_peers.sh` writes them), a point of the trade-off
+    /// named NAME. Repeat for several.
+    #[arg(long, value_name = "NAME=FILE", value_parser = super::quality::parse_peer)]
+    pub peer: Vec<(String, PathBuf)>,
+    /// Bands of the sweep of `max_path_deviation_mm`, mm (`inf`: no band), each an evolution of the
+    /// human database with the general snapshot's generation limit and tolerance, then left one
+    /// subject out (about 2 s each in release on 2 cores).
+    #[arg(long, value_delimiter = ',', default_value = "5,10,20,40,inf", value_parser = parse_band)]
+    pub sweep_bands: Vec<Option<f64>>,
+    /// Leave the band sweep out (the trade-off then has no curve).
+    #[arg(long)]
+    pub no_sweep: bool,
 }
 
-/// Runs `evomotion report`: writes the files and prints the Markdown table on stdout.
+fn parse_band(text: &str) -> Result<Option<f64>, String> {
+    match text.trim() {
+        "inf" | "none" => Ok(None),
+        t => match t.parse::<f64>() {
+            Ok(b) if b.is_finite() && b > 0.0 => Ok(Some(b)),
+            _ => Err(format!(
+                "a band is a positive number of millimetres or `inf`, got {text:?}"
+            )),
+        },
+    }
+}
+
+/// Runs `evomotion report`: writes the files and prints the Markdown tables on stdout.
 ///
 /// # Errors
-/// If a snapshot cannot be loaded or the report cannot be built or written.
+/// If a snapshot or a peer cannot be loaded or the report cannot be built or written.
 pub fn run(args: ReportArgs) -> anyhow::Result<()> {
     let load = |p: &PathBuf| {
         Snapshot::load(p).with_context(|| format!("loading snapshot {}", p.display()))
@@ -44,17 +73,37 @@ pub fn run(args: ReportArgs) -> anyhow::Result<()> {
     } else {
         None
     };
-    let report = write_report(
+    let mut peers = Vec::with_capacity(args.peer.len());
+    for (name, path) in &args.peer {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("reading the peer {name} from {}", path.display()))?;
+        let file: PeerFile = serde_json::from_str(&text)
+            .with_context(|| format!("parsing the peer {name} from {}", path.display()))?;
+        peers.push((name.clone(), file));
+    }
+    let sweep = (!args.no_sweep && !args.sweep_bands.is_empty()).then(|| SweepOptions {
+        bands_mm: args.sweep_bands.clone(),
+        ..SweepOptions::like(&general)
+    });
+    let options = ReportOptions {
+        peers,
+        sweep,
+        ..ReportOptions::default()
+    };
+    let report = write_report_with(
         ReportInputs {
             general: &general,
             type1: &type1,
             type2: &type2,
             human: human.as_ref(),
         },
+        &options,
         &args.out,
     )
     .context("building the report")?;
     print!("{}", crate::report::table_markdown(&report));
+    println!();
+    print!("{}", crate::report::pareto::pareto_markdown(&report.pareto));
     println!(
         "\nwrote {} into {}",
         report.files.join(", "),

@@ -9,11 +9,19 @@
 //! The same pieces make the report of one snapshot ([`single`], served as
 //! `GET /snapshots/{id}/report`): [`structure_row`] for its row against [`reference_motions`] of a
 //! general structure, and [`draw_plots`] for its plots.
+//!
+//! Both also draw the trade-off ([`pareto`]: torque cost against the hand's distance to people, a
+//! point per method, and in the CLI report the sweep of the hand band) and a representative answer
+//! ([`answer`]: q, q̇, q̈ and τ of one `/generate` answer).
 
+pub mod answer;
+pub mod pareto;
 mod plots;
 pub mod search;
 pub mod single;
 
+pub use answer::{AnswerSummary, representative_answer};
+pub use pareto::{ParetoKind, ParetoPoint, SweepOptions};
 pub use single::{SnapshotReport, snapshot_report};
 
 use std::path::{Path, PathBuf};
@@ -23,7 +31,8 @@ use serde::Serialize;
 
 use crate::generate::{GenerateError, GenerateRequest, GenerateResponse, StartState, generate};
 use crate::motion::rms_joint_distance;
-use crate::quality::{leave_one_subject_out, with_structure};
+use crate::quality::peers::PeerFile;
+use crate::quality::{LosoOptions, LosoReport, leave_one_subject_out, with_structure};
 use crate::robot::tip_position;
 use crate::snapshot::Snapshot;
 
@@ -84,6 +93,15 @@ pub enum ReportError {
         /// The file being drawn.
         file: String,
         /// The plotting library's message.
+        message: String,
+    },
+    /// An evaluation of the trade-off (an evolution of the sweep, the human ancestors, a peer)
+    /// failed.
+    #[error("cannot evaluate {what}: {message}")]
+    Evaluate {
+        /// What was being evaluated.
+        what: String,
+        /// Why.
         message: String,
     },
     /// A file could not be written.
@@ -161,6 +179,12 @@ pub struct Report {
     pub rows: Vec<StructureRow>,
     /// Files written (relative to the output folder).
     pub files: Vec<String>,
+    /// The trade-off's points (plot `pareto`, `pareto.md`).
+    pub pareto: Vec<ParetoPoint>,
+    /// What the trade-off plot says about how its points were made.
+    pub pareto_notes: Vec<String>,
+    /// The representative answer of the general structure (plot `answer`).
+    pub answer: AnswerSummary,
 }
 
 /// Axis-aligned box `(min, max)` of a snapshot's conditions, m.
@@ -299,6 +323,18 @@ pub fn structure_row(
     duration: f64,
     start: &[f64],
 ) -> StructureRow {
+    structure_row_with_loso(s, targets, reference, duration, start).0
+}
+
+/// [`structure_row`] with the leave-one-subject-out evaluation its human-likeness comes from (`None`
+/// when it cannot run: fewer than two subjects, or primitives without one).
+pub fn structure_row_with_loso(
+    s: &Labelled<'_>,
+    targets: &[[f64; 3]],
+    reference: &[Option<DMatrix<f64>>],
+    duration: f64,
+    start: &[f64],
+) -> (StructureRow, Option<LosoReport>) {
     let (mut answered, mut failed) = (0usize, 0usize);
     let (mut torque, mut jerk, mut reach, mut max_reach, mut sim) = (0.0, 0.0, 0.0, 0.0f64, 0.0);
     for (t, reference) in targets.iter().zip(reference) {
@@ -318,16 +354,15 @@ pub fn structure_row(
     let n = answered.max(1) as f64;
     let snap = s.snapshot;
     let spec = *snap.database().spec();
-    let loso = leave_one_subject_out(
+    let report = leave_one_subject_out(
         snap.model(),
         snap.database(),
         &spec.to_string(),
         with_structure(spec),
     )
-    .ok()
-    .and_then(|r| r.summaries.into_iter().find(|x| x.subject == "all"));
-    let loso = loso.as_ref();
-    StructureRow {
+    .ok();
+    let loso = report.as_ref().and_then(pareto::overall);
+    let row = StructureRow {
         label: s.label.clone(),
         structure: spec.to_string(),
         snapshot_id: snap.id().to_string(),
@@ -348,7 +383,8 @@ pub fn structure_row(
         max_reach_error: max_reach,
         loso_rms: loso.map(|l| l.rms_generated),
         loso_rms_min_jerk: loso.map(|l| l.rms_min_jerk),
-    }
+    };
+    (row, report)
 }
 
 /// Computes the structure table: every structure answers every validation target from the general
@@ -363,6 +399,22 @@ pub fn structure_table(
     targets: &[[f64; 3]],
     duration: f64,
 ) -> Result<Vec<StructureRow>, ReportError> {
+    Ok(structure_table_with_loso(structures, targets, duration)?
+        .into_iter()
+        .map(|(row, _)| row)
+        .collect())
+}
+
+/// [`structure_table`] with each row's leave-one-subject-out evaluation
+/// ([`structure_row_with_loso`]).
+///
+/// # Errors
+/// As [`structure_table`].
+pub fn structure_table_with_loso(
+    structures: &[Labelled<'_>],
+    targets: &[[f64; 3]],
+    duration: f64,
+) -> Result<Vec<(StructureRow, Option<LosoReport>)>, ReportError> {
     let Some(general) = structures.first() else {
         return Ok(Vec::new());
     };
@@ -374,17 +426,20 @@ pub fn structure_table(
     let reference = reference_motions(general.snapshot, targets, duration, &start);
     Ok(structures
         .iter()
-        .map(|s| structure_row(s, targets, &reference, duration, &start))
+        .map(|s| structure_row_with_loso(s, targets, &reference, duration, &start))
         .collect())
 }
 
-/// Names of the plots [`draw_plots`] makes, in order (the CLI writes each as `<name>.svg`).
-pub const PLOT_NAMES: [&str; 5] = [
+/// Names of the plots of a report, in order (the CLI writes each as `<name>.svg`): the first five
+/// by [`draw_plots`], then `pareto` ([`draw_pareto`]) and `answer` ([`draw_answer`]).
+pub const PLOT_NAMES: [&str; 7] = [
     "costs",
     "trajectories_A",
     "trajectories_B",
     "fingertip_paths",
     "workspace",
+    "pareto",
+    "answer",
 ];
 
 /// One rendered plot.
@@ -424,11 +479,51 @@ fn motions_to(
     Ok(per)
 }
 
-/// Draws the report's plots ([`PLOT_NAMES`]): joint trajectories to targets A and B (`ab`) and
-/// fingertip paths to both under each of `structures` (up to three, drawn in that order), and, for
-/// each of `overview` (up to three), the cost per generation with the human drift and a workspace
-/// panel with its conditions, its cells and the validation `targets`. Every motion starts at `start`
-/// and lasts `duration`.
+/// Draws the trade-off plot (`pareto`) of `points`, its title naming the databases `what`, with
+/// another person's distance (mm) as a vertical line and `notes` under the panels.
+///
+/// # Errors
+/// [`ReportError::Plot`] if drawing fails.
+pub fn draw_pareto(
+    what: &str,
+    points: &[ParetoPoint],
+    other_person_mm: Option<f64>,
+    notes: &[String],
+) -> Result<Plot, ReportError> {
+    let title = plots::pareto_title(what);
+    let svg = plots::pareto_svg(&title, points, other_person_mm, notes)?;
+    Ok(Plot {
+        name: PLOT_NAMES[5],
+        title,
+        svg,
+    })
+}
+
+/// Draws the answer plot (`answer`): q, q̇, q̈ and τ of `response` (the representative answer of
+/// `label`, summarised by `summary`) against time, every joint.
+///
+/// # Errors
+/// [`ReportError::Plot`] if drawing fails.
+pub fn draw_answer(
+    label: &str,
+    snapshot: &Snapshot,
+    summary: &AnswerSummary,
+    response: &GenerateResponse,
+) -> Result<Plot, ReportError> {
+    let title = answer::answer_title(label, summary, crate::generate::LIMITS.default_rate_hz);
+    let svg = plots::answer_svg(&title, response, &snapshot.robot().joint_names)?;
+    Ok(Plot {
+        name: PLOT_NAMES[6],
+        title,
+        svg,
+    })
+}
+
+/// Draws the report's first five plots ([`PLOT_NAMES`]): joint trajectories to targets A and B
+/// (`ab`) and fingertip paths to both under each of `structures` (up to three, drawn in that
+/// order), and, for each of `overview` (up to three), the cost per generation with the human drift
+/// and a workspace panel with its conditions, its cells and the validation `targets`. Every motion
+/// starts at `start` and lasts `duration`.
 ///
 /// # Errors
 /// [`ReportError::Generate`] if a structure cannot reach A or B; [`ReportError::Plot`] if drawing
@@ -533,12 +628,198 @@ pub struct ReportInputs<'a> {
     pub human: Option<&'a Snapshot>,
 }
 
+/// What a report computes beyond its inputs' table and plots.
+#[derive(Debug, Clone)]
+pub struct ReportOptions {
+    /// Outside methods' answers to the general structure's leave-one-subject-out reaches (the
+    /// `--cases-out` file of `evomotion quality loso --snapshot <general>`, answered by e.g.
+    /// `scripts/promp_peer.sh`), by name: one trade-off point each.
+    pub peers: Vec<(String, PeerFile)>,
+    /// The sweep of the hand band on the human database ([`pareto::sweep_points`]); `None` leaves
+    /// it out.
+    pub sweep: Option<SweepOptions>,
+    /// Whether the trade-off has the `optimize: true` point of the general structure (one
+    /// Gauss–Newton solve per held-out reach).
+    pub optimize: bool,
+}
+
+impl Default for ReportOptions {
+    /// No peers, no sweep, the `optimize` point.
+    fn default() -> Self {
+        Self {
+            peers: Vec::new(),
+            sweep: None,
+            optimize: true,
+        }
+    }
+}
+
+/// `label (spec)` of a structure, as the trade-off names its databases.
+fn database_label(s: &Labelled<'_>) -> String {
+    format!("{} ({})", s.label, s.snapshot.database().spec())
+}
+
+/// A trade-off: its points, the notes its plot prints, and another person's distance (mm) drawn as
+/// a vertical line.
+struct TradeOff {
+    points: Vec<ParetoPoint>,
+    notes: Vec<String>,
+    other_person_mm: Option<f64>,
+}
+
+/// The comparison's trade-off: the general structure's generated, quintic, real and peers' points
+/// (from its LOSO evaluation `loso[0]`), each other structure's generated point (the `human`
+/// structure's named [`pareto::HUMAN_DATABASE`]; without one, the general structure's human
+/// ancestors'), `optimize`, the sweep of `options`, and every structure's history.
+fn comparison_pareto(
+    structures: &[Labelled<'_>],
+    loso: &[Option<LosoReport>],
+    human: Option<&Snapshot>,
+    options: &ReportOptions,
+) -> Result<TradeOff, ReportError> {
+    let Some(general) = structures.first() else {
+        return Ok(TradeOff {
+            points: Vec::new(),
+            notes: Vec::new(),
+            other_person_mm: None,
+        });
+    };
+    let model = general.snapshot.model();
+    let database = general.snapshot.database();
+    let mut points = Vec::new();
+    let mut notes = vec![
+        "Top: means over the held-out reaches (leave one subject out on the shipped people) of the \
+         chord-removed RMS fingertip distance to the held-out person's real reach and of the \
+         torque cost."
+            .to_owned(),
+        "Lower left: the evolution's own record per generation, each primitive against its own \
+         human ancestor."
+            .to_owned(),
+    ];
+    let mut other_person_mm = None;
+    if let Some(Some(report)) = loso.first() {
+        let mut report = report.clone();
+        for (name, file) in &options.peers {
+            report
+                .add_peer(model, name, file)
+                .map_err(|e| ReportError::Evaluate {
+                    what: format!("the peer {name} on the LOSO reaches of {}", general.label),
+                    message: e.to_string(),
+                })?;
+        }
+        points.extend(pareto::loso_points(&database_label(general), &report, true));
+        other_person_mm = pareto::overall(&report)
+            .and_then(|s| s.chord_other_person)
+            .map(|m| 1e3 * m);
+    }
+    if options.peers.is_empty() {
+        notes.push(
+            "No outside peer: ProMP appears with `evomotion report --peer promp=FILE`, FILE the \
+             scripts/promp_peer.sh answers to `quality loso --snapshot <general> --cases-out`."
+                .to_owned(),
+        );
+    } else {
+        let names: Vec<&str> = options.peers.iter().map(|(n, _)| n.as_str()).collect();
+        notes.push(format!(
+            "{} answer the general structure's LOSO reaches (scripts/promp_peer.sh: DFKI \
+             movement_primitives, one ProMP per fold, conditioned on the same two postures).",
+            names.join(", ")
+        ));
+    }
+    for (s, report) in structures.iter().zip(loso).skip(1) {
+        let Some(report) = report else { continue };
+        let mut own = pareto::loso_points(&database_label(s), report, false);
+        if human.is_some_and(|h| std::ptr::eq(h, s.snapshot)) {
+            for p in own.iter_mut().filter(|p| p.method == pareto::GENERATED) {
+                p.method = pareto::HUMAN_DATABASE.to_owned();
+            }
+        }
+        points.extend(own);
+    }
+    let ancestors = if human.is_none() && pareto::is_evolved(database) {
+        Some(pareto::human_ancestors(model, database)?)
+    } else {
+        None
+    };
+    if let Some(ancestors) = &ancestors
+        && let Some(report) = pareto::loso(model, ancestors, LosoOptions::default())
+    {
+        let label = format!("generation-0 ancestors of {}", database_label(general));
+        for mut p in pareto::loso_points(&label, &report, false) {
+            p.method = pareto::HUMAN_DATABASE.to_owned();
+            points.push(p);
+        }
+    }
+    if options.optimize
+        && let Some(report) = pareto::loso(model, database, LosoOptions { optimize: true })
+    {
+        points.extend(pareto::optimize_point(&database_label(general), &report));
+    }
+    match &options.sweep {
+        Some(sweep) => {
+            let (from, label) = match (human, &ancestors) {
+                (Some(h), _) => (
+                    h.database(),
+                    format!("{} ({})", h.id(), h.database().spec()),
+                ),
+                (None, Some(a)) => (a, format!("generation-0 ancestors of {}", general.label)),
+                (None, None) => (database, database_label(general)),
+            };
+            let structure = format!(
+                "{label} evolved {} generations per band",
+                sweep.evolve.generations
+            );
+            points.extend(pareto::sweep_points(model, from, &structure, sweep)?);
+            notes.push(format!(
+                "Sweep: {label} evolved at each band ({}; generation limit {}, tolerance {}), then left \
+                 one subject out.",
+                sweep
+                    .bands_mm
+                    .iter()
+                    .map(|b| pareto::band_label(*b))
+                    .collect::<Vec<_>>()
+                    .join(", "),
+                sweep.evolve.generations,
+                sweep.evolve.tolerance
+            ));
+        }
+        None => notes.push("No sweep of max_path_deviation_mm in this report.".to_owned()),
+    }
+    for s in structures {
+        if let Some(e) = s.snapshot.evolution() {
+            points.extend(pareto::history_points(
+                &database_label(s),
+                &e.history,
+                s.snapshot.database().len(),
+            ));
+        }
+    }
+    Ok(TradeOff {
+        points,
+        notes,
+        other_person_mm,
+    })
+}
+
 /// Builds the report and writes it into `out`: `costs.svg`, `trajectories_A.svg`,
-/// `trajectories_B.svg`, `fingertip_paths.svg`, `workspace.svg`, `table.md`, `table.json`.
+/// `trajectories_B.svg`, `fingertip_paths.svg`, `workspace.svg`, `pareto.svg`, `answer.svg`,
+/// `table.md`, `pareto.md`, `table.json`; [`ReportOptions::default`] (no peers, no sweep).
 ///
 /// # Errors
 /// A [`ReportError`] naming the structure, target or file that failed.
 pub fn write_report(inputs: ReportInputs<'_>, out: &Path) -> Result<Report, ReportError> {
+    write_report_with(inputs, &ReportOptions::default(), out)
+}
+
+/// [`write_report`] with the trade-off's peers, sweep and `optimize` point as `options` says.
+///
+/// # Errors
+/// A [`ReportError`] naming the structure, target, evaluation or file that failed.
+pub fn write_report_with(
+    inputs: ReportInputs<'_>,
+    options: &ReportOptions,
+    out: &Path,
+) -> Result<Report, ReportError> {
     std::fs::create_dir_all(out).map_err(|e| ReportError::Io {
         path: out.to_path_buf(),
         message: e.to_string(),
@@ -573,7 +854,13 @@ pub fn write_report(inputs: ReportInputs<'_>, out: &Path) -> Result<Report, Repo
     let duration = mean_duration(inputs.general);
     let (target_a, target_b) = targets_a_b(lo, hi);
     let start = inputs.general.database().rest_posture();
-    let rows = structure_table(&structures, &targets, duration)?;
+    let with_loso = structure_table_with_loso(&structures, &targets, duration)?;
+    let (rows, loso): (Vec<StructureRow>, Vec<Option<LosoReport>>) = with_loso.into_iter().unzip();
+    let TradeOff {
+        points: pareto,
+        notes: pareto_notes,
+        other_person_mm,
+    } = comparison_pareto(&structures, &loso, inputs.human, options)?;
     let mut files = Vec::new();
     let mut write = |name: &str, text: String| -> Result<(), ReportError> {
         let path = out.join(name);
@@ -595,6 +882,16 @@ pub fn write_report(inputs: ReportInputs<'_>, out: &Path) -> Result<Report, Repo
     )? {
         write(&format!("{}.svg", plot.name), plot.svg)?;
     }
+    let plot = draw_pareto(
+        "the structures of docs/RESULTS.md on the shipped reaches of people",
+        &pareto,
+        other_person_mm,
+        &pareto_notes,
+    )?;
+    write(&format!("{}.svg", plot.name), plot.svg)?;
+    let (answer, response) = representative_answer(inputs.general, "general")?;
+    let plot = draw_answer("general", inputs.general, &answer, &response)?;
+    write(&format!("{}.svg", plot.name), plot.svg)?;
     let mut report = Report {
         duration,
         rate_hz: REPORT_RATE_HZ,
@@ -603,8 +900,12 @@ pub fn write_report(inputs: ReportInputs<'_>, out: &Path) -> Result<Report, Repo
         target_b,
         rows,
         files: Vec::new(),
+        pareto,
+        pareto_notes,
+        answer,
     };
     write("table.md", table_markdown(&report))?;
+    write("pareto.md", pareto::pareto_markdown(&report.pareto))?;
     files.push("table.json".into());
     report.files = files;
     let json = serde_json::to_string_pretty(&report).map_err(|e| ReportError::Io {

@@ -3,6 +3,7 @@
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
+use super::pareto::{ParetoKind, ParetoPoint};
 use super::{Labelled, ReportError};
 use crate::generate::GenerateResponse;
 
@@ -59,7 +60,7 @@ fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {
     (lo - pad, hi + pad)
 }
 
-/// One chart of several labelled polylines.
+/// One chart of several labelled polylines, with their legend.
 fn lines(
     area: &DrawingArea<SVGBackend<'_>, Shift>,
     caption: &str,
@@ -67,6 +68,27 @@ fn lines(
     y_desc: &str,
     series: &[Series],
     markers: bool,
+) -> DrawResult {
+    lines_with_legend(
+        area,
+        caption,
+        x_desc,
+        y_desc,
+        series,
+        markers,
+        Some(SeriesLabelPosition::MiddleRight),
+    )
+}
+
+/// [`lines`] with the legend at `legend` (`None`: no legend).
+fn lines_with_legend(
+    area: &DrawingArea<SVGBackend<'_>, Shift>,
+    caption: &str,
+    x_desc: &str,
+    y_desc: &str,
+    series: &[Series],
+    markers: bool,
+    legend: Option<SeriesLabelPosition>,
 ) -> DrawResult {
     let xr = range(series.iter().flat_map(|s| s.2.iter().map(|p| p.0)));
     let yr = range(series.iter().flat_map(|s| s.2.iter().map(|p| p.1)));
@@ -93,11 +115,14 @@ fn lines(
             chart.draw_series(points.iter().map(|p| Circle::new(*p, 3, c.filled())))?;
         }
     }
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .draw()?;
+    if let Some(position) = legend {
+        chart
+            .configure_series_labels()
+            .position(position)
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()?;
+    }
     Ok(())
 }
 
@@ -350,4 +375,502 @@ pub(super) fn fingertip_title(labels: &[&str]) -> String {
         "Fingertip paths to targets A and B (crosses) under {} (paper Fig. 7)",
         labels.join(", ")
     )
+}
+
+/// Colours of the trade-off's methods and of the answer's joints (matplotlib's tab10).
+const PALETTE: [RGBColor; 10] = [
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(214, 39, 40),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(127, 127, 127),
+    RGBColor(188, 189, 34),
+    RGBColor(23, 190, 207),
+];
+
+/// Colour of the sweep curve.
+const SWEEP_COLOUR: RGBColor = RGBColor(90, 90, 90);
+
+/// Whether a history point is the last generation of a sweep's evolution (named by its band) rather
+/// than a row of a snapshot's own history (named `generation g`).
+fn is_sweep_history(p: &ParetoPoint) -> bool {
+    p.kind == ParetoKind::History && !p.method.starts_with("generation ")
+}
+
+/// The sweep's points of `kind`, narrowest band first, no band last.
+fn sweep_of(points: &[ParetoPoint], kind: ParetoKind) -> Vec<&ParetoPoint> {
+    let mut sweep: Vec<&ParetoPoint> = points
+        .iter()
+        .filter(|p| match kind {
+            ParetoKind::History => is_sweep_history(p),
+            _ => p.kind == kind,
+        })
+        .collect();
+    sweep.sort_by(|a, b| {
+        let band = |p: &ParetoPoint| p.band_mm.unwrap_or(f64::INFINITY);
+        band(a).total_cmp(&band(b))
+    });
+    sweep
+}
+
+/// The label of a sweep point on the plot: `10 mm` or `no band`.
+fn band_text(p: &ParetoPoint) -> String {
+    p.band_mm
+        .map_or_else(|| "no band".to_owned(), |b| format!("{b} mm"))
+}
+
+/// A chart area of the SVG backend.
+type Area<'a> = DrawingArea<SVGBackend<'a>, Shift>;
+
+/// What a LOSO chart of the trade-off draws besides its points.
+struct LosoChart<'p> {
+    caption: &'p str,
+    x: (f64, f64),
+    y: (f64, f64),
+    /// Points drawn with a text label: those with a distance above this, mm (0: all).
+    label_beyond_mm: f64,
+    /// Draw the legend (and leave the top of the chart to it).
+    legend: bool,
+    /// A rectangle to outline (the zoomed region), (x, y) ranges.
+    outline: Option<((f64, f64), (f64, f64))>,
+}
+
+/// Wraps `text` into lines of at most `width` characters, at spaces.
+fn wrap(text: &str, width: usize) -> Vec<String> {
+    let mut lines = vec![String::new()];
+    for word in text.split_whitespace() {
+        let line = lines.last_mut().expect("one line at least");
+        if !line.is_empty() && line.chars().count() + 1 + word.chars().count() > width {
+            lines.push(word.to_owned());
+        } else {
+            if !line.is_empty() {
+                line.push(' ');
+            }
+            line.push_str(word);
+        }
+    }
+    lines
+}
+
+/// Whether `(x, y)` lies in the ranges `xr`, `yr`.
+fn inside(xr: (f64, f64), yr: (f64, f64), (x, y): (f64, f64)) -> bool {
+    xr.0 <= x && x <= xr.1 && yr.0 <= y && y <= yr.1
+}
+
+/// The part of the segment `a`–`b` inside the rectangle `xr` × `yr` (Liang–Barsky), if any.
+fn clip_segment(
+    a: (f64, f64),
+    b: (f64, f64),
+    xr: (f64, f64),
+    yr: (f64, f64),
+) -> Option<((f64, f64), (f64, f64))> {
+    let (dx, dy) = (b.0 - a.0, b.1 - a.1);
+    let (mut t0, mut t1) = (0.0f64, 1.0f64);
+    for (p, q) in [
+        (-dx, a.0 - xr.0),
+        (dx, xr.1 - a.0),
+        (-dy, a.1 - yr.0),
+        (dy, yr.1 - a.1),
+    ] {
+        if p == 0.0 {
+            if q < 0.0 {
+                return None;
+            }
+        } else {
+            let t = q / p;
+            if p < 0.0 {
+                t0 = t0.max(t);
+            } else {
+                t1 = t1.min(t);
+            }
+        }
+    }
+    (t0 <= t1).then(|| {
+        let at = |t: f64| (a.0 + t * dx, a.1 + t * dy);
+        (at(t0), at(t1))
+    })
+}
+
+/// The short name of a point's database: its label without the structure in parentheses.
+fn short_structure(p: &ParetoPoint) -> &str {
+    p.structure.split(" (").next().unwrap_or(&p.structure)
+}
+
+/// One chart of the LOSO points (method points, the sweep curve, another person's line).
+fn loso_chart(
+    area: &Area<'_>,
+    spec: &LosoChart<'_>,
+    loso: &[&ParetoPoint],
+    sweep: &[&ParetoPoint],
+    other_person_mm: Option<f64>,
+    first: Option<&str>,
+) -> DrawResult {
+    let label_font = ("sans-serif", 13).into_font();
+    let mut chart = ChartBuilder::on(area)
+        .caption(spec.caption, ("sans-serif", 15))
+        .margin(10)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d(spec.x.0..spec.x.1, spec.y.0..spec.y.1)?;
+    chart
+        .configure_mesh()
+        .x_desc(
+            "fingertip path distance to the held-out person's real reach, chord-removed RMS (mm)",
+        )
+        .y_desc("torque cost ½∫‖τ‖²dt, mean over the reaches (N²m²s)")
+        .x_labels(8)
+        .y_labels(8)
+        .draw()?;
+    if let Some((x, y)) = spec.outline {
+        let c = RGBColor(120, 120, 120);
+        chart
+            .draw_series([Rectangle::new([(x.0, y.0), (x.1, y.1)], c.stroke_width(1))])?
+            .label("the region of the zoomed panel")
+            .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 20, y + 5)], c.stroke_width(1)));
+    }
+    if let Some(x) = other_person_mm {
+        let c = RGBColor(170, 170, 170);
+        chart
+            .draw_series(LineSeries::new(
+                [(x, spec.y.0), (x, spec.y.1)],
+                c.stroke_width(2),
+            ))?
+            .label(format!(
+                "another person, same task: {x:.1} mm (distance only: their reach is to another target)"
+            ))
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
+    }
+    let shown = |p: &ParetoPoint| inside(spec.x, spec.y, (p.distance_mm, p.torque_cost));
+    if let Some(first_sweep) = sweep.first() {
+        // the curve clipped to the chart, segment by segment
+        let segments: Vec<_> = sweep
+            .windows(2)
+            .filter_map(|w| {
+                clip_segment(
+                    (w[0].distance_mm, w[0].torque_cost),
+                    (w[1].distance_mm, w[1].torque_cost),
+                    spec.x,
+                    spec.y,
+                )
+            })
+            .collect();
+        chart
+            .draw_series(
+                segments
+                    .iter()
+                    .map(|(a, b)| PathElement::new(vec![*a, *b], SWEEP_COLOUR.stroke_width(2))),
+            )?
+            .label(format!(
+                "sweep of max_path_deviation_mm: {}",
+                first_sweep.structure
+            ))
+            .legend(|(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], SWEEP_COLOUR.stroke_width(2))
+            });
+        for p in sweep.iter().filter(|p| shown(p)) {
+            let at = (p.distance_mm, p.torque_cost);
+            chart.draw_series([Circle::new(at, 4, SWEEP_COLOUR.filled())])?;
+            if p.distance_mm > spec.label_beyond_mm {
+                // band labels below left of their points, method labels above right
+                chart
+                    .draw_series([EmptyElement::at(at)
+                        + Text::new(band_text(p), (-44, 6), label_font.clone())])?;
+            }
+        }
+    }
+    for (p, c) in loso.iter().zip(PALETTE.iter().cycle()) {
+        let c = *c;
+        let at = (p.distance_mm, p.torque_cost);
+        if !shown(p) {
+            continue;
+        }
+        let series = chart.draw_series([Circle::new(at, 6, c.filled())])?;
+        if spec.legend {
+            series
+                .label(format!(
+                    "{} [{}]: {:.1} mm, {:.2}",
+                    p.method, p.structure, p.distance_mm, p.torque_cost
+                ))
+                .legend(move |(x, y)| Circle::new((x + 10, y), 5, c.filled()));
+        }
+        if p.distance_mm > spec.label_beyond_mm {
+            // the first database's points by their method, the others' with their name too
+            let text = if Some(p.structure.as_str()) == first
+                || p.method == super::pareto::HUMAN_DATABASE
+            {
+                p.method.clone()
+            } else {
+                format!("{}, {}", p.method, short_structure(p))
+            };
+            // near the right edge the label goes left of its point (about 7 px per character)
+            let right = spec.x.0 + 0.8 * (spec.x.1 - spec.x.0);
+            let dx = if p.distance_mm > right {
+                -8 - 7 * text.chars().count() as i32
+            } else {
+                8
+            };
+            chart.draw_series([
+                EmptyElement::at(at) + Text::new(text, (dx, -16), label_font.clone())
+            ])?;
+        }
+    }
+    if spec.legend {
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperRight)
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .draw()?;
+    }
+    Ok(())
+}
+
+/// The trade-off, four panels: top left, torque cost against the fingertip distance of the LOSO
+/// answers to the held-out people's real reaches, a point per method, the band sweep as a curve and
+/// another person's distance as a vertical line; top right, the same zoomed on the distances up to
+/// twice another person's (or the generated answers'); bottom left, each database per generation
+/// against its own human ancestors; bottom right, `notes`.
+pub(super) fn pareto_svg(
+    title: &str,
+    points: &[ParetoPoint],
+    other_person_mm: Option<f64>,
+    notes: &[String],
+) -> Result<String, ReportError> {
+    let loso: Vec<&ParetoPoint> = points
+        .iter()
+        .filter(|p| p.kind == ParetoKind::Loso)
+        .collect();
+    let sweep = sweep_of(points, ParetoKind::Sweep);
+    let sweep_history = sweep_of(points, ParetoKind::History);
+    let mut histories: Vec<(&str, Vec<&ParetoPoint>)> = Vec::new();
+    for p in points
+        .iter()
+        .filter(|p| p.kind == ParetoKind::History && !is_sweep_history(p))
+    {
+        match histories.iter_mut().find(|(s, _)| *s == p.structure) {
+            Some((_, rows)) => rows.push(p),
+            None => histories.push((&p.structure, vec![p])),
+        }
+    }
+    let first = points.first().map(|p| p.structure.as_str());
+    let on_people = || loso.iter().chain(&sweep).copied();
+    // the full chart: its upper part is left to the legend
+    let full_y = range(on_people().map(|p| p.torque_cost));
+    let full_y = (full_y.0, full_y.1 + 0.9 * (full_y.1 - full_y.0));
+    let full_x = range(
+        on_people()
+            .map(|p| p.distance_mm)
+            .chain(other_person_mm)
+            .chain(std::iter::once(0.0)),
+    );
+    // the zoom: distances up to twice another person's (else the generated answers')
+    let reference = other_person_mm.or_else(|| {
+        loso.iter()
+            .find(|p| p.method == super::pareto::GENERATED)
+            .map(|p| p.distance_mm)
+    });
+    let zoom_limit = reference.map_or(full_x.1, |r| 2.0 * r);
+    let zoomed = || on_people().filter(|p| p.distance_mm <= zoom_limit);
+    let zoom_x = range(
+        zoomed()
+            .map(|p| p.distance_mm)
+            .chain(other_person_mm)
+            .chain(std::iter::once(0.0)),
+    );
+    let zoom_y = range(zoomed().map(|p| p.torque_cost));
+    let history_y = range(
+        points
+            .iter()
+            .filter(|p| p.kind == ParetoKind::History)
+            .map(|p| p.torque_cost),
+    );
+    let history_y = (history_y.0, history_y.1 + 0.5 * (history_y.1 - history_y.0));
+    let history_x = range(
+        points
+            .iter()
+            .filter(|p| p.kind == ParetoKind::History)
+            .map(|p| p.distance_mm)
+            .chain(std::iter::once(0.0)),
+    );
+    render("pareto.svg", (1500, 1300), |root| {
+        let root = root.titled(title, ("sans-serif", 17))?;
+        let panels = root.split_evenly((2, 2));
+        loso_chart(
+            &panels[0],
+            &LosoChart {
+                caption: "answers to the held-out reaches (leave one subject out)",
+                x: full_x,
+                y: full_y,
+                label_beyond_mm: zoom_limit,
+                legend: true,
+                outline: Some((zoom_x, zoom_y)),
+            },
+            &loso,
+            &sweep,
+            other_person_mm,
+            first,
+        )?;
+        loso_chart(
+            &panels[1],
+            &LosoChart {
+                caption: "the same, zoomed on the distances of people to each other",
+                x: zoom_x,
+                y: zoom_y,
+                label_beyond_mm: f64::NEG_INFINITY,
+                legend: false,
+                outline: None,
+            },
+            &loso,
+            &sweep,
+            other_person_mm,
+            first,
+        )?;
+
+        let mut chart = ChartBuilder::on(&panels[2])
+            .caption(
+                "the databases per generation (their own record, not a distance to other people)",
+                ("sans-serif", 15),
+            )
+            .margin(10)
+            .x_label_area_size(40)
+            .y_label_area_size(60)
+            .build_cartesian_2d(history_x.0..history_x.1, history_y.0..history_y.1)?;
+        chart
+            .configure_mesh()
+            .x_desc("mean fingertip path deviation of a primitive from its own human ancestor (mm)")
+            .y_desc("mean torque cost of the database's primitives (N²m²s)")
+            .x_labels(8)
+            .y_labels(8)
+            .draw()?;
+        let label_font = ("sans-serif", 13).into_font();
+        for ((structure, rows), c) in histories.iter().zip(PALETTE.iter().cycle()) {
+            let c = *c;
+            let line = rows.iter().map(|p| (p.distance_mm, p.torque_cost));
+            chart
+                .draw_series(LineSeries::new(line, c.stroke_width(2)))?
+                .label(format!("{structure}: generations 0 to {}", rows.len() - 1))
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
+                });
+            chart.draw_series(
+                rows.iter()
+                    .map(|p| Circle::new((p.distance_mm, p.torque_cost), 3, c.filled())),
+            )?;
+            if let Some(last) = rows.last() {
+                chart.draw_series([EmptyElement::at((last.distance_mm, last.torque_cost))
+                    + Text::new(
+                        format!("g{}", last.generation.unwrap_or_default()),
+                        (6, -16),
+                        label_font.clone(),
+                    )])?;
+            }
+        }
+        if let Some(first_sweep) = sweep_history.first() {
+            chart
+                .draw_series(LineSeries::new(
+                    sweep_history.iter().map(|p| (p.distance_mm, p.torque_cost)),
+                    SWEEP_COLOUR.stroke_width(2),
+                ))?
+                .label(format!(
+                    "sweep, last generation per band: {}",
+                    first_sweep.structure
+                ))
+                .legend(|(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], SWEEP_COLOUR.stroke_width(2))
+                });
+            for p in &sweep_history {
+                let at = (p.distance_mm, p.torque_cost);
+                chart.draw_series([Circle::new(at, 4, SWEEP_COLOUR.filled())])?;
+                chart.draw_series([
+                    EmptyElement::at(at) + Text::new(band_text(p), (6, 4), label_font.clone())
+                ])?;
+            }
+        }
+        if !histories.is_empty() || !sweep_history.is_empty() {
+            chart
+                .configure_series_labels()
+                .position(SeriesLabelPosition::UpperRight)
+                .background_style(WHITE.mix(0.85))
+                .border_style(BLACK)
+                .draw()?;
+        }
+
+        let lines: Vec<String> = notes
+            .iter()
+            .flat_map(|note| {
+                let mut wrapped = wrap(note, 95);
+                wrapped.push(String::new());
+                wrapped
+            })
+            .collect();
+        for (i, line) in lines.iter().enumerate() {
+            panels[3].draw(&Text::new(
+                line.clone(),
+                (16, 40 + 19 * i as i32),
+                ("sans-serif", 14).into_font(),
+            ))?;
+        }
+        Ok(())
+    })
+}
+
+/// The answer plot: positions, velocities, accelerations and efforts against time, all joints, one
+/// panel each.
+pub(super) fn answer_svg(
+    title: &str,
+    response: &GenerateResponse,
+    joints: &[String],
+) -> Result<String, ReportError> {
+    type Quantity = for<'p> fn(&crate::generate::TrajectoryPoint<'p>) -> &'p [f64];
+    let panels: [(&str, &str, Quantity); 4] = [
+        ("positions q", "q (rad)", |p| p.positions),
+        (
+            "velocities q̇ (joint colours as for q)",
+            "q̇ (rad/s)",
+            |p| p.velocities,
+        ),
+        (
+            "accelerations q̈ (joint colours as for q)",
+            "q̈ (rad/s²)",
+            |p| p.accelerations,
+        ),
+        (
+            "effort τ, inverse dynamics of the samples (joint colours as for q)",
+            "τ (N·m)",
+            |p| p.effort,
+        ),
+    ];
+    render("answer.svg", (1500, 1000), |root| {
+        let root = root.titled(title, ("sans-serif", 17))?;
+        let areas = root.split_evenly((2, 2));
+        for (i, (area, (caption, y_desc, quantity))) in areas.iter().zip(panels).enumerate() {
+            let series: Vec<Series> = joints
+                .iter()
+                .enumerate()
+                .zip(PALETTE.iter().cycle())
+                .map(|((j, name), c)| {
+                    (
+                        name.clone(),
+                        *c,
+                        response
+                            .points
+                            .iter()
+                            .map(|p| (p.time_from_start, quantity(&p)[j]))
+                            .collect(),
+                    )
+                })
+                .collect();
+            let legend = (i == 0).then_some(SeriesLabelPosition::UpperRight);
+            lines_with_legend(area, caption, "time (s)", y_desc, &series, false, legend)?;
+        }
+        Ok(())
+    })
+}
+
+/// Title of the trade-off plot for the databases `what`.
+pub(super) fn pareto_title(what: &str) -> String {
+    format!("Trade-off: torque cost against the distance of the hand to people, {what}")
 }

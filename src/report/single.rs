@@ -2,18 +2,29 @@
 //! its evolution history and its similarity to a general structure, with the plots that make sense
 //! for one snapshot.
 //!
-//! The row is computed by the same [`structure_row`] as the comparison report, over a validation grid
-//! of targets inside the snapshot's own condition box. The similarity reference is the snapshot
-//! itself when it is general (so its similarity is 0), else the same primitives restructured as the
-//! default general structure ([`StructureSpec::default`]); the answer says which.
+//! The row is computed by the same [`super::structure_row`] as the comparison report, over a
+//! validation grid of targets inside the snapshot's own condition box. The similarity reference is
+//! the snapshot itself when it is general (so its similarity is 0), else the same primitives
+//! restructured as the default general structure ([`StructureSpec::default`]); the answer says
+//! which.
+//!
+//! Its trade-off ([`super::pareto`], plot `pareto`, field `pareto`) has the points the service can
+//! compute for one snapshot in a few seconds: leave one subject out on its primitives (generated,
+//! quintic, real reaches), the same with `optimize: true`, its human ancestors when it has evolved,
+//! its general reference when it is clustered, and its history per generation. The ProMP peer (a
+//! Python program) and the band sweep (one evolution per band) are left to `evomotion report`, as
+//! the plot says. The plot `answer` is its [`super::representative_answer`].
 
 use serde::Serialize;
 
+use super::pareto::{self, ParetoPoint};
 use super::{
-    Labelled, Plot, ReportError, StructureRow, check_comparable, condition_box, draw_plots,
-    mean_duration, reference_motions, structure_row, targets_a_b, validation_targets,
+    AnswerSummary, Labelled, Plot, ReportError, StructureRow, check_comparable, condition_box,
+    draw_answer, draw_pareto, draw_plots, mean_duration, reference_motions, representative_answer,
+    structure_row_with_loso, targets_a_b, validation_targets,
 };
 use crate::database::StructureSpec;
+use crate::quality::{LosoOptions, LosoReport};
 use crate::snapshot::{GenerationRow, Snapshot};
 
 /// Largest validation grid dimension a single-snapshot report accepts (so at most 8³ = 512 targets,
@@ -88,6 +99,65 @@ pub struct SnapshotReport {
     pub evolution_params: Option<serde_json::Value>,
     /// The plots drawn with it.
     pub plots: Vec<PlotRef>,
+    /// The trade-off's points (plot `pareto`; [`super::pareto`] says what each kind measures).
+    pub pareto: Vec<ParetoPoint>,
+    /// The representative answer (plot `answer`).
+    pub answer: AnswerSummary,
+}
+
+/// What the service's trade-off plot says it leaves out, and why.
+pub const PARETO_NOTES: [&str; 2] = [
+    "ProMP (DFKI movement_primitives, scripts/promp_peer.py) is a Python peer the service cannot run: \
+     it appears in the CLI report only (evomotion report --peer promp=FILE).",
+    "The sweep of max_path_deviation_mm evolves the human database once per band (seconds each): it \
+     appears in the CLI report only (evomotion report); the lower panel is this snapshot's own history.",
+];
+
+/// The trade-off of one snapshot (see the module docs), from the LOSO evaluation `loso` of its row
+/// and its general reference `restructured` when it is clustered; with another person's distance
+/// (mm).
+///
+/// # Errors
+/// [`ReportError::Evaluate`] if the human ancestors cannot be built.
+fn snapshot_pareto(
+    snapshot: &Snapshot,
+    loso: Option<&LosoReport>,
+    restructured: Option<&Snapshot>,
+) -> Result<(Vec<ParetoPoint>, Option<f64>), ReportError> {
+    let model = snapshot.model();
+    let database = snapshot.database();
+    let label = format!("{} ({})", snapshot.id(), database.spec());
+    let mut points = Vec::new();
+    if let Some(report) = loso {
+        points.extend(pareto::loso_points(&label, report, true));
+    }
+    if let Some(report) = pareto::loso(model, database, LosoOptions { optimize: true }) {
+        points.extend(pareto::optimize_point(&label, &report));
+    }
+    if pareto::is_evolved(database) {
+        let ancestors = pareto::human_ancestors(model, database)?;
+        if let Some(report) = pareto::loso(model, &ancestors, LosoOptions::default()) {
+            let ancestors_label = format!("generation-0 ancestors of {label}");
+            for mut p in pareto::loso_points(&ancestors_label, &report, false) {
+                p.method = pareto::HUMAN_DATABASE.to_owned();
+                points.push(p);
+            }
+        }
+    }
+    if let Some(reference) = restructured
+        && let Some(report) = pareto::loso(model, reference.database(), LosoOptions::default())
+    {
+        let reference_label = format!("{} reference", reference.database().spec());
+        points.extend(pareto::loso_points(&reference_label, &report, false));
+    }
+    if let Some(e) = snapshot.evolution() {
+        points.extend(pareto::history_points(&label, &e.history, database.len()));
+    }
+    let other_person_mm = loso
+        .and_then(pareto::overall)
+        .and_then(|s| s.chord_other_person)
+        .map(|m| 1e3 * m);
+    Ok((points, other_person_mm))
 }
 
 /// Builds the report of `snapshot` over the validation grid `grid` (each dimension 1 to
@@ -164,7 +234,9 @@ pub fn snapshot_report(
     let duration = mean_duration(snapshot);
     let start = reference.database().rest_posture();
     let motions = reference_motions(reference, &targets, duration, &start);
-    let row = structure_row(&this, &targets, &motions, duration, &start);
+    let (row, loso) = structure_row_with_loso(&this, &targets, &motions, duration, &start);
+    let (pareto, other_person_mm) =
+        snapshot_pareto(snapshot, loso.as_ref(), restructured.as_ref())?;
 
     let (target_a, target_b) = targets_a_b(lo, hi);
     let mut shown = vec![this.clone()];
@@ -174,7 +246,7 @@ pub fn snapshot_report(
             snapshot: r,
         });
     }
-    let plots = draw_plots(
+    let mut plots = draw_plots(
         &shown,
         &shown[..1],
         &targets,
@@ -182,6 +254,15 @@ pub fn snapshot_report(
         duration,
         &start,
     )?;
+    let notes: Vec<String> = PARETO_NOTES.iter().map(|n| (*n).to_owned()).collect();
+    plots.push(draw_pareto(
+        &format!("snapshot {}", snapshot.id()),
+        &pareto,
+        other_person_mm,
+        &notes,
+    )?);
+    let (answer, response) = representative_answer(snapshot, snapshot.id())?;
+    plots.push(draw_answer(snapshot.id(), snapshot, &answer, &response)?);
     let report = SnapshotReport {
         snapshot_id: snapshot.id().to_string(),
         checksum: snapshot.checksum().to_string(),
@@ -212,6 +293,8 @@ pub fn snapshot_report(
                 url: None,
             })
             .collect(),
+        pareto,
+        answer,
     };
     Ok((report, plots))
 }

@@ -17,6 +17,7 @@ mod generate_common;
 mod generate_core;
 mod golden;
 mod quality;
+mod report_pareto;
 mod report_search;
 mod report_table;
 mod robot_cli;

@@ -1,11 +1,14 @@
 //! `evomotion report` end to end on the shipped human snapshot: the table's numbers are recomputed
 //! here from the snapshots (independently of the report's own arithmetic), and the SVGs are written
-//! and well-formed.
+//! and well-formed, the trade-off and the answer plot with their series named.
 
 use std::path::Path;
 
 use evomotion::database::StructureSpec;
 use evomotion::generate::generate;
+use evomotion::quality::LosoReport;
+use evomotion::report::pareto::pareto_markdown;
+use evomotion::report::{ParetoKind, Report};
 use evomotion::report::{
     REPORT_RATE_HZ, ReportInputs, VALIDATION_GRID, condition_box, mean_duration, report_request,
     validation_targets, write_report,
@@ -13,7 +16,7 @@ use evomotion::report::{
 use evomotion::snapshot::{EvolutionRecord, GenerationRow, Snapshot};
 
 use crate::svg_common;
-use svg_common::assert_well_formed;
+use svg_common::{assert_well_formed, escaped};
 
 fn human() -> Snapshot {
     Snapshot::load(Path::new("db_snapshots/human.json")).expect("shipped human snapshot loads")
@@ -182,6 +185,8 @@ fn table_numbers_are_recomputed_and_svgs_are_well_formed() {
         "trajectories_B.svg",
         "fingertip_paths.svg",
         "workspace.svg",
+        "pareto.svg",
+        "answer.svg",
     ] {
         let svg = std::fs::read_to_string(dir.path().join(name)).unwrap();
         assert_well_formed(&svg, name);
@@ -194,4 +199,82 @@ fn table_numbers_are_recomputed_and_svgs_are_well_formed() {
     let ws = std::fs::read_to_string(dir.path().join("workspace.svg")).unwrap();
     let cells = type1.database().cell_boxes().len() + type2.database().cell_boxes().len();
     assert!(ws.matches("<rect").count() >= cells);
+    check_trade_off(&report, dir.path(), &general, &loso);
+}
+
+/// The trade-off of the same report: the general structure's LOSO points are its evaluation's means
+/// (`loso`), every structure has its generated point, the optimiser never costs more, and the files
+/// name them; the answer plot names every joint.
+fn check_trade_off(report: &Report, dir: &Path, general: &Snapshot, loso: &LosoReport) {
+    let all = loso.summaries.last().expect("the mean over all");
+    let at = |method: &str, structure: &str| {
+        report
+            .pareto
+            .iter()
+            .find(|p| {
+                p.kind == ParetoKind::Loso
+                    && p.method == method
+                    && p.structure.starts_with(structure)
+            })
+            .unwrap_or_else(|| panic!("no {method} point of {structure}: {:#?}", report.pareto))
+    };
+    let q = at("quintic", "general (");
+    assert_eq!(
+        (q.distance_mm, q.torque_cost, q.n),
+        (1e3 * all.chord_min_jerk, all.torque_min_jerk, all.cases)
+    );
+    let g = at("generated", "general (");
+    assert_eq!(
+        (g.distance_mm, g.torque_cost),
+        (1e3 * all.chord_generated, all.torque_generated)
+    );
+    assert_eq!(at("real reaches", "general (").distance_mm, 0.0);
+    for structure in ["type 1 (", "type 2 ("] {
+        assert!(
+            at("generated", structure).n < all.cases,
+            "{structure}: fewer reaches held"
+        );
+    }
+    assert!(at("optimize", "general (").torque_cost <= g.torque_cost + 1e-12);
+    // no sweep asked for, no peer given: none made up, and the notes say so
+    assert!(report.pareto.iter().all(|p| p.kind != ParetoKind::Sweep));
+    assert!(
+        report
+            .pareto_notes
+            .iter()
+            .any(|n| n.contains("--peer promp=FILE"))
+    );
+
+    let svg = std::fs::read_to_string(dir.join("pareto.svg")).unwrap();
+    for label in [
+        "generated [general",
+        "generated [type 1",
+        "generated [type 2",
+        "quintic [",
+        "optimize [",
+        "real reaches [",
+        "another person, same task",
+    ] {
+        assert!(svg.contains(&escaped(label)), "pareto.svg lacks {label:?}");
+    }
+    let md = std::fs::read_to_string(dir.join("pareto.md")).unwrap();
+    assert_eq!(md, pareto_markdown(&report.pareto));
+    assert!(md.contains("| quintic | general (general:9) |"), "{md}");
+    let json: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("table.json")).unwrap()).unwrap();
+    assert_eq!(
+        json["pareto"].as_array().unwrap().len(),
+        report.pareto.len()
+    );
+
+    let answer = std::fs::read_to_string(dir.join("answer.svg")).unwrap();
+    for joint in general.model().joint_names() {
+        assert!(answer.contains(joint.as_str()), "answer.svg lacks {joint}");
+    }
+    assert_eq!(json["answer"]["points"], report.answer.points);
+    assert!(
+        report.answer.acceleration_roughness < 0.2,
+        "{:?}",
+        report.answer
+    );
 }

@@ -34,6 +34,7 @@ impl From<ReportError> for Problem {
             ReportError::Robot { .. }
             | ReportError::Reference { .. }
             | ReportError::Plot { .. }
+            | ReportError::Evaluate { .. }
             | ReportError::Io { .. } => Problem::internal(&e),
         }
     }

@@ -37,3 +37,30 @@ pub fn assert_well_formed(svg: &str, name: &str) {
     assert!(stack.is_empty(), "{name}: unclosed {stack:?}");
     assert_eq!(roots, 1, "{name}: one root element");
 }
+
+/// The points (pixels) of every `<polyline>` of an SVG, in document order.
+pub fn polylines(svg: &str) -> Vec<Vec<(i32, i32)>> {
+    svg.split("<polyline")
+        .skip(1)
+        .map(|element| {
+            let start = element.find("points=\"").expect("a polyline has points") + 8;
+            let end = element[start..].find('"').expect("closed attribute") + start;
+            element[start..end]
+                .split_whitespace()
+                .map(|pair| {
+                    let (x, y) = pair.split_once(',').expect("x,y");
+                    (x.parse().expect("pixel x"), y.parse().expect("pixel y"))
+                })
+                .collect()
+        })
+        .collect()
+}
+
+/// `text` as the SVG writes it (plotters escapes `< > & " '`).
+pub fn escaped(text: &str) -> String {
+    text.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+        .replace('"', "&quot;")
+        .replace('\'', "&apos;")
+}

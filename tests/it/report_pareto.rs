@@ -1,0 +1,113 @@
+//! The trade-off's library parts on shipped data: the human ancestors of the evolved default are the
+//! shipped generation-0 reaches, and the band sweep (on a reduced database, one generation) keeps
+//! each band's primitives inside it and its LOSO point is the evaluation of that evolution.
+
+use std::path::Path;
+use std::sync::atomic::AtomicBool;
+
+use evomotion::database::{Database, StructureSpec};
+use evomotion::evolve::{EvolveOptions, evolve_database};
+use evomotion::quality::{LosoOptions, subject_of};
+use evomotion::report::pareto::{
+    self, ParetoKind, SweepOptions, human_ancestors, is_evolved, sweep_points,
+};
+use evomotion::snapshot::Snapshot;
+
+fn shipped(name: &str) -> Snapshot {
+    Snapshot::load(&Path::new("db_snapshots").join(name)).expect("shipped snapshot loads")
+}
+
+#[test]
+fn the_human_ancestors_of_the_evolved_default_are_the_shipped_human_reaches() {
+    let default = shipped("default.json");
+    let human = shipped("human.json");
+    assert!(is_evolved(default.database()) && !is_evolved(human.database()));
+    let ancestors = human_ancestors(default.model(), default.database()).expect("ancestors");
+    assert!(!is_evolved(&ancestors));
+    assert_eq!(ancestors.spec(), default.database().spec());
+    assert_eq!(ancestors.len(), human.database().len());
+    for (a, h) in ancestors
+        .primitives()
+        .iter()
+        .zip(human.database().primitives())
+    {
+        assert_eq!(a.id(), h.id());
+        assert_eq!(a.condition(), h.condition());
+        assert_eq!(
+            a.trajectory().samples(),
+            h.trajectory().samples(),
+            "{}",
+            a.id()
+        );
+        assert_eq!(a.trajectory().duration(), h.trajectory().duration());
+        assert!((a.cost() - h.cost()).abs() <= 1e-9 * h.cost(), "{}", a.id());
+        assert_eq!(subject_of(a).unwrap(), subject_of(h).unwrap());
+    }
+}
+
+#[test]
+fn the_sweep_keeps_each_band_and_its_point_is_the_loso_of_that_evolution() {
+    // three people's reaches, one generation: a sweep small enough for the test profile
+    let human = shipped("human.json");
+    let model = human.model();
+    let kept: Vec<_> = human
+        .database()
+        .primitives()
+        .iter()
+        .filter(|p| ["ADL001", "ADL002", "ADL003"].contains(&subject_of(p).unwrap().as_str()))
+        .cloned()
+        .collect();
+    assert_eq!(kept.len(), 9);
+    let database = Database::new(kept, StructureSpec::General { k: 4 }).expect("database");
+    let options = SweepOptions {
+        bands_mm: vec![Some(5.0), None],
+        evolve: EvolveOptions {
+            generations: 1,
+            threads: 1,
+            ..EvolveOptions::default()
+        },
+    };
+    let points = sweep_points(model, &database, "three people", &options).expect("sweep");
+    let of = |kind: ParetoKind, band: Option<f64>| {
+        points
+            .iter()
+            .find(|p| p.kind == kind && p.band_mm == band)
+            .unwrap_or_else(|| panic!("no {kind:?} point of band {band:?} in {points:#?}"))
+    };
+    // every survivor of the 5 mm band is within 5 mm of its ancestor, so their mean is too
+    let banded = of(ParetoKind::History, Some(5.0));
+    assert_eq!((banded.n, banded.generation), (9, Some(1)));
+    assert!(banded.distance_mm <= 5.0 + 1e-9, "{banded:?}");
+    // without a band the torque alone moves the hand further
+    let free = of(ParetoKind::History, None);
+    assert!(
+        free.distance_mm > banded.distance_mm,
+        "{free:?} vs {banded:?}"
+    );
+    assert_eq!(free.method, "no band");
+
+    // the LOSO point of the band is the evaluation of the evolution run here
+    let run = evolve_database(
+        model,
+        &database,
+        &EvolveOptions {
+            max_path_deviation_mm: Some(5.0),
+            ..options.evolve.clone()
+        },
+        &|_| {},
+        &AtomicBool::new(false),
+    )
+    .expect("evolution");
+    let report = pareto::loso(model, &run.database, LosoOptions::default()).expect("loso");
+    let all = pareto::overall(&report).expect("reaches");
+    let sweep = of(ParetoKind::Sweep, Some(5.0));
+    assert_eq!(sweep.method, "band 5 mm");
+    assert_eq!(sweep.n, all.cases);
+    assert_eq!(sweep.distance_mm, 1e3 * all.chord_generated);
+    assert_eq!(sweep.torque_cost, all.torque_generated);
+    assert_eq!(
+        banded.torque_cost,
+        run.history.last().unwrap().mean_cost,
+        "the history point is the last row"
+    );
+}
