@@ -37,7 +37,7 @@ pub struct ReportArgs {
     pub peer: Vec<(String, PathBuf)>,
     /// Bands of the sweep of `max_path_deviation_mm`, mm (`inf`: no band), each an evolution of the
     /// human database with the general snapshot's generation limit and tolerance, then left one
-    /// subject out (about 2 s each in release on 2 cores).
+    /// subject out (1.5 to 4 s each in release on 2 cores).
     #[arg(long, value_delimiter = ',', default_value = "5,10,20,40,inf", value_parser = parse_band)]
     pub sweep_bands: Vec<Option<f64>>,
     /// Leave the band sweep out (the trade-off then has no curve).
