@@ -8,7 +8,7 @@ use anyhow::Context;
 use crate::database::{Database, StructureSpec};
 use crate::quality::peers::PeerFile;
 use crate::quality::{
-    Evaluation, LosoReport, held_out_people_with, leave_one_subject_out_with, with_structure,
+    LosoOptions, LosoReport, held_out_people_with, leave_one_subject_out_with, with_structure,
 };
 use crate::robot::RobotModel;
 use crate::snapshot::Snapshot;
@@ -92,9 +92,10 @@ pub struct GenerationArgs {
 }
 
 impl GenerationArgs {
-    fn evaluation(&self) -> Evaluation {
-        Evaluation {
-            optimize_band_mm: self.optimize.then_some(self.max_path_deviation_mm),
+    fn evaluation(&self) -> LosoOptions {
+        LosoOptions {
+            optimize: self.optimize,
+            max_path_deviation_mm: Some(self.max_path_deviation_mm),
         }
     }
 }
@@ -113,7 +114,7 @@ pub struct PeerArgs {
     pub peer: Vec<(String, PathBuf)>,
 }
 
-fn parse_peer(text: &str) -> Result<(String, PathBuf), String> {
+pub(crate) fn parse_peer(text: &str) -> Result<(String, PathBuf), String> {
     match text.split_once('=') {
         Some((name, file)) if !name.is_empty() && !file.is_empty() => {
             Ok((name.to_owned(), PathBuf::from(file)))
