@@ -654,12 +654,11 @@ components:
         max_path_deviation_mm:
           type: number
           nullable: true
-          exclusiveMinimum: true
-          minimum: 0
-          maximum: 1000
           description: >-
             With `optimize`: the band (mm, default 10) the optimised fingertip path stays within,
-            as chord-removed RMS distance to the synthesised motion's. Ignored without `optimize`.
+            as chord-removed RMS distance to the synthesised motion's; allowed above 0 and at most
+            1000 (else 422, or a per-item problem in `POST /generate/batch`, like the other
+            ranges of this schema). Ignored without `optimize`.
         synthesis:
           type: string
           enum: [conditioned, eq5]

@@ -37,6 +37,8 @@ PROFILE=${API_FUZZ_PROFILE:-debug}
 VENV=target/api-fuzz-venv
 REPORT_DIR=target/api-fuzz
 
+# --max-response-time 60: a snapshot's first report (LOSO with and without optimize, the trade-off)
+# takes 10-12 s in this debug build (0.5 s in release); later ones come from the cache
 if [ ! -x "$VENV/bin/schemathesis" ] || ! "$VENV/bin/schemathesis" --version | grep -q "$SCHEMATHESIS_VERSION"; then
   echo "installing schemathesis $SCHEMATHESIS_VERSION into $VENV"
   python3 -m venv "$VENV"
@@ -110,6 +112,7 @@ fuzz() {
     --seed "${API_FUZZ_SEED:-20261213}" \
     --workers 2 \
     --request-timeout 30 \
+    --max-response-time 60 \
     --report junit --report-dir "$REPORT_DIR" \
     "$@"
 }
