@@ -320,10 +320,7 @@ pub fn correct_in_band(
     let a = start.samples().clone();
     let (a1, a2) = (grid.d1() * &a, grid.d2() * &a);
     let basis = Basis::new();
-    let h = duration / (GRID_SAMPLES - 1) as f64;
-    let mut sqrt_weights = [h.sqrt(); GRID_SAMPLES];
-    sqrt_weights[0] = (0.5 * h).sqrt();
-    sqrt_weights[GRID_SAMPLES - 1] = (0.5 * h).sqrt();
+    let sqrt_weights = super::operator::sqrt_trapezoid_weights(duration);
     let initial_cost = crate::database::torque_cost(model, data, start)?;
     let n = nv * CORRECTION_FUNCTIONS;
     let (lower, upper) = (vec![f64::NEG_INFINITY; n], vec![f64::INFINITY; n]);

@@ -436,6 +436,15 @@ fn intersect(
     interval.0 <= interval.1
 }
 
+/// `√w_k` of the trapezoid rule on the knot grid over `duration` seconds.
+pub(crate) fn sqrt_trapezoid_weights(duration: f64) -> [f64; GRID_SAMPLES] {
+    let h = duration / (GRID_SAMPLES - 1) as f64;
+    let mut sqrt_weights = [h.sqrt(); GRID_SAMPLES];
+    sqrt_weights[0] = (0.5 * h).sqrt();
+    sqrt_weights[GRID_SAMPLES - 1] = (0.5 * h).sqrt();
+    sqrt_weights
+}
+
 /// `J(z) = ½∫‖τ‖²dt` of the line model as least squares (see the module docs).
 pub(crate) struct TorqueProblem<'a> {
     model: &'a RobotModel,
@@ -464,10 +473,7 @@ impl<'a> TorqueProblem<'a> {
         duration: f64,
     ) -> Self {
         let nv = model.nv();
-        let h = duration / (GRID_SAMPLES - 1) as f64;
-        let mut sqrt_weights = [h.sqrt(); GRID_SAMPLES];
-        sqrt_weights[0] = (0.5 * h).sqrt();
-        sqrt_weights[GRID_SAMPLES - 1] = (0.5 * h).sqrt();
+        let sqrt_weights = sqrt_trapezoid_weights(duration);
         Self {
             model,
             data,
