@@ -45,7 +45,10 @@ if ! cargo test --locked 2>&1 | tee "$test_log"; then
 fi
 
 step "cargo doc (warnings are errors)"
-RUSTDOCFLAGS="-D warnings" cargo doc --no-deps --locked --quiet
+# --examples: the dependencies' features are then resolved with the dev-dependencies, as for the
+# clippy and test builds above, so their metadata is reused (without it, cargo doc checked 46
+# crates again, four minutes of a cold run)
+RUSTDOCFLAGS="-D warnings" cargo doc --no-deps --locked --quiet --lib --examples
 
 step "the domain core does not import the web edge"
 core="src/robot src/motion src/database src/demos src/evolve src/generate src/quality src/snapshot/format.rs src/snapshot/mod.rs src/snapshot/store.rs src/report"
