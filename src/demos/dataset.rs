@@ -268,27 +268,6 @@ fn read_text(path: &Path) -> Result<String, DemosError> {
     })
 }
 
-/// Splits one CSV line into fields; double-quoted fields may hold commas and `""` escapes.
-fn split_csv(line: &str) -> Vec<String> {
-    let mut fields = Vec::new();
-    let mut field = String::new();
-    let mut quoted = false;
-    let mut chars = line.chars().peekable();
-    while let Some(c) = chars.next() {
-        match (c, quoted) {
-            ('"', true) if chars.peek() == Some(&'"') => {
-                field.push('"');
-                chars.next();
-            }
-            ('"', _) => quoted = !quoted,
-            (',', false) => fields.push(std::mem::take(&mut field)),
-            _ => field.push(c),
-        }
-    }
-    fields.push(field);
-    fields
-}
-
 /// A CSV table being read: the header's column positions and the data lines with their numbers.
 pub(crate) struct Table<'a> {
     path: &'a Path,
@@ -297,19 +276,49 @@ pub(crate) struct Table<'a> {
 }
 
 impl<'a> Table<'a> {
-    /// Parses `text` (blank lines skipped, `\r` stripped); the first non-blank line is the header.
+    /// Parses `text` with the `csv` crate (RFC 4180: double-quoted fields may hold commas, `""`
+    /// escapes and line breaks; `\n` or `\r\n` ends a record); blank lines are skipped and the
+    /// first non-blank record is the header. Line numbers are those of the record's first line.
     pub(crate) fn parse(path: &'a Path, text: &str) -> Result<Self, DemosError> {
-        let mut lines = text
-            .lines()
-            .enumerate()
-            .map(|(i, l)| (i + 1, l.trim_end_matches('\r')))
-            .filter(|(_, l)| !l.trim().is_empty());
-        let Some((header_line, header)) = lines.next() else {
+        let mut reader = csv::ReaderBuilder::new()
+            .has_headers(false)
+            .flexible(true)
+            .from_reader(text.as_bytes());
+        let mut records = Vec::new();
+        for record in reader.records() {
+            // the input is a &str and records may differ in length, so the reader has no error
+            // left to report but an I/O error of a byte slice, which cannot happen
+            let record = record.map_err(|e| DemosError::Malformed {
+                path: path.to_path_buf(),
+                line: e
+                    .position()
+                    .map_or(0, |p| usize::try_from(p.line()).unwrap_or(0)),
+                column: "(record)".into(),
+                value: e.to_string(),
+            })?;
+            if record.iter().all(|f| f.trim().is_empty()) {
+                continue;
+            }
+            // the line of the record's first byte: csv's position may point at the line break
+            // before it (the `\n` of a CRLF, blank lines), and its line count misses one there
+            let bytes = text.as_bytes();
+            let line = record.position().map_or(0, |p| {
+                let mut start = usize::try_from(p.byte())
+                    .unwrap_or(bytes.len())
+                    .min(bytes.len());
+                while start < bytes.len() && matches!(bytes[start], b'\r' | b'\n') {
+                    start += 1;
+                }
+                1 + bytes[..start].iter().filter(|&&b| b == b'\n').count()
+            });
+            records.push((line, record.iter().map(str::to_string).collect::<Vec<_>>()));
+        }
+        let mut records = records.into_iter();
+        let Some((header_line, names)) = records.next() else {
             return Err(DemosError::Empty {
                 path: path.to_path_buf(),
             });
         };
-        let names = split_csv(header);
         let mut columns = HashMap::new();
         for (i, name) in names.iter().enumerate() {
             if columns.insert(name.trim().to_string(), i).is_some() {
@@ -322,8 +331,7 @@ impl<'a> Table<'a> {
         }
         let width = names.len();
         let mut rows = Vec::new();
-        for (line, l) in lines {
-            let fields = split_csv(l);
+        for (line, fields) in records {
             if fields.len() != width {
                 return Err(DemosError::FieldCount {
                     path: path.to_path_buf(),
@@ -640,6 +648,35 @@ wrist_x_mm,wrist_y_mm,wrist_z_mm,elbow_x_mm,elbow_y_mm,elbow_z_mm,shoulder_x_mm,
             "{e:?}"
         );
         assert!(e.to_string().starts_with("dir/t.csv:4:"), "{e}");
+    }
+
+    #[test]
+    fn crlf_ends_blank_lines_and_quoted_line_breaks_keep_the_line_numbers() {
+        // CRLF line ends and blank lines (the header is line 1, two blank lines follow it)
+        let lines: Vec<String> = trial_text(12).lines().map(String::from).collect();
+        let mut text = format!("{}\r\n\r\n\r\n", lines[0]);
+        for (i, l) in lines[1..].iter().enumerate() {
+            let l = if i == 2 {
+                l.replacen("450.0", "4x0", 1)
+            } else {
+                l.clone()
+            };
+            text.push_str(&l);
+            text.push_str("\r\n");
+        }
+        let e = parse_trial(Path::new("t.csv"), &text).unwrap_err();
+        assert!(
+            matches!(&e, DemosError::Malformed { line: 6, column, value, .. }
+                if column == "wrist_y_mm" && value == "4x0"),
+            "{e:?}"
+        );
+        // a quoted field with a line break is one field; the next record starts on line 4
+        let table = Table::parse(Path::new("i.csv"), "a,b\n\"x\ny\",1\nz,2\n").expect("table");
+        assert_eq!(
+            table.rows()[0],
+            (2, vec!["x\ny".to_string(), "1".to_string()])
+        );
+        assert_eq!(table.rows()[1], (4, vec!["z".to_string(), "2".to_string()]));
     }
 
     #[test]
