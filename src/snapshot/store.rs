@@ -715,8 +715,13 @@ mod tests {
             store.insert(clash),
             Err(StoreError::Conflict { .. })
         ));
+        // the first decimal of a number past the middle: a change there changes the value (a
+        // digit past f64's precision may not, and the file would still verify)
         let mut tampered = default_bytes();
-        let at = tampered.len() / 2;
+        let at = (tampered.len() / 2..tampered.len() - 1)
+            .find(|&i| tampered[i] == b'.' && tampered[i + 1].is_ascii_digit())
+            .expect("a decimal number past the middle")
+            + 1;
         tampered[at] = if tampered[at] == b'1' { b'2' } else { b'1' };
         assert!(matches!(
             store.insert_bytes(&tampered),
