@@ -55,10 +55,19 @@ def train(samples, n_weights):
     return promp
 
 
+# Variance of the conditioned positions, rad² (a 0.1 mrad standard deviation): the package's default
+# of 0 inverts Psiᵀ Σ_w Psi alone, which is singular to rounding for a joint whose demonstrations all
+# start (or end) at the same value but move on the way (an evolved database's waist), and its
+# conditioned mean then swings by tens of radians. On the human database this changes the answers'
+# distances by less than 0.01 mm.
+OBSERVATION_VARIANCE = 1e-8
+
+
 def answer(promp, q0, qf, n_knots):
     """The mean of the ProMP conditioned on q0 at s = 0 and qf at s = 1, on n_knots knots."""
-    conditioned = promp.condition_position(np.asarray(q0), t=0.0, t_max=1.0)
-    conditioned = conditioned.condition_position(np.asarray(qf), t=1.0, t_max=1.0)
+    y_cov = OBSERVATION_VARIANCE * np.eye(len(q0))
+    conditioned = promp.condition_position(np.asarray(q0), y_cov=y_cov, t=0.0, t_max=1.0)
+    conditioned = conditioned.condition_position(np.asarray(qf), y_cov=y_cov, t=1.0, t_max=1.0)
     return conditioned.mean_trajectory(np.linspace(0.0, 1.0, n_knots))
 
 
@@ -126,7 +135,7 @@ def main():
     method = (
         f"movement_primitives {mp_version} ProMP, {args.weights} RBF weights per joint, EM "
         f"(imitate) on {'the samples of ' + args.primitives_from if args.primitives_from else 'the training primitives'}; "
-        "conditioned on positions q0 at s=0 and qf at s=1 (no velocity conditioning)"
+        f"conditioned on positions q0 at s=0 and qf at s=1 with variance {OBSERVATION_VARIANCE} rad² (no velocity conditioning)"
     )
     write_atomic(args.out, {"format": PEER_FORMAT, "method": method, "trajectories": trajectories})
     print(
