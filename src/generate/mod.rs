@@ -19,7 +19,8 @@
 //!    End velocities default to zero.
 //! 5. **Final posture** by damped-least-squares IK to the target, started from and pulled toward the
 //!    `w`-weighted mean of the selected primitives' final postures (the humans' redundancy
-//!    resolution). A joint that no selected primitive moves (the human data's waist) is locked at
+//!    resolution). A joint that every selected primitive ends where it started (the human data's
+//!    waist, which evolution may turn on the way but not at the ends) is locked at
 //!    its start value, as the humans held it. If that does not converge, the same IK without
 //!    locks, then each selected primitive's own final posture as a start (same pull, no locks), are
 //!    tried, and the closest result is kept. A reach error above

@@ -15,8 +15,9 @@ pub const WEIGHT_EPSILON: f64 = 0.01;
 /// the robot's IK does not spend restarts polishing a posture that is already good).
 const IK_TOLERANCE: f64 = 1e-6;
 
-/// Largest excursion (rad or m) of a joint path that still counts as not moving; such a joint,
-/// motionless in every selected primitive, is locked at its start value in the final-posture IK.
+/// Largest difference (rad or m) between a joint's final and start value that still counts as
+/// ending where it started; such a joint, in every selected primitive, is locked at its start value
+/// in the final-posture IK.
 const MOTIONLESS: f64 = 1e-9;
 
 /// What a motion must do and from which primitives: the output of the plan stage.
@@ -138,13 +139,15 @@ pub fn plan(
             *m += w / weight_sum * samples[(GRID_SAMPLES - 1, j)];
         }
     }
-    // joints no selected primitive moves (a human's waist, say) stay where the motion starts:
-    // the neighbours resolved the redundancy without them, so the IK does too
+    // joints every selected primitive ends where it started (a human's waist, which the
+    // recordings hold still; an evolved primitive may turn it on the way but keeps its human
+    // ancestor's ends) stay where the motion starts: the neighbours resolved the final posture's
+    // redundancy without them, so the IK does too
     let locked: Vec<bool> = (0..nv)
         .map(|j| {
             selection.indices.iter().all(|&i| {
                 let path = primitives[i].trajectory().joint_path(j);
-                path.iter().all(|v| (v - path[0]).abs() <= MOTIONLESS)
+                (path[GRID_SAMPLES - 1] - path[0]).abs() <= MOTIONLESS
             })
         })
         .collect();

@@ -24,10 +24,11 @@ pub struct RequestLimits {
     pub reach_tolerance: f64,
 }
 
-/// The hand band of `optimize: true` when the request gives none, mm: the evolution's default
-/// band ([`crate::evolve::DEFAULT_MAX_PATH_DEVIATION_MM`]), which kept the hand as human as the
-/// ProMP peer on the leave-one-subject-out reaches (docs/RESULTS.md).
-pub const DEFAULT_OPTIMIZE_BAND_MM: f64 = crate::evolve::DEFAULT_MAX_PATH_DEVIATION_MM;
+/// The hand band of `optimize: true` when the request gives none, mm, around the synthesised
+/// motion's hand path (not the human ancestor's, as the evolution's band is): on the
+/// leave-one-subject-out reaches it keeps the optimised hand as close to people as the ProMP peer
+/// (docs/RESULTS.md, the `optimize` table and the trade-off).
+pub const DEFAULT_OPTIMIZE_BAND_MM: f64 = 10.0;
 /// Largest accepted `max_path_deviation_mm`, mm (as for `POST /evolve`).
 pub const MAX_BAND_MM: f64 = 1000.0;
 
