@@ -809,9 +809,10 @@ components:
           minimum: 0
           maximum: 1000
           description: >-
-            The human anchor (mm, default 10): an offspring replaces its parent only if its
-            fingertip path stays within this chord-removed RMS distance of its human ancestor's,
-            besides being feasible and cheaper.
+            The human anchor (mm, default 20): each offspring (the PCA operator, then the
+            torque-aware correction of its motion) is held near its human ancestor's fingertip
+            path, and replaces its parent only if that path stays within this chord-removed RMS
+            distance, besides being feasible and cheaper.
         activate: { type: boolean, nullable: true, description: Activate the result on success; default false. }
     GenerationRow:
       type: object

@@ -1,16 +1,21 @@
 //! The torque-aware correction of one motion: the least torque near a given motion, with its
-//! fingertip held within a band of a given hand path (used by `generate` with `optimize: true`).
+//! fingertip held within a band of a given hand path. Used by `generate` with `optimize: true`
+//! (the anchor is the synthesised motion's hand path) and by the genetic operator's second step
+//! ([`super::offspring`]: the anchor is the human ancestor's hand path).
 //!
-//! The genetic operator ([`super::optimize_motion`]) moves one coefficient per joint along the
+//! The PCA operator ([`super::optimize_motion`]) moves one coefficient per joint along the
 //! boundary line of a four-component basis: seven numbers for a whole motion, and a start point
 //! that is the basis's best reproduction of the motion, not the motion. Around a synthesised motion
 //! that start is already some millimetres of hand path away, and the seven directions rarely lead
 //! to less torque inside a band. Here the motion itself is the start, and each joint gets
 //! [`CORRECTION_FUNCTIONS`] smooth corrections of its own:
 //!
-//! `q_j(s) = a_j(s) + Σ_m z_{jm} φ_m(s)`, with `φ_m(s) = s²(1−s)² P_m(2s − 1)` (Legendre
+//! `q_j(s) = a_j(s) + Σ_m z_{jm} φ_m(s)`, with `φ_m(s) = s³(1−s)³ P_m(2s − 1)` (Legendre
 //! polynomials), each made exact on the spline's boundary functionals (`enforce_boundary` with
-//! zero targets), so every `z` keeps the start's positions and velocities at both ends exactly.
+//! zero targets), so every `z` keeps the start's positions and velocities at both ends exactly;
+//! the cube also leaves the accelerations at both ends as they were (with `s²(1−s)²` a corrected
+//! reach started and stopped with up to 7.6 rad/s²: a step of the effort when the arm leaves or
+//! comes to rest).
 //! At `z = 0` the motion is the start and the hand deviation is zero.
 //!
 //! The objective, as least squares over the knots with the trapezoid weights `w_k`:
@@ -18,12 +23,14 @@
 //! limits less a margin)²`, with `β` = [`super::operator::ACCELERATION_PENALTY`] as in the
 //! anchored operator. Limits are penalties here (a polytope in `z`, not a box), and the result is
 //! checked against the hard limits afterwards ([`super::within_limits`]). The hand weight `ω` runs
-//! through [`super::ANCHOR_WEIGHTS`], weak to strong, until the optimum's chord-removed RMS hand
+//! through [`CORRECTION_WEIGHTS`], weak to strong, until the optimum's chord-removed RMS hand
 //! distance to the anchor is inside the band: the weakest weight that keeps the hand inside is the
 //! one that leaves the torque the most freedom.
 //!
-//! Cost: `nv · CORRECTION_FUNCTIONS` directional RNEA derivatives per knot per iteration (28 × 101
-//! for the 7-joint arm), a 28-variable Gauss–Newton solve, up to five weights.
+//! Cost per iteration: per knot, `2·nv` directional RNEA derivatives (∂τ/∂q_j, ∂τ/∂q̇_j) and one
+//! CRBA (∂τ/∂q̈ = M), from which all `nv · CORRECTION_FUNCTIONS` columns are combined (14 passes
+//! instead of 21 for the 7-joint arm, 101 knots); a 21-variable Gauss–Newton solve; up to seven
+//! weights.
 
 use std::sync::OnceLock;
 
@@ -35,11 +42,12 @@ use super::optimizer::{LeastSquares, OptimizerOptions, OptimizerWorkspace, minim
 use crate::motion::{GRID_SAMPLES, Interpolant, Trajectory};
 use crate::quality::paths::{chord_removed_rms, fingertip_path};
 use crate::robot::{
-    RobotData, RobotModel, forward_kinematics, frame_jacobian, frame_position, rnea_derivative,
+    RobotData, RobotModel, forward_kinematics, frame_jacobian, frame_position, mass_matrix,
+    rnea_derivative,
 };
 
-/// Smooth corrections per joint (`φ_0 … φ_3`: polynomials of degree 4 to 7).
-pub const CORRECTION_FUNCTIONS: usize = 4;
+/// Smooth corrections per joint (`φ_0 … φ_2`: polynomials of degree 6 to 8).
+pub const CORRECTION_FUNCTIONS: usize = 3;
 /// Hand weights tried, weak to strong, N·m per metre of hand deviation: the first whose optimum
 /// is inside the band is returned.
 pub const CORRECTION_WEIGHTS: [f64; 7] = [25.0, 50.0, 100.0, 200.0, 400.0, 1600.0, 6400.0];
@@ -66,6 +74,8 @@ pub struct Correction {
     pub weight: f64,
     /// Whether it is inside the band and within the joint and velocity limits.
     pub feasible: bool,
+    /// Gauss–Newton iterations over every weight tried.
+    pub iterations: usize,
 }
 
 /// `φ_m` on the grid, exact on the boundary functionals, scaled to a largest value of 1.
@@ -75,7 +85,7 @@ fn correction_functions() -> &'static [[f64; GRID_SAMPLES]; CORRECTION_FUNCTIONS
         std::array::from_fn(|m| {
             let mut phi: [f64; GRID_SAMPLES] = std::array::from_fn(|k| {
                 let s = k as f64 / (GRID_SAMPLES - 1) as f64;
-                s * s * (1.0 - s) * (1.0 - s) * legendre(m, 2.0 * s - 1.0)
+                (s * (1.0 - s)).powi(3) * legendre(m, 2.0 * s - 1.0)
             });
             enforce_boundary(&mut phi, [0.0; 4]);
             let peak = phi.iter().fold(0.0_f64, |p, v| p.max(v.abs()));
@@ -145,6 +155,9 @@ struct CorrectionProblem<'a> {
     dq: Vec<f64>,
     dv: Vec<f64>,
     da: Vec<f64>,
+    /// ∂τ/∂q and ∂τ/∂q̇ at the current knot (nv × nv).
+    dtau_dq: DMatrix<f64>,
+    dtau_dv: DMatrix<f64>,
 }
 
 /// Residual rows per knot: torque (nv), hand (3), acceleration (nv), position limits (nv),
@@ -209,27 +222,46 @@ impl LeastSquares for CorrectionProblem<'_> {
             self.state(k, z);
             let sw = self.sqrt_weights[k];
             let row = k * rows;
-            // torque
+            // torque: dτ is linear in (δq, δq̇, δq̈), so per knot the partials ∂τ/∂q_j and
+            // ∂τ/∂q̇_j (one directional pass each) and M = ∂τ/∂q̈ (CRBA) give every column:
+            // 2·nv passes and one CRBA instead of nv·CORRECTION_FUNCTIONS passes
+            self.dv.fill(0.0);
+            self.da.fill(0.0);
             for j in 0..nv {
-                for m in 0..CORRECTION_FUNCTIONS {
+                for (partials, moved) in [(&mut self.dtau_dq, false), (&mut self.dtau_dv, true)] {
                     self.dq.fill(0.0);
                     self.dv.fill(0.0);
-                    self.da.fill(0.0);
-                    self.dq[j] = self.basis.phi[m][k];
-                    self.dv[j] = self.basis.phi1[m][k] * self.inv_t;
-                    self.da[j] = self.basis.phi2[m][k] * self.inv_t2;
+                    if moved {
+                        self.dv[j] = 1.0;
+                    } else {
+                        self.dq[j] = 1.0;
+                    }
                     let (tau, dtau) = rnea_derivative(
                         self.model, self.data, &self.q, &self.v, &self.acc, &self.dq, &self.dv,
                         &self.da,
                     )?;
-                    if j == 0 && m == 0 {
+                    if j == 0 && !moved {
                         for i in 0..nv {
                             residuals[row + i] = sw * tau[i];
                         }
                     }
+                    partials.column_mut(j).copy_from_slice(dtau);
+                }
+            }
+            let mass = mass_matrix(self.model, self.data, &self.q)?;
+            for j in 0..nv {
+                for m in 0..CORRECTION_FUNCTIONS {
+                    let (p0, p1, p2) = (
+                        self.basis.phi[m][k],
+                        self.basis.phi1[m][k] * self.inv_t,
+                        self.basis.phi2[m][k] * self.inv_t2,
+                    );
                     let column = j * CORRECTION_FUNCTIONS + m;
                     for i in 0..nv {
-                        jacobian[(row + i, column)] = sw * dtau[i];
+                        jacobian[(row + i, column)] = sw
+                            * (self.dtau_dq[(i, j)] * p0
+                                + self.dtau_dv[(i, j)] * p1
+                                + mass[(i, j)] * p2);
                     }
                 }
             }
@@ -325,8 +357,8 @@ pub fn correct_in_band(
     let n = nv * CORRECTION_FUNCTIONS;
     let (lower, upper) = (vec![f64::NEG_INFINITY; n], vec![f64::INFINITY; n]);
     let mut workspace = OptimizerWorkspace::new(GRID_SAMPLES * rows_per_knot(nv), n);
-    let mut last = None;
-    for weight in CORRECTION_WEIGHTS {
+    let mut iterations = 0;
+    let mut solve_at = |weight: f64| -> Result<Correction, EvolveError> {
         let mut z = vec![0.0; n];
         let mut problem = CorrectionProblem {
             model,
@@ -346,15 +378,18 @@ pub fn correct_in_band(
             dq: vec![0.0; nv],
             dv: vec![0.0; nv],
             da: vec![0.0; nv],
+            dtau_dq: DMatrix::zeros(nv, nv),
+            dtau_dv: DMatrix::zeros(nv, nv),
         };
-        minimize_bounded(
+        iterations += minimize_bounded(
             &mut problem,
             &mut z,
             &lower,
             &upper,
             options,
             &mut workspace,
-        )?;
+        )?
+        .iterations;
         let mut samples = a.clone();
         for j in 0..nv {
             for m in 0..CORRECTION_FUNCTIONS {
@@ -369,20 +404,28 @@ pub fn correct_in_band(
         let path_deviation_mm = 1e3 * chord_removed_rms(&path, anchor);
         let cost = crate::database::torque_cost(model, data, &trajectory)?;
         let inside = path_deviation_mm <= band_mm;
-        let correction = Correction {
+        Ok(Correction {
             feasible: inside && within_limits(model, &trajectory),
             trajectory,
             cost,
             initial_cost,
             path_deviation_mm,
             weight,
-        };
-        if inside {
+            iterations: 0,
+        })
+    };
+    let mut outside: Option<Correction> = None;
+    for weight in CORRECTION_WEIGHTS {
+        let mut correction = solve_at(weight)?;
+        if correction.path_deviation_mm <= band_mm {
+            correction.iterations = iterations;
             return Ok(correction);
         }
-        last = Some(correction);
+        outside = Some(correction);
     }
-    Ok(last.expect("ANCHOR_WEIGHTS is not empty"))
+    let mut closest = outside.expect("CORRECTION_WEIGHTS is not empty");
+    closest.iterations = iterations;
+    Ok(closest)
 }
 
 #[cfg(test)]
@@ -442,6 +485,8 @@ mod tests {
             dq: vec![0.0; nv],
             dv: vec![0.0; nv],
             da: vec![0.0; nv],
+            dtau_dq: DMatrix::zeros(nv, nv),
+            dtau_dv: DMatrix::zeros(nv, nv),
         };
         let (m, n) = (problem.residual_count(), problem.variable_count());
         let z: Vec<f64> = (0..n).map(|i| 0.01 * ((i as f64) * 0.7).sin()).collect();

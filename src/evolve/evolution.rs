@@ -20,11 +20,14 @@
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
 use super::EvolveError;
+use super::correction::{CORRECTION_FUNCTIONS, correct_in_band};
 use super::operator::{HandAnchor, LocalOptimum, OPERATOR_COMPONENTS, optimize_motion};
 use super::optimizer::OptimizerOptions;
 use crate::database::{Database, Origin, Primitive, StructureSpec, torque_cost};
-use crate::motion::{ROUGHNESS_BOUND, fit_motion_basis};
-use crate::quality::paths::{chord_removed_rms, fingertip_path, roughness};
+use crate::motion::{DERIVATIVE_AGREEMENT, ROUGHNESS_BOUND, Trajectory, fit_motion_basis};
+use crate::quality::paths::{
+    chord_removed_rms, derivative_disagreement, fingertip_path, roughness,
+};
 use crate::robot::{RobotData, RobotModel};
 use crate::snapshot::{EvolutionRecord, GenerationRow, Snapshot};
 
@@ -58,15 +61,34 @@ pub struct EvolveOptions {
 }
 
 /// Default [`EvolveOptions::max_path_deviation_mm`], mm: the band inside which an evolved
-/// primitive's hand stays around its human ancestor's (docs/RESULTS.md "Evolution inside a hand
-/// band" shows the sweep that chose it).
-pub const DEFAULT_MAX_PATH_DEVIATION_MM: f64 = 10.0;
+/// primitive's hand stays around its human ancestor's (docs/RESULTS.md, "The genetic operator in
+/// the hand band", shows the sweep that chose it: the largest band tried whose answers stay within
+/// 1.05× of the ProMP on the human database on both splits).
+pub const DEFAULT_MAX_PATH_DEVIATION_MM: f64 = 20.0;
 
 /// The largest acceleration roughness an offspring in a hand band may have to survive: 0.9 ×
 /// [`ROUGHNESS_BOUND`], the check every human primitive passes, so that motions synthesised from
 /// several evolved neighbours stay within the bound too (with the bound itself, one of the 36
 /// leave-one-subject-out answers on the evolved default measured 0.200).
 pub const EVOLVED_ROUGHNESS_BOUND: f64 = 0.9 * ROUGHNESS_BOUND;
+
+/// How much rougher than its human ancestor (at the same duration) an offspring in a hand band
+/// may be to survive. Synthesis plays the neighbours' shapes at the answer's duration, so a shape
+/// that is smooth only because its own reach is long is rough in a shorter answer: with the
+/// absolute bound alone, one of the 36 leave-one-subject-out answers on the evolved default
+/// measured 0.233. Of 1.2, 1.5, 1.6, 1.7, 1.75, 1.85 and 2 (docs/RESULTS.md), 1.7 is the one whose
+/// answers all stay within the bound with the most torque saved (1.5 and less keep too few
+/// offspring: the evolved default then saves 12 % instead of 16 %).
+pub const ROUGHNESS_GROWTH: f64 = 1.7;
+
+/// The largest disagreements with central differences an offspring in a hand band may have to
+/// survive ([`derivative_disagreement`]: velocities, accelerations, as fractions of their peak at
+/// 100 and 500 Hz): 0.9 × [`DERIVATIVE_AGREEMENT`], the bound of every shipped primitive. A
+/// corrected motion is smooth, but on a short reach its accelerations can turn fast enough for
+/// the 100 Hz central differences to miss them by more (one offspring of the default database
+/// measured 3.4 %).
+pub const EVOLVED_DERIVATIVE_AGREEMENT: (f64, f64) =
+    (0.9 * DERIVATIVE_AGREEMENT.0, 0.9 * DERIVATIVE_AGREEMENT.1);
 
 /// Weights of the hand penalty ([`HandAnchor::weight`], N·m per metre) tried in turn by
 /// [`offspring`]: the first whose optimum lies inside the band is kept, so each offspring saves as
@@ -99,6 +121,7 @@ impl EvolveOptions {
             "seed": self.seed,
             "structure": self.structure.map(|s| s.to_string()),
             "operator_components": OPERATOR_COMPONENTS,
+            "correction_functions": self.max_path_deviation_mm.map(|_| CORRECTION_FUNCTIONS),
             "optimizer": self.optimizer,
             "max_path_deviation_mm": self.max_path_deviation_mm,
         })
@@ -167,10 +190,21 @@ pub struct DatabaseEvolution {
 /// started from its best reproduction.
 ///
 /// With a band (`max_path_deviation_mm`), the fingertip is held near the parent's human
-/// ancestor's fingertip path by a penalty ([`HandAnchor`]) of the first of [`ANCHOR_WEIGHTS`] whose
-/// optimum lies within the band (chord-removed RMS, [`crate::quality::paths`]); the result's
-/// `path_deviation_mm` is its distance, and it is marked infeasible when no weight brings it inside
-/// or when its acceleration roughness exceeds [`EVOLVED_ROUGHNESS_BOUND`].
+/// ancestor's fingertip path (chord-removed RMS, [`crate::quality::paths`]), in two steps:
+/// 1. the PCA operator, its hand pulled by a penalty ([`HandAnchor`]) of the first of
+///    [`ANCHOR_WEIGHTS`] whose optimum lies within the band ([`optimize_in_band`]): seven
+///    coefficients, one per joint, in the span of the selection;
+/// 2. the torque-aware correction of that offspring ([`correct_in_band`]: [`CORRECTION_FUNCTIONS`]
+///    smooth functions per joint, exact on the boundary conditions, the same anchor and band), which
+///    has the freedom of the arm's redundancy and timing that one coefficient per joint lacks
+///    (measured on the shipped human database: the line alone saved 3.7 % of the total torque in six
+///    generations, the two steps 16.5 %).
+///
+/// The corrected motion is the offspring when it is feasible and no costlier than the line's. The
+/// result's `path_deviation_mm` is its distance to the ancestor; it is marked infeasible when
+/// neither step brings it inside the band or when its acceleration roughness exceeds
+/// [`EVOLVED_ROUGHNESS_BOUND`] or [`ROUGHNESS_GROWTH`] × its human ancestor's, or its derivatives disagree with central differences by more than
+/// [`EVOLVED_DERIVATIVE_AGREEMENT`].
 ///
 /// # Errors
 /// [`EvolveError::Dimension`] for a parent index out of range; the errors of [`optimize_motion`] and
@@ -211,7 +245,8 @@ pub fn offspring(
         );
     };
     let ancestor = fingertip_path(model, data, p.human().unwrap_or(p.trajectory().samples()))?;
-    let mut child = optimize_in_band(
+    // the paper's operator inside the band: the selection's PCA gives the offspring its start
+    let line = optimize_in_band(
         model,
         data,
         &basis,
@@ -222,9 +257,45 @@ pub fn offspring(
         &ancestor,
         band_mm,
     )?;
-    // the check after retargeting applies to evolved primitives too, with a margin
-    if child.feasible && roughness(&child.trajectory)? > EVOLVED_ROUGHNESS_BOUND {
-        child.feasible = false;
+    // then the torque-aware correction of that offspring (or of the parent, when the line has
+    // no feasible point), with the same anchor and band: the freedom the seven line coefficients
+    // do not have
+    let start = if line.feasible {
+        line.trajectory.clone()
+    } else {
+        p.trajectory().clone()
+    };
+    let corrected = correct_in_band(model, data, &start, &ancestor, band_mm, options)?;
+    let mut child = if corrected.feasible && (!line.feasible || corrected.cost <= line.cost) {
+        LocalOptimum {
+            trajectory: corrected.trajectory,
+            cost: corrected.cost,
+            initial_cost: line.initial_cost,
+            iterations: line.iterations + corrected.iterations,
+            feasible: true,
+            pcs_used: line.pcs_used,
+            stop: line.stop,
+            path_deviation_mm: Some(corrected.path_deviation_mm),
+        }
+    } else {
+        line
+    };
+    // the checks after retargeting apply to evolved primitives too, with a margin
+    if child.feasible {
+        let (velocity, acceleration) = derivative_disagreement(&child.trajectory)?;
+        let (velocity_bound, acceleration_bound) = EVOLVED_DERIVATIVE_AGREEMENT;
+        let human_roughness = match p.human() {
+            Some(samples) => roughness(&Trajectory::new(
+                p.trajectory().duration(),
+                samples.clone(),
+            )?)?,
+            None => roughness(p.trajectory())?,
+        };
+        let child_roughness = roughness(&child.trajectory)?;
+        child.feasible = child_roughness <= EVOLVED_ROUGHNESS_BOUND
+            && child_roughness <= ROUGHNESS_GROWTH * human_roughness
+            && velocity <= velocity_bound
+            && acceleration <= acceleration_bound;
     }
     Ok(child)
 }

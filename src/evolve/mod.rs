@@ -3,6 +3,8 @@
 //! - [`optimizer`]: a bound-constrained Gauss–Newton / Levenberg–Marquardt for small least-squares
 //!   problems (the local minimum-torque problem has one variable per joint);
 //! - [`operator`]: the PCA genetic operator of the paper (eq. 1–4) for one motion;
+//! - [`correction`]: the torque-aware correction of one motion inside a hand band (smooth
+//!   functions per joint, exact ends): the operator's second step, and `optimize: true`;
 //! - [`evolution`]: generations, survivor selection, history; parallel, deterministic, cancellable;
 //!   [`evolve_snapshot`] is the entry point of the CLI and the service's job runner.
 

@@ -110,9 +110,62 @@ pub fn acceleration_roughness(accelerations: &[f64], nv: usize) -> f64 {
     (change / level).sqrt()
 }
 
+/// The largest disagreements a shipped primitive or an answer may have with central differences
+/// ([`central_difference_error`]) at 100 Hz and at 500 Hz: velocities against the positions' (1 % of
+/// the velocities' peak), accelerations against the velocities' (3 % of their peak), issue 14 item 1.
+pub const DERIVATIVE_AGREEMENT: (f64, f64) = (0.01, 0.03);
+
+/// Largest disagreement of `derivative` with the central differences of `values`,
+/// `|(v_{k+1} − v_{k−1}) / 2h − d_k|` over the interior samples and every joint, as a fraction of
+/// the largest `|d|` (samples of `nv` joints row after row, step `h`, as [`Resampled`]'s). For a
+/// sine of angular frequency `ω` it is `1 − sin(ωh)/(ωh) ≈ (ωh)²/6`. 0 when there are fewer than 3
+/// samples or the derivative is 0 everywhere.
+///
+/// [`Resampled`]: super::trajectory::Resampled
+///
+/// # Panics
+/// If `nv` is 0, or `values` and `derivative` are not the same whole samples of `nv` joints (an
+/// internal invariant).
+pub fn central_difference_error(values: &[f64], derivative: &[f64], nv: usize, h: f64) -> f64 {
+    assert!(
+        nv > 0 && values.len() == derivative.len() && values.len().is_multiple_of(nv),
+        "values and derivative are the same whole samples of nv joints"
+    );
+    let samples = values.len() / nv;
+    let peak = derivative.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+    if samples < 3 || peak == 0.0 {
+        return 0.0;
+    }
+    let mut worst = 0.0f64;
+    for k in 1..samples - 1 {
+        for j in 0..nv {
+            let cd = (values[(k + 1) * nv + j] - values[(k - 1) * nv + j]) / (2.0 * h);
+            worst = worst.max((cd - derivative[k * nv + j]).abs());
+        }
+    }
+    worst / peak
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn central_differences_of_a_sine_are_off_by_the_closed_form() {
+        // q = sin ωt sampled at 100 Hz: the central difference of q is ω cos ωt · sin(ωh)/(ωh)
+        let (omega, h) = (2.0 * std::f64::consts::PI * 1.5, 0.01);
+        let q: Vec<f64> = (0..200).map(|k| (omega * h * k as f64).sin()).collect();
+        let v: Vec<f64> = (0..200)
+            .map(|k| omega * (omega * h * k as f64).cos())
+            .collect();
+        let expected = 1.0 - (omega * h).sin() / (omega * h);
+        let error = central_difference_error(&q, &v, 1, h);
+        assert!(
+            (error - expected).abs() < 1e-6 * expected,
+            "{error} vs {expected}"
+        );
+        assert_eq!(central_difference_error(&q, &vec![0.0; 200], 1, h), 0.0);
+    }
 
     #[test]
     fn roughness_of_a_smooth_path_is_zero() {

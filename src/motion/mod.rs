@@ -38,8 +38,8 @@ pub use boundary::{
 pub use conditioning::{DEFAULT_BREADTH, Prior, condition_joint, hermite_path};
 pub use error::MotionError;
 pub use measures::{
-    ROUGHNESS_BOUND, acceleration_roughness, grid_times, rms_joint_distance, squared_jerk_cost,
-    torque_cost,
+    DERIVATIVE_AGREEMENT, ROUGHNESS_BOUND, acceleration_roughness, central_difference_error,
+    grid_times, rms_joint_distance, squared_jerk_cost, torque_cost,
 };
 pub use trajectory::{Boundary, Interpolant, MAX_RESAMPLED_SAMPLES, Resampled, Trajectory};
 

@@ -10,7 +10,7 @@
 
 use nalgebra::{DMatrix, Vector3};
 
-use crate::motion::{MotionError, Trajectory, acceleration_roughness};
+use crate::motion::{MotionError, Trajectory, acceleration_roughness, central_difference_error};
 use crate::robot::{RobotData, RobotError, RobotModel, tip_position};
 
 /// Output rate at which the acceleration roughness of every motion is measured, Hz.
@@ -97,4 +97,38 @@ pub fn fingertip_chord_distance(
 pub fn roughness(trajectory: &Trajectory) -> Result<f64, MotionError> {
     let sampled = trajectory.resample(ROUGHNESS_RATE_HZ)?;
     Ok(acceleration_roughness(&sampled.accelerations, sampled.nv))
+}
+
+/// The rates at which [`derivative_disagreement`] samples a motion: the usual controller rates of
+/// issue 14 item 1.
+pub const DERIVATIVE_CHECK_RATES_HZ: [f64; 2] = [100.0, 500.0];
+
+/// The worst disagreement of a motion's spline velocities with central differences of its
+/// positions, and of its accelerations with those of its velocities, over
+/// [`DERIVATIVE_CHECK_RATES_HZ`] ([`central_difference_error`]: fractions of the peak).
+///
+/// # Errors
+/// As [`Trajectory::resample`].
+pub fn derivative_disagreement(trajectory: &Trajectory) -> Result<(f64, f64), MotionError> {
+    let (mut velocity, mut acceleration) = (0.0f64, 0.0f64);
+    for rate in DERIVATIVE_CHECK_RATES_HZ {
+        let r = trajectory.resample(rate)?;
+        let [t0, t1, ..] = r.times[..] else {
+            continue;
+        };
+        let h = t1 - t0;
+        velocity = velocity.max(central_difference_error(
+            &r.positions,
+            &r.velocities,
+            r.nv,
+            h,
+        ));
+        acceleration = acceleration.max(central_difference_error(
+            &r.velocities,
+            &r.accelerations,
+            r.nv,
+            h,
+        ));
+    }
+    Ok((velocity, acceleration))
 }

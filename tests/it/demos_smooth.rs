@@ -7,7 +7,8 @@ use std::path::Path;
 
 use evomotion::database::StructureSpec;
 use evomotion::demos::ROUGHNESS_BOUND;
-use evomotion::motion::{Trajectory, acceleration_roughness};
+use evomotion::motion::{DERIVATIVE_AGREEMENT, Trajectory};
+use evomotion::quality::paths::{derivative_disagreement, roughness};
 use evomotion::quality::{leave_one_subject_out, with_structure};
 use evomotion::snapshot::Snapshot;
 
@@ -23,30 +24,10 @@ fn shipped(name: &str) -> Snapshot {
     Snapshot::load(&dir.join(name)).expect("shipped snapshot loads")
 }
 
-/// Largest disagreement of `derivative` with the central differences of `values` (interior
-/// samples, step `h`), as a fraction of the derivative's peak.
-fn central_difference_error(values: &[f64], derivative: &[f64], nv: usize, h: f64) -> f64 {
-    let samples = values.len() / nv;
-    let peak = derivative.iter().fold(0.0f64, |m, x| m.max(x.abs()));
-    let mut worst = 0.0f64;
-    for k in 1..samples - 1 {
-        for j in 0..nv {
-            let cd = (values[(k + 1) * nv + j] - values[(k - 1) * nv + j]) / (2.0 * h);
-            worst = worst.max((cd - derivative[k * nv + j]).abs());
-        }
-    }
-    worst / peak
-}
-
-/// Roughness and the two central-difference errors of `t` at `rate_hz`.
-fn smoothness(t: &Trajectory, rate_hz: f64) -> (f64, f64, f64) {
-    let r = t.resample(rate_hz).expect("resample");
-    let h = r.times[1] - r.times[0];
-    (
-        acceleration_roughness(&r.accelerations, r.nv),
-        central_difference_error(&r.positions, &r.velocities, r.nv, h),
-        central_difference_error(&r.velocities, &r.accelerations, r.nv, h),
-    )
+/// Roughness at 100 Hz and the two central-difference disagreements of `t` over 100 and 500 Hz.
+fn smoothness(t: &Trajectory) -> (f64, f64, f64) {
+    let (velocity, acceleration) = derivative_disagreement(t).expect("resample");
+    (roughness(t).expect("resample"), velocity, acceleration)
 }
 
 #[test]
@@ -54,23 +35,21 @@ fn every_shipped_primitive_is_smooth_and_its_derivatives_agree_with_central_diff
     for name in SNAPSHOTS {
         let snapshot = shipped(name);
         for p in snapshot.database().primitives() {
-            let (roughness, _, _) = smoothness(p.trajectory(), 100.0);
+            let (roughness, velocity, acceleration) = smoothness(p.trajectory());
             assert!(
                 roughness <= ROUGHNESS_BOUND,
                 "{name} {}: acceleration roughness {roughness:.3} > {ROUGHNESS_BOUND}",
                 p.id()
             );
-            for rate in [100.0, 500.0] {
-                let (_, velocity, acceleration) = smoothness(p.trajectory(), rate);
-                assert!(
-                    velocity <= 0.01 && acceleration <= 0.03,
-                    "{name} {} at {rate} Hz: velocity {:.2} %, acceleration {:.2} % of peak off \
-                     the central differences",
-                    p.id(),
-                    100.0 * velocity,
-                    100.0 * acceleration
-                );
-            }
+            let (velocity_bound, acceleration_bound) = DERIVATIVE_AGREEMENT;
+            assert!(
+                velocity <= velocity_bound && acceleration <= acceleration_bound,
+                "{name} {}: velocity {:.2} %, acceleration {:.2} % of peak off the central \
+                 differences at 100 or 500 Hz",
+                p.id(),
+                100.0 * velocity,
+                100.0 * acceleration
+            );
         }
     }
 }
@@ -102,3 +81,38 @@ fn every_answer_to_an_unseen_persons_reach_is_smooth() {
         }
     }
 }
+
+/// Every shipped primitive starts and ends at rest as the people did: its accelerations at both
+/// ends are a small part of its peak (the evolution's corrections leave them as they were; with
+/// corrections of nonzero end curvature an evolved reach started and stopped with 7.6 rad/s², an
+/// effort step when the arm leaves or comes to rest).
+#[test]
+fn every_shipped_primitive_starts_and_ends_with_little_acceleration() {
+    for name in SNAPSHOTS {
+        let snapshot = shipped(name);
+        let mut worst = (0.0f64, String::new());
+        for p in snapshot.database().primitives() {
+            let r = p.trajectory().resample(100.0).expect("resample");
+            let peak = r.accelerations.iter().fold(0.0f64, |m, a| m.max(a.abs()));
+            let n = r.accelerations.len();
+            let ends = r.accelerations[..r.nv]
+                .iter()
+                .chain(&r.accelerations[n - r.nv..])
+                .fold(0.0f64, |m, a| m.max(a.abs()));
+            if ends / peak > worst.0 {
+                worst = (ends / peak, p.id().to_string());
+            }
+        }
+        assert!(
+            worst.0 <= END_ACCELERATION_FRACTION,
+            "{name} {}: acceleration at an end {:.3} of its peak",
+            worst.1,
+            worst.0
+        );
+    }
+}
+
+/// The largest acceleration at an end of a shipped primitive, as a fraction of its peak: measured
+/// 0.05 on the human database, 0.18 on the evolved default (1.0, the end was the peak, before the
+/// corrections had zero end curvature).
+const END_ACCELERATION_FRACTION: f64 = 0.25;

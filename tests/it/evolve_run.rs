@@ -321,3 +321,95 @@ fn a_hand_band_keeps_every_evolved_hand_near_its_human_ancestor() {
         Snapshot::from_json_bytes(&evolved.to_json_bytes()).expect("version 2 reads back");
     assert_eq!(reloaded.checksum(), evolved.checksum());
 }
+
+/// The genetic operator's second step: on the shipped human database, each offspring in a band is
+/// the torque-aware correction of the PCA operator's motion, never costlier than that motion,
+/// inside the band, within the limits, with its parent's start and final postures (a parent whose
+/// offspring is infeasible survives as it is: at most two of the first twelve); over those twelve
+/// parents the correction saves several times what the line alone saves.
+#[test]
+fn the_correction_step_saves_more_than_the_pca_line_alone_inside_the_band() {
+    use evomotion::evolve::{OPERATOR_COMPONENTS, OptimizerOptions, offspring, optimize_in_band};
+    use evomotion::motion::fit_motion_basis;
+    use evomotion::quality::paths::fingertip_path;
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("db_snapshots");
+    let human = Snapshot::load(&dir.join("human.json")).expect("human.json");
+    let (model, database) = (human.model(), human.database());
+    let mut data = model.make_data();
+    let options = OptimizerOptions::default();
+    let band_mm = 20.0;
+    let (mut parents, mut lines, mut children) = (0.0, 0.0, 0.0);
+    let mut infeasible = 0;
+    for i in 0..12 {
+        let p = &database.primitives()[i];
+        let members: Vec<_> = database
+            .select_for(i)
+            .indices
+            .iter()
+            .map(|&k| database.primitives()[k].trajectory())
+            .collect();
+        let basis = fit_motion_basis(&members, OPERATOR_COMPONENTS).expect("basis");
+        let ancestor = fingertip_path(model, &mut data, p.trajectory().samples()).expect("path");
+        let line = optimize_in_band(
+            model,
+            &mut data,
+            &basis,
+            &p.trajectory().boundary(),
+            p.trajectory().duration(),
+            p.trajectory().samples(),
+            &options,
+            &ancestor,
+            band_mm,
+        )
+        .expect("line");
+        let child =
+            offspring(model, &mut data, database, i, &options, Some(band_mm)).expect("offspring");
+        let line_cost = if line.feasible { line.cost } else { p.cost() };
+        if !child.feasible {
+            // the parent survives: it counts at its own cost
+            eprintln!(
+                "{}: no feasible offspring ({:?} mm)",
+                p.id(),
+                child.path_deviation_mm
+            );
+            infeasible += 1;
+            parents += p.cost();
+            lines += p.cost();
+            children += p.cost();
+            continue;
+        }
+        assert!(within_limits(model, &child.trajectory), "{}", p.id());
+        let deviation = child
+            .path_deviation_mm
+            .expect("a band records the deviation");
+        assert!(deviation <= band_mm, "{}: {deviation} mm", p.id());
+        assert!(
+            child.cost <= line_cost * (1.0 + 1e-9),
+            "{}: {} > {line_cost}",
+            p.id(),
+            child.cost
+        );
+        let (a, b) = (p.trajectory().samples(), child.trajectory.samples());
+        for j in 0..model.nv() {
+            for k in [0, a.nrows() - 1] {
+                assert!(
+                    (a[(k, j)] - b[(k, j)]).abs() < 1e-12,
+                    "{}: joint {j}",
+                    p.id()
+                );
+            }
+        }
+        parents += p.cost();
+        lines += line_cost;
+        children += child.cost;
+    }
+    assert!(
+        infeasible <= 2,
+        "{infeasible} of 12 parents had no feasible offspring"
+    );
+    let (line_saving, child_saving) = (1.0 - lines / parents, 1.0 - children / parents);
+    assert!(
+        child_saving > 3.0 * line_saving && child_saving > 0.08,
+        "the line saves {line_saving:.3}, the operator {child_saving:.3}"
+    );
+}

@@ -573,7 +573,8 @@ fn optimize_keeps_the_boundary_conditions_and_lowers_the_torque_cost() {
     assert!(optimized.measures.reach_error <= 1e-3);
 }
 
-/// The shipped default snapshot: retargeted human reaches, whose waist never moves.
+/// The shipped default snapshot: evolved retargeted human reaches, whose waist ends where it
+/// started.
 fn shipped_default() -> &'static Snapshot {
     static SNAPSHOT: OnceLock<Snapshot> = OnceLock::new();
     SNAPSHOT.get_or_init(|| {
@@ -585,14 +586,21 @@ fn shipped_default() -> &'static Snapshot {
     })
 }
 
-#[test]
-fn a_joint_no_selected_primitive_moves_stays_where_the_motion_starts() {
-    let snapshot = shipped_default();
-    // precondition of the test: the humans never turned the waist (joint 0)
-    assert!(snapshot.database().primitives().iter().all(|p| {
-        let path = p.trajectory().joint_path(0);
-        path.iter().all(|&v| v == path[0])
-    }));
+/// The shipped human database, whose waist never moves.
+fn shipped_human() -> &'static Snapshot {
+    static SNAPSHOT: OnceLock<Snapshot> = OnceLock::new();
+    SNAPSHOT.get_or_init(|| {
+        Snapshot::load(std::path::Path::new(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/db_snapshots/human.json"
+        )))
+        .expect("shipped human snapshot loads")
+    })
+}
+
+/// Answers to 18 targets from a start with the waist (joint 0) at 0 or 0.15 rad: the waist of
+/// every point with `whole_path`, else of the last point, must stay at its start value.
+fn the_waist_stays_at_its_start(snapshot: &Snapshot, whole_path: bool) {
     let rest = snapshot.database().rest_posture();
     let mut answered = 0;
     for &x in &[0.25, 0.32, 0.40] {
@@ -618,7 +626,12 @@ fn a_joint_no_selected_primitive_moves_stays_where_the_motion_starts() {
                 };
                 answered += 1;
                 assert!(response.measures.reach_error <= LIMITS.reach_tolerance);
-                for point in &response.points {
+                let skip = if whole_path {
+                    0
+                } else {
+                    response.points.len() - 1
+                };
+                for point in response.points.iter().skip(skip) {
                     assert!(
                         (point.positions[0] - waist).abs() < 1e-12,
                         "target {:?}: waist moved to {} at t = {}",
@@ -631,6 +644,36 @@ fn a_joint_no_selected_primitive_moves_stays_where_the_motion_starts() {
         }
     }
     assert!(answered >= 12, "only {answered} of 18 targets answered");
+}
+
+/// The humans never turned the waist: on their database it stays where the motion starts.
+#[test]
+fn a_joint_no_selected_primitive_moves_stays_where_the_motion_starts() {
+    let snapshot = shipped_human();
+    // precondition of the test
+    assert!(snapshot.database().primitives().iter().all(|p| {
+        let path = p.trajectory().joint_path(0);
+        path.iter().all(|&v| v == path[0])
+    }));
+    the_waist_stays_at_its_start(snapshot, true);
+}
+
+/// Evolution may turn the waist on the way, never at the ends: on the evolved default database
+/// the final posture keeps the start's waist (the final-posture IK locks it).
+#[test]
+fn a_joint_every_selected_primitive_ends_where_it_started_ends_where_the_motion_starts() {
+    let snapshot = shipped_default();
+    // precondition of the test: some evolved primitive turns the waist on the way
+    let primitives = snapshot.database().primitives();
+    assert!(primitives.iter().all(|p| {
+        let path = p.trajectory().joint_path(0);
+        path[path.len() - 1] == path[0]
+    }));
+    assert!(primitives.iter().any(|p| {
+        let path = p.trajectory().joint_path(0);
+        path.iter().any(|&v| v != path[0])
+    }));
+    the_waist_stays_at_its_start(snapshot, false);
 }
 
 #[test]
