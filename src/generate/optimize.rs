@@ -1,8 +1,9 @@
 //! Stage 5 (only with `optimize: true`): the torque-aware correction of the synthesised motion
 //! ([`crate::evolve::correct_in_band`]: smooth corrections per joint that keep the boundary
 //! conditions, its fingertip held within a band of the synthesised motion's), whose result replaces
-//! the synthesis only when it is feasible, inside the band, no costlier and no rougher than
-//! [`motion::ROUGHNESS_BOUND`].
+//! the synthesis only when it is feasible, inside the band, no costlier, no rougher than
+//! [`motion::ROUGHNESS_BOUND`] and its derivatives within [`motion::DERIVATIVE_AGREEMENT`] of
+//! central differences.
 //!
 //! Why the band: without it the optimiser buys torque by moving the hand elsewhere (the evolution's
 //! sweep in docs/RESULTS.md: 197 mm from people without a band); with it, torque is saved through
@@ -74,6 +75,22 @@ pub fn optimize(
             "the optimised motion is rougher (acceleration roughness {roughness:.2} at 100 Hz) than \
              the bound every primitive meets ({}); the synthesised motion is returned",
             motion::ROUGHNESS_BOUND
+        ));
+        return Ok(synthesis);
+    }
+    // and its derivatives agree with central differences as the primitives' do (a corrected
+    // short reach can turn its accelerations faster than a 100 Hz difference follows)
+    let (velocity, acceleration) =
+        crate::quality::paths::derivative_disagreement(&optimum.trajectory)
+            .map_err(|e| GenerateError::internal("measuring the optimised motion", e))?;
+    let (velocity_bound, acceleration_bound) = motion::DERIVATIVE_AGREEMENT;
+    if velocity > velocity_bound || acceleration > acceleration_bound {
+        synthesis.optimization_note = Some(format!(
+            "the optimised motion's velocities or accelerations differ from central differences              of its positions or velocities by more ({:.2} %, {:.2} % of their peak at 100 or              500 Hz) than the bounds every primitive meets ({} %, {} %); the synthesised motion              is returned",
+            100.0 * velocity,
+            100.0 * acceleration,
+            100.0 * velocity_bound,
+            100.0 * acceleration_bound
         ));
         return Ok(synthesis);
     }

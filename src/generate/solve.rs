@@ -7,7 +7,9 @@
 //!   ([`crate::motion::condition_joint`]). A joint that leaves its limits is re-solved with its
 //!   components' variances scaled by 1/4, then with none (the mean plus smooth corrections), then
 //!   as the quintic Hermite blend of its boundary conditions (which stays between its end values
-//!   for a rest-to-rest joint);
+//!   for a rest-to-rest joint). A motion whose velocities or accelerations at 100 Hz differ from
+//!   central differences by more than [`motion::DERIVATIVE_AGREEMENT`] of their peak has every
+//!   joint re-solved at the next scale (not past "none");
 //! - **eq5** (the paper's exact solve): three components plus the offset, 4×4 per joint, and one
 //!   component fewer wherever a path leaves its limits.
 
@@ -262,7 +264,53 @@ fn solve_within_limits(
             return Err(error);
         }
         if !dirty.iter().any(|&d| d) {
-            return Ok((trajectory, resampled, pcs_used));
+            // every answer's derivatives agree with central differences as the primitives' do
+            // (issue 14 item 1): a mixture of smooth neighbours can still turn its accelerations
+            // faster than a 100 Hz difference follows; then every joint takes its next, more
+            // conservative attempt, while there is one
+            if mode == SynthesisMode::Conditioned
+                && !agrees_with_central_differences(&trajectory, &resampled, rate_hz)?
+            {
+                for j in 0..nv {
+                    if asked[j] + 1 < CONDITIONED_SCALES.len() {
+                        asked[j] += 1;
+                        dirty[j] = true;
+                    }
+                }
+            }
+            if !dirty.iter().any(|&d| d) {
+                return Ok((trajectory, resampled, pcs_used));
+            }
         }
     }
+}
+
+/// Whether the velocities and accelerations of `trajectory` at 100 Hz (the coarser of the
+/// checked rates, where a central difference is furthest off) are within
+/// [`motion::DERIVATIVE_AGREEMENT`] of central differences; `resampled` is reused when it is
+/// at 100 Hz.
+fn agrees_with_central_differences(
+    trajectory: &Trajectory,
+    resampled: &Resampled,
+    rate_hz: f64,
+) -> Result<bool, GenerateError> {
+    let at_100;
+    let r = if rate_hz == 100.0 {
+        resampled
+    } else {
+        at_100 = trajectory
+            .resample(100.0)
+            .map_err(|e| GenerateError::internal("sampling the trajectory", e))?;
+        &at_100
+    };
+    let [t0, t1, ..] = r.times[..] else {
+        return Ok(true);
+    };
+    let h = t1 - t0;
+    let (velocity_bound, acceleration_bound) = motion::DERIVATIVE_AGREEMENT;
+    Ok(
+        motion::central_difference_error(&r.positions, &r.velocities, r.nv, h) <= velocity_bound
+            && motion::central_difference_error(&r.velocities, &r.accelerations, r.nv, h)
+                <= acceleration_bound,
+    )
 }

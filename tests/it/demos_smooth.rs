@@ -116,3 +116,67 @@ fn every_shipped_primitive_starts_and_ends_with_little_acceleration() {
 /// 0.05 on the human database, 0.18 on the evolved default (1.0, the end was the peak, before the
 /// corrections had zero end curvature).
 const END_ACCELERATION_FRACTION: f64 = 0.25;
+
+/// Every answer, plain and with `optimize: true`, to targets near each primitive of the shipped
+/// databases (their conditions moved by 1–2 cm), at 100 and 500 Hz: acceleration roughness within
+/// the bound at 100 Hz, and the returned velocities and accelerations within 1 % and 3 % of their
+/// peak of central differences of the returned positions and velocities (issue 14 item 1).
+#[test]
+fn every_answer_near_the_shipped_primitives_agrees_with_central_differences() {
+    use evomotion::generate::{GenerateRequest, generate};
+    use evomotion::motion::{acceleration_roughness, central_difference_error};
+    let (velocity_bound, acceleration_bound) = DERIVATIVE_AGREEMENT;
+    let mut failures = Vec::new();
+    for name in ["human.json", "default.json"] {
+        let snapshot = shipped(name);
+        let nv = snapshot.model().nv();
+        let mut answered = 0;
+        for p in snapshot.database().primitives().iter().step_by(2) {
+            let c = p.condition();
+            for optimize in [false, true] {
+                for rate in [100.0, 500.0] {
+                    let mut request = GenerateRequest::to_target([c[0] + 0.01, c[1] - 0.02, c[2]]);
+                    request.rate_hz = Some(rate);
+                    request.optimize = optimize;
+                    let Ok(answer) = generate(&snapshot, &request) else {
+                        continue;
+                    };
+                    answered += 1;
+                    let (mut q, mut v, mut a) = (Vec::new(), Vec::new(), Vec::new());
+                    for point in answer.points.iter() {
+                        q.extend_from_slice(point.positions);
+                        v.extend_from_slice(point.velocities);
+                        a.extend_from_slice(point.accelerations);
+                    }
+                    let h = answer.points.get(1).expect("two points").time_from_start;
+                    let velocity = central_difference_error(&q, &v, nv, h);
+                    let acceleration = central_difference_error(&v, &a, nv, h);
+                    if !(velocity <= velocity_bound && acceleration <= acceleration_bound) {
+                        failures.push(format!(
+                            "{name} {:?} optimize {optimize} at {rate} Hz, {:.3} s: velocity \
+                             {:.2} %, acceleration {:.2} % of peak off the central differences",
+                            request.target,
+                            answer
+                                .points
+                                .get(answer.points.len() - 1)
+                                .expect("points")
+                                .time_from_start,
+                            100.0 * velocity,
+                            100.0 * acceleration
+                        ));
+                    }
+                    if rate == 100.0 {
+                        let r = acceleration_roughness(&a, nv);
+                        assert!(
+                            r <= ROUGHNESS_BOUND,
+                            "{name} {:?}: roughness {r:.3}",
+                            request.target
+                        );
+                    }
+                }
+            }
+        }
+        assert!(answered >= 60, "{name}: only {answered} answers");
+    }
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+}
