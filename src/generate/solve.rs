@@ -303,14 +303,7 @@ fn agrees_with_central_differences(
             .map_err(|e| GenerateError::internal("sampling the trajectory", e))?;
         &at_100
     };
-    let [t0, t1, ..] = r.times[..] else {
-        return Ok(true);
-    };
-    let h = t1 - t0;
+    let (velocity, acceleration) = motion::resampled_disagreement(r);
     let (velocity_bound, acceleration_bound) = motion::DERIVATIVE_AGREEMENT;
-    Ok(
-        motion::central_difference_error(&r.positions, &r.velocities, r.nv, h) <= velocity_bound
-            && motion::central_difference_error(&r.velocities, &r.accelerations, r.nv, h)
-                <= acceleration_bound,
-    )
+    Ok(velocity <= velocity_bound && acceleration <= acceleration_bound)
 }

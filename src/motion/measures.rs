@@ -7,7 +7,7 @@
 
 use nalgebra::DMatrix;
 
-use super::trajectory::Trajectory;
+use super::trajectory::{Resampled, Trajectory};
 use super::{GRID_INTERVALS, GRID_SAMPLES};
 
 /// Torque cost `J = ½∫‖τ‖² dt` (N²·m²·s) by the trapezoid rule over samples: `efforts` holds `nv`
@@ -84,7 +84,6 @@ pub const ROUGHNESS_BOUND: f64 = 0.20;
 /// Measured at 100 Hz (DESIGN.md §6): a human reach low-passed at 6 Hz gives about 0.2, frame-scale
 /// noise of the retargeting 0.7–1.0. 0 when there are fewer than 2 samples or every acceleration is 0.
 ///
-/// [`Resampled`]: super::trajectory::Resampled
 ///
 /// # Panics
 /// If `nv` is 0 or does not divide `accelerations.len()` (an internal invariant).
@@ -121,7 +120,6 @@ pub const DERIVATIVE_AGREEMENT: (f64, f64) = (0.01, 0.03);
 /// sine of angular frequency `ω` it is `1 − sin(ωh)/(ωh) ≈ (ωh)²/6`. 0 when there are fewer than 3
 /// samples or the derivative is 0 everywhere.
 ///
-/// [`Resampled`]: super::trajectory::Resampled
 ///
 /// # Panics
 /// If `nv` is 0, or `values` and `derivative` are not the same whole samples of `nv` joints (an
@@ -144,6 +142,20 @@ pub fn central_difference_error(values: &[f64], derivative: &[f64], nv: usize, h
         }
     }
     worst / peak
+}
+
+/// The disagreements of a uniformly resampled motion's velocities with central differences of its
+/// positions, and of its accelerations with those of its velocities ([`central_difference_error`]:
+/// fractions of the peak); `(0, 0)` for fewer than two samples.
+pub fn resampled_disagreement(r: &Resampled) -> (f64, f64) {
+    let [t0, t1, ..] = r.times[..] else {
+        return (0.0, 0.0);
+    };
+    let h = t1 - t0;
+    (
+        central_difference_error(&r.positions, &r.velocities, r.nv, h),
+        central_difference_error(&r.velocities, &r.accelerations, r.nv, h),
+    )
 }
 
 #[cfg(test)]

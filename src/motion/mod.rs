@@ -39,7 +39,7 @@ pub use conditioning::{DEFAULT_BREADTH, Prior, condition_joint, hermite_path};
 pub use error::MotionError;
 pub use measures::{
     DERIVATIVE_AGREEMENT, ROUGHNESS_BOUND, acceleration_roughness, central_difference_error,
-    grid_times, rms_joint_distance, squared_jerk_cost, torque_cost,
+    grid_times, resampled_disagreement, rms_joint_distance, squared_jerk_cost, torque_cost,
 };
 pub use trajectory::{Boundary, Interpolant, MAX_RESAMPLED_SAMPLES, Resampled, Trajectory};
 

@@ -10,7 +10,7 @@
 
 use nalgebra::{DMatrix, Vector3};
 
-use crate::motion::{MotionError, Trajectory, acceleration_roughness, central_difference_error};
+use crate::motion::{MotionError, Trajectory, acceleration_roughness, resampled_disagreement};
 use crate::robot::{RobotData, RobotError, RobotModel, tip_position};
 
 /// Output rate at which the acceleration roughness of every motion is measured, Hz.
@@ -105,30 +105,16 @@ pub const DERIVATIVE_CHECK_RATES_HZ: [f64; 2] = [100.0, 500.0];
 
 /// The worst disagreement of a motion's spline velocities with central differences of its
 /// positions, and of its accelerations with those of its velocities, over
-/// [`DERIVATIVE_CHECK_RATES_HZ`] ([`central_difference_error`]: fractions of the peak).
+/// [`DERIVATIVE_CHECK_RATES_HZ`] ([`resampled_disagreement`]: fractions of the peak).
 ///
 /// # Errors
 /// As [`Trajectory::resample`].
 pub fn derivative_disagreement(trajectory: &Trajectory) -> Result<(f64, f64), MotionError> {
     let (mut velocity, mut acceleration) = (0.0f64, 0.0f64);
     for rate in DERIVATIVE_CHECK_RATES_HZ {
-        let r = trajectory.resample(rate)?;
-        let [t0, t1, ..] = r.times[..] else {
-            continue;
-        };
-        let h = t1 - t0;
-        velocity = velocity.max(central_difference_error(
-            &r.positions,
-            &r.velocities,
-            r.nv,
-            h,
-        ));
-        acceleration = acceleration.max(central_difference_error(
-            &r.velocities,
-            &r.accelerations,
-            r.nv,
-            h,
-        ));
+        let (v, a) = resampled_disagreement(&trajectory.resample(rate)?);
+        velocity = velocity.max(v);
+        acceleration = acceleration.max(a);
     }
     Ok((velocity, acceleration))
 }

@@ -573,29 +573,27 @@ fn optimize_keeps_the_boundary_conditions_and_lowers_the_torque_cost() {
     assert!(optimized.measures.reach_error <= 1e-3);
 }
 
+/// A shipped snapshot, loaded once per test binary through `cell`.
+fn shipped(cell: &'static OnceLock<Snapshot>, name: &str) -> &'static Snapshot {
+    cell.get_or_init(|| {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("db_snapshots")
+            .join(name);
+        Snapshot::load(&path).unwrap_or_else(|e| panic!("shipped {name} loads: {e}"))
+    })
+}
+
 /// The shipped default snapshot: evolved retargeted human reaches, whose waist ends where it
 /// started.
 fn shipped_default() -> &'static Snapshot {
     static SNAPSHOT: OnceLock<Snapshot> = OnceLock::new();
-    SNAPSHOT.get_or_init(|| {
-        Snapshot::load(std::path::Path::new(concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/db_snapshots/default.json"
-        )))
-        .expect("shipped default snapshot loads")
-    })
+    shipped(&SNAPSHOT, "default.json")
 }
 
 /// The shipped human database, whose waist never moves.
 fn shipped_human() -> &'static Snapshot {
     static SNAPSHOT: OnceLock<Snapshot> = OnceLock::new();
-    SNAPSHOT.get_or_init(|| {
-        Snapshot::load(std::path::Path::new(concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/db_snapshots/human.json"
-        )))
-        .expect("shipped human snapshot loads")
-    })
+    shipped(&SNAPSHOT, "human.json")
 }
 
 /// Answers to 18 targets from a start with the waist (joint 0) at 0 or 0.15 rad: the waist of
