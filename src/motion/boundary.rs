@@ -811,6 +811,13 @@ mod properties {
         .all(|e| e.abs() <= tolerance)
     }
 
+    /// Round-off of a boundary functional of `path`: it grows with the path's magnitude, and a
+    /// rough selection's weak component can amplify a solve to 10⁵ rad (the saved regression case:
+    /// 1.03e-9 off at a peak of 1.1e5, a relative 10⁻¹⁴).
+    fn round_off(path: &[f64]) -> f64 {
+        1e-9 + 1e-12 * path.iter().fold(0.0f64, |m, v| m.max(v.abs()))
+    }
+
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(64))]
 
@@ -827,11 +834,11 @@ mod properties {
             let mut out = vec![0.0; GRID_SAMPLES];
             let used = solve_boundary(&basis, asked, &bc, &mut out).unwrap();
             prop_assert!(used <= asked.min(basis.rank));
-            prop_assert!(meets(&out, &bc, 1e-9));
+            prop_assert!(meets(&out, &bc, round_off(&out)));
             let line = solve_boundary_line(&basis, asked, &bc, &paths[0]).unwrap();
-            prop_assert!(meets(&line.a, &bc, 1e-9));
+            prop_assert!(meets(&line.a, &bc, round_off(&line.a)));
             let zero = JointBoundary { q0: 0.0, qf: 0.0, slope0: 0.0, slope1: 0.0 };
-            prop_assert!(meets(&line.b, &zero, 1e-9));
+            prop_assert!(meets(&line.b, &zero, round_off(&line.b)));
             prop_assert!(line.z0.is_finite());
         }
     }
