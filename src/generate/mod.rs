@@ -124,12 +124,8 @@ pub fn synthesize(
 ) -> Result<Synthesis, GenerateError> {
     request::validate(model, request)?;
     let plan = plan::plan(model, data, database, request)?;
-    let components = match request.synthesis {
-        SynthesisMode::Eq5 => ONLINE_COMPONENTS,
-        SynthesisMode::Conditioned => plan.selection.indices.len(),
-    };
-    let basis = basis::fit(database, &plan.selection, components)?;
-    let synthesis = solve::solve(model, &basis, &plan, request.synthesis)?;
+    let basis = basis::fit(database, &plan.selection, request.synthesis)?;
+    let synthesis = solve::solve(model, &basis, &plan)?;
     if request.optimize {
         let band_mm = request
             .max_path_deviation_mm

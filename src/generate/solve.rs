@@ -15,13 +15,14 @@
 
 use nalgebra::DMatrix;
 
+use super::basis::Basis;
 use super::plan::Plan;
 use super::request::SynthesisMode;
 use super::{GenerateError, ONLINE_COMPONENTS};
 use crate::database::Selection;
 use crate::motion::{
-    self, GRID_SAMPLES, JointBasis, JointBoundary, MotionBasis, Prepared, Prior, Resampled,
-    Trajectory, condition_joint, hermite_path, solve_boundary_prepared,
+    self, GRID_SAMPLES, JointBasis, JointBoundary, Prepared, Prior, Resampled, Trajectory,
+    condition_joint, hermite_path, solve_boundary_prepared,
 };
 use crate::robot::{LIMIT_TOLERANCE, RobotModel};
 
@@ -56,18 +57,15 @@ pub struct Synthesis {
 /// # Errors
 /// [`GenerateError::LeavesJointLimits`] when even the mean path with no components leaves a
 /// joint's limits; `Internal` when a validated basis still breaks a solve.
-pub fn solve(
-    model: &RobotModel,
-    basis: &MotionBasis,
-    plan: &Plan,
-    mode: SynthesisMode,
-) -> Result<Synthesis, GenerateError> {
+pub fn solve(model: &RobotModel, basis: &Basis, plan: &Plan) -> Result<Synthesis, GenerateError> {
+    let mode = match basis {
+        Basis::Eq5(_) => SynthesisMode::Eq5,
+        Basis::Conditioned(_) => SynthesisMode::Conditioned,
+    };
     let (trajectory, samples, pcs_used) = solve_within_limits(
         model,
         basis,
         &plan.boundaries(),
-        plan.selection.indices.len(),
-        mode,
         plan.duration,
         plan.rate_hz,
     )?;
@@ -137,23 +135,22 @@ const CONDITIONED_SCALES: [f64; 3] = [1.0, 0.25, 0.0];
 /// One joint's path at one attempt (`asked`: eq. 5's component cap, or the conditioned mode's
 /// attempt index); returns the components used.
 fn solve_attempt(
-    mode: SynthesisMode,
-    basis: &JointBasis,
-    selected: usize,
+    basis: &Basis,
+    joint: usize,
     asked: usize,
     boundary: &JointBoundary,
     out: &mut [f64],
     candidate: &mut [f64],
 ) -> Result<usize, GenerateError> {
-    match mode {
-        SynthesisMode::Eq5 => solve_joint(basis, asked, boundary, out, candidate),
-        SynthesisMode::Conditioned => match CONDITIONED_SCALES.get(asked) {
+    match basis {
+        Basis::Eq5(basis) => solve_joint(&basis.joints[joint], asked, boundary, out, candidate),
+        Basis::Conditioned(priors) => match CONDITIONED_SCALES.get(asked) {
             Some(&component_scale) => {
                 let prior = Prior {
                     component_scale,
                     ..Prior::default()
                 };
-                condition_joint(basis, selected, boundary, &prior, out)
+                condition_joint(&priors.joints[joint], boundary, &prior, out)
                     .map_err(|e| GenerateError::internal("conditioning the boundary conditions", e))
             }
             None => {
@@ -176,18 +173,16 @@ fn next_attempt(mode: SynthesisMode, asked: usize, used: usize) -> Option<usize>
 /// The solve of every joint, re-solving any joint that leaves its limits more conservatively.
 fn solve_within_limits(
     model: &RobotModel,
-    basis: &MotionBasis,
+    basis: &Basis,
     boundaries: &[JointBoundary],
-    selected: usize,
-    mode: SynthesisMode,
     duration: f64,
     rate_hz: f64,
 ) -> Result<(Trajectory, Resampled, Vec<usize>), GenerateError> {
     let nv = model.nv();
     let (lower, upper) = (model.lower_limits(), model.upper_limits());
-    let first = match mode {
-        SynthesisMode::Eq5 => ONLINE_COMPONENTS,
-        SynthesisMode::Conditioned => 0,
+    let (mode, first) = match basis {
+        Basis::Eq5(_) => (SynthesisMode::Eq5, ONLINE_COMPONENTS),
+        Basis::Conditioned(_) => (SynthesisMode::Conditioned, 0),
     };
     let mut asked = vec![first; nv];
     let mut pcs_used = vec![0; nv];
@@ -199,15 +194,8 @@ fn solve_within_limits(
             if dirty[j] {
                 let mut column = samples.column_mut(j);
                 let out = column.as_mut_slice();
-                pcs_used[j] = solve_attempt(
-                    mode,
-                    &basis.joints[j],
-                    selected,
-                    asked[j],
-                    &boundaries[j],
-                    out,
-                    &mut candidate,
-                )?;
+                pcs_used[j] =
+                    solve_attempt(basis, j, asked[j], &boundaries[j], out, &mut candidate)?;
                 dirty[j] = false;
             }
         }

@@ -75,28 +75,14 @@ pub struct MotionBasis {
 /// assert!((basis.explained[0] - 1.0).abs() < 1e-12);
 /// ```
 pub fn fit_joint_basis(paths: &[&[f64]], max_components: usize) -> Result<JointBasis, MotionError> {
-    check_path_shapes(paths)?;
-    let k = paths.len();
-    let mut mean = vec![0.0; GRID_SAMPLES];
-    let mut scale_squared = 0.0;
-    for path in paths {
-        mean.iter_mut().zip(path.iter()).for_each(|(m, v)| *m += v);
-        scale_squared += dot(path, path);
-    }
-    // a NaN or infinity anywhere makes the sum of squares non-finite: only then look for it
-    // (one pass fewer on the hot path; a finite sum that overflowed finds nothing and goes on)
-    if !scale_squared.is_finite() {
-        check_paths_finite(paths)?;
-    }
-    let inv_k = 1.0 / k as f64;
-    mean.iter_mut().for_each(|m| *m *= inv_k);
-    // centred stack, k rows × GRID_SAMPLES columns, row-major (each centred path contiguous)
-    let mut centred = Vec::with_capacity(k * GRID_SAMPLES);
-    for path in paths {
-        centred.extend(path.iter().zip(&mean).map(|(y, m)| y - m));
-    }
+    let Centred {
+        mean,
+        rows: centred,
+        scale_squared,
+        moved,
+    } = centre(paths)?;
     // identical paths (a joint none of the selection moves): nothing to decompose, rank 0
-    if !centred.iter().fold(false, |moved, &c| moved | (c != 0.0)) {
+    if !moved {
         return Ok(JointBasis {
             mean,
             components: Vec::new(),
@@ -110,9 +96,7 @@ pub fn fit_joint_basis(paths: &[&[f64]], max_components: usize) -> Result<JointB
         sigmas,
         order,
     } = gram_directions(&centred)?;
-    let sigma_max = sigmas.first().copied().unwrap_or(0.0);
-    let tolerance =
-        (RANK_RELATIVE_TOLERANCE * sigma_max).max(RANK_ABSOLUTE_TOLERANCE * scale_squared.sqrt());
+    let tolerance = rank_tolerance(sigmas.first().copied().unwrap_or(0.0), scale_squared);
     let rank = sigmas.iter().take_while(|&&s| s > tolerance).count();
     let kept = rank.min(max_components);
     // only the kept directions become vectors of their own
@@ -131,6 +115,202 @@ pub fn fit_joint_basis(paths: &[&[f64]], max_components: usize) -> Result<JointB
         singular_values: sigmas[..rank].to_vec(),
         rank,
     })
+}
+
+/// One joint's paths over a selection, centred on their mean.
+pub(super) struct Centred {
+    /// Mean path `μ`, `GRID_SAMPLES` long.
+    pub mean: Vec<f64>,
+    /// The centred stack `Y`, k rows of `GRID_SAMPLES`, row-major (each centred path contiguous).
+    pub rows: Vec<f64>,
+    /// `‖Y₀‖_F²` of the uncentred stack.
+    pub scale_squared: f64,
+    /// Whether any centred sample is nonzero (false: the paths are identical, rank 0).
+    pub moved: bool,
+}
+
+/// The mean and centred stack of k paths, with their shapes and finiteness checked.
+///
+/// # Errors
+/// As [`fit_joint_basis`], but for the decomposition.
+pub(super) fn centre(paths: &[&[f64]]) -> Result<Centred, MotionError> {
+    check_path_shapes(paths)?;
+    let k = paths.len();
+    let mut mean = vec![0.0; GRID_SAMPLES];
+    let mut scale_squared = 0.0;
+    for path in paths {
+        mean.iter_mut().zip(path.iter()).for_each(|(m, v)| *m += v);
+        scale_squared += dot(path, path);
+    }
+    // a NaN or infinity anywhere makes the sum of squares non-finite: only then look for it
+    // (one pass fewer on the hot path; a finite sum that overflowed finds nothing and goes on)
+    if !scale_squared.is_finite() {
+        check_paths_finite(paths)?;
+    }
+    let inv_k = 1.0 / k as f64;
+    mean.iter_mut().for_each(|m| *m *= inv_k);
+    let mut rows = Vec::with_capacity(k * GRID_SAMPLES);
+    for path in paths {
+        rows.extend(path.iter().zip(&mean).map(|(y, m)| y - m));
+    }
+    let moved = rows.iter().fold(false, |moved, &c| moved | (c != 0.0));
+    Ok(Centred {
+        mean,
+        rows,
+        scale_squared,
+        moved,
+    })
+}
+
+/// The singular value at or below which a direction does not count towards the rank.
+fn rank_tolerance(sigma_max: f64, scale_squared: f64) -> f64 {
+    (RANK_RELATIVE_TOLERANCE * sigma_max).max(RANK_ABSOLUTE_TOLERANCE * scale_squared.sqrt())
+}
+
+/// The rank of a centred stack as [`fit_joint_basis`] counts it, without its eigendecomposition.
+///
+/// First the full rank `k − 1` from the Gram matrix ([`full_rank_by_gram`], the common case);
+/// then modified Gram–Schmidt with pivoting on the rows of `Y` (the one of largest residual first)
+/// until the residual `E` is below the tolerance, then two certificates for the `r` rows taken,
+/// `Y_r = R Q` with `R` triangular: `σ_{r+1}(Y) ≤ ‖E‖₂ ≤ ‖E‖_F` (Weyl: `Y` is a rank-`r` matrix plus
+/// `E`), and `σ_r(Y) ≥ σ_min(R) ≥ 1 / ‖R⁻¹‖_F` (interlacing). When both hold against the tolerance
+/// of either bound of `σ_1` (`max_j ‖y_j‖ ≤ σ_1 ≤ ‖Y‖_F`), `r` is the rank; otherwise (a singular value
+/// within a small factor of the tolerance) the singular values are computed as the full
+/// decomposition computes them. Cost about that of the Gram matrix alone.
+///
+/// # Errors
+/// [`MotionError::Decomposition`] if the eigensolver of the fallback does not converge.
+pub(super) fn centred_rank(centred: &Centred) -> Result<usize, MotionError> {
+    let k = centred.rows.len() / GRID_SAMPLES;
+    if !centred.moved || k < 2 {
+        return Ok(0);
+    }
+    if full_rank_by_gram(centred, k) {
+        return Ok(k - 1);
+    }
+    if let Some(rank) = certified_rank(centred, k) {
+        return Ok(rank);
+    }
+    let directions = gram_directions(&centred.rows)?;
+    let tolerance = rank_tolerance(
+        directions.sigmas.first().copied().unwrap_or(0.0),
+        centred.scale_squared,
+    );
+    Ok(directions
+        .sigmas
+        .iter()
+        .take_while(|&&s| s > tolerance)
+        .count())
+}
+
+/// Relative accuracy of a Gram eigenvalue, `λ` against `‖Y‖_F²`, that the full-rank test of
+/// [`full_rank_by_gram`] leaves to round-off (the Gram's own error is about `k ε ‖Y‖_F²`, 10⁻¹⁵).
+const GRAM_RESOLUTION: f64 = 1e-10;
+
+/// Whether the centred stack has the full rank `k − 1`, certified from the Gram matrix: any
+/// `k − 1` of its rows span its row space (the rows sum to zero), `σ_{k−1}(Y) ≥ σ_min(Y_{k−1})`
+/// (interlacing), and `σ_min(Y_{k−1})² = λ_min(G_{k−1}) ≥ 1 / tr(G_{k−1}⁻¹) = 1 / ‖L⁻¹‖_F²` for the
+/// Cholesky factor `L` of their Gram matrix. `false` means "not certified", not "rank-deficient".
+fn full_rank_by_gram(centred: &Centred, k: usize) -> bool {
+    let (_, gram) = gram_matrix(&centred.rows);
+    let n = k - 1;
+    let block = nalgebra::DMatrix::from_fn(n, n, |r, c| gram[c * k + r]);
+    let Some(cholesky) = block.cholesky() else {
+        return false;
+    };
+    let Some(inverse) = cholesky
+        .l()
+        .solve_lower_triangular(&nalgebra::DMatrix::identity(n, n))
+    else {
+        return false;
+    };
+    let frobenius_squared: f64 = (0..k).map(|i| gram[i * k + i]).sum();
+    let tolerance = rank_tolerance(frobenius_squared.sqrt(), centred.scale_squared);
+    let bound = 1.0 / inverse.norm_squared();
+    bound > (tolerance * tolerance).max(GRAM_RESOLUTION * frobenius_squared)
+}
+
+/// A downdated squared residual below this fraction of the row's own is recomputed.
+const RECOMPUTE_BELOW: f64 = 1e-4;
+
+/// The pivoted Gram–Schmidt rank of [`centred_rank`], or `None` when its certificates do not hold.
+fn certified_rank(centred: &Centred, k: usize) -> Option<usize> {
+    let mut residual = centred.rows.clone();
+    let original: Vec<f64> = residual
+        .chunks_exact(GRID_SAMPLES)
+        .map(|y| dot(y, y))
+        .collect();
+    let mut squared = original.clone();
+    let frobenius = squared.iter().sum::<f64>().sqrt();
+    let largest_row = squared.iter().copied().fold(0.0, f64::max).sqrt();
+    let tolerance_low = rank_tolerance(largest_row, centred.scale_squared);
+    let tolerance_high = rank_tolerance(frobenius, centred.scale_squared);
+    let mut taken = vec![false; k];
+    // coefficients[i·k + s]: row i's coefficient on the s-th direction; lengths[s]: the s-th
+    // pivot's residual length; pivots[s]: its row
+    let mut coefficients = vec![0.0; k * k];
+    let mut lengths = Vec::with_capacity(k);
+    let mut pivots = Vec::with_capacity(k);
+    let mut remaining_rows = loop {
+        let remaining = (0..k)
+            .filter(|&i| !taken[i])
+            .map(|i| squared[i])
+            .sum::<f64>()
+            .sqrt();
+        if remaining <= tolerance_low || pivots.len() == k {
+            break (0..k).filter(|&i| !taken[i]);
+        }
+        let pivot = (0..k)
+            .filter(|&i| !taken[i])
+            .max_by(|&a, &b| squared[a].total_cmp(&squared[b]))?;
+        let step = pivots.len();
+        taken[pivot] = true;
+        pivots.push(pivot);
+        let mut q = residual[pivot * GRID_SAMPLES..(pivot + 1) * GRID_SAMPLES].to_vec();
+        let length = squared[pivot].sqrt();
+        q.iter_mut().for_each(|v| *v /= length);
+        lengths.push(length);
+        for (i, row) in residual.chunks_exact_mut(GRID_SAMPLES).enumerate() {
+            if taken[i] {
+                continue;
+            }
+            let projection = dot(&q, row);
+            row.iter_mut()
+                .zip(&q)
+                .for_each(|(v, p)| *v -= projection * p);
+            coefficients[i * k + step] = projection;
+            // downdated while it is accurate, recomputed once it has lost digits (the small
+            // residuals are the ones that decide), as column-pivoted QR does
+            squared[i] -= projection * projection;
+            if squared[i] <= RECOMPUTE_BELOW * original[i] {
+                squared[i] = dot(row, row);
+            }
+        }
+    };
+    // the residual recomputed exactly: its norm certifies the rank from above
+    let residual_norm = remaining_rows
+        .by_ref()
+        .map(|i| {
+            let row = &residual[i * GRID_SAMPLES..(i + 1) * GRID_SAMPLES];
+            dot(row, row)
+        })
+        .sum::<f64>()
+        .sqrt();
+    if residual_norm > tolerance_low {
+        return None;
+    }
+    let rank = pivots.len();
+    if rank == 0 {
+        return Some(0);
+    }
+    // Y_r = R Q with R lower triangular: row s holds pivot s's coefficients and its length
+    let r = nalgebra::DMatrix::from_fn(rank, rank, |s, j| match j.cmp(&s) {
+        std::cmp::Ordering::Less => coefficients[pivots[s] * k + j],
+        std::cmp::Ordering::Equal => lengths[s],
+        std::cmp::Ordering::Greater => 0.0,
+    });
+    let inverse = r.solve_lower_triangular(&nalgebra::DMatrix::identity(rank, rank))?;
+    (1.0 / inverse.norm() > tolerance_high).then_some(rank)
 }
 
 /// Unit directions in R¹⁰¹ of a centred stack, with their singular values.
@@ -152,6 +332,19 @@ pub fn fit_motion_basis(
     trajectories: &[&Trajectory],
     max_components: usize,
 ) -> Result<MotionBasis, MotionError> {
+    let nv = check_joint_counts(trajectories)?;
+    let mut paths: Vec<&[f64]> = Vec::with_capacity(trajectories.len());
+    let mut joints = Vec::with_capacity(nv);
+    for joint in 0..nv {
+        paths.clear();
+        paths.extend(trajectories.iter().map(|t| t.joint_path(joint)));
+        joints.push(fit_joint_basis(&paths, max_components)?);
+    }
+    Ok(MotionBasis { joints })
+}
+
+/// The joint count of a nonempty set of trajectories that all have the same one.
+pub(super) fn check_joint_counts(trajectories: &[&Trajectory]) -> Result<usize, MotionError> {
     let first = trajectories.first().ok_or(MotionError::NoPaths)?;
     let nv = first.nv();
     for (index, trajectory) in trajectories.iter().enumerate() {
@@ -163,14 +356,7 @@ pub fn fit_motion_basis(
             });
         }
     }
-    let mut paths: Vec<&[f64]> = Vec::with_capacity(trajectories.len());
-    let mut joints = Vec::with_capacity(nv);
-    for joint in 0..nv {
-        paths.clear();
-        paths.extend(trajectories.iter().map(|t| t.joint_path(joint)));
-        joints.push(fit_joint_basis(&paths, max_components)?);
-    }
-    Ok(MotionBasis { joints })
+    Ok(nv)
 }
 
 fn check_path_shapes(paths: &[&[f64]]) -> Result<(), MotionError> {

@@ -20,17 +20,19 @@
 //! carry goes to the smooth terms. The four smooth terms' functionals span R⁴, so `A Λ Aᵀ` is positive
 //! definite at any rank (one 4×4 Cholesky solve per joint).
 //!
-//! Cost per joint: two 101-long dot products per component for its slope functionals, one 4×4
-//! solve, and `O(101 · (r + 4))` to assemble the path; no allocation beyond the caller's buffers.
+//! With every component kept, `Σ_i Λ_ii p_i p_iᵀ = YᵀY / k` for the centred stack `Y`, so none of
+//! this needs the principal directions ([`JointPrior`]): per joint, the centred paths, their slope
+//! functionals (two 101-long dot products each), one 4×4 solve and `O(101 · (k + 4))` to assemble
+//! the path. Only the rank, which the answer reports, needs the k×k Gram's eigenvalues.
 
 use std::sync::OnceLock;
 
 use nalgebra::{Matrix4, Vector4};
 
-use super::basis::JointBasis;
+use super::basis::{centre, centred_rank, check_joint_counts};
 use super::boundary::JointBoundary;
 use super::error::MotionError;
-use super::trajectory::Interpolant;
+use super::trajectory::{Interpolant, Trajectory};
 use super::{GRID_INTERVALS, GRID_SAMPLES};
 
 /// Default prior variance of each smooth term relative to the selection's mean pointwise variance:
@@ -95,10 +97,100 @@ impl Default for Prior {
     }
 }
 
+/// The prior of one joint over a selection of k paths, kept as the centred paths themselves.
+///
+/// With every component kept, `Σ_i (σ_i² / k) p_i p_iᵀ = YᵀY / k` for the centred stack `Y`
+/// (k × 101), so the conditioned path needs no principal directions: only each centred path `y_j`,
+/// its four boundary functionals `L(y_j)` and `Yᵀ w` for a k-vector `w`. The rank (the principal
+/// components the path draws on) is counted as [`super::fit_joint_basis`] counts it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct JointPrior {
+    mean: Vec<f64>,
+    mean_functionals: [f64; 4],
+    centred: Vec<f64>,
+    functionals: Vec<[f64; 4]>,
+    total_variance: f64,
+    rank: usize,
+}
+
+impl JointPrior {
+    /// The prior of k paths (each `GRID_SAMPLES` long).
+    ///
+    /// # Errors
+    /// As [`super::fit_joint_basis`].
+    pub fn fit(paths: &[&[f64]]) -> Result<JointPrior, MotionError> {
+        let centred = centre(paths)?;
+        let rank = centred_rank(&centred)?;
+        let interpolant = Interpolant::grid();
+        // a rank-0 selection (identical paths, or equal to round-off) carries no components
+        let (rows, functionals, total_variance) = if rank == 0 {
+            (Vec::new(), Vec::new(), 0.0)
+        } else {
+            let functionals = centred
+                .rows
+                .chunks_exact(GRID_SAMPLES)
+                .map(|row| interpolant.boundary_functionals(row))
+                .collect();
+            let total = super::basis::dot(&centred.rows, &centred.rows);
+            (centred.rows, functionals, total)
+        };
+        Ok(JointPrior {
+            mean_functionals: interpolant.boundary_functionals(&centred.mean),
+            mean: centred.mean,
+            centred: rows,
+            functionals,
+            total_variance,
+            rank,
+        })
+    }
+
+    /// The selection's mean path, `GRID_SAMPLES` long.
+    pub fn mean(&self) -> &[f64] {
+        &self.mean
+    }
+
+    /// Principal components the selection supports (its rank, ≤ k − 1).
+    pub fn rank(&self) -> usize {
+        self.rank
+    }
+
+    /// `Σ_i σ_i² = ‖Y‖_F²`, rad² (0 for rank 0).
+    pub fn total_variance(&self) -> f64 {
+        self.total_variance
+    }
+}
+
+/// One [`JointPrior`] per joint of a selection of trajectories.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MotionPrior {
+    /// The per-joint priors, in joint order.
+    pub joints: Vec<JointPrior>,
+    /// Number of selected paths k.
+    pub selected: usize,
+}
+
+/// The prior of every joint of k trajectories (their samples only).
+///
+/// # Errors
+/// [`MotionError::NoPaths`] for no trajectories, [`MotionError::JointCount`] when joint counts
+/// differ, and the errors of [`JointPrior::fit`].
+pub fn fit_motion_prior(trajectories: &[&Trajectory]) -> Result<MotionPrior, MotionError> {
+    let nv = check_joint_counts(trajectories)?;
+    let mut paths: Vec<&[f64]> = Vec::with_capacity(trajectories.len());
+    let mut joints = Vec::with_capacity(nv);
+    for joint in 0..nv {
+        paths.clear();
+        paths.extend(trajectories.iter().map(|t| t.joint_path(joint)));
+        joints.push(JointPrior::fit(&paths)?);
+    }
+    Ok(MotionPrior {
+        joints,
+        selected: trajectories.len(),
+    })
+}
+
 /// The conditioned path of one joint into `out` (`GRID_SAMPLES` long); returns the number of
 /// principal components it draws on (the selection's rank, or 0 when `component_scale` is 0).
-///
-/// `k` is the number of selected paths the basis was fitted on (the variances are `σ_i² / k`).
 ///
 /// # Errors
 /// [`MotionError::Decomposition`] if the 4×4 system is not positive definite (non-finite input).
@@ -106,8 +198,7 @@ impl Default for Prior {
 /// # Panics
 /// If `out` is not `GRID_SAMPLES` long (an internal invariant).
 pub fn condition_joint(
-    basis: &JointBasis,
-    k: usize,
+    prior_paths: &JointPrior,
     boundary: &JointBoundary,
     prior: &Prior,
     out: &mut [f64],
@@ -117,42 +208,33 @@ pub fn condition_joint(
         GRID_SAMPLES,
         "out must have GRID_SAMPLES samples"
     );
-    let interpolant = Interpolant::grid();
     let terms = smooth_terms();
-    let count = k.max(1) as f64;
-    let used = if prior.component_scale > 0.0 {
-        basis.components.len()
-    } else {
-        0
-    };
-    let variances: Vec<f64> = basis.singular_values[..used]
-        .iter()
-        .map(|s| prior.component_scale * s * s / count)
-        .collect();
-    let mean_variance =
-        basis.singular_values.iter().map(|s| s * s).sum::<f64>() / (count * GRID_SAMPLES as f64);
+    let k = (prior_paths.centred.len() / GRID_SAMPLES).max(1) as f64;
+    let use_components = prior.component_scale > 0.0 && prior_paths.rank > 0;
+    let path_variance = prior.component_scale / k;
+    let mean_variance = prior_paths.total_variance / (k * GRID_SAMPLES as f64);
     let smooth_variance = (prior.breadth * mean_variance).max(VARIANCE_FLOOR);
 
-    // A Λ Aᵀ and the right-hand side b = conditions − L(μ)
+    // A Λ Aᵀ = (c / k) Σ_j L(y_j) L(y_j)ᵀ + τ² Σ_t L(h_t) L(h_t)ᵀ, and b = conditions − L(μ)
     let mut s = Matrix4::<f64>::zeros();
-    let mut functionals = Vec::with_capacity(used);
-    for (component, &variance) in basis.components[..used].iter().zip(&variances) {
-        let f = interpolant.boundary_functionals(component);
+    let mut accumulate = |f: &[f64; 4], weight: f64| {
         for r in 0..4 {
             for c in 0..4 {
-                s[(r, c)] += variance * f[r] * f[c];
+                s[(r, c)] += weight * f[r] * f[c];
             }
         }
-        functionals.push(f);
+    };
+    if use_components {
+        prior_paths
+            .functionals
+            .iter()
+            .for_each(|f| accumulate(f, path_variance));
     }
-    for f in &terms.functionals {
-        for r in 0..4 {
-            for c in 0..4 {
-                s[(r, c)] += smooth_variance * f[r] * f[c];
-            }
-        }
-    }
-    let mean = interpolant.boundary_functionals(&basis.mean);
+    terms
+        .functionals
+        .iter()
+        .for_each(|f| accumulate(f, smooth_variance));
+    let mean = &prior_paths.mean_functionals;
     let b = Vector4::new(
         boundary.q0 - mean[0],
         boundary.qf - mean[1],
@@ -165,22 +247,25 @@ pub fn condition_joint(
             route: "cholesky of the conditioned boundary system",
         })?
         .solve(&b);
+    let along = |f: &[f64; 4]| f[0] * y[0] + f[1] * y[1] + f[2] * y[2] + f[3] * y[3];
 
-    // x_i = Λ_ii · L(c_i)ᵀ y, and the path μ + Σ x_i c_i
-    out.copy_from_slice(&basis.mean);
-    for ((component, &variance), f) in basis.components[..used]
-        .iter()
-        .zip(&variances)
-        .zip(&functionals)
-    {
-        let x = variance * (f[0] * y[0] + f[1] * y[1] + f[2] * y[2] + f[3] * y[3]);
-        out.iter_mut().zip(component).for_each(|(o, c)| *o += x * c);
+    // μ + (c / k) Yᵀ (L(Y) y) + τ² Σ_t (L(h_t) · y) h_t
+    out.copy_from_slice(&prior_paths.mean);
+    if use_components {
+        for (row, f) in prior_paths
+            .centred
+            .chunks_exact(GRID_SAMPLES)
+            .zip(&prior_paths.functionals)
+        {
+            let w = path_variance * along(f);
+            out.iter_mut().zip(row).for_each(|(o, c)| *o += w * c);
+        }
     }
     for (column, f) in terms.columns.iter().zip(&terms.functionals) {
-        let x = smooth_variance * (f[0] * y[0] + f[1] * y[1] + f[2] * y[2] + f[3] * y[3]);
+        let x = smooth_variance * along(f);
         out.iter_mut().zip(column).for_each(|(o, c)| *o += x * c);
     }
-    Ok(used)
+    Ok(if use_components { prior_paths.rank } else { 0 })
 }
 
 /// The quintic Hermite blend of one joint's boundary conditions into `out` (`GRID_SAMPLES` long):
@@ -249,8 +334,9 @@ mod tests {
                 },
             ] {
                 let mut out = vec![0.0; GRID_SAMPLES];
-                let used = condition_joint(&basis, k, &bc, &Prior::default(), &mut out)
-                    .expect("conditioned");
+                let prior = JointPrior::fit(&views).expect("prior");
+                let used =
+                    condition_joint(&prior, &bc, &Prior::default(), &mut out).expect("conditioned");
                 assert_eq!(used, basis.components.len());
                 assert!(
                     meets(&out, &bc) < 1e-9,
@@ -268,14 +354,14 @@ mod tests {
         // not needed: the component alone meets all four, at the least prior-weighted norm)
         let paths = smooth_paths(&mut rng(3), 2);
         let views: Vec<&[f64]> = paths.iter().map(Vec::as_slice).collect();
-        let basis = fit_joint_basis(&views, GRID_SAMPLES).expect("pca");
         let bc = JointBoundary::of_path(&paths[0]);
         let prior = Prior {
             breadth: 1e-9,
             component_scale: 1.0,
         };
         let mut out = vec![0.0; GRID_SAMPLES];
-        condition_joint(&basis, 2, &bc, &prior, &mut out).expect("conditioned");
+        let paths_prior = JointPrior::fit(&views).expect("prior");
+        condition_joint(&paths_prior, &bc, &prior, &mut out).expect("conditioned");
         let worst = out
             .iter()
             .zip(&paths[0])
@@ -298,7 +384,8 @@ mod tests {
         };
         let prior = Prior::default();
         let mut out = vec![0.0; GRID_SAMPLES];
-        condition_joint(&basis, 6, &bc, &prior, &mut out).expect("conditioned");
+        let paths_prior = JointPrior::fit(&views).expect("prior");
+        condition_joint(&paths_prior, &bc, &prior, &mut out).expect("conditioned");
         // Mahalanobis norm of a path's departure from the mean, computed in the column space by
         // least squares (the columns are independent on the grid)
         let terms = smooth_terms();
@@ -380,7 +467,7 @@ mod tests {
     fn a_zero_component_scale_gives_the_mean_with_smooth_corrections_only() {
         let paths = smooth_paths(&mut rng(5), 4);
         let views: Vec<&[f64]> = paths.iter().map(Vec::as_slice).collect();
-        let basis = fit_joint_basis(&views, GRID_SAMPLES).expect("pca");
+        let paths_prior = JointPrior::fit(&views).expect("prior");
         let bc = JointBoundary {
             q0: 0.0,
             qf: 1.0,
@@ -392,8 +479,112 @@ mod tests {
             component_scale: 0.0,
         };
         let mut out = vec![0.0; GRID_SAMPLES];
-        let used = condition_joint(&basis, 4, &bc, &prior, &mut out).expect("conditioned");
+        let used = condition_joint(&paths_prior, &bc, &prior, &mut out).expect("conditioned");
         assert_eq!(used, 0);
         assert!(meets(&out, &bc) < 1e-9);
+    }
+}
+
+#[cfg(test)]
+mod against_the_principal_components {
+    //! The conditioned path over the centred paths against the same prior written over explicit
+    //! principal components (`Λ_ii = σ_i² / k`), as the module's opening comment states it.
+    use super::*;
+    use crate::motion::fit_joint_basis;
+    use crate::motion::test_paths::{max_diff, rng, smooth_paths};
+
+    /// `x = Λ Aᵀ (A Λ Aᵀ)⁻¹ b` over the components of an eigendecomposition, then `μ + Σ x_i c_i`.
+    fn over_components(paths: &[Vec<f64>], bc: &JointBoundary, prior: &Prior) -> Vec<f64> {
+        let views: Vec<&[f64]> = paths.iter().map(Vec::as_slice).collect();
+        let basis = fit_joint_basis(&views, GRID_SAMPLES).expect("pca");
+        let k = paths.len() as f64;
+        let interpolant = Interpolant::grid();
+        let terms = smooth_terms();
+        let total: f64 = basis.singular_values.iter().map(|s| s * s).sum();
+        let smooth = (prior.breadth * total / (k * GRID_SAMPLES as f64)).max(VARIANCE_FLOOR);
+        let mut columns: Vec<(Vec<f64>, f64)> = basis
+            .components
+            .iter()
+            .zip(&basis.singular_values)
+            .map(|(c, s)| (c.clone(), prior.component_scale * s * s / k))
+            .collect();
+        columns.extend(terms.columns.iter().map(|c| (c.to_vec(), smooth)));
+        let a = nalgebra::DMatrix::from_fn(4, columns.len(), |r, c| {
+            interpolant.boundary_functionals(&columns[c].0)[r]
+        });
+        let lambda = nalgebra::DMatrix::from_diagonal(&nalgebra::DVector::from_iterator(
+            columns.len(),
+            columns.iter().map(|c| c.1),
+        ));
+        let mean = interpolant.boundary_functionals(&basis.mean);
+        let b = nalgebra::DVector::from_vec(vec![
+            bc.q0 - mean[0],
+            bc.qf - mean[1],
+            bc.slope0 - mean[2],
+            bc.slope1 - mean[3],
+        ]);
+        let s = &a * &lambda * a.transpose();
+        let x = &lambda * a.transpose() * s.lu().solve(&b).expect("solve");
+        let mut out = basis.mean.clone();
+        for ((column, _), &xi) in columns.iter().zip(x.iter()) {
+            out.iter_mut().zip(column).for_each(|(o, c)| *o += xi * c);
+        }
+        out
+    }
+
+    #[test]
+    fn the_centred_paths_give_the_path_of_the_explicit_components_at_every_rank_and_scale() {
+        let bc = JointBoundary {
+            q0: -0.3,
+            qf: 1.2,
+            slope0: 0.4,
+            slope1: -0.1,
+        };
+        for k in [2, 3, 5, 9, 14] {
+            let paths = smooth_paths(&mut rng(21 + k as u64), k);
+            let views: Vec<&[f64]> = paths.iter().map(Vec::as_slice).collect();
+            let fitted = JointPrior::fit(&views).expect("prior");
+            for component_scale in [1.0, 0.25, 0.0] {
+                let prior = Prior {
+                    breadth: DEFAULT_BREADTH,
+                    component_scale,
+                };
+                let mut out = vec![0.0; GRID_SAMPLES];
+                condition_joint(&fitted, &bc, &prior, &mut out).expect("conditioned");
+                let reference = over_components(&paths, &bc, &prior);
+                let scale = reference.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+                assert!(
+                    max_diff(&out, &reference) < 1e-10 * scale,
+                    "k = {k}, scale {component_scale}: {}",
+                    max_diff(&out, &reference)
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn the_rank_is_the_decompositions_including_repeated_and_identical_paths() {
+        let mut paths = smooth_paths(&mut rng(5), 6);
+        let check = |paths: &[Vec<f64>]| {
+            let views: Vec<&[f64]> = paths.iter().map(Vec::as_slice).collect();
+            let prior = JointPrior::fit(&views).expect("prior");
+            let basis = fit_joint_basis(&views, GRID_SAMPLES).expect("pca");
+            assert_eq!(prior.rank(), basis.rank);
+            prior.rank()
+        };
+        assert_eq!(check(&paths), 5);
+        // a repeated path: one direction fewer, found by the full decomposition's fallback
+        paths[4] = paths[1].clone();
+        assert_eq!(check(&paths), 4);
+        // a path that is a mixture of two others: the span loses one more
+        paths[5] = paths[0]
+            .iter()
+            .zip(&paths[2])
+            .map(|(a, b)| 0.5 * a + 0.5 * b)
+            .collect();
+        assert_eq!(check(&paths), 3);
+        // all equal: rank 0, and the conditioned path is the mean plus smooth terms
+        let same = vec![paths[0].clone(); 4];
+        assert_eq!(check(&same), 0);
     }
 }

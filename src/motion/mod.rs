@@ -35,7 +35,10 @@ pub use boundary::{
     INDEPENDENCE_TOLERANCE, JointBoundary, LineSolution, Prepared, solve_boundary,
     solve_boundary_line, solve_boundary_prepared,
 };
-pub use conditioning::{DEFAULT_BREADTH, Prior, condition_joint, hermite_path};
+pub use conditioning::{
+    DEFAULT_BREADTH, JointPrior, MotionPrior, Prior, condition_joint, fit_motion_prior,
+    hermite_path,
+};
 pub use error::MotionError;
 pub use measures::{
     DERIVATIVE_AGREEMENT, ROUGHNESS_BOUND, acceleration_roughness, central_difference_error,

@@ -6,8 +6,9 @@
 //! Each answer is kept as its JSON with `points` replaced by a digest: the point count, and per
 //! quantity (`positions`, `velocities`, `accelerations`, `effort`) the sum, the sum of squares and
 //! the full values of eight evenly spaced samples (first and last among them). A refusal is kept as
-//! its message. Numbers must agree within a relative 1e-9 (round-off of a reordered sum), every
-//! string and every array length exactly.
+//! its message. Numbers must agree within a relative 1e-9 (round-off of a reordered sum; within a
+//! sampled quantity, relative to at least a thousandth of its largest sample, since a velocity that
+//! is zero at rest is round-off of 10⁻¹⁴), every string and every array length exactly.
 //!
 //! A change that alters answers on purpose (a rebuilt snapshot, a new method) regenerates the
 //! fixture and says so in its commit:
@@ -32,6 +33,9 @@ const SNAPSHOTS: [&str; 4] = [
 
 /// Relative agreement asked of every number.
 const TOLERANCE: f64 = 1e-9;
+/// Inside a sampled quantity, numbers smaller than this fraction of its largest sample are
+/// compared as if they were that large (so to 10⁻¹² of the quantity's scale).
+const FIELD_FLOOR: f64 = 1e-3;
 
 fn fixture_path(mode: SynthesisMode) -> PathBuf {
     let name = match mode {
@@ -199,15 +203,30 @@ fn answers(mode: SynthesisMode) -> Value {
     Value::Object(all)
 }
 
+/// Largest magnitude among the numbers of a JSON value.
+fn peak(value: &Value) -> f64 {
+    match value {
+        Value::Number(n) => n.as_f64().map_or(0.0, f64::abs),
+        Value::Array(items) => items.iter().map(peak).fold(0.0, f64::max),
+        Value::Object(fields) => fields.values().map(peak).fold(0.0, f64::max),
+        _ => 0.0,
+    }
+}
+
 /// Every difference between `expected` and `got` beyond the tolerance, as `path: what` lines.
-fn differences(path: &str, expected: &Value, got: &Value, out: &mut Vec<String>) {
+///
+/// `floor`: the magnitude below which a number is compared as if it were this large. Inside one
+/// sampled quantity (`points.velocities`, …) it is [`FIELD_FLOOR`] of the quantity's largest sample:
+/// a velocity that is zero at rest comes out as ±10⁻¹⁴ of round-off, and a reordered sum changes
+/// its digits entirely while it stays 10⁻¹⁴ of the quantity's scale.
+fn differences(path: &str, expected: &Value, got: &Value, floor: f64, out: &mut Vec<String>) {
     match (expected, got) {
         (Value::Number(a), Value::Number(b)) => {
             let (a, b) = (
                 a.as_f64().unwrap_or(f64::NAN),
                 b.as_f64().unwrap_or(f64::NAN),
             );
-            let scale = a.abs().max(b.abs()).max(1e-12);
+            let scale = a.abs().max(b.abs()).max(floor);
             if (a - b).abs() > TOLERANCE * scale {
                 out.push(format!("{path}: expected {a:e}, got {b:e}"));
             }
@@ -221,14 +240,19 @@ fn differences(path: &str, expected: &Value, got: &Value, out: &mut Vec<String>)
                 ));
             } else {
                 for (i, (x, y)) in a.iter().zip(b).enumerate() {
-                    differences(&format!("{path}[{i}]"), x, y, out);
+                    differences(&format!("{path}[{i}]"), x, y, floor, out);
                 }
             }
         }
         (Value::Object(a), Value::Object(b)) => {
             for (key, x) in a {
+                let floor = if path.ends_with(".points") {
+                    floor.max(FIELD_FLOOR * x.get("samples").map_or(0.0, peak))
+                } else {
+                    floor
+                };
                 match b.get(key) {
-                    Some(y) => differences(&format!("{path}.{key}"), x, y, out),
+                    Some(y) => differences(&format!("{path}.{key}"), x, y, floor, out),
                     None => out.push(format!("{path}.{key}: missing")),
                 }
             }
@@ -259,7 +283,7 @@ fn check(mode: SynthesisMode) {
     });
     let expected: Value = serde_json::from_str(&text).expect("the fixture is JSON");
     let mut out = Vec::new();
-    differences("", &expected, &got, &mut out);
+    differences("", &expected, &got, 1e-12, &mut out);
     let successes = got
         .as_object()
         .expect("by snapshot")
