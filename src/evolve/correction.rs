@@ -27,9 +27,10 @@
 //! distance to the anchor is inside the band: the weakest weight that keeps the hand inside is the
 //! one that leaves the torque the most freedom.
 //!
-//! Cost per iteration: per knot, `2·nv` directional RNEA derivatives (∂τ/∂q_j, ∂τ/∂q̇_j) and one
-//! CRBA (∂τ/∂q̈ = M), from which all `nv · CORRECTION_FUNCTIONS` columns are combined (14 passes
-//! instead of 21 for the 7-joint arm, 101 knots); a 21-variable Gauss–Newton solve; up to seven
+//! Cost per iteration: per knot, the partials ∂τ/∂q and ∂τ/∂q̇ ([`crate::robot::rnea_partials`]:
+//! the `2·nv` unit directions in passes of eight, two for the 7-joint arm, bit for bit the
+//! directional derivatives one at a time) and one CRBA (∂τ/∂q̈ = M), from which all
+//! `nv · CORRECTION_FUNCTIONS` columns are combined; a 21-variable Gauss–Newton solve; up to seven
 //! weights.
 
 use std::sync::OnceLock;
@@ -43,7 +44,7 @@ use crate::motion::{GRID_SAMPLES, Interpolant, Trajectory};
 use crate::quality::paths::{chord_removed_rms, fingertip_path};
 use crate::robot::{
     RobotData, RobotModel, forward_kinematics, frame_jacobian, frame_position, mass_matrix,
-    rnea_derivative,
+    rnea_partials,
 };
 
 /// Smooth corrections per joint (`φ_0 … φ_2`: polynomials of degree 6 to 8).
@@ -152,12 +153,12 @@ struct CorrectionProblem<'a> {
     q: Vec<f64>,
     v: Vec<f64>,
     acc: Vec<f64>,
-    dq: Vec<f64>,
-    dv: Vec<f64>,
-    da: Vec<f64>,
     /// ∂τ/∂q and ∂τ/∂q̇ at the current knot (nv × nv).
     dtau_dq: DMatrix<f64>,
     dtau_dv: DMatrix<f64>,
+    /// Residuals and Jacobian at `z = 0` from the first weight's evaluation (shared by the
+    /// weights of one correction: only their hand rows differ).
+    at_start: &'a mut Option<(Vec<f64>, DMatrix<f64>)>,
 }
 
 /// Residual rows per knot: torque (nv), hand (3), acceleration (nv), position limits (nv),
@@ -210,6 +211,61 @@ impl LeastSquares for CorrectionProblem<'_> {
         residuals: &mut [f64],
         jacobian: &mut DMatrix<f64>,
     ) -> Result<(), EvolveError> {
+        // every weight starts at z = 0, where all but the hand rows are the same: those come from
+        // the first weight's evaluation, the same numbers without the dynamics passes
+        let at_start = z.iter().all(|&x| x == 0.0);
+        if at_start && let Some((start_residuals, start_jacobian)) = self.at_start.as_ref() {
+            residuals.copy_from_slice(start_residuals);
+            jacobian.copy_from(start_jacobian);
+            for k in 0..GRID_SAMPLES {
+                self.state(k, z);
+                self.hand_rows(k, residuals, jacobian)?;
+            }
+            return Ok(());
+        }
+        self.evaluate_all(z, residuals, jacobian)?;
+        if at_start {
+            *self.at_start = Some((residuals.to_vec(), jacobian.clone()));
+        }
+        Ok(())
+    }
+}
+
+impl CorrectionProblem<'_> {
+    /// The hand rows of knot `k` (its state already set): the fingertip's distance to the anchor,
+    /// weighted.
+    fn hand_rows(
+        &mut self,
+        k: usize,
+        residuals: &mut [f64],
+        jacobian: &mut DMatrix<f64>,
+    ) -> Result<(), EvolveError> {
+        let nv = self.model.nv();
+        let hand = k * rows_per_knot(nv) + nv;
+        let c = self.sqrt_weights[k] * self.weight;
+        forward_kinematics(self.model, self.data, &self.q)?;
+        let tip = self.model.tip_frame();
+        let d = frame_position(self.model, self.data, tip) - self.anchor[k];
+        let jac = frame_jacobian(self.model, self.data, tip);
+        for i in 0..3 {
+            residuals[hand + i] = c * d[i];
+            for j in 0..nv {
+                for m in 0..CORRECTION_FUNCTIONS {
+                    jacobian[(hand + i, j * CORRECTION_FUNCTIONS + m)] =
+                        c * jac[(i, j)] * self.basis.phi[m][k];
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Every row at `z`.
+    fn evaluate_all(
+        &mut self,
+        z: &[f64],
+        residuals: &mut [f64],
+        jacobian: &mut DMatrix<f64>,
+    ) -> Result<(), EvolveError> {
         let nv = self.model.nv();
         let rows = rows_per_knot(nv);
         jacobian.fill(0.0);
@@ -222,31 +278,19 @@ impl LeastSquares for CorrectionProblem<'_> {
             self.state(k, z);
             let sw = self.sqrt_weights[k];
             let row = k * rows;
-            // torque: dτ is linear in (δq, δq̇, δq̈), so per knot the partials ∂τ/∂q_j and
-            // ∂τ/∂q̇_j (one directional pass each) and M = ∂τ/∂q̈ (CRBA) give every column:
-            // 2·nv passes and one CRBA instead of nv·CORRECTION_FUNCTIONS passes
-            self.dv.fill(0.0);
-            self.da.fill(0.0);
-            for j in 0..nv {
-                for (partials, moved) in [(&mut self.dtau_dq, false), (&mut self.dtau_dv, true)] {
-                    self.dq.fill(0.0);
-                    self.dv.fill(0.0);
-                    if moved {
-                        self.dv[j] = 1.0;
-                    } else {
-                        self.dq[j] = 1.0;
-                    }
-                    let (tau, dtau) = rnea_derivative(
-                        self.model, self.data, &self.q, &self.v, &self.acc, &self.dq, &self.dv,
-                        &self.da,
-                    )?;
-                    if j == 0 && !moved {
-                        for i in 0..nv {
-                            residuals[row + i] = sw * tau[i];
-                        }
-                    }
-                    partials.column_mut(j).copy_from_slice(dtau);
-                }
+            // torque: dτ is linear in (δq, δq̇, δq̈), so per knot the partials ∂τ/∂q and ∂τ/∂q̇
+            // (2·nv directions, eight per pass) and M = ∂τ/∂q̈ (CRBA) give every column
+            let tau = rnea_partials(
+                self.model,
+                self.data,
+                &self.q,
+                &self.v,
+                &self.acc,
+                &mut self.dtau_dq,
+                &mut self.dtau_dv,
+            )?;
+            for i in 0..nv {
+                residuals[row + i] = sw * tau[i];
             }
             let mass = mass_matrix(self.model, self.data, &self.q)?;
             for j in 0..nv {
@@ -265,22 +309,8 @@ impl LeastSquares for CorrectionProblem<'_> {
                     }
                 }
             }
-            // hand
             let hand = row + nv;
-            let c = sw * self.weight;
-            forward_kinematics(self.model, self.data, &self.q)?;
-            let tip = self.model.tip_frame();
-            let d = frame_position(self.model, self.data, tip) - self.anchor[k];
-            let jac = frame_jacobian(self.model, self.data, tip);
-            for i in 0..3 {
-                residuals[hand + i] = c * d[i];
-                for j in 0..nv {
-                    for m in 0..CORRECTION_FUNCTIONS {
-                        jacobian[(hand + i, j * CORRECTION_FUNCTIONS + m)] =
-                            c * jac[(i, j)] * self.basis.phi[m][k];
-                    }
-                }
-            }
+            self.hand_rows(k, residuals, jacobian)?;
             // acceleration, position and velocity limits: one joint each
             let (accel, limit, speed) = (hand + 3, hand + 3 + nv, hand + 3 + 2 * nv);
             let ca = sw * ACCELERATION_PENALTY.sqrt();
@@ -358,6 +388,7 @@ pub fn correct_in_band(
     let (lower, upper) = (vec![f64::NEG_INFINITY; n], vec![f64::INFINITY; n]);
     let mut workspace = OptimizerWorkspace::new(GRID_SAMPLES * rows_per_knot(nv), n);
     let mut iterations = 0;
+    let mut at_start = None;
     let mut solve_at = |weight: f64| -> Result<Correction, EvolveError> {
         let mut z = vec![0.0; n];
         let mut problem = CorrectionProblem {
@@ -375,11 +406,9 @@ pub fn correct_in_band(
             q: vec![0.0; nv],
             v: vec![0.0; nv],
             acc: vec![0.0; nv],
-            dq: vec![0.0; nv],
-            dv: vec![0.0; nv],
-            da: vec![0.0; nv],
             dtau_dq: DMatrix::zeros(nv, nv),
             dtau_dv: DMatrix::zeros(nv, nv),
+            at_start: &mut at_start,
         };
         iterations += minimize_bounded(
             &mut problem,
@@ -467,6 +496,7 @@ mod tests {
         let basis = Basis::new();
         let nv = model.nv();
         let duration = start.duration();
+        let mut at_start = None;
         let mut problem = CorrectionProblem {
             model: &model,
             data: &mut data,
@@ -482,11 +512,9 @@ mod tests {
             q: vec![0.0; nv],
             v: vec![0.0; nv],
             acc: vec![0.0; nv],
-            dq: vec![0.0; nv],
-            dv: vec![0.0; nv],
-            da: vec![0.0; nv],
             dtau_dq: DMatrix::zeros(nv, nv),
             dtau_dv: DMatrix::zeros(nv, nv),
+            at_start: &mut at_start,
         };
         let (m, n) = (problem.residual_count(), problem.variable_count());
         let z: Vec<f64> = (0..n).map(|i| 0.01 * ((i as f64) * 0.7).sin()).collect();
@@ -513,6 +541,22 @@ mod tests {
                 );
             }
         }
+        // the start's rows are shared between weights: a second weight's evaluation at z = 0 from
+        // them has the bits of a fresh one
+        let zero = vec![0.0; n];
+        problem.evaluate(&zero, &mut r, &mut jac).unwrap();
+        assert!(
+            problem.at_start.is_some(),
+            "the first evaluation at z = 0 is kept"
+        );
+        problem.weight = 400.0;
+        problem.evaluate(&zero, &mut rp, &mut scratch).unwrap();
+        *problem.at_start = None;
+        problem.evaluate(&zero, &mut rm, &mut jac).unwrap();
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&rp), bits(&rm));
+        assert_eq!(bits(scratch.as_slice()), bits(jac.as_slice()));
+        assert_ne!(bits(&rp), bits(&r), "the hand rows follow the weight");
     }
 
     #[test]

@@ -313,16 +313,41 @@ fn half_square_norm(r: &[f64]) -> f64 {
 
 /// `H = JᵀJ`, `g = Jᵀr`.
 fn normal_equations(jac: &DMatrix<f64>, r: &[f64], h: &mut DMatrix<f64>, g: &mut [f64]) {
-    let n = jac.ncols();
+    let (m, n) = jac.shape();
+    let values = jac.as_slice();
+    let column = |i: usize| &values[i * m..(i + 1) * m];
     for i in 0..n {
-        let ci = jac.column(i);
-        g[i] = ci.iter().zip(r).map(|(a, b)| a * b).sum();
+        g[i] = column(i).iter().zip(r).map(|(a, b)| a * b).sum();
         for j in 0..=i {
-            let v = ci.dot(&jac.column(j));
+            let v = column_dot(column(i), column(j));
             h[(i, j)] = v;
             h[(j, i)] = v;
         }
     }
+}
+
+/// `a · b` summed exactly as nalgebra's `dot` sums a column (eight partial sums over blocks of
+/// eight, combined as `(s0 + s4) + (s1 + s5) + …`, then the remaining entries in order), so it has
+/// the same bits; the partial sums as one array, which vectorises (nalgebra's eight scalars ran
+/// one multiply-add at a time here).
+fn column_dot(a: &[f64], b: &[f64]) -> f64 {
+    let mut sums = [0.0f64; 8];
+    let (blocks_a, blocks_b) = (a.chunks_exact(8), b.chunks_exact(8));
+    let (tail_a, tail_b) = (blocks_a.remainder(), blocks_b.remainder());
+    for (x, y) in blocks_a.zip(blocks_b) {
+        for l in 0..8 {
+            sums[l] += x[l] * y[l];
+        }
+    }
+    let mut v = 0.0;
+    v += sums[0] + sums[4];
+    v += sums[1] + sums[5];
+    v += sums[2] + sums[6];
+    v += sums[3] + sums[7];
+    for (x, y) in tail_a.iter().zip(tail_b) {
+        v += x * y;
+    }
+    v
 }
 
 /// Decrease of the quadratic model for step `s`: `−(gᵀs + ½ sᵀHs)`.
@@ -383,6 +408,7 @@ fn cholesky_solve(a: &mut DMatrix<f64>, b: &mut [f64]) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use rand::{Rng, SeedableRng};
 
     /// Rosenbrock as residuals: r = (10 (z₂ − z₁²), 1 − z₁); minimum 0 at (1, 1).
     struct Rosenbrock;
@@ -533,6 +559,29 @@ mod tests {
         assert_eq!(z[0], 0.5);
         assert!((z[1] - 0.25).abs() < 1e-9, "{z:?}");
         assert!((report.cost - 0.125).abs() < 1e-12, "{report:?}");
+    }
+
+    #[test]
+    fn the_normal_equations_have_the_bits_of_nalgebras_dot_products() {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(17);
+        for (m, n) in [(3, 2), (8, 3), (17, 5), (3131, 21), (40, 1)] {
+            let jac = DMatrix::from_fn(m, n, |r, c| match (r * 7 + c) % 5 {
+                0 => 0.0,
+                1 => -0.0,
+                _ => rng.random_range(-3.0..3.0),
+            });
+            let r: Vec<f64> = (0..m).map(|_| rng.random_range(-1.0..1.0)).collect();
+            let (mut h, mut g) = (DMatrix::zeros(n, n), vec![0.0; n]);
+            normal_equations(&jac, &r, &mut h, &mut g);
+            for i in 0..n {
+                let expected: f64 = jac.column(i).iter().zip(&r).map(|(a, b)| a * b).sum();
+                assert_eq!(g[i].to_bits(), expected.to_bits());
+                for j in 0..n {
+                    let expected = jac.column(i).dot(&jac.column(j));
+                    assert_eq!(h[(i, j)].to_bits(), expected.to_bits(), "m {m} ({i}, {j})");
+                }
+            }
+        }
     }
 
     #[test]

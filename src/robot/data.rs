@@ -1,7 +1,7 @@
 //! [`RobotData`]: every intermediate and result of one evaluation, sized once for a model and reused
 //! so that the algorithms allocate nothing.
 
-use super::dual::{Dual, Lanes4, Real};
+use super::dual::{Dual, Lanes4, Real, Tangents};
 use super::model::{Pose, RobotModel};
 use super::spatial::{Force, Inertia, M3, Motion, V3};
 use nalgebra::{DMatrix, Matrix6xX};
@@ -47,6 +47,8 @@ impl<T: Real> Scratch<T> {
 pub struct RobotData {
     pub(crate) real: Scratch<f64>,
     pub(crate) dual: Scratch<Dual>,
+    /// Eight directions per pass, for `rnea_partials`.
+    pub(crate) tangents: Scratch<Tangents>,
     /// Four samples per pass, for `rnea_many`.
     pub(crate) lanes: Scratch<Lanes4>,
     pub(crate) tau: Vec<f64>,
@@ -66,6 +68,7 @@ impl RobotData {
         RobotData {
             real: Scratch::new(n),
             dual: Scratch::new(n),
+            tangents: Scratch::new(n),
             lanes: Scratch::new(n),
             tau: vec![0.0; n],
             dtau: vec![0.0; n],

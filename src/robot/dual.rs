@@ -215,6 +215,148 @@ impl Real for Dual {
     }
 }
 
+/// Number of tangents a [`Tangents`] carries.
+pub(crate) const TANGENTS: usize = 8;
+
+/// A value with [`TANGENTS`] independent tangents: `re + Σ_k eps_k·ε_k` with every `ε_k ε_l = 0`.
+/// Tangent `k` of every operation is computed with exactly the operations of [`Dual`] on
+/// `(re, eps_k)`, so one pass gives the bits of eight [`Dual`] passes that share their values (the
+/// value part is computed once instead of eight times). The per-tangent loops are element-wise on
+/// arrays, which LLVM turns into SIMD instructions.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub(crate) struct Tangents {
+    /// The value.
+    pub re: f64,
+    /// The tangents.
+    pub eps: [f64; TANGENTS],
+}
+
+impl Tangents {
+    /// Each tangent by `f`.
+    #[inline(always)]
+    pub(crate) fn each(f: impl Fn(usize) -> f64) -> [f64; TANGENTS] {
+        let mut out = [0.0; TANGENTS];
+        for (k, o) in out.iter_mut().enumerate() {
+            *o = f(k);
+        }
+        out
+    }
+}
+
+impl Add for Tangents {
+    type Output = Tangents;
+    #[inline(always)]
+    fn add(self, o: Tangents) -> Tangents {
+        Tangents {
+            re: self.re + o.re,
+            eps: Tangents::each(|k| self.eps[k] + o.eps[k]),
+        }
+    }
+}
+
+impl Sub for Tangents {
+    type Output = Tangents;
+    #[inline(always)]
+    fn sub(self, o: Tangents) -> Tangents {
+        Tangents {
+            re: self.re - o.re,
+            eps: Tangents::each(|k| self.eps[k] - o.eps[k]),
+        }
+    }
+}
+
+impl Mul for Tangents {
+    type Output = Tangents;
+    #[inline(always)]
+    #[expect(
+        clippy::suspicious_arithmetic_impl,
+        reason = "the product rule: (a + ȧε)(b + ḃε) = ab + (aḃ + ȧb)ε"
+    )]
+    fn mul(self, o: Tangents) -> Tangents {
+        Tangents {
+            re: self.re * o.re,
+            eps: Tangents::each(|k| self.re * o.eps[k] + self.eps[k] * o.re),
+        }
+    }
+}
+
+impl Mul<f64> for Tangents {
+    type Output = Tangents;
+    #[inline(always)]
+    fn mul(self, c: f64) -> Tangents {
+        Tangents {
+            re: self.re * c,
+            eps: Tangents::each(|k| self.eps[k] * c),
+        }
+    }
+}
+
+impl Neg for Tangents {
+    type Output = Tangents;
+    #[inline(always)]
+    fn neg(self) -> Tangents {
+        Tangents {
+            re: -self.re,
+            eps: Tangents::each(|k| -self.eps[k]),
+        }
+    }
+}
+
+impl AddAssign for Tangents {
+    #[inline(always)]
+    fn add_assign(&mut self, o: Tangents) {
+        *self = *self + o;
+    }
+}
+
+impl SubAssign for Tangents {
+    #[inline(always)]
+    fn sub_assign(&mut self, o: Tangents) {
+        *self = *self - o;
+    }
+}
+
+impl Tangents {
+    /// `(sin, cos)` from the value's `(s, c)`, tangents as [`Dual`]'s.
+    #[inline(always)]
+    fn with_sin_cos(self, s: f64, c: f64) -> (Tangents, Tangents) {
+        (
+            Tangents {
+                re: s,
+                eps: Tangents::each(|k| c * self.eps[k]),
+            },
+            Tangents {
+                re: c,
+                eps: Tangents::each(|k| -s * self.eps[k]),
+            },
+        )
+    }
+}
+
+impl Real for Tangents {
+    #[inline(always)]
+    fn constant(value: f64) -> Self {
+        Tangents {
+            re: value,
+            eps: [0.0; TANGENTS],
+        }
+    }
+    #[inline(always)]
+    fn sin_cos(self) -> (Self, Self) {
+        let (s, c) = self.re.sin_cos();
+        self.with_sin_cos(s, c)
+    }
+    #[inline(always)]
+    fn value(self) -> f64 {
+        self.re
+    }
+    #[inline(always)]
+    fn sin_cos_poly(self) -> (Self, Self) {
+        let (s, c) = sin_cos_poly(self.re);
+        self.with_sin_cos(s, c)
+    }
+}
+
 /// Number of samples a [`Lanes4`] carries.
 pub(crate) const LANES: usize = 4;
 
@@ -403,6 +545,41 @@ mod tests {
         p += b;
         m -= b;
         assert_eq!((p, m), (a + b, a - b));
+    }
+
+    #[test]
+    fn each_tangent_gives_the_bits_of_its_dual() {
+        let a = Tangents {
+            re: 0.7,
+            eps: [1.0, 0.0, -0.3, 2.5, 1e-300, 7.0, -1.0, 0.125],
+        };
+        let b = Tangents {
+            re: -1.9,
+            eps: [0.0, 1.0, 4.0, -0.5, 3.0, 1e300, 0.25, -8.0],
+        };
+        let dual = |t: Tangents, k: usize| Dual::new(t.re, t.eps[k]);
+        let same = |t: Tangents, d: Dual, k: usize| {
+            assert_eq!(
+                (t.re.to_bits(), t.eps[k].to_bits()),
+                (d.re.to_bits(), d.eps.to_bits())
+            );
+        };
+        for k in 0..TANGENTS {
+            let (x, y) = (dual(a, k), dual(b, k));
+            same(a * b, x * y, k);
+            same(a + b, x + y, k);
+            same(a - b, x - y, k);
+            same(-a, -x, k);
+            same(a * 3.5, x * 3.5, k);
+            let (s, c) = a.sin_cos();
+            let (ds, dc) = x.sin_cos();
+            same(s, ds, k);
+            same(c, dc, k);
+            let (s, c) = b.sin_cos_poly();
+            let (ds, dc) = y.sin_cos_poly();
+            same(s, ds, k);
+            same(c, dc, k);
+        }
     }
 
     #[test]

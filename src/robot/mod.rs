@@ -34,7 +34,7 @@ mod urdf;
 pub use algorithms::{
     IkOptions, IkSolution, forward_kinematics, frame_jacobian, frame_position, frame_rotation,
     gravity_torques, inverse_kinematics, mass_matrix, mechanical_energy, rnea, rnea_derivative,
-    rnea_many, tip_jacobian, tip_position,
+    rnea_many, rnea_partials, tip_jacobian, tip_position,
 };
 pub use data::RobotData;
 pub use dual::{Dual, Real};

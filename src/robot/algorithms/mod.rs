@@ -15,4 +15,4 @@ pub use ik::{IkOptions, IkSolution, inverse_kinematics};
 pub use kinematics::{
     forward_kinematics, frame_jacobian, frame_position, frame_rotation, tip_jacobian, tip_position,
 };
-pub use rnea::{gravity_torques, rnea, rnea_derivative, rnea_many};
+pub use rnea::{gravity_torques, rnea, rnea_derivative, rnea_many, rnea_partials};

@@ -14,8 +14,10 @@
 //! the general step. [`rnea_many`] runs the same pass over four samples at once ([`Lanes4`]: the same
 //! IEEE operations lane by lane), so its torques are bitwise those of [`rnea`].
 
+use nalgebra::DMatrix;
+
 use crate::robot::data::{RobotData, Scratch};
-use crate::robot::dual::{Dual, LANES, Lanes4, Real};
+use crate::robot::dual::{Dual, LANES, Lanes4, Real, TANGENTS, Tangents};
 use crate::robot::error::{RobotError, check_vec};
 use crate::robot::model::{Body, RobotModel};
 use crate::robot::spatial::{AxisTurn, Force, Motion, V3};
@@ -378,6 +380,70 @@ pub fn rnea_derivative<'d>(
     Ok((&data.tau, &data.dtau))
 }
 
+/// `τ = rnea(q, q̇, q̈)` and its partial derivatives `∂τ/∂q` and `∂τ/∂q̇` (nv × nv; column `j` is the
+/// derivative along joint `j`), the bits of the 2·nv [`rnea_derivative`] passes along the unit
+/// directions (with `δq̈ = 0`), in ⌈2·nv / 8⌉ passes that carry eight directions each and compute
+/// the value part once. For the 7-joint arm, two passes instead of fourteen.
+///
+/// # Errors
+/// [`RobotError::Dimension`] or [`RobotError::NonFinite`] for a bad input, or matrices that are
+/// not nv × nv.
+pub fn rnea_partials<'d>(
+    model: &RobotModel,
+    data: &'d mut RobotData,
+    q: &[f64],
+    v: &[f64],
+    a: &[f64],
+    dtau_dq: &mut DMatrix<f64>,
+    dtau_dv: &mut DMatrix<f64>,
+) -> Result<&'d [f64], RobotError> {
+    let n = model.nv();
+    check_vec("q", q, n)?;
+    check_vec("v", v, n)?;
+    check_vec("a", a, n)?;
+    for (name, m) in [("dtau_dq", &*dtau_dq), ("dtau_dv", &*dtau_dv)] {
+        if m.shape() != (n, n) {
+            return Err(RobotError::Dimension {
+                name,
+                expected: n,
+                got: if m.nrows() == n { m.ncols() } else { m.nrows() },
+            });
+        }
+    }
+    let s = &mut data.tangents;
+    // direction d < n moves q_d, direction n + j moves q̇_j
+    for first in (0..2 * n).step_by(TANGENTS) {
+        let unit = |d: usize| Tangents::each(|k| if first + k == d { 1.0 } else { 0.0 });
+        for i in 0..n {
+            s.q[i] = Tangents {
+                re: q[i],
+                eps: unit(i),
+            };
+            s.v[i] = Tangents {
+                re: v[i],
+                eps: unit(n + i),
+            };
+            s.a[i] = Tangents::constant(a[i]);
+        }
+        rnea_pass(model, s);
+        for k in 0..TANGENTS.min(2 * n - first) {
+            let d = first + k;
+            let (matrix, column) = if d < n {
+                (&mut *dtau_dq, d)
+            } else {
+                (&mut *dtau_dv, d - n)
+            };
+            for i in 0..n {
+                matrix[(i, column)] = s.tau[i].eps[k];
+            }
+        }
+    }
+    for i in 0..n {
+        data.tau[i] = s.tau[i].re;
+    }
+    Ok(&data.tau)
+}
+
 /// Gravity torques `g(q) = rnea(q, 0, 0)`: the torques that hold the chain still at `q`.
 ///
 /// # Errors
@@ -495,6 +561,71 @@ mod tests {
             rnea_many(&model, &mut data, &q2, &v2, &a2, &mut tau2).unwrap();
             assert_eq!(tau[s * n..(s + 1) * n], tau2[(8 - s) * n..(9 - s) * n]);
         }
+    }
+
+    #[test]
+    fn rnea_partials_are_bitwise_the_directional_derivatives_one_at_a_time() {
+        let mut rng = StdRng::seed_from_u64(9);
+        // 7 joints (two passes, the second with six directions), the mixed chain and the
+        // humanoid chain (more joints: more passes)
+        for model in chains() {
+            let n = model.nv();
+            let mut data = model.make_data();
+            let [q, v, a] = random_samples(&model, 4, &mut rng);
+            let (mut dq_partials, mut dv_partials) = (DMatrix::zeros(n, n), DMatrix::zeros(n, n));
+            for s in 0..4 {
+                let at = |x: &[f64]| x[s * n..(s + 1) * n].to_vec();
+                let (q, v, a) = (at(&q), at(&v), at(&a));
+                let tau = rnea_partials(
+                    &model,
+                    &mut data,
+                    &q,
+                    &v,
+                    &a,
+                    &mut dq_partials,
+                    &mut dv_partials,
+                )
+                .unwrap()
+                .to_vec();
+                let zero = vec![0.0; n];
+                let bits = |x: &[f64]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+                for j in 0..n {
+                    let mut unit = zero.clone();
+                    unit[j] = 1.0;
+                    let (t, dq) =
+                        rnea_derivative(&model, &mut data, &q, &v, &a, &unit, &zero, &zero)
+                            .unwrap();
+                    assert_eq!(bits(t), bits(&tau), "τ, joint {j}");
+                    assert_eq!(
+                        bits(dq),
+                        bits(dq_partials.column(j).as_slice()),
+                        "∂τ/∂q_{j}"
+                    );
+                    let (_, dv) =
+                        rnea_derivative(&model, &mut data, &q, &v, &a, &zero, &unit, &zero)
+                            .unwrap();
+                    assert_eq!(
+                        bits(dv),
+                        bits(dv_partials.column(j).as_slice()),
+                        "∂τ/∂q̇_{j}"
+                    );
+                }
+            }
+        }
+        let model = RobotModel::default_robot();
+        let mut data = model.make_data();
+        let x = vec![0.0; 7];
+        let err = rnea_partials(
+            &model,
+            &mut data,
+            &x,
+            &x,
+            &x,
+            &mut DMatrix::zeros(7, 6),
+            &mut DMatrix::zeros(7, 7),
+        )
+        .unwrap_err();
+        assert!(err.to_string().contains("dtau_dq"), "{err}");
     }
 
     #[test]
