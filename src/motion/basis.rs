@@ -251,14 +251,14 @@ fn certified_rank(centred: &Centred, k: usize) -> Option<usize> {
     let mut coefficients = vec![0.0; k * k];
     let mut lengths = Vec::with_capacity(k);
     let mut pivots = Vec::with_capacity(k);
-    let mut remaining_rows = loop {
+    loop {
         let remaining = (0..k)
             .filter(|&i| !taken[i])
             .map(|i| squared[i])
             .sum::<f64>()
             .sqrt();
         if remaining <= tolerance_low || pivots.len() == k {
-            break (0..k).filter(|&i| !taken[i]);
+            break;
         }
         let pivot = (0..k)
             .filter(|&i| !taken[i])
@@ -286,10 +286,10 @@ fn certified_rank(centred: &Centred, k: usize) -> Option<usize> {
                 squared[i] = dot(row, row);
             }
         }
-    };
+    }
     // the residual recomputed exactly: its norm certifies the rank from above
-    let residual_norm = remaining_rows
-        .by_ref()
+    let residual_norm = (0..k)
+        .filter(|&i| !taken[i])
         .map(|i| {
             let row = &residual[i * GRID_SAMPLES..(i + 1) * GRID_SAMPLES];
             dot(row, row)
@@ -332,19 +332,32 @@ pub fn fit_motion_basis(
     trajectories: &[&Trajectory],
     max_components: usize,
 ) -> Result<MotionBasis, MotionError> {
+    let joints = per_joint(trajectories, |paths| fit_joint_basis(paths, max_components))?;
+    Ok(MotionBasis { joints })
+}
+
+/// `fit` of each joint's paths over a nonempty set of trajectories with one joint count, in joint
+/// order.
+///
+/// # Errors
+/// [`MotionError::NoPaths`], [`MotionError::JointCount`], and the errors of `fit`.
+pub(super) fn per_joint<T>(
+    trajectories: &[&Trajectory],
+    mut fit: impl FnMut(&[&[f64]]) -> Result<T, MotionError>,
+) -> Result<Vec<T>, MotionError> {
     let nv = check_joint_counts(trajectories)?;
     let mut paths: Vec<&[f64]> = Vec::with_capacity(trajectories.len());
     let mut joints = Vec::with_capacity(nv);
     for joint in 0..nv {
         paths.clear();
         paths.extend(trajectories.iter().map(|t| t.joint_path(joint)));
-        joints.push(fit_joint_basis(&paths, max_components)?);
+        joints.push(fit(&paths)?);
     }
-    Ok(MotionBasis { joints })
+    Ok(joints)
 }
 
 /// The joint count of a nonempty set of trajectories that all have the same one.
-pub(super) fn check_joint_counts(trajectories: &[&Trajectory]) -> Result<usize, MotionError> {
+fn check_joint_counts(trajectories: &[&Trajectory]) -> Result<usize, MotionError> {
     let first = trajectories.first().ok_or(MotionError::NoPaths)?;
     let nv = first.nv();
     for (index, trajectory) in trajectories.iter().enumerate() {

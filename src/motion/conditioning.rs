@@ -29,7 +29,7 @@ use std::sync::OnceLock;
 
 use nalgebra::{Matrix4, Vector4};
 
-use super::basis::{centre, centred_rank, check_joint_counts};
+use super::basis::{centre, centred_rank, per_joint};
 use super::boundary::JointBoundary;
 use super::error::MotionError;
 use super::trajectory::{Interpolant, Trajectory};
@@ -175,14 +175,7 @@ pub struct MotionPrior {
 /// [`MotionError::NoPaths`] for no trajectories, [`MotionError::JointCount`] when joint counts
 /// differ, and the errors of [`JointPrior::fit`].
 pub fn fit_motion_prior(trajectories: &[&Trajectory]) -> Result<MotionPrior, MotionError> {
-    let nv = check_joint_counts(trajectories)?;
-    let mut paths: Vec<&[f64]> = Vec::with_capacity(trajectories.len());
-    let mut joints = Vec::with_capacity(nv);
-    for joint in 0..nv {
-        paths.clear();
-        paths.extend(trajectories.iter().map(|t| t.joint_path(joint)));
-        joints.push(JointPrior::fit(&paths)?);
-    }
+    let joints = per_joint(trajectories, JointPrior::fit)?;
     Ok(MotionPrior {
         joints,
         selected: trajectories.len(),
