@@ -18,6 +18,16 @@ pub enum Basis {
     Conditioned(MotionPrior),
 }
 
+impl Basis {
+    /// The synthesis mode this basis serves.
+    pub fn mode(&self) -> SynthesisMode {
+        match self {
+            Basis::Eq5(_) => SynthesisMode::Eq5,
+            Basis::Conditioned(_) => SynthesisMode::Conditioned,
+        }
+    }
+}
+
 /// The basis of `mode` over the selection.
 ///
 /// # Errors

@@ -58,10 +58,7 @@ pub struct Synthesis {
 /// [`GenerateError::LeavesJointLimits`] when even the mean path with no components leaves a
 /// joint's limits; `Internal` when a validated basis still breaks a solve.
 pub fn solve(model: &RobotModel, basis: &Basis, plan: &Plan) -> Result<Synthesis, GenerateError> {
-    let mode = match basis {
-        Basis::Eq5(_) => SynthesisMode::Eq5,
-        Basis::Conditioned(_) => SynthesisMode::Conditioned,
-    };
+    let mode = basis.mode();
     let (trajectory, samples, pcs_used) = solve_within_limits(
         model,
         basis,
@@ -180,9 +177,10 @@ fn solve_within_limits(
 ) -> Result<(Trajectory, Resampled, Vec<usize>), GenerateError> {
     let nv = model.nv();
     let (lower, upper) = (model.lower_limits(), model.upper_limits());
-    let (mode, first) = match basis {
-        Basis::Eq5(_) => (SynthesisMode::Eq5, ONLINE_COMPONENTS),
-        Basis::Conditioned(_) => (SynthesisMode::Conditioned, 0),
+    let mode = basis.mode();
+    let first = match mode {
+        SynthesisMode::Eq5 => ONLINE_COMPONENTS,
+        SynthesisMode::Conditioned => 0,
     };
     let mut asked = vec![first; nv];
     let mut pcs_used = vec![0; nv];

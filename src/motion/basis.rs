@@ -251,6 +251,7 @@ fn certified_rank(centred: &Centred, k: usize) -> Option<usize> {
     let mut coefficients = vec![0.0; k * k];
     let mut lengths = Vec::with_capacity(k);
     let mut pivots = Vec::with_capacity(k);
+    let mut q = vec![0.0; GRID_SAMPLES];
     loop {
         let remaining = (0..k)
             .filter(|&i| !taken[i])
@@ -266,7 +267,7 @@ fn certified_rank(centred: &Centred, k: usize) -> Option<usize> {
         let step = pivots.len();
         taken[pivot] = true;
         pivots.push(pivot);
-        let mut q = residual[pivot * GRID_SAMPLES..(pivot + 1) * GRID_SAMPLES].to_vec();
+        q.copy_from_slice(&residual[pivot * GRID_SAMPLES..(pivot + 1) * GRID_SAMPLES]);
         let length = squared[pivot].sqrt();
         q.iter_mut().for_each(|v| *v /= length);
         lengths.push(length);
