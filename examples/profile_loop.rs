@@ -4,6 +4,7 @@
 //! ```sh
 //! cargo build --release --example profile_loop
 //! valgrind --tool=callgrind target/release/examples/profile_loop generate 1000
+//! valgrind --tool=callgrind target/release/examples/profile_loop optimize 36
 //! valgrind --tool=callgrind target/release/examples/profile_loop pca 20000
 //! valgrind --tool=callgrind target/release/examples/profile_loop rnea 2000
 //! valgrind --tool=callgrind target/release/examples/profile_loop rnea_many 2000
@@ -12,7 +13,8 @@
 //! ```
 //!
 //! `generate`: `generate::generate` on `db_snapshots/default.json` for its 36 conditions shifted by
-//! (+2, −2, +1) cm, 1 s at 100 Hz, cycled (the requests of `benches/generate.rs`). `pca`:
+//! (+2, −2, +1) cm, 1 s at 100 Hz, cycled (the requests of `benches/generate.rs`); `optimize`: the
+//! same requests with `optimize: true`. `pca`:
 //! `fit_joint_basis` of six smooth 101-sample paths, three components. `rnea` / `rnea_many`: the
 //! effort of one answer, 101 samples of the default robot (a smooth motion inside the limits), by
 //! `robot::rnea` once per sample or one `robot::rnea_many`; divide the instructions by count × 101. `json`: `serde_json::to_vec` of one answer (1 s at
@@ -38,12 +40,15 @@ fn main() {
         .unwrap_or(1000);
     let start = Instant::now();
     let checksum = match what.as_str() {
-        "generate" => generate_loop(count),
+        "generate" => generate_loop(count, false),
+        "optimize" => generate_loop(count, true),
         "pca" => pca_loop(count),
         "json" => json_loop(count),
         "rnea" => rnea_loop(count, false),
         "rnea_many" => rnea_loop(count, true),
-        other => panic!("unknown loop `{other}`: use `generate`, `pca`, `rnea` or `rnea_many`"),
+        other => panic!(
+            "unknown loop `{other}`: use `generate`, `optimize`, `pca`, `json`, `rnea` or `rnea_many`"
+        ),
     };
     eprintln!(
         "{what}: {count} calls, {:.1} µs per call (checksum {checksum})",
@@ -51,10 +56,10 @@ fn main() {
     );
 }
 
-fn generate_loop(count: usize) -> f64 {
+fn generate_loop(count: usize, optimize: bool) -> f64 {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("db_snapshots/default.json");
     let snapshot = Snapshot::load(&path).expect("the shipped default snapshot loads");
-    let requests = requests::requests(&snapshot, false);
+    let requests = requests::requests(&snapshot, optimize);
     (0..count)
         .map(|i| {
             generate(&snapshot, &requests[i % requests.len()])
