@@ -647,7 +647,7 @@ components:
         optimize:
           type: boolean
           description: >-
-            Run the torque-aware correction on this motion (tens of ms), its fingertip held
+            Run the torque-aware correction on this motion (about 0.1 s), its fingertip held
             within `max_path_deviation_mm` of the synthesised motion's; default false. The optimised
             motion is returned only when it is feasible, inside the band, no costlier and no rougher
             than the primitives; otherwise the synthesised one, with `provenance.optimization_note`.
@@ -655,7 +655,7 @@ components:
           type: number
           nullable: true
           description: >-
-            With `optimize`: the band (mm, default 10) the optimised fingertip path stays within,
+            With `optimize`: the band (mm, default 4) the optimised fingertip path stays within,
             as chord-removed RMS distance to the synthesised motion's; allowed above 0 and at most
             1000 (else 422, or a per-item problem in `POST /generate/batch`, like the other
             ranges of this schema). Ignored without `optimize`.

@@ -72,6 +72,6 @@ holdout unseen4-evolved "$WORK/seen8-evolved.json" "$WORK/new4.json"
 for name in loso-human loso-default unseen4-human unseen4-evolved; do
   printf '\n## %s\n\n' "$name"
   cat "$WORK/$name.md"
-  printf '\n## %s, optimize: true (hand band 10 mm)\n\n' "$name"
+  printf '\n## %s, optimize: true (the default hand band)\n\n' "$name"
   cat "$WORK/$name-optimize.md"
 done

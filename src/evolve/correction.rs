@@ -8,7 +8,8 @@
 //! that is the basis's best reproduction of the motion, not the motion. Around a synthesised motion
 //! that start is already some millimetres of hand path away, and the seven directions rarely lead
 //! to less torque inside a band. Here the motion itself is the start, and each joint gets
-//! [`CORRECTION_FUNCTIONS`] smooth corrections of its own:
+//! [`CorrectionSettings::functions`] smooth corrections of its own ([`CORRECTION_FUNCTIONS`] in the
+//! evolution, [`REQUEST_CORRECTION_FUNCTIONS`] for a request):
 //!
 //! `q_j(s) = a_j(s) + Σ_m z_{jm} φ_m(s)`, with `φ_m(s) = s³(1−s)³ P_m(2s − 1)` (Legendre
 //! polynomials), each made exact on the spline's boundary functionals (`enforce_boundary` with
@@ -20,18 +21,21 @@
 //!
 //! The objective, as least squares over the knots with the trapezoid weights `w_k`:
 //! `½∫‖τ‖²dt + ½ω²∫‖x_tip − x_anchor‖²dt + ½β∫‖q̈‖²dt + ½λ²Σ_k w_k (excess of q, q̇ over their
-//! limits less a margin)²`, with `β` = [`super::operator::ACCELERATION_PENALTY`] as in the
-//! anchored operator. Limits are penalties here (a polytope in `z`, not a box), and the result is
+//! limits less a margin)²`, with `β` and the search for `ω` from [`CorrectionSettings`]: the
+//! evolution's ([`CorrectionSettings::EVOLUTION`], `β` = [`super::operator::ACCELERATION_PENALTY`]
+//! as in the anchored operator) or a request's ([`CorrectionSettings::REQUEST`]). Limits are penalties here (a polytope in `z`, not a box), and the result is
 //! checked against the hard limits afterwards ([`super::within_limits`]). The hand weight `ω` runs
 //! through [`CORRECTION_WEIGHTS`], weak to strong, until the optimum's chord-removed RMS hand
 //! distance to the anchor is inside the band: the weakest weight that keeps the hand inside is the
-//! one that leaves the torque the most freedom.
+//! one that leaves the torque the most freedom. With [`CorrectionSettings::refinements`] the
+//! weight is then bisected (geometrically) between the last weight outside and the first inside,
+//! so that the optimum uses the band instead of stopping at a factor-two step inside it.
 //!
 //! Cost per iteration: per knot, the partials ∂τ/∂q and ∂τ/∂q̇ ([`crate::robot::rnea_partials`]:
 //! the `2·nv` unit directions in passes of eight, two for the 7-joint arm, bit for bit the
 //! directional derivatives one at a time) and one CRBA (∂τ/∂q̈ = M), from which all
-//! `nv · CORRECTION_FUNCTIONS` columns are combined; a 21-variable Gauss–Newton solve; up to seven
-//! weights.
+//! `nv · functions` columns are combined; a 21- or 28-variable Gauss–Newton solve; up to seven
+//! weights, and with refinements up to three more.
 
 use std::sync::OnceLock;
 
@@ -47,11 +51,62 @@ use crate::robot::{
     rnea_partials,
 };
 
-/// Smooth corrections per joint (`φ_0 … φ_2`: polynomials of degree 6 to 8).
+/// Smooth corrections per joint in the evolution (`φ_0 … φ_2`: polynomials of degree 6 to 8).
 pub const CORRECTION_FUNCTIONS: usize = 3;
+/// Smooth corrections per joint of a request's correction (`φ_0 … φ_3`, up to degree 9): on the
+/// evolved `default.json` the fourth saves 0.6 % more torque at the same hand distance (LOSO and
+/// the 4 unseen people, docs/RESULTS.md); in the evolution four made rougher primitives.
+pub const REQUEST_CORRECTION_FUNCTIONS: usize = 4;
+/// The most functions a correction can use (the size of the table of `φ_m`).
+pub const MAX_CORRECTION_FUNCTIONS: usize = 4;
 /// Hand weights tried, weak to strong, N·m per metre of hand deviation: the first whose optimum
 /// is inside the band is returned.
 pub const CORRECTION_WEIGHTS: [f64; 7] = [25.0, 50.0, 100.0, 200.0, 400.0, 1600.0, 6400.0];
+/// `β` of a request's correction ([`CorrectionSettings::REQUEST`]), (N·m·s²/rad)²: a tenth of the
+/// evolution's [`ACCELERATION_PENALTY`].
+///
+/// Chosen by measurement on LOSO `default.json` at a 4 mm band (docs/RESULTS.md, `optimize`): at
+/// the evolution's 0.1 the penalty is not small at the margin: at a 5 mm band the penalised optimum
+/// cost more torque than the synthesis on 17 of 36 reaches (which then kept the synthesis).
+/// Smaller `β` buys torque with jerk: 0.03, 0.01, 0.001 give 0.83×, 0.79×, 0.76× the quintic and a
+/// squared-jerk cost 2.7×, 4.7×, 9.8× the real people's (the synthesis: 1.7×). 0.01 is the
+/// smallest with the jerk within 5× the people's. The evolution keeps 0.1: evolved with 0.003 the
+/// database's answers were farther from people (LOSO 33.8 against 27.6 mm) and no cheaper.
+pub const REQUEST_ACCELERATION_PENALTY: f64 = 0.01;
+
+/// How [`correct_in_band`] weighs smoothness and searches the hand weight.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CorrectionSettings {
+    /// Smooth corrections per joint, 1 to [`MAX_CORRECTION_FUNCTIONS`].
+    pub functions: usize,
+    /// `β` of `½β∫‖q̈‖²dt`, (N·m·s²/rad)².
+    pub acceleration_penalty: f64,
+    /// Whether each weight after the first starts from the previous weight's optimum (else from
+    /// `z = 0`, the start motion).
+    pub warm_start: bool,
+    /// Geometric bisections of the hand weight between the last weight of [`CORRECTION_WEIGHTS`]
+    /// whose optimum is outside the band and the first inside (0: the first inside is returned).
+    pub refinements: usize,
+}
+
+impl CorrectionSettings {
+    /// The genetic operator's second step: the anchored operator's `β`, the weight ladder alone.
+    pub const EVOLUTION: Self = Self {
+        functions: CORRECTION_FUNCTIONS,
+        acceleration_penalty: ACCELERATION_PENALTY,
+        warm_start: false,
+        refinements: 0,
+    };
+    /// `optimize: true`: [`REQUEST_CORRECTION_FUNCTIONS`], [`REQUEST_ACCELERATION_PENALTY`] and
+    /// three bisections (the weight within a factor 2^⅛ of the band's edge).
+    pub const REQUEST: Self = Self {
+        functions: REQUEST_CORRECTION_FUNCTIONS,
+        acceleration_penalty: REQUEST_ACCELERATION_PENALTY,
+        warm_start: true,
+        refinements: 3,
+    };
+}
+
 /// Weight of the limit penalty, N·m per rad (and per rad/s): a violation costs as much torque as
 /// 10³ N·m per radian, so the optimum stays inside, and the check after it makes sure.
 const LIMIT_WEIGHT: f64 = 1e3;
@@ -80,8 +135,8 @@ pub struct Correction {
 }
 
 /// `φ_m` on the grid, exact on the boundary functionals, scaled to a largest value of 1.
-fn correction_functions() -> &'static [[f64; GRID_SAMPLES]; CORRECTION_FUNCTIONS] {
-    static TABLE: OnceLock<[[f64; GRID_SAMPLES]; CORRECTION_FUNCTIONS]> = OnceLock::new();
+fn correction_functions() -> &'static [[f64; GRID_SAMPLES]; MAX_CORRECTION_FUNCTIONS] {
+    static TABLE: OnceLock<[[f64; GRID_SAMPLES]; MAX_CORRECTION_FUNCTIONS]> = OnceLock::new();
     TABLE.get_or_init(|| {
         std::array::from_fn(|m| {
             let mut phi: [f64; GRID_SAMPLES] = std::array::from_fn(|k| {
@@ -115,9 +170,9 @@ fn legendre(m: usize, x: f64) -> f64 {
 
 /// The corrections with their normalised-time derivatives on the knots.
 struct Basis {
-    phi: [[f64; GRID_SAMPLES]; CORRECTION_FUNCTIONS],
-    phi1: [[f64; GRID_SAMPLES]; CORRECTION_FUNCTIONS],
-    phi2: [[f64; GRID_SAMPLES]; CORRECTION_FUNCTIONS],
+    phi: [[f64; GRID_SAMPLES]; MAX_CORRECTION_FUNCTIONS],
+    phi1: [[f64; GRID_SAMPLES]; MAX_CORRECTION_FUNCTIONS],
+    phi2: [[f64; GRID_SAMPLES]; MAX_CORRECTION_FUNCTIONS],
 }
 
 impl Basis {
@@ -147,6 +202,10 @@ struct CorrectionProblem<'a> {
     a2: &'a DMatrix<f64>,
     anchor: &'a [Vector3<f64>],
     weight: f64,
+    /// Corrections per joint used (the first of the table).
+    functions: usize,
+    /// `√β` of the acceleration rows.
+    sqrt_acceleration_penalty: f64,
     inv_t: f64,
     inv_t2: f64,
     sqrt_weights: [f64; GRID_SAMPLES],
@@ -172,8 +231,8 @@ impl CorrectionProblem<'_> {
         let nv = self.model.nv();
         for j in 0..nv {
             let (mut q, mut v, mut acc) = (self.a[(k, j)], self.a1[(k, j)], self.a2[(k, j)]);
-            for m in 0..CORRECTION_FUNCTIONS {
-                let zm = z[j * CORRECTION_FUNCTIONS + m];
+            for m in 0..self.functions {
+                let zm = z[j * self.functions + m];
                 q += zm * self.basis.phi[m][k];
                 v += zm * self.basis.phi1[m][k];
                 acc += zm * self.basis.phi2[m][k];
@@ -202,7 +261,7 @@ impl LeastSquares for CorrectionProblem<'_> {
     }
 
     fn variable_count(&self) -> usize {
-        self.model.nv() * CORRECTION_FUNCTIONS
+        self.model.nv() * self.functions
     }
 
     fn evaluate(
@@ -250,8 +309,8 @@ impl CorrectionProblem<'_> {
         for i in 0..3 {
             residuals[hand + i] = c * d[i];
             for j in 0..nv {
-                for m in 0..CORRECTION_FUNCTIONS {
-                    jacobian[(hand + i, j * CORRECTION_FUNCTIONS + m)] =
+                for m in 0..self.functions {
+                    jacobian[(hand + i, j * self.functions + m)] =
                         c * jac[(i, j)] * self.basis.phi[m][k];
                 }
             }
@@ -294,13 +353,13 @@ impl CorrectionProblem<'_> {
             }
             let mass = mass_matrix(self.model, self.data, &self.q)?;
             for j in 0..nv {
-                for m in 0..CORRECTION_FUNCTIONS {
+                for m in 0..self.functions {
                     let (p0, p1, p2) = (
                         self.basis.phi[m][k],
                         self.basis.phi1[m][k] * self.inv_t,
                         self.basis.phi2[m][k] * self.inv_t2,
                     );
-                    let column = j * CORRECTION_FUNCTIONS + m;
+                    let column = j * self.functions + m;
                     for i in 0..nv {
                         jacobian[(row + i, column)] = sw
                             * (self.dtau_dq[(i, j)] * p0
@@ -313,7 +372,7 @@ impl CorrectionProblem<'_> {
             self.hand_rows(k, residuals, jacobian)?;
             // acceleration, position and velocity limits: one joint each
             let (accel, limit, speed) = (hand + 3, hand + 3 + nv, hand + 3 + 2 * nv);
-            let ca = sw * ACCELERATION_PENALTY.sqrt();
+            let ca = sw * self.sqrt_acceleration_penalty;
             let cl = sw * LIMIT_WEIGHT;
             for j in 0..nv {
                 residuals[accel + j] = ca * self.acc[j];
@@ -331,8 +390,8 @@ impl CorrectionProblem<'_> {
                     (0.0, false)
                 };
                 residuals[speed + j] = r;
-                for m in 0..CORRECTION_FUNCTIONS {
-                    let column = j * CORRECTION_FUNCTIONS + m;
+                for m in 0..self.functions {
+                    let column = j * self.functions + m;
                     jacobian[(accel + j, column)] = ca * self.basis.phi2[m][k] * self.inv_t2;
                     if q_active {
                         jacobian[(limit + j, column)] = cl * self.basis.phi[m][k];
@@ -348,9 +407,9 @@ impl CorrectionProblem<'_> {
 }
 
 /// The least-torque correction of `start` whose fingertip stays within `band_mm` (chord-removed
-/// RMS) of `anchor` (`GRID_SAMPLES` points, m, base frame): see the module docs. When no weight
-/// brings the optimum inside the band, the strongest weight's optimum is returned marked
-/// infeasible; the caller keeps `start` then.
+/// RMS) of `anchor` (`GRID_SAMPLES` points, m, base frame), with `settings`: see the module docs.
+/// When no weight brings the optimum inside the band, the strongest weight's optimum is returned
+/// marked infeasible; the caller keeps `start` then.
 ///
 /// # Errors
 /// [`EvolveError::Dimension`] for an anchor of the wrong length or a start of the wrong joint
@@ -363,6 +422,7 @@ pub fn correct_in_band(
     anchor: &[Vector3<f64>],
     band_mm: f64,
     options: &OptimizerOptions,
+    settings: &CorrectionSettings,
 ) -> Result<Correction, EvolveError> {
     let nv = model.nv();
     for (name, expected, got) in [
@@ -384,13 +444,20 @@ pub fn correct_in_band(
     let basis = Basis::new();
     let sqrt_weights = super::operator::sqrt_trapezoid_weights(duration);
     let initial_cost = crate::database::torque_cost(model, data, start)?;
-    let n = nv * CORRECTION_FUNCTIONS;
+    let functions = settings.functions.clamp(1, MAX_CORRECTION_FUNCTIONS);
+    let n = nv * functions;
     let (lower, upper) = (vec![f64::NEG_INFINITY; n], vec![f64::INFINITY; n]);
     let mut workspace = OptimizerWorkspace::new(GRID_SAMPLES * rows_per_knot(nv), n);
     let mut iterations = 0;
     let mut at_start = None;
+    // the last optimum: a warm start for the next weight when the settings ask for it
+    let mut last_z = vec![0.0; n];
     let mut solve_at = |weight: f64| -> Result<Correction, EvolveError> {
-        let mut z = vec![0.0; n];
+        let mut z = if settings.warm_start {
+            last_z.clone()
+        } else {
+            vec![0.0; n]
+        };
         let mut problem = CorrectionProblem {
             model,
             data: &mut *data,
@@ -400,6 +467,8 @@ pub fn correct_in_band(
             a2: &a2,
             anchor,
             weight,
+            functions,
+            sqrt_acceleration_penalty: settings.acceleration_penalty.sqrt(),
             inv_t: 1.0 / duration,
             inv_t2: 1.0 / (duration * duration),
             sqrt_weights,
@@ -419,10 +488,11 @@ pub fn correct_in_band(
             &mut workspace,
         )?
         .iterations;
+        last_z.copy_from_slice(&z);
         let mut samples = a.clone();
         for j in 0..nv {
-            for m in 0..CORRECTION_FUNCTIONS {
-                let zm = z[j * CORRECTION_FUNCTIONS + m];
+            for m in 0..functions {
+                let zm = z[j * functions + m];
                 for (k, value) in samples.column_mut(j).iter_mut().enumerate() {
                     *value += zm * basis.phi[m][k];
                 }
@@ -443,18 +513,37 @@ pub fn correct_in_band(
             iterations: 0,
         })
     };
-    let mut outside: Option<Correction> = None;
+    // the weakest weight found inside the band and the strongest found outside it
+    let (mut inside, mut outside) = (None::<Correction>, None::<Correction>);
     for weight in CORRECTION_WEIGHTS {
-        let mut correction = solve_at(weight)?;
+        let correction = solve_at(weight)?;
         if correction.path_deviation_mm <= band_mm {
-            correction.iterations = iterations;
-            return Ok(correction);
+            inside = Some(correction);
+            break;
         }
         outside = Some(correction);
     }
-    let mut closest = outside.expect("CORRECTION_WEIGHTS is not empty");
-    closest.iterations = iterations;
-    Ok(closest)
+    let Some(mut inside) = inside else {
+        let mut closest = outside.expect("CORRECTION_WEIGHTS is not empty");
+        closest.iterations = iterations;
+        return Ok(closest);
+    };
+    // between the weakest weight inside and the strongest outside, halve the interval in log
+    // weight as often as the settings say
+    if let Some(out) = &outside {
+        let mut weaker = out.weight;
+        for _ in 0..settings.refinements {
+            let middle = (weaker * inside.weight).sqrt();
+            let trial = solve_at(middle)?;
+            if trial.path_deviation_mm <= band_mm {
+                inside = trial;
+            } else {
+                weaker = middle;
+            }
+        }
+    }
+    inside.iterations = iterations;
+    Ok(inside)
 }
 
 #[cfg(test)]
@@ -506,6 +595,8 @@ mod tests {
             a2: &a2,
             anchor: &anchor,
             weight: 100.0,
+            functions: MAX_CORRECTION_FUNCTIONS,
+            sqrt_acceleration_penalty: ACCELERATION_PENALTY.sqrt(),
             inv_t: 1.0 / duration,
             inv_t2: 1.0 / (duration * duration),
             sqrt_weights: [0.1; GRID_SAMPLES],
@@ -573,6 +664,7 @@ mod tests {
                 &anchor,
                 5.0,
                 &OptimizerOptions::default(),
+                &CorrectionSettings::REQUEST,
             )
             .unwrap();
             let (s, c) = (start.samples(), out.trajectory.samples());
@@ -605,5 +697,62 @@ mod tests {
                 );
             }
         }
+    }
+
+    #[test]
+    fn refinements_move_the_weight_toward_the_band_edge_between_two_ladder_weights() {
+        let model = model();
+        let mut data = model.make_data();
+        let ladder_only = CorrectionSettings {
+            refinements: 0,
+            ..CorrectionSettings::REQUEST
+        };
+        let mut binding = 0;
+        // a request's tolerance (`generate::optimize::REQUEST_TOLERANCE`)
+        let options = OptimizerOptions {
+            tolerance: 1e-3,
+            ..OptimizerOptions::default()
+        };
+        for p in 0..2 {
+            let start = synthetic_trajectory(&model, p);
+            let anchor = fingertip_path(&model, &mut data, start.samples()).unwrap();
+            for band in [1.0, 2.0] {
+                let run = |data: &mut RobotData, settings: &CorrectionSettings| {
+                    correct_in_band(&model, data, &start, &anchor, band, &options, settings)
+                        .unwrap()
+                };
+                let plain = run(&mut data, &ladder_only);
+                let refined = run(&mut data, &CorrectionSettings::REQUEST);
+                let first = CORRECTION_WEIGHTS[0];
+                if plain.path_deviation_mm > band || plain.weight == first {
+                    // no weight inside, or the weakest already inside: nothing to refine
+                    assert_eq!(plain.weight, refined.weight, "reach {p}, band {band}");
+                    continue;
+                }
+                binding += 1;
+                let below = CORRECTION_WEIGHTS
+                    .iter()
+                    .copied()
+                    .filter(|&w| w < plain.weight)
+                    .fold(first, f64::max);
+                assert!(
+                    refined.weight <= plain.weight && refined.weight > below,
+                    "reach {p}, band {band}: {} not in ({below}, {}]",
+                    refined.weight,
+                    plain.weight
+                );
+                assert!(refined.path_deviation_mm <= band);
+                assert!(
+                    refined.path_deviation_mm >= plain.path_deviation_mm - 1e-9,
+                    "a weaker weight uses more of the band: {} < {}",
+                    refined.path_deviation_mm,
+                    plain.path_deviation_mm
+                );
+            }
+        }
+        assert!(
+            binding > 0,
+            "no case where the band binds: the test proves nothing"
+        );
     }
 }

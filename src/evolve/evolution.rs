@@ -20,7 +20,7 @@
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
 use super::EvolveError;
-use super::correction::{CORRECTION_FUNCTIONS, correct_in_band};
+use super::correction::{CORRECTION_FUNCTIONS, CorrectionSettings, correct_in_band};
 use super::operator::{HandAnchor, LocalOptimum, OPERATOR_COMPONENTS, optimize_motion};
 use super::optimizer::OptimizerOptions;
 use crate::database::{Database, Origin, Primitive, StructureSpec, torque_cost};
@@ -265,7 +265,15 @@ pub fn offspring(
     } else {
         p.trajectory().clone()
     };
-    let corrected = correct_in_band(model, data, &start, &ancestor, band_mm, options)?;
+    let corrected = correct_in_band(
+        model,
+        data,
+        &start,
+        &ancestor,
+        band_mm,
+        options,
+        &CorrectionSettings::EVOLUTION,
+    )?;
     let mut child = if corrected.feasible && (!line.feasible || corrected.cost <= line.cost) {
         LocalOptimum {
             trajectory: corrected.trajectory,

@@ -13,7 +13,10 @@ pub mod evolution;
 pub mod operator;
 pub mod optimizer;
 
-pub use correction::{CORRECTION_FUNCTIONS, Correction, correct_in_band};
+pub use correction::{
+    CORRECTION_FUNCTIONS, Correction, CorrectionSettings, MAX_CORRECTION_FUNCTIONS,
+    REQUEST_ACCELERATION_PENALTY, REQUEST_CORRECTION_FUNCTIONS, correct_in_band,
+};
 pub use evolution::{
     ANCHOR_WEIGHTS, DEFAULT_MAX_PATH_DEVIATION_MM, DatabaseEvolution, EvolveOptions, EvolveOutcome,
     EvolveProgress, GenerationStats, MAX_GENERATIONS, evolve_database, evolve_snapshot,

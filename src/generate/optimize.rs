@@ -14,6 +14,12 @@ use super::solve::Synthesis;
 use crate::motion;
 use crate::robot::{RobotData, RobotModel};
 
+/// Relative tolerance of a request's Gauss–Newton solves (the evolution's is 1e-6): a torque cost
+/// known to four digits. With [`crate::evolve::CorrectionSettings::REQUEST`]'s small `β` the
+/// solves take more steps, and at 1e-6 the 36 LOSO reaches of `default.json` took 2.4× the
+/// iterations for the same figures to 0.1 % (docs/RESULTS.md).
+pub const REQUEST_TOLERANCE: f64 = 1e-3;
+
 /// The optimiser's motion when it is feasible, its fingertip within `band_mm` (chord-removed RMS)
 /// of the synthesis's, inside the limits at the output rate, no costlier than `synthesis` and no
 /// rougher than the bound; otherwise `synthesis` with `optimization_note` saying why not.
@@ -36,7 +42,11 @@ pub fn optimize(
         &synthesis.trajectory,
         &anchor,
         band_mm,
-        &crate::evolve::OptimizerOptions::default(),
+        &crate::evolve::OptimizerOptions {
+            tolerance: REQUEST_TOLERANCE,
+            ..Default::default()
+        },
+        &crate::evolve::CorrectionSettings::REQUEST,
     )
     .map_err(|e| GenerateError::internal("optimising the motion", e))?;
     let deviation_mm = optimum.path_deviation_mm;
@@ -86,7 +96,10 @@ pub fn optimize(
     let (velocity_bound, acceleration_bound) = motion::DERIVATIVE_AGREEMENT;
     if velocity > velocity_bound || acceleration > acceleration_bound {
         synthesis.optimization_note = Some(format!(
-            "the optimised motion's velocities or accelerations differ from central differences              of its positions or velocities by more ({:.2} %, {:.2} % of their peak at 100 or              500 Hz) than the bounds every primitive meets ({} %, {} %); the synthesised motion              is returned",
+            "the optimised motion's velocities or accelerations differ from central differences \
+             of its positions or velocities by more ({:.2} %, {:.2} % of their peak at 100 or \
+             500 Hz) than the bounds every primitive meets ({} %, {} %); the synthesised motion \
+             is returned",
             100.0 * velocity,
             100.0 * acceleration,
             100.0 * velocity_bound,

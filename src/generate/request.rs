@@ -28,7 +28,7 @@ pub struct RequestLimits {
 /// motion's hand path (not the human ancestor's, as the evolution's band is): on the
 /// leave-one-subject-out reaches it keeps the optimised hand as close to people as the ProMP peer
 /// (docs/RESULTS.md, the `optimize` table and the trade-off).
-pub const DEFAULT_OPTIMIZE_BAND_MM: f64 = 10.0;
+pub const DEFAULT_OPTIMIZE_BAND_MM: f64 = 4.0;
 /// Largest accepted `max_path_deviation_mm`, mm (as for `POST /evolve`).
 pub const MAX_BAND_MM: f64 = 1000.0;
 
