@@ -23,8 +23,8 @@
 //! `½∫‖τ‖²dt + ½ω²∫‖x_tip − x_anchor‖²dt + ½β∫‖q̈‖²dt + ½λ²Σ_k w_k (excess of q, q̇ over their
 //! limits less a margin)²`, with `β` and the search for `ω` from [`CorrectionSettings`]: the
 //! evolution's ([`CorrectionSettings::EVOLUTION`], `β` = [`super::operator::ACCELERATION_PENALTY`]
-//! as in the anchored operator) or a request's ([`CorrectionSettings::REQUEST`]). Limits are penalties here (a polytope in `z`, not a box), and the result is
-//! checked against the hard limits afterwards ([`super::within_limits`]). The hand weight `ω` runs
+//! as in the anchored operator) or a request's ([`CorrectionSettings::REQUEST`]). Limits are
+//! penalties here (a polytope in `z`, not a box), and the result is checked against the hard limits afterwards ([`super::within_limits`]). The hand weight `ω` runs
 //! through [`CORRECTION_WEIGHTS`], weak to strong, until the optimum's chord-removed RMS hand
 //! distance to the anchor is inside the band: the weakest weight that keeps the hand inside is the
 //! one that leaves the torque the most freedom. With [`CorrectionSettings::refinements`] the
@@ -54,13 +54,14 @@ use crate::robot::{
 /// Smooth corrections per joint in the evolution (`φ_0 … φ_2`: polynomials of degree 6 to 8).
 pub const CORRECTION_FUNCTIONS: usize = 3;
 /// Smooth corrections per joint of a request's correction (`φ_0 … φ_3`, up to degree 9): on the
-/// evolved `default.json` the fourth saves 0.6 % more torque at the same hand distance (LOSO and
-/// the 4 unseen people, docs/RESULTS.md); in the evolution four made rougher primitives.
+/// evolved `default.json` (β = 0.001, a 5 mm band, the ladder alone) the fourth saved 0.5–0.8 %
+/// more torque at the same hand distance (LOSO 7.26 against 7.32, 4 unseen people 6.76 against
+/// 6.79); in the evolution four made rougher primitives (docs/RESULTS.md).
 pub const REQUEST_CORRECTION_FUNCTIONS: usize = 4;
 /// The most functions a correction can use (the size of the table of `φ_m`).
 pub const MAX_CORRECTION_FUNCTIONS: usize = 4;
 /// Hand weights tried, weak to strong, N·m per metre of hand deviation: the first whose optimum
-/// is inside the band is returned.
+/// is inside the band is returned (or refined: [`CorrectionSettings::refinements`]).
 pub const CORRECTION_WEIGHTS: [f64; 7] = [25.0, 50.0, 100.0, 200.0, 400.0, 1600.0, 6400.0];
 /// `β` of a request's correction ([`CorrectionSettings::REQUEST`]), (N·m·s²/rad)²: a tenth of the
 /// evolution's [`ACCELERATION_PENALTY`].
@@ -98,7 +99,7 @@ impl CorrectionSettings {
         refinements: 0,
     };
     /// `optimize: true`: [`REQUEST_CORRECTION_FUNCTIONS`], [`REQUEST_ACCELERATION_PENALTY`] and
-    /// three bisections (the weight within a factor 2^⅛ of the band's edge).
+    /// three bisections (the weight within a factor 2^⅛ of the band's edge; 4^⅛ above 400).
     pub const REQUEST: Self = Self {
         functions: REQUEST_CORRECTION_FUNCTIONS,
         acceleration_penalty: REQUEST_ACCELERATION_PENALTY,
