@@ -20,10 +20,11 @@
 //! At `z = 0` the motion is the start and the hand deviation is zero.
 //!
 //! The objective, as least squares over the knots with the trapezoid weights `w_k`:
-//! `½∫‖τ‖²dt + ½ω²∫‖x_tip − x_anchor‖²dt + ½β∫‖q̈‖²dt + ½λ²Σ_k w_k (excess of q, q̇ over their
-//! limits less a margin)²`, with `β` and the search for `ω` from [`CorrectionSettings`]: the
-//! evolution's ([`CorrectionSettings::EVOLUTION`], `β` = [`super::operator::ACCELERATION_PENALTY`]
-//! as in the anchored operator) or a request's ([`CorrectionSettings::REQUEST`]). Limits are
+//! `½∫‖τ‖²dt + ½ω²∫‖x_tip − x_anchor‖²dt + S + ½λ²Σ_k w_k (excess of q, q̇ over their
+//! limits less a margin)²`, with the smoothness term `S` and the search for `ω` from
+//! [`CorrectionSettings`]: the evolution's ([`CorrectionSettings::EVOLUTION`]: `S = ½β∫‖q̈‖²dt`,
+//! `β` = [`super::operator::ACCELERATION_PENALTY`] as in the anchored operator) or a request's
+//! ([`CorrectionSettings::REQUEST`]: `S = ½γ∫‖q⃛‖²dt`, [`REQUEST_JERK_PENALTY`]). Limits are
 //! penalties here (a polytope in `z`, not a box), and the result is checked against the hard limits afterwards ([`super::within_limits`]). The hand weight `ω` runs
 //! through [`CORRECTION_WEIGHTS`], weak to strong, until the optimum's chord-removed RMS hand
 //! distance to the anchor is inside the band: the weakest weight that keeps the hand inside is the
@@ -63,25 +64,27 @@ pub const MAX_CORRECTION_FUNCTIONS: usize = 4;
 /// Hand weights tried, weak to strong, N·m per metre of hand deviation: the first whose optimum
 /// is inside the band is returned (or refined: [`CorrectionSettings::refinements`]).
 pub const CORRECTION_WEIGHTS: [f64; 7] = [25.0, 50.0, 100.0, 200.0, 400.0, 1600.0, 6400.0];
-/// `β` of a request's correction ([`CorrectionSettings::REQUEST`]), (N·m·s²/rad)²: a tenth of the
-/// evolution's [`ACCELERATION_PENALTY`].
+/// `γ` of a request's correction ([`CorrectionSettings::REQUEST`]: `½γ∫‖q⃛‖²dt` in place of the
+/// evolution's acceleration term), (N·m·s³/rad)².
 ///
-/// Chosen by measurement on LOSO `default.json` at a 4 mm band (docs/RESULTS.md, `optimize`): at
-/// the evolution's 0.1 the penalty is not small at the margin: at a 5 mm band the penalised optimum
-/// cost more torque than the synthesis on 17 of 36 reaches (which then kept the synthesis).
-/// Smaller `β` buys torque with jerk: 0.03, 0.01, 0.001 give 0.83×, 0.79×, 0.76× the quintic and a
-/// squared-jerk cost 2.7×, 4.7×, 9.8× the real people's (the synthesis: 1.7×). 0.01 is the
-/// smallest with the jerk within 5× the people's. The evolution keeps 0.1: evolved with 0.003 the
-/// database's answers were farther from people (LOSO 33.8 against 27.6 mm) and no cheaper.
-pub const REQUEST_ACCELERATION_PENALTY: f64 = 0.01;
+/// Chosen by measurement on LOSO `default.json` and the 4 unseen people at a 4 mm band
+/// (docs/RESULTS.md, `optimize`). With the evolution's `½β∫‖q̈‖²dt`, β = 0.1 is not small at the
+/// margin: at a 5 mm band the penalised optimum cost more torque than the synthesis on 17 of 36
+/// reaches (which then kept the synthesis); smaller β buys torque with jerk (0.03, 0.01, 0.001:
+/// 0.83×, 0.79×, 0.76× the quintic, a squared-jerk cost 2.7×, 4.7×, 9.8× the people's). A jerk
+/// term is the better trade: 1e-4, 3e-5, 1e-5 give 0.80×, 0.78×, 0.77× at 2.6×, 4.6×, 7.3× the
+/// people's jerk, every reach optimised and rougher by less. 3e-5 is the smallest with the jerk
+/// within 5× the people's. The evolution keeps its β = 0.1: evolved with β = 0.003 the database's
+/// answers were farther from people (LOSO 33.8 against 27.6 mm) and no cheaper.
+pub const REQUEST_JERK_PENALTY: f64 = 3e-5;
 
 /// How [`correct_in_band`] weighs smoothness and searches the hand weight.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CorrectionSettings {
     /// Smooth corrections per joint, 1 to [`MAX_CORRECTION_FUNCTIONS`].
     pub functions: usize,
-    /// `β` of `½β∫‖q̈‖²dt`, (N·m·s²/rad)².
-    pub acceleration_penalty: f64,
+    /// What decides what the torque leaves undecided: `½β∫‖q̈‖²dt` or `½γ∫‖q⃛‖²dt`.
+    pub smoothing: Smoothing,
     /// Whether each weight after the first starts from the previous weight's optimum (else from
     /// `z = 0`, the start motion).
     pub warm_start: bool,
@@ -90,19 +93,28 @@ pub struct CorrectionSettings {
     pub refinements: usize,
 }
 
+/// The smoothness term of a correction's objective.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Smoothing {
+    /// `½β∫‖q̈‖²dt`, β in (N·m·s²/rad)².
+    Acceleration(f64),
+    /// `½γ∫‖q⃛‖²dt`, γ in (N·m·s³/rad)²; the jerk of the knots is `D1·D2` of the path.
+    Jerk(f64),
+}
+
 impl CorrectionSettings {
     /// The genetic operator's second step: the anchored operator's `β`, the weight ladder alone.
     pub const EVOLUTION: Self = Self {
         functions: CORRECTION_FUNCTIONS,
-        acceleration_penalty: ACCELERATION_PENALTY,
+        smoothing: Smoothing::Acceleration(ACCELERATION_PENALTY),
         warm_start: false,
         refinements: 0,
     };
-    /// `optimize: true`: [`REQUEST_CORRECTION_FUNCTIONS`], [`REQUEST_ACCELERATION_PENALTY`] and
+    /// `optimize: true`: [`REQUEST_CORRECTION_FUNCTIONS`], [`REQUEST_JERK_PENALTY`] and
     /// three bisections (the weight within a factor 2^⅛ of the band's edge; 4^⅛ above 400).
     pub const REQUEST: Self = Self {
         functions: REQUEST_CORRECTION_FUNCTIONS,
-        acceleration_penalty: REQUEST_ACCELERATION_PENALTY,
+        smoothing: Smoothing::Jerk(REQUEST_JERK_PENALTY),
         warm_start: true,
         refinements: 3,
     };
@@ -174,6 +186,7 @@ struct Basis {
     phi: [[f64; GRID_SAMPLES]; MAX_CORRECTION_FUNCTIONS],
     phi1: [[f64; GRID_SAMPLES]; MAX_CORRECTION_FUNCTIONS],
     phi2: [[f64; GRID_SAMPLES]; MAX_CORRECTION_FUNCTIONS],
+    phi3: [[f64; GRID_SAMPLES]; MAX_CORRECTION_FUNCTIONS],
 }
 
 impl Basis {
@@ -188,6 +201,10 @@ impl Basis {
             phi,
             phi1: std::array::from_fn(|m| derivative(grid.d1(), &phi[m])),
             phi2: std::array::from_fn(|m| derivative(grid.d2(), &phi[m])),
+            phi3: std::array::from_fn(|m| {
+                let p2: [f64; GRID_SAMPLES] = derivative(grid.d2(), &phi[m]);
+                derivative(grid.d1(), &p2)
+            }),
         }
     }
 }
@@ -205,8 +222,9 @@ struct CorrectionProblem<'a> {
     weight: f64,
     /// Corrections per joint used (the first of the table).
     functions: usize,
-    /// `√β` of the acceleration rows.
-    sqrt_acceleration_penalty: f64,
+    /// The smoothness rows: `√β` on the accelerations, or `√γ` on the jerks `a3` of the start
+    /// (`D1·D2·a`) and `φ_m'''`.
+    smoothing: SmoothingRows<'a>,
     inv_t: f64,
     inv_t2: f64,
     sqrt_weights: [f64; GRID_SAMPLES],
@@ -219,6 +237,18 @@ struct CorrectionProblem<'a> {
     /// Residuals and Jacobian at `z = 0` from the first weight's evaluation (shared by the
     /// weights of one correction: only their hand rows differ).
     at_start: &'a mut Option<(Vec<f64>, DMatrix<f64>)>,
+}
+
+/// The smoothness rows of a [`CorrectionProblem`].
+#[derive(Clone, Copy)]
+enum SmoothingRows<'a> {
+    Acceleration {
+        sqrt_beta: f64,
+    },
+    Jerk {
+        sqrt_gamma: f64,
+        a3: &'a DMatrix<f64>,
+    },
 }
 
 /// Residual rows per knot: torque (nv), hand (3), acceleration (nv), position limits (nv),
@@ -373,10 +403,18 @@ impl CorrectionProblem<'_> {
             self.hand_rows(k, residuals, jacobian)?;
             // acceleration, position and velocity limits: one joint each
             let (accel, limit, speed) = (hand + 3, hand + 3 + nv, hand + 3 + 2 * nv);
-            let ca = sw * self.sqrt_acceleration_penalty;
             let cl = sw * LIMIT_WEIGHT;
             for j in 0..nv {
-                residuals[accel + j] = ca * self.acc[j];
+                residuals[accel + j] = match self.smoothing {
+                    SmoothingRows::Acceleration { sqrt_beta } => sw * sqrt_beta * self.acc[j],
+                    SmoothingRows::Jerk { sqrt_gamma, a3 } => {
+                        let mut jerk = a3[(k, j)];
+                        for m in 0..self.functions {
+                            jerk += z[j * self.functions + m] * self.basis.phi3[m][k];
+                        }
+                        sw * sqrt_gamma * jerk * self.inv_t2 * self.inv_t
+                    }
+                };
                 let (r, q_active) = excess(
                     self.q[j],
                     lower[j] + LIMIT_MARGIN,
@@ -393,7 +431,14 @@ impl CorrectionProblem<'_> {
                 residuals[speed + j] = r;
                 for m in 0..self.functions {
                     let column = j * self.functions + m;
-                    jacobian[(accel + j, column)] = ca * self.basis.phi2[m][k] * self.inv_t2;
+                    jacobian[(accel + j, column)] = match self.smoothing {
+                        SmoothingRows::Acceleration { sqrt_beta } => {
+                            sw * sqrt_beta * self.basis.phi2[m][k] * self.inv_t2
+                        }
+                        SmoothingRows::Jerk { sqrt_gamma, .. } => {
+                            sw * sqrt_gamma * self.basis.phi3[m][k] * self.inv_t2 * self.inv_t
+                        }
+                    };
                     if q_active {
                         jacobian[(limit + j, column)] = cl * self.basis.phi[m][k];
                     }
@@ -442,6 +487,10 @@ pub fn correct_in_band(
     let grid = Interpolant::grid();
     let a = start.samples().clone();
     let (a1, a2) = (grid.d1() * &a, grid.d2() * &a);
+    let a3 = match settings.smoothing {
+        Smoothing::Jerk(_) => grid.d1() * &a2,
+        Smoothing::Acceleration(_) => DMatrix::zeros(0, 0),
+    };
     let basis = Basis::new();
     let sqrt_weights = super::operator::sqrt_trapezoid_weights(duration);
     let initial_cost = crate::database::torque_cost(model, data, start)?;
@@ -469,7 +518,15 @@ pub fn correct_in_band(
             anchor,
             weight,
             functions,
-            sqrt_acceleration_penalty: settings.acceleration_penalty.sqrt(),
+            smoothing: match settings.smoothing {
+                Smoothing::Acceleration(beta) => SmoothingRows::Acceleration {
+                    sqrt_beta: beta.sqrt(),
+                },
+                Smoothing::Jerk(gamma) => SmoothingRows::Jerk {
+                    sqrt_gamma: gamma.sqrt(),
+                    a3: &a3,
+                },
+            },
             inv_t: 1.0 / duration,
             inv_t2: 1.0 / (duration * duration),
             sqrt_weights,
@@ -583,72 +640,84 @@ mod tests {
         let grid = Interpolant::grid();
         let a = start.samples().clone();
         let (a1, a2) = (grid.d1() * &a, grid.d2() * &a);
+        let a3 = grid.d1() * &a2;
         let basis = Basis::new();
         let nv = model.nv();
         let duration = start.duration();
-        let mut at_start = None;
-        let mut problem = CorrectionProblem {
-            model: &model,
-            data: &mut data,
-            basis: &basis,
-            a: &a,
-            a1: &a1,
-            a2: &a2,
-            anchor: &anchor,
-            weight: 100.0,
-            functions: MAX_CORRECTION_FUNCTIONS,
-            sqrt_acceleration_penalty: ACCELERATION_PENALTY.sqrt(),
-            inv_t: 1.0 / duration,
-            inv_t2: 1.0 / (duration * duration),
-            sqrt_weights: [0.1; GRID_SAMPLES],
-            q: vec![0.0; nv],
-            v: vec![0.0; nv],
-            acc: vec![0.0; nv],
-            dtau_dq: DMatrix::zeros(nv, nv),
-            dtau_dv: DMatrix::zeros(nv, nv),
-            at_start: &mut at_start,
-        };
-        let (m, n) = (problem.residual_count(), problem.variable_count());
-        let z: Vec<f64> = (0..n).map(|i| 0.01 * ((i as f64) * 0.7).sin()).collect();
-        let mut r = vec![0.0; m];
-        let mut jac = DMatrix::zeros(m, n);
-        problem.evaluate(&z, &mut r, &mut jac).unwrap();
-        let (mut rp, mut rm) = (vec![0.0; m], vec![0.0; m]);
-        let mut scratch = DMatrix::zeros(m, n);
-        let eps = 1e-6;
-        for c in 0..n {
-            let mut zp = z.clone();
-            zp[c] += eps;
-            problem.evaluate(&zp, &mut rp, &mut scratch).unwrap();
-            let mut zm = z.clone();
-            zm[c] -= eps;
-            problem.evaluate(&zm, &mut rm, &mut scratch).unwrap();
-            for i in 0..m {
-                let fd = (rp[i] - rm[i]) / (2.0 * eps);
-                let scale = 1.0 + fd.abs().max(jac[(i, c)].abs());
-                assert!(
-                    (fd - jac[(i, c)]).abs() <= 1e-5 * scale,
-                    "row {i} column {c}: analytic {} vs central difference {fd}",
-                    jac[(i, c)]
-                );
+        // both smoothness terms: the evolution's accelerations and a request's jerks
+        for smoothing in [
+            SmoothingRows::Acceleration {
+                sqrt_beta: ACCELERATION_PENALTY.sqrt(),
+            },
+            SmoothingRows::Jerk {
+                sqrt_gamma: REQUEST_JERK_PENALTY.sqrt(),
+                a3: &a3,
+            },
+        ] {
+            let mut at_start = None;
+            let mut problem = CorrectionProblem {
+                model: &model,
+                data: &mut data,
+                basis: &basis,
+                a: &a,
+                a1: &a1,
+                a2: &a2,
+                anchor: &anchor,
+                weight: 100.0,
+                functions: MAX_CORRECTION_FUNCTIONS,
+                smoothing,
+                inv_t: 1.0 / duration,
+                inv_t2: 1.0 / (duration * duration),
+                sqrt_weights: [0.1; GRID_SAMPLES],
+                q: vec![0.0; nv],
+                v: vec![0.0; nv],
+                acc: vec![0.0; nv],
+                dtau_dq: DMatrix::zeros(nv, nv),
+                dtau_dv: DMatrix::zeros(nv, nv),
+                at_start: &mut at_start,
+            };
+            let (m, n) = (problem.residual_count(), problem.variable_count());
+            let z: Vec<f64> = (0..n).map(|i| 0.01 * ((i as f64) * 0.7).sin()).collect();
+            let mut r = vec![0.0; m];
+            let mut jac = DMatrix::zeros(m, n);
+            problem.evaluate(&z, &mut r, &mut jac).unwrap();
+            let (mut rp, mut rm) = (vec![0.0; m], vec![0.0; m]);
+            let mut scratch = DMatrix::zeros(m, n);
+            let eps = 1e-6;
+            for c in 0..n {
+                let mut zp = z.clone();
+                zp[c] += eps;
+                problem.evaluate(&zp, &mut rp, &mut scratch).unwrap();
+                let mut zm = z.clone();
+                zm[c] -= eps;
+                problem.evaluate(&zm, &mut rm, &mut scratch).unwrap();
+                for i in 0..m {
+                    let fd = (rp[i] - rm[i]) / (2.0 * eps);
+                    let scale = 1.0 + fd.abs().max(jac[(i, c)].abs());
+                    assert!(
+                        (fd - jac[(i, c)]).abs() <= 1e-5 * scale,
+                        "row {i} column {c}: analytic {} vs central difference {fd}",
+                        jac[(i, c)]
+                    );
+                }
             }
+            // the start's rows are shared between weights: a second weight's evaluation at z = 0 from
+            // them has the bits of a fresh one
+            let zero = vec![0.0; n];
+            problem.evaluate(&zero, &mut r, &mut jac).unwrap();
+            assert!(
+                problem.at_start.is_some(),
+                "the first evaluation at z = 0 is kept"
+            );
+            problem.weight = 400.0;
+            problem.evaluate(&zero, &mut rp, &mut scratch).unwrap();
+            *problem.at_start = None;
+            problem.evaluate(&zero, &mut rm, &mut jac).unwrap();
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&rp), bits(&rm));
+            assert_eq!(bits(scratch.as_slice()), bits(jac.as_slice()));
+            assert_ne!(bits(&rp), bits(&r), "the hand rows follow the weight");
         }
-        // the start's rows are shared between weights: a second weight's evaluation at z = 0 from
-        // them has the bits of a fresh one
-        let zero = vec![0.0; n];
-        problem.evaluate(&zero, &mut r, &mut jac).unwrap();
-        assert!(
-            problem.at_start.is_some(),
-            "the first evaluation at z = 0 is kept"
-        );
-        problem.weight = 400.0;
-        problem.evaluate(&zero, &mut rp, &mut scratch).unwrap();
-        *problem.at_start = None;
-        problem.evaluate(&zero, &mut rm, &mut jac).unwrap();
-        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-        assert_eq!(bits(&rp), bits(&rm));
-        assert_eq!(bits(scratch.as_slice()), bits(jac.as_slice()));
-        assert_ne!(bits(&rp), bits(&r), "the hand rows follow the weight");
     }
 
     #[test]
