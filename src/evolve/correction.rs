@@ -181,7 +181,8 @@ fn legendre(m: usize, x: f64) -> f64 {
     p1
 }
 
-/// The corrections with their normalised-time derivatives on the knots.
+/// The corrections with their normalised-time derivatives on the knots (one table for every
+/// correction: it depends on the grid only).
 struct Basis {
     phi: [[f64; GRID_SAMPLES]; MAX_CORRECTION_FUNCTIONS],
     phi1: [[f64; GRID_SAMPLES]; MAX_CORRECTION_FUNCTIONS],
@@ -190,7 +191,12 @@ struct Basis {
 }
 
 impl Basis {
-    fn new() -> Self {
+    fn get() -> &'static Self {
+        static TABLE: OnceLock<Basis> = OnceLock::new();
+        TABLE.get_or_init(Self::build)
+    }
+
+    fn build() -> Self {
         let grid = Interpolant::grid();
         let phi = *correction_functions();
         let derivative = |d: &DMatrix<f64>, f: &[f64; GRID_SAMPLES]| {
@@ -491,7 +497,7 @@ pub fn correct_in_band(
         Smoothing::Jerk(_) => grid.d1() * &a2,
         Smoothing::Acceleration(_) => DMatrix::zeros(0, 0),
     };
-    let basis = Basis::new();
+    let basis = Basis::get();
     let sqrt_weights = super::operator::sqrt_trapezoid_weights(duration);
     let initial_cost = crate::database::torque_cost(model, data, start)?;
     let functions = settings.functions.clamp(1, MAX_CORRECTION_FUNCTIONS);
@@ -511,7 +517,7 @@ pub fn correct_in_band(
         let mut problem = CorrectionProblem {
             model,
             data: &mut *data,
-            basis: &basis,
+            basis,
             a: &a,
             a1: &a1,
             a2: &a2,
@@ -641,7 +647,7 @@ mod tests {
         let a = start.samples().clone();
         let (a1, a2) = (grid.d1() * &a, grid.d2() * &a);
         let a3 = grid.d1() * &a2;
-        let basis = Basis::new();
+        let basis = Basis::get();
         let nv = model.nv();
         let duration = start.duration();
         // both smoothness terms: the evolution's accelerations and a request's jerks
@@ -658,7 +664,7 @@ mod tests {
             let mut problem = CorrectionProblem {
                 model: &model,
                 data: &mut data,
-                basis: &basis,
+                basis,
                 a: &a,
                 a1: &a1,
                 a2: &a2,
