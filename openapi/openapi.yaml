@@ -655,7 +655,7 @@ components:
           type: number
           nullable: true
           description: >-
-            With `optimize`: the band (mm, default 4) the optimised fingertip path stays within,
+            With `optimize`: the band (mm, default 3.5) the optimised fingertip path stays within,
             as chord-removed RMS distance to the synthesised motion's; allowed above 0 and at most
             1000 (else 422, or a per-item problem in `POST /generate/batch`, like the other
             ranges of this schema). Ignored without `optimize`.

@@ -25,18 +25,23 @@
 //! [`CorrectionSettings`]: the evolution's ([`CorrectionSettings::EVOLUTION`]: `S = ½β∫‖q̈‖²dt`,
 //! `β` = [`super::operator::ACCELERATION_PENALTY`] as in the anchored operator) or a request's
 //! ([`CorrectionSettings::REQUEST`]: `S = ½γ∫‖q⃛‖²dt`, [`REQUEST_JERK_PENALTY`]). Limits are
-//! penalties here (a polytope in `z`, not a box), and the result is checked against the hard limits afterwards ([`super::within_limits`]). The hand weight `ω` runs
-//! through [`CORRECTION_WEIGHTS`], weak to strong, until the optimum's chord-removed RMS hand
-//! distance to the anchor is inside the band: the weakest weight that keeps the hand inside is the
-//! one that leaves the torque the most freedom. With [`CorrectionSettings::refinements`] the
-//! weight is then bisected (geometrically) between the last weight outside and the first inside,
-//! so that the optimum uses the band instead of stopping at a factor-two step inside it.
+//! penalties here (a polytope in `z`, not a box), and the result is checked against the hard
+//! limits afterwards ([`super::within_limits`]). The hand weight `ω` is found in one of two ways
+//! ([`BandSearch`]):
+//! - **the ladder** (the evolution): `ω` runs through [`CORRECTION_WEIGHTS`], weak to strong, a
+//!   solve each, until the optimum's chord-removed RMS hand distance to the anchor is inside the
+//!   band: the weakest weight that keeps the hand inside leaves the torque the most freedom;
+//! - **in each step** (a request, `edge.rs`): one solve whose every Gauss–Newton step takes the
+//!   weight that puts its linearised hand distance on [`EDGE_TARGET`] of the band, so that the
+//!   optimum lies on the band's edge. On the leave-one-subject-out reaches of `default.json` it
+//!   needed 6 accepted steps where the ladder with warm starts and three bisections needed 15
+//!   (over up to ten weights), at the same torque and hand distance (docs/RESULTS.md).
 //!
-//! Cost per iteration: per knot, the partials ∂τ/∂q and ∂τ/∂q̇ ([`crate::robot::rnea_partials`]:
-//! the `2·nv` unit directions in passes of eight, two for the 7-joint arm, bit for bit the
-//! directional derivatives one at a time) and one CRBA (∂τ/∂q̈ = M), from which all
-//! `nv · functions` columns are combined; a 21- or 28-variable Gauss–Newton solve; up to seven
-//! weights, and with refinements up to three more.
+//! Cost per iteration: per knot with rows ([`CorrectionSettings::knot_stride`]), the partials
+//! ∂τ/∂q and ∂τ/∂q̇ ([`crate::robot::rnea_partials`]: the `2·nv` unit directions in passes of
+//! eight, two for the 7-joint arm, bit for bit the directional derivatives one at a time) and one
+//! CRBA (∂τ/∂q̈ = M), from which all `nv · functions` columns are combined; a 21- or 42-variable
+//! Gauss–Newton solve. A trial point that the in-step search rejects costs its residuals only.
 
 use std::sync::OnceLock;
 
@@ -48,26 +53,31 @@ use super::optimizer::{LeastSquares, OptimizerOptions, OptimizerWorkspace, minim
 use crate::motion::{GRID_SAMPLES, Interpolant, Trajectory};
 use crate::quality::paths::{chord_removed_rms, fingertip_path};
 use crate::robot::{
-    RobotData, RobotModel, forward_kinematics, frame_jacobian, frame_position, mass_matrix,
-    rnea_partials,
+    RobotData, RobotModel, forward_kinematics, frame_jacobian, frame_position, mass_matrix, rnea,
+    rnea_partials, tip_position,
 };
+
+mod edge;
 
 /// Smooth corrections per joint in the evolution (`φ_0 … φ_2`: polynomials of degree 6 to 8).
 pub const CORRECTION_FUNCTIONS: usize = 3;
-/// Smooth corrections per joint of a request's correction (`φ_0 … φ_3`, up to degree 9): on the
-/// evolved `default.json` (β = 0.001, a 5 mm band, the ladder alone) the fourth saved 0.5–0.8 %
-/// more torque at the same hand distance (LOSO 7.26 against 7.32, 4 unseen people 6.76 against
-/// 6.79); in the evolution four made rougher primitives (docs/RESULTS.md).
-pub const REQUEST_CORRECTION_FUNCTIONS: usize = 4;
+/// Smooth corrections per joint of a request's correction (`φ_0 … φ_5`, up to degree 11). On
+/// LOSO `default.json` and the 4 unseen people at a 3.5 mm band (docs/RESULTS.md): 4, 5, 6
+/// functions gave 0.779×, 0.779×, 0.775× the quintic's torque on LOSO and 0.817×, 0.810×, 0.807×
+/// on the unseen people, every answer optimised with 6; with 7 and 8, 3 and 9 of the 36 LOSO
+/// answers were rougher than the bound and kept the synthesis. In the evolution four made
+/// rougher primitives.
+pub const REQUEST_CORRECTION_FUNCTIONS: usize = 6;
 /// The most functions a correction can use (the size of the table of `φ_m`).
-pub const MAX_CORRECTION_FUNCTIONS: usize = 4;
-/// Hand weights tried, weak to strong, N·m per metre of hand deviation: the first whose optimum
-/// is inside the band is returned (or refined: [`CorrectionSettings::refinements`]).
+pub const MAX_CORRECTION_FUNCTIONS: usize = 6;
+/// Hand weights tried by [`BandSearch::Ladder`], weak to strong, N·m per metre of hand deviation:
+/// the first whose optimum is inside the band is returned.
 pub const CORRECTION_WEIGHTS: [f64; 7] = [25.0, 50.0, 100.0, 200.0, 400.0, 1600.0, 6400.0];
 /// `γ` of a request's correction ([`CorrectionSettings::REQUEST`]: `½γ∫‖q⃛‖²dt` in place of the
 /// evolution's acceleration term), (N·m·s³/rad)².
 ///
-/// Chosen by measurement on LOSO `default.json` and the 4 unseen people at a 4 mm band
+/// Chosen by measurement on LOSO `default.json` and the 4 unseen people at a 4 mm band, with the
+/// ladder's search and four functions
 /// (docs/RESULTS.md, `optimize`). With the evolution's `½β∫‖q̈‖²dt`, β = 0.1 is not small at the
 /// margin: at a 5 mm band the penalised optimum cost more torque than the synthesis on 17 of 36
 /// reaches (which then kept the synthesis); smaller β buys torque with jerk (0.03, 0.01, 0.001:
@@ -85,13 +95,35 @@ pub struct CorrectionSettings {
     pub functions: usize,
     /// What decides what the torque leaves undecided: `½β∫‖q̈‖²dt` or `½γ∫‖q⃛‖²dt`.
     pub smoothing: Smoothing,
-    /// Whether each weight after the first starts from the previous weight's optimum (else from
-    /// `z = 0`, the start motion).
-    pub warm_start: bool,
-    /// Geometric bisections of the hand weight between the last weight of [`CORRECTION_WEIGHTS`]
-    /// whose optimum is outside the band and the first inside (0: the first inside is returned).
-    pub refinements: usize,
+    /// How the hand weight is found.
+    pub search: BandSearch,
+    /// The objective's integrals on every `knot_stride`-th knot of the grid (trapezoid rule of
+    /// `100 / knot_stride` intervals; a divisor of 100, else 1). The result is measured on every
+    /// knot. A request uses 2: half the dynamics per evaluation, and on the LOSO reaches the same
+    /// torque (7.299 against 7.305 on every knot) and hand distance to 0.01 mm; 4 let the
+    /// jerk grow 5 % and the roughness toward its bound (docs/RESULTS.md).
+    pub knot_stride: usize,
 }
+
+/// How [`correct_in_band`] finds the hand weight that holds the optimum in the band.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum BandSearch {
+    /// A solve per weight of [`CORRECTION_WEIGHTS`], weak to strong, each from `z = 0` (the start
+    /// motion), until the optimum is inside: the first inside is returned.
+    Ladder,
+    /// One solve whose every Gauss–Newton step takes the weight that puts its linearised hand
+    /// distance on [`EDGE_TARGET`] of the band (`edge.rs`). Exact when the start's ends are the
+    /// anchor's (a request: the anchor is the start's own hand path), as the band is then the
+    /// plain RMS distance.
+    InStep,
+}
+
+/// The fraction of the band a [`BandSearch::InStep`] solve aims at. The linear model's hand
+/// distance is the real one only at convergence: a step aimed at the edge lands up to 5 % beyond
+/// it, and a point outside the band may not stop the solve. At 0.995 the LOSO requests took 8.5
+/// accepted steps, at 0.95 6.2 (docs/RESULTS.md); the request's band is a bound, and what the
+/// answer used of it is returned (`optimized_path_deviation_mm`).
+pub const EDGE_TARGET: f64 = 0.95;
 
 /// The smoothness term of a correction's objective.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -107,16 +139,16 @@ impl CorrectionSettings {
     pub const EVOLUTION: Self = Self {
         functions: CORRECTION_FUNCTIONS,
         smoothing: Smoothing::Acceleration(ACCELERATION_PENALTY),
-        warm_start: false,
-        refinements: 0,
+        search: BandSearch::Ladder,
+        knot_stride: 1,
     };
-    /// `optimize: true`: [`REQUEST_CORRECTION_FUNCTIONS`], [`REQUEST_JERK_PENALTY`] and
-    /// three bisections (the weight within a factor 2^⅛ of the band's edge; 4^⅛ above 400).
+    /// `optimize: true`: [`REQUEST_CORRECTION_FUNCTIONS`], [`REQUEST_JERK_PENALTY`], the weight
+    /// chosen in every step ([`BandSearch::InStep`]) and the integrals on every second knot.
     pub const REQUEST: Self = Self {
         functions: REQUEST_CORRECTION_FUNCTIONS,
         smoothing: Smoothing::Jerk(REQUEST_JERK_PENALTY),
-        warm_start: true,
-        refinements: 3,
+        search: BandSearch::InStep,
+        knot_stride: 2,
     };
 }
 
@@ -231,6 +263,10 @@ struct CorrectionProblem<'a> {
     /// The smoothness rows: `√β` on the accelerations, or `√γ` on the jerks `a3` of the start
     /// (`D1·D2·a`) and `φ_m'''`.
     smoothing: SmoothingRows<'a>,
+    /// The start's duration, s.
+    duration: f64,
+    /// Every `stride`-th knot carries rows ([`CorrectionSettings::knot_stride`]).
+    stride: usize,
     inv_t: f64,
     inv_t2: f64,
     sqrt_weights: [f64; GRID_SAMPLES],
@@ -264,6 +300,11 @@ fn rows_per_knot(nv: usize) -> usize {
 }
 
 impl CorrectionProblem<'_> {
+    /// Knots with rows.
+    fn knots(&self) -> usize {
+        (GRID_SAMPLES - 1) / self.stride + 1
+    }
+
     fn state(&mut self, k: usize, z: &[f64]) {
         let nv = self.model.nv();
         for j in 0..nv {
@@ -294,7 +335,7 @@ fn excess(x: f64, lo: f64, hi: f64, c: f64) -> (f64, bool) {
 
 impl LeastSquares for CorrectionProblem<'_> {
     fn residual_count(&self) -> usize {
-        GRID_SAMPLES * rows_per_knot(self.model.nv())
+        self.knots() * rows_per_knot(self.model.nv())
     }
 
     fn variable_count(&self) -> usize {
@@ -313,7 +354,7 @@ impl LeastSquares for CorrectionProblem<'_> {
         if at_start && let Some((start_residuals, start_jacobian)) = self.at_start.as_ref() {
             residuals.copy_from_slice(start_residuals);
             jacobian.copy_from(start_jacobian);
-            for k in 0..GRID_SAMPLES {
+            for k in (0..GRID_SAMPLES).step_by(self.stride) {
                 self.state(k, z);
                 self.hand_rows(k, residuals, jacobian)?;
             }
@@ -337,7 +378,7 @@ impl CorrectionProblem<'_> {
         jacobian: &mut DMatrix<f64>,
     ) -> Result<(), EvolveError> {
         let nv = self.model.nv();
-        let hand = k * rows_per_knot(nv) + nv;
+        let hand = (k / self.stride) * rows_per_knot(nv) + nv;
         let c = self.sqrt_weights[k] * self.weight;
         forward_kinematics(self.model, self.data, &self.q)?;
         let tip = self.model.tip_frame();
@@ -362,18 +403,45 @@ impl CorrectionProblem<'_> {
         residuals: &mut [f64],
         jacobian: &mut DMatrix<f64>,
     ) -> Result<(), EvolveError> {
+        jacobian.fill(0.0);
+        for k in (0..GRID_SAMPLES).step_by(self.stride) {
+            self.knot_rows(k, z, residuals, Some(&mut *jacobian))?;
+        }
+        Ok(())
+    }
+
+    /// Every residual at `z`, without the Jacobian (a trial point's: the dynamics without their
+    /// partials). The residuals are those of [`Self::evaluate_all`] but for the torque rows,
+    /// which come from [`rnea`] instead of the value part of [`rnea_partials`] (equal to
+    /// round-off).
+    fn residuals_only(&mut self, z: &[f64], residuals: &mut [f64]) -> Result<(), EvolveError> {
+        for k in (0..GRID_SAMPLES).step_by(self.stride) {
+            self.knot_rows(k, z, residuals, None)?;
+        }
+        Ok(())
+    }
+
+    /// The rows of knot `k` at `z`, and their Jacobian entries when `jacobian` is given (its other
+    /// entries of those rows left as they are: zero after [`Self::evaluate_all`]'s fill).
+    fn knot_rows(
+        &mut self,
+        k: usize,
+        z: &[f64],
+        residuals: &mut [f64],
+        mut jacobian: Option<&mut DMatrix<f64>>,
+    ) -> Result<(), EvolveError> {
         let nv = self.model.nv();
         let rows = rows_per_knot(nv);
-        jacobian.fill(0.0);
         let (lower, upper, vmax) = (
             self.model.lower_limits(),
             self.model.upper_limits(),
             self.model.velocity_limits(),
         );
-        for k in 0..GRID_SAMPLES {
-            self.state(k, z);
-            let sw = self.sqrt_weights[k];
-            let row = k * rows;
+        self.state(k, z);
+        let sw = self.sqrt_weights[k];
+        let row = (k / self.stride) * rows;
+        let hand = row + nv;
+        if let Some(jacobian) = jacobian.as_deref_mut() {
             // torque: dτ is linear in (δq, δq̇, δq̈), so per knot the partials ∂τ/∂q and ∂τ/∂q̇
             // (2·nv directions, eight per pass) and M = ∂τ/∂q̈ (CRBA) give every column
             let tau = rnea_partials(
@@ -405,52 +473,64 @@ impl CorrectionProblem<'_> {
                     }
                 }
             }
-            let hand = row + nv;
             self.hand_rows(k, residuals, jacobian)?;
-            // acceleration, position and velocity limits: one joint each
-            let (accel, limit, speed) = (hand + 3, hand + 3 + nv, hand + 3 + 2 * nv);
-            let cl = sw * LIMIT_WEIGHT;
-            for j in 0..nv {
-                residuals[accel + j] = match self.smoothing {
-                    SmoothingRows::Acceleration { sqrt_beta } => sw * sqrt_beta * self.acc[j],
-                    SmoothingRows::Jerk { sqrt_gamma, a3 } => {
-                        let mut jerk = a3[(k, j)];
-                        for m in 0..self.functions {
-                            jerk += z[j * self.functions + m] * self.basis.phi3[m][k];
-                        }
-                        sw * sqrt_gamma * jerk * self.inv_t2 * self.inv_t
+        } else {
+            let tau = rnea(self.model, self.data, &self.q, &self.v, &self.acc)?;
+            for i in 0..nv {
+                residuals[row + i] = sw * tau[i];
+            }
+            let c = sw * self.weight;
+            let d = tip_position(self.model, self.data, &self.q)? - self.anchor[k];
+            for i in 0..3 {
+                residuals[hand + i] = c * d[i];
+            }
+        }
+        // acceleration, position and velocity limits: one joint each
+        let (accel, limit, speed) = (hand + 3, hand + 3 + nv, hand + 3 + 2 * nv);
+        let cl = sw * LIMIT_WEIGHT;
+        for j in 0..nv {
+            residuals[accel + j] = match self.smoothing {
+                SmoothingRows::Acceleration { sqrt_beta } => sw * sqrt_beta * self.acc[j],
+                SmoothingRows::Jerk { sqrt_gamma, a3 } => {
+                    let mut jerk = a3[(k, j)];
+                    for m in 0..self.functions {
+                        jerk += z[j * self.functions + m] * self.basis.phi3[m][k];
+                    }
+                    sw * sqrt_gamma * jerk * self.inv_t2 * self.inv_t
+                }
+            };
+            let (r, q_active) = excess(
+                self.q[j],
+                lower[j] + LIMIT_MARGIN,
+                upper[j] - LIMIT_MARGIN,
+                cl,
+            );
+            residuals[limit + j] = r;
+            let bound = VELOCITY_MARGIN * vmax[j];
+            let (r, v_active) = if bound.is_finite() && bound > 0.0 {
+                excess(self.v[j], -bound, bound, cl)
+            } else {
+                (0.0, false)
+            };
+            residuals[speed + j] = r;
+            let Some(jacobian) = jacobian.as_deref_mut() else {
+                continue;
+            };
+            for m in 0..self.functions {
+                let column = j * self.functions + m;
+                jacobian[(accel + j, column)] = match self.smoothing {
+                    SmoothingRows::Acceleration { sqrt_beta } => {
+                        sw * sqrt_beta * self.basis.phi2[m][k] * self.inv_t2
+                    }
+                    SmoothingRows::Jerk { sqrt_gamma, .. } => {
+                        sw * sqrt_gamma * self.basis.phi3[m][k] * self.inv_t2 * self.inv_t
                     }
                 };
-                let (r, q_active) = excess(
-                    self.q[j],
-                    lower[j] + LIMIT_MARGIN,
-                    upper[j] - LIMIT_MARGIN,
-                    cl,
-                );
-                residuals[limit + j] = r;
-                let bound = VELOCITY_MARGIN * vmax[j];
-                let (r, v_active) = if bound.is_finite() && bound > 0.0 {
-                    excess(self.v[j], -bound, bound, cl)
-                } else {
-                    (0.0, false)
-                };
-                residuals[speed + j] = r;
-                for m in 0..self.functions {
-                    let column = j * self.functions + m;
-                    jacobian[(accel + j, column)] = match self.smoothing {
-                        SmoothingRows::Acceleration { sqrt_beta } => {
-                            sw * sqrt_beta * self.basis.phi2[m][k] * self.inv_t2
-                        }
-                        SmoothingRows::Jerk { sqrt_gamma, .. } => {
-                            sw * sqrt_gamma * self.basis.phi3[m][k] * self.inv_t2 * self.inv_t
-                        }
-                    };
-                    if q_active {
-                        jacobian[(limit + j, column)] = cl * self.basis.phi[m][k];
-                    }
-                    if v_active {
-                        jacobian[(speed + j, column)] = cl * self.basis.phi1[m][k] * self.inv_t;
-                    }
+                if q_active {
+                    jacobian[(limit + j, column)] = cl * self.basis.phi[m][k];
+                }
+                if v_active {
+                    jacobian[(speed + j, column)] = cl * self.basis.phi1[m][k] * self.inv_t;
                 }
             }
         }
@@ -498,51 +578,75 @@ pub fn correct_in_band(
         Smoothing::Acceleration(_) => DMatrix::zeros(0, 0),
     };
     let basis = Basis::get();
-    let sqrt_weights = super::operator::sqrt_trapezoid_weights(duration);
+    let stride = settings.knot_stride;
+    let stride = if stride >= 1 && (GRID_SAMPLES - 1).is_multiple_of(stride) {
+        stride
+    } else {
+        1
+    };
+    let mut sqrt_weights = super::operator::sqrt_trapezoid_weights(duration);
+    if stride > 1 {
+        // the trapezoid rule on every stride-th knot: the interior weights are stride·h
+        let f = (stride as f64).sqrt();
+        for w in &mut sqrt_weights {
+            *w *= f;
+        }
+    }
     let initial_cost = crate::database::torque_cost(model, data, start)?;
     let functions = settings.functions.clamp(1, MAX_CORRECTION_FUNCTIONS);
     let n = nv * functions;
-    let (lower, upper) = (vec![f64::NEG_INFINITY; n], vec![f64::INFINITY; n]);
-    let mut workspace = OptimizerWorkspace::new(GRID_SAMPLES * rows_per_knot(nv), n);
-    let mut iterations = 0;
     let mut at_start = None;
-    // the last optimum: a warm start for the next weight when the settings ask for it
-    let mut last_z = vec![0.0; n];
-    let mut solve_at = |weight: f64| -> Result<Correction, EvolveError> {
-        let mut z = if settings.warm_start {
-            last_z.clone()
-        } else {
-            vec![0.0; n]
-        };
-        let mut problem = CorrectionProblem {
-            model,
-            data: &mut *data,
-            basis,
-            a: &a,
-            a1: &a1,
-            a2: &a2,
-            anchor,
-            weight,
-            functions,
-            smoothing: match settings.smoothing {
-                Smoothing::Acceleration(beta) => SmoothingRows::Acceleration {
-                    sqrt_beta: beta.sqrt(),
-                },
-                Smoothing::Jerk(gamma) => SmoothingRows::Jerk {
-                    sqrt_gamma: gamma.sqrt(),
-                    a3: &a3,
-                },
+    let mut problem = CorrectionProblem {
+        model,
+        data,
+        basis,
+        a: &a,
+        a1: &a1,
+        a2: &a2,
+        anchor,
+        weight: 1.0,
+        functions,
+        smoothing: match settings.smoothing {
+            Smoothing::Acceleration(beta) => SmoothingRows::Acceleration {
+                sqrt_beta: beta.sqrt(),
             },
-            inv_t: 1.0 / duration,
-            inv_t2: 1.0 / (duration * duration),
-            sqrt_weights,
-            q: vec![0.0; nv],
-            v: vec![0.0; nv],
-            acc: vec![0.0; nv],
-            dtau_dq: DMatrix::zeros(nv, nv),
-            dtau_dv: DMatrix::zeros(nv, nv),
-            at_start: &mut at_start,
-        };
+            Smoothing::Jerk(gamma) => SmoothingRows::Jerk {
+                sqrt_gamma: gamma.sqrt(),
+                a3: &a3,
+            },
+        },
+        duration,
+        stride,
+        inv_t: 1.0 / duration,
+        inv_t2: 1.0 / (duration * duration),
+        sqrt_weights,
+        q: vec![0.0; nv],
+        v: vec![0.0; nv],
+        acc: vec![0.0; nv],
+        dtau_dq: DMatrix::zeros(nv, nv),
+        dtau_dv: DMatrix::zeros(nv, nv),
+        at_start: &mut at_start,
+    };
+    if settings.search == BandSearch::InStep {
+        // Σ_k w_k‖d_k‖² = h·Σ_k‖d_k‖² (the ends' d is 0) = h·K·RMS²
+        let per_mm2 = 1e-6 * duration / (GRID_SAMPLES - 1) as f64 * GRID_SAMPLES as f64;
+        let (target, limit) = (
+            per_mm2 * (EDGE_TARGET * band_mm).powi(2),
+            per_mm2 * band_mm * band_mm,
+        );
+        let mut z = vec![0.0; n];
+        let report = edge::solve_on_edge(&mut problem, &mut z, target, limit, options)?;
+        let mut correction = problem.correction(&z, band_mm, initial_cost, report.weight)?;
+        correction.iterations = report.iterations;
+        return Ok(correction);
+    }
+    let (lower, upper) = (vec![f64::NEG_INFINITY; n], vec![f64::INFINITY; n]);
+    let mut workspace = OptimizerWorkspace::new(problem.residual_count(), n);
+    let mut iterations = 0;
+    let mut closest = None::<Correction>;
+    for weight in CORRECTION_WEIGHTS {
+        let mut z = vec![0.0; n];
+        problem.weight = weight;
         iterations += minimize_bounded(
             &mut problem,
             &mut z,
@@ -552,23 +656,45 @@ pub fn correct_in_band(
             &mut workspace,
         )?
         .iterations;
-        last_z.copy_from_slice(&z);
-        let mut samples = a.clone();
+        let mut correction = problem.correction(&z, band_mm, initial_cost, weight)?;
+        if correction.path_deviation_mm <= band_mm {
+            correction.iterations = iterations;
+            return Ok(correction);
+        }
+        closest = Some(correction);
+    }
+    let mut closest = closest.expect("CORRECTION_WEIGHTS is not empty");
+    closest.iterations = iterations;
+    Ok(closest)
+}
+
+impl CorrectionProblem<'_> {
+    /// The corrected motion at `z`, measured: its torque cost, hand distance and feasibility
+    /// (`iterations` left 0).
+    fn correction(
+        &mut self,
+        z: &[f64],
+        band_mm: f64,
+        initial_cost: f64,
+        weight: f64,
+    ) -> Result<Correction, EvolveError> {
+        let (nv, functions) = (self.model.nv(), self.functions);
+        let mut samples = self.a.clone();
         for j in 0..nv {
             for m in 0..functions {
                 let zm = z[j * functions + m];
                 for (k, value) in samples.column_mut(j).iter_mut().enumerate() {
-                    *value += zm * basis.phi[m][k];
+                    *value += zm * self.basis.phi[m][k];
                 }
             }
         }
-        let trajectory = Trajectory::new(duration, samples)?;
-        let path = fingertip_path(model, data, trajectory.samples())?;
-        let path_deviation_mm = 1e3 * chord_removed_rms(&path, anchor);
-        let cost = crate::database::torque_cost(model, data, &trajectory)?;
+        let trajectory = Trajectory::new(self.duration, samples)?;
+        let path = fingertip_path(self.model, self.data, trajectory.samples())?;
+        let path_deviation_mm = 1e3 * chord_removed_rms(&path, self.anchor);
+        let cost = crate::database::torque_cost(self.model, self.data, &trajectory)?;
         let inside = path_deviation_mm <= band_mm;
         Ok(Correction {
-            feasible: inside && within_limits(model, &trajectory),
+            feasible: inside && within_limits(self.model, &trajectory),
             trajectory,
             cost,
             initial_cost,
@@ -576,38 +702,7 @@ pub fn correct_in_band(
             weight,
             iterations: 0,
         })
-    };
-    // the weakest weight found inside the band and the strongest found outside it
-    let (mut inside, mut outside) = (None::<Correction>, None::<Correction>);
-    for weight in CORRECTION_WEIGHTS {
-        let correction = solve_at(weight)?;
-        if correction.path_deviation_mm <= band_mm {
-            inside = Some(correction);
-            break;
-        }
-        outside = Some(correction);
     }
-    let Some(mut inside) = inside else {
-        let mut closest = outside.expect("CORRECTION_WEIGHTS is not empty");
-        closest.iterations = iterations;
-        return Ok(closest);
-    };
-    // between the weakest weight inside and the strongest outside, halve the interval in log
-    // weight as often as the settings say
-    if let Some(out) = &outside {
-        let mut weaker = out.weight;
-        for _ in 0..settings.refinements {
-            let middle = (weaker * inside.weight).sqrt();
-            let trial = solve_at(middle)?;
-            if trial.path_deviation_mm <= band_mm {
-                inside = trial;
-            } else {
-                weaker = middle;
-            }
-        }
-    }
-    inside.iterations = iterations;
-    Ok(inside)
 }
 
 #[cfg(test)]
@@ -672,6 +767,8 @@ mod tests {
                 weight: 100.0,
                 functions: MAX_CORRECTION_FUNCTIONS,
                 smoothing,
+                duration,
+                stride: 1,
                 inv_t: 1.0 / duration,
                 inv_t2: 1.0 / (duration * duration),
                 sqrt_weights: [0.1; GRID_SAMPLES],
@@ -776,59 +873,128 @@ mod tests {
     }
 
     #[test]
-    fn refinements_move_the_weight_toward_the_band_edge_between_two_ladder_weights() {
+    fn the_in_step_search_ends_on_the_band_edge_at_a_stationary_point_of_its_weight() {
         let model = model();
         let mut data = model.make_data();
-        let ladder_only = CorrectionSettings {
-            refinements: 0,
-            ..CorrectionSettings::REQUEST
-        };
-        let mut binding = 0;
-        // a request's tolerance (`generate::optimize::REQUEST_TOLERANCE`)
+        let nv = model.nv();
+        let functions = REQUEST_CORRECTION_FUNCTIONS;
+        let n = nv * functions;
+        let grid = Interpolant::grid();
         let options = OptimizerOptions {
             tolerance: 1e-3,
             ..OptimizerOptions::default()
         };
-        for p in 0..2 {
+        let mut binding = 0;
+        for p in 0..3 {
             let start = synthetic_trajectory(&model, p);
             let anchor = fingertip_path(&model, &mut data, start.samples()).unwrap();
-            for band in [1.0, 2.0] {
-                let run = |data: &mut RobotData, settings: &CorrectionSettings| {
-                    correct_in_band(&model, data, &start, &anchor, band, &options, settings)
-                        .unwrap()
+            let a = start.samples().clone();
+            let (a1, a2) = (grid.d1() * &a, grid.d2() * &a);
+            let a3 = grid.d1() * &a2;
+            let duration = start.duration();
+            for band in [1.0, 4.0] {
+                // through the public entry: feasible, inside, cheaper than the start
+                let out = correct_in_band(
+                    &model,
+                    &mut data,
+                    &start,
+                    &anchor,
+                    band,
+                    &options,
+                    &CorrectionSettings::REQUEST,
+                )
+                .unwrap();
+                assert!(out.feasible, "reach {p}, band {band}: {out:?}");
+                assert!(out.path_deviation_mm <= band && out.cost < out.initial_cost);
+                // the solver itself, on every knot: the edge, and no descent left at its weight
+                let mut at_start = None;
+                let mut problem = CorrectionProblem {
+                    model: &model,
+                    data: &mut data,
+                    basis: Basis::get(),
+                    a: &a,
+                    a1: &a1,
+                    a2: &a2,
+                    anchor: &anchor,
+                    weight: 1.0,
+                    functions,
+                    smoothing: SmoothingRows::Jerk {
+                        sqrt_gamma: REQUEST_JERK_PENALTY.sqrt(),
+                        a3: &a3,
+                    },
+                    duration,
+                    stride: 1,
+                    inv_t: 1.0 / duration,
+                    inv_t2: 1.0 / (duration * duration),
+                    sqrt_weights: super::super::operator::sqrt_trapezoid_weights(duration),
+                    q: vec![0.0; nv],
+                    v: vec![0.0; nv],
+                    acc: vec![0.0; nv],
+                    dtau_dq: DMatrix::zeros(nv, nv),
+                    dtau_dv: DMatrix::zeros(nv, nv),
+                    at_start: &mut at_start,
                 };
-                let plain = run(&mut data, &ladder_only);
-                let refined = run(&mut data, &CorrectionSettings::REQUEST);
-                let first = CORRECTION_WEIGHTS[0];
-                if plain.path_deviation_mm > band || plain.weight == first {
-                    // no weight inside, or the weakest already inside: nothing to refine
-                    assert_eq!(plain.weight, refined.weight, "reach {p}, band {band}");
+                let per_mm2 = 1e-6 * duration / (GRID_SAMPLES - 1) as f64 * GRID_SAMPLES as f64;
+                let target = per_mm2 * (EDGE_TARGET * band).powi(2);
+                let mut z = vec![0.0; n];
+                // a tight tolerance: the fixed point itself, not where a request stops
+                let report = edge::solve_on_edge(
+                    &mut problem,
+                    &mut z,
+                    target,
+                    per_mm2 * band * band,
+                    &OptimizerOptions {
+                        tolerance: 1e-7,
+                        max_iterations: 400,
+                        ..OptimizerOptions::default()
+                    },
+                )
+                .unwrap();
+                let m = problem.residual_count();
+                let (mut r, mut jac) = (vec![0.0; m], DMatrix::zeros(m, n));
+                problem.evaluate(&z, &mut r, &mut jac).unwrap();
+                let hand: f64 = (0..m)
+                    .filter(|row| (nv..nv + 3).contains(&(row % rows_per_knot(nv))))
+                    .map(|row| r[row] * r[row])
+                    .sum();
+                assert!(
+                    hand <= per_mm2 * band * band,
+                    "reach {p}, band {band}: outside"
+                );
+                if report.weight == 0.0 {
                     continue;
                 }
                 binding += 1;
-                let below = CORRECTION_WEIGHTS
-                    .iter()
-                    .copied()
-                    .filter(|&w| w < plain.weight)
-                    .fold(first, f64::max);
                 assert!(
-                    refined.weight <= plain.weight && refined.weight > below,
-                    "reach {p}, band {band}: {} not in ({below}, {}]",
-                    refined.weight,
-                    plain.weight
+                    hand >= 0.9 * target,
+                    "reach {p}, band {band}: {hand:e} is not on the edge {target:e}"
                 );
-                assert!(refined.path_deviation_mm <= band);
+                // a KKT point: the penalised problem at the returned weight, solved tightly from
+                // the result, has nothing left to gain
+                problem.weight = report.weight;
+                let mut tight = z.clone();
+                let (lower, upper) = (vec![f64::NEG_INFINITY; n], vec![f64::INFINITY; n]);
+                let polished = minimize_bounded(
+                    &mut problem,
+                    &mut tight,
+                    &lower,
+                    &upper,
+                    &OptimizerOptions {
+                        tolerance: 1e-9,
+                        max_iterations: 200,
+                        ..OptimizerOptions::default()
+                    },
+                    &mut OptimizerWorkspace::new(m, n),
+                )
+                .unwrap();
+                let gain = (polished.initial_cost - polished.cost) / polished.initial_cost;
                 assert!(
-                    refined.path_deviation_mm >= plain.path_deviation_mm - 1e-9,
-                    "a weaker weight uses more of the band: {} < {}",
-                    refined.path_deviation_mm,
-                    plain.path_deviation_mm
+                    gain < 1e-4,
+                    "reach {p}, band {band}: {gain:e} of the penalised cost left at ω {}",
+                    report.weight
                 );
             }
         }
-        assert!(
-            binding > 0,
-            "no case where the band binds: the test proves nothing"
-        );
+        assert!(binding > 0, "no case where the band binds");
     }
 }

@@ -15,9 +15,10 @@ use crate::motion;
 use crate::robot::{RobotData, RobotModel};
 
 /// Relative tolerance of a request's Gauss–Newton solves (the evolution's is 1e-6): a torque cost
-/// known to four digits. With [`crate::evolve::CorrectionSettings::REQUEST`]'s small smoothing
-/// term the solves take more steps: at 1e-4 the 36 LOSO reaches of `default.json` took 1.7× the
-/// iterations (1 308 against 758, with β = 0.001) for the same figures to 0.1 % (docs/RESULTS.md).
+/// known to three digits. With a small smoothing term the solves take more steps: at 1e-4 the 36
+/// LOSO reaches of `default.json` took 1.7× the iterations (1 308 against 758, with β = 0.001 and
+/// the ladder's search) for the same figures to 0.1 %; with the in-step search 3e-3 and 1e-2 saved
+/// half a step and one step per request at 0.2 % and 0.9 % more torque (docs/RESULTS.md).
 pub const REQUEST_TOLERANCE: f64 = 1e-3;
 
 /// The optimiser's motion when it is feasible, its fingertip within `band_mm` (chord-removed RMS)

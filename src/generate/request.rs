@@ -26,9 +26,10 @@ pub struct RequestLimits {
 
 /// The hand band of `optimize: true` when the request gives none, mm, around the synthesised
 /// motion's hand path (not the human ancestor's, as the evolution's band is): on the
-/// leave-one-subject-out reaches it keeps the optimised hand as close to people as the ProMP peer
-/// (docs/RESULTS.md, the `optimize` table and the trade-off).
-pub const DEFAULT_OPTIMIZE_BAND_MM: f64 = 4.0;
+/// leave-one-subject-out reaches of `default.json` 3.5 is the largest band measured that keeps the
+/// optimised hand within 1.05× the ProMP peer's distance to people (docs/RESULTS.md, the
+/// `optimize` tables and the trade-off).
+pub const DEFAULT_OPTIMIZE_BAND_MM: f64 = 3.5;
 /// Largest accepted `max_path_deviation_mm`, mm (as for `POST /evolve`).
 pub const MAX_BAND_MM: f64 = 1000.0;
 

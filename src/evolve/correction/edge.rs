@@ -1,0 +1,453 @@
+//! The band as a constraint inside each Gauss–Newton step ([`super::BandSearch::InStep`]): one
+//! solve whose every step picks the hand weight on the linear model, instead of a solve per weight.
+//!
+//! With the hand rows at weight 1 the residuals split into the rest `r_T` (torque, smoothness,
+//! limits) and the hand `r_H` (`√w_k (x_tip − x_anchor)`, so `‖r_H‖² ≈ ∫‖x_tip − x_anchor‖²dt`).
+//! At `z`, with `A_T = J_TᵀJ_T`, `g_T = J_Tᵀr_T` and the same for the hand, the damped step for a
+//! weight `μ = ω²` is `δ(μ) = −(A_T + μA_H + λD)⁻¹(g_T + μg_H)` and its linearised hand distance
+//! `h(δ) = ‖r_H + J_Hδ‖²` falls as `μ` grows. Each step takes `μ = 0` if `h(δ(0))` is already
+//! inside the target, else the `μ` with `h(δ(μ))` on it (a safeguarded secant in `ln μ`, each trial
+//! a Cholesky solve of the `nv·functions` system: microseconds against the evaluation's
+//! milliseconds). The trial point is accepted by the usual gain ratio on `½‖r_T‖² + ½μ‖r_H‖²` with
+//! that step's `μ`; a trial point costs its residuals only, the Jacobian is evaluated at accepted
+//! points. At a converged point the hand is on the target and the penalised problem at that weight
+//! has nothing left to gain: a KKT point of least torque within the band (the test
+//! `the_in_step_search_ends_on_the_band_edge_at_a_stationary_point_of_its_weight`). It is a local
+//! optimum: the ladder's weak-to-strong continuation can end in another basin, on the synthetic
+//! test reaches sometimes a cheaper one; on the LOSO reaches the two searches ended within 0.3 %
+//! of torque at equal hand distance to people (docs/RESULTS.md).
+
+use nalgebra::DMatrix;
+
+use super::super::EvolveError;
+use super::super::optimizer::{LeastSquares, OptimizerOptions};
+use super::{CorrectionProblem, rows_per_knot};
+
+/// The largest hand weight `μ = ω²` a step may take, (N·m/m)²: 10⁵ N·m per metre, 15× the
+/// ladder's strongest.
+const MAX_WEIGHT_SQUARED: f64 = 1e10;
+/// The weight of the first step's search, (N·m/m)².
+const FIRST_WEIGHT_SQUARED: f64 = 1e4;
+/// A step's weight search stops within this relative distance of the target `‖r_H‖²`.
+const WEIGHT_SEARCH_TOLERANCE: f64 = 1e-3;
+/// Most trial weights of one step's search.
+const WEIGHT_SEARCH_STEPS: usize = 40;
+
+/// What [`solve_on_edge`] did.
+pub(super) struct EdgeReport {
+    /// The hand weight `ω = √μ` of the last accepted step, N·m/m (0 without one, or when the
+    /// unweighted step was inside).
+    pub weight: f64,
+    /// Outer iterations.
+    pub iterations: usize,
+}
+
+/// The normal equations of one point, split into the hand rows and the rest.
+struct Blocks {
+    a_t: DMatrix<f64>,
+    g_t: Vec<f64>,
+    a_h: DMatrix<f64>,
+    g_h: Vec<f64>,
+    /// `½‖r_T‖²`.
+    cost_t: f64,
+    /// `‖r_H‖²`.
+    hand: f64,
+}
+
+/// Where a knot's rows are ([`super::rows_per_knot`]): torque (nv), hand (3), then the one-joint
+/// rows (smoothness, position and velocity limits: nv each).
+#[derive(Clone, Copy)]
+struct Layout {
+    nv: usize,
+    functions: usize,
+    rows: usize,
+}
+
+/// Scratch of one solve.
+struct Scratch {
+    blocks: Blocks,
+    /// The hand rows' and the other rows' Jacobian, gathered (column-major, rows × n).
+    j_h: Vec<f64>,
+    j_t: Vec<f64>,
+    r_h: Vec<f64>,
+    r_t: Vec<f64>,
+    system: DMatrix<f64>,
+    rhs: Vec<f64>,
+}
+
+/// Minimises `½‖r_T(z)‖²` subject to `‖r_H(z)‖² ≤ hand_limit`, each step aiming at
+/// `hand_target ≤ hand_limit`, starting from `z` (left at the result). `problem.weight` must be 1.
+///
+/// # Errors
+/// Whatever the problem's evaluation reports; [`EvolveError::NonFiniteCost`] at a start whose cost
+/// is not finite.
+pub(super) fn solve_on_edge(
+    problem: &mut CorrectionProblem<'_>,
+    z: &mut [f64],
+    hand_target: f64,
+    hand_limit: f64,
+    options: &OptimizerOptions,
+) -> Result<EdgeReport, EvolveError> {
+    debug_assert!((problem.weight - 1.0).abs() < f64::EPSILON);
+    let (m, n) = (problem.residual_count(), problem.variable_count());
+    let nv = problem.model.nv();
+    let rows = rows_per_knot(nv);
+    let is_hand = |row: usize| (nv..nv + 3).contains(&(row % rows));
+    let knots = m / rows;
+    let hand_rows = 3 * knots;
+    let layout = Layout {
+        nv,
+        functions: problem.functions,
+        rows,
+    };
+    let mut residuals = vec![0.0; m];
+    let mut jacobian = DMatrix::zeros(m, n);
+    let mut trial_residuals = vec![0.0; m];
+    let mut scratch = Scratch {
+        blocks: Blocks {
+            a_t: DMatrix::zeros(n, n),
+            g_t: vec![0.0; n],
+            a_h: DMatrix::zeros(n, n),
+            g_h: vec![0.0; n],
+            cost_t: 0.0,
+            hand: 0.0,
+        },
+        j_h: vec![0.0; hand_rows * n],
+        j_t: vec![0.0; nv * knots * n],
+        r_h: vec![0.0; hand_rows],
+        r_t: vec![0.0; nv * knots],
+        system: DMatrix::zeros(n, n),
+        rhs: vec![0.0; n],
+    };
+    problem.evaluate(z, &mut residuals, &mut jacobian)?;
+    scratch.split(&residuals, &jacobian, layout);
+    if !(scratch.blocks.cost_t + scratch.blocks.hand).is_finite() {
+        return Err(EvolveError::NonFiniteCost {
+            cost: scratch.blocks.cost_t,
+        });
+    }
+    let tol = options.tolerance.max(0.0);
+    let mut lambda = options.initial_damping.max(0.0);
+    let mut nu = 2.0;
+    let mut mu = FIRST_WEIGHT_SQUARED;
+    // the weight of the last accepted step (0: none, or the unweighted optimum inside)
+    let mut weight_squared = 0.0;
+    let mut iterations = 0;
+    let mut step = vec![0.0; n];
+    let mut trial = vec![0.0; n];
+    while iterations < options.max_iterations {
+        let inside = scratch.blocks.hand <= hand_limit;
+        // what a full (undamped) step at the weight that holds the hand on the target could still
+        // gain: below the tolerance with the hand inside, the point is stationary
+        let undamped_mu = scratch.weight_for(0.0, hand_target, mu, &mut step);
+        if inside {
+            let merit = scratch.blocks.cost_t + 0.5 * undamped_mu * scratch.blocks.hand;
+            let decrement = 0.5 * -scratch.gradient_dot(undamped_mu, &step);
+            if decrement.is_finite() && decrement <= tol * merit {
+                break;
+            }
+        }
+        iterations += 1;
+        // inner loop: grow the damping until a step is accepted
+        let accepted = loop {
+            if lambda > 1e16 {
+                break None;
+            }
+            let step_mu = scratch.weight_for(lambda, hand_target, mu, &mut step);
+            if !step.iter().all(|v| v.is_finite()) {
+                lambda = (lambda * 10.0).max(1e-12);
+                continue;
+            }
+            let predicted = scratch.predicted_decrease(step_mu, &step);
+            if predicted.is_nan() || predicted <= 0.0 {
+                lambda = (lambda * nu).max(1e-12);
+                nu *= 2.0;
+                continue;
+            }
+            for i in 0..n {
+                trial[i] = z[i] + step[i];
+            }
+            problem.residuals_only(&trial, &mut trial_residuals)?;
+            let (trial_t, trial_h) = split_costs(&trial_residuals, &is_hand);
+            let merit = scratch.blocks.cost_t + 0.5 * step_mu * scratch.blocks.hand;
+            let trial_merit = trial_t + 0.5 * step_mu * trial_h;
+            let rho = (merit - trial_merit) / predicted;
+            if trial_merit.is_finite() && rho > 1e-4 {
+                lambda *= (1.0 - (2.0 * rho - 1.0).powi(3)).max(1.0 / 3.0);
+                nu = 2.0;
+                break Some((step_mu, merit - trial_merit, merit));
+            }
+            lambda = (lambda * nu).max(1e-12);
+            nu *= 2.0;
+        };
+        let Some((step_mu, change, merit)) = accepted else {
+            break;
+        };
+        weight_squared = step_mu;
+        mu = step_mu.max(1.0);
+        let z_norm = z.iter().fold(0.0_f64, |acc, v| acc.max(v.abs()));
+        let step_norm = step.iter().fold(0.0_f64, |acc, v| acc.max(v.abs()));
+        z.copy_from_slice(&trial);
+        problem.evaluate(z, &mut residuals, &mut jacobian)?;
+        scratch.split(&residuals, &jacobian, layout);
+        if scratch.blocks.hand <= hand_limit
+            && (change <= tol * merit || step_norm <= tol * (z_norm + tol))
+        {
+            break;
+        }
+    }
+    Ok(EdgeReport {
+        weight: weight_squared.sqrt(),
+        iterations,
+    })
+}
+
+/// `(½‖r_T‖², ‖r_H‖²)`.
+fn split_costs(residuals: &[f64], is_hand: &impl Fn(usize) -> bool) -> (f64, f64) {
+    let (mut t, mut h) = (0.0, 0.0);
+    for (row, r) in residuals.iter().enumerate() {
+        if is_hand(row) {
+            h += r * r;
+        } else {
+            t += r * r;
+        }
+    }
+    (0.5 * t, h)
+}
+
+impl Scratch {
+    /// The blocks of `(residuals, jacobian)`: the torque and hand rows (dense) gathered and
+    /// multiplied out, the one-joint rows (smoothness, limits) added as their joint's
+    /// `functions × functions` block.
+    fn split(&mut self, residuals: &[f64], jacobian: &DMatrix<f64>, layout: Layout) {
+        let Layout {
+            nv,
+            functions,
+            rows,
+        } = layout;
+        let (m, n) = jacobian.shape();
+        let knots = m / rows;
+        let (mh, mt) = (3 * knots, nv * knots);
+        let values = jacobian.as_slice();
+        for c in 0..n {
+            let column = &values[c * m..(c + 1) * m];
+            for k in 0..knots {
+                let row = k * rows;
+                self.j_t[c * mt + k * nv..c * mt + (k + 1) * nv]
+                    .copy_from_slice(&column[row..row + nv]);
+                self.j_h[c * mh + 3 * k..c * mh + 3 * k + 3]
+                    .copy_from_slice(&column[row + nv..row + nv + 3]);
+            }
+        }
+        for k in 0..knots {
+            let row = k * rows;
+            self.r_t[k * nv..(k + 1) * nv].copy_from_slice(&residuals[row..row + nv]);
+            self.r_h[3 * k..3 * k + 3].copy_from_slice(&residuals[row + nv..row + nv + 3]);
+        }
+        let b = &mut self.blocks;
+        normal_block(&self.j_t, &self.r_t, n, &mut b.a_t, &mut b.g_t);
+        normal_block(&self.j_h, &self.r_h, n, &mut b.a_h, &mut b.g_h);
+        let mut cost_t = self.r_t.iter().map(|v| v * v).sum::<f64>();
+        // the one-joint rows: row `i` of a knot's last 3·nv touches joint `i mod nv` only
+        for k in 0..knots {
+            for i in 0..3 * nv {
+                let row = k * rows + nv + 3 + i;
+                let r = residuals[row];
+                let first = (i % nv) * functions;
+                let entry = |a: usize| values[(first + a) * m + row];
+                if r == 0.0 && (0..functions).all(|a| entry(a) == 0.0) {
+                    continue;
+                }
+                cost_t += r * r;
+                for a in 0..functions {
+                    let ja = entry(a);
+                    b.g_t[first + a] += ja * r;
+                    for c in 0..functions {
+                        b.a_t[(first + a, first + c)] += ja * entry(c);
+                    }
+                }
+            }
+        }
+        b.cost_t = 0.5 * cost_t;
+        b.hand = self.r_h.iter().map(|v| v * v).sum::<f64>();
+    }
+
+    /// The damped step at weight `mu` into `step` (non-finite when the system is not positive
+    /// definite).
+    fn step_at(&mut self, mu: f64, lambda: f64, step: &mut [f64]) {
+        let n = step.len();
+        let b = &self.blocks;
+        let mut diag_max = 0.0_f64;
+        for i in 0..n {
+            for j in 0..n {
+                self.system[(i, j)] = b.a_t[(i, j)] + mu * b.a_h[(i, j)];
+            }
+            diag_max = diag_max.max(self.system[(i, i)]);
+            self.rhs[i] = -(b.g_t[i] + mu * b.g_h[i]);
+        }
+        let floor = (diag_max * 1e-12).max(f64::MIN_POSITIVE);
+        for i in 0..n {
+            let d = self.system[(i, i)].max(floor);
+            self.system[(i, i)] += lambda * d + floor;
+        }
+        match nalgebra::linalg::Cholesky::new(self.system.clone()) {
+            Some(factor) => {
+                let mut x = nalgebra::DVector::from_column_slice(&self.rhs);
+                factor.solve_mut(&mut x);
+                step.copy_from_slice(x.as_slice());
+            }
+            None => step.fill(f64::NAN),
+        }
+    }
+
+    /// The linearised `‖r_H + J_H δ‖²`.
+    fn linear_hand(&self, step: &[f64]) -> f64 {
+        let b = &self.blocks;
+        let lin: f64 = b.g_h.iter().zip(step).map(|(g, s)| g * s).sum();
+        (b.hand + 2.0 * lin + quadratic_form(&b.a_h, None, step)).max(0.0)
+    }
+
+    /// `(g_T + μ g_H)·δ`.
+    fn gradient_dot(&self, mu: f64, step: &[f64]) -> f64 {
+        let b = &self.blocks;
+        step.iter()
+            .enumerate()
+            .map(|(i, s)| (b.g_t[i] + mu * b.g_h[i]) * s)
+            .sum()
+    }
+
+    /// Decrease of the model of `½‖r_T‖² + ½μ‖r_H‖²` for `step`.
+    fn predicted_decrease(&self, mu: f64, step: &[f64]) -> f64 {
+        let b = &self.blocks;
+        let quad = quadratic_form(&b.a_t, Some((mu, &b.a_h)), step);
+        -(self.gradient_dot(mu, step) + 0.5 * quad)
+    }
+
+    /// The weight `μ` of the step at damping `lambda` whose linearised hand distance is on
+    /// `target` (0 if the unweighted step is already inside), searched from `guess`; the step is
+    /// left in `step`.
+    fn weight_for(&mut self, lambda: f64, target: f64, guess: f64, step: &mut [f64]) -> f64 {
+        self.step_at(0.0, lambda, step);
+        let excess = |s: &Self, step: &[f64]| (s.linear_hand(step) / target).ln();
+        if step.iter().all(|v| v.is_finite()) && excess(self, step) <= 0.0 {
+            return 0.0;
+        }
+        // bracket [lo, hi] in ln μ: the excess is positive at lo, not positive at hi
+        let mut hi = guess.clamp(1.0, MAX_WEIGHT_SQUARED);
+        self.step_at(hi, lambda, step);
+        let mut f_hi = excess(self, step);
+        let (mut lo, mut f_lo) = (hi, f_hi);
+        if f_hi.is_nan() || f_hi > 0.0 {
+            while f_hi.is_nan() || f_hi > 0.0 {
+                if hi >= MAX_WEIGHT_SQUARED {
+                    // the strongest weight leaves the hand outside: its step
+                    return hi;
+                }
+                lo = hi;
+                f_lo = f_hi;
+                hi = (hi * 16.0).min(MAX_WEIGHT_SQUARED);
+                self.step_at(hi, lambda, step);
+                f_hi = excess(self, step);
+            }
+        } else {
+            loop {
+                lo /= 16.0;
+                self.step_at(lo, lambda, step);
+                f_lo = excess(self, step);
+                if f_lo.is_nan() || f_lo > 0.0 || lo < 1e-6 {
+                    break;
+                }
+                hi = lo;
+                f_hi = f_lo;
+            }
+            if f_lo.is_nan() || f_lo <= 0.0 {
+                // inside even at a vanishing weight: the smallest tried
+                return lo;
+            }
+        }
+        // Illinois regula falsi in ln μ, keeping the bracket
+        let (mut x_lo, mut x_hi) = (lo.ln(), hi.ln());
+        let mut side = 0;
+        for _ in 0..WEIGHT_SEARCH_STEPS {
+            let x = if f_lo.is_finite() && f_hi.is_finite() && f_lo != f_hi {
+                x_hi - f_hi * (x_hi - x_lo) / (f_hi - f_lo)
+            } else {
+                0.5 * (x_lo + x_hi)
+            };
+            let x = x.clamp(x_lo.min(x_hi), x_lo.max(x_hi));
+            self.step_at(x.exp(), lambda, step);
+            let f = excess(self, step);
+            if f.is_finite() && f.abs() <= WEIGHT_SEARCH_TOLERANCE && f <= 0.0 {
+                return x.exp();
+            }
+            if f.is_nan() || f > 0.0 {
+                x_lo = x;
+                f_lo = f;
+                if side == -1 {
+                    f_hi *= 0.5;
+                }
+                side = -1;
+            } else {
+                x_hi = x;
+                f_hi = f;
+                if side == 1 {
+                    f_lo *= 0.5;
+                }
+                side = 1;
+            }
+        }
+        // the bracket's inside end
+        let mu = x_hi.exp();
+        self.step_at(mu, lambda, step);
+        mu
+    }
+}
+
+/// `δᵀ(A + μB)δ`, `B` optional.
+fn quadratic_form(a: &DMatrix<f64>, b: Option<(f64, &DMatrix<f64>)>, step: &[f64]) -> f64 {
+    let mut quad = 0.0;
+    for (i, si) in step.iter().enumerate() {
+        let row: f64 = step
+            .iter()
+            .enumerate()
+            .map(|(j, sj)| {
+                let extra = b.map_or(0.0, |(mu, b)| mu * b[(i, j)]);
+                (a[(i, j)] + extra) * sj
+            })
+            .sum();
+        quad += si * row;
+    }
+    quad
+}
+
+/// `A = JᵀJ`, `g = Jᵀr` of a gathered column-major `J` (`r.len()` rows × `n`).
+fn normal_block(j: &[f64], r: &[f64], n: usize, a: &mut DMatrix<f64>, g: &mut [f64]) {
+    let m = r.len();
+    let column = |i: usize| &j[i * m..(i + 1) * m];
+    for i in 0..n {
+        g[i] = dot(column(i), r);
+        for k in 0..=i {
+            let v = dot(column(i), column(k));
+            a[(i, k)] = v;
+            a[(k, i)] = v;
+        }
+    }
+}
+
+/// `x · y` in eight lanes (which vectorise).
+fn dot(x: &[f64], y: &[f64]) -> f64 {
+    let mut sums = [0.0f64; 8];
+    let (bx, by) = (x.chunks_exact(8), y.chunks_exact(8));
+    let tail: f64 = bx
+        .remainder()
+        .iter()
+        .zip(by.remainder())
+        .map(|(a, b)| a * b)
+        .sum();
+    for (a, b) in bx.zip(by) {
+        for l in 0..8 {
+            sums[l] += a[l] * b[l];
+        }
+    }
+    sums.iter().sum::<f64>() + tail
+}
