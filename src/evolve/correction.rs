@@ -293,6 +293,97 @@ enum SmoothingRows<'a> {
     },
 }
 
+/// The start motion on the knots and its normalised-time derivatives (the third only for a jerk
+/// term).
+struct StartPath {
+    duration: f64,
+    a: DMatrix<f64>,
+    a1: DMatrix<f64>,
+    a2: DMatrix<f64>,
+    a3: DMatrix<f64>,
+}
+
+impl StartPath {
+    fn new(start: &Trajectory, smoothing: Smoothing) -> Self {
+        let grid = Interpolant::grid();
+        let a = start.samples().clone();
+        let (a1, a2) = (grid.d1() * &a, grid.d2() * &a);
+        let a3 = match smoothing {
+            Smoothing::Jerk(_) => grid.d1() * &a2,
+            Smoothing::Acceleration(_) => DMatrix::zeros(0, 0),
+        };
+        Self {
+            duration: start.duration(),
+            a,
+            a1,
+            a2,
+            a3,
+        }
+    }
+}
+
+impl<'a> CorrectionProblem<'a> {
+    /// The problem of correcting `path` toward `anchor` with `settings` (functions clamped to
+    /// 1…[`MAX_CORRECTION_FUNCTIONS`], a stride that does not divide the grid taken as 1), at hand
+    /// weight 1.
+    fn new(
+        model: &'a RobotModel,
+        data: &'a mut RobotData,
+        path: &'a StartPath,
+        anchor: &'a [Vector3<f64>],
+        settings: &CorrectionSettings,
+        at_start: &'a mut Option<(Vec<f64>, DMatrix<f64>)>,
+    ) -> Self {
+        let nv = model.nv();
+        let duration = path.duration;
+        let stride = settings.knot_stride;
+        let stride = if stride >= 1 && (GRID_SAMPLES - 1).is_multiple_of(stride) {
+            stride
+        } else {
+            1
+        };
+        let mut sqrt_weights = super::operator::sqrt_trapezoid_weights(duration);
+        if stride > 1 {
+            // the trapezoid rule on every stride-th knot: the interior weights are stride·h
+            let f = (stride as f64).sqrt();
+            for w in &mut sqrt_weights {
+                *w *= f;
+            }
+        }
+        Self {
+            model,
+            data,
+            basis: Basis::get(),
+            a: &path.a,
+            a1: &path.a1,
+            a2: &path.a2,
+            anchor,
+            weight: 1.0,
+            functions: settings.functions.clamp(1, MAX_CORRECTION_FUNCTIONS),
+            smoothing: match settings.smoothing {
+                Smoothing::Acceleration(beta) => SmoothingRows::Acceleration {
+                    sqrt_beta: beta.sqrt(),
+                },
+                Smoothing::Jerk(gamma) => SmoothingRows::Jerk {
+                    sqrt_gamma: gamma.sqrt(),
+                    a3: &path.a3,
+                },
+            },
+            duration,
+            stride,
+            inv_t: 1.0 / duration,
+            inv_t2: 1.0 / (duration * duration),
+            sqrt_weights,
+            q: vec![0.0; nv],
+            v: vec![0.0; nv],
+            acc: vec![0.0; nv],
+            dtau_dq: DMatrix::zeros(nv, nv),
+            dtau_dv: DMatrix::zeros(nv, nv),
+            at_start,
+        }
+    }
+}
+
 /// Residual rows per knot: torque (nv), hand (3), acceleration (nv), position limits (nv),
 /// velocity limits (nv).
 fn rows_per_knot(nv: usize) -> usize {
@@ -569,64 +660,13 @@ pub fn correct_in_band(
             });
         }
     }
-    let duration = start.duration();
-    let grid = Interpolant::grid();
-    let a = start.samples().clone();
-    let (a1, a2) = (grid.d1() * &a, grid.d2() * &a);
-    let a3 = match settings.smoothing {
-        Smoothing::Jerk(_) => grid.d1() * &a2,
-        Smoothing::Acceleration(_) => DMatrix::zeros(0, 0),
-    };
-    let basis = Basis::get();
-    let stride = settings.knot_stride;
-    let stride = if stride >= 1 && (GRID_SAMPLES - 1).is_multiple_of(stride) {
-        stride
-    } else {
-        1
-    };
-    let mut sqrt_weights = super::operator::sqrt_trapezoid_weights(duration);
-    if stride > 1 {
-        // the trapezoid rule on every stride-th knot: the interior weights are stride·h
-        let f = (stride as f64).sqrt();
-        for w in &mut sqrt_weights {
-            *w *= f;
-        }
-    }
+    let path = StartPath::new(start, settings.smoothing);
+    let duration = path.duration;
     let initial_cost = crate::database::torque_cost(model, data, start)?;
     let functions = settings.functions.clamp(1, MAX_CORRECTION_FUNCTIONS);
     let n = nv * functions;
     let mut at_start = None;
-    let mut problem = CorrectionProblem {
-        model,
-        data,
-        basis,
-        a: &a,
-        a1: &a1,
-        a2: &a2,
-        anchor,
-        weight: 1.0,
-        functions,
-        smoothing: match settings.smoothing {
-            Smoothing::Acceleration(beta) => SmoothingRows::Acceleration {
-                sqrt_beta: beta.sqrt(),
-            },
-            Smoothing::Jerk(gamma) => SmoothingRows::Jerk {
-                sqrt_gamma: gamma.sqrt(),
-                a3: &a3,
-            },
-        },
-        duration,
-        stride,
-        inv_t: 1.0 / duration,
-        inv_t2: 1.0 / (duration * duration),
-        sqrt_weights,
-        q: vec![0.0; nv],
-        v: vec![0.0; nv],
-        acc: vec![0.0; nv],
-        dtau_dq: DMatrix::zeros(nv, nv),
-        dtau_dv: DMatrix::zeros(nv, nv),
-        at_start: &mut at_start,
-    };
+    let mut problem = CorrectionProblem::new(model, data, &path, anchor, settings, &mut at_start);
     if settings.search == BandSearch::InStep {
         // Σ_k w_k‖d_k‖² = h·Σ_k‖d_k‖² (the ends' d is 0) = h·K·RMS²
         let per_mm2 = 1e-6 * duration / (GRID_SAMPLES - 1) as f64 * GRID_SAMPLES as f64;
@@ -738,52 +778,39 @@ mod tests {
             .iter()
             .map(|x| x + Vector3::new(0.01, -0.02, 0.005))
             .collect();
-        let grid = Interpolant::grid();
-        let a = start.samples().clone();
-        let (a1, a2) = (grid.d1() * &a, grid.d2() * &a);
-        let a3 = grid.d1() * &a2;
-        let basis = Basis::get();
-        let nv = model.nv();
-        let duration = start.duration();
-        // both smoothness terms: the evolution's accelerations and a request's jerks
-        for smoothing in [
-            SmoothingRows::Acceleration {
-                sqrt_beta: ACCELERATION_PENALTY.sqrt(),
-            },
-            SmoothingRows::Jerk {
-                sqrt_gamma: REQUEST_JERK_PENALTY.sqrt(),
-                a3: &a3,
-            },
+        // both smoothness terms (the evolution's accelerations and a request's jerks), and a
+        // request's every second knot
+        for (smoothing, knot_stride) in [
+            (Smoothing::Acceleration(ACCELERATION_PENALTY), 1),
+            (Smoothing::Jerk(REQUEST_JERK_PENALTY), 1),
+            (Smoothing::Jerk(REQUEST_JERK_PENALTY), 2),
         ] {
-            let mut at_start = None;
-            let mut problem = CorrectionProblem {
-                model: &model,
-                data: &mut data,
-                basis,
-                a: &a,
-                a1: &a1,
-                a2: &a2,
-                anchor: &anchor,
-                weight: 100.0,
+            let settings = CorrectionSettings {
                 functions: MAX_CORRECTION_FUNCTIONS,
                 smoothing,
-                duration,
-                stride: 1,
-                inv_t: 1.0 / duration,
-                inv_t2: 1.0 / (duration * duration),
-                sqrt_weights: [0.1; GRID_SAMPLES],
-                q: vec![0.0; nv],
-                v: vec![0.0; nv],
-                acc: vec![0.0; nv],
-                dtau_dq: DMatrix::zeros(nv, nv),
-                dtau_dv: DMatrix::zeros(nv, nv),
-                at_start: &mut at_start,
+                search: BandSearch::Ladder,
+                knot_stride,
             };
+            let path = StartPath::new(&start, smoothing);
+            let mut at_start = None;
+            let mut problem =
+                CorrectionProblem::new(&model, &mut data, &path, &anchor, &settings, &mut at_start);
+            problem.weight = 100.0;
+            problem.sqrt_weights = [0.1; GRID_SAMPLES];
             let (m, n) = (problem.residual_count(), problem.variable_count());
             let z: Vec<f64> = (0..n).map(|i| 0.01 * ((i as f64) * 0.7).sin()).collect();
             let mut r = vec![0.0; m];
             let mut jac = DMatrix::zeros(m, n);
             problem.evaluate(&z, &mut r, &mut jac).unwrap();
+            // a trial point's residuals without the partials: the same to round-off
+            let mut only = vec![0.0; m];
+            problem.residuals_only(&z, &mut only).unwrap();
+            for (i, (x, y)) in r.iter().zip(&only).enumerate() {
+                assert!(
+                    (x - y).abs() <= 1e-12 * (1.0 + x.abs()),
+                    "row {i}: {x} vs {y}"
+                );
+            }
             let (mut rp, mut rm) = (vec![0.0; m], vec![0.0; m]);
             let mut scratch = DMatrix::zeros(m, n);
             let eps = 1e-6;
@@ -877,9 +904,7 @@ mod tests {
         let model = model();
         let mut data = model.make_data();
         let nv = model.nv();
-        let functions = REQUEST_CORRECTION_FUNCTIONS;
-        let n = nv * functions;
-        let grid = Interpolant::grid();
+        let n = nv * REQUEST_CORRECTION_FUNCTIONS;
         let options = OptimizerOptions {
             tolerance: 1e-3,
             ..OptimizerOptions::default()
@@ -888,10 +913,8 @@ mod tests {
         for p in 0..3 {
             let start = synthetic_trajectory(&model, p);
             let anchor = fingertip_path(&model, &mut data, start.samples()).unwrap();
-            let a = start.samples().clone();
-            let (a1, a2) = (grid.d1() * &a, grid.d2() * &a);
-            let a3 = grid.d1() * &a2;
-            let duration = start.duration();
+            let path = StartPath::new(&start, Smoothing::Jerk(REQUEST_JERK_PENALTY));
+            let duration = path.duration;
             for band in [1.0, 4.0] {
                 // through the public entry: feasible, inside, cheaper than the start
                 let out = correct_in_band(
@@ -908,32 +931,19 @@ mod tests {
                 assert!(out.path_deviation_mm <= band && out.cost < out.initial_cost);
                 // the solver itself, on every knot: the edge, and no descent left at its weight
                 let mut at_start = None;
-                let mut problem = CorrectionProblem {
-                    model: &model,
-                    data: &mut data,
-                    basis: Basis::get(),
-                    a: &a,
-                    a1: &a1,
-                    a2: &a2,
-                    anchor: &anchor,
-                    weight: 1.0,
-                    functions,
-                    smoothing: SmoothingRows::Jerk {
-                        sqrt_gamma: REQUEST_JERK_PENALTY.sqrt(),
-                        a3: &a3,
-                    },
-                    duration,
-                    stride: 1,
-                    inv_t: 1.0 / duration,
-                    inv_t2: 1.0 / (duration * duration),
-                    sqrt_weights: super::super::operator::sqrt_trapezoid_weights(duration),
-                    q: vec![0.0; nv],
-                    v: vec![0.0; nv],
-                    acc: vec![0.0; nv],
-                    dtau_dq: DMatrix::zeros(nv, nv),
-                    dtau_dv: DMatrix::zeros(nv, nv),
-                    at_start: &mut at_start,
+                // every knot: the fixed point of the objective the result is measured on
+                let every_knot = CorrectionSettings {
+                    knot_stride: 1,
+                    ..CorrectionSettings::REQUEST
                 };
+                let mut problem = CorrectionProblem::new(
+                    &model,
+                    &mut data,
+                    &path,
+                    &anchor,
+                    &every_knot,
+                    &mut at_start,
+                );
                 let per_mm2 = 1e-6 * duration / (GRID_SAMPLES - 1) as f64 * GRID_SAMPLES as f64;
                 let target = per_mm2 * (EDGE_TARGET * band).powi(2);
                 let mut z = vec![0.0; n];

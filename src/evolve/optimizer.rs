@@ -313,8 +313,12 @@ fn half_square_norm(r: &[f64]) -> f64 {
 
 /// `H = JᵀJ`, `g = Jᵀr`.
 fn normal_equations(jac: &DMatrix<f64>, r: &[f64], h: &mut DMatrix<f64>, g: &mut [f64]) {
-    let (m, n) = jac.shape();
-    let values = jac.as_slice();
+    normal_equations_of(jac.as_slice(), r, h, g);
+}
+
+/// `H = JᵀJ`, `g = Jᵀr` of a column-major `J` with `r.len()` rows (and `h.ncols()` columns).
+pub(super) fn normal_equations_of(values: &[f64], r: &[f64], h: &mut DMatrix<f64>, g: &mut [f64]) {
+    let (m, n) = (r.len(), h.ncols());
     let column = |i: usize| &values[i * m..(i + 1) * m];
     for i in 0..n {
         g[i] = column(i).iter().zip(r).map(|(a, b)| a * b).sum();

@@ -20,7 +20,7 @@
 use nalgebra::DMatrix;
 
 use super::super::EvolveError;
-use super::super::optimizer::{LeastSquares, OptimizerOptions};
+use super::super::optimizer::{LeastSquares, OptimizerOptions, normal_equations_of};
 use super::{CorrectionProblem, rows_per_knot};
 
 /// The largest hand weight `μ = ω²` a step may take, (N·m/m)²: 10⁵ N·m per metre, 15× the
@@ -245,8 +245,8 @@ impl Scratch {
             self.r_h[3 * k..3 * k + 3].copy_from_slice(&residuals[row + nv..row + nv + 3]);
         }
         let b = &mut self.blocks;
-        normal_block(&self.j_t, &self.r_t, n, &mut b.a_t, &mut b.g_t);
-        normal_block(&self.j_h, &self.r_h, n, &mut b.a_h, &mut b.g_h);
+        normal_equations_of(&self.j_t, &self.r_t, &mut b.a_t, &mut b.g_t);
+        normal_equations_of(&self.j_h, &self.r_h, &mut b.a_h, &mut b.g_h);
         let mut cost_t = self.r_t.iter().map(|v| v * v).sum::<f64>();
         // the one-joint rows: row `i` of a knot's last 3·nv touches joint `i mod nv` only
         for k in 0..knots {
@@ -418,36 +418,4 @@ fn quadratic_form(a: &DMatrix<f64>, b: Option<(f64, &DMatrix<f64>)>, step: &[f64
         quad += si * row;
     }
     quad
-}
-
-/// `A = JᵀJ`, `g = Jᵀr` of a gathered column-major `J` (`r.len()` rows × `n`).
-fn normal_block(j: &[f64], r: &[f64], n: usize, a: &mut DMatrix<f64>, g: &mut [f64]) {
-    let m = r.len();
-    let column = |i: usize| &j[i * m..(i + 1) * m];
-    for i in 0..n {
-        g[i] = dot(column(i), r);
-        for k in 0..=i {
-            let v = dot(column(i), column(k));
-            a[(i, k)] = v;
-            a[(k, i)] = v;
-        }
-    }
-}
-
-/// `x · y` in eight lanes (which vectorise).
-fn dot(x: &[f64], y: &[f64]) -> f64 {
-    let mut sums = [0.0f64; 8];
-    let (bx, by) = (x.chunks_exact(8), y.chunks_exact(8));
-    let tail: f64 = bx
-        .remainder()
-        .iter()
-        .zip(by.remainder())
-        .map(|(a, b)| a * b)
-        .sum();
-    for (a, b) in bx.zip(by) {
-        for l in 0..8 {
-            sums[l] += a[l] * b[l];
-        }
-    }
-    sums.iter().sum::<f64>() + tail
 }
