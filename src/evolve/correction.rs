@@ -122,7 +122,7 @@ pub enum BandSearch {
 /// distance is the real one only at convergence: a step aimed at the edge lands up to 5 % beyond
 /// it, and a point outside the band may not stop the solve. At 0.995 the LOSO requests took 8.5
 /// accepted steps, at 0.95 6.2 (docs/RESULTS.md); the request's band is a bound, and what the
-/// answer used of it is returned (`optimized_path_deviation_mm`).
+/// answer used of it is returned (`provenance.path_deviation_mm`).
 pub const EDGE_TARGET: f64 = 0.95;
 
 /// The smoothness term of a correction's objective.
