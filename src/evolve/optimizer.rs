@@ -393,7 +393,7 @@ fn reduced_solve(ws: &mut OptimizerWorkspace, lambda: f64, diag_floor: f64) -> b
 /// Solves `a x = b` for symmetric `a` with nalgebra's [`Cholesky`] (x overwrites b). Returns false
 /// if `a` is not numerically positive definite. The factor is computed in `a`'s own storage and
 /// handed back, so nothing allocates, except after a refusal (which rebuilds `a`).
-fn cholesky_solve(a: &mut DMatrix<f64>, b: &mut [f64]) -> bool {
+pub(super) fn cholesky_solve(a: &mut DMatrix<f64>, b: &mut [f64]) -> bool {
     let n = a.nrows();
     match Cholesky::new(std::mem::replace(a, DMatrix::zeros(0, 0))) {
         Some(factor) => {

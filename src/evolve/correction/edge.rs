@@ -20,7 +20,9 @@
 use nalgebra::DMatrix;
 
 use super::super::EvolveError;
-use super::super::optimizer::{LeastSquares, OptimizerOptions, normal_equations_of};
+use super::super::optimizer::{
+    LeastSquares, OptimizerOptions, cholesky_solve, normal_equations_of,
+};
 use super::{CorrectionProblem, rows_per_knot};
 
 /// The largest hand weight `μ = ω²` a step may take, (N·m/m)²: 10⁵ N·m per metre, 15× the
@@ -92,7 +94,6 @@ pub(super) fn solve_on_edge(
     let (m, n) = (problem.residual_count(), problem.variable_count());
     let nv = problem.model.nv();
     let rows = rows_per_knot(nv);
-    let is_hand = |row: usize| (nv..nv + 3).contains(&(row % rows));
     let knots = m / rows;
     let hand_rows = 3 * knots;
     let layout = Layout {
@@ -119,7 +120,7 @@ pub(super) fn solve_on_edge(
         system: DMatrix::zeros(n, n),
         rhs: vec![0.0; n],
     };
-    problem.evaluate(z, &mut residuals, &mut jacobian)?;
+    problem.evaluate_all(z, &mut residuals, &mut jacobian)?;
     scratch.split(&residuals, &jacobian, layout);
     if !(scratch.blocks.cost_t + scratch.blocks.hand).is_finite() {
         return Err(EvolveError::NonFiniteCost {
@@ -168,7 +169,7 @@ pub(super) fn solve_on_edge(
                 trial[i] = z[i] + step[i];
             }
             problem.residuals_only(&trial, &mut trial_residuals)?;
-            let (trial_t, trial_h) = split_costs(&trial_residuals, &is_hand);
+            let (trial_t, trial_h) = split_costs(&trial_residuals, layout);
             let merit = scratch.blocks.cost_t + 0.5 * step_mu * scratch.blocks.hand;
             let trial_merit = trial_t + 0.5 * step_mu * trial_h;
             let rho = (merit - trial_merit) / predicted;
@@ -188,7 +189,7 @@ pub(super) fn solve_on_edge(
         let z_norm = z.iter().fold(0.0_f64, |acc, v| acc.max(v.abs()));
         let step_norm = step.iter().fold(0.0_f64, |acc, v| acc.max(v.abs()));
         z.copy_from_slice(&trial);
-        problem.evaluate(z, &mut residuals, &mut jacobian)?;
+        problem.evaluate_all(z, &mut residuals, &mut jacobian)?;
         scratch.split(&residuals, &jacobian, layout);
         if scratch.blocks.hand <= hand_limit
             && (change <= tol * merit || step_norm <= tol * (z_norm + tol))
@@ -203,14 +204,19 @@ pub(super) fn solve_on_edge(
 }
 
 /// `(½‖r_T‖², ‖r_H‖²)`.
-fn split_costs(residuals: &[f64], is_hand: &impl Fn(usize) -> bool) -> (f64, f64) {
+fn split_costs(residuals: &[f64], layout: Layout) -> (f64, f64) {
     let (mut t, mut h) = (0.0, 0.0);
-    for (row, r) in residuals.iter().enumerate() {
-        if is_hand(row) {
-            h += r * r;
-        } else {
-            t += r * r;
-        }
+    for knot in residuals.chunks_exact(layout.rows) {
+        let (hand, rest) = (
+            &knot[layout.nv..layout.nv + 3],
+            [&knot[..layout.nv], &knot[layout.nv + 3..]],
+        );
+        h += hand.iter().map(|r| r * r).sum::<f64>();
+        t += rest
+            .iter()
+            .flat_map(|p| p.iter())
+            .map(|r| r * r)
+            .sum::<f64>();
     }
     (0.5 * t, h)
 }
@@ -290,13 +296,10 @@ impl Scratch {
             let d = self.system[(i, i)].max(floor);
             self.system[(i, i)] += lambda * d + floor;
         }
-        match nalgebra::linalg::Cholesky::new(self.system.clone()) {
-            Some(factor) => {
-                let mut x = nalgebra::DVector::from_column_slice(&self.rhs);
-                factor.solve_mut(&mut x);
-                step.copy_from_slice(x.as_slice());
-            }
-            None => step.fill(f64::NAN),
+        if cholesky_solve(&mut self.system, &mut self.rhs) {
+            step.copy_from_slice(&self.rhs);
+        } else {
+            step.fill(f64::NAN);
         }
     }
 
