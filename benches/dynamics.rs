@@ -5,7 +5,7 @@
 use criterion::{Criterion, criterion_group, criterion_main};
 use evomotion::robot::{
     IkOptions, RobotModel, forward_kinematics, inverse_kinematics, mass_matrix, rnea,
-    rnea_derivative, rnea_many, tip_jacobian, tip_position,
+    rnea_derivative, rnea_many, rnea_partials, tip_jacobian, tip_position,
 };
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
@@ -55,6 +55,17 @@ fn dynamics(c: &mut Criterion) {
             let [q, v, a] = next();
             let (tau, dtau) = rnea_derivative(&model, &mut data, q, v, a, a, q, v).unwrap();
             black_box((tau[0], dtau[0]));
+        })
+    });
+    let (mut dq, mut dv) = (
+        nalgebra::DMatrix::zeros(model.nv(), model.nv()),
+        nalgebra::DMatrix::zeros(model.nv(), model.nv()),
+    );
+    c.bench_function("rnea_partials_7dof", |b| {
+        b.iter(|| {
+            let [q, v, a] = next();
+            let tau = rnea_partials(&model, &mut data, q, v, a, &mut dq, &mut dv).unwrap();
+            black_box((tau[0], dq[(0, 0)], dv[(0, 0)]));
         })
     });
     c.bench_function("mass_matrix_7dof", |b| {

@@ -38,8 +38,7 @@
 //!   (over up to ten weights), at the same torque and hand distance (docs/RESULTS.md).
 //!
 //! Cost per iteration: per knot with rows ([`CorrectionSettings::knot_stride`]), the partials
-//! ∂τ/∂q and ∂τ/∂q̇ ([`crate::robot::rnea_partials`]: the `2·nv` unit directions in passes of
-//! eight, two for the 7-joint arm, bit for bit the directional derivatives one at a time) and one
+//! ∂τ/∂q and ∂τ/∂q̇ ([`crate::robot::rnea_partials`]: closed form, one O(n²) pass) and one
 //! CRBA (∂τ/∂q̈ = M), from which all `nv · functions` columns are combined; a 21- or 42-variable
 //! Gauss–Newton solve. A trial point that the in-step search rejects costs its residuals only.
 
@@ -503,8 +502,7 @@ impl CorrectionProblem<'_> {
 
     /// Every residual at `z`, without the Jacobian (a trial point's: the dynamics without their
     /// partials). The residuals are those of [`Self::evaluate_all`] but for the torque rows,
-    /// which come from [`rnea`] instead of the value part of [`rnea_partials`] (equal to
-    /// round-off).
+    /// which come from [`rnea`] instead of [`rnea_partials`] (equal to round-off).
     fn residuals_only(&mut self, z: &[f64], residuals: &mut [f64]) -> Result<(), EvolveError> {
         for k in (0..GRID_SAMPLES).step_by(self.stride) {
             self.knot_rows(k, z, residuals, None)?;

@@ -1,7 +1,7 @@
 //! [`RobotData`]: every intermediate and result of one evaluation, sized once for a model and reused
 //! so that the algorithms allocate nothing.
 
-use super::dual::{Dual, Lanes4, Real, Tangents};
+use super::dual::{Dual, Lanes4, Real};
 use super::model::{Pose, RobotModel};
 use super::spatial::{Force, Inertia, M3, Motion, V3};
 use nalgebra::{DMatrix, Matrix6xX};
@@ -41,16 +41,58 @@ impl<T: Real> Scratch<T> {
     }
 }
 
+/// Scratch of the closed-form partials (`algorithms::partials`), one entry per body, base
+/// coordinates.
+#[derive(Clone, Debug)]
+pub(crate) struct Partials {
+    pub axis: Vec<Motion<f64>>,
+    pub vel: Vec<Motion<f64>>,
+    pub inertia: Vec<Inertia>,
+    pub composite: Vec<Inertia>,
+    /// `f_i`, then the subtree sum `F_i`.
+    pub force: Vec<Force<f64>>,
+    /// `I_i v_i`, then the subtree sum `H_i`.
+    pub momentum: Vec<Force<f64>>,
+    pub u: Vec<Motion<f64>>,
+    pub c: Vec<Motion<f64>>,
+    pub alpha: Vec<Force<f64>>,
+    pub beta: Vec<Force<f64>>,
+    pub d: Vec<Force<f64>>,
+    pub e: Vec<Force<f64>>,
+}
+
+impl Partials {
+    fn new(n: usize) -> Self {
+        let m = vec![Motion::default(); n];
+        let f = vec![Force::default(); n];
+        let i = vec![Inertia::default(); n];
+        Partials {
+            axis: m.clone(),
+            vel: m.clone(),
+            inertia: i.clone(),
+            composite: i,
+            force: f.clone(),
+            momentum: f.clone(),
+            u: m.clone(),
+            c: m,
+            alpha: f.clone(),
+            beta: f.clone(),
+            d: f.clone(),
+            e: f,
+        }
+    }
+}
+
 /// Scratch and results for one model (see [`RobotModel::make_data`]). Not shared between threads:
 /// give each worker its own.
 #[derive(Clone, Debug)]
 pub struct RobotData {
     pub(crate) real: Scratch<f64>,
     pub(crate) dual: Scratch<Dual>,
-    /// Eight directions per pass, for `rnea_partials`.
-    pub(crate) tangents: Scratch<Tangents>,
     /// Four samples per pass, for `rnea_many`.
     pub(crate) lanes: Scratch<Lanes4>,
+    /// For `rnea_partials`.
+    pub(crate) partials: Partials,
     pub(crate) tau: Vec<f64>,
     pub(crate) dtau: Vec<f64>,
     /// World (base-frame) pose of each body after `forward_kinematics`.
@@ -68,8 +110,8 @@ impl RobotData {
         RobotData {
             real: Scratch::new(n),
             dual: Scratch::new(n),
-            tangents: Scratch::new(n),
             lanes: Scratch::new(n),
+            partials: Partials::new(n),
             tau: vec![0.0; n],
             dtau: vec![0.0; n],
             world: vec![Pose::identity(); n],

@@ -6,6 +6,7 @@ mod crba;
 mod energy;
 mod ik;
 mod kinematics;
+mod partials;
 mod rnea;
 
 pub use crba::mass_matrix;

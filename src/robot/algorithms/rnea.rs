@@ -17,7 +17,7 @@
 use nalgebra::DMatrix;
 
 use crate::robot::data::{RobotData, Scratch};
-use crate::robot::dual::{Dual, LANES, Lanes4, Real, TANGENTS, Tangents};
+use crate::robot::dual::{Dual, LANES, Lanes4, Real};
 use crate::robot::error::{RobotError, check_vec};
 use crate::robot::model::{Body, RobotModel};
 use crate::robot::spatial::{AxisTurn, Force, Motion, V3};
@@ -381,9 +381,11 @@ pub fn rnea_derivative<'d>(
 }
 
 /// `τ = rnea(q, q̇, q̈)` and its partial derivatives `∂τ/∂q` and `∂τ/∂q̇` (nv × nv; column `j` is the
-/// derivative along joint `j`), the bits of the 2·nv [`rnea_derivative`] passes along the unit
-/// directions (with `δq̈ = 0`), in ⌈2·nv / 8⌉ passes that carry eight directions each and compute
-/// the value part once. For the 7-joint arm, two passes instead of fourteen.
+/// derivative along joint `j`) in closed form (`partials.rs`: one O(n²) pass in base coordinates).
+/// They agree with the 2·nv [`rnea_derivative`] passes along the unit directions to round-off
+/// (the test holds them to 1e-11 of each column's largest entry), and τ with [`rnea`]. For the
+/// 7-joint arm 2.7 µs against 7.9 µs for the dual-number directions in two passes of eight
+/// (`cargo bench --bench dynamics -- rnea_partials`, benches/README.md).
 ///
 /// # Errors
 /// [`RobotError::Dimension`] or [`RobotError::NonFinite`] for a bad input, or matrices that are
@@ -410,37 +412,7 @@ pub fn rnea_partials<'d>(
             });
         }
     }
-    let s = &mut data.tangents;
-    // direction d < n moves q_d, direction n + j moves q̇_j
-    for first in (0..2 * n).step_by(TANGENTS) {
-        let unit = |d: usize| Tangents::each(|k| if first + k == d { 1.0 } else { 0.0 });
-        for i in 0..n {
-            s.q[i] = Tangents {
-                re: q[i],
-                eps: unit(i),
-            };
-            s.v[i] = Tangents {
-                re: v[i],
-                eps: unit(n + i),
-            };
-            s.a[i] = Tangents::constant(a[i]);
-        }
-        rnea_pass(model, s);
-        for k in 0..TANGENTS.min(2 * n - first) {
-            let d = first + k;
-            let (matrix, column) = if d < n {
-                (&mut *dtau_dq, d)
-            } else {
-                (&mut *dtau_dv, d - n)
-            };
-            for i in 0..n {
-                matrix[(i, column)] = s.tau[i].eps[k];
-            }
-        }
-    }
-    for i in 0..n {
-        data.tau[i] = s.tau[i].re;
-    }
+    super::partials::partials(model, data, q, v, a, dtau_dq, dtau_dv);
     Ok(&data.tau)
 }
 
@@ -564,16 +536,25 @@ mod tests {
     }
 
     #[test]
-    fn rnea_partials_are_bitwise_the_directional_derivatives_one_at_a_time() {
+    fn rnea_partials_agree_with_the_dual_number_directional_derivatives() {
         let mut rng = StdRng::seed_from_u64(9);
-        // 7 joints (two passes, the second with six directions), the mixed chain and the
-        // humanoid chain (more joints: more passes)
+        // the default robot (axis turns), the mixed chain (a prismatic joint, tilted and non-unit
+        // axes, rpy placements) and the humanoid chain (more joints)
         for model in chains() {
             let n = model.nv();
             let mut data = model.make_data();
-            let [q, v, a] = random_samples(&model, 4, &mut rng);
+            let [q, v, a] = random_samples(&model, 16, &mut rng);
             let (mut dq_partials, mut dv_partials) = (DMatrix::zeros(n, n), DMatrix::zeros(n, n));
-            for s in 0..4 {
+            let close = |x: &[f64], y: &[f64], what: &str| {
+                let scale = y.iter().fold(1.0_f64, |m, v| m.max(v.abs()));
+                for (i, (x, y)) in x.iter().zip(y).enumerate() {
+                    assert!(
+                        (x - y).abs() <= 1e-11 * scale,
+                        "{what}, row {i}: {x} vs {y}"
+                    );
+                }
+            };
+            for s in 0..16 {
                 let at = |x: &[f64]| x[s * n..(s + 1) * n].to_vec();
                 let (q, v, a) = (at(&q), at(&v), at(&a));
                 let tau = rnea_partials(
@@ -588,27 +569,18 @@ mod tests {
                 .unwrap()
                 .to_vec();
                 let zero = vec![0.0; n];
-                let bits = |x: &[f64]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
                 for j in 0..n {
                     let mut unit = zero.clone();
                     unit[j] = 1.0;
                     let (t, dq) =
                         rnea_derivative(&model, &mut data, &q, &v, &a, &unit, &zero, &zero)
                             .unwrap();
-                    assert_eq!(bits(t), bits(&tau), "τ, joint {j}");
-                    assert_eq!(
-                        bits(dq),
-                        bits(dq_partials.column(j).as_slice()),
-                        "∂τ/∂q_{j}"
-                    );
+                    close(&tau, t, "τ");
+                    close(dq_partials.column(j).as_slice(), dq, &format!("∂τ/∂q_{j}"));
                     let (_, dv) =
                         rnea_derivative(&model, &mut data, &q, &v, &a, &zero, &unit, &zero)
                             .unwrap();
-                    assert_eq!(
-                        bits(dv),
-                        bits(dv_partials.column(j).as_slice()),
-                        "∂τ/∂q̇_{j}"
-                    );
+                    close(dv_partials.column(j).as_slice(), dv, &format!("∂τ/∂q̇_{j}"));
                 }
             }
         }
