@@ -647,7 +647,7 @@ components:
         optimize:
           type: boolean
           description: >-
-            Run the torque-aware correction on this motion (about 0.1 s), its fingertip held
+            Run the torque-aware correction on this motion (about 10 ms), its fingertip held
             within `max_path_deviation_mm` of the synthesised motion's; default false. The optimised
             motion is returned only when it is feasible, inside the band, no costlier and no rougher
             than the primitives; otherwise the synthesised one, with `provenance.optimization_note`.
@@ -655,7 +655,7 @@ components:
           type: number
           nullable: true
           description: >-
-            With `optimize`: the band (mm, default 3.5) the optimised fingertip path stays within,
+            With `optimize`: the band (mm, default 3.4) the optimised fingertip path stays within,
             as chord-removed RMS distance to the synthesised motion's; allowed above 0 and at most
             1000 (else 422, or a per-item problem in `POST /generate/batch`, like the other
             ranges of this schema). Ignored without `optimize`.
@@ -737,6 +737,13 @@ components:
               description: >-
                 Present when the optimiser's motion is returned: the chord-removed RMS distance of
                 its fingertip path to the synthesised motion's, mm (within `max_path_deviation_mm`).
+            optimization_jerk_penalty:
+              type: number
+              description: >-
+                Present when the optimiser's motion is returned: the weight γ of the correction's
+                jerk term ½γ∫‖q⃛‖²dt, (N·m·s³/rad)². The correction is tried with γ = 1e-5, then
+                3e-5, then 1e-4, and the first whose motion is as smooth as the primitives
+                (acceleration roughness and derivative agreement) is returned.
         support:
           type: object
           required: [out_of_support, nearest_condition_distance]

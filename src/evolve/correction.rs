@@ -72,20 +72,26 @@ pub const MAX_CORRECTION_FUNCTIONS: usize = 6;
 /// Hand weights tried by [`BandSearch::Ladder`], weak to strong, N·m per metre of hand deviation:
 /// the first whose optimum is inside the band is returned.
 pub const CORRECTION_WEIGHTS: [f64; 7] = [25.0, 50.0, 100.0, 200.0, 400.0, 1600.0, 6400.0];
-/// `γ` of a request's correction ([`CorrectionSettings::REQUEST`]: `½γ∫‖q⃛‖²dt` in place of the
-/// evolution's acceleration term), (N·m·s³/rad)².
+/// The weights `γ` a request's correction tries, in order ([`CorrectionSettings::REQUEST`]:
+/// `½γ∫‖q⃛‖²dt` in place of the evolution's acceleration term), (N·m·s³/rad)². The stage
+/// (`generate::optimize`) returns the first correction as smooth as the primitives (acceleration
+/// roughness and derivative agreement), so `γ` need not be large for the few reaches whose
+/// correction turns fast: before this retry, at 1e-5 one or two of the 36 LOSO answers missed the
+/// 3 % derivative agreement by 0.04–0.11 % and kept the synthesis.
 ///
-/// Chosen by measurement on LOSO `default.json` and the 4 unseen people at a 4 mm band, with the
-/// ladder's search and four functions
-/// (docs/RESULTS.md, `optimize`). With the evolution's `½β∫‖q̈‖²dt`, β = 0.1 is not small at the
-/// margin: at a 5 mm band the penalised optimum cost more torque than the synthesis on 17 of 36
-/// reaches (which then kept the synthesis); smaller β buys torque with jerk (0.03, 0.01, 0.001:
-/// 0.83×, 0.79×, 0.76× the quintic, a squared-jerk cost 2.7×, 4.7×, 9.8× the people's). A jerk
-/// term is the better trade: 1e-4, 3e-5, 1e-5 give 0.80×, 0.78×, 0.77× at 2.6×, 4.6×, 7.3× the
-/// people's jerk, every reach optimised and rougher by less. 3e-5 is the smallest with the jerk
-/// within 5× the people's. The evolution keeps its β = 0.1: evolved with β = 0.003 the database's
-/// answers were farther from people (LOSO 33.8 against 27.6 mm) and no cheaper.
-pub const REQUEST_JERK_PENALTY: f64 = 3e-5;
+/// The first, 1e-5, is the LOSO `default.json` torque minimum of the retrying search at a 3.5 mm
+/// band (6e-6, 8e-6, 1e-5, 1.2e-5, 1.5e-5, 2e-5, 3e-5: 0.770×, 0.770×, 0.764×, 0.765×, 0.768×,
+/// 0.771×, 0.775× the quintic's torque, every answer optimised, roughness ≤ 0.19); its answers'
+/// squared jerk is 7× the people's (3e-5: 4.6×). The rule is LOSO's alone; the 4 unseen
+/// people's figures are in docs/RESULTS.md. Earlier, with the ladder's search, 3e-5 had been chosen as the smallest with
+/// the jerk within 5× the people's; with the evolution's `½β∫‖q̈‖²dt`, β = 0.1 is not small at the
+/// margin (the penalised optimum cost more than the synthesis on 17 of 36 reaches at a 5 mm band)
+/// and smaller β bought torque with more jerk than the jerk term does. The evolution keeps its
+/// β = 0.1: evolved with β = 0.003 the database's answers were farther from people (LOSO 33.8
+/// against 27.6 mm) and no cheaper.
+pub const REQUEST_JERK_PENALTIES: [f64; 3] = [1e-5, 3e-5, 1e-4];
+/// The first of [`REQUEST_JERK_PENALTIES`]: the `γ` of [`CorrectionSettings::REQUEST`].
+pub const REQUEST_JERK_PENALTY: f64 = REQUEST_JERK_PENALTIES[0];
 
 /// How [`correct_in_band`] weighs smoothness and searches the hand weight.
 #[derive(Debug, Clone, Copy, PartialEq)]

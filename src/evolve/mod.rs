@@ -15,7 +15,8 @@ pub mod optimizer;
 
 pub use correction::{
     CORRECTION_FUNCTIONS, Correction, CorrectionSettings, MAX_CORRECTION_FUNCTIONS,
-    REQUEST_CORRECTION_FUNCTIONS, REQUEST_JERK_PENALTY, Smoothing, correct_in_band,
+    REQUEST_CORRECTION_FUNCTIONS, REQUEST_JERK_PENALTIES, REQUEST_JERK_PENALTY, Smoothing,
+    correct_in_band,
 };
 pub use evolution::{
     ANCHOR_WEIGHTS, DEFAULT_MAX_PATH_DEVIATION_MM, DatabaseEvolution, EvolveOptions, EvolveOutcome,

@@ -11,7 +11,8 @@
 
 use super::GenerateError;
 use super::solve::Synthesis;
-use crate::motion;
+use crate::evolve::{Correction, CorrectionSettings, REQUEST_JERK_PENALTIES, Smoothing};
+use crate::motion::{self, Resampled};
 use crate::robot::{RobotData, RobotModel};
 
 /// Relative tolerance of a request's Gauss–Newton solves (the evolution's is 1e-6): a torque cost
@@ -37,42 +38,86 @@ pub fn optimize(
         .map_err(|e| GenerateError::internal("costing the synthesised motion", e))?;
     let anchor = crate::quality::paths::fingertip_path(model, data, synthesis.trajectory.samples())
         .map_err(|e| GenerateError::internal("the synthesised hand path", e))?;
-    let optimum = crate::evolve::correct_in_band(
-        model,
-        data,
-        &synthesis.trajectory,
-        &anchor,
-        band_mm,
-        &crate::evolve::OptimizerOptions {
-            tolerance: REQUEST_TOLERANCE,
-            ..Default::default()
-        },
-        &crate::evolve::CorrectionSettings::REQUEST,
-    )
-    .map_err(|e| GenerateError::internal("optimising the motion", e))?;
+    let mut note = None;
+    for &gamma in &REQUEST_JERK_PENALTIES {
+        let settings = CorrectionSettings {
+            smoothing: Smoothing::Jerk(gamma),
+            ..CorrectionSettings::REQUEST
+        };
+        let optimum = crate::evolve::correct_in_band(
+            model,
+            data,
+            &synthesis.trajectory,
+            &anchor,
+            band_mm,
+            &crate::evolve::OptimizerOptions {
+                tolerance: REQUEST_TOLERANCE,
+                ..Default::default()
+            },
+            &settings,
+        )
+        .map_err(|e| GenerateError::internal("optimising the motion", e))?;
+        match judge(model, &optimum, synthesis_cost, band_mm, synthesis.rate_hz)? {
+            Verdict::Keep(resampled) => {
+                synthesis.optimized_path_deviation_mm = Some(optimum.path_deviation_mm);
+                synthesis.optimized_jerk_penalty = Some(gamma);
+                synthesis.trajectory = optimum.trajectory;
+                synthesis.samples = resampled;
+                synthesis.optimized = true;
+                return Ok(synthesis);
+            }
+            // a smoother correction may pass where this one turned too fast
+            Verdict::Rough(why) => note = Some(why),
+            Verdict::Refused(why) => {
+                note = Some(why);
+                break;
+            }
+        }
+    }
+    synthesis.optimization_note = note;
+    Ok(synthesis)
+}
+
+/// What [`judge`] says of one correction.
+enum Verdict {
+    /// Returned: its samples at the request's rate.
+    Keep(Resampled),
+    /// Feasible, inside the band and cheaper, but rougher than the primitives (a smoother
+    /// correction may pass).
+    Rough(String),
+    /// Not returned, and a smoother correction would not change why.
+    Refused(String),
+}
+
+/// Whether `optimum` may replace a synthesis of cost `synthesis_cost`: feasible, inside the band,
+/// no costlier, as smooth as the primitives and inside the limits at `rate_hz`.
+fn judge(
+    model: &RobotModel,
+    optimum: &Correction,
+    synthesis_cost: f64,
+    band_mm: f64,
+    rate_hz: f64,
+) -> Result<Verdict, GenerateError> {
     let deviation_mm = optimum.path_deviation_mm;
     if deviation_mm > band_mm {
-        synthesis.optimization_note = Some(format!(
+        return Ok(Verdict::Refused(format!(
             "no optimised motion kept the fingertip within {band_mm} mm of the synthesised \
              motion's (the closest: {deviation_mm:.3} mm); the synthesised motion is returned"
-        ));
-        return Ok(synthesis);
+        )));
     }
     if !optimum.feasible {
-        synthesis.optimization_note = Some(
+        return Ok(Verdict::Refused(
             "the optimiser found no motion that meets the boundary conditions within the joint \
              limits; the synthesised motion is returned"
                 .to_owned(),
-        );
-        return Ok(synthesis);
+        ));
     }
     if optimum.cost > synthesis_cost {
-        synthesis.optimization_note = Some(format!(
+        return Ok(Verdict::Refused(format!(
             "the optimised motion costs more ({:.4} N²·m²·s) than the synthesised motion ({synthesis_cost:.4}); \
              the synthesised motion is returned",
             optimum.cost
-        ));
-        return Ok(synthesis);
+        )));
     }
     // every answer is as smooth as the primitives (issue 14 item 1): the unanchored optimiser can
     // buy torque with a fast swing of a light joint
@@ -82,12 +127,11 @@ pub fn optimize(
         .map_err(|e| GenerateError::internal("measuring the optimised motion", e))?;
     let roughness = motion::acceleration_roughness(&at_100_hz.accelerations, at_100_hz.nv);
     if roughness > motion::ROUGHNESS_BOUND {
-        synthesis.optimization_note = Some(format!(
+        return Ok(Verdict::Rough(format!(
             "the optimised motion is rougher (acceleration roughness {roughness:.2} at 100 Hz) than \
              the bound every primitive meets ({}); the synthesised motion is returned",
             motion::ROUGHNESS_BOUND
-        ));
-        return Ok(synthesis);
+        )));
     }
     // and its derivatives agree with central differences as the primitives' do (a corrected
     // short reach can turn its accelerations faster than a 100 Hz difference follows)
@@ -96,7 +140,7 @@ pub fn optimize(
             .map_err(|e| GenerateError::internal("measuring the optimised motion", e))?;
     let (velocity_bound, acceleration_bound) = motion::DERIVATIVE_AGREEMENT;
     if velocity > velocity_bound || acceleration > acceleration_bound {
-        synthesis.optimization_note = Some(format!(
+        return Ok(Verdict::Rough(format!(
             "the optimised motion's velocities or accelerations differ from central differences \
              of its positions or velocities by more ({:.2} %, {:.2} % of their peak at 100 or \
              500 Hz) than the bounds every primitive meets ({} %, {} %); the synthesised motion \
@@ -105,30 +149,23 @@ pub fn optimize(
             100.0 * acceleration,
             100.0 * velocity_bound,
             100.0 * acceleration_bound
-        ));
-        return Ok(synthesis);
+        )));
     }
     let resampled = optimum
         .trajectory
-        .resample(synthesis.rate_hz)
+        .resample(rate_hz)
         .map_err(|e| GenerateError::internal("sampling the optimised trajectory", e))?;
     // the optimiser bounds z by the limits at the knots; the output samples are checked here too
     for q in resampled.positions.chunks_exact(resampled.nv) {
         for (j, &value) in q.iter().enumerate() {
             if !model.within_joint_limits(j, value) {
-                synthesis.optimization_note = Some(format!(
-                    "the optimised motion leaves the limits of joint {} between knots at {} Hz; \
-                     the synthesised motion is returned",
+                return Ok(Verdict::Refused(format!(
+                    "the optimised motion leaves the limits of joint {} between knots at \
+                     {rate_hz} Hz; the synthesised motion is returned",
                     model.joint_names()[j],
-                    synthesis.rate_hz
-                ));
-                return Ok(synthesis);
+                )));
             }
         }
     }
-    synthesis.trajectory = optimum.trajectory;
-    synthesis.samples = resampled;
-    synthesis.optimized = true;
-    synthesis.optimized_path_deviation_mm = Some(deviation_mm);
-    Ok(synthesis)
+    Ok(Verdict::Keep(resampled))
 }

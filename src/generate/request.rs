@@ -26,10 +26,10 @@ pub struct RequestLimits {
 
 /// The hand band of `optimize: true` when the request gives none, mm, around the synthesised
 /// motion's hand path (not the human ancestor's, as the evolution's band is): on the
-/// leave-one-subject-out reaches of `default.json` 3.5 is the largest band measured that keeps the
-/// optimised hand within 1.05× the ProMP peer's distance to people (docs/RESULTS.md, the
-/// `optimize` tables and the trade-off).
-pub const DEFAULT_OPTIMIZE_BAND_MM: f64 = 3.5;
+/// leave-one-subject-out reaches of `default.json` 3.4 is the largest band, in steps of 0.1 mm,
+/// that keeps the optimised hand within 1.05× the ProMP peer's distance to people (3.5: 1.0505×,
+/// 3.4: 1.048×; docs/RESULTS.md, the `optimize` tables and the trade-off).
+pub const DEFAULT_OPTIMIZE_BAND_MM: f64 = 3.4;
 /// Largest accepted `max_path_deviation_mm`, mm (as for `POST /evolve`).
 pub const MAX_BAND_MM: f64 = 1000.0;
 

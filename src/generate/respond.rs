@@ -181,6 +181,11 @@ pub struct Provenance {
     /// path to the synthesised motion's, mm, within the request's `max_path_deviation_mm`.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub path_deviation_mm: Option<f64>,
+    /// When the optimiser's motion is returned: the jerk weight `γ` of its correction,
+    /// (N·m·s³/rad)², the first of [`crate::evolve::REQUEST_JERK_PENALTIES`] whose motion is as
+    /// smooth as the primitives.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub optimization_jerk_penalty: Option<f64>,
 }
 
 /// How well the database covers the target.
@@ -294,6 +299,7 @@ pub fn respond(
             optimized: synthesis.optimized,
             optimization_note: synthesis.optimization_note,
             path_deviation_mm: synthesis.optimized_path_deviation_mm,
+            optimization_jerk_penalty: synthesis.optimized_jerk_penalty,
         },
         support,
     })

@@ -44,6 +44,9 @@ pub struct Synthesis {
     /// With `optimize`, when the optimiser's motion is returned: its fingertip's chord-removed RMS
     /// distance to the synthesised motion's, mm.
     pub optimized_path_deviation_mm: Option<f64>,
+    /// With `optimize`, when the optimiser's motion is returned: the jerk weight `γ` of its
+    /// correction (the first of [`crate::evolve::REQUEST_JERK_PENALTIES`] smooth enough).
+    pub optimized_jerk_penalty: Option<f64>,
     /// The output rate resolved from the request, hertz.
     pub rate_hz: f64,
     /// The target, metres.
@@ -74,6 +77,7 @@ pub fn solve(model: &RobotModel, basis: &Basis, plan: &Plan) -> Result<Synthesis
         optimized: false,
         optimization_note: None,
         optimized_path_deviation_mm: None,
+        optimized_jerk_penalty: None,
         rate_hz: plan.rate_hz,
         target: plan.target,
         samples,

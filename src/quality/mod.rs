@@ -158,6 +158,10 @@ pub struct LosoCase {
     /// absent otherwise.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub optimized: Option<bool>,
+    /// When the optimiser's motion is returned: the jerk weight `γ` of its correction (as
+    /// `provenance.optimization_jerk_penalty`); absent otherwise.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub jerk_penalty: Option<f64>,
 }
 
 /// An outside method's answer to one reach, measured as the generated motion is.
@@ -752,6 +756,7 @@ fn evaluate_case(
         chord_other_person,
         peers: BTreeMap::new(),
         optimized: options.optimize.then_some(synthesis.optimized),
+        jerk_penalty: synthesis.optimized_jerk_penalty,
     };
     Ok(Ok((case, q0, qf)))
 }

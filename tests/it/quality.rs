@@ -793,3 +793,48 @@ fn loso_with_optimize_records_each_optimised_answer_and_never_costs_more() {
     }
     assert!(kept > 0, "the optimiser's motion is kept for some reaches");
 }
+
+/// On the shipped default's leave-one-subject-out reaches every answer with `optimize: true` is the
+/// optimiser's: a correction that turns faster than the primitives at the first jerk weight is
+/// tried again with a larger one instead of falling back to the synthesis. With the first weight
+/// alone, one or two of these 36 answers missed the 3 % derivative agreement and kept the
+/// synthesis (docs/RESULTS.md); this test fails if the retry goes, or if no answer needs it.
+#[test]
+fn loso_optimize_on_the_shipped_default_answers_every_reach_retrying_with_more_smoothing() {
+    use evomotion::evolve::REQUEST_JERK_PENALTIES;
+    use evomotion::quality::{LosoOptions, leave_one_subject_out_with};
+
+    let snapshot =
+        evomotion::snapshot::Snapshot::load(std::path::Path::new("db_snapshots/default.json"))
+            .expect("shipped default snapshot");
+    let spec = *snapshot.database().spec();
+    let report = leave_one_subject_out_with(
+        snapshot.model(),
+        snapshot.database(),
+        "default",
+        with_structure(spec),
+        LosoOptions {
+            optimize: true,
+            ..LosoOptions::default()
+        },
+    )
+    .expect("loso runs");
+    assert_eq!(report.cases.len(), 36);
+    let mut retried = 0;
+    for case in &report.cases {
+        assert_eq!(case.optimized, Some(true), "{}", case.primitive);
+        let gamma = case
+            .jerk_penalty
+            .expect("an optimised case records its weight");
+        assert!(
+            REQUEST_JERK_PENALTIES.contains(&gamma),
+            "{}: {gamma}",
+            case.primitive
+        );
+        retried += usize::from(gamma > REQUEST_JERK_PENALTIES[0]);
+    }
+    assert!(
+        (1..=4).contains(&retried),
+        "{retried} of 36 answers needed a smoother correction"
+    );
+}
