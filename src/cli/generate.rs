@@ -36,6 +36,10 @@ pub struct GenerateArgs {
     /// Run the minimum-torque local optimiser on this motion.
     #[arg(long)]
     pub optimize: bool,
+    /// With --optimize: the hand band, mm (chord-removed RMS to the synthesised motion's
+    /// fingertip path; default 3.4, as `POST /generate`).
+    #[arg(long)]
+    pub max_path_deviation_mm: Option<f64>,
     /// Synthesis mode: `conditioned` (the default) or `eq5` (the paper's exact solve).
     #[arg(long)]
     pub synthesis: Option<SynthesisMode>,
@@ -113,6 +117,9 @@ pub fn run(args: GenerateArgs) -> anyhow::Result<()> {
     }
     if args.optimize {
         request.optimize = true;
+    }
+    if args.max_path_deviation_mm.is_some() {
+        request.max_path_deviation_mm = args.max_path_deviation_mm;
     }
     if let Some(mode) = args.synthesis {
         request.synthesis = mode;

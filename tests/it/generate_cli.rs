@@ -158,3 +158,50 @@ fn start_and_end_state_flags_give_the_library_answer() {
     assert_eq!(bad.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&bad.stderr).contains("\"x\" is not a number"));
 }
+
+/// `--max-path-deviation-mm` sets the band of `--optimize` as the request field does (the same
+/// answer as the library's), and a band out of range is refused naming the field.
+#[test]
+fn generate_takes_the_hand_band_of_optimize() {
+    let path = std::path::Path::new("db_snapshots/default.json");
+    let output = binary()
+        .args(["generate", "--snapshot"])
+        .arg(path)
+        .args([
+            "--target",
+            "0.45,-0.15,0.08",
+            "--optimize",
+            "--max-path-deviation-mm",
+            "2",
+        ])
+        .output()
+        .expect("run evomotion");
+    let mut request = GenerateRequest::to_target([0.45, -0.15, 0.08]);
+    request.optimize = true;
+    request.max_path_deviation_mm = Some(2.0);
+    let stdout = output.stdout.clone();
+    assert_prints_library_answer(output, path, &request);
+    let answer: serde_json::Value = serde_json::from_slice(&stdout).expect("json");
+    let provenance = &answer["provenance"];
+    assert_eq!(provenance["optimized"], true, "{provenance}");
+    let used = provenance["path_deviation_mm"]
+        .as_f64()
+        .expect("a deviation");
+    assert!(used <= 2.0 && used > 1.5, "{used}");
+
+    let refused = binary()
+        .args(["generate", "--snapshot"])
+        .arg(path)
+        .args([
+            "--target",
+            "0.45,-0.15,0.08",
+            "--optimize",
+            "--max-path-deviation-mm",
+            "0",
+        ])
+        .output()
+        .expect("run evomotion");
+    assert!(!refused.status.success());
+    let stderr = String::from_utf8_lossy(&refused.stderr);
+    assert!(stderr.contains("max_path_deviation_mm"), "{stderr}");
+}
