@@ -3,7 +3,9 @@
 //! conditions, its fingertip held within a band of the synthesised motion's), whose result replaces
 //! the synthesis only when it is feasible, inside the band, no costlier, no rougher than
 //! [`motion::ROUGHNESS_BOUND`] and its derivatives within [`motion::DERIVATIVE_AGREEMENT`] of
-//! central differences.
+//! central differences. A correction that fails only those two smoothness checks is solved again
+//! with the next, larger jerk weight of [`REQUEST_JERK_PENALTIES`]; the weight returned is
+//! `provenance.optimization_jerk_penalty`.
 //!
 //! Why the band: without it the optimiser buys torque by moving the hand elsewhere (the evolution's
 //! sweep in docs/RESULTS.md: 197 mm from people without a band); with it, torque is saved through
@@ -67,7 +69,11 @@ pub fn optimize(
                 return Ok(synthesis);
             }
             // a smoother correction may pass where this one turned too fast
-            Verdict::Rough(why) => note = Some(why),
+            Verdict::Rough(why) => {
+                note = Some(format!(
+                    "{why} (the jerk weights {REQUEST_JERK_PENALTIES:?} were tried)"
+                ));
+            }
             Verdict::Refused(why) => {
                 note = Some(why);
                 break;
