@@ -384,6 +384,58 @@ pub struct Force<T> {
     pub lin: V3<T>,
 }
 
+/// `+`, `−`, negation and scaling by an `f64`, part by part, for a spatial vector type.
+macro_rules! spatial_ops {
+    ($t:ident) => {
+        impl<T: Real> Add for $t<T> {
+            type Output = Self;
+            #[inline(always)]
+            fn add(self, o: Self) -> Self {
+                $t {
+                    ang: self.ang + o.ang,
+                    lin: self.lin + o.lin,
+                }
+            }
+        }
+
+        impl<T: Real> Sub for $t<T> {
+            type Output = Self;
+            #[inline(always)]
+            fn sub(self, o: Self) -> Self {
+                $t {
+                    ang: self.ang - o.ang,
+                    lin: self.lin - o.lin,
+                }
+            }
+        }
+
+        impl<T: Real> Neg for $t<T> {
+            type Output = Self;
+            #[inline(always)]
+            fn neg(self) -> Self {
+                $t {
+                    ang: -self.ang,
+                    lin: -self.lin,
+                }
+            }
+        }
+
+        impl<T: Real> Mul<f64> for $t<T> {
+            type Output = Self;
+            #[inline(always)]
+            fn mul(self, k: f64) -> Self {
+                $t {
+                    ang: self.ang * k,
+                    lin: self.lin * k,
+                }
+            }
+        }
+    };
+}
+
+spatial_ops!(Motion);
+spatial_ops!(Force);
+
 impl<T: Real> Motion<T> {
     /// Motion cross product `self ×ₘ m = (ω×ω₂, ω×v₂ + v×ω₂)`.
     #[inline(always)]

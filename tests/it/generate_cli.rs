@@ -164,18 +164,16 @@ fn start_and_end_state_flags_give_the_library_answer() {
 #[test]
 fn generate_takes_the_hand_band_of_optimize() {
     let path = std::path::Path::new("db_snapshots/default.json");
-    let output = binary()
-        .args(["generate", "--snapshot"])
-        .arg(path)
-        .args([
-            "--target",
-            "0.45,-0.15,0.08",
-            "--optimize",
-            "--max-path-deviation-mm",
-            "2",
-        ])
-        .output()
-        .expect("run evomotion");
+    let run = |band: &str| {
+        binary()
+            .args(["generate", "--snapshot"])
+            .arg(path)
+            .args(["--target", "0.45,-0.15,0.08", "--optimize"])
+            .args(["--max-path-deviation-mm", band])
+            .output()
+            .expect("run evomotion")
+    };
+    let output = run("2");
     let mut request = GenerateRequest::to_target([0.45, -0.15, 0.08]);
     request.optimize = true;
     request.max_path_deviation_mm = Some(2.0);
@@ -189,18 +187,7 @@ fn generate_takes_the_hand_band_of_optimize() {
         .expect("a deviation");
     assert!(used <= 2.0 && used > 1.5, "{used}");
 
-    let refused = binary()
-        .args(["generate", "--snapshot"])
-        .arg(path)
-        .args([
-            "--target",
-            "0.45,-0.15,0.08",
-            "--optimize",
-            "--max-path-deviation-mm",
-            "0",
-        ])
-        .output()
-        .expect("run evomotion");
+    let refused = run("0");
     assert!(!refused.status.success());
     let stderr = String::from_utf8_lossy(&refused.stderr);
     assert!(stderr.contains("max_path_deviation_mm"), "{stderr}");

@@ -33,42 +33,6 @@ use crate::robot::spatial::{Force, Inertia, M3, Motion, V3};
 
 use super::kinematics::joint_transform;
 
-/// `a + b` for forces.
-#[inline(always)]
-fn add(a: Force<f64>, b: Force<f64>) -> Force<f64> {
-    Force {
-        ang: a.ang + b.ang,
-        lin: a.lin + b.lin,
-    }
-}
-
-/// `a − b` for forces.
-#[inline(always)]
-fn sub(a: Force<f64>, b: Force<f64>) -> Force<f64> {
-    Force {
-        ang: a.ang - b.ang,
-        lin: a.lin - b.lin,
-    }
-}
-
-/// `a + b` for motions.
-#[inline(always)]
-fn add_motion(a: Motion<f64>, b: Motion<f64>) -> Motion<f64> {
-    Motion {
-        ang: a.ang + b.ang,
-        lin: a.lin + b.lin,
-    }
-}
-
-/// `m · s` for a motion.
-#[inline(always)]
-fn scale(m: Motion<f64>, s: f64) -> Motion<f64> {
-    Motion {
-        ang: m.ang * s,
-        lin: m.lin * s,
-    }
-}
-
 /// The pairing of a force with a motion written as a force (`α·c` of the module comment).
 #[inline(always)]
 fn pair(f: &Force<f64>, m: &Motion<f64>) -> f64 {
@@ -78,10 +42,7 @@ fn pair(f: &Force<f64>, m: &Motion<f64>) -> f64 {
 /// `(v ×* I − I v ×) x`: one body's term of `R` applied to `x`.
 #[inline(always)]
 fn variation(inertia: &Inertia, v: &Motion<f64>, x: &Motion<f64>) -> Force<f64> {
-    sub(
-        v.cross_force(&inertia.apply(x)),
-        inertia.apply(&v.cross_motion(x)),
-    )
+    v.cross_force(&inertia.apply(x)) - inertia.apply(&v.cross_motion(x))
 }
 
 /// τ into `data.tau`, `∂τ/∂q` and `∂τ/∂q̇` into `dq` and `dv` (`n × n`, entry `(i, j)` is
@@ -120,20 +81,14 @@ pub(crate) fn partials(
                 lin: trans.cross(axis),
             }
         };
-        let vi = add_motion(v_prev, scale(axis_motion, v[i]));
-        let ai = add_motion(
-            add_motion(a_prev, scale(axis_motion, a[i])),
-            scale(vi.cross_motion(&axis_motion), v[i]),
-        );
+        let vi = v_prev + axis_motion * v[i];
+        let ai = a_prev + axis_motion * a[i] + vi.cross_motion(&axis_motion) * v[i];
         let inertia = body.inertia.to_parent(&rot, trans);
         let h = inertia.apply(&vi);
-        s.force[i] = add(inertia.apply(&ai), vi.cross_force(&h));
+        s.force[i] = inertia.apply(&ai) + vi.cross_force(&h);
         s.momentum[i] = h;
         let u = v_prev.cross_motion(&axis_motion);
-        let c = add_motion(
-            scale(axis_motion.cross_motion(&a_prev), -1.0),
-            scale(u.cross_motion(&v_prev), -1.0),
-        );
+        let c = -axis_motion.cross_motion(&a_prev) - u.cross_motion(&v_prev);
         s.axis[i] = axis_motion;
         s.vel[i] = vi;
         s.inertia[i] = inertia;
@@ -145,28 +100,25 @@ pub(crate) fn partials(
     // backward: subtree sums, and R_i applied to S_i and u_i
     for i in (0..n).rev() {
         if i + 1 < n {
-            s.force[i] = add(s.force[i], s.force[i + 1]);
-            s.momentum[i] = add(s.momentum[i], s.momentum[i + 1]);
+            s.force[i] = s.force[i] + s.force[i + 1];
+            s.momentum[i] = s.momentum[i] + s.momentum[i + 1];
             s.composite[i] = s.inertia[i].plus(&s.composite[i + 1]);
         } else {
             s.composite[i] = s.inertia[i];
         }
         let (mut rs, mut ru) = (Force::default(), Force::default());
         for k in i..n {
-            rs = add(rs, variation(&s.inertia[k], &s.vel[k], &s.axis[i]));
-            ru = add(ru, variation(&s.inertia[k], &s.vel[k], &s.u[i]));
+            rs = rs + variation(&s.inertia[k], &s.vel[k], &s.axis[i]);
+            ru = ru + variation(&s.inertia[k], &s.vel[k], &s.u[i]);
         }
         let (axis, u, c) = (s.axis[i], s.u[i], s.c[i]);
         let ic = &s.composite[i];
         let (f, h) = (s.force[i], s.momentum[i]);
         tau[i] = axis.dot(&f);
         s.alpha[i] = ic.apply(&axis);
-        s.beta[i] = sub(rs, axis.cross_force(&h));
-        s.d[i] = add(
-            add(axis.cross_force(&f), ic.apply(&c)),
-            add(ru, u.cross_force(&h)),
-        );
-        s.e[i] = add(add(ic.apply(&scale(u, 2.0)), rs), axis.cross_force(&h));
+        s.beta[i] = rs - axis.cross_force(&h);
+        s.d[i] = (axis.cross_force(&f) + ic.apply(&c)) + (ru + u.cross_force(&h));
+        s.e[i] = ic.apply(&(u * 2.0)) + rs + axis.cross_force(&h);
     }
     for i in 0..n {
         let (alpha, beta, axis) = (s.alpha[i], s.beta[i], s.axis[i]);
