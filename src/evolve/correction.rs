@@ -83,8 +83,8 @@ pub const CORRECTION_WEIGHTS: [f64; 7] = [25.0, 50.0, 100.0, 200.0, 400.0, 1600.
 /// band (6e-6, 8e-6, 1e-5, 1.2e-5, 1.5e-5, 2e-5, 3e-5: 0.770×, 0.770×, 0.764×, 0.765×, 0.768×,
 /// 0.771×, 0.775× the quintic's torque, every answer optimised, roughness ≤ 0.19); its answers'
 /// squared jerk is 7× the people's (3e-5: 4.6×). The rule is LOSO's alone; the 4 unseen
-/// people's figures are in docs/RESULTS.md. Earlier, with the ladder's search, 3e-5 had been chosen as the smallest with
-/// the jerk within 5× the people's; with the evolution's `½β∫‖q̈‖²dt`, β = 0.1 is not small at the
+/// people's figures are in docs/RESULTS.md. Earlier, with the ladder's search, 3e-5 had been
+/// chosen as the smallest with the jerk within 5× the people's; with the evolution's `½β∫‖q̈‖²dt`, β = 0.1 is not small at the
 /// margin (the penalised optimum cost more than the synthesis on 17 of 36 reaches at a 5 mm band)
 /// and smaller β bought torque with more jerk than the jerk term does. The evolution keeps its
 /// β = 0.1: evolved with β = 0.003 the database's answers were farther from people (LOSO 33.8
@@ -672,8 +672,7 @@ pub fn correct_in_band(
     let mut at_start = None;
     let mut problem = CorrectionProblem::new(model, data, &path, anchor, settings, &mut at_start);
     if settings.search == BandSearch::InStep {
-        // Σ_k w_k‖d_k‖² = h·Σ_k‖d_k‖² (the ends' d is 0) = h·K·RMS²
-        let per_mm2 = 1e-6 * duration / (GRID_SAMPLES - 1) as f64 * GRID_SAMPLES as f64;
+        let per_mm2 = hand_rows_per_mm2(duration);
         let (target, limit) = (
             per_mm2 * (EDGE_TARGET * band_mm).powi(2),
             per_mm2 * band_mm * band_mm,
@@ -710,6 +709,13 @@ pub fn correct_in_band(
     let mut closest = closest.expect("CORRECTION_WEIGHTS is not empty");
     closest.iterations = iterations;
     Ok(closest)
+}
+
+/// `‖r_H‖²` of the hand rows at weight 1 per mm² of chord-removed RMS hand distance, for a motion
+/// of `duration` seconds whose ends are the anchor's: `Σ_k w_k‖d_k‖² = h·Σ_k‖d_k‖²` (the ends' `d`
+/// is 0) `= h·K·RMS²`.
+fn hand_rows_per_mm2(duration: f64) -> f64 {
+    1e-6 * duration / (GRID_SAMPLES - 1) as f64 * GRID_SAMPLES as f64
 }
 
 impl CorrectionProblem<'_> {
@@ -948,7 +954,7 @@ mod tests {
                     &every_knot,
                     &mut at_start,
                 );
-                let per_mm2 = 1e-6 * duration / (GRID_SAMPLES - 1) as f64 * GRID_SAMPLES as f64;
+                let per_mm2 = hand_rows_per_mm2(duration);
                 let target = per_mm2 * (EDGE_TARGET * band).powi(2);
                 let mut z = vec![0.0; n];
                 // a tight tolerance: the fixed point itself, not where a request stops

@@ -33,12 +33,6 @@ use crate::robot::spatial::{Force, Inertia, M3, Motion, V3};
 
 use super::kinematics::joint_transform;
 
-/// The pairing of a force with a motion written as a force (`α·c` of the module comment).
-#[inline(always)]
-fn pair(f: &Force<f64>, m: &Motion<f64>) -> f64 {
-    m.dot(f)
-}
-
 /// `(v ×* I − I v ×) x`: one body's term of `R` applied to `x`.
 #[inline(always)]
 fn variation(inertia: &Inertia, v: &Motion<f64>, x: &Motion<f64>) -> Force<f64> {
@@ -125,8 +119,8 @@ pub(crate) fn partials(
         for j in 0..n {
             let (dq_ij, dv_ij) = if j <= i {
                 (
-                    pair(&alpha, &s.c[j]) + pair(&beta, &s.u[j]),
-                    2.0 * pair(&alpha, &s.u[j]) + pair(&beta, &s.axis[j]),
+                    s.c[j].dot(&alpha) + s.u[j].dot(&beta),
+                    2.0 * s.u[j].dot(&alpha) + s.axis[j].dot(&beta),
                 )
             } else {
                 (axis.dot(&s.d[j]), axis.dot(&s.e[j]))
