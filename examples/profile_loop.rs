@@ -17,8 +17,9 @@
 //! same requests with `optimize: true`. `pca`:
 //! `fit_joint_basis` of six smooth 101-sample paths, three components. `rnea` / `rnea_many`: the
 //! effort of one answer, 101 samples of the default robot (a smooth motion inside the limits), by
-//! `robot::rnea` once per sample or one `robot::rnea_many`; divide the instructions by count × 101. `json`: `serde_json::to_vec` of one answer (1 s at
-//! 100 Hz), what the service spends on a `/generate` body besides the computation.
+//! `robot::rnea` once per sample or one `robot::rnea_many`; divide the instructions by count × 101.
+//! `json`: `GenerateResponse::to_json` of one answer (1 s at 100 Hz), what the service spends on a
+//! `/generate` body besides the computation.
 
 use std::path::Path;
 use std::time::Instant;
@@ -144,11 +145,7 @@ fn json_loop(count: usize) -> f64 {
     let answer = generate(&snapshot, &request).expect("a reachable request");
     let start = Instant::now();
     let bytes: usize = (0..count)
-        .map(|_| {
-            serde_json::to_vec(std::hint::black_box(&answer))
-                .expect("json")
-                .len()
-        })
+        .map(|_| std::hint::black_box(&answer).to_json().expect("json").len())
         .sum();
     eprintln!(
         "json: {:.1} µs per answer of {} bytes",

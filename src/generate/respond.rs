@@ -215,6 +215,34 @@ pub struct GenerateResponse {
     pub support: Support,
 }
 
+/// Bytes of the JSON of one point besides its numbers: the five keys, brackets and commas.
+const POINT_JSON_OVERHEAD: usize = 83;
+/// Most bytes of one `f64` in JSON with its comma (`-1.2345678901234567e-308,`).
+const NUMBER_JSON_BYTES: usize = 25;
+/// Room for everything but the points (snapshot, joint names, measures, provenance, support).
+const HEAD_JSON_BYTES: usize = 4096;
+
+impl GenerateResponse {
+    /// The answer as JSON (the bytes of `serde_json::to_vec`), written into a buffer sized for the
+    /// points up front: growing a vector to an answer of 65 KB (1 s at 100 Hz) reallocates and
+    /// copies it about ten times.
+    ///
+    /// # Errors
+    /// As `serde_json::to_vec` (none for an answer: every number is finite).
+    pub fn to_json(&self) -> serde_json::Result<Vec<u8>> {
+        let mut out = Vec::with_capacity(self.json_capacity());
+        serde_json::to_writer(&mut out, self)?;
+        Ok(out)
+    }
+
+    /// The buffer [`Self::to_json`] reserves: the most its points can take, and 4 KB for the rest.
+    pub fn json_capacity(&self) -> usize {
+        let nv = self.joint_names.len();
+        let per_point = POINT_JSON_OVERHEAD + NUMBER_JSON_BYTES * (1 + 4 * nv);
+        HEAD_JSON_BYTES + per_point * self.points.len()
+    }
+}
+
 /// Builds the answer from a synthesis: effort, measures, provenance, support.
 ///
 /// # Errors

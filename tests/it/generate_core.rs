@@ -289,6 +289,32 @@ fn the_same_request_gives_the_same_bytes_even_from_a_reloaded_snapshot() {
 }
 
 #[test]
+fn to_json_is_serde_json_written_into_one_buffer_that_never_grows() {
+    let mut requests = vec![
+        non_rest_request(),
+        GenerateRequest::to_target([0.40, -0.18, 0.05]),
+    ];
+    requests[1].optimize = true;
+    let mut longest = GenerateRequest::to_target([0.34, -0.04, 0.17]);
+    longest.duration = Some(LIMITS.max_duration);
+    longest.rate_hz = Some(LIMITS.max_rate_hz);
+    requests.push(longest);
+    for request in &requests {
+        let answer = ok(general(), request);
+        let json = answer.to_json().expect("serialise");
+        assert_eq!(json, serde_json::to_vec(&answer).expect("serialise"));
+        // a vector that grew would have a capacity of its own choosing
+        assert_eq!(json.capacity(), answer.json_capacity(), "{request:?}");
+        assert!(
+            json.len() * 10 >= json.capacity() * 7,
+            "{} of {}",
+            json.len(),
+            json.capacity()
+        );
+    }
+}
+
+#[test]
 fn the_output_is_sampled_at_the_rate_with_the_last_point_exactly_at_t() {
     let snapshot = general();
     for (duration, rate, expected) in [(1.0, 100.0, 101), (1.234, 100.0, 125), (0.5, 7.0, 5)] {

@@ -62,7 +62,7 @@ pub async fn generate_one(
     // the points
     let body = state
         .compute
-        .run(move || generate(&snapshot, &request).map(|answer| serde_json::to_vec(&answer)))
+        .run(move || generate(&snapshot, &request).map(|answer| answer.to_json()))
         .await??
         .map_err(|e| Problem::internal(&e))?;
     let mut response = body.into_response();
