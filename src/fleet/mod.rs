@@ -30,6 +30,7 @@ pub use replica::Fleet;
 
 use crate::jobs::JobState;
 use crate::snapshot::SnapshotError;
+use crate::snapshot::store::StoreError;
 
 /// How long a request waits for a connection, or for one to be made, before the store counts as
 /// unavailable.
@@ -110,25 +111,10 @@ pub enum FleetError {
         /// Newest version this binary has.
         known: i32,
     },
-    /// No snapshot with this id in the store.
-    #[error("no snapshot with id `{id}` in the store; GET /snapshots lists the ids")]
-    NotFound {
-        /// The id asked for.
-        id: String,
-    },
-    /// A different snapshot with this id is stored already.
-    #[error(
-        "a different snapshot with id `{id}` exists already (checksum {existing}, this one \
-         {incoming}); give the new one another id"
-    )]
-    Conflict {
-        /// The id.
-        id: String,
-        /// Checksum of the stored snapshot.
-        existing: String,
-        /// Checksum of the refused one.
-        incoming: String,
-    },
+    /// A refusal the directory store makes as well, with its words: no snapshot with this id
+    /// ([`StoreError::NotFound`]), or another snapshot with it ([`StoreError::Conflict`]).
+    #[error(transparent)]
+    Store(StoreError),
     /// A snapshot does not verify.
     #[error(transparent)]
     Snapshot(#[from] SnapshotError),
@@ -155,6 +141,13 @@ pub enum FleetError {
         /// Jobs that may wait at once.
         capacity: usize,
     },
+}
+
+impl FleetError {
+    /// [`StoreError::NotFound`] for `id`.
+    pub fn not_found(id: &str) -> Self {
+        FleetError::Store(StoreError::NotFound { id: id.to_owned() })
+    }
 }
 
 impl From<tokio_postgres::Error> for FleetError {

@@ -36,7 +36,8 @@ use crate::database::StructureSpec;
 use crate::evolve::{EvolveOptions, EvolveProgress, evolve_snapshot};
 use crate::jobs::{JobProgress, JobRecord, JobSpec, JobState};
 use crate::snapshot::Snapshot;
-use crate::snapshot::store::{DEFAULT_ID, Entry, Inserted, SnapshotStore};
+use crate::snapshot::store::{DEFAULT_ID, Entry, Inserted, SnapshotStore, StoreError, json_files};
+use crate::telemetry::error_chain;
 
 /// Period of the re-check (activation backstop) and of the health probe.
 pub const RECHECK: Duration = Duration::from_millis(500);
@@ -123,15 +124,9 @@ pub struct NotImported {
 /// Reads and verifies every `*.json` of `dir` (file name order): the snapshots and their bytes,
 /// and the files that did not verify. A missing directory imports nothing.
 pub fn read_dir_snapshots(dir: &Path) -> (Vec<(Snapshot, Vec<u8>)>, Vec<NotImported>) {
-    let Ok(listing) = fs::read_dir(dir) else {
+    let Ok(paths) = json_files(dir) else {
         return (Vec::new(), Vec::new());
     };
-    let mut paths: Vec<PathBuf> = listing
-        .filter_map(Result::ok)
-        .map(|e| e.path())
-        .filter(|p| p.is_file() && p.extension().is_some_and(|e| e == "json"))
-        .collect();
-    paths.sort();
     let mut found = Vec::new();
     let mut refused = Vec::new();
     for path in paths {
@@ -283,7 +278,7 @@ impl Fleet {
                     tracing::info!(snapshot = %snapshot.id(), "snapshot imported into the store");
                 }
                 Ok(Inserted::Unchanged) => {}
-                Err(e @ FleetError::Conflict { .. }) => tracing::error!(
+                Err(e @ FleetError::Store(StoreError::Conflict { .. })) => tracing::error!(
                     snapshot = %snapshot.id(),
                     error = %e,
                     "snapshot file not imported: the store holds another snapshot with this id"
@@ -391,22 +386,20 @@ impl Fleet {
     /// A snapshot by id from the serving copy, syncing once if it is not there yet.
     ///
     /// # Errors
-    /// [`FleetError::NotFound`], or the database unreachable.
+    /// [`StoreError::NotFound`], or the database unreachable.
     pub async fn snapshot(&self, id: &str) -> Result<Entry, FleetError> {
         if let Some(entry) = self.cache.get(id) {
             return Ok(entry);
         }
         self.sync().await?;
-        self.cache
-            .get(id)
-            .ok_or_else(|| FleetError::NotFound { id: id.to_owned() })
+        self.cache.get(id).ok_or_else(|| FleetError::not_found(id))
     }
 
     /// Stores uploaded bytes (verified first, off the async threads) and adds them to the serving
     /// copy.
     ///
     /// # Errors
-    /// [`FleetError::Snapshot`] for bytes that do not verify, [`FleetError::Conflict`], the
+    /// [`FleetError::Snapshot`] for bytes that do not verify, [`StoreError::Conflict`], the
     /// database unreachable.
     pub async fn upload(&self, bytes: Vec<u8>) -> Result<(Entry, Inserted), FleetError> {
         let (snapshot, bytes) = tokio::task::spawn_blocking(move || {
@@ -424,7 +417,7 @@ impl Fleet {
     /// replicas follow on the notification).
     ///
     /// # Errors
-    /// [`FleetError::NotFound`], the database unreachable.
+    /// [`StoreError::NotFound`], the database unreachable.
     pub async fn activate(&self, id: &str) -> Result<Entry, FleetError> {
         let client = self.client().await?;
         db_snapshots::activate(&client, id, &self.replica).await?;
@@ -893,15 +886,4 @@ fn progress_of(p: &EvolveProgress) -> JobProgress {
         offspring_total: p.offspring_total,
         fraction,
     }
-}
-
-fn error_chain(e: &(dyn std::error::Error + 'static)) -> String {
-    let mut text = e.to_string();
-    let mut next = e.source();
-    while let Some(s) = next {
-        text.push_str(": ");
-        text.push_str(&s.to_string());
-        next = s.source();
-    }
-    text
 }

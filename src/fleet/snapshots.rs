@@ -10,7 +10,7 @@ use deadpool_postgres::GenericClient;
 
 use super::FleetError;
 use crate::snapshot::Snapshot;
-use crate::snapshot::store::{ActivationRecord, Inserted};
+use crate::snapshot::store::{ActivationRecord, Inserted, StoreError};
 
 /// `NOTIFY` channel of activations (payload: the activation's sequence number).
 pub const ACTIVE_CHANNEL: &str = "evomotion_active";
@@ -30,7 +30,7 @@ pub struct Activation {
 /// or its canonical encoding).
 ///
 /// # Errors
-/// [`FleetError::Conflict`] for an id that holds other content; connection/database errors.
+/// [`StoreError::Conflict`] for an id that holds other content; connection/database errors.
 pub async fn insert(
     c: &impl GenericClient,
     snapshot: &Snapshot,
@@ -77,18 +77,18 @@ pub async fn insert(
     if existing == snapshot.checksum() {
         Ok(Inserted::Unchanged)
     } else {
-        Err(FleetError::Conflict {
+        Err(FleetError::Store(StoreError::Conflict {
             id: snapshot.id().to_string(),
             existing,
             incoming: snapshot.checksum().to_string(),
-        })
+        }))
     }
 }
 
 /// Appends an activation of `id` to the log and announces it.
 ///
 /// # Errors
-/// [`FleetError::NotFound`] if no such snapshot is stored; connection/database errors.
+/// [`StoreError::NotFound`] if no such snapshot is stored; connection/database errors.
 pub async fn activate(c: &impl GenericClient, id: &str, by: &str) -> Result<i64, FleetError> {
     let row = c
         .query_opt(
@@ -98,7 +98,7 @@ pub async fn activate(c: &impl GenericClient, id: &str, by: &str) -> Result<i64,
             &[&id, &by],
         )
         .await?
-        .ok_or_else(|| FleetError::NotFound { id: id.to_owned() })?;
+        .ok_or_else(|| FleetError::not_found(id))?;
     let seq: i64 = row.get(0);
     c.execute(
         "SELECT pg_notify($1, $2)",
@@ -193,10 +193,10 @@ pub async fn ids(c: &impl GenericClient) -> Result<Vec<(String, String)>, FleetE
 /// The stored file bytes of `id`.
 ///
 /// # Errors
-/// [`FleetError::NotFound`]; connection/database errors.
+/// [`StoreError::NotFound`]; connection/database errors.
 pub async fn content(c: &impl GenericClient, id: &str) -> Result<Vec<u8>, FleetError> {
     c.query_opt("SELECT content FROM snapshots WHERE id = $1", &[&id])
         .await?
         .map(|r| r.get(0))
-        .ok_or_else(|| FleetError::NotFound { id: id.to_owned() })
+        .ok_or_else(|| FleetError::not_found(id))
 }

@@ -63,6 +63,20 @@ pub struct ActivationRecord {
     pub activated_by: Option<String>,
 }
 
+/// The `*.json` files of `dir`, in file name order: the snapshots a directory holds.
+///
+/// # Errors
+/// The directory cannot be listed.
+pub fn json_files(dir: &Path) -> std::io::Result<Vec<PathBuf>> {
+    let mut paths: Vec<PathBuf> = fs::read_dir(dir)?
+        .filter_map(Result::ok)
+        .map(|e| e.path())
+        .filter(|p| p.is_file() && p.extension().is_some_and(|e| e == "json"))
+        .collect();
+    paths.sort();
+    Ok(paths)
+}
+
 /// What the store refuses or fails at.
 #[derive(Debug, thiserror::Error)]
 pub enum StoreError {
@@ -276,17 +290,11 @@ impl SnapshotStore {
                 source,
             })?;
         }
-        let listing = fs::read_dir(&dir).map_err(|source| StoreError::Io {
+        let paths = json_files(&dir).map_err(|source| StoreError::Io {
             action: "listing",
             path: dir.clone(),
             source,
         })?;
-        let mut paths: Vec<PathBuf> = listing
-            .filter_map(Result::ok)
-            .map(|e| e.path())
-            .filter(|p| p.is_file() && p.extension().is_some_and(|e| e == "json"))
-            .collect();
-        paths.sort();
         let mut entries = BTreeMap::new();
         let mut skipped = Vec::new();
         for path in paths {

@@ -25,15 +25,8 @@ impl From<FleetError> for Problem {
                  answering from memory; retry this request shortly",
             )
             .with_header(header::RETRY_AFTER, HeaderValue::from(RETRY_AFTER_SECS)),
-            FleetError::NotFound { .. } | FleetError::JobNotFound { .. } => {
-                Problem::not_found(e.to_string())
-            }
-            FleetError::Conflict { .. } => Problem::new(
-                types::SNAPSHOT_CONFLICT,
-                "Snapshot conflict",
-                StatusCode::CONFLICT,
-                e.to_string(),
-            ),
+            FleetError::Store(inner) => Problem::from(inner),
+            FleetError::JobNotFound { .. } => Problem::not_found(e.to_string()),
             FleetError::Snapshot(inner) => Problem::from(inner),
             FleetError::JobFinished { .. } => Problem::new(
                 types::JOB_FINISHED,
@@ -110,4 +103,43 @@ pub async fn get(fleet: &Fleet, id: &str) -> Result<Response, Problem> {
 pub async fn cancel(fleet: &Fleet, id: &str) -> Result<Response, Problem> {
     let record = fleet.cancel(id).await?;
     Ok((StatusCode::ACCEPTED, axum::Json(record)).into_response())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::snapshot::store::StoreError;
+
+    /// The PostgreSQL store refuses a missing or conflicting snapshot as the directory store does:
+    /// the same status, type and words.
+    #[test]
+    fn the_fleet_store_refuses_as_the_directory_store_does() {
+        let conflict = || StoreError::Conflict {
+            id: "default".into(),
+            existing: "sha256:aa".into(),
+            incoming: "sha256:bb".into(),
+        };
+        let cases = [
+            (
+                FleetError::not_found("nope"),
+                StoreError::NotFound { id: "nope".into() },
+                StatusCode::NOT_FOUND,
+            ),
+            (
+                FleetError::Store(conflict()),
+                conflict(),
+                StatusCode::CONFLICT,
+            ),
+        ];
+        for (fleet, store, status) in cases {
+            let (fleet, store) = (Problem::from(fleet), Problem::from(store));
+            assert_eq!(fleet.status, status);
+            assert_eq!(
+                (fleet.kind, fleet.title, fleet.status, &fleet.detail),
+                (store.kind, store.title, store.status, &store.detail)
+            );
+        }
+        let detail = Problem::from(FleetError::not_found("nope")).detail;
+        assert!(detail.contains("no snapshot with id `nope`"), "{detail}");
+    }
 }
