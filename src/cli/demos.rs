@@ -16,6 +16,7 @@ use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
 use serde_json::json;
 
+use super::ChainArgs;
 use crate::database::StructureSpec;
 use crate::demos::filter::DEFAULT_CUTOFF_HZ;
 use crate::demos::trial_ik::{DEFAULT_ACCELERATION_WEIGHT, TrialIkConfig};
@@ -24,7 +25,6 @@ use crate::demos::{
     Retargeter, build_database, demonstrations, glitches, imported_database, plot_retargeted,
     read_joint_file, retarget_trial, roughness, select_typical,
 };
-use crate::robot::{DEFAULT_BASE_LINK, DEFAULT_TIP_LINK, RobotModel};
 use crate::snapshot::Snapshot;
 
 /// How the human reaches are smoothed during retargeting (shared by `import`, `show` and `plot`).
@@ -84,31 +84,6 @@ pub enum DemosCommand {
     Plot(PlotArgs),
 }
 
-/// The robot to retarget to.
-#[derive(Debug, Args)]
-pub struct RobotArgs {
-    /// URDF of the robot (default: the bundled default robot, `robots/mahru_like_arm.urdf`).
-    #[arg(long)]
-    pub urdf: Option<PathBuf>,
-    /// Base link of the chain.
-    #[arg(long, default_value = DEFAULT_BASE_LINK)]
-    pub base: String,
-    /// Tip link of the chain (the fingertip).
-    #[arg(long, default_value = DEFAULT_TIP_LINK)]
-    pub tip: String,
-}
-
-impl RobotArgs {
-    fn load(&self) -> Result<RobotModel> {
-        match &self.urdf {
-            Some(path) => RobotModel::from_urdf_file(path, &self.base, &self.tip)
-                .with_context(|| format!("loading the robot from {}", path.display())),
-            None => RobotModel::from_urdf_str(crate::robot::DEFAULT_URDF, &self.base, &self.tip)
-                .context("building the default robot"),
-        }
-    }
-}
-
 /// Arguments of `demos import`.
 #[derive(Debug, Args)]
 pub struct ImportArgs {
@@ -142,7 +117,7 @@ pub struct ImportArgs {
     pub smoothing: SmoothingArgs,
     /// The robot.
     #[command(flatten)]
-    pub robot: RobotArgs,
+    pub robot: ChainArgs,
 }
 
 /// Arguments of `demos show`.
@@ -159,7 +134,7 @@ pub struct ShowArgs {
     pub smoothing: SmoothingArgs,
     /// The robot.
     #[command(flatten)]
-    pub robot: RobotArgs,
+    pub robot: ChainArgs,
 }
 
 /// Arguments of `demos plot`.
@@ -179,7 +154,7 @@ pub struct PlotArgs {
     pub smoothing: SmoothingArgs,
     /// The robot.
     #[command(flatten)]
-    pub robot: RobotArgs,
+    pub robot: ChainArgs,
 }
 
 /// Runs `evomotion demos ...`.

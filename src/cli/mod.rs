@@ -89,3 +89,36 @@ pub fn emit(text: &str, newline: bool) -> anyhow::Result<()> {
         other => Ok(other?),
     }
 }
+
+/// A kinematic chain of a robot: `--urdf` (the bundled default robot when absent), `--base` and
+/// `--tip`; the arguments of `robot info` and of the `demos` commands that retarget.
+#[derive(Debug, clap::Args)]
+pub struct ChainArgs {
+    /// URDF of the robot [default: the bundled robots/mahru_like_arm.urdf].
+    #[arg(long)]
+    pub urdf: Option<std::path::PathBuf>,
+    /// Base link of the chain.
+    #[arg(long, default_value = crate::robot::DEFAULT_BASE_LINK)]
+    pub base: String,
+    /// Tip link of the chain (the fingertip).
+    #[arg(long, default_value = crate::robot::DEFAULT_TIP_LINK)]
+    pub tip: String,
+}
+
+impl ChainArgs {
+    /// The chain's model.
+    ///
+    /// # Errors
+    /// The URDF cannot be read or parsed, or has no such chain (the message names the file and
+    /// both links).
+    pub fn load(&self) -> anyhow::Result<crate::robot::RobotModel> {
+        use anyhow::Context as _;
+        let (base, tip) = (&self.base, &self.tip);
+        match &self.urdf {
+            Some(path) => crate::robot::RobotModel::from_urdf_file(path, base, tip)
+                .with_context(|| format!("loading chain {base} -> {tip} from {}", path.display())),
+            None => crate::robot::RobotModel::from_urdf_str(crate::robot::DEFAULT_URDF, base, tip)
+                .with_context(|| format!("loading chain {base} -> {tip} of the default robot")),
+        }
+    }
+}

@@ -1,8 +1,6 @@
 //! `evomotion robot fk|id|info`: forward kinematics, inverse dynamics and model facts as JSON.
 
-use crate::robot::{
-    DEFAULT_BASE_LINK, DEFAULT_TIP_LINK, DEFAULT_URDF, RobotModel, rnea, tip_position,
-};
+use crate::robot::{RobotModel, rnea, tip_position};
 use anyhow::{Context, bail};
 use clap::{Args, Subcommand};
 use serde::{Deserialize, Serialize};
@@ -26,7 +24,7 @@ pub enum RobotCommand {
     /// 9.81 m/s² along −z of the base link: prints `{"joint_names":[..],"torques":[[..],..]}`.
     Id(EvalArgs),
     /// Joints, kinds, limits and masses of a chain as JSON (unlimited values print as null).
-    Info(InfoArgs),
+    Info(super::ChainArgs),
 }
 
 /// Arguments of `robot fk` and `robot id`.
@@ -44,20 +42,6 @@ pub struct EvalArgs {
     /// JSON file {"states":[{"q":[..],"qd":[..],"qdd":[..]},..]} (fk needs only q).
     #[arg(long)]
     pub input: PathBuf,
-}
-
-/// Arguments of `robot info`.
-#[derive(Debug, Args)]
-pub struct InfoArgs {
-    /// URDF file [default: the bundled robots/mahru_like_arm.urdf].
-    #[arg(long)]
-    pub urdf: Option<PathBuf>,
-    /// Base link of the chain.
-    #[arg(long, default_value = DEFAULT_BASE_LINK)]
-    pub base: String,
-    /// Tip link of the chain.
-    #[arg(long, default_value = DEFAULT_TIP_LINK)]
-    pub tip: String,
 }
 
 #[derive(Debug, Deserialize)]
@@ -165,16 +149,7 @@ pub fn run(args: RobotArgs) -> anyhow::Result<()> {
                 torques,
             })?
         }
-        RobotCommand::Info(a) => {
-            let model =
-                match &a.urdf {
-                    Some(path) => load(path, &a.base, &a.tip)?,
-                    None => RobotModel::from_urdf_str(DEFAULT_URDF, &a.base, &a.tip).with_context(
-                        || format!("loading chain {} -> {} of the default robot", a.base, a.tip),
-                    )?,
-                };
-            info_json(&model)?
-        }
+        RobotCommand::Info(a) => info_json(&a.load()?)?,
     };
     super::emit(&out.to_string(), true)?;
     Ok(())
