@@ -733,31 +733,34 @@ fn quality_cli_writes_cases_and_reads_a_peer_back() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("NAME=FILE"));
 }
 
+/// The leave-one-subject-out report of the shipped `db_snapshots/{name}.json` in its own
+/// structure, with or without `optimize`.
+fn shipped_loso(name: &str, optimize: bool) -> evomotion::quality::LosoReport {
+    use evomotion::quality::{LosoOptions, leave_one_subject_out_with};
+
+    let path = format!("db_snapshots/{name}.json");
+    let snapshot = evomotion::snapshot::Snapshot::load(std::path::Path::new(&path))
+        .unwrap_or_else(|e| panic!("shipped snapshot {path}: {e}"));
+    let spec = *snapshot.database().spec();
+    leave_one_subject_out_with(
+        snapshot.model(),
+        snapshot.database(),
+        name,
+        with_structure(spec),
+        LosoOptions {
+            optimize,
+            ..LosoOptions::default()
+        },
+    )
+    .expect("loso runs")
+}
+
 /// `LosoOptions::optimize` answers every held-out reach as `/generate` with `optimize: true` does:
 /// each case says whether the optimiser's motion was kept, a kept one never costs more than the
 /// synthesis of the same reach, and a refused one is the synthesis itself.
 #[test]
 fn loso_with_optimize_records_each_optimised_answer_and_never_costs_more() {
-    use evomotion::quality::{LosoOptions, leave_one_subject_out_with};
-
-    let snapshot =
-        evomotion::snapshot::Snapshot::load(std::path::Path::new("db_snapshots/human.json"))
-            .expect("shipped human snapshot");
-    let spec = *snapshot.database().spec();
-    let run = |optimize: bool| {
-        leave_one_subject_out_with(
-            snapshot.model(),
-            snapshot.database(),
-            "human",
-            with_structure(spec),
-            LosoOptions {
-                optimize,
-                ..LosoOptions::default()
-            },
-        )
-        .expect("loso runs")
-    };
-    let (plain, optimized) = (run(false), run(true));
+    let (plain, optimized) = (shipped_loso("human", false), shipped_loso("human", true));
     assert_eq!(plain.cases.len(), optimized.cases.len());
     assert!(plain.cases.iter().all(|c| c.optimized.is_none()));
     let mut kept = 0;
@@ -802,23 +805,8 @@ fn loso_with_optimize_records_each_optimised_answer_and_never_costs_more() {
 #[test]
 fn loso_optimize_on_the_shipped_default_answers_every_reach_retrying_with_more_smoothing() {
     use evomotion::evolve::REQUEST_JERK_PENALTIES;
-    use evomotion::quality::{LosoOptions, leave_one_subject_out_with};
 
-    let snapshot =
-        evomotion::snapshot::Snapshot::load(std::path::Path::new("db_snapshots/default.json"))
-            .expect("shipped default snapshot");
-    let spec = *snapshot.database().spec();
-    let report = leave_one_subject_out_with(
-        snapshot.model(),
-        snapshot.database(),
-        "default",
-        with_structure(spec),
-        LosoOptions {
-            optimize: true,
-            ..LosoOptions::default()
-        },
-    )
-    .expect("loso runs");
+    let report = shipped_loso("default", true);
     assert_eq!(report.cases.len(), 36);
     let mut retried = 0;
     for case in &report.cases {
