@@ -25,6 +25,7 @@ use crate::demos::{
     Retargeter, build_database, demonstrations, glitches, imported_database, plot_retargeted,
     read_joint_file, retarget_trial, roughness, select_typical,
 };
+use crate::robot::RobotProfile;
 use crate::snapshot::Snapshot;
 
 /// How the human reaches are smoothed during retargeting (shared by `import`, `show` and `plot`).
@@ -43,8 +44,8 @@ pub struct SmoothingArgs {
 }
 
 impl SmoothingArgs {
-    /// The retargeting configuration these flags give.
-    fn config(&self) -> Result<RetargetConfig> {
+    /// The retargeting configuration these flags give for the robot's profile.
+    fn config(&self, profile: &RobotProfile) -> Result<RetargetConfig> {
         for (flag, value) in [
             ("--cutoff-hz", self.cutoff_hz),
             ("--acceleration-weight", self.acceleration_weight),
@@ -60,7 +61,7 @@ impl SmoothingArgs {
                 ..TrialIkConfig::default()
             }),
             velocity_limited: !self.no_velocity_limit,
-            ..RetargetConfig::default()
+            ..RetargetConfig::for_profile(profile)
         })
     }
 }
@@ -183,7 +184,8 @@ fn import(a: &ImportArgs) -> Result<()> {
         .structure
         .parse()
         .with_context(|| format!("--structure {}", a.structure))?;
-    let model = a.robot.load()?;
+    let profile = a.robot.profile()?;
+    let model = profile.model.clone();
     let (database, id, description, report) = match &a.joints {
         Some(file) => {
             let trajectories = read_joint_file(file, &model)
@@ -210,9 +212,13 @@ fn import(a: &ImportArgs) -> Result<()> {
         }
         None => {
             let data = load_data(&a.data)?;
-            let mut retargeter = Retargeter::new(&model, a.smoothing.config()?)
+            let mut retargeter = Retargeter::new(&model, a.smoothing.config(&profile)?)
                 .context("setting up retargeting for this robot")?;
             let mut demos = demonstrations(&data, &mut retargeter).context("retargeting")?;
+            // a reach whose target the robot cannot reach is no primitive: skipped, counted, named
+            let (reached, unreachable): (Vec<Demonstration>, Vec<Demonstration>) =
+                demos.into_iter().partition(|d| d.reachable);
+            demos = reached;
             let known: std::collections::BTreeSet<String> =
                 demos.iter().map(|d| d.subject.clone()).collect();
             if let Some(unknown) = a
@@ -232,7 +238,19 @@ fn import(a: &ImportArgs) -> Result<()> {
                     && !a.exclude_subjects.contains(&d.subject)
             });
             if demos.is_empty() {
-                anyhow::bail!("--exclude-subjects leaves no trials to import");
+                anyhow::bail!(
+                    "no trials to import: {} of the chosen subjects' trials are beyond the \
+                     robot's reach ({}) and --subjects/--exclude-subjects leave none of the rest; \
+                     move or scale the people's reaches with the profile's [placement] \
+                     (`evomotion robot init` proposes one)",
+                    unreachable.len(),
+                    unreachable
+                        .iter()
+                        .take(5)
+                        .map(|d| d.trial.as_str())
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                );
             }
             let chosen: Vec<&Demonstration> = if a.all_trials {
                 demos.iter().collect()
@@ -243,7 +261,15 @@ fn import(a: &ImportArgs) -> Result<()> {
                 build_database(&model, &chosen, structure).context("building the database")?;
             let report = json!({
                 "source": a.data.display().to_string(),
-                "retargeted_trials": demos.len(),
+                "robot": profile.path.display().to_string(),
+                "retargeted_trials": demos.len() + unreachable.len(),
+                "skipped_unreachable": {
+                    "count": unreachable.len(),
+                    "trials": unreachable.iter().map(|d| json!({
+                        "trial": d.trial,
+                        "final_fingertip_mm": d.residuals.final_fingertip_mm,
+                    })).collect::<Vec<_>>(),
+                },
                 "selected": chosen.iter().map(|d| d.trial.as_str()).collect::<Vec<_>>(),
                 "glitches_passed_over": glitches(&demos)
                     .iter()
@@ -280,8 +306,8 @@ fn import(a: &ImportArgs) -> Result<()> {
         None,
         description,
         model.urdf().to_string(),
-        &a.robot.base,
-        &a.robot.tip,
+        model.base_link(),
+        model.tip_link(),
         database,
         None,
     )
@@ -304,9 +330,10 @@ fn import(a: &ImportArgs) -> Result<()> {
 }
 
 fn show(a: &ShowArgs) -> Result<()> {
-    let model = a.robot.load()?;
+    let profile = a.robot.profile()?;
+    let model = profile.model.clone();
     let data = load_data(&a.data)?;
-    let mut retargeter = Retargeter::new(&model, a.smoothing.config()?)
+    let mut retargeter = Retargeter::new(&model, a.smoothing.config(&profile)?)
         .context("setting up retargeting for this robot")?;
     let out = match &a.trial {
         Some(name) => {
@@ -348,7 +375,8 @@ fn show(a: &ShowArgs) -> Result<()> {
 }
 
 fn plot(a: &PlotArgs) -> Result<()> {
-    let model = a.robot.load()?;
+    let profile = a.robot.profile()?;
+    let model = profile.model.clone();
     let data = load_data(&a.data)?;
     let trial = data.trial(&a.trial)?.clone();
     if trial.arm != Arm::Right {
@@ -357,7 +385,7 @@ fn plot(a: &PlotArgs) -> Result<()> {
             trial.name
         );
     }
-    let mut retargeter = Retargeter::new(&model, a.smoothing.config()?)
+    let mut retargeter = Retargeter::new(&model, a.smoothing.config(&profile)?)
         .context("setting up retargeting for this robot")?;
     let (r, d) = retarget_trial(&data, &trial, &mut retargeter)
         .with_context(|| format!("retargeting {}", trial.name))?;

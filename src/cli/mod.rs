@@ -11,6 +11,7 @@ pub mod demos;
 pub mod evolve;
 pub mod report;
 pub mod robot;
+mod robot_init;
 pub mod serve;
 pub mod snapshot;
 pub mod structure;
@@ -90,30 +91,112 @@ pub fn emit(text: &str, newline: bool) -> anyhow::Result<()> {
     }
 }
 
-/// A kinematic chain of a robot: `--urdf` (the bundled default robot when absent), `--base` and
-/// `--tip`; the arguments of `robot info` and of the `demos` commands that retarget.
+/// A robot: `--robot PROFILE` (a `robots/NAME.toml`), or a chain named by `--urdf`, `--base` and
+/// `--tip` (the bundled default robot when none is given); the arguments of every command that
+/// takes a robot.
 #[derive(Debug, clap::Args)]
 pub struct ChainArgs {
-    /// URDF of the robot [default: the bundled robots/mahru_like_arm.urdf].
+    /// Robot profile, e.g. robots/panda.toml (`evomotion robot init` writes one) [default: the
+    /// bundled robots/mahru_like_arm.toml].
+    #[arg(long, value_name = "PROFILE", conflicts_with_all = ["urdf", "base", "tip"])]
+    pub robot: Option<std::path::PathBuf>,
+    /// URDF of the robot, without a profile [default: the bundled robots/mahru_like_arm.urdf].
     #[arg(long)]
     pub urdf: Option<std::path::PathBuf>,
-    /// Base link of the chain.
-    #[arg(long, default_value = crate::robot::DEFAULT_BASE_LINK)]
-    pub base: String,
-    /// Tip link of the chain (the fingertip).
-    #[arg(long, default_value = crate::robot::DEFAULT_TIP_LINK)]
-    pub tip: String,
+    /// Base link of the chain, without a profile [default: the default profile's].
+    #[arg(long)]
+    pub base: Option<String>,
+    /// Tip link of the chain (the fingertip), without a profile [default: the default profile's].
+    #[arg(long)]
+    pub tip: Option<String>,
 }
 
 impl ChainArgs {
-    /// The chain's model.
+    /// The robot's profile: `--robot`'s, the default robot's, or for `--urdf/--base/--tip` the
+    /// default profile's arm links, held joints and weights on that chain (which must then have
+    /// those links; otherwise the message says to write a profile with `evomotion robot init`).
+    ///
+    /// # Errors
+    /// An unreadable or refused profile or chain (the message names the file and the field).
+    pub fn profile(&self) -> anyhow::Result<crate::robot::RobotProfile> {
+        use crate::robot::RobotProfile;
+        use anyhow::Context as _;
+        if let Some(path) = &self.robot {
+            return Ok(RobotProfile::load(path)?);
+        }
+        let default = RobotProfile::default_robot();
+        if self.urdf.is_none() && self.base.is_none() && self.tip.is_none() {
+            return Ok(default);
+        }
+        let model = self.load()?;
+        let urdf_path = self
+            .urdf
+            .clone()
+            .unwrap_or_else(|| default.urdf_path.clone());
+        let on_chain = |link: &str| model.chain_links().contains(&link);
+        let arm = &default.arm;
+        if ![&arm.shoulder, &arm.elbow, &arm.wrist]
+            .iter()
+            .all(|l| on_chain(l))
+        {
+            anyhow::bail!(
+                "the chain {} -> {} of {} has no links named as the default robot's arm \
+                 (shoulder {:?}, elbow {:?}, wrist {:?}): describe the robot with a profile, \
+                 `evomotion robot init --urdf {} --base {} --tip {} --out robots/NAME.toml`, then \
+                 pass --robot robots/NAME.toml",
+                model.base_link(),
+                model.tip_link(),
+                urdf_path.display(),
+                arm.shoulder,
+                arm.elbow,
+                arm.wrist,
+                urdf_path.display(),
+                model.base_link(),
+                model.tip_link(),
+            );
+        }
+        let names = model.joint_names().to_vec();
+        let keep = |list: &[(String, f64)]| -> Vec<(String, f64)> {
+            list.iter()
+                .filter(|(j, _)| names.contains(j))
+                .cloned()
+                .collect()
+        };
+        let rest: Vec<(String, f64)> = default
+            .model
+            .joint_names()
+            .iter()
+            .cloned()
+            .zip(default.rest.iter().copied())
+            .collect();
+        crate::robot::profile::profile_from_parts(
+            urdf_path.clone(),
+            urdf_path,
+            model,
+            &arm.shoulder,
+            &arm.elbow,
+            &arm.wrist,
+            &keep(&default.hold),
+            &keep(&rest),
+            default.tracking,
+            default.placement,
+        )
+        .context("using the default robot's arm links on this chain")
+    }
+
+    /// The chain's model (`--robot`'s chain, or `--urdf/--base/--tip`).
     ///
     /// # Errors
     /// The URDF cannot be read or parsed, or has no such chain (the message names the file and
     /// both links).
     pub fn load(&self) -> anyhow::Result<crate::robot::RobotModel> {
         use anyhow::Context as _;
-        let (base, tip) = (&self.base, &self.tip);
+        if self.robot.is_some() {
+            return Ok(self.profile()?.model);
+        }
+        let default = crate::robot::RobotProfile::default_robot();
+        let base = self.base.as_deref().unwrap_or(default.base());
+        let tip = self.tip.as_deref().unwrap_or(default.tip());
         match &self.urdf {
             Some(path) => crate::robot::RobotModel::from_urdf_file(path, base, tip)
                 .with_context(|| format!("loading chain {base} -> {tip} from {}", path.display())),
@@ -121,4 +204,40 @@ impl ChainArgs {
                 .with_context(|| format!("loading chain {base} -> {tip} of the default robot")),
         }
     }
+}
+
+/// Refuses a snapshot whose robot is not the profile's chain (the same URDF text, base and tip):
+/// `--robot` on a command that reads its robot from a snapshot checks that they agree.
+///
+/// # Errors
+/// The two robots differ; the message names both.
+pub fn check_snapshot_robot(
+    profile: &crate::robot::RobotProfile,
+    model: &crate::robot::RobotModel,
+    snapshot: &std::path::Path,
+) -> anyhow::Result<()> {
+    let same = profile.model.urdf() == model.urdf()
+        && profile.base() == model.base_link()
+        && profile.tip() == model.tip_link();
+    if !same {
+        anyhow::bail!(
+            "the snapshot {} is for the robot {:?} ({} -> {}), not for the profile {} ({:?}, {} -> \
+             {}{}): build its database with `evomotion demos import --robot {}`",
+            snapshot.display(),
+            model.robot_name(),
+            model.base_link(),
+            model.tip_link(),
+            profile.path.display(),
+            profile.model.robot_name(),
+            profile.base(),
+            profile.tip(),
+            if profile.model.urdf() == model.urdf() {
+                ""
+            } else {
+                ", another URDF"
+            },
+            profile.path.display(),
+        );
+    }
+    Ok(())
 }

@@ -52,6 +52,9 @@ pub struct HoldoutArgs {
     /// Print the summary as a Markdown table instead of the full JSON report.
     #[arg(long)]
     pub markdown: bool,
+    /// The robot profile the snapshot must be for (refused when its robot is another).
+    #[arg(long, value_name = "PROFILE")]
+    pub robot: Option<PathBuf>,
     /// Case export and peers.
     #[command(flatten)]
     pub peers: PeerArgs,
@@ -72,6 +75,9 @@ pub struct LosoArgs {
     /// Print the summary as a Markdown table instead of the full JSON report.
     #[arg(long)]
     pub markdown: bool,
+    /// The robot profile the snapshot must be for (refused when its robot is another).
+    #[arg(long, value_name = "PROFILE")]
+    pub robot: Option<PathBuf>,
     /// Case export and peers.
     #[command(flatten)]
     pub peers: PeerArgs,
@@ -157,6 +163,7 @@ pub fn run(args: QualityArgs) -> anyhow::Result<()> {
 fn holdout(args: HoldoutArgs) -> anyhow::Result<()> {
     let snapshot = Snapshot::load(&args.snapshot)
         .with_context(|| format!("loading the snapshot {}", args.snapshot.display()))?;
+    check_robot(args.robot.as_deref(), &snapshot, &args.snapshot)?;
     let reaches = Snapshot::load(&args.reaches)
         .with_context(|| format!("loading the reaches {}", args.reaches.display()))?;
     if reaches.model().joint_names() != snapshot.model().joint_names() {
@@ -192,6 +199,19 @@ fn holdout(args: HoldoutArgs) -> anyhow::Result<()> {
     print_report(&report, args.markdown)
 }
 
+/// With `--robot`, refuses a snapshot whose robot is not the profile's.
+pub(crate) fn check_robot(
+    profile: Option<&std::path::Path>,
+    snapshot: &Snapshot,
+    path: &std::path::Path,
+) -> anyhow::Result<()> {
+    if let Some(profile) = profile {
+        let profile = crate::robot::RobotProfile::load(profile)?;
+        super::check_snapshot_robot(&profile, snapshot.model(), path)?;
+    }
+    Ok(())
+}
+
 fn print_report(report: &LosoReport, markdown: bool) -> anyhow::Result<()> {
     if markdown {
         super::emit(&report.markdown().to_string(), false)?;
@@ -209,6 +229,7 @@ fn print_report(report: &LosoReport, markdown: bool) -> anyhow::Result<()> {
 fn loso(args: LosoArgs) -> anyhow::Result<()> {
     let snapshot = Snapshot::load(&args.snapshot)
         .with_context(|| format!("loading the snapshot {}", args.snapshot.display()))?;
+    check_robot(args.robot.as_deref(), &snapshot, &args.snapshot)?;
     let spec: StructureSpec = match &args.structure {
         Some(text) => text
             .parse()

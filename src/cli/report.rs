@@ -43,6 +43,9 @@ pub struct ReportArgs {
     /// Leave the band sweep out (the trade-off then has no curve).
     #[arg(long)]
     pub no_sweep: bool,
+    /// The robot profile every snapshot must be for (refused when one's robot is another).
+    #[arg(long, value_name = "PROFILE")]
+    pub robot: Option<PathBuf>,
 }
 
 fn parse_band(text: &str) -> Result<Option<f64>, String> {
@@ -73,6 +76,16 @@ pub fn run(args: ReportArgs) -> anyhow::Result<()> {
     } else {
         None
     };
+    for (snapshot, path) in [
+        (Some(&general), &args.general),
+        (Some(&type1), &args.type1),
+        (Some(&type2), &args.type2),
+        (human.as_ref(), &args.human),
+    ] {
+        if let Some(snapshot) = snapshot {
+            super::quality::check_robot(args.robot.as_deref(), snapshot, path)?;
+        }
+    }
     let mut peers = Vec::with_capacity(args.peer.len());
     for (name, path) in &args.peer {
         let text = std::fs::read_to_string(path)

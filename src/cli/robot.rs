@@ -25,20 +25,84 @@ pub enum RobotCommand {
     Id(EvalArgs),
     /// Joints, kinds, limits and masses of a chain as JSON (unlimited values print as null).
     Info(super::ChainArgs),
+    /// Write a robot profile (robots/NAME.toml) for a URDF chain: the links that play the human
+    /// shoulder, elbow and wrist (proposed from the chain's geometry unless given), the held joints,
+    /// the rest posture, tracking weights the chain can follow and a placement of the people's
+    /// reaches that the robot reaches; prints what it chose and why.
+    Init(InitArgs),
+}
+
+/// Arguments of `robot init`.
+#[derive(Debug, Args)]
+pub struct InitArgs {
+    /// URDF file.
+    #[arg(long)]
+    pub urdf: PathBuf,
+    /// Base link of the chain.
+    #[arg(long)]
+    pub base: String,
+    /// Tip link of the chain: it plays the human fingertip.
+    #[arg(long)]
+    pub tip: String,
+    /// The link whose origin plays the human shoulder [default: proposed].
+    #[arg(long)]
+    pub shoulder: Option<String>,
+    /// The link whose origin plays the human elbow [default: proposed].
+    #[arg(long)]
+    pub elbow: Option<String>,
+    /// The link whose origin plays the human wrist [default: proposed].
+    #[arg(long)]
+    pub wrist: Option<String>,
+    /// A joint held while retargeting, JOINT=VALUE (rad or m); repeat for several.
+    #[arg(long, value_name = "JOINT=VALUE", value_parser = parse_joint_value)]
+    pub hold: Vec<(String, f64)>,
+    /// A joint of the rest posture, JOINT=VALUE (rad or m); joints not named rest at 0 (clamped into
+    /// their limits); repeat for several.
+    #[arg(long, value_name = "JOINT=VALUE", value_parser = parse_joint_value)]
+    pub rest: Vec<(String, f64)>,
+    /// Folder of the human data whose reaches the placement is proposed for.
+    #[arg(long, default_value = crate::demos::DEFAULT_DATA_DIR)]
+    pub data: PathBuf,
+    /// How many of the people's trials (spread over the data) are retargeted to choose the tracking
+    /// weights.
+    #[arg(long, default_value_t = 12)]
+    pub weight_trials: usize,
+    /// Profile to write (atomically).
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+fn parse_joint_value(text: &str) -> Result<(String, f64), String> {
+    let (name, value) = text
+        .split_once('=')
+        .ok_or_else(|| format!("expected JOINT=VALUE, got {text:?}"))?;
+    let value: f64 = value
+        .trim()
+        .parse()
+        .map_err(|_| format!("{text:?}: {value:?} is not a number"))?;
+    if name.trim().is_empty() || !value.is_finite() {
+        return Err(format!(
+            "expected JOINT=VALUE with a finite value, got {text:?}"
+        ));
+    }
+    Ok((name.trim().to_string(), value))
 }
 
 /// Arguments of `robot fk` and `robot id`.
 #[derive(Debug, Args)]
 pub struct EvalArgs {
+    /// Robot profile (robots/NAME.toml), instead of --urdf, --base and --tip.
+    #[arg(long, value_name = "PROFILE", conflicts_with_all = ["urdf", "base", "tip"])]
+    pub robot: Option<PathBuf>,
     /// URDF file.
-    #[arg(long)]
-    pub urdf: PathBuf,
+    #[arg(long, required_unless_present = "robot")]
+    pub urdf: Option<PathBuf>,
     /// Base link of the chain (fixed).
-    #[arg(long)]
-    pub base: String,
+    #[arg(long, required_unless_present = "robot")]
+    pub base: Option<String>,
     /// Tip link of the chain (a descendant of the base).
-    #[arg(long)]
-    pub tip: String,
+    #[arg(long, required_unless_present = "robot")]
+    pub tip: Option<String>,
     /// JSON file {"states":[{"q":[..],"qd":[..],"qdd":[..]},..]} (fk needs only q).
     #[arg(long)]
     pub input: PathBuf,
@@ -98,9 +162,16 @@ struct InfoOutput<'a> {
     frames: Vec<&'a str>,
 }
 
-fn load(urdf: &std::path::Path, base: &str, tip: &str) -> anyhow::Result<RobotModel> {
-    RobotModel::from_urdf_file(urdf, base, tip)
-        .with_context(|| format!("loading chain {base} -> {tip} from {}", urdf.display()))
+impl EvalArgs {
+    fn load(&self) -> anyhow::Result<RobotModel> {
+        super::ChainArgs {
+            robot: self.robot.clone(),
+            urdf: self.urdf.clone(),
+            base: self.base.clone(),
+            tip: self.tip.clone(),
+        }
+        .load()
+    }
 }
 
 fn read_states(path: &std::path::Path) -> anyhow::Result<Vec<State>> {
@@ -119,7 +190,7 @@ fn read_states(path: &std::path::Path) -> anyhow::Result<Vec<State>> {
 pub fn run(args: RobotArgs) -> anyhow::Result<()> {
     let out = match args.command {
         RobotCommand::Fk(a) => {
-            let model = load(&a.urdf, &a.base, &a.tip)?;
+            let model = a.load()?;
             let mut data = model.make_data();
             let mut tip_positions = Vec::new();
             for (k, s) in read_states(&a.input)?.iter().enumerate() {
@@ -133,7 +204,7 @@ pub fn run(args: RobotArgs) -> anyhow::Result<()> {
             })?
         }
         RobotCommand::Id(a) => {
-            let model = load(&a.urdf, &a.base, &a.tip)?;
+            let model = a.load()?;
             let mut data = model.make_data();
             let mut torques = Vec::new();
             for (k, s) in read_states(&a.input)?.iter().enumerate() {
@@ -150,6 +221,7 @@ pub fn run(args: RobotArgs) -> anyhow::Result<()> {
             })?
         }
         RobotCommand::Info(a) => info_json(&a.load()?)?,
+        RobotCommand::Init(a) => super::robot_init::run(&a)?,
     };
     super::emit(&out.to_string(), true)?;
     Ok(())

@@ -22,6 +22,7 @@ pub mod import;
 pub mod joints;
 pub mod mapping;
 pub mod plot;
+pub mod proposal;
 pub mod retarget;
 pub mod trial_ik;
 
@@ -228,6 +229,14 @@ pub enum DemosError {
     UnknownJoint {
         /// The joint asked for.
         joint: String,
+    },
+    /// The chain cannot play a human arm.
+    #[error("the chain cannot play a human arm: {reason} (its links, base to tip: {chain})")]
+    CannotMap {
+        /// Why.
+        reason: String,
+        /// The chain's links, base to tip.
+        chain: String,
     },
     /// A left-arm trial was given to the right-arm retargeting.
     #[error(

@@ -47,75 +47,29 @@ use super::dataset::{Arm, TrialFrames, TrialInfo};
 use super::filter::{DEFAULT_CUTOFF_HZ, ZeroPhaseLowpass};
 use super::mapping::ArmMapping;
 use super::trial_ik::{TrialIkConfig, TrialProblem};
+pub use crate::robot::{ArmLinks, Placement, TrackWeights};
 use crate::robot::{
-    FrameId, RobotData, RobotModel, forward_kinematics, frame_jacobian, frame_position,
+    FrameId, RobotData, RobotModel, RobotProfile, forward_kinematics, frame_jacobian,
+    frame_position,
 };
 
 /// A target is *reachable* when a fingertip-only IK of the robot (waist held, within joint limits)
 /// gets within this distance of it, m. See [`Retargeter::reachable`].
 pub const REACH_TOLERANCE: f64 = 1e-3;
 
-/// Links of the robot that correspond to the human's joint centres.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct ArmLinks {
-    /// The shoulder point (origin of this link), e.g. `r_shoulder_link1`.
-    pub shoulder: String,
-    /// The elbow point, e.g. `r_elbow_link`.
-    pub elbow: String,
-    /// The wrist point, e.g. `r_hand`.
-    pub wrist: String,
-    /// The fingertip, e.g. `r_fingertip`.
-    pub fingertip: String,
-}
-
-impl Default for ArmLinks {
-    /// The default robot's right arm.
-    fn default() -> Self {
-        ArmLinks {
-            shoulder: "r_shoulder_link1".into(),
-            elbow: "r_elbow_link".into(),
-            wrist: "r_hand".into(),
-            fingertip: "r_fingertip".into(),
-        }
-    }
-}
-
-/// Weights of the tracked points in the IK cost (dimensionless; they multiply position errors in m).
-///
-/// Defaults: fingertip 1, wrist 0.15, elbow 0.15. The scaled human segments do not match the robot's
-/// (the subjects' upper arm is 1.2 times their forearm, the robot's 1.07, so the scaled elbow sits
-/// 1–4 cm off the robot's reachable sphere; the scaled hand is 0–3 cm shorter). With squared weights
-/// 1 : 0.0225 such a conflict is taken up about 98 % by the elbow and wrist, so the fingertip stays
-/// within 2 mm of its path; the elbow and wrist terms still decide the three directions the
-/// fingertip leaves free (the swivel of the arm and the hand's direction), which is what makes the
-/// joint paths human.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct TrackWeights {
-    /// Fingertip weight.
-    pub fingertip: f64,
-    /// Wrist weight.
-    pub wrist: f64,
-    /// Elbow weight.
-    pub elbow: f64,
-}
-
-impl Default for TrackWeights {
-    fn default() -> Self {
-        TrackWeights {
-            fingertip: 1.0,
-            wrist: 0.15,
-            elbow: 0.15,
-        }
-    }
-}
-
 /// Settings of the retargeting IK.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RetargetConfig {
     /// The robot links that play shoulder, elbow, wrist and fingertip.
     pub links: ArmLinks,
-    /// Joints held at a fixed value, by name (default: `waist_yaw` at 0 rad).
+    /// Joints held at a fixed value, by name.
     pub held: Vec<(String, f64)>,
+    /// The rest posture, one value per joint: where the first frame's IK starts (a joint on its
+    /// limit moved 0.1 inside, [`start_posture`]) and where the robot's shoulder point and
+    /// shoulder–wrist length are measured.
+    pub rest: Vec<f64>,
+    /// Where the people's shoulder sits and the scale factor.
+    pub placement: Placement,
     /// Tracking weights.
     pub weights: TrackWeights,
     /// `μ`, the weight of the pull toward the previous frame's posture, m/rad (default 0.01; keep its
@@ -142,12 +96,16 @@ pub struct RetargetConfig {
     pub trial_ik: Option<TrialIkConfig>,
 }
 
-impl Default for RetargetConfig {
-    fn default() -> Self {
+impl RetargetConfig {
+    /// The default settings for a robot profile: its arm links, held joints, rest posture,
+    /// tracking weights and placement.
+    pub fn for_profile(profile: &RobotProfile) -> Self {
         RetargetConfig {
-            links: ArmLinks::default(),
-            held: vec![("waist_yaw".into(), 0.0)],
-            weights: TrackWeights::default(),
+            links: profile.arm.clone(),
+            held: profile.hold.clone(),
+            rest: profile.rest.clone(),
+            placement: profile.placement,
+            weights: profile.tracking,
             smoothing: 0.01,
             velocity_limited: true,
             max_iterations: 60,
@@ -222,15 +180,15 @@ impl Retargeted {
     }
 }
 
-/// The arm-hanging start posture: every joint at 0 (the default robot's arm hangs straight down,
-/// palm medial), clamped into its limits, and a joint whose limit is at 0 moved 0.1 rad inside (so
-/// that the straight elbow is not started on its stop). Held joints take their held value.
-pub fn start_posture(model: &RobotModel, held: &[(usize, f64)]) -> Vec<f64> {
+/// The IK's start posture: the rest posture clamped into the limits, and a joint on a limit moved
+/// 0.1 rad inside (so that, e.g., the default robot's straight elbow is not started on its stop).
+/// Held joints take their held value.
+pub fn start_posture(model: &RobotModel, rest: &[f64], held: &[(usize, f64)]) -> Vec<f64> {
     let lo = model.lower_limits();
     let hi = model.upper_limits();
     let mut q: Vec<f64> = (0..model.nv())
         .map(|j| {
-            let x = 0.0f64.clamp(lo[j], hi[j]);
+            let x = rest.get(j).copied().unwrap_or(0.0).clamp(lo[j], hi[j]);
             if x <= lo[j] {
                 (lo[j] + 0.1).min(0.5 * (lo[j] + hi[j]))
             } else if x >= hi[j] {
@@ -256,7 +214,7 @@ pub struct Retargeter<'m> {
     shoulder_frame: FrameId,
     /// Held joints as (index, value).
     held: Vec<(usize, f64)>,
-    /// Robot shoulder point and shoulder–wrist length at the zero posture.
+    /// Robot shoulder point (or the placement's) and shoulder–wrist length at the rest posture.
     shoulder_base: Vector3<f64>,
     shoulder_wrist: f64,
     // scratch
@@ -306,13 +264,23 @@ impl<'m> Retargeter<'m> {
             held.push((j, *value));
         }
         let nv = model.nv();
+        if config.rest.len() != nv {
+            return Err(DemosError::BadLength {
+                what: "rest posture (values per joint)",
+                value: config.rest.len() as f64,
+            });
+        }
         let mut data = model.make_data();
-        let zero = vec![0.0; nv];
-        forward_kinematics(model, &mut data, &zero)?;
-        let shoulder_base = frame_position(model, &data, shoulder_frame);
+        forward_kinematics(model, &mut data, &config.rest)?;
+        let shoulder_link = frame_position(model, &data, shoulder_frame);
         let elbow = frame_position(model, &data, tracked[0]);
         let wrist = frame_position(model, &data, tracked[1]);
-        let shoulder_wrist = (elbow - shoulder_base).norm() + (wrist - elbow).norm();
+        let shoulder_wrist =
+            config.placement.scale() * ((elbow - shoulder_link).norm() + (wrist - elbow).norm());
+        let shoulder_base = config
+            .placement
+            .shoulder
+            .map_or(shoulder_link, Vector3::from);
         if !(shoulder_wrist.is_finite() && shoulder_wrist > 0.0) {
             return Err(DemosError::BadLength {
                 what: "robot shoulder-wrist",
@@ -352,7 +320,8 @@ impl<'m> Retargeter<'m> {
         &self.config
     }
 
-    /// The robot's shoulder point at the zero posture, base frame, m.
+    /// Where the people's shoulder is placed, base frame, m: the robot's shoulder point at the rest
+    /// posture unless the profile places it.
     pub fn shoulder_base(&self) -> Vector3<f64> {
         self.shoulder_base
     }
@@ -362,7 +331,8 @@ impl<'m> Retargeter<'m> {
         self.shoulder_frame
     }
 
-    /// The robot's shoulder–wrist length (shoulder–elbow + elbow–wrist at the zero posture), m.
+    /// The robot's shoulder–wrist length (shoulder–elbow + elbow–wrist at the rest posture) times the
+    /// placement's scale, m: the length the people's arms are scaled to.
     pub fn shoulder_wrist(&self) -> f64 {
         self.shoulder_wrist
     }
@@ -429,7 +399,7 @@ impl<'m> Retargeter<'m> {
         let mut postures = DMatrix::zeros(n, nv);
         let mut robot = TrackedPaths::default();
         let mut iterations = Vec::with_capacity(n);
-        let mut previous = start_posture(self.model, &self.held);
+        let mut previous = start_posture(self.model, &self.config.rest, &self.held);
         for k in 0..n {
             let targets = [human.elbow[k], human.wrist[k], human.fingertip[k]];
             let (smoothing, limit, rate) = if k == 0 {
@@ -565,7 +535,7 @@ impl<'m> Retargeter<'m> {
         if d1 <= REACH_TOLERANCE {
             return Ok((true, d1));
         }
-        let start = start_posture(self.model, &self.held);
+        let start = start_posture(self.model, &self.config.rest, &self.held);
         let (_, d2) = self.reach_fingertip(target, &start)?;
         let d = d1.min(d2);
         Ok((d <= REACH_TOLERANCE, d))

@@ -28,6 +28,7 @@ pub mod data;
 pub mod dual;
 pub mod error;
 pub mod model;
+pub mod profile;
 pub mod spatial;
 mod urdf;
 
@@ -39,7 +40,8 @@ pub use algorithms::{
 pub use data::RobotData;
 pub use dual::{Dual, Real};
 pub use error::{RobotError, UrdfError};
-pub use model::{
-    DEFAULT_BASE_LINK, DEFAULT_TIP_LINK, DEFAULT_URDF, FrameId, GRAVITY, JointKind,
-    LIMIT_TOLERANCE, RobotModel,
+pub use model::{FrameId, GRAVITY, JointKind, LIMIT_TOLERANCE, RobotModel};
+pub use profile::{
+    ArmLinks, DEFAULT_PROFILE, DEFAULT_PROFILE_PATH, DEFAULT_URDF, Placement, ProfileError,
+    RobotProfile, TrackWeights,
 };

@@ -104,6 +104,9 @@ pub struct RobotModel {
     pub(crate) joint_names: Vec<String>,
     pub(crate) joint_kinds: Vec<JointKind>,
     pub(crate) body_names: Vec<String>,
+    /// The links of the path base → tip, base first, each with the number of movable joints above
+    /// it on the path (the base has 0, the child of the first movable joint 1, ...).
+    pub(crate) chain: Vec<(String, usize)>,
     pub(crate) lower: Vec<f64>,
     pub(crate) upper: Vec<f64>,
     pub(crate) velocity: Vec<f64>,
@@ -117,12 +120,6 @@ pub struct RobotModel {
     pub(crate) urdf: String,
 }
 
-/// The default robot's URDF text (`robots/mahru_like_arm.urdf`: waist yaw + 6-DOF right arm).
-pub const DEFAULT_URDF: &str = include_str!("../../robots/mahru_like_arm.urdf");
-/// Base link of the default robot's chain.
-pub const DEFAULT_BASE_LINK: &str = "base_link";
-/// Tip link of the default robot's chain.
-pub const DEFAULT_TIP_LINK: &str = "r_fingertip";
 /// Standard gravity used for every model (m/s²), along −z of the base link frame.
 pub const GRAVITY: f64 = 9.81;
 /// Round-off slack of every joint-limit check on stored or computed motions, rad or m (the one
@@ -132,8 +129,7 @@ pub const LIMIT_TOLERANCE: f64 = 1e-9;
 impl RobotModel {
     /// The default robot (`robots/mahru_like_arm.urdf`, `base_link` → `r_fingertip`, 7 joints).
     pub fn default_robot() -> RobotModel {
-        RobotModel::from_urdf_str(DEFAULT_URDF, DEFAULT_BASE_LINK, DEFAULT_TIP_LINK)
-            .expect("the bundled default URDF is valid")
+        super::RobotProfile::default_robot().model
     }
 
     /// Number of velocity coordinates (equals `nq`: each chain joint has one).
@@ -171,6 +167,21 @@ impl RobotModel {
     /// Name of the link each chain joint moves (its child link), base to tip.
     pub fn body_names(&self) -> &[String] {
         &self.body_names
+    }
+
+    /// The links on the path from the base to the tip, base first (fixed-joint links included; side
+    /// branches riding along as payload are not on it).
+    pub fn chain_links(&self) -> Vec<&str> {
+        self.chain.iter().map(|(l, _)| l.as_str()).collect()
+    }
+
+    /// How many movable joints lie on the path between the base and `link` (0 for the base or a link
+    /// off the path).
+    pub fn movable_joints_above(&self, link: &str) -> usize {
+        self.chain
+            .iter()
+            .find(|(l, _)| l == link)
+            .map_or(0, |&(_, n)| n)
     }
     /// Lower position limits (rad or m); `-inf` for continuous joints or absent limits.
     pub fn lower_limits(&self) -> &[f64] {

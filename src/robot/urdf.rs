@@ -211,8 +211,12 @@ fn build(
     let mut velocity = Vec::new();
     let mut effort = Vec::new();
     let mut axes = Vec::new();
+    let mut chain = vec![(base_link.to_string(), 0)];
     for &j in &path {
         let joint = &robot.joints[j];
+        let movable_above =
+            joint_names.len() + usize::from(!matches!(joint.joint_type, urdf_rs::JointType::Fixed));
+        chain.push((joint.child.link.clone(), movable_above));
         let kind = match joint.joint_type {
             urdf_rs::JointType::Revolute => JointKind::Revolute,
             urdf_rs::JointType::Continuous => JointKind::Continuous,
@@ -340,6 +344,7 @@ fn build(
         joint_names,
         joint_kinds,
         body_names,
+        chain,
         lower,
         upper,
         velocity,

@@ -31,7 +31,11 @@ fn all() -> &'static Vec<(Retargeted, Demonstration)> {
     static ALL: OnceLock<Vec<(Retargeted, Demonstration)>> = OnceLock::new();
     ALL.get_or_init(|| {
         let data = Dataset::load(Path::new(DATA)).expect("shipped data load");
-        let mut r = Retargeter::new(model(), RetargetConfig::default()).expect("retargeter");
+        let mut r = Retargeter::new(
+            model(),
+            RetargetConfig::for_profile(&evomotion::robot::RobotProfile::default_robot()),
+        )
+        .expect("retargeter");
         data.trials()
             .iter()
             .map(|t| retarget_trial(&data, t, &mut r).expect("trial retargets"))
@@ -247,13 +251,19 @@ fn one_typical_repetition_per_subject_and_task_gives_36_primitives() {
 /// μ²/(w²ℓ²) of a frame's motion in the directions only the elbow and wrist decide).
 #[test]
 fn consistent_targets_are_tracked_exactly() {
-    for (smoothing, bound) in [(0.0, 1e-6), (RetargetConfig::default().smoothing, 1e-3)] {
+    for (smoothing, bound) in [
+        (0.0, 1e-6),
+        (
+            RetargetConfig::for_profile(&evomotion::robot::RobotProfile::default_robot()).smoothing,
+            1e-3,
+        ),
+    ] {
         // the IK alone: no marker or joint filter (they smooth the targets on purpose)
         let config = RetargetConfig {
             smoothing,
             lowpass_hz: None,
             trial_ik: None,
-            ..RetargetConfig::default()
+            ..RetargetConfig::for_profile(&evomotion::robot::RobotProfile::default_robot())
         };
         let worst = track_consistent_targets(config);
         assert!(
@@ -321,10 +331,14 @@ fn track_consistent_targets(config: RetargetConfig) -> f64 {
 #[test]
 fn a_target_beyond_reach_gets_the_closest_posture() {
     let m = model();
-    let mut r = Retargeter::new(m, RetargetConfig::default()).expect("retargeter");
+    let mut r = Retargeter::new(
+        m,
+        RetargetConfig::for_profile(&evomotion::robot::RobotProfile::default_robot()),
+    )
+    .expect("retargeter");
     let shoulder = r.shoulder_base();
     let target = shoulder + Vector3::new(2.0, 0.0, 0.0);
-    let start = evomotion::demos::start_posture(m, r.held());
+    let start = evomotion::demos::start_posture(m, &r.config().rest, r.held());
     let (q, miss) = r.reach_fingertip(&target, &start).expect("solve");
     // arm reach: shoulder to fingertip with every joint straight (the zero posture)
     let mut data = m.make_data();
@@ -343,7 +357,11 @@ fn a_target_beyond_reach_gets_the_closest_posture() {
 #[test]
 fn demonstrations_cover_every_right_arm_trial() {
     let data = Dataset::load(Path::new(DATA)).expect("data");
-    let mut r = Retargeter::new(model(), RetargetConfig::default()).expect("retargeter");
+    let mut r = Retargeter::new(
+        model(),
+        RetargetConfig::for_profile(&evomotion::robot::RobotProfile::default_robot()),
+    )
+    .expect("retargeter");
     let d = demonstrations(&data, &mut r).expect("all retarget");
     assert_eq!(d.len(), 180);
     assert!(d.iter().all(|x| x.scale > 0.7 && x.scale < 1.0));
