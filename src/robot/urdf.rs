@@ -4,7 +4,8 @@
 //! `<origin>` (xyz, fixed-axis rpy: `R = Rz(y)·Ry(p)·Rx(r)`), `<axis>` (normalised), `<limit>`.
 //!
 //! What is ignored (it does not change the chain's rigid-body dynamics): `<visual>`, `<collision>`,
-//! meshes, materials, `<transmission>`, `<gazebo>` and other tags, `<dynamics>` (damping, friction),
+//! meshes, materials (these three removed before urdf-rs reads the rest, so nothing in them is
+//! validated), `<transmission>`, `<gazebo>` and other tags, `<dynamics>` (damping, friction),
 //! `<calibration>`, `<safety_controller>`, and `<mimic>` (a mimic joint on the chain is treated as an
 //! independent coordinate; off the chain it is held at zero like every other off-chain joint).
 //!
@@ -115,9 +116,10 @@ impl RobotModel {
         base_link: &str,
         tip_link: &str,
     ) -> Result<RobotModel, UrdfError> {
-        let robot = urdf_rs::read_from_string(xml).map_err(|e| UrdfError::Parse {
-            message: e.to_string(),
-        })?;
+        let robot =
+            urdf_rs::read_from_string(&without_geometry(xml)?).map_err(|e| UrdfError::Parse {
+                message: e.to_string(),
+            })?;
         build(&robot, xml, base_link, tip_link)
     }
 
@@ -136,6 +138,30 @@ impl RobotModel {
         })?;
         RobotModel::from_urdf_str(&xml, base_link, tip_link)
     }
+}
+
+/// The URDF text without what the model ignores and urdf-rs would still validate: each link's
+/// `<visual>` and `<collision>` and the robot's `<material>`s. urdf-rs refuses some geometry that
+/// urdfdom (ROS, Pinocchio) accepts, e.g. the `<texture />` without a filename in every visual
+/// material of example-robot-data's iCub (`missing field `filename``); it must not stop a chain
+/// whose dynamics do not depend on it. Parsed with RustyXML, the XML reader urdf-rs itself uses.
+fn without_geometry(xml: &str) -> Result<String, UrdfError> {
+    let mut root: xml::Element = xml
+        .parse()
+        .map_err(|e: xml::BuilderError| UrdfError::Parse {
+            message: e.to_string(),
+        })?;
+    let element_named = |c: &xml::Xml, names: &[&str]| matches!(c, xml::Xml::ElementNode(e) if names.contains(&e.name.as_str()));
+    root.children.retain(|c| !element_named(c, &["material"]));
+    for child in &mut root.children {
+        if let xml::Xml::ElementNode(link) = child
+            && link.name == "link"
+        {
+            link.children
+                .retain(|c| !element_named(c, &["visual", "collision"]));
+        }
+    }
+    Ok(root.to_string())
 }
 
 fn build(

@@ -73,6 +73,34 @@ fn zero_axis_and_malformed_xml_are_errors() {
 }
 
 #[test]
+fn visual_collision_and_material_content_is_not_validated() {
+    // what urdfdom accepts and urdf-rs alone refused ("missing field `filename`"): example-robot-data's
+    // iCub has a `<texture />` in every visual material; a mesh without a filename is as harmless
+    let geometry = r#"<visual><geometry><mesh/></geometry>
+          <material name="m"><texture /></material></visual>
+        <collision><geometry><mesh/></geometry></collision>"#;
+    let plain = one_joint("0 0 1", "");
+    let decorated = plain
+        .replace(
+            "<link name=\"l1\">",
+            &format!("<link name=\"l1\">{geometry}"),
+        )
+        .replace(
+            "<robot name=\"t\">",
+            "<robot name=\"t\"><material name=\"top\"><texture/></material>",
+        );
+    assert_ne!(plain, decorated);
+    assert!(urdf_rs::read_from_string(&decorated).is_err());
+    let a = RobotModel::from_urdf_str(&plain, "b", "l1").unwrap();
+    let b = RobotModel::from_urdf_str(&decorated, "b", "l1").unwrap();
+    let (mut da, mut db) = (a.make_data(), b.make_data());
+    let ta = rnea(&a, &mut da, &[0.4], &[1.2], &[-0.7]).unwrap()[0];
+    let tb = rnea(&b, &mut db, &[0.4], &[1.2], &[-0.7]).unwrap()[0];
+    assert_eq!(ta, tb);
+    assert!(ta.abs() > 1e-3);
+}
+
+#[test]
 fn axis_length_does_not_matter() {
     let unit = RobotModel::from_urdf_str(&one_joint("0 0.6 0.8", ""), "b", "l1").unwrap();
     let long = RobotModel::from_urdf_str(&one_joint("0 3 4", ""), "b", "l1").unwrap();
