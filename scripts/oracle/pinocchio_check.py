@@ -1,8 +1,8 @@
 #!/usr/bin/env python3
 """Independent oracle for `evomotion robot fk|id`: compares our CLI with Pinocchio.
 
-For each chain (real robots from example-robot-data, plus our own test URDFs in
-tests/fixtures/robots/), draws seeded random states, runs `evomotion robot fk` and `evomotion robot id`
+For each chain (real robots from example-robot-data, our own test URDFs in tests/fixtures/robots/, and
+the public robots shipped under robots/, each on the chain the product uses), draws seeded random states, runs `evomotion robot fk` and `evomotion robot id`
 on them, computes the same with Pinocchio and asserts relative agreement <= 1e-9
 (max |ours - pinocchio| <= 1e-9 * max(1, max |pinocchio|) per state).
 
@@ -15,8 +15,8 @@ Usage:
   cargo build && /tmp/oracle-venv/bin/python scripts/oracle/pinocchio_check.py \
       --bin $CARGO_TARGET_DIR/debug/evomotion [--write-goldens]
 
---write-goldens writes tests/fixtures/robots/golden_<name>.json for our own URDFs (Pinocchio's
-values, which `tests/it/robot_golden.rs` checks our library against without Python).
+--write-goldens writes tests/fixtures/robots/golden_<name>.json for our own URDFs and the shipped robots
+(Pinocchio's values, which `tests/it/robot_golden.rs` checks our library against without Python).
 """
 
 import argparse
@@ -53,8 +53,8 @@ def robots_dir():
 def chains():
     r = robots_dir()
     third_party = [
-        ("panda", os.path.join(r, "panda_description/urdf/panda.urdf"), "panda_link0", "panda_hand"),
-        ("ur5", os.path.join(r, "ur_description/urdf/ur5_robot.urdf"), "base_link", "tool0"),
+        ("erd_panda", os.path.join(r, "panda_description/urdf/panda.urdf"), "panda_link0", "panda_hand"),
+        ("erd_ur5", os.path.join(r, "ur_description/urdf/ur5_robot.urdf"), "base_link", "tool0"),
         ("kinova_j2s6s200", os.path.join(r, "kinova_description/robots/kinova.urdf"),
          "j2s6s200_link_base", "j2s6s200_end_effector"),
         ("talos_left_arm", os.path.join(r, "talos_data/robots/talos_full_v2.urdf"),
@@ -67,7 +67,19 @@ def chains():
         ("humanoid_upper", os.path.join(FIXTURES, "humanoid_upper.urdf"), "torso", "l_hand"),
         ("planar_two_link", os.path.join(FIXTURES, "planar_two_link.urdf"), "base", "tip"),
     ]
-    return [(n, p, b, t, False) for n, p, b, t in third_party] + [(n, p, b, t, True) for n, p, b, t in ours]
+    # the public robots shipped under robots/ (copies with robots/<dir>/SOURCE.md), on the chains the
+    # product uses; listed after `ours` so that the seeds (seed + position) of the goldens above stay
+    shipped = [
+        ("panda", os.path.join(REPO, "robots/panda/panda.urdf"), "panda_link0", "panda_hand_tcp"),
+        ("ur5", os.path.join(REPO, "robots/ur5/ur5.urdf"), "base_link", "tool0"),
+        ("talos_right_arm", os.path.join(REPO, "robots/talos/talos.urdf"), "torso_2_link",
+         "gripper_right_base_link"),
+        ("icub_right_arm", os.path.join(REPO, "robots/icub/icub.urdf"), "root_link", "r_gripper"),
+        ("kuka_iiwa", os.path.join(REPO, "robots/kuka_iiwa/kuka_iiwa.urdf"), "lbr_iiwa_link_0",
+         "lbr_iiwa_link_7"),
+    ]
+    return ([(n, p, b, t, False) for n, p, b, t in third_party] + [(n, p, b, t, True) for n, p, b, t in ours]
+            + [(n, p, b, t, True) for n, p, b, t in shipped])
 
 
 def reduced_chain(path, base, tip):
@@ -168,7 +180,7 @@ def main():
         assert fk["joint_names"] == names, (fk["joint_names"], names)
         assert idr["joint_names"] == names
         pin_tips, pin_taus = [], []
-        fk_err = id_err = 0.0
+        fk_err = id_err = fk_abs = id_abs = 0.0
         for s, p_ours, t_ours in zip(states, fk["tip_positions"], idr["torques"]):
             q = to_pin_q(model, s["q"])
             pin.framesForwardKinematics(model, data, q)
@@ -178,10 +190,12 @@ def main():
             pin_taus.append(tau.tolist())
             fk_err = max(fk_err, rel_err(p_ours, p))
             id_err = max(id_err, rel_err(t_ours, tau))
+            fk_abs = max(fk_abs, float(np.max(np.abs(np.asarray(p_ours) - p))))
+            id_abs = max(id_abs, float(np.max(np.abs(np.asarray(t_ours) - tau))))
         ok = fk_err <= TOL and id_err <= TOL
         failed |= not ok
         print(f"{'ok  ' if ok else 'FAIL'} {name:18s} nv={model.nv} {base} -> {tip}: "
-              f"max rel err fk {fk_err:.2e}, id {id_err:.2e}")
+              f"max rel err fk {fk_err:.2e}, id {id_err:.2e} (abs {fk_abs:.2e} m, {id_abs:.2e} N·m)")
         if own and args.write_goldens:
             golden = {
                 "provenance": f"Pinocchio {pin.__version__} (pip package `pin`) via "

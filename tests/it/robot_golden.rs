@@ -1,7 +1,9 @@
 //! Our kinematics and inverse dynamics against golden values Pinocchio 4.1.0 produced for our own
-//! test URDFs (see `tests/fixtures/robots/README.md`): relative agreement ≤ 1e-9.
+//! test URDFs and for the public robots shipped under `robots/` (see
+//! `tests/fixtures/robots/README.md`): relative agreement ≤ 1e-9.
 
 use evomotion::robot::{RobotModel, rnea, tip_position};
+use evomotion::snapshot::format::sha256_tag;
 use serde::Deserialize;
 use std::path::Path;
 
@@ -32,7 +34,8 @@ fn relative_error(ours: &[f64], reference: &[f64]) -> f64 {
     diff / scale
 }
 
-fn check(name: &str) {
+/// Holds the library to `golden_<name>.json`; returns the URDF's path.
+fn check(name: &str) -> std::path::PathBuf {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let text =
         std::fs::read_to_string(root.join(format!("tests/fixtures/robots/golden_{name}.json")))
@@ -51,6 +54,22 @@ fn check(name: &str) {
         let e = relative_error(tau, &golden.torques[k]);
         assert!(e <= 1e-9, "{name} state {k}: torque relative error {e:e}");
     }
+    root.join(&golden.urdf)
+}
+
+/// A public robot shipped under `robots/<dir>/`: Pinocchio's values on the chain the product uses, and
+/// the copy is still the package's file byte for byte (the sha256 its `SOURCE.md` records).
+fn check_shipped(name: &str) {
+    let urdf = check(name);
+    let bytes = std::fs::read(&urdf).unwrap();
+    let sha = sha256_tag(&bytes);
+    let sha = sha.trim_start_matches("sha256:");
+    let source = std::fs::read_to_string(urdf.with_file_name("SOURCE.md")).expect("SOURCE.md");
+    assert!(
+        source.contains(&format!("`{sha}`")),
+        "{}: sha256 {sha} is not the one SOURCE.md records",
+        urdf.display()
+    );
 }
 
 #[test]
@@ -71,4 +90,29 @@ fn humanoid_sub_chain_matches_pinocchio_goldens() {
 #[test]
 fn planar_two_link_matches_pinocchio_goldens() {
     check("planar_two_link");
+}
+
+#[test]
+fn shipped_panda_matches_pinocchio_goldens() {
+    check_shipped("panda");
+}
+
+#[test]
+fn shipped_ur5_matches_pinocchio_goldens() {
+    check_shipped("ur5");
+}
+
+#[test]
+fn shipped_talos_right_arm_matches_pinocchio_goldens() {
+    check_shipped("talos_right_arm");
+}
+
+#[test]
+fn shipped_icub_right_arm_matches_pinocchio_goldens() {
+    check_shipped("icub_right_arm");
+}
+
+#[test]
+fn shipped_kuka_iiwa_matches_pinocchio_goldens() {
+    check_shipped("kuka_iiwa");
 }
