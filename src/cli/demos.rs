@@ -22,8 +22,8 @@ use crate::demos::filter::DEFAULT_CUTOFF_HZ;
 use crate::demos::trial_ik::{DEFAULT_ACCELERATION_WEIGHT, TrialIkConfig};
 use crate::demos::{
     Arm, DEFAULT_DATA_DIR, Dataset, Demonstration, ROUGHNESS_BOUND, ResidualStats, RetargetConfig,
-    Retargeter, build_database, demonstrations, glitches, imported_database, plot_retargeted,
-    read_joint_file, retarget_trial, roughness, select_typical,
+    Retargeter, build_database, demonstrations, demonstrations_where, glitches, imported_database,
+    plot_retargeted, read_joint_file, retarget_trial, roughness, select_typical,
 };
 use crate::robot::RobotProfile;
 use crate::snapshot::Snapshot;
@@ -214,13 +214,10 @@ fn import(a: &ImportArgs) -> Result<()> {
             let data = load_data(&a.data)?;
             let mut retargeter = Retargeter::new(&model, a.smoothing.config(&profile)?)
                 .context("setting up retargeting for this robot")?;
-            let mut demos = demonstrations(&data, &mut retargeter).context("retargeting")?;
-            // a reach whose target the robot cannot reach is no primitive: skipped, counted, named
-            let (reached, unreachable): (Vec<Demonstration>, Vec<Demonstration>) =
-                demos.into_iter().partition(|d| d.reachable);
-            demos = reached;
-            let known: std::collections::BTreeSet<String> =
-                demos.iter().map(|d| d.subject.clone()).collect();
+            let known: std::collections::BTreeSet<String> = data
+                .trials_of(Arm::Right)
+                .map(|t| t.subject.clone())
+                .collect();
             if let Some(unknown) = a
                 .subjects
                 .iter()
@@ -233,10 +230,15 @@ fn import(a: &ImportArgs) -> Result<()> {
                     known.iter().cloned().collect::<Vec<_>>().join(", ")
                 );
             }
-            demos.retain(|d| {
-                (a.subjects.is_empty() || a.subjects.contains(&d.subject))
-                    && !a.exclude_subjects.contains(&d.subject)
-            });
+            let mut demos = demonstrations_where(&data, &mut retargeter, |t| {
+                (a.subjects.is_empty() || a.subjects.contains(&t.subject))
+                    && !a.exclude_subjects.contains(&t.subject)
+            })
+            .context("retargeting")?;
+            // a reach whose target the robot cannot reach is no primitive: skipped, counted, named
+            let (reached, unreachable): (Vec<Demonstration>, Vec<Demonstration>) =
+                demos.into_iter().partition(|d| d.reachable);
+            demos = reached;
             if demos.is_empty() {
                 anyhow::bail!(
                     "no trials to import: {} of the chosen subjects' trials are beyond the \

@@ -66,8 +66,22 @@ pub fn demonstrations(
     dataset: &Dataset,
     retargeter: &mut Retargeter<'_>,
 ) -> Result<Vec<Demonstration>, DemosError> {
+    demonstrations_where(dataset, retargeter, |_| true)
+}
+
+/// The right-arm trials of `dataset` that `keep` accepts, as demonstrations, in index order (the
+/// others are not retargeted at all).
+///
+/// # Errors
+/// The first trial that fails (see [`retarget_trial`]).
+pub fn demonstrations_where(
+    dataset: &Dataset,
+    retargeter: &mut Retargeter<'_>,
+    keep: impl Fn(&TrialInfo) -> bool,
+) -> Result<Vec<Demonstration>, DemosError> {
     dataset
         .trials_of(Arm::Right)
+        .filter(|t| keep(t))
         .map(|t| retarget_trial(dataset, t, retargeter).map(|(_, d)| d))
         .collect()
 }

@@ -40,6 +40,9 @@ pub struct ArmMapping {
     pub scale: f64,
     /// The robot's shoulder point in the base frame, m.
     pub shoulder_base: Vector3<f64>,
+    /// Which way the people face in the base frame: a rotation about the base z axis applied after
+    /// `R`, rad (0: body forward is base +x).
+    pub yaw: f64,
 }
 
 impl ArmMapping {
@@ -63,18 +66,34 @@ impl ArmMapping {
         Ok(ArmMapping {
             scale: robot_shoulder_wrist / subject_shoulder_wrist,
             shoulder_base,
+            yaw: 0.0,
         })
+    }
+
+    /// The same mapping with the people facing `yaw` (rad about base z; see [`ArmMapping::yaw`]).
+    pub fn facing(self, yaw: f64) -> Self {
+        ArmMapping { yaw, ..self }
+    }
+
+    /// The rotation from the body frame to the base frame: `Rz(yaw) · R`.
+    pub fn rotation(&self) -> Matrix3<f64> {
+        if self.yaw == 0.0 {
+            base_from_body()
+        } else {
+            *nalgebra::Rotation3::from_axis_angle(&Vector3::z_axis(), self.yaw).matrix()
+                * base_from_body()
+        }
     }
 
     /// Maps a body-frame point `point` of a frame whose reaching shoulder is at `shoulder` (both m,
     /// body frame) to the robot base frame.
     pub fn map(&self, point: &Vector3<f64>, shoulder: &Vector3<f64>) -> Vector3<f64> {
-        self.shoulder_base + base_from_body() * ((point - shoulder) * self.scale)
+        self.shoulder_base + self.rotation() * ((point - shoulder) * self.scale)
     }
 
     /// The inverse of [`ArmMapping::map`] for a base-frame point, given the frame's body-frame shoulder.
     pub fn unmap(&self, point_base: &Vector3<f64>, shoulder: &Vector3<f64>) -> Vector3<f64> {
-        shoulder + base_from_body().transpose() * ((point_base - self.shoulder_base) / self.scale)
+        shoulder + self.rotation().transpose() * ((point_base - self.shoulder_base) / self.scale)
     }
 }
 
@@ -107,6 +126,19 @@ mod tests {
         assert_eq!(r * Vector3::y(), Vector3::x());
         assert_eq!(r * Vector3::z(), Vector3::z());
         assert!((r.determinant() - 1.0).abs() < 1e-15);
+    }
+
+    #[test]
+    fn facing_half_a_turn_sends_forward_to_minus_x_and_right_to_plus_y() {
+        let m = ArmMapping::new(0.5, 0.5, Vector3::zeros())
+            .expect("lengths")
+            .facing(std::f64::consts::PI);
+        let forward = m.map(&Vector3::y(), &Vector3::zeros());
+        let right = m.map(&Vector3::x(), &Vector3::zeros());
+        assert!((forward + Vector3::x()).norm() < 1e-12, "{forward:?}");
+        assert!((right - Vector3::y()).norm() < 1e-12, "{right:?}");
+        let p = Vector3::new(0.1, 0.4, -0.2);
+        assert!((m.unmap(&m.map(&p, &Vector3::zeros()), &Vector3::zeros()) - p).norm() < 1e-12);
     }
 
     #[test]

@@ -34,8 +34,8 @@ pub use demonstration::{
     Demonstration, ResidualStats, Residuals, SMOOTHNESS_RATE_HZ, Smoothness, resample_to_grid,
 };
 pub use import::{
-    DEFAULT_DATA_DIR, GLITCH_FACTOR, ROUGHNESS_BOUND, demonstrations, glitches, retarget_trial,
-    roughness, select_typical, too_rough,
+    DEFAULT_DATA_DIR, GLITCH_FACTOR, ROUGHNESS_BOUND, demonstrations, demonstrations_where,
+    glitches, retarget_trial, roughness, select_typical, too_rough,
 };
 pub use joints::{ImportedTrajectory, read_joint_file};
 pub use mapping::{ArmMapping, base_from_body};

@@ -20,7 +20,8 @@
 //! every trial and 95 % of them comfortably (else the one that reaches the most, then the most
 //! comfortably, the earliest on a tie):
 //! the people's shoulder at the robot's shoulder link (scale 1), then scales 1, 0.9, …, 0.6 with the
-//! shoulder raised by 0, 0.1, …, 0.6 and moved back by 0, 0.1, 0.2, 0.3 robot arm lengths.
+//! shoulder raised by 0, 0.1, …, 0.6 and moved back by 0, 0.1, 0.2, 0.3 robot arm lengths. The
+//! people face the way a right arm's shoulder says ([`facing_of`]).
 
 use nalgebra::Vector3;
 
@@ -208,7 +209,8 @@ pub fn check_placement(
             retargeter.shoulder_wrist(),
             end.subject_shoulder_wrist,
             retargeter.shoulder_base(),
-        )?;
+        )?
+        .facing(placement.facing());
         let target = mapping.map(&end.fingertip_from_shoulder, &Vector3::zeros());
         let beyond =
             mapping.shoulder_base + (target - mapping.shoulder_base) * (1.0 + COMFORT_MARGIN);
@@ -231,22 +233,53 @@ pub fn check_placement(
     })
 }
 
+/// Which way the people face (degrees about base z, `None` for +x), from where a right arm's
+/// shoulder sits: a shoulder off the base's vertical axis by more than a quarter of the arm's length
+/// is on the robot's right, so forward is up × right; an arm on the axis (an industrial arm) faces
+/// base +x.
+pub fn facing_of(shoulder: Vector3<f64>, arm_length: f64) -> Option<f64> {
+    let right = Vector3::new(shoulder.x, shoulder.y, 0.0);
+    if right.norm() <= 0.25 * arm_length {
+        return None;
+    }
+    let forward = Vector3::z().cross(&(right / right.norm()));
+    let deg = forward.y.atan2(forward.x).to_degrees();
+    // a few degrees off an axis is the shoulder's own offset, not another facing
+    let snapped = (deg / 90.0).round() * 90.0;
+    let deg = if (deg - snapped).abs() < 20.0 {
+        snapped
+    } else {
+        deg
+    };
+    (deg.abs() > 1e-9).then_some(if deg == -180.0 { 180.0 } else { deg })
+}
+
 /// The candidate placements, in the order they are tried (see the module doc).
 pub fn placement_candidates(profile: &RobotProfile) -> Result<Vec<Placement>, DemosError> {
     let shoulder = profile.shoulder_point()?;
     let retargeter = Retargeter::new(&profile.model, RetargetConfig::for_profile(profile))?;
     let arm = retargeter.shoulder_wrist() / profile.placement.scale();
-    let mut out = vec![Placement::default()];
+    let facing_deg = facing_of(shoulder, arm);
+    let mut out = vec![Placement {
+        facing_deg,
+        ..Placement::default()
+    }];
     for scale in [1.0, 0.9, 0.8, 0.7, 0.6] {
         for up in [0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6] {
             for back in [0.0, 0.1, 0.2, 0.3] {
                 if scale == 1.0 && up == 0.0 && back == 0.0 {
                     continue;
                 }
-                let p = shoulder + Vector3::new(-back * arm, 0.0, up * arm);
+                let back_dir = Vector3::new(
+                    -facing_deg.unwrap_or(0.0).to_radians().cos(),
+                    -facing_deg.unwrap_or(0.0).to_radians().sin(),
+                    0.0,
+                );
+                let p = shoulder + back_dir * (back * arm) + Vector3::new(0.0, 0.0, up * arm);
                 out.push(Placement {
                     shoulder: Some([p.x, p.y, p.z]),
                     scale: (scale != 1.0).then_some(scale),
+                    facing_deg,
                 });
             }
         }

@@ -376,7 +376,8 @@ impl<'m> Retargeter<'m> {
             self.shoulder_wrist,
             subject_shoulder_wrist,
             self.shoulder_base,
-        )?;
+        )?
+        .facing(self.config.placement.facing());
         let n = frames.len();
         let nv = self.model.nv();
         let rate_hz = (n - 1) as f64 / frames.times[n - 1];

@@ -27,6 +27,7 @@
 //! [placement]                       # the people's shoulder and reaching space
 //! shoulder = [0.0, -0.15, 0.33]     # base frame, m (default: the shoulder link's origin at rest)
 //! scale = 1.0                       # times the robot/person shoulder–wrist length ratio
+//! facing_deg = 0.0                  # the people face base +x (180: −x)
 //! ```
 //!
 //! A profile is checked whole when it is loaded ([`RobotProfile::load`]): every link it names must lie
@@ -111,12 +112,21 @@ pub struct Placement {
     /// Factor on the per-subject scale (robot shoulder–wrist length / subject's); 1 when absent.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub scale: Option<f64>,
+    /// Which way the people face, degrees about the base z axis from +x (0 when absent: the base's
+    /// x axis is forward, as in ROS's REP 103).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub facing_deg: Option<f64>,
 }
 
 impl Placement {
     /// The scale factor (1 when unset).
     pub fn scale(&self) -> f64 {
         self.scale.unwrap_or(1.0)
+    }
+
+    /// The facing angle, rad (0 when unset).
+    pub fn facing(&self) -> f64 {
+        self.facing_deg.map_or(0.0, f64::to_radians)
     }
 }
 
@@ -500,6 +510,16 @@ fn check(
             must: "must be a positive number",
         });
     }
+    if let Some(yaw) = file.placement.facing_deg
+        && !yaw.is_finite()
+    {
+        return Err(ProfileError::BadNumber {
+            path: shown,
+            field: "placement.facing_deg".into(),
+            value: yaw,
+            must: "must be a finite angle in degrees",
+        });
+    }
     if let Some(p) = file.placement.shoulder
         && let Some(&bad) = p.iter().find(|x| !x.is_finite())
     {
@@ -596,6 +616,12 @@ pub fn write_profile_text(
             out,
             "shoulder = [{:?}, {:?}, {:?}]  # base frame, m",
             p[0], p[1], p[2]
+        );
+    }
+    if let Some(yaw) = profile.placement.facing_deg {
+        let _ = writeln!(
+            out,
+            "facing_deg = {yaw:?}  # the people face this way, degrees about base z from +x"
         );
     }
     if let Some(s) = profile.placement.scale {

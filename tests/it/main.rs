@@ -24,6 +24,7 @@ mod robot_cli;
 mod robot_dynamics;
 mod robot_golden;
 mod robot_urdf;
+mod robots_public;
 mod snapshot_cli;
 mod snapshot_files;
 mod svg_common;

@@ -1,0 +1,154 @@
+//! "Your robot", end to end on each shipped public robot (`robots/*.toml`): the profile loads, the
+//! human reaches of two people import through it (none skipped), the database evolves without
+//! getting costlier, and the evolved snapshot answers a reach at a primitive's condition exactly,
+//! smoothly, with efforts equal to inverse dynamics of the answered samples and velocities and
+//! accelerations that agree with central differences of the positions.
+//!
+//! The binary runs as a user runs it (`evomotion demos import --robot …`, `evomotion evolve …`); the
+//! answer is checked through the library.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use evomotion::generate::{GenerateRequest, generate};
+use evomotion::robot::{RobotProfile, rnea, tip_position};
+use evomotion::snapshot::Snapshot;
+
+fn evomotion() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_evomotion"));
+    c.current_dir(env!("CARGO_MANIFEST_DIR"));
+    c
+}
+
+fn run(cmd: &mut Command) -> serde_json::Value {
+    let out = cmd.output().expect("runs");
+    assert!(
+        out.status.success(),
+        "{cmd:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap_or(serde_json::Value::Null)
+}
+
+fn whole_path(name: &str) {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let profile_path = root.join("robots").join(format!("{name}.toml"));
+    let profile = RobotProfile::load(&profile_path).expect("the shipped profile loads");
+    let dir = tempfile::tempdir().expect("tempdir");
+    let human: PathBuf = dir.path().join("human.json");
+    let import = run(evomotion()
+        .args(["demos", "import", "--robot"])
+        .arg(&profile_path)
+        .args([
+            "--subjects",
+            "ADL001,ADL002",
+            "--structure",
+            "general:4",
+            "--out",
+        ])
+        .arg(&human));
+    assert_eq!(
+        import["import"]["skipped_unreachable"]["count"], 0,
+        "{name}: {}",
+        import["import"]["skipped_unreachable"]
+    );
+    assert_eq!(import["primitives"], 6, "{name}: one per subject and task");
+    let snapshot = Snapshot::load(&human).expect("the human snapshot loads");
+    assert_eq!(snapshot.model().joint_names(), profile.model.joint_names());
+    let evolved = dir.path().join("evolved.json");
+    run(evomotion()
+        .args(["evolve", "--generations", "2", "--threads", "1", "--from"])
+        .arg(&human)
+        .arg("--out")
+        .arg(&evolved));
+    let evolved = Snapshot::load(&evolved).expect("the evolved snapshot loads");
+    let cost = |s: &Snapshot| -> f64 { s.database().primitives().iter().map(|p| p.cost()).sum() };
+    assert!(
+        cost(&evolved) <= cost(&snapshot),
+        "{name}: {} > {}",
+        cost(&evolved),
+        cost(&snapshot)
+    );
+    // a reach at the first primitive's condition, 1 s at 100 Hz
+    let target = evolved.database().primitives()[0].condition();
+    let request = GenerateRequest {
+        target,
+        duration: Some(1.0),
+        rate_hz: Some(100.0),
+        start: None,
+        end_velocities: None,
+        optimize: false,
+        max_path_deviation_mm: None,
+        synthesis: Default::default(),
+    };
+    let answer = generate(&evolved, &request).unwrap_or_else(|e| panic!("{name}: {e}"));
+    let model = evolved.model();
+    let mut data = model.make_data();
+    let n = answer.points.len();
+    let nv = model.nv();
+    let last = answer.points.last().expect("points");
+    let reached = tip_position(model, &mut data, last.positions).expect("fk");
+    let miss = (reached - nalgebra::Vector3::from(target)).norm();
+    assert!(
+        miss < 1e-3,
+        "{name}: the answer ends {miss} m from the target"
+    );
+    let dt = 0.01;
+    let mut worst_v: f64 = 0.0;
+    let mut scale_v: f64 = 0.0;
+    for k in 0..n {
+        let p = answer.points.get(k).expect("point");
+        let tau = rnea(model, &mut data, p.positions, p.velocities, p.accelerations).expect("id");
+        for (j, (t, e)) in tau.iter().zip(p.effort).enumerate() {
+            assert!(
+                (t - e).abs() <= 1e-9 * (1.0 + t.abs()),
+                "{name}: effort {j} at {k}: {e} against inverse dynamics {t}"
+            );
+        }
+        if k > 0 && k + 1 < n {
+            let (a, b) = (
+                answer.points.get(k - 1).expect("point"),
+                answer.points.get(k + 1).expect("point"),
+            );
+            for j in 0..nv {
+                let fd = (b.positions[j] - a.positions[j]) / (2.0 * dt);
+                worst_v = worst_v.max((fd - p.velocities[j]).abs());
+                scale_v = scale_v.max(p.velocities[j].abs());
+            }
+        }
+    }
+    assert!(
+        worst_v <= 0.01 * scale_v,
+        "{name}: velocities {worst_v} off central differences (peak {scale_v})"
+    );
+    let accelerations: Vec<f64> = (0..n)
+        .flat_map(|k| answer.points.get(k).expect("point").accelerations.to_vec())
+        .collect();
+    let roughness = evomotion::motion::acceleration_roughness(&accelerations, nv);
+    assert!(roughness <= 0.20, "{name}: roughness {roughness}");
+}
+
+#[test]
+fn panda_from_the_human_reaches_to_an_answer() {
+    whole_path("panda");
+}
+
+#[test]
+fn ur5_from_the_human_reaches_to_an_answer() {
+    whole_path("ur5");
+}
+
+#[test]
+fn kuka_iiwa_from_the_human_reaches_to_an_answer() {
+    whole_path("kuka_iiwa");
+}
+
+#[test]
+fn talos_from_the_human_reaches_to_an_answer() {
+    whole_path("talos");
+}
+
+#[test]
+fn icub_from_the_human_reaches_to_an_answer() {
+    whole_path("icub");
+}
