@@ -12,13 +12,27 @@
 #
 #   scripts/against_peers.sh [WORK_DIR]          # default target/against-peers
 #   EVOMOTION_BIN=target/release/evomotion scripts/against_peers.sh
+#   scripts/against_peers.sh --robot robots/panda.toml [WORK_DIR]   # default target/against-peers-panda
+#
+# With --robot, the robot's own databases are built first in WORK_DIR (the README's commands:
+# `demos import --robot PROFILE --structure general:9`, then `evolve --generations 6`), and the two
+# leave-one-subject-out tables (1. and 2.) are made on them.
 #
 # Takes minutes: every ProMP is learned by the package's EM (one per LOSO fold), and the first run
 # builds the Python venv (see scripts/promp_peer.sh).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-WORK=${1:-target/against-peers}
+ROBOT=
+if [ "${1:-}" = --robot ]; then
+  ROBOT=${2:?--robot needs a profile, e.g. robots/panda.toml}
+  shift 2
+fi
+if [ -n "$ROBOT" ]; then
+  WORK=${1:-target/against-peers-$(basename "$ROBOT" .toml)}
+else
+  WORK=${1:-target/against-peers}
+fi
 mkdir -p "$WORK"
 if [ -n "${EVOMOTION_BIN:-}" ]; then
   BIN=$EVOMOTION_BIN
@@ -56,6 +70,22 @@ holdout() {
   "$BIN" quality holdout --snapshot "$snapshot" --reaches "$reaches" \
     --peer "promp=$WORK/$name-promp.json" --optimize --markdown >"$WORK/$name-optimize.md"
 }
+
+if [ -n "$ROBOT" ]; then
+  "$BIN" demos import --robot "$ROBOT" --structure general:9 --out "$WORK/human.json" \
+    >"$WORK/import.json"
+  "$BIN" evolve --from "$WORK/human.json" --generations 6 --id default --created-at "$STAMP" \
+    --threads 2 --json --out "$WORK/default.json" >"$WORK/evolve.json"
+  loso loso-human "$WORK/human.json"
+  loso loso-default "$WORK/default.json" "$WORK/loso-human-cases.json"
+  for name in loso-human loso-default; do
+    printf '\n## %s (%s)\n\n' "$name" "$ROBOT"
+    cat "$WORK/$name.md"
+    printf '\n## %s, optimize: true (the default hand band)\n\n' "$name"
+    cat "$WORK/$name-optimize.md"
+  done
+  exit 0
+fi
 
 loso loso-human db_snapshots/human.json
 loso loso-default db_snapshots/default.json "$WORK/loso-human-cases.json"

@@ -61,14 +61,26 @@ def train(samples, n_weights):
 # conditioned mean then swings by tens of radians. On the human database this changes the answers'
 # distances by less than 0.01 mm.
 OBSERVATION_VARIANCE = 1e-8
+# Where the demonstrations' own spread at an end is as small as that variance (a robot whose every
+# reach starts at one rest posture), the conditioned mean stops short of q0 or qf by up to a few
+# mrad: the variance is then divided by 100 until the ends are within END_GAP (half the tolerance
+# `evomotion quality` holds a peer's ends to), at most twice. The default robot's answers never need it.
+END_GAP = 5e-4
+SMALLER_VARIANCES = (1e-10, 1e-12)
 
 
 def answer(promp, q0, qf, n_knots):
-    """The mean of the ProMP conditioned on q0 at s = 0 and qf at s = 1, on n_knots knots."""
-    y_cov = OBSERVATION_VARIANCE * np.eye(len(q0))
-    conditioned = promp.condition_position(np.asarray(q0), y_cov=y_cov, t=0.0, t_max=1.0)
-    conditioned = conditioned.condition_position(np.asarray(qf), y_cov=y_cov, t=1.0, t_max=1.0)
-    return conditioned.mean_trajectory(np.linspace(0.0, 1.0, n_knots))
+    """The mean of the ProMP conditioned on q0 at s = 0 and qf at s = 1, on n_knots knots, and the
+    observation variance used."""
+    for variance in (OBSERVATION_VARIANCE, *SMALLER_VARIANCES):
+        y_cov = variance * np.eye(len(q0))
+        conditioned = promp.condition_position(np.asarray(q0), y_cov=y_cov, t=0.0, t_max=1.0)
+        conditioned = conditioned.condition_position(np.asarray(qf), y_cov=y_cov, t=1.0, t_max=1.0)
+        path = conditioned.mean_trajectory(np.linspace(0.0, 1.0, n_knots))
+        gap = max(np.max(np.abs(path[0] - q0)), np.max(np.abs(path[-1] - qf)))
+        if gap <= END_GAP:
+            break
+    return path, variance
 
 
 def write_atomic(path, document):
@@ -115,6 +127,7 @@ def main():
     trained = {}
     trajectories = []
     worst_end_gap = 0.0
+    variances_used = set()
     for case in export["cases"]:
         key = tuple(case["training"])
         if key not in trained:
@@ -122,7 +135,8 @@ def main():
             if demos.shape[1] != n_knots:
                 sys.exit(f"training samples have {demos.shape[1]} knots, expected {n_knots}")
             trained[key] = train(demos, args.weights)
-        path = answer(trained[key], case["q0"], case["qf"], n_knots)
+        path, variance = answer(trained[key], case["q0"], case["qf"], n_knots)
+        variances_used.add(variance)
         worst_end_gap = max(
             worst_end_gap,
             float(np.max(np.abs(path[0] - case["q0"]))),
@@ -135,7 +149,7 @@ def main():
     method = (
         f"movement_primitives {mp_version} ProMP, {args.weights} RBF weights per joint, EM "
         f"(imitate) on {'the samples of ' + args.primitives_from if args.primitives_from else 'the training primitives'}; "
-        f"conditioned on positions q0 at s=0 and qf at s=1 with variance {OBSERVATION_VARIANCE} rad² (no velocity conditioning)"
+        f"conditioned on positions q0 at s=0 and qf at s=1 with variance {', '.join(f'{v:g}' for v in sorted(variances_used, reverse=True))} rad² (no velocity conditioning)"
     )
     write_atomic(args.out, {"format": PEER_FORMAT, "method": method, "trajectories": trajectories})
     print(

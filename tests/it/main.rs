@@ -23,6 +23,7 @@ mod report_table;
 mod robot_cli;
 mod robot_dynamics;
 mod robot_golden;
+mod robot_profile_cli;
 mod robot_urdf;
 mod robots_public;
 mod snapshot_cli;

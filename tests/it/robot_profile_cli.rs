@@ -1,0 +1,220 @@
+//! `evomotion robot init` and `--robot PROFILE` through the binary: what init proposes for the default
+//! robot's URDF, what it refuses (each naming the field and writing nothing), and the commands that
+//! take a profile agreeing with the ones that take `--urdf/--base/--tip`.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+const BIN: &str = env!("CARGO_BIN_EXE_evomotion");
+
+fn repo(path: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join(path)
+}
+
+fn run(args: &[&str]) -> Output {
+    Command::new(BIN)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args(args)
+        .output()
+        .expect("binary runs")
+}
+
+fn text(out: &Output) -> String {
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+/// `robot init` on a copy of the default robot's URDF with `extra` flags, writing into `dir`.
+fn init(dir: &Path, extra: &[&str]) -> (Output, PathBuf) {
+    let urdf = dir.join("arm.urdf");
+    std::fs::copy(repo("robots/mahru_like_arm.urdf"), &urdf).expect("copy");
+    let out = dir.join("arm.toml");
+    let mut args = vec![
+        "robot",
+        "init",
+        "--urdf",
+        urdf.to_str().expect("utf-8"),
+        "--base",
+        "base_link",
+        "--tip",
+        "r_fingertip",
+        "--weight-trials",
+        "2",
+        "--out",
+        out.to_str().expect("utf-8"),
+    ];
+    args.extend_from_slice(extra);
+    (run(&args), out)
+}
+
+#[test]
+fn init_proposes_the_default_robots_own_arm_and_writes_a_profile_that_loads() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let (out, path) = init(dir.path(), &["--hold", "waist_yaw=0"]);
+    assert!(out.status.success(), "{}", text(&out));
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
+    assert_eq!(report["arm"]["shoulder"], "r_shoulder_link1");
+    assert_eq!(report["arm"]["elbow"], "r_elbow_link");
+    assert_eq!(report["arm"]["wrist"], "r_hand");
+    assert_eq!(report["why"].as_array().map(Vec::len), Some(3), "{report}");
+    // the people's shoulder at the robot's: every one of the 180 reaches reached, none named
+    assert_eq!(
+        report["placement"]["reached"], 180,
+        "{}",
+        report["placement"]
+    );
+    assert_eq!(report["placement"]["shoulder"], serde_json::Value::Null);
+    assert_eq!(report["tracking"]["elbow"], 0.15);
+    let written = evomotion::robot::RobotProfile::load(&path).expect("the profile loads");
+    let default = evomotion::robot::RobotProfile::default_robot();
+    assert_eq!(written.arm, default.arm);
+    assert_eq!(written.hold, default.hold);
+    assert_eq!(written.rest, default.rest);
+    // the URDF is named relative to the profile
+    assert!(
+        std::fs::read_to_string(&path)
+            .expect("read")
+            .contains("urdf = \"arm.urdf\"")
+    );
+}
+
+#[test]
+fn init_refuses_bad_input_naming_it_and_writes_nothing() {
+    let cases: [(&[&str], &[&str]); 4] = [
+        (
+            &["--hold", "l_knee=0"],
+            &["--hold l_knee=0", "r_wrist_pitch"],
+        ),
+        (
+            &[
+                "--shoulder",
+                "r_shoulder_link1",
+                "--elbow",
+                "l_forearm",
+                "--wrist",
+                "r_hand",
+            ],
+            &[
+                "`arm.elbow`",
+                "\"l_forearm\"",
+                "base_link, torso, r_shoulder_link1",
+            ],
+        ),
+        (
+            &["--rest", "r_elbow_pitch=9"],
+            &["r_elbow_pitch", "outside the joint's limits"],
+        ),
+        (&["--hold", "waist_yaw"], &["expected JOINT=VALUE"]),
+    ];
+    for (extra, words) in cases {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let (out, path) = init(dir.path(), extra);
+        assert!(!out.status.success(), "{extra:?} was accepted");
+        let message = text(&out);
+        for w in words {
+            assert!(message.contains(w), "{extra:?}: {message}");
+        }
+        assert!(!path.exists(), "{extra:?} wrote {}", path.display());
+    }
+}
+
+#[test]
+fn a_chain_that_cannot_play_an_arm_is_refused_with_its_links() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path().join("short.toml");
+    let run = run(&[
+        "robot",
+        "init",
+        "--urdf",
+        repo("robots/mahru_like_arm.urdf").to_str().expect("utf-8"),
+        "--base",
+        "base_link",
+        "--tip",
+        "r_upper_arm",
+        "--hold",
+        "waist_yaw=0",
+        "--out",
+        out.to_str().expect("utf-8"),
+    ]);
+    assert!(!run.status.success());
+    let message = text(&run);
+    assert!(message.contains("cannot play a human arm"), "{message}");
+    assert!(
+        message.contains("base_link, torso, r_shoulder_link1, r_shoulder_link2, r_upper_arm"),
+        "{message}"
+    );
+    assert!(!out.exists());
+}
+
+#[test]
+fn fk_with_a_profile_is_fk_with_its_chain() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let states = dir.path().join("states.json");
+    std::fs::write(
+        &states,
+        r#"{"states":[{"q":[0.1,-0.5,0.2,0.3,1.0,-0.4,0.6]}]}"#,
+    )
+    .expect("write");
+    let states = states.to_str().expect("utf-8");
+    let with_profile = run(&[
+        "robot",
+        "fk",
+        "--robot",
+        "robots/panda.toml",
+        "--input",
+        states,
+    ]);
+    let with_chain = run(&[
+        "robot",
+        "fk",
+        "--urdf",
+        "robots/panda/panda.urdf",
+        "--base",
+        "panda_link0",
+        "--tip",
+        "panda_hand_tcp",
+        "--input",
+        states,
+    ]);
+    assert!(with_profile.status.success(), "{}", text(&with_profile));
+    assert!(with_chain.status.success(), "{}", text(&with_chain));
+    assert_eq!(with_profile.stdout, with_chain.stdout);
+}
+
+#[test]
+fn a_urdf_without_a_profile_is_pointed_at_robot_init() {
+    let run = run(&[
+        "demos",
+        "show",
+        "--urdf",
+        "robots/panda/panda.urdf",
+        "--base",
+        "panda_link0",
+        "--tip",
+        "panda_hand_tcp",
+        "--trial",
+        "ADL001_forward_R_1",
+    ]);
+    assert!(!run.status.success());
+    let message = text(&run);
+    assert!(message.contains("evomotion robot init"), "{message}");
+    assert!(message.contains("--robot"), "{message}");
+}
+
+#[test]
+fn a_snapshot_of_another_robot_is_refused_by_quality_with_a_profile() {
+    let run = run(&[
+        "quality",
+        "loso",
+        "--robot",
+        "robots/panda.toml",
+        "--snapshot",
+        "db_snapshots/human.json",
+    ]);
+    assert!(!run.status.success());
+    let message = text(&run);
+    assert!(
+        message.contains("db_snapshots/human.json") && message.contains("robots/panda.toml"),
+        "{message}"
+    );
+    assert!(message.contains("demos import --robot"), "{message}");
+}
