@@ -259,6 +259,18 @@ impl Dataset {
             .fold((0.0, 0usize), |(s, n), t| (s + t.shoulder_wrist(), n + 1));
         (count > 0).then(|| sum / count as f64)
     }
+
+    /// [`Dataset::subject_shoulder_wrist`] of a trial's subject and arm.
+    ///
+    /// # Errors
+    /// [`DemosError::UnknownTrial`] when the index has no trial of that subject and arm.
+    pub fn shoulder_wrist_of(&self, trial: &TrialInfo) -> Result<f64, DemosError> {
+        self.subject_shoulder_wrist(&trial.subject, trial.arm)
+            .ok_or_else(|| DemosError::UnknownTrial {
+                trial: trial.name.clone(),
+                path: self.root.join(INDEX_FILE),
+            })
+    }
 }
 
 fn read_text(path: &Path) -> Result<String, DemosError> {

@@ -31,12 +31,7 @@ pub fn retarget_trial(
     retargeter: &mut Retargeter<'_>,
 ) -> Result<(Retargeted, Demonstration), DemosError> {
     let frames = dataset.frames(trial)?;
-    let length = dataset
-        .subject_shoulder_wrist(&trial.subject, trial.arm)
-        .ok_or_else(|| DemosError::UnknownTrial {
-            trial: trial.name.clone(),
-            path: dataset.root().join(super::dataset::INDEX_FILE),
-        })?;
+    let length = dataset.shoulder_wrist_of(trial)?;
     let retargeted = retargeter.retarget(trial, &frames, length)?;
     let last = retargeted.len() - 1;
     let target = retargeted.human.fingertip[last];

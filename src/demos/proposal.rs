@@ -148,12 +148,7 @@ pub fn reach_ends(dataset: &Dataset) -> Result<Vec<ReachEnd>, DemosError> {
         .map(|trial| {
             let frames = dataset.frames(trial)?;
             let last = frames.len() - 1;
-            let length = dataset
-                .subject_shoulder_wrist(&trial.subject, trial.arm)
-                .ok_or_else(|| DemosError::UnknownTrial {
-                    trial: trial.name.clone(),
-                    path: dataset.root().join(super::dataset::INDEX_FILE),
-                })?;
+            let length = dataset.shoulder_wrist_of(trial)?;
             Ok(ReachEnd {
                 trial: trial.name.clone(),
                 fingertip_from_shoulder: frames.fingertip[last] - frames.shoulder[last],
