@@ -2,8 +2,8 @@
 # The whole test suite: formatting, lints, unit + integration tests, docs, the architecture rule,
 # the property-based API test against a live server, and the deployment files (HAProxy config,
 # Kubernetes base). Needs Rust, python3 (API test, manifest validation) and kubectl; installs Debian's
-# haproxy and postgresql (the fleet tests start a throwaway cluster) with apt when they are missing
-# and the script runs as root.
+# haproxy, postgresql (the fleet tests start a throwaway cluster) and iproute2 (a test's network
+# namespace) with apt when they are missing and the script runs as root.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -17,10 +17,12 @@ cargo clippy --all-targets --locked -- -D warnings
 
 step "system packages the integration tests use"
 # haproxy: tests/it/api/haproxy.rs runs the shipped deploy/haproxy/haproxy.cfg (Debian's package);
-# postgresql: tests/it/fleet/ start a throwaway cluster with its initdb and pg_ctl
+# postgresql: tests/it/fleet/ start a throwaway cluster with its initdb and pg_ctl;
+# iproute2: tests/it/api/proxy_trust.rs puts a client in a network namespace of its own (`ip netns`)
 missing=()
 command -v haproxy >/dev/null || [ -x /usr/sbin/haproxy ] || missing+=(haproxy)
 ls /usr/lib/postgresql/*/bin/initdb >/dev/null 2>&1 || missing+=(postgresql)
+command -v ip >/dev/null || [ -x /usr/sbin/ip ] || [ -x /sbin/ip ] || missing+=(iproute2)
 if [ ${#missing[@]} -eq 0 ]; then
   echo "present"
 elif [ "$(id -u)" -eq 0 ] && command -v apt-get >/dev/null; then

@@ -257,6 +257,16 @@ pub enum ConfigError {
         AdminToken::ENV
     )]
     TokenWhitespace,
+    /// A fleet (`--store postgres://…`) without an admin token: its replicas sit behind a load
+    /// balancer, which connects from loopback or the pod network, so "loopback only" would admit
+    /// every client of the balancer.
+    #[error(
+        "a fleet (--store postgres://…) needs an admin token: its replicas are reached through a \
+         load balancer, so the loopback-only rule cannot tell an operator from any other client; \
+         set {} (at least 16 characters) on every replica",
+        AdminToken::ENV
+    )]
+    FleetWithoutToken,
 }
 
 impl Config {
@@ -369,6 +379,14 @@ impl Config {
                 return Err(ConfigError::ShortToken);
             }
         }
+        if self.admin_token.is_none()
+            && matches!(
+                crate::fleet::StoreUrl::parse(self.store.as_deref(), &self.snapshot_dir),
+                crate::fleet::StoreUrl::Postgres(_)
+            )
+        {
+            return Err(ConfigError::FleetWithoutToken);
+        }
         Ok(())
     }
 
@@ -474,6 +492,20 @@ mod tests {
         config.drain_secs = 3601;
         let err = config.validate().unwrap_err().to_string();
         assert!(err.contains("--drain-secs"), "{err}");
+    }
+
+    #[test]
+    fn a_fleet_needs_an_admin_token_and_a_directory_store_does_not() {
+        let mut config = Config::for_dir("x");
+        config.store = Some("postgres://evomotion@127.0.0.1/evomotion".into());
+        let err = config.validate().unwrap_err();
+        assert!(matches!(err, ConfigError::FleetWithoutToken), "{err}");
+        assert!(err.to_string().contains(AdminToken::ENV), "{err}");
+        config.admin_token = AdminToken::new("a-very-secret-token-value");
+        config.validate().expect("a fleet with a token is valid");
+        let mut config = Config::for_dir("x");
+        config.store = Some("/var/lib/evomotion/snapshots".into());
+        config.validate().expect("a directory store needs no token");
     }
 
     #[test]

@@ -3,6 +3,10 @@
 //! With `EVOMOTION_ADMIN_TOKEN` set, a request needs `Authorization: Bearer <token>` (compared in
 //! constant time); without it, only loopback clients are admitted, so a service bound to the LAN
 //! without a token cannot be steered from the LAN.
+//!
+//! A request that carries `Forwarded` or `X-Forwarded-For` came through a proxy (the shipped
+//! HAProxy config adds `X-Forwarded-For`), so its loopback peer is the proxy, not the client: such a
+//! request is never admitted as a loopback client. Behind a proxy, set the token.
 
 use std::net::{IpAddr, SocketAddr};
 use std::sync::Arc;
@@ -33,11 +37,21 @@ pub enum AdminDenied {
          the server and send `Authorization: Bearer <token>`"
     )]
     NotLoopback,
+    /// No token is configured, the peer is on loopback, but the request carries a forwarding
+    /// header: the peer is a proxy, and the client behind it is unknown.
+    #[error(
+        "admin routes answer only loopback clients while EVOMOTION_ADMIN_TOKEN is unset, and this \
+         request came through a proxy (it carries a Forwarded or X-Forwarded-For header), so its \
+         client is not known to be local; set EVOMOTION_ADMIN_TOKEN on the server and send \
+         `Authorization: Bearer <token>`"
+    )]
+    Proxied,
 }
 
 /// Decides whether an admin request is admitted.
 ///
-/// `authorization` is the raw `Authorization` header if any, `peer` the client address.
+/// `authorization` is the raw `Authorization` header if any, `peer` the client address,
+/// `forwarded` whether the request carries a `Forwarded` or `X-Forwarded-For` header.
 ///
 /// # Errors
 /// The reason for refusing.
@@ -45,6 +59,7 @@ pub fn admit(
     token: Option<&AdminToken>,
     authorization: Option<&str>,
     peer: IpAddr,
+    forwarded: bool,
 ) -> Result<(), AdminDenied> {
     match token {
         None => {
@@ -54,10 +69,10 @@ pub fn admit(
                     v6.is_loopback() || v6.to_ipv4_mapped().is_some_and(|v4| v4.is_loopback())
                 }
             };
-            if loopback {
-                Ok(())
-            } else {
-                Err(AdminDenied::NotLoopback)
+            match (loopback, forwarded) {
+                (true, false) => Ok(()),
+                (true, true) => Err(AdminDenied::Proxied),
+                (false, _) => Err(AdminDenied::NotLoopback),
             }
         }
         Some(token) => {
@@ -101,7 +116,7 @@ impl From<AdminDenied> for Problem {
                 header::WWW_AUTHENTICATE,
                 HeaderValue::from_static("Bearer realm=\"evomotion-admin\""),
             ),
-            AdminDenied::NotLoopback => Problem::new(
+            AdminDenied::NotLoopback | AdminDenied::Proxied => Problem::new(
                 types::FORBIDDEN,
                 "Forbidden",
                 StatusCode::FORBIDDEN,
@@ -141,9 +156,21 @@ impl FromRequestParts<Arc<AppState>> for Admin {
             ));
         }
         let authorization = first.and_then(|v| v.to_str().ok());
-        admit(state.config.admin_token.as_ref(), authorization, peer)?;
+        admit(
+            state.config.admin_token.as_ref(),
+            authorization,
+            peer,
+            forwarded(&parts.headers),
+        )?;
         Ok(Self)
     }
+}
+
+/// Whether the request carries a forwarding header (`Forwarded`, RFC 7239, or `X-Forwarded-For`),
+/// whatever its value: a proxy put it there, or a client pretends one did; either way the peer
+/// address is not the client's.
+pub fn forwarded(headers: &axum::http::HeaderMap) -> bool {
+    headers.contains_key(header::FORWARDED) || headers.contains_key("x-forwarded-for")
 }
 
 #[cfg(test)]
@@ -158,14 +185,57 @@ mod tests {
     fn without_a_token_only_loopback_is_admitted() {
         let lan: IpAddr = "192.168.1.20".parse().unwrap();
         let mapped: IpAddr = "::ffff:127.0.0.1".parse().unwrap();
-        assert_eq!(admit(None, None, lan), Err(AdminDenied::NotLoopback));
+        assert_eq!(admit(None, None, lan, false), Err(AdminDenied::NotLoopback));
         assert_eq!(
-            admit(None, Some("Bearer anything"), lan),
+            admit(None, Some("Bearer anything"), lan, false),
             Err(AdminDenied::NotLoopback)
         );
-        assert_eq!(admit(None, None, "127.0.0.1".parse().unwrap()), Ok(()));
-        assert_eq!(admit(None, None, "::1".parse().unwrap()), Ok(()));
-        assert_eq!(admit(None, None, mapped), Ok(()));
+        assert_eq!(
+            admit(None, None, "127.0.0.1".parse().unwrap(), false),
+            Ok(())
+        );
+        assert_eq!(admit(None, None, "::1".parse().unwrap(), false), Ok(()));
+        assert_eq!(admit(None, None, mapped, false), Ok(()));
+    }
+
+    #[test]
+    fn without_a_token_a_forwarded_request_is_not_loopback() {
+        for peer in ["127.0.0.1", "::1", "::ffff:127.0.0.1"] {
+            let peer: IpAddr = peer.parse().unwrap();
+            assert_eq!(admit(None, None, peer, true), Err(AdminDenied::Proxied));
+        }
+        let lan: IpAddr = "10.0.0.7".parse().unwrap();
+        assert_eq!(admit(None, None, lan, true), Err(AdminDenied::NotLoopback));
+        // with a token, a proxy in front changes nothing: the bearer decides
+        let t = token();
+        let local: IpAddr = "127.0.0.1".parse().unwrap();
+        assert_eq!(
+            admit(
+                Some(&t),
+                Some("Bearer 0123456789abcdef-secret"),
+                local,
+                true
+            ),
+            Ok(())
+        );
+        assert_eq!(
+            admit(Some(&t), None, local, true),
+            Err(AdminDenied::MissingToken)
+        );
+    }
+
+    #[test]
+    fn forwarding_headers_are_recognised_in_any_case() {
+        let mut headers = axum::http::HeaderMap::new();
+        assert!(!forwarded(&headers));
+        headers.insert("X-Forwarded-For", HeaderValue::from_static("10.0.0.7"));
+        assert!(forwarded(&headers));
+        let mut headers = axum::http::HeaderMap::new();
+        headers.insert("forwarded", HeaderValue::from_static("for=10.0.0.7"));
+        assert!(forwarded(&headers));
+        let mut headers = axum::http::HeaderMap::new();
+        headers.insert("x-forwarded-for", HeaderValue::from_static(""));
+        assert!(forwarded(&headers), "an empty value still names a proxy");
     }
 
     #[test]
@@ -173,21 +243,29 @@ mod tests {
         let t = token();
         let lan: IpAddr = "10.0.0.7".parse().unwrap();
         let local: IpAddr = "127.0.0.1".parse().unwrap();
-        assert_eq!(admit(Some(&t), None, local), Err(AdminDenied::MissingToken));
         assert_eq!(
-            admit(Some(&t), Some("Basic abc"), local),
+            admit(Some(&t), None, local, false),
             Err(AdminDenied::MissingToken)
         );
         assert_eq!(
-            admit(Some(&t), Some("Bearer 0123456789abcdef-secreT"), local),
+            admit(Some(&t), Some("Basic abc"), local, false),
+            Err(AdminDenied::MissingToken)
+        );
+        assert_eq!(
+            admit(
+                Some(&t),
+                Some("Bearer 0123456789abcdef-secreT"),
+                local,
+                false
+            ),
             Err(AdminDenied::WrongToken)
         );
         assert_eq!(
-            admit(Some(&t), Some("Bearer 0123456789abcdef-secret"), lan),
+            admit(Some(&t), Some("Bearer 0123456789abcdef-secret"), lan, false),
             Ok(())
         );
         assert_eq!(
-            admit(Some(&t), Some("bearer 0123456789abcdef-secret"), lan),
+            admit(Some(&t), Some("bearer 0123456789abcdef-secret"), lan, false),
             Ok(())
         );
     }

@@ -32,7 +32,7 @@ const CLIENTS: usize = 4;
 const LOAD: Duration = Duration::from_secs(10);
 
 /// `haproxy` on the `PATH`, or in `/usr/sbin` (where Debian puts it, often off a user's `PATH`).
-fn haproxy_binary() -> Option<PathBuf> {
+pub fn haproxy_binary() -> Option<PathBuf> {
     let path = std::env::var_os("PATH").unwrap_or_default();
     std::env::split_paths(&path)
         .chain([PathBuf::from("/usr/sbin")])
@@ -41,7 +41,7 @@ fn haproxy_binary() -> Option<PathBuf> {
 }
 
 /// A loopback address nobody listens on now (bound, read, released).
-fn free_addr() -> String {
+pub fn free_addr() -> String {
     let listener = TcpListener::bind("127.0.0.1:0").expect("bind port 0");
     listener.local_addr().expect("local addr").to_string()
 }
@@ -81,7 +81,7 @@ async fn server_status(client: &reqwest::Client, stats: &str, server: &str) -> O
 }
 
 /// Polls HAProxy's stats until `server`'s status satisfies `check`, up to `deadline`.
-async fn wait_for_status(
+pub async fn wait_for_status(
     client: &reqwest::Client,
     stats: &str,
     server: &str,

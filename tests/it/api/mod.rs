@@ -13,6 +13,7 @@ mod hot_swap;
 mod jobs;
 mod priority;
 pub mod process;
+mod proxy_trust;
 mod regressions;
 mod report;
 mod restart;

@@ -22,6 +22,41 @@ use pg::Postgres;
 /// Lease used by the tests (`--job-lease-secs`), seconds.
 const LEASE_SECS: f64 = 3.0;
 
+/// The admin token every test replica gets (a fleet refuses to start without one): the client of
+/// [`replica_in`]'s process sends it on every request.
+pub const FLEET_TOKEN: &str = "fleet-test-admin-token-0123456789";
+
+/// A client that sends `Authorization: Bearer` [`FLEET_TOKEN`] on every request.
+fn token_client() -> reqwest::Client {
+    let mut headers = reqwest::header::HeaderMap::new();
+    headers.insert(
+        reqwest::header::AUTHORIZATION,
+        reqwest::header::HeaderValue::from_str(&format!("Bearer {FLEET_TOKEN}")).expect("header"),
+    );
+    reqwest::Client::builder()
+        .no_proxy()
+        .default_headers(headers)
+        .build()
+        .expect("client")
+}
+
+/// [`spawn_serve_with`] with [`FLEET_TOKEN`] set, its client sending it.
+async fn spawn_replica(
+    dir: TempDir,
+    addr: &str,
+    args: &[&str],
+    envs: &[(&str, &std::ffi::OsStr)],
+) -> ServeProcess {
+    let mut envs = envs.to_vec();
+    envs.push((
+        evomotion::config::AdminToken::ENV,
+        std::ffi::OsStr::new(FLEET_TOKEN),
+    ));
+    let mut process = spawn_serve_with(dir, addr, args, &envs).await;
+    process.client = token_client();
+    process
+}
+
 fn shipped(name: &str) -> std::path::PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("db_snapshots")
@@ -59,7 +94,7 @@ pub async fn replica_in(pg: &Postgres, dir: TempDir, addr: &str, extra: &[&str])
     // its test ends) leaves nothing in the machine's temp dir
     let tmp = dir.path().join("tmp");
     std::fs::create_dir_all(&tmp).expect("the replica's TMPDIR");
-    spawn_serve_with(dir, addr, &args, &[("TMPDIR", tmp.as_os_str())]).await
+    spawn_replica(dir, addr, &args, &[("TMPDIR", tmp.as_os_str())]).await
 }
 
 async fn three(pg: &Postgres) -> [ServeProcess; 3] {
@@ -590,7 +625,7 @@ async fn regression_15_a_postgres_replica_leaves_nothing_in_tmpdir_after_a_clean
     let pg = Postgres::start();
     let tmp = tempfile::tempdir().expect("temp dir");
     let lease = LEASE_SECS.to_string();
-    let mut r = spawn_serve_with(
+    let mut r = spawn_replica(
         import_dir(),
         "127.0.0.1:0",
         &["--store", &pg.url, "--job-lease-secs", &lease],
