@@ -6,7 +6,8 @@ fn main() -> std::process::ExitCode {
     match evomotion::cli::run(cli) {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            // not eprintln!, which panics (exit 101, no message) when stderr cannot be written
+            evomotion::telemetry::eprintln_lossy(&format!("error: {e:#}"));
             std::process::ExitCode::FAILURE
         }
     }

@@ -1,6 +1,14 @@
 //! Tracing subscriber setup, shared by the binary and the tests: human or JSON lines on stderr, the
 //! level from `RUST_LOG` (default `info`); and the one walk of an error's chain of causes that logs
 //! and problems use.
+//!
+//! Writing a log line never fails anything else: a line stderr refuses (a full log disk, a closed
+//! pipe, `2>/dev/full`) is dropped and counted ([`dropped_log_lines`], exported on `/metrics` as
+//! `evomotion_log_lines_dropped_total`), so what a client is told and whether the service starts
+//! never depend on the log.
+
+use std::io::Write as _;
+use std::sync::atomic::{AtomicU64, Ordering};
 
 use tracing_subscriber::EnvFilter;
 
@@ -17,7 +25,10 @@ pub fn env_filter() -> EnvFilter {
 pub fn init(format: LogFormat) -> bool {
     let builder = tracing_subscriber::fmt()
         .with_env_filter(env_filter())
-        .with_writer(std::io::stderr);
+        .with_writer(|| LossyStderr)
+        // the subscriber's own report of a failed write goes to stderr with `eprintln!`, which
+        // panics when stderr cannot be written; the writer never fails, and this stays off anyway
+        .log_internal_errors(false);
     match format {
         LogFormat::Human => builder.try_init().is_ok(),
         LogFormat::Json => builder
@@ -27,6 +38,43 @@ pub fn init(format: LogFormat) -> bool {
             .try_init()
             .is_ok(),
     }
+}
+
+/// Log lines stderr refused since the process started (dropped, not retried).
+static DROPPED: AtomicU64 = AtomicU64::new(0);
+
+/// Log lines dropped because stderr refused them (see the module docs).
+pub fn dropped_log_lines() -> u64 {
+    DROPPED.load(Ordering::Relaxed)
+}
+
+/// Stderr for log lines: a write stderr refuses is counted in [`DROPPED`] and reported as done,
+/// so the subscriber never sees an error (one formatted event is one `write_all`, so one line is
+/// counted once).
+#[derive(Debug, Clone, Copy)]
+pub struct LossyStderr;
+
+impl std::io::Write for LossyStderr {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        if std::io::stderr().lock().write_all(buf).is_err() {
+            DROPPED.fetch_add(1, Ordering::Relaxed);
+        }
+        Ok(buf.len())
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        let _ = std::io::stderr().flush();
+        Ok(())
+    }
+}
+
+/// Writes `text` and a newline to stderr, dropping (and counting) it when stderr refuses it:
+/// `eprintln!` for the binary's last words, which panics instead.
+pub fn eprintln_lossy(text: &str) {
+    let mut line = String::with_capacity(text.len() + 1);
+    line.push_str(text);
+    line.push('\n');
+    let _ = LossyStderr.write(line.as_bytes());
 }
 
 /// For tests: installs a subscriber only when `TEST_LOG` is set, so test output stays quiet.

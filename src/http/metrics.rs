@@ -11,7 +11,9 @@
 //!   request timed out or the client went away);
 //! - `evomotion_compute_in_flight`, `evomotion_compute_waiting` (gauges: request computations
 //!   running under a `--generate-concurrency` permit, and waiting for one; see
-//!   [`super::compute`]).
+//!   [`super::compute`]);
+//! - `evomotion_log_lines_dropped_total` (counter: log lines stderr refused, a full log disk or
+//!   `2>/dev/full`; see [`crate::telemetry`]).
 
 use std::sync::OnceLock;
 use std::time::Instant;

@@ -71,6 +71,8 @@ pub async fn metrics(State(state): State<Arc<AppState>>) -> Response {
             metrics::gauge!("evomotion_store_up", "backend" => "postgres").set(up);
         }
     }
+    metrics::counter!("evomotion_log_lines_dropped_total")
+        .absolute(crate::telemetry::dropped_log_lines());
     let active = state.store.active_id();
     let entries = state.store.list();
     metrics::gauge!("evomotion_snapshots").set(entries.len() as f64);

@@ -23,6 +23,9 @@ pub struct Start {
     pub shell: Option<String>,
     /// `EVOMOTION_ADMIN_TOKEN`.
     pub token: Option<String>,
+    /// The server's stderr (its log) appended to this file instead of a pipe; the server is then
+    /// started on a free port given with `--addr` and is up when it answers `/healthz`.
+    pub stderr: Option<PathBuf>,
 }
 
 /// A running `evomotion serve`.
@@ -92,6 +95,9 @@ pub async fn start_refused(dir: &Path, start: &Start) -> (bool, String) {
 impl Server {
     /// Starts a server over `dir` and waits (60 s at most) for its `listening` line.
     pub async fn start(dir: &Path, start: &Start) -> Server {
+        if let Some(log) = &start.stderr {
+            return Self::start_logging_to(dir, start, log).await;
+        }
         let mut child = command(dir, start).spawn().expect("start evomotion serve");
         let pid = i32::try_from(child.id().expect("running")).expect("pid fits");
         let stderr = child.stderr.take().expect("piped stderr");
@@ -129,6 +135,72 @@ impl Server {
                 .expect("client"),
             logs,
         }
+    }
+
+    /// [`Server::start`] with stderr appended to `log` (a file that may sit on a full disk, or
+    /// `/dev/full`): the port is chosen here, and the server is up once `/healthz` answers.
+    async fn start_logging_to(dir: &Path, start: &Start, log: &Path) -> Server {
+        let addr: SocketAddr = {
+            let probe = std::net::TcpListener::bind("127.0.0.1:0").expect("bind port 0");
+            probe.local_addr().expect("local addr")
+        };
+        let mut start = start.clone();
+        start.args.extend(["--addr".into(), addr.to_string()]);
+        let file = std::fs::OpenOptions::new()
+            .append(true)
+            .create(true)
+            .open(log)
+            .expect("open the log file");
+        let mut cmd = command(dir, &start);
+        cmd.stderr(file);
+        let mut child = cmd.spawn().expect("start evomotion serve");
+        let pid = i32::try_from(child.id().expect("running")).expect("pid fits");
+        let client = reqwest::Client::builder()
+            .no_proxy()
+            .build()
+            .expect("client");
+        let up = async {
+            loop {
+                if let Ok(response) = client.get(format!("http://{addr}/healthz")).send().await
+                    && response.status().is_success()
+                {
+                    return Ok(());
+                }
+                if let Ok(Some(status)) = child.try_wait() {
+                    return Err(status);
+                }
+                tokio::time::sleep(Duration::from_millis(50)).await;
+            }
+        };
+        match tokio::time::timeout(Duration::from_secs(60), up).await {
+            Ok(Ok(())) => {}
+            Ok(Err(status)) => panic!("evomotion serve exited at start: {status:?}"),
+            Err(_) => panic!("evomotion serve did not answer /healthz within 60 s"),
+        }
+        Server {
+            child,
+            pid,
+            addr,
+            client,
+            logs: Arc::new(Mutex::new(Vec::new())),
+        }
+    }
+
+    /// A counter or gauge of `/metrics` without labels (0 when absent).
+    pub async fn metric(&self, name: &str) -> f64 {
+        let text = self
+            .client
+            .get(self.url("/metrics"))
+            .send()
+            .await
+            .expect("GET /metrics")
+            .text()
+            .await
+            .expect("metrics text");
+        text.lines()
+            .filter_map(|l| l.strip_prefix(name)?.strip_prefix(' '))
+            .find_map(|v| v.trim().parse().ok())
+            .unwrap_or(0.0)
     }
 
     /// `http://addr/path`.

@@ -7,3 +7,4 @@ mod disk;
 mod floods;
 mod harness;
 mod protocol;
+mod stderr;
