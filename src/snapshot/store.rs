@@ -255,6 +255,78 @@ impl DirLock {
     }
 }
 
+/// A file's new content written and synced to a temporary file beside it, not yet renamed over
+/// it: the first half of [`write_atomic`], so that two files can be written before either is
+/// replaced. The temporary file is removed when this is dropped uncommitted.
+struct Staged {
+    temp: Option<PathBuf>,
+    target: PathBuf,
+}
+
+impl Staged {
+    /// Writes and syncs `bytes` to a temporary file beside `target`.
+    fn write(target: &Path, bytes: &[u8]) -> Result<Self, SnapshotError> {
+        use std::io::Write as _;
+        let dir = target.parent().unwrap_or(Path::new("."));
+        let name = target
+            .file_name()
+            .map_or_else(|| "file".into(), |n| n.to_string_lossy());
+        let temp = super::temp_path(dir, &name);
+        let io = |action: &'static str| {
+            let path = temp.clone();
+            move |source| SnapshotError::Io {
+                action,
+                path,
+                source,
+            }
+        };
+        let mut file = fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .open(&temp)
+            .map_err(io("creating"))?;
+        let staged = Self {
+            temp: Some(temp.clone()),
+            target: target.to_path_buf(),
+        };
+        file.write_all(bytes).map_err(io("writing"))?;
+        file.sync_all().map_err(io("syncing"))?;
+        Ok(staged)
+    }
+
+    /// Renames the temporary file over the target (the directory is synced by the caller).
+    fn commit(mut self) -> Result<(), SnapshotError> {
+        let temp = self.temp.take().expect("a staged file is committed once");
+        fs::rename(&temp, &self.target).map_err(|source| {
+            let _ = fs::remove_file(&temp);
+            SnapshotError::Io {
+                action: "renaming onto",
+                path: self.target.clone(),
+                source,
+            }
+        })
+    }
+}
+
+impl Drop for Staged {
+    fn drop(&mut self) {
+        if let Some(temp) = self.temp.take() {
+            let _ = fs::remove_file(temp);
+        }
+    }
+}
+
+/// Syncs a directory (after renames in it).
+fn sync_dir(dir: &Path) -> Result<(), SnapshotError> {
+    fs::File::open(dir)
+        .and_then(|d| d.sync_all())
+        .map_err(|source| SnapshotError::Io {
+            action: "syncing directory",
+            path: dir.to_path_buf(),
+            source,
+        })
+}
+
 /// Whether an I/O error says the file system or directory refuses writes.
 pub fn read_only(e: &std::io::Error) -> bool {
     use rustix::io::Errno;
@@ -481,8 +553,10 @@ impl SnapshotStore {
     }
 
     /// [`SnapshotStore::activate`], recording `by` as who activated in the history
-    /// ([`HISTORY_FILE`]). The history is written after the pointer: a history the disk refuses
-    /// is logged, and the activation stands.
+    /// ([`HISTORY_FILE`]). What is told, served and recorded agree: the new history and the new
+    /// pointer are both written to temporary files (and synced) before either is renamed into
+    /// place, so a disk that refuses either leaves the old pointer, the old history and the old
+    /// active snapshot, and the error names the file that was refused.
     ///
     /// # Errors
     /// As [`SnapshotStore::activate`].
@@ -496,18 +570,48 @@ impl SnapshotStore {
         let entry = self
             .get(id)
             .ok_or_else(|| StoreError::NotFound { id: id.into() })?;
-        if self.remembered_active().as_deref() != Some(id) {
-            write_atomic(&self.dir.join(ACTIVE_FILE), format!("{id}\n").as_bytes())?;
+        let remembered = self.remembered_active();
+        let pointer = self.dir.join(ACTIVE_FILE);
+        let staged_pointer = if remembered.as_deref() == Some(id) {
+            None
+        } else {
+            Some(Staged::write(&pointer, format!("{id}\n").as_bytes())?)
+        };
+        // a refused history drops the staged pointer with it (its temporary file is removed)
+        let history = by
+            .map(|by| {
+                let text = self.history_with(&entry.snapshot, by);
+                Staged::write(&self.dir.join(HISTORY_FILE), text.as_bytes())
+            })
+            .transpose()?;
+        if let Some(staged) = staged_pointer {
+            staged.commit()?;
         }
-        if let Some(by) = by
-            && let Err(e) = self.append_history(&entry.snapshot, by)
+        if let Some(staged) = history
+            && let Err(e) = staged.commit()
         {
-            tracing::warn!(
-                snapshot = id,
-                error = %e,
-                "the activation is not in the history file; it is active all the same"
-            );
+            // a rename in the directory the pointer was just renamed in failed: put the old
+            // pointer back, so that the activation changes nothing, as its answer will say
+            let restored = match &remembered {
+                Some(old) if old != id => write_atomic(&pointer, format!("{old}\n").as_bytes()),
+                Some(_) => Ok(()),
+                None => fs::remove_file(&pointer).map_err(|source| SnapshotError::Io {
+                    action: "removing",
+                    path: pointer.clone(),
+                    source,
+                }),
+            };
+            if let Err(undo) = restored {
+                tracing::error!(
+                    snapshot = id,
+                    error = %undo,
+                    "the activation history could not be renamed into place and the old \
+                     active-snapshot pointer not restored: a restart comes back on the new one"
+                );
+            }
+            return Err(e.into());
         }
+        sync_dir(&self.dir)?;
         self.active.store(Some(Arc::clone(&entry.snapshot)));
         Ok(entry.snapshot)
     }
@@ -531,9 +635,9 @@ impl SnapshotStore {
             .unwrap_or_default()
     }
 
-    /// Appends one activation (holding the writer lock): the kept history plus the new line,
-    /// written to a temporary file and renamed over [`HISTORY_FILE`].
-    fn append_history(&self, snapshot: &Snapshot, by: &str) -> Result<(), SnapshotError> {
+    /// The history file's text with one activation more (holding the writer lock): the kept
+    /// history plus the new line.
+    fn history_with(&self, snapshot: &Snapshot, by: &str) -> String {
         let mut records = self.read_history();
         let seq = records.last().map_or(1, |r| r.seq + 1);
         records.push(ActivationRecord {
@@ -549,7 +653,7 @@ impl SnapshotStore {
             text.push_str(&serde_json::to_string(r).expect("an activation record encodes"));
             text.push('\n');
         }
-        write_atomic(&self.dir.join(HISTORY_FILE), text.as_bytes())
+        text
     }
 
     /// At start only: activates `id`, and if the disk refuses to remember it (a read-only

@@ -349,7 +349,8 @@ pub async fn snapshots_activate(
         store.activate_by(&id, crate::snapshot::store::BY_HTTP)
     })
     .await
-    .map_err(|e| Problem::internal(&e))??;
+    .map_err(|e| Problem::internal(&e))?
+    .map_err(activation_problem)?;
     tracing::info!(snapshot = %activated.id(), "snapshot activated");
     let entry = state.store.get(activated.id()).ok_or_else(|| {
         Problem::from(StoreError::NotFound {
@@ -357,4 +358,35 @@ pub async fn snapshots_activate(
         })
     })?;
     Ok(axum::Json(info(&entry, Some(activated.id()))).into_response())
+}
+
+/// The problem of a refused activation: a write the disk refused names the file it was for (the
+/// active-snapshot pointer or the activation history; an activation stores no snapshot).
+fn activation_problem(e: StoreError) -> Problem {
+    use crate::snapshot::store::{ACTIVE_FILE, HISTORY_FILE};
+    if let StoreError::Snapshot(SnapshotError::Io { path, source, .. }) = &e {
+        let name = path
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        let written = if name.contains(HISTORY_FILE) {
+            Some((
+                HISTORY_FILE,
+                "the activation history (activation-history.jsonl)",
+            ))
+        } else if name.contains(ACTIVE_FILE) {
+            Some((
+                ACTIVE_FILE,
+                "the active-snapshot pointer (active-snapshot, the id a restart comes back on)",
+            ))
+        } else {
+            None
+        };
+        if let Some((file, what)) = written
+            && let Some(problem) = Problem::storage(what, source, &e)
+        {
+            return problem.with_extension("file", json!(file));
+        }
+    }
+    Problem::from(e)
 }
