@@ -176,43 +176,71 @@ pub fn sha256_tag(bytes: &[u8]) -> String {
 /// The snapshot checksum of a parsed file: `"sha256:<hex>"` of its canonical bytes (the value with
 /// the top-level `"checksum"` blanked, compact, keys sorted).
 pub fn checksum_of(value: &Value) -> String {
-    let mut out = Vec::with_capacity(1 << 16);
-    write_canonical(&mut out, value, true);
-    sha256_tag(&out)
+    // the canonical bytes go straight into the hash, a buffer at a time: a copy of them as large
+    // as the file was a share of a load's peak memory
+    let mut hasher = HashWriter(Sha256::new());
+    {
+        let mut out = std::io::BufWriter::with_capacity(1 << 16, &mut hasher);
+        write_canonical(&mut out, value, true);
+        // hashing cannot fail, so neither can this flush
+        let _ = std::io::Write::flush(&mut out);
+    }
+    let digest = hasher.0.finalize();
+    let mut tag = String::with_capacity(7 + 64);
+    tag.push_str("sha256:");
+    for b in digest.iter() {
+        // writing to a String cannot fail
+        let _ = write!(tag, "{b:02x}");
+    }
+    tag
+}
+
+/// An `io::Write` that hashes what is written to it.
+struct HashWriter(Sha256);
+
+impl std::io::Write for HashWriter {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        self.0.update(buf);
+        Ok(buf.len())
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        Ok(())
+    }
 }
 
 /// Compact JSON with object keys in byte order; `blank_checksum` replaces a `"checksum"` member of
-/// this (top-level) object by `""`.
-fn write_canonical(out: &mut Vec<u8>, value: &Value, blank_checksum: bool) {
+/// this (top-level) object by `""`. The writer is a hash, which never fails: the results of the
+/// writes are not looked at.
+fn write_canonical(out: &mut impl std::io::Write, value: &Value, blank_checksum: bool) {
     match value {
         Value::Array(items) => {
-            out.push(b'[');
+            let _ = out.write_all(b"[");
             for (i, item) in items.iter().enumerate() {
                 if i > 0 {
-                    out.push(b',');
+                    let _ = out.write_all(b",");
                 }
                 write_canonical(out, item, false);
             }
-            out.push(b']');
+            let _ = out.write_all(b"]");
         }
         Value::Object(map) => {
             let mut keys: Vec<&String> = map.keys().collect();
             keys.sort_unstable();
-            out.push(b'{');
+            let _ = out.write_all(b"{");
             for (i, key) in keys.into_iter().enumerate() {
                 if i > 0 {
-                    out.push(b',');
+                    let _ = out.write_all(b",");
                 }
-                // serialising a string or a scalar Value into a Vec cannot fail
                 let _ = serde_json::to_writer(&mut *out, key);
-                out.push(b':');
+                let _ = out.write_all(b":");
                 if blank_checksum && key == "checksum" {
-                    out.extend_from_slice(b"\"\"");
+                    let _ = out.write_all(b"\"\"");
                 } else {
                     write_canonical(out, &map[key.as_str()], false);
                 }
             }
-            out.push(b'}');
+            let _ = out.write_all(b"}");
         }
         scalar => {
             let _ = serde_json::to_writer(&mut *out, scalar);

@@ -471,12 +471,16 @@ impl Snapshot {
     /// # Errors
     /// [`SnapshotError::Io`] if it cannot be read, otherwise as [`Snapshot::from_json_bytes`].
     pub fn load(path: &Path) -> Result<Snapshot, SnapshotError> {
-        let bytes = fs::read(path).map_err(|source| SnapshotError::Io {
-            action: "reading",
-            path: path.to_path_buf(),
-            source,
-        })?;
-        Self::from_json_bytes(&bytes)
+        // the file's bytes are dropped once parsed, before the checksum and the typed pass
+        let value = {
+            let bytes = fs::read(path).map_err(|source| SnapshotError::Io {
+                action: "reading",
+                path: path.to_path_buf(),
+                source,
+            })?;
+            parse_value(&bytes)?
+        };
+        Self::from_value(value)
     }
 
     /// Parses and verifies a snapshot (see the module docs for every check). Never panics.
@@ -484,7 +488,11 @@ impl Snapshot {
     /// # Errors
     /// The first problem found, naming the field.
     pub fn from_json_bytes(bytes: &[u8]) -> Result<Snapshot, SnapshotError> {
-        let value = parse_value(bytes)?;
+        Self::from_value(parse_value(bytes)?)
+    }
+
+    /// Verifies a parsed file (everything after the syntax).
+    fn from_value(value: Value) -> Result<Snapshot, SnapshotError> {
         check_header(&value)?;
         let computed = format::checksum_of(&value);
         let data: FileData =
@@ -721,7 +729,10 @@ pub fn temp_path(dir: &Path, stem: &str) -> PathBuf {
     ))
 }
 
-/// JSON syntax pass, tracking the path so that a syntax error names where it happened.
+/// JSON syntax pass, tracking the path so that a syntax error names where it happened. An object
+/// that repeats a key is refused naming the key ([`SnapshotError::Field`]), as `POST /generate`
+/// refuses one: which of the two was meant is not known, and serde_json's `Value` would keep the
+/// last without a word.
 fn parse_value(bytes: &[u8]) -> Result<Value, SnapshotError> {
     let mut de = serde_json::Deserializer::from_slice(bytes);
     let parse_error = |path: String, e: serde_json::Error| SnapshotError::Parse {
@@ -730,11 +741,99 @@ fn parse_value(bytes: &[u8]) -> Result<Value, SnapshotError> {
         field: path,
         message: e.to_string(),
     };
-    let value: Value = serde_path_to_error::deserialize(&mut de)
-        .map_err(|e| parse_error(path_text(e.path()), e.into_inner()))?;
+    let value: Value = serde_path_to_error::deserialize::<_, UniqueKeys>(&mut de)
+        .map_err(|e| {
+            let path = path_text(e.path());
+            let inner = e.into_inner();
+            if inner.is_data() {
+                SnapshotError::Field {
+                    field: path,
+                    problem: inner.to_string(),
+                }
+            } else {
+                parse_error(path, inner)
+            }
+        })?
+        .0;
     de.end()
         .map_err(|e| parse_error("(after the top-level value)".into(), e))?;
     Ok(value)
+}
+
+/// A JSON value whose objects name each key once (see [`parse_value`]).
+struct UniqueKeys(Value);
+
+impl<'de> Deserialize<'de> for UniqueKeys {
+    fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        deserializer.deserialize_any(UniqueKeysVisitor)
+    }
+}
+
+struct UniqueKeysVisitor;
+
+impl<'de> serde::de::Visitor<'de> for UniqueKeysVisitor {
+    type Value = UniqueKeys;
+
+    fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("a JSON value")
+    }
+
+    fn visit_bool<E>(self, v: bool) -> Result<UniqueKeys, E> {
+        Ok(UniqueKeys(Value::Bool(v)))
+    }
+
+    fn visit_i64<E>(self, v: i64) -> Result<UniqueKeys, E> {
+        Ok(UniqueKeys(Value::from(v)))
+    }
+
+    fn visit_u64<E>(self, v: u64) -> Result<UniqueKeys, E> {
+        Ok(UniqueKeys(Value::from(v)))
+    }
+
+    fn visit_f64<E>(self, v: f64) -> Result<UniqueKeys, E> {
+        // serde_json parses no infinite or NaN number; were there one, it would be null, as
+        // serde_json's own Value makes it
+        Ok(UniqueKeys(Value::from(v)))
+    }
+
+    fn visit_str<E>(self, v: &str) -> Result<UniqueKeys, E> {
+        Ok(UniqueKeys(Value::String(v.to_owned())))
+    }
+
+    fn visit_string<E>(self, v: String) -> Result<UniqueKeys, E> {
+        Ok(UniqueKeys(Value::String(v)))
+    }
+
+    fn visit_unit<E>(self) -> Result<UniqueKeys, E> {
+        Ok(UniqueKeys(Value::Null))
+    }
+
+    fn visit_none<E>(self) -> Result<UniqueKeys, E> {
+        Ok(UniqueKeys(Value::Null))
+    }
+
+    fn visit_seq<A: serde::de::SeqAccess<'de>>(self, mut seq: A) -> Result<UniqueKeys, A::Error> {
+        let mut items = Vec::with_capacity(seq.size_hint().unwrap_or(0));
+        while let Some(UniqueKeys(item)) = seq.next_element()? {
+            items.push(item);
+        }
+        Ok(UniqueKeys(Value::Array(items)))
+    }
+
+    fn visit_map<A: serde::de::MapAccess<'de>>(self, mut map: A) -> Result<UniqueKeys, A::Error> {
+        use serde::de::Error as _;
+        let mut object = serde_json::Map::new();
+        while let Some(key) = map.next_key::<String>()? {
+            if object.contains_key(&key) {
+                return Err(A::Error::custom(format!(
+                    "the key `{key}` appears twice in one object; give each key once"
+                )));
+            }
+            let UniqueKeys(value) = map.next_value()?;
+            object.insert(key, value);
+        }
+        Ok(UniqueKeys(Value::Object(object)))
+    }
 }
 
 fn check_header(value: &Value) -> Result<(), SnapshotError> {

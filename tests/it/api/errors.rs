@@ -343,3 +343,39 @@ async fn malformed_and_out_of_range_requests_are_4xx_problems() {
         "no refused request made a job"
     );
 }
+
+/// Issue #30: a snapshot file that repeats a key (at the top or deep inside) is refused 422
+/// naming the key and where, as `POST /generate` refuses a repeated key; nothing is stored.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_uploaded_snapshot_that_repeats_a_key_is_refused_naming_it() {
+    let app = crate::api::helpers::spawn_app().await;
+    let text = std::fs::read_to_string(crate::api::helpers::default_snapshot_path()).unwrap();
+    let top = format!("{{\"id\": \"dup-top\", {}", &text[1..]);
+    let at = text.find("\"primitives\"").expect("primitives");
+    let first = at + text[at..].find('{').expect("a primitive");
+    let nested = format!("{}\"cost\": 1.0, {}", &text[..=first], &text[first + 1..]);
+    for (body, key, place) in [(top, "id", ""), (nested, "cost", "primitives[0]")] {
+        let answer = app
+            .checked(
+                "POST",
+                "/snapshots",
+                app.client
+                    .post(app.url("/snapshots"))
+                    .header("content-type", "application/json")
+                    .body(body),
+            )
+            .await;
+        assert_eq!(answer.status, 422, "{answer:#?}");
+        assert_eq!(
+            answer.body["type"],
+            "urn:evomotion:problem:invalid-snapshot"
+        );
+        let detail = answer.body["detail"].as_str().unwrap_or("");
+        assert!(
+            detail.contains(&format!("`{key}` appears twice")) && detail.contains(place),
+            "{detail}"
+        );
+    }
+    let listed = app.get("/snapshots", "/snapshots").await;
+    assert_eq!(listed.body["snapshots"].as_array().map(Vec::len), Some(1));
+}

@@ -6,5 +6,6 @@ mod crash;
 mod disk;
 mod floods;
 mod harness;
+mod memory;
 mod protocol;
 mod stderr;
