@@ -18,9 +18,11 @@ info:
     has not; a request with two `Authorization` headers is refused (400).
 
     Any route may answer, before routing, 400 (a bad, negative or repeated `Content-Length`,
-    `Transfer-Encoding` with `Content-Length`, a version other than HTTP/1.0 or HTTP/1.1),
-    413 (a declared `Content-Length` over the route's limit, at once), 414 (a request line over
-    16 KiB), 431 (a head over 64 KiB or with more than 100 headers), and 503 with `Retry-After`
+    `Transfer-Encoding` with `Content-Length`, a version other than HTTP/1.0 or HTTP/1.1, an
+    HTTP/1.1 request without `Host` or any request with two, RFC 9112 §3.2), 413 (a declared
+    `Content-Length` over the route's limit, at once), 414 (a request line over 16 KiB), 431 (a
+    head over 64 KiB or with more than 100 headers), 501 (a transfer coding other than
+    `chunked`, such as `gzip, chunked`, RFC 9112 §6.1), and 503 with `Retry-After`
     when every connection the service can hold is busy; each as a problem, and the connection
     is then closed. A disk that refuses a write is answered 507 (no space left) or 503 (a
     read-only snapshot directory), naming the operating system's error, and changes nothing.
@@ -593,6 +595,7 @@ components:
             - urn:evomotion:problem:insufficient-storage
             - urn:evomotion:problem:read-only
             - urn:evomotion:problem:overloaded
+            - urn:evomotion:problem:not-implemented
         title: { type: string }
         status: { type: integer, minimum: 400, maximum: 599 }
         detail: { type: string, description: What went wrong and what to do about it. }

@@ -8,8 +8,10 @@
 //!   connection is closed: 414 for a request line over [`MAX_REQUEST_LINE`] bytes, 431 for a head
 //!   over [`MAX_HEAD`] bytes or with more than [`MAX_HEADERS`] headers, 400 for a bad, negative or
 //!   repeated `Content-Length`, `Transfer-Encoding` together with `Content-Length` (RFC 9112
-//!   §6.3), and any version but HTTP/1.0 and HTTP/1.1 (`HTTP/0.9`, `HTTP/2.0`), 413 at once for a
-//!   declared `Content-Length` over the limit. The bodies of the requests it lets through are
+//!   §6.3), any version but HTTP/1.0 and HTTP/1.1 (`HTTP/0.9`, `HTTP/2.0`), an HTTP/1.1 request
+//!   without `Host` or any with two (RFC 9112 §3.2), 501 for a transfer coding other than
+//!   `chunked` (`gzip, chunked`; RFC 9112 §6.1), 413 at once for a declared `Content-Length` over
+//!   the limit. The bodies of the requests it lets through are
 //!   counted (`Content-Length`), so every head of a keep-alive connection is checked; after a
 //!   chunked body the connection is closed once answered.
 //! - **Connections.** [`connection_cap`] puts the cap below the open-file limit with a reserve (for
@@ -605,8 +607,14 @@ fn check_head(
         )));
     }
     let mut content_length: Option<u64> = None;
-    let mut chunked = None;
+    // the transfer codings of every Transfer-Encoding line, in order (RFC 9112 §6.1)
+    let mut codings: Option<Vec<String>> = None;
+    let mut hosts = 0usize;
     for h in request.headers.iter() {
+        if h.name.eq_ignore_ascii_case("host") {
+            hosts += 1;
+            continue;
+        }
         if h.name.eq_ignore_ascii_case("content-length") {
             if content_length.is_some() {
                 return Err(malformed(
@@ -630,16 +638,26 @@ fn check_head(
             }
         } else if h.name.eq_ignore_ascii_case("transfer-encoding") {
             let text = String::from_utf8_lossy(h.value);
-            let last = text
-                .rsplit(',')
-                .next()
-                .unwrap_or("")
-                .trim()
-                .to_ascii_lowercase();
-            chunked = Some(last == "chunked");
+            let list = codings.get_or_insert_with(Vec::new);
+            list.extend(
+                text.split(',')
+                    .map(|c| c.trim().to_ascii_lowercase())
+                    .filter(|c| !c.is_empty()),
+            );
         }
     }
-    if let Some(is_chunked) = chunked {
+    // RFC 9112 §3.2: a Host in every HTTP/1.1 request, and never two
+    if hosts > 1 {
+        return Err(malformed(
+            "the request carries Host more than once (RFC 9112 §3.2); send exactly one",
+        ));
+    }
+    if hosts == 0 && request.version == Some(1) {
+        return Err(malformed(
+            "an HTTP/1.1 request must carry a Host header (RFC 9112 §3.2); send one",
+        ));
+    }
+    if let Some(codings) = codings {
         if content_length.is_some() {
             return Err(malformed(
                 "the request carries both Transfer-Encoding and Content-Length (RFC 9112 §6.3); \
@@ -651,9 +669,24 @@ fn check_head(
                 "Transfer-Encoding is not allowed in an HTTP/1.0 request",
             ));
         }
-        if !is_chunked {
+        // RFC 9112 §6.1: a coding the server does not understand is answered 501; this one
+        // decodes `chunked` only (a gzip or deflate coding would reach the handler still encoded)
+        if let Some(other) = codings.iter().find(|c| c.as_str() != "chunked") {
+            return Err(Problem::new(
+                types::NOT_IMPLEMENTED,
+                "Not implemented",
+                StatusCode::NOT_IMPLEMENTED,
+                format!(
+                    "the transfer coding `{}` is not one this service decodes (RFC 9112 §6.1); \
+                     send the body with Content-Length, or with `Transfer-Encoding: chunked` \
+                     alone",
+                    other.chars().take(40).collect::<String>()
+                ),
+            ));
+        }
+        if codings.len() != 1 {
             return Err(malformed(
-                "the last Transfer-Encoding of a request must be `chunked`",
+                "Transfer-Encoding must name `chunked` exactly once (RFC 9112 §6.1)",
             ));
         }
         return Ok(Some((len, Framing::Chunked)));
@@ -916,7 +949,7 @@ mod tests {
     #[test]
     fn heads_are_checked_as_hyper_would_but_answered_with_problems() {
         assert_eq!(status("GET /healthz HTTP/1.1\r\nHost: x\r\n\r\n"), 200);
-        assert_eq!(status("\r\nGET /healthz HTTP/1.1\r\n\r\n"), 200);
+        assert_eq!(status("\r\nGET /healthz HTTP/1.1\r\nHost: x\r\n\r\n"), 200);
         assert_eq!(
             status("GET /healthz HTTP/1.1\r\nHost: x\r\n"),
             0,
@@ -925,37 +958,39 @@ mod tests {
         assert_eq!(status("GET /healthz\r\n\r\n"), 400, "HTTP/0.9");
         assert_eq!(status("GET /healthz HTTP/2.0\r\n\r\n"), 400);
         assert_eq!(
-            status("POST /generate HTTP/1.1\r\nContent-Length: abc\r\n\r\n"),
+            status("POST /generate HTTP/1.1\r\nHost: x\r\nContent-Length: abc\r\n\r\n"),
             400
         );
         assert_eq!(
-            status("POST /generate HTTP/1.1\r\nContent-Length: -1\r\n\r\n"),
-            400
-        );
-        assert_eq!(
-            status("POST /generate HTTP/1.1\r\nContent-Length: 2\r\nContent-Length: 2\r\n\r\n"),
+            status("POST /generate HTTP/1.1\r\nHost: x\r\nContent-Length: -1\r\n\r\n"),
             400
         );
         assert_eq!(
             status(
-                "POST /generate HTTP/1.1\r\nTransfer-Encoding: chunked\r\nContent-Length: 2\r\n\r\n"
+                "POST /generate HTTP/1.1\r\nHost: x\r\nContent-Length: 2\r\nContent-Length: 2\r\n\r\n"
             ),
             400
         );
         assert_eq!(
-            status("POST /generate HTTP/1.1\r\nContent-Length: 1025\r\n\r\n"),
+            status(
+                "POST /generate HTTP/1.1\r\nHost: x\r\nTransfer-Encoding: chunked\r\nContent-Length: 2\r\n\r\n"
+            ),
+            400
+        );
+        assert_eq!(
+            status("POST /generate HTTP/1.1\r\nHost: x\r\nContent-Length: 1025\r\n\r\n"),
             413
         );
         assert_eq!(
-            status("POST /snapshots HTTP/1.1\r\nContent-Length: 1025\r\n\r\n"),
+            status("POST /snapshots HTTP/1.1\r\nHost: x\r\nContent-Length: 1025\r\n\r\n"),
             200
         );
         assert_eq!(
-            status("POST /snapshots HTTP/1.1\r\nContent-Length: 4097\r\n\r\n"),
+            status("POST /snapshots HTTP/1.1\r\nHost: x\r\nContent-Length: 4097\r\n\r\n"),
             413
         );
         let long = format!(
-            "GET /snapshots/{} HTTP/1.1\r\n\r\n",
+            "GET /snapshots/{} HTTP/1.1\r\nHost: x\r\n\r\n",
             "a".repeat(MAX_REQUEST_LINE)
         );
         assert_eq!(status(&long), 414);
@@ -965,17 +1000,69 @@ mod tests {
             "before the line ends"
         );
         let many: String = (0..=MAX_HEADERS).map(|i| format!("x-{i}: 1\r\n")).collect();
-        assert_eq!(status(&format!("GET / HTTP/1.1\r\n{many}\r\n")), 431);
-        let big = format!("GET / HTTP/1.1\r\nx: {}\r\n", "a".repeat(MAX_HEAD));
+        assert_eq!(
+            status(&format!("GET / HTTP/1.1\r\nHost: x\r\n{many}\r\n")),
+            431
+        );
+        let big = format!(
+            "GET / HTTP/1.1\r\nHost: x\r\nx: {}\r\n",
+            "a".repeat(MAX_HEAD)
+        );
         assert_eq!(status(&big), 431, "before the head ends");
         assert!(matches!(
-            check("POST /generate HTTP/1.1\r\nContent-Length: 7\r\n\r\n"),
+            check("POST /generate HTTP/1.1\r\nHost: x\r\nContent-Length: 7\r\n\r\n"),
             Ok(Some((_, Framing::Length(7))))
         ));
         assert!(matches!(
-            check("POST /generate HTTP/1.1\r\nTransfer-Encoding: chunked\r\n\r\n"),
+            check("POST /generate HTTP/1.1\r\nHost: x\r\nTransfer-Encoding: chunked\r\n\r\n"),
             Ok(Some((_, Framing::Chunked)))
         ));
+    }
+
+    #[test]
+    fn host_must_appear_once_in_http_1_1_and_only_chunked_is_decoded() {
+        // RFC 9112 §3.2
+        assert_eq!(status("GET /healthz HTTP/1.1\r\n\r\n"), 400, "no Host");
+        assert_eq!(
+            status("GET /healthz HTTP/1.1\r\nHost: a\r\nhost: b\r\n\r\n"),
+            400,
+            "two Hosts"
+        );
+        assert_eq!(
+            status("GET /healthz HTTP/1.0\r\nHost: a\r\nHost: a\r\n\r\n"),
+            400
+        );
+        assert_eq!(
+            status("GET /healthz HTTP/1.0\r\n\r\n"),
+            200,
+            "1.0 needs none"
+        );
+        // RFC 9112 §6.1
+        let te = |value: &str| {
+            status(&format!(
+                "POST /generate HTTP/1.1\r\nHost: x\r\nTransfer-Encoding: {value}\r\n\r\n"
+            ))
+        };
+        assert_eq!(te("gzip, chunked"), 501);
+        assert_eq!(te("chunked, gzip"), 501);
+        assert_eq!(te("x-custom,chunked"), 501);
+        assert_eq!(te("chunked, chunked"), 400);
+        assert_eq!(te(""), 400);
+        assert_eq!(te("Chunked"), 200);
+        assert_eq!(
+            status(
+                "POST /generate HTTP/1.1\r\nHost: x\r\nTransfer-Encoding: gzip\r\n\
+                 Transfer-Encoding: chunked\r\n\r\n"
+            ),
+            501,
+            "codings of two lines are one list"
+        );
+        let Err(refused) =
+            check("POST /generate HTTP/1.1\r\nHost: x\r\nTransfer-Encoding: gzip, chunked\r\n\r\n")
+        else {
+            panic!("gzip, chunked is refused");
+        };
+        assert_eq!(refused.status, StatusCode::NOT_IMPLEMENTED);
     }
 
     #[test]

@@ -54,8 +54,8 @@ pub mod types {
     /// Something failed inside the service (500).
     pub const INTERNAL: &str = "urn:evomotion:problem:internal";
     /// The request head is not acceptable HTTP/1.1: a bad, negative or repeated `Content-Length`,
-    /// `Transfer-Encoding` with `Content-Length`, another HTTP version, two `Authorization`
-    /// headers (400).
+    /// `Transfer-Encoding` with `Content-Length`, another HTTP version, no `Host` in HTTP/1.1 or
+    /// two of them, two `Authorization` headers (400).
     pub const MALFORMED_REQUEST: &str = "urn:evomotion:problem:malformed-request";
     /// The request target is longer than the service reads (414).
     pub const URI_TOO_LONG: &str = "urn:evomotion:problem:uri-too-long";
@@ -67,6 +67,8 @@ pub mod types {
     pub const READ_ONLY: &str = "urn:evomotion:problem:read-only";
     /// Too many connections or event streams are open; retry after `Retry-After` seconds (503).
     pub const OVERLOADED: &str = "urn:evomotion:problem:overloaded";
+    /// The request uses a transfer coding the service does not decode (501, RFC 9112 §6.1).
+    pub const NOT_IMPLEMENTED: &str = "urn:evomotion:problem:not-implemented";
 
     /// Every type above, for the contract test.
     pub const ALL: &[&str] = &[
@@ -95,6 +97,7 @@ pub mod types {
         INSUFFICIENT_STORAGE,
         READ_ONLY,
         OVERLOADED,
+        NOT_IMPLEMENTED,
     ];
 }
 

@@ -240,3 +240,48 @@ async fn a_token_with_surrounding_whitespace_is_refused_at_start() {
     assert!(!ok, "the start is refused");
     assert!(log.contains("whitespace"), "{log}");
 }
+
+/// Issue #30: an HTTP/1.1 request without `Host` or with two is 400 (RFC 9112 §3.2); a transfer
+/// coding the service does not decode is 501, not ignored (RFC 9112 §6.1).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn host_once_and_no_coding_but_chunked_on_raw_sockets() {
+    let app = spawn_app().await;
+    let no_host = raw(app.addr, b"GET /healthz HTTP/1.1\r\n\r\n").await;
+    assert_problem(&no_host, 400, "malformed-request");
+    assert!(no_host.json()["detail"].as_str().unwrap().contains("Host"));
+    let two = raw(
+        app.addr,
+        b"GET /healthz HTTP/1.1\r\nHost: a\r\nHost: b\r\n\r\n",
+    )
+    .await;
+    assert_problem(&two, 400, "malformed-request");
+    assert!(
+        two.json()["detail"]
+            .as_str()
+            .unwrap()
+            .contains("more than once")
+    );
+    // HTTP/1.0 needs no Host
+    let old = raw(app.addr, b"GET /healthz HTTP/1.0\r\n\r\n").await;
+    assert_eq!(old.status, 200, "{old:?}");
+
+    let body = serde_json::to_vec(&serde_json::json!({"target": [0.45, -0.09, 0.08]})).unwrap();
+    let chunked = |coding: &str| {
+        let mut bytes = format!(
+            "POST /generate HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\n\
+             Transfer-Encoding: {coding}\r\n\r\n{:x}\r\n",
+            body.len()
+        )
+        .into_bytes();
+        bytes.extend_from_slice(&body);
+        bytes.extend_from_slice(b"\r\n0\r\n\r\n");
+        bytes
+    };
+    let gzip = raw(app.addr, &chunked("gzip, chunked")).await;
+    assert_problem(&gzip, 501, "not-implemented");
+    let detail = gzip.json()["detail"].as_str().unwrap().to_owned();
+    assert!(detail.contains("`gzip`"), "{detail}");
+    // the same body with `chunked` alone is computed
+    let plain = raw(app.addr, &chunked("chunked")).await;
+    assert_eq!(plain.status, 200, "{plain:?}");
+}
