@@ -13,6 +13,9 @@ pub const DEFAULT_BODY_LIMIT_BYTES: usize = 1 << 20;
 /// Largest accepted snapshot upload by default (64 MiB).
 pub const DEFAULT_UPLOAD_LIMIT_BYTES: usize = 64 << 20;
 
+/// Memory the verification of uploads may take at once by default (384 MiB).
+pub const DEFAULT_UPLOAD_MEMORY_BYTES: u64 = 384 << 20;
+
 /// Default listen address (loopback only).
 pub const DEFAULT_ADDR: &str = "127.0.0.1:8080";
 /// Default snapshot directory.
@@ -151,6 +154,12 @@ pub struct Config {
     /// to a temporary file while it is hashed, then verified from that file.
     #[arg(long, env = "EVOMOTION_UPLOAD_CONCURRENCY", default_value_t = 2)]
     pub upload_concurrency: usize,
+
+    /// Memory the verification of uploads may take at once, bytes (default 402653184 = 384 MiB,
+    /// inside a 512 MiB pod). Each upload's need is estimated from its JSON as it arrives; uploads
+    /// wait until theirs fits, and one that needs more than this is refused with 413.
+    #[arg(long, env = "EVOMOTION_UPLOAD_MEMORY_BYTES", default_value_t = DEFAULT_UPLOAD_MEMORY_BYTES)]
+    pub upload_memory_bytes: u64,
 
     /// Log format: `human` or `json` (default human; the level comes from `RUST_LOG`, default info).
     #[arg(long, env = "EVOMOTION_LOG_FORMAT", value_enum, default_value_t = LogFormat::Human)]
@@ -295,6 +304,7 @@ impl Config {
             max_event_streams: 256,
             max_event_streams_per_job: 16,
             upload_concurrency: 2,
+            upload_memory_bytes: DEFAULT_UPLOAD_MEMORY_BYTES,
             log_format: LogFormat::Human,
             admin_token: None,
         }
@@ -371,6 +381,7 @@ impl Config {
         at_least("--max-event-streams", 1, self.max_event_streams as u64)?;
         at_least("--upload-concurrency", 1, self.upload_concurrency as u64)?;
         at_most("--upload-concurrency", 64, self.upload_concurrency as u64)?;
+        at_least("--upload-memory-bytes", 1 << 20, self.upload_memory_bytes)?;
         if let Some(token) = &self.admin_token {
             if token.expose().trim() != token.expose() {
                 return Err(ConfigError::TokenWhitespace);
@@ -441,6 +452,7 @@ impl Config {
             "max_event_streams": self.max_event_streams,
             "max_event_streams_per_job": self.max_event_streams_per_job,
             "upload_concurrency": self.upload_concurrency,
+            "upload_memory_bytes": self.upload_memory_bytes,
             "log_format": format!("{:?}", self.log_format).to_lowercase(),
             "admin_token_set": self.admin_token.is_some(),
         })

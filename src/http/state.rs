@@ -41,6 +41,10 @@ pub struct AppState {
     /// Admission to receiving a snapshot upload (`--upload-concurrency` permits), so that only so
     /// many large bodies are read, written and verified at once.
     pub uploads: Arc<tokio::sync::Semaphore>,
+    /// The memory uploads' verification may take at once (`--upload-memory-bytes`), in MiB
+    /// permits: each verification holds what its JSON is estimated to need
+    /// ([`crate::snapshot::ParseMemory`]).
+    pub upload_memory: Arc<tokio::sync::Semaphore>,
     /// Open event streams, in all and per job (`--max-event-streams`,
     /// `--max-event-streams-per-job`).
     pub streams: Arc<super::edge::StreamCaps>,
@@ -228,12 +232,18 @@ impl AppState {
         let openapi = Bytes::from(serde_json::to_vec(&document)?);
         let compute = Arc::new(Compute::new(config.effective_generate_concurrency()));
         let uploads = Arc::new(tokio::sync::Semaphore::new(config.upload_concurrency));
+        let upload_memory = Arc::new(tokio::sync::Semaphore::new(
+            usize::try_from(config.upload_memory_bytes.div_ceil(1 << 20))
+                .unwrap_or(usize::MAX)
+                .min(tokio::sync::Semaphore::MAX_PERMITS),
+        ));
         let streams = Arc::new(super::edge::StreamCaps::new(
             config.max_event_streams,
             config.max_event_streams_per_job,
         ));
         Ok(Self {
             uploads,
+            upload_memory,
             streams,
             _lock: lock,
             config,

@@ -729,6 +729,54 @@ pub fn temp_path(dir: &Path, stem: &str) -> PathBuf {
     ))
 }
 
+/// Bytes a parsed JSON value takes per value it holds, about: serde_json's `Value` is 32 bytes,
+/// arrays grow by doubling, and an object's key is a `String` in a map node.
+pub const PARSE_BYTES_PER_VALUE: u64 = 48;
+
+/// The memory parsing a JSON text takes, estimated from its bytes as they stream past (fed a
+/// chunk at a time, in order) without parsing it: the parse holds a tree whose size depends on
+/// how many values the text has more than on its length (`[0,0,0,…]` takes 16 times its size,
+/// a snapshot file about 3), so a service can admit the parse by memory before it starts it.
+#[derive(Debug, Default, Clone)]
+pub struct ParseMemory {
+    bytes: u64,
+    values: u64,
+    in_string: bool,
+    escaped: bool,
+}
+
+impl ParseMemory {
+    /// Counts `chunk`, the next bytes of the text.
+    pub fn feed(&mut self, chunk: &[u8]) {
+        self.bytes += chunk.len() as u64;
+        for &b in chunk {
+            if self.in_string {
+                if self.escaped {
+                    self.escaped = false;
+                } else if b == b'\\' {
+                    self.escaped = true;
+                } else if b == b'"' {
+                    self.in_string = false;
+                }
+            } else {
+                match b {
+                    b'"' => self.in_string = true,
+                    // every value but the first of a container follows a comma, every container
+                    // opens with a bracket, every key is followed by a colon
+                    b',' | b'[' | b'{' | b':' => self.values += 1,
+                    _ => {}
+                }
+            }
+        }
+    }
+
+    /// The estimate, bytes: the text's own length (strings are copied) plus
+    /// [`PARSE_BYTES_PER_VALUE`] per value.
+    pub fn estimate(&self) -> u64 {
+        self.bytes + PARSE_BYTES_PER_VALUE * (self.values + 1)
+    }
+}
+
 /// JSON syntax pass, tracking the path so that a syntax error names where it happened. An object
 /// that repeats a key is refused naming the key ([`SnapshotError::Field`]), as `POST /generate`
 /// refuses one: which of the two was meant is not known, and serde_json's `Value` would keep the
@@ -1148,4 +1196,45 @@ fn check_evolution(evolution: &EvolutionRecord) -> Result<(), SnapshotError> {
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parse_memory_counts_values_outside_strings_across_chunks() {
+        let text = br#"{"a": [1, 2, 3], "s": "x, [y] {z}: \" ,"}"#;
+        let mut whole = ParseMemory::default();
+        whole.feed(text);
+        // { : [ , , , : -> 7 separators, plus the first value
+        assert_eq!(whole.values, 7);
+        assert_eq!(
+            whole.estimate(),
+            text.len() as u64 + PARSE_BYTES_PER_VALUE * 8
+        );
+        let mut split = ParseMemory::default();
+        for chunk in text.chunks(3) {
+            split.feed(chunk);
+        }
+        assert_eq!(
+            split.estimate(),
+            whole.estimate(),
+            "chunking changes nothing"
+        );
+        let mut dense = ParseMemory::default();
+        dense.feed(b"[0,0,0,0,0,0,0,0,0,0]");
+        assert!(dense.estimate() > 16 * 21, "{}", dense.estimate());
+    }
+
+    #[test]
+    fn a_repeated_key_is_refused_naming_it_and_where() {
+        let e = parse_value(br#"{"a": {"b": 1, "b": 2}}"#).unwrap_err();
+        let SnapshotError::Field { field, problem } = &e else {
+            panic!("{e}");
+        };
+        assert_eq!(field, "a", "{e}");
+        assert!(problem.contains("`b` appears twice"), "{e}");
+        assert!(parse_value(br#"{"a": {"b": 1}, "b": [1, 1]}"#).is_ok());
+    }
 }

@@ -240,6 +240,7 @@ pub async fn snapshots_upload(
     // removes the temporary file if this handler fails or is dropped (timeout, client gone)
     let mut cleanup = RemoveOnDrop(Some(temp.clone()));
     let mut hasher = Sha256::new();
+    let mut parse_memory = crate::snapshot::ParseMemory::default();
     let mut size = 0u64;
     let mut batch: Vec<u8> = Vec::with_capacity(UPLOAD_BATCH_BYTES);
     let mut body = request.into_body().into_data_stream();
@@ -268,6 +269,7 @@ pub async fn snapshots_upload(
                 .with_extension("limit_bytes", json!(limit)));
             }
             hasher.update(&chunk);
+            parse_memory.feed(&chunk);
             batch.extend_from_slice(&chunk);
         }
         if batch.len() >= UPLOAD_BATCH_BYTES || (done && !batch.is_empty()) {
@@ -295,6 +297,9 @@ pub async fn snapshots_upload(
         .iter()
         .map(|b| format!("{b:02x}"))
         .collect();
+    // the verification's memory, admitted before it starts (the fleet holds the bytes as well)
+    let need = parse_memory.estimate() + if state.fleet.is_some() { size } else { 0 };
+    let _memory = admit_memory(&state, need).await?;
     if let Some(fleet) = &state.fleet {
         // the fleet verifies and stores the bytes in the database; the temporary file goes
         let bytes = tokio::fs::read(&temp).await.map_err(io("reading", &temp))?;
@@ -318,6 +323,39 @@ pub async fn snapshots_upload(
         response.headers_mut().insert(header::LOCATION, location);
     }
     Ok(response)
+}
+
+/// Waits until `need` bytes of `--upload-memory-bytes` are free and holds them (MiB permits), or
+/// refuses an upload that needs more than all of it (413).
+async fn admit_memory(
+    state: &AppState,
+    need: u64,
+) -> Result<tokio::sync::OwnedSemaphorePermit, Problem> {
+    let budget = state.config.upload_memory_bytes;
+    let mib = need.div_ceil(1 << 20).max(1);
+    let permits = u32::try_from(mib).ok().filter(|&p| {
+        u64::from(p) <= budget.div_ceil(1 << 20)
+            && p as usize <= tokio::sync::Semaphore::MAX_PERMITS
+    });
+    let Some(permits) = permits else {
+        return Err(Problem::new(
+            types::BODY_TOO_LARGE,
+            "Body too large",
+            StatusCode::PAYLOAD_TOO_LARGE,
+            format!(
+                "verifying this upload would take about {mib} MiB of memory (its JSON holds many \
+                 small values), more than --upload-memory-bytes ({} MiB) allows; send a smaller \
+                 snapshot or raise that limit",
+                budget >> 20
+            ),
+        )
+        .with_extension("limit_bytes", json!(budget))
+        .with_extension("needed_bytes", json!(need)));
+    };
+    Arc::clone(&state.upload_memory)
+        .acquire_many_owned(permits)
+        .await
+        .map_err(|e| Problem::internal(&e))
 }
 
 /// Bytes of an upload collected before they are written to its temporary file.

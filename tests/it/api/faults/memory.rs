@@ -130,3 +130,55 @@ async fn an_upload_peaks_at_most_4x_its_size_and_two_at_the_limit_fit_the_pod() 
         "two uploads at the limit peaked at {after_two} bytes, over the 512 MiB pod limit"
     );
 }
+
+/// A body of many small values (`[0,0,0,…]`, 32 MiB) would take about 16 times its size to parse:
+/// it is refused 413 by its estimated need before any parse, and the process does not grow.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_upload_too_dense_to_verify_within_the_memory_budget_is_refused_before_parsing() {
+    const MIB: u64 = 1 << 20;
+    let mut body = Vec::with_capacity(32 << 20);
+    body.push(b'[');
+    while body.len() < (32 << 20) - 2 {
+        body.extend_from_slice(b"0,");
+    }
+    body.extend_from_slice(b"0]");
+    let server = spawn_serve(snapshot_dir(), &[]).await;
+    server
+        .poll_until("/readyz", Duration::from_secs(30), |b| {
+            b["snapshot"]["id"].is_string()
+        })
+        .await;
+    let idle = vm_hwm(server.pid);
+    let response = server
+        .client
+        .post(server.url("/snapshots"))
+        .header("content-type", "application/json")
+        .timeout(Duration::from_secs(120))
+        .body(body)
+        .send()
+        .await
+        .expect("upload");
+    assert_eq!(response.status(), 413);
+    let problem: serde_json::Value = response.json().await.expect("problem");
+    assert_eq!(problem["type"], "urn:evomotion:problem:body-too-large");
+    assert!(
+        problem["detail"]
+            .as_str()
+            .unwrap_or("")
+            .contains("--upload-memory-bytes"),
+        "{problem}"
+    );
+    assert!(
+        problem["needed_bytes"].as_u64().unwrap_or(0) > 384 * MIB,
+        "{problem}"
+    );
+    let over = vm_hwm(server.pid).saturating_sub(idle);
+    eprintln!(
+        "the refused 32 MiB dense upload: {:.1} MiB over idle",
+        over as f64 / MIB as f64
+    );
+    assert!(
+        over < 32 * MIB,
+        "{over} bytes over idle for a refused upload"
+    );
+}
