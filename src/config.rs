@@ -13,6 +13,9 @@ pub const DEFAULT_BODY_LIMIT_BYTES: usize = 1 << 20;
 /// Largest accepted snapshot upload by default (64 MiB).
 pub const DEFAULT_UPLOAD_LIMIT_BYTES: usize = 64 << 20;
 
+/// Memory the verification of uploads may take at once by default (384 MiB).
+pub const DEFAULT_UPLOAD_MEMORY_BYTES: u64 = 384 << 20;
+
 /// Default listen address (loopback only).
 pub const DEFAULT_ADDR: &str = "127.0.0.1:8080";
 /// Default snapshot directory.
@@ -152,6 +155,12 @@ pub struct Config {
     #[arg(long, env = "EVOMOTION_UPLOAD_CONCURRENCY", default_value_t = 2)]
     pub upload_concurrency: usize,
 
+    /// Memory the verification of uploads may take at once, bytes (default 402653184 = 384 MiB,
+    /// inside a 512 MiB pod). Each upload's need is estimated from its JSON as it arrives; uploads
+    /// wait until theirs fits, and one that needs more than this is refused with 413.
+    #[arg(long, env = "EVOMOTION_UPLOAD_MEMORY_BYTES", default_value_t = DEFAULT_UPLOAD_MEMORY_BYTES)]
+    pub upload_memory_bytes: u64,
+
     /// Log format: `human` or `json` (default human; the level comes from `RUST_LOG`, default info).
     #[arg(long, env = "EVOMOTION_LOG_FORMAT", value_enum, default_value_t = LogFormat::Human)]
     pub log_format: LogFormat,
@@ -257,6 +266,16 @@ pub enum ConfigError {
         AdminToken::ENV
     )]
     TokenWhitespace,
+    /// A fleet (`--store postgres://…`) without an admin token: its replicas sit behind a load
+    /// balancer, which connects from loopback or the pod network, so "loopback only" would admit
+    /// every client of the balancer.
+    #[error(
+        "a fleet (--store postgres://…) needs an admin token: its replicas are reached through a \
+         load balancer, so the loopback-only rule cannot tell an operator from any other client; \
+         set {} (at least 16 characters) on every replica",
+        AdminToken::ENV
+    )]
+    FleetWithoutToken,
 }
 
 impl Config {
@@ -285,6 +304,7 @@ impl Config {
             max_event_streams: 256,
             max_event_streams_per_job: 16,
             upload_concurrency: 2,
+            upload_memory_bytes: DEFAULT_UPLOAD_MEMORY_BYTES,
             log_format: LogFormat::Human,
             admin_token: None,
         }
@@ -361,6 +381,7 @@ impl Config {
         at_least("--max-event-streams", 1, self.max_event_streams as u64)?;
         at_least("--upload-concurrency", 1, self.upload_concurrency as u64)?;
         at_most("--upload-concurrency", 64, self.upload_concurrency as u64)?;
+        at_least("--upload-memory-bytes", 1 << 20, self.upload_memory_bytes)?;
         if let Some(token) = &self.admin_token {
             if token.expose().trim() != token.expose() {
                 return Err(ConfigError::TokenWhitespace);
@@ -368,6 +389,14 @@ impl Config {
             if token.expose().len() < 16 {
                 return Err(ConfigError::ShortToken);
             }
+        }
+        if self.admin_token.is_none()
+            && matches!(
+                crate::fleet::StoreUrl::parse(self.store.as_deref(), &self.snapshot_dir),
+                crate::fleet::StoreUrl::Postgres(_)
+            )
+        {
+            return Err(ConfigError::FleetWithoutToken);
         }
         Ok(())
     }
@@ -423,6 +452,7 @@ impl Config {
             "max_event_streams": self.max_event_streams,
             "max_event_streams_per_job": self.max_event_streams_per_job,
             "upload_concurrency": self.upload_concurrency,
+            "upload_memory_bytes": self.upload_memory_bytes,
             "log_format": format!("{:?}", self.log_format).to_lowercase(),
             "admin_token_set": self.admin_token.is_some(),
         })
@@ -474,6 +504,20 @@ mod tests {
         config.drain_secs = 3601;
         let err = config.validate().unwrap_err().to_string();
         assert!(err.contains("--drain-secs"), "{err}");
+    }
+
+    #[test]
+    fn a_fleet_needs_an_admin_token_and_a_directory_store_does_not() {
+        let mut config = Config::for_dir("x");
+        config.store = Some("postgres://evomotion@127.0.0.1/evomotion".into());
+        let err = config.validate().unwrap_err();
+        assert!(matches!(err, ConfigError::FleetWithoutToken), "{err}");
+        assert!(err.to_string().contains(AdminToken::ENV), "{err}");
+        config.admin_token = AdminToken::new("a-very-secret-token-value");
+        config.validate().expect("a fleet with a token is valid");
+        let mut config = Config::for_dir("x");
+        config.store = Some("/var/lib/evomotion/snapshots".into());
+        config.validate().expect("a directory store needs no token");
     }
 
     #[test]
