@@ -56,7 +56,7 @@ step "the domain core does not import the web edge"
 core="src/robot src/motion src/database src/demos src/evolve src/generate src/quality src/snapshot/format.rs src/snapshot/mod.rs src/snapshot/store.rs src/report"
 existing=$(ls -d $core 2>/dev/null || true)
 if grep -rnE '^\s*use (axum|tokio|hyper|tower)|(axum|tokio|hyper|tower_http)::' $existing; then
-  echo "the core must not name axum, tokio, hyper or tower (STYLE.md §1)"; exit 1
+  echo "the core must not name axum, tokio, hyper or tower (the core is independent of the web edge)"; exit 1
 fi
 echo ok
 

@@ -6,7 +6,7 @@
 //!   human target (the mapped last fingertip frame) is kept beside it; their distance is the final
 //!   fingertip residual.
 //! - **Samples**: the 100 Hz postures resampled onto the `GRID_SAMPLES` knots `s_k = k/N` of normalised
-//!   time (DESIGN.md §1) by cubic Hermite interpolation in time with finite-difference slopes
+//!   time by cubic Hermite interpolation in time with finite-difference slopes
 //!   (Catmull–Rom on the frame times). It is linear in the frames, C¹, and its error on a 100 Hz,
 //!   10 Hz-low-passed signal is far below the IK's own; linear interpolation would leave kinks that
 //!   the grid spline turns into spurious accelerations.

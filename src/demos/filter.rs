@@ -1,4 +1,4 @@
-//! Zero-phase low-pass filtering of the marker paths before retargeting (DESIGN.md §6: signals are
+//! Zero-phase low-pass filtering of the marker paths before retargeting (signals are
 //! smoothed before anything is differentiated), and Winter's residual analysis for the cutoff.
 //!
 //! **The filter** is the biomechanics standard (Winter, *Biomechanics and Motor Control of Human

@@ -26,7 +26,7 @@
 //! the previous one; the first frame starts from an arm-hanging posture ([`start_posture`]) and is
 //! solved to convergence. A frame beyond reach simply gets the minimiser, the closest posture.
 //!
-//! **Smoothing** (DESIGN.md §6: signals are smoothed before anything is differentiated). Before
+//! **Smoothing** (signals are smoothed before anything is differentiated). Before
 //! anything is mapped, the elbow, wrist, fingertip and shoulder marker paths are low-passed
 //! zero-phase at [`RetargetConfig::lowpass_hz`] (6 Hz, [`super::filter`]). Filtered markers are not
 //! enough: where the targets leave a direction nearly free (the elbow swivel, the forearm roll near

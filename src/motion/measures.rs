@@ -67,7 +67,7 @@ pub fn rms_joint_distance(a: &DMatrix<f64>, b: &DMatrix<f64>) -> f64 {
 /// The check after retargeting: the largest acceleration roughness
 /// ([`acceleration_roughness`] of the trial's grid spline at 100 Hz,
 /// `demos::Demonstration::smoothness`) a demonstration may have to become a primitive. A 6 Hz low-passed
-/// human reach measures about 0.2 (DESIGN.md §6); frame-scale oscillation left by the IK
+/// human reach measures about 0.2; frame-scale oscillation left by the IK
 /// measures 0.7–1.0. `demos::select_typical` passes over rougher trials and `demos import` lists them.
 pub const ROUGHNESS_BOUND: f64 = 0.20;
 
@@ -81,7 +81,7 @@ pub const ROUGHNESS_BOUND: f64 = 0.20;
 /// `accelerations` holds `K` samples of `nv` joints, row after row (as [`Resampled`]'s). It is 0 for
 /// a path of constant acceleration, `2 sin(π f / f_s)` for a sine of frequency `f` sampled at `f_s`
 /// (0.063 for 1 Hz at 100 Hz), and about √2 ≈ 1.41 for white noise (successive samples independent).
-/// Measured at 100 Hz (DESIGN.md §6): a human reach low-passed at 6 Hz gives about 0.2, frame-scale
+/// Measured at 100 Hz: a human reach low-passed at 6 Hz gives about 0.2, frame-scale
 /// noise of the retargeting 0.7–1.0. 0 when there are fewer than 2 samples or every acceleration is 0.
 ///
 ///
