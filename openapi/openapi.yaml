@@ -24,6 +24,17 @@ info:
     when every connection the service can hold is busy; each as a problem, and the connection
     is then closed. A disk that refuses a write is answered 507 (no space left) or 503 (a
     read-only snapshot directory), naming the operating system's error, and changes nothing.
+
+    Forms and codings of answers. `POST /generate` and `POST /generate/batch` answer JSON by
+    default, and CBOR (`application/cbor`, RFC 8949) when the request's `Accept` prefers it (a
+    higher q, or `application/cbor` named where JSON comes only by a wildcard); their sample
+    arrays are then RFC 8746 typed arrays (tag 86, float64 little-endian) that a client maps
+    without parsing numbers (`numpy.frombuffer(b, '<f8')`). An `Accept` that allows neither
+    form is answered 406. Every route codes its answer in zstd or gzip when the request's
+    `Accept-Encoding` asks for it (zstd first at equal q; never event streams or bodies under
+    32 bytes), and not at all otherwise; an `Accept-Encoding` that allows none of zstd, gzip
+    and identity (`identity;q=0` alone, `*;q=0`) is answered 406 by any route, before routing.
+    Errors are `application/problem+json` whatever the request accepts.
   license:
     name: MIT
 servers:
@@ -47,11 +58,19 @@ paths:
             example: { target: [0.35, -0.25, 0.05], duration: 1.2, rate_hz: 50 }
       responses:
         '200':
-          description: The motion (layout of ROS trajectory_msgs/JointTrajectory).
+          description: >-
+            The motion (layout of ROS trajectory_msgs/JointTrajectory), as JSON unless the
+            request's `Accept` prefers `application/cbor` (see "Forms and codings of answers"
+            above).
+          headers:
+            Vary: { $ref: '#/components/headers/Vary' }
           content:
             application/json:
               schema: { $ref: '#/components/schemas/GenerateResponse' }
+            application/cbor:
+              schema: { $ref: '#/components/schemas/CborAnswer' }
         '400': { $ref: '#/components/responses/Problem' }
+        '406': { $ref: '#/components/responses/Problem' }
         '413': { $ref: '#/components/responses/Problem' }
         '415': { $ref: '#/components/responses/Problem' }
         '422': { $ref: '#/components/responses/Problem' }
@@ -73,11 +92,19 @@ paths:
             schema: { $ref: '#/components/schemas/BatchRequest' }
       responses:
         '200':
-          description: One result per request, in order; each is an answer or a problem.
+          description: >-
+            One result per request, in order; each is an answer or a problem. As JSON unless the
+            request's `Accept` prefers `application/cbor`, as for `POST /generate` (in CBOR, each
+            item's problem is a CBOR map of the same members).
+          headers:
+            Vary: { $ref: '#/components/headers/Vary' }
           content:
             application/json:
               schema: { $ref: '#/components/schemas/BatchResponse' }
+            application/cbor:
+              schema: { $ref: '#/components/schemas/CborAnswer' }
         '400': { $ref: '#/components/responses/Problem' }
+        '406': { $ref: '#/components/responses/Problem' }
         '413': { $ref: '#/components/responses/Problem' }
         '415': { $ref: '#/components/responses/Problem' }
         '422': { $ref: '#/components/responses/Problem' }
@@ -560,7 +587,22 @@ components:
       content:
         application/problem+json:
           schema: { $ref: '#/components/schemas/Problem' }
+  headers:
+    Vary:
+      description: >-
+        `accept` (the form depends on the request's `Accept`), and `accept-encoding` (the coding
+        depends on its `Accept-Encoding`).
+      schema: { type: string }
   schemas:
+    CborAnswer:
+      description: >-
+        The JSON document of this operation as CBOR (RFC 8949): the same members in the same
+        order, each point's `positions`, `velocities`, `accelerations` and `effort` an RFC 8746
+        typed array (tag 86, float64 little-endian: a byte string of 8 bytes a number), every
+        other number a CBOR integer or float of the same value (floats in their shortest exact
+        encoding).
+      type: string
+      format: binary
     Problem:
       type: object
       required: [type, title, status, detail]
@@ -593,6 +635,7 @@ components:
             - urn:evomotion:problem:insufficient-storage
             - urn:evomotion:problem:read-only
             - urn:evomotion:problem:overloaded
+            - urn:evomotion:problem:not-acceptable
         title: { type: string }
         status: { type: integer, minimum: 400, maximum: 599 }
         detail: { type: string, description: What went wrong and what to do about it. }

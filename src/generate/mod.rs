@@ -82,8 +82,8 @@ pub use request::{
     SynthesisMode, point_count,
 };
 pub use respond::{
-    GenerateResponse, Measures, Points, PointsIter, Provenance, SUPPORT_MARGIN, SUPPORT_RADIUS,
-    SnapshotRef, Support, TrajectoryPoint, support,
+    CBOR_TAG_F64_LE, GenerateResponse, Measures, Points, PointsIter, Provenance, SUPPORT_MARGIN,
+    SUPPORT_RADIUS, SnapshotRef, Support, TrajectoryPoint, support,
 };
 pub use solve::Synthesis;
 

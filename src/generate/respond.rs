@@ -135,8 +135,68 @@ impl<'a> IntoIterator for &'a Points {
 }
 
 impl Serialize for Points {
+    /// A human-readable format (JSON) gets the array of [`TrajectoryPoint`] objects, each sample
+    /// array as an array of numbers; a binary one (CBOR, [`GenerateResponse::to_cbor`]) gets the
+    /// same objects with each sample array as an RFC 8746 typed array (tag 86, float64
+    /// little-endian, over a byte string), so that a client maps the numbers instead of parsing
+    /// them.
     fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
-        serializer.collect_seq(self.iter())
+        if serializer.is_human_readable() {
+            serializer.collect_seq(self.iter())
+        } else {
+            serializer.collect_seq(self.iter().map(PackedPoint))
+        }
+    }
+}
+
+/// RFC 8746 tag of a typed array of IEEE 754 binary64 numbers, little-endian.
+pub const CBOR_TAG_F64_LE: u64 = 86;
+
+/// A [`TrajectoryPoint`] for a binary format: the same members, each sample array packed.
+struct PackedPoint<'a>(TrajectoryPoint<'a>);
+
+impl Serialize for PackedPoint<'_> {
+    fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        use serde::ser::SerializeStruct;
+        let p = &self.0;
+        let mut s = serializer.serialize_struct("TrajectoryPoint", 5)?;
+        s.serialize_field("time_from_start", &p.time_from_start)?;
+        s.serialize_field("positions", &packed(p.positions))?;
+        s.serialize_field("velocities", &packed(p.velocities))?;
+        s.serialize_field("accelerations", &packed(p.accelerations))?;
+        s.serialize_field("effort", &packed(p.effort))?;
+        s.end()
+    }
+}
+
+fn packed(values: &[f64]) -> ciborium::tag::Required<F64Le<'_>, CBOR_TAG_F64_LE> {
+    ciborium::tag::Required(F64Le(values))
+}
+
+/// A slice of `f64` serialised as the byte string of its little-endian binary64 numbers.
+struct F64Le<'a>(&'a [f64]);
+
+/// Numbers packed on the stack; a longer array (a robot of more than 32 joints) is packed on the
+/// heap.
+const PACK_ON_STACK: usize = 32;
+
+impl Serialize for F64Le<'_> {
+    fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        let fill = |out: &mut [u8]| {
+            for (chunk, v) in out.chunks_exact_mut(8).zip(self.0) {
+                chunk.copy_from_slice(&v.to_le_bytes());
+            }
+        };
+        let len = self.0.len() * 8;
+        if self.0.len() <= PACK_ON_STACK {
+            let mut buf = [0u8; PACK_ON_STACK * 8];
+            fill(&mut buf[..len]);
+            serializer.serialize_bytes(&buf[..len])
+        } else {
+            let mut buf = vec![0u8; len];
+            fill(&mut buf);
+            serializer.serialize_bytes(&buf)
+        }
     }
 }
 
@@ -233,6 +293,27 @@ impl GenerateResponse {
         let mut out = Vec::with_capacity(self.json_capacity());
         serde_json::to_writer(&mut out, self)?;
         Ok(out)
+    }
+
+    /// The answer as CBOR (RFC 8949): the document of [`Self::to_json`], member for member and in
+    /// the same order, with each point's `positions`, `velocities`, `accelerations` and `effort`
+    /// as an RFC 8746 typed array (tag 86: the numbers as little-endian binary64 in one byte
+    /// string). Other numbers take CBOR's preferred (shortest exact) float encoding, so every
+    /// number decodes to the same `f64` as the JSON's.
+    ///
+    /// # Errors
+    /// None for an answer (writing into a vector does not fail); the type is the encoder's.
+    pub fn to_cbor(&self) -> Result<Vec<u8>, ciborium::ser::Error<std::io::Error>> {
+        let mut out = Vec::with_capacity(self.cbor_capacity());
+        ciborium::into_writer(self, &mut out)?;
+        Ok(out)
+    }
+
+    /// The buffer [`Self::to_cbor`] reserves: 9 bytes a number, 80 a point for the keys and
+    /// headers, and 4 KB for the rest.
+    pub fn cbor_capacity(&self) -> usize {
+        let nv = self.joint_names.len();
+        HEAD_JSON_BYTES + (80 + 9 + 8 * 4 * nv) * self.points.len()
     }
 
     /// The buffer [`Self::to_json`] reserves: the most its points can take, and 4 KB for the rest.

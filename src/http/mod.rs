@@ -9,6 +9,7 @@ pub mod compute;
 pub mod edge;
 pub mod json;
 pub mod metrics;
+pub mod negotiate;
 pub mod problem;
 pub mod reports;
 pub mod routes;
@@ -31,6 +32,7 @@ use hyper_util::server::conn::auto::Builder as ConnectionBuilder;
 use hyper_util::service::TowerToHyperService;
 use tower::ServiceExt as _;
 use tower_http::catch_panic::CatchPanicLayer;
+use tower_http::compression::CompressionLayer;
 
 pub use problem::Problem;
 pub use state::{AppState, StartupError};
@@ -139,7 +141,8 @@ pub fn routes() -> Vec<RouteEntry> {
 }
 
 /// The application: routes, fallbacks (404 and 405 as problems), body limit, request timeout,
-/// panic catcher, metrics.
+/// content coding (zstd or gzip when the request's `Accept-Encoding` asks for it, none otherwise;
+/// [`negotiate`]), panic catcher, metrics.
 pub fn router(state: Arc<AppState>) -> Router {
     let body_limit = state.config.body_limit_bytes;
     table(state.config.upload_limit_bytes)
@@ -148,10 +151,20 @@ pub fn router(state: Arc<AppState>) -> Router {
         .method_not_allowed_fallback(method_not_allowed)
         .layer(DefaultBodyLimit::max(body_limit))
         .layer(middleware::from_fn_with_state(Arc::clone(&state), timeout))
+        .layer(compression())
+        .layer(middleware::from_fn(negotiate::acceptable_encoding))
         .layer(middleware::from_fn(close_after_chunked))
         .layer(middleware::from_fn(metrics::track))
         .layer(CatchPanicLayer::custom(panic_problem))
         .with_state(state)
+}
+
+/// The content codings of answers: zstd and gzip at their libraries' default levels (zstd 3,
+/// gzip 6), only when the request's `Accept-Encoding` asks for one (an answer to a request without
+/// it passes through untouched), never for event streams or bodies under 32 bytes (tower-http's
+/// default predicate). Measured per answer in `benches/encoding.rs`.
+fn compression() -> CompressionLayer {
+    CompressionLayer::new().no_br().no_deflate()
 }
 
 /// Serves `state` on `listener` until `shutdown` resolves, then drains: `/readyz` answers 503 while

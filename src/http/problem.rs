@@ -67,6 +67,9 @@ pub mod types {
     pub const READ_ONLY: &str = "urn:evomotion:problem:read-only";
     /// Too many connections or event streams are open; retry after `Retry-After` seconds (503).
     pub const OVERLOADED: &str = "urn:evomotion:problem:overloaded";
+    /// The request's `Accept` or `Accept-Encoding` allows no form or coding the route answers in
+    /// (406).
+    pub const NOT_ACCEPTABLE: &str = "urn:evomotion:problem:not-acceptable";
 
     /// Every type above, for the contract test.
     pub const ALL: &[&str] = &[
@@ -95,6 +98,7 @@ pub mod types {
         INSUFFICIENT_STORAGE,
         READ_ONLY,
         OVERLOADED,
+        NOT_ACCEPTABLE,
     ];
 }
 

@@ -10,6 +10,7 @@ use serde_json::json;
 
 use crate::generate::{GenerateError, GenerateRequest, generate};
 use crate::http::json::Json;
+use crate::http::negotiate::AnswerFormat;
 use crate::http::problem::{Problem, types};
 use crate::http::state::AppState;
 
@@ -52,9 +53,11 @@ impl From<GenerateError> for Problem {
 }
 
 /// One motion for one target, from the active snapshot, computed under the compute admission
-/// ([`crate::http::compute`]).
+/// ([`crate::http::compute`]), as JSON or CBOR ([`AnswerFormat`]: a request whose `Accept` allows
+/// neither is refused with 406 before its body is read).
 pub async fn generate_one(
     State(state): State<Arc<AppState>>,
+    format: AnswerFormat,
     Json(request): Json<GenerateRequest>,
 ) -> Result<Response, Problem> {
     let snapshot = state.store.active().ok_or_else(Problem::not_ready)?;
@@ -62,15 +65,34 @@ pub async fn generate_one(
     // the points
     let body = state
         .compute
-        .run(move || generate(&snapshot, &request).map(|answer| answer.to_json()))
+        .run(move || {
+            generate(&snapshot, &request).map(|answer| match format {
+                AnswerFormat::Json => answer.to_json().map_err(EncodeError::Json),
+                AnswerFormat::Cbor => answer.to_cbor().map_err(EncodeError::Cbor),
+            })
+        })
         .await??
         .map_err(|e| Problem::internal(&e))?;
+    Ok(answer(body, format))
+}
+
+/// An answer's body with its `Content-Type` and `Vary: accept` (the form depends on it; the
+/// compression layer adds `accept-encoding` when it codes the body).
+fn answer(body: Vec<u8>, format: AnswerFormat) -> Response {
     let mut response = body.into_response();
-    response.headers_mut().insert(
-        header::CONTENT_TYPE,
-        HeaderValue::from_static("application/json"),
-    );
-    Ok(response)
+    let headers = response.headers_mut();
+    headers.insert(header::CONTENT_TYPE, format.content_type());
+    headers.insert(header::VARY, HeaderValue::from_static("accept"));
+    response
+}
+
+/// An answer that could not be written (never for an answer whose numbers are all finite).
+#[derive(Debug, thiserror::Error)]
+enum EncodeError {
+    #[error("writing the answer as JSON: {0}")]
+    Json(#[from] serde_json::Error),
+    #[error("writing the answer as CBOR: {0}")]
+    Cbor(#[from] ciborium::ser::Error<std::io::Error>),
 }
 
 /// Many requests, answered in order from one snapshot, each `{"ok": answer}` or
@@ -78,9 +100,11 @@ pub async fn generate_one(
 /// of a generate request refuses the whole batch (422 naming its index), and so do answers that
 /// would hold more than [`MAX_BATCH_POINTS`] points in all. Each item is computed under its own
 /// compute permit ([`crate::http::compute`]). When the request times out or the client goes away,
-/// the remaining items are not computed (counted in [`ABANDONED_ITEMS_METRIC`]).
+/// the remaining items are not computed (counted in [`ABANDONED_ITEMS_METRIC`]). JSON or CBOR as
+/// for `POST /generate`; in CBOR, `{"results": [...]}` is a map holding an array of known length.
 pub async fn generate_batch(
     State(state): State<Arc<AppState>>,
+    format: AnswerFormat,
     Json(batch): Json<BatchRequest>,
 ) -> Result<Response, Problem> {
     let count = batch.requests.len();
@@ -107,16 +131,19 @@ pub async fn generate_batch(
     // dropping this handler (request timeout, client gone) drops the guard, which counts the
     // items not yet computed; the item under way finishes on the blocking pool (with its permit)
     let mut left = Unfinished(count);
-    // each answer is serialised as soon as it is made, so the batch holds its JSON only
+    // each answer is serialised as soon as it is made, so the batch holds its JSON (or CBOR) only
     let mut body = Vec::with_capacity(64 * 1024);
-    body.extend_from_slice(b"{\"results\":[");
+    match format {
+        AnswerFormat::Json => body.extend_from_slice(b"{\"results\":["),
+        AnswerFormat::Cbor => cbor_results_head(count, &mut body),
+    }
     let mut points = 0usize;
     for (i, request) in requests.into_iter().enumerate() {
         let snapshot = Arc::clone(&snapshot);
         // one permit per item (see crate::http::compute): the batch queues again for each
         let computed = state
             .compute
-            .run(move || batch_item(i, &snapshot, &request))
+            .run(move || batch_item(i, &snapshot, &request, format))
             .await;
         let (item_points, item) = match computed {
             Ok((item_points, Ok(item))) => (item_points, item),
@@ -142,38 +169,73 @@ pub async fn generate_batch(
             .with_extension("index", json!(i))
             .with_extension("max_points", json!(MAX_BATCH_POINTS)));
         }
-        if i > 0 {
+        if i > 0 && format == AnswerFormat::Json {
             body.push(b',');
         }
         body.extend_from_slice(&item);
     }
-    body.extend_from_slice(b"]}");
-    let mut response = body.into_response();
-    response.headers_mut().insert(
-        header::CONTENT_TYPE,
-        HeaderValue::from_static("application/json"),
-    );
-    Ok(response)
+    if format == AnswerFormat::Json {
+        body.extend_from_slice(b"]}");
+    }
+    Ok(answer(body, format))
 }
 
 /// One batch item, computed and serialised: its answer's point count (0 for a refusal) and its
-/// JSON, `{"ok": answer}` or `{"error": problem}`.
+/// JSON or CBOR, `{"ok": answer}` or `{"error": problem}`.
 fn batch_item(
     index: usize,
     snapshot: &crate::snapshot::Snapshot,
     request: &GenerateRequest,
-) -> (usize, Result<Vec<u8>, serde_json::Error>) {
+    format: AnswerFormat,
+) -> (usize, Result<Vec<u8>, EncodeError>) {
     match generate(snapshot, request) {
         Ok(answer) => (
             answer.points.len(),
-            serde_json::to_vec(&BatchOk { ok: &answer }),
+            encode(&BatchOk { ok: &answer }, format),
         ),
         Err(e) => {
             let problem = Problem::from(e);
             if let Some(cause) = &problem.cause {
                 tracing::error!(index, cause, "batch item failed");
             }
-            (0, serde_json::to_vec(&BatchErr { error: &problem }))
+            (0, encode(&BatchErr { error: &problem }, format))
+        }
+    }
+}
+
+fn encode<T: serde::Serialize>(value: &T, format: AnswerFormat) -> Result<Vec<u8>, EncodeError> {
+    match format {
+        AnswerFormat::Json => serde_json::to_vec(value).map_err(EncodeError::Json),
+        AnswerFormat::Cbor => {
+            let mut out = Vec::new();
+            ciborium::into_writer(value, &mut out).map_err(EncodeError::Cbor)?;
+            Ok(out)
+        }
+    }
+}
+
+/// The head of a CBOR batch, before its items: a map of one member, `results`, an array of
+/// `count` items (RFC 8949 §3: major type 5 of length 1, a text string, major type 4 of length
+/// `count`).
+fn cbor_results_head(count: usize, out: &mut Vec<u8>) {
+    out.push(0xa1);
+    out.push(0x60 | 7);
+    out.extend_from_slice(b"results");
+    let count = count as u64;
+    match count {
+        0..=23 => out.push(0x80 | count as u8),
+        24..=0xff => out.extend_from_slice(&[0x98, count as u8]),
+        0x100..=0xffff => {
+            out.push(0x99);
+            out.extend_from_slice(&(count as u16).to_be_bytes());
+        }
+        0x1_0000..=0xffff_ffff => {
+            out.push(0x9a);
+            out.extend_from_slice(&(count as u32).to_be_bytes());
+        }
+        _ => {
+            out.push(0x9b);
+            out.extend_from_slice(&count.to_be_bytes());
         }
     }
 }
@@ -208,6 +270,26 @@ impl Drop for Unfinished {
                 skipped,
                 "batch abandoned: its request timed out or its client went away"
             );
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_cbor_batch_head_is_a_map_of_results_with_an_array_of_the_count() {
+        for count in [0usize, 1, 23, 24, 255, 256, 65_535, 65_536] {
+            let mut body = Vec::new();
+            cbor_results_head(count, &mut body);
+            // `count` nulls
+            body.resize(body.len() + count, 0xf6);
+            let value: ciborium::Value = ciborium::from_reader(body.as_slice()).unwrap();
+            let map = value.as_map().expect("a map");
+            assert_eq!(map.len(), 1);
+            assert_eq!(map[0].0.as_text(), Some("results"));
+            assert_eq!(map[0].1.as_array().expect("an array").len(), count);
         }
     }
 }

@@ -11,6 +11,7 @@ mod helpers;
 mod history;
 mod hot_swap;
 mod jobs;
+mod negotiate;
 mod priority;
 pub mod process;
 mod regressions;
