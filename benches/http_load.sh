@@ -2,12 +2,17 @@
 # Load test of POST /generate over loopback with wrk (Debian package `wrk`): 32 connections, idle
 # and while an evolve job runs. Starts the release binary on a free port over a temporary copy of
 # db_snapshots/. Usage: benches/http_load.sh [seconds per run, default 10] [JSON body]
+# HTTP_LOAD_BIN=path: that binary instead of building one (to compare two builds).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 SECS=${1:-10}
 command -v wrk >/dev/null || { echo "wrk is missing: apt-get install -y wrk"; exit 1; }
-cargo build --locked --release --bin evomotion
-BIN="${CARGO_TARGET_DIR:-target}/release/evomotion"
+if [ -n "${HTTP_LOAD_BIN:-}" ]; then
+  BIN=$HTTP_LOAD_BIN
+else
+  cargo build --locked --release --bin evomotion
+  BIN="${CARGO_TARGET_DIR:-target}/release/evomotion"
+fi
 WORK=$(mktemp -d)
 PID=
 trap '[ -n "$PID" ] && kill -TERM $PID 2>/dev/null; wait 2>/dev/null; rm -rf "$WORK"' EXIT

@@ -32,7 +32,7 @@ use hyper_util::server::conn::auto::Builder as ConnectionBuilder;
 use hyper_util::service::TowerToHyperService;
 use tower::ServiceExt as _;
 use tower_http::catch_panic::CatchPanicLayer;
-use tower_http::compression::CompressionLayer;
+use tower_http::compression::{CompressionLayer, CompressionLevel};
 
 pub use problem::Problem;
 pub use state::{AppState, StartupError};
@@ -159,12 +159,17 @@ pub fn router(state: Arc<AppState>) -> Router {
         .with_state(state)
 }
 
-/// The content codings of answers: zstd and gzip at their libraries' default levels (zstd 3,
-/// gzip 6), only when the request's `Accept-Encoding` asks for one (an answer to a request without
-/// it passes through untouched), never for event streams or bodies under 32 bytes (tower-http's
-/// default predicate). Measured per answer in `benches/encoding.rs`.
+/// The content codings of answers: zstd and gzip at their fastest levels (1), only when the
+/// request's `Accept-Encoding` asks for one (an answer to a request without it passes through
+/// untouched), never for event streams or bodies under 32 bytes (tower-http's default predicate).
+/// Level 1 rather than the libraries' defaults (zstd 3, gzip 6): on the 1 s, 100 Hz answer zstd 1
+/// is smaller than zstd 3 for JSON and within 0.2 % for CBOR, gzip 1 within 4 %, and either
+/// takes a fraction of the time, which on a LAN is the scarcer resource (benches/README.md).
 fn compression() -> CompressionLayer {
-    CompressionLayer::new().no_br().no_deflate()
+    CompressionLayer::new()
+        .no_br()
+        .no_deflate()
+        .quality(CompressionLevel::Fastest)
 }
 
 /// Serves `state` on `listener` until `shutdown` resolves, then drains: `/readyz` answers 503 while
