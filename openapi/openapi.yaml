@@ -61,14 +61,18 @@ paths:
           description: >-
             The motion (layout of ROS trajectory_msgs/JointTrajectory), as JSON unless the
             request's `Accept` prefers `application/cbor` (see "Forms and codings of answers"
-            above).
+            above): then the same document as CBOR (RFC 8949), the same members in the same
+            order, each point's `positions`, `velocities`, `accelerations` and `effort` an RFC 8746
+            typed array (tag 86, float64 little-endian: a byte string of 8 bytes a number), every
+            other number a CBOR integer or float of the same value (floats in their shortest exact
+            encoding).
           headers:
             Vary: { $ref: '#/components/headers/Vary' }
           content:
             application/json:
               schema: { $ref: '#/components/schemas/GenerateResponse' }
             application/cbor:
-              schema: { $ref: '#/components/schemas/CborAnswer' }
+              schema: { type: string, format: binary }
         '400': { $ref: '#/components/responses/Problem' }
         '406': { $ref: '#/components/responses/Problem' }
         '413': { $ref: '#/components/responses/Problem' }
@@ -102,7 +106,7 @@ paths:
             application/json:
               schema: { $ref: '#/components/schemas/BatchResponse' }
             application/cbor:
-              schema: { $ref: '#/components/schemas/CborAnswer' }
+              schema: { type: string, format: binary }
         '400': { $ref: '#/components/responses/Problem' }
         '406': { $ref: '#/components/responses/Problem' }
         '413': { $ref: '#/components/responses/Problem' }
@@ -594,15 +598,6 @@ components:
         depends on its `Accept-Encoding`).
       schema: { type: string }
   schemas:
-    CborAnswer:
-      description: >-
-        The JSON document of this operation as CBOR (RFC 8949): the same members in the same
-        order, each point's `positions`, `velocities`, `accelerations` and `effort` an RFC 8746
-        typed array (tag 86, float64 little-endian: a byte string of 8 bytes a number), every
-        other number a CBOR integer or float of the same value (floats in their shortest exact
-        encoding).
-      type: string
-      format: binary
     Problem:
       type: object
       required: [type, title, status, detail]
