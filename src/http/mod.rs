@@ -163,8 +163,9 @@ pub fn router(state: Arc<AppState>) -> Router {
 /// request's `Accept-Encoding` asks for one (an answer to a request without it passes through
 /// untouched), never for event streams or bodies under 32 bytes (tower-http's default predicate).
 /// Level 1 rather than the libraries' defaults (zstd 3, gzip 6): on the 1 s, 100 Hz answer zstd 1
-/// is smaller than zstd 3 for JSON and within 0.2 % for CBOR, gzip 1 within 4 %, and either
-/// takes a fraction of the time, which on a LAN is the scarcer resource (benches/README.md).
+/// is smaller than zstd 3 for JSON and within 0.2 % for CBOR, gzip 1 within 3 % of gzip 6, and
+/// either takes a fraction of the time, which on a LAN is the scarcer resource
+/// (benches/README.md).
 fn compression() -> CompressionLayer {
     CompressionLayer::new()
         .no_br()
