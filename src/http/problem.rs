@@ -69,6 +69,9 @@ pub mod types {
     pub const OVERLOADED: &str = "urn:evomotion:problem:overloaded";
     /// The request uses a transfer coding the service does not decode (501, RFC 9112 §6.1).
     pub const NOT_IMPLEMENTED: &str = "urn:evomotion:problem:not-implemented";
+    /// The request's `Accept` or `Accept-Encoding` allows no form or coding the route answers in
+    /// (406).
+    pub const NOT_ACCEPTABLE: &str = "urn:evomotion:problem:not-acceptable";
 
     /// Every type above, for the contract test.
     pub const ALL: &[&str] = &[
@@ -98,6 +101,7 @@ pub mod types {
         READ_ONLY,
         OVERLOADED,
         NOT_IMPLEMENTED,
+        NOT_ACCEPTABLE,
     ];
 }
 
