@@ -48,7 +48,7 @@ pub fn dropped_log_lines() -> u64 {
     DROPPED.load(Ordering::Relaxed)
 }
 
-/// Stderr for log lines: a write stderr refuses is counted in [`DROPPED`] and reported as done,
+/// Stderr for log lines: a write stderr refuses is counted (see [`dropped_log_lines`]) and reported as done,
 /// so the subscriber never sees an error (one formatted event is one `write_all`, so one line is
 /// counted once).
 #[derive(Debug, Clone, Copy)]
