@@ -48,9 +48,9 @@ pub fn dropped_log_lines() -> u64 {
     DROPPED.load(Ordering::Relaxed)
 }
 
-/// Stderr for log lines: a write stderr refuses is counted (see [`dropped_log_lines`]) and reported as done,
-/// so the subscriber never sees an error (one formatted event is one `write_all`, so one line is
-/// counted once).
+/// Stderr for log lines: a write stderr refuses is counted (see [`dropped_log_lines`]) and
+/// reported as done, so the subscriber never sees an error (one formatted event is one
+/// `write_all`, so one line is counted once).
 #[derive(Debug, Clone, Copy)]
 pub struct LossyStderr;
 
