@@ -1,5 +1,5 @@
 //! Bytes and server CPU of one `POST /generate` answer (7 joints, 1 s at 100 Hz) per form and
-//! content coding: JSON, JSON+gzip, JSON+zstd, CBOR, CBOR+gzip, CBOR+zstd (issue 28).
+//! content coding: JSON, JSON+gzip, JSON+zstd, CBOR, CBOR+gzip, CBOR+zstd.
 //!
 //! Two groups:
 //! - `encode`: the answer's serialisation alone (`GenerateResponse::to_json`, `to_cbor`), and the

@@ -1,4 +1,4 @@
-//! One generation request, 7 joints, 1 s at 100 Hz, effort included (issue 6 targets: p50 ≤ 100 µs,
+//! One generation request, 7 joints, 1 s at 100 Hz, effort included (targets: p50 ≤ 100 µs,
 //! p99 ≤ 300 µs; `optimize: true` ≤ 10 ms).
 //!
 //! Snapshot: `db_snapshots/default.json` if present, else `db_snapshots/human.json`, else the synthetic

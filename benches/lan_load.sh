@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The LAN benchmark (issue 28): answers per second and p99 of POST /generate (1 s at 100 Hz) at 32
+# The LAN benchmark: answers per second and p99 of POST /generate (1 s at 100 Hz) at 32
 # connections, for JSON, JSON+zstd, CBOR and CBOR+zstd, over a veth pair between two network
 # namespaces shaped to 1 Gbit/s with tc, and over loopback. A benchmark, not a test.
 #

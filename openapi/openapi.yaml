@@ -415,7 +415,7 @@ paths:
         leave-one-subject-out RMS against the real reaches (null with fewer than two subjects).
         The answer lists its plots' URLs. Computed once per snapshot and grid, then cached.
 
-        `pareto` holds the numbers of the plot `pareto` (issue 14 item 5): torque cost against the
+        `pareto` holds the numbers of the plot `pareto`: torque cost against the
         hand's distance to people, one point per method. Points of kind `loso` come from leave one
         subject out on the snapshot's primitives: `distance_mm` is the mean chord-removed RMS
         fingertip distance between a method's motion and the held-out person's real reach (the

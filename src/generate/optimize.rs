@@ -125,7 +125,7 @@ fn judge(
             optimum.cost
         )));
     }
-    // every answer is as smooth as the primitives (issue 14 item 1): the unanchored optimiser can
+    // every answer is as smooth as the primitives: the unanchored optimiser can
     // buy torque with a fast swing of a light joint
     let at_100_hz = optimum
         .trajectory

@@ -254,8 +254,8 @@ fn solve_within_limits(
             return Err(error);
         }
         if !dirty.iter().any(|&d| d) {
-            // every answer's derivatives agree with central differences as the primitives' do
-            // (issue 14 item 1): a mixture of smooth neighbours can still turn its accelerations
+            // every answer's derivatives agree with central differences as the primitives' do:
+            // a mixture of smooth neighbours can still turn its accelerations
             // faster than a 100 Hz difference follows; then every joint takes its next, more
             // conservative attempt, while there is one
             if mode == SynthesisMode::Conditioned

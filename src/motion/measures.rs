@@ -111,7 +111,7 @@ pub fn acceleration_roughness(accelerations: &[f64], nv: usize) -> f64 {
 
 /// The largest disagreements a shipped primitive or an answer may have with central differences
 /// ([`central_difference_error`]) at 100 Hz and at 500 Hz: velocities against the positions' (1 % of
-/// the velocities' peak), accelerations against the velocities' (3 % of their peak), issue 14 item 1.
+/// the velocities' peak), accelerations against the velocities' (3 % of their peak).
 pub const DERIVATIVE_AGREEMENT: (f64, f64) = (0.01, 0.03);
 
 /// Largest disagreement of `derivative` with the central differences of `values`,

@@ -17,7 +17,7 @@
 //!   generated, the minimum-jerk and the real motion;
 //! - squared-jerk cost, reach error of the generated motion;
 //! - fingertip path distance with each path's chord removed, the RMS over the knots ([`paths`]), mm in
-//!   the tables: the human-likeness measure of issue 14, beside the mean distance above;
+//!   the tables: the human-likeness measure, beside the mean distance above;
 //! - acceleration roughness at 100 Hz ([`paths::roughness`]) of the generated, minimum-jerk and real
 //!   motion;
 //! - another person doing the same task: the chord-removed distance from the real reach to the real

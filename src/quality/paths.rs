@@ -1,5 +1,5 @@
 //! Hand-path measures of a motion against another: the fingertip path distance with each path's
-//! chord removed (issue 14's human-likeness measure), and the acceleration roughness at 100 Hz.
+//! chord removed (the human-likeness measure), and the acceleration roughness at 100 Hz.
 //!
 //! A fingertip path `p(s_k)` is the forward kinematics of a motion's 101 knots (`s_k = k/100`). Its
 //! chord-removed form is `p̃(s) = p(s) − [p(0) + s·(p(1) − p(0))]`: the straight line from the start
@@ -100,7 +100,6 @@ pub fn roughness(trajectory: &Trajectory) -> Result<f64, MotionError> {
 }
 
 /// The rates at which [`derivative_disagreement`] samples a motion: the usual controller rates of
-/// issue 14 item 1.
 pub const DERIVATIVE_CHECK_RATES_HZ: [f64; 2] = [100.0, 500.0];
 
 /// The worst disagreement of a motion's spline velocities with central differences of its

@@ -1,4 +1,4 @@
-//! The trade-off (issue 14 item 5): torque cost against the hand's distance to people, one point per
+//! The trade-off: torque cost against the hand's distance to people, one point per
 //! method, and the curve of the hand band `max_path_deviation_mm`.
 //!
 //! Two different distances are at hand, so there are two kinds of points, drawn in separate panels:

@@ -355,24 +355,16 @@ impl RobotProfile {
     pub fn shoulder_point(&self) -> Result<Vector3<f64>, super::RobotError> {
         match self.placement.shoulder {
             Some(p) => Ok(Vector3::from(p)),
-            None => self.link_origin(&self.arm.shoulder, &self.rest),
+            None => {
+                let frame = self
+                    .model
+                    .frame(&self.arm.shoulder)
+                    .expect("a checked profile's shoulder link is on its chain");
+                let mut data = self.model.make_data();
+                super::forward_kinematics(&self.model, &mut data, &self.rest)?;
+                Ok(super::frame_position(&self.model, &data, frame))
+            }
         }
-    }
-
-    /// A link's origin at posture `q`, base frame.
-    ///
-    /// # Errors
-    /// A posture of the wrong length or not finite; an unknown link is reported as a dimension
-    /// error never seen for the profile's own links.
-    pub fn link_origin(&self, link: &str, q: &[f64]) -> Result<Vector3<f64>, super::RobotError> {
-        let frame = self.model.frame(link).ok_or(super::RobotError::Dimension {
-            name: "link",
-            expected: 0,
-            got: 0,
-        })?;
-        let mut data = self.model.make_data();
-        super::forward_kinematics(&self.model, &mut data, q)?;
-        Ok(super::frame_position(&self.model, &data, frame))
     }
 }
 

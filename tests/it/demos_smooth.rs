@@ -1,4 +1,4 @@
-//! Smooth motions (issue 14, item 1): every shipped primitive and every answer generated on real
+//! Smooth motions: every shipped primitive and every answer generated on real
 //! reaches of people the database has not seen has an acceleration roughness ≤ 0.20 at 100 Hz, and
 //! the returned velocities and accelerations agree with central differences of the returned
 //! positions and velocities (within 1 % and 3 % of their peak) at 100 Hz and at 500 Hz.
@@ -120,7 +120,7 @@ const END_ACCELERATION_FRACTION: f64 = 0.25;
 /// Every answer, plain and with `optimize: true`, to targets near each primitive of the shipped
 /// databases (their conditions moved by 1–2 cm), at 100 and 500 Hz: acceleration roughness within
 /// the bound at 100 Hz, and the returned velocities and accelerations within 1 % and 3 % of their
-/// peak of central differences of the returned positions and velocities (issue 14 item 1).
+/// peak of central differences of the returned positions and velocities.
 #[test]
 fn every_answer_near_the_shipped_primitives_agrees_with_central_differences() {
     use evomotion::generate::{GenerateRequest, generate};

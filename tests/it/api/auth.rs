@@ -93,7 +93,7 @@ async fn without_a_token_loopback_clients_are_admitted() {
     }
 }
 
-/// Issue #30: behind a proxy on the same host every request comes from loopback; a request that
+/// Behind a proxy on the same host every request comes from loopback; a request that
 /// carries a forwarding header is never admitted as a loopback client, whatever the header says.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn without_a_token_a_loopback_request_with_a_forwarding_header_is_refused() {
@@ -143,7 +143,7 @@ async fn without_a_token_a_loopback_request_with_a_forwarding_header_is_refused(
     assert_eq!(answer.status, 200, "{answer:#?}");
 }
 
-/// Issue #30: a fleet's replicas sit behind a load balancer, so `serve --store postgres://…`
+/// A fleet's replicas sit behind a load balancer, so `serve --store postgres://…`
 /// without a token refuses to start, saying why, before it connects anywhere.
 #[test]
 fn a_fleet_replica_without_a_token_refuses_to_start() {

@@ -344,7 +344,7 @@ async fn malformed_and_out_of_range_requests_are_4xx_problems() {
     );
 }
 
-/// Issue #30: a snapshot file that repeats a key (at the top or deep inside) is refused 422
+/// A snapshot file that repeats a key (at the top or deep inside) is refused 422
 /// naming the key and where, as `POST /generate` refuses a repeated key; nothing is stored.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn an_uploaded_snapshot_that_repeats_a_key_is_refused_naming_it() {
@@ -355,16 +355,7 @@ async fn an_uploaded_snapshot_that_repeats_a_key_is_refused_naming_it() {
     let first = at + text[at..].find('{').expect("a primitive");
     let nested = format!("{}\"cost\": 1.0, {}", &text[..=first], &text[first + 1..]);
     for (body, key, place) in [(top, "id", ""), (nested, "cost", "primitives[0]")] {
-        let answer = app
-            .checked(
-                "POST",
-                "/snapshots",
-                app.client
-                    .post(app.url("/snapshots"))
-                    .header("content-type", "application/json")
-                    .body(body),
-            )
-            .await;
+        let answer = app.upload_snapshot(body).await;
         assert_eq!(answer.status, 422, "{answer:#?}");
         assert_eq!(
             answer.body["type"],

@@ -182,7 +182,7 @@ async fn concurrent_requests_beyond_the_compute_permits_wait_their_turn_and_all_
     assert_eq!(app.state.compute.available_permits(), 1);
 }
 
-/// Issue 13: `/generate/batch` used to run all its items on the blocking pool without a compute
+/// `/generate/batch` used to run all its items on the blocking pool without a compute
 /// permit (up to 256 items outside `--generate-concurrency`); each item now waits for one.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn regression_13_batch_items_wait_for_a_compute_permit() {

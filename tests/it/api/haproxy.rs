@@ -81,6 +81,43 @@ async fn server_status(client: &reqwest::Client, stats: &str, server: &str) -> O
 }
 
 /// Polls HAProxy's stats until `server`'s status satisfies `check`, up to `deadline`.
+/// The shipped `deploy/haproxy/haproxy.cfg` run by `haproxy` in the foreground, listening on `lb`
+/// (stats on `stats`) in front of the three `replicas`; its stderr lines are collected in the log
+/// returned. The process is killed when the child is dropped.
+pub fn start_shipped_haproxy(
+    haproxy: &Path,
+    lb: &str,
+    stats: &str,
+    replicas: [&str; 3],
+) -> (tokio::process::Child, Arc<std::sync::Mutex<Vec<String>>>) {
+    let config = Path::new(env!("CARGO_MANIFEST_DIR")).join("deploy/haproxy/haproxy.cfg");
+    let mut proxy = tokio::process::Command::new(haproxy)
+        .arg("-db")
+        .arg("-f")
+        .arg(&config)
+        .env("EVOMOTION_LB_ADDR", lb)
+        .env("EVOMOTION_LB_STATS_ADDR", stats)
+        .env("EVOMOTION_REPLICA_1", replicas[0])
+        .env("EVOMOTION_REPLICA_2", replicas[1])
+        .env("EVOMOTION_REPLICA_3", replicas[2])
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .kill_on_drop(true)
+        .spawn()
+        .expect("start haproxy");
+    let proxy_log = Arc::new(std::sync::Mutex::new(Vec::<String>::new()));
+    let sink = Arc::clone(&proxy_log);
+    let stderr = proxy.stderr.take().expect("piped stderr");
+    tokio::spawn(async move {
+        let mut lines = BufReader::new(stderr).lines();
+        while let Ok(Some(line)) = lines.next_line().await {
+            sink.lock().unwrap().push(line);
+        }
+    });
+    (proxy, proxy_log)
+}
+
 pub async fn wait_for_status(
     client: &reqwest::Client,
     stats: &str,
@@ -171,31 +208,8 @@ async fn no_generate_request_through_haproxy_fails_while_a_replica_restarts() {
     }
     let lb = free_addr();
     let stats = free_addr();
-    let config = Path::new(env!("CARGO_MANIFEST_DIR")).join("deploy/haproxy/haproxy.cfg");
-    let mut proxy = tokio::process::Command::new(&haproxy)
-        .arg("-db")
-        .arg("-f")
-        .arg(&config)
-        .env("EVOMOTION_LB_ADDR", &lb)
-        .env("EVOMOTION_LB_STATS_ADDR", &stats)
-        .env("EVOMOTION_REPLICA_1", &addrs[0])
-        .env("EVOMOTION_REPLICA_2", &addrs[1])
-        .env("EVOMOTION_REPLICA_3", &addrs[2])
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .kill_on_drop(true)
-        .spawn()
-        .expect("start haproxy");
-    let proxy_log = Arc::new(std::sync::Mutex::new(Vec::<String>::new()));
-    let sink = Arc::clone(&proxy_log);
-    let stderr = proxy.stderr.take().expect("piped stderr");
-    tokio::spawn(async move {
-        let mut lines = BufReader::new(stderr).lines();
-        while let Ok(Some(line)) = lines.next_line().await {
-            sink.lock().unwrap().push(line);
-        }
-    });
+    let (mut proxy, proxy_log) =
+        start_shipped_haproxy(&haproxy, &lb, &stats, [&addrs[0], &addrs[1], &addrs[2]]);
 
     let client = reqwest::Client::builder()
         .no_proxy()

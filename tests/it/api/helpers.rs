@@ -159,6 +159,19 @@ impl TestApp {
         }
     }
 
+    /// `POST /snapshots` of `body` (a snapshot file's bytes), checked as [`TestApp::checked`] checks.
+    pub async fn upload_snapshot(&self, body: impl Into<reqwest::Body>) -> Answer {
+        self.checked(
+            "POST",
+            "/snapshots",
+            self.client
+                .post(self.url("/snapshots"))
+                .header("content-type", "application/json")
+                .body(body),
+        )
+        .await
+    }
+
     /// Sends a request and checks the answer against the document for `method template`: the
     /// status is documented, the content type too, and the body fits its schema. Every problem
     /// answer must be `application/problem+json` with a non-empty `detail`.

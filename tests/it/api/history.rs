@@ -12,16 +12,7 @@ use crate::api::hot_swap::variant;
 const HISTORY: &str = "/snapshots/active/history";
 
 async fn upload(app: &TestApp, snapshot: &Snapshot) {
-    let answer = app
-        .checked(
-            "POST",
-            "/snapshots",
-            app.client
-                .post(app.url("/snapshots"))
-                .header("content-type", "application/json")
-                .body(snapshot.to_json_bytes()),
-        )
-        .await;
+    let answer = app.upload_snapshot(snapshot.to_json_bytes()).await;
     assert_eq!(answer.status, 201, "{answer:#?}");
 }
 

@@ -30,16 +30,7 @@ async fn swapping_every_100_ms_under_4_clients_fails_and_tears_nothing() {
     let app = Arc::new(spawn_app().await);
     let a = app.state.store.active().unwrap();
     let b = variant(&a, "swap-b", "type1");
-    let upload = app
-        .checked(
-            "POST",
-            "/snapshots",
-            app.client
-                .post(app.url("/snapshots"))
-                .header("content-type", "application/json")
-                .body(b.to_json_bytes()),
-        )
-        .await;
+    let upload = app.upload_snapshot(b.to_json_bytes()).await;
     assert_eq!(upload.status, 201, "{upload:#?}");
     let b = app.state.store.get("swap-b").unwrap().snapshot;
 

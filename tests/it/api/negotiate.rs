@@ -190,7 +190,7 @@ async fn cbor_is_the_json_document_with_packed_float64_sample_arrays_and_fits_it
             .any(|w| w == prefix.as_slice()),
         "tag 86 over a byte string of the first positions"
     );
-    // the targets of issue 28 for the 1 s, 100 Hz answer
+    // the size targets for the 1 s, 100 Hz answer
     assert!(
         answer.bytes.len() <= 32_000,
         "CBOR {} bytes, JSON {}",

@@ -1,4 +1,4 @@
-//! Issue #30, item 1: the shipped `deploy/haproxy/haproxy.cfg` in front of a replica that has no
+//! The shipped `deploy/haproxy/haproxy.cfg` in front of a replica that has no
 //! admin token, and a client on another address: a network namespace this test makes itself (a
 //! veth pair whose two 10.x addresses exist only on that pair), removed when the test ends. HAProxy
 //! connects to the replica from 127.0.0.1 and adds `X-Forwarded-For`, so the replica must refuse
@@ -13,13 +13,11 @@ use std::net::{Ipv4Addr, SocketAddr};
 use std::os::fd::AsFd as _;
 use std::path::Path;
 use std::process::{Command, Stdio};
-use std::sync::Arc;
 use std::time::Duration;
 
 use serde_json::Value;
-use tokio::io::{AsyncBufReadExt, BufReader};
 
-use crate::api::haproxy::{free_addr, haproxy_binary, wait_for_status};
+use crate::api::haproxy::{free_addr, haproxy_binary, start_shipped_haproxy, wait_for_status};
 use crate::api::helpers::{base_id, snapshot_dir};
 use crate::api::process::spawn_serve;
 
@@ -220,31 +218,13 @@ async fn through_the_shipped_haproxy_a_client_on_another_address_is_not_admin() 
         probe.local_addr().expect("local addr")
     };
     let stats = free_addr();
-    let config = Path::new(env!("CARGO_MANIFEST_DIR")).join("deploy/haproxy/haproxy.cfg");
-    let mut proxy = tokio::process::Command::new(&haproxy)
-        .arg("-db")
-        .arg("-f")
-        .arg(&config)
-        .env("EVOMOTION_LB_ADDR", lb.to_string())
-        .env("EVOMOTION_LB_STATS_ADDR", &stats)
-        .env("EVOMOTION_REPLICA_1", &replica_addr)
-        .env("EVOMOTION_REPLICA_2", &replica_addr)
-        .env("EVOMOTION_REPLICA_3", &replica_addr)
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .kill_on_drop(true)
-        .spawn()
-        .expect("start haproxy");
-    let proxy_log = Arc::new(std::sync::Mutex::new(Vec::<String>::new()));
-    let sink = Arc::clone(&proxy_log);
-    let stderr = proxy.stderr.take().expect("piped stderr");
-    tokio::spawn(async move {
-        let mut lines = BufReader::new(stderr).lines();
-        while let Ok(Some(line)) = lines.next_line().await {
-            sink.lock().unwrap().push(line);
-        }
-    });
+    let lb_text = lb.to_string();
+    let (mut proxy, proxy_log) = start_shipped_haproxy(
+        &haproxy,
+        &lb_text,
+        &stats,
+        [&replica_addr, &replica_addr, &replica_addr],
+    );
     let client = reqwest::Client::builder()
         .no_proxy()
         .timeout(Duration::from_secs(30))

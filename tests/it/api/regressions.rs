@@ -4,8 +4,8 @@ use serde_json::json;
 
 use crate::api::helpers::spawn_app;
 
-/// Issue 7 (found by schemathesis, seed 1, as a batch item logged "internal error while solving
-/// inverse kinematics: initial[0] is not finite"): a target so far away that its distances to the
+/// Found by schemathesis, seed 1, as a batch item logged "internal error while solving
+/// inverse kinematics: initial[0] is not finite": a target so far away that its distances to the
 /// conditions overflow (any coordinate beyond about 1e154 m) weighed every primitive 0, so the
 /// weighted mean posture was 0/0. With a duration given the IK got NaN and the answer was a 500;
 /// without one, a 422 blamed a `duration NaN s`. Now both are a 422 that names the target.

@@ -1,4 +1,4 @@
-//! Issue #15, a fleet: real `evomotion serve` processes (`CARGO_BIN_EXE_evomotion`) on loopback over
+//! A fleet: real `evomotion serve` processes (`CARGO_BIN_EXE_evomotion`) on loopback over
 //! one throwaway PostgreSQL cluster (see `pg.rs`).
 //!
 //! Loads are bounded: the issue's 30 s of `/generate` while activations alternate every 0.5 s, a
@@ -617,7 +617,7 @@ async fn a_postgres_restart_under_load_fails_no_generate_and_admin_routes_recove
     );
 }
 
-/// Issue #15: a replica on a PostgreSQL store made a private scratch directory
+/// A replica on a PostgreSQL store made a private scratch directory
 /// (`$TMPDIR/evomotion-replica-<uuid>`, its idle job records and upload temp files) and never
 /// removed it, so every start left one behind. A clean stop must leave `$TMPDIR` as it found it.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

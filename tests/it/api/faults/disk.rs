@@ -56,7 +56,7 @@ async fn a_full_disk_refuses_upload_activation_and_evolve_and_a_restart_agrees()
         "insufficient-storage",
         "No space left on device",
     );
-    // the write that failed was the pointer's, and the answer says so (issue #30)
+    // the write that failed was the pointer's, and the answer says so
     assert_eq!(body["file"], "active-snapshot", "{body}");
     let detail = body["detail"].as_str().unwrap_or("");
     assert!(
@@ -249,7 +249,7 @@ async fn a_second_instance_is_refused_naming_the_holder_and_changes_nothing() {
     again.kill9().await;
 }
 
-/// Issue #30, item 2: the snapshot directory and the server's log on one full tmpfs. Every
+/// The snapshot directory and the server's log on one full tmpfs. Every
 /// activation is refused 507 as the disk is full, however many log lines the disk refuses on the
 /// way (those are dropped and counted), and what is served does not move.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -321,7 +321,7 @@ async fn with_the_log_on_the_full_disk_too_admin_writes_stay_507_and_never_500()
     server.kill9().await;
 }
 
-/// Issue #30, item 5: room for the new pointer but not for the new history. The activation is
+/// Room for the new pointer but not for the new history. The activation is
 /// refused 507 naming the history, and nothing changes: the pointer, the history, what is served
 /// and what a restart comes back with; with space again the same activation is recorded.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -1,4 +1,4 @@
-//! Issue #30, item 4: the memory an upload takes, read as the real server process's peak resident
+//! The memory an upload takes, read as the real server process's peak resident
 //! size (`VmHWM` of `/proc/PID/status`). One upload must peak at most 4× its body over the idle
 //! process, and two concurrent uploads at the default upload limit must stay inside the 512 MiB
 //! pod limit of docs/DEPLOY.md.

@@ -1,4 +1,4 @@
-//! Real faults (issue #16): a full and a read-only tmpfs, kill -9 at seeded random points, floods
+//! Real faults: a full and a read-only tmpfs, kill -9 at seeded random points, floods
 //! under a low `ulimit -n`, and raw sockets for the protocol edges. Each case checks that what the
 //! client was told, what the server serves and what a restart comes back with agree.
 

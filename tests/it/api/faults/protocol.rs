@@ -241,7 +241,7 @@ async fn a_token_with_surrounding_whitespace_is_refused_at_start() {
     assert!(log.contains("whitespace"), "{log}");
 }
 
-/// Issue #30: an HTTP/1.1 request without `Host` or with two is 400 (RFC 9112 §3.2); a transfer
+/// An HTTP/1.1 request without `Host` or with two is 400 (RFC 9112 §3.2); a transfer
 /// coding the service does not decode is 501, not ignored (RFC 9112 §6.1).
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn host_once_and_no_coding_but_chunked_on_raw_sockets() {

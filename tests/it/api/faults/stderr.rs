@@ -1,4 +1,4 @@
-//! Issue #30, item 3: a server whose stderr cannot be written (`2>/dev/full`, as a full log disk
+//! A server whose stderr cannot be written (`2>/dev/full`, as a full log disk
 //! is) starts, answers and stops cleanly; the log lines it could not write are counted on
 //! `/metrics`, and a refused start still exits with its own status (1), not a panic's 101.
 
