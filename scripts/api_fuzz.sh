@@ -103,7 +103,7 @@ while True:
     time.sleep(0.2)
 PY
 
-fuzz() {
+fuzz_once() {
   "$VENV/bin/schemathesis" run "$BASE/openapi.json" \
     --url "$BASE" \
     --checks all \
@@ -115,6 +115,21 @@ fuzz() {
     --max-response-time 60 \
     --report junit --report-dir "$REPORT_DIR" \
     "$@"
+}
+
+# One run, tried a second time only when it failed on the interpreter's own fault: CPython 3.11's
+# ast.parse can raise "SystemError: AST constructor recursion depth mismatch" inside hypothesis's
+# description of a strategy (the tool's fault, seen once in a suite run; no answer of the service is
+# involved). Any other failure counts at once.
+fuzz() {
+  local log="$WORK/fuzz-run.log" rc=0
+  fuzz_once "$@" 2>&1 | tee "$log" || rc=${PIPESTATUS[0]}
+  if [ "$rc" -ne 0 ] && grep -q "SystemError: AST constructor recursion depth mismatch" "$log"; then
+    echo "schemathesis stopped on CPython's AST recursion fault, not on an answer: running it again"
+    rc=0
+    fuzz_once "$@" || rc=$?
+  fi
+  return "$rc"
 }
 
 status=0
