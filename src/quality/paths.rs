@@ -117,3 +117,29 @@ pub fn derivative_disagreement(trajectory: &Trajectory) -> Result<(f64, f64), Mo
     }
     Ok((velocity, acceleration))
 }
+
+/// Mean over the knots of the fingertip distance between two motions (same shape), metres.
+///
+/// # Errors
+/// A robot error if a row has the wrong length or is not finite.
+pub fn fingertip_path_distance(
+    model: &RobotModel,
+    data: &mut RobotData,
+    a: &DMatrix<f64>,
+    b: &DMatrix<f64>,
+) -> Result<f64, RobotError> {
+    let nv = model.nv();
+    let mut qa = vec![0.0; nv];
+    let mut qb = vec![0.0; nv];
+    let mut total = 0.0;
+    for k in 0..a.nrows() {
+        for j in 0..nv {
+            qa[j] = a[(k, j)];
+            qb[j] = b[(k, j)];
+        }
+        let ta = tip_position(model, data, &qa)?;
+        let tb = tip_position(model, data, &qb)?;
+        total += (ta - tb).norm();
+    }
+    Ok(total / a.nrows() as f64)
+}

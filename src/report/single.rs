@@ -18,9 +18,10 @@
 use serde::Serialize;
 
 use super::pareto::{self, ParetoPoint};
+use super::structure::check_comparable;
 use super::{
-    AnswerSummary, Labelled, Plot, ReportError, StructureRow, check_comparable, condition_box,
-    draw_answer, draw_pareto, draw_plots, mean_duration, reference_motions, representative_answer,
+    AnswerSummary, Labelled, Plot, ReportError, StructureRow, condition_box, draw_answer,
+    draw_pareto, draw_plots, mean_duration, reference_motions, representative_answer,
     structure_row_with_loso, targets_a_b, validation_targets,
 };
 use crate::database::StructureSpec;
