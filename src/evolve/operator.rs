@@ -233,18 +233,7 @@ fn boundary_correctors() -> &'static [[f64; GRID_SAMPLES]; 4] {
     static TABLE: OnceLock<[[f64; GRID_SAMPLES]; 4]> = OnceLock::new();
     TABLE.get_or_init(|| {
         let grid = Interpolant::grid();
-        let hermite: [[f64; GRID_SAMPLES]; 4] = std::array::from_fn(|c| {
-            std::array::from_fn(|k| {
-                let s = k as f64 / (GRID_SAMPLES - 1) as f64;
-                let (s3, s4, s5) = (s.powi(3), s.powi(4), s.powi(5));
-                match c {
-                    0 => 1.0 - 10.0 * s3 + 15.0 * s4 - 6.0 * s5,
-                    1 => s - 6.0 * s3 + 8.0 * s4 - 3.0 * s5,
-                    2 => 10.0 * s3 - 15.0 * s4 + 6.0 * s5,
-                    _ => -4.0 * s3 + 7.0 * s4 - 3.0 * s5,
-                }
-            })
-        });
+        let hermite = crate::motion::quintic_hermite_grid();
         // F[:, c] = L(h_c); ĥ = H F⁻¹ gives L(ĥ_i) = e_i
         let f = Matrix4::from_fn(|r, c| grid.boundary_functionals(&hermite[c])[r]);
         let inv = f

@@ -135,8 +135,13 @@ struct HermiteTable {
     rms: [f64; 4],
 }
 
-fn hermite_table() -> &'static HermiteTable {
-    static TABLE: OnceLock<HermiteTable> = OnceLock::new();
+/// The quintic Hermite functions sampled on the grid, `s_k = k / (K − 1)`: `h₁` (value 1 at
+/// s = 0), `h₂` (slope 1 at s = 0), `h₃` (value 1 at s = 1), `h₄` (slope 1 at s = 1), each with
+/// zero value, slope and curvature at the other conditions. The one table of them: the boundary
+/// solve, the conditioned synthesis, the evolution's boundary correctors and the quintic baseline
+/// all read it.
+pub fn quintic_hermite_grid() -> &'static [[f64; GRID_SAMPLES]; 4] {
+    static TABLE: OnceLock<[[f64; GRID_SAMPLES]; 4]> = OnceLock::new();
     TABLE.get_or_init(|| {
         let mut samples = [[0.0; GRID_SAMPLES]; 4];
         let [h1, h2, h3, h4] = &mut samples;
@@ -148,6 +153,14 @@ fn hermite_table() -> &'static HermiteTable {
             *v3 = 10.0 * s3 - 15.0 * s4 + 6.0 * s5;
             *v4 = -4.0 * s3 + 7.0 * s4 - 3.0 * s5;
         }
+        samples
+    })
+}
+
+fn hermite_table() -> &'static HermiteTable {
+    static TABLE: OnceLock<HermiteTable> = OnceLock::new();
+    TABLE.get_or_init(|| {
+        let samples = *quintic_hermite_grid();
         let interpolant = Interpolant::grid();
         let functionals = samples.map(|h| Vector4::from(interpolant.boundary_functionals(&h)));
         let rms =

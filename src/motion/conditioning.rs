@@ -29,11 +29,11 @@ use std::sync::OnceLock;
 
 use nalgebra::{Matrix4, Vector4};
 
+use super::GRID_SAMPLES;
 use super::basis::{centre, centred_rank, per_joint};
-use super::boundary::JointBoundary;
+use super::boundary::{JointBoundary, quintic_hermite_grid};
 use super::error::MotionError;
 use super::trajectory::{Interpolant, Trajectory};
-use super::{GRID_INTERVALS, GRID_SAMPLES};
 
 /// Default prior variance of each smooth term relative to the selection's mean pointwise variance:
 /// as broad as the demonstrations' own variation, so the smooth terms and the components share what
@@ -53,22 +53,14 @@ struct SmoothTerms {
 fn smooth_terms() -> &'static SmoothTerms {
     static TERMS: OnceLock<SmoothTerms> = OnceLock::new();
     TERMS.get_or_init(|| {
-        let s = |k: usize| k as f64 / GRID_INTERVALS as f64;
-        let columns = [
-            [1.0; GRID_SAMPLES],
-            std::array::from_fn(|k| {
-                let s = s(k);
-                s * s * s * (10.0 - 15.0 * s + 6.0 * s * s)
-            }),
-            std::array::from_fn(|k| {
-                let s = s(k);
-                s - 6.0 * s.powi(3) + 8.0 * s.powi(4) - 3.0 * s.powi(5)
-            }),
-            std::array::from_fn(|k| {
-                let s = s(k);
-                -4.0 * s.powi(3) + 7.0 * s.powi(4) - 3.0 * s.powi(5)
-            }),
-        ];
+        let [_, h2, _, h4] = quintic_hermite_grid();
+        // h₃ in the factored form s³(10 − 15s + 6s²): the table's h₃ to round-off, and the form
+        // the golden answers of the conditioned synthesis were made with
+        let h3 = std::array::from_fn(|k| {
+            let s = k as f64 / (GRID_SAMPLES - 1) as f64;
+            s * s * s * (10.0 - 15.0 * s + 6.0 * s * s)
+        });
+        let columns = [[1.0; GRID_SAMPLES], h3, *h2, *h4];
         let interpolant = Interpolant::grid();
         let functionals = std::array::from_fn(|i| interpolant.boundary_functionals(&columns[i]));
         SmoothTerms {

@@ -7,7 +7,7 @@
 
 use nalgebra::DMatrix;
 
-use super::trajectory::{Resampled, Trajectory};
+use super::trajectory::Resampled;
 use super::{GRID_INTERVALS, GRID_SAMPLES};
 
 /// Torque cost `J = ½∫‖τ‖² dt` (N²·m²·s) by the trapezoid rule over samples: `efforts` holds `nv`
@@ -38,12 +38,6 @@ pub fn torque_cost(times: &[f64], efforts: &[f64], nv: usize) -> f64 {
 /// The 101 knot times (s) of a motion of `duration` seconds, `t_k = k · T / N`.
 pub fn grid_times(duration: f64) -> [f64; GRID_SAMPLES] {
     std::array::from_fn(|k| duration * k as f64 / GRID_INTERVALS as f64)
-}
-
-/// Squared-jerk cost `∫₀ᵀ ‖q⃛‖² dt` (rad²/s⁵) of a trajectory's spline (see
-/// [`Trajectory::squared_jerk_cost`]).
-pub fn squared_jerk_cost(trajectory: &Trajectory) -> f64 {
-    trajectory.squared_jerk_cost()
 }
 
 /// RMS joint distance (rad) between two sample matrices of the same shape:

@@ -32,8 +32,8 @@ pub use basis::{
     fit_motion_basis, squared_distance,
 };
 pub use boundary::{
-    INDEPENDENCE_TOLERANCE, JointBoundary, LineSolution, Prepared, solve_boundary,
-    solve_boundary_line, solve_boundary_prepared,
+    INDEPENDENCE_TOLERANCE, JointBoundary, LineSolution, Prepared, quintic_hermite_grid,
+    solve_boundary, solve_boundary_line, solve_boundary_prepared,
 };
 pub use conditioning::{
     DEFAULT_BREADTH, JointPrior, MotionPrior, Prior, condition_joint, fit_motion_prior,
@@ -42,7 +42,7 @@ pub use conditioning::{
 pub use error::MotionError;
 pub use measures::{
     DERIVATIVE_AGREEMENT, ROUGHNESS_BOUND, acceleration_roughness, central_difference_error,
-    grid_times, resampled_disagreement, rms_joint_distance, squared_jerk_cost, torque_cost,
+    grid_times, resampled_disagreement, rms_joint_distance, torque_cost,
 };
 pub use trajectory::{Boundary, Interpolant, MAX_RESAMPLED_SAMPLES, Resampled, Trajectory};
 

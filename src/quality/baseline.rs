@@ -6,7 +6,8 @@ use nalgebra::DMatrix;
 
 use crate::database::Primitive;
 use crate::motion::{
-    GRID_SAMPLES, Interpolant, JointBoundary, MotionError, fit_joint_basis, solve_boundary,
+    GRID_SAMPLES, Interpolant, JointBoundary, MotionError, fit_joint_basis, quintic_hermite_grid,
+    solve_boundary,
 };
 
 /// Samples of the real reach of a primitive: its generation-0 samples when kept, else its own.
@@ -35,15 +36,10 @@ pub fn min_jerk_samples(
     let nv = q0.len();
     let mut samples = DMatrix::<f64>::zeros(GRID_SAMPLES, nv);
     let mut path = vec![0.0; GRID_SAMPLES];
+    let [h00, h10, h01, h11] = quintic_hermite_grid();
     for j in 0..nv {
         for (k, value) in path.iter_mut().enumerate() {
-            let s = k as f64 / (GRID_SAMPLES - 1) as f64;
-            let (s3, s4, s5) = (s.powi(3), s.powi(4), s.powi(5));
-            let h00 = 1.0 - 10.0 * s3 + 15.0 * s4 - 6.0 * s5;
-            let h10 = s - 6.0 * s3 + 8.0 * s4 - 3.0 * s5;
-            let h01 = 10.0 * s3 - 15.0 * s4 + 6.0 * s5;
-            let h11 = -4.0 * s3 + 7.0 * s4 - 3.0 * s5;
-            *value = h00 * q0[j] + h10 * slope0[j] + h01 * qf[j] + h11 * slope1[j];
+            *value = h00[k] * q0[j] + h10[k] * slope0[j] + h01[k] * qf[j] + h11[k] * slope1[j];
         }
         let basis = fit_joint_basis(&[&path], 0)?;
         let bc = JointBoundary {

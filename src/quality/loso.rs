@@ -12,7 +12,7 @@ pub struct LosoOptions {
     /// Answer every reach with `optimize: true`: the torque-aware correction after the synthesis,
     /// exactly as `/generate` runs it (its motion replaces the synthesis only when it is feasible,
     /// inside the hand band, no costlier and smooth enough; each case records which was kept in
-    /// [`LosoCase::optimized`]). Costs one Gauss–Newton solve per hand weight tried per reach.
+    /// [`LosoCase::optimized`](super::LosoCase::optimized)). Costs one Gauss–Newton solve per hand weight tried per reach.
     pub optimize: bool,
     /// With `optimize`: the request's `max_path_deviation_mm` (`None`: its default).
     pub max_path_deviation_mm: Option<f64>,

@@ -6,7 +6,7 @@ use std::collections::BTreeMap;
 use nalgebra::DMatrix;
 
 use super::case::Evaluated;
-use super::paths::{chord_removed_rms, fingertip_path, fingertip_path_distance, roughness};
+use super::paths::{fingertip_chord_distance, fingertip_path_distance, roughness};
 use super::peers::{self, CaseExport, PEER_END_TOLERANCE, PeerError, PeerFile};
 use super::{LosoCase, LosoReport, LosoSummary, PeerMeasures, PeerSummary, QualityError};
 use crate::database::torque_cost;
@@ -167,14 +167,10 @@ impl LosoReport {
             }
             let trajectory = Trajectory::new(input.duration, samples)?;
             let real = &record.real;
-            let real_path = fingertip_path(model, &mut data, real)?;
             measured.push(PeerMeasures {
                 rms: rms_joint_distance(trajectory.samples(), real),
                 path: fingertip_path_distance(model, &mut data, trajectory.samples(), real)?,
-                chord: chord_removed_rms(
-                    &fingertip_path(model, &mut data, trajectory.samples())?,
-                    &real_path,
-                ),
+                chord: fingertip_chord_distance(model, &mut data, trajectory.samples(), real)?,
                 torque: torque_cost(model, &mut data, &trajectory)?,
                 jerk: trajectory.squared_jerk_cost(),
                 roughness: roughness(&trajectory)?,
