@@ -18,7 +18,7 @@ use deadpool_postgres::GenericClient;
 use tokio_postgres::types::Json;
 
 use super::FleetError;
-use crate::jobs::{JobProgress, JobRecord, JobSpec, JobState};
+use crate::jobs::{End, JobProgress, JobRecord, JobSpec, JobState};
 use crate::snapshot::GenerationRow;
 use crate::snapshot::format::now_rfc3339;
 
@@ -70,23 +70,7 @@ pub async fn create(
     if usize::try_from(queued).unwrap_or(usize::MAX) >= capacity {
         return Err(FleetError::QueueFull { capacity });
     }
-    let record = JobRecord {
-        id: uuid::Uuid::new_v4().to_string(),
-        state: JobState::Queued,
-        created_at: now_rfc3339(),
-        started_at: None,
-        finished_at: None,
-        progress: JobProgress {
-            generations: spec.generations,
-            ..JobProgress::default()
-        },
-        request: spec,
-        history: Vec::new(),
-        snapshot_id: None,
-        activated: false,
-        error: None,
-        cancel_requested: false,
-    };
+    let record = JobRecord::queued(uuid::Uuid::new_v4().to_string(), spec);
     c.execute(
         "INSERT INTO jobs (id, state, record) VALUES ($1, $2, $3)",
         &[&record.id, &record.state.as_str(), &Json(&record)],
@@ -161,11 +145,7 @@ pub async fn cancel(c: &impl GenericClient, id: &str) -> Result<JobRecord, Fleet
             state: record.state,
         });
     }
-    record.cancel_requested = true;
-    if record.state == JobState::Queued {
-        record.state = JobState::Cancelled;
-        record.finished_at = Some(now_rfc3339());
-    }
+    record.request_cancel();
     write(c, &record).await?;
     Ok(record)
 }
@@ -191,8 +171,7 @@ pub async fn claim(
         return Ok(None);
     };
     let Json(mut record): Json<JobRecord> = row.get(0);
-    record.state = JobState::Running;
-    record.started_at = Some(now_rfc3339());
+    record.start();
     c.execute(
         "UPDATE jobs SET state = $2, record = $3, owner = $4,
                          lease_until = now() + make_interval(secs => $5), updated_at = now()
@@ -217,6 +196,17 @@ pub struct Beat {
     pub progress: JobProgress,
     /// History rows so far.
     pub history: Vec<GenerationRow>,
+}
+
+impl Beat {
+    /// Progress now, and the row of a generation that just completed (as
+    /// [`JobRecord::report`] takes them).
+    pub fn report(&mut self, progress: &JobProgress, row: Option<&GenerationRow>) {
+        self.progress = progress.clone();
+        if let Some(row) = row {
+            crate::jobs::push_row(&mut self.history, row);
+        }
+    }
 }
 
 /// The owner's heartbeat: extends the lease by `lease_secs` and writes progress. Returns
@@ -290,21 +280,6 @@ pub async fn reap(c: &impl GenericClient) -> Result<Vec<String>, FleetError> {
     Ok(reaped)
 }
 
-/// How a job ended, as its owner records it.
-#[derive(Debug, Clone)]
-pub struct End {
-    /// The final state.
-    pub state: JobState,
-    /// The history rows, when the evolution returned them.
-    pub history: Option<Vec<GenerationRow>>,
-    /// The stored evolved snapshot.
-    pub snapshot_id: Option<String>,
-    /// Whether it was activated.
-    pub activated: bool,
-    /// Why it failed or stopped.
-    pub error: Option<String>,
-}
-
 /// Records the end of a job `owner` runs (inside the caller's transaction). Returns `false`, and
 /// changes nothing, if `owner` no longer holds it running (it was reaped meanwhile).
 ///
@@ -327,17 +302,7 @@ pub async fn finish(
         return Ok(false);
     };
     let Json(mut record): Json<JobRecord> = row.get(0);
-    record.state = end.state;
-    record.finished_at = Some(now_rfc3339());
-    if let Some(history) = end.history {
-        record.history = history;
-    }
-    if end.state == JobState::Succeeded {
-        record.progress.fraction = 1.0;
-    }
-    record.snapshot_id = end.snapshot_id;
-    record.activated = end.activated;
-    record.error = end.error;
+    record.finish(end);
     c.execute(
         "UPDATE jobs SET state = $2, record = $3, lease_until = NULL, updated_at = now()
          WHERE id = $1",

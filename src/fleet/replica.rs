@@ -29,15 +29,13 @@ use tokio::sync::{Notify, watch};
 use tokio_postgres::{AsyncMessage, NoTls};
 use tokio_util::sync::CancellationToken;
 
-use super::jobs::{self as db_jobs, Beat, End};
+use super::jobs::{self as db_jobs, Beat};
 use super::snapshots::{self as db_snapshots, ACTIVE_CHANNEL, SNAPSHOTS_CHANNEL};
 use super::{FleetError, jobs::JOBS_CHANNEL};
-use crate::database::StructureSpec;
-use crate::evolve::{EvolveOptions, EvolveProgress, evolve_snapshot};
-use crate::jobs::{JobProgress, JobRecord, JobSpec, JobState};
-use crate::snapshot::Snapshot;
+use crate::jobs::runner::{self, Ran};
+use crate::jobs::{End, JobProgress, JobRecord, JobSpec, JobState};
 use crate::snapshot::store::{DEFAULT_ID, Entry, Inserted, SnapshotStore, StoreError, json_files};
-use crate::telemetry::error_chain;
+use crate::snapshot::{GenerationRow, Snapshot};
 
 /// Period of the re-check (activation backstop) and of the health probe.
 pub const RECHECK: Duration = Duration::from_millis(500);
@@ -626,6 +624,7 @@ impl Fleet {
             let claimed = db_jobs::claim(&tx, &self.replica, self.options.lease_secs).await?;
             tx.commit().await?;
             let Some(record) = claimed else { break };
+            tracing::info!(job = %record.id, replica = %self.replica, "evolve job claimed");
             self.running.fetch_add(1, Ordering::SeqCst);
             let fleet = Arc::clone(self);
             tokio::spawn(async move {
@@ -639,75 +638,50 @@ impl Fleet {
         Ok(())
     }
 
-    /// Runs one claimed job to its end and records the end.
+    /// Runs one claimed job to its end ([`runner::run`] on a thread of its own, while this task
+    /// beats the heartbeat) and records the end.
     async fn run_job(self: Arc<Self>, record: JobRecord) {
         let id = record.id.clone();
         let spec = record.request.clone();
-        tracing::info!(
-            job = %id,
-            from = %spec.from,
-            generations = spec.generations,
-            replica = %self.replica,
-            "evolve job started"
-        );
         let source = match self.snapshot(&spec.from).await {
             Ok(entry) => entry.snapshot,
             Err(e) => {
-                let end = failed(None, format!("the snapshot to evolve is unusable: {e}"));
+                let end = End::failed(None, format!("the snapshot to evolve is unusable: {e}"));
                 self.record_end(&id, end, None).await;
                 return;
             }
-        };
-        let structure = match spec.structure.as_deref().map(str::parse::<StructureSpec>) {
-            None => None,
-            Some(Ok(s)) => Some(s),
-            Some(Err(e)) => {
-                let end = failed(None, format!("the structure is not usable: {e}"));
-                self.record_end(&id, end, None).await;
-                return;
-            }
-        };
-        let options = EvolveOptions {
-            generations: spec.generations,
-            tolerance: spec.tolerance,
-            threads: self.options.evolve_threads,
-            seed: spec.seed,
-            structure,
-            low_priority: true,
-            max_path_deviation_mm: spec.max_path_deviation_mm,
-            ..EvolveOptions::default()
         };
         let cancel = Arc::new(AtomicBool::new(false));
         let beat = Arc::new(Mutex::new(Beat {
             progress: record.progress.clone(),
             history: Vec::new(),
         }));
-        let (done_tx, mut done_rx) = tokio::sync::oneshot::channel();
+        // a panic drops the sender: the receiver's error is the panic
+        let (done_tx, mut done_rx) = tokio::sync::oneshot::channel::<Ran>();
         let thread = {
-            let cancel = Arc::clone(&cancel);
-            let beat = Arc::clone(&beat);
+            let (cancel, beat) = (Arc::clone(&cancel), Arc::clone(&beat));
+            let (id, spec) = (id.clone(), spec.clone());
+            let threads = self.options.evolve_threads;
             std::thread::Builder::new()
                 .name("fleet-job".into())
                 .spawn(move || {
-                    let progress = |p: &EvolveProgress| {
-                        let mut b = beat.lock().unwrap_or_else(|e| e.into_inner());
-                        b.progress = progress_of(p);
-                        if let Some(row) = &p.row
-                            && b.history
-                                .last()
-                                .is_none_or(|l| l.generation < row.generation)
-                        {
-                            b.history.push(row.clone());
-                        }
+                    let progress = |p: &JobProgress, row: Option<&GenerationRow>| {
+                        beat.lock()
+                            .unwrap_or_else(|e| e.into_inner())
+                            .report(p, row);
                     };
-                    let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-                        evolve_snapshot(&source, &options, &progress, &cancel)
-                    }));
-                    let _ = done_tx.send(outcome);
+                    let job = runner::Job {
+                        id: &id,
+                        spec: &spec,
+                        source: &source,
+                        threads,
+                        cancel: &cancel,
+                    };
+                    let _ = done_tx.send(runner::run(&job, &progress));
                 })
         };
         if let Err(e) = thread {
-            let end = failed(None, format!("could not start the job thread: {e}"));
+            let end = End::failed(None, format!("could not start the job thread: {e}"));
             self.record_end(&id, end, None).await;
             return;
         }
@@ -752,45 +726,24 @@ impl Fleet {
         if lost {
             return;
         }
-        let end = match outcome {
-            Err(_) | Ok(Err(_)) => {
+        let (end, evolved) = match outcome {
+            Err(_) => {
                 tracing::error!(job = %id, "evolve job panicked");
-                failed(
-                    None,
-                    "internal error in the evolution; the cause is in the service log".into(),
-                )
+                (End::panicked(), None)
             }
-            Ok(Ok(Err(e))) => {
-                tracing::warn!(job = %id, error = %e, "evolve job failed");
-                failed(None, error_chain(&e))
+            Ok(Ran::Failed(end)) => (end, None),
+            Ok(Ran::Stopped { history }) => {
+                let shutting_down = self.shutdown.is_cancelled();
+                let end = End::stopped(history, cancel_requested, shutting_down, "replica");
+                (end, None)
             }
-            Ok(Ok(Ok(outcome))) if outcome.cancelled => End {
-                state: if cancel_requested || !self.shutdown.is_cancelled() {
-                    JobState::Cancelled
-                } else {
-                    JobState::Interrupted
-                },
-                history: Some(outcome.history),
-                snapshot_id: None,
-                activated: false,
-                error: (!cancel_requested && self.shutdown.is_cancelled())
-                    .then(|| "the replica shut down while the job ran".to_owned()),
-            },
-            Ok(Ok(Ok(outcome))) => {
-                let snapshot = outcome.snapshot;
+            Ok(Ran::Evolved { snapshot, history }) => {
                 let bytes = snapshot.to_json_bytes();
-                let end = End {
-                    state: JobState::Succeeded,
-                    history: Some(outcome.history),
-                    snapshot_id: Some(snapshot.id().to_string()),
-                    activated: spec.activate,
-                    error: None,
-                };
-                self.record_end(&id, end, Some((snapshot, bytes))).await;
-                return;
+                let end = End::succeeded(history, snapshot.id().to_string(), spec.activate);
+                (end, Some((*snapshot, bytes)))
             }
         };
-        self.record_end(&id, end, None).await;
+        self.record_end(&id, end, evolved).await;
     }
 
     /// Writes a job's end, with the evolved snapshot (and its activation) in the same
@@ -820,7 +773,7 @@ impl Fleet {
                     tracing::error!(job = %id, error = %e, "could not record the job's end");
                     if evolved.is_some() {
                         // store the failure instead (a conflicting id, say)
-                        let failure = failed(
+                        let failure = End::failed(
                             end.history.clone(),
                             format!("the evolved snapshot could not be stored: {e}"),
                         );
@@ -852,38 +805,5 @@ impl Fleet {
         }
         tx.commit().await?;
         Ok(true)
-    }
-}
-
-fn failed(history: Option<Vec<crate::snapshot::GenerationRow>>, error: String) -> End {
-    End {
-        state: JobState::Failed,
-        history,
-        snapshot_id: None,
-        activated: false,
-        error: Some(error),
-    }
-}
-
-/// The job progress of an evolution progress report (the same fraction the directory store
-/// computes).
-fn progress_of(p: &EvolveProgress) -> JobProgress {
-    let within = if p.offspring_total == 0 {
-        0.0
-    } else {
-        p.offspring_done as f64 / p.offspring_total as f64
-    };
-    let generations = p.generations.max(1);
-    let fraction = if p.generation == 0 {
-        0.0
-    } else {
-        ((f64::from(p.generation) - 1.0 + within) / f64::from(generations)).clamp(0.0, 1.0)
-    };
-    JobProgress {
-        generation: p.generation,
-        generations: p.generations,
-        offspring_done: p.offspring_done,
-        offspring_total: p.offspring_total,
-        fraction,
     }
 }

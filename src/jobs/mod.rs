@@ -1,23 +1,32 @@
-//! Evolve jobs: records, a registry that persists them, and a fixed pool of worker threads behind a
-//! bounded admission queue.
+//! Evolve jobs: records, a registry that persists them, a fixed pool of worker threads behind a
+//! bounded admission queue, and the one runner ([`runner`]) that turns a [`JobSpec`] into an
+//! [`End`] on either store.
 //!
 //! State machine: `queued → running → succeeded | failed | cancelled`; a record found `queued` or
 //! `running` when the registry is opened (the process died, or shut down, under it) becomes
 //! `interrupted`. Records are written atomically to `<dir>/<job id>.json` at every state change and
 //! after every completed generation, so a restart lists every job with its history.
 //!
+//! A record's changes ([`JobRecord::queued`], [`JobRecord::start`], [`JobRecord::request_cancel`],
+//! [`JobRecord::report`], [`JobRecord::finish`]) are written here once; the directory registry and
+//! the PostgreSQL rows (`crate::fleet::jobs`) both apply them.
+//!
 //! This module is synchronous (std threads); the HTTP layer reaches it through `spawn_blocking` and
 //! watches jobs through [`tokio::sync::watch`] receivers.
 
 pub mod pool;
 pub mod registry;
+pub mod runner;
 
 pub use pool::{JobService, JobServiceOptions};
 pub use registry::JobRegistry;
 
 use serde::{Deserialize, Serialize};
 
+use crate::database::StructureSpec;
+use crate::evolve::EvolveProgress;
 use crate::snapshot::GenerationRow;
+use crate::snapshot::format::now_rfc3339;
 
 /// Where a job is in its life.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -74,8 +83,10 @@ pub struct JobSpec {
     pub from: String,
     /// Generation limit.
     pub generations: u32,
-    /// Structure to restructure to before evolving (`general:6`, `type1`, …), `None` to keep it.
-    pub structure: Option<String>,
+    /// Structure to restructure to before evolving, `None` to keep it. Parsed once, where the
+    /// request is read; in a record it is its text (`general:6`, `type1`, …).
+    #[serde(default, with = "structure_text")]
+    pub structure: Option<StructureSpec>,
     /// Seed, recorded in the evolved snapshot.
     pub seed: u64,
     /// Relative improvement below which the evolution stops early (0 = run every generation).
@@ -132,6 +143,236 @@ pub struct JobRecord {
     pub error: Option<String>,
     /// Whether cancellation was asked for.
     pub cancel_requested: bool,
+}
+
+/// [`JobSpec::structure`] as its text ([`StructureSpec`]'s `Display` and `FromStr`).
+mod structure_text {
+    use serde::{Deserialize as _, Deserializer, Serializer};
+
+    use crate::database::StructureSpec;
+
+    pub fn serialize<S: Serializer>(
+        spec: &Option<StructureSpec>,
+        serializer: S,
+    ) -> Result<S::Ok, S::Error> {
+        match spec {
+            Some(spec) => serializer.collect_str(spec),
+            None => serializer.serialize_none(),
+        }
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(
+        deserializer: D,
+    ) -> Result<Option<StructureSpec>, D::Error> {
+        Option::<String>::deserialize(deserializer)?
+            .map(|text| text.parse().map_err(serde::de::Error::custom))
+            .transpose()
+    }
+}
+
+impl JobProgress {
+    /// Progress at `generation` of `generations` with `offspring_done` of `offspring_total`
+    /// offspring computed; the fraction counts completed generations plus the share of this one
+    /// (generation 0, the starting database, is 0).
+    pub fn new(
+        generation: u32,
+        generations: u32,
+        offspring_done: usize,
+        offspring_total: usize,
+    ) -> Self {
+        let within = if offspring_total == 0 {
+            0.0
+        } else {
+            offspring_done as f64 / offspring_total as f64
+        };
+        let fraction = if generation == 0 {
+            0.0
+        } else {
+            ((f64::from(generation) - 1.0 + within) / f64::from(generations.max(1))).clamp(0.0, 1.0)
+        };
+        Self {
+            generation,
+            generations,
+            offspring_done,
+            offspring_total,
+            fraction,
+        }
+    }
+
+    /// The progress of an evolution's report.
+    pub fn of(p: &EvolveProgress) -> Self {
+        Self::new(
+            p.generation,
+            p.generations,
+            p.offspring_done,
+            p.offspring_total,
+        )
+    }
+}
+
+/// Appends a completed generation's row to `history` unless it holds that generation already.
+pub fn push_row(history: &mut Vec<GenerationRow>, row: &GenerationRow) {
+    if history
+        .last()
+        .is_none_or(|last| last.generation < row.generation)
+    {
+        history.push(row.clone());
+    }
+}
+
+impl JobRecord {
+    /// A newly admitted job `id` doing `request`.
+    pub fn queued(id: String, request: JobSpec) -> Self {
+        Self {
+            id,
+            state: JobState::Queued,
+            created_at: now_rfc3339(),
+            started_at: None,
+            finished_at: None,
+            progress: JobProgress {
+                generations: request.generations,
+                ..JobProgress::default()
+            },
+            request,
+            history: Vec::new(),
+            snapshot_id: None,
+            activated: false,
+            error: None,
+            cancel_requested: false,
+        }
+    }
+
+    /// A worker takes the job: `running` from now. Returns `false`, changing nothing, when it is
+    /// no longer queued (it was cancelled while it waited).
+    pub fn start(&mut self) -> bool {
+        if self.state != JobState::Queued {
+            return false;
+        }
+        self.state = JobState::Running;
+        self.started_at = Some(now_rfc3339());
+        true
+    }
+
+    /// Cancellation is asked for: a queued job is cancelled at once, a running one stops when the
+    /// evolution next reads its flag. Returns whether it was cancelled while queued (so no worker
+    /// will run it); a finished job is left as it is.
+    pub fn request_cancel(&mut self) -> bool {
+        if self.state.is_finished() {
+            return false;
+        }
+        self.cancel_requested = true;
+        if self.state != JobState::Queued {
+            return false;
+        }
+        self.state = JobState::Cancelled;
+        self.finished_at = Some(now_rfc3339());
+        true
+    }
+
+    /// Progress now, and the row of a generation that just completed.
+    pub fn report(&mut self, progress: &JobProgress, row: Option<&GenerationRow>) {
+        self.progress = progress.clone();
+        if let Some(row) = row {
+            push_row(&mut self.history, row);
+        }
+    }
+
+    /// The job ended as `end` says.
+    pub fn finish(&mut self, end: End) {
+        debug_assert!(end.state.is_finished(), "an end needs a finished state");
+        self.state = end.state;
+        self.finished_at = Some(now_rfc3339());
+        if let Some(history) = end.history {
+            self.history = history;
+        }
+        if end.state == JobState::Succeeded {
+            self.progress.fraction = 1.0;
+        }
+        self.snapshot_id = end.snapshot_id;
+        self.activated = end.activated;
+        self.error = end.error;
+    }
+}
+
+/// How a job ended, as its runner records it ([`JobRecord::finish`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct End {
+    /// The final state.
+    pub state: JobState,
+    /// The history rows, when the evolution returned them (else the record keeps its own).
+    pub history: Option<Vec<GenerationRow>>,
+    /// The stored evolved snapshot.
+    pub snapshot_id: Option<String>,
+    /// Whether it was activated.
+    pub activated: bool,
+    /// Why it failed or stopped.
+    pub error: Option<String>,
+}
+
+impl End {
+    /// Succeeded: the evolved snapshot `snapshot_id` is stored (and activated, if `activated`).
+    pub fn succeeded(history: Vec<GenerationRow>, snapshot_id: String, activated: bool) -> Self {
+        Self {
+            state: JobState::Succeeded,
+            history: Some(history),
+            snapshot_id: Some(snapshot_id),
+            activated,
+            error: None,
+        }
+    }
+
+    /// Failed with `error`.
+    pub fn failed(history: Option<Vec<GenerationRow>>, error: String) -> Self {
+        Self {
+            state: JobState::Failed,
+            history,
+            snapshot_id: None,
+            activated: false,
+            error: Some(error),
+        }
+    }
+
+    /// Failed because the evolution panicked (the panic itself is in the log).
+    pub fn panicked() -> Self {
+        Self::failed(
+            None,
+            "internal error in the evolution; the cause is in the service log".into(),
+        )
+    }
+
+    /// The evolution stopped on its cancel flag: `cancelled` when cancellation was asked for (or
+    /// the flag was set while `who`, the service or the replica, was not shutting down), else
+    /// `interrupted` by the shutdown.
+    pub fn stopped(
+        history: Vec<GenerationRow>,
+        cancel_requested: bool,
+        shutting_down: bool,
+        who: &str,
+    ) -> Self {
+        let cancelled = cancel_requested || !shutting_down;
+        Self {
+            state: if cancelled {
+                JobState::Cancelled
+            } else {
+                JobState::Interrupted
+            },
+            history: Some(history),
+            snapshot_id: None,
+            activated: false,
+            error: (!cancelled).then(|| format!("the {who} shut down while the job ran")),
+        }
+    }
+
+    /// Interrupted before it started: the service was shutting down.
+    pub fn not_started() -> Self {
+        Self {
+            state: JobState::Interrupted,
+            history: None,
+            snapshot_id: None,
+            activated: false,
+            error: Some("the service shut down before the job started".into()),
+        }
+    }
 }
 
 /// What the job registry and pool refuse or fail at.

@@ -11,11 +11,10 @@ use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use super::{JobError, JobRecord, JobRegistry, JobSpec, JobState};
-use crate::database::StructureSpec;
-use crate::evolve::{EvolveOptions, EvolveProgress, evolve_snapshot};
-use crate::snapshot::Snapshot;
+use super::runner::{self, Ran};
+use super::{End, JobError, JobProgress, JobRecord, JobRegistry, JobSpec};
 use crate::snapshot::store::SnapshotStore;
+use crate::snapshot::{GenerationRow, Snapshot};
 
 /// Settings of the job service.
 #[derive(Debug, Clone)]
@@ -34,8 +33,8 @@ pub struct JobServiceOptions {
 /// A job handed to a worker.
 struct Ticket {
     id: String,
+    spec: JobSpec,
     source: Arc<Snapshot>,
-    structure: Option<StructureSpec>,
 }
 
 /// The worker pool and its registry.
@@ -115,12 +114,7 @@ impl JobService {
     /// # Errors
     /// [`JobError::QueueFull`] when `capacity` jobs are queued or running;
     /// [`JobError::ShuttingDown`] during shutdown.
-    pub fn submit(
-        &self,
-        spec: JobSpec,
-        source: Arc<Snapshot>,
-        structure: Option<StructureSpec>,
-    ) -> Result<JobRecord, JobError> {
+    pub fn submit(&self, spec: JobSpec, source: Arc<Snapshot>) -> Result<JobRecord, JobError> {
         if self.shutting_down.load(Ordering::SeqCst) {
             return Err(JobError::ShuttingDown);
         }
@@ -137,7 +131,7 @@ impl JobService {
         }
         let id = uuid::Uuid::new_v4().to_string();
         // the record is on disk before the job is admitted (and before 202 is answered)
-        let record = match self.registry.create(id.clone(), spec) {
+        let record = match self.registry.create(id.clone(), spec.clone()) {
             Ok(record) => record,
             Err(e) => {
                 self.in_flight.fetch_sub(1, Ordering::SeqCst);
@@ -152,21 +146,14 @@ impl JobService {
             .is_some_and(|s| {
                 s.send(Ticket {
                     id: id.clone(),
+                    spec,
                     source,
-                    structure,
                 })
                 .is_ok()
             });
         if !sent {
             self.in_flight.fetch_sub(1, Ordering::SeqCst);
-            self.registry.finish(
-                &id,
-                JobState::Interrupted,
-                None,
-                None,
-                false,
-                Some("the service shut down before the job started".into()),
-            );
+            self.registry.finish(&id, End::not_started());
             return Err(JobError::ShuttingDown);
         }
         Ok(record)
@@ -245,148 +232,86 @@ impl Worker {
                 Ok(None) => continue,
                 Err(_) => {
                     tracing::error!(job = %id, "evolve job panicked");
-                    End::failed(
-                        None,
-                        "internal error in the evolution; the cause is in the service log".into(),
-                    )
+                    End::panicked()
                 }
             };
+            let state = end.state;
             // release the slot first, so whoever sees the final state can submit again
             self.in_flight.fetch_sub(1, Ordering::SeqCst);
-            self.registry.finish(
-                &id,
-                end.state,
-                end.history,
-                end.snapshot_id,
-                end.activated,
-                end.error,
-            );
-            tracing::info!(job = %id, state = end.state.as_str(), "evolve job ended");
+            self.registry.finish(&id, end);
+            tracing::info!(job = %id, state = state.as_str(), "evolve job ended");
         }
     }
 
-    /// Runs one job to its end; `None` if it was cancelled before it started.
+    /// Runs one job to its end ([`runner::run`]) and stores its snapshot; `None` if it was
+    /// cancelled before it started.
     fn run_one(&self, ticket: Ticket) -> Option<End> {
-        let id = ticket.id;
+        let Ticket { id, spec, source } = ticket;
         if self.shutting_down.load(Ordering::SeqCst) {
-            return Some(End {
-                state: JobState::Interrupted,
-                history: None,
-                snapshot_id: None,
-                activated: false,
-                error: Some("the service shut down before the job started".into()),
-            });
+            return Some(End::not_started());
         }
         if !self.registry.start(&id) {
             return None;
         }
-        let (Some(cancel), Some(spec)) = (
-            self.registry.cancel_flag(&id),
-            self.registry.get(&id).map(|r| r.request),
-        ) else {
+        let Some(cancel) = self.registry.cancel_flag(&id) else {
             return Some(End::failed(None, "the job record vanished".into()));
         };
-        tracing::info!(job = %id, from = %spec.from, generations = spec.generations, "evolve job started");
-        let options = EvolveOptions {
-            generations: spec.generations,
-            tolerance: spec.tolerance,
-            threads: self.evolve_threads,
-            seed: spec.seed,
-            structure: ticket.structure,
-            low_priority: true,
-            max_path_deviation_mm: spec.max_path_deviation_mm,
-            ..EvolveOptions::default()
-        };
         let registry = &self.registry;
-        let progress = |p: &EvolveProgress| {
-            registry.progress(
-                &id,
-                p.generation,
-                p.offspring_done,
-                p.offspring_total,
-                p.row.as_ref(),
-            );
+        let progress =
+            |p: &JobProgress, row: Option<&GenerationRow>| registry.progress(&id, p, row);
+        let job = runner::Job {
+            id: &id,
+            spec: &spec,
+            source: &source,
+            threads: self.evolve_threads,
+            cancel: &cancel,
         };
-        let outcome = match evolve_snapshot(&ticket.source, &options, &progress, &cancel) {
-            Ok(outcome) => outcome,
-            Err(e) => {
-                tracing::warn!(job = %id, error = %e, "evolve job failed");
-                return Some(End::failed(None, crate::telemetry::error_chain(&e)));
+        Some(match runner::run(&job, &progress) {
+            Ran::Failed(end) => end,
+            Ran::Stopped { history } => {
+                let asked = self.registry.get(&id).is_some_and(|r| r.cancel_requested);
+                End::stopped(
+                    history,
+                    asked,
+                    self.shutting_down.load(Ordering::SeqCst),
+                    "service",
+                )
             }
-        };
-        let history = Some(outcome.history);
-        if outcome.cancelled {
-            let by_user = self.registry.get(&id).is_some_and(|r| r.cancel_requested);
-            return Some(if by_user || !self.shutting_down.load(Ordering::SeqCst) {
-                End {
-                    state: JobState::Cancelled,
-                    history,
-                    snapshot_id: None,
-                    activated: false,
-                    error: None,
-                }
-            } else {
-                End {
-                    state: JobState::Interrupted,
-                    history,
-                    snapshot_id: None,
-                    activated: false,
-                    error: Some("the service shut down while the job ran".into()),
-                }
-            });
-        }
-        let snapshot_id = match self.store.insert(outcome.snapshot) {
+            Ran::Evolved { snapshot, history } => self.store_evolved(&id, &spec, snapshot, history),
+        })
+    }
+
+    /// Stores (and, if the spec asks, activates) a job's evolved snapshot in the directory.
+    fn store_evolved(
+        &self,
+        id: &str,
+        spec: &JobSpec,
+        snapshot: Box<Snapshot>,
+        history: Vec<GenerationRow>,
+    ) -> End {
+        let snapshot_id = match self.store.insert(*snapshot) {
             Ok((entry, _)) => entry.snapshot.id().to_string(),
             Err(e) => {
                 tracing::error!(job = %id, error = %e, "could not store the evolved snapshot");
-                return Some(End::failed(
-                    history,
+                return End::failed(
+                    Some(history),
                     format!("the evolved snapshot could not be stored: {e}"),
-                ));
+                );
             }
         };
         if spec.activate
             && let Err(e) = self.store.activate_by(&snapshot_id, &format!("job {id}"))
         {
             tracing::error!(job = %id, error = %e, "could not activate the evolved snapshot");
-            return Some(End {
-                state: JobState::Failed,
-                history,
+            return End {
                 snapshot_id: Some(snapshot_id),
-                activated: false,
-                error: Some(format!(
-                    "the evolved snapshot was stored but not activated: {e}"
-                )),
-            });
+                ..End::failed(
+                    Some(history),
+                    format!("the evolved snapshot was stored but not activated: {e}"),
+                )
+            };
         }
-        Some(End {
-            state: JobState::Succeeded,
-            history,
-            snapshot_id: Some(snapshot_id),
-            activated: spec.activate,
-            error: None,
-        })
-    }
-}
-
-/// How a job ended.
-struct End {
-    state: JobState,
-    history: Option<Vec<crate::snapshot::GenerationRow>>,
-    snapshot_id: Option<String>,
-    activated: bool,
-    error: Option<String>,
-}
-
-impl End {
-    fn failed(history: Option<Vec<crate::snapshot::GenerationRow>>, error: String) -> Self {
-        Self {
-            state: JobState::Failed,
-            history,
-            snapshot_id: None,
-            activated: false,
-            error: Some(error),
-        }
+        End::succeeded(history, snapshot_id, spec.activate)
     }
 }
 

@@ -8,7 +8,7 @@ use std::sync::{Arc, Mutex, MutexGuard};
 
 use tokio::sync::watch;
 
-use super::{JobError, JobProgress, JobRecord, JobSpec, JobState};
+use super::{End, JobError, JobProgress, JobRecord, JobSpec, JobState};
 use crate::snapshot::format::now_rfc3339;
 use crate::snapshot::{GenerationRow, write_atomic};
 
@@ -157,23 +157,7 @@ impl JobRegistry {
                 source: std::io::Error::from_raw_os_error(code),
             });
         }
-        let record = JobRecord {
-            id: id.clone(),
-            state: JobState::Queued,
-            created_at: now_rfc3339(),
-            started_at: None,
-            finished_at: None,
-            progress: JobProgress {
-                generations: request.generations,
-                ..JobProgress::default()
-            },
-            request,
-            history: Vec::new(),
-            snapshot_id: None,
-            activated: false,
-            error: None,
-            cancel_requested: false,
-        };
+        let record = JobRecord::queued(id.clone(), request);
         {
             let mut inner = self.lock();
             let seq = inner.next_seq;
@@ -243,17 +227,7 @@ impl JobRegistry {
             });
         }
         let mut was_queued = false;
-        let record = self.update(id, |r| {
-            if r.state.is_finished() {
-                return;
-            }
-            r.cancel_requested = true;
-            if r.state == JobState::Queued {
-                r.state = JobState::Cancelled;
-                r.finished_at = Some(now_rfc3339());
-                was_queued = true;
-            }
-        });
+        let record = self.update(id, |r| was_queued = r.request_cancel());
         if let Some(flag) = self.cancel_flag(id) {
             flag.store(true, Ordering::SeqCst);
         }
@@ -266,52 +240,13 @@ impl JobRegistry {
     /// longer queued (it was cancelled while waiting).
     pub fn start(&self, id: &str) -> bool {
         let mut started = false;
-        self.update(id, |r| {
-            if r.state == JobState::Queued {
-                r.state = JobState::Running;
-                r.started_at = Some(now_rfc3339());
-                started = true;
-            }
-        });
+        self.update(id, |r| started = r.start());
         started
     }
 
     /// Records progress; writes the record when a generation completed (`row` is set).
-    pub fn progress(
-        &self,
-        id: &str,
-        generation: u32,
-        offspring_done: usize,
-        offspring_total: usize,
-        row: Option<&GenerationRow>,
-    ) {
-        let apply = |r: &mut JobRecord| {
-            let generations = r.progress.generations.max(1);
-            let within = if offspring_total == 0 {
-                0.0
-            } else {
-                offspring_done as f64 / offspring_total as f64
-            };
-            let fraction = if generation == 0 {
-                0.0
-            } else {
-                ((f64::from(generation) - 1.0 + within) / f64::from(generations)).clamp(0.0, 1.0)
-            };
-            r.progress = JobProgress {
-                generation,
-                generations: r.progress.generations,
-                offspring_done,
-                offspring_total,
-                fraction,
-            };
-            if let Some(row) = row
-                && r.history
-                    .last()
-                    .is_none_or(|last| last.generation < row.generation)
-            {
-                r.history.push(row.clone());
-            }
-        };
+    pub fn progress(&self, id: &str, progress: &JobProgress, row: Option<&GenerationRow>) {
+        let apply = |r: &mut JobRecord| r.report(progress, row);
         if row.is_some() {
             self.update(id, apply);
         } else {
@@ -319,30 +254,9 @@ impl JobRegistry {
         }
     }
 
-    /// Moves the job to a finished state with its outcome and writes the record.
-    pub fn finish(
-        &self,
-        id: &str,
-        state: JobState,
-        history: Option<Vec<GenerationRow>>,
-        snapshot_id: Option<String>,
-        activated: bool,
-        error: Option<String>,
-    ) -> Option<JobRecord> {
-        debug_assert!(state.is_finished(), "finish needs a finished state");
-        self.update(id, |r| {
-            r.state = state;
-            r.finished_at = Some(now_rfc3339());
-            if let Some(history) = history {
-                r.history = history;
-            }
-            if state == JobState::Succeeded {
-                r.progress.fraction = 1.0;
-            }
-            r.snapshot_id = snapshot_id;
-            r.activated = activated;
-            r.error = error;
-        })
+    /// Moves the job to its end ([`JobRecord::finish`]) and writes the record.
+    pub fn finish(&self, id: &str, end: End) -> Option<JobRecord> {
+        self.update(id, |r| r.finish(end))
     }
 
     /// Changes a record, signals watchers and writes the record to disk.
@@ -460,17 +374,19 @@ mod tests {
             jobs.create("b".into(), spec()).unwrap();
             jobs.create("c".into(), spec()).unwrap();
             assert!(jobs.start("a"));
-            jobs.progress("a", 0, 4, 4, Some(&row(0)));
-            jobs.progress("a", 1, 2, 4, None);
-            jobs.progress("a", 1, 4, 4, Some(&row(1)));
+            jobs.progress("a", &JobProgress::new(0, 2, 4, 4), Some(&row(0)));
+            jobs.progress("a", &JobProgress::new(1, 2, 2, 4), None);
+            jobs.progress("a", &JobProgress::new(1, 2, 4, 4), Some(&row(1)));
             assert!(jobs.start("b"));
             jobs.finish(
                 "b",
-                JobState::Succeeded,
-                None,
-                Some("s1".into()),
-                true,
-                None,
+                End {
+                    state: JobState::Succeeded,
+                    history: None,
+                    snapshot_id: Some("s1".into()),
+                    activated: true,
+                    error: None,
+                },
             );
             assert!(jobs.cancel("c").unwrap().1, "c was queued");
         }
@@ -507,7 +423,16 @@ mod tests {
             "a running job stops when the evolution sees the flag"
         );
         assert!(flag.load(Ordering::SeqCst));
-        jobs.finish("a", JobState::Cancelled, None, None, false, None);
+        jobs.finish(
+            "a",
+            End {
+                state: JobState::Cancelled,
+                history: None,
+                snapshot_id: None,
+                activated: false,
+                error: None,
+            },
+        );
         assert!(matches!(
             jobs.cancel("a"),
             Err(JobError::Finished {
@@ -525,7 +450,7 @@ mod tests {
         let (jobs, _) = JobRegistry::open(dir.path()).unwrap();
         jobs.create("a".into(), spec()).unwrap();
         let mut rx = jobs.subscribe("a").unwrap();
-        jobs.progress("a", 2, 2, 4, None);
+        jobs.progress("a", &JobProgress::new(2, 2, 2, 4), None);
         assert!(rx.has_changed().unwrap());
         rx.mark_unchanged();
         let p = jobs.get("a").unwrap().progress;

@@ -133,7 +133,7 @@ pub async fn jobs_create(
     let spec = JobSpec {
         from: source.id().to_string(),
         generations,
-        structure: structure.map(|s| s.to_string()),
+        structure,
         seed: body.seed.unwrap_or(0),
         tolerance,
         max_path_deviation_mm: Some(band),
@@ -143,7 +143,7 @@ pub async fn jobs_create(
         return super::fleet::submit(fleet, spec).await;
     }
     let jobs = Arc::clone(&state.jobs);
-    let record = tokio::task::spawn_blocking(move || jobs.submit(spec, source, structure))
+    let record = tokio::task::spawn_blocking(move || jobs.submit(spec, source))
         .await
         .map_err(|e| Problem::internal(&e))??;
     tracing::info!(job = %record.id, from = %record.request.from, "evolve job admitted");

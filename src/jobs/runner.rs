@@ -1,0 +1,111 @@
+//! The one job runner: a [`JobSpec`] and the snapshot it evolves go in, the evolution runs on the
+//! calling thread, and what it came to comes out ([`Ran`]). The directory store's worker pool
+//! ([`super::pool`]) and a replica on the PostgreSQL store (`crate::fleet::replica`) both run
+//! their jobs through [`run`]; each then stores an evolved snapshot its own way (a file, or a row
+//! in the transaction that records the end) and records the [`End`].
+
+use std::sync::atomic::AtomicBool;
+
+use super::{End, JobProgress, JobSpec};
+use crate::evolve::{EvolveOptions, EvolveProgress, evolve_snapshot};
+use crate::snapshot::{GenerationRow, Snapshot};
+
+/// One job to run.
+#[derive(Debug, Clone, Copy)]
+pub struct Job<'a> {
+    /// Its id (for the log).
+    pub id: &'a str,
+    /// What it does.
+    pub spec: &'a JobSpec,
+    /// The snapshot `spec.from`, resolved.
+    pub source: &'a Snapshot,
+    /// Threads the evolution uses for its offspring.
+    pub threads: usize,
+    /// Set to stop the evolution (a cancellation, a shutdown, a lost lease).
+    pub cancel: &'a AtomicBool,
+}
+
+/// What a run came to.
+#[derive(Debug)]
+pub enum Ran {
+    /// The evolution finished: the snapshot to store (and activate, if the spec asks).
+    Evolved {
+        /// The evolved snapshot (boxed: it is large beside the other variants).
+        snapshot: Box<Snapshot>,
+        /// One row per generation.
+        history: Vec<GenerationRow>,
+    },
+    /// The evolution stopped on its cancel flag; [`End::stopped`] says whether as cancelled or
+    /// interrupted.
+    Stopped {
+        /// The rows of the generations it completed.
+        history: Vec<GenerationRow>,
+    },
+    /// The evolution failed.
+    Failed(End),
+}
+
+/// The evolution options of `spec` with `threads` offspring threads, at low priority.
+pub fn options(spec: &JobSpec, threads: usize) -> EvolveOptions {
+    EvolveOptions {
+        generations: spec.generations,
+        tolerance: spec.tolerance,
+        threads,
+        seed: spec.seed,
+        structure: spec.structure,
+        low_priority: true,
+        max_path_deviation_mm: spec.max_path_deviation_mm,
+        ..EvolveOptions::default()
+    }
+}
+
+/// Runs `job`'s evolution to its end, reporting each step to `progress` (the progress now, and the
+/// row of a generation that just completed). A panic in the evolution is the caller's to catch.
+pub fn run(job: &Job<'_>, progress: &(dyn Fn(&JobProgress, Option<&GenerationRow>) + Sync)) -> Ran {
+    tracing::info!(
+        job = %job.id,
+        from = %job.spec.from,
+        generations = job.spec.generations,
+        "evolve job started"
+    );
+    let options = options(job.spec, job.threads);
+    let report = |p: &EvolveProgress| progress(&JobProgress::of(p), p.row.as_ref());
+    match evolve_snapshot(job.source, &options, &report, job.cancel) {
+        Err(e) => {
+            tracing::warn!(job = %job.id, error = %e, "evolve job failed");
+            Ran::Failed(End::failed(None, crate::telemetry::error_chain(&e)))
+        }
+        Ok(outcome) if outcome.cancelled => Ran::Stopped {
+            history: outcome.history,
+        },
+        Ok(outcome) => Ran::Evolved {
+            snapshot: Box::new(outcome.snapshot),
+            history: outcome.history,
+        },
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_options_are_the_spec_s_with_its_parsed_structure() {
+        let spec = JobSpec {
+            from: "default".into(),
+            generations: 4,
+            structure: Some("type2".parse().expect("a structure")),
+            seed: 9,
+            tolerance: 0.01,
+            max_path_deviation_mm: Some(12.0),
+            activate: true,
+        };
+        let o = options(&spec, 3);
+        assert_eq!(
+            (o.generations, o.tolerance, o.threads, o.seed, o.structure),
+            (4, 0.01, 3, 9, spec.structure)
+        );
+        assert!(o.low_priority);
+        assert_eq!(o.max_path_deviation_mm, Some(12.0));
+    }
+}
