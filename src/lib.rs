@@ -3,10 +3,13 @@
 //! (see `docs/ARCHITECTURE.md`).
 //!
 //! The domain core (`robot`, `motion`, `database`, `demos`, `evolve`, `snapshot`, `generate`,
-//! `quality`) knows nothing of HTTP; `http` is a thin edge over it and `cli` is the command-line front end.
+//! `quality`) knows nothing of HTTP; `http` is a thin edge over it, `control` the one control plane
+//! (snapshots' storage and activation, evolve jobs) it reaches a snapshot directory or PostgreSQL
+//! (`fleet`) through, and `cli` is the command-line front end.
 
 pub mod cli;
 pub mod config;
+pub mod control;
 pub mod database;
 pub mod demos;
 pub mod evolve;

@@ -18,9 +18,8 @@ use deadpool_postgres::GenericClient;
 use tokio_postgres::types::Json;
 
 use super::FleetError;
-use crate::jobs::{End, JobProgress, JobRecord, JobSpec, JobState};
+use crate::jobs::{End, JobError, JobProgress, JobRecord, JobSpec, JobState};
 use crate::snapshot::GenerationRow;
-use crate::snapshot::format::now_rfc3339;
 
 /// `NOTIFY` channel of job changes (payload: the job id).
 pub const JOBS_CHANNEL: &str = "evomotion_jobs";
@@ -83,12 +82,12 @@ pub async fn create(
 /// One job.
 ///
 /// # Errors
-/// [`FleetError::JobNotFound`]; connection/database errors.
+/// [`JobError::NotFound`]; connection/database errors.
 pub async fn get(c: &impl GenericClient, id: &str) -> Result<StoredJob, FleetError> {
     let row = c
         .query_opt("SELECT record, owner FROM jobs WHERE id = $1", &[&id])
         .await?
-        .ok_or_else(|| FleetError::JobNotFound { id: id.to_owned() })?;
+        .ok_or_else(|| FleetError::Job(JobError::NotFound { id: id.to_owned() }))?;
     let Json(record): Json<JobRecord> = row.get(0);
     Ok(StoredJob {
         record,
@@ -132,18 +131,18 @@ pub async fn counts(c: &impl GenericClient) -> Result<Vec<(JobState, i64)>, Flee
 /// running one by its owner when the heartbeat reads the flag.
 ///
 /// # Errors
-/// [`FleetError::JobNotFound`], [`FleetError::JobFinished`]; connection/database errors.
+/// [`JobError::NotFound`], [`JobError::Finished`]; connection/database errors.
 pub async fn cancel(c: &impl GenericClient, id: &str) -> Result<JobRecord, FleetError> {
     let row = c
         .query_opt("SELECT record FROM jobs WHERE id = $1 FOR UPDATE", &[&id])
         .await?
-        .ok_or_else(|| FleetError::JobNotFound { id: id.to_owned() })?;
+        .ok_or_else(|| FleetError::Job(JobError::NotFound { id: id.to_owned() }))?;
     let Json(mut record): Json<JobRecord> = row.get(0);
     if record.state.is_finished() {
-        return Err(FleetError::JobFinished {
+        return Err(FleetError::Job(JobError::Finished {
             id: id.to_owned(),
             state: record.state,
-        });
+        }));
     }
     record.request_cancel();
     write(c, &record).await?;
@@ -209,6 +208,23 @@ impl Beat {
     }
 }
 
+/// The record of job `id` while `owner` holds it running, locked for this transaction; `None`
+/// once it does not (reaped, or finished elsewhere).
+async fn owned(
+    c: &impl GenericClient,
+    id: &str,
+    owner: &str,
+) -> Result<Option<JobRecord>, FleetError> {
+    let row = c
+        .query_opt(
+            "SELECT record FROM jobs WHERE id = $1 AND owner = $2 AND state = 'running'
+             FOR UPDATE",
+            &[&id, &owner],
+        )
+        .await?;
+    Ok(row.map(|row| row.get::<_, Json<JobRecord>>(0).0))
+}
+
 /// The owner's heartbeat: extends the lease by `lease_secs` and writes progress. Returns
 /// `Some(cancel_requested)` while `owner` still holds the running job, `None` once it does not
 /// (reaped, or finished elsewhere).
@@ -222,17 +238,9 @@ pub async fn renew(
     lease_secs: f64,
     beat: Option<&Beat>,
 ) -> Result<Option<bool>, FleetError> {
-    let Some(row) = c
-        .query_opt(
-            "SELECT record FROM jobs WHERE id = $1 AND owner = $2 AND state = 'running'
-             FOR UPDATE",
-            &[&id, &owner],
-        )
-        .await?
-    else {
+    let Some(mut record) = owned(c, id, owner).await? else {
         return Ok(None);
     };
-    let Json(mut record): Json<JobRecord> = row.get(0);
     let changed =
         beat.is_some_and(|b| b.progress != record.progress || b.history != record.history);
     if let Some(beat) = beat {
@@ -268,12 +276,10 @@ pub async fn reap(c: &impl GenericClient) -> Result<Vec<String>, FleetError> {
     for row in rows {
         let Json(mut record): Json<JobRecord> = row.get(0);
         let owner: Option<String> = row.get(1);
-        record.state = JobState::Interrupted;
-        record.finished_at = Some(now_rfc3339());
-        record.error = Some(format!(
+        record.interrupt(Some(format!(
             "the replica running it ({}) stopped renewing its lease",
             owner.as_deref().unwrap_or("unknown")
-        ));
+        )));
         write(c, &record).await?;
         reaped.push(record.id);
     }
@@ -291,17 +297,9 @@ pub async fn finish(
     owner: &str,
     end: End,
 ) -> Result<bool, FleetError> {
-    let Some(row) = c
-        .query_opt(
-            "SELECT record FROM jobs WHERE id = $1 AND owner = $2 AND state = 'running'
-             FOR UPDATE",
-            &[&id, &owner],
-        )
-        .await?
-    else {
+    let Some(mut record) = owned(c, id, owner).await? else {
         return Ok(false);
     };
-    let Json(mut record): Json<JobRecord> = row.get(0);
     record.finish(end);
     c.execute(
         "UPDATE jobs SET state = $2, record = $3, lease_until = NULL, updated_at = now()

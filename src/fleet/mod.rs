@@ -2,7 +2,8 @@
 //! PostgreSQL database that several `evomotion serve` replicas share.
 //!
 //! The single directory (`--snapshot-dir`) stays the default and needs no database; this module is
-//! used only when `--store postgres://…` is given (see [`StoreUrl`]).
+//! used only when `--store postgres://…` is given (see [`StoreUrl`]), and the service reaches it
+//! through its control plane (`crate::control::postgres`).
 //!
 //! - [`schema`]: the embedded, versioned migrations, run at start under an advisory lock so that
 //!   replicas starting together migrate once.
@@ -11,7 +12,8 @@
 //! - [`jobs`]: job records, claimed with `FOR UPDATE SKIP LOCKED` and held by a lease that the
 //!   owner's heartbeat renews; an expired lease makes the job `interrupted`.
 //! - [`replica`]: what one replica runs: the in-memory copy it serves from (kept in step by
-//!   `LISTEN` plus a periodic re-check), the store's health, the job runner and the reaper.
+//!   `LISTEN` plus a periodic re-check), the store's health, the claimed jobs (each run by
+//!   [`crate::jobs::runner`] under a heartbeat) and the reaper.
 //!
 //! Client crate: tokio-postgres with deadpool-postgres (docs/ARCHITECTURE.md says why).
 
@@ -28,7 +30,7 @@ use tokio_postgres::NoTls;
 
 pub use replica::Fleet;
 
-use crate::jobs::JobState;
+use crate::jobs::JobError;
 use crate::snapshot::SnapshotError;
 use crate::snapshot::store::StoreError;
 
@@ -118,20 +120,10 @@ pub enum FleetError {
     /// A snapshot does not verify.
     #[error(transparent)]
     Snapshot(#[from] SnapshotError),
-    /// No job with this id.
-    #[error("no job with id `{id}`; GET /jobs lists the jobs")]
-    JobNotFound {
-        /// The id asked for.
-        id: String,
-    },
-    /// The job has finished already.
-    #[error("job `{id}` has already finished ({state}); only queued or running jobs can be cancelled", state = state.as_str())]
-    JobFinished {
-        /// The job.
-        id: String,
-        /// Its final state.
-        state: JobState,
-    },
+    /// A refusal the directory store's jobs make as well, with its words: no job with this id
+    /// ([`JobError::NotFound`]), or one that has finished ([`JobError::Finished`]).
+    #[error(transparent)]
+    Job(JobError),
     /// The fleet's job queue is full.
     #[error(
         "the job queue is full ({capacity} jobs queued across the fleet); retry later or cancel a \

@@ -14,7 +14,8 @@
 //!   503 while the database is unreachable; everything resumes when it answers again.
 //! - **Jobs.** Every tick (a third of the lease, at most 1 s) or on a job notification the replica
 //!   reaps expired leases and claims queued jobs while it has free workers. A claimed job runs on
-//!   its own thread; its heartbeat renews the lease, writes progress and reads the cancel flag. A
+//!   its own thread, through the runner the directory store uses too ([`crate::jobs::runner`]);
+//!   its heartbeat renews the lease, writes progress and reads the cancel flag. A
 //!   success stores the evolved snapshot, marks the job succeeded (and activates, if asked) in one
 //!   transaction.
 
@@ -460,7 +461,7 @@ impl Fleet {
     /// One job and its owner.
     ///
     /// # Errors
-    /// [`FleetError::JobNotFound`], the database unreachable.
+    /// [`crate::jobs::JobError::NotFound`], the database unreachable.
     pub async fn job(&self, id: &str) -> Result<db_jobs::StoredJob, FleetError> {
         db_jobs::get(&self.client().await?, id).await
     }
@@ -476,7 +477,8 @@ impl Fleet {
     /// Asks a job to stop (its owner stops it within a heartbeat).
     ///
     /// # Errors
-    /// [`FleetError::JobNotFound`], [`FleetError::JobFinished`], the database unreachable.
+    /// [`crate::jobs::JobError::NotFound`], [`crate::jobs::JobError::Finished`], the database
+    /// unreachable.
     pub async fn cancel(&self, id: &str) -> Result<JobRecord, FleetError> {
         let mut client = self.client().await?;
         let tx = client.transaction().await?;

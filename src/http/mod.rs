@@ -6,6 +6,7 @@
 
 pub mod auth;
 pub mod compute;
+pub mod control;
 pub mod edge;
 pub mod json;
 pub mod metrics;
@@ -176,9 +177,9 @@ fn compression() -> CompressionLayer {
 /// Serves `state` on `listener` until `shutdown` resolves, then drains: `/readyz` answers 503 while
 /// connections are still accepted and served for `--drain-secs` (so a load balancer's health checks
 /// take the service out of rotation before its listener closes), then stops accepting, lets in-flight
-/// requests finish, ends event streams, and stops the job workers. Connections get the configured
-/// grace to finish (one that is still open then is dropped), and the job workers get the grace
-/// again.
+/// requests finish, ends event streams, and stops the jobs ([`crate::control::ControlPlane::shutdown`]).
+/// Connections get the configured grace to finish (one that is still open then is dropped), and
+/// the jobs get the grace again.
 ///
 /// Each connection is served by hyper with a header timeout (`--header-timeout-secs`): a client
 /// that does not finish a request head in time, or a keep-alive connection idle that long, is
@@ -317,16 +318,7 @@ pub async fn serve(
             "connections still open after the grace period are dropped"
         );
     }
-    if let Some(fleet) = &state.fleet
-        && !fleet.drain(grace).await
-    {
-        tracing::warn!("fleet jobs did not record their end within the grace period");
-    }
-    let jobs = Arc::clone(&state.jobs);
-    let stopped = tokio::task::spawn_blocking(move || jobs.shutdown(grace))
-        .await
-        .unwrap_or(false);
-    if !stopped {
+    if !state.plane.shutdown(grace).await {
         tracing::warn!(
             grace_secs = grace.as_secs(),
             "job workers did not stop within the grace period"

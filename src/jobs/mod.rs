@@ -8,7 +8,7 @@
 //! after every completed generation, so a restart lists every job with its history.
 //!
 //! A record's changes ([`JobRecord::queued`], [`JobRecord::start`], [`JobRecord::request_cancel`],
-//! [`JobRecord::report`], [`JobRecord::finish`]) are written here once; the directory registry and
+//! [`JobRecord::report`], [`JobRecord::finish`], [`JobRecord::interrupt`]) are written here once; the directory registry and
 //! the PostgreSQL rows (`crate::fleet::jobs`) both apply them.
 //!
 //! This module is synchronous (std threads); the HTTP layer reaches it through `spawn_blocking` and
@@ -267,6 +267,16 @@ impl JobRecord {
         self.state = JobState::Cancelled;
         self.finished_at = Some(now_rfc3339());
         true
+    }
+
+    /// The job stopped without its runner recording an end (the process died under it, or its
+    /// lease ran out): `interrupted` from now, with `why` when it is known.
+    pub fn interrupt(&mut self, why: Option<String>) {
+        self.state = JobState::Interrupted;
+        self.finished_at = Some(now_rfc3339());
+        if why.is_some() {
+            self.error = why;
+        }
     }
 
     /// Progress now, and the row of a generation that just completed.

@@ -1,5 +1,6 @@
-//! The job service: a fixed pool of worker threads (at a lower OS priority than request handling)
-//! behind a bounded admission count, running evolve jobs and storing their results.
+//! The job service of the directory store: a fixed pool of worker threads (at a lower OS priority
+//! than request handling) behind a bounded admission count, running evolve jobs through
+//! [`super::runner`] and storing their snapshots in the directory.
 //!
 //! Admission is deterministic: at most `workers + queue` jobs are queued or running at once; the
 //! next one is refused with [`JobError::QueueFull`] (the HTTP layer answers 429 + `Retry-After`).

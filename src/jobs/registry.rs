@@ -9,7 +9,6 @@ use std::sync::{Arc, Mutex, MutexGuard};
 use tokio::sync::watch;
 
 use super::{End, JobError, JobProgress, JobRecord, JobSpec, JobState};
-use crate::snapshot::format::now_rfc3339;
 use crate::snapshot::{GenerationRow, write_atomic};
 
 struct Slot {
@@ -122,8 +121,7 @@ impl JobRegistry {
             let mut inner = registry.lock();
             for mut record in records {
                 if !record.state.is_finished() {
-                    record.state = JobState::Interrupted;
-                    record.finished_at = Some(now_rfc3339());
+                    record.interrupt(None);
                     to_rewrite.push(record.id.clone());
                 }
                 let seq = inner.next_seq;

@@ -33,16 +33,17 @@ pub async fn readyz(State(state): State<Arc<AppState>>) -> Result<Response, Prob
         "status": "ready",
         "snapshot": { "id": active.id(), "checksum": active.checksum() },
     });
-    if let Some(fleet) = &state.fleet {
+    // a replica of a shared store says which it is and whether the store answers
+    if let Some(replica) = state.plane.replica() {
         // degraded, not unready: /generate still answers from the snapshot in memory
-        let healthy = fleet.is_healthy();
+        let healthy = state.plane.is_healthy();
         if !healthy {
             body["status"] = json!("degraded");
         }
         body["store"] = json!({
-            "backend": "postgres",
+            "backend": state.plane.backend(),
             "healthy": healthy,
-            "replica": fleet.replica(),
+            "replica": replica,
         });
     }
     Ok(axum::Json(body).into_response())
@@ -50,27 +51,19 @@ pub async fn readyz(State(state): State<Arc<AppState>>) -> Result<Response, Prob
 
 /// Prometheus text exposition: request metrics plus jobs by state and the active snapshot.
 pub async fn metrics(State(state): State<Arc<AppState>>) -> Response {
-    match &state.fleet {
-        None => {
-            for (job_state, count) in state.jobs.registry().counts() {
-                metrics::gauge!("evomotion_jobs", "state" => job_state.as_str()).set(count as f64);
-            }
-            metrics::gauge!("evomotion_store_up", "backend" => "directory").set(1.0);
-        }
-        Some(fleet) => {
-            // fleet-wide counts; left as they were while the store is unreachable
-            if fleet.is_healthy()
-                && let Ok(counts) = fleet.job_counts().await
-            {
-                for (job_state, count) in counts {
-                    metrics::gauge!("evomotion_jobs", "state" => job_state.as_str())
-                        .set(count as f64);
-                }
-            }
-            let up = if fleet.is_healthy() { 1.0 } else { 0.0 };
-            metrics::gauge!("evomotion_store_up", "backend" => "postgres").set(up);
+    let plane = &state.plane;
+    let up = plane.is_healthy();
+    // counts across the store; left as they were while it is unreachable
+    if up && let Ok(counts) = plane.job_counts().await {
+        for (job_state, count) in counts {
+            metrics::gauge!("evomotion_jobs", "state" => job_state.as_str()).set(count as f64);
         }
     }
+    metrics::gauge!("evomotion_store_up", "backend" => plane.backend()).set(if up {
+        1.0
+    } else {
+        0.0
+    });
     metrics::counter!("evomotion_log_lines_dropped_total")
         .absolute(crate::telemetry::dropped_log_lines());
     let active = state.store.active_id();
@@ -80,10 +73,10 @@ pub async fn metrics(State(state): State<Arc<AppState>>) -> Response {
         let is_active = active.as_deref() == Some(entry.snapshot.id());
         metrics::gauge!("evomotion_active_snapshot", "id" => entry.snapshot.id().to_string())
             .set(if is_active { 1.0 } else { 0.0 });
-        if let Some(fleet) = &state.fleet {
+        if let Some(replica) = plane.replica() {
             metrics::gauge!(
                 "evomotion_replica_active_snapshot",
-                "replica" => fleet.replica().to_owned(),
+                "replica" => replica.to_owned(),
                 "id" => entry.snapshot.id().to_string()
             )
             .set(if is_active { 1.0 } else { 0.0 });

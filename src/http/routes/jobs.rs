@@ -14,12 +14,11 @@ use tokio::sync::watch;
 
 use crate::database::StructureSpec;
 use crate::evolve::{DEFAULT_MAX_PATH_DEVIATION_MM, EvolveOptions, MAX_GENERATIONS};
-use crate::fleet::FleetError;
 use crate::http::auth::Admin;
 use crate::http::json::{Json, Path};
 use crate::http::problem::{Problem, types};
 use crate::http::state::AppState;
-use crate::jobs::{JobError, JobProgress, JobRecord, JobSpec, JobState};
+use crate::jobs::{JobError, JobProgress, JobSpec, JobState};
 
 /// Seconds a client told 429 should wait.
 pub const RETRY_AFTER_SECS: u32 = 30;
@@ -46,18 +45,24 @@ pub struct EvolveBody {
     pub activate: Option<bool>,
 }
 
+/// 429 `queue-full`: `capacity` jobs are waiting (or running) already; retry after
+/// [`RETRY_AFTER_SECS`].
+pub fn queue_full(capacity: usize, detail: String) -> Problem {
+    Problem::new(
+        types::QUEUE_FULL,
+        "Queue full",
+        StatusCode::TOO_MANY_REQUESTS,
+        detail,
+    )
+    .with_extension("capacity", json!(capacity))
+    .with_header(header::RETRY_AFTER, HeaderValue::from(RETRY_AFTER_SECS))
+}
+
 impl From<JobError> for Problem {
     fn from(e: JobError) -> Self {
         match &e {
             JobError::NotFound { .. } => Problem::not_found(e.to_string()),
-            JobError::QueueFull { capacity } => Problem::new(
-                types::QUEUE_FULL,
-                "Queue full",
-                StatusCode::TOO_MANY_REQUESTS,
-                e.to_string(),
-            )
-            .with_extension("capacity", json!(capacity))
-            .with_header(header::RETRY_AFTER, HeaderValue::from(RETRY_AFTER_SECS)),
+            JobError::QueueFull { capacity } => queue_full(*capacity, e.to_string()),
             JobError::Finished { .. } => Problem::new(
                 types::JOB_FINISHED,
                 "Job finished",
@@ -139,13 +144,7 @@ pub async fn jobs_create(
         max_path_deviation_mm: Some(band),
         activate: body.activate.unwrap_or(false),
     };
-    if let Some(fleet) = &state.fleet {
-        return super::fleet::submit(fleet, spec).await;
-    }
-    let jobs = Arc::clone(&state.jobs);
-    let record = tokio::task::spawn_blocking(move || jobs.submit(spec, source))
-        .await
-        .map_err(|e| Problem::internal(&e))??;
+    let record = state.plane.submit(spec, source).await?;
     tracing::info!(job = %record.id, from = %record.request.from, "evolve job admitted");
     let mut response = (StatusCode::ACCEPTED, axum::Json(&record)).into_response();
     if let Ok(location) = HeaderValue::from_str(&format!("/jobs/{}", record.id)) {
@@ -156,26 +155,15 @@ pub async fn jobs_create(
 
 /// `{"jobs": [...]}`, oldest first.
 pub async fn jobs_list(State(state): State<Arc<AppState>>) -> Result<Response, Problem> {
-    if let Some(fleet) = &state.fleet {
-        return super::fleet::list(fleet).await;
-    }
-    Ok(axum::Json(json!({ "jobs": state.jobs.registry().list() })).into_response())
+    Ok(axum::Json(json!({ "jobs": state.plane.jobs().await? })).into_response())
 }
 
-/// One job's record.
+/// One job's record; on the PostgreSQL store with the replica that runs (or ran) it as `owner`.
 pub async fn jobs_get(
     State(state): State<Arc<AppState>>,
     Path(id): Path<String>,
 ) -> Result<Response, Problem> {
-    if let Some(fleet) = &state.fleet {
-        return super::fleet::get(fleet, &id).await;
-    }
-    let record = state
-        .jobs
-        .registry()
-        .get(&id)
-        .ok_or(JobError::NotFound { id })?;
-    Ok(axum::Json(record).into_response())
+    Ok(axum::Json(state.plane.job(&id).await?).into_response())
 }
 
 /// Cancels a queued or running job (admin): 202 with the record (a running job turns
@@ -185,62 +173,8 @@ pub async fn jobs_cancel(
     State(state): State<Arc<AppState>>,
     Path(id): Path<String>,
 ) -> Result<Response, Problem> {
-    if let Some(fleet) = &state.fleet {
-        return super::fleet::cancel(fleet, &id).await;
-    }
-    let jobs = Arc::clone(&state.jobs);
-    let record = tokio::task::spawn_blocking(move || jobs.cancel(&id))
-        .await
-        .map_err(|e| Problem::internal(&e))??;
+    let record = state.plane.cancel(&id).await?;
     Ok((StatusCode::ACCEPTED, axum::Json(record)).into_response())
-}
-
-/// Where an event stream reads its job.
-enum EventSource {
-    /// The directory store's registry: every change of the record wakes the stream.
-    Registry,
-    /// The fleet store: the record is re-read on every job notification (from any replica) and
-    /// every [`FLEET_RECHECK`], so the stream works from any replica and survives a lost
-    /// notification or a database restart.
-    Fleet(Arc<crate::fleet::Fleet>),
-}
-
-/// Re-read period of a fleet job's event stream (the backstop to notifications).
-const FLEET_RECHECK: Duration = Duration::from_secs(1);
-
-/// One read of the job an event stream follows.
-enum Read {
-    /// Its record now (boxed: a record is large beside the other variants).
-    Record(Box<JobRecord>),
-    /// It no longer exists: the stream ends.
-    Gone,
-    /// The store cannot answer now (the database is down): the stream waits and reads again.
-    Unreadable,
-}
-
-impl EventSource {
-    async fn read(&self, state: &AppState, id: &str) -> Read {
-        match self {
-            Self::Registry => state
-                .jobs
-                .registry()
-                .get(id)
-                .map_or(Read::Gone, |r| Read::Record(Box::new(r))),
-            Self::Fleet(fleet) => match fleet.job(id).await {
-                Ok(job) => Read::Record(Box::new(job.record)),
-                Err(FleetError::JobNotFound { .. }) => Read::Gone,
-                Err(_) => Read::Unreadable,
-            },
-        }
-    }
-
-    /// Waits for the next re-read that does not come from a change notification.
-    async fn recheck(&self) {
-        match self {
-            Self::Registry => std::future::pending().await,
-            Self::Fleet(_) => tokio::time::sleep(FLEET_RECHECK).await,
-        }
-    }
 }
 
 struct EventWatch {
@@ -249,9 +183,10 @@ struct EventWatch {
     /// Keeps its connection from being closed to make room at the connection cap.
     _busy: Option<crate::http::edge::BusyGuard>,
     state: Arc<AppState>,
-    source: EventSource,
     id: String,
     changes: watch::Receiver<u64>,
+    /// Period of the re-read without a change signal, if the plane needs one.
+    recheck: Option<Duration>,
     last: Option<(JobState, JobProgress)>,
     done: bool,
 }
@@ -259,37 +194,24 @@ struct EventWatch {
 /// Server-sent events of a job: a `progress` event whenever its state or progress changes, then
 /// one `state` event with the final record, then the stream ends. 503 with `Retry-After` beyond
 /// `--max-event-streams` open streams, or `--max-event-streams-per-job` on this job. The same
-/// stream on both stores; on the fleet store it works from every replica (the record is re-read
-/// on every job notification and every second).
+/// stream on both stores: the record is read again on every change signal of the control plane
+/// (on the PostgreSQL store a notification from any replica, so it works from every replica) and
+/// every [`crate::control::JobWatch::recheck`], and a store that cannot answer for a moment is
+/// waited for.
 pub async fn jobs_events(
     State(state): State<Arc<AppState>>,
     conn: Option<axum::Extension<Arc<crate::http::edge::ConnState>>>,
     Path(id): Path<String>,
 ) -> Result<Response, Problem> {
-    let (source, changes) = match state.fleet.clone() {
-        Some(fleet) => {
-            // subscribed before the first read, so no change between them is missed
-            let changes = fleet.job_changes();
-            fleet.job(&id).await?;
-            (EventSource::Fleet(fleet), changes)
-        }
-        None => {
-            let changes = state
-                .jobs
-                .registry()
-                .subscribe(&id)
-                .ok_or_else(|| JobError::NotFound { id: id.clone() })?;
-            (EventSource::Registry, changes)
-        }
-    };
+    let crate::control::JobWatch { changes, recheck } = state.plane.watch_job(&id).await?;
     let permit = state.streams.admit(&id)?;
     let watch = EventWatch {
         _permit: permit,
         _busy: conn.map(|axum::Extension(c)| c.busy()),
         state,
-        source,
         id,
         changes,
+        recheck,
         last: None,
         done: false,
     };
@@ -299,10 +221,12 @@ pub async fn jobs_events(
         }
         loop {
             w.changes.borrow_and_update();
-            match w.source.read(&w.state, &w.id).await {
-                Read::Gone => return None,
-                Read::Unreadable => {}
-                Read::Record(record) if record.state.is_finished() => {
+            match w.state.plane.job(&w.id).await.map(|view| view.record) {
+                // it no longer exists: the stream ends
+                Err(e) if e.is_job_not_found() => return None,
+                // the store cannot answer now (the database is down): wait and read again
+                Err(_) => {}
+                Ok(record) if record.state.is_finished() => {
                     w.done = true;
                     let event = Event::default()
                         .event("state")
@@ -310,7 +234,7 @@ pub async fn jobs_events(
                         .unwrap_or_else(|_| Event::default().event("state").data("{}"));
                     return Some((Ok::<Event, Infallible>(event), w));
                 }
-                Read::Record(record) => {
+                Ok(record) => {
                     let now = (record.state, record.progress.clone());
                     if w.last.as_ref() != Some(&now) {
                         w.last = Some(now);
@@ -327,7 +251,7 @@ pub async fn jobs_events(
             }
             tokio::select! {
                 changed = w.changes.changed() => if changed.is_err() { return None },
-                () = w.source.recheck() => {}
+                () = wait_for(w.recheck) => {}
                 () = w.state.shutdown.cancelled() => return None,
             }
         }
@@ -335,4 +259,12 @@ pub async fn jobs_events(
     Ok(Sse::new(stream)
         .keep_alive(KeepAlive::new().interval(Duration::from_secs(15)))
         .into_response())
+}
+
+/// Waits `period`, or for ever without one.
+async fn wait_for(period: Option<Duration>) {
+    match period {
+        Some(period) => tokio::time::sleep(period).await,
+        None => std::future::pending().await,
+    }
 }

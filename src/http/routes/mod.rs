@@ -1,6 +1,5 @@
 //! Route handlers, one module per resource; each is registered in [`super::router`]'s table.
 
-pub mod fleet;
 pub mod generate;
 pub mod health;
 pub mod jobs;

@@ -7,6 +7,7 @@ use axum::http::{HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use serde_json::{Value, json};
 
+use crate::control::ControlError;
 use crate::http::auth::Admin;
 use crate::http::json::{Path, require_json};
 use crate::http::problem::{Problem, types};
@@ -167,27 +168,18 @@ fn history_limit(uri: &axum::http::Uri) -> Result<usize, BadParameter> {
 }
 
 /// The active pointer's history, newest first: `{"store": …, "activations": [...]}`, each with
-/// the snapshot id, its checksum, when (RFC 3339) and who activated it. On PostgreSQL it is the
-/// fleet's activation log (every replica answers the same); on the directory store the history
-/// file ([`crate::snapshot::store::HISTORY_FILE`], the last
+/// the snapshot id, its checksum, when (RFC 3339) and who activated it: the control plane's
+/// record. On PostgreSQL it is the fleet's activation log (every replica answers the same); on
+/// the directory store the history file ([`crate::snapshot::store::HISTORY_FILE`], the last
 /// [`crate::snapshot::store::HISTORY_KEPT`]).
 pub async fn snapshots_history(
     State(state): State<Arc<AppState>>,
     uri: axum::http::Uri,
 ) -> Result<Response, Problem> {
     let limit = history_limit(&uri)?;
-    let (backend, activations) = match &state.fleet {
-        Some(fleet) => ("postgres", fleet.activation_history(limit).await?),
-        None => {
-            let store = Arc::clone(&state.store);
-            let records = tokio::task::spawn_blocking(move || store.history(limit))
-                .await
-                .map_err(|e| Problem::internal(&e))?;
-            ("directory", records)
-        }
-    };
+    let activations = state.plane.activation_history(limit).await?;
     Ok(axum::Json(json!({
-        "store": backend,
+        "store": state.plane.backend(),
         "active_id": state.store.active_id(),
         "activations": activations,
     }))
@@ -195,8 +187,9 @@ pub async fn snapshots_history(
 }
 
 /// Uploads a snapshot file (admin): at most `--upload-concurrency` at once (the others wait
-/// their turn), each streamed to a temporary file in the snapshot directory while it is hashed,
-/// then verified from that file off the async threads and renamed to `<id>.json`. 201 when new,
+/// their turn), each streamed to a temporary file in the serving copy's directory while it is
+/// hashed, then verified off the async threads and stored by the control plane (on the directory
+/// store: renamed to `<id>.json`; on PostgreSQL: a row every replica loads). 201 when new,
 /// 200 when the identical snapshot is stored already; a disk that refuses the file is answered
 /// 507 (full) or 503 (read-only) naming the operating system's error.
 pub async fn snapshots_upload(
@@ -297,21 +290,12 @@ pub async fn snapshots_upload(
         .iter()
         .map(|b| format!("{b:02x}"))
         .collect();
-    // the verification's memory, admitted before it starts (the fleet holds the bytes as well)
-    let need = parse_memory.estimate() + if state.fleet.is_some() { size } else { 0 };
+    // the verification's memory, admitted before it starts (with what the plane holds besides)
+    let need = parse_memory.estimate() + state.plane.upload_overhead(size);
     let _memory = admit_memory(&state, need).await?;
-    if let Some(fleet) = &state.fleet {
-        // the fleet verifies and stores the bytes in the database; the temporary file goes
-        let bytes = tokio::fs::read(&temp).await.map_err(io("reading", &temp))?;
-        return super::fleet::upload(fleet, bytes).await;
-    }
-    let store = Arc::clone(&state.store);
-    let verify = temp.clone();
-    // from here the store removes or renames the temporary file itself
+    // from here the plane removes or renames the temporary file itself
     cleanup.0 = None;
-    let (entry, inserted) = tokio::task::spawn_blocking(move || store.insert_temp_file(&verify))
-        .await
-        .map_err(|e| Problem::internal(&e))??;
+    let (entry, inserted) = state.plane.store_upload(temp).await?;
     let active = state.store.active_id();
     let status = match inserted {
         Inserted::Created => StatusCode::CREATED,
@@ -379,23 +363,12 @@ pub async fn snapshots_activate(
     State(state): State<Arc<AppState>>,
     Path(id): Path<String>,
 ) -> Result<Response, Problem> {
-    if let Some(fleet) = &state.fleet {
-        return super::fleet::activate(fleet, &id).await;
-    }
-    let store = Arc::clone(&state.store);
-    let activated = tokio::task::spawn_blocking(move || {
-        store.activate_by(&id, crate::snapshot::store::BY_HTTP)
-    })
-    .await
-    .map_err(|e| Problem::internal(&e))?
-    .map_err(activation_problem)?;
-    tracing::info!(snapshot = %activated.id(), "snapshot activated");
-    let entry = state.store.get(activated.id()).ok_or_else(|| {
-        Problem::from(StoreError::NotFound {
-            id: activated.id().to_string(),
-        })
+    let entry = state.plane.activate(&id).await.map_err(|e| match e {
+        ControlError::Store(e) => activation_problem(e),
+        e => Problem::from(e),
     })?;
-    Ok(axum::Json(info(&entry, Some(activated.id()))).into_response())
+    tracing::info!(snapshot = %entry.snapshot.id(), store = state.plane.backend(), "snapshot activated");
+    Ok(axum::Json(info(&entry, Some(entry.snapshot.id()))).into_response())
 }
 
 /// The problem of a refused activation: a write the disk refused names the file it was for (the

@@ -339,7 +339,7 @@ async fn malformed_and_out_of_range_requests_are_4xx_problems() {
         .await;
     assert_eq!(ok.status, 200, "{ok:#?}");
     assert!(
-        app.state.jobs.registry().list().is_empty(),
+        app.state.plane.jobs().await.expect("the jobs").is_empty(),
         "no refused request made a job"
     );
 }
