@@ -18,9 +18,8 @@ use deadpool_postgres::GenericClient;
 use tokio_postgres::types::Json;
 
 use super::FleetError;
-use crate::jobs::{JobProgress, JobRecord, JobSpec, JobState};
+use crate::jobs::{End, JobError, JobProgress, JobRecord, JobSpec, JobState};
 use crate::snapshot::GenerationRow;
-use crate::snapshot::format::now_rfc3339;
 
 /// `NOTIFY` channel of job changes (payload: the job id).
 pub const JOBS_CHANNEL: &str = "evomotion_jobs";
@@ -70,23 +69,7 @@ pub async fn create(
     if usize::try_from(queued).unwrap_or(usize::MAX) >= capacity {
         return Err(FleetError::QueueFull { capacity });
     }
-    let record = JobRecord {
-        id: uuid::Uuid::new_v4().to_string(),
-        state: JobState::Queued,
-        created_at: now_rfc3339(),
-        started_at: None,
-        finished_at: None,
-        progress: JobProgress {
-            generations: spec.generations,
-            ..JobProgress::default()
-        },
-        request: spec,
-        history: Vec::new(),
-        snapshot_id: None,
-        activated: false,
-        error: None,
-        cancel_requested: false,
-    };
+    let record = JobRecord::queued(uuid::Uuid::new_v4().to_string(), spec);
     c.execute(
         "INSERT INTO jobs (id, state, record) VALUES ($1, $2, $3)",
         &[&record.id, &record.state.as_str(), &Json(&record)],
@@ -99,12 +82,12 @@ pub async fn create(
 /// One job.
 ///
 /// # Errors
-/// [`FleetError::JobNotFound`]; connection/database errors.
+/// [`JobError::NotFound`]; connection/database errors.
 pub async fn get(c: &impl GenericClient, id: &str) -> Result<StoredJob, FleetError> {
     let row = c
         .query_opt("SELECT record, owner FROM jobs WHERE id = $1", &[&id])
         .await?
-        .ok_or_else(|| FleetError::JobNotFound { id: id.to_owned() })?;
+        .ok_or_else(|| FleetError::Job(JobError::NotFound { id: id.to_owned() }))?;
     let Json(record): Json<JobRecord> = row.get(0);
     Ok(StoredJob {
         record,
@@ -148,24 +131,20 @@ pub async fn counts(c: &impl GenericClient) -> Result<Vec<(JobState, i64)>, Flee
 /// running one by its owner when the heartbeat reads the flag.
 ///
 /// # Errors
-/// [`FleetError::JobNotFound`], [`FleetError::JobFinished`]; connection/database errors.
+/// [`JobError::NotFound`], [`JobError::Finished`]; connection/database errors.
 pub async fn cancel(c: &impl GenericClient, id: &str) -> Result<JobRecord, FleetError> {
     let row = c
         .query_opt("SELECT record FROM jobs WHERE id = $1 FOR UPDATE", &[&id])
         .await?
-        .ok_or_else(|| FleetError::JobNotFound { id: id.to_owned() })?;
+        .ok_or_else(|| FleetError::Job(JobError::NotFound { id: id.to_owned() }))?;
     let Json(mut record): Json<JobRecord> = row.get(0);
     if record.state.is_finished() {
-        return Err(FleetError::JobFinished {
+        return Err(FleetError::Job(JobError::Finished {
             id: id.to_owned(),
             state: record.state,
-        });
+        }));
     }
-    record.cancel_requested = true;
-    if record.state == JobState::Queued {
-        record.state = JobState::Cancelled;
-        record.finished_at = Some(now_rfc3339());
-    }
+    record.request_cancel();
     write(c, &record).await?;
     Ok(record)
 }
@@ -191,8 +170,7 @@ pub async fn claim(
         return Ok(None);
     };
     let Json(mut record): Json<JobRecord> = row.get(0);
-    record.state = JobState::Running;
-    record.started_at = Some(now_rfc3339());
+    record.start();
     c.execute(
         "UPDATE jobs SET state = $2, record = $3, owner = $4,
                          lease_until = now() + make_interval(secs => $5), updated_at = now()
@@ -219,6 +197,34 @@ pub struct Beat {
     pub history: Vec<GenerationRow>,
 }
 
+impl Beat {
+    /// Progress now, and the row of a generation that just completed (as
+    /// [`JobRecord::report`] takes them).
+    pub fn report(&mut self, progress: &JobProgress, row: Option<&GenerationRow>) {
+        self.progress = progress.clone();
+        if let Some(row) = row {
+            crate::jobs::push_row(&mut self.history, row);
+        }
+    }
+}
+
+/// The record of job `id` while `owner` holds it running, locked for this transaction; `None`
+/// once it does not (reaped, or finished elsewhere).
+async fn owned(
+    c: &impl GenericClient,
+    id: &str,
+    owner: &str,
+) -> Result<Option<JobRecord>, FleetError> {
+    let row = c
+        .query_opt(
+            "SELECT record FROM jobs WHERE id = $1 AND owner = $2 AND state = 'running'
+             FOR UPDATE",
+            &[&id, &owner],
+        )
+        .await?;
+    Ok(row.map(|row| row.get::<_, Json<JobRecord>>(0).0))
+}
+
 /// The owner's heartbeat: extends the lease by `lease_secs` and writes progress. Returns
 /// `Some(cancel_requested)` while `owner` still holds the running job, `None` once it does not
 /// (reaped, or finished elsewhere).
@@ -232,17 +238,9 @@ pub async fn renew(
     lease_secs: f64,
     beat: Option<&Beat>,
 ) -> Result<Option<bool>, FleetError> {
-    let Some(row) = c
-        .query_opt(
-            "SELECT record FROM jobs WHERE id = $1 AND owner = $2 AND state = 'running'
-             FOR UPDATE",
-            &[&id, &owner],
-        )
-        .await?
-    else {
+    let Some(mut record) = owned(c, id, owner).await? else {
         return Ok(None);
     };
-    let Json(mut record): Json<JobRecord> = row.get(0);
     let changed =
         beat.is_some_and(|b| b.progress != record.progress || b.history != record.history);
     if let Some(beat) = beat {
@@ -278,31 +276,14 @@ pub async fn reap(c: &impl GenericClient) -> Result<Vec<String>, FleetError> {
     for row in rows {
         let Json(mut record): Json<JobRecord> = row.get(0);
         let owner: Option<String> = row.get(1);
-        record.state = JobState::Interrupted;
-        record.finished_at = Some(now_rfc3339());
-        record.error = Some(format!(
+        record.interrupt(Some(format!(
             "the replica running it ({}) stopped renewing its lease",
             owner.as_deref().unwrap_or("unknown")
-        ));
+        )));
         write(c, &record).await?;
         reaped.push(record.id);
     }
     Ok(reaped)
-}
-
-/// How a job ended, as its owner records it.
-#[derive(Debug, Clone)]
-pub struct End {
-    /// The final state.
-    pub state: JobState,
-    /// The history rows, when the evolution returned them.
-    pub history: Option<Vec<GenerationRow>>,
-    /// The stored evolved snapshot.
-    pub snapshot_id: Option<String>,
-    /// Whether it was activated.
-    pub activated: bool,
-    /// Why it failed or stopped.
-    pub error: Option<String>,
 }
 
 /// Records the end of a job `owner` runs (inside the caller's transaction). Returns `false`, and
@@ -316,28 +297,10 @@ pub async fn finish(
     owner: &str,
     end: End,
 ) -> Result<bool, FleetError> {
-    let Some(row) = c
-        .query_opt(
-            "SELECT record FROM jobs WHERE id = $1 AND owner = $2 AND state = 'running'
-             FOR UPDATE",
-            &[&id, &owner],
-        )
-        .await?
-    else {
+    let Some(mut record) = owned(c, id, owner).await? else {
         return Ok(false);
     };
-    let Json(mut record): Json<JobRecord> = row.get(0);
-    record.state = end.state;
-    record.finished_at = Some(now_rfc3339());
-    if let Some(history) = end.history {
-        record.history = history;
-    }
-    if end.state == JobState::Succeeded {
-        record.progress.fraction = 1.0;
-    }
-    record.snapshot_id = end.snapshot_id;
-    record.activated = end.activated;
-    record.error = end.error;
+    record.finish(end);
     c.execute(
         "UPDATE jobs SET state = $2, record = $3, lease_until = NULL, updated_at = now()
          WHERE id = $1",
