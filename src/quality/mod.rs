@@ -658,6 +658,30 @@ fn evaluate_into(
     Ok(())
 }
 
+/// The request an evaluation asks for a held-out reach: its target and duration, the real reach's
+/// start state and end velocities, and `options`' `optimize` and band (the same request for
+/// [`leave_one_subject_out`] and [`held_out_people`]; the evolution's answers rule asks it too,
+/// [`crate::evolve::answers`]).
+#[must_use]
+pub fn held_out_request(held: &Primitive, options: LosoOptions) -> GenerateRequest {
+    let real = real_samples(held);
+    let duration = held.trajectory().duration();
+    let (v0, vf) = end_velocities(real, duration);
+    GenerateRequest {
+        target: held.condition(),
+        duration: Some(duration),
+        rate_hz: None,
+        start: Some(StartState {
+            positions: real.row(0).iter().copied().collect(),
+            velocities: Some(v0),
+        }),
+        end_velocities: Some(vf),
+        optimize: options.optimize,
+        max_path_deviation_mm: options.max_path_deviation_mm,
+        synthesis: Default::default(),
+    }
+}
+
 /// A row of the methods table: label, generated, minimum jerk, a peer's value, real, another person.
 type MethodsRow = (
     &'static str,
@@ -685,19 +709,7 @@ fn evaluate_case(
     let real_trajectory = Trajectory::new(duration, real.clone())?;
     let (v0, vf) = end_velocities(real, duration);
     let q0: Vec<f64> = real.row(0).iter().copied().collect();
-    let request = GenerateRequest {
-        target: held.condition(),
-        duration: Some(duration),
-        rate_hz: None,
-        start: Some(StartState {
-            positions: q0.clone(),
-            velocities: Some(v0.clone()),
-        }),
-        end_velocities: Some(vf.clone()),
-        optimize: options.optimize,
-        max_path_deviation_mm: options.max_path_deviation_mm,
-        synthesis: Default::default(),
-    };
+    let request = held_out_request(held, options);
     let synthesis = match synthesize(model, data, fold, &request) {
         Ok(s) => s,
         Err(e) => return Ok(Err(e)),
