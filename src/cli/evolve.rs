@@ -13,7 +13,8 @@ use clap::Args;
 
 use crate::database::StructureSpec;
 use crate::evolve::{
-    DEFAULT_MAX_PATH_DEVIATION_MM, EvolveOptions, EvolveProgress, OptimizerOptions, evolve_snapshot,
+    DEFAULT_MAX_PATH_DEVIATION_MM, EvolveOperator, EvolveOptions, EvolveProgress, OptimizerOptions,
+    POLISH_BAND_MM, PolishSettings, evolve_snapshot,
 };
 use crate::snapshot::{GenerationRow, Snapshot};
 
@@ -54,8 +55,30 @@ pub struct EvolveArgs {
     pub created_at: Option<String>,
     /// The human anchor, mm: an offspring survives only if its fingertip path stays within this
     /// chord-removed RMS distance of its human ancestor's (`inf`: no band, the paper's operator).
-    #[arg(long, default_value_t = DEFAULT_MAX_PATH_DEVIATION_MM)]
-    pub max_path_deviation_mm: f64,
+    /// Default 20 (`--operator line`) or 3 (`--operator polish`).
+    #[arg(long)]
+    pub max_path_deviation_mm: Option<f64>,
+    /// The genetic operator: `line` (the selection's PCA line, then the evolution's correction)
+    /// or `polish` (the request's correction, anchored to the human ancestor's fingertip path
+    /// within `--max-path-deviation-mm`).
+    #[arg(long, default_value = "line", value_parser = ["line", "polish"])]
+    pub operator: String,
+    /// With `--operator polish`: smooth corrections per joint.
+    #[arg(long, default_value_t = PolishSettings::default().functions)]
+    pub polish_functions: usize,
+    /// With `--operator polish`: the first jerk weight γ (3× and 10× are tried when too rough).
+    #[arg(long, default_value_t = PolishSettings::default().jerk_penalty)]
+    pub polish_jerk: f64,
+    /// With `--operator polish`: start at the line operator's offspring instead of the parent.
+    #[arg(long)]
+    pub polish_after_line: bool,
+    /// With `--operator polish`: how much rougher than its human ancestor an offspring may be.
+    #[arg(long, default_value_t = PolishSettings::default().roughness_growth)]
+    pub polish_roughness_growth: f64,
+    /// With `--operator polish`: judge each offspring by the answers it takes part in; their mean
+    /// fingertip distance to the human database's answers may be at most this, mm.
+    #[arg(long)]
+    pub answers_band_mm: Option<f64>,
     /// Print the history as JSON instead of a table.
     #[arg(long)]
     pub json: bool,
@@ -68,7 +91,12 @@ pub struct EvolveArgs {
 pub fn run(args: EvolveArgs) -> anyhow::Result<()> {
     let snapshot = Snapshot::load(&args.from)
         .with_context(|| format!("loading snapshot {}", args.from.display()))?;
-    let band = args.max_path_deviation_mm;
+    let polishing = args.operator == "polish";
+    let band = args.max_path_deviation_mm.unwrap_or(if polishing {
+        POLISH_BAND_MM
+    } else {
+        DEFAULT_MAX_PATH_DEVIATION_MM
+    });
     if band.is_nan() || band <= 0.0 {
         anyhow::bail!("--max-path-deviation-mm {band} must be above 0 (mm), or inf for no band");
     }
@@ -86,6 +114,17 @@ pub fn run(args: EvolveArgs) -> anyhow::Result<()> {
         low_priority: false,
         id: args.id.clone(),
         max_path_deviation_mm: band,
+        operator: if polishing {
+            EvolveOperator::Polish(PolishSettings {
+                functions: args.polish_functions,
+                jerk_penalty: args.polish_jerk,
+                after_line: args.polish_after_line,
+                roughness_growth: args.polish_roughness_growth,
+                answers_band_mm: args.answers_band_mm,
+            })
+        } else {
+            EvolveOperator::Line
+        },
     };
     let per_generation = snapshot.database().len() as u64;
     let bar = if std::io::stderr().is_terminal() {

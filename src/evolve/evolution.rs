@@ -20,6 +20,7 @@
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
 use super::EvolveError;
+use super::answers::{AnswerContext, EvolveOperator, human_database, polished_offspring};
 use super::correction::{CORRECTION_FUNCTIONS, CorrectionSettings, correct_in_band};
 use super::operator::{HandAnchor, LocalOptimum, OPERATOR_COMPONENTS, optimize_motion};
 use super::optimizer::OptimizerOptions;
@@ -58,6 +59,8 @@ pub struct EvolveOptions {
     /// chord-removed RMS distance of its human ancestor's, mm (see [`offspring`]). `None`: the
     /// paper's operator, torque alone. Default [`DEFAULT_MAX_PATH_DEVIATION_MM`].
     pub max_path_deviation_mm: Option<f64>,
+    /// The genetic operator. Default [`EvolveOperator::Line`] ([`offspring`]).
+    pub operator: EvolveOperator,
 }
 
 /// Default [`EvolveOptions::max_path_deviation_mm`], mm: the band inside which an evolved
@@ -107,6 +110,7 @@ impl Default for EvolveOptions {
             low_priority: false,
             id: None,
             max_path_deviation_mm: Some(DEFAULT_MAX_PATH_DEVIATION_MM),
+            operator: EvolveOperator::Line,
         }
     }
 }
@@ -115,7 +119,7 @@ impl EvolveOptions {
     /// The run's parameters as recorded in the snapshot's evolution record.
     #[must_use]
     pub fn params_json(&self) -> serde_json::Value {
-        serde_json::json!({
+        let mut params = serde_json::json!({
             "generations": self.generations,
             "tolerance": self.tolerance,
             "seed": self.seed,
@@ -124,7 +128,12 @@ impl EvolveOptions {
             "correction_functions": self.max_path_deviation_mm.map(|_| CORRECTION_FUNCTIONS),
             "optimizer": self.optimizer,
             "max_path_deviation_mm": self.max_path_deviation_mm,
-        })
+        });
+        // the default operator's records stay as they were
+        if let (Some(operator), Some(map)) = (self.operator.params_json(), params.as_object_mut()) {
+            map.insert("operator".to_owned(), operator);
+        }
+        params
     }
 }
 
@@ -481,6 +490,11 @@ pub fn evolve_database(
             problem: e.to_string(),
         })?;
 
+    // the answers rule compares with the human database's answers (see `answers`)
+    let human = match &options.operator {
+        EvolveOperator::Polish(s) if s.answers_band_mm.is_some() => Some(human_database(&current)?),
+        _ => None,
+    };
     let mut cancelled = false;
     for generation in 1..=options.generations {
         if cancel.load(Ordering::Relaxed) {
@@ -489,6 +503,10 @@ pub fn evolve_database(
         }
         let done = AtomicUsize::new(0);
         let parents = &current;
+        let context = match &human {
+            Some(human) => Some(AnswerContext::new(model, &mut data, parents, human)?),
+            None => None,
+        };
         let results: Vec<Option<Result<LocalOptimum, EvolveError>>> = pool.install(|| {
             use rayon::prelude::*;
             (0..total)
@@ -502,14 +520,26 @@ pub fn evolve_database(
                         // the stored cost is the database's own `torque_cost` of the offspring
                         // (the optimiser's sum agrees to rounding), so selection and history
                         // compare numbers computed one way
-                        let result = offspring(
-                            model,
-                            data,
-                            parents,
-                            i,
-                            &options.optimizer,
-                            options.max_path_deviation_mm,
-                        )
+                        let result = match &options.operator {
+                            EvolveOperator::Line => offspring(
+                                model,
+                                data,
+                                parents,
+                                i,
+                                &options.optimizer,
+                                options.max_path_deviation_mm,
+                            ),
+                            EvolveOperator::Polish(settings) => polished_offspring(
+                                model,
+                                data,
+                                parents,
+                                i,
+                                &options.optimizer,
+                                options.max_path_deviation_mm.unwrap_or(f64::INFINITY),
+                                settings,
+                                context.as_ref(),
+                            ),
+                        }
                         .and_then(|mut child| {
                             child.cost = torque_cost(model, data, &child.trajectory)?;
                             Ok(child)

@@ -5,14 +5,21 @@
 //! - [`operator`]: the PCA genetic operator of the paper (eq. 1–4) for one motion;
 //! - [`correction`]: the torque-aware correction of one motion inside a hand band (smooth
 //!   functions per joint, exact ends): the operator's second step, and `optimize: true`;
+//! - [`answers`]: the polishing operator (the request's correction in a tight band around the
+//!   human ancestor), optionally judged by the answers each offspring takes part in;
 //! - [`evolution`]: generations, survivor selection, history; parallel, deterministic, cancellable;
 //!   [`evolve_snapshot`] is the entry point of the CLI and the service's job runner.
 
+pub mod answers;
 pub mod correction;
 pub mod evolution;
 pub mod operator;
 pub mod optimizer;
 
+pub use answers::{
+    AnswerContext, AnswerMeasure, EvolveOperator, POLISH_BAND_MM, POLISH_FUNCTIONS,
+    POLISH_JERK_PENALTY, PolishSettings, human_database, measure_answer, polished_offspring,
+};
 pub use correction::{
     CORRECTION_FUNCTIONS, Correction, CorrectionSettings, MAX_CORRECTION_FUNCTIONS,
     REQUEST_CORRECTION_FUNCTIONS, REQUEST_JERK_PENALTIES, REQUEST_JERK_PENALTY, Smoothing,

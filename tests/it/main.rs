@@ -8,6 +8,7 @@ mod demos_cli;
 mod demos_filter;
 mod demos_retarget;
 mod demos_smooth;
+mod evolve_answers;
 mod evolve_common;
 mod evolve_operator;
 mod evolve_run;

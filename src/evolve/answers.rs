@@ -1,0 +1,571 @@
+//! An evolution that keeps the human: offspring polished by the request's correction inside a
+//! tight hand band, optionally judged by the answers they take part in.
+//!
+//! The default operator ([`super::offspring`], [`EvolveOperator::Line`]) moves a primitive along
+//! the selection's PCA line and then corrects it with the evolution's correction (three functions
+//! per joint, `½β∫‖q̈‖²dt`, a ladder of hand weights), inside a band around its human ancestor's
+//! fingertip path. [`EvolveOperator::Polish`] uses the machinery of `optimize: true` instead
+//! ([`CorrectionSettings::REQUEST`]-like: [`PolishSettings::functions`] smooth functions per joint,
+//! `½γ∫‖q⃛‖²dt`, the hand weight chosen inside each Gauss–Newton step so that the optimum ends on
+//! the band's edge), anchored to the **human ancestor's** fingertip path within
+//! `max_path_deviation_mm`, started at the parent (or, with [`PolishSettings::after_line`], at the
+//! default operator's offspring when that one is feasible). A correction rougher than the survivor
+//! bounds of the default operator is solved again with a larger `γ` (3× and 10×), as a request's.
+//!
+//! With [`PolishSettings::answers_band_mm`] an offspring is also judged by **the answers it takes
+//! part in** ([`AnswerContext`]): for every other primitive `j` whose leave-one-subject-out answer
+//! selects this parent (the request [`crate::quality::held_out_request`] of `j`, from the
+//! generation's database without `j`'s subject), the answer is synthesised with the offspring in
+//! the parent's place and compared with the answer of the human database (every primitive's human
+//! ancestor) to the same request: the offspring is kept only when the mean chord-removed RMS
+//! distance of those answers' fingertip paths to the human database's is within the answers band
+//! (or no larger than with the parent, when the parent's answers are already outside) and their
+//! mean torque is no higher than with the parent. The band is tried at 1, ½ and ¼ of
+//! `max_path_deviation_mm`; the first offspring that passes is returned. Everything an offspring
+//! is judged by is computed from the previous generation, so the result does not depend on the
+//! thread count.
+
+use nalgebra::Vector3;
+
+use super::EvolveError;
+use super::correction::{BandSearch, CorrectionSettings, Smoothing, correct_in_band};
+use super::evolution::{
+    EVOLVED_DERIVATIVE_AGREEMENT, EVOLVED_ROUGHNESS_BOUND, ROUGHNESS_GROWTH, offspring,
+};
+use super::operator::LocalOptimum;
+use super::optimizer::OptimizerOptions;
+use crate::database::{Database, Primitive, torque_cost};
+use crate::generate::{GenerateRequest, synthesize};
+use crate::motion::Trajectory;
+use crate::quality::paths::{
+    chord_removed_rms, derivative_disagreement, fingertip_path, roughness,
+};
+use crate::quality::{LosoOptions, held_out_request, subject_of};
+use crate::robot::{RobotData, RobotModel};
+
+/// Which genetic operator an evolution runs.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub enum EvolveOperator {
+    /// The PCA line operator and the evolution's correction ([`super::offspring`]): the default.
+    #[default]
+    Line,
+    /// The request's correction inside the hand band ([`polished_offspring`]).
+    Polish(PolishSettings),
+}
+
+impl EvolveOperator {
+    /// The operator as recorded in an evolved snapshot's parameters (`None` for the default, so
+    /// that the default's snapshots stay as they were).
+    #[must_use]
+    pub fn params_json(&self) -> Option<serde_json::Value> {
+        match self {
+            EvolveOperator::Line => None,
+            EvolveOperator::Polish(s) => Some(serde_json::json!({
+                "kind": "polish",
+                "functions": s.functions,
+                "jerk_penalty": s.jerk_penalty,
+                "after_line": s.after_line,
+                "roughness_growth": s.roughness_growth,
+                "answers_band_mm": s.answers_band_mm,
+            })),
+        }
+    }
+}
+
+/// The hand band of [`EvolveOperator::Polish`] when none is given, mm (`evomotion evolve
+/// --operator polish`): of the bands 1 to 10 mm measured on the shipped human database
+/// (docs/RESULTS.md, "Evolution that keeps the human"), with [`POLISH_JERK_PENALTY`] 2 to 4 mm
+/// keep the leave-one-subject-out answers, plain and with `optimize: true`, within 1.05× the
+/// human database's hand distance; 3 saves the most torque of them.
+pub const POLISH_BAND_MM: f64 = 3.0;
+
+/// Smooth corrections per joint of [`EvolveOperator::Polish`]: 3 and 6 gave the same answers
+/// (24.97 and 24.98 mm, 9.446 and 9.450 N²·m²·s on the leave-one-subject-out reaches), 3 in half
+/// the time.
+pub const POLISH_FUNCTIONS: usize = 3;
+
+/// The first jerk weight `γ` of [`EvolveOperator::Polish`], (N·m·s³/rad)². A request's 1e-5
+/// polishes each primitive by 22 % of its torque within 1 mm of its ancestor's hand, but the
+/// primitives' joint paths then differ from their neighbours' (0.22 rad RMS from the people's)
+/// and their syntheses put the hand 35 mm from people; 1e-3 keeps the joint paths within 0.09
+/// rad and the answers within 1.03× the human database's hand distance (docs/RESULTS.md).
+pub const POLISH_JERK_PENALTY: f64 = 1e-3;
+
+/// Settings of [`EvolveOperator::Polish`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PolishSettings {
+    /// Smooth corrections per joint (1 to [`super::MAX_CORRECTION_FUNCTIONS`]). Default
+    /// [`POLISH_FUNCTIONS`] (a request's: [`super::REQUEST_CORRECTION_FUNCTIONS`]).
+    pub functions: usize,
+    /// The first jerk weight `γ`, (N·m·s³/rad)²; 3× and 10× are tried when the correction is
+    /// rougher than a survivor may be. Default [`POLISH_JERK_PENALTY`] (a request's:
+    /// [`super::REQUEST_JERK_PENALTY`]).
+    pub jerk_penalty: f64,
+    /// Start the correction at the default operator's offspring (line and correction in the same
+    /// band) when it is feasible, instead of at the parent.
+    pub after_line: bool,
+    /// How much rougher than its human ancestor an offspring may be. Default
+    /// [`ROUGHNESS_GROWTH`].
+    pub roughness_growth: f64,
+    /// Judge each offspring by the answers it takes part in (see the module docs): the largest
+    /// mean distance, mm, of those answers' fingertip paths to the human database's answers.
+    /// `None`: the offspring's own band alone.
+    pub answers_band_mm: Option<f64>,
+}
+
+impl Default for PolishSettings {
+    fn default() -> Self {
+        Self {
+            functions: POLISH_FUNCTIONS,
+            jerk_penalty: POLISH_JERK_PENALTY,
+            after_line: false,
+            roughness_growth: ROUGHNESS_GROWTH,
+            answers_band_mm: None,
+        }
+    }
+}
+
+/// Relative tolerance of a polishing solve (a request's: a torque cost known to three digits).
+const POLISH_TOLERANCE: f64 = 1e-3;
+
+/// Factors of `γ` tried in turn when a correction is rougher than a survivor may be.
+const JERK_RETRIES: [f64; 3] = [1.0, 3.0, 10.0];
+
+/// Fractions of the hand band tried in turn when the answers judge the offspring.
+const BAND_FRACTIONS: [f64; 3] = [1.0, 0.5, 0.25];
+
+/// One answer: its torque `½∫‖τ‖²dt` and its fingertip's chord-removed RMS distance to the human
+/// database's answer to the same request, mm.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AnswerMeasure {
+    /// Torque cost of the answer, N²·m²·s.
+    pub torque: f64,
+    /// Distance of its fingertip path to the human database's answer's, mm.
+    pub hand_mm: f64,
+}
+
+/// One answer a parent takes part in: its measure with the generation's database and with the
+/// child in the parent's place (`None` when the generator refuses the request).
+pub type AnswerPair = (Option<AnswerMeasure>, Option<AnswerMeasure>);
+
+/// One held-out request of the answers rule.
+#[derive(Debug, Clone)]
+struct Held {
+    request: GenerateRequest,
+    /// Indices (into the generation's database) of the fold's primitives: every primitive of
+    /// another subject, in order.
+    fold: Vec<usize>,
+    /// Indices (into the generation's database) of the primitives the fold's answer selects.
+    selected: Vec<usize>,
+    /// The human database's answer's fingertip path (`None` when it refused the request).
+    human_path: Option<Vec<Vector3<f64>>>,
+    /// The generation's own answer (`None` when refused).
+    current: Option<AnswerMeasure>,
+}
+
+/// What the answers rule needs of one generation: for every primitive, its leave-one-subject-out
+/// request, the fold's members, the human database's answer and the generation's own answer.
+#[derive(Debug, Clone)]
+pub struct AnswerContext {
+    held: Vec<Held>,
+}
+
+/// The human database of `database`: every primitive with its human ancestor's samples.
+///
+/// # Errors
+/// A database error when a primitive cannot be rebuilt.
+pub fn human_database(database: &Database) -> Result<Database, EvolveError> {
+    let primitives = database
+        .primitives()
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            let Some(human) = p.human() else {
+                return Ok(p.clone());
+            };
+            let trajectory = Trajectory::new(p.trajectory().duration(), human.clone())?;
+            Primitive::new(
+                p.id(),
+                p.condition(),
+                trajectory,
+                p.origin().clone(),
+                p.cost(),
+            )
+            .and_then(|q| q.with_human(human.clone()))
+            .map_err(|e| EvolveError::Database(e.at(i)))
+        })
+        .collect::<Result<Vec<_>, EvolveError>>()?;
+    Ok(database.with_primitives(primitives)?)
+}
+
+/// The subject of a primitive for the folds, or its id when it names none (then a fold leaves
+/// out that primitive alone).
+fn fold_key(p: &Primitive) -> String {
+    subject_of(p).unwrap_or_else(|_| p.id().to_string())
+}
+
+/// The fold of `database` without `subject`'s primitives, with `replace` (index, primitive) in
+/// place of that index when given.
+fn fold_database(
+    database: &Database,
+    fold: &[usize],
+    replace: Option<(usize, &Primitive)>,
+) -> Result<Database, EvolveError> {
+    let primitives = fold
+        .iter()
+        .map(|&i| match replace {
+            Some((at, p)) if at == i => p.clone(),
+            _ => database.primitives()[i].clone(),
+        })
+        .collect();
+    Ok(Database::new(primitives, *database.spec())?)
+}
+
+/// The answer of `fold` to `request`, measured against `human_path`; `None` when the generator
+/// refuses the request.
+///
+/// # Errors
+/// A robot error of the measures.
+pub fn measure_answer(
+    model: &RobotModel,
+    data: &mut RobotData,
+    fold: &Database,
+    request: &GenerateRequest,
+    human_path: &[Vector3<f64>],
+) -> Result<Option<AnswerMeasure>, EvolveError> {
+    let Ok(answer) = synthesize(model, data, fold, request) else {
+        return Ok(None);
+    };
+    let torque = torque_cost(model, data, &answer.trajectory)?;
+    let path = fingertip_path(model, data, answer.trajectory.samples())?;
+    Ok(Some(AnswerMeasure {
+        torque,
+        hand_mm: 1e3 * chord_removed_rms(&path, human_path),
+    }))
+}
+
+impl AnswerContext {
+    /// The context of generation `database` (its human database `human`: the same primitives
+    /// with their ancestors' samples, [`human_database`]).
+    ///
+    /// # Errors
+    /// The errors of the syntheses' measures and of building the folds.
+    pub fn new(
+        model: &RobotModel,
+        data: &mut RobotData,
+        database: &Database,
+        human: &Database,
+    ) -> Result<Self, EvolveError> {
+        let primitives = database.primitives();
+        let keys: Vec<String> = primitives.iter().map(fold_key).collect();
+        let mut held = Vec::with_capacity(primitives.len());
+        for (j, p) in primitives.iter().enumerate() {
+            let request = held_out_request(p, LosoOptions::default());
+            let fold: Vec<usize> = (0..primitives.len())
+                .filter(|&i| keys[i] != keys[j])
+                .collect();
+            let current_fold = fold_database(database, &fold, None)?;
+            let selected = current_fold
+                .select(&request.target)
+                .indices
+                .iter()
+                .filter_map(|&f| database.index_of(current_fold.primitives()[f].id()))
+                .collect();
+            let human_fold = fold_database(human, &fold, None)?;
+            let human_path = match synthesize(model, data, &human_fold, &request) {
+                Ok(answer) => Some(fingertip_path(model, data, answer.trajectory.samples())?),
+                Err(_) => None,
+            };
+            let current = match &human_path {
+                Some(path) => measure_answer(model, data, &current_fold, &request, path)?,
+                None => None,
+            };
+            held.push(Held {
+                request,
+                fold,
+                selected,
+                human_path,
+                current,
+            });
+        }
+        Ok(Self { held })
+    }
+
+    /// The generation's own answers (those the human database answers too), in primitive order.
+    #[must_use]
+    pub fn current(&self) -> Vec<Option<AnswerMeasure>> {
+        self.held.iter().map(|h| h.current).collect()
+    }
+
+    /// The answers primitive `parent` takes part in, with `child` in its place: per answer, the
+    /// generation's own measure and the child's (`None` when the generator refuses it). Answers
+    /// the human database refuses are left out.
+    ///
+    /// # Errors
+    /// As [`AnswerContext::new`].
+    pub fn with_child(
+        &self,
+        model: &RobotModel,
+        data: &mut RobotData,
+        database: &Database,
+        parent: usize,
+        child: &Primitive,
+    ) -> Result<Vec<AnswerPair>, EvolveError> {
+        let mut out = Vec::new();
+        for held in &self.held {
+            let Some(human_path) = &held.human_path else {
+                continue;
+            };
+            if !held.selected.contains(&parent) {
+                continue;
+            }
+            let fold = fold_database(database, &held.fold, Some((parent, child)))?;
+            let measure = measure_answer(model, data, &fold, &held.request, human_path)?;
+            out.push((held.current, measure));
+        }
+        Ok(out)
+    }
+}
+
+/// Whether the answers with the child pass the rule: every one answered that the parent's
+/// answered, their mean hand distance to the human database's within `band_mm` (or no larger
+/// than with the parent), their mean torque no higher than with the parent.
+fn answers_pass(pairs: &[AnswerPair], band_mm: f64) -> bool {
+    let mut count = 0.0;
+    let (mut hand_parent, mut hand_child, mut torque_parent, mut torque_child) =
+        (0.0, 0.0, 0.0, 0.0);
+    for pair in pairs {
+        match pair {
+            (Some(p), Some(c)) => {
+                count += 1.0;
+                hand_parent += p.hand_mm;
+                hand_child += c.hand_mm;
+                torque_parent += p.torque;
+                torque_child += c.torque;
+            }
+            (Some(_), None) => return false,
+            (None, _) => {}
+        }
+    }
+    if count == 0.0 {
+        return true;
+    }
+    let (hand_parent, hand_child) = (hand_parent / count, hand_child / count);
+    hand_child <= band_mm.max(hand_parent) && torque_child <= torque_parent
+}
+
+/// The survivor checks of the default operator, with the settings' roughness growth: as smooth
+/// as its human ancestor allows and its derivatives within the evolved bounds.
+fn smooth_enough(
+    trajectory: &Trajectory,
+    human_roughness: f64,
+    growth: f64,
+) -> Result<bool, EvolveError> {
+    let (velocity, acceleration) = derivative_disagreement(trajectory)?;
+    let (velocity_bound, acceleration_bound) = EVOLVED_DERIVATIVE_AGREEMENT;
+    let r = roughness(trajectory)?;
+    Ok(r <= EVOLVED_ROUGHNESS_BOUND
+        && r <= growth * human_roughness
+        && velocity <= velocity_bound
+        && acceleration <= acceleration_bound)
+}
+
+/// The polishing correction of `start` within `band_mm` of `ancestor`: the first of the jerk
+/// weights whose result is feasible, inside the band, no costlier than `start` and smooth enough;
+/// `None` when none is.
+#[expect(
+    clippy::too_many_arguments,
+    reason = "the correction's inputs, the band and the survivor checks' reference"
+)]
+fn polish(
+    model: &RobotModel,
+    data: &mut RobotData,
+    start: &Trajectory,
+    ancestor: &[Vector3<f64>],
+    band_mm: f64,
+    options: &OptimizerOptions,
+    settings: &PolishSettings,
+    human_roughness: f64,
+) -> Result<Option<(Trajectory, f64, f64, usize)>, EvolveError> {
+    let options = OptimizerOptions {
+        tolerance: POLISH_TOLERANCE,
+        ..*options
+    };
+    let mut iterations = 0;
+    for factor in JERK_RETRIES {
+        let correction = correct_in_band(
+            model,
+            data,
+            start,
+            ancestor,
+            band_mm,
+            &options,
+            &CorrectionSettings {
+                functions: settings.functions,
+                smoothing: Smoothing::Jerk(factor * settings.jerk_penalty),
+                search: BandSearch::InStep,
+                knot_stride: 2,
+            },
+        )?;
+        iterations += correction.iterations;
+        if !correction.feasible
+            || correction.path_deviation_mm > band_mm
+            || correction.cost > correction.initial_cost
+        {
+            return Ok(None);
+        }
+        if smooth_enough(
+            &correction.trajectory,
+            human_roughness,
+            settings.roughness_growth,
+        )? {
+            return Ok(Some((
+                correction.trajectory,
+                correction.cost,
+                correction.path_deviation_mm,
+                iterations,
+            )));
+        }
+    }
+    Ok(None)
+}
+
+/// One offspring of primitive `parent` of `database` by [`EvolveOperator::Polish`] (see the module
+/// docs). `answers` is the generation's [`AnswerContext`] when the settings judge by the answers.
+/// The result is feasible only when it is inside the band and smooth enough (and, with the
+/// answers rule, passes it); otherwise it is the parent, marked infeasible.
+///
+/// # Errors
+/// [`EvolveError::ParentIndex`] for a parent out of range; the errors of the correction, of the
+/// default operator (with `after_line`) and of the answers' measures.
+#[expect(
+    clippy::too_many_arguments,
+    reason = "the operator's inputs, the band, the settings and the generation's answers"
+)]
+pub fn polished_offspring(
+    model: &RobotModel,
+    data: &mut RobotData,
+    database: &Database,
+    parent: usize,
+    options: &OptimizerOptions,
+    band_mm: f64,
+    settings: &PolishSettings,
+    answers: Option<&AnswerContext>,
+) -> Result<LocalOptimum, EvolveError> {
+    let primitives = database.primitives();
+    let Some(p) = primitives.get(parent) else {
+        return Err(EvolveError::ParentIndex {
+            index: parent,
+            count: primitives.len(),
+        });
+    };
+    let human_samples = p.human().unwrap_or(p.trajectory().samples());
+    let ancestor = fingertip_path(model, data, human_samples)?;
+    let human_roughness = roughness(&Trajectory::new(
+        p.trajectory().duration(),
+        human_samples.clone(),
+    )?)?;
+    let start = if settings.after_line {
+        let line = offspring(model, data, database, parent, options, Some(band_mm))?;
+        if line.feasible {
+            line.trajectory
+        } else {
+            p.trajectory().clone()
+        }
+    } else {
+        p.trajectory().clone()
+    };
+    let initial_cost = torque_cost(model, data, p.trajectory())?;
+    let mut rejected = LocalOptimum {
+        trajectory: p.trajectory().clone(),
+        cost: initial_cost,
+        initial_cost,
+        iterations: 0,
+        feasible: false,
+        pcs_used: Vec::new(),
+        stop: None,
+        path_deviation_mm: None,
+    };
+    let fractions: &[f64] = if settings.answers_band_mm.is_some() {
+        &BAND_FRACTIONS
+    } else {
+        &BAND_FRACTIONS[..1]
+    };
+    for &fraction in fractions {
+        let band = fraction * band_mm;
+        let Some((trajectory, cost, deviation_mm, iterations)) = polish(
+            model,
+            data,
+            &start,
+            &ancestor,
+            band,
+            options,
+            settings,
+            human_roughness,
+        )?
+        else {
+            continue;
+        };
+        rejected.iterations += iterations;
+        if let (Some(answers_band), Some(context)) = (settings.answers_band_mm, answers) {
+            let child = Primitive::new(
+                p.id(),
+                p.condition(),
+                trajectory.clone(),
+                p.origin().clone(),
+                cost,
+            )
+            .map_err(|e| EvolveError::Database(e.at(parent)))?;
+            let pairs = context.with_child(model, data, database, parent, &child)?;
+            if !answers_pass(&pairs, answers_band) {
+                continue;
+            }
+        }
+        return Ok(LocalOptimum {
+            trajectory,
+            cost,
+            initial_cost,
+            iterations: rejected.iterations,
+            feasible: true,
+            pcs_used: Vec::new(),
+            stop: None,
+            path_deviation_mm: Some(deviation_mm),
+        });
+    }
+    Ok(rejected)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{AnswerMeasure, answers_pass};
+
+    fn m(torque: f64, hand_mm: f64) -> Option<AnswerMeasure> {
+        Some(AnswerMeasure { torque, hand_mm })
+    }
+
+    #[test]
+    fn the_rule_takes_the_mean_hand_within_the_band_or_the_parents_and_no_more_torque() {
+        // mean hand 1.5 mm within a 2 mm band, torque 19 against 20
+        assert!(answers_pass(
+            &[(m(10.0, 0.0), m(9.0, 1.0)), (m(10.0, 0.0), m(10.0, 2.0))],
+            2.0
+        ));
+        // the same answers outside a 1 mm band
+        assert!(!answers_pass(
+            &[(m(10.0, 0.0), m(9.0, 1.0)), (m(10.0, 0.0), m(10.0, 2.0))],
+            1.0
+        ));
+        // outside the band but no farther than with the parent
+        assert!(answers_pass(&[(m(10.0, 3.0), m(9.0, 3.0))], 1.0));
+        // costlier in the mean
+        assert!(!answers_pass(
+            &[(m(10.0, 0.0), m(8.0, 0.0)), (m(10.0, 0.0), m(12.5, 0.0))],
+            5.0
+        ));
+        // an answer the parent's generation gave and the child's refuses
+        assert!(!answers_pass(&[(m(10.0, 0.0), None)], 5.0));
+        // answers refused before count for nothing; none left passes
+        assert!(answers_pass(&[(None, m(1.0, 50.0))], 1.0));
+        assert!(answers_pass(&[], 1.0));
+    }
+}

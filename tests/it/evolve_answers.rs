@@ -1,0 +1,231 @@
+//! The polishing operator (`evolve --operator polish`) on the shipped human database: the band
+//! around each human ancestor held, the survivors as smooth as the default operator's, the same
+//! result on one and two threads, the default operator's records unchanged, and the answers rule's
+//! measure being the leave-one-subject-out answer it claims to be.
+
+use std::sync::atomic::AtomicBool;
+
+use evomotion::evolve::evolution::{
+    EVOLVED_DERIVATIVE_AGREEMENT, EVOLVED_ROUGHNESS_BOUND, ROUGHNESS_GROWTH,
+};
+use evomotion::evolve::{
+    AnswerContext, EvolveOperator, EvolveOptions, OptimizerOptions, POLISH_BAND_MM, PolishSettings,
+    evolve_snapshot, human_database, polished_offspring, within_limits,
+};
+use evomotion::motion::Trajectory;
+use evomotion::quality::paths::{derivative_disagreement, fingertip_chord_distance, roughness};
+use evomotion::quality::{leave_one_subject_out, with_structure};
+use evomotion::snapshot::Snapshot;
+
+fn human() -> Snapshot {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("db_snapshots");
+    Snapshot::load(&dir.join("human.json")).expect("human.json")
+}
+
+fn polish_options(threads: usize, answers_band_mm: Option<f64>) -> EvolveOptions {
+    EvolveOptions {
+        generations: 1,
+        tolerance: 0.0,
+        threads,
+        max_path_deviation_mm: Some(POLISH_BAND_MM),
+        operator: EvolveOperator::Polish(PolishSettings {
+            answers_band_mm,
+            ..PolishSettings::default()
+        }),
+        ..EvolveOptions::default()
+    }
+}
+
+#[test]
+fn polishing_keeps_every_hand_in_its_band_smooth_and_the_same_on_one_and_two_threads() {
+    let input = human();
+    let stamp = "2026-12-13T00:00:00Z";
+    let run = |threads| {
+        evolve_snapshot(
+            &input,
+            &polish_options(threads, None),
+            &|_| {},
+            &AtomicBool::new(false),
+        )
+        .expect("evolves")
+        .snapshot
+        .with_created_at(stamp)
+        .expect("stamp")
+    };
+    let (one, two) = (run(1), run(2));
+    assert!(
+        one.to_json_bytes() == two.to_json_bytes(),
+        "1-thread and 2-thread snapshots differ"
+    );
+    let model = one.model();
+    let mut data = model.make_data();
+    let mut survivors = 0;
+    for (p, parent) in one
+        .database()
+        .primitives()
+        .iter()
+        .zip(input.database().primitives())
+    {
+        let Some(h) = p.human() else { continue };
+        survivors += 1;
+        let mm = 1e3
+            * fingertip_chord_distance(model, &mut data, p.trajectory().samples(), h)
+                .expect("fingertip paths");
+        assert!(mm <= POLISH_BAND_MM + 1e-9, "{}: {mm:.3} mm", p.id());
+        assert!(within_limits(model, p.trajectory()), "{}", p.id());
+        assert!(p.cost() < parent.cost(), "{}: not cheaper", p.id());
+        let own = roughness(p.trajectory()).expect("roughness");
+        let ancestor =
+            roughness(&Trajectory::new(p.trajectory().duration(), h.clone()).expect("ancestor"))
+                .expect("roughness");
+        assert!(
+            own <= EVOLVED_ROUGHNESS_BOUND && own <= ROUGHNESS_GROWTH * ancestor,
+            "{}: roughness {own} (ancestor {ancestor})",
+            p.id()
+        );
+        let (v, a) = derivative_disagreement(p.trajectory()).expect("derivatives");
+        assert!(
+            v <= EVOLVED_DERIVATIVE_AGREEMENT.0 && a <= EVOLVED_DERIVATIVE_AGREEMENT.1,
+            "{}: {v} {a}",
+            p.id()
+        );
+        let (x, y) = (parent.trajectory().samples(), p.trajectory().samples());
+        for j in 0..model.nv() {
+            for k in [0, x.nrows() - 1] {
+                assert!(
+                    (x[(k, j)] - y[(k, j)]).abs() < 1e-12,
+                    "{}: joint {j}",
+                    p.id()
+                );
+            }
+        }
+    }
+    // measured: 35 of 36 survive the first generation, 10.5 % cheaper in total
+    assert!(survivors >= 30, "{survivors} survivors");
+    let params = &one.evolution().expect("an evolution record").params;
+    assert_eq!(params["operator"]["kind"], "polish");
+    assert!(
+        EvolveOptions::default()
+            .params_json()
+            .get("operator")
+            .is_none(),
+        "the default operator's records stay as they were"
+    );
+}
+
+/// The answers rule measures each answer as leave one subject out does: the generation's own
+/// answer to a primitive's held-out request costs what the LOSO answer to it costs, and on the
+/// human database it is the human database's answer (0 mm from it). With the child equal to its
+/// parent, every answer it takes part in is unchanged.
+#[test]
+fn the_answers_measure_is_the_leave_one_subject_out_answer() {
+    let input = human();
+    let (model, database) = (input.model(), input.database());
+    let mut data = model.make_data();
+    let human = human_database(database).expect("human database");
+    let context = AnswerContext::new(model, &mut data, database, &human).expect("context");
+    let report = leave_one_subject_out(
+        model,
+        database,
+        "general:9",
+        with_structure(*database.spec()),
+    )
+    .expect("loso");
+    assert!(report.failures.is_empty());
+    let current = context.current();
+    assert_eq!(current.len(), database.len());
+    for case in &report.cases {
+        let j = database.index_of(&case.primitive).expect("a primitive");
+        let measure = current[j].unwrap_or_else(|| panic!("{}: no answer", case.primitive));
+        assert!(
+            measure.hand_mm.abs() < 1e-9,
+            "{}: {}",
+            case.primitive,
+            measure.hand_mm
+        );
+        assert!(
+            (measure.torque - case.torque_generated).abs() <= 1e-12 * case.torque_generated,
+            "{}: {} against {}",
+            case.primitive,
+            measure.torque,
+            case.torque_generated
+        );
+    }
+    let parent = &database.primitives()[0];
+    let pairs = context
+        .with_child(model, &mut data, database, 0, parent)
+        .expect("answers");
+    assert!(
+        !pairs.is_empty(),
+        "the first primitive takes part in some answers"
+    );
+    for (before, after) in pairs {
+        assert_eq!(before, after);
+    }
+}
+
+/// An offspring the answers rule keeps has answers no farther from the human database's (in the
+/// mean) than the rule's band, or than with its parent, and no costlier in the mean.
+#[test]
+fn an_offspring_kept_by_the_answers_rule_passes_it() {
+    let input = human();
+    let (model, database) = (input.model(), input.database());
+    let mut data = model.make_data();
+    let human = human_database(database).expect("human database");
+    let context = AnswerContext::new(model, &mut data, database, &human).expect("context");
+    let band = 1.0;
+    let settings = PolishSettings {
+        answers_band_mm: Some(band),
+        ..PolishSettings::default()
+    };
+    let mut kept = 0;
+    for i in 0..8 {
+        let child = polished_offspring(
+            model,
+            &mut data,
+            database,
+            i,
+            &OptimizerOptions::default(),
+            POLISH_BAND_MM,
+            &settings,
+            Some(&context),
+        )
+        .expect("offspring");
+        if !child.feasible {
+            continue;
+        }
+        kept += 1;
+        let p = &database.primitives()[i];
+        let primitive = evomotion::database::Primitive::new(
+            p.id(),
+            p.condition(),
+            child.trajectory.clone(),
+            p.origin().clone(),
+            child.cost,
+        )
+        .expect("primitive");
+        let pairs = context
+            .with_child(model, &mut data, database, i, &primitive)
+            .expect("answers");
+        let both: Vec<_> = pairs
+            .iter()
+            .map(|(b, a)| (b.expect("answered"), a.expect("answered")))
+            .collect();
+        let n = both.len().max(1) as f64;
+        let hand = both.iter().map(|(_, a)| a.hand_mm).sum::<f64>() / n;
+        let hand_before = both.iter().map(|(b, _)| b.hand_mm).sum::<f64>() / n;
+        let torque = both.iter().map(|(_, a)| a.torque).sum::<f64>();
+        let torque_before = both.iter().map(|(b, _)| b.torque).sum::<f64>();
+        assert!(
+            hand <= band.max(hand_before) + 1e-12,
+            "{}: {hand} mm",
+            p.id()
+        );
+        assert!(
+            torque <= torque_before,
+            "{}: {torque} > {torque_before}",
+            p.id()
+        );
+    }
+    eprintln!("{kept} of 8 offspring kept by the answers rule");
+}
