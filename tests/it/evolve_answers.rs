@@ -27,6 +27,8 @@ fn polish_options(threads: usize, answers_band_mm: Option<f64>) -> EvolveOptions
         generations: 1,
         tolerance: 0.0,
         threads,
+        // a derived id hashes the creation time, which the stamp replaces only afterwards
+        id: Some("human-polished".into()),
         max_path_deviation_mm: Some(POLISH_BAND_MM),
         operator: EvolveOperator::Polish(PolishSettings {
             answers_band_mm,
