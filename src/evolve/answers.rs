@@ -73,10 +73,11 @@ impl EvolveOperator {
 }
 
 /// The hand band of [`EvolveOperator::Polish`] when none is given, mm (`evomotion evolve
-/// --operator polish`): of the bands 1 to 10 mm measured on the shipped human database
-/// (docs/RESULTS.md, "Evolution that keeps the human"), with [`POLISH_JERK_PENALTY`] 2 to 4 mm
-/// keep the leave-one-subject-out answers, plain and with `optimize: true`, within 1.05× the
-/// human database's hand distance; 3 saves the most torque of them.
+/// --operator polish`). On the shipped human database (docs/RESULTS.md, "Evolution that keeps
+/// the human"), with [`POLISH_JERK_PENALTY`] and [`POLISH_FUNCTIONS`], 3 mm keeps the
+/// leave-one-subject-out answers within 1.05× the human database's hand distance plain and with
+/// `optimize: true` (1.028×, 1.047×); at 4 mm the optimised answers are at 1.051×, and 2 mm
+/// (six functions) saves less.
 pub const POLISH_BAND_MM: f64 = 3.0;
 
 /// Smooth corrections per joint of [`EvolveOperator::Polish`]: 3 and 6 gave the same answers
