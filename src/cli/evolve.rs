@@ -79,6 +79,10 @@ pub struct EvolveArgs {
     /// fingertip distance to the human database's answers may be at most this, mm.
     #[arg(long)]
     pub answers_band_mm: Option<f64>,
+    /// With `--operator polish`: polish every parent first at this jerk weight and start each
+    /// offspring at its parent plus its selection's weighted mean of those polishes.
+    #[arg(long)]
+    pub polish_coherent_jerk: Option<f64>,
     /// Print the history as JSON instead of a table.
     #[arg(long)]
     pub json: bool,
@@ -121,6 +125,7 @@ pub fn run(args: EvolveArgs) -> anyhow::Result<()> {
                 after_line: args.polish_after_line,
                 roughness_growth: args.polish_roughness_growth,
                 answers_band_mm: args.answers_band_mm,
+                coherent_jerk: args.polish_coherent_jerk,
             })
         } else {
             EvolveOperator::Line

@@ -9,7 +9,9 @@
 //! `½γ∫‖q⃛‖²dt`, the hand weight chosen inside each Gauss–Newton step so that the optimum ends on
 //! the band's edge), anchored to the **human ancestor's** fingertip path within
 //! `max_path_deviation_mm`, started at the parent (or, with [`PolishSettings::after_line`], at the
-//! default operator's offspring when that one is feasible). A correction rougher than the survivor
+//! default operator's offspring when that one is feasible, or, with
+//! [`PolishSettings::coherent_jerk`], at the parent plus its selection's weighted mean of a first
+//! polish of every parent, [`Coherence`]). A correction rougher than the survivor
 //! bounds of the default operator is solved again with a larger `γ` (3× and 10×), as a request's.
 //!
 //! With [`PolishSettings::answers_band_mm`] an offspring is also judged by **the answers it takes
@@ -67,6 +69,7 @@ impl EvolveOperator {
                 "after_line": s.after_line,
                 "roughness_growth": s.roughness_growth,
                 "answers_band_mm": s.answers_band_mm,
+                "coherent_jerk": s.coherent_jerk,
             })),
         }
     }
@@ -112,6 +115,11 @@ pub struct PolishSettings {
     /// mean distance, mm, of those answers' fingertip paths to the human database's answers.
     /// `None`: the offspring's own band alone.
     pub answers_band_mm: Option<f64>,
+    /// Polish every parent first with this jerk weight (a deep, free polish), and start each
+    /// offspring at its parent plus the selection's distance-weighted mean of those polishes
+    /// ([`Coherence`]), so that neighbours change their redundancy together. `None`: start at the
+    /// parent.
+    pub coherent_jerk: Option<f64>,
 }
 
 impl Default for PolishSettings {
@@ -122,6 +130,7 @@ impl Default for PolishSettings {
             after_line: false,
             roughness_growth: ROUGHNESS_GROWTH,
             answers_band_mm: None,
+            coherent_jerk: None,
         }
     }
 }
@@ -431,6 +440,79 @@ fn polish(
     Ok(None)
 }
 
+/// The first, free polish of every primitive of a generation ([`PolishSettings::coherent_jerk`]):
+/// per primitive, its change on the grid (zero when no polish was feasible). The change keeps
+/// the boundary conditions of any motion it is added to (positions, velocities and
+/// accelerations at both ends vanish with the correction functions).
+#[derive(Debug, Clone)]
+pub struct Coherence {
+    changes: Vec<nalgebra::DMatrix<f64>>,
+}
+
+impl Coherence {
+    /// The polishes of every primitive of `database` within `band_mm` of its human ancestor, at
+    /// the jerk weight `jerk`.
+    ///
+    /// # Errors
+    /// The errors of the corrections.
+    pub fn new(
+        model: &RobotModel,
+        data: &mut RobotData,
+        database: &Database,
+        band_mm: f64,
+        jerk: f64,
+        settings: &PolishSettings,
+        options: &OptimizerOptions,
+    ) -> Result<Self, EvolveError> {
+        let free = PolishSettings {
+            jerk_penalty: jerk,
+            roughness_growth: f64::INFINITY,
+            ..*settings
+        };
+        let mut changes = Vec::with_capacity(database.len());
+        for p in database.primitives() {
+            let human_samples = p.human().unwrap_or(p.trajectory().samples());
+            let ancestor = fingertip_path(model, data, human_samples)?;
+            let polished = polish(
+                model,
+                data,
+                p.trajectory(),
+                &ancestor,
+                band_mm,
+                options,
+                &free,
+                f64::INFINITY,
+            )?;
+            changes.push(match polished {
+                Some((trajectory, ..)) => trajectory.samples() - p.trajectory().samples(),
+                None => nalgebra::DMatrix::zeros(p.trajectory().samples().nrows(), p.nv()),
+            });
+        }
+        Ok(Self { changes })
+    }
+
+    /// Primitive `index`'s start: its samples plus the distance-weighted mean
+    /// (`1 / (d + ε)`, the synthesis's weights) of its selection's changes.
+    ///
+    /// # Errors
+    /// A motion error for samples that make no trajectory.
+    pub fn start(&self, database: &Database, index: usize) -> Result<Trajectory, EvolveError> {
+        let selection = database.select_for(index);
+        let p = &database.primitives()[index];
+        let mut mean = nalgebra::DMatrix::zeros(p.trajectory().samples().nrows(), p.nv());
+        let mut total = 0.0;
+        for (&k, &d) in selection.indices.iter().zip(&selection.distances) {
+            let w = 1.0 / (d + crate::generate::WEIGHT_EPSILON);
+            mean += w * &self.changes[k];
+            total += w;
+        }
+        Ok(Trajectory::new(
+            p.trajectory().duration(),
+            p.trajectory().samples() + mean / total,
+        )?)
+    }
+}
+
 /// One offspring of primitive `parent` of `database` by [`EvolveOperator::Polish`] (see the module
 /// docs). `answers` is the generation's [`AnswerContext`] when the settings judge by the answers.
 /// The result is feasible only when it is inside the band and smooth enough (and, with the
@@ -452,6 +534,7 @@ pub fn polished_offspring(
     band_mm: f64,
     settings: &PolishSettings,
     answers: Option<&AnswerContext>,
+    coherence: Option<&Coherence>,
 ) -> Result<LocalOptimum, EvolveError> {
     let primitives = database.primitives();
     let Some(p) = primitives.get(parent) else {
@@ -466,7 +549,9 @@ pub fn polished_offspring(
         p.trajectory().duration(),
         human_samples.clone(),
     )?)?;
-    let start = if settings.after_line {
+    let start = if let Some(coherence) = coherence {
+        coherence.start(database, parent)?
+    } else if settings.after_line {
         let line = offspring(model, data, database, parent, options, Some(band_mm))?;
         if line.feasible {
             line.trajectory

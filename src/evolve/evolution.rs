@@ -20,7 +20,9 @@
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
 use super::EvolveError;
-use super::answers::{AnswerContext, EvolveOperator, human_database, polished_offspring};
+use super::answers::{
+    AnswerContext, Coherence, EvolveOperator, human_database, polished_offspring,
+};
 use super::correction::{CORRECTION_FUNCTIONS, CorrectionSettings, correct_in_band};
 use super::operator::{HandAnchor, LocalOptimum, OPERATOR_COMPONENTS, optimize_motion};
 use super::optimizer::OptimizerOptions;
@@ -507,6 +509,21 @@ pub fn evolve_database(
             Some(human) => Some(AnswerContext::new(model, &mut data, parents, human)?),
             None => None,
         };
+        let coherence = match &options.operator {
+            EvolveOperator::Polish(s) => match s.coherent_jerk {
+                Some(jerk) => Some(Coherence::new(
+                    model,
+                    &mut data,
+                    parents,
+                    options.max_path_deviation_mm.unwrap_or(f64::INFINITY),
+                    jerk,
+                    s,
+                    &options.optimizer,
+                )?),
+                None => None,
+            },
+            EvolveOperator::Line => None,
+        };
         let results: Vec<Option<Result<LocalOptimum, EvolveError>>> = pool.install(|| {
             use rayon::prelude::*;
             (0..total)
@@ -538,6 +555,7 @@ pub fn evolve_database(
                                 options.max_path_deviation_mm.unwrap_or(f64::INFINITY),
                                 settings,
                                 context.as_ref(),
+                                coherence.as_ref(),
                             ),
                         }
                         .and_then(|mut child| {

@@ -22,7 +22,7 @@ fn human() -> Snapshot {
     Snapshot::load(&dir.join("human.json")).expect("human.json")
 }
 
-fn polish_options(threads: usize, answers_band_mm: Option<f64>) -> EvolveOptions {
+fn polish_options(threads: usize, coherent_jerk: Option<f64>) -> EvolveOptions {
     EvolveOptions {
         generations: 1,
         tolerance: 0.0,
@@ -31,7 +31,7 @@ fn polish_options(threads: usize, answers_band_mm: Option<f64>) -> EvolveOptions
         id: Some("human-polished".into()),
         max_path_deviation_mm: Some(POLISH_BAND_MM),
         operator: EvolveOperator::Polish(PolishSettings {
-            answers_band_mm,
+            coherent_jerk,
             ..PolishSettings::default()
         }),
         ..EvolveOptions::default()
@@ -40,12 +40,24 @@ fn polish_options(threads: usize, answers_band_mm: Option<f64>) -> EvolveOptions
 
 #[test]
 fn polishing_keeps_every_hand_in_its_band_smooth_and_the_same_on_one_and_two_threads() {
+    // measured: 35 of 36 survive the first generation, 10.5 % cheaper in total
+    polished_in_band_and_deterministic(None, 30);
+}
+
+/// The coherent start (each parent plus its selection's mean of the first polishes) keeps the
+/// boundary conditions, so its offspring obey the same band, smoothness and determinism.
+#[test]
+fn coherent_polishing_keeps_every_hand_in_its_band_and_the_same_on_one_and_two_threads() {
+    polished_in_band_and_deterministic(Some(1e-5), 1);
+}
+
+fn polished_in_band_and_deterministic(coherent_jerk: Option<f64>, least_survivors: usize) {
     let input = human();
     let stamp = "2026-12-13T00:00:00Z";
     let run = |threads| {
         evolve_snapshot(
             &input,
-            &polish_options(threads, None),
+            &polish_options(threads, coherent_jerk),
             &|_| {},
             &AtomicBool::new(false),
         )
@@ -102,8 +114,7 @@ fn polishing_keeps_every_hand_in_its_band_smooth_and_the_same_on_one_and_two_thr
             }
         }
     }
-    // measured: 35 of 36 survive the first generation, 10.5 % cheaper in total
-    assert!(survivors >= 30, "{survivors} survivors");
+    assert!(survivors >= least_survivors, "{survivors} survivors");
     let params = &one.evolution().expect("an evolution record").params;
     assert_eq!(params["operator"]["kind"], "polish");
     assert!(
@@ -191,6 +202,7 @@ fn an_offspring_kept_by_the_answers_rule_passes_it() {
             POLISH_BAND_MM,
             &settings,
             Some(&context),
+            None,
         )
         .expect("offspring");
         if !child.feasible {
