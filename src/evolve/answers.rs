@@ -38,11 +38,9 @@ use super::operator::LocalOptimum;
 use super::optimizer::OptimizerOptions;
 use crate::database::{Database, Primitive, torque_cost};
 use crate::generate::{GenerateRequest, synthesize};
-use crate::motion::Trajectory;
-use crate::quality::paths::{
-    chord_removed_rms, derivative_disagreement, fingertip_path, roughness,
-};
+use crate::motion::{Trajectory, derivative_disagreement, roughness};
 use crate::quality::{LosoOptions, held_out_request, subject_of};
+use crate::robot::fingertip::{chord_removed_rms, fingertip_path};
 use crate::robot::{RobotData, RobotModel};
 
 /// Which genetic operator an evolution runs.

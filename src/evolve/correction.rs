@@ -50,7 +50,7 @@ use super::EvolveError;
 use super::operator::{ACCELERATION_PENALTY, enforce_boundary, within_limits};
 use super::optimizer::{LeastSquares, OptimizerOptions, OptimizerWorkspace, minimize_bounded};
 use crate::motion::{GRID_SAMPLES, Interpolant, Trajectory};
-use crate::quality::paths::{chord_removed_rms, fingertip_path};
+use crate::robot::fingertip::{chord_removed_rms, fingertip_path};
 use crate::robot::{
     RobotData, RobotModel, forward_kinematics, frame_jacobian, frame_position, mass_matrix, rnea,
     rnea_partials, tip_position,

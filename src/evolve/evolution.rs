@@ -27,10 +27,11 @@ use super::correction::{CORRECTION_FUNCTIONS, CorrectionSettings, correct_in_ban
 use super::operator::{HandAnchor, LocalOptimum, OPERATOR_COMPONENTS, optimize_motion};
 use super::optimizer::OptimizerOptions;
 use crate::database::{Database, Origin, Primitive, StructureSpec, torque_cost};
-use crate::motion::{DERIVATIVE_AGREEMENT, ROUGHNESS_BOUND, Trajectory, fit_motion_basis};
-use crate::quality::paths::{
-    chord_removed_rms, derivative_disagreement, fingertip_path, roughness,
+use crate::motion::{
+    DERIVATIVE_AGREEMENT, ROUGHNESS_BOUND, Trajectory, derivative_disagreement, fit_motion_basis,
+    roughness,
 };
+use crate::robot::fingertip::{chord_removed_rms, fingertip_path};
 use crate::robot::{RobotData, RobotModel};
 use crate::snapshot::{EvolutionRecord, GenerationRow, Snapshot};
 
@@ -201,7 +202,7 @@ pub struct DatabaseEvolution {
 /// started from its best reproduction.
 ///
 /// With a band (`max_path_deviation_mm`), the fingertip is held near the parent's human
-/// ancestor's fingertip path (chord-removed RMS, [`crate::quality::paths`]), in two steps:
+/// ancestor's fingertip path (chord-removed RMS, [`crate::robot::fingertip`]), in two steps:
 /// 1. the PCA operator, its hand pulled by a penalty ([`HandAnchor`]) of the first of
 ///    [`ANCHOR_WEIGHTS`] whose optimum lies within the band ([`optimize_in_band`]): seven
 ///    coefficients, one per joint, in the span of the selection;
@@ -320,7 +321,7 @@ pub fn offspring(
 }
 
 /// The local minimum-torque problem of [`optimize_motion`] with the fingertip held within
-/// `band_mm` (chord-removed RMS, [`crate::quality::paths`]) of `anchor` (`GRID_SAMPLES` points, m):
+/// `band_mm` (chord-removed RMS, [`crate::robot::fingertip`]) of `anchor` (`GRID_SAMPLES` points, m):
 /// the penalty of a [`HandAnchor`] of the first of [`ANCHOR_WEIGHTS`] whose optimum lies inside the
 /// band. The result's `path_deviation_mm` is its distance; it is marked infeasible when no weight
 /// brings it inside. Used by the genetic operator ([`offspring`], the anchor is the human ancestor)

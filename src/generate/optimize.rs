@@ -38,8 +38,9 @@ pub fn optimize(
 ) -> Result<Synthesis, GenerateError> {
     let synthesis_cost = crate::database::torque_cost(model, data, &synthesis.trajectory)
         .map_err(|e| GenerateError::internal("costing the synthesised motion", e))?;
-    let anchor = crate::quality::paths::fingertip_path(model, data, synthesis.trajectory.samples())
-        .map_err(|e| GenerateError::internal("the synthesised hand path", e))?;
+    let anchor =
+        crate::robot::fingertip::fingertip_path(model, data, synthesis.trajectory.samples())
+            .map_err(|e| GenerateError::internal("the synthesised hand path", e))?;
     let mut note = None;
     for &gamma in &REQUEST_JERK_PENALTIES {
         let settings = CorrectionSettings {
@@ -141,9 +142,8 @@ fn judge(
     }
     // and its derivatives agree with central differences as the primitives' do (a corrected
     // short reach can turn its accelerations faster than a 100 Hz difference follows)
-    let (velocity, acceleration) =
-        crate::quality::paths::derivative_disagreement(&optimum.trajectory)
-            .map_err(|e| GenerateError::internal("measuring the optimised motion", e))?;
+    let (velocity, acceleration) = crate::motion::derivative_disagreement(&optimum.trajectory)
+        .map_err(|e| GenerateError::internal("measuring the optimised motion", e))?;
     let (velocity_bound, acceleration_bound) = motion::DERIVATIVE_AGREEMENT;
     if velocity > velocity_bound || acceleration > acceleration_bound {
         return Ok(Verdict::Rough(format!(

@@ -7,7 +7,8 @@
 
 use nalgebra::DMatrix;
 
-use super::trajectory::Resampled;
+use super::error::MotionError;
+use super::trajectory::{Resampled, Trajectory};
 use super::{GRID_INTERVALS, GRID_SAMPLES};
 
 /// Torque cost `J = ½∫‖τ‖² dt` (N²·m²·s) by the trapezoid rule over samples: `efforts` holds `nv`
@@ -150,6 +151,38 @@ pub fn resampled_disagreement(r: &Resampled) -> (f64, f64) {
         central_difference_error(&r.positions, &r.velocities, r.nv, h),
         central_difference_error(&r.velocities, &r.accelerations, r.nv, h),
     )
+}
+
+/// Output rate at which the acceleration roughness of every motion is measured, Hz.
+pub const ROUGHNESS_RATE_HZ: f64 = 100.0;
+
+/// Acceleration roughness of a motion's spline sampled at [`ROUGHNESS_RATE_HZ`]
+/// ([`acceleration_roughness`]).
+///
+/// # Errors
+/// As [`Trajectory::resample`].
+pub fn roughness(trajectory: &Trajectory) -> Result<f64, MotionError> {
+    let sampled = trajectory.resample(ROUGHNESS_RATE_HZ)?;
+    Ok(acceleration_roughness(&sampled.accelerations, sampled.nv))
+}
+
+/// The rates at which [`derivative_disagreement`] samples a motion: the usual controller rates of
+pub const DERIVATIVE_CHECK_RATES_HZ: [f64; 2] = [100.0, 500.0];
+
+/// The worst disagreement of a motion's spline velocities with central differences of its
+/// positions, and of its accelerations with those of its velocities, over
+/// [`DERIVATIVE_CHECK_RATES_HZ`] ([`resampled_disagreement`]: fractions of the peak).
+///
+/// # Errors
+/// As [`Trajectory::resample`].
+pub fn derivative_disagreement(trajectory: &Trajectory) -> Result<(f64, f64), MotionError> {
+    let (mut velocity, mut acceleration) = (0.0f64, 0.0f64);
+    for rate in DERIVATIVE_CHECK_RATES_HZ {
+        let (v, a) = resampled_disagreement(&trajectory.resample(rate)?);
+        velocity = velocity.max(v);
+        acceleration = acceleration.max(a);
+    }
+    Ok((velocity, acceleration))
 }
 
 #[cfg(test)]

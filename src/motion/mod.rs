@@ -41,8 +41,9 @@ pub use conditioning::{
 };
 pub use error::MotionError;
 pub use measures::{
-    DERIVATIVE_AGREEMENT, ROUGHNESS_BOUND, acceleration_roughness, central_difference_error,
-    grid_times, resampled_disagreement, rms_joint_distance, torque_cost,
+    DERIVATIVE_AGREEMENT, DERIVATIVE_CHECK_RATES_HZ, ROUGHNESS_BOUND, ROUGHNESS_RATE_HZ,
+    acceleration_roughness, central_difference_error, derivative_disagreement, grid_times,
+    resampled_disagreement, rms_joint_distance, roughness, torque_cost,
 };
 pub use trajectory::{Boundary, Interpolant, MAX_RESAMPLED_SAMPLES, Resampled, Trajectory};
 

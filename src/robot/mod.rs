@@ -27,6 +27,7 @@ pub mod algorithms;
 pub mod data;
 pub mod dual;
 pub mod error;
+pub mod fingertip;
 pub mod model;
 pub mod profile;
 pub mod spatial;
