@@ -766,6 +766,14 @@ components:
               type: string
               enum: [conditioned, eq5]
               description: The synthesis mode that drew the path.
+            limit_corrected_joints:
+              type: array
+              items: { type: string }
+              description: >-
+                Present when a joint's synthesised path left its limits even at its most
+                conservative solve and was corrected inside them (the smallest smooth change with
+                the same boundary conditions, 1 mrad inside the limits away from the ends): the
+                names of those joints.
             optimized: { type: boolean }
             optimization_note:
               type: string

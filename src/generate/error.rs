@@ -117,8 +117,10 @@ pub enum GenerateError {
         /// The largest reach error accepted, metres.
         tolerance: f64,
     },
-    /// Even the smoothest synthesis (no principal components, only the mean and the boundary
-    /// correction) leaves a joint's limits for this request.
+    /// No motion inside a joint's limits was found for this request: even the most conservative
+    /// synthesis leaves them and no smooth correction with the same boundary conditions brings it
+    /// inside (e.g. a start on a limit with a velocity out of it). `time` and `value` are the
+    /// most conservative synthesis's worst sample.
     #[error(
         "the synthesised motion leaves the limits of joint {joint}: {value} rad at t = {time} s, \
          allowed [{lower}, {upper}] rad; change the start, the duration or the target, or ask for optimize"

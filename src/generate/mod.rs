@@ -33,11 +33,27 @@
 //!    components), so a start or end the neighbours did not share is not met by amplifying
 //!    ill-conditioned components into a wild motion.
 //! 7. **Joint limits.** Every knot of the 101-sample motion and every output sample is checked
-//!    against the joint limits. A joint whose path leaves them is re-solved with one principal
-//!    component fewer (down to none: mean + offset + Hermite correction), which keeps its boundary
-//!    conditions and only removes shape; joints are independent in eq. 5, so the others keep their
-//!    three. If even zero components leave the limits, the request is refused with
-//!    [`GenerateError::LeavesJointLimits`] — never clamped, never silently wrong.
+//!    against the joint limits. A joint whose path leaves them is re-solved more conservatively
+//!    (eq. 5: one principal component fewer, down to none: mean + offset + Hermite correction; the
+//!    conditioned mode: its components' variances scaled down, then none, then the quintic blend
+//!    of its boundary conditions), which keeps its boundary conditions and only removes shape;
+//!    joints are independent in eq. 5, so the others keep theirs. A joint that leaves its limits
+//!    even then (the neighbours rest on a limit and the request starts or ends moving toward it)
+//!    is solved again from its first attempt and **corrected** ([`limits`]): the smallest smooth
+//!    change of its path (least jerk, then closest to the synthesis) with the same ends and end
+//!    slopes that keeps every point of its spline a margin inside the limits
+//!    ([`limits::LIMIT_MARGIN`], tapering to 0 at the ends); the motion's other joints are then
+//!    held inside between the output samples too, and a joint whose derivatives still disagree
+//!    with central differences takes the quintic blend of its boundary conditions.
+//!    `provenance.limit_corrected_joints` names the corrected joints. When a final posture from
+//!    step 5 rests on a limit (the IK's solution there, which a motion arriving with a velocity
+//!    cannot reach from inside), the joints there are set [`limits::LIMIT_MARGIN`] inside and held
+//!    while the IK places the others on the target again, and the solve is repeated. Only when
+//!    none of this gives a motion inside the limits (a start on a limit moving out of it, or a
+//!    target the arm reaches only on the limit) is the request refused with
+//!    [`GenerateError::LeavesJointLimits`], naming the most conservative attempt's worst sample —
+//!    never clamped, never silently wrong. A request answered inside the limits without these
+//!    steps is answered exactly as without them.
 //! 8. **Output**: the spline is sampled at `rate_hz` (default 100) from 0 to T, the last point
 //!    exactly at T; `effort` is the recursive Newton–Euler inverse dynamics of exactly the returned
 //!    samples; the torque cost is ½∫‖τ‖²dt over those samples by the trapezoid rule.
@@ -60,7 +76,7 @@
 //! A request flows through one stage per file, each taking and returning values:
 //! [`request`] (types, bounds, validation: step 1) → [`plan`] (selection, duration, boundary
 //! states, final posture: steps 2–5) → [`basis`] (PCA of the selection: step 6) → [`solve`]
-//! (boundary solve within the joint limits: steps 6–7) → [`optimize`] (only with `optimize: true`:
+//! (boundary solve within the joint limits, with [`limits`]' correction: steps 6–7) → [`optimize`] (only with `optimize: true`:
 //! step 10) → [`respond`] (output samples, effort, measures, provenance, support: steps 8–9).
 //!
 //! Cost: one IK solve, seven small PCAs (k×k Gram eigenproblems), seven 4×4 solves and one RNEA per
@@ -68,6 +84,7 @@
 
 pub mod basis;
 mod error;
+pub mod limits;
 pub mod optimize;
 pub mod plan;
 pub mod request;
@@ -125,7 +142,22 @@ pub fn synthesize(
     request::validate(model, request)?;
     let plan = plan::plan(model, data, database, request)?;
     let basis = basis::fit(database, &plan.selection, request.synthesis)?;
-    let synthesis = solve::solve(model, &basis, &plan)?;
+    let synthesis = match solve::solve(model, &basis, &plan) {
+        // a final posture on a limit can leave no motion inside it: the same target with the
+        // joints that end there held a margin inside, when the arm reaches it so
+        Err(refusal @ GenerateError::LeavesJointLimits { .. }) => {
+            match plan::final_posture_off_limits(model, data, &plan, limits::LIMIT_MARGIN)? {
+                Some(replanned) => {
+                    solve::solve(model, &basis, &replanned).map_err(|e| match e {
+                        GenerateError::LeavesJointLimits { .. } => refusal,
+                        other => other,
+                    })?
+                }
+                None => return Err(refusal),
+            }
+        }
+        other => other?,
+    };
     if request.optimize {
         let band_mm = request
             .max_path_deviation_mm

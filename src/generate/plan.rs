@@ -39,6 +39,9 @@ pub struct Plan {
     pub qf: Vec<f64>,
     /// Final velocities, rad/s.
     pub qdf: Vec<f64>,
+    /// The posture the final-posture IK started from and was pulled toward (the neighbours'
+    /// weighted mean final posture, held joints at their start), rad.
+    pub preferred_final: Vec<f64>,
 }
 
 impl Plan {
@@ -175,7 +178,61 @@ pub fn plan(
         qd0,
         qf,
         qdf,
+        preferred_final: mean_final,
     })
+}
+
+/// The plan with its final posture moved off the joint limits, when the solve cannot keep a
+/// motion inside them from it: every joint that ends within `margin` of a limit is set `margin`
+/// inside it and held there, and the IK places the other joints on the target again (started
+/// from the plan's final posture, pulled toward the same posture as before). `None` when no joint
+/// ends that close to a limit, or when the IK with those joints held misses the reach tolerance.
+///
+/// A final posture the IK left on a limit is where a reach that must arrive moving cannot end (its
+/// last instant would come from outside the limit); a redundant arm reaches the same target with
+/// that joint a little inside.
+///
+/// # Errors
+/// `Internal` when a validated robot still breaks the IK.
+pub fn final_posture_off_limits(
+    model: &RobotModel,
+    data: &mut RobotData,
+    plan: &Plan,
+    margin: f64,
+) -> Result<Option<Plan>, GenerateError> {
+    let (lower, upper) = (model.lower_limits(), model.upper_limits());
+    let mut initial = plan.qf.clone();
+    let mut held = vec![false; initial.len()];
+    for (j, q) in initial.iter_mut().enumerate() {
+        // a joint whose range is narrower than two margins is left where the IK put it
+        if upper[j] - lower[j] <= 2.0 * margin {
+            continue;
+        }
+        if *q > upper[j] - margin {
+            *q = upper[j] - margin;
+            held[j] = true;
+        } else if *q < lower[j] + margin {
+            *q = lower[j] + margin;
+            held[j] = true;
+        }
+    }
+    if !held.contains(&true) {
+        return Ok(None);
+    }
+    let target = Vector3::new(plan.target[0], plan.target[1], plan.target[2]);
+    let mut options = IkOptions::new(initial);
+    options.preferred = Some(plan.preferred_final.clone());
+    options.tolerance = IK_TOLERANCE;
+    options.locked = held;
+    let solution = robot::inverse_kinematics(model, data, &target, &options)
+        .map_err(|e| GenerateError::internal("solving inverse kinematics", e))?;
+    if solution.residual > LIMITS.reach_tolerance {
+        return Ok(None);
+    }
+    Ok(Some(Plan {
+        qf: solution.q,
+        ..plan.clone()
+    }))
 }
 
 /// IK to the target from and toward `preferred`, with the `locked` joints held at their

@@ -232,6 +232,10 @@ pub struct Provenance {
     pub pcs_used: Vec<usize>,
     /// The synthesis mode that drew the path.
     pub synthesis: SynthesisMode,
+    /// The joints whose synthesised path left their limits even at its most conservative solve
+    /// and was corrected inside them ([`super::limits`]); absent when none was.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub limit_corrected_joints: Vec<String>,
     /// Whether the returned motion is the local optimiser's.
     pub optimized: bool,
     /// When `optimize` was asked for but the eq.-5 motion is returned: why (absent otherwise).
@@ -405,6 +409,11 @@ pub fn respond(
             cell: synthesis.selection.cell,
             pcs_used: synthesis.pcs_used,
             synthesis: synthesis.mode,
+            limit_corrected_joints: synthesis
+                .limit_corrected
+                .iter()
+                .map(|&j| model.joint_names()[j].clone())
+                .collect(),
             optimized: synthesis.optimized,
             optimization_note: synthesis.optimization_note,
             path_deviation_mm: synthesis.optimized_path_deviation_mm,

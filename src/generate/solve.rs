@@ -12,10 +12,19 @@
 //!   joint re-solved at the next scale (not past "none");
 //! - **eq5** (the paper's exact solve): three components plus the offset, 4×4 per joint, and one
 //!   component fewer wherever a path leaves its limits.
+//!
+//! In both, a joint that leaves its limits at its last attempt is solved again from its first and
+//! corrected inside them ([`limits::pull_inside`]); a motion with such a joint also keeps its other
+//! joints inside between the output samples, and its joints that still disagree with central
+//! differences after "none" take the quintic blend (corrected again where it must be). Nothing of
+//! this runs for a motion whose attempts stay inside the limits.
+
+use std::borrow::Cow;
 
 use nalgebra::DMatrix;
 
 use super::basis::Basis;
+use super::limits;
 use super::plan::Plan;
 use super::request::SynthesisMode;
 use super::{GenerateError, ONLINE_COMPONENTS};
@@ -35,6 +44,9 @@ pub struct Synthesis {
     pub selection: Selection,
     /// Principal components used per joint.
     pub pcs_used: Vec<usize>,
+    /// The joints whose path was corrected inside their limits ([`super::limits::pull_inside`]),
+    /// in joint order; empty when the solve stayed inside them.
+    pub limit_corrected: Vec<usize>,
     /// The synthesis mode that drew the path.
     pub mode: SynthesisMode,
     /// Whether `trajectory` is the local optimiser's result.
@@ -62,7 +74,7 @@ pub struct Synthesis {
 /// joint's limits; `Internal` when a validated basis still breaks a solve.
 pub fn solve(model: &RobotModel, basis: &Basis, plan: &Plan) -> Result<Synthesis, GenerateError> {
     let mode = basis.mode();
-    let (trajectory, samples, pcs_used) = solve_within_limits(
+    let (trajectory, samples, pcs_used, corrected) = solve_within_limits(
         model,
         basis,
         &plan.boundaries(),
@@ -73,6 +85,7 @@ pub fn solve(model: &RobotModel, basis: &Basis, plan: &Plan) -> Result<Synthesis
         trajectory,
         selection: plan.selection.clone(),
         pcs_used,
+        limit_corrected: corrected,
         mode,
         optimized: false,
         optimization_note: None,
@@ -171,14 +184,20 @@ fn next_attempt(mode: SynthesisMode, asked: usize, used: usize) -> Option<usize>
     }
 }
 
-/// The solve of every joint, re-solving any joint that leaves its limits more conservatively.
+/// The solve of every joint, re-solving any joint that leaves its limits more conservatively, and
+/// correcting one that leaves them at its most conservative attempt ([`limits::pull_inside`]).
+///
+/// A joint without a next attempt is solved again from its first attempt (the path closest to the
+/// selection) and corrected; a derivative disagreement moves a corrected joint's starting
+/// attempt on as it moves the others'. Only when no correction is possible is the request
+/// refused, naming the most conservative attempt's worst violation.
 fn solve_within_limits(
     model: &RobotModel,
     basis: &Basis,
     boundaries: &[JointBoundary],
     duration: f64,
     rate_hz: f64,
-) -> Result<(Trajectory, Resampled, Vec<usize>), GenerateError> {
+) -> Result<(Trajectory, Resampled, Vec<usize>, Vec<usize>), GenerateError> {
     let nv = model.nv();
     let (lower, upper) = (model.lower_limits(), model.upper_limits());
     let mode = basis.mode();
@@ -188,9 +207,18 @@ fn solve_within_limits(
     };
     let mut asked = vec![first; nv];
     let mut pcs_used = vec![0; nv];
+    // per joint, once its attempts are spent: the worst violation of the last one (time, value)
+    let mut spent: Vec<Option<(f64, f64)>> = vec![None; nv];
     let mut samples = DMatrix::<f64>::zeros(GRID_SAMPLES, nv);
     let mut dirty = vec![true; nv];
     let mut candidate = vec![0.0; GRID_SAMPLES];
+    let refusal = |j: usize, (time, value): (f64, f64)| GenerateError::LeavesJointLimits {
+        joint: model.joint_names()[j].clone(),
+        time,
+        value,
+        lower: lower[j],
+        upper: upper[j],
+    };
     loop {
         for j in 0..nv {
             if dirty[j] {
@@ -199,6 +227,18 @@ fn solve_within_limits(
                 pcs_used[j] =
                     solve_attempt(basis, j, asked[j], &boundaries[j], out, &mut candidate)?;
                 dirty[j] = false;
+                if let Some(violation) = spent[j] {
+                    // from this attempt, the smallest smooth change inside the limits; when none
+                    // is possible from it, the next attempt's, and past the last a refusal
+                    while !limits::pull_inside(out, lower[j], upper[j]) {
+                        match next_attempt(mode, asked[j], pcs_used[j]) {
+                            Some(next) => asked[j] = next,
+                            None => return Err(refusal(j, violation)),
+                        }
+                        pcs_used[j] =
+                            solve_attempt(basis, j, asked[j], &boundaries[j], out, &mut candidate)?;
+                    }
+                }
             }
         }
         let trajectory = Trajectory::new(duration, samples.clone())
@@ -217,6 +257,25 @@ fn solve_within_limits(
                     (lo.min(q), hi.max(q))
                 });
             if low >= lower[j] - LIMIT_TOLERANCE && high <= upper[j] + LIMIT_TOLERANCE {
+                // a motion with a corrected joint (refused before there was the correction) is
+                // kept inside between the output samples too, as the corrected joint is
+                if spent.iter().any(Option::is_some) && spent[j].is_none() {
+                    let between = limits::worst_between_knots(
+                        samples.column(j).as_slice(),
+                        lower[j],
+                        upper[j],
+                    );
+                    if let Some((s, value)) = between {
+                        match next_attempt(mode, asked[j], pcs_used[j]) {
+                            None => {
+                                spent[j] = Some((s * duration, value));
+                                asked[j] = first;
+                            }
+                            Some(next) => asked[j] = next,
+                        }
+                        dirty[j] = true;
+                    }
+                }
                 continue;
             }
             let knots = (0..GRID_SAMPLES).map(|k| {
@@ -233,21 +292,20 @@ fn solve_within_limits(
             if let Some((_, time, value)) =
                 worst_violation(lower[j], upper[j], knots.chain(outputs))
             {
+                if let Some(violation) = spent[j] {
+                    // a corrected path is inside at every point of its spline: only round-off
+                    // in the sampling reaches here
+                    refused.get_or_insert(refusal(j, violation));
+                    continue;
+                }
                 match next_attempt(mode, asked[j], pcs_used[j]) {
                     None => {
-                        refused.get_or_insert(GenerateError::LeavesJointLimits {
-                            joint: model.joint_names()[j].clone(),
-                            time,
-                            value,
-                            lower: lower[j],
-                            upper: upper[j],
-                        });
+                        spent[j] = Some((time, value));
+                        asked[j] = first;
                     }
-                    Some(next) => {
-                        asked[j] = next;
-                        dirty[j] = true;
-                    }
+                    Some(next) => asked[j] = next,
                 }
+                dirty[j] = true;
             }
         }
         if let Some(error) = refused {
@@ -267,9 +325,22 @@ fn solve_within_limits(
                         dirty[j] = true;
                     }
                 }
+                // a motion with a joint corrected inside its limits (refused before there was
+                // the correction): past "none", each joint whose own derivatives disagree takes
+                // the quintic blend of its boundary conditions (corrected again if it must be)
+                if !dirty.iter().any(|&d| d) && spent.iter().any(Option::is_some) {
+                    let r = at_100_hz(&trajectory, &resampled, rate_hz)?;
+                    for (j, disagrees) in disagreeing_joints(&r).into_iter().enumerate() {
+                        if disagrees && asked[j] < CONDITIONED_SCALES.len() {
+                            asked[j] = CONDITIONED_SCALES.len();
+                            dirty[j] = true;
+                        }
+                    }
+                }
             }
             if !dirty.iter().any(|&d| d) {
-                return Ok((trajectory, resampled, pcs_used));
+                let corrected = (0..nv).filter(|&j| spent[j].is_some()).collect();
+                return Ok((trajectory, resampled, pcs_used, corrected));
             }
         }
     }
@@ -284,16 +355,53 @@ fn agrees_with_central_differences(
     resampled: &Resampled,
     rate_hz: f64,
 ) -> Result<bool, GenerateError> {
-    let at_100;
-    let r = if rate_hz == 100.0 {
-        resampled
-    } else {
-        at_100 = trajectory
-            .resample(100.0)
-            .map_err(|e| GenerateError::internal("sampling the trajectory", e))?;
-        &at_100
-    };
-    let (velocity, acceleration) = motion::resampled_disagreement(r);
+    let r = at_100_hz(trajectory, resampled, rate_hz)?;
+    let (velocity, acceleration) = motion::resampled_disagreement(&r);
     let (velocity_bound, acceleration_bound) = motion::DERIVATIVE_AGREEMENT;
     Ok(velocity <= velocity_bound && acceleration <= acceleration_bound)
+}
+
+/// The motion at 100 Hz: `resampled` itself when it is at 100 Hz.
+fn at_100_hz<'a>(
+    trajectory: &Trajectory,
+    resampled: &'a Resampled,
+    rate_hz: f64,
+) -> Result<Cow<'a, Resampled>, GenerateError> {
+    if rate_hz == 100.0 {
+        Ok(Cow::Borrowed(resampled))
+    } else {
+        trajectory
+            .resample(100.0)
+            .map(Cow::Owned)
+            .map_err(|e| GenerateError::internal("sampling the trajectory", e))
+    }
+}
+
+/// Per joint, whether its velocities or accelerations differ from the central differences of its
+/// positions or velocities by more than [`motion::DERIVATIVE_AGREEMENT`] of the motion's peak
+/// velocity or acceleration (every joint's, as [`motion::resampled_disagreement`] measures).
+fn disagreeing_joints(r: &Resampled) -> Vec<bool> {
+    let nv = r.nv;
+    let peak = |values: &[f64]| values.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+    let (velocity_peak, acceleration_peak) = (peak(&r.velocities), peak(&r.accelerations));
+    let (velocity_bound, acceleration_bound) = motion::DERIVATIVE_AGREEMENT;
+    let samples = r.len();
+    let h = match r.times[..] {
+        [t0, t1, ..] => t1 - t0,
+        _ => return vec![false; nv],
+    };
+    (0..nv)
+        .map(|j| {
+            let worst = |values: &[f64], derivative: &[f64]| {
+                (1..samples.saturating_sub(1))
+                    .map(|k| {
+                        let cd = (values[(k + 1) * nv + j] - values[(k - 1) * nv + j]) / (2.0 * h);
+                        (cd - derivative[k * nv + j]).abs()
+                    })
+                    .fold(0.0f64, f64::max)
+            };
+            worst(&r.positions, &r.velocities) > velocity_bound * velocity_peak
+                || worst(&r.velocities, &r.accelerations) > acceleration_bound * acceleration_peak
+        })
+        .collect()
 }
