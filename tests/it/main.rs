@@ -15,6 +15,7 @@ mod fleet;
 mod generate_cli;
 mod generate_common;
 mod generate_core;
+mod generate_limits;
 mod golden;
 mod quality;
 mod report_pareto;

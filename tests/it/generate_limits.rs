@@ -1,0 +1,251 @@
+//! Reaches whose synthesis leaves a joint limit, on shipped public robots: the retargeted human
+//! reaches of the KUKA iiwa rest near its joint 2's limit (±2.094 rad) and the iCub's near its
+//! shoulder pitch and wrist limits, so the synthesis of neighbours that rest there, asked to start
+//! or end moving toward the limit, overshoots it. Each person's reaches are asked of a database of
+//! the other people's (leave one subject out, with the real reach's start posture and end
+//! velocities); every one is answered inside the joint limits at 100 and 500 Hz, smooth
+//! (roughness, derivatives against central differences), with exact boundary conditions and the
+//! efforts of exactly the answered samples. The answers that were never outside keep no trace of
+//! the correction.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use evomotion::database::Database;
+use evomotion::generate::respond::{SnapshotRef, respond};
+use evomotion::generate::{GenerateRequest, GenerateResponse, StartState, synthesize};
+use evomotion::motion::{
+    DERIVATIVE_AGREEMENT, GRID_SAMPLES, Interpolant, ROUGHNESS_BOUND, Trajectory,
+    acceleration_roughness, resampled_disagreement,
+};
+use evomotion::quality::subject_of;
+use evomotion::robot::{LIMIT_TOLERANCE, RobotModel, rnea, tip_position};
+use evomotion::snapshot::Snapshot;
+
+/// The human reaches of three people on a shipped robot, through the binary as a user imports them.
+fn import(robot: &str, dir: &Path) -> Snapshot {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let out: PathBuf = dir.join("human.json");
+    let status = Command::new(env!("CARGO_BIN_EXE_evomotion"))
+        .current_dir(root)
+        .args(["demos", "import", "--robot"])
+        .arg(root.join("robots").join(format!("{robot}.toml")))
+        .args([
+            "--subjects",
+            "ADL001,ADL002,ADL003",
+            "--structure",
+            "general:4",
+            "--out",
+        ])
+        .arg(&out)
+        .stdout(std::process::Stdio::null())
+        .status()
+        .expect("runs");
+    assert!(status.success(), "{robot}: demos import failed");
+    Snapshot::load(&out).expect("the imported snapshot loads")
+}
+
+/// One held-out reach: its request (start posture and velocities, end velocities, duration of the
+/// real reach) and its answer from the other people's database.
+struct Case {
+    id: String,
+    request: GenerateRequest,
+    /// The answered motion on the grid (the spline the samples are taken from).
+    trajectory: Trajectory,
+    answer: GenerateResponse,
+}
+
+fn leave_one_subject_out(snapshot: &Snapshot) -> Vec<Case> {
+    let model = snapshot.model().as_ref();
+    let database = snapshot.database();
+    let mut data = model.make_data();
+    let d1 = Interpolant::grid().d1();
+    let nv = model.nv();
+    let mut cases = Vec::new();
+    for held in database.primitives() {
+        let subject = subject_of(held).expect("a human reach names its subject");
+        let others: Vec<_> = database
+            .primitives()
+            .iter()
+            .filter(|p| subject_of(p).expect("subject") != subject)
+            .cloned()
+            .collect();
+        let fold = Database::new(others, *database.spec()).expect("the fold's database");
+        let real = held.trajectory().samples();
+        let duration = held.trajectory().duration();
+        let velocity = |k: usize| -> Vec<f64> {
+            (0..nv)
+                .map(|j| {
+                    (0..GRID_SAMPLES)
+                        .map(|l| d1[(k, l)] * real[(l, j)])
+                        .sum::<f64>()
+                        / duration
+                })
+                .collect()
+        };
+        let request = GenerateRequest {
+            target: held.condition(),
+            duration: Some(duration),
+            rate_hz: None,
+            start: Some(StartState {
+                positions: real.row(0).iter().copied().collect(),
+                velocities: Some(velocity(0)),
+            }),
+            end_velocities: Some(velocity(GRID_SAMPLES - 1)),
+            optimize: false,
+            max_path_deviation_mm: None,
+            synthesis: Default::default(),
+        };
+        let synthesis = synthesize(model, &mut data, &fold, &request)
+            .unwrap_or_else(|e| panic!("{}: {e}", held.id()));
+        let reference = SnapshotRef {
+            id: "fold".into(),
+            checksum: "sha256:0".into(),
+        };
+        let trajectory = synthesis.trajectory.clone();
+        let answer = respond(model, &mut data, &fold, reference, synthesis).expect("answers");
+        cases.push(Case {
+            id: held.id().to_string(),
+            request,
+            trajectory,
+            answer,
+        });
+    }
+    cases
+}
+
+/// The promises of an answer: inside the limits at the answered rate (and, for a corrected one,
+/// at 500 Hz), boundary conditions exact, efforts the inverse dynamics of the samples, the target
+/// reached; a corrected answer also smooth (roughness, derivatives at 100 and 500 Hz). An answer
+/// that needed no correction is the one given before there was the correction, whose derivatives
+/// may still disagree after the last re-solve (`docs/RESULTS.md`, "Your robot").
+fn check_answer(model: &RobotModel, case: &Case, corrected: bool) {
+    let id = &case.id;
+    let answer = &case.answer;
+    let nv = model.nv();
+    let (lower, upper) = (model.lower_limits(), model.upper_limits());
+    let inside = |positions: &[f64], at: &str| {
+        for (k, q) in positions.chunks_exact(nv).enumerate() {
+            for j in 0..nv {
+                assert!(
+                    q[j] >= lower[j] - LIMIT_TOLERANCE && q[j] <= upper[j] + LIMIT_TOLERANCE,
+                    "{id}: joint {j} at {q_j} rad, sample {k} at {at}, outside [{lo}, {hi}]",
+                    q_j = q[j],
+                    lo = lower[j],
+                    hi = upper[j]
+                );
+            }
+        }
+    };
+    let samples = answer.points.samples();
+    inside(&samples.positions, "100 Hz");
+    if corrected {
+        // the same motion at 500 Hz
+        let at_500 = case.trajectory.resample(500.0).expect("resamples");
+        inside(&at_500.positions, "500 Hz");
+        for (r, rate) in [(samples, 100), (&at_500, 500)] {
+            let (velocity, acceleration) = resampled_disagreement(r);
+            assert!(
+                velocity <= DERIVATIVE_AGREEMENT.0 && acceleration <= DERIVATIVE_AGREEMENT.1,
+                "{id}: derivatives off central differences at {rate} Hz by {velocity}, \
+                 {acceleration}"
+            );
+        }
+        let roughness = acceleration_roughness(&samples.accelerations, nv);
+        assert!(roughness <= ROUGHNESS_BOUND, "{id}: roughness {roughness}");
+    }
+    // boundary conditions
+    let start = case.request.start.as_ref().expect("a start");
+    let first = answer.points.first().expect("points");
+    let last = answer.points.last().expect("points");
+    for j in 0..nv {
+        assert!(
+            (first.positions[j] - start.positions[j]).abs() <= 1e-12,
+            "{id}: start position {j}: {} against {}",
+            first.positions[j],
+            start.positions[j]
+        );
+    }
+    let start_velocities = start.velocities.as_ref().expect("start velocities");
+    let end_velocities = case
+        .request
+        .end_velocities
+        .as_ref()
+        .expect("end velocities");
+    for j in 0..nv {
+        assert!(
+            (first.velocities[j] - start_velocities[j]).abs() <= 1e-9,
+            "{id}: start velocity {j}: {} against {}",
+            first.velocities[j],
+            start_velocities[j]
+        );
+        assert!(
+            (last.velocities[j] - end_velocities[j]).abs() <= 1e-9,
+            "{id}: end velocity {j}: {} against {}",
+            last.velocities[j],
+            end_velocities[j]
+        );
+    }
+    let mut data = model.make_data();
+    let tip = tip_position(model, &mut data, last.positions).expect("fk");
+    let miss = (tip - nalgebra::Vector3::from(case.request.target)).norm();
+    assert!(miss <= 1e-3, "{id}: ends {miss} m from the target");
+    assert!(answer.measures.reach_error <= 1e-3, "{id}: reach error");
+    for point in &answer.points {
+        let tau = rnea(
+            model,
+            &mut data,
+            point.positions,
+            point.velocities,
+            point.accelerations,
+        )
+        .expect("inverse dynamics");
+        assert_eq!(
+            tau, point.effort,
+            "{id}: effort at {}",
+            point.time_from_start
+        );
+    }
+}
+
+fn every_reach_answered_inside_the_limits(robot: &str, at_least_corrected: usize) {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let snapshot = import(robot, dir.path());
+    let model = snapshot.model().as_ref();
+    let cases = leave_one_subject_out(&snapshot);
+    assert_eq!(cases.len(), 9, "{robot}: three reaches of three people");
+    let mut corrected = 0;
+    for case in &cases {
+        let json = String::from_utf8(case.answer.to_json().expect("json")).expect("utf-8");
+        let needed = !case.answer.provenance.limit_corrected_joints.is_empty();
+        if !needed {
+            assert!(
+                !json.contains("limit_corrected_joints"),
+                "{}: an answer that needed no correction names none",
+                case.id
+            );
+        } else {
+            corrected += 1;
+            for name in &case.answer.provenance.limit_corrected_joints {
+                assert!(model.joint_names().contains(name), "{}: {name}", case.id);
+            }
+        }
+        check_answer(model, case, needed);
+    }
+    assert!(
+        corrected >= at_least_corrected,
+        "{robot}: {corrected} answers corrected inside the limits, expected at least {at_least_corrected}"
+    );
+}
+
+#[test]
+fn kuka_iiwa_reaches_resting_on_joint_2s_limit_are_answered_inside_it() {
+    // before the correction, 5 of these 9 reaches were refused (joint 2 past 2.094 rad)
+    every_reach_answered_inside_the_limits("kuka_iiwa", 3);
+}
+
+#[test]
+fn icub_reaches_resting_on_shoulder_and_wrist_limits_are_answered_inside_them() {
+    // before the correction, 3 of these 9 reaches were refused (shoulder pitch, wrist)
+    every_reach_answered_inside_the_limits("icub", 2);
+}
