@@ -85,6 +85,7 @@ fn evolution(c: &mut Criterion) {
                 0,
                 &OptimizerOptions::default(),
                 EvolveOptions::default().max_path_deviation_mm,
+                1.0,
             )
             .expect("offspring")
         });

@@ -69,8 +69,11 @@ pub const CORRECTION_FUNCTIONS: usize = 3;
 pub const REQUEST_CORRECTION_FUNCTIONS: usize = 6;
 /// The most functions a correction can use (the size of the table of `φ_m`).
 pub const MAX_CORRECTION_FUNCTIONS: usize = 6;
-/// Hand weights tried by [`BandSearch::Ladder`], weak to strong, N·m per metre of hand deviation:
-/// the first whose optimum is inside the band is returned.
+/// Hand weights tried by [`BandSearch::Ladder`], weak to strong, N·m per metre of hand deviation,
+/// on the default robot: the first whose optimum is inside the band is returned. Times
+/// [`CorrectionSettings::weight_scale`] (relative to the torque: the weight that holds a hand at a
+/// given distance balances the torque's gradient, which grows with the cost; on the Panda the
+/// fixed ladder ended at 200–400 after four to five solves, ×7 it ends at the same weights in two).
 pub const CORRECTION_WEIGHTS: [f64; 7] = [25.0, 50.0, 100.0, 200.0, 400.0, 1600.0, 6400.0];
 /// The weights `γ` a request's correction tries, in order ([`CorrectionSettings::REQUEST`]:
 /// `½γ∫‖q⃛‖²dt` in place of the evolution's acceleration term), (N·m·s³/rad)². The stage
@@ -108,6 +111,10 @@ pub struct CorrectionSettings {
     /// torque (7.299 against 7.305 on every knot) and hand distance to 0.01 mm; 4 let the
     /// jerk grow 5 % and the roughness toward its bound (docs/RESULTS.md).
     pub knot_stride: usize,
+    /// The hand weights of [`BandSearch::Ladder`] ([`CORRECTION_WEIGHTS`]) and the limit weight
+    /// are times this: √ of the robot's torque scale ([`crate::evolve::torque_scale`]), since the
+    /// torque residuals they are weighed against grow with √(cost); 1 on the default robot.
+    pub weight_scale: f64,
 }
 
 /// How [`correct_in_band`] finds the hand weight that holds the optimum in the band.
@@ -140,12 +147,14 @@ pub enum Smoothing {
 }
 
 impl CorrectionSettings {
-    /// The genetic operator's second step: the anchored operator's `β`, the weight ladder alone.
+    /// The genetic operator's second step: the anchored operator's `β`, the weight ladder alone
+    /// (on another robot than the default, [`Self::with_torque_scale`] of it).
     pub const EVOLUTION: Self = Self {
         functions: CORRECTION_FUNCTIONS,
         smoothing: Smoothing::Acceleration(ACCELERATION_PENALTY),
         search: BandSearch::Ladder,
         knot_stride: 1,
+        weight_scale: 1.0,
     };
     /// `optimize: true`: [`REQUEST_CORRECTION_FUNCTIONS`], [`REQUEST_JERK_PENALTY`], the weight
     /// chosen in every step ([`BandSearch::InStep`]) and the integrals on every second knot.
@@ -154,11 +163,25 @@ impl CorrectionSettings {
         smoothing: Smoothing::Jerk(REQUEST_JERK_PENALTY),
         search: BandSearch::InStep,
         knot_stride: 2,
+        weight_scale: 1.0,
     };
+
+    /// These settings on a robot whose reaches cost `torque_scale` times the default robot's
+    /// ([`crate::evolve::torque_scale`]): the hand and limit weights times `√torque_scale`.
+    #[must_use]
+    pub fn with_torque_scale(self, torque_scale: f64) -> Self {
+        Self {
+            weight_scale: self.weight_scale * torque_scale.sqrt(),
+            ..self
+        }
+    }
 }
 
-/// Weight of the limit penalty, N·m per rad (and per rad/s): a violation costs as much torque as
-/// 10³ N·m per radian, so the optimum stays inside, and the check after it makes sure.
+/// Weight of the limit penalty on the default robot, N·m per rad (and per rad/s): a violation
+/// costs as much torque as 10³ N·m per radian, so the optimum stays inside, and the check after it
+/// makes sure. Times [`CorrectionSettings::weight_scale`] (relative to the torque: the excess at
+/// the optimum goes as the torque gradient over the weight², so a fixed weight let the Panda's
+/// corrections end beyond a limit and 24 of its 36 first offspring be refused).
 const LIMIT_WEIGHT: f64 = 1e3;
 /// The penalty starts this far inside a joint's position limits, rad.
 const LIMIT_MARGIN: f64 = 1e-3;
@@ -272,6 +295,8 @@ struct CorrectionProblem<'a> {
     duration: f64,
     /// Every `stride`-th knot carries rows ([`CorrectionSettings::knot_stride`]).
     stride: usize,
+    /// [`LIMIT_WEIGHT`] × [`CorrectionSettings::weight_scale`].
+    limit_weight: f64,
     inv_t: f64,
     inv_t2: f64,
     sqrt_weights: [f64; GRID_SAMPLES],
@@ -376,6 +401,7 @@ impl<'a> CorrectionProblem<'a> {
             },
             duration,
             stride,
+            limit_weight: LIMIT_WEIGHT * settings.weight_scale,
             inv_t: 1.0 / duration,
             inv_t2: 1.0 / (duration * duration),
             sqrt_weights,
@@ -582,7 +608,7 @@ impl CorrectionProblem<'_> {
         }
         // acceleration, position and velocity limits: one joint each
         let (accel, limit, speed) = (hand + 3, hand + 3 + nv, hand + 3 + 2 * nv);
-        let cl = sw * LIMIT_WEIGHT;
+        let cl = sw * self.limit_weight;
         for j in 0..nv {
             residuals[accel + j] = match self.smoothing {
                 SmoothingRows::Acceleration { sqrt_beta } => sw * sqrt_beta * self.acc[j],
@@ -688,6 +714,7 @@ pub fn correct_in_band(
     let mut iterations = 0;
     let mut closest = None::<Correction>;
     for weight in CORRECTION_WEIGHTS {
+        let weight = weight * settings.weight_scale;
         let mut z = vec![0.0; n];
         problem.weight = weight;
         iterations += minimize_bounded(
@@ -800,6 +827,7 @@ mod tests {
                 smoothing,
                 search: BandSearch::Ladder,
                 knot_stride,
+                weight_scale: 1.0,
             };
             let path = StartPath::new(&start, smoothing);
             let mut at_start = None;
@@ -858,6 +886,41 @@ mod tests {
             assert_eq!(bits(scratch.as_slice()), bits(jac.as_slice()));
             assert_ne!(bits(&rp), bits(&r), "the hand rows follow the weight");
         }
+    }
+
+    #[test]
+    fn the_torque_scale_multiplies_the_ladder_and_the_limit_weight_by_its_root() {
+        let model = model();
+        let mut data = model.make_data();
+        let start = synthetic_trajectory(&model, 0);
+        let anchor = fingertip_path(&model, &mut data, start.samples()).unwrap();
+        let settings = CorrectionSettings::EVOLUTION.with_torque_scale(16.0);
+        assert_eq!(settings.weight_scale, 4.0);
+        assert_eq!(
+            CorrectionSettings::EVOLUTION.with_torque_scale(1.0),
+            CorrectionSettings::EVOLUTION
+        );
+        let path = StartPath::new(&start, settings.smoothing);
+        let mut at_start = None;
+        let problem =
+            CorrectionProblem::new(&model, &mut data, &path, &anchor, &settings, &mut at_start);
+        assert_eq!(problem.limit_weight, 4.0 * LIMIT_WEIGHT);
+        // the ladder's weights are the table's times 4: the returned one is among them
+        let out = correct_in_band(
+            &model,
+            &mut data,
+            &start,
+            &anchor,
+            5.0,
+            &OptimizerOptions::default(),
+            &settings,
+        )
+        .unwrap();
+        assert!(
+            CORRECTION_WEIGHTS.iter().any(|w| 4.0 * w == out.weight),
+            "{} is not a scaled ladder weight",
+            out.weight
+        );
     }
 
     #[test]

@@ -67,10 +67,30 @@ pub struct EvolveOptions {
 pub const DEFAULT_MAX_PATH_DEVIATION_MM: f64 = 20.0;
 
 /// The largest acceleration roughness an offspring in a hand band may have to survive: 0.9 ×
-/// [`ROUGHNESS_BOUND`], the check every human primitive passes, so that motions synthesised from
-/// several evolved neighbours stay within the bound too (with the bound itself, one of the 36
-/// leave-one-subject-out answers on the evolved default measured 0.200).
+/// [`ROUGHNESS_BOUND`], the check every human primitive of the default robot passes, so that
+/// motions synthesised from several evolved neighbours stay within the bound too (with the bound
+/// itself, one of the 36 leave-one-subject-out answers on the evolved default measured 0.200).
+/// The primitive's human ancestor's own roughness when that is larger ([`evolved_bounds`]).
 pub const EVOLVED_ROUGHNESS_BOUND: f64 = 0.9 * ROUGHNESS_BOUND;
+
+/// The smoothness bounds an offspring of a primitive whose human ancestor measures `roughness`
+/// and `(velocity, acceleration)` disagreements with central differences must meet: the larger of
+/// the evolved bound ([`EVOLVED_ROUGHNESS_BOUND`], [`EVOLVED_DERIVATIVE_AGREEMENT`]: 0.9 × the
+/// product's) and the ancestor's own figure, each on its own. So the evolved bounds for every
+/// ancestor within them (all of the default robot's: at most 0.145 and 2.4 %), and for a
+/// retargeted reach beyond them "no worse than its ancestor". Why: the retargeted reaches of the
+/// public robots disagree with central differences by up to 8.9 % (UR5), 7.3 % (iiwa), 16 %
+/// (Panda), 24 % (iCub), 32 % (Talos) in their accelerations, so with the absolute bound alone one
+/// third to two thirds of their offspring were refused whatever their torque (docs/RESULTS.md;
+/// 0.9 × the ancestor's, tried, saved less on every public robot: Panda 3.8 against 5.0 %).
+#[must_use]
+pub fn evolved_bounds(roughness: f64, velocity: f64, acceleration: f64) -> (f64, f64, f64) {
+    (
+        EVOLVED_ROUGHNESS_BOUND.max(roughness),
+        EVOLVED_DERIVATIVE_AGREEMENT.0.max(velocity),
+        EVOLVED_DERIVATIVE_AGREEMENT.1.max(acceleration),
+    )
+}
 
 /// How much rougher than its human ancestor (at the same duration) an offspring in a hand band
 /// may be to survive. Synthesis plays the neighbours' shapes at the answer's duration, so a shape
@@ -91,9 +111,44 @@ pub const EVOLVED_DERIVATIVE_AGREEMENT: (f64, f64) =
     (0.9 * DERIVATIVE_AGREEMENT.0, 0.9 * DERIVATIVE_AGREEMENT.1);
 
 /// Weights of the hand penalty ([`HandAnchor::weight`], N·m per metre) tried in turn by
-/// [`offspring`]: the first whose optimum lies inside the band is kept, so each offspring saves as
-/// much torque as the band allows with the weakest pull toward its ancestor's hand.
+/// [`offspring`] on the default robot: the first whose optimum lies inside the band is kept, so
+/// each offspring saves as much torque as the band allows with the weakest pull toward its
+/// ancestor's hand. Times √[`torque_scale`] (relative to the torque, as the correction's ladder).
 pub const ANCHOR_WEIGHTS: [f64; 5] = [25.0, 100.0, 400.0, 1600.0, 6400.0];
+
+/// The mean torque cost `½∫‖τ‖²dt` of the shipped human database's 36 reaches on the default
+/// robot, N²·m²·s: the cost the absolute weights of the evolution were tuned against
+/// ([`torque_scale`] is a robot's mean over this).
+pub const DEFAULT_ROBOT_REACH_COST: f64 = 10.595615020584919;
+
+/// The torque scale of `database`'s robot: the mean torque cost of its primitives' human
+/// ancestors (the primitive itself when it has none, as at generation 0) over
+/// [`DEFAULT_ROBOT_REACH_COST`], so exactly 1 on the default robot's human database and on every
+/// database evolved from it (Panda 50.9, UR5 114, iiwa 59, Talos 7.4, iCub 0.54). The torque
+/// weights of the evolution ([`ANCHOR_WEIGHTS`], the correction's ladder and limit weight) are
+/// scaled by its square root. Computed from the primitives in order, so deterministic.
+///
+/// # Errors
+/// A robot error from the dynamics; [`EvolveError::Motion`] for a human ancestor that is not a
+/// valid trajectory.
+pub fn torque_scale(model: &RobotModel, database: &Database) -> Result<f64, EvolveError> {
+    if database.is_empty() {
+        return Ok(1.0);
+    }
+    let mut data = model.make_data();
+    let mut total = 0.0;
+    for p in database.primitives() {
+        total += match p.human() {
+            Some(samples) => torque_cost(
+                model,
+                &mut data,
+                &Trajectory::new(p.trajectory().duration(), samples.clone())?,
+            )?,
+            None => torque_cost(model, &mut data, p.trajectory())?,
+        };
+    }
+    Ok(total / database.len() as f64 / DEFAULT_ROBOT_REACH_COST)
+}
 
 impl Default for EvolveOptions {
     fn default() -> Self {
@@ -203,8 +258,11 @@ pub struct DatabaseEvolution {
 /// The corrected motion is the offspring when it is feasible and no costlier than the line's. The
 /// result's `path_deviation_mm` is its distance to the ancestor; it is marked infeasible when
 /// neither step brings it inside the band or when its acceleration roughness exceeds
-/// [`EVOLVED_ROUGHNESS_BOUND`] or [`ROUGHNESS_GROWTH`] × its human ancestor's, or its derivatives disagree with central differences by more than
-/// [`EVOLVED_DERIVATIVE_AGREEMENT`].
+/// [`ROUGHNESS_GROWTH`] × its human ancestor's, or its roughness or its derivatives' disagreement
+/// with central differences exceed [`evolved_bounds`] of its ancestor's.
+///
+/// `torque_scale` ([`torque_scale`] of the database; 1 on the default robot) scales the hand and
+/// limit weights of both steps by its square root.
 ///
 /// # Errors
 /// [`EvolveError::Dimension`] for a parent index out of range; the errors of [`optimize_motion`] and
@@ -216,6 +274,7 @@ pub fn offspring(
     parent: usize,
     options: &OptimizerOptions,
     max_path_deviation_mm: Option<f64>,
+    torque_scale: f64,
 ) -> Result<LocalOptimum, EvolveError> {
     let primitives = database.primitives();
     let Some(p) = primitives.get(parent) else {
@@ -256,6 +315,7 @@ pub fn offspring(
         options,
         &ancestor,
         band_mm,
+        torque_scale,
     )?;
     // then the torque-aware correction of that offspring (or of the parent, when the line has
     // no feasible point), with the same anchor and band: the freedom the seven line coefficients
@@ -272,7 +332,7 @@ pub fn offspring(
         &ancestor,
         band_mm,
         options,
-        &CorrectionSettings::EVOLUTION,
+        &CorrectionSettings::EVOLUTION.with_torque_scale(torque_scale),
     )?;
     let mut child = if corrected.feasible && (!line.feasible || corrected.cost <= line.cost) {
         LocalOptimum {
@@ -291,16 +351,16 @@ pub fn offspring(
     // the checks after retargeting apply to evolved primitives too, with a margin
     if child.feasible {
         let (velocity, acceleration) = derivative_disagreement(&child.trajectory)?;
-        let (velocity_bound, acceleration_bound) = EVOLVED_DERIVATIVE_AGREEMENT;
-        let human_roughness = match p.human() {
-            Some(samples) => roughness(&Trajectory::new(
-                p.trajectory().duration(),
-                samples.clone(),
-            )?)?,
-            None => roughness(p.trajectory())?,
+        let human = match p.human() {
+            Some(samples) => Trajectory::new(p.trajectory().duration(), samples.clone())?,
+            None => p.trajectory().clone(),
         };
+        let human_roughness = roughness(&human)?;
+        let (human_velocity, human_acceleration) = derivative_disagreement(&human)?;
+        let (roughness_bound, velocity_bound, acceleration_bound) =
+            evolved_bounds(human_roughness, human_velocity, human_acceleration);
         let child_roughness = roughness(&child.trajectory)?;
-        child.feasible = child_roughness <= EVOLVED_ROUGHNESS_BOUND
+        child.feasible = child_roughness <= roughness_bound
             && child_roughness <= ROUGHNESS_GROWTH * human_roughness
             && velocity <= velocity_bound
             && acceleration <= acceleration_bound;
@@ -319,7 +379,7 @@ pub fn offspring(
 /// The errors of [`optimize_motion`] and of the kinematics.
 #[expect(
     clippy::too_many_arguments,
-    reason = "the inputs of optimize_motion, plus the anchor path and its band"
+    reason = "the inputs of optimize_motion, plus the anchor path, its band and the torque scale"
 )]
 pub fn optimize_in_band(
     model: &RobotModel,
@@ -331,9 +391,12 @@ pub fn optimize_in_band(
     options: &OptimizerOptions,
     anchor: &[nalgebra::Vector3<f64>],
     band_mm: f64,
+    torque_scale: f64,
 ) -> Result<LocalOptimum, EvolveError> {
     let mut last = None;
+    let scale = torque_scale.sqrt();
     for weight in ANCHOR_WEIGHTS {
+        let weight = weight * scale;
         let hand = HandAnchor {
             path: anchor,
             weight,
@@ -457,6 +520,9 @@ pub fn evolve_database(
     }
     current = current.with_primitives(primitives)?;
     let total = current.len();
+    // the robot's torque scale, from the input's human reaches (before a restructure, so that
+    // every structure evolved from one database weighs its terms alike)
+    let scale = torque_scale(model, database)?;
     let mut history = vec![history_row(model, &current, 0, 0)?];
     let mut stats = Vec::new();
     progress(&EvolveProgress {
@@ -509,6 +575,7 @@ pub fn evolve_database(
                             i,
                             &options.optimizer,
                             options.max_path_deviation_mm,
+                            scale,
                         )
                         .and_then(|mut child| {
                             child.cost = torque_cost(model, data, &child.trajectory)?;
@@ -655,5 +722,29 @@ fn lower_current_thread_priority() {
     let tid = rustix::thread::gettid();
     if let Err(e) = rustix::process::setpriority_process(Some(tid), 19) {
         tracing::warn!(error = %e, "could not lower the evolution worker's priority");
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn evolved_bounds_are_the_absolute_ones_within_them_and_relative_to_the_ancestor_beyond() {
+        // an ancestor within the evolved bounds: those bounds, bit for bit
+        assert_eq!(
+            evolved_bounds(0.5 * ROUGHNESS_BOUND, 0.0, EVOLVED_DERIVATIVE_AGREEMENT.1),
+            (
+                EVOLVED_ROUGHNESS_BOUND,
+                EVOLVED_DERIVATIVE_AGREEMENT.0,
+                EVOLVED_DERIVATIVE_AGREEMENT.1
+            )
+        );
+        // beyond them: the ancestor's own figure, each on its own
+        let (r, v, a) = evolved_bounds(0.3, 0.5 * DERIVATIVE_AGREEMENT.0, 0.16);
+        assert_eq!((r, v, a), (0.3, EVOLVED_DERIVATIVE_AGREEMENT.0, 0.16));
+        // between the evolved bound and the product's: still the ancestor's
+        let a = 0.95 * DERIVATIVE_AGREEMENT.1;
+        assert_eq!(evolved_bounds(0.0, 0.0, a).2, a);
     }
 }

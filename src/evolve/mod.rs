@@ -19,9 +19,10 @@ pub use correction::{
     correct_in_band,
 };
 pub use evolution::{
-    ANCHOR_WEIGHTS, DEFAULT_MAX_PATH_DEVIATION_MM, DatabaseEvolution, EvolveOptions, EvolveOutcome,
-    EvolveProgress, GenerationStats, MAX_GENERATIONS, evolve_database, evolve_snapshot,
-    human_drift, mean_path_deviation_mm, offspring, optimize_in_band,
+    ANCHOR_WEIGHTS, DEFAULT_MAX_PATH_DEVIATION_MM, DEFAULT_ROBOT_REACH_COST, DatabaseEvolution,
+    EvolveOptions, EvolveOutcome, EvolveProgress, GenerationStats, MAX_GENERATIONS,
+    evolve_database, evolve_snapshot, evolved_bounds, human_drift, mean_path_deviation_mm,
+    offspring, optimize_in_band, torque_scale,
 };
 pub use operator::{
     HandAnchor, LocalOptimum, OPERATOR_COMPONENTS, boundary_lines, enforce_boundary,

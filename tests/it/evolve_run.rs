@@ -360,10 +360,11 @@ fn the_correction_step_saves_more_than_the_pca_line_alone_inside_the_band() {
             &options,
             &ancestor,
             band_mm,
+            1.0,
         )
         .expect("line");
-        let child =
-            offspring(model, &mut data, database, i, &options, Some(band_mm)).expect("offspring");
+        let child = offspring(model, &mut data, database, i, &options, Some(band_mm), 1.0)
+            .expect("offspring");
         let line_cost = if line.feasible { line.cost } else { p.cost() };
         if !child.feasible {
             // the parent survives: it counts at its own cost
@@ -412,4 +413,22 @@ fn the_correction_step_saves_more_than_the_pca_line_alone_inside_the_band() {
         child_saving > 3.0 * line_saving && child_saving > 0.08,
         "the line saves {line_saving:.3}, the operator {child_saving:.3}"
     );
+}
+
+/// The torque scale of the evolution's weights is exactly 1 on the default robot: on the shipped
+/// human database and on the database evolved from it (its human ancestors' costs), so the shipped
+/// snapshots are those of the absolute weights.
+#[test]
+fn the_torque_scale_is_exactly_one_on_every_shipped_database() {
+    use evomotion::evolve::{DEFAULT_ROBOT_REACH_COST, torque_scale};
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("db_snapshots");
+    for name in ["human", "default"] {
+        let s = Snapshot::load(&dir.join(format!("{name}.json"))).expect("shipped snapshot");
+        let scale = torque_scale(s.model(), s.database()).expect("scale");
+        assert_eq!(scale, 1.0, "{name}");
+    }
+    // the constant is the human database's mean cost
+    let human = Snapshot::load(&dir.join("human.json")).expect("human.json");
+    let mean = human.database().total_cost() / human.database().len() as f64;
+    assert_eq!(mean, DEFAULT_ROBOT_REACH_COST);
 }
