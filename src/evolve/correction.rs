@@ -73,7 +73,8 @@ pub const MAX_CORRECTION_FUNCTIONS: usize = 6;
 /// on the default robot: the first whose optimum is inside the band is returned. Times
 /// [`CorrectionSettings::weight_scale`] (relative to the torque: the weight that holds a hand at a
 /// given distance balances the torque's gradient, which grows with the cost; on the Panda the
-/// fixed ladder ended at 200–400 after four to five solves, ×7 it ends at the same weights in two).
+/// fixed ladder ended at 200–400 after four to six solves, × 8 it gave the same database with 3.4×
+/// fewer iterations).
 pub const CORRECTION_WEIGHTS: [f64; 7] = [25.0, 50.0, 100.0, 200.0, 400.0, 1600.0, 6400.0];
 /// The weights `γ` a request's correction tries, in order ([`CorrectionSettings::REQUEST`]:
 /// `½γ∫‖q⃛‖²dt` in place of the evolution's acceleration term), (N·m·s³/rad)². The stage
