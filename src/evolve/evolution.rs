@@ -370,10 +370,10 @@ pub fn offspring(
 
 /// The local minimum-torque problem of [`optimize_motion`] with the fingertip held within
 /// `band_mm` (chord-removed RMS, [`crate::quality::paths`]) of `anchor` (`GRID_SAMPLES` points, m):
-/// the penalty of a [`HandAnchor`] of the first of [`ANCHOR_WEIGHTS`] whose optimum lies inside the
-/// band. The result's `path_deviation_mm` is its distance; it is marked infeasible when no weight
-/// brings it inside. Used by the genetic operator ([`offspring`], the anchor is the human ancestor)
-/// and by `generate` with `optimize: true` (the anchor is the synthesised motion).
+/// the penalty of a [`HandAnchor`] of the first of [`ANCHOR_WEIGHTS`] × `√torque_scale` whose
+/// optimum lies inside the band. The result's `path_deviation_mm` is its distance; it is marked
+/// infeasible when no weight brings it inside. The genetic operator's first step ([`offspring`]:
+/// the anchor is the human ancestor; `optimize: true` uses [`super::correct_in_band`] instead).
 ///
 /// # Errors
 /// The errors of [`optimize_motion`] and of the kinematics.
