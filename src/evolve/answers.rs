@@ -394,6 +394,7 @@ fn polish(
     options: &OptimizerOptions,
     settings: &PolishSettings,
     human_roughness: f64,
+    torque_scale: f64,
 ) -> Result<Option<(Trajectory, f64, f64, usize)>, EvolveError> {
     let options = OptimizerOptions {
         tolerance: POLISH_TOLERANCE,
@@ -413,6 +414,9 @@ fn polish(
                 smoothing: Smoothing::Jerk(factor * settings.jerk_penalty),
                 search: BandSearch::InStep,
                 knot_stride: 2,
+                // the hand and limit weights relative to the robot's torque, as the default
+                // operator's (exactly 1 on the default robot, where the polish was measured)
+                weight_scale: torque_scale.sqrt(),
             },
         )?;
         iterations += correction.iterations;
@@ -453,6 +457,10 @@ impl Coherence {
     ///
     /// # Errors
     /// The errors of the corrections.
+    #[expect(
+        clippy::too_many_arguments,
+        reason = "the correction's inputs, the band, the jerk weight and the robot's torque scale"
+    )]
     pub fn new(
         model: &RobotModel,
         data: &mut RobotData,
@@ -461,6 +469,7 @@ impl Coherence {
         jerk: f64,
         settings: &PolishSettings,
         options: &OptimizerOptions,
+        torque_scale: f64,
     ) -> Result<Self, EvolveError> {
         let free = PolishSettings {
             jerk_penalty: jerk,
@@ -480,6 +489,7 @@ impl Coherence {
                 options,
                 &free,
                 f64::INFINITY,
+                torque_scale,
             )?;
             changes.push(match polished {
                 Some((trajectory, ..)) => trajectory.samples() - p.trajectory().samples(),
@@ -533,6 +543,7 @@ pub fn polished_offspring(
     settings: &PolishSettings,
     answers: Option<&AnswerContext>,
     coherence: Option<&Coherence>,
+    torque_scale: f64,
 ) -> Result<LocalOptimum, EvolveError> {
     let primitives = database.primitives();
     let Some(p) = primitives.get(parent) else {
@@ -550,7 +561,15 @@ pub fn polished_offspring(
     let start = if let Some(coherence) = coherence {
         coherence.start(database, parent)?
     } else if settings.after_line {
-        let line = offspring(model, data, database, parent, options, Some(band_mm))?;
+        let line = offspring(
+            model,
+            data,
+            database,
+            parent,
+            options,
+            Some(band_mm),
+            torque_scale,
+        )?;
         if line.feasible {
             line.trajectory
         } else {
@@ -586,6 +605,7 @@ pub fn polished_offspring(
             options,
             settings,
             human_roughness,
+            torque_scale,
         )?
         else {
             continue;

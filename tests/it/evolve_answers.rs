@@ -203,6 +203,8 @@ fn an_offspring_kept_by_the_answers_rule_passes_it() {
             &settings,
             Some(&context),
             None,
+            // the shipped human database's torque scale: exactly 1
+            1.0,
         )
         .expect("offspring");
         if !child.feasible {
