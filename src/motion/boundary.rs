@@ -138,8 +138,8 @@ struct HermiteTable {
 /// The quintic Hermite functions sampled on the grid, `s_k = k / (K − 1)`: `h₁` (value 1 at
 /// s = 0), `h₂` (slope 1 at s = 0), `h₃` (value 1 at s = 1), `h₄` (slope 1 at s = 1), each with
 /// zero value, slope and curvature at the other conditions. The one table of them: the boundary
-/// solve, the conditioned synthesis, the evolution's boundary correctors and the quintic baseline
-/// all read it.
+/// solve, the evolution's boundary correctors and the quintic baseline read it, and the
+/// conditioned synthesis its `h₂` and `h₄`.
 pub fn quintic_hermite_grid() -> &'static [[f64; GRID_SAMPLES]; 4] {
     static TABLE: OnceLock<[[f64; GRID_SAMPLES]; 4]> = OnceLock::new();
     TABLE.get_or_init(|| {
