@@ -4,7 +4,10 @@
 //! Two groups:
 //! - `encode`: the answer's serialisation alone (`GenerateResponse::to_json`, `to_cbor`), and the
 //!   two codings of each body with the codecs and level tower-http is set to (level 1, the fastest),
-//!   and at the libraries' default levels (zstd 3, gzip 6) for comparison;
+//!   zstd's first fast level (−1), and the libraries' default levels (zstd 3, gzip 6) for
+//!   comparison; and `coded(FORM+CODING)`, the service's own coding of a motion answer
+//!   (`http::negotiate::Coding::encode`, its per-thread coder, zstd −1 for CBOR), a copy of the
+//!   body included;
 //! - `service`: the whole request through the service's router (`evomotion::http::router`, every
 //!   layer, compression included), in process, no sockets: generation, serialisation, coding and
 //!   the body collected, per request headers. The difference to the plain JSON case is the cost of
@@ -28,6 +31,7 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use evomotion::config::Config;
 use evomotion::generate::generate;
 use evomotion::http::AppState;
+use evomotion::http::negotiate::{AnswerFormat, Coding};
 use evomotion::snapshot::Snapshot;
 use tower::ServiceExt as _;
 
@@ -84,9 +88,28 @@ fn bench(c: &mut Criterion) {
                 b.iter(|| gzip(black_box(body), level))
             });
         }
-        for level in [1, 3] {
+        for level in [-1, 1, 3] {
             encode.bench_function(format!("zstd{level}({name})"), |b| {
                 b.iter(|| zstd(black_box(body), level))
+            });
+        }
+    }
+    for (name, body, format) in [
+        ("json", &json, AnswerFormat::Json),
+        ("cbor", &cbor, AnswerFormat::Cbor),
+    ] {
+        for coding in [Coding::Gzip, Coding::Zstd] {
+            let label = if coding == Coding::Gzip {
+                "gzip"
+            } else {
+                "zstd"
+            };
+            encode.bench_function(format!("coded({name}+{label})"), |b| {
+                b.iter(|| {
+                    coding
+                        .encode(black_box(body).clone(), format)
+                        .expect("coded")
+                })
             });
         }
     }
@@ -130,9 +153,10 @@ fn bench(c: &mut Criterion) {
     }
     for (name, body) in [("json", &json), ("cbor", &cbor)] {
         eprintln!(
-            "  (codecs alone on {name}: gzip1 {}, gzip6 {}, zstd1 {}, zstd3 {})",
+            "  (codecs alone on {name}: gzip1 {}, gzip6 {}, zstd-1 {}, zstd1 {}, zstd3 {})",
             gzip(body, 1).len(),
             gzip(body, 6).len(),
+            zstd(body, -1).len(),
             zstd(body, 1).len(),
             zstd(body, 3).len()
         );

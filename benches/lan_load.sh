@@ -15,8 +15,10 @@
 # release binary over a temporary copy of db_snapshots/, runs in the server's namespace; wrk (one
 # thread, 32 connections) runs in the client's namespace for the link and in the server's for
 # loopback. Both share the machine's cores, as in benches/http_load.sh. Each line also gives the
-# bytes of one answer as sent (`curl`'s download size) and the server's CPU time (user + system,
-# from /proc) per answer over the run.
+# bytes of one answer as sent (`curl`'s download size), the server's and wrk's CPU time (user +
+# system, from /proc) per answer over the run, and the machine's soft-interrupt time per answer
+# (the network stack's work that no process is charged for; the whole machine's, so other work
+# on it counts too).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 SECS=${1:-10}
@@ -105,6 +107,9 @@ RESULTS="$WORK/results"
 # the server's CPU time (user + system, clock ticks) from /proc, to divide by the answers of a run
 TICKS=$(getconf CLK_TCK)
 cpu_ticks() { awk '{print $14 + $15}' "/proc/$PID/stat"; }
+# the whole machine's time in soft interrupts (the network stack's receive and transmit work,
+# charged to no process), from /proc/stat
+softirq_ticks() { awk '/^cpu / {print $8}' /proc/stat; }
 for where in lan loopback; do
   for case in "${CASES[@]}"; do
     IFS='|' read -r name accept encoding <<<"$case"
@@ -112,17 +117,31 @@ for where in lan loopback; do
     bytes=$($run curl -fs -o /dev/null -w '%{size_download}' -H 'content-type: application/json' \
       -H "accept: $accept" -H "accept-encoding: $encoding" -d "$BODY" "$url")
     cpu0=$(cpu_ticks)
-    out=$($run wrk -t1 -c32 -d"${SECS}s" --latency -H "Accept: $accept" -H "Accept-Encoding: $encoding" \
-      -s benches/http_load.lua "$url")
+    irq0=$(softirq_ticks)
+    # wrk in the background, for its own CPU time (ip netns exec execs it: $! is wrk)
+    ip netns exec "$([ "$where" = lan ] && echo "$NS_C" || echo "$NS_S")" wrk -t1 -c32 -d"${SECS}s" \
+      --latency -H "Accept: $accept" -H "Accept-Encoding: $encoding" -s benches/http_load.lua \
+      "$url" >"$WORK/wrk.out" &
+    wrk_pid=$!
+    wrk_ticks=0
+    while kill -0 "$wrk_pid" 2>/dev/null; do
+      t=$(awk '{print $14 + $15}' "/proc/$wrk_pid/stat" 2>/dev/null) && wrk_ticks=$t
+      sleep 0.2
+    done
+    wait "$wrk_pid"
+    out=$(cat "$WORK/wrk.out")
     cpu1=$(cpu_ticks)
+    irq1=$(softirq_ticks)
     rps=$(awk '/^Requests\/sec/ {print $2}' <<<"$out")
     count=$(awk '/requests in/ {print $1}' <<<"$out")
     p99=$(awk '/^p50 / {print $8}' <<<"$out")
     fails=$(awk '/^non-200 answers/ {print $3}' <<<"$out")
     mbit=$(python3 -c "print(round($rps * $bytes * 8 / 1e6))")
     cpu_us=$(python3 -c "print(round(($cpu1 - $cpu0) / $TICKS / max($count, 1) * 1e6))")
-    printf '%-9s %-10s %6s bytes  %8s answers/s  p99 %7s ms  %5s Mbit/s  server CPU %4s us/answer  non-200 %s\n' \
-      "$where" "$name" "$bytes" "$rps" "$p99" "$mbit" "$cpu_us" "$fails" | tee -a "$RESULTS"
+    wrk_us=$(python3 -c "print(round($wrk_ticks / $TICKS / max($count, 1) * 1e6))")
+    irq_us=$(python3 -c "print(round(($irq1 - $irq0) / $TICKS / max($count, 1) * 1e6))")
+    printf '%-9s %-10s %6s bytes  %8s answers/s  p99 %7s ms  %5s Mbit/s  server CPU %4s us/answer  wrk %3s us  softirq %3s us  non-200 %s\n' \
+      "$where" "$name" "$bytes" "$rps" "$p99" "$mbit" "$cpu_us" "$wrk_us" "$irq_us" "$fails" | tee -a "$RESULTS"
   done
 done
 echo

@@ -9,6 +9,8 @@
 //! valgrind --tool=callgrind target/release/examples/profile_loop rnea 2000
 //! valgrind --tool=callgrind target/release/examples/profile_loop rnea_many 2000
 //! target/release/examples/profile_loop json 5000
+//! valgrind --tool=callgrind target/release/examples/profile_loop cbor_zstd 1000
+//! valgrind --tool=callgrind target/release/examples/profile_loop cbor_zstd_fresh 1000
 //! callgrind_annotate --inclusive=yes callgrind.out.*
 //! ```
 //!
@@ -19,7 +21,11 @@
 //! effort of one answer, 101 samples of the default robot (a smooth motion inside the limits), by
 //! `robot::rnea` once per sample or one `robot::rnea_many`; divide the instructions by count × 101.
 //! `json`: `GenerateResponse::to_json` of one answer (1 s at 100 Hz), what the service spends on a
-//! `/generate` body besides the computation.
+//! `/generate` body besides the computation. `cbor_zstd`: the same answer's CBOR coded as the
+//! service codes it (`http::negotiate::Coding::encode`: zstd −1 with the thread's coder kept);
+//! `cbor_zstd_fresh`: coded at zstd 1 with a new coder per answer, as a streaming coder made per
+//! response codes it; `cbor_zstd1`: zstd 1 with the coder kept (each divides by count; the
+//! answer's serialisation is not in the loop).
 
 use std::path::Path;
 use std::time::Instant;
@@ -45,10 +51,12 @@ fn main() {
         "optimize" => generate_loop(count, true),
         "pca" => pca_loop(count),
         "json" => json_loop(count),
+        "cbor_zstd" | "cbor_zstd_fresh" | "cbor_zstd1" => coding_loop(count, &what),
         "rnea" => rnea_loop(count, false),
         "rnea_many" => rnea_loop(count, true),
         other => panic!(
-            "unknown loop `{other}`: use `generate`, `optimize`, `pca`, `json`, `rnea` or `rnea_many`"
+            "unknown loop `{other}`: use `generate`, `optimize`, `pca`, `json`, `cbor_zstd`, \
+             `cbor_zstd_fresh`, `cbor_zstd1`, `rnea` or `rnea_many`"
         ),
     };
     eprintln!(
@@ -151,6 +159,40 @@ fn json_loop(count: usize) -> f64 {
         "json: {:.1} µs per answer of {} bytes",
         start.elapsed().as_secs_f64() * 1e6 / count.max(1) as f64,
         bytes / count.max(1)
+    );
+    bytes as f64
+}
+
+fn coding_loop(count: usize, variant: &str) -> f64 {
+    use evomotion::http::negotiate::{AnswerFormat, Coding};
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("db_snapshots/default.json");
+    let snapshot = Snapshot::load(&path).expect("the shipped default snapshot loads");
+    let c = snapshot.database().primitives()[0].condition();
+    let mut request = GenerateRequest::to_target([c[0] + 0.02, c[1] - 0.02, c[2] + 0.01]);
+    request.duration = Some(1.0);
+    let cbor = generate(&snapshot, &request)
+        .expect("a reachable request")
+        .to_cbor()
+        .expect("cbor");
+    let mut kept = zstd::bulk::Compressor::new(1).expect("a zstd coder");
+    let start = Instant::now();
+    let bytes: usize = (0..count)
+        .map(|_| {
+            let body = std::hint::black_box(&cbor);
+            match variant {
+                "cbor_zstd" => Coding::Zstd.encode(body.clone(), AnswerFormat::Cbor),
+                "cbor_zstd1" => kept.compress(body),
+                _ => zstd::encode_all(body.as_slice(), 1),
+            }
+            .expect("coded")
+            .len()
+        })
+        .sum();
+    eprintln!(
+        "{variant}: {:.1} µs per answer, {} bytes of {}",
+        start.elapsed().as_secs_f64() * 1e6 / count.max(1) as f64,
+        bytes / count.max(1),
+        cbor.len()
     );
     bytes as f64
 }

@@ -163,6 +163,8 @@ pub fn router(state: Arc<AppState>) -> Router {
 /// The content codings of answers: zstd and gzip at their fastest levels (1), only when the
 /// request's `Accept-Encoding` asks for one (an answer to a request without it passes through
 /// untouched), never for event streams or bodies under 32 bytes (tower-http's default predicate).
+/// The motion answers come to it already coded by their handler, in the coding this layer
+/// would choose ([`negotiate::Coding`]), and pass through.
 /// Level 1 rather than the libraries' defaults (zstd 3, gzip 6): on the 1 s, 100 Hz answer zstd 1
 /// is smaller than zstd 3 for JSON and within 0.2 % for CBOR, gzip 1 within 3 % of gzip 6, and
 /// either takes a fraction of the time, which on a LAN is the scarcer resource

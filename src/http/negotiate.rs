@@ -1,6 +1,8 @@
 //! Content negotiation (RFC 9110 §12): the form of a motion answer (`Accept`: JSON, the default,
-//! or CBOR) and its content coding (`Accept-Encoding`: zstd, gzip or none, by tower-http's
-//! compression layer, which [`router`](super::router) puts in front of every route).
+//! or CBOR) and its content coding (`Accept-Encoding`: zstd, gzip or none). Motion answers are
+//! coded by their handler ([`Coding`]); every other route by tower-http's compression layer,
+//! which [`router`](super::router) puts in front of every route and which leaves a body that
+//! is already coded as it is.
 //!
 //! A request that accepts none of the forms or codings the service answers in is refused with a
 //! 406 problem before any work is done.
@@ -154,6 +156,150 @@ impl<S: Send + Sync> FromRequestParts<S> for AnswerFormat {
                 json!([JSON, CBOR]),
             )
         })
+    }
+}
+
+/// The content coding of a motion answer, from the request's `Accept-Encoding`.
+///
+/// Motion answers (`POST /generate`, `POST /generate/batch`) are coded by their handler, in one
+/// call on the compute pool right after they are serialised, rather than by the compression
+/// layer: the layer streams its coder over the body with a fresh coder state per answer and
+/// sends the result in chunks, which on the 1 s, 100 Hz CBOR answer cost about 2.5 times the
+/// one-shot coding with a coder kept per thread (benches/README.md, `lan_load.sh`). The choice
+/// is the layer's own rule, so a route coded here and one coded by the layer answer the same
+/// `Accept-Encoding` alike (tested against it): the listed codings (`identity` among them) with
+/// q > 0, a `*` giving its q to those not listed, the highest q winning and zstd before gzip
+/// before `identity` at equal q; none of them acceptable means `identity` (a request that accepts
+/// nothing at all never gets here: [`acceptable_encoding`] refuses it with 406).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum Coding {
+    /// No coding: the body as serialised.
+    Identity,
+    /// gzip (RFC 1952) at level 1.
+    Gzip,
+    /// zstd (RFC 8878) at level 1.
+    Zstd,
+}
+
+impl Coding {
+    /// The coding `headers` ask for.
+    pub fn from_headers(headers: &HeaderMap) -> Self {
+        let mut listed: Vec<(Self, u16)> = Vec::new();
+        let mut wildcard = None;
+        for value in headers.get_all(header::ACCEPT_ENCODING) {
+            let Ok(value) = value.to_str() else { continue };
+            for element in value.split(',') {
+                let mut parts = element.splitn(2, ';');
+                let name = parts.next().unwrap_or("").trim();
+                let q = match parts.next() {
+                    None => 1000,
+                    // an element whose q does not read is left out
+                    Some(param) => match param.trim().strip_prefix(['q', 'Q']) {
+                        Some(rest) => match rest.strip_prefix('=').and_then(parse_q) {
+                            Some(q) => q,
+                            None => continue,
+                        },
+                        None => continue,
+                    },
+                };
+                if name == "*" {
+                    wildcard.get_or_insert(q);
+                } else if name.eq_ignore_ascii_case("zstd") {
+                    listed.push((Self::Zstd, q));
+                } else if name.eq_ignore_ascii_case("gzip") || name.eq_ignore_ascii_case("x-gzip") {
+                    listed.push((Self::Gzip, q));
+                } else if name.eq_ignore_ascii_case("identity") {
+                    listed.push((Self::Identity, q));
+                }
+            }
+        }
+        let candidates: Vec<(Self, u16)> = match wildcard {
+            None => listed,
+            Some(w) => [Self::Identity, Self::Gzip, Self::Zstd]
+                .into_iter()
+                .map(|coding| {
+                    let q = listed.iter().find(|(c, _)| *c == coding).map(|&(_, q)| q);
+                    (coding, q.unwrap_or(w))
+                })
+                .collect(),
+        };
+        candidates
+            .into_iter()
+            .filter(|&(_, q)| q > 0)
+            .max_by_key(|&(coding, q)| (q, coding))
+            .map_or(Self::Identity, |(coding, _)| coding)
+    }
+
+    /// The `Content-Encoding` of a body in this coding (`None` for `identity`).
+    pub fn content_encoding(self) -> Option<HeaderValue> {
+        match self {
+            Self::Identity => None,
+            Self::Gzip => Some(HeaderValue::from_static("gzip")),
+            Self::Zstd => Some(HeaderValue::from_static("zstd")),
+        }
+    }
+
+    /// `body`, an answer in `format`, in this coding. gzip at level 1; zstd at level 1 for JSON
+    /// and at level −1 (zstd's first fast level, whose literals are not entropy-coded) for CBOR.
+    /// On the 1 s, 100 Hz answer: the JSON, 65 294 bytes, is 26 295 at level 1 and 47 904 at
+    /// −1 (its digits are what the entropy coder saves on), so JSON keeps level 1; the CBOR,
+    /// 31 843 bytes of mostly float64 mantissas, is 23 174 at level 1 and 23 880 at −1, coded
+    /// 3.4 times faster (341 against 101 MB/s, `zstd -b1 -e1` / `zstd -b1 --fast=1` on the
+    /// answer) and decoded 5 times faster, so CBOR takes −1 (benches/README.md). Level 1 rather
+    /// than the libraries' defaults (zstd 3, gzip 6): on these answers zstd 1 is smaller than
+    /// zstd 3 for JSON and within 0.2 % for CBOR, gzip 1 within 3 % of gzip 6, for a fraction of
+    /// the time. The zstd coders are kept per thread, so their tables are made once per thread,
+    /// not once per answer.
+    ///
+    /// # Errors
+    /// The coder's (only when it cannot allocate its state).
+    pub fn encode(self, body: Vec<u8>, format: AnswerFormat) -> std::io::Result<Vec<u8>> {
+        use std::io::Write as _;
+        match self {
+            Self::Identity => Ok(body),
+            Self::Gzip => {
+                let out = Vec::with_capacity(body.len() / 2);
+                let mut coder = flate2::write::GzEncoder::new(out, flate2::Compression::fast());
+                coder.write_all(&body)?;
+                coder.finish()
+            }
+            Self::Zstd => {
+                let (coders, level) = match format {
+                    AnswerFormat::Json => (&ZSTD_JSON, ZSTD_JSON_LEVEL),
+                    AnswerFormat::Cbor => (&ZSTD_CBOR, ZSTD_CBOR_LEVEL),
+                };
+                coders.with(|cell| {
+                    let mut slot = cell.borrow_mut();
+                    let coder = match &mut *slot {
+                        Some(coder) => coder,
+                        None => slot.insert(zstd::bulk::Compressor::new(level)?),
+                    };
+                    coder.compress(&body)
+                })
+            }
+        }
+    }
+}
+
+/// The zstd level of JSON answers (see [`Coding::encode`]).
+pub const ZSTD_JSON_LEVEL: i32 = 1;
+/// The zstd level of CBOR answers (see [`Coding::encode`]).
+pub const ZSTD_CBOR_LEVEL: i32 = -1;
+
+thread_local! {
+    /// This thread's zstd coder of JSON answers (see [`Coding::encode`]).
+    static ZSTD_JSON: std::cell::RefCell<Option<zstd::bulk::Compressor<'static>>> =
+        const { std::cell::RefCell::new(None) };
+    /// This thread's zstd coder of CBOR answers.
+    static ZSTD_CBOR: std::cell::RefCell<Option<zstd::bulk::Compressor<'static>>> =
+        const { std::cell::RefCell::new(None) };
+}
+
+impl<S: Send + Sync> FromRequestParts<S> for Coding {
+    type Rejection = std::convert::Infallible;
+
+    async fn from_request_parts(parts: &mut Parts, _state: &S) -> Result<Self, Self::Rejection> {
+        Ok(Self::from_headers(&parts.headers))
     }
 }
 
@@ -331,6 +477,63 @@ mod tests {
         assert_eq!(parse_q("2"), None);
         assert_eq!(parse_q("-0"), None);
         assert_eq!(parse_q("0.x"), None);
+    }
+
+    #[test]
+    fn the_coding_is_the_highest_q_then_zstd_gzip_identity() {
+        let coding = |value: &str| {
+            let mut headers = HeaderMap::new();
+            headers.insert(
+                header::ACCEPT_ENCODING,
+                HeaderValue::from_str(value).unwrap(),
+            );
+            Coding::from_headers(&headers)
+        };
+        use Coding::{Gzip, Identity, Zstd};
+        assert_eq!(Coding::from_headers(&HeaderMap::new()), Identity);
+        assert_eq!(coding("gzip, zstd"), Zstd);
+        assert_eq!(coding("gzip;q=1, zstd;q=0.9"), Gzip);
+        assert_eq!(coding("identity, zstd;q=0.5"), Identity);
+        assert_eq!(coding("identity;q=0.5, zstd;q=0.5"), Zstd);
+        assert_eq!(coding("x-gzip"), Gzip);
+        assert_eq!(coding("zstd;q=0"), Identity);
+        assert_eq!(coding("br"), Identity);
+        assert_eq!(coding("*"), Zstd);
+        assert_eq!(coding("*;q=0.5, gzip"), Gzip);
+        assert_eq!(coding("*;q=0, identity"), Identity);
+        // a q that does not read leaves its element out
+        assert_eq!(coding("zstd;q=2, gzip;q=0.1"), Gzip);
+        assert_eq!(coding("zstd; level=3"), Identity);
+    }
+
+    #[test]
+    fn cbor_and_json_are_zstd_coded_at_their_levels_and_decode_exactly() {
+        let json: Vec<u8> = (0..4000)
+            .flat_map(|i| format!("{:.6},", (i as f64 * 0.01).sin()).into_bytes())
+            .collect();
+        let cbor: Vec<u8> = (0..4000)
+            .flat_map(|i| (i as f64 * 0.01).sin().to_le_bytes())
+            .collect();
+        for (body, format, level) in [
+            (&json, AnswerFormat::Json, ZSTD_JSON_LEVEL),
+            (&cbor, AnswerFormat::Cbor, ZSTD_CBOR_LEVEL),
+        ] {
+            // twice: the second call reuses the thread's coder
+            for _ in 0..2 {
+                let coded = Coding::Zstd.encode(body.clone(), format).unwrap();
+                assert_eq!(zstd::decode_all(coded.as_slice()).unwrap(), *body);
+                assert_eq!(coded, zstd::bulk::compress(body, level).unwrap());
+            }
+            let gz = Coding::Gzip.encode(body.clone(), format).unwrap();
+            let mut out = Vec::new();
+            std::io::Read::read_to_end(&mut flate2::read::GzDecoder::new(gz.as_slice()), &mut out)
+                .unwrap();
+            assert_eq!(out, *body);
+            assert_eq!(
+                Coding::Identity.encode(body.clone(), format).unwrap(),
+                *body
+            );
+        }
     }
 
     #[test]

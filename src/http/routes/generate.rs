@@ -10,7 +10,7 @@ use serde_json::json;
 
 use crate::generate::{GenerateError, GenerateRequest, generate};
 use crate::http::json::Json;
-use crate::http::negotiate::AnswerFormat;
+use crate::http::negotiate::{AnswerFormat, Coding};
 use crate::http::problem::{Problem, types};
 use crate::http::state::AppState;
 
@@ -54,35 +54,53 @@ impl From<GenerateError> for Problem {
 
 /// One motion for one target, from the active snapshot, computed under the compute admission
 /// ([`crate::http::compute`]), as JSON or CBOR ([`AnswerFormat`]: a request whose `Accept` allows
-/// neither is refused with 406 before its body is read).
+/// neither is refused with 406 before its body is read), in the content coding its
+/// `Accept-Encoding` asks for ([`Coding`]).
 pub async fn generate_one(
     State(state): State<Arc<AppState>>,
     format: AnswerFormat,
+    coding: Coding,
     Json(request): Json<GenerateRequest>,
 ) -> Result<Response, Problem> {
     let snapshot = state.store.active().ok_or_else(Problem::not_ready)?;
-    // the answer is serialised on the blocking pool too: most of the CPU goes into the JSON of
-    // the points
+    // the answer is serialised and coded on the blocking pool too: most of the CPU goes into the
+    // JSON of the points, or into the coder
     let body = state
         .compute
         .run(move || {
-            generate(&snapshot, &request).map(|answer| match format {
-                AnswerFormat::Json => answer.to_json().map_err(EncodeError::Json),
-                AnswerFormat::Cbor => answer.to_cbor().map_err(EncodeError::Cbor),
+            generate(&snapshot, &request).map(|answer| {
+                let body = match format {
+                    AnswerFormat::Json => answer.to_json().map_err(EncodeError::Json),
+                    AnswerFormat::Cbor => answer.to_cbor().map_err(EncodeError::Cbor),
+                }?;
+                coding.encode(body, format).map_err(EncodeError::Coding)
             })
         })
         .await??
         .map_err(|e| Problem::internal(&e))?;
-    Ok(answer(body, format))
+    Ok(answer(body, format, coding))
 }
 
-/// An answer's body with its `Content-Type` and `Vary: accept` (the form depends on it; the
-/// compression layer adds `accept-encoding` when it codes the body).
-fn answer(body: Vec<u8>, format: AnswerFormat) -> Response {
+/// An answer's body, already in `coding`, with its `Content-Type`, its `Content-Encoding` and
+/// `Vary: accept, accept-encoding` (the form and the coding depend on them; the compression
+/// layer leaves a body that has a `Content-Encoding` as it is, and adds `accept-encoding` to the
+/// `Vary` of one it passes through uncoded).
+fn answer(body: Vec<u8>, format: AnswerFormat, coding: Coding) -> Response {
     let mut response = body.into_response();
     let headers = response.headers_mut();
     headers.insert(header::CONTENT_TYPE, format.content_type());
-    headers.insert(header::VARY, HeaderValue::from_static("accept"));
+    match coding.content_encoding() {
+        Some(value) => {
+            headers.insert(header::CONTENT_ENCODING, value);
+            headers.insert(
+                header::VARY,
+                HeaderValue::from_static("accept, accept-encoding"),
+            );
+        }
+        None => {
+            headers.insert(header::VARY, HeaderValue::from_static("accept"));
+        }
+    }
     response
 }
 
@@ -93,6 +111,8 @@ enum EncodeError {
     Json(#[from] serde_json::Error),
     #[error("writing the answer as CBOR: {0}")]
     Cbor(#[from] ciborium::ser::Error<std::io::Error>),
+    #[error("coding the answer: {0}")]
+    Coding(std::io::Error),
 }
 
 /// Many requests, answered in order from one snapshot, each `{"ok": answer}` or
@@ -105,6 +125,7 @@ enum EncodeError {
 pub async fn generate_batch(
     State(state): State<Arc<AppState>>,
     format: AnswerFormat,
+    coding: Coding,
     Json(batch): Json<BatchRequest>,
 ) -> Result<Response, Problem> {
     let count = batch.requests.len();
@@ -177,7 +198,15 @@ pub async fn generate_batch(
     if format == AnswerFormat::Json {
         body.extend_from_slice(b"]}");
     }
-    Ok(answer(body, format))
+    let body = match coding {
+        Coding::Identity => body,
+        _ => state
+            .compute
+            .run(move || coding.encode(body, format))
+            .await?
+            .map_err(|e| Problem::internal(&EncodeError::Coding(e)))?,
+    };
+    Ok(answer(body, format, coding))
 }
 
 /// One batch item, computed and serialised: its answer's point count (0 for a refusal) and its

@@ -273,6 +273,88 @@ async fn accept_encoding_codes_answers_in_zstd_or_gzip_and_the_bytes_come_back_e
     assert_eq!(metrics.headers()[CONTENT_ENCODING], "gzip");
 }
 
+/// The motion answers are coded by their handler, every other route by tower-http's compression
+/// layer: for the same `Accept-Encoding` both choose the same coding (the `/metrics` text is coded
+/// by the layer).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn motion_answers_choose_their_coding_as_the_compression_layer_does() {
+    let app = spawn_app().await;
+    let request = json!({ "target": covered_target(&app, 0), "rate_hz": 50.0 });
+    let batch = json!({ "requests": [request, request] });
+    let identity = post_raw(&app, "/generate", &request, &[]).await;
+    let identity_batch = post_raw(&app, "/generate/batch", &batch, &[]).await;
+    assert_eq!(identity.header(CONTENT_ENCODING), "");
+    assert_eq!(identity_batch.status, 200);
+    let cases = [
+        "zstd, gzip",
+        "gzip, zstd",
+        "gzip;q=1, zstd;q=0.999",
+        "gzip;q=0.5, zstd;q=0.5",
+        "GZIP",
+        "x-gzip",
+        "zstd;q=0, gzip;q=0.1",
+        "zstd;q=0",
+        "br, deflate",
+        "*",
+        "*;q=0.5, gzip",
+        "*;q=0, gzip;q=0.2",
+        "identity, zstd;q=0.5",
+        "zstd;q=bad, gzip",
+        "zstd; q=1",
+        "zstd;Q=0.7, gzip;q=0.6",
+        "gzip;q=1.",
+        "identity",
+        "",
+    ];
+    for accept_encoding in cases {
+        let layer = app
+            .client
+            .get(app.url("/metrics"))
+            .header(ACCEPT_ENCODING, accept_encoding)
+            .send()
+            .await
+            .unwrap();
+        let layer_coding = layer
+            .headers()
+            .get(CONTENT_ENCODING)
+            .map_or("", |v| v.to_str().unwrap())
+            .to_owned();
+        for (path, body, plain) in [
+            ("/generate", &request, &identity),
+            ("/generate/batch", &batch, &identity_batch),
+        ] {
+            let answer = post_raw(&app, path, body, &[("accept-encoding", accept_encoding)]).await;
+            assert_eq!(answer.status, 200, "{path} `{accept_encoding}`");
+            assert_eq!(
+                answer.header(CONTENT_ENCODING),
+                layer_coding,
+                "{path} `{accept_encoding}`: the handler and the layer disagree"
+            );
+            let unpacked = match answer.header(CONTENT_ENCODING) {
+                "zstd" => zstd::decode_all(answer.bytes.as_slice()).expect("zstd frame"),
+                "gzip" => {
+                    let mut out = Vec::new();
+                    flate2::read::GzDecoder::new(answer.bytes.as_slice())
+                        .read_to_end(&mut out)
+                        .expect("gzip stream");
+                    out
+                }
+                _ => answer.bytes.clone(),
+            };
+            assert_eq!(unpacked, plain.bytes, "{path} `{accept_encoding}`");
+            if !layer_coding.is_empty() {
+                // coded in one piece: its length is known and sent
+                assert_eq!(
+                    answer.header(reqwest::header::CONTENT_LENGTH),
+                    answer.bytes.len().to_string(),
+                    "{path} `{accept_encoding}`"
+                );
+                assert_eq!(answer.vary(), "accept, accept-encoding", "{path}");
+            }
+        }
+    }
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn nothing_acceptable_is_a_406_problem() {
     let app = spawn_app().await;
