@@ -6,6 +6,7 @@
 #   benches/lan_load.sh [seconds per run, default 10] [rate, default 1gbit]
 #   LAN_BIN=target/release/evomotion benches/lan_load.sh 5     # a binary already built
 #   LAN_BIN=/tmp/evomotion-before LAN_CASES=json benches/lan_load.sh   # one case (an older binary)
+#   LAN_WHERE=loopback benches/lan_load.sh 5                           # loopback only
 #
 # Needs root (it makes two network namespaces), iproute2 (ip, tc with the tbf qdisc) and wrk
 # (installed with apt-get when missing). The namespaces, `evm-srv-PID` and `evm-cli-PID`, hold only
@@ -110,7 +111,7 @@ cpu_ticks() { awk '{print $14 + $15}' "/proc/$PID/stat"; }
 # the whole machine's time in soft interrupts (the network stack's receive and transmit work,
 # charged to no process), from /proc/stat
 softirq_ticks() { awk '/^cpu / {print $8}' /proc/stat; }
-for where in lan loopback; do
+for where in ${LAN_WHERE:-lan loopback}; do
   for case in "${CASES[@]}"; do
     IFS='|' read -r name accept encoding <<<"$case"
     if [ "$where" = lan ]; then run=in_c; url="$LAN/generate"; else run=in_s; url="$LOOP/generate"; fi
