@@ -8,7 +8,8 @@ use std::sync::atomic::AtomicBool;
 use std::time::Instant;
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use evomotion::evolve::{EvolveOptions, OptimizerOptions, evolve_snapshot, offspring};
+use evomotion::correct::OptimizerOptions;
+use evomotion::evolve::{EvolveOptions, evolve_snapshot, offspring};
 use evomotion::snapshot::Snapshot;
 
 fn snapshot_path() -> PathBuf {

@@ -10,6 +10,7 @@
 pub mod cli;
 pub mod config;
 pub mod control;
+pub mod correct;
 pub mod database;
 pub mod demos;
 pub mod evolve;

@@ -11,10 +11,11 @@ use std::sync::atomic::AtomicBool;
 use anyhow::Context;
 use clap::Args;
 
+use crate::correct::OptimizerOptions;
 use crate::database::StructureSpec;
 use crate::evolve::{
-    DEFAULT_MAX_PATH_DEVIATION_MM, EvolveOperator, EvolveOptions, EvolveProgress, OptimizerOptions,
-    POLISH_BAND_MM, PolishSettings, evolve_snapshot,
+    DEFAULT_MAX_PATH_DEVIATION_MM, EvolveOperator, EvolveOptions, EvolveProgress, POLISH_BAND_MM,
+    PolishSettings, evolve_snapshot,
 };
 use crate::snapshot::{GenerationRow, Snapshot};
 

@@ -115,6 +115,8 @@ pub struct Database {
     cell_of_primitive: Vec<usize>,
     /// Each primitive's condition, contiguous for the selection loop.
     conditions: Vec<[f64; 3]>,
+    /// The axis-aligned box `(min, max)` of the conditions, m.
+    condition_box: ([f64; 3], [f64; 3]),
     nv: usize,
 }
 
@@ -208,6 +210,13 @@ impl Database {
         layout: Option<ClusterLayout>,
     ) -> Result<Database, DatabaseError> {
         let conditions: Vec<[f64; 3]> = primitives.iter().map(|p| p.condition()).collect();
+        let mut condition_box = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
+        for c in &conditions {
+            for (a, &x) in c.iter().enumerate() {
+                condition_box.0[a] = condition_box.0[a].min(x);
+                condition_box.1[a] = condition_box.1[a].max(x);
+            }
+        }
         let mut cell_of_primitive = Vec::new();
         if let Some(layout) = &layout {
             cell_of_primitive = vec![0; primitives.len()];
@@ -224,6 +233,7 @@ impl Database {
             layout,
             cell_of_primitive,
             conditions,
+            condition_box,
             nv,
         })
     }
@@ -241,6 +251,13 @@ impl Database {
     /// The clustered layout (box and kept cells), `None` for general.
     pub fn layout(&self) -> Option<&ClusterLayout> {
         self.layout.as_ref()
+    }
+
+    /// The axis-aligned box `(min, max)` of the primitives' conditions (m, base frame), computed
+    /// once when the database is built: the support check of every answer, the report's targets
+    /// and the snapshot summary read it.
+    pub fn condition_box(&self) -> ([f64; 3], [f64; 3]) {
+        self.condition_box
     }
 
     /// Number of joints of every primitive.
@@ -391,6 +408,7 @@ impl Database {
             layout: self.layout.clone(),
             cell_of_primitive: self.cell_of_primitive.clone(),
             conditions: self.conditions.clone(),
+            condition_box: self.condition_box,
             nv: self.nv,
         })
     }

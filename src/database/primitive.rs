@@ -174,6 +174,34 @@ impl Primitive {
         self.human.as_ref()
     }
 
+    /// Samples of the real reach: the generation-0 (human) samples when kept, else its own.
+    pub fn real_samples(&self) -> &DMatrix<f64> {
+        self.human.as_ref().unwrap_or(self.trajectory.samples())
+    }
+
+    /// The subject (person) of the reach: the text before the first `_` of the file name of its
+    /// human source; for an evolved primitive that kept its real reach, the text before the first
+    /// `_` of its id (an evolved primitive keeps its human ancestor's id, `ADL001_forward_R_3`).
+    /// `None` for a primitive with neither. Leave-one-subject-out folds and the evolution's
+    /// answers rule group reaches by it.
+    pub fn subject(&self) -> Option<String> {
+        let before_underscore = |name: &str| -> Option<String> {
+            let (subject, _) = name.split_once('_')?;
+            (!subject.is_empty()).then(|| subject.to_owned())
+        };
+        match &self.origin {
+            Origin::Human { source } if !source.is_empty() => {
+                let name = std::path::Path::new(source)
+                    .file_name()
+                    .and_then(|n| n.to_str())
+                    .unwrap_or(source);
+                Some(name.split('_').next().unwrap_or(name).to_owned())
+            }
+            Origin::Evolved { .. } if self.human.is_some() => before_underscore(&self.id),
+            _ => None,
+        }
+    }
+
     /// Number of joints (columns of the samples).
     pub fn nv(&self) -> usize {
         self.trajectory.nv()

@@ -16,7 +16,7 @@
 //!
 //! With [`PolishSettings::answers_band_mm`] an offspring is also judged by **the answers it takes
 //! part in** ([`AnswerContext`]): for every other primitive `j` whose leave-one-subject-out answer
-//! selects this parent (the request [`crate::quality::held_out_request`] of `j`, from the
+//! selects this parent (the request [`GenerateRequest::replaying`] of `j`, from the
 //! generation's database without `j`'s subject), the answer is synthesised with the offspring in
 //! the parent's place and compared with the answer of the human database (every primitive's human
 //! ancestor) to the same request: the offspring is kept only when the mean chord-removed RMS
@@ -30,16 +30,16 @@
 use nalgebra::Vector3;
 
 use super::EvolveError;
-use super::correction::{BandSearch, CorrectionSettings, Smoothing, correct_in_band};
 use super::evolution::{
     EVOLVED_DERIVATIVE_AGREEMENT, EVOLVED_ROUGHNESS_BOUND, ROUGHNESS_GROWTH, offspring,
 };
 use super::operator::LocalOptimum;
-use super::optimizer::OptimizerOptions;
+use crate::correct::{
+    BandSearch, CorrectionSettings, OptimizerOptions, Smoothing, correct_in_band,
+};
 use crate::database::{Database, Primitive, torque_cost};
 use crate::generate::{GenerateRequest, synthesize};
 use crate::motion::{Trajectory, derivative_disagreement, roughness};
-use crate::quality::{LosoOptions, held_out_request, subject_of};
 use crate::robot::fingertip::{chord_removed_rms, fingertip_path};
 use crate::robot::{RobotData, RobotModel};
 
@@ -209,7 +209,7 @@ pub fn human_database(database: &Database) -> Result<Database, EvolveError> {
 /// The subject of a primitive for the folds, or its id when it names none (then a fold leaves
 /// out that primitive alone).
 fn fold_key(p: &Primitive) -> String {
-    subject_of(p).unwrap_or_else(|_| p.id().to_string())
+    p.subject().unwrap_or_else(|| p.id().to_string())
 }
 
 /// The fold of `database` without `subject`'s primitives, with `replace` (index, primitive) in
@@ -268,7 +268,7 @@ impl AnswerContext {
         let keys: Vec<String> = primitives.iter().map(fold_key).collect();
         let mut held = Vec::with_capacity(primitives.len());
         for (j, p) in primitives.iter().enumerate() {
-            let request = held_out_request(p, LosoOptions::default());
+            let request = GenerateRequest::replaying(p);
             let fold: Vec<usize> = (0..primitives.len())
                 .filter(|&i| keys[i] != keys[j])
                 .collect();

@@ -23,9 +23,8 @@ use super::EvolveError;
 use super::answers::{
     AnswerContext, Coherence, EvolveOperator, human_database, polished_offspring,
 };
-use super::correction::{CORRECTION_FUNCTIONS, CorrectionSettings, correct_in_band};
 use super::operator::{HandAnchor, LocalOptimum, OPERATOR_COMPONENTS, optimize_motion};
-use super::optimizer::OptimizerOptions;
+use crate::correct::{CORRECTION_FUNCTIONS, CorrectionSettings, OptimizerOptions, correct_in_band};
 use crate::database::{Database, Origin, Primitive, StructureSpec, torque_cost};
 use crate::motion::{
     DERIVATIVE_AGREEMENT, ROUGHNESS_BOUND, Trajectory, derivative_disagreement, fit_motion_basis,

@@ -1,29 +1,21 @@
 //! Offline evolution of the database: PCA genetic operator, bounded Gauss–Newton, survivor selection.
 //!
-//! - [`optimizer`]: a bound-constrained Gauss–Newton / Levenberg–Marquardt for small least-squares
-//!   problems (the local minimum-torque problem has one variable per joint);
 //! - [`operator`]: the PCA genetic operator of the paper (eq. 1–4) for one motion;
-//! - [`correction`]: the torque-aware correction of one motion inside a hand band (smooth
-//!   functions per joint, exact ends): the operator's second step, and `optimize: true`;
+//! - the operator's second step, the torque-aware correction of one motion inside a hand band, is
+//!   [`crate::correct`] (a room of its own, which `generate` uses too for `optimize: true`), and
+//!   so is the bounded Gauss–Newton both steps solve with;
 //! - [`answers`]: the polishing operator (the request's correction in a tight band around the
 //!   human ancestor), optionally judged by the answers each offspring takes part in;
 //! - [`evolution`]: generations, survivor selection, history; parallel, deterministic, cancellable;
 //!   [`evolve_snapshot`] is the entry point of the CLI and the service's job runner.
 
 pub mod answers;
-pub mod correction;
 pub mod evolution;
 pub mod operator;
-pub mod optimizer;
 
 pub use answers::{
     AnswerContext, AnswerMeasure, EvolveOperator, POLISH_BAND_MM, POLISH_FUNCTIONS,
     POLISH_JERK_PENALTY, PolishSettings, human_database, measure_answer, polished_offspring,
-};
-pub use correction::{
-    CORRECTION_FUNCTIONS, Correction, CorrectionSettings, MAX_CORRECTION_FUNCTIONS,
-    REQUEST_CORRECTION_FUNCTIONS, REQUEST_JERK_PENALTIES, REQUEST_JERK_PENALTY, Smoothing,
-    correct_in_band,
 };
 pub use evolution::{
     ANCHOR_WEIGHTS, DEFAULT_MAX_PATH_DEVIATION_MM, DEFAULT_ROBOT_REACH_COST, DatabaseEvolution,
@@ -32,12 +24,7 @@ pub use evolution::{
     offspring, optimize_in_band, torque_scale,
 };
 pub use operator::{
-    HandAnchor, LocalOptimum, OPERATOR_COMPONENTS, boundary_lines, enforce_boundary,
-    optimize_motion, within_limits,
-};
-pub use optimizer::{
-    LeastSquares, OptimizerOptions, OptimizerReport, OptimizerWorkspace, StopReason,
-    minimize_bounded,
+    HandAnchor, LocalOptimum, OPERATOR_COMPONENTS, boundary_lines, optimize_motion,
 };
 
 /// What can go wrong in the evolution.
@@ -52,24 +39,6 @@ pub enum EvolveError {
         expected: usize,
         /// The length given.
         got: usize,
-    },
-    /// A lower bound exceeds its upper bound (or one of them is NaN).
-    #[error(
-        "bounds of variable {index} are inverted or not numbers: lower {lower} > upper {upper}"
-    )]
-    InvertedBounds {
-        /// Variable index.
-        index: usize,
-        /// Its lower bound.
-        lower: f64,
-        /// Its upper bound.
-        upper: f64,
-    },
-    /// The cost at the start point is not finite.
-    #[error("the cost at the start point is not finite ({cost})")]
-    NonFiniteCost {
-        /// The cost found.
-        cost: f64,
     },
     /// A motion duration is not a positive finite number of seconds.
     #[error("duration must be a positive finite number of seconds, got {duration}")]
@@ -117,6 +86,9 @@ pub enum EvolveError {
     /// The database refused a generation or a structure.
     #[error(transparent)]
     Database(#[from] crate::database::DatabaseError),
+    /// A correction or a solve refused its input ([`crate::correct`]).
+    #[error(transparent)]
+    Correct(#[from] crate::correct::CorrectError),
     /// The evolved snapshot could not be built.
     #[error(transparent)]
     Snapshot(#[from] crate::snapshot::SnapshotError),

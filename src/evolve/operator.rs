@@ -19,24 +19,21 @@
 //!
 //! Cost of one evaluation: `N+1` knots × `nv` directional RNEA passes (707 for the default arm).
 
-use std::sync::OnceLock;
-
-use nalgebra::{DMatrix, Matrix4, Vector3};
+use nalgebra::{DMatrix, Vector3};
 
 use super::EvolveError;
-use super::optimizer::{
+use crate::correct::{ACCELERATION_PENALTY, CorrectError, has_velocity_limit, within_limits};
+use crate::correct::{
     LeastSquares, OptimizerOptions, OptimizerWorkspace, StopReason, minimize_bounded,
 };
 use crate::motion::{
-    Boundary, GRID_SAMPLES, Interpolant, LineSolution, MotionBasis, Trajectory, solve_boundary_line,
+    Boundary, GRID_SAMPLES, Interpolant, LineSolution, MotionBasis, Trajectory, enforce_boundary,
+    solve_boundary_line, sqrt_trapezoid_weights,
 };
 use crate::robot::{
     LIMIT_TOLERANCE, RobotData, RobotModel, forward_kinematics, frame_jacobian, frame_position,
     rnea_derivative,
 };
-
-/// `β` of the anchored problem ([`HandAnchor`]), (N·m·s²/rad)²: `√β` = 0.1 kg·m².
-pub const ACCELERATION_PENALTY: f64 = 0.1;
 
 /// Principal components per joint in the offline operator (paper eq. 1: m = 4).
 pub const OPERATOR_COMPONENTS: usize = 4;
@@ -206,85 +203,6 @@ pub fn boundary_lines(
     Ok(lines)
 }
 
-/// One step of iterative refinement of the four boundary equations: subtracts from `path` the
-/// combination of quintic Hermite terms that removes its boundary-functional residual against
-/// `target` (`[q(0), q(1), q′(0), q′(1)]`), exactly on the spline.
-///
-/// Why: with rest-to-rest motions every principal component has slope functionals some 10⁴ times
-/// smaller than its value functionals, so the boundary system is ill-conditioned and the free
-/// direction `b` of the boundary line comes back with residuals up to 10⁻⁵ (after its unit
-/// scaling), which `z` then multiplies. The correction is of the size of that residual.
-pub fn enforce_boundary(path: &mut [f64], target: [f64; 4]) {
-    let correctors = boundary_correctors();
-    let l = Interpolant::grid().boundary_functionals(path);
-    for i in 0..4 {
-        let r = l[i] - target[i];
-        if r != 0.0 {
-            for (p, h) in path.iter_mut().zip(&correctors[i]) {
-                *p -= r * h;
-            }
-        }
-    }
-}
-
-/// `ĥ_i`, combinations of the quintic Hermite functions (value 1 at s = 0, slope 1 at s = 0, value
-/// 1 at s = 1, slope 1 at s = 1) whose spline boundary functionals are exactly the unit vectors.
-fn boundary_correctors() -> &'static [[f64; GRID_SAMPLES]; 4] {
-    static TABLE: OnceLock<[[f64; GRID_SAMPLES]; 4]> = OnceLock::new();
-    TABLE.get_or_init(|| {
-        let grid = Interpolant::grid();
-        let hermite = crate::motion::quintic_hermite_grid();
-        // F[:, c] = L(h_c); ĥ = H F⁻¹ gives L(ĥ_i) = e_i
-        let f = Matrix4::from_fn(|r, c| grid.boundary_functionals(&hermite[c])[r]);
-        let inv = f
-            .try_inverse()
-            .expect("the Hermite functionals are close to the identity, hence invertible");
-        let mut out = [[0.0; GRID_SAMPLES]; 4];
-        for (i, o) in out.iter_mut().enumerate() {
-            for (k, v) in o.iter_mut().enumerate() {
-                *v = (0..4).map(|c| hermite[c][k] * inv[(c, i)]).sum();
-            }
-        }
-        out
-    })
-}
-
-/// True if every sample is within the joint limits and every knot velocity within the velocity
-/// limits, both to [`LIMIT_TOLERANCE`] (rad, rad/s).
-#[must_use]
-pub fn within_limits(model: &RobotModel, trajectory: &Trajectory) -> bool {
-    let d1 = Interpolant::grid().d1();
-    let (lo, hi, vmax) = (
-        model.lower_limits(),
-        model.upper_limits(),
-        model.velocity_limits(),
-    );
-    for j in 0..trajectory.nv() {
-        let path = trajectory.joint_path(j);
-        if path
-            .iter()
-            .any(|&q| q < lo[j] - LIMIT_TOLERANCE || q > hi[j] + LIMIT_TOLERANCE)
-        {
-            return false;
-        }
-        if has_velocity_limit(vmax[j]) {
-            for k in 0..GRID_SAMPLES {
-                let v: f64 = (0..GRID_SAMPLES).map(|l| d1[(k, l)] * path[l]).sum::<f64>()
-                    / trajectory.duration();
-                if v.abs() > vmax[j] + LIMIT_TOLERANCE {
-                    return false;
-                }
-            }
-        }
-    }
-    true
-}
-
-/// A velocity limit is enforced only if positive and finite (URDF `velocity="0"` means unspecified).
-fn has_velocity_limit(v: f64) -> bool {
-    v.is_finite() && v > 0.0
-}
-
 fn check_len(name: &'static str, expected: usize, got: usize) -> Result<(), EvolveError> {
     if expected == got {
         Ok(())
@@ -425,15 +343,6 @@ fn intersect(
     interval.0 <= interval.1
 }
 
-/// `√w_k` of the trapezoid rule on the knot grid over `duration` seconds.
-pub(crate) fn sqrt_trapezoid_weights(duration: f64) -> [f64; GRID_SAMPLES] {
-    let h = duration / (GRID_SAMPLES - 1) as f64;
-    let mut sqrt_weights = [h.sqrt(); GRID_SAMPLES];
-    sqrt_weights[0] = (0.5 * h).sqrt();
-    sqrt_weights[GRID_SAMPLES - 1] = (0.5 * h).sqrt();
-    sqrt_weights
-}
-
 /// `J(z) = ½∫‖τ‖²dt` of the line model as least squares (see the module docs).
 pub(crate) struct TorqueProblem<'a> {
     model: &'a RobotModel,
@@ -523,7 +432,7 @@ impl LeastSquares for TorqueProblem<'_> {
         z: &[f64],
         residuals: &mut [f64],
         jacobian: &mut DMatrix<f64>,
-    ) -> Result<(), EvolveError> {
+    ) -> Result<(), CorrectError> {
         let nv = self.model.nv();
         for k in 0..GRID_SAMPLES {
             self.state(k, z);
@@ -580,37 +489,9 @@ impl LeastSquares for TorqueProblem<'_> {
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
+    use crate::correct::tests::synthetic_trajectory;
     use crate::database::torque_cost;
     use crate::motion::fit_motion_basis;
-
-    /// A smooth rest-to-rest reach for `model`, varied by `p`: minimum-jerk between two postures
-    /// inside the limits plus two bumps that vanish with their slope at both ends.
-    pub(crate) fn synthetic_trajectory(model: &RobotModel, p: usize) -> Trajectory {
-        let nv = model.nv();
-        let (lo, hi) = (model.lower_limits(), model.upper_limits());
-        let pf = p as f64;
-        let samples = DMatrix::from_fn(GRID_SAMPLES, nv, |k, j| {
-            let (mid, range) = if lo[j].is_finite() && hi[j].is_finite() {
-                (0.5 * (lo[j] + hi[j]), hi[j] - lo[j])
-            } else {
-                (0.0, 2.0)
-            };
-            let jf = j as f64;
-            let s = k as f64 / (GRID_SAMPLES - 1) as f64;
-            let start = mid + 0.1 * range * (1.3 * pf + jf).sin();
-            let end = mid + 0.12 * range * (0.7 * pf + 2.0 * jf).cos();
-            let min_jerk = s * s * s * (10.0 - 15.0 * s + 6.0 * s * s);
-            let bump = (std::f64::consts::PI * s).sin().powi(2);
-            start
-                + (end - start) * min_jerk
-                + 0.03
-                    * range
-                    * bump
-                    * ((0.9 * pf + jf).sin()
-                        + (1.7 * pf + 0.5 * jf).cos() * (2.0 * std::f64::consts::PI * s).sin())
-        });
-        Trajectory::new(1.0 + 0.1 * (p % 3) as f64, samples).expect("valid synthetic trajectory")
-    }
 
     fn setup(model: &RobotModel) -> (LineModel, f64) {
         let trajectories: Vec<Trajectory> =

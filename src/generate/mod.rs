@@ -61,7 +61,7 @@
 //!    database's conditions grown by [`SUPPORT_MARGIN`] (5 cm) on every side, **or** farther than
 //!    [`SUPPORT_RADIUS`] (10 cm) from the nearest condition (a hole inside the box). Either way the
 //!    motion is still generated; the flag and the nearest distance tell the caller how much to trust it.
-//! 10. **`optimize: true`**: the torque-aware correction ([`crate::evolve::correct_in_band`]) starts
+//! 10. **`optimize: true`**: the torque-aware correction ([`crate::correct::correct_in_band`]) starts
 //!     at the synthesised motion and adds smooth corrections per joint that keep its boundary
 //!     conditions, its fingertip held within `max_path_deviation_mm` (default
 //!     [`DEFAULT_OPTIMIZE_BAND_MM`], chord-removed RMS) of the synthesised motion's; its result is

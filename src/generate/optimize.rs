@@ -1,5 +1,5 @@
 //! Stage 5 (only with `optimize: true`): the torque-aware correction of the synthesised motion
-//! ([`crate::evolve::correct_in_band`]: smooth corrections per joint that keep the boundary
+//! ([`crate::correct::correct_in_band`]: smooth corrections per joint that keep the boundary
 //! conditions, its fingertip held within a band of the synthesised motion's), whose result replaces
 //! the synthesis only when it is feasible, inside the band, no costlier, no rougher than
 //! [`motion::ROUGHNESS_BOUND`] and its derivatives within [`motion::DERIVATIVE_AGREEMENT`] of
@@ -13,7 +13,7 @@
 
 use super::GenerateError;
 use super::solve::Synthesis;
-use crate::evolve::{Correction, CorrectionSettings, REQUEST_JERK_PENALTIES, Smoothing};
+use crate::correct::{Correction, CorrectionSettings, REQUEST_JERK_PENALTIES, Smoothing};
 use crate::motion::{self, Resampled};
 use crate::robot::{RobotData, RobotModel};
 
@@ -47,13 +47,13 @@ pub fn optimize(
             smoothing: Smoothing::Jerk(gamma),
             ..CorrectionSettings::REQUEST
         };
-        let optimum = crate::evolve::correct_in_band(
+        let optimum = crate::correct::correct_in_band(
             model,
             data,
             &synthesis.trajectory,
             &anchor,
             band_mm,
-            &crate::evolve::OptimizerOptions {
+            &crate::correct::OptimizerOptions {
                 tolerance: REQUEST_TOLERANCE,
                 ..Default::default()
             },

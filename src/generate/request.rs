@@ -3,6 +3,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::GenerateError;
+use crate::database::Primitive;
 use crate::robot::RobotModel;
 
 /// The stated bounds of a request (also what the OpenAPI document and the error messages say).
@@ -130,6 +131,27 @@ impl GenerateRequest {
             optimize: false,
             max_path_deviation_mm: None,
             synthesis: SynthesisMode::default(),
+        }
+    }
+
+    /// The request that asks for a recorded reach again: its target (condition) and duration, the
+    /// real reach's start posture and velocities and its end velocities
+    /// ([`Primitive::real_samples`]); everything else takes its default. What the evaluations ask
+    /// of a held-out reach (`quality::held_out_request`, with their `optimize` and band) and what
+    /// the evolution's answers rule asks of each primitive.
+    #[must_use]
+    pub fn replaying(reach: &Primitive) -> Self {
+        let real = reach.real_samples();
+        let duration = reach.trajectory().duration();
+        let (v0, vf) = crate::motion::end_velocities(real, duration);
+        GenerateRequest {
+            duration: Some(duration),
+            start: Some(StartState {
+                positions: real.row(0).iter().copied().collect(),
+                velocities: Some(v0),
+            }),
+            end_velocities: Some(vf),
+            ..Self::to_target(reach.condition())
         }
     }
 }

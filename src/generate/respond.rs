@@ -246,7 +246,7 @@ pub struct Provenance {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub path_deviation_mm: Option<f64>,
     /// When the optimiser's motion is returned: the jerk weight `γ` of its correction,
-    /// (N·m·s³/rad)², the first of [`crate::evolve::REQUEST_JERK_PENALTIES`] whose motion is as
+    /// (N·m·s³/rad)², the first of [`crate::correct::REQUEST_JERK_PENALTIES`] whose motion is as
     /// smooth as the primitives.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub optimization_jerk_penalty: Option<f64>,
@@ -425,15 +425,12 @@ pub fn respond(
 
 /// The support flag of a target against all of the database's conditions.
 pub fn support(database: &Database, target: &[f64; 3]) -> Support {
-    let mut lo = [f64::INFINITY; 3];
-    let mut hi = [f64::NEG_INFINITY; 3];
+    let (lo, hi) = database.condition_box();
     let mut nearest = f64::INFINITY;
     for p in database.primitives() {
         let c = &p.condition();
         let mut d2 = 0.0;
         for a in 0..3 {
-            lo[a] = lo[a].min(c[a]);
-            hi[a] = hi[a].max(c[a]);
             d2 += (c[a] - target[a]).powi(2);
         }
         nearest = nearest.min(d2.sqrt());

@@ -157,6 +157,49 @@ pub fn quintic_hermite_grid() -> &'static [[f64; GRID_SAMPLES]; 4] {
     })
 }
 
+/// One step of iterative refinement of the four boundary equations: subtracts from `path` the
+/// combination of quintic Hermite terms that removes its boundary-functional residual against
+/// `target` (`[q(0), q(1), q′(0), q′(1)]`), exactly on the spline.
+///
+/// Why: with rest-to-rest motions every principal component has slope functionals some 10⁴ times
+/// smaller than its value functionals, so the boundary system is ill-conditioned and the free
+/// direction `b` of the boundary line comes back with residuals up to 10⁻⁵ (after its unit
+/// scaling), which `z` then multiplies. The correction is of the size of that residual.
+pub fn enforce_boundary(path: &mut [f64], target: [f64; 4]) {
+    let correctors = boundary_correctors();
+    let l = Interpolant::grid().boundary_functionals(path);
+    for i in 0..4 {
+        let r = l[i] - target[i];
+        if r != 0.0 {
+            for (p, h) in path.iter_mut().zip(&correctors[i]) {
+                *p -= r * h;
+            }
+        }
+    }
+}
+
+/// `ĥ_i`, combinations of the quintic Hermite functions (value 1 at s = 0, slope 1 at s = 0, value
+/// 1 at s = 1, slope 1 at s = 1) whose spline boundary functionals are exactly the unit vectors.
+fn boundary_correctors() -> &'static [[f64; GRID_SAMPLES]; 4] {
+    static TABLE: OnceLock<[[f64; GRID_SAMPLES]; 4]> = OnceLock::new();
+    TABLE.get_or_init(|| {
+        let grid = Interpolant::grid();
+        let hermite = quintic_hermite_grid();
+        // F[:, c] = L(h_c); ĥ = H F⁻¹ gives L(ĥ_i) = e_i
+        let f = Matrix4::from_fn(|r, c| grid.boundary_functionals(&hermite[c])[r]);
+        let inv = f
+            .try_inverse()
+            .expect("the Hermite functionals are close to the identity, hence invertible");
+        let mut out = [[0.0; GRID_SAMPLES]; 4];
+        for (i, o) in out.iter_mut().enumerate() {
+            for (k, v) in o.iter_mut().enumerate() {
+                *v = (0..4).map(|c| hermite[c][k] * inv[(c, i)]).sum();
+            }
+        }
+        out
+    })
+}
+
 fn hermite_table() -> &'static HermiteTable {
     static TABLE: OnceLock<HermiteTable> = OnceLock::new();
     TABLE.get_or_init(|| {

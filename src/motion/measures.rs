@@ -8,8 +8,39 @@
 use nalgebra::DMatrix;
 
 use super::error::MotionError;
-use super::trajectory::{Resampled, Trajectory};
+use super::trajectory::{Interpolant, Resampled, Trajectory};
 use super::{GRID_INTERVALS, GRID_SAMPLES};
+
+/// Boundary velocities (rad/s) at both ends of grid samples (`GRID_SAMPLES × nv`) of a motion of
+/// `duration` seconds, by the shared interpolant.
+#[must_use]
+pub fn end_velocities(samples: &DMatrix<f64>, duration: f64) -> (Vec<f64>, Vec<f64>) {
+    let d1 = Interpolant::grid().d1();
+    let last = GRID_SAMPLES - 1;
+    let nv = samples.ncols();
+    let mut v0 = vec![0.0; nv];
+    let mut vf = vec![0.0; nv];
+    for j in 0..nv {
+        for k in 0..GRID_SAMPLES {
+            v0[j] += d1[(0, k)] * samples[(k, j)];
+            vf[j] += d1[(last, k)] * samples[(k, j)];
+        }
+        v0[j] /= duration;
+        vf[j] /= duration;
+    }
+    (v0, vf)
+}
+
+/// `√w_k` of the trapezoid rule on the knot grid over `duration` seconds: the weights of a torque
+/// cost written as least squares (the residuals `√w_k τ(t_k)`).
+#[must_use]
+pub fn sqrt_trapezoid_weights(duration: f64) -> [f64; GRID_SAMPLES] {
+    let h = duration / (GRID_SAMPLES - 1) as f64;
+    let mut sqrt_weights = [h.sqrt(); GRID_SAMPLES];
+    sqrt_weights[0] = (0.5 * h).sqrt();
+    sqrt_weights[GRID_SAMPLES - 1] = (0.5 * h).sqrt();
+    sqrt_weights
+}
 
 /// Torque cost `J = ½∫‖τ‖² dt` (N²·m²·s) by the trapezoid rule over samples: `efforts` holds `nv`
 /// joint torques (N·m) per sample, sample-major (sample `k`, joint `j` at `k · nv + j`), at `times`

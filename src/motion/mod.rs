@@ -32,8 +32,8 @@ pub use basis::{
     fit_motion_basis, squared_distance,
 };
 pub use boundary::{
-    INDEPENDENCE_TOLERANCE, JointBoundary, LineSolution, Prepared, quintic_hermite_grid,
-    solve_boundary, solve_boundary_line, solve_boundary_prepared,
+    INDEPENDENCE_TOLERANCE, JointBoundary, LineSolution, Prepared, enforce_boundary,
+    quintic_hermite_grid, solve_boundary, solve_boundary_line, solve_boundary_prepared,
 };
 pub use conditioning::{
     DEFAULT_BREADTH, JointPrior, MotionPrior, Prior, condition_joint, fit_motion_prior,
@@ -42,8 +42,9 @@ pub use conditioning::{
 pub use error::MotionError;
 pub use measures::{
     DERIVATIVE_AGREEMENT, DERIVATIVE_CHECK_RATES_HZ, ROUGHNESS_BOUND, ROUGHNESS_RATE_HZ,
-    acceleration_roughness, central_difference_error, derivative_disagreement, grid_times,
-    resampled_disagreement, rms_joint_distance, roughness, torque_cost,
+    acceleration_roughness, central_difference_error, derivative_disagreement, end_velocities,
+    grid_times, resampled_disagreement, rms_joint_distance, roughness, sqrt_trapezoid_weights,
+    torque_cost,
 };
 pub use trajectory::{Boundary, Interpolant, MAX_RESAMPLED_SAMPLES, Resampled, Trajectory};
 

@@ -1,22 +1,11 @@
-//! The baseline every method is compared with, and the real reach's boundary state: the quintic
-//! (minimum-jerk) joint motion between two postures, a primitive's real samples and their end
-//! velocities.
+//! The baseline every method is compared with: the quintic (minimum-jerk) joint motion between two
+//! postures.
 
 use nalgebra::DMatrix;
 
-use crate::database::Primitive;
 use crate::motion::{
-    GRID_SAMPLES, Interpolant, JointBoundary, MotionError, fit_joint_basis, quintic_hermite_grid,
-    solve_boundary,
+    GRID_SAMPLES, JointBoundary, MotionError, fit_joint_basis, quintic_hermite_grid, solve_boundary,
 };
-
-/// Samples of the real reach of a primitive: its generation-0 samples when kept, else its own.
-pub(super) fn real_samples(primitive: &Primitive) -> &DMatrix<f64> {
-    primitive
-        .human()
-        .as_ref()
-        .unwrap_or(&primitive.trajectory().samples())
-}
 
 /// Quintic interpolation with the given boundary positions and normalised-time slopes, zero curvature
 /// at both ends, sampled on the grid: the minimum-jerk joint motion between two postures.
@@ -52,22 +41,4 @@ pub fn min_jerk_samples(
         solve_boundary(&basis, 0, &bc, column.as_mut_slice())?;
     }
     Ok(samples)
-}
-
-/// Boundary velocities (rad/s) at both ends of a grid path of duration T, by the shared interpolant.
-pub(super) fn end_velocities(samples: &DMatrix<f64>, duration: f64) -> (Vec<f64>, Vec<f64>) {
-    let d1 = Interpolant::grid().d1();
-    let last = GRID_SAMPLES - 1;
-    let nv = samples.ncols();
-    let mut v0 = vec![0.0; nv];
-    let mut vf = vec![0.0; nv];
-    for j in 0..nv {
-        for k in 0..GRID_SAMPLES {
-            v0[j] += d1[(0, k)] * samples[(k, j)];
-            vf[j] += d1[(last, k)] * samples[(k, j)];
-        }
-        v0[j] /= duration;
-        vf[j] /= duration;
-    }
-    (v0, vf)
 }

@@ -5,12 +5,13 @@ use std::collections::BTreeMap;
 
 use nalgebra::DMatrix;
 
-use super::baseline::{end_velocities, min_jerk_samples, real_samples};
+use super::baseline::min_jerk_samples;
 use super::paths::{chord_removed_rms, fingertip_path, fingertip_path_distance, roughness};
 use super::peers::{CaseInput, TrainingPrimitive};
 use super::{CaseRecord, LosoCase, LosoFailure, LosoOptions, QualityError, subject_of, task_of};
 use crate::database::{Database, Primitive, torque_cost};
-use crate::generate::{GenerateError, GenerateRequest, StartState, synthesize};
+use crate::generate::{GenerateError, GenerateRequest, synthesize};
+use crate::motion::end_velocities;
 use crate::motion::{GRID_SAMPLES, Trajectory, rms_joint_distance};
 use crate::robot::{RobotData, RobotModel, tip_position};
 
@@ -90,7 +91,7 @@ pub(super) fn evaluate_into(
                     qf,
                     training,
                 },
-                real: real_samples(held).clone(),
+                real: held.real_samples().clone(),
             });
             out.cases.push(case);
         }
@@ -106,25 +107,13 @@ pub(super) fn evaluate_into(
 /// The request an evaluation asks for a held-out reach: its target and duration, the real reach's
 /// start state and end velocities, and `options`' `optimize` and band (the same request for
 /// [`leave_one_subject_out`](super::leave_one_subject_out) and
-/// [`held_out_people`](super::held_out_people); the evolution's answers rule asks it too,
-/// [`crate::evolve::answers`]).
+/// [`held_out_people`](super::held_out_people): [`GenerateRequest::replaying`] with `options`).
 #[must_use]
 pub fn held_out_request(held: &Primitive, options: LosoOptions) -> GenerateRequest {
-    let real = real_samples(held);
-    let duration = held.trajectory().duration();
-    let (v0, vf) = end_velocities(real, duration);
     GenerateRequest {
-        target: held.condition(),
-        duration: Some(duration),
-        rate_hz: None,
-        start: Some(StartState {
-            positions: real.row(0).iter().copied().collect(),
-            velocities: Some(v0),
-        }),
-        end_velocities: Some(vf),
         optimize: options.optimize,
         max_path_deviation_mm: options.max_path_deviation_mm,
-        synthesis: Default::default(),
+        ..GenerateRequest::replaying(held)
     }
 }
 
@@ -140,7 +129,7 @@ fn evaluate_case(
     subject: &str,
     options: LosoOptions,
 ) -> Result<Result<CaseAndEnds, GenerateError>, QualityError> {
-    let real = real_samples(held);
+    let real = held.real_samples();
     let duration = held.trajectory().duration();
     let real_trajectory = Trajectory::new(duration, real.clone())?;
     let (v0, vf) = end_velocities(real, duration);
@@ -176,7 +165,7 @@ fn evaluate_case(
     let chord_min_jerk = chord(data, min_jerk.samples())?;
     let other = other_person(fold, held, subject);
     let chord_other_person = match other {
-        Some(p) => Some(chord(data, real_samples(p))?),
+        Some(p) => Some(chord(data, p.real_samples())?),
         None => None,
     };
     let case = LosoCase {

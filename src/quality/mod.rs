@@ -49,7 +49,7 @@ use thiserror::Error;
 
 use peers::{CaseInput, PeerError, TrainingPrimitive};
 
-use crate::database::{Database, DatabaseError, Origin, Primitive, StructureSpec};
+use crate::database::{Database, DatabaseError, Primitive, StructureSpec};
 use crate::motion::MotionError;
 use crate::robot::RobotError;
 
@@ -286,32 +286,15 @@ struct CaseRecord {
     real: DMatrix<f64>,
 }
 
-/// The subject of a primitive: the text before the first `_` of its human source.
-///
-/// An evolved primitive keeps its human ancestor's id (`ADL001_forward_R_3`) and its real reach
-/// (`human` samples), so its subject is the text before the first `_` of its id. That lets
-/// leave-one-subject-out judge evolved databases against the same real reaches as the human one.
+/// The subject of a primitive ([`Primitive::subject`]): the text before the first `_` of its human
+/// source, or of an evolved primitive's id when it kept its real reach (so leave-one-subject-out
+/// judges evolved databases against the same real reaches as the human one).
 ///
 /// # Errors
 /// [`QualityError::NoSubject`] for a primitive with neither a human source nor a kept real reach
 /// under a `subject_…` id.
 pub fn subject_of(primitive: &Primitive) -> Result<String, QualityError> {
-    let before_underscore = |name: &str| -> Option<String> {
-        let (subject, _) = name.split_once('_')?;
-        (!subject.is_empty()).then(|| subject.to_owned())
-    };
-    let found = match &primitive.origin() {
-        Origin::Human { source } if !source.is_empty() => {
-            let name = std::path::Path::new(source)
-                .file_name()
-                .and_then(|n| n.to_str())
-                .unwrap_or(source);
-            Some(name.split('_').next().unwrap_or(name).to_owned())
-        }
-        Origin::Evolved { .. } if primitive.human().is_some() => before_underscore(primitive.id()),
-        _ => None,
-    };
-    found.ok_or_else(|| QualityError::NoSubject {
+    primitive.subject().ok_or_else(|| QualityError::NoSubject {
         primitive: primitive.id().to_string(),
     })
 }

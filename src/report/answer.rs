@@ -5,7 +5,7 @@
 
 use serde::Serialize;
 
-use super::{ReportError, condition_box};
+use super::ReportError;
 use crate::generate::{GenerateRequest, GenerateResponse, generate};
 use crate::motion::acceleration_roughness;
 use crate::snapshot::Snapshot;
@@ -34,7 +34,7 @@ pub struct AnswerSummary {
 
 /// The centre of the box of `snapshot`'s conditions, m.
 pub fn centre_target(snapshot: &Snapshot) -> [f64; 3] {
-    let (lo, hi) = condition_box(snapshot);
+    let (lo, hi) = snapshot.database().condition_box();
     [
         0.5 * (lo[0] + hi[0]),
         0.5 * (lo[1] + hi[1]),

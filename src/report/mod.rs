@@ -28,8 +28,8 @@ pub use answer::{AnswerSummary, representative_answer};
 pub use draw::{PLOT_NAMES, Plot, draw_answer, draw_pareto, draw_plots};
 pub use pareto::{ParetoKind, ParetoPoint, SweepOptions};
 pub use requests::{
-    condition_box, fingertip_path, mean_duration, positions_matrix, reference_motions,
-    report_request, targets_a_b, validation_targets,
+    fingertip_path, mean_duration, positions_matrix, reference_motions, report_request,
+    targets_a_b, validation_targets,
 };
 pub use single::{SnapshotReport, snapshot_report};
 pub use structure::{

@@ -8,19 +8,6 @@ use crate::snapshot::Snapshot;
 
 use super::{REPORT_RATE_HZ, ReportError};
 
-/// Axis-aligned box `(min, max)` of a snapshot's conditions, m.
-pub fn condition_box(snapshot: &Snapshot) -> ([f64; 3], [f64; 3]) {
-    let mut lo = [f64::INFINITY; 3];
-    let mut hi = [f64::NEG_INFINITY; 3];
-    for p in snapshot.database().primitives() {
-        for a in 0..3 {
-            lo[a] = lo[a].min(p.condition()[a]);
-            hi[a] = hi[a].max(p.condition()[a]);
-        }
-    }
-    (lo, hi)
-}
-
 /// Validation targets: the centres of the `n[0]×n[1]×n[2]` equal cells of the box `(lo, hi)`, x
 /// fastest.
 pub fn validation_targets(lo: [f64; 3], hi: [f64; 3], n: [usize; 3]) -> Vec<[f64; 3]> {

@@ -4,8 +4,8 @@
 use serde::Serialize;
 
 use super::{
-    Labelled, ReportError, StructureRow, VALIDATION_GRID, condition_box, mean_duration,
-    structure_table, validation_targets,
+    Labelled, ReportError, StructureRow, VALIDATION_GRID, mean_duration, structure_table,
+    validation_targets,
 };
 use crate::database::StructureSpec;
 use crate::snapshot::Snapshot;
@@ -85,7 +85,7 @@ pub fn search(
             structure: "from".into(),
         });
     }
-    let (lo, hi) = condition_box(from);
+    let (lo, hi) = from.database().condition_box();
     let targets = validation_targets(lo, hi, VALIDATION_GRID);
     let duration = mean_duration(from);
     let general = structure_table(

@@ -20,9 +20,9 @@ use serde::Serialize;
 use super::pareto::{self, ParetoPoint};
 use super::structure::check_comparable;
 use super::{
-    AnswerSummary, Labelled, Plot, ReportError, StructureRow, condition_box, draw_answer,
-    draw_pareto, draw_plots, mean_duration, reference_motions, representative_answer,
-    structure_row_with_loso, targets_a_b, validation_targets,
+    AnswerSummary, Labelled, Plot, ReportError, StructureRow, draw_answer, draw_pareto, draw_plots,
+    mean_duration, reference_motions, representative_answer, structure_row_with_loso, targets_a_b,
+    validation_targets,
 };
 use crate::database::StructureSpec;
 use crate::quality::{LosoOptions, LosoReport};
@@ -237,7 +237,7 @@ pub fn snapshot_report(
         },
     };
 
-    let (lo, hi) = condition_box(snapshot);
+    let (lo, hi) = snapshot.database().condition_box();
     let targets = validation_targets(lo, hi, grid);
     let duration = mean_duration(snapshot);
     let start = reference.database().rest_posture();
@@ -365,7 +365,7 @@ mod tests {
         assert!(report.row.similarity_rms > 0.0);
         assert_eq!(report.history, clustered.evolution().unwrap().history);
         // the box, and so the targets, are the snapshot's own
-        let (lo, hi) = condition_box(&clustered);
+        let (lo, hi) = clustered.database().condition_box();
         assert_eq!(
             (report.validation.box_min, report.validation.box_max),
             (lo, hi)

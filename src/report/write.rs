@@ -9,7 +9,7 @@ use crate::snapshot::Snapshot;
 use super::answer::representative_answer;
 use super::draw::{draw_answer, draw_pareto, draw_plots};
 use super::pareto::{self, ParetoPoint, SweepOptions};
-use super::requests::{condition_box, mean_duration, targets_a_b, validation_targets};
+use super::requests::{mean_duration, targets_a_b, validation_targets};
 use super::structure::structure_table_with_loso;
 use super::{Labelled, REPORT_RATE_HZ, Report, ReportError, StructureRow, VALIDATION_GRID};
 
@@ -298,7 +298,7 @@ pub fn write_report_with(
             structure: "general".into(),
         });
     }
-    let (lo, hi) = condition_box(inputs.general);
+    let (lo, hi) = inputs.general.database().condition_box();
     let targets = validation_targets(lo, hi, VALIDATION_GRID);
     let duration = mean_duration(inputs.general);
     let (target_a, target_b) = targets_a_b(lo, hi);

@@ -551,14 +551,7 @@ impl Snapshot {
         let (dmin, dmax) = durations.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), d| {
             (a.min(d), b.max(d))
         });
-        let mut cmin = [f64::INFINITY; 3];
-        let mut cmax = [f64::NEG_INFINITY; 3];
-        for p in prims {
-            for a in 0..3 {
-                cmin[a] = cmin[a].min(p.condition()[a]);
-                cmax[a] = cmax[a].max(p.condition()[a]);
-            }
-        }
+        let (cmin, cmax) = db.condition_box();
         let cells: Vec<Value> = match db.layout() {
             Some(layout) => (0..layout.cell_count())
                 .map(|c| {

@@ -5,12 +5,13 @@
 
 use std::sync::atomic::AtomicBool;
 
+use evomotion::correct::{OptimizerOptions, within_limits};
 use evomotion::evolve::evolution::{
     EVOLVED_DERIVATIVE_AGREEMENT, EVOLVED_ROUGHNESS_BOUND, ROUGHNESS_GROWTH,
 };
 use evomotion::evolve::{
-    AnswerContext, EvolveOperator, EvolveOptions, OptimizerOptions, POLISH_BAND_MM, PolishSettings,
-    evolve_snapshot, human_database, polished_offspring, within_limits,
+    AnswerContext, EvolveOperator, EvolveOptions, POLISH_BAND_MM, PolishSettings, evolve_snapshot,
+    human_database, polished_offspring,
 };
 use evomotion::motion::Trajectory;
 use evomotion::quality::paths::{derivative_disagreement, fingertip_chord_distance, roughness};

@@ -2,8 +2,9 @@
 //! brute-force scan of its two free variables, and offspring on the default arm checked for their
 //! boundary conditions and limits.
 
+use evomotion::correct::{OptimizerOptions, within_limits};
 use evomotion::database::torque_cost;
-use evomotion::evolve::{OptimizerOptions, boundary_lines, optimize_motion, within_limits};
+use evomotion::evolve::{boundary_lines, optimize_motion};
 use evomotion::motion::{GRID_SAMPLES, Interpolant, Trajectory, fit_motion_basis};
 use evomotion::robot::RobotModel;
 use nalgebra::DMatrix;

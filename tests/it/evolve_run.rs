@@ -5,8 +5,9 @@
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
+use evomotion::correct::within_limits;
 use evomotion::database::{Database, Origin, Primitive, StructureSpec, torque_cost};
-use evomotion::evolve::{EvolveOptions, EvolveProgress, evolve_snapshot, within_limits};
+use evomotion::evolve::{EvolveOptions, EvolveProgress, evolve_snapshot};
 use evomotion::robot::RobotModel;
 use evomotion::snapshot::Snapshot;
 
@@ -329,7 +330,8 @@ fn a_hand_band_keeps_every_evolved_hand_near_its_human_ancestor() {
 /// parents the correction saves several times what the line alone saves.
 #[test]
 fn the_correction_step_saves_more_than_the_pca_line_alone_inside_the_band() {
-    use evomotion::evolve::{OPERATOR_COMPONENTS, OptimizerOptions, offspring, optimize_in_band};
+    use evomotion::correct::OptimizerOptions;
+    use evomotion::evolve::{OPERATOR_COMPONENTS, offspring, optimize_in_band};
     use evomotion::motion::fit_motion_basis;
     use evomotion::quality::paths::fingertip_path;
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("db_snapshots");

@@ -804,7 +804,7 @@ fn loso_with_optimize_records_each_optimised_answer_and_never_costs_more() {
 /// synthesis (docs/RESULTS.md); this test fails if the retry goes, or if no answer needs it.
 #[test]
 fn loso_optimize_on_the_shipped_default_answers_every_reach_retrying_with_more_smoothing() {
-    use evomotion::evolve::REQUEST_JERK_PENALTIES;
+    use evomotion::correct::REQUEST_JERK_PENALTIES;
 
     let report = shipped_loso("default", true);
     assert_eq!(report.cases.len(), 36);

@@ -10,7 +10,7 @@ use evomotion::quality::LosoReport;
 use evomotion::report::pareto::pareto_markdown;
 use evomotion::report::{ParetoKind, Report};
 use evomotion::report::{
-    REPORT_RATE_HZ, ReportInputs, VALIDATION_GRID, condition_box, mean_duration, report_request,
+    REPORT_RATE_HZ, ReportInputs, VALIDATION_GRID, mean_duration, report_request,
     validation_targets, write_report,
 };
 use evomotion::snapshot::{EvolutionRecord, GenerationRow, Snapshot};
@@ -65,7 +65,7 @@ fn table_numbers_are_recomputed_and_svgs_are_well_formed() {
     .expect("report");
 
     // the validation grid: cell centres of the conditions' box
-    let (lo, hi) = condition_box(&general);
+    let (lo, hi) = general.database().condition_box();
     for p in general.database().primitives() {
         for a in 0..3 {
             assert!(lo[a] <= p.condition()[a] && p.condition()[a] <= hi[a]);

@@ -13,8 +13,8 @@ use evomotion::motion::{GRID_SAMPLES, Interpolant, Trajectory, rms_joint_distanc
 use evomotion::quality::paths::{chord_removed_rms, fingertip_path};
 use evomotion::quality::{min_jerk_samples, subject_of};
 use evomotion::report::{
-    Labelled, PLOT_NAMES, condition_box, mean_duration, positions_matrix, report_request,
-    structure_table, validation_targets,
+    Labelled, PLOT_NAMES, mean_duration, positions_matrix, report_request, structure_table,
+    validation_targets,
 };
 use evomotion::snapshot::Snapshot;
 use nalgebra::DMatrix;
@@ -89,7 +89,7 @@ async fn the_report_of_a_general_snapshot_is_its_own_row_with_similarity_zero() 
 
     let snapshot = stored(&app, &id);
     assert!(!snapshot.database().spec().is_clustered());
-    let (lo, hi) = condition_box(&snapshot);
+    let (lo, hi) = snapshot.database().condition_box();
     let targets = validation_targets(lo, hi, GRID);
     let duration = mean_duration(&snapshot);
     let rows = structure_table(
@@ -143,7 +143,7 @@ async fn a_clustered_snapshot_is_compared_with_its_primitives_as_the_general_str
     assert_eq!(reference_row["structure"], general.to_string());
     assert_eq!(reference_row["primitives"], snapshot.database().len());
 
-    let (lo, hi) = condition_box(&snapshot);
+    let (lo, hi) = snapshot.database().condition_box();
     let targets = validation_targets(lo, hi, GRID);
     let rows = structure_table(
         &[
@@ -537,7 +537,7 @@ async fn the_answer_plot_draws_the_generate_answer_to_the_listed_request() {
         .await;
     let summary = &report.body["answer"];
     let snapshot = stored(&app, &id);
-    let (lo, hi) = condition_box(&snapshot);
+    let (lo, hi) = snapshot.database().condition_box();
     let centre: Vec<f64> = (0..3).map(|a| 0.5 * (lo[a] + hi[a])).collect();
     assert_eq!(summary["request"], json!({ "target": centre }));
 

@@ -22,7 +22,7 @@
 
 use nalgebra::{Cholesky, DMatrix, DVectorViewMut};
 
-use super::EvolveError;
+use super::CorrectError;
 
 /// Settings of [`minimize_bounded`].
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -62,7 +62,7 @@ pub trait LeastSquares {
         z: &[f64],
         residuals: &mut [f64],
         jacobian: &mut DMatrix<f64>,
-    ) -> Result<(), EvolveError>;
+    ) -> Result<(), CorrectError>;
 }
 
 /// Why [`minimize_bounded`] stopped.
@@ -142,9 +142,9 @@ impl OptimizerWorkspace {
 /// first) and leaving the minimiser in `z`.
 ///
 /// # Errors
-/// [`EvolveError::Dimension`] if `z`, `lower`, `upper` or the workspace do not match the problem's
-/// sizes; [`EvolveError::InvertedBounds`] if some `lower_i > upper_i` or a bound is NaN;
-/// [`EvolveError::NonFiniteCost`] if the cost at the start point is not finite; any error of
+/// [`CorrectError::Dimension`] if `z`, `lower`, `upper` or the workspace do not match the problem's
+/// sizes; [`CorrectError::InvertedBounds`] if some `lower_i > upper_i` or a bound is NaN;
+/// [`CorrectError::NonFiniteCost`] if the cost at the start point is not finite; any error of
 /// [`LeastSquares::evaluate`].
 pub fn minimize_bounded<P: LeastSquares + ?Sized>(
     problem: &mut P,
@@ -153,7 +153,7 @@ pub fn minimize_bounded<P: LeastSquares + ?Sized>(
     upper: &[f64],
     options: &OptimizerOptions,
     workspace: &mut OptimizerWorkspace,
-) -> Result<OptimizerReport, EvolveError> {
+) -> Result<OptimizerReport, CorrectError> {
     let m = problem.residual_count();
     let n = problem.variable_count();
     for (name, got) in [
@@ -162,7 +162,7 @@ pub fn minimize_bounded<P: LeastSquares + ?Sized>(
         ("upper", upper.len()),
     ] {
         if got != n {
-            return Err(EvolveError::Dimension {
+            return Err(CorrectError::Dimension {
                 name,
                 expected: n,
                 got,
@@ -175,7 +175,7 @@ pub fn minimize_bounded<P: LeastSquares + ?Sized>(
     for i in 0..n {
         // NaN bounds compare as unordered and are refused too
         if lower[i].is_nan() || upper[i].is_nan() || lower[i] > upper[i] {
-            return Err(EvolveError::InvertedBounds {
+            return Err(CorrectError::InvertedBounds {
                 index: i,
                 lower: lower[i],
                 upper: upper[i],
@@ -190,7 +190,7 @@ pub fn minimize_bounded<P: LeastSquares + ?Sized>(
     let mut evaluations = 1;
     let mut cost = half_square_norm(&ws.residuals);
     if !cost.is_finite() {
-        return Err(EvolveError::NonFiniteCost { cost });
+        return Err(CorrectError::NonFiniteCost { cost });
     }
     let initial_cost = cost;
     let mut lambda = options.initial_damping.max(0.0);
@@ -429,7 +429,7 @@ mod tests {
             z: &[f64],
             r: &mut [f64],
             j: &mut DMatrix<f64>,
-        ) -> Result<(), EvolveError> {
+        ) -> Result<(), CorrectError> {
             r[0] = 10.0 * (z[1] - z[0] * z[0]);
             r[1] = 1.0 - z[0];
             j[(0, 0)] = -20.0 * z[0];
@@ -458,7 +458,7 @@ mod tests {
             z: &[f64],
             r: &mut [f64],
             j: &mut DMatrix<f64>,
-        ) -> Result<(), EvolveError> {
+        ) -> Result<(), CorrectError> {
             for (k, rk) in r.iter_mut().enumerate() {
                 *rk = (0..z.len()).map(|i| self.a[(k, i)] * z[i]).sum::<f64>() - self.b[k];
             }
@@ -652,7 +652,7 @@ mod tests {
         )
         .unwrap_err();
         assert!(
-            matches!(err, EvolveError::InvertedBounds { index: 1, .. }),
+            matches!(err, CorrectError::InvertedBounds { index: 1, .. }),
             "{err}"
         );
         let mut short = [0.0; 2];
@@ -660,7 +660,7 @@ mod tests {
             minimize_bounded(&mut p, &mut short, &[0.0; 3], &[1.0; 3], &o, &mut ws).unwrap_err();
         assert!(matches!(
             err,
-            EvolveError::Dimension {
+            CorrectError::Dimension {
                 name: "z",
                 expected: 3,
                 got: 2

@@ -19,11 +19,9 @@
 
 use nalgebra::DMatrix;
 
-use super::super::EvolveError;
-use super::super::optimizer::{
-    LeastSquares, OptimizerOptions, cholesky_solve, normal_equations_of,
-};
-use super::{CorrectionProblem, rows_per_knot};
+use super::CorrectError;
+use super::problem::{CorrectionProblem, rows_per_knot};
+use super::solver::{LeastSquares, OptimizerOptions, cholesky_solve, normal_equations_of};
 
 /// The largest hand weight `μ = ω²` a step may take, (N·m/m)²: 10⁵ N·m per metre, 15× the
 /// ladder's strongest.
@@ -81,7 +79,7 @@ struct Scratch {
 /// `hand_target ≤ hand_limit`, starting from `z` (left at the result). `problem.weight` must be 1.
 ///
 /// # Errors
-/// Whatever the problem's evaluation reports; [`EvolveError::NonFiniteCost`] at a start whose cost
+/// Whatever the problem's evaluation reports; [`CorrectError::NonFiniteCost`] at a start whose cost
 /// is not finite.
 pub(super) fn solve_on_edge(
     problem: &mut CorrectionProblem<'_>,
@@ -89,7 +87,7 @@ pub(super) fn solve_on_edge(
     hand_target: f64,
     hand_limit: f64,
     options: &OptimizerOptions,
-) -> Result<EdgeReport, EvolveError> {
+) -> Result<EdgeReport, CorrectError> {
     debug_assert!((problem.weight - 1.0).abs() < f64::EPSILON);
     let (m, n) = (problem.residual_count(), problem.variable_count());
     let nv = problem.model.nv();
@@ -123,7 +121,7 @@ pub(super) fn solve_on_edge(
     problem.evaluate_all(z, &mut residuals, &mut jacobian)?;
     scratch.split(&residuals, &jacobian, layout);
     if !(scratch.blocks.cost_t + scratch.blocks.hand).is_finite() {
-        return Err(EvolveError::NonFiniteCost {
+        return Err(CorrectError::NonFiniteCost {
             cost: scratch.blocks.cost_t,
         });
     }
