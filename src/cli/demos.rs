@@ -23,7 +23,7 @@ use crate::demos::trial_ik::{DEFAULT_ACCELERATION_WEIGHT, TrialIkConfig};
 use crate::demos::{
     Arm, DEFAULT_DATA_DIR, Dataset, Demonstration, ROUGHNESS_BOUND, ResidualStats, RetargetConfig,
     Retargeter, build_database, demonstrations, demonstrations_where, glitches, imported_database,
-    plot_retargeted, read_joint_file, retarget_trial, roughness, select_typical,
+    largest_second_difference, plot_retargeted, read_joint_file, retarget_trial, select_typical,
 };
 use crate::robot::RobotProfile;
 use crate::snapshot::Snapshot;
@@ -275,7 +275,7 @@ fn import(a: &ImportArgs) -> Result<()> {
                 "selected": chosen.iter().map(|d| d.trial.as_str()).collect::<Vec<_>>(),
                 "glitches_passed_over": glitches(&demos)
                     .iter()
-                    .map(|d| json!({"trial": d.trial, "roughness": roughness(&d.samples),
+                    .map(|d| json!({"trial": d.trial, "roughness": largest_second_difference(&d.samples),
                         "acceleration_roughness": d.smoothness.acceleration_roughness}))
                     .collect::<Vec<_>>(),
                 "summary_all_trials": summary(&demos),

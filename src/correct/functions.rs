@@ -45,16 +45,16 @@ pub(super) fn legendre(m: usize, x: f64) -> f64 {
 
 /// The corrections with their normalised-time derivatives on the knots (one table for every
 /// correction: it depends on the grid only).
-pub(super) struct Basis {
+pub(super) struct FunctionTable {
     pub(super) phi: [[f64; GRID_SAMPLES]; MAX_CORRECTION_FUNCTIONS],
     pub(super) phi1: [[f64; GRID_SAMPLES]; MAX_CORRECTION_FUNCTIONS],
     pub(super) phi2: [[f64; GRID_SAMPLES]; MAX_CORRECTION_FUNCTIONS],
     pub(super) phi3: [[f64; GRID_SAMPLES]; MAX_CORRECTION_FUNCTIONS],
 }
 
-impl Basis {
+impl FunctionTable {
     pub(super) fn get() -> &'static Self {
-        static TABLE: OnceLock<Basis> = OnceLock::new();
+        static TABLE: OnceLock<FunctionTable> = OnceLock::new();
         TABLE.get_or_init(Self::build)
     }
 

@@ -6,7 +6,7 @@ use crate::robot::{LIMIT_TOLERANCE, RobotModel};
 /// True if every sample is within the joint limits and every knot velocity within the velocity
 /// limits, both to [`LIMIT_TOLERANCE`] (rad, rad/s).
 #[must_use]
-pub fn within_limits(model: &RobotModel, trajectory: &Trajectory) -> bool {
+pub fn trajectory_within_limits(model: &RobotModel, trajectory: &Trajectory) -> bool {
     let d1 = Interpolant::grid().d1();
     let vmax = model.velocity_limits();
     for (j, &vmax) in vmax.iter().enumerate().take(trajectory.nv()) {

@@ -6,14 +6,14 @@
 //! `robot`, `motion` and `database`.
 //!
 //! - [`solver`]: a bound-constrained Gauss–Newton / Levenberg–Marquardt for small least-squares
-//!   problems (also the PCA operator's, [`crate::evolve::optimize_motion`]);
+//!   problems (also the PCA operator's, [`crate::evolve::correct_on_lines`]);
 //! - `settings.rs`: what a correction weighs and how it searches the hand weight, and its result;
 //! - `functions.rs`: the smooth correction functions `φ_m` on the grid and their derivatives;
 //! - `problem.rs`: the least-squares rows of one correction at one hand weight;
 //! - `band.rs`: [`correct_in_band`], the weight ladder; `band_edge.rs`: the in-step search;
-//! - `limits.rs`: [`within_limits`], the hard-limit check of a corrected motion.
+//! - `limits.rs`: [`trajectory_within_limits`], the hard-limit check of a corrected motion.
 //!
-//! The PCA operator ([`crate::evolve::optimize_motion`]) moves one coefficient per joint along the
+//! The PCA operator ([`crate::evolve::correct_on_lines`]) moves one coefficient per joint along the
 //! boundary line of a four-component basis: seven numbers for a whole motion, and a start point
 //! that is the basis's best reproduction of the motion, not the motion. Around a synthesised motion
 //! that start is already some millimetres of hand path away, and the seven directions rarely lead
@@ -36,7 +36,7 @@
 //! `β` = [`ACCELERATION_PENALTY`] as in the anchored operator) or a request's
 //! ([`CorrectionSettings::REQUEST`]: `S = ½γ∫‖q⃛‖²dt`, [`REQUEST_JERK_PENALTY`]). Limits are
 //! penalties here (a polytope in `z`, not a box), and the result is checked against the hard
-//! limits afterwards ([`within_limits`]). The hand weight `ω` is found in one of two ways
+//! limits afterwards ([`trajectory_within_limits`]). The hand weight `ω` is found in one of two ways
 //! ([`BandSearch`]):
 //! - **the ladder** (the evolution): `ω` runs through [`CORRECTION_WEIGHTS`], weak to strong, a
 //!   solve each, until the optimum's chord-removed RMS hand distance to the anchor is inside the
@@ -64,7 +64,7 @@ pub(crate) mod tests;
 
 pub use band::correct_in_band;
 pub(crate) use limits::has_velocity_limit;
-pub use limits::within_limits;
+pub use limits::trajectory_within_limits;
 pub use settings::{
     ACCELERATION_PENALTY, BandSearch, CORRECTION_FUNCTIONS, CORRECTION_WEIGHTS, Correction,
     CorrectionSettings, EDGE_TARGET, MAX_CORRECTION_FUNCTIONS, REQUEST_CORRECTION_FUNCTIONS,

@@ -5,8 +5,8 @@
 use nalgebra::{DMatrix, Vector3};
 
 use super::CorrectError;
-use super::functions::Basis;
-use super::limits::within_limits;
+use super::functions::FunctionTable;
+use super::limits::trajectory_within_limits;
 use super::settings::{
     Correction, CorrectionSettings, LIMIT_MARGIN, LIMIT_WEIGHT, MAX_CORRECTION_FUNCTIONS,
     Smoothing, VELOCITY_MARGIN,
@@ -23,7 +23,7 @@ use crate::robot::{
 pub(super) struct CorrectionProblem<'a> {
     pub(super) model: &'a RobotModel,
     data: &'a mut RobotData,
-    basis: &'a Basis,
+    basis: &'a FunctionTable,
     /// The start on the knots and its normalised-time derivatives.
     a: &'a DMatrix<f64>,
     a1: &'a DMatrix<f64>,
@@ -127,7 +127,7 @@ impl<'a> CorrectionProblem<'a> {
         Self {
             model,
             data,
-            basis: Basis::get(),
+            basis: FunctionTable::get(),
             a: &path.a,
             a1: &path.a1,
             a2: &path.a2,
@@ -433,7 +433,7 @@ impl CorrectionProblem<'_> {
         let cost = crate::database::torque_cost(self.model, self.data, &trajectory)?;
         let inside = path_deviation_mm <= band_mm;
         Ok(Correction {
-            feasible: inside && within_limits(self.model, &trajectory),
+            feasible: inside && trajectory_within_limits(self.model, &trajectory),
             trajectory,
             cost,
             initial_cost,

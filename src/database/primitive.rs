@@ -267,7 +267,7 @@ pub fn torque_cost(
         qdd.as_slice(),
         &mut efforts,
     )?;
-    Ok(motion::torque_cost(
+    Ok(motion::torque_integral(
         &grid_times(trajectory.duration()),
         &efforts,
         nv,

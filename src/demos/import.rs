@@ -4,7 +4,7 @@
 //! trial of a data set; [`select_typical`] picks one repetition per (subject, task), the one whose
 //! scaled endpoint is most typical of the five (the medoid: least summed distance to the other
 //! repetitions' endpoints), passing over retargeting glitches ([`glitches`]: one trial in the
-//! shipped data jumps by up to 0.1 rad between knots, 25× the median roughness, and its jumps
+//! shipped data jumps by up to 0.1 rad between knots, 25× the median largest second difference, and its jumps
 //! passed into every motion synthesised near it). With 12 subjects × 3 tasks that is 36 primitives whose targets spread over
 //! the table the way different people's reaches do (forward, across, and to a cup), like the paper's
 //! 30 captured motions.
@@ -81,15 +81,16 @@ pub fn demonstrations_where(
         .collect()
 }
 
-/// A retargeted reach is a glitch when its [`roughness`] exceeds this many times the median
-/// roughness of all the trials: a marker dropout or a posture flip in the retargeting shows as a
+/// A retargeted reach is a glitch when its [`largest_second_difference`] exceeds this many times
+/// the median of all the trials': a marker dropout or a posture flip in the retargeting shows as a
 /// jump in the joint paths, tens of times rougher than any smooth human reach.
 pub const GLITCH_FACTOR: f64 = 8.0;
 
-/// Roughness of a joint trajectory on the normalised grid: the largest second difference
-/// `|q_{k+1} − 2q_k + q_{k−1}|` of any joint, rad. A smooth reach of duration `T` has
+/// The largest second difference `|q_{k+1} − 2q_k + q_{k−1}|` of any joint of a joint trajectory
+/// on the normalised grid, rad (a glitch detector; the roughness of a motion is
+/// [`crate::motion::roughness`], at 100 Hz). A smooth reach of duration `T` has
 /// `≈ q̈ T² / 100²`; one jump of a few hundredths of a radian between knots dominates it.
-pub fn roughness(samples: &DMatrix<f64>) -> f64 {
+pub fn largest_second_difference(samples: &DMatrix<f64>) -> f64 {
     let mut worst = 0.0f64;
     for column in samples.column_iter() {
         for k in 1..column.len().saturating_sub(1) {
@@ -107,9 +108,13 @@ pub fn too_rough(d: &Demonstration) -> bool {
     r.is_nan() || r > ROUGHNESS_BOUND
 }
 
-/// The demonstrations that are glitches ([`GLITCH_FACTOR`] × the median [`roughness`]).
+/// The demonstrations that are glitches ([`GLITCH_FACTOR`] × the median
+/// [`largest_second_difference`]).
 pub fn glitches(demos: &[Demonstration]) -> Vec<&Demonstration> {
-    let values: Vec<f64> = demos.iter().map(|d| roughness(&d.samples)).collect();
+    let values: Vec<f64> = demos
+        .iter()
+        .map(|d| largest_second_difference(&d.samples))
+        .collect();
     let mut sorted = values.clone();
     sorted.sort_by(f64::total_cmp);
     let Some(&median) = sorted.get(sorted.len() / 2) else {

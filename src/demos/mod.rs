@@ -35,7 +35,7 @@ pub use demonstration::{
 };
 pub use import::{
     DEFAULT_DATA_DIR, GLITCH_FACTOR, ROUGHNESS_BOUND, demonstrations, demonstrations_where,
-    glitches, retarget_trial, roughness, select_typical, too_rough,
+    glitches, largest_second_difference, retarget_trial, select_typical, too_rough,
 };
 pub use joints::{ImportedTrajectory, read_joint_file};
 pub use mapping::{ArmMapping, base_from_body};

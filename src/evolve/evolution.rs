@@ -23,7 +23,7 @@ use super::EvolveError;
 use super::answers::{
     AnswerContext, Coherence, EvolveOperator, human_database, polished_offspring,
 };
-use super::operator::{HandAnchor, LocalOptimum, OPERATOR_COMPONENTS, optimize_motion};
+use super::operator::{HandAnchor, LocalOptimum, OPERATOR_COMPONENTS, correct_on_lines};
 use crate::correct::{CORRECTION_FUNCTIONS, CorrectionSettings, OptimizerOptions, correct_in_band};
 use crate::database::{Database, Origin, Primitive, StructureSpec, torque_cost};
 use crate::motion::{
@@ -258,7 +258,7 @@ pub struct DatabaseEvolution {
 /// With a band (`max_path_deviation_mm`), the fingertip is held near the parent's human
 /// ancestor's fingertip path (chord-removed RMS, [`crate::robot::fingertip`]), in two steps:
 /// 1. the PCA operator, its hand pulled by a penalty ([`HandAnchor`]) of the first of
-///    [`ANCHOR_WEIGHTS`] whose optimum lies within the band ([`optimize_in_band`]): seven
+///    [`ANCHOR_WEIGHTS`] whose optimum lies within the band ([`correct_on_lines_in_band`]): seven
 ///    coefficients, one per joint, in the span of the selection;
 /// 2. the torque-aware correction of that offspring ([`correct_in_band`]: [`CORRECTION_FUNCTIONS`]
 ///    smooth functions per joint, exact on the boundary conditions, the same anchor and band), which
@@ -276,7 +276,7 @@ pub struct DatabaseEvolution {
 /// limit weights of both steps by its square root.
 ///
 /// # Errors
-/// [`EvolveError::Dimension`] for a parent index out of range; the errors of [`optimize_motion`] and
+/// [`EvolveError::Dimension`] for a parent index out of range; the errors of [`correct_on_lines`] and
 /// of the basis fit.
 pub fn offspring(
     model: &RobotModel,
@@ -303,7 +303,7 @@ pub fn offspring(
     let basis = fit_motion_basis(&members, OPERATOR_COMPONENTS)?;
     let boundary = p.trajectory().boundary();
     let Some(band_mm) = max_path_deviation_mm else {
-        return optimize_motion(
+        return correct_on_lines(
             model,
             data,
             &basis,
@@ -316,7 +316,7 @@ pub fn offspring(
     };
     let ancestor = fingertip_path(model, data, p.human().unwrap_or(p.trajectory().samples()))?;
     // the paper's operator inside the band: the selection's PCA gives the offspring its start
-    let line = optimize_in_band(
+    let line = correct_on_lines_in_band(
         model,
         data,
         &basis,
@@ -379,20 +379,20 @@ pub fn offspring(
     Ok(child)
 }
 
-/// The local minimum-torque problem of [`optimize_motion`] with the fingertip held within
+/// The local minimum-torque problem of [`correct_on_lines`] with the fingertip held within
 /// `band_mm` (chord-removed RMS, [`crate::robot::fingertip`]) of `anchor` (`GRID_SAMPLES` points, m):
 /// the penalty of a [`HandAnchor`] of the first of [`ANCHOR_WEIGHTS`] × `√torque_scale` whose
 /// optimum lies inside the band. The result's `path_deviation_mm` is its distance; it is marked
 /// infeasible when no weight brings it inside. The genetic operator's first step ([`offspring`]:
-/// the anchor is the human ancestor; `optimize: true` uses [`super::correct_in_band`] instead).
+/// the anchor is the human ancestor; `optimize: true` uses [`crate::correct::correct_in_band`] instead).
 ///
 /// # Errors
-/// The errors of [`optimize_motion`] and of the kinematics.
+/// The errors of [`correct_on_lines`] and of the kinematics.
 #[expect(
     clippy::too_many_arguments,
-    reason = "the inputs of optimize_motion, plus the anchor path, its band and the torque scale"
+    reason = "the inputs of correct_on_lines, plus the anchor path, its band and the torque scale"
 )]
-pub fn optimize_in_band(
+pub fn correct_on_lines_in_band(
     model: &RobotModel,
     data: &mut RobotData,
     basis: &crate::motion::MotionBasis,
@@ -412,7 +412,7 @@ pub fn optimize_in_band(
             path: anchor,
             weight,
         };
-        let mut child = optimize_motion(
+        let mut child = correct_on_lines(
             model,
             data,
             basis,

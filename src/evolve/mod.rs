@@ -20,11 +20,11 @@ pub use answers::{
 pub use evolution::{
     ANCHOR_WEIGHTS, DEFAULT_MAX_PATH_DEVIATION_MM, DEFAULT_ROBOT_REACH_COST, DatabaseEvolution,
     EvolveOptions, EvolveOutcome, EvolveProgress, GenerationStats, MAX_GENERATIONS,
-    evolve_database, evolve_snapshot, evolved_bounds, human_drift, mean_path_deviation_mm,
-    offspring, optimize_in_band, torque_scale,
+    correct_on_lines_in_band, evolve_database, evolve_snapshot, evolved_bounds, human_drift,
+    mean_path_deviation_mm, offspring, torque_scale,
 };
 pub use operator::{
-    HandAnchor, LocalOptimum, OPERATOR_COMPONENTS, boundary_lines, optimize_motion,
+    HandAnchor, LocalOptimum, OPERATOR_COMPONENTS, boundary_lines, correct_on_lines,
 };
 
 /// What can go wrong in the evolution.

@@ -22,7 +22,9 @@
 use nalgebra::{DMatrix, Vector3};
 
 use super::EvolveError;
-use crate::correct::{ACCELERATION_PENALTY, CorrectError, has_velocity_limit, within_limits};
+use crate::correct::{
+    ACCELERATION_PENALTY, CorrectError, has_velocity_limit, trajectory_within_limits,
+};
 use crate::correct::{
     LeastSquares, OptimizerOptions, OptimizerWorkspace, StopReason, minimize_bounded,
 };
@@ -38,7 +40,7 @@ use crate::robot::{
 /// Principal components per joint in the offline operator (paper eq. 1: m = 4).
 pub const OPERATOR_COMPONENTS: usize = 4;
 
-/// The result of [`optimize_motion`].
+/// The result of [`correct_on_lines`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct LocalOptimum {
     /// The optimised motion (meets the boundary conditions exactly, same duration).
@@ -78,9 +80,10 @@ pub struct HandAnchor<'p> {
     pub weight: f64,
 }
 
-/// The local minimum-torque problem of one motion (used by the operator and by `generate` with
-/// `optimize: true`): basis with [`OPERATOR_COMPONENTS`] PCs, the boundary conditions, limits as
-/// bounds on `z`, start at the `z` reproducing `reference` (`GRID_SAMPLES × nv`, rad).
+/// The least-torque correction of one motion on the boundary lines of a PCA basis (one
+/// coefficient per joint; the operator's, [`crate::evolve::correct_on_lines_in_band`] with a hand
+/// band): basis with [`OPERATOR_COMPONENTS`] PCs, the boundary conditions, limits as bounds on
+/// `z`, start at the `z` reproducing `reference` (`GRID_SAMPLES × nv`, rad).
 ///
 /// # Errors
 /// [`EvolveError::Dimension`] if the basis, boundary or reference do not have `nv` joints (or the
@@ -91,7 +94,7 @@ pub struct HandAnchor<'p> {
     clippy::too_many_arguments,
     reason = "the local problem's inputs; the anchor is optional and the rest are one motion's data"
 )]
-pub fn optimize_motion(
+pub fn correct_on_lines(
     model: &RobotModel,
     data: &mut RobotData,
     basis: &MotionBasis,
@@ -147,7 +150,7 @@ pub fn optimize_motion(
         (report.cost, report.initial_cost)
     };
     let trajectory = line.trajectory(&z, duration)?;
-    let feasible = within_limits(model, &trajectory);
+    let feasible = trajectory_within_limits(model, &trajectory);
     Ok(LocalOptimum {
         trajectory,
         cost,
@@ -409,7 +412,7 @@ impl<'a> TorqueProblem<'a> {
             let tau = crate::robot::rnea(self.model, self.data, &self.q, &self.v, &self.acc)?;
             tau_k.copy_from_slice(tau);
         }
-        Ok(crate::motion::torque_cost(
+        Ok(crate::motion::torque_integral(
             &crate::motion::grid_times(self.duration),
             &efforts,
             nv,

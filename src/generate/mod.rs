@@ -162,7 +162,7 @@ pub fn synthesize(
         let band_mm = request
             .max_path_deviation_mm
             .unwrap_or(DEFAULT_OPTIMIZE_BAND_MM);
-        optimize::optimize(model, data, synthesis, band_mm)
+        optimize::correct(model, data, synthesis, band_mm)
     } else {
         Ok(synthesis)
     }

@@ -30,7 +30,7 @@ pub const REQUEST_TOLERANCE: f64 = 1e-3;
 ///
 /// # Errors
 /// `Internal` when a validated basis or robot still breaks a computation.
-pub fn optimize(
+pub fn correct(
     model: &RobotModel,
     data: &mut RobotData,
     mut synthesis: Synthesis,

@@ -357,7 +357,7 @@ pub fn respond(
     )
     .map_err(|e| GenerateError::internal("computing inverse dynamics", e))?;
     // ½∫‖τ‖²dt by the trapezoid rule over exactly the returned samples
-    let torque_cost = motion::torque_cost(&samples.times, &effort, nv);
+    let torque_cost = motion::torque_integral(&samples.times, &effort, nv);
     let mut peak_effort = vec![0.0_f64; nv];
     for tau in effort.chunks_exact(nv) {
         for (p, t) in peak_effort.iter_mut().zip(tau) {

@@ -50,7 +50,7 @@ pub fn sqrt_trapezoid_weights(duration: f64) -> [f64; GRID_SAMPLES] {
 /// # Panics
 /// If `efforts` does not hold `nv` values per time (an internal invariant: both come from one
 /// resampling or one grid).
-pub fn torque_cost(times: &[f64], efforts: &[f64], nv: usize) -> f64 {
+pub fn torque_integral(times: &[f64], efforts: &[f64], nv: usize) -> f64 {
     assert_eq!(efforts.len(), times.len() * nv, "nv efforts per time");
     if nv == 0 {
         return 0.0;

@@ -272,7 +272,7 @@ impl RobotModel {
         q >= self.lower[j] - LIMIT_TOLERANCE && q <= self.upper[j] + LIMIT_TOLERANCE
     }
     /// Whether `q` (of length `nv`) lies within the position limits.
-    pub fn within_limits(&self, q: &[f64]) -> bool {
+    pub fn posture_within_limits(&self, q: &[f64]) -> bool {
         q.len() == self.nv()
             && q.iter()
                 .zip(&self.lower)

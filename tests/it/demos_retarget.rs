@@ -6,7 +6,8 @@ use std::sync::OnceLock;
 
 use evomotion::demos::{
     ArmMapping, Dataset, Demonstration, GLITCH_FACTOR, RetargetConfig, Retargeted, Retargeter,
-    TrialFrames, demonstrations, glitches, retarget_trial, roughness, select_typical,
+    TrialFrames, demonstrations, glitches, largest_second_difference, retarget_trial,
+    select_typical,
 };
 use evomotion::motion::GRID_SAMPLES;
 use evomotion::robot::{RobotModel, forward_kinematics, frame_position};
@@ -221,13 +222,16 @@ fn one_typical_repetition_per_subject_and_task_gives_36_primitives() {
     // the frame-by-frame IK leaves a glitch in the shipped data (ADL009 across, repetition 4,
     // jumps by ~0.1 rad between knots); the whole-trial refinement removes it, so none is left
     assert!(glitched.is_empty(), "{glitched:?}");
-    let mut roughness_all: Vec<f64> = demos.iter().map(|d| roughness(&d.samples)).collect();
+    let mut roughness_all: Vec<f64> = demos
+        .iter()
+        .map(|d| largest_second_difference(&d.samples))
+        .collect();
     roughness_all.sort_by(f64::total_cmp);
     let median = roughness_all[roughness_all.len() / 2];
     // each chosen one is no glitch and the medoid of its group's other non-glitch targets
     for c in &chosen {
         assert!(!glitched.contains(&c.trial.as_str()), "{}", c.trial);
-        assert!(roughness(&c.samples) <= GLITCH_FACTOR * median);
+        assert!(largest_second_difference(&c.samples) <= GLITCH_FACTOR * median);
         let group: Vec<&Demonstration> = demos
             .iter()
             .filter(|d| d.subject == c.subject && d.task == c.task)
@@ -349,7 +353,7 @@ fn a_target_beyond_reach_gets_the_closest_posture() {
         "miss {miss}, expected {}",
         2.0 - reach
     );
-    assert!(m.within_limits(&q));
+    assert!(m.posture_within_limits(&q));
     let (reachable, _) = r.reachable(&target, &q).expect("reachable check");
     assert!(!reachable);
 }

@@ -5,7 +5,7 @@
 
 use std::sync::atomic::AtomicBool;
 
-use evomotion::correct::{OptimizerOptions, within_limits};
+use evomotion::correct::{OptimizerOptions, trajectory_within_limits};
 use evomotion::evolve::evolution::{
     EVOLVED_DERIVATIVE_AGREEMENT, EVOLVED_ROUGHNESS_BOUND, ROUGHNESS_GROWTH,
 };
@@ -87,7 +87,11 @@ fn polished_in_band_and_deterministic(coherent_jerk: Option<f64>, least_survivor
             * fingertip_chord_distance(model, &mut data, p.trajectory().samples(), h)
                 .expect("fingertip paths");
         assert!(mm <= POLISH_BAND_MM + 1e-9, "{}: {mm:.3} mm", p.id());
-        assert!(within_limits(model, p.trajectory()), "{}", p.id());
+        assert!(
+            trajectory_within_limits(model, p.trajectory()),
+            "{}",
+            p.id()
+        );
         assert!(p.cost() < parent.cost(), "{}: not cheaper", p.id());
         let own = roughness(p.trajectory()).expect("roughness");
         let ancestor =

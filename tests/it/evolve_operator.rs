@@ -2,9 +2,9 @@
 //! brute-force scan of its two free variables, and offspring on the default arm checked for their
 //! boundary conditions and limits.
 
-use evomotion::correct::{OptimizerOptions, within_limits};
+use evomotion::correct::{OptimizerOptions, trajectory_within_limits};
 use evomotion::database::torque_cost;
-use evomotion::evolve::{boundary_lines, optimize_motion};
+use evomotion::evolve::{boundary_lines, correct_on_lines};
 use evomotion::motion::{GRID_SAMPLES, Interpolant, Trajectory, fit_motion_basis};
 use evomotion::robot::RobotModel;
 use nalgebra::DMatrix;
@@ -61,7 +61,8 @@ fn two_link_optimum_equals_a_brute_force_scan_of_the_free_variables() {
     };
     let mut cost = |z: &[f64]| -> Option<f64> {
         let traj = at(z);
-        within_limits(&model, &traj).then(|| torque_cost(&model, &mut data, &traj).expect("cost"))
+        trajectory_within_limits(&model, &traj)
+            .then(|| torque_cost(&model, &mut data, &traj).expect("cost"))
     };
 
     // brute force: a coarse grid over a wide box, then refinements (box shrunk 4× each) around the best
@@ -95,7 +96,7 @@ fn two_link_optimum_equals_a_brute_force_scan_of_the_free_variables() {
         tolerance: 1e-12,
         ..OptimizerOptions::default()
     };
-    let opt = optimize_motion(
+    let opt = correct_on_lines(
         &model,
         &mut data2,
         &basis,
@@ -156,7 +157,7 @@ fn default_arm_offspring_meet_their_boundary_conditions_and_limits() {
     let grid = Interpolant::grid();
     for parent in family.iter().take(3) {
         let boundary = parent.boundary();
-        let opt = optimize_motion(
+        let opt = correct_on_lines(
             &model,
             &mut data,
             &basis,
@@ -169,7 +170,7 @@ fn default_arm_offspring_meet_their_boundary_conditions_and_limits() {
         .expect("optimize");
         assert!(opt.feasible);
         assert!(opt.cost <= opt.initial_cost);
-        assert!(within_limits(&model, &opt.trajectory));
+        assert!(trajectory_within_limits(&model, &opt.trajectory));
         let got = opt.trajectory.boundary();
         for j in 0..model.nv() {
             assert!((got.q0[j] - boundary.q0[j]).abs() <= 1e-9);

@@ -5,7 +5,7 @@
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
-use evomotion::correct::within_limits;
+use evomotion::correct::trajectory_within_limits;
 use evomotion::database::{Database, Origin, Primitive, StructureSpec, torque_cost};
 use evomotion::evolve::{EvolveOptions, EvolveProgress, evolve_snapshot};
 use evomotion::robot::RobotModel;
@@ -94,7 +94,11 @@ fn evolution_lowers_the_cost_monotonically_and_keeps_boundaries_and_limits() {
         .zip(input.database().primitives())
     {
         assert_eq!(new.id(), old.id());
-        assert!(within_limits(&model, new.trajectory()), "{}", new.id());
+        assert!(
+            trajectory_within_limits(&model, new.trajectory()),
+            "{}",
+            new.id()
+        );
         let mut data = model.make_data();
         let cost = torque_cost(&model, &mut data, new.trajectory()).expect("cost");
         assert_eq!(new.cost(), cost, "stored cost is the database torque cost");
@@ -309,7 +313,11 @@ fn a_hand_band_keeps_every_evolved_hand_near_its_human_ancestor() {
             "{}: {mm:.2} mm outside the band",
             p.id()
         );
-        assert!(within_limits(model, p.trajectory()), "{}", p.id());
+        assert!(
+            trajectory_within_limits(model, p.trajectory()),
+            "{}",
+            p.id()
+        );
     }
     assert!(survivors > 0, "some offspring survive inside the band");
     let history = &outcome.history;
@@ -331,7 +339,7 @@ fn a_hand_band_keeps_every_evolved_hand_near_its_human_ancestor() {
 #[test]
 fn the_correction_step_saves_more_than_the_pca_line_alone_inside_the_band() {
     use evomotion::correct::OptimizerOptions;
-    use evomotion::evolve::{OPERATOR_COMPONENTS, offspring, optimize_in_band};
+    use evomotion::evolve::{OPERATOR_COMPONENTS, correct_on_lines_in_band, offspring};
     use evomotion::motion::fit_motion_basis;
     use evomotion::quality::paths::fingertip_path;
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("db_snapshots");
@@ -352,7 +360,7 @@ fn the_correction_step_saves_more_than_the_pca_line_alone_inside_the_band() {
             .collect();
         let basis = fit_motion_basis(&members, OPERATOR_COMPONENTS).expect("basis");
         let ancestor = fingertip_path(model, &mut data, p.trajectory().samples()).expect("path");
-        let line = optimize_in_band(
+        let line = correct_on_lines_in_band(
             model,
             &mut data,
             &basis,
@@ -381,7 +389,11 @@ fn the_correction_step_saves_more_than_the_pca_line_alone_inside_the_band() {
             children += p.cost();
             continue;
         }
-        assert!(within_limits(model, &child.trajectory), "{}", p.id());
+        assert!(
+            trajectory_within_limits(model, &child.trajectory),
+            "{}",
+            p.id()
+        );
         let deviation = child
             .path_deviation_mm
             .expect("a band records the deviation");

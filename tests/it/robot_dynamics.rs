@@ -333,7 +333,7 @@ fn inverse_kinematics_reaches_sampled_reachable_points() {
             let preferred = random_q(&model, &mut rng);
             let options = IkOptions::new(initial).with_preferred(preferred);
             let sol = inverse_kinematics(&model, &mut data, &target, &options).unwrap();
-            assert!(model.within_limits(&sol.q));
+            assert!(model.posture_within_limits(&sol.q));
             let p = tip_position(&model, &mut data, &sol.q).unwrap();
             assert!(((p - target).norm() - sol.residual).abs() < 1e-12);
             if sol.residual < 1e-6 {
@@ -385,7 +385,7 @@ fn inverse_kinematics_of_an_unreachable_target_returns_the_closest_posture() {
     let sol =
         inverse_kinematics(&model, &mut data, &target, &IkOptions::new(vec![0.0; 7])).unwrap();
     assert!(!sol.converged);
-    assert!(model.within_limits(&sol.q));
+    assert!(model.posture_within_limits(&sol.q));
     let p = tip_position(&model, &mut data, &sol.q).unwrap();
     assert!(((p - target).norm() - sol.residual).abs() < 1e-12);
     // the closest reachable point is the stretched arm pointing at the target from the shoulder,
