@@ -23,19 +23,24 @@ RUN mkdir -p .cargo && printf '%s\n' \
       '[source.vendored-sources]' 'directory = "vendor"' \
       '[net]' 'offline = true' > .cargo/config.toml
 COPY Cargo.toml Cargo.lock ./
-# The dependency layer: the dependencies built for an empty crate of the same manifest (its bench
-# targets as empty files, so that the manifest loads). Rebuilt when Cargo.toml, Cargo.lock or the
-# vendored tree change, not when the sources do; the empty crate's own outputs are removed so
+COPY core/Cargo.toml core/
+# The dependency layer: the dependencies built for empty crates of the same manifests (the
+# workspace's root package, the service, and its member core/, the domain core; the root's bench
+# targets as empty files, so that the manifest loads). Rebuilt when a Cargo.toml, Cargo.lock or
+# the vendored tree change, not when the sources do; the empty crates' own outputs are removed so
 # that the real sources below are always compiled.
-RUN mkdir -p src benches \
+RUN mkdir -p src benches core/src \
  && echo 'fn main() {}' > src/main.rs && echo '//! empty' > src/lib.rs \
+ && echo '//! empty' > core/src/lib.rs \
  && for bench in $(sed -n '/^\[\[bench\]\]/{n;s/^name = "\(.*\)"$/\1/p}' Cargo.toml); do \
       echo 'fn main() {}' > "benches/$bench.rs"; done \
  && cargo build --release --locked --offline --bin evomotion \
- && rm -rf src target/release/evomotion target/release/deps/evomotion-* \
-      target/release/deps/libevomotion-* target/release/.fingerprint/evomotion-*
-# what the binary is built from: the sources and the files they include (the OpenAPI document and
-# the default robot)
+ && rm -rf src core/src target/release/evomotion target/release/deps/evomotion-* \
+      target/release/deps/libevomotion-* target/release/.fingerprint/evomotion-* \
+      target/release/deps/evomotion_core-* target/release/deps/libevomotion_core-*
+# what the binary is built from: the sources of both crates and the files they include (the
+# OpenAPI document and the default robot)
+COPY core/src/ core/src/
 COPY src/ src/
 COPY openapi/ openapi/
 COPY robots/ robots/

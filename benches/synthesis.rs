@@ -15,7 +15,7 @@ use rand::SeedableRng;
 use rand::rngs::StdRng;
 
 // the motion tests' path generator (its `super::{GRID_INTERVALS, GRID_SAMPLES}` are imported above)
-#[path = "../src/motion/test_paths.rs"]
+#[path = "../core/src/motion/test_paths.rs"]
 #[allow(dead_code, reason = "the bench uses smooth_path only")]
 mod test_paths;
 use test_paths::smooth_path;

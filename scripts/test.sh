@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# The whole test suite: formatting, lints, unit + integration tests, docs, the architecture rule,
+# The whole test suite: formatting, lints, unit + integration tests of both crates of the workspace
+# (the service and its core, whose manifest keeps it from naming the web stack), docs,
 # the property-based API test against a live server, and the deployment files (HAProxy config,
 # Kubernetes base) and the service image (scripts/image_check.sh). Needs Rust, python3 (API test,
 # manifest validation) and kubectl; installs Debian's haproxy, postgresql (the fleet tests start a
@@ -37,8 +38,8 @@ if [ -x scripts/image_check.sh ]; then
   image_pid=$!
 fi
 
-step "cargo clippy --all-targets -- -D warnings"
-cargo clippy --all-targets --locked -- -D warnings
+step "cargo clippy --workspace --all-targets -- -D warnings"
+cargo clippy --workspace --all-targets --locked -- -D warnings
 
 step "system packages the integration tests use"
 # haproxy: tests/it/api/haproxy.rs runs the shipped deploy/haproxy/haproxy.cfg (Debian's package);
@@ -60,11 +61,11 @@ if command -v haproxy >/dev/null || [ -x /usr/sbin/haproxy ]; then
   PATH="$PATH:/usr/sbin" haproxy -c -q -f deploy/haproxy/haproxy.cfg && echo "deploy/haproxy/haproxy.cfg is valid"
 fi
 
-step "cargo test"
+step "cargo test --workspace"
 # the log is kept so that a failure's panic messages can be printed again at the very end, where a
 # CI page that shows only the last lines (after long backtraces) still shows them
 test_log=$(mktemp)
-if ! cargo test --locked 2>&1 | tee "$test_log"; then
+if ! cargo test --workspace --locked 2>&1 | tee "$test_log"; then
   echo; echo "== the failed tests' panic messages (repeated from above)"
   grep -A8 -E "^---- |panicked at" "$test_log" | grep -vE "^ +[0-9]+: |^ +at " | head -n 120
   exit 1
@@ -75,15 +76,7 @@ step "cargo doc (warnings are errors)"
 # --examples: the dependencies' features are then resolved with the dev-dependencies, as for the
 # clippy and test builds above, so their metadata is reused (without it, cargo doc checked 46
 # crates again, four minutes of a cold run)
-RUSTDOCFLAGS="-D warnings" cargo doc --no-deps --locked --quiet --lib --examples
-
-step "the domain core does not import the web edge"
-core="src/robot src/motion src/database src/demos src/evolve src/generate src/quality src/snapshot/format.rs src/snapshot/mod.rs src/snapshot/store.rs src/report"
-existing=$(ls -d $core 2>/dev/null || true)
-if grep -rnE '^\s*use (axum|tokio|hyper|tower)|(axum|tokio|hyper|tower_http)::' $existing; then
-  echo "the core must not name axum, tokio, hyper or tower (the core is independent of the web edge)"; exit 1
-fi
-echo ok
+RUSTDOCFLAGS="-D warnings" cargo doc --workspace --no-deps --locked --quiet --lib --examples
 
 step "Kubernetes base: kubectl kustomize, validated against the API schemas"
 scripts/kube_validate.sh

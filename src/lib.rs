@@ -2,25 +2,23 @@
 //! primitives that starts as human demonstrations and is evolved offline for low joint torque
 //! (see `docs/ARCHITECTURE.md`).
 //!
-//! The domain core (`robot`, `motion`, `database`, `demos`, `evolve`, `snapshot`, `generate`,
-//! `quality`) knows nothing of HTTP; `http` is a thin edge over it, `control` the one control plane
-//! (snapshots' storage and activation, evolve jobs) it reaches a snapshot directory or PostgreSQL
-//! (`fleet`) through, and `cli` is the command-line front end.
+//! The domain core (`robot`, `motion`, `database`, `snapshot`, `demos`, `correct`, `generate`,
+//! `evolve`, `quality`) is its own crate, `evomotion-core` (`core/`), which does not depend on the
+//! web stack; this crate re-exports its modules at its root, so `evomotion::robot::…` names the
+//! core's items. Here: `http`, a thin edge over it; `control`, the one control plane (snapshots'
+//! storage and activation, evolve jobs) it reaches a snapshot directory or PostgreSQL (`fleet`)
+//! through; `jobs`, the evolve jobs' runner and pool; `report`, the written report and its plots;
+//! and `cli`, the command-line front end.
+
+pub use evomotion_core::{
+    correct, database, demos, evolve, generate, motion, quality, robot, snapshot,
+};
 
 pub mod cli;
 pub mod config;
 pub mod control;
-pub mod correct;
-pub mod database;
-pub mod demos;
-pub mod evolve;
 pub mod fleet;
-pub mod generate;
 pub mod http;
 pub mod jobs;
-pub mod motion;
-pub mod quality;
 pub mod report;
-pub mod robot;
-pub mod snapshot;
 pub mod telemetry;

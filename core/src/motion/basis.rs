@@ -67,7 +67,7 @@ pub struct MotionBasis {
 ///
 /// # Examples
 /// ```
-/// use evomotion::motion::{fit_joint_basis, GRID_SAMPLES};
+/// use evomotion_core::motion::{fit_joint_basis, GRID_SAMPLES};
 /// let a: Vec<f64> = (0..GRID_SAMPLES).map(|k| k as f64 / 100.0).collect();
 /// let b: Vec<f64> = a.iter().map(|v| v * v).collect();
 /// let basis = fit_joint_basis(&[&a, &b], 4).unwrap();

@@ -417,7 +417,7 @@ fn particular_into(
 ///
 /// # Examples
 /// ```
-/// use evomotion::motion::{fit_joint_basis, solve_boundary, JointBoundary, GRID_SAMPLES};
+/// use evomotion_core::motion::{fit_joint_basis, solve_boundary, JointBoundary, GRID_SAMPLES};
 /// let path: Vec<f64> = (0..GRID_SAMPLES).map(|k| (k as f64 / 100.0).powi(2)).collect();
 /// let basis = fit_joint_basis(&[&path], 3).unwrap(); // one path: rank 0, Hermite terms only
 /// let bc = JointBoundary { q0: 0.1, qf: 0.9, slope0: 0.0, slope1: 0.0 };

@@ -12,7 +12,7 @@
 //! linear and 3..6 angular velocity, at the frame origin.
 //!
 //! ```
-//! use evomotion::robot::{RobotModel, rnea, tip_position};
+//! use evomotion_core::robot::{RobotModel, rnea, tip_position};
 //! let model = RobotModel::default_robot();
 //! let mut data = model.make_data();
 //! let q = [0.0; 7];

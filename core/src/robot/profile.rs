@@ -51,9 +51,9 @@ use serde::{Deserialize, Serialize};
 use super::{RobotModel, UrdfError};
 
 /// The default robot's profile text (`robots/mahru_like_arm.toml`).
-pub const DEFAULT_PROFILE: &str = include_str!("../../robots/mahru_like_arm.toml");
+pub const DEFAULT_PROFILE: &str = include_str!("../../../robots/mahru_like_arm.toml");
 /// The default robot's URDF text (`robots/mahru_like_arm.urdf`: waist yaw + 6-DOF right arm).
-pub const DEFAULT_URDF: &str = include_str!("../../robots/mahru_like_arm.urdf");
+pub const DEFAULT_URDF: &str = include_str!("../../../robots/mahru_like_arm.urdf");
 /// Where the default profile lives in the repository (named in messages).
 pub const DEFAULT_PROFILE_PATH: &str = "robots/mahru_like_arm.toml";
 

@@ -102,7 +102,7 @@ impl RobotModel {
     /// negative mass, inverted limits.
     ///
     /// ```
-    /// use evomotion::robot::RobotModel;
+    /// use evomotion_core::robot::RobotModel;
     /// let xml = r#"<robot name="r"><link name="a"/><link name="b"><inertial><mass value="1"/>
     ///   <inertia ixx="1" iyy="1" izz="1" ixy="0" ixz="0" iyz="0"/></inertial></link>
     ///   <joint name="j" type="continuous"><parent link="a"/><child link="b"/><axis xyz="0 0 2"/></joint>

@@ -686,7 +686,7 @@ impl SnapshotStore {
     }
 
     /// Holds an already verified snapshot in memory only (no file is written): how a replica on a
-    /// PostgreSQL store keeps its copy of what the database holds (`crate::fleet`). Replaces an
+    /// PostgreSQL store keeps its copy of what the database holds (the service's `fleet`). Replaces an
     /// entry of the same id.
     pub fn cache(&self, snapshot: Arc<Snapshot>, size_bytes: u64) -> Entry {
         let entry = Entry {
@@ -769,7 +769,7 @@ mod tests {
 
     /// The shipped default snapshot, or the generation-0 one where no default is shipped.
     fn default_bytes() -> Vec<u8> {
-        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("db_snapshots");
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../db_snapshots");
         let default = dir.join("default.json");
         let path = if default.is_file() {
             default

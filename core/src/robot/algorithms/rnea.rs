@@ -203,7 +203,7 @@ pub(crate) fn rnea_pass<T: Real>(model: &RobotModel, s: &mut Scratch<T>) {
 /// [`RobotError::Dimension`] or [`RobotError::NonFinite`] for a bad input.
 ///
 /// ```
-/// use evomotion::robot::{RobotModel, rnea, gravity_torques};
+/// use evomotion_core::robot::{RobotModel, rnea, gravity_torques};
 /// let model = RobotModel::default_robot();
 /// let mut data = model.make_data();
 /// let q = [0.1, 0.5, 0.2, -0.3, 1.0, 0.2, 0.1];
@@ -246,7 +246,7 @@ pub fn rnea<'d>(
 /// flat index `s * nv + j` of the first bad entry. `tau` is untouched on error.
 ///
 /// ```
-/// use evomotion::robot::{RobotModel, rnea, rnea_many};
+/// use evomotion_core::robot::{RobotModel, rnea, rnea_many};
 /// let model = RobotModel::default_robot();
 /// let mut data = model.make_data();
 /// let q: Vec<f64> = (0..14).map(|i| 0.05 * i as f64).collect();
@@ -440,7 +440,7 @@ mod tests {
     use rand::rngs::StdRng;
     use rand::{Rng, SeedableRng};
 
-    const FIXTURES: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/robots");
+    const FIXTURES: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../tests/fixtures/robots");
 
     /// The default robot (axis-aligned revolute joints), the mixed chain (a prismatic joint, tilted
     /// and non-unit axes, rpy placements) and the humanoid chain.
