@@ -46,7 +46,7 @@ pub const REQUEST_JERK_PENALTIES: [f64; 3] = [1e-5, 3e-5, 1e-4];
 /// The first of [`REQUEST_JERK_PENALTIES`]: the `γ` of [`CorrectionSettings::REQUEST`].
 pub const REQUEST_JERK_PENALTY: f64 = REQUEST_JERK_PENALTIES[0];
 
-/// How [`correct_in_band`] weighs smoothness and searches the hand weight.
+/// How [`super::correct_in_band`] weighs smoothness and searches the hand weight.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CorrectionSettings {
     /// Smooth corrections per joint, 1 to [`MAX_CORRECTION_FUNCTIONS`].
@@ -67,7 +67,7 @@ pub struct CorrectionSettings {
     pub weight_scale: f64,
 }
 
-/// How [`correct_in_band`] finds the hand weight that holds the optimum in the band.
+/// How [`super::correct_in_band`] finds the hand weight that holds the optimum in the band.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum BandSearch {
     /// A solve per weight of [`CORRECTION_WEIGHTS`], weak to strong, each from `z = 0` (the start
@@ -138,7 +138,7 @@ pub(super) const LIMIT_MARGIN: f64 = 1e-3;
 /// The penalty starts at this fraction of a joint's velocity limit.
 pub(super) const VELOCITY_MARGIN: f64 = 0.95;
 
-/// The result of [`correct_in_band`].
+/// The result of [`super::correct_in_band`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct Correction {
     /// The corrected motion (the start's boundary conditions and duration).

@@ -96,12 +96,12 @@ pub const POLISH_JERK_PENALTY: f64 = 1e-3;
 /// Settings of [`EvolveOperator::Polish`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PolishSettings {
-    /// Smooth corrections per joint (1 to [`super::MAX_CORRECTION_FUNCTIONS`]). Default
-    /// [`POLISH_FUNCTIONS`] (a request's: [`super::REQUEST_CORRECTION_FUNCTIONS`]).
+    /// Smooth corrections per joint (1 to [`crate::correct::MAX_CORRECTION_FUNCTIONS`]). Default
+    /// [`POLISH_FUNCTIONS`] (a request's: [`crate::correct::REQUEST_CORRECTION_FUNCTIONS`]).
     pub functions: usize,
     /// The first jerk weight `γ`, (N·m·s³/rad)²; 3× and 10× are tried when the correction is
     /// rougher than a survivor may be. Default [`POLISH_JERK_PENALTY`] (a request's:
-    /// [`super::REQUEST_JERK_PENALTY`]).
+    /// [`crate::correct::REQUEST_JERK_PENALTY`]).
     pub jerk_penalty: f64,
     /// Start the correction at the default operator's offspring (line and correction in the same
     /// band) when it is feasible, instead of at the parent.

@@ -89,7 +89,8 @@ pub struct HandAnchor<'p> {
 /// [`EvolveError::Dimension`] if the basis, boundary or reference do not have `nv` joints (or the
 /// reference not `GRID_SAMPLES` rows); [`EvolveError::Motion`] from the boundary solve or if the
 /// result is not a valid trajectory; [`EvolveError::Robot`] from the dynamics;
-/// [`EvolveError::NonFiniteCost`] if the start point's cost is not finite.
+/// [`CorrectError::NonFiniteCost`] (as [`EvolveError::Correct`]) if the start point's cost is not
+/// finite.
 #[expect(
     clippy::too_many_arguments,
     reason = "the local problem's inputs; the anchor is optional and the rest are one motion's data"
