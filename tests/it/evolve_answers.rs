@@ -5,12 +5,13 @@
 
 use std::sync::atomic::AtomicBool;
 
+use evomotion::correct::{OptimizerOptions, trajectory_within_limits};
 use evomotion::evolve::evolution::{
     EVOLVED_DERIVATIVE_AGREEMENT, EVOLVED_ROUGHNESS_BOUND, ROUGHNESS_GROWTH,
 };
 use evomotion::evolve::{
-    AnswerContext, EvolveOperator, EvolveOptions, OptimizerOptions, POLISH_BAND_MM, PolishSettings,
-    evolve_snapshot, human_database, polished_offspring, within_limits,
+    AnswerContext, EvolveOperator, EvolveOptions, POLISH_BAND_MM, PolishSettings, evolve_snapshot,
+    human_database, polished_offspring,
 };
 use evomotion::motion::Trajectory;
 use evomotion::quality::paths::{derivative_disagreement, fingertip_chord_distance, roughness};
@@ -86,7 +87,11 @@ fn polished_in_band_and_deterministic(coherent_jerk: Option<f64>, least_survivor
             * fingertip_chord_distance(model, &mut data, p.trajectory().samples(), h)
                 .expect("fingertip paths");
         assert!(mm <= POLISH_BAND_MM + 1e-9, "{}: {mm:.3} mm", p.id());
-        assert!(within_limits(model, p.trajectory()), "{}", p.id());
+        assert!(
+            trajectory_within_limits(model, p.trajectory()),
+            "{}",
+            p.id()
+        );
         assert!(p.cost() < parent.cost(), "{}: not cheaper", p.id());
         let own = roughness(p.trajectory()).expect("roughness");
         let ancestor =

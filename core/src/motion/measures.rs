@@ -1,0 +1,276 @@
+//! Quality measures of motions: torque cost, squared jerk, RMS joint distance, acceleration
+//! roughness.
+//!
+//! Quadrature is the trapezoid rule over whatever samples the torques were evaluated on (the 101
+//! grid samples inside the evolution, the output samples of a generated answer), as
+//! `docs/ARCHITECTURE.md` fixes it.
+
+use nalgebra::DMatrix;
+
+use super::error::MotionError;
+use super::trajectory::{Interpolant, Resampled, Trajectory};
+use super::{GRID_INTERVALS, GRID_SAMPLES};
+
+/// Boundary velocities (rad/s) at both ends of grid samples (`GRID_SAMPLES × nv`) of a motion of
+/// `duration` seconds, by the shared interpolant.
+#[must_use]
+pub fn end_velocities(samples: &DMatrix<f64>, duration: f64) -> (Vec<f64>, Vec<f64>) {
+    let d1 = Interpolant::grid().d1();
+    let last = GRID_SAMPLES - 1;
+    let nv = samples.ncols();
+    let mut v0 = vec![0.0; nv];
+    let mut vf = vec![0.0; nv];
+    for j in 0..nv {
+        for k in 0..GRID_SAMPLES {
+            v0[j] += d1[(0, k)] * samples[(k, j)];
+            vf[j] += d1[(last, k)] * samples[(k, j)];
+        }
+        v0[j] /= duration;
+        vf[j] /= duration;
+    }
+    (v0, vf)
+}
+
+/// `√w_k` of the trapezoid rule on the knot grid over `duration` seconds: the weights of a torque
+/// cost written as least squares (the residuals `√w_k τ(t_k)`).
+#[must_use]
+pub fn sqrt_trapezoid_weights(duration: f64) -> [f64; GRID_SAMPLES] {
+    let h = duration / (GRID_SAMPLES - 1) as f64;
+    let mut sqrt_weights = [h.sqrt(); GRID_SAMPLES];
+    sqrt_weights[0] = (0.5 * h).sqrt();
+    sqrt_weights[GRID_SAMPLES - 1] = (0.5 * h).sqrt();
+    sqrt_weights
+}
+
+/// Torque cost `J = ½∫‖τ‖² dt` (N²·m²·s) by the trapezoid rule over samples: `efforts` holds `nv`
+/// joint torques (N·m) per sample, sample-major (sample `k`, joint `j` at `k · nv + j`), at `times`
+/// (s, nondecreasing). The one quadrature of the torque cost: primitives (at their 101 knots),
+/// the evolution's objective and generated answers (at their output samples) all use it.
+///
+/// # Panics
+/// If `efforts` does not hold `nv` values per time (an internal invariant: both come from one
+/// resampling or one grid).
+pub fn torque_integral(times: &[f64], efforts: &[f64], nv: usize) -> f64 {
+    assert_eq!(efforts.len(), times.len() * nv, "nv efforts per time");
+    if nv == 0 {
+        return 0.0;
+    }
+    let mut integral = 0.0;
+    let mut previous: Option<(f64, f64)> = None;
+    for (&time, tau) in times.iter().zip(efforts.chunks_exact(nv)) {
+        let squared: f64 = tau.iter().map(|t| t * t).sum();
+        if let Some((t_prev, s_prev)) = previous {
+            integral += (time - t_prev) * (s_prev + squared);
+        }
+        previous = Some((time, squared));
+    }
+    0.25 * integral
+}
+
+/// The 101 knot times (s) of a motion of `duration` seconds, `t_k = k · T / N`.
+pub fn grid_times(duration: f64) -> [f64; GRID_SAMPLES] {
+    std::array::from_fn(|k| duration * k as f64 / GRID_INTERVALS as f64)
+}
+
+/// RMS joint distance (rad) between two sample matrices of the same shape:
+/// `√(mean over all entries of (a − b)²)`; 0 for empty matrices.
+///
+/// # Panics
+/// If the shapes differ (an internal invariant: compare motions of one robot on one grid).
+pub fn rms_joint_distance(a: &DMatrix<f64>, b: &DMatrix<f64>) -> f64 {
+    assert_eq!(
+        a.shape(),
+        b.shape(),
+        "rms_joint_distance needs equal shapes"
+    );
+    if a.is_empty() {
+        return 0.0;
+    }
+    let sum: f64 = a.iter().zip(b.iter()).map(|(x, y)| (x - y).powi(2)).sum();
+    (sum / a.len() as f64).sqrt()
+}
+
+/// The check after retargeting: the largest acceleration roughness
+/// ([`acceleration_roughness`] of the trial's grid spline at 100 Hz,
+/// `demos::Demonstration::smoothness`) a demonstration may have to become a primitive. A 6 Hz low-passed
+/// human reach measures about 0.2; frame-scale oscillation left by the IK
+/// measures 0.7–1.0. `demos::select_typical` passes over rougher trials and `demos import` lists them.
+pub const ROUGHNESS_BOUND: f64 = 0.20;
+
+/// Acceleration roughness of a motion sampled at a fixed rate (dimensionless): the RMS of the
+/// sample-to-sample change of the accelerations over the RMS of the accelerations, every joint pooled,
+///
+/// ```text
+/// ρ = √( Σ_k Σ_j (a_{k+1,j} − a_{k,j})² / (K − 1) )  /  √( Σ_k Σ_j a_{k,j}² / K )
+/// ```
+///
+/// `accelerations` holds `K` samples of `nv` joints, row after row (as [`Resampled`]'s). It is 0 for
+/// a path of constant acceleration, `2 sin(π f / f_s)` for a sine of frequency `f` sampled at `f_s`
+/// (0.063 for 1 Hz at 100 Hz), and about √2 ≈ 1.41 for white noise (successive samples independent).
+/// Measured at 100 Hz: a human reach low-passed at 6 Hz gives about 0.2, frame-scale
+/// noise of the retargeting 0.7–1.0. 0 when there are fewer than 2 samples or every acceleration is 0.
+///
+///
+/// # Panics
+/// If `nv` is 0 or does not divide `accelerations.len()` (an internal invariant).
+pub fn acceleration_roughness(accelerations: &[f64], nv: usize) -> f64 {
+    assert!(
+        nv > 0 && accelerations.len().is_multiple_of(nv),
+        "accelerations are whole samples of nv joints"
+    );
+    let samples = accelerations.len() / nv;
+    if samples < 2 {
+        return 0.0;
+    }
+    let level = accelerations.iter().map(|a| a * a).sum::<f64>() / samples as f64;
+    if level == 0.0 {
+        return 0.0;
+    }
+    let change = accelerations
+        .iter()
+        .zip(&accelerations[nv..])
+        .map(|(a, b)| (b - a).powi(2))
+        .sum::<f64>()
+        / (samples - 1) as f64;
+    (change / level).sqrt()
+}
+
+/// The largest disagreements a shipped primitive or an answer may have with central differences
+/// ([`central_difference_error`]) at 100 Hz and at 500 Hz: velocities against the positions' (1 % of
+/// the velocities' peak), accelerations against the velocities' (3 % of their peak).
+pub const DERIVATIVE_AGREEMENT: (f64, f64) = (0.01, 0.03);
+
+/// Largest disagreement of `derivative` with the central differences of `values`,
+/// `|(v_{k+1} − v_{k−1}) / 2h − d_k|` over the interior samples and every joint, as a fraction of
+/// the largest `|d|` (samples of `nv` joints row after row, step `h`, as [`Resampled`]'s). For a
+/// sine of angular frequency `ω` it is `1 − sin(ωh)/(ωh) ≈ (ωh)²/6`. 0 when there are fewer than 3
+/// samples or the derivative is 0 everywhere.
+///
+///
+/// # Panics
+/// If `nv` is 0, or `values` and `derivative` are not the same whole samples of `nv` joints (an
+/// internal invariant).
+pub fn central_difference_error(values: &[f64], derivative: &[f64], nv: usize, h: f64) -> f64 {
+    assert!(
+        nv > 0 && values.len() == derivative.len() && values.len().is_multiple_of(nv),
+        "values and derivative are the same whole samples of nv joints"
+    );
+    let samples = values.len() / nv;
+    let peak = derivative.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+    if samples < 3 || peak == 0.0 {
+        return 0.0;
+    }
+    let mut worst = 0.0f64;
+    for k in 1..samples - 1 {
+        for j in 0..nv {
+            let cd = (values[(k + 1) * nv + j] - values[(k - 1) * nv + j]) / (2.0 * h);
+            worst = worst.max((cd - derivative[k * nv + j]).abs());
+        }
+    }
+    worst / peak
+}
+
+/// The disagreements of a uniformly resampled motion's velocities with central differences of its
+/// positions, and of its accelerations with those of its velocities ([`central_difference_error`]:
+/// fractions of the peak); `(0, 0)` for fewer than two samples.
+pub fn resampled_disagreement(r: &Resampled) -> (f64, f64) {
+    let [t0, t1, ..] = r.times[..] else {
+        return (0.0, 0.0);
+    };
+    let h = t1 - t0;
+    (
+        central_difference_error(&r.positions, &r.velocities, r.nv, h),
+        central_difference_error(&r.velocities, &r.accelerations, r.nv, h),
+    )
+}
+
+/// Output rate at which the acceleration roughness of every motion is measured, Hz.
+pub const ROUGHNESS_RATE_HZ: f64 = 100.0;
+
+/// Acceleration roughness of a motion's spline sampled at [`ROUGHNESS_RATE_HZ`]
+/// ([`acceleration_roughness`]).
+///
+/// # Errors
+/// As [`Trajectory::resample`].
+pub fn roughness(trajectory: &Trajectory) -> Result<f64, MotionError> {
+    let sampled = trajectory.resample(ROUGHNESS_RATE_HZ)?;
+    Ok(acceleration_roughness(&sampled.accelerations, sampled.nv))
+}
+
+/// The rates at which [`derivative_disagreement`] samples a motion: the usual controller rates of
+pub const DERIVATIVE_CHECK_RATES_HZ: [f64; 2] = [100.0, 500.0];
+
+/// The worst disagreement of a motion's spline velocities with central differences of its
+/// positions, and of its accelerations with those of its velocities, over
+/// [`DERIVATIVE_CHECK_RATES_HZ`] ([`resampled_disagreement`]: fractions of the peak).
+///
+/// # Errors
+/// As [`Trajectory::resample`].
+pub fn derivative_disagreement(trajectory: &Trajectory) -> Result<(f64, f64), MotionError> {
+    let (mut velocity, mut acceleration) = (0.0f64, 0.0f64);
+    for rate in DERIVATIVE_CHECK_RATES_HZ {
+        let (v, a) = resampled_disagreement(&trajectory.resample(rate)?);
+        velocity = velocity.max(v);
+        acceleration = acceleration.max(a);
+    }
+    Ok((velocity, acceleration))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn central_differences_of_a_sine_are_off_by_the_closed_form() {
+        // q = sin ωt sampled at 100 Hz: the central difference of q is ω cos ωt · sin(ωh)/(ωh)
+        let (omega, h) = (2.0 * std::f64::consts::PI * 1.5, 0.01);
+        let q: Vec<f64> = (0..200).map(|k| (omega * h * k as f64).sin()).collect();
+        let v: Vec<f64> = (0..200)
+            .map(|k| omega * (omega * h * k as f64).cos())
+            .collect();
+        let expected = 1.0 - (omega * h).sin() / (omega * h);
+        let error = central_difference_error(&q, &v, 1, h);
+        assert!(
+            (error - expected).abs() < 1e-6 * expected,
+            "{error} vs {expected}"
+        );
+        assert_eq!(central_difference_error(&q, &vec![0.0; 200], 1, h), 0.0);
+    }
+
+    #[test]
+    fn roughness_of_a_smooth_path_is_zero() {
+        // constant acceleration (a parabola), two joints
+        let a: Vec<f64> = (0..101).flat_map(|_| [2.0, -0.5]).collect();
+        assert_eq!(acceleration_roughness(&a, 2), 0.0);
+        assert_eq!(acceleration_roughness(&[0.0; 20], 2), 0.0);
+    }
+
+    #[test]
+    fn roughness_of_a_1_hz_sine_at_100_hz_is_0_06() {
+        // accelerations of sin(2π t) over two periods at 100 Hz
+        let w = 2.0 * std::f64::consts::PI;
+        let a: Vec<f64> = (0..=200)
+            .map(|k| -w * w * (w * k as f64 / 100.0).sin())
+            .collect();
+        let r = acceleration_roughness(&a, 1);
+        let exact = 2.0 * (std::f64::consts::PI / 100.0).sin();
+        assert!((r - exact).abs() < 1e-3, "{r} vs {exact}");
+        assert!((r - 0.063).abs() < 0.001, "{r}");
+    }
+
+    #[test]
+    fn roughness_of_white_noise_is_about_1_4() {
+        // deterministic pseudo-random uniform noise (LCG), 3 joints × 20000 samples
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let a: Vec<f64> = (0..60_000)
+            .map(|_| {
+                state = state
+                    .wrapping_mul(6_364_136_223_846_793_005)
+                    .wrapping_add(1_442_695_040_888_963_407);
+                (state >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+            })
+            .collect();
+        let r = acceleration_roughness(&a, 3);
+        assert!((r - 2f64.sqrt()).abs() < 0.02, "{r}");
+    }
+}
