@@ -1,41 +1,19 @@
-//! The connection edge, before hyper: request heads checked as they arrive, a cap on open
-//! connections below the descriptor limit, and caps on event streams.
-//!
-//! - **Request heads.** Every connection is read through an [`EdgeIo`], which holds back each
-//!   request head until it is complete and checks it with `httparse` (the parser hyper itself uses,
-//!   so both agree on what a head is). A head that hyper would refuse with an empty body, or that
-//!   declares a body over the route's limit, is answered here with a problem+json body and the
-//!   connection is closed: 414 for a request line over [`MAX_REQUEST_LINE`] bytes, 431 for a head
-//!   over [`MAX_HEAD`] bytes or with more than [`MAX_HEADERS`] headers, 400 for a bad, negative or
-//!   repeated `Content-Length`, `Transfer-Encoding` together with `Content-Length` (RFC 9112
-//!   §6.3), any version but HTTP/1.0 and HTTP/1.1 (`HTTP/0.9`, `HTTP/2.0`), an HTTP/1.1 request
-//!   without `Host` or any with two (RFC 9112 §3.2), 501 for a transfer coding other than
-//!   `chunked` (`gzip, chunked`; RFC 9112 §6.1), 413 at once for a declared `Content-Length` over
-//!   the limit. The bodies of the requests it lets through are
-//!   counted (`Content-Length`), so every head of a keep-alive connection is checked; after a
-//!   chunked body the connection is closed once answered.
-//! - **Connections.** [`connection_cap`] puts the cap below the open-file limit with a reserve (for
-//!   snapshot and job files, the listener, the runtime). At the cap, a connection that is idle or
-//!   still sending its head is closed to make room (slow clients cannot starve others); if every
-//!   connection is busy, a few more are answered by [`answer_overflow`]: `/healthz` 200, anything
-//!   else 503 with `Retry-After`.
-//! - **Event streams.** [`StreamCaps`] counts open `GET /jobs/{id}/events` streams in all and per
-//!   job; beyond either cap the answer is 503 with `Retry-After`.
+//! Request heads: each held back until it is complete, checked with `httparse`, and answered here
+//! with a problem when hyper would refuse it or its declared body is over the route's limit.
 
-use std::collections::{BTreeMap, HashMap};
 use std::io;
 use std::pin::Pin;
-use std::sync::atomic::{AtomicU8, AtomicUsize, Ordering};
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
 use std::task::{Context, Poll, ready};
 use std::time::Duration;
 
-use axum::http::{HeaderValue, StatusCode, header};
+use axum::http::StatusCode;
 use tokio::io::{AsyncRead, AsyncReadExt as _, AsyncWrite, AsyncWriteExt as _, ReadBuf};
 use tokio::net::TcpStream;
-use tokio_util::sync::CancellationToken;
 
-use super::problem::{Problem, types};
+use super::connections::{ConnState, PHASE_PARTIAL_HEAD, PHASE_REQUEST};
+use crate::http::problem::{Problem, types};
 
 /// Longest request line read, bytes (method, target and version): a longer one is answered 414.
 pub const MAX_REQUEST_LINE: usize = 16 * 1024;
@@ -43,8 +21,6 @@ pub const MAX_REQUEST_LINE: usize = 16 * 1024;
 pub const MAX_HEAD: usize = 64 * 1024;
 /// Most headers one request may carry (hyper's own default): more are answered 431.
 pub const MAX_HEADERS: usize = 100;
-/// Seconds a client refused for load is told to wait.
-pub const OVERLOAD_RETRY_AFTER_SECS: u32 = 1;
 
 /// Body limits by route, for the early 413.
 #[derive(Debug, Clone, Copy)]
@@ -64,231 +40,6 @@ impl BodyLimits {
             self.body
         }
     }
-}
-
-/// What a connection is doing, for choosing one to close at the cap.
-#[derive(Debug, Default)]
-pub struct ConnState {
-    /// 0: no head byte since the last request (idle or new); 1: part of a head received;
-    /// 2: a head was handed to hyper.
-    phase: AtomicU8,
-    /// Requests in flight and event streams open on this connection.
-    busy: AtomicUsize,
-    /// Requests answered (their response produced).
-    answered: AtomicUsize,
-    /// The reader waiting for every request before a refused head to be answered.
-    waiting: Mutex<Option<std::task::Waker>>,
-}
-
-const PHASE_IDLE: u8 = 0;
-const PHASE_PARTIAL_HEAD: u8 = 1;
-const PHASE_REQUEST: u8 = 2;
-
-impl ConnState {
-    /// Marks the connection busy until the guard is dropped (a request being answered, an event
-    /// stream being sent).
-    pub fn busy(self: &Arc<Self>) -> BusyGuard {
-        self.busy.fetch_add(1, Ordering::SeqCst);
-        BusyGuard(Arc::clone(self))
-    }
-
-    /// Whether closing it loses no request: nothing in flight and no head complete.
-    fn evictable(&self) -> bool {
-        self.busy.load(Ordering::SeqCst) == 0 && self.phase.load(Ordering::SeqCst) != PHASE_REQUEST
-    }
-}
-
-impl ConnState {
-    /// Marks a request in flight until the guard is dropped, when it counts as answered.
-    pub fn request(self: &Arc<Self>) -> RequestGuard {
-        RequestGuard {
-            _busy: self.busy(),
-            state: Arc::clone(self),
-        }
-    }
-}
-
-/// See [`ConnState::request`].
-#[derive(Debug)]
-pub struct RequestGuard {
-    _busy: BusyGuard,
-    state: Arc<ConnState>,
-}
-
-impl Drop for RequestGuard {
-    fn drop(&mut self) {
-        self.state.answered.fetch_add(1, Ordering::SeqCst);
-        if let Some(waker) = self
-            .state
-            .waiting
-            .lock()
-            .unwrap_or_else(|e| e.into_inner())
-            .take()
-        {
-            waker.wake();
-        }
-    }
-}
-
-/// See [`ConnState::busy`].
-#[derive(Debug)]
-pub struct BusyGuard(Arc<ConnState>);
-
-impl Drop for BusyGuard {
-    fn drop(&mut self) {
-        if self.0.busy.fetch_sub(1, Ordering::SeqCst) == 1 {
-            // answered: until the next head byte the connection is idle
-            let _ = self.0.phase.compare_exchange(
-                PHASE_REQUEST,
-                PHASE_IDLE,
-                Ordering::SeqCst,
-                Ordering::SeqCst,
-            );
-        }
-    }
-}
-
-/// The open connections, for the cap. A connection counts until its task has ended and its
-/// descriptor is closed, also after it was chosen to be closed at the cap.
-#[derive(Debug, Default)]
-pub struct Connections {
-    open: Mutex<BTreeMap<u64, (Arc<ConnState>, CancellationToken)>>,
-    next: AtomicUsize,
-    /// Notified whenever a connection is unregistered.
-    closed: tokio::sync::Notify,
-}
-
-/// A registered connection; dropping it unregisters it.
-#[derive(Debug)]
-pub struct Registered {
-    connections: Arc<Connections>,
-    id: u64,
-    /// Its state.
-    pub state: Arc<ConnState>,
-    /// Cancelled when it is chosen to be closed at the cap.
-    pub evict: CancellationToken,
-}
-
-impl Drop for Registered {
-    fn drop(&mut self) {
-        self.connections.lock().remove(&self.id);
-        self.connections.closed.notify_waiters();
-    }
-}
-
-impl Connections {
-    fn lock(
-        &self,
-    ) -> std::sync::MutexGuard<'_, BTreeMap<u64, (Arc<ConnState>, CancellationToken)>> {
-        self.open.lock().unwrap_or_else(|e| e.into_inner())
-    }
-
-    /// Number of open connections.
-    pub fn len(&self) -> usize {
-        self.lock().len()
-    }
-
-    /// Whether none is open.
-    pub fn is_empty(&self) -> bool {
-        self.lock().is_empty()
-    }
-
-    /// Registers a new connection.
-    pub fn register(self: &Arc<Self>) -> Registered {
-        let id = self.next.fetch_add(1, Ordering::Relaxed) as u64;
-        let state = Arc::new(ConnState::default());
-        let evict = CancellationToken::new();
-        self.lock().insert(id, (Arc::clone(&state), evict.clone()));
-        Registered {
-            connections: Arc::clone(self),
-            id,
-            state,
-            evict,
-        }
-    }
-
-    /// Asks the oldest connection that is idle or still sending its head to close; returns
-    /// whether one was found. It still counts until its task has dropped it (its descriptor is
-    /// still open until then): [`Connections::wait_below`] waits for that.
-    pub fn evict_one(&self) -> bool {
-        let open = self.lock();
-        let victim = open
-            .values()
-            .find(|(state, evict)| !evict.is_cancelled() && state.evictable());
-        match victim {
-            Some((_, evict)) => {
-                evict.cancel();
-                true
-            }
-            None => false,
-        }
-    }
-
-    /// Waits until fewer than `cap` connections are open, or `deadline` has passed. The accept
-    /// loop waits here after choosing a connection to close, so that new connections do not
-    /// outrun the closing of old ones: without it, on a loaded machine, a burst of accepts at the
-    /// cap held the descriptors of every connection chosen but not yet closed, and ran out of
-    /// them.
-    pub async fn wait_below(&self, cap: usize, deadline: Duration) {
-        let _ = tokio::time::timeout(deadline, async {
-            loop {
-                // created before the check, so an unregistration between them is not missed
-                let closed = self.closed.notified();
-                if self.len() < cap {
-                    return;
-                }
-                closed.await;
-            }
-        })
-        .await;
-    }
-}
-
-/// Raises the soft open-file limit (`RLIMIT_NOFILE`) to the hard limit, so the connection cap can
-/// be as high as the operator allows. Returns the limits before and after.
-///
-/// # Errors
-/// The operating system's refusal (the soft limit is then unchanged).
-pub fn raise_open_file_limit() -> io::Result<(Option<u64>, Option<u64>)> {
-    use rustix::process::{Resource, getrlimit, setrlimit};
-    let limit = getrlimit(Resource::Nofile);
-    if limit.current == limit.maximum {
-        return Ok((limit.current, limit.current));
-    }
-    let before = limit.current;
-    setrlimit(
-        Resource::Nofile,
-        rustix::process::Rlimit {
-            current: limit.maximum,
-            maximum: limit.maximum,
-        },
-    )?;
-    Ok((before, getrlimit(Resource::Nofile).current))
-}
-
-/// The connection cap and the number of overflow connections answered beyond it, from the soft
-/// open-file limit less a reserve of a third (at least 96 descriptors: the overflow answers, the
-/// snapshot and job files, the runtime's own descriptors; a quarter with 64 was seen to run out
-/// under a flood at 256), and `configured`
-/// (`--max-connections`, 0 for no further bound).
-pub fn connection_cap(configured: usize) -> (usize, usize) {
-    let soft = rustix::process::getrlimit(rustix::process::Resource::Nofile)
-        .current
-        .unwrap_or(u64::MAX)
-        .min(usize::MAX as u64) as usize;
-    let reserve = (soft / 3).max(96);
-    let by_limit = if soft > 2 * reserve {
-        soft - reserve
-    } else {
-        soft / 2
-    };
-    let cap = match configured {
-        0 => by_limit,
-        n => n.min(by_limit),
-    }
-    .max(1);
-    let overflow = (reserve / 4).clamp(1, 256);
-    (cap, overflow)
 }
 
 /// How the bytes after a checked head are framed.
@@ -515,7 +266,7 @@ impl Drop for EdgeIo {
 /// Writes `answer`, ends the sending side, and reads (and drops) what the client still sends for
 /// a bounded time, so that closing does not reset the connection before the client has read the
 /// answer.
-async fn write_and_close(mut stream: TcpStream, answer: Vec<u8>) {
+pub(super) async fn write_and_close(mut stream: TcpStream, answer: Vec<u8>) {
     let _ = tokio::time::timeout(Duration::from_secs(5), async {
         stream.write_all(&answer).await?;
         stream.shutdown().await?;
@@ -710,7 +461,7 @@ fn check_head(
 
 /// The index just after the empty line that ends the head starting at `lead`, searching from
 /// `from`.
-fn find_head_end(pending: &[u8], from: usize, lead: usize) -> Option<usize> {
+pub(super) fn find_head_end(pending: &[u8], from: usize, lead: usize) -> Option<usize> {
     let mut i = from.saturating_sub(3).max(lead);
     while i < pending.len() {
         if pending[i] == b'\n' {
@@ -760,13 +511,13 @@ fn headers_too_large(detail: String) -> Problem {
 }
 
 /// A whole HTTP/1.1 response carrying `problem`, closing the connection.
-fn problem_bytes(problem: &Problem) -> Vec<u8> {
+pub(super) fn problem_bytes(problem: &Problem) -> Vec<u8> {
     let body = serde_json::to_vec(problem).unwrap_or_default();
     let mut head = format!(
         "HTTP/1.1 {} {}\r\ncontent-type: {}\r\ncontent-length: {}\r\nconnection: close\r\n",
         problem.status.as_u16(),
         problem.status.canonical_reason().unwrap_or(""),
-        super::problem::PROBLEM_JSON,
+        crate::http::problem::PROBLEM_JSON,
         body.len()
     );
     for (name, value) in &problem.headers {
@@ -778,146 +529,6 @@ fn problem_bytes(problem: &Problem) -> Vec<u8> {
     let mut bytes = head.into_bytes();
     bytes.extend_from_slice(&body);
     bytes
-}
-
-fn overloaded(detail: impl Into<String>) -> Problem {
-    Problem::new(
-        types::OVERLOADED,
-        "Overloaded",
-        StatusCode::SERVICE_UNAVAILABLE,
-        detail,
-    )
-    .with_header(
-        header::RETRY_AFTER,
-        HeaderValue::from(OVERLOAD_RETRY_AFTER_SECS),
-    )
-}
-
-/// Answers a connection accepted beyond the cap while every connection is busy: reads its head
-/// (for at most a second), answers `GET /healthz` 200 as the route does and anything else 503
-/// with `Retry-After`, and closes.
-pub async fn answer_overflow(mut stream: TcpStream) {
-    let mut head = Vec::with_capacity(1024);
-    let read = tokio::time::timeout(Duration::from_secs(1), async {
-        let mut chunk = [0u8; 4096];
-        while head.len() < MAX_HEAD {
-            let n = stream.read(&mut chunk).await?;
-            if n == 0 {
-                break;
-            }
-            head.extend_from_slice(&chunk[..n]);
-            if find_head_end(&head, 0, 0).is_some() {
-                break;
-            }
-        }
-        io::Result::Ok(())
-    })
-    .await;
-    if !matches!(read, Ok(Ok(()))) {
-        return;
-    }
-    let mut headers = [httparse::EMPTY_HEADER; MAX_HEADERS];
-    let mut request = httparse::Request::new(&mut headers);
-    let health = matches!(request.parse(&head), Ok(httparse::Status::Complete(_)))
-        && matches!(request.method, Some("GET" | "HEAD"))
-        && request.path == Some("/healthz");
-    let answer = if health {
-        let body = br#"{"status":"ok"}"#;
-        let mut bytes = format!(
-            "HTTP/1.1 200 OK\r\ncontent-type: application/json\r\ncontent-length: {}\r\n\
-             connection: close\r\n\r\n",
-            body.len()
-        )
-        .into_bytes();
-        if request.method == Some("GET") {
-            bytes.extend_from_slice(body);
-        }
-        bytes
-    } else {
-        problem_bytes(&overloaded(
-            "every connection the service can hold is busy; retry after the Retry-After seconds",
-        ))
-    };
-    write_and_close(stream, answer).await;
-}
-
-/// Open event streams, in all and per job.
-#[derive(Debug)]
-pub struct StreamCaps {
-    total: usize,
-    per_job: usize,
-    open: Mutex<(usize, HashMap<String, usize>)>,
-}
-
-/// An admitted event stream; dropping it frees its place.
-#[derive(Debug)]
-pub struct StreamPermit {
-    caps: Arc<StreamCaps>,
-    job: String,
-}
-
-impl StreamCaps {
-    /// Caps of `total` streams and `per_job` on one job.
-    pub fn new(total: usize, per_job: usize) -> Self {
-        Self {
-            total,
-            per_job,
-            open: Mutex::new((0, HashMap::new())),
-        }
-    }
-
-    /// Admits one more stream on `job`.
-    ///
-    /// # Errors
-    /// A 503 problem with `Retry-After` naming the cap that is reached.
-    #[allow(
-        clippy::result_large_err,
-        reason = "the Problem is the HTTP answer itself, built once per refusal"
-    )]
-    pub fn admit(self: &Arc<Self>, job: &str) -> Result<StreamPermit, Problem> {
-        let mut open = self.open.lock().unwrap_or_else(|e| e.into_inner());
-        if open.0 >= self.total {
-            return Err(overloaded(format!(
-                "{} event streams are open, the most this service holds \
-                 (--max-event-streams); poll GET /jobs/{{id}} or retry later",
-                self.total
-            ))
-            .with_extension("max_event_streams", serde_json::json!(self.total)));
-        }
-        let on_job = open.1.get(job).copied().unwrap_or(0);
-        if on_job >= self.per_job {
-            return Err(overloaded(format!(
-                "{} event streams are open on this job, the most one job may have \
-                 (--max-event-streams-per-job); poll GET /jobs/{{id}} or retry later",
-                self.per_job
-            ))
-            .with_extension("max_event_streams_per_job", serde_json::json!(self.per_job)));
-        }
-        open.0 += 1;
-        *open.1.entry(job.to_owned()).or_insert(0) += 1;
-        Ok(StreamPermit {
-            caps: Arc::clone(self),
-            job: job.to_owned(),
-        })
-    }
-
-    /// Streams open now.
-    pub fn open(&self) -> usize {
-        self.open.lock().unwrap_or_else(|e| e.into_inner()).0
-    }
-}
-
-impl Drop for StreamPermit {
-    fn drop(&mut self) {
-        let mut open = self.caps.open.lock().unwrap_or_else(|e| e.into_inner());
-        open.0 = open.0.saturating_sub(1);
-        if let Some(n) = open.1.get_mut(&self.job) {
-            *n -= 1;
-            if *n == 0 {
-                open.1.remove(&self.job);
-            }
-        }
-    }
 }
 
 #[cfg(test)]
@@ -1063,64 +674,5 @@ mod tests {
             panic!("gzip, chunked is refused");
         };
         assert_eq!(refused.status, StatusCode::NOT_IMPLEMENTED);
-    }
-
-    #[test]
-    fn stream_caps_count_in_all_and_per_job_and_free_on_drop() {
-        let caps = Arc::new(StreamCaps::new(3, 2));
-        let a1 = caps.admit("a").unwrap();
-        let _a2 = caps.admit("a").unwrap();
-        let refused = caps.admit("a").unwrap_err();
-        assert_eq!(refused.status, StatusCode::SERVICE_UNAVAILABLE);
-        assert!(refused.detail.contains("--max-event-streams-per-job"));
-        let _b1 = caps.admit("b").unwrap();
-        let refused = caps.admit("c").unwrap_err();
-        assert!(
-            refused.detail.contains("--max-event-streams)"),
-            "{}",
-            refused.detail
-        );
-        drop(a1);
-        assert_eq!(caps.open(), 2);
-        caps.admit("c").expect("a place was freed");
-    }
-
-    #[test]
-    fn the_oldest_idle_connection_is_evicted_never_a_busy_one() {
-        let connections = Arc::new(Connections::default());
-        let busy = connections.register();
-        busy.state.phase.store(PHASE_REQUEST, Ordering::SeqCst);
-        let _guard = busy.state.busy();
-        let idle = connections.register();
-        assert_eq!(connections.len(), 2);
-        assert!(connections.evict_one());
-        assert!(idle.evict.is_cancelled());
-        assert!(!busy.evict.is_cancelled());
-        assert_eq!(connections.len(), 2, "counted until its task drops it");
-        assert!(!connections.evict_one(), "only a busy one is left");
-        drop(idle);
-        assert_eq!(connections.len(), 1);
-    }
-
-    #[tokio::test]
-    async fn the_accept_loop_waits_until_a_chosen_connection_is_closed() {
-        let connections = Arc::new(Connections::default());
-        let idle = connections.register();
-        assert!(connections.evict_one());
-        let waiter = {
-            let connections = Arc::clone(&connections);
-            tokio::spawn(async move {
-                connections.wait_below(1, Duration::from_secs(30)).await;
-                connections.len()
-            })
-        };
-        tokio::time::sleep(Duration::from_millis(50)).await;
-        assert!(!waiter.is_finished(), "the chosen connection is still open");
-        drop(idle);
-        let open = tokio::time::timeout(Duration::from_secs(5), waiter)
-            .await
-            .expect("woken when it was dropped")
-            .unwrap();
-        assert_eq!(open, 0);
     }
 }
