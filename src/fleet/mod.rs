@@ -38,9 +38,6 @@ use crate::snapshot::store::StoreError;
 /// unavailable.
 pub const CONNECT_TIMEOUT: Duration = Duration::from_secs(2);
 
-/// Seconds a client told "store unavailable" should wait before retrying.
-pub const RETRY_AFTER_SECS: u32 = 2;
-
 /// Where the store lives, from `--store` (or `EVOMOTION_STORE`).
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum StoreUrl {

@@ -5,8 +5,8 @@
 use axum::http::{HeaderValue, StatusCode, header};
 
 use crate::control::ControlError;
-use crate::fleet::{FleetError, RETRY_AFTER_SECS};
-use crate::http::problem::{Problem, types};
+use crate::fleet::FleetError;
+use crate::http::problem::{Problem, retry_after, types};
 use crate::http::routes::jobs::queue_full;
 
 impl From<ControlError> for Problem {
@@ -30,7 +30,10 @@ impl From<FleetError> for Problem {
                 "the snapshot and job store (PostgreSQL) is unreachable; /generate keeps \
                  answering from memory; retry this request shortly",
             )
-            .with_header(header::RETRY_AFTER, HeaderValue::from(RETRY_AFTER_SECS)),
+            .with_header(
+                header::RETRY_AFTER,
+                HeaderValue::from(retry_after::STORE_UNAVAILABLE_SECS),
+            ),
             FleetError::Store(inner) => inner.into(),
             FleetError::Snapshot(inner) => inner.into(),
             FleetError::Job(inner) => inner.into(),

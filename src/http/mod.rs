@@ -1,4 +1,4 @@
-//! The HTTP service: a thin axum edge over the core (the only module that names axum).
+//! The HTTP service: a thin axum layer over the core (the only module that names axum).
 //!
 //! [`router`] builds every route from one table ([`routes()`] lists it, and the contract test holds it
 //! to `openapi/openapi.yaml`); [`serve`] runs it with graceful shutdown. Every error is a
@@ -462,7 +462,10 @@ async fn timeout(State(state): State<Arc<AppState>>, request: Request, next: Nex
             "timeout_secs",
             serde_json::json!(state.config.request_timeout_secs),
         )
-        .with_header(header::RETRY_AFTER, HeaderValue::from_static("1"))
+        .with_header(
+            header::RETRY_AFTER,
+            HeaderValue::from(problem::retry_after::TIMEOUT_SECS),
+        )
         .into_response(),
     }
 }

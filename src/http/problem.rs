@@ -13,6 +13,26 @@ use serde::ser::SerializeMap;
 /// Media type of problem bodies.
 pub const PROBLEM_JSON: &str = "application/problem+json";
 
+/// `Retry-After` of the refusals that tell a client when to come back, seconds: one name for each
+/// reason a request is refused for now, so that each value says what it waits for.
+pub mod retry_after {
+    /// 503 `overloaded`: every connection, or every event stream, the service holds is taken; a
+    /// place frees as soon as one answer is sent.
+    pub const OVERLOADED_SECS: u32 = 1;
+    /// 503 `timeout`: the request ran past the request timeout; a smaller one may pass at once.
+    pub const TIMEOUT_SECS: u32 = 1;
+    /// 429 `queue-full` of the report routes: a place frees when one of the reports being
+    /// computed is done.
+    pub const REPORT_QUEUE_FULL_SECS: u32 = 1;
+    /// 429 `queue-full` of `POST /evolve`: a place frees only when a running evolution ends.
+    pub const JOB_QUEUE_FULL_SECS: u32 = 30;
+    /// 503 `store-unavailable`: the PostgreSQL store did not answer within its connect timeout
+    /// ([`crate::fleet::CONNECT_TIMEOUT`], 2 s); the next attempt may.
+    pub const STORE_UNAVAILABLE_SECS: u32 = 2;
+    /// 503 `not-ready`: no snapshot is active; an operator has to upload and activate one.
+    pub const NOT_READY_SECS: u32 = 5;
+}
+
 /// The `type` URIs of the problems this service answers (also listed in `openapi/openapi.yaml`).
 pub mod types {
     /// No route or resource at this path (404).
@@ -227,7 +247,10 @@ impl Problem {
             "no snapshot is active: upload one with POST /snapshots and activate it with \
              POST /snapshots/{id}/activate",
         )
-        .with_header(header::RETRY_AFTER, HeaderValue::from_static("5"))
+        .with_header(
+            header::RETRY_AFTER,
+            HeaderValue::from(retry_after::NOT_READY_SECS),
+        )
     }
 
     /// Adds a header.

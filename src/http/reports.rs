@@ -18,7 +18,7 @@ use moka::future::Cache;
 use serde_json::json;
 
 use super::compute::Compute;
-use super::problem::{Problem, types};
+use super::problem::{Problem, retry_after, types};
 use crate::report::{Plot, ReportError, VALIDATION_GRID, snapshot_report};
 use crate::snapshot::Snapshot;
 
@@ -27,9 +27,6 @@ pub const REPORT_CACHE_ENTRIES: usize = 16;
 
 /// Most requests waiting at once for reports not yet cached.
 pub const REPORT_QUEUE: usize = 32;
-
-/// `Retry-After` of a 429 when the report queue is full, seconds.
-const RETRY_AFTER_SECS: u32 = 1;
 
 /// One computed report: the JSON body (with the plots' URLs) and the plots.
 #[derive(Debug)]
@@ -127,12 +124,16 @@ impl ReportCache {
                 "Queue full",
                 StatusCode::TOO_MANY_REQUESTS,
                 format!(
-                    "{} requests are already waiting for reports; retry after {RETRY_AFTER_SECS} s",
-                    self.queue
+                    "{} requests are already waiting for reports; retry after {} s",
+                    self.queue,
+                    retry_after::REPORT_QUEUE_FULL_SECS
                 ),
             )
             .with_extension("capacity", json!(self.queue))
-            .with_header(header::RETRY_AFTER, HeaderValue::from(RETRY_AFTER_SECS)));
+            .with_header(
+                header::RETRY_AFTER,
+                HeaderValue::from(retry_after::REPORT_QUEUE_FULL_SECS),
+            ));
         };
         let cache = Arc::clone(self);
         let admission = Arc::clone(admission);

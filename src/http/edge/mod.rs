@@ -28,7 +28,7 @@ mod streams;
 
 use axum::http::{HeaderValue, StatusCode, header};
 
-use super::problem::{Problem, types};
+use super::problem::{Problem, retry_after, types};
 
 pub use connections::{
     BusyGuard, ConnState, Connections, Registered, RequestGuard, answer_overflow, connection_cap,
@@ -36,9 +36,6 @@ pub use connections::{
 };
 pub use head::{BodyLimits, EdgeIo, MAX_HEAD, MAX_HEADERS, MAX_REQUEST_LINE};
 pub use streams::{StreamCaps, StreamPermit};
-
-/// Seconds a client refused for load is told to wait.
-pub const OVERLOAD_RETRY_AFTER_SECS: u32 = 1;
 
 fn overloaded(detail: impl Into<String>) -> Problem {
     Problem::new(
@@ -49,6 +46,6 @@ fn overloaded(detail: impl Into<String>) -> Problem {
     )
     .with_header(
         header::RETRY_AFTER,
-        HeaderValue::from(OVERLOAD_RETRY_AFTER_SECS),
+        HeaderValue::from(retry_after::OVERLOADED_SECS),
     )
 }

@@ -16,12 +16,9 @@ use crate::database::StructureSpec;
 use crate::evolve::{DEFAULT_MAX_PATH_DEVIATION_MM, EvolveOptions, MAX_GENERATIONS};
 use crate::http::auth::Admin;
 use crate::http::json::{Json, Path};
-use crate::http::problem::{Problem, types};
+use crate::http::problem::{Problem, retry_after, types};
 use crate::http::state::AppState;
 use crate::jobs::{JobError, JobProgress, JobSpec, JobState};
-
-/// Seconds a client told 429 should wait.
-pub const RETRY_AFTER_SECS: u32 = 30;
 
 /// Body of `POST /evolve`.
 #[derive(Debug, Deserialize)]
@@ -46,7 +43,7 @@ pub struct EvolveBody {
 }
 
 /// 429 `queue-full`: `capacity` jobs are waiting (or running) already; retry after
-/// [`RETRY_AFTER_SECS`].
+/// [`retry_after::JOB_QUEUE_FULL_SECS`].
 pub fn queue_full(capacity: usize, detail: String) -> Problem {
     Problem::new(
         types::QUEUE_FULL,
@@ -55,7 +52,10 @@ pub fn queue_full(capacity: usize, detail: String) -> Problem {
         detail,
     )
     .with_extension("capacity", json!(capacity))
-    .with_header(header::RETRY_AFTER, HeaderValue::from(RETRY_AFTER_SECS))
+    .with_header(
+        header::RETRY_AFTER,
+        HeaderValue::from(retry_after::JOB_QUEUE_FULL_SECS),
+    )
 }
 
 impl From<JobError> for Problem {
