@@ -127,7 +127,7 @@ paths:
         content:
           application/json:
             schema: { $ref: '#/components/schemas/EvolveRequest' }
-            example: { generations: 2, structure: type1, seed: 7, activate: true }
+            example: { generations: 2, structure: type1, activate: true }
       responses:
         '202':
           description: Admitted; watch it at the `Location`.
@@ -849,9 +849,11 @@ components:
           nullable: true
           minimum: 0
           description: >-
-            Only recorded in the evolved snapshot's evolution parameters (default 0): the genetic
-            operator is a deterministic local optimisation and draws no random numbers, so the seed
-            does not change the result.
+            Optional, and has no effect on the result: it is only recorded in the job's request
+            and in the evolved snapshot's evolution parameters (default 0). The genetic operator is
+            a deterministic local optimisation and draws no random numbers, so two jobs that differ
+            only in their seed evolve the same primitives. Accepted so that clients that send it
+            keep working.
         tolerance:
           type: number
           nullable: true
@@ -900,7 +902,9 @@ components:
             from: { type: string }
             generations: { type: integer }
             structure: { type: string, nullable: true }
-            seed: { type: integer }
+            seed:
+              type: integer
+              description: The request's seed, 0 when it sent none; recorded only, it has no effect on the result.
             tolerance: { type: number }
             max_path_deviation_mm: { type: number, nullable: true }
             activate: { type: boolean }

@@ -87,7 +87,9 @@ pub struct JobSpec {
     /// request is read; in a record it is its text (`general:6`, `type1`, …).
     #[serde(default, with = "structure_text")]
     pub structure: Option<StructureSpec>,
-    /// Seed, recorded in the evolved snapshot.
+    /// The request's seed (0 when it sent none), recorded in the evolved snapshot's parameters; it
+    /// changes nothing (the evolution draws no random numbers). A record without it reads as 0.
+    #[serde(default)]
     pub seed: u64,
     /// Relative improvement below which the evolution stops early (0 = run every generation).
     pub tolerance: f64,
@@ -432,4 +434,25 @@ pub enum JobError {
         #[source]
         source: std::io::Error,
     },
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_spec_without_a_seed_reads_as_seed_0_and_one_with_it_keeps_it() {
+        let without = r#"{"from": "default", "generations": 1, "structure": "type2",
+                          "tolerance": 0.0, "activate": false}"#;
+        let spec: JobSpec = serde_json::from_str(without).expect("a spec without a seed reads");
+        assert_eq!(spec.seed, 0);
+        let with = without.replace("\"activate\"", "\"seed\": 3, \"activate\"");
+        let spec: JobSpec = serde_json::from_str(&with).expect("a spec with a seed reads");
+        assert_eq!(spec.seed, 3);
+        assert_eq!(
+            serde_json::to_value(&spec).unwrap()["seed"],
+            3,
+            "the record keeps it"
+        );
+    }
 }

@@ -234,6 +234,48 @@ fn evolve_command_writes_an_evolved_snapshot_and_prints_the_history() {
     assert!(String::from_utf8_lossy(&missing.stderr).contains("none.json"));
 }
 
+/// `evomotion evolve` without `--seed` runs, records seed 0, and evolves the same primitives as
+/// with `--seed 7`: the seed is only recorded (the evolution draws no random numbers).
+#[test]
+fn evolve_command_needs_no_seed_and_the_seed_changes_nothing() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let from = dir.path().join("small.json");
+    small_snapshot().save_atomic(&from).expect("save input");
+    let evolve = |seed: Option<&str>| {
+        let out = dir
+            .path()
+            .join(format!("evolved-{}.json", seed.unwrap_or("none")));
+        let mut command = std::process::Command::new(env!("CARGO_BIN_EXE_evomotion"));
+        command
+            .args(["evolve", "--from"])
+            .arg(&from)
+            .args(["--generations", "1", "--threads", "2", "--out"])
+            .arg(&out);
+        if let Some(seed) = seed {
+            command.args(["--seed", seed]);
+        }
+        let run = command.output().expect("run the binary");
+        assert!(
+            run.status.success(),
+            "{}",
+            String::from_utf8_lossy(&run.stderr)
+        );
+        let bytes = std::fs::read(&out).expect("the written snapshot");
+        serde_json::from_slice::<serde_json::Value>(&bytes).expect("JSON")
+    };
+    let (seeded, unseeded) = (evolve(Some("7")), evolve(None));
+    assert_eq!(seeded["evolution"]["params"]["seed"], 7);
+    assert_eq!(unseeded["evolution"]["params"]["seed"], 0);
+    assert_eq!(
+        seeded["primitives"], unseeded["primitives"],
+        "the seed changes no primitive"
+    );
+    assert_eq!(
+        seeded["evolution"]["history"],
+        unseeded["evolution"]["history"]
+    );
+}
+
 /// The niceness of the calling thread (field 19 of `/proc/thread-self/stat`).
 #[cfg(target_os = "linux")]
 fn thread_niceness() -> i64 {

@@ -31,7 +31,9 @@ pub struct EvolveBody {
     pub generations: Option<u32>,
     /// Structure to restructure to first (`general:6`, `clustered:3x2x1:3`, `type1`, `type2`).
     pub structure: Option<String>,
-    /// Seed recorded in the evolved snapshot; default 0.
+    /// Recorded in the job's request and the evolved snapshot's parameters, default 0; it changes
+    /// nothing (the evolution draws no random numbers) and is accepted so that clients that send
+    /// it keep working.
     pub seed: Option<u64>,
     /// Stop when the relative improvement of a generation falls below this; default 1e-4.
     pub tolerance: Option<f64>,

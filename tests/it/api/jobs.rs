@@ -218,3 +218,35 @@ async fn a_hand_band_that_is_not_a_positive_length_is_refused_and_a_good_one_is_
     assert_eq!(done["request"]["max_path_deviation_mm"], 7.5, "{done:#?}");
     assert_eq!(done["state"], "succeeded", "{done:#?}");
 }
+
+/// The `seed` of `POST /evolve` is optional and changes nothing: a job that omits it is admitted,
+/// its record and its snapshot say 0, and it evolves the same primitives as one that sends 3 (the
+/// evolution is deterministic and draws no random numbers), whose record and snapshot say 3.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_seed_is_optional_recorded_and_changes_nothing() {
+    let app = spawn_app().await;
+    let mut unseeded = quick_job(false);
+    unseeded.as_object_mut().unwrap().remove("seed");
+    let mut evolved = Vec::new();
+    for (body, seed) in [(quick_job(false), 3), (unseeded, 0)] {
+        let id = submit(&app, &body).await;
+        let done = app.wait_for_job(&id, Duration::from_secs(300)).await;
+        assert_eq!(done["state"], "succeeded", "{done:#}");
+        assert_eq!(done["request"]["seed"], seed, "{done:#}");
+        let file = app
+            .dir()
+            .join(format!("{}.json", done["snapshot_id"].as_str().unwrap()));
+        let snapshot: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(&file).unwrap()).unwrap();
+        assert_eq!(snapshot["evolution"]["params"]["seed"], seed);
+        evolved.push(snapshot);
+    }
+    assert_eq!(
+        evolved[0]["primitives"], evolved[1]["primitives"],
+        "the seed changes no primitive"
+    );
+    assert_eq!(
+        evolved[0]["evolution"]["history"],
+        evolved[1]["evolution"]["history"]
+    );
+}
