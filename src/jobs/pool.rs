@@ -316,13 +316,16 @@ impl Worker {
     }
 }
 
-/// Lowers the calling thread's scheduling priority (Linux: per-thread nice value, inherited by the
-/// threads it starts). A refusal is logged, not fatal.
+/// Lowers the calling thread's scheduling priority to `nice` (Linux: per-thread nice value,
+/// inherited by the threads it starts), never raising it: in a service started at a higher nice
+/// value the worker keeps that one (with the privilege to, setting 7 there would have put the jobs
+/// above the request threads). A refusal is logged, not fatal.
 fn lower_priority(nice: i32) {
-    if nice == 0 {
+    let tid = rustix::thread::gettid();
+    let current = rustix::process::getpriority_process(Some(tid)).unwrap_or(0);
+    if nice <= current {
         return;
     }
-    let tid = rustix::thread::gettid();
     if let Err(e) = rustix::process::setpriority_process(Some(tid), nice) {
         tracing::warn!(error = %e, nice, "could not lower the job worker's priority");
     }
