@@ -1,5 +1,5 @@
 //! The control plane of a replica on the PostgreSQL store: snapshots, activations and jobs in the
-//! database the fleet shares ([`crate::fleet`]), the serving copy in memory ([`Fleet::cache`]).
+//! database the fleet shares ([`crate::fleet`]), the serving copy in memory ([`Fleet::serving`]).
 //!
 //! The serving copy's directory, where uploads are streamed before they are stored, is a private
 //! scratch directory under the temp dir, removed again when the plane is dropped; so the snapshot
@@ -28,7 +28,8 @@ const JOB_RECHECK: Duration = Duration::from_secs(1);
 #[derive(Debug)]
 pub struct PostgresPlane {
     fleet: Arc<Fleet>,
-    store: Arc<SnapshotStore>,
+    /// The serving copy (the fleet keeps it in step with the database).
+    serving: Arc<SnapshotStore>,
     /// The lock on the serving copy's directory (dropped before the scratch directory goes).
     _lock: DirLock,
     /// Removed, with everything in it, when the plane is dropped (last).
@@ -53,8 +54,8 @@ impl PostgresPlane {
         let scratch = ScratchDir::create()?;
         let dir = scratch.0.join("snapshots");
         let lock = DirLock::acquire(&dir)?;
-        let (store, _) = SnapshotStore::open(&dir)?;
-        let store = Arc::new(store);
+        let (serving, _) = SnapshotStore::open(&dir)?;
+        let serving = Arc::new(serving);
         let fleet = Fleet::start(
             FleetOptions {
                 url,
@@ -65,13 +66,13 @@ impl PostgresPlane {
                 queue: config.job_queue,
                 evolve_threads: config.evolve_threads,
             },
-            Arc::clone(&store),
+            Arc::clone(&serving),
             shutdown,
             &runtime,
         )?;
         Ok(Self {
             fleet,
-            store,
+            serving,
             _lock: lock,
             _scratch: scratch,
         })
@@ -85,7 +86,7 @@ impl ControlPlane for PostgresPlane {
     }
 
     fn serving(&self) -> Arc<SnapshotStore> {
-        Arc::clone(&self.store)
+        Arc::clone(&self.serving)
     }
 
     fn replica(&self) -> Option<&str> {

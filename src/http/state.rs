@@ -26,7 +26,7 @@ pub struct AppState {
     pub config: Config,
     /// The serving copy: the stored snapshots in memory and the active one, which every request
     /// reads without waiting on the control plane (the plane's [`ControlPlane::serving`]).
-    pub store: Arc<SnapshotStore>,
+    pub serving: Arc<SnapshotStore>,
     /// Snapshots' storage and activation, and evolve jobs: the snapshot directory or the
     /// PostgreSQL store (`--store`).
     pub plane: Arc<dyn ControlPlane>,
@@ -130,7 +130,7 @@ impl AppState {
             upload_memory,
             streams,
             config,
-            store: plane.serving(),
+            serving: plane.serving(),
             plane,
             metrics: super::metrics::handle(),
             openapi,

@@ -73,7 +73,7 @@ pub struct Fleet {
     options: FleetOptions,
     pool: Pool,
     replica: String,
-    cache: Arc<SnapshotStore>,
+    serving: Arc<SnapshotStore>,
     healthy: AtomicBool,
     /// Sequence number of the last activation applied; the lock also serialises syncs.
     applied: tokio::sync::Mutex<i64>,
@@ -147,7 +147,7 @@ pub fn read_dir_snapshots(dir: &Path) -> (Vec<(Snapshot, Vec<u8>)>, Vec<NotImpor
 impl Fleet {
     /// Connects (waiting up to 15 s for the database), migrates, imports the snapshot files the
     /// store lacks, activates the start snapshot if nothing is active, loads the serving copy into
-    /// `cache` and starts the background tasks. Call from a blocking thread inside the runtime
+    /// `serving` and starts the background tasks. Call from a blocking thread inside the runtime
     /// (`AppState::new` runs in `spawn_blocking`).
     ///
     /// # Errors
@@ -155,7 +155,7 @@ impl Fleet {
     /// snapshot that is neither stored nor an importable file.
     pub fn start(
         options: FleetOptions,
-        cache: Arc<SnapshotStore>,
+        serving: Arc<SnapshotStore>,
         shutdown: CancellationToken,
         runtime: &tokio::runtime::Handle,
     ) -> Result<Arc<Self>, FleetError> {
@@ -193,7 +193,7 @@ impl Fleet {
             options,
             pool,
             replica,
-            cache,
+            serving,
             healthy: AtomicBool::new(true),
             applied: tokio::sync::Mutex::new(0),
             running: AtomicUsize::new(0),
@@ -207,7 +207,7 @@ impl Fleet {
             fleet.activate_at_start(requested_file).await?;
             fleet.sync().await
         })?;
-        match fleet.cache.active() {
+        match fleet.serving.active() {
             Some(active) => tracing::info!(
                 snapshot = %active.id(),
                 replica = %fleet.replica,
@@ -251,8 +251,8 @@ impl Fleet {
     }
 
     /// The serving copy.
-    pub fn cache(&self) -> &SnapshotStore {
-        &self.cache
+    pub fn serving(&self) -> &SnapshotStore {
+        &self.serving
     }
 
     async fn client(&self) -> Result<deadpool_postgres::Object, FleetError> {
@@ -324,11 +324,13 @@ impl Fleet {
     /// # Errors
     /// [`StoreError::NotFound`], or the database unreachable.
     pub async fn snapshot(&self, id: &str) -> Result<Entry, FleetError> {
-        if let Some(entry) = self.cache.get(id) {
+        if let Some(entry) = self.serving.get(id) {
             return Ok(entry);
         }
         self.sync().await?;
-        self.cache.get(id).ok_or_else(|| FleetError::not_found(id))
+        self.serving
+            .get(id)
+            .ok_or_else(|| FleetError::not_found(id))
     }
 
     /// Stores uploaded bytes (verified first, off the async threads) and adds them to the serving
@@ -345,7 +347,7 @@ impl Fleet {
         .map_err(|e| FleetError::Database(format!("verifying the upload: {e}")))??;
         let client = self.client().await?;
         let inserted = db_snapshots::insert(&client, &snapshot, &bytes, &self.replica).await?;
-        let entry = self.cache.cache(Arc::new(snapshot), bytes.len() as u64);
+        let entry = self.serving.cache(Arc::new(snapshot), bytes.len() as u64);
         Ok((entry, inserted))
     }
 

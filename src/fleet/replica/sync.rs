@@ -26,7 +26,7 @@ impl Fleet {
         let active = db_snapshots::active(&client).await?;
         for (id, checksum) in ids {
             if self
-                .cache
+                .serving
                 .get(&id)
                 .is_some_and(|e| e.snapshot.checksum() == checksum)
             {
@@ -41,7 +41,7 @@ impl Fleet {
             .map_err(|e| FleetError::Database(format!("verifying {id}: {e}")))?;
             match verified {
                 Ok((snapshot, size)) => {
-                    self.cache.cache(Arc::new(snapshot), size);
+                    self.serving.cache(Arc::new(snapshot), size);
                 }
                 Err(e) => tracing::error!(
                     snapshot = %id,
@@ -53,11 +53,11 @@ impl Fleet {
         if let Some(activation) = active
             && activation.seq > *applied
         {
-            match self.cache.get(&activation.snapshot_id) {
+            match self.serving.get(&activation.snapshot_id) {
                 Some(entry) => {
-                    let changed =
-                        self.cache.active_id().as_deref() != Some(activation.snapshot_id.as_str());
-                    self.cache.swap_active(entry.snapshot);
+                    let changed = self.serving.active_id().as_deref()
+                        != Some(activation.snapshot_id.as_str());
+                    self.serving.swap_active(entry.snapshot);
                     *applied = activation.seq;
                     if changed {
                         tracing::info!(

@@ -60,7 +60,7 @@ pub async fn generate_one(
     format: AnswerFormat,
     Json(request): Json<GenerateRequest>,
 ) -> Result<Response, Problem> {
-    let snapshot = state.store.active().ok_or_else(Problem::not_ready)?;
+    let snapshot = state.serving.active().ok_or_else(Problem::not_ready)?;
     // the answer is serialised on the blocking pool too: most of the CPU goes into the JSON of
     // the points
     let body = state
@@ -127,7 +127,7 @@ pub async fn generate_batch(
             }
         }
     }
-    let snapshot = state.store.active().ok_or_else(Problem::not_ready)?;
+    let snapshot = state.serving.active().ok_or_else(Problem::not_ready)?;
     // dropping this handler (request timeout, client gone) drops the guard, which counts the
     // items not yet computed; the item under way finishes on the blocking pool (with its permit)
     let mut left = Unfinished(count);

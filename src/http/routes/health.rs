@@ -28,7 +28,7 @@ pub async fn readyz(State(state): State<Arc<AppState>>) -> Result<Response, Prob
             "the service is shutting down; send requests to another instance",
         ));
     }
-    let active = state.store.active().ok_or_else(Problem::not_ready)?;
+    let active = state.serving.active().ok_or_else(Problem::not_ready)?;
     let mut body = json!({
         "status": "ready",
         "snapshot": { "id": active.id(), "checksum": active.checksum() },
@@ -66,8 +66,8 @@ pub async fn metrics(State(state): State<Arc<AppState>>) -> Response {
     });
     metrics::counter!("evomotion_log_lines_dropped_total")
         .absolute(crate::telemetry::dropped_log_lines());
-    let active = state.store.active_id();
-    let entries = state.store.list();
+    let active = state.serving.active_id();
+    let entries = state.serving.list();
     metrics::gauge!("evomotion_snapshots").set(entries.len() as f64);
     for entry in &entries {
         let is_active = active.as_deref() == Some(entry.snapshot.id());

@@ -127,7 +127,7 @@ pub async fn jobs_create(
     let source =
         match &body.from {
             Some(id) => state
-                .store
+                .serving
                 .get(id)
                 .ok_or_else(|| {
                     Problem::not_found(format!(
@@ -135,7 +135,7 @@ pub async fn jobs_create(
                     ))
                 })?
                 .snapshot,
-            None => state.store.active().ok_or_else(Problem::not_ready)?,
+            None => state.serving.active().ok_or_else(Problem::not_ready)?,
         };
     let spec = JobSpec {
         from: source.id().to_string(),

@@ -106,7 +106,7 @@ fn grid_of(uri: &Uri) -> Result<[usize; 3], BadQuery> {
 /// The stored snapshot `id`, or why there is none.
 fn stored(state: &AppState, id: String) -> Result<Arc<Snapshot>, StoreError> {
     state
-        .store
+        .serving
         .get(&id)
         .map(|e| e.snapshot)
         .ok_or(StoreError::NotFound { id })

@@ -70,9 +70,9 @@ pub fn info(entry: &Entry, active_id: Option<&str>) -> Value {
 
 /// `{"snapshots": [...]}`, by id.
 pub async fn snapshots_list(State(state): State<Arc<AppState>>) -> Response {
-    let active = state.store.active_id();
+    let active = state.serving.active_id();
     let list: Vec<Value> = state
-        .store
+        .serving
         .list()
         .iter()
         .map(|e| info(e, active.as_deref()))
@@ -86,10 +86,10 @@ pub async fn snapshots_get(
     Path(id): Path<String>,
 ) -> Result<Response, Problem> {
     let entry = state
-        .store
+        .serving
         .get(&id)
         .ok_or_else(|| Problem::from(StoreError::NotFound { id }))?;
-    let active = state.store.active_id();
+    let active = state.serving.active_id();
     let summary = {
         let snapshot = Arc::clone(&entry.snapshot);
         tokio::task::spawn_blocking(move || snapshot.summary())
@@ -180,7 +180,7 @@ pub async fn snapshots_history(
     let activations = state.plane.activation_history(limit).await?;
     Ok(axum::Json(json!({
         "store": state.plane.backend(),
-        "active_id": state.store.active_id(),
+        "active_id": state.serving.active_id(),
         "activations": activations,
     }))
     .into_response())
@@ -205,7 +205,7 @@ pub async fn snapshots_upload(
         .await
         .map_err(|e| Problem::internal(&e))?;
     let limit = state.config.upload_limit_bytes as u64;
-    let temp = crate::snapshot::temp_path(state.store.dir(), "upload");
+    let temp = crate::snapshot::temp_path(state.serving.dir(), "upload");
     let io = |action: &'static str, path: &std::path::Path| {
         let path = path.to_path_buf();
         move |source| {
@@ -296,7 +296,7 @@ pub async fn snapshots_upload(
     // from here the plane removes or renames the temporary file itself
     cleanup.0 = None;
     let (entry, inserted) = state.plane.store_upload(temp).await?;
-    let active = state.store.active_id();
+    let active = state.serving.active_id();
     let status = match inserted {
         Inserted::Created => StatusCode::CREATED,
         Inserted::Unchanged => StatusCode::OK,

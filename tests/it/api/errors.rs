@@ -40,7 +40,14 @@ fn json_case(
 async fn malformed_and_out_of_range_requests_are_4xx_problems() {
     let app = spawn_app().await;
     let t = covered_target(&app, 0);
-    let nv = app.state.store.active().unwrap().robot().joint_names.len();
+    let nv = app
+        .state
+        .serving
+        .active()
+        .unwrap()
+        .robot()
+        .joint_names
+        .len();
     let invalid = "urn:evomotion:problem:invalid-request";
     let g = "/generate";
     let mut cases = vec![
@@ -331,7 +338,7 @@ async fn malformed_and_out_of_range_requests_are_4xx_problems() {
     }
 
     // nothing was stored, and the server still answers
-    assert!(app.state.store.get("tampered").is_none());
+    assert!(app.state.serving.get("tampered").is_none());
     assert!(!app.dir().join("tampered.json").exists());
     assert_eq!(app.get("/healthz", "/healthz").await.status, 200);
     let ok = app

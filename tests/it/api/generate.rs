@@ -7,13 +7,13 @@ use crate::api::helpers::spawn_app;
 
 /// A target the default snapshot covers: the condition of one of its primitives.
 pub fn covered_target(app: &crate::api::helpers::TestApp, index: usize) -> [f64; 3] {
-    let active = app.state.store.active().expect("active snapshot");
+    let active = app.state.serving.active().expect("active snapshot");
     let primitives = active.database().primitives();
     primitives[index % primitives.len()].condition()
 }
 
 fn expected(app: &crate::api::helpers::TestApp, request: &Value) -> Value {
-    let active = app.state.store.active().expect("active snapshot");
+    let active = app.state.serving.active().expect("active snapshot");
     let request: GenerateRequest = serde_json::from_value(request.clone()).unwrap();
     serde_json::to_value(generate(&active, &request).expect("in-process generation")).unwrap()
 }
@@ -27,7 +27,7 @@ async fn generate_answers_the_motion_of_the_active_snapshot() {
     assert_eq!(answer.status, 200, "{answer:#?}");
     assert_eq!(answer.content_type, "application/json");
     let body = &answer.body;
-    let active = app.state.store.active().unwrap();
+    let active = app.state.serving.active().unwrap();
     assert_eq!(body["snapshot"]["id"], active.id());
     assert_eq!(body["snapshot"]["checksum"], active.checksum());
     let joints = body["joint_names"].as_array().unwrap().len();

@@ -46,7 +46,7 @@ async fn the_history_lists_activations_newest_first_and_survives_a_restart() {
     assert_eq!(empty.body["active_id"], base_id().as_str());
     assert_eq!(ids(&empty.body), Vec::<&str>::new());
 
-    let base = app.state.store.active().expect("active");
+    let base = app.state.serving.active().expect("active");
     let b = variant(&base, "history-b", "type1");
     upload(&app, &b).await;
     for id in ["history-b", base.id(), "history-b"] {
@@ -116,7 +116,7 @@ async fn a_bad_limit_is_a_400_problem_naming_the_parameter() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_snapshot_named_active_keeps_its_routes_beside_the_history() {
     let app = spawn_app().await;
-    let base = app.state.store.active().expect("active");
+    let base = app.state.serving.active().expect("active");
     upload(&app, &variant(&base, "active", "type1")).await;
     let shown = app.get("/snapshots/{id}", "/snapshots/active").await;
     assert_eq!(shown.status, 200, "{shown:#?}");

@@ -28,11 +28,11 @@ pub fn variant(base: &Snapshot, id: &str, spec: &str) -> Snapshot {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn swapping_every_100_ms_under_4_clients_fails_and_tears_nothing() {
     let app = Arc::new(spawn_app().await);
-    let a = app.state.store.active().unwrap();
+    let a = app.state.serving.active().unwrap();
     let b = variant(&a, "swap-b", "type1");
     let upload = app.upload_snapshot(b.to_json_bytes()).await;
     assert_eq!(upload.status, 201, "{upload:#?}");
-    let b = app.state.store.get("swap-b").unwrap().snapshot;
+    let b = app.state.serving.get("swap-b").unwrap().snapshot;
 
     // the exact answer each snapshot gives to each request
     let requests: Vec<Value> = (0..3)

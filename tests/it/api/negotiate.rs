@@ -53,7 +53,7 @@ async fn post_raw(app: &TestApp, path: &str, body: &Value, headers: &[(&str, &st
 
 /// The answer of the library itself, as JSON bytes.
 fn in_process_json(app: &TestApp, request: &Value) -> Vec<u8> {
-    let active = app.state.store.active().expect("active snapshot");
+    let active = app.state.serving.active().expect("active snapshot");
     let request: GenerateRequest = serde_json::from_value(request.clone()).unwrap();
     generate(&active, &request)
         .expect("in-process generation")

@@ -30,7 +30,7 @@ const GRID: [usize; 3] = [2, 1, 1];
 const QUERY: &str = "?nx=2&ny=1&nz=1";
 
 fn stored(app: &TestApp, id: &str) -> Arc<Snapshot> {
-    app.state.store.get(id).expect("stored snapshot").snapshot
+    app.state.serving.get(id).expect("stored snapshot").snapshot
 }
 
 /// The shipped clustered type 1 snapshot, stored beside the default.
@@ -38,7 +38,7 @@ fn store_type1(app: &TestApp) -> String {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("db_snapshots/clustered_type1.json");
     let snapshot = Snapshot::load(&path).expect("shipped type 1 snapshot loads");
     let id = snapshot.id().to_string();
-    app.state.store.insert(snapshot).expect("stored");
+    app.state.serving.insert(snapshot).expect("stored");
     id
 }
 

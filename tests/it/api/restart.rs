@@ -11,7 +11,7 @@ use crate::api::jobs::{long_job, quick_job, submit};
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_restart_keeps_snapshots_the_active_one_and_job_records() {
     let app = spawn_app_in(snapshot_dir(), |_| {}).await;
-    let base = app.state.store.active().unwrap();
+    let base = app.state.serving.active().unwrap();
     let kept = variant(&base, "kept", "type1");
     let upload = |bytes: Vec<u8>| {
         app.checked(
