@@ -49,18 +49,9 @@ pub struct HoldoutArgs {
     /// Evaluate even when some of the reaches' people are also in the snapshot.
     #[arg(long)]
     pub allow_seen: bool,
-    /// Print the summary as a Markdown table instead of the full JSON report.
-    #[arg(long)]
-    pub markdown: bool,
-    /// The robot profile the snapshot must be for (refused when its robot is another).
-    #[arg(long, value_name = "PROFILE")]
-    pub robot: Option<PathBuf>,
-    /// Case export and peers.
+    /// The output, the robot check, peers and how motions are asked for.
     #[command(flatten)]
-    pub peers: PeerArgs,
-    /// How the generated motions are asked for.
-    #[command(flatten)]
-    pub generation: GenerationArgs,
+    pub evaluation: EvaluationArgs,
 }
 
 /// Arguments of `evomotion quality loso`.
@@ -72,6 +63,14 @@ pub struct LosoArgs {
     /// Structure of each fold's database (default: the snapshot's), e.g. `general:6`, `type1`.
     #[arg(long)]
     pub structure: Option<String>,
+    /// The output, the robot check, peers and how motions are asked for.
+    #[command(flatten)]
+    pub evaluation: EvaluationArgs,
+}
+
+/// What both evaluations take besides their inputs.
+#[derive(Debug, clap::Args)]
+pub struct EvaluationArgs {
     /// Print the summary as a Markdown table instead of the full JSON report.
     #[arg(long)]
     pub markdown: bool,
@@ -163,7 +162,7 @@ pub fn run(args: QualityArgs) -> anyhow::Result<()> {
 fn holdout(args: HoldoutArgs) -> anyhow::Result<()> {
     let snapshot = Snapshot::load(&args.snapshot)
         .with_context(|| format!("loading the snapshot {}", args.snapshot.display()))?;
-    check_robot(args.robot.as_deref(), &snapshot, &args.snapshot)?;
+    check_robot(args.evaluation.robot.as_deref(), &snapshot, &args.snapshot)?;
     let reaches = Snapshot::load(&args.reaches)
         .with_context(|| format!("loading the reaches {}", args.reaches.display()))?;
     if reaches.model().joint_names() != snapshot.model().joint_names() {
@@ -192,11 +191,11 @@ fn holdout(args: HoldoutArgs) -> anyhow::Result<()> {
         &structure,
         reaches.database().primitives(),
         args.allow_seen,
-        args.generation.evaluation(),
+        args.evaluation.generation.evaluation(),
     )
     .context("evaluating the held-out reaches")?;
-    with_peers(snapshot.model(), &mut report, &args.peers)?;
-    print_report(&report, args.markdown)
+    with_peers(snapshot.model(), &mut report, &args.evaluation.peers)?;
+    print_report(&report, args.evaluation.markdown)
 }
 
 /// With `--robot`, refuses a snapshot whose robot is not the profile's.
@@ -229,7 +228,7 @@ fn print_report(report: &LosoReport, markdown: bool) -> anyhow::Result<()> {
 fn loso(args: LosoArgs) -> anyhow::Result<()> {
     let snapshot = Snapshot::load(&args.snapshot)
         .with_context(|| format!("loading the snapshot {}", args.snapshot.display()))?;
-    check_robot(args.robot.as_deref(), &snapshot, &args.snapshot)?;
+    check_robot(args.evaluation.robot.as_deref(), &snapshot, &args.snapshot)?;
     let spec: StructureSpec = match &args.structure {
         Some(text) => text
             .parse()
@@ -242,9 +241,9 @@ fn loso(args: LosoArgs) -> anyhow::Result<()> {
         snapshot.database(),
         &structure,
         with_structure(spec),
-        args.generation.evaluation(),
+        args.evaluation.generation.evaluation(),
     )
     .context("running leave-one-subject-out")?;
-    with_peers(snapshot.model(), &mut report, &args.peers)?;
-    print_report(&report, args.markdown)
+    with_peers(snapshot.model(), &mut report, &args.evaluation.peers)?;
+    print_report(&report, args.evaluation.markdown)
 }
