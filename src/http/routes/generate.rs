@@ -62,7 +62,7 @@ pub async fn generate_one(
     coding: Coding,
     Json(request): Json<GenerateRequest>,
 ) -> Result<Response, Problem> {
-    let snapshot = state.store.active().ok_or_else(Problem::not_ready)?;
+    let snapshot = state.serving.active().ok_or_else(Problem::not_ready)?;
     // the answer is serialised and coded on the blocking pool too: most of the CPU goes into the
     // JSON of the points, or into the coder
     let body = state
@@ -148,7 +148,7 @@ pub async fn generate_batch(
             }
         }
     }
-    let snapshot = state.store.active().ok_or_else(Problem::not_ready)?;
+    let snapshot = state.serving.active().ok_or_else(Problem::not_ready)?;
     // dropping this handler (request timeout, client gone) drops the guard, which counts the
     // items not yet computed; the item under way finishes on the blocking pool (with its permit)
     let mut left = Unfinished(count);

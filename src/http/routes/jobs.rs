@@ -16,12 +16,9 @@ use crate::database::StructureSpec;
 use crate::evolve::{DEFAULT_MAX_PATH_DEVIATION_MM, EvolveOptions, MAX_GENERATIONS};
 use crate::http::auth::Admin;
 use crate::http::json::{Json, Path};
-use crate::http::problem::{Problem, types};
+use crate::http::problem::{Problem, retry_after, types};
 use crate::http::state::AppState;
 use crate::jobs::{JobError, JobProgress, JobSpec, JobState};
-
-/// Seconds a client told 429 should wait.
-pub const RETRY_AFTER_SECS: u32 = 30;
 
 /// Body of `POST /evolve`.
 #[derive(Debug, Deserialize)]
@@ -34,7 +31,9 @@ pub struct EvolveBody {
     pub generations: Option<u32>,
     /// Structure to restructure to first (`general:6`, `clustered:3x2x1:3`, `type1`, `type2`).
     pub structure: Option<String>,
-    /// Seed recorded in the evolved snapshot; default 0.
+    /// Recorded in the job's request and the evolved snapshot's parameters, default 0; it changes
+    /// nothing (the evolution draws no random numbers) and is accepted so that clients that send
+    /// it keep working.
     pub seed: Option<u64>,
     /// Stop when the relative improvement of a generation falls below this; default 1e-4.
     pub tolerance: Option<f64>,
@@ -46,7 +45,7 @@ pub struct EvolveBody {
 }
 
 /// 429 `queue-full`: `capacity` jobs are waiting (or running) already; retry after
-/// [`RETRY_AFTER_SECS`].
+/// [`retry_after::JOB_QUEUE_FULL_SECS`].
 pub fn queue_full(capacity: usize, detail: String) -> Problem {
     Problem::new(
         types::QUEUE_FULL,
@@ -55,7 +54,10 @@ pub fn queue_full(capacity: usize, detail: String) -> Problem {
         detail,
     )
     .with_extension("capacity", json!(capacity))
-    .with_header(header::RETRY_AFTER, HeaderValue::from(RETRY_AFTER_SECS))
+    .with_header(
+        header::RETRY_AFTER,
+        HeaderValue::from(retry_after::JOB_QUEUE_FULL_SECS),
+    )
 }
 
 impl From<JobError> for Problem {
@@ -125,7 +127,7 @@ pub async fn jobs_create(
     let source =
         match &body.from {
             Some(id) => state
-                .store
+                .serving
                 .get(id)
                 .ok_or_else(|| {
                     Problem::not_found(format!(
@@ -133,7 +135,7 @@ pub async fn jobs_create(
                     ))
                 })?
                 .snapshot,
-            None => state.store.active().ok_or_else(Problem::not_ready)?,
+            None => state.serving.active().ok_or_else(Problem::not_ready)?,
         };
     let spec = JobSpec {
         from: source.id().to_string(),
