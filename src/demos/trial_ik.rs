@@ -26,7 +26,9 @@
 //! frame, the second differences three consecutive frames): banded with half-bandwidth `2f`. It is
 //! solved by a banded Cholesky factorisation, `O(n f³)` per iteration instead of the `O(n³ f³)` of a
 //! dense one (600 unknowns for a 1 s reach of a 6-joint arm): nalgebra has no banded solver and the
-//! factorisation is ten lines. Levenberg–Marquardt damping keeps every accepted step a descent.
+//! factorisation is ten lines. faer's sparse Cholesky measured 1.3–1.8× slower on the shipped trials'
+//! systems even with its symbolic factorisation reused (`benches/trial_ik.rs`, benches/README.md), so
+//! the banded one stays. Levenberg–Marquardt damping keeps every accepted step a descent.
 
 use nalgebra::{DMatrix, Vector3};
 
