@@ -615,6 +615,7 @@ components:
             - urn:evomotion:problem:body-too-large
             - urn:evomotion:problem:invalid-request
             - urn:evomotion:problem:generation-failed
+            - urn:evomotion:problem:velocity-limit-exceeded
             - urn:evomotion:problem:invalid-snapshot
             - urn:evomotion:problem:snapshot-conflict
             - urn:evomotion:problem:job-finished
@@ -638,6 +639,23 @@ components:
         status: { type: integer, minimum: 400, maximum: 599 }
         detail: { type: string, description: What went wrong and what to do about it. }
         instance: { type: string }
+        joint:
+          type: string
+          description: >-
+            With `velocity-limit-exceeded` (422 of `POST /generate`): the joint whose URDF velocity
+            limit every motion of the request's duration exceeds.
+        peak_velocity:
+          type: number
+          description: With `velocity-limit-exceeded`, the joint's peak speed in the most conservative synthesis, rad/s.
+        velocity_limit:
+          type: number
+          description: With `velocity-limit-exceeded`, the joint's URDF velocity limit, rad/s.
+        shortest_duration:
+          type: number
+          nullable: true
+          description: >-
+            With `velocity-limit-exceeded`: the shortest duration (to 10 ms), seconds, at which the
+            same request is answered within every velocity limit; null when none up to 10 s is.
       additionalProperties: true
     Vector3:
       type: array

@@ -137,6 +137,35 @@ pub enum GenerateError {
         /// Upper limit, rad.
         upper: f64,
     },
+    /// No motion under a joint's velocity limit was found for this request: even the most
+    /// conservative synthesis exceeds the URDF velocity limit somewhere on the motion and no smooth
+    /// correction with the same boundary conditions brings it under (the joint must cover more
+    /// than its limit allows in the duration, or the correction does not settle). `time` and `peak`
+    /// are the most conservative synthesis's worst instant; `shortest_duration` is the shortest
+    /// duration (to 10 ms) at which the same request is answered, `None` when none up to the
+    /// longest allowed duration is.
+    #[error(
+        "the synthesised motion exceeds the velocity limit of joint {joint}: {peak} rad/s at \
+         t = {time} s, allowed ±{limit} rad/s, in a duration of {duration} s; {}",
+        match shortest_duration {
+            Some(d) => format!("the same request is answered within the velocity limits with a duration of {d} s or more"),
+            None => "no duration up to the longest allowed is answered within them: change the start or the target".to_owned(),
+        }
+    )]
+    ExceedsVelocityLimits {
+        /// Joint name.
+        joint: String,
+        /// Time of the fastest instant, seconds from the start.
+        time: f64,
+        /// The joint's speed there, rad/s.
+        peak: f64,
+        /// The joint's velocity limit, rad/s.
+        limit: f64,
+        /// The duration asked for (or derived), seconds.
+        duration: f64,
+        /// The shortest duration answered within the velocity limits, seconds.
+        shortest_duration: Option<f64>,
+    },
     /// The target is so far from the robot that its distances to the database's conditions
     /// overflow, so no primitive can be weighed.
     #[error(

@@ -54,6 +54,20 @@
 //!    [`GenerateError::LeavesJointLimits`], naming the most conservative attempt's worst sample —
 //!    never clamped, never silently wrong. A request answered inside the limits without these
 //!    steps is answered exactly as without them.
+//!
+//!    **Velocity limits** are checked the same way on the whole spline ([`velocity`]: the exact
+//!    peak of each joint's speed, so every output rate's samples are under it), and the position
+//!    limits between the knots of every answer. A joint over its URDF velocity limit takes the
+//!    same conservative attempts, then is corrected ([`velocity::slow_down`]: the least-jerk
+//!    change with the same boundary conditions under [`velocity::VELOCITY_MARGIN`] of its limit
+//!    and inside its position limits). When the final posture asks a joint to travel farther
+//!    than it can in the duration, the final posture is replanned with that travel shortened
+//!    ([`velocity::final_posture_within_speed`]). When nothing answers, the request is refused
+//!    with [`GenerateError::ExceedsVelocityLimits`], naming the joint, its peak, its limit and
+//!    the shortest duration that is answered ([`velocity::shortest_duration`]). Past the last
+//!    conservative attempt, a joint whose derivatives disagree with central differences at
+//!    100 Hz or whose accelerations are rougher than [`crate::motion::ROUGHNESS_BOUND`] takes
+//!    the quintic blend of its boundary conditions.
 //! 8. **Output**: the spline is sampled at `rate_hz` (default 100) from 0 to T, the last point
 //!    exactly at T; `effort` is the recursive Newton–Euler inverse dynamics of exactly the returned
 //!    samples; the torque cost is ½∫‖τ‖²dt over those samples by the trapezoid rule.
@@ -90,6 +104,7 @@ pub mod plan;
 pub mod request;
 pub mod respond;
 pub mod solve;
+pub mod velocity;
 
 pub use basis::ONLINE_COMPONENTS;
 pub use error::GenerateError;
@@ -140,6 +155,52 @@ pub fn synthesize(
     request: &GenerateRequest,
 ) -> Result<Synthesis, GenerateError> {
     request::validate(model, request)?;
+    let synthesis = match synthesize_within_limits(model, data, database, request) {
+        Err(GenerateError::ExceedsVelocityLimits {
+            joint,
+            time,
+            peak,
+            limit,
+            duration,
+            shortest_duration: _,
+        }) => {
+            let shortest_duration = velocity::shortest_duration(duration, |longer| {
+                let slower = GenerateRequest {
+                    duration: Some(longer),
+                    ..request.clone()
+                };
+                synthesize_within_limits(model, data, database, &slower).is_ok()
+            });
+            return Err(GenerateError::ExceedsVelocityLimits {
+                joint,
+                time,
+                peak,
+                limit,
+                duration,
+                shortest_duration,
+            });
+        }
+        other => other?,
+    };
+    if request.optimize {
+        let band_mm = request
+            .max_path_deviation_mm
+            .unwrap_or(DEFAULT_OPTIMIZE_BAND_MM);
+        optimize::optimize(model, data, synthesis, band_mm)
+    } else {
+        Ok(synthesis)
+    }
+}
+
+/// The synthesis of a validated request inside the joint limits and under the velocity limits
+/// (plan → basis → solve, with the final posture moved off a limit when it must be), before
+/// `optimize`.
+fn synthesize_within_limits(
+    model: &RobotModel,
+    data: &mut RobotData,
+    database: &Database,
+    request: &GenerateRequest,
+) -> Result<Synthesis, GenerateError> {
     let plan = plan::plan(model, data, database, request)?;
     let basis = basis::fit(database, &plan.selection, request.synthesis)?;
     let synthesis = match solve::solve(model, &basis, &plan) {
@@ -156,14 +217,31 @@ pub fn synthesize(
                 None => return Err(refusal),
             }
         }
+        // a final posture that a joint cannot reach in the duration under its velocity limit: the
+        // same target with those joints' travel shortened and held, when the arm reaches it so
+        Err(refusal @ GenerateError::ExceedsVelocityLimits { .. }) => {
+            let mut answer = None;
+            for share in velocity::TRAVEL_SHARES {
+                let Some(replanned) =
+                    velocity::final_posture_within_speed(model, data, &plan, share)?
+                else {
+                    continue;
+                };
+                match solve::solve(model, &basis, &replanned) {
+                    Ok(synthesis) => {
+                        answer = Some(synthesis);
+                        break;
+                    }
+                    Err(
+                        GenerateError::ExceedsVelocityLimits { .. }
+                        | GenerateError::LeavesJointLimits { .. },
+                    ) => {}
+                    Err(other) => return Err(other),
+                }
+            }
+            answer.ok_or(refusal)?
+        }
         other => other?,
     };
-    if request.optimize {
-        let band_mm = request
-            .max_path_deviation_mm
-            .unwrap_or(DEFAULT_OPTIMIZE_BAND_MM);
-        optimize::optimize(model, data, synthesis, band_mm)
-    } else {
-        Ok(synthesis)
-    }
+    Ok(synthesis)
 }

@@ -18,6 +18,14 @@
 //! joints inside between the output samples, and its joints that still disagree with central
 //! differences after "none" take the quintic blend (corrected again where it must be). Nothing of
 //! this runs for a motion whose attempts stay inside the limits.
+//!
+//! The same ladder holds every joint under its velocity limit on the whole spline
+//! ([`velocity::whole_spline`]); past it, the joint is solved again from its first attempt and
+//! slowed ([`velocity::slow_down`]), or the request is refused with
+//! [`GenerateError::ExceedsVelocityLimits`]. Every motion's joints are kept inside their
+//! position limits between the knots too, and past "none" every motion's joints that disagree
+//! with central differences or are rougher than [`motion::ROUGHNESS_BOUND`] take the quintic
+//! blend.
 
 use std::borrow::Cow;
 
@@ -27,6 +35,7 @@ use super::basis::Basis;
 use super::limits;
 use super::plan::Plan;
 use super::request::SynthesisMode;
+use super::velocity;
 use super::{GenerateError, ONLINE_COMPONENTS};
 use crate::database::Selection;
 use crate::motion::{
@@ -209,6 +218,10 @@ fn solve_within_limits(
     let mut pcs_used = vec![0; nv];
     // per joint, once its attempts are spent: the worst violation of the last one (time, value)
     let mut spent: Vec<Option<(f64, f64)>> = vec![None; nv];
+    // per joint, once its attempts are spent on its velocity limit: the last one's fastest
+    // instant (time, speed); such a joint is slowed under it ([`velocity::slow_down`])
+    let mut fast: Vec<Option<(f64, f64)>> = vec![None; nv];
+    let velocity_limits = model.velocity_limits();
     let mut samples = DMatrix::<f64>::zeros(GRID_SAMPLES, nv);
     let mut dirty = vec![true; nv];
     let mut candidate = vec![0.0; GRID_SAMPLES];
@@ -219,6 +232,14 @@ fn solve_within_limits(
         lower: lower[j],
         upper: upper[j],
     };
+    let too_fast = |j: usize, (time, peak): (f64, f64)| GenerateError::ExceedsVelocityLimits {
+        joint: model.joint_names()[j].clone(),
+        time,
+        peak,
+        limit: velocity_limits[j],
+        duration,
+        shortest_duration: None,
+    };
     loop {
         for j in 0..nv {
             if dirty[j] {
@@ -227,7 +248,24 @@ fn solve_within_limits(
                 pcs_used[j] =
                     solve_attempt(basis, j, asked[j], &boundaries[j], out, &mut candidate)?;
                 dirty[j] = false;
-                if let Some(violation) = spent[j] {
+                if let Some(violation) = fast[j] {
+                    // from this attempt, the smallest smooth change under the velocity limit and
+                    // inside the position limits; else the next attempt's, past the last a refusal
+                    while !velocity::slow_down(
+                        out,
+                        duration,
+                        velocity_limits[j],
+                        lower[j],
+                        upper[j],
+                    ) {
+                        match next_attempt(mode, asked[j], pcs_used[j]) {
+                            Some(next) => asked[j] = next,
+                            None => return Err(too_fast(j, violation)),
+                        }
+                        pcs_used[j] =
+                            solve_attempt(basis, j, asked[j], &boundaries[j], out, &mut candidate)?;
+                    }
+                } else if let Some(violation) = spent[j] {
                     // from this attempt, the smallest smooth change inside the limits; when none
                     // is possible from it, the next attempt's, and past the last a refusal
                     while !limits::pull_inside(out, lower[j], upper[j]) {
@@ -257,24 +295,43 @@ fn solve_within_limits(
                     (lo.min(q), hi.max(q))
                 });
             if low >= lower[j] - LIMIT_TOLERANCE && high <= upper[j] + LIMIT_TOLERANCE {
-                // a motion with a corrected joint (refused before there was the correction) is
-                // kept inside between the output samples too, as the corrected joint is
-                if spent.iter().any(Option::is_some) && spent[j].is_none() {
-                    let between = limits::worst_between_knots(
-                        samples.column(j).as_slice(),
-                        lower[j],
-                        upper[j],
-                    );
-                    if let Some((s, value)) = between {
-                        match next_attempt(mode, asked[j], pcs_used[j]) {
-                            None => {
-                                spent[j] = Some((s * duration, value));
-                                asked[j] = first;
-                            }
-                            Some(next) => asked[j] = next,
-                        }
-                        dirty[j] = true;
+                // the whole spline, not only its knots and samples: inside the position limits
+                // between them (a corrected joint is, by construction) and under the velocity
+                // limit everywhere
+                let path = samples.column(j);
+                let whole = velocity::whole_spline(path.as_slice(), duration, lower[j], upper[j]);
+                let between = match (whole.near_limits, spent[j].or(fast[j])) {
+                    (true, None) => {
+                        limits::worst_between_knots(path.as_slice(), lower[j], upper[j])
                     }
+                    _ => None,
+                };
+                if let Some((s, value)) = between {
+                    match next_attempt(mode, asked[j], pcs_used[j]) {
+                        None => {
+                            spent[j] = Some((s * duration, value));
+                            asked[j] = first;
+                        }
+                        Some(next) => asked[j] = next,
+                    }
+                    dirty[j] = true;
+                } else if whole.peak_velocity > velocity_limits[j] + LIMIT_TOLERANCE {
+                    if let Some(violation) = fast[j] {
+                        // a slowed path is under its limit on the whole spline: only round-off
+                        refused.get_or_insert(too_fast(j, violation));
+                        continue;
+                    }
+                    let violation = (whole.peak_time * duration, whole.peak_velocity);
+                    match next_attempt(mode, asked[j], pcs_used[j]) {
+                        // a joint corrected inside its position limits, too fast: slowed from
+                        // its first attempt, which keeps it inside them too
+                        Some(next) if spent[j].is_none() => asked[j] = next,
+                        _ => {
+                            fast[j] = Some(violation);
+                            asked[j] = first;
+                        }
+                    }
+                    dirty[j] = true;
                 }
                 continue;
             }
@@ -292,7 +349,7 @@ fn solve_within_limits(
             if let Some((_, time, value)) =
                 worst_violation(lower[j], upper[j], knots.chain(outputs))
             {
-                if let Some(violation) = spent[j] {
+                if let Some(violation) = spent[j].or(fast[j].map(|_| (time, value))) {
                     // a corrected path is inside at every point of its spline: only round-off
                     // in the sampling reaches here
                     refused.get_or_insert(refusal(j, violation));
@@ -317,7 +374,7 @@ fn solve_within_limits(
             // faster than a 100 Hz difference follows; then every joint takes its next, more
             // conservative attempt, while there is one
             if mode == SynthesisMode::Conditioned
-                && !agrees_with_central_differences(&trajectory, &resampled, rate_hz)?
+                && !keeps_smoothness_promises(&trajectory, &resampled, rate_hz)?
             {
                 for j in 0..nv {
                     if asked[j] + 1 < CONDITIONED_SCALES.len() {
@@ -325,13 +382,14 @@ fn solve_within_limits(
                         dirty[j] = true;
                     }
                 }
-                // a motion with a joint corrected inside its limits (refused before there was
-                // the correction): past "none", each joint whose own derivatives disagree takes
-                // the quintic blend of its boundary conditions (corrected again if it must be)
-                if !dirty.iter().any(|&d| d) && spent.iter().any(Option::is_some) {
+                // past "none", each joint whose own derivatives disagree, or whose own
+                // accelerations are rougher than the bound, takes the quintic blend of its
+                // boundary conditions (corrected again if it must be)
+                if !dirty.iter().any(|&d| d) {
                     let r = at_100_hz(&trajectory, &resampled, rate_hz)?;
+                    let rough = rough_joints(&r);
                     for (j, disagrees) in disagreeing_joints(&r).into_iter().enumerate() {
-                        if disagrees && asked[j] < CONDITIONED_SCALES.len() {
+                        if (disagrees || rough[j]) && asked[j] < CONDITIONED_SCALES.len() {
                             asked[j] = CONDITIONED_SCALES.len();
                             dirty[j] = true;
                         }
@@ -344,6 +402,41 @@ fn solve_within_limits(
             }
         }
     }
+}
+
+/// Whether `trajectory` keeps an answer's smoothness promises at 100 Hz: its velocities and
+/// accelerations agree with central differences ([`agrees_with_central_differences`]) and its
+/// acceleration roughness is at most [`motion::ROUGHNESS_BOUND`] (as the primitives' is).
+fn keeps_smoothness_promises(
+    trajectory: &Trajectory,
+    resampled: &Resampled,
+    rate_hz: f64,
+) -> Result<bool, GenerateError> {
+    if !agrees_with_central_differences(trajectory, resampled, rate_hz)? {
+        return Ok(false);
+    }
+    let r = at_100_hz(trajectory, resampled, rate_hz)?;
+    Ok(motion::acceleration_roughness(&r.accelerations, r.nv) <= motion::ROUGHNESS_BOUND)
+}
+
+/// Per joint, whether its own acceleration roughness at 100 Hz exceeds
+/// [`motion::ROUGHNESS_BOUND`] (the pooled roughness of a motion is at most its roughest joint's,
+/// so a motion rougher than the bound has at least one such joint).
+fn rough_joints(r: &Resampled) -> Vec<bool> {
+    let nv = r.nv;
+    let samples = r.len();
+    (0..nv)
+        .map(|j| {
+            if samples < 2 {
+                return false;
+            }
+            let a = |k: usize| r.accelerations[k * nv + j];
+            let level = (0..samples).map(|k| a(k) * a(k)).sum::<f64>() / samples as f64;
+            let change =
+                (1..samples).map(|k| (a(k) - a(k - 1)).powi(2)).sum::<f64>() / (samples - 1) as f64;
+            level > 0.0 && (change / level).sqrt() > motion::ROUGHNESS_BOUND
+        })
+        .collect()
 }
 
 /// Whether the velocities and accelerations of `trajectory` at 100 Hz (the coarser of the

@@ -31,6 +31,10 @@ pub mod types {
     pub const INVALID_REQUEST: &str = "urn:evomotion:problem:invalid-request";
     /// The request is valid but no motion can be generated for it (422).
     pub const GENERATION_FAILED: &str = "urn:evomotion:problem:generation-failed";
+    /// The request is valid but every motion of its duration exceeds a joint's URDF velocity
+    /// limit (422); the extensions name the joint, its peak and limit and the shortest duration
+    /// that is answered.
+    pub const VELOCITY_LIMIT_EXCEEDED: &str = "urn:evomotion:problem:velocity-limit-exceeded";
     /// A snapshot file fails verification (422).
     pub const INVALID_SNAPSHOT: &str = "urn:evomotion:problem:invalid-snapshot";
     /// A different snapshot with the same id exists already (409).
@@ -83,6 +87,7 @@ pub mod types {
         BODY_TOO_LARGE,
         INVALID_REQUEST,
         GENERATION_FAILED,
+        VELOCITY_LIMIT_EXCEEDED,
         INVALID_SNAPSHOT,
         SNAPSHOT_CONFLICT,
         JOB_FINISHED,

@@ -13,12 +13,15 @@ use std::process::Command;
 
 use evomotion::database::Database;
 use evomotion::generate::respond::{SnapshotRef, respond};
-use evomotion::generate::{GenerateRequest, GenerateResponse, StartState, synthesize};
+use evomotion::generate::velocity::peak_velocity;
+use evomotion::generate::{
+    GenerateError, GenerateRequest, GenerateResponse, StartState, synthesize,
+};
 use evomotion::motion::{
     DERIVATIVE_AGREEMENT, GRID_SAMPLES, Interpolant, ROUGHNESS_BOUND, Trajectory,
     acceleration_roughness, resampled_disagreement,
 };
-use evomotion::quality::subject_of;
+use evomotion::quality::{LosoOptions, held_out_request, subject_of};
 use evomotion::robot::{LIMIT_TOLERANCE, RobotModel, rnea, tip_position};
 use evomotion::snapshot::Snapshot;
 
@@ -248,4 +251,103 @@ fn kuka_iiwa_reaches_resting_on_joint_2s_limit_are_answered_inside_it() {
 fn icub_reaches_resting_on_shoulder_and_wrist_limits_are_answered_inside_them() {
     // before the correction, 3 of these 9 reaches were refused (shoulder pitch, wrist)
     every_reach_answered_inside_the_limits("icub", 2);
+}
+
+/// Issue 26: the Panda's answers to other people's reaches stay under every joint's URDF velocity
+/// limit on the whole motion (the exact peak of each joint's spline, and the answered samples at
+/// 100 and 500 Hz), keep their smoothness promises (roughness, derivatives at 100 and 500 Hz), or
+/// are refused naming the joint and the shortest duration that is answered, which then is.
+/// Before the check, the service looked at the velocities only at the start and the end, and 28
+/// of the Panda's 36 leave-one-subject-out answers exceeded a limit on the way (up to 3.1×).
+#[test]
+fn regression_26_panda_answers_stay_under_their_velocity_limits_or_name_a_duration_that_does() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let snapshot = import("panda", dir.path());
+    let model = snapshot.model().as_ref();
+    let database = snapshot.database();
+    let mut data = model.make_data();
+    let nv = model.nv();
+    let limits = model.velocity_limits();
+    let check = |id: &str, trajectory: &Trajectory| {
+        for (j, limit) in limits.iter().enumerate() {
+            let (peak, _) = peak_velocity(trajectory.joint_path(j), trajectory.duration());
+            assert!(
+                peak <= limit * (1.0 + 1e-9),
+                "{id}: joint {j} peaks at {peak} rad/s, limit {limit}"
+            );
+        }
+        for rate in [100.0, 500.0] {
+            let r = trajectory.resample(rate).expect("resamples");
+            for (k, v) in r.velocities.chunks_exact(nv).enumerate() {
+                for j in 0..nv {
+                    assert!(
+                        v[j].abs() <= limits[j] * (1.0 + 1e-9),
+                        "{id}: joint {j} at {} rad/s, sample {k} at {rate} Hz",
+                        v[j]
+                    );
+                }
+            }
+            let (velocity, acceleration) = resampled_disagreement(&r);
+            assert!(
+                velocity <= DERIVATIVE_AGREEMENT.0 && acceleration <= DERIVATIVE_AGREEMENT.1,
+                "{id}: derivatives off central differences at {rate} Hz by {velocity}, \
+                 {acceleration}"
+            );
+        }
+        let at_100 = trajectory.resample(100.0).expect("resamples");
+        let roughness = acceleration_roughness(&at_100.accelerations, nv);
+        assert!(roughness <= ROUGHNESS_BOUND, "{id}: roughness {roughness}");
+    };
+    let (mut answered, mut refused) = (0, 0);
+    for held in database.primitives() {
+        let subject = subject_of(held).expect("a human reach names its subject");
+        let others: Vec<_> = database
+            .primitives()
+            .iter()
+            .filter(|p| subject_of(p).expect("subject") != subject)
+            .cloned()
+            .collect();
+        let fold = Database::new(others, *database.spec()).expect("the fold's database");
+        let request = held_out_request(held, LosoOptions::default());
+        match synthesize(model, &mut data, &fold, &request) {
+            Ok(synthesis) => {
+                answered += 1;
+                check(held.id(), &synthesis.trajectory);
+            }
+            Err(GenerateError::ExceedsVelocityLimits {
+                joint,
+                peak,
+                limit,
+                duration,
+                shortest_duration,
+                ..
+            }) => {
+                refused += 1;
+                assert!(
+                    peak > limit,
+                    "{}: {joint} {peak} against {limit}",
+                    held.id()
+                );
+                let longer = shortest_duration.expect("a duration up to 10 s is answered");
+                assert!(
+                    longer > duration,
+                    "{}: {longer} after {duration}",
+                    held.id()
+                );
+                let slower = GenerateRequest {
+                    duration: Some(longer),
+                    ..request.clone()
+                };
+                let synthesis = synthesize(model, &mut data, &fold, &slower)
+                    .unwrap_or_else(|e| panic!("{} at {longer} s: {e}", held.id()));
+                check(held.id(), &synthesis.trajectory);
+            }
+            // refused before the velocity check too (the Panda's joint 6 resting on its limit in
+            // this small database): honest, as the other refusals
+            Err(GenerateError::LeavesJointLimits { .. }) => refused += 1,
+            Err(e) => panic!("{}: {e}", held.id()),
+        }
+    }
+    assert_eq!(answered + refused, 9, "three reaches of three people");
+    assert!(answered >= 7, "{answered} of 9 answered");
 }

@@ -47,6 +47,25 @@ impl From<GenerateError> for Problem {
                 StatusCode::UNPROCESSABLE_ENTITY,
                 e.to_string(),
             ),
+            GenerateError::ExceedsVelocityLimits {
+                joint,
+                time,
+                peak,
+                limit,
+                duration,
+                shortest_duration,
+            } => Problem::new(
+                types::VELOCITY_LIMIT_EXCEEDED,
+                "Velocity limit exceeded",
+                StatusCode::UNPROCESSABLE_ENTITY,
+                e.to_string(),
+            )
+            .with_extension("joint", json!(joint))
+            .with_extension("time", json!(time))
+            .with_extension("peak_velocity", json!(peak))
+            .with_extension("velocity_limit", json!(limit))
+            .with_extension("duration", json!(duration))
+            .with_extension("shortest_duration", json!(shortest_duration)),
             GenerateError::Internal { .. } => Problem::internal(&e),
         }
     }
