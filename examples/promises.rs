@@ -1,5 +1,5 @@
 //! The promises of every answer, measured on the leave-one-subject-out requests of a snapshot
-//! (issue 26): per answer, the acceleration roughness at 100 Hz, the velocities' and
+//! on every robot: per answer, the acceleration roughness at 100 Hz, the velocities' and
 //! accelerations' agreement with central differences at 100 and 500 Hz, the position limits at
 //! 100 and 500 Hz and on the whole spline, and the velocity limits on the whole spline (the exact
 //! peak of each joint's cubic pieces). For a velocity that exceeds its limit it also says why:

@@ -1,5 +1,5 @@
 //! Peak and settled RSS of an `evomotion serve` process while eight clients upload a 61 MB
-//! snapshot at once (issue #16): the shipped snapshot padded with trailing whitespace to 61 MB,
+//! snapshot at once: the shipped snapshot padded with trailing whitespace to 61 MB,
 //! which is still a valid snapshot file, sent eight times concurrently on raw connections.
 //!
 //! ```text

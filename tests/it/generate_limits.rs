@@ -253,7 +253,7 @@ fn icub_reaches_resting_on_shoulder_and_wrist_limits_are_answered_inside_them() 
     every_reach_answered_inside_the_limits("icub", 2);
 }
 
-/// Issue 26: the Panda's answers to other people's reaches stay under every joint's URDF velocity
+/// The Panda's answers to other people's reaches stay under every joint's URDF velocity
 /// limit on the whole motion (the exact peak of each joint's spline, and the answered samples at
 /// 100 and 500 Hz), keep their smoothness promises (roughness, derivatives at 100 and 500 Hz), or
 /// are refused naming the joint and the shortest duration that is answered, which then is.
