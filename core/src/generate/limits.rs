@@ -14,8 +14,11 @@
 //! on a limit is still met. The jerk term makes the change as smooth as the primitives (it spreads
 //! over about `λ^(−1/6)` of the motion around the violation); the second keeps it close to the
 //! synthesis elsewhere. It is a small strictly convex quadratic programme, solved by an active set
-//! (the violated knots are added one at a time, most violated first, from the unconstrained
-//! optimum `δ = 0`), with the inverse of the 99×99 objective on the interior knots built once.
+//! (`least_jerk_change`: the violated constraints are added one at a time, most violated first,
+//! from the unconstrained optimum `δ = 0`), with the inverse of the 99×99 objective on the interior
+//! knots and its products with the constraint rows built once. The same solve serves the velocity
+//! limits ([`super::velocity::slow_down`]), whose programme adds the knots' slopes as rows; here
+//! only the knots' values are constrained (the unit rows).
 //!
 //! The result is checked between the knots too (the spline at ten points per interval); a path
 //! that still touches the limits there is solved again with a twice larger margin, at most
@@ -25,7 +28,7 @@
 
 use std::sync::OnceLock;
 
-use nalgebra::DMatrix;
+use nalgebra::{DMatrix, DVector};
 
 use crate::motion::{GRID_INTERVALS, GRID_SAMPLES, Interpolant};
 use crate::robot::LIMIT_TOLERANCE;
@@ -40,84 +43,15 @@ pub const MARGIN_TAPER: f64 = 0.1;
 pub const CLOSENESS: f64 = 1e4;
 /// Times the margin is doubled when the spline still touches a limit between knots.
 pub const MARGIN_DOUBLINGS: usize = 3;
-/// Most active-set steps before the correction gives up.
-const MAX_STEPS: usize = 400;
+/// Most active-set steps before the correction gives up (a plateau at a limit can hold a few dozen
+/// knots, each a step in and maybe one out).
+const MAX_STEPS: usize = 800;
 /// Interior knots, the unknowns (`δ_1 … δ_{N−1}`).
 const INTERIOR: usize = GRID_INTERVALS - 1;
+/// Constraint rows of the change: the interior knots' values, then their slopes.
+const ROWS: usize = 2 * INTERIOR;
 /// Points per interval at which the corrected spline is checked.
 const CHECK_POINTS: usize = 10;
-
-/// The fixed parts of the programme: the inverse of the objective on the interior knots and the
-/// two slope functionals through it.
-struct Programme {
-    /// `G = Q⁻¹`, INTERIOR × INTERIOR.
-    inverse: DMatrix<f64>,
-    /// The slope functionals at `s = 0` and `s = 1` on the interior knots.
-    slopes: [Vec<f64>; 2],
-    /// `G aᵢ` for both slope functionals.
-    inverse_slopes: [Vec<f64>; 2],
-    /// `aᵢᵀ G aⱼ`.
-    slope_gram: [[f64; 2]; 2],
-}
-
-fn programme() -> &'static Programme {
-    static PROGRAMME: OnceLock<Programme> = OnceLock::new();
-    PROGRAMME.get_or_init(|| {
-        let interpolant = Interpolant::grid();
-        let d2 = interpolant.d2();
-        let h = 1.0 / GRID_INTERVALS as f64;
-        // jerk on interval k: (M_{k+1} − M_k) / h, with M = D2 y; interior columns only
-        let jerk = DMatrix::from_fn(GRID_INTERVALS, INTERIOR, |k, i| {
-            (d2[(k + 1, i + 1)] - d2[(k, i + 1)]) / h
-        });
-        let mut q = jerk.transpose() * &jerk * h;
-        for i in 0..INTERIOR {
-            q[(i, i)] += CLOSENESS * h;
-        }
-        let inverse = q
-            .cholesky()
-            .expect("the correction's objective is positive definite")
-            .inverse();
-        let slopes = [
-            interpolant.slope_first()[1..GRID_INTERVALS].to_vec(),
-            interpolant.slope_last()[1..GRID_INTERVALS].to_vec(),
-        ];
-        let inverse_slopes = [
-            (&inverse * nalgebra::DVector::from_column_slice(&slopes[0]))
-                .as_slice()
-                .to_vec(),
-            (&inverse * nalgebra::DVector::from_column_slice(&slopes[1]))
-                .as_slice()
-                .to_vec(),
-        ];
-        let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
-        let slope_gram = [
-            [
-                dot(&slopes[0], &inverse_slopes[0]),
-                dot(&slopes[0], &inverse_slopes[1]),
-            ],
-            [
-                dot(&slopes[1], &inverse_slopes[0]),
-                dot(&slopes[1], &inverse_slopes[1]),
-            ],
-        ];
-        Programme {
-            inverse,
-            slopes,
-            inverse_slopes,
-            slope_gram,
-        }
-    })
-}
-
-/// One knot bound in the active set: interior knot `knot` (0-based among the interior knots),
-/// `side` +1 for an upper bound (`δ_k ≤ rhs`), −1 for a lower one (`−δ_k ≤ rhs`).
-#[derive(Debug, Clone, Copy, PartialEq)]
-struct Bound {
-    knot: usize,
-    side: f64,
-    rhs: f64,
-}
 
 /// Brings one joint's path (`GRID_SAMPLES` knots) inside `[lower, upper]` by the correction of the
 /// module docs; `true` when it did (then `path` is changed: same ends, same end slopes, every
@@ -149,7 +83,11 @@ pub fn pull_inside(path: &mut [f64], lower: f64, upper: f64) -> bool {
     }
     let mut margin = LIMIT_MARGIN.min((upper - lower) / 4.0);
     for _ in 0..=MARGIN_DOUBLINGS {
-        let Some(delta) = correction(path, lower, upper, margin) else {
+        // the knots' values only: the unit rows of the programme
+        let rooms: Vec<Room> = (1..n)
+            .map(|k| Room::inside(path[k], lower, upper, margin * taper(k)))
+            .collect();
+        let Some(delta) = least_jerk_change(&rooms) else {
             return false;
         };
         let mut corrected = path.to_vec();
@@ -165,28 +103,135 @@ pub fn pull_inside(path: &mut [f64], lower: f64, upper: f64) -> bool {
     false
 }
 
-/// The margin at knot `k`: [`LIMIT_MARGIN`]-sized `margin` in the middle, `(s/σ)²` of it near the ends.
-fn margin_at(k: usize, margin: f64) -> f64 {
+/// The taper of the margins at knot `k`: 0 at the ends, 1 from [`MARGIN_TAPER`] on, `(s/σ)²`
+/// between.
+pub(super) fn taper(k: usize) -> f64 {
     let s = k as f64 / GRID_INTERVALS as f64;
-    let taper = (s.min(1.0 - s) / MARGIN_TAPER).min(1.0);
-    margin * taper * taper
+    let t = (s.min(1.0 - s) / MARGIN_TAPER).min(1.0);
+    t * t
 }
 
-/// The active-set solve: `δ` on the interior knots, or `None` when it does not settle.
-fn correction(path: &[f64], lower: f64, upper: f64, margin: f64) -> Option<Vec<f64>> {
+/// The fixed parts of the programme: the inverse `G` of the objective on the interior knots, the
+/// constraint rows `A` and the two end-slope functionals through it.
+struct Programme {
+    /// The constraint rows on the interior knots: rows `0..INTERIOR` pick a knot's value, rows
+    /// `INTERIOR..ROWS` its slope (rows 1..N−1 of `D1`).
+    rows: DMatrix<f64>,
+    /// `G Aᵀ`, INTERIOR × ROWS.
+    inverse_rows: DMatrix<f64>,
+    /// `A G Aᵀ`, ROWS × ROWS.
+    row_gram: DMatrix<f64>,
+    /// The two end-slope functionals on the interior knots.
+    slopes: [DVector<f64>; 2],
+    /// `G aᵢ` of both.
+    inverse_slopes: [DVector<f64>; 2],
+    /// `aᵢᵀ G Aᵀ`, 2 × ROWS.
+    slope_rows: DMatrix<f64>,
+    /// `aᵢᵀ G aⱼ`.
+    slope_gram: [[f64; 2]; 2],
+}
+
+fn programme() -> &'static Programme {
+    static PROGRAMME: OnceLock<Programme> = OnceLock::new();
+    PROGRAMME.get_or_init(|| {
+        let interpolant = Interpolant::grid();
+        let (d1, d2) = (interpolant.d1(), interpolant.d2());
+        let h = 1.0 / GRID_INTERVALS as f64;
+        // jerk on interval k: (M_{k+1} − M_k) / h, with M = D2 y; interior columns only
+        let jerk = DMatrix::from_fn(GRID_INTERVALS, INTERIOR, |k, i| {
+            (d2[(k + 1, i + 1)] - d2[(k, i + 1)]) / h
+        });
+        let mut q = jerk.transpose() * &jerk * h;
+        for i in 0..INTERIOR {
+            q[(i, i)] += CLOSENESS * h;
+        }
+        let inverse = q
+            .cholesky()
+            .expect("the correction's objective is positive definite")
+            .inverse();
+        let rows = DMatrix::from_fn(ROWS, INTERIOR, |r, i| {
+            if r < INTERIOR {
+                f64::from(u8::from(r == i))
+            } else {
+                d1[(r - INTERIOR + 1, i + 1)]
+            }
+        });
+        let inverse_rows = &inverse * rows.transpose();
+        let row_gram = &rows * &inverse_rows;
+        let slopes = [
+            DVector::from_column_slice(&interpolant.slope_first()[1..GRID_INTERVALS]),
+            DVector::from_column_slice(&interpolant.slope_last()[1..GRID_INTERVALS]),
+        ];
+        let inverse_slopes = [&inverse * &slopes[0], &inverse * &slopes[1]];
+        let slope_rows = DMatrix::from_fn(2, ROWS, |a, r| inverse_rows.column(r).dot(&slopes[a]));
+        let slope_gram = [
+            [
+                slopes[0].dot(&inverse_slopes[0]),
+                slopes[0].dot(&inverse_slopes[1]),
+            ],
+            [
+                slopes[1].dot(&inverse_slopes[0]),
+                slopes[1].dot(&inverse_slopes[1]),
+            ],
+        ];
+        Programme {
+            rows,
+            inverse_rows,
+            row_gram,
+            slopes,
+            inverse_slopes,
+            slope_rows,
+            slope_gram,
+        }
+    })
+}
+
+/// The room of one constraint row `r` of the change: `−low ≤ (A δ)_r ≤ high`, where an excess up
+/// to `tolerance` is the solve's round-off on a row held active.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(super) struct Room {
+    pub high: f64,
+    pub low: f64,
+    pub tolerance: f64,
+}
+
+impl Room {
+    /// The room of a knot's value `q` inside `[lower, upper]` less `margin` on both sides.
+    pub(super) fn inside(q: f64, lower: f64, upper: f64, margin: f64) -> Room {
+        Room {
+            high: upper - margin - q,
+            low: q - (lower + margin),
+            tolerance: LIMIT_TOLERANCE,
+        }
+    }
+}
+
+/// One constraint in the active set: `side · (A δ)_row ≤ rhs`.
+#[derive(Debug, Clone, Copy)]
+struct Active {
+    row: usize,
+    side: f64,
+    rhs: f64,
+}
+
+/// The least-jerk change of one path: `δ` on the interior knots of least `∫ δ‴² ds + λ ∫ δ² ds`
+/// with `δ_0 = δ_N = 0`, both end slopes unchanged, and the first `rooms.len()` constraint rows
+/// inside their rooms (rows `0..INTERIOR` the interior knots' values, then their slopes: the
+/// position limits alone are the first [`INTERIOR`], the velocity limits add the rest). A strictly
+/// convex quadratic programme, solved by an active set (the most violated row joins first, from
+/// `δ = 0`; a row pushing the wrong way leaves). `None` when it does not settle in [`MAX_STEPS`]
+/// or its system is singular.
+///
+/// # Panics
+/// If `rooms` holds more than the programme's rows (an internal invariant).
+pub(super) fn least_jerk_change(rooms: &[Room]) -> Option<Vec<f64>> {
+    assert!(rooms.len() <= ROWS, "at most {ROWS} constraint rows");
     let p = programme();
-    // bounds on δ_k: lower − y_k + m_k ≤ δ_k ≤ upper − y_k − m_k
-    let high: Vec<f64> = (0..INTERIOR)
-        .map(|i| upper - margin_at(i + 1, margin) - path[i + 1])
-        .collect();
-    let low: Vec<f64> = (0..INTERIOR)
-        .map(|i| lower + margin_at(i + 1, margin) - path[i + 1])
-        .collect();
-    let mut active: Vec<Bound> = Vec::new();
-    let mut delta = vec![0.0; INTERIOR];
+    let mut active: Vec<Active> = Vec::new();
+    let mut delta = DVector::<f64>::zeros(INTERIOR);
     for _ in 0..MAX_STEPS {
         let multipliers = solve_active(p, &active, &mut delta)?;
-        // a bound pushing the wrong way leaves the set first
+        // a constraint pushing the wrong way leaves the set first
         if let Some((i, _)) = multipliers
             .iter()
             .enumerate()
@@ -196,50 +241,48 @@ fn correction(path: &[f64], lower: f64, upper: f64, margin: f64) -> Option<Vec<f
             active.remove(i);
             continue;
         }
-        // then the most violated bound joins it
-        let mut worst: Option<(f64, Bound)> = None;
-        for i in 0..INTERIOR {
-            for (side, rhs) in [(1.0, high[i]), (-1.0, -low[i])] {
-                let excess = side * delta[i] - rhs;
-                if excess > 1e-12 && worst.is_none_or(|(w, _)| excess > w) {
-                    worst = Some((excess, Bound { knot: i, side, rhs }));
+        // then the most violated joins it
+        let values = &p.rows * &delta;
+        let mut worst: Option<(f64, Active)> = None;
+        for (r, room) in rooms.iter().enumerate() {
+            for (side, rhs) in [(1.0, room.high), (-1.0, room.low)] {
+                let excess = side * values[r] - rhs;
+                if excess > room.tolerance && worst.is_none_or(|(w, _)| excess > w) {
+                    worst = Some((excess, Active { row: r, side, rhs }));
                 }
             }
         }
         match worst {
-            None => {
-                refine_slopes(p, &mut delta);
-                return Some(delta);
-            }
-            Some((_, bound)) if active.iter().any(|b| b.knot == bound.knot) => return None,
-            Some((_, bound)) => active.push(bound),
+            None => return Some(delta.as_slice().to_vec()),
+            Some((_, next)) if active.iter().any(|a| a.row == next.row) => return None,
+            Some((_, next)) => active.push(next),
         }
     }
     None
 }
 
-/// The equality-constrained optimum with the two slope conditions and the `active` bounds held:
-/// `δ = −G Mᵀ μ` with `(M G Mᵀ) μ = −rhs`. Writes `δ` and returns the bounds' multipliers (≥ 0 at
+/// The equality-constrained optimum with the two end slopes and the `active` constraints held:
+/// `δ = −G (S μ_s + Aᵀ μ_a)`. Writes `δ` and returns the active constraints' multipliers (≥ 0 at
 /// the optimum of the inequality programme), or `None` when the system is singular.
-fn solve_active(p: &Programme, active: &[Bound], delta: &mut [f64]) -> Option<Vec<f64>> {
-    let rows = 2 + active.len();
-    let mut system = DMatrix::<f64>::zeros(rows, rows);
-    let mut rhs = nalgebra::DVector::<f64>::zeros(rows);
+fn solve_active(p: &Programme, active: &[Active], delta: &mut DVector<f64>) -> Option<Vec<f64>> {
+    let size = 2 + active.len();
+    let mut system = DMatrix::<f64>::zeros(size, size);
+    let mut rhs = DVector::<f64>::zeros(size);
     for a in 0..2 {
         for b in 0..2 {
             system[(a, b)] = p.slope_gram[a][b];
         }
     }
-    for (w, bound) in active.iter().enumerate() {
+    for (w, c) in active.iter().enumerate() {
         for a in 0..2 {
-            let v = bound.side * p.inverse_slopes[a][bound.knot];
+            let v = c.side * p.slope_rows[(a, c.row)];
             system[(a, 2 + w)] = v;
             system[(2 + w, a)] = v;
         }
         for (v, other) in active.iter().enumerate() {
-            system[(2 + w, 2 + v)] = bound.side * other.side * p.inverse[(bound.knot, other.knot)];
+            system[(2 + w, 2 + v)] = c.side * other.side * p.row_gram[(c.row, other.row)];
         }
-        rhs[2 + w] = -bound.rhs;
+        rhs[2 + w] = -c.rhs;
     }
     let mu = system.lu().solve(&rhs)?;
     if mu.iter().any(|m| !m.is_finite()) {
@@ -247,36 +290,23 @@ fn solve_active(p: &Programme, active: &[Bound], delta: &mut [f64]) -> Option<Ve
     }
     delta.fill(0.0);
     for a in 0..2 {
-        for (d, g) in delta.iter_mut().zip(&p.inverse_slopes[a]) {
-            *d -= mu[a] * g;
-        }
+        delta.axpy(-mu[a], &p.inverse_slopes[a], 1.0);
     }
-    for (w, bound) in active.iter().enumerate() {
-        let weight = mu[2 + w] * bound.side;
-        for (d, g) in delta.iter_mut().zip(p.inverse.column(bound.knot).iter()) {
-            *d -= weight * g;
-        }
+    for (w, c) in active.iter().enumerate() {
+        delta.axpy(-mu[2 + w] * c.side, &p.inverse_rows.column(c.row), 1.0);
     }
-    Some(mu.iter().skip(2).copied().collect())
-}
-
-/// Removes what the solve's round-off left of the two end slopes of `δ`: the least-norm change
-/// (in the objective's metric, `G aᵢ`, smooth and zero at the ends) that takes them back to zero,
-/// twice (iterative refinement; the change at each knot is of the order of that round-off).
-fn refine_slopes(p: &Programme, delta: &mut [f64]) {
-    let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
+    // what the solve's round-off left of the end slopes, taken back out: the least-norm change
+    // in the objective's metric (`G aᵢ`, smooth and zero at the ends) that takes them back to zero
     let g = &p.slope_gram;
     let determinant = g[0][0] * g[1][1] - g[0][1] * g[1][0];
-    for _ in 0..2 {
-        let r = [dot(&p.slopes[0], delta), dot(&p.slopes[1], delta)];
-        let w = [
-            (g[1][1] * r[0] - g[0][1] * r[1]) / determinant,
-            (g[0][0] * r[1] - g[1][0] * r[0]) / determinant,
-        ];
-        for (k, d) in delta.iter_mut().enumerate() {
-            *d -= w[0] * p.inverse_slopes[0][k] + w[1] * p.inverse_slopes[1][k];
-        }
-    }
+    let r = [p.slopes[0].dot(delta), p.slopes[1].dot(delta)];
+    let w = [
+        (g[1][1] * r[0] - g[0][1] * r[1]) / determinant,
+        (g[0][0] * r[1] - g[1][0] * r[0]) / determinant,
+    ];
+    delta.axpy(-w[0], &p.inverse_slopes[0], 1.0);
+    delta.axpy(-w[1], &p.inverse_slopes[1], 1.0);
+    Some(mu.iter().skip(2).copied().collect())
 }
 
 /// Whether the spline through `path` stays inside `[lower, upper]` at the knots and at

@@ -17,22 +17,18 @@
 //! `m_k` = [`VELOCITY_MARGIN`] in the middle, tapering as `(s/σ)²` to 0 at the ends, σ =
 //! [`super::limits::MARGIN_TAPER`], so an end velocity on the limit is still met) and every
 //! interior knot inside the position limits less [`super::limits::LIMIT_MARGIN`] (tapered the
-//! same way). A strictly convex quadratic programme, solved by an active set (most violated
-//! constraint first, from `δ = 0`), the 198 constraint rows' products with the objective's inverse
-//! built once. The result is checked on the whole spline (exact velocity peak, position at ten
-//! points an interval); when it still touches a limit between knots, the margins are doubled, at
-//! most [`super::limits::MARGIN_DOUBLINGS`] times.
+//! same way). A strictly convex quadratic programme, solved by the position limits' active set
+//! (`limits::least_jerk_change`, most violated constraint first, from `δ = 0`) with all of its 198
+//! constraint rows: the knots' values, then their slopes. The result is checked on the whole
+//! spline (exact velocity peak, position at ten points an interval); when it still touches a limit
+//! between knots, the margins are doubled, at most [`super::limits::MARGIN_DOUBLINGS`] times.
 //!
 //! No correction exists when the joint must cover more than `v_max · T` (its end positions differ
 //! by more than the limit allows in the duration): then the request is refused with
 //! [`super::GenerateError::ExceedsVelocityLimits`] and the shortest duration that is answered.
 
-use std::sync::OnceLock;
-
-use nalgebra::{DMatrix, DVector};
-
 use super::GenerateError;
-use super::limits::{self, CLOSENESS, LIMIT_MARGIN, MARGIN_DOUBLINGS, MARGIN_TAPER};
+use super::limits::{self, LIMIT_MARGIN, MARGIN_DOUBLINGS, Room, least_jerk_change, taper};
 use super::plan::Plan;
 use super::request::LIMITS;
 use crate::motion::{GRID_INTERVALS, GRID_SAMPLES, Interpolant};
@@ -41,13 +37,6 @@ use crate::robot::{self, IkOptions, LIMIT_TOLERANCE, RobotData, RobotModel};
 /// Share of the velocity limit kept free in the middle of a corrected motion (2 %): a corrected
 /// joint runs at most at 0.98 of its limit there.
 pub const VELOCITY_MARGIN: f64 = 0.02;
-/// Most active-set steps before the correction gives up (a plateau at the limit can hold a few
-/// dozen knots, each a step in and maybe one out).
-const MAX_STEPS: usize = 800;
-/// Interior knots, the unknowns (`δ_1 … δ_{N−1}`).
-const INTERIOR: usize = GRID_INTERVALS - 1;
-/// Constraint rows: the interior knots' positions, then their slopes.
-const ROWS: usize = 2 * INTERIOR;
 
 /// The peak `|q̇|` of one joint's spline over the whole motion, rad/s, and the normalised time
 /// where it is reached: exact (module docs). `path` is the joint's `GRID_SAMPLES` knots, `duration`
@@ -234,95 +223,6 @@ fn peak_slope(slopes: &[f64], curvatures: &[f64]) -> (f64, f64) {
     best
 }
 
-/// The fixed parts of the programme.
-struct Programme {
-    /// The constraint rows on the interior knots: rows `0..INTERIOR` pick a knot's value, rows
-    /// `INTERIOR..ROWS` its slope (rows 1..N−1 of `D1`).
-    rows: DMatrix<f64>,
-    /// `G Aᵀ`, INTERIOR × ROWS.
-    inverse_rows: DMatrix<f64>,
-    /// `A G Aᵀ`, ROWS × ROWS.
-    row_gram: DMatrix<f64>,
-    /// The two end-slope functionals on the interior knots.
-    slopes: [DVector<f64>; 2],
-    /// `G aᵢ` of both.
-    inverse_slopes: [DVector<f64>; 2],
-    /// `aᵢᵀ G Aᵀ`, 2 × ROWS.
-    slope_rows: DMatrix<f64>,
-    /// `aᵢᵀ G aⱼ`.
-    slope_gram: [[f64; 2]; 2],
-}
-
-fn programme() -> &'static Programme {
-    static PROGRAMME: OnceLock<Programme> = OnceLock::new();
-    PROGRAMME.get_or_init(|| {
-        let interpolant = Interpolant::grid();
-        let (d1, d2) = (interpolant.d1(), interpolant.d2());
-        let h = 1.0 / GRID_INTERVALS as f64;
-        // the objective of `limits`: jerk on interval k, (M_{k+1} − M_k) / h, and closeness
-        let jerk = DMatrix::from_fn(GRID_INTERVALS, INTERIOR, |k, i| {
-            (d2[(k + 1, i + 1)] - d2[(k, i + 1)]) / h
-        });
-        let mut q = jerk.transpose() * &jerk * h;
-        for i in 0..INTERIOR {
-            q[(i, i)] += CLOSENESS * h;
-        }
-        let inverse = q
-            .cholesky()
-            .expect("the correction's objective is positive definite")
-            .inverse();
-        let rows = DMatrix::from_fn(ROWS, INTERIOR, |r, i| {
-            if r < INTERIOR {
-                f64::from(u8::from(r == i))
-            } else {
-                d1[(r - INTERIOR + 1, i + 1)]
-            }
-        });
-        let inverse_rows = &inverse * rows.transpose();
-        let row_gram = &rows * &inverse_rows;
-        let slopes = [
-            DVector::from_column_slice(&interpolant.slope_first()[1..GRID_INTERVALS]),
-            DVector::from_column_slice(&interpolant.slope_last()[1..GRID_INTERVALS]),
-        ];
-        let inverse_slopes = [&inverse * &slopes[0], &inverse * &slopes[1]];
-        let slope_rows = DMatrix::from_fn(2, ROWS, |a, r| inverse_rows.column(r).dot(&slopes[a]));
-        let slope_gram = [
-            [
-                slopes[0].dot(&inverse_slopes[0]),
-                slopes[0].dot(&inverse_slopes[1]),
-            ],
-            [
-                slopes[1].dot(&inverse_slopes[0]),
-                slopes[1].dot(&inverse_slopes[1]),
-            ],
-        ];
-        Programme {
-            rows,
-            inverse_rows,
-            row_gram,
-            slopes,
-            inverse_slopes,
-            slope_rows,
-            slope_gram,
-        }
-    })
-}
-
-/// One constraint in the active set: `side · (A δ)_row ≤ rhs`.
-#[derive(Debug, Clone, Copy)]
-struct Active {
-    row: usize,
-    side: f64,
-    rhs: f64,
-}
-
-/// The taper of the margins at knot `k`: 0 at the ends, 1 from [`MARGIN_TAPER`] on.
-fn taper(k: usize) -> f64 {
-    let s = k as f64 / GRID_INTERVALS as f64;
-    let t = (s.min(1.0 - s) / MARGIN_TAPER).min(1.0);
-    t * t
-}
-
 /// Brings one joint's path (`GRID_SAMPLES` knots, a motion of `duration` s) under its velocity
 /// limit `velocity_limit` (rad/s) and inside `[lower, upper]` by the correction of the module
 /// docs; `true` when it did (then `path` is changed: same ends, same end slopes, the whole spline
@@ -390,7 +290,10 @@ pub fn slow_down(
     false
 }
 
-/// The active-set solve: `δ` on the interior knots, or `None` when it does not settle.
+/// The correction's programme ([`least_jerk_change`]) for one joint: every interior
+/// knot's value inside the position limits less `position_margin`, and its slope under
+/// `(1 − velocity_margin)` of `limit_slope` (both margins tapered to 0 at the ends); `δ` on the
+/// interior knots, or `None` when the solve does not settle.
 fn correction(
     path: &[f64],
     limit_slope: f64,
@@ -399,18 +302,16 @@ fn correction(
     upper: f64,
     position_margin: f64,
 ) -> Option<Vec<f64>> {
-    let p = programme();
     let mut slopes = [0.0; GRID_SAMPLES];
     let mut curvatures = [0.0; GRID_SAMPLES];
     Interpolant::grid().derivatives_into(path, &mut slopes, &mut curvatures);
-    // per row: the room above (`(A δ)_r ≤ high_r`) and below (`−(A δ)_r ≤ low_r`)
-    let mut high = vec![0.0; ROWS];
-    let mut low = vec![0.0; ROWS];
-    for i in 0..INTERIOR {
-        let k = i + 1;
-        let m = position_margin * taper(k);
-        high[i] = upper - m - path[k];
-        low[i] = path[k] - (lower + m);
+    // the rows' rooms: the knots' values, then their slopes
+    let interior = 1..GRID_INTERVALS;
+    let mut rooms: Vec<Room> = interior
+        .clone()
+        .map(|k| Room::inside(path[k], lower, upper, position_margin * taper(k)))
+        .collect();
+    rooms.extend(interior.map(|k| {
         // the margin below the limit, except near an end that itself moves faster than that
         let mut v = limit_slope * (1.0 - velocity_margin);
         if taper(k) < 1.0 {
@@ -421,94 +322,14 @@ fn correction(
             };
             v = v.max(end.abs().min(limit_slope));
         }
-        high[INTERIOR + i] = v - slopes[k];
-        low[INTERIOR + i] = v + slopes[k];
-    }
-    let mut active: Vec<Active> = Vec::new();
-    let mut delta = DVector::<f64>::zeros(INTERIOR);
-    for _ in 0..MAX_STEPS {
-        let multipliers = solve_active(p, &active, &mut delta)?;
-        // a constraint pushing the wrong way leaves the set first
-        if let Some((i, _)) = multipliers
-            .iter()
-            .enumerate()
-            .filter(|(_, m)| **m < 0.0)
-            .min_by(|a, b| a.1.total_cmp(b.1))
-        {
-            active.remove(i);
-            continue;
+        Room {
+            high: v - slopes[k],
+            low: v + slopes[k],
+            // the solve's round-off on a row held active, well inside the margin
+            tolerance: 1e-6 * limit_slope,
         }
-        // then the most violated joins it
-        let values = &p.rows * &delta;
-        let mut worst: Option<(f64, Active)> = None;
-        for r in 0..ROWS {
-            // the solve's round-off on a row held active, well inside the margins
-            let tolerance = if r < INTERIOR {
-                LIMIT_TOLERANCE
-            } else {
-                1e-6 * limit_slope
-            };
-            for (side, rhs) in [(1.0, high[r]), (-1.0, low[r])] {
-                let excess = side * values[r] - rhs;
-                if excess > tolerance && worst.is_none_or(|(w, _)| excess > w) {
-                    worst = Some((excess, Active { row: r, side, rhs }));
-                }
-            }
-        }
-        match worst {
-            None => return Some(delta.as_slice().to_vec()),
-            Some((_, next)) if active.iter().any(|a| a.row == next.row) => return None,
-            Some((_, next)) => active.push(next),
-        }
-    }
-    None
-}
-
-/// The equality-constrained optimum with the two end slopes and the `active` constraints held:
-/// `δ = −G (S μ_s + Aᵀ μ_a)`. Writes `δ` and returns the active constraints' multipliers, or
-/// `None` when the system is singular.
-fn solve_active(p: &Programme, active: &[Active], delta: &mut DVector<f64>) -> Option<Vec<f64>> {
-    let size = 2 + active.len();
-    let mut system = DMatrix::<f64>::zeros(size, size);
-    let mut rhs = DVector::<f64>::zeros(size);
-    for a in 0..2 {
-        for b in 0..2 {
-            system[(a, b)] = p.slope_gram[a][b];
-        }
-    }
-    for (w, c) in active.iter().enumerate() {
-        for a in 0..2 {
-            let v = c.side * p.slope_rows[(a, c.row)];
-            system[(a, 2 + w)] = v;
-            system[(2 + w, a)] = v;
-        }
-        for (v, other) in active.iter().enumerate() {
-            system[(2 + w, 2 + v)] = c.side * other.side * p.row_gram[(c.row, other.row)];
-        }
-        rhs[2 + w] = -c.rhs;
-    }
-    let mu = system.lu().solve(&rhs)?;
-    if mu.iter().any(|m| !m.is_finite()) {
-        return None;
-    }
-    delta.fill(0.0);
-    for a in 0..2 {
-        delta.axpy(-mu[a], &p.inverse_slopes[a], 1.0);
-    }
-    for (w, c) in active.iter().enumerate() {
-        delta.axpy(-mu[2 + w] * c.side, &p.inverse_rows.column(c.row), 1.0);
-    }
-    // what the solve's round-off left of the end slopes, taken back out (as `limits` does)
-    let g = &p.slope_gram;
-    let determinant = g[0][0] * g[1][1] - g[0][1] * g[1][0];
-    let r = [p.slopes[0].dot(delta), p.slopes[1].dot(delta)];
-    let w = [
-        (g[1][1] * r[0] - g[0][1] * r[1]) / determinant,
-        (g[0][0] * r[1] - g[1][0] * r[0]) / determinant,
-    ];
-    delta.axpy(-w[0], &p.inverse_slopes[0], 1.0);
-    delta.axpy(-w[1], &p.inverse_slopes[1], 1.0);
-    Some(mu.iter().skip(2).copied().collect())
+    }));
+    least_jerk_change(&rooms)
 }
 
 #[cfg(test)]
