@@ -27,19 +27,18 @@ use evomotion::snapshot::Snapshot;
 
 /// The human reaches of three people on a shipped robot, through the binary as a user imports them.
 fn import(robot: &str, dir: &Path) -> Snapshot {
+    import_subjects(robot, "ADL001,ADL002,ADL003", dir)
+}
+
+/// The human reaches of `subjects` (comma-separated) on a shipped robot, as [`import`].
+fn import_subjects(robot: &str, subjects: &str, dir: &Path) -> Snapshot {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let out: PathBuf = dir.join("human.json");
     let status = Command::new(env!("CARGO_BIN_EXE_evomotion"))
         .current_dir(root)
         .args(["demos", "import", "--robot"])
         .arg(root.join("robots").join(format!("{robot}.toml")))
-        .args([
-            "--subjects",
-            "ADL001,ADL002,ADL003",
-            "--structure",
-            "general:4",
-            "--out",
-        ])
+        .args(["--subjects", subjects, "--structure", "general:4", "--out"])
         .arg(&out)
         .stdout(std::process::Stdio::null())
         .status()
@@ -253,6 +252,43 @@ fn icub_reaches_resting_on_shoulder_and_wrist_limits_are_answered_inside_them() 
     every_reach_answered_inside_the_limits("icub", 2);
 }
 
+/// A motion's promises on the whole spline of every joint: under its URDF velocity limit (the
+/// exact peak of each joint's spline, and the samples at 100 and 500 Hz), derivatives within
+/// [`DERIVATIVE_AGREEMENT`] of central differences at 100 and 500 Hz, roughness at most
+/// [`ROUGHNESS_BOUND`].
+fn under_velocity_limits(model: &RobotModel, id: &str, trajectory: &Trajectory) {
+    let nv = model.nv();
+    let limits = model.velocity_limits();
+    for (j, limit) in limits.iter().enumerate() {
+        let (peak, _) = peak_velocity(trajectory.joint_path(j), trajectory.duration());
+        assert!(
+            peak <= limit * (1.0 + 1e-9),
+            "{id}: joint {j} peaks at {peak} rad/s, limit {limit}"
+        );
+    }
+    for rate in [100.0, 500.0] {
+        let r = trajectory.resample(rate).expect("resamples");
+        for (k, v) in r.velocities.chunks_exact(nv).enumerate() {
+            for j in 0..nv {
+                assert!(
+                    v[j].abs() <= limits[j] * (1.0 + 1e-9),
+                    "{id}: joint {j} at {} rad/s, sample {k} at {rate} Hz",
+                    v[j]
+                );
+            }
+        }
+        let (velocity, acceleration) = resampled_disagreement(&r);
+        assert!(
+            velocity <= DERIVATIVE_AGREEMENT.0 && acceleration <= DERIVATIVE_AGREEMENT.1,
+            "{id}: derivatives off central differences at {rate} Hz by {velocity}, \
+             {acceleration}"
+        );
+    }
+    let at_100 = trajectory.resample(100.0).expect("resamples");
+    let roughness = acceleration_roughness(&at_100.accelerations, nv);
+    assert!(roughness <= ROUGHNESS_BOUND, "{id}: roughness {roughness}");
+}
+
 /// The Panda's answers to other people's reaches stay under every joint's URDF velocity
 /// limit on the whole motion (the exact peak of each joint's spline, and the answered samples at
 /// 100 and 500 Hz), keep their smoothness promises (roughness, derivatives at 100 and 500 Hz), or
@@ -260,44 +296,13 @@ fn icub_reaches_resting_on_shoulder_and_wrist_limits_are_answered_inside_them() 
 /// Before the check, the service looked at the velocities only at the start and the end, and 28
 /// of the Panda's 36 leave-one-subject-out answers exceeded a limit on the way (up to 3.1×).
 #[test]
-fn regression_26_panda_answers_stay_under_their_velocity_limits_or_name_a_duration_that_does() {
+fn panda_answers_stay_under_their_velocity_limits_or_name_a_duration_that_does() {
     let dir = tempfile::tempdir().expect("tempdir");
     let snapshot = import("panda", dir.path());
     let model = snapshot.model().as_ref();
     let database = snapshot.database();
     let mut data = model.make_data();
-    let nv = model.nv();
-    let limits = model.velocity_limits();
-    let check = |id: &str, trajectory: &Trajectory| {
-        for (j, limit) in limits.iter().enumerate() {
-            let (peak, _) = peak_velocity(trajectory.joint_path(j), trajectory.duration());
-            assert!(
-                peak <= limit * (1.0 + 1e-9),
-                "{id}: joint {j} peaks at {peak} rad/s, limit {limit}"
-            );
-        }
-        for rate in [100.0, 500.0] {
-            let r = trajectory.resample(rate).expect("resamples");
-            for (k, v) in r.velocities.chunks_exact(nv).enumerate() {
-                for j in 0..nv {
-                    assert!(
-                        v[j].abs() <= limits[j] * (1.0 + 1e-9),
-                        "{id}: joint {j} at {} rad/s, sample {k} at {rate} Hz",
-                        v[j]
-                    );
-                }
-            }
-            let (velocity, acceleration) = resampled_disagreement(&r);
-            assert!(
-                velocity <= DERIVATIVE_AGREEMENT.0 && acceleration <= DERIVATIVE_AGREEMENT.1,
-                "{id}: derivatives off central differences at {rate} Hz by {velocity}, \
-                 {acceleration}"
-            );
-        }
-        let at_100 = trajectory.resample(100.0).expect("resamples");
-        let roughness = acceleration_roughness(&at_100.accelerations, nv);
-        assert!(roughness <= ROUGHNESS_BOUND, "{id}: roughness {roughness}");
-    };
+    let check = |id: &str, trajectory: &Trajectory| under_velocity_limits(model, id, trajectory);
     let (mut answered, mut refused) = (0, 0);
     for held in database.primitives() {
         let subject = subject_of(held).expect("a human reach names its subject");
@@ -350,4 +355,40 @@ fn regression_26_panda_answers_stay_under_their_velocity_limits_or_name_a_durati
     }
     assert_eq!(answered + refused, 9, "three reaches of three people");
     assert!(answered >= 7, "{answered} of 9 answered");
+}
+
+/// Two of the Panda's people start their drinking reaches on the other side of its redundancy
+/// from the others' ends (joints 1 and 3 turned by about π, joint 2 mirrored): the final posture
+/// pulled toward the neighbours' asks joint 2 to cover more than its velocity limit allows in the
+/// duration, and these reaches were refused (422 `velocity-limit-exceeded`) though the people's
+/// own fit. Each of the three people's reaches, asked of the other two's database, is answered
+/// under every velocity limit and inside the position limits on the whole motion, smooth, with
+/// exact boundary conditions and the efforts of exactly its samples; the two reach their target
+/// from the start's side, joint 2 travelling less than its limit allows.
+#[test]
+fn panda_reaches_starting_across_its_redundancy_from_the_neighbours_ends_are_answered() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let snapshot = import_subjects("panda", "ADL008,ADL009,ADL012", dir.path());
+    let model = snapshot.model().as_ref();
+    let cases = leave_one_subject_out(&snapshot);
+    assert_eq!(cases.len(), 9, "three reaches of three people");
+    for case in &cases {
+        check_answer(model, case, true);
+        under_velocity_limits(model, &case.id, &case.trajectory);
+    }
+    let joint_2 = 1;
+    let limit = model.velocity_limits()[joint_2];
+    for id in ["ADL008_drink_reach_R_3", "ADL012_drink_reach_R_5"] {
+        let case = cases
+            .iter()
+            .find(|c| c.id == id)
+            .expect("the reach is imported");
+        let path = case.trajectory.joint_path(joint_2);
+        let travel = (path[GRID_SAMPLES - 1] - path[0]).abs();
+        let budget = limit * case.trajectory.duration();
+        assert!(
+            travel < 0.5 * budget,
+            "{id}: joint 2 travels {travel} rad, {budget} allowed"
+        );
+    }
 }

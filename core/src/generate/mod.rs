@@ -62,7 +62,12 @@
 //!    change with the same boundary conditions under [`velocity::VELOCITY_MARGIN`] of its limit
 //!    and inside its position limits). When the final posture asks a joint to travel farther
 //!    than it can in the duration, the final posture is replanned with that travel shortened
-//!    ([`velocity::final_posture_within_speed`]). When nothing answers, the request is refused
+//!    ([`velocity::final_posture_within_speed`]); when that does not answer either (the
+//!    neighbours end on another side of the arm's redundancy than the request starts, farther
+//!    than the joints turn in the duration), the final posture is taken again by the IK from the
+//!    start posture, pulled toward the posture the request's end states point to
+//!    ([`plan::final_posture_from_start`]), and solved with the same steps. When nothing
+//!    answers, the request is refused
 //!    with [`GenerateError::ExceedsVelocityLimits`], naming the joint, its peak, its limit and
 //!    the shortest duration that is answered ([`velocity::shortest_duration`]). Past the last
 //!    conservative attempt, a joint whose derivatives disagree with central differences at
@@ -193,8 +198,8 @@ pub fn synthesize(
 }
 
 /// The synthesis of a validated request inside the joint limits and under the velocity limits
-/// (plan → basis → solve, with the final posture moved off a limit when it must be), before
-/// `optimize`.
+/// (plan → basis → solve, with the final posture moved off a limit, shortened in its travel or
+/// taken from the start's side of the arm when it must be), before `optimize`.
 fn synthesize_within_limits(
     model: &RobotModel,
     data: &mut RobotData,
@@ -203,17 +208,42 @@ fn synthesize_within_limits(
 ) -> Result<Synthesis, GenerateError> {
     let plan = plan::plan(model, data, database, request)?;
     let basis = basis::fit(database, &plan.selection, request.synthesis)?;
-    let synthesis = match solve::solve(model, &basis, &plan) {
+    match solve_plan(model, data, &basis, &plan) {
+        // no motion under the velocity limits to the neighbours' side of the arm's redundancy,
+        // nor with its travel shortened: the same target from the start's side, when the arm
+        // reaches it so (the refusal stays the plan's when that is refused too)
+        Err(refusal @ GenerateError::ExceedsVelocityLimits { .. }) => {
+            let Some(replanned) = plan::final_posture_from_start(model, data, database, &plan)?
+            else {
+                return Err(refusal);
+            };
+            solve_plan(model, data, &basis, &replanned).map_err(|e| match e {
+                GenerateError::ExceedsVelocityLimits { .. }
+                | GenerateError::LeavesJointLimits { .. } => refusal,
+                other => other,
+            })
+        }
+        other => other,
+    }
+}
+
+/// The solve of one plan, with its final posture moved off a limit or shortened in its travel
+/// when the solve cannot answer from it.
+fn solve_plan(
+    model: &RobotModel,
+    data: &mut RobotData,
+    basis: &basis::Basis,
+    plan: &Plan,
+) -> Result<Synthesis, GenerateError> {
+    let synthesis = match solve::solve(model, basis, plan) {
         // a final posture on a limit can leave no motion inside it: the same target with the
         // joints that end there held a margin inside, when the arm reaches it so
         Err(refusal @ GenerateError::LeavesJointLimits { .. }) => {
-            match plan::final_posture_off_limits(model, data, &plan, limits::LIMIT_MARGIN)? {
-                Some(replanned) => {
-                    solve::solve(model, &basis, &replanned).map_err(|e| match e {
-                        GenerateError::LeavesJointLimits { .. } => refusal,
-                        other => other,
-                    })?
-                }
+            match plan::final_posture_off_limits(model, data, plan, limits::LIMIT_MARGIN)? {
+                Some(replanned) => solve::solve(model, basis, &replanned).map_err(|e| match e {
+                    GenerateError::LeavesJointLimits { .. } => refusal,
+                    other => other,
+                })?,
                 None => return Err(refusal),
             }
         }
@@ -223,11 +253,11 @@ fn synthesize_within_limits(
             let mut answer = None;
             for share in velocity::TRAVEL_SHARES {
                 let Some(replanned) =
-                    velocity::final_posture_within_speed(model, data, &plan, share)?
+                    velocity::final_posture_within_speed(model, data, plan, share)?
                 else {
                     continue;
                 };
-                match solve::solve(model, &basis, &replanned) {
+                match solve::solve(model, basis, &replanned) {
                     Ok(synthesis) => {
                         answer = Some(synthesis);
                         break;

@@ -146,14 +146,7 @@ pub fn plan(
     // recordings hold still; an evolved primitive may turn it on the way but keeps its human
     // ancestor's ends) stay where the motion starts: the neighbours resolved the final posture's
     // redundancy without them, so the IK does too
-    let locked: Vec<bool> = (0..nv)
-        .map(|j| {
-            selection.indices.iter().all(|&i| {
-                let path = primitives[i].trajectory().joint_path(j);
-                (path[GRID_SAMPLES - 1] - path[0]).abs() <= MOTIONLESS
-            })
-        })
-        .collect();
+    let locked = held_still(database, &selection, nv);
     for (j, m) in mean_final.iter_mut().enumerate() {
         if locked[j] {
             *m = q0[j];
@@ -180,6 +173,77 @@ pub fn plan(
         qdf,
         preferred_final: mean_final,
     })
+}
+
+/// Per joint, whether every selected primitive ends it where it started ([`MOTIONLESS`]).
+fn held_still(database: &Database, selection: &Selection, nv: usize) -> Vec<bool> {
+    let primitives = database.primitives();
+    (0..nv)
+        .map(|j| {
+            selection.indices.iter().all(|&i| {
+                let path = primitives[i].trajectory().joint_path(j);
+                (path[GRID_SAMPLES - 1] - path[0]).abs() <= MOTIONLESS
+            })
+        })
+        .collect()
+}
+
+/// The posture the request's own end states point to: per joint, `q0 + T · (q̇0 + q̇f) / 2`, the
+/// travel of a joint whose velocity changes evenly from its start velocity to its end velocity
+/// in the duration (the start posture itself for a reach from rest to rest), clamped into the
+/// position limits.
+pub fn posture_the_end_states_point_to(model: &RobotModel, plan: &Plan) -> Vec<f64> {
+    let mut posture: Vec<f64> = (0..plan.q0.len())
+        .map(|j| plan.q0[j] + plan.duration * 0.5 * (plan.qd0[j] + plan.qdf[j]))
+        .collect();
+    model.clamp_to_limits(&mut posture);
+    posture
+}
+
+/// The plan with a final posture on the start's side of the arm's redundancy, when the solve
+/// cannot keep a motion under the velocity limits from the plan's (nor from its replannings with
+/// the travel shortened, [`super::velocity::final_posture_within_speed`]): the IK to the same
+/// target started from the start posture and pulled toward the posture the request's end states
+/// point to ([`posture_the_end_states_point_to`]) instead of the neighbours' final postures, with
+/// the joints the neighbours hold still held at their start as in [`plan`] (then, if that misses,
+/// free). `None` when the IK misses the reach tolerance.
+///
+/// The neighbours' final postures, which the plan's IK starts from and is pulled toward, are one
+/// of several on a redundant arm, and a person whose reaches were retargeted to another of them
+/// starts far from it: on the Panda, joints 1 and 3 turned by about π and joint 2 mirrored place
+/// the hand alike, and a start on the other side is more than `v_max · T` of joint 2 away from
+/// the neighbours' end. The same target from the start's side is a short way off.
+///
+/// # Errors
+/// `Internal` when a validated robot still breaks the IK.
+pub fn final_posture_from_start(
+    model: &RobotModel,
+    data: &mut RobotData,
+    database: &Database,
+    plan: &Plan,
+) -> Result<Option<Plan>, GenerateError> {
+    let preferred = posture_the_end_states_point_to(model, plan);
+    let held = held_still(database, &plan.selection, model.nv());
+    let target = Vector3::new(plan.target[0], plan.target[1], plan.target[2]);
+    let solve = |data: &mut RobotData, locked: &[bool]| {
+        let mut options = IkOptions::new(plan.q0.clone());
+        options.preferred = Some(preferred.clone());
+        options.tolerance = IK_TOLERANCE;
+        options.locked = locked.to_vec();
+        robot::inverse_kinematics(model, data, &target, &options)
+            .map_err(|e| GenerateError::internal("solving inverse kinematics", e))
+    };
+    let mut solution = solve(data, &held)?;
+    if solution.residual > LIMITS.reach_tolerance && held.contains(&true) {
+        solution = solve(data, &[])?;
+    }
+    if solution.residual > LIMITS.reach_tolerance {
+        return Ok(None);
+    }
+    Ok(Some(Plan {
+        qf: solution.q,
+        ..plan.clone()
+    }))
 }
 
 /// The plan with its final posture moved off the joint limits, when the solve cannot keep a
