@@ -392,3 +392,95 @@ fn panda_reaches_starting_across_its_redundancy_from_the_neighbours_ends_are_ans
         );
     }
 }
+
+/// The request correction's torque scale (`generate::optimize::torque_scale`) is exactly 1 on
+/// every shipped database and on every leave-one-subject-out fold of them, so `optimize: true`
+/// answers on the default robot are those of the absolute weights; its reference is the
+/// evolution's.
+#[test]
+fn the_request_torque_scale_is_exactly_one_on_the_default_robots_databases() {
+    use evomotion::generate::optimize::{DEFAULT_ROBOT_REACH_COST, torque_scale};
+    assert_eq!(
+        DEFAULT_ROBOT_REACH_COST,
+        evomotion::evolve::DEFAULT_ROBOT_REACH_COST
+    );
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("db_snapshots");
+    for name in ["human", "default", "clustered_type1", "clustered_type2"] {
+        let snapshot = Snapshot::load(&dir.join(format!("{name}.json"))).expect("shipped");
+        let database = snapshot.database();
+        assert_eq!(torque_scale(database), 1.0, "{name}");
+        for held in database.primitives() {
+            let subject = subject_of(held).expect("subject");
+            let others: Vec<_> = database
+                .primitives()
+                .iter()
+                .filter(|p| subject_of(p).expect("subject") != subject)
+                .cloned()
+                .collect();
+            let fold = Database::new(others, *database.spec()).expect("fold");
+            assert_eq!(torque_scale(&fold), 1.0, "{name} without {subject}");
+        }
+    }
+}
+
+/// On the KUKA iiwa, whose reaches cost about 60 times the default robot's, the request
+/// correction with its weights relative to the robot (`optimize::correct_on_scale` at
+/// `optimize::torque_scale`: the limit and jerk weights × 8) answers more of the
+/// leave-one-subject-out reaches optimised than the absolute weights (`optimize::correct`, whose
+/// limit weight let the optimum end beyond the limits: 11 of 36 on the twelve people's database),
+/// each no costlier than its synthesis, inside the band, smooth and inside the limits.
+#[test]
+fn kuka_iiwa_optimize_weights_follow_its_torque() {
+    use evomotion::database::torque_cost;
+    use evomotion::generate::optimize::{correct, correct_on_scale, torque_scale};
+    let dir = tempfile::tempdir().expect("tempdir");
+    let snapshot = import("kuka_iiwa", dir.path());
+    let model = snapshot.model().as_ref();
+    let database = snapshot.database();
+    let mut data = model.make_data();
+    let scale = torque_scale(database);
+    assert!(
+        scale >= 16.0 && scale.log2().fract() == 0.0,
+        "the iiwa's scale {scale}"
+    );
+    let band_mm = evomotion::generate::DEFAULT_OPTIMIZE_BAND_MM;
+    let (mut absolute, mut relative) = (0, 0);
+    for held in database.primitives() {
+        let subject = subject_of(held).expect("subject");
+        let others: Vec<_> = database
+            .primitives()
+            .iter()
+            .filter(|p| subject_of(p).expect("subject") != subject)
+            .cloned()
+            .collect();
+        let fold = Database::new(others, *database.spec()).expect("fold");
+        let request = held_out_request(held, LosoOptions::default());
+        let synthesis = synthesize(model, &mut data, &fold, &request).expect("answered");
+        let cost = torque_cost(model, &mut data, &synthesis.trajectory).expect("cost");
+        let plain = correct(model, &mut data, synthesis.clone(), band_mm).expect("corrects");
+        absolute += usize::from(plain.optimized);
+        let scaled = correct_on_scale(model, &mut data, synthesis, band_mm, scale).expect("ok");
+        if scaled.optimized {
+            relative += 1;
+            let id = held.id();
+            let optimized = torque_cost(model, &mut data, &scaled.trajectory).expect("cost");
+            assert!(optimized <= cost, "{id}: {optimized} against {cost}");
+            let deviation = scaled.optimized_path_deviation_mm.expect("deviation");
+            assert!(deviation <= band_mm, "{id}: {deviation} mm");
+            let gamma = scaled.optimized_jerk_penalty.expect("gamma");
+            assert!(gamma >= 1e-5 * scale.sqrt(), "{id}: γ {gamma}");
+            under_velocity_limits(model, id, &scaled.trajectory);
+            let at_500 = scaled.trajectory.resample(500.0).expect("resamples");
+            for q in at_500.positions.chunks_exact(model.nv()) {
+                for (j, &value) in q.iter().enumerate() {
+                    assert!(model.within_joint_limits(j, value), "{id}: joint {j}");
+                }
+            }
+        }
+    }
+    // 9 of 9 and 1 of 9 when written
+    assert!(
+        relative >= 8 && relative > absolute,
+        "{relative} of 9 optimised with the relative weights, {absolute} with the absolute"
+    );
+}

@@ -83,7 +83,8 @@
 //! 10. **`optimize: true`**: the torque-aware correction ([`crate::correct::correct_in_band`]) starts
 //!     at the synthesised motion and adds smooth corrections per joint that keep its boundary
 //!     conditions, its fingertip held within `max_path_deviation_mm` (default
-//!     [`DEFAULT_OPTIMIZE_BAND_MM`], chord-removed RMS) of the synthesised motion's; its result is
+//!     [`DEFAULT_OPTIMIZE_BAND_MM`], chord-removed RMS) of the synthesised motion's, its jerk and
+//!     limit weights relative to the robot's torque ([`optimize::torque_scale`]); its result is
 //!     returned when it is
 //!     feasible, inside the band, no costlier and no rougher than the primitives
 //!     ([`crate::motion::ROUGHNESS_BOUND`]), otherwise the synthesised motion is returned with
@@ -191,7 +192,8 @@ pub fn synthesize(
         let band_mm = request
             .max_path_deviation_mm
             .unwrap_or(DEFAULT_OPTIMIZE_BAND_MM);
-        optimize::correct(model, data, synthesis, band_mm)
+        let scale = optimize::torque_scale(database);
+        optimize::correct_on_scale(model, data, synthesis, band_mm, scale)
     } else {
         Ok(synthesis)
     }

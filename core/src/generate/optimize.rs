@@ -7,6 +7,13 @@
 //! with the next, larger jerk weight of [`REQUEST_JERK_PENALTIES`]; the weight returned is
 //! `provenance.optimization_jerk_penalty`.
 //!
+//! **Relative to the robot** ([`torque_scale`]): the absolute weights of the correction's
+//! objective, the jerk weights `γ` and the limit weight, were chosen on the default robot, whose
+//! reach costs about 10 N²m²s in `½∫‖τ‖²dt` (the Panda's about 500). On another robot both are
+//! times `√c` ([`CorrectionSettings::weight_scale`]), `c` the database's mean primitive cost over
+//! the default robot's to the nearest power of two: exactly 1 on every database of the default
+//! robot, so its answers are those of the absolute weights.
+//!
 //! Why the band: without it the optimiser buys torque by moving the hand elsewhere (the evolution's
 //! sweep in docs/RESULTS.md: 197 mm from people without a band); with it, torque is saved through
 //! the arm's redundancy and timing, and the hand keeps the path the human primitives gave it.
@@ -14,8 +21,36 @@
 use super::GenerateError;
 use super::solve::Synthesis;
 use crate::correct::{Correction, CorrectionSettings, REQUEST_JERK_PENALTIES, Smoothing};
+use crate::database::Database;
 use crate::motion::{self, Resampled};
 use crate::robot::{RobotData, RobotModel};
+
+/// The mean `½∫‖τ‖²dt` of the default robot's shipped human database, N²m²s (the evolution's
+/// `evolve::DEFAULT_ROBOT_REACH_COST`): the reference of [`torque_scale`].
+pub const DEFAULT_ROBOT_REACH_COST: f64 = 10.595615020584919;
+
+/// The torque scale `c` of a request's correction on `database`'s robot: the mean torque cost of
+/// its primitives over [`DEFAULT_ROBOT_REACH_COST`], rounded to the nearest power of two (from
+/// 2⁻²⁰ to 2²⁰), 1 for an empty database or costs that are all zero. O(n) over the stored
+/// costs.
+///
+/// The weights need the order of the robot's torque, not its digits, and the rounding keeps
+/// exactly 1 on every database of the default robot (the shipped human one, 1.00; evolved, 0.84;
+/// a leave-one-subject-out fold of either), so the default robot's answers are those of the
+/// absolute weights. On the public robots' human databases (`demos import --structure
+/// general:9`): Panda 50.9 → 64, UR5 114 → 128, iiwa 59 → 64, Talos 7.4 → 8, iCub 0.54 → 0.5.
+pub fn torque_scale(database: &Database) -> f64 {
+    let primitives = database.primitives();
+    if primitives.is_empty() {
+        return 1.0;
+    }
+    let mean = primitives.iter().map(|p| p.cost()).sum::<f64>() / primitives.len() as f64;
+    let ratio = mean / DEFAULT_ROBOT_REACH_COST;
+    if !(ratio.is_finite() && ratio > 0.0) {
+        return 1.0;
+    }
+    2f64.powi(ratio.log2().round().clamp(-20.0, 20.0) as i32)
+}
 
 /// Relative tolerance of a request's Gauss–Newton solves (the evolution's is 1e-6): a torque cost
 /// known to three digits. With a small smoothing term the solves take more steps: at 1e-4 the 36
@@ -33,19 +68,38 @@ pub const REQUEST_TOLERANCE: f64 = 1e-3;
 pub fn correct(
     model: &RobotModel,
     data: &mut RobotData,
-    mut synthesis: Synthesis,
+    synthesis: Synthesis,
     band_mm: f64,
 ) -> Result<Synthesis, GenerateError> {
+    correct_on_scale(model, data, synthesis, band_mm, 1.0)
+}
+
+/// [`correct`] on a robot whose reaches cost `torque_scale` times the default robot's
+/// ([`torque_scale`]): the jerk weights `γ` of [`REQUEST_JERK_PENALTIES`] and the limit weight
+/// times `√torque_scale`; the `γ` returned in `optimized_jerk_penalty` is the one used. With
+/// `torque_scale` 1, exactly [`correct`].
+///
+/// # Errors
+/// As [`correct`].
+pub fn correct_on_scale(
+    model: &RobotModel,
+    data: &mut RobotData,
+    mut synthesis: Synthesis,
+    band_mm: f64,
+    torque_scale: f64,
+) -> Result<Synthesis, GenerateError> {
+    let request = CorrectionSettings::REQUEST.with_torque_scale(torque_scale);
+    let penalties = REQUEST_JERK_PENALTIES.map(|gamma| gamma * request.weight_scale);
     let synthesis_cost = crate::database::torque_cost(model, data, &synthesis.trajectory)
         .map_err(|e| GenerateError::internal("costing the synthesised motion", e))?;
     let anchor =
         crate::robot::fingertip::fingertip_path(model, data, synthesis.trajectory.samples())
             .map_err(|e| GenerateError::internal("the synthesised hand path", e))?;
     let mut note = None;
-    for &gamma in &REQUEST_JERK_PENALTIES {
+    for &gamma in &penalties {
         let settings = CorrectionSettings {
             smoothing: Smoothing::Jerk(gamma),
-            ..CorrectionSettings::REQUEST
+            ..request
         };
         let optimum = crate::correct::correct_in_band(
             model,
@@ -71,9 +125,7 @@ pub fn correct(
             }
             // a smoother correction may pass where this one turned too fast
             Verdict::Rough(why) => {
-                note = Some(format!(
-                    "{why} (the jerk weights {REQUEST_JERK_PENALTIES:?} were tried)"
-                ));
+                note = Some(format!("{why} (the jerk weights {penalties:?} were tried)"));
             }
             Verdict::Refused(why) => {
                 note = Some(why);
