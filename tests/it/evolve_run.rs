@@ -488,3 +488,69 @@ fn the_torque_scale_is_exactly_one_on_every_shipped_database() {
     let mean = human.database().total_cost() / human.database().len() as f64;
     assert_eq!(mean, DEFAULT_ROBOT_REACH_COST);
 }
+
+/// On an arm whose reaches cost much more than the default robot's, the evolution's correction
+/// finds its hand weight in each step (`evolve::evolution_correction`): one solve that ends on the
+/// band's edge, cheaper than the weight ladder's optimum, which the ladder's factor-2 steps leave
+/// inside it. The default arm's human reaches at the Panda's torque scale (50.88), against their
+/// own hand paths.
+#[test]
+fn on_a_heavy_arm_the_evolution_correction_ends_on_the_band_edge_cheaper_than_the_ladder() {
+    use evomotion::correct::{
+        BandSearch, CorrectionSettings, EDGE_TARGET, OptimizerOptions, correct_in_band,
+    };
+    use evomotion::evolve::{DEFAULT_MAX_PATH_DEVIATION_MM, evolution_correction};
+    use evomotion::robot::fingertip::fingertip_path;
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("db_snapshots");
+    let human = Snapshot::load(&dir.join("human.json")).expect("human.json");
+    let model = human.model();
+    let mut data = model.make_data();
+    let (band, scale) = (DEFAULT_MAX_PATH_DEVIATION_MM, 50.88);
+    let options = OptimizerOptions::default();
+    let edge_settings = evolution_correction(scale);
+    assert_eq!(edge_settings.search, BandSearch::InStep);
+    let ladder_settings = CorrectionSettings::EVOLUTION.with_torque_scale(scale);
+    for parent in [0, 9, 18, 27] {
+        let start = human.database().primitives()[parent].trajectory();
+        let anchor = fingertip_path(model, &mut data, start.samples()).expect("fk");
+        let edge = correct_in_band(
+            model,
+            &mut data,
+            start,
+            &anchor,
+            band,
+            &options,
+            &edge_settings,
+        )
+        .expect("in-step correction");
+        let ladder = correct_in_band(
+            model,
+            &mut data,
+            start,
+            &anchor,
+            band,
+            &options,
+            &ladder_settings,
+        )
+        .expect("ladder correction");
+        assert!(edge.feasible, "{parent}: in-step correction not feasible");
+        assert!(
+            edge.path_deviation_mm >= 0.98 * EDGE_TARGET * band && edge.path_deviation_mm <= band,
+            "{parent}: in-step correction ends {} mm from the anchor, band {band}",
+            edge.path_deviation_mm
+        );
+        assert!(
+            ladder.path_deviation_mm < edge.path_deviation_mm,
+            "{parent}: ladder {} mm, in-step {} mm",
+            ladder.path_deviation_mm,
+            edge.path_deviation_mm
+        );
+        assert!(
+            edge.cost < ladder.cost && edge.cost < edge.initial_cost,
+            "{parent}: in-step {} against the ladder's {} (start {})",
+            edge.cost,
+            ladder.cost,
+            edge.initial_cost
+        );
+    }
+}

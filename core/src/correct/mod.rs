@@ -38,9 +38,11 @@
 //! penalties here (a polytope in `z`, not a box), and the result is checked against the hard
 //! limits afterwards ([`trajectory_within_limits`]). The hand weight `ω` is found in one of two ways
 //! ([`BandSearch`]):
-//! - **the ladder** (the evolution): `ω` runs through [`CORRECTION_WEIGHTS`], weak to strong, a
-//!   solve each, until the optimum's chord-removed RMS hand distance to the anchor is inside the
-//!   band: the weakest weight that keeps the hand inside leaves the torque the most freedom;
+//! - **the ladder** (the evolution below [`crate::evolve::EDGE_SEARCH_TORQUE_SCALE`]): `ω` runs
+//!   through [`CORRECTION_WEIGHTS`], weak to strong, a solve each, until the optimum's
+//!   chord-removed RMS hand distance to the anchor is inside the band: the weakest weight that
+//!   keeps the hand inside leaves the torque the most freedom (from that torque scale on, the
+//!   evolution searches in each step);
 //! - **in each step** (a request, `band_edge.rs`): one solve whose every Gauss–Newton step takes the
 //!   weight that puts its linearised hand distance on [`EDGE_TARGET`] of the band, so that the
 //!   optimum lies on the band's edge. On the leave-one-subject-out reaches of `default.json` it

@@ -24,7 +24,9 @@ use super::answers::{
     AnswerContext, Coherence, EvolveOperator, human_database, polished_offspring,
 };
 use super::operator::{HandAnchor, LocalOptimum, OPERATOR_COMPONENTS, correct_on_lines};
-use crate::correct::{CORRECTION_FUNCTIONS, CorrectionSettings, OptimizerOptions, correct_in_band};
+use crate::correct::{
+    BandSearch, CORRECTION_FUNCTIONS, CorrectionSettings, OptimizerOptions, correct_in_band,
+};
 use crate::database::{Database, Origin, Primitive, StructureSpec, torque_cost};
 use crate::motion::{
     DERIVATIVE_AGREEMENT, ROUGHNESS_BOUND, Trajectory, derivative_disagreement, fit_motion_basis,
@@ -155,6 +157,40 @@ pub fn torque_scale(model: &RobotModel, database: &Database) -> Result<f64, Evol
     Ok(total / database.len() as f64 / DEFAULT_ROBOT_REACH_COST)
 }
 
+/// The torque scale ([`torque_scale`]) from which the evolution's correction finds its hand weight
+/// inside each Gauss–Newton step ([`BandSearch::InStep`]: one solve that ends on the band's edge)
+/// instead of the weight ladder ([`BandSearch::Ladder`]), [`evolution_correction`]. Below it (the
+/// default robot, c = 1; iCub, 0.54) the ladder is cheap, 6.7 and 12.7 Gauss–Newton iterations per
+/// first-generation offspring, and the default robot's shipped snapshots and every comparison
+/// measured on them are the ladder's. From it on (Talos 7.4, Panda 50.9, iiwa 59, UR5 114) the
+/// ladder took 27 to 53 iterations per offspring, its solves often to the 40-iteration limit, and
+/// its factor-2 steps ended a median 9.8–13.3 mm into the 20 mm band (the next weaker weight ends
+/// outside); the in-step search ends on [`crate::correct::EDGE_TARGET`] of the band in one solve
+/// of 15 to 27 iterations per offspring. Six generations saved 6.7 % instead of 5.0 % on the
+/// Panda, 8.3 % instead of 7.4 % on the UR5, 5.1 % instead of 4.0 % on the iiwa, 12.1 % instead
+/// of 11.8 % on Talos, in 0.37–0.42× the CPU time (docs/RESULTS.md, "Defaults relative to the
+/// robot").
+pub const EDGE_SEARCH_TORQUE_SCALE: f64 = 2.0;
+
+/// The settings of the genetic operator's second step ([`correct_in_band`] in [`offspring`]) on a
+/// robot of `torque_scale` ([`torque_scale`]): [`CorrectionSettings::EVOLUTION`] with the hand and
+/// limit weights times `√torque_scale`, searching the hand weight in each step from
+/// [`EDGE_SEARCH_TORQUE_SCALE`] on. So exactly [`CorrectionSettings::EVOLUTION`] on the default
+/// robot. The in-step search's band is the plain RMS hand distance when the start's ends are the
+/// anchor's; an offspring's ends are its parent's, which are its human ancestor's.
+#[must_use]
+pub fn evolution_correction(torque_scale: f64) -> CorrectionSettings {
+    let settings = CorrectionSettings::EVOLUTION.with_torque_scale(torque_scale);
+    if torque_scale >= EDGE_SEARCH_TORQUE_SCALE {
+        CorrectionSettings {
+            search: BandSearch::InStep,
+            ..settings
+        }
+    } else {
+        settings
+    }
+}
+
 impl Default for EvolveOptions {
     fn default() -> Self {
         Self {
@@ -273,7 +309,8 @@ pub struct DatabaseEvolution {
 /// with central differences exceed [`evolved_bounds`] of its ancestor's.
 ///
 /// `torque_scale` ([`torque_scale`] of the database; 1 on the default robot) scales the hand and
-/// limit weights of both steps by its square root.
+/// limit weights of both steps by its square root, and from [`EDGE_SEARCH_TORQUE_SCALE`] on the
+/// correction searches its hand weight on the band's edge ([`evolution_correction`]).
 ///
 /// # Errors
 /// [`EvolveError::Dimension`] for a parent index out of range; the errors of [`correct_on_lines`] and
@@ -343,7 +380,7 @@ pub fn offspring(
         &ancestor,
         band_mm,
         options,
-        &CorrectionSettings::EVOLUTION.with_torque_scale(torque_scale),
+        &evolution_correction(torque_scale),
     )?;
     let mut child = if corrected.feasible && (!line.feasible || corrected.cost <= line.cost) {
         LocalOptimum {
@@ -778,6 +815,27 @@ fn lower_current_thread_priority() {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_correction_searches_on_the_band_edge_from_the_edge_torque_scale_on() {
+        // the default robot: the evolution's settings, bit for bit (the ladder)
+        assert_eq!(evolution_correction(1.0), CorrectionSettings::EVOLUTION);
+        let light = evolution_correction(0.54);
+        assert_eq!(light.search, BandSearch::Ladder);
+        assert_eq!(light.weight_scale, 0.54_f64.sqrt());
+        // a heavy arm: the same weights times √c, the weight found in each step
+        for c in [EDGE_SEARCH_TORQUE_SCALE, 50.88] {
+            let heavy = evolution_correction(c);
+            assert_eq!(heavy.search, BandSearch::InStep);
+            assert_eq!(
+                heavy,
+                CorrectionSettings {
+                    search: BandSearch::InStep,
+                    ..CorrectionSettings::EVOLUTION.with_torque_scale(c)
+                }
+            );
+        }
+    }
 
     #[test]
     fn evolved_bounds_are_the_absolute_ones_within_them_and_relative_to_the_ancestor_beyond() {

@@ -19,9 +19,9 @@ pub use answers::{
 };
 pub use evolution::{
     ANCHOR_WEIGHTS, DEFAULT_MAX_PATH_DEVIATION_MM, DEFAULT_ROBOT_REACH_COST, DatabaseEvolution,
-    EvolveOptions, EvolveOutcome, EvolveProgress, GenerationStats, MAX_GENERATIONS,
-    correct_on_lines_in_band, evolve_database, evolve_snapshot, evolved_bounds, human_drift,
-    mean_path_deviation_mm, offspring, torque_scale,
+    EDGE_SEARCH_TORQUE_SCALE, EvolveOptions, EvolveOutcome, EvolveProgress, GenerationStats,
+    MAX_GENERATIONS, correct_on_lines_in_band, evolution_correction, evolve_database,
+    evolve_snapshot, evolved_bounds, human_drift, mean_path_deviation_mm, offspring, torque_scale,
 };
 pub use operator::{
     HandAnchor, LocalOptimum, OPERATOR_COMPONENTS, boundary_lines, correct_on_lines,
