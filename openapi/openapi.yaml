@@ -809,8 +809,10 @@ components:
               description: >-
                 Present when the optimiser's motion is returned: the weight γ of the correction's
                 jerk term ½γ∫‖q⃛‖²dt, (N·m·s³/rad)². The correction is tried with γ = 1e-5, then
-                3e-5, then 1e-4, and the first whose motion is as smooth as the primitives
-                (acceleration roughness and derivative agreement) is returned.
+                3e-5, then 1e-4 (on the default robot; on another, times the square root of its
+                reaches' torque cost over the default robot's, to the nearest power of two), and
+                the first whose motion is as smooth as the primitives (acceleration roughness and
+                derivative agreement) is returned.
         support:
           type: object
           required: [out_of_support, nearest_condition_distance]

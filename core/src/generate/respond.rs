@@ -246,7 +246,8 @@ pub struct Provenance {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub path_deviation_mm: Option<f64>,
     /// When the optimiser's motion is returned: the jerk weight `γ` of its correction,
-    /// (N·m·s³/rad)², the first of [`crate::correct::REQUEST_JERK_PENALTIES`] whose motion is as
+    /// (N·m·s³/rad)², the first of [`crate::correct::REQUEST_JERK_PENALTIES`] (times √c on
+    /// another robot than the default, [`super::optimize::torque_scale`]) whose motion is as
     /// smooth as the primitives.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub optimization_jerk_penalty: Option<f64>,

@@ -66,7 +66,8 @@ pub struct Synthesis {
     /// distance to the synthesised motion's, mm.
     pub optimized_path_deviation_mm: Option<f64>,
     /// With `optimize`, when the optimiser's motion is returned: the jerk weight `γ` of its
-    /// correction (the first of [`crate::correct::REQUEST_JERK_PENALTIES`] smooth enough).
+    /// correction (the first of [`crate::correct::REQUEST_JERK_PENALTIES`] smooth enough, times
+    /// √c on another robot than the default: [`super::optimize::correct_on_scale`]).
     pub optimized_jerk_penalty: Option<f64>,
     /// The output rate resolved from the request, hertz.
     pub rate_hz: f64,
