@@ -120,11 +120,12 @@ const END_ACCELERATION_FRACTION: f64 = 0.25;
 /// Every answer, plain and with `optimize: true`, to targets near each primitive of the shipped
 /// databases (their conditions moved by 1–2 cm), at 100 and 500 Hz: acceleration roughness within
 /// the bound at 100 Hz, and the returned velocities and accelerations within 1 % and 3 % of their
-/// peak of central differences of the returned positions and velocities.
+/// peak of the differences of the returned positions and velocities on their true steps (the last
+/// is shorter when T is not a whole number of periods).
 #[test]
 fn every_answer_near_the_shipped_primitives_agrees_with_central_differences() {
     use evomotion::generate::{GenerateRequest, generate};
-    use evomotion::motion::{acceleration_roughness, central_difference_error};
+    use evomotion::motion::{acceleration_roughness, three_point_difference_error};
     let (velocity_bound, acceleration_bound) = DERIVATIVE_AGREEMENT;
     let mut failures = Vec::new();
     for name in ["human.json", "default.json"] {
@@ -142,15 +143,15 @@ fn every_answer_near_the_shipped_primitives_agrees_with_central_differences() {
                         continue;
                     };
                     answered += 1;
-                    let (mut q, mut v, mut a) = (Vec::new(), Vec::new(), Vec::new());
+                    let (mut t, mut q, mut v, mut a) = (vec![], vec![], vec![], vec![]);
                     for point in answer.points.iter() {
+                        t.push(point.time_from_start);
                         q.extend_from_slice(point.positions);
                         v.extend_from_slice(point.velocities);
                         a.extend_from_slice(point.accelerations);
                     }
-                    let h = answer.points.get(1).expect("two points").time_from_start;
-                    let velocity = central_difference_error(&q, &v, nv, h);
-                    let acceleration = central_difference_error(&v, &a, nv, h);
+                    let velocity = three_point_difference_error(&t, &q, &v, nv);
+                    let acceleration = three_point_difference_error(&t, &v, &a, nv);
                     if !(velocity <= velocity_bound && acceleration <= acceleration_bound) {
                         failures.push(format!(
                             "{name} {:?} optimize {optimize} at {rate} Hz, {:.3} s: velocity \

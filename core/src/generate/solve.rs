@@ -470,8 +470,8 @@ fn at_100_hz<'a>(
     }
 }
 
-/// Per joint, whether its velocities or accelerations differ from the central differences of its
-/// positions or velocities by more than [`motion::DERIVATIVE_AGREEMENT`] of the motion's peak
+/// Per joint, whether its velocities or accelerations differ from the three-point differences of
+/// its positions or velocities by more than [`motion::DERIVATIVE_AGREEMENT`] of the motion's peak
 /// velocity or acceleration (every joint's, as [`motion::resampled_disagreement`] measures).
 fn disagreeing_joints(r: &Resampled) -> Vec<bool> {
     let nv = r.nv;
@@ -479,17 +479,15 @@ fn disagreeing_joints(r: &Resampled) -> Vec<bool> {
     let (velocity_peak, acceleration_peak) = (peak(&r.velocities), peak(&r.accelerations));
     let (velocity_bound, acceleration_bound) = motion::DERIVATIVE_AGREEMENT;
     let samples = r.len();
-    let h = match r.times[..] {
-        [t0, t1, ..] => t1 - t0,
-        _ => return vec![false; nv],
-    };
     (0..nv)
         .map(|j| {
+            // on the true steps, as the measure: the last is shorter when T is not a whole
+            // number of periods
             let worst = |values: &[f64], derivative: &[f64]| {
                 (1..samples.saturating_sub(1))
                     .map(|k| {
-                        let cd = (values[(k + 1) * nv + j] - values[(k - 1) * nv + j]) / (2.0 * h);
-                        (cd - derivative[k * nv + j]).abs()
+                        let difference = motion::three_point_difference(&r.times, values, nv, k, j);
+                        (difference - derivative[k * nv + j]).abs()
                     })
                     .fold(0.0f64, f64::max)
             };

@@ -136,8 +136,9 @@ pub fn acceleration_roughness(accelerations: &[f64], nv: usize) -> f64 {
 }
 
 /// The largest disagreements a shipped primitive or an answer may have with central differences
-/// ([`central_difference_error`]) at 100 Hz and at 500 Hz: velocities against the positions' (1 % of
-/// the velocities' peak), accelerations against the velocities' (3 % of their peak).
+/// on its true steps ([`resampled_disagreement`]) at 100 Hz and at 500 Hz: velocities against the
+/// positions' (1 % of the velocities' peak), accelerations against the velocities' (3 % of their
+/// peak).
 pub const DERIVATIVE_AGREEMENT: (f64, f64) = (0.01, 0.03);
 
 /// Largest disagreement of `derivative` with the central differences of `values`,
@@ -170,17 +171,69 @@ pub fn central_difference_error(values: &[f64], derivative: &[f64], nv: usize, h
     worst / peak
 }
 
-/// The disagreements of a uniformly resampled motion's velocities with central differences of its
-/// positions, and of its accelerations with those of its velocities ([`central_difference_error`]:
-/// fractions of the peak); `(0, 0)` for fewer than two samples.
+/// The derivative at interior sample `k` of joint `j` by the three-point difference on the true
+/// steps `h₋ = t_k − t_{k−1}` and `h₊ = t_{k+1} − t_k` (exact for a quadratic):
+///
+/// ```text
+/// (h₋² v_{k+1} − h₊² v_{k−1} + (h₊² − h₋²) v_k) / (h₋ h₊ (h₋ + h₊))
+/// ```
+///
+/// which is the central difference `(v_{k+1} − v_{k−1}) / 2h` when both steps are `h`. `values`
+/// holds samples of `nv` joints row after row at `times` (as [`Resampled`]'s).
+///
+/// # Panics
+/// If `k` is not an interior sample (`1 ≤ k < times.len() − 1`) or `values` does not hold `nv`
+/// values at each time (an internal invariant).
+pub fn three_point_difference(times: &[f64], values: &[f64], nv: usize, k: usize, j: usize) -> f64 {
+    let (before, after) = (times[k] - times[k - 1], times[k + 1] - times[k]);
+    let v = |i: usize| values[i * nv + j];
+    (before * before * v(k + 1) - after * after * v(k - 1)
+        + (after * after - before * before) * v(k))
+        / (before * after * (before + after))
+}
+
+/// Largest disagreement of `derivative` with the three-point differences of `values` on the true
+/// steps of `times` ([`three_point_difference`]) over the interior samples and every joint, as a
+/// fraction of the largest `|d|` (samples of `nv` joints row after row, as [`Resampled`]'s). On
+/// equal steps it is [`central_difference_error`]. 0 when there are fewer than 3 samples or the
+/// derivative is 0 everywhere.
+///
+/// # Panics
+/// If `nv` is 0, or `values` and `derivative` are not the same whole samples of `nv` joints at
+/// `times` (an internal invariant).
+pub fn three_point_difference_error(
+    times: &[f64],
+    values: &[f64],
+    derivative: &[f64],
+    nv: usize,
+) -> f64 {
+    assert!(
+        nv > 0 && values.len() == derivative.len() && values.len() == times.len() * nv,
+        "values and derivative are the same whole samples of nv joints at the times"
+    );
+    let samples = times.len();
+    let peak = derivative.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+    if samples < 3 || peak == 0.0 {
+        return 0.0;
+    }
+    let mut worst = 0.0f64;
+    for k in 1..samples - 1 {
+        for j in 0..nv {
+            let difference = three_point_difference(times, values, nv, k, j);
+            worst = worst.max((difference - derivative[k * nv + j]).abs());
+        }
+    }
+    worst / peak
+}
+
+/// The disagreements of a resampled motion's velocities with the differences of its positions,
+/// and of its accelerations with those of its velocities, on its true steps (the last one is
+/// shorter when the duration is not a whole number of periods): [`three_point_difference_error`],
+/// fractions of the peak; `(0, 0)` for fewer than three samples.
 pub fn resampled_disagreement(r: &Resampled) -> (f64, f64) {
-    let [t0, t1, ..] = r.times[..] else {
-        return (0.0, 0.0);
-    };
-    let h = t1 - t0;
     (
-        central_difference_error(&r.positions, &r.velocities, r.nv, h),
-        central_difference_error(&r.velocities, &r.accelerations, r.nv, h),
+        three_point_difference_error(&r.times, &r.positions, &r.velocities, r.nv),
+        three_point_difference_error(&r.times, &r.velocities, &r.accelerations, r.nv),
     )
 }
 
@@ -201,7 +254,7 @@ pub fn roughness(trajectory: &Trajectory) -> Result<f64, MotionError> {
 pub const DERIVATIVE_CHECK_RATES_HZ: [f64; 2] = [100.0, 500.0];
 
 /// The worst disagreement of a motion's spline velocities with central differences of its
-/// positions, and of its accelerations with those of its velocities, over
+/// positions (on the true steps), and of its accelerations with those of its velocities, over
 /// [`DERIVATIVE_CHECK_RATES_HZ`] ([`resampled_disagreement`]: fractions of the peak).
 ///
 /// # Errors
@@ -235,6 +288,52 @@ mod tests {
             "{error} vs {expected}"
         );
         assert_eq!(central_difference_error(&q, &vec![0.0; 200], 1, h), 0.0);
+        // on equal steps the three-point difference is the central one
+        let times: Vec<f64> = (0..200).map(|k| h * k as f64).collect();
+        let on_times = three_point_difference_error(&times, &q, &v, 1);
+        assert!(
+            (on_times - expected).abs() < 1e-6 * expected,
+            "{on_times} vs {expected}"
+        );
+    }
+
+    /// Samples at 100 Hz of a motion of 1.234 s (the last step 4 ms): a quadratic per joint,
+    /// with its exact velocities and accelerations.
+    fn quadratic_with_a_short_last_step() -> Resampled {
+        let mut times: Vec<f64> = (0..=123).map(|k| k as f64 / 100.0).collect();
+        times.push(1.234);
+        let joint = |t: f64, c: f64| (c * t * t - t + 0.5, 2.0 * c * t - 1.0, 2.0 * c);
+        let (mut positions, mut velocities, mut accelerations) = (vec![], vec![], vec![]);
+        for &t in &times {
+            for c in [3.0, -1.5] {
+                let (q, v, a) = joint(t, c);
+                positions.push(q);
+                velocities.push(v);
+                accelerations.push(a);
+            }
+        }
+        Resampled {
+            times,
+            nv: 2,
+            positions,
+            velocities,
+            accelerations,
+        }
+    }
+
+    #[test]
+    fn the_true_last_step_is_used_where_it_is_shorter() {
+        // exact for a quadratic on any steps: round-off only, also at the sample before the short
+        // last step (the first step taken as every step puts it 30 % of the peak off there)
+        let r = quadratic_with_a_short_last_step();
+        let (velocity, acceleration) = resampled_disagreement(&r);
+        assert!(
+            velocity < 1e-9 && acceleration < 1e-9,
+            "{velocity}, {acceleration}"
+        );
+        let k = r.len() - 2;
+        let v = three_point_difference(&r.times, &r.positions, 2, k, 0);
+        assert!((v - r.velocities[k * 2]).abs() < 1e-9, "{v}");
     }
 
     #[test]

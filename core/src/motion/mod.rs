@@ -44,7 +44,7 @@ pub use measures::{
     DERIVATIVE_AGREEMENT, DERIVATIVE_CHECK_RATES_HZ, ROUGHNESS_BOUND, ROUGHNESS_RATE_HZ,
     acceleration_roughness, central_difference_error, derivative_disagreement, end_velocities,
     grid_times, resampled_disagreement, rms_joint_distance, roughness, sqrt_trapezoid_weights,
-    torque_integral,
+    three_point_difference, three_point_difference_error, torque_integral,
 };
 pub use trajectory::{Boundary, Interpolant, MAX_RESAMPLED_SAMPLES, Resampled, Trajectory};
 
