@@ -9,7 +9,7 @@
 //!   replicas starting together migrate once.
 //! - [`snapshots`]: verified snapshot bytes and the activation log; every change is announced with
 //!   `NOTIFY`.
-//! - [`jobs`]: job records, claimed with `FOR UPDATE SKIP LOCKED` and held by a lease that the
+//! - [`job_rows`]: the job records' rows, claimed with `FOR UPDATE SKIP LOCKED` and held by a lease that the
 //!   owner's heartbeat renews; an expired lease makes the job `interrupted`.
 //! - [`replica`]: what one replica runs: the in-memory copy it serves from (kept in step by
 //!   `LISTEN` plus a periodic re-check), the store's health, the claimed jobs (each run by
@@ -17,7 +17,7 @@
 //!
 //! Client crate: tokio-postgres with deadpool-postgres (docs/ARCHITECTURE.md says why).
 
-pub mod jobs;
+pub mod job_rows;
 pub mod replica;
 pub mod schema;
 pub mod snapshots;

@@ -9,7 +9,7 @@
 //!
 //! A record's changes ([`JobRecord::queued`], [`JobRecord::start`], [`JobRecord::request_cancel`],
 //! [`JobRecord::report`], [`JobRecord::finish`], [`JobRecord::interrupt`]) are written here once; the directory registry and
-//! the PostgreSQL rows (`crate::fleet::jobs`) both apply them.
+//! the PostgreSQL rows (`crate::fleet::job_rows`) both apply them.
 //!
 //! This module is synchronous (std threads); the HTTP layer reaches it through `spawn_blocking` and
 //! watches jobs through [`tokio::sync::watch`] receivers.

@@ -12,15 +12,15 @@
 //!   snapshot only moves forward in activation order.
 //! - **Health.** A probe every [`RECHECK`]; `/readyz` says degraded and the admin routes answer
 //!   503 while the database is unreachable; everything resumes when it answers again.
-//! - **Jobs.** Every tick (a third of the lease, at most 1 s) or on a job notification the replica
-//!   reaps expired leases and claims queued jobs while it has free workers. A claimed job runs on
-//!   its own thread, through the runner the directory store uses too ([`crate::jobs::runner`]);
-//!   its heartbeat renews the lease, writes progress and reads the cancel flag. A
-//!   success stores the evolved snapshot, marks the job succeeded (and activates, if asked) in one
-//!   transaction.
+//! - **Jobs** (`workers`). Every tick (a third of the lease, at most 1 s) or on a job notification
+//!   the replica reaps expired leases and claims queued jobs while it has free workers. A claimed
+//!   job runs on its own thread, through the runner the directory store uses too
+//!   ([`crate::jobs::runner`]); its heartbeat renews the lease, writes progress and reads the
+//!   cancel flag. A success stores the evolved snapshot, marks the job succeeded (and activates,
+//!   if asked) in one transaction.
 
-mod jobs;
 mod sync;
+mod workers;
 
 use std::fs;
 use std::path::{Path, PathBuf};
@@ -221,7 +221,7 @@ impl Fleet {
         runtime.spawn(Arc::clone(&fleet).listen());
         runtime.spawn(Arc::clone(&fleet).sync_loop());
         runtime.spawn(Arc::clone(&fleet).health_loop());
-        runtime.spawn(Arc::clone(&fleet).jobs_loop());
+        runtime.spawn(Arc::clone(&fleet).claim_loop());
         Ok(fleet)
     }
 

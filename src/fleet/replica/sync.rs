@@ -9,7 +9,7 @@ use tokio_postgres::{AsyncMessage, NoTls};
 
 use super::{Fleet, RECHECK};
 use crate::fleet::FleetError;
-use crate::fleet::jobs::JOBS_CHANNEL;
+use crate::fleet::job_rows::JOBS_CHANNEL;
 use crate::fleet::snapshots::{self as db_snapshots, ACTIVE_CHANNEL, SNAPSHOTS_CHANNEL};
 use crate::snapshot::Snapshot;
 

@@ -1,5 +1,6 @@
-//! The replica's jobs: submitted, listed and cancelled fleet-wide; claimed under a lease while it
-//! has free workers, run through the one runner, their end recorded.
+//! The replica's workers: evolve jobs submitted, listed and cancelled fleet-wide (their rows:
+//! [`crate::fleet::job_rows`]); claimed under a lease while a worker is free, run through the one
+//! runner ([`crate::jobs::runner`]), their end recorded.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
@@ -7,7 +8,7 @@ use std::time::{Duration, Instant};
 
 use super::{Fleet, RECHECK};
 use crate::fleet::FleetError;
-use crate::fleet::jobs::{self as db_jobs, Beat};
+use crate::fleet::job_rows::{self, Beat};
 use crate::fleet::snapshots as db_snapshots;
 use crate::jobs::runner::{self, Ran};
 use crate::jobs::{End, JobProgress, JobRecord, JobSpec, JobState};
@@ -21,7 +22,7 @@ impl Fleet {
     pub async fn submit(&self, spec: JobSpec) -> Result<JobRecord, FleetError> {
         let mut client = self.client().await?;
         let tx = client.transaction().await?;
-        let record = db_jobs::create(&tx, spec, self.options.queue.max(1)).await?;
+        let record = job_rows::create(&tx, spec, self.options.queue.max(1)).await?;
         tx.commit().await?;
         self.wake_jobs.notify_one();
         Ok(record)
@@ -32,15 +33,15 @@ impl Fleet {
     /// # Errors
     /// The database unreachable.
     pub async fn jobs(&self) -> Result<Vec<JobRecord>, FleetError> {
-        db_jobs::list(&self.client().await?).await
+        job_rows::list(&self.client().await?).await
     }
 
     /// One job and its owner.
     ///
     /// # Errors
     /// [`crate::jobs::JobError::NotFound`], the database unreachable.
-    pub async fn job(&self, id: &str) -> Result<db_jobs::StoredJob, FleetError> {
-        db_jobs::get(&self.client().await?, id).await
+    pub async fn job(&self, id: &str) -> Result<job_rows::StoredJob, FleetError> {
+        job_rows::get(&self.client().await?, id).await
     }
 
     /// How many jobs are in each state, fleet-wide.
@@ -48,7 +49,7 @@ impl Fleet {
     /// # Errors
     /// The database unreachable.
     pub async fn job_counts(&self) -> Result<Vec<(JobState, i64)>, FleetError> {
-        db_jobs::counts(&self.client().await?).await
+        job_rows::counts(&self.client().await?).await
     }
 
     /// Asks a job to stop (its owner stops it within a heartbeat).
@@ -59,7 +60,7 @@ impl Fleet {
     pub async fn cancel(&self, id: &str) -> Result<JobRecord, FleetError> {
         let mut client = self.client().await?;
         let tx = client.transaction().await?;
-        let record = db_jobs::cancel(&tx, id).await?;
+        let record = job_rows::cancel(&tx, id).await?;
         tx.commit().await?;
         Ok(record)
     }
@@ -78,7 +79,7 @@ impl Fleet {
         Duration::from_secs_f64((self.options.lease_secs / 3.0).clamp(0.1, 1.0))
     }
 
-    pub(super) async fn jobs_loop(self: Arc<Self>) {
+    pub(super) async fn claim_loop(self: Arc<Self>) {
         loop {
             tokio::select! {
                 () = self.wake_jobs.notified() => {}
@@ -95,7 +96,7 @@ impl Fleet {
         let mut client = self.client().await?;
         {
             let tx = client.transaction().await?;
-            let reaped = db_jobs::reap(&tx).await?;
+            let reaped = job_rows::reap(&tx).await?;
             tx.commit().await?;
             for id in reaped {
                 tracing::warn!(job = %id, "job interrupted: its replica's lease ran out");
@@ -105,7 +106,7 @@ impl Fleet {
             && !self.shutdown.is_cancelled()
         {
             let tx = client.transaction().await?;
-            let claimed = db_jobs::claim(&tx, &self.replica, self.options.lease_secs).await?;
+            let claimed = job_rows::claim(&tx, &self.replica, self.options.lease_secs).await?;
             tx.commit().await?;
             let Some(record) = claimed else { break };
             tracing::info!(job = %record.id, replica = %self.replica, "evolve job claimed");
@@ -183,7 +184,7 @@ impl Fleet {
             let now = beat.lock().unwrap_or_else(|e| e.into_inner()).clone();
             let renewed = async {
                 let client = self.client().await?;
-                db_jobs::renew(
+                job_rows::renew(
                     &client,
                     &id,
                     &self.replica,
@@ -283,7 +284,7 @@ impl Fleet {
                 db_snapshots::activate(&tx, snapshot.id(), &self.replica).await?;
             }
         }
-        if !db_jobs::finish(&tx, id, &self.replica, end).await? {
+        if !job_rows::finish(&tx, id, &self.replica, end).await? {
             // dropping the transaction rolls the snapshot back too
             return Ok(false);
         }
