@@ -15,34 +15,15 @@
 
 use std::path::PathBuf;
 
-use evomotion::database::Database;
 use evomotion::generate::synthesize;
+use evomotion::generate::velocity::peak_velocity;
 use evomotion::motion::{
     DERIVATIVE_AGREEMENT, GRID_INTERVALS, GRID_SAMPLES, Interpolant, ROUGHNESS_BOUND, Trajectory,
     acceleration_roughness, resampled_disagreement,
 };
-use evomotion::quality::{LosoOptions, held_out_request, subject_of};
+use evomotion::quality::{LosoOptions, held_out_request, others_database};
 use evomotion::robot::{LIMIT_TOLERANCE, RobotModel};
 use evomotion::snapshot::Snapshot;
-
-/// The largest |f′(s)| of the cubic spline through `path` (normalised time), exact: on each
-/// interval f′ is quadratic, extreme at the knots or where f″ (linear) crosses zero.
-fn spline_peak_slope(path: &[f64]) -> f64 {
-    let interpolant = Interpolant::grid();
-    let mut d1 = vec![0.0; GRID_SAMPLES];
-    let mut d2 = vec![0.0; GRID_SAMPLES];
-    interpolant.derivatives_into(path, &mut d1, &mut d2);
-    let h = 1.0 / GRID_INTERVALS as f64;
-    let mut peak = d1.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-    for k in 0..GRID_INTERVALS {
-        let (a, b) = (d2[k], d2[k + 1]);
-        if a * b < 0.0 {
-            let tau = h * a / (a - b);
-            peak = peak.max((d1[k] + 0.5 * a * tau).abs());
-        }
-    }
-    peak
-}
 
 /// The largest excess of a joint beyond its position limits on the spline (1000 points per
 /// interval would be exact enough; 50 is what is used here).
@@ -92,11 +73,12 @@ fn positions_outside(model: &RobotModel, positions: &[f64]) -> f64 {
         .fold(f64::NEG_INFINITY, f64::max)
 }
 
-/// Per joint, peak |q̇| over the limit of a motion's spline.
+/// Per joint, peak |q̇| over the limit of a motion's spline (the exact peak,
+/// `generate::velocity::peak_velocity`).
 fn velocity_ratios(model: &RobotModel, trajectory: &Trajectory) -> Vec<f64> {
     let t = trajectory.duration();
     (0..model.nv())
-        .map(|j| spline_peak_slope(trajectory.joint_path(j)) / t / model.velocity_limits()[j])
+        .map(|j| peak_velocity(trajectory.joint_path(j), t).0 / model.velocity_limits()[j])
         .collect()
 }
 
@@ -131,14 +113,7 @@ fn main() {
             }
         }
         for held in database.primitives() {
-            let subject = subject_of(held).expect("a human reach names its subject");
-            let others: Vec<_> = database
-                .primitives()
-                .iter()
-                .filter(|p| subject_of(p).expect("subject") != subject)
-                .cloned()
-                .collect();
-            let fold = Database::new(others, *database.spec()).expect("the fold's database");
+            let fold = others_database(database, held).expect("the other people's database");
             let request = held_out_request(held, options);
             tally.asked += 1;
             let synthesis = match synthesize(model, &mut data, &fold, &request) {

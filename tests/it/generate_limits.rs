@@ -11,7 +11,6 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use evomotion::database::Database;
 use evomotion::generate::respond::{SnapshotRef, respond};
 use evomotion::generate::velocity::peak_velocity;
 use evomotion::generate::{
@@ -21,7 +20,7 @@ use evomotion::motion::{
     DERIVATIVE_AGREEMENT, GRID_SAMPLES, Interpolant, ROUGHNESS_BOUND, Trajectory,
     acceleration_roughness, resampled_disagreement,
 };
-use evomotion::quality::{LosoOptions, held_out_request, subject_of};
+use evomotion::quality::{LosoOptions, held_out_request, others_database};
 use evomotion::robot::{LIMIT_TOLERANCE, RobotModel, rnea, tip_position};
 use evomotion::snapshot::Snapshot;
 
@@ -66,14 +65,7 @@ fn leave_one_subject_out(snapshot: &Snapshot) -> Vec<Case> {
     let nv = model.nv();
     let mut cases = Vec::new();
     for held in database.primitives() {
-        let subject = subject_of(held).expect("a human reach names its subject");
-        let others: Vec<_> = database
-            .primitives()
-            .iter()
-            .filter(|p| subject_of(p).expect("subject") != subject)
-            .cloned()
-            .collect();
-        let fold = Database::new(others, *database.spec()).expect("the fold's database");
+        let fold = others_database(database, held).expect("the other people's database");
         let real = held.trajectory().samples();
         let duration = held.trajectory().duration();
         let velocity = |k: usize| -> Vec<f64> {
@@ -260,7 +252,7 @@ fn icub_reaches_resting_on_shoulder_and_wrist_limits_are_answered_inside_them() 
 /// Before the check, the service looked at the velocities only at the start and the end, and 28
 /// of the Panda's 36 leave-one-subject-out answers exceeded a limit on the way (up to 3.1×).
 #[test]
-fn regression_26_panda_answers_stay_under_their_velocity_limits_or_name_a_duration_that_does() {
+fn panda_answers_stay_under_their_velocity_limits_or_name_a_duration_that_does() {
     let dir = tempfile::tempdir().expect("tempdir");
     let snapshot = import("panda", dir.path());
     let model = snapshot.model().as_ref();
@@ -300,14 +292,7 @@ fn regression_26_panda_answers_stay_under_their_velocity_limits_or_name_a_durati
     };
     let (mut answered, mut refused) = (0, 0);
     for held in database.primitives() {
-        let subject = subject_of(held).expect("a human reach names its subject");
-        let others: Vec<_> = database
-            .primitives()
-            .iter()
-            .filter(|p| subject_of(p).expect("subject") != subject)
-            .cloned()
-            .collect();
-        let fold = Database::new(others, *database.spec()).expect("the fold's database");
+        let fold = others_database(database, held).expect("the other people's database");
         let request = held_out_request(held, LosoOptions::default());
         match synthesize(model, &mut data, &fold, &request) {
             Ok(synthesis) => {

@@ -65,6 +65,7 @@ pub(crate) mod tests;
 pub use band::correct_in_band;
 pub(crate) use limits::has_velocity_limit;
 pub use limits::trajectory_within_limits;
+pub(crate) use problem::KnotState;
 pub use settings::{
     ACCELERATION_PENALTY, BandSearch, CORRECTION_FUNCTIONS, CORRECTION_WEIGHTS, Correction,
     CorrectionSettings, EDGE_TARGET, MAX_CORRECTION_FUNCTIONS, REQUEST_CORRECTION_FUNCTIONS,

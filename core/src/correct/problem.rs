@@ -41,12 +41,8 @@ pub(super) struct CorrectionProblem<'a> {
     stride: usize,
     /// [`LIMIT_WEIGHT`] × [`CorrectionSettings::weight_scale`].
     pub(super) limit_weight: f64,
-    inv_t: f64,
-    inv_t2: f64,
-    pub(super) sqrt_weights: [f64; GRID_SAMPLES],
-    q: Vec<f64>,
-    v: Vec<f64>,
-    acc: Vec<f64>,
+    /// The knots' time scalings, trapezoid weights (on every `stride`-th knot) and state.
+    pub(super) knot: KnotState,
     /// ∂τ/∂q and ∂τ/∂q̇ at the current knot (nv × nv).
     dtau_dq: DMatrix<f64>,
     dtau_dv: DMatrix<f64>,
@@ -116,11 +112,11 @@ impl<'a> CorrectionProblem<'a> {
         } else {
             1
         };
-        let mut sqrt_weights = sqrt_trapezoid_weights(duration);
+        let mut knot = KnotState::new(nv, duration);
         if stride > 1 {
             // the trapezoid rule on every stride-th knot: the interior weights are stride·h
             let f = (stride as f64).sqrt();
-            for w in &mut sqrt_weights {
+            for w in &mut knot.sqrt_weights {
                 *w *= f;
             }
         }
@@ -146,16 +142,51 @@ impl<'a> CorrectionProblem<'a> {
             duration,
             stride,
             limit_weight: LIMIT_WEIGHT * settings.weight_scale,
-            inv_t: 1.0 / duration,
-            inv_t2: 1.0 / (duration * duration),
-            sqrt_weights,
-            q: vec![0.0; nv],
-            v: vec![0.0; nv],
-            acc: vec![0.0; nv],
+            knot,
             dtau_dq: DMatrix::zeros(nv, nv),
             dtau_dv: DMatrix::zeros(nv, nv),
             at_start,
         }
+    }
+}
+
+/// The scratch of a least-squares problem over the knots of a motion of one duration: its time
+/// scalings, the square roots of the trapezoid weights of its torque integral, and one knot's
+/// joint state, written from normalised-time derivatives. The correction's rows
+/// ([`CorrectionProblem`]) and the evolution's torque line (`evolve::operator`) both evaluate the
+/// dynamics on it.
+pub(crate) struct KnotState {
+    /// `1 / T`, s⁻¹.
+    pub(crate) inv_t: f64,
+    /// `1 / T²`, s⁻².
+    pub(crate) inv_t2: f64,
+    /// `√w_k` of the trapezoid rule on the knots ([`sqrt_trapezoid_weights`]).
+    pub(crate) sqrt_weights: [f64; GRID_SAMPLES],
+    /// Positions (rad), velocities (rad/s) and accelerations (rad/s²) at the current knot.
+    pub(crate) q: Vec<f64>,
+    pub(crate) v: Vec<f64>,
+    pub(crate) acc: Vec<f64>,
+}
+
+impl KnotState {
+    /// The scratch of `nv` joints over `duration` seconds, the state zero.
+    pub(crate) fn new(nv: usize, duration: f64) -> Self {
+        Self {
+            inv_t: 1.0 / duration,
+            inv_t2: 1.0 / (duration * duration),
+            sqrt_weights: sqrt_trapezoid_weights(duration),
+            q: vec![0.0; nv],
+            v: vec![0.0; nv],
+            acc: vec![0.0; nv],
+        }
+    }
+
+    /// Joint `j`'s state from its normalised-time value and derivatives `y`, `y′`, `y″`:
+    /// `q = y`, `q̇ = y′ / T`, `q̈ = y″ / T²`.
+    pub(crate) fn set(&mut self, j: usize, y: f64, y1: f64, y2: f64) {
+        self.q[j] = y;
+        self.v[j] = y1 * self.inv_t;
+        self.acc[j] = y2 * self.inv_t2;
     }
 }
 
@@ -181,9 +212,7 @@ impl CorrectionProblem<'_> {
                 v += zm * self.basis.phi1[m][k];
                 acc += zm * self.basis.phi2[m][k];
             }
-            self.q[j] = q;
-            self.v[j] = v * self.inv_t;
-            self.acc[j] = acc * self.inv_t2;
+            self.knot.set(j, q, v, acc);
         }
     }
 }
@@ -245,8 +274,8 @@ impl CorrectionProblem<'_> {
     ) -> Result<(), CorrectError> {
         let nv = self.model.nv();
         let hand = (k / self.stride) * rows_per_knot(nv) + nv;
-        let c = self.sqrt_weights[k] * self.weight;
-        forward_kinematics(self.model, self.data, &self.q)?;
+        let c = self.knot.sqrt_weights[k] * self.weight;
+        forward_kinematics(self.model, self.data, &self.knot.q)?;
         let tip = self.model.tip_frame();
         let d = frame_position(self.model, self.data, tip) - self.anchor[k];
         let jac = frame_jacobian(self.model, self.data, tip);
@@ -307,7 +336,7 @@ impl CorrectionProblem<'_> {
             self.model.velocity_limits(),
         );
         self.state(k, z);
-        let sw = self.sqrt_weights[k];
+        let sw = self.knot.sqrt_weights[k];
         let row = (k / self.stride) * rows;
         let hand = row + nv;
         if let Some(jacobian) = jacobian.as_deref_mut() {
@@ -316,22 +345,22 @@ impl CorrectionProblem<'_> {
             let tau = rnea_partials(
                 self.model,
                 self.data,
-                &self.q,
-                &self.v,
-                &self.acc,
+                &self.knot.q,
+                &self.knot.v,
+                &self.knot.acc,
                 &mut self.dtau_dq,
                 &mut self.dtau_dv,
             )?;
             for i in 0..nv {
                 residuals[row + i] = sw * tau[i];
             }
-            let mass = mass_matrix(self.model, self.data, &self.q)?;
+            let mass = mass_matrix(self.model, self.data, &self.knot.q)?;
             for j in 0..nv {
                 for m in 0..self.functions {
                     let (p0, p1, p2) = (
                         self.basis.phi[m][k],
-                        self.basis.phi1[m][k] * self.inv_t,
-                        self.basis.phi2[m][k] * self.inv_t2,
+                        self.basis.phi1[m][k] * self.knot.inv_t,
+                        self.basis.phi2[m][k] * self.knot.inv_t2,
                     );
                     let column = j * self.functions + m;
                     for i in 0..nv {
@@ -344,12 +373,18 @@ impl CorrectionProblem<'_> {
             }
             self.hand_rows(k, residuals, jacobian)?;
         } else {
-            let tau = rnea(self.model, self.data, &self.q, &self.v, &self.acc)?;
+            let tau = rnea(
+                self.model,
+                self.data,
+                &self.knot.q,
+                &self.knot.v,
+                &self.knot.acc,
+            )?;
             for i in 0..nv {
                 residuals[row + i] = sw * tau[i];
             }
             let c = sw * self.weight;
-            let d = tip_position(self.model, self.data, &self.q)? - self.anchor[k];
+            let d = tip_position(self.model, self.data, &self.knot.q)? - self.anchor[k];
             for i in 0..3 {
                 residuals[hand + i] = c * d[i];
             }
@@ -359,17 +394,17 @@ impl CorrectionProblem<'_> {
         let cl = sw * self.limit_weight;
         for j in 0..nv {
             residuals[accel + j] = match self.smoothing {
-                SmoothingRows::Acceleration { sqrt_beta } => sw * sqrt_beta * self.acc[j],
+                SmoothingRows::Acceleration { sqrt_beta } => sw * sqrt_beta * self.knot.acc[j],
                 SmoothingRows::Jerk { sqrt_gamma, a3 } => {
                     let mut jerk = a3[(k, j)];
                     for m in 0..self.functions {
                         jerk += z[j * self.functions + m] * self.basis.phi3[m][k];
                     }
-                    sw * sqrt_gamma * jerk * self.inv_t2 * self.inv_t
+                    sw * sqrt_gamma * jerk * self.knot.inv_t2 * self.knot.inv_t
                 }
             };
             let (r, q_active) = excess(
-                self.q[j],
+                self.knot.q[j],
                 lower[j] + LIMIT_MARGIN,
                 upper[j] - LIMIT_MARGIN,
                 cl,
@@ -377,7 +412,7 @@ impl CorrectionProblem<'_> {
             residuals[limit + j] = r;
             let bound = VELOCITY_MARGIN * vmax[j];
             let (r, v_active) = if bound.is_finite() && bound > 0.0 {
-                excess(self.v[j], -bound, bound, cl)
+                excess(self.knot.v[j], -bound, bound, cl)
             } else {
                 (0.0, false)
             };
@@ -389,17 +424,17 @@ impl CorrectionProblem<'_> {
                 let column = j * self.functions + m;
                 jacobian[(accel + j, column)] = match self.smoothing {
                     SmoothingRows::Acceleration { sqrt_beta } => {
-                        sw * sqrt_beta * self.basis.phi2[m][k] * self.inv_t2
+                        sw * sqrt_beta * self.basis.phi2[m][k] * self.knot.inv_t2
                     }
                     SmoothingRows::Jerk { sqrt_gamma, .. } => {
-                        sw * sqrt_gamma * self.basis.phi3[m][k] * self.inv_t2 * self.inv_t
+                        sw * sqrt_gamma * self.basis.phi3[m][k] * self.knot.inv_t2 * self.knot.inv_t
                     }
                 };
                 if q_active {
                     jacobian[(limit + j, column)] = cl * self.basis.phi[m][k];
                 }
                 if v_active {
-                    jacobian[(speed + j, column)] = cl * self.basis.phi1[m][k] * self.inv_t;
+                    jacobian[(speed + j, column)] = cl * self.basis.phi1[m][k] * self.knot.inv_t;
                 }
             }
         }

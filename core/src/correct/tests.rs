@@ -86,7 +86,7 @@ fn the_jacobian_matches_finite_differences_of_the_residuals() {
         let mut problem =
             CorrectionProblem::new(&model, &mut data, &path, &anchor, &settings, &mut at_start);
         problem.weight = 100.0;
-        problem.sqrt_weights = [0.1; GRID_SAMPLES];
+        problem.knot.sqrt_weights = [0.1; GRID_SAMPLES];
         let (m, n) = (problem.residual_count(), problem.variable_count());
         let z: Vec<f64> = (0..n).map(|i| 0.01 * ((i as f64) * 0.7).sin()).collect();
         let mut r = vec![0.0; m];

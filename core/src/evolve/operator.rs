@@ -23,14 +23,14 @@ use nalgebra::{DMatrix, Vector3};
 
 use super::EvolveError;
 use crate::correct::{
-    ACCELERATION_PENALTY, CorrectError, has_velocity_limit, trajectory_within_limits,
+    ACCELERATION_PENALTY, CorrectError, KnotState, has_velocity_limit, trajectory_within_limits,
 };
 use crate::correct::{
     LeastSquares, OptimizerOptions, OptimizerWorkspace, StopReason, minimize_bounded,
 };
 use crate::motion::{
     Boundary, GRID_SAMPLES, Interpolant, LineSolution, MotionBasis, Trajectory, enforce_boundary,
-    solve_boundary_line, sqrt_trapezoid_weights,
+    solve_boundary_line,
 };
 use crate::robot::{
     LIMIT_TOLERANCE, RobotData, RobotModel, forward_kinematics, frame_jacobian, frame_position,
@@ -353,13 +353,8 @@ pub(crate) struct TorqueProblem<'a> {
     data: &'a mut RobotData,
     line: &'a LineModel,
     duration: f64,
-    inv_t: f64,
-    inv_t2: f64,
-    /// `√w_k`.
-    sqrt_weights: [f64; GRID_SAMPLES],
-    q: Vec<f64>,
-    v: Vec<f64>,
-    acc: Vec<f64>,
+    /// The knots' time scalings, trapezoid weights and state.
+    knot: KnotState,
     dq: Vec<f64>,
     dv: Vec<f64>,
     da: Vec<f64>,
@@ -375,18 +370,12 @@ impl<'a> TorqueProblem<'a> {
         duration: f64,
     ) -> Self {
         let nv = model.nv();
-        let sqrt_weights = sqrt_trapezoid_weights(duration);
         Self {
             model,
             data,
             line,
             duration,
-            inv_t: 1.0 / duration,
-            inv_t2: 1.0 / (duration * duration),
-            sqrt_weights,
-            q: vec![0.0; nv],
-            v: vec![0.0; nv],
-            acc: vec![0.0; nv],
+            knot: KnotState::new(nv, duration),
             dq: vec![0.0; nv],
             dv: vec![0.0; nv],
             da: vec![0.0; nv],
@@ -398,9 +387,12 @@ impl<'a> TorqueProblem<'a> {
     fn state(&mut self, k: usize, z: &[f64]) {
         let l = self.line;
         for (j, &zj) in z.iter().enumerate() {
-            self.q[j] = l.a[(k, j)] + zj * l.b[(k, j)];
-            self.v[j] = (l.a1[(k, j)] + zj * l.b1[(k, j)]) * self.inv_t;
-            self.acc[j] = (l.a2[(k, j)] + zj * l.b2[(k, j)]) * self.inv_t2;
+            self.knot.set(
+                j,
+                l.a[(k, j)] + zj * l.b[(k, j)],
+                l.a1[(k, j)] + zj * l.b1[(k, j)],
+                l.a2[(k, j)] + zj * l.b2[(k, j)],
+            );
         }
     }
 
@@ -410,7 +402,13 @@ impl<'a> TorqueProblem<'a> {
         let mut efforts = vec![0.0; GRID_SAMPLES * nv];
         for (k, tau_k) in efforts.chunks_exact_mut(nv).enumerate() {
             self.state(k, z);
-            let tau = crate::robot::rnea(self.model, self.data, &self.q, &self.v, &self.acc)?;
+            let tau = crate::robot::rnea(
+                self.model,
+                self.data,
+                &self.knot.q,
+                &self.knot.v,
+                &self.knot.acc,
+            )?;
             tau_k.copy_from_slice(tau);
         }
         Ok(crate::motion::torque_integral(
@@ -440,17 +438,23 @@ impl LeastSquares for TorqueProblem<'_> {
         let nv = self.model.nv();
         for k in 0..GRID_SAMPLES {
             self.state(k, z);
-            let sw = self.sqrt_weights[k];
+            let sw = self.knot.sqrt_weights[k];
             let row = k * nv;
             for j in 0..nv {
                 self.dq.fill(0.0);
                 self.dv.fill(0.0);
                 self.da.fill(0.0);
                 self.dq[j] = self.line.b[(k, j)];
-                self.dv[j] = self.line.b1[(k, j)] * self.inv_t;
-                self.da[j] = self.line.b2[(k, j)] * self.inv_t2;
+                self.dv[j] = self.line.b1[(k, j)] * self.knot.inv_t;
+                self.da[j] = self.line.b2[(k, j)] * self.knot.inv_t2;
                 let (tau, dtau) = rnea_derivative(
-                    self.model, self.data, &self.q, &self.v, &self.acc, &self.dq, &self.dv,
+                    self.model,
+                    self.data,
+                    &self.knot.q,
+                    &self.knot.v,
+                    &self.knot.acc,
+                    &self.dq,
+                    &self.dv,
                     &self.da,
                 )?;
                 if j == 0 {
@@ -466,15 +470,15 @@ impl LeastSquares for TorqueProblem<'_> {
                 let row = GRID_SAMPLES * (nv + 3) + nv * k;
                 let c = sw * ACCELERATION_PENALTY.sqrt();
                 for j in 0..nv {
-                    residuals[row + j] = c * self.acc[j];
+                    residuals[row + j] = c * self.knot.acc[j];
                     for i in 0..nv {
                         jacobian[(row + j, i)] = 0.0;
                     }
-                    jacobian[(row + j, j)] = c * self.line.b2[(k, j)] * self.inv_t2;
+                    jacobian[(row + j, j)] = c * self.line.b2[(k, j)] * self.knot.inv_t2;
                 }
                 let row = GRID_SAMPLES * nv + 3 * k;
                 let c = sw * weight;
-                forward_kinematics(self.model, self.data, &self.q)?;
+                forward_kinematics(self.model, self.data, &self.knot.q)?;
                 let tip = self.model.tip_frame();
                 let d = frame_position(self.model, self.data, tip) - path[k];
                 let jac = frame_jacobian(self.model, self.data, tip);

@@ -156,7 +156,20 @@ pub fn central_difference_error(values: &[f64], derivative: &[f64], nv: usize, h
         nv > 0 && values.len() == derivative.len() && values.len().is_multiple_of(nv),
         "values and derivative are the same whole samples of nv joints"
     );
-    let samples = values.len() / nv;
+    worst_disagreement(derivative, nv, |k, j| {
+        (values[(k + 1) * nv + j] - values[(k - 1) * nv + j]) / (2.0 * h)
+    })
+}
+
+/// The largest `|difference(k, j) − d_k,j|` over the interior samples and every joint of
+/// `derivative` (samples of `nv` joints row after row), as a fraction of the largest `|d|`; 0 for
+/// fewer than 3 samples or a derivative 0 everywhere.
+fn worst_disagreement(
+    derivative: &[f64],
+    nv: usize,
+    difference: impl Fn(usize, usize) -> f64,
+) -> f64 {
+    let samples = derivative.len() / nv;
     let peak = derivative.iter().fold(0.0f64, |m, x| m.max(x.abs()));
     if samples < 3 || peak == 0.0 {
         return 0.0;
@@ -164,8 +177,7 @@ pub fn central_difference_error(values: &[f64], derivative: &[f64], nv: usize, h
     let mut worst = 0.0f64;
     for k in 1..samples - 1 {
         for j in 0..nv {
-            let cd = (values[(k + 1) * nv + j] - values[(k - 1) * nv + j]) / (2.0 * h);
-            worst = worst.max((cd - derivative[k * nv + j]).abs());
+            worst = worst.max((difference(k, j) - derivative[k * nv + j]).abs());
         }
     }
     worst / peak
@@ -211,19 +223,9 @@ pub fn three_point_difference_error(
         nv > 0 && values.len() == derivative.len() && values.len() == times.len() * nv,
         "values and derivative are the same whole samples of nv joints at the times"
     );
-    let samples = times.len();
-    let peak = derivative.iter().fold(0.0f64, |m, x| m.max(x.abs()));
-    if samples < 3 || peak == 0.0 {
-        return 0.0;
-    }
-    let mut worst = 0.0f64;
-    for k in 1..samples - 1 {
-        for j in 0..nv {
-            let difference = three_point_difference(times, values, nv, k, j);
-            worst = worst.max((difference - derivative[k * nv + j]).abs());
-        }
-    }
-    worst / peak
+    worst_disagreement(derivative, nv, |k, j| {
+        three_point_difference(times, values, nv, k, j)
+    })
 }
 
 /// The disagreements of a resampled motion's velocities with the differences of its positions,

@@ -117,6 +117,26 @@ pub fn held_out_request(held: &Primitive, options: LosoOptions) -> GenerateReque
     }
 }
 
+/// The database a held-out reach is asked of in leave-one-subject-out: every primitive of
+/// `database` of another person than `held`'s, in `database`'s structure (one reach's fold, as
+/// [`leave_one_subject_out`](super::leave_one_subject_out) builds it with [`Database::new`]).
+///
+/// # Errors
+/// [`QualityError::NoSubject`] for a primitive whose subject is unknown;
+/// [`QualityError::Database`] when the other people's primitives make no database of that
+/// structure.
+pub fn others_database(database: &Database, held: &Primitive) -> Result<Database, QualityError> {
+    let subject = subject_of(held)?;
+    let mut others = Vec::new();
+    for p in database.primitives() {
+        if subject_of(p)? != subject {
+            others.push(p.clone());
+        }
+    }
+    Database::new(others, *database.spec())
+        .map_err(|source| QualityError::Database { subject, source })
+}
+
 /// A case, its start posture and the final posture generation chose.
 type CaseAndEnds = (LosoCase, Vec<f64>, Vec<f64>);
 

@@ -54,7 +54,7 @@ use crate::motion::MotionError;
 use crate::robot::RobotError;
 
 pub use baseline::min_jerk_samples;
-pub use case::held_out_request;
+pub use case::{held_out_request, others_database};
 pub use loso::{
     LosoOptions, held_out_people, held_out_people_with, leave_one_subject_out,
     leave_one_subject_out_with,
