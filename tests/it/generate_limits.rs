@@ -395,15 +395,8 @@ fn the_request_torque_scale_is_exactly_one_on_the_default_robots_databases() {
         let database = snapshot.database();
         assert_eq!(torque_scale(database), 1.0, "{name}");
         for held in database.primitives() {
-            let subject = subject_of(held).expect("subject");
-            let others: Vec<_> = database
-                .primitives()
-                .iter()
-                .filter(|p| subject_of(p).expect("subject") != subject)
-                .cloned()
-                .collect();
-            let fold = Database::new(others, *database.spec()).expect("fold");
-            assert_eq!(torque_scale(&fold), 1.0, "{name} without {subject}");
+            let fold = others_database(database, held).expect("fold");
+            assert_eq!(torque_scale(&fold), 1.0, "{name} without {}", held.id());
         }
     }
 }
@@ -431,14 +424,7 @@ fn kuka_iiwa_optimize_weights_follow_its_torque() {
     let band_mm = evomotion::generate::DEFAULT_OPTIMIZE_BAND_MM;
     let (mut absolute, mut relative) = (0, 0);
     for held in database.primitives() {
-        let subject = subject_of(held).expect("subject");
-        let others: Vec<_> = database
-            .primitives()
-            .iter()
-            .filter(|p| subject_of(p).expect("subject") != subject)
-            .cloned()
-            .collect();
-        let fold = Database::new(others, *database.spec()).expect("fold");
+        let fold = others_database(database, held).expect("fold");
         let request = held_out_request(held, LosoOptions::default());
         let synthesis = synthesize(model, &mut data, &fold, &request).expect("answered");
         let cost = torque_cost(model, &mut data, &synthesis.trajectory).expect("cost");

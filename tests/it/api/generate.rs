@@ -185,7 +185,7 @@ async fn concurrent_requests_beyond_the_compute_permits_wait_their_turn_and_all_
 /// `/generate/batch` used to run all its items on the blocking pool without a compute
 /// permit (up to 256 items outside `--generate-concurrency`); each item now waits for one.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn regression_13_batch_items_wait_for_a_compute_permit() {
+async fn batch_items_wait_for_a_compute_permit() {
     let app = crate::api::helpers::spawn_app_in(crate::api::helpers::snapshot_dir(), |c| {
         c.generate_concurrency = 1;
     })

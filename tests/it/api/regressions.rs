@@ -10,7 +10,7 @@ use crate::api::helpers::spawn_app;
 /// weighted mean posture was 0/0. With a duration given the IK got NaN and the answer was a 500;
 /// without one, a 422 blamed a `duration NaN s`. Now both are a 422 that names the target.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn regression_7_a_target_too_far_to_weigh_is_a_422_naming_the_target_not_a_500() {
+async fn a_target_too_far_to_weigh_is_a_422_naming_the_target_not_a_500() {
     let app = spawn_app().await;
     for body in [
         json!({ "target": [1e200, 0.0, 0.0], "duration": 1.0 }),

@@ -154,8 +154,7 @@ async fn ctrl_c_finishes_the_request_in_flight_refuses_new_ones_and_interrupts_t
 /// in its grace period. Now connections get the grace period, and what is still open then is
 /// dropped. (The stuck body is the deterministic case: `100 Continue` says the handler runs.)
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn regression_7_a_client_that_never_finishes_its_request_does_not_hold_shutdown_past_the_grace()
- {
+async fn a_client_that_never_finishes_its_request_does_not_hold_shutdown_past_the_grace() {
     let mut server = spawn_serve(snapshot_dir(), &["--shutdown-grace-secs", "1"]).await;
     let mut stuck = TcpStream::connect(server.addr).await.expect("connect");
     write(&mut stuck, post_head("/generate", 100, true).as_bytes()).await;

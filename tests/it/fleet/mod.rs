@@ -621,7 +621,7 @@ async fn a_postgres_restart_under_load_fails_no_generate_and_admin_routes_recove
 /// (`$TMPDIR/evomotion-replica-<uuid>`, its idle job records and upload temp files) and never
 /// removed it, so every start left one behind. A clean stop must leave `$TMPDIR` as it found it.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn regression_15_a_postgres_replica_leaves_nothing_in_tmpdir_after_a_clean_stop() {
+async fn a_postgres_replica_leaves_nothing_in_tmpdir_after_a_clean_stop() {
     let pg = Postgres::start();
     let tmp = tempfile::tempdir().expect("temp dir");
     let lease = LEASE_SECS.to_string();
