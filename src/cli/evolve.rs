@@ -84,6 +84,20 @@ pub struct EvolveArgs {
     /// offspring at its parent plus its selection's weighted mean of those polishes.
     #[arg(long)]
     pub polish_coherent_jerk: Option<f64>,
+    /// With `--operator polish`: correct every primitive's leave-one-subject-out answer at this
+    /// jerk weight within the band of the human database's answer, and start each offspring at
+    /// its parent plus the synthesis-weighted mean of the corrections of the answers that select
+    /// it (instead of `--polish-coherent-jerk`).
+    #[arg(long)]
+    pub polish_selection_jerk: Option<f64>,
+    /// With `--polish-selection-jerk`: keep that start as the offspring (when inside its own band,
+    /// cheaper and smooth enough) instead of polishing it further.
+    #[arg(long)]
+    pub polish_selection_only: bool,
+    /// With `--polish-selection-jerk`: the band of the answers' correction around the human
+    /// database's answers, mm (default: `--max-path-deviation-mm`).
+    #[arg(long)]
+    pub polish_selection_band_mm: Option<f64>,
     /// Print the history as JSON instead of a table.
     #[arg(long)]
     pub json: bool,
@@ -127,6 +141,9 @@ pub fn run(args: EvolveArgs) -> anyhow::Result<()> {
                 roughness_growth: args.polish_roughness_growth,
                 answers_band_mm: args.answers_band_mm,
                 coherent_jerk: args.polish_coherent_jerk,
+                selection_jerk: args.polish_selection_jerk,
+                selection_only: args.polish_selection_only,
+                selection_band_mm: args.polish_selection_band_mm,
             })
         } else {
             EvolveOperator::Line

@@ -23,18 +23,15 @@ fn human() -> Snapshot {
     Snapshot::load(&dir.join("human.json")).expect("human.json")
 }
 
-fn polish_options(threads: usize, coherent_jerk: Option<f64>) -> EvolveOptions {
+fn polish_options(threads: usize, settings: PolishSettings, band_mm: f64) -> EvolveOptions {
     EvolveOptions {
         generations: 1,
         tolerance: 0.0,
         threads,
         // a derived id hashes the creation time, which the stamp replaces only afterwards
         id: Some("human-polished".into()),
-        max_path_deviation_mm: Some(POLISH_BAND_MM),
-        operator: EvolveOperator::Polish(PolishSettings {
-            coherent_jerk,
-            ..PolishSettings::default()
-        }),
+        max_path_deviation_mm: Some(band_mm),
+        operator: EvolveOperator::Polish(settings),
         ..EvolveOptions::default()
     }
 }
@@ -42,23 +39,63 @@ fn polish_options(threads: usize, coherent_jerk: Option<f64>) -> EvolveOptions {
 #[test]
 fn polishing_keeps_every_hand_in_its_band_smooth_and_the_same_on_one_and_two_threads() {
     // measured: 35 of 36 survive the first generation, 10.5 % cheaper in total
-    polished_in_band_and_deterministic(None, 30);
+    polished_in_band_and_deterministic(PolishSettings::default(), POLISH_BAND_MM, 30);
 }
 
 /// The coherent start (each parent plus its selection's mean of the first polishes) keeps the
 /// boundary conditions, so its offspring obey the same band, smoothness and determinism.
 #[test]
 fn coherent_polishing_keeps_every_hand_in_its_band_and_the_same_on_one_and_two_threads() {
-    polished_in_band_and_deterministic(Some(1e-5), 1);
+    let settings = PolishSettings {
+        coherent_jerk: Some(1e-5),
+        ..PolishSettings::default()
+    };
+    polished_in_band_and_deterministic(settings, POLISH_BAND_MM, 1);
 }
 
-fn polished_in_band_and_deterministic(coherent_jerk: Option<f64>, least_survivors: usize) {
+/// The start from the answers' corrections (`--polish-selection-jerk`), polished within the
+/// band: its offspring obey the same band, smoothness, ends and determinism.
+#[test]
+fn selection_polishing_keeps_every_hand_in_its_band_and_the_same_on_one_and_two_threads() {
+    let settings = PolishSettings {
+        selection_jerk: Some(1e-5),
+        ..PolishSettings::default()
+    };
+    // measured: 8 of 36 survive the first generation
+    let one = polished_in_band_and_deterministic(settings, POLISH_BAND_MM, 5);
+    let params = &one.evolution().expect("an evolution record").params;
+    assert_eq!(params["operator"]["selection_jerk"], 1e-5);
+}
+
+/// The answers' corrections kept as they are (`--polish-selection-only`), with no band of their
+/// own to speak of (1 m): every survivor is its parent plus a change that vanishes at both ends,
+/// cheaper, smooth and within the limits, the same on one and two threads.
+#[test]
+fn the_answers_corrections_alone_keep_the_ends_smooth_and_the_same_on_one_and_two_threads() {
+    let settings = PolishSettings {
+        selection_jerk: Some(1e-3),
+        selection_only: true,
+        selection_band_mm: Some(3.0),
+        ..PolishSettings::default()
+    };
+    // measured: 35 of 36 survive the first generation
+    let one = polished_in_band_and_deterministic(settings, 1000.0, 30);
+    let params = &one.evolution().expect("an evolution record").params;
+    assert_eq!(params["operator"]["selection_only"], true);
+    assert_eq!(params["operator"]["selection_band_mm"], 3.0);
+}
+
+fn polished_in_band_and_deterministic(
+    settings: PolishSettings,
+    band_mm: f64,
+    least_survivors: usize,
+) -> Snapshot {
     let input = human();
     let stamp = "2026-12-13T00:00:00Z";
     let run = |threads| {
         evolve_snapshot(
             &input,
-            &polish_options(threads, coherent_jerk),
+            &polish_options(threads, settings, band_mm),
             &|_| {},
             &AtomicBool::new(false),
         )
@@ -86,7 +123,7 @@ fn polished_in_band_and_deterministic(coherent_jerk: Option<f64>, least_survivor
         let mm = 1e3
             * fingertip_chord_distance(model, &mut data, p.trajectory().samples(), h)
                 .expect("fingertip paths");
-        assert!(mm <= POLISH_BAND_MM + 1e-9, "{}: {mm:.3} mm", p.id());
+        assert!(mm <= band_mm + 1e-9, "{}: {mm:.3} mm", p.id());
         assert!(
             trajectory_within_limits(model, p.trajectory()),
             "{}",
@@ -129,6 +166,7 @@ fn polished_in_band_and_deterministic(coherent_jerk: Option<f64>, least_survivor
             .is_none(),
         "the default operator's records stay as they were"
     );
+    one
 }
 
 /// The answers rule measures each answer as leave one subject out does: the generation's own

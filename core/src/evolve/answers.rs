@@ -11,7 +11,9 @@
 //! `max_path_deviation_mm`, started at the parent (or, with [`PolishSettings::after_line`], at the
 //! default operator's offspring when that one is feasible, or, with
 //! [`PolishSettings::coherent_jerk`], at the parent plus its selection's weighted mean of a first
-//! polish of every parent, [`Coherence`]). A correction rougher than the survivor
+//! polish of every parent, [`Coherence`], or, with [`PolishSettings::selection_jerk`], at the
+//! parent plus the synthesis-weighted mean of the corrections of the leave-one-subject-out
+//! answers that select it, [`Coherence::from_answers`]). A correction rougher than the survivor
 //! bounds of the default operator is solved again with a larger `γ` (3× and 10×), as a request's.
 //!
 //! With [`PolishSettings::answers_band_mm`] an offspring is also judged by **the answers it takes
@@ -36,6 +38,7 @@ use super::evolution::{
 use super::operator::LocalOptimum;
 use crate::correct::{
     BandSearch, CorrectionSettings, OptimizerOptions, Smoothing, correct_in_band,
+    trajectory_within_limits,
 };
 use crate::database::{Database, Primitive, torque_cost};
 use crate::generate::{GenerateRequest, synthesize};
@@ -60,15 +63,24 @@ impl EvolveOperator {
     pub fn params_json(&self) -> Option<serde_json::Value> {
         match self {
             EvolveOperator::Line => None,
-            EvolveOperator::Polish(s) => Some(serde_json::json!({
-                "kind": "polish",
-                "functions": s.functions,
-                "jerk_penalty": s.jerk_penalty,
-                "after_line": s.after_line,
-                "roughness_growth": s.roughness_growth,
-                "answers_band_mm": s.answers_band_mm,
-                "coherent_jerk": s.coherent_jerk,
-            })),
+            EvolveOperator::Polish(s) => {
+                let mut v = serde_json::json!({
+                    "kind": "polish",
+                    "functions": s.functions,
+                    "jerk_penalty": s.jerk_penalty,
+                    "after_line": s.after_line,
+                    "roughness_growth": s.roughness_growth,
+                    "answers_band_mm": s.answers_band_mm,
+                    "coherent_jerk": s.coherent_jerk,
+                });
+                // recorded only when used, so that the other polish records stay as they were
+                if let Some(jerk) = s.selection_jerk {
+                    v["selection_jerk"] = jerk.into();
+                    v["selection_only"] = s.selection_only.into();
+                    v["selection_band_mm"] = s.selection_band_mm.into();
+                }
+                Some(v)
+            }
         }
     }
 }
@@ -118,6 +130,19 @@ pub struct PolishSettings {
     /// ([`Coherence`]), so that neighbours change their redundancy together. `None`: start at the
     /// parent.
     pub coherent_jerk: Option<f64>,
+    /// Correct the **answers** rather than each primitive ([`Coherence::from_answers`]): every
+    /// primitive's leave-one-subject-out answer is corrected at this jerk weight within the band
+    /// of the human database's answer to the same request, and each offspring starts at its
+    /// parent plus the synthesis-weighted mean of the corrections of the answers that select it,
+    /// so that a selection turns its redundancy the way its blend keeps the hand. Takes the place
+    /// of [`PolishSettings::coherent_jerk`]. `None`: not used.
+    pub selection_jerk: Option<f64>,
+    /// With [`PolishSettings::selection_jerk`]: keep that start itself as the offspring (when it
+    /// is inside its own band, cheaper and smooth enough) instead of polishing it further.
+    pub selection_only: bool,
+    /// With [`PolishSettings::selection_jerk`]: the band of the answers' correction around the
+    /// human database's answers, mm. `None`: the evolution's band (`max_path_deviation_mm`).
+    pub selection_band_mm: Option<f64>,
 }
 
 impl Default for PolishSettings {
@@ -129,6 +154,9 @@ impl Default for PolishSettings {
             roughness_growth: ROUGHNESS_GROWTH,
             answers_band_mm: None,
             coherent_jerk: None,
+            selection_jerk: None,
+            selection_only: false,
+            selection_band_mm: None,
         }
     }
 }
@@ -449,6 +477,9 @@ fn polish(
 #[derive(Debug, Clone)]
 pub struct Coherence {
     changes: Vec<nalgebra::DMatrix<f64>>,
+    /// Whether `changes` are each primitive's own start change ([`Coherence::from_answers`])
+    /// rather than changes its selection's mean is taken of ([`Coherence::new`]).
+    direct: bool,
 }
 
 impl Coherence {
@@ -496,7 +527,105 @@ impl Coherence {
                 None => nalgebra::DMatrix::zeros(p.trajectory().samples().nrows(), p.nv()),
             });
         }
-        Ok(Self { changes })
+        Ok(Self {
+            changes,
+            direct: false,
+        })
+    }
+
+    /// The corrections of the answers ([`PolishSettings::selection_jerk`]): for every primitive
+    /// `j` of `database`, its leave-one-subject-out request ([`GenerateRequest::replaying`], the
+    /// fold without `j`'s subject) is answered, and the answer is corrected at the jerk weight
+    /// `jerk` within `band_mm` of the fingertip path of `human`'s answer to the same request
+    /// (the human database, [`human_database`]; answers either fold refuses are skipped). Each
+    /// primitive's change is the mean of the corrections of the answers that select it, weighted
+    /// as the synthesis weights it in them (`1 / (d + ε)`); zero when none selects it. Every
+    /// correction vanishes at both ends with the correction functions, so the changes keep the
+    /// boundary conditions.
+    ///
+    /// # Errors
+    /// The errors of the corrections and of building the folds;
+    /// [`EvolveError::Dimension`] when an answer is not on the primitives' grid.
+    #[expect(
+        clippy::too_many_arguments,
+        reason = "the correction's inputs, the human database, the band, the jerk weight and the robot's torque scale"
+    )]
+    pub fn from_answers(
+        model: &RobotModel,
+        data: &mut RobotData,
+        database: &Database,
+        human: &Database,
+        band_mm: f64,
+        jerk: f64,
+        settings: &PolishSettings,
+        options: &OptimizerOptions,
+        torque_scale: f64,
+    ) -> Result<Self, EvolveError> {
+        let free = PolishSettings {
+            jerk_penalty: jerk,
+            roughness_growth: f64::INFINITY,
+            ..*settings
+        };
+        let primitives = database.primitives();
+        let keys: Vec<String> = primitives.iter().map(fold_key).collect();
+        let mut sums: Vec<nalgebra::DMatrix<f64>> = primitives
+            .iter()
+            .map(|p| nalgebra::DMatrix::zeros(p.trajectory().samples().nrows(), p.nv()))
+            .collect();
+        let mut totals = vec![0.0; primitives.len()];
+        for (j, p) in primitives.iter().enumerate() {
+            let request = GenerateRequest::replaying(p);
+            let fold: Vec<usize> = (0..primitives.len())
+                .filter(|&i| keys[i] != keys[j])
+                .collect();
+            let human_fold = fold_database(human, &fold, None)?;
+            let Ok(human_answer) = synthesize(model, data, &human_fold, &request) else {
+                continue;
+            };
+            let human_path = fingertip_path(model, data, human_answer.trajectory.samples())?;
+            let current_fold = fold_database(database, &fold, None)?;
+            let Ok(answer) = synthesize(model, data, &current_fold, &request) else {
+                continue;
+            };
+            let Some((corrected, ..)) = polish(
+                model,
+                data,
+                &answer.trajectory,
+                &human_path,
+                band_mm,
+                options,
+                &free,
+                f64::INFINITY,
+                torque_scale,
+            )?
+            else {
+                continue;
+            };
+            let change = corrected.samples() - answer.trajectory.samples();
+            let selection = &answer.selection;
+            for (&f, &d) in selection.indices.iter().zip(&selection.distances) {
+                let i = fold[f];
+                if sums[i].shape() != change.shape() {
+                    return Err(EvolveError::Dimension {
+                        name: "answer samples",
+                        expected: sums[i].len(),
+                        got: change.len(),
+                    });
+                }
+                let w = 1.0 / (d + crate::generate::WEIGHT_EPSILON);
+                sums[i] += w * &change;
+                totals[i] += w;
+            }
+        }
+        let changes = sums
+            .into_iter()
+            .zip(totals)
+            .map(|(sum, total)| if total > 0.0 { sum / total } else { sum })
+            .collect();
+        Ok(Self {
+            changes,
+            direct: true,
+        })
     }
 
     /// Primitive `index`'s start: its samples plus the distance-weighted mean
@@ -505,8 +634,14 @@ impl Coherence {
     /// # Errors
     /// A motion error for samples that make no trajectory.
     pub fn start(&self, database: &Database, index: usize) -> Result<Trajectory, EvolveError> {
-        let selection = database.select_for(index);
         let p = &database.primitives()[index];
+        if self.direct {
+            return Ok(Trajectory::new(
+                p.trajectory().duration(),
+                p.trajectory().samples() + &self.changes[index],
+            )?);
+        }
+        let selection = database.select_for(index);
         let mut mean = nalgebra::DMatrix::zeros(p.trajectory().samples().nrows(), p.nv());
         let mut total = 0.0;
         for (&k, &d) in selection.indices.iter().zip(&selection.distances) {
@@ -589,6 +724,29 @@ pub fn polished_offspring(
         stop: None,
         path_deviation_mm: None,
     };
+    if settings.selection_only && settings.selection_jerk.is_some() && coherence.is_some() {
+        // the answers' correction itself, kept when it passes the survivor checks
+        let cost = torque_cost(model, data, &start)?;
+        let path = fingertip_path(model, data, start.samples())?;
+        let deviation_mm = 1e3 * chord_removed_rms(&path, &ancestor);
+        if deviation_mm <= band_mm
+            && cost < initial_cost
+            && trajectory_within_limits(model, &start)
+            && smooth_enough(&start, human_roughness, settings.roughness_growth)?
+        {
+            return Ok(LocalOptimum {
+                trajectory: start,
+                cost,
+                initial_cost,
+                iterations: 0,
+                feasible: true,
+                pcs_used: Vec::new(),
+                stop: None,
+                path_deviation_mm: Some(deviation_mm),
+            });
+        }
+        return Ok(rejected);
+    }
     let fractions: &[f64] = if settings.answers_band_mm.is_some() {
         &BAND_FRACTIONS
     } else {

@@ -597,7 +597,9 @@ pub fn evolve_database(
 
     // the answers rule compares with the human database's answers (see `answers`)
     let human = match &options.operator {
-        EvolveOperator::Polish(s) if s.answers_band_mm.is_some() => Some(human_database(&current)?),
+        EvolveOperator::Polish(s) if s.answers_band_mm.is_some() || s.selection_jerk.is_some() => {
+            Some(human_database(&current)?)
+        }
         _ => None,
     };
     let mut cancelled = false;
@@ -608,12 +610,29 @@ pub fn evolve_database(
         }
         let done = AtomicUsize::new(0);
         let parents = &current;
-        let context = match &human {
-            Some(human) => Some(AnswerContext::new(model, &mut data, parents, human)?),
-            None => None,
+        let context = match (&human, &options.operator) {
+            (Some(human), EvolveOperator::Polish(s)) if s.answers_band_mm.is_some() => {
+                Some(AnswerContext::new(model, &mut data, parents, human)?)
+            }
+            _ => None,
         };
-        let coherence = match &options.operator {
-            EvolveOperator::Polish(s) => match s.coherent_jerk {
+        let coherence = match (&options.operator, &human) {
+            (EvolveOperator::Polish(s), Some(human)) if s.selection_jerk.is_some() => {
+                Some(Coherence::from_answers(
+                    model,
+                    &mut data,
+                    parents,
+                    human,
+                    s.selection_band_mm
+                        .or(options.max_path_deviation_mm)
+                        .unwrap_or(f64::INFINITY),
+                    s.selection_jerk.unwrap_or_default(),
+                    s,
+                    &options.optimizer,
+                    scale,
+                )?)
+            }
+            (EvolveOperator::Polish(s), _) => match s.coherent_jerk {
                 Some(jerk) => Some(Coherence::new(
                     model,
                     &mut data,
@@ -626,7 +645,7 @@ pub fn evolve_database(
                 )?),
                 None => None,
             },
-            EvolveOperator::Line => None,
+            (EvolveOperator::Line, _) => None,
         };
         let results: Vec<Option<Result<LocalOptimum, EvolveError>>> = pool.install(|| {
             use rayon::prelude::*;
