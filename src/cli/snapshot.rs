@@ -113,7 +113,7 @@ pub fn run(args: SnapshotArgs) -> anyhow::Result<()> {
                     "evomotion snapshot push ({})",
                     crate::fleet::replica::replica_name()
                 );
-                crate::fleet::snapshots::insert(&client, &snapshot, &bytes, &by).await
+                crate::fleet::snapshot_rows::insert(&client, &snapshot, &bytes, &by).await
             })?
             .context("storing the snapshot")?;
             print_json(&json!({
@@ -132,7 +132,7 @@ pub fn run(args: SnapshotArgs) -> anyhow::Result<()> {
             let bytes = block_on(async {
                 let pool = crate::fleet::connect(&url, 1).await?;
                 let client = pool.get().await?;
-                crate::fleet::snapshots::content(&client, &id).await
+                crate::fleet::snapshot_rows::content(&client, &id).await
             })?
             .with_context(|| format!("reading snapshot `{id}` from the store"))?;
             let snapshot = Snapshot::from_json_bytes(&bytes)

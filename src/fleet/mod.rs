@@ -7,7 +7,7 @@
 //!
 //! - [`schema`]: the embedded, versioned migrations, run at start under an advisory lock so that
 //!   replicas starting together migrate once.
-//! - [`snapshots`]: verified snapshot bytes and the activation log; every change is announced with
+//! - [`snapshot_rows`]: verified snapshot bytes and the activation log; every change is announced with
 //!   `NOTIFY`.
 //! - [`job_rows`]: the job records' rows, claimed with `FOR UPDATE SKIP LOCKED` and held by a lease that the
 //!   owner's heartbeat renews; an expired lease makes the job `interrupted`.
@@ -20,7 +20,7 @@
 pub mod job_rows;
 pub mod replica;
 pub mod schema;
-pub mod snapshots;
+pub mod snapshot_rows;
 
 use std::path::PathBuf;
 use std::time::Duration;

@@ -33,7 +33,7 @@ use tokio::sync::{Notify, watch};
 use tokio_util::sync::CancellationToken;
 
 use super::FleetError;
-use super::snapshots as db_snapshots;
+use super::snapshot_rows;
 use crate::snapshot::Snapshot;
 use crate::snapshot::store::{DEFAULT_ID, Entry, Inserted, SnapshotStore, StoreError, json_files};
 
@@ -271,7 +271,7 @@ impl Fleet {
     async fn import(&self, files: Vec<(Snapshot, Vec<u8>)>) -> Result<(), FleetError> {
         let client = self.client().await?;
         for (snapshot, bytes) in files {
-            match db_snapshots::insert(&client, &snapshot, &bytes, &self.replica).await {
+            match snapshot_rows::insert(&client, &snapshot, &bytes, &self.replica).await {
                 Ok(Inserted::Created) => {
                     tracing::info!(snapshot = %snapshot.id(), "snapshot imported into the store");
                 }
@@ -297,23 +297,23 @@ impl Fleet {
         let tx = client.transaction().await?;
         tx.execute("SELECT pg_advisory_xact_lock($1)", &[&START_LOCK])
             .await?;
-        if db_snapshots::active(&tx).await?.is_some() {
+        if snapshot_rows::active(&tx).await?.is_some() {
             return Ok(());
         }
         let id = match (&self.options.requested, requested_file) {
             (_, Some((snapshot, bytes))) => {
-                db_snapshots::insert(&tx, &snapshot, &bytes, &self.replica).await?;
+                snapshot_rows::insert(&tx, &snapshot, &bytes, &self.replica).await?;
                 snapshot.id().to_string()
             }
             (Some(id), None) => id.clone(),
             (None, None) => {
-                if db_snapshots::content(&tx, DEFAULT_ID).await.is_err() {
+                if snapshot_rows::content(&tx, DEFAULT_ID).await.is_err() {
                     return Ok(());
                 }
                 DEFAULT_ID.to_owned()
             }
         };
-        db_snapshots::activate(&tx, &id, &self.replica).await?;
+        snapshot_rows::activate(&tx, &id, &self.replica).await?;
         tx.commit().await?;
         tracing::info!(snapshot = %id, "first activation of the fleet store");
         Ok(())
@@ -346,7 +346,7 @@ impl Fleet {
         .await
         .map_err(|e| FleetError::Database(format!("verifying the upload: {e}")))??;
         let client = self.client().await?;
-        let inserted = db_snapshots::insert(&client, &snapshot, &bytes, &self.replica).await?;
+        let inserted = snapshot_rows::insert(&client, &snapshot, &bytes, &self.replica).await?;
         let entry = self.serving.cache(Arc::new(snapshot), bytes.len() as u64);
         Ok((entry, inserted))
     }
@@ -358,7 +358,7 @@ impl Fleet {
     /// [`StoreError::NotFound`], the database unreachable.
     pub async fn activate(&self, id: &str) -> Result<Entry, FleetError> {
         let client = self.client().await?;
-        db_snapshots::activate(&client, id, &self.replica).await?;
+        snapshot_rows::activate(&client, id, &self.replica).await?;
         drop(client);
         self.sync().await?;
         self.snapshot(id).await
@@ -373,6 +373,6 @@ impl Fleet {
         limit: usize,
     ) -> Result<Vec<crate::snapshot::store::ActivationRecord>, FleetError> {
         let limit = i64::try_from(limit).unwrap_or(i64::MAX);
-        db_snapshots::activation_log(&self.client().await?, limit).await
+        snapshot_rows::activation_log(&self.client().await?, limit).await
     }
 }

@@ -10,7 +10,7 @@ use tokio_postgres::{AsyncMessage, NoTls};
 use super::{Fleet, RECHECK};
 use crate::fleet::FleetError;
 use crate::fleet::job_rows::JOBS_CHANNEL;
-use crate::fleet::snapshots::{self as db_snapshots, ACTIVE_CHANNEL, SNAPSHOTS_CHANNEL};
+use crate::fleet::snapshot_rows::{self, ACTIVE_CHANNEL, SNAPSHOTS_CHANNEL};
 use crate::snapshot::Snapshot;
 
 impl Fleet {
@@ -22,8 +22,8 @@ impl Fleet {
     pub async fn sync(&self) -> Result<(), FleetError> {
         let mut applied = self.applied.lock().await;
         let client = self.client().await?;
-        let ids = db_snapshots::ids(&client).await?;
-        let active = db_snapshots::active(&client).await?;
+        let ids = snapshot_rows::ids(&client).await?;
+        let active = snapshot_rows::active(&client).await?;
         for (id, checksum) in ids {
             if self
                 .serving
@@ -32,7 +32,7 @@ impl Fleet {
             {
                 continue;
             }
-            let bytes = db_snapshots::content(&client, &id).await?;
+            let bytes = snapshot_rows::content(&client, &id).await?;
             let verified = tokio::task::spawn_blocking(move || {
                 let size = bytes.len() as u64;
                 Snapshot::from_json_bytes(&bytes).map(|s| (s, size))

@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 use super::{Fleet, RECHECK};
 use crate::fleet::FleetError;
 use crate::fleet::job_rows::{self, Beat};
-use crate::fleet::snapshots as db_snapshots;
+use crate::fleet::snapshot_rows;
 use crate::jobs::runner::{self, Ran};
 use crate::jobs::{End, JobProgress, JobRecord, JobSpec, JobState};
 use crate::snapshot::{GenerationRow, Snapshot};
@@ -279,9 +279,9 @@ impl Fleet {
         let mut client = self.client().await?;
         let tx = client.transaction().await?;
         if let Some((snapshot, bytes)) = evolved {
-            db_snapshots::insert(&tx, snapshot, bytes, &self.replica).await?;
+            snapshot_rows::insert(&tx, snapshot, bytes, &self.replica).await?;
             if end.activated {
-                db_snapshots::activate(&tx, snapshot.id(), &self.replica).await?;
+                snapshot_rows::activate(&tx, snapshot.id(), &self.replica).await?;
             }
         }
         if !job_rows::finish(&tx, id, &self.replica, end).await? {
