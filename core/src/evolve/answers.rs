@@ -161,6 +161,18 @@ impl Default for PolishSettings {
     }
 }
 
+impl PolishSettings {
+    /// These settings at the jerk weight `jerk`, with no roughness check on the result (the
+    /// corrections a coherent start is made of are judged only as the offspring they start).
+    fn unchecked_at(&self, jerk: f64) -> Self {
+        Self {
+            jerk_penalty: jerk,
+            roughness_growth: f64::INFINITY,
+            ..*self
+        }
+    }
+}
+
 /// Relative tolerance of a polishing solve (a request's: a torque cost known to three digits).
 const POLISH_TOLERANCE: f64 = 1e-3;
 
@@ -502,11 +514,7 @@ impl Coherence {
         options: &OptimizerOptions,
         torque_scale: f64,
     ) -> Result<Self, EvolveError> {
-        let free = PolishSettings {
-            jerk_penalty: jerk,
-            roughness_growth: f64::INFINITY,
-            ..*settings
-        };
+        let free = settings.unchecked_at(jerk);
         let mut changes = Vec::with_capacity(database.len());
         for p in database.primitives() {
             let human_samples = p.human().unwrap_or(p.trajectory().samples());
@@ -561,11 +569,7 @@ impl Coherence {
         options: &OptimizerOptions,
         torque_scale: f64,
     ) -> Result<Self, EvolveError> {
-        let free = PolishSettings {
-            jerk_penalty: jerk,
-            roughness_growth: f64::INFINITY,
-            ..*settings
-        };
+        let free = settings.unchecked_at(jerk);
         let primitives = database.primitives();
         let keys: Vec<String> = primitives.iter().map(fold_key).collect();
         let mut sums: Vec<nalgebra::DMatrix<f64>> = primitives
@@ -612,7 +616,7 @@ impl Coherence {
                         got: change.len(),
                     });
                 }
-                let w = 1.0 / (d + crate::generate::WEIGHT_EPSILON);
+                let w = crate::generate::selection_weight(d);
                 sums[i] += w * &change;
                 totals[i] += w;
             }
@@ -645,7 +649,7 @@ impl Coherence {
         let mut mean = nalgebra::DMatrix::zeros(p.trajectory().samples().nrows(), p.nv());
         let mut total = 0.0;
         for (&k, &d) in selection.indices.iter().zip(&selection.distances) {
-            let w = 1.0 / (d + crate::generate::WEIGHT_EPSILON);
+            let w = crate::generate::selection_weight(d);
             mean += w * &self.changes[k];
             total += w;
         }

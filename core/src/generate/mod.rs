@@ -114,7 +114,7 @@ pub mod velocity;
 
 pub use basis::ONLINE_COMPONENTS;
 pub use error::GenerateError;
-pub use plan::{Plan, WEIGHT_EPSILON};
+pub use plan::{Plan, WEIGHT_EPSILON, selection_weight};
 pub use request::{
     DEFAULT_OPTIMIZE_BAND_MM, GenerateRequest, LIMITS, MAX_BAND_MM, RequestLimits, StartState,
     SynthesisMode, point_count,

@@ -11,6 +11,12 @@ use crate::robot::{self, IkOptions, RobotData, RobotModel};
 
 /// ε of the selection weights `1 / (d + ε)`, metres.
 pub const WEIGHT_EPSILON: f64 = 0.01;
+
+/// The synthesis's weight of a neighbour at condition distance `distance` (m): `1 / (d + ε)`,
+/// ε = [`WEIGHT_EPSILON`].
+pub fn selection_weight(distance: f64) -> f64 {
+    1.0 / (distance + WEIGHT_EPSILON)
+}
 /// IK convergence tolerance used for the final posture, metres (well inside the 1 mm reach bound, so
 /// the robot's IK does not spend restarts polishing a posture that is already good).
 const IK_TOLERANCE: f64 = 1e-6;
@@ -87,7 +93,7 @@ pub fn plan(
     let weights: Vec<f64> = selection
         .distances
         .iter()
-        .map(|d| 1.0 / (d + WEIGHT_EPSILON))
+        .map(|&d| selection_weight(d))
         .collect();
     let weight_sum: f64 = weights.iter().sum();
 
