@@ -887,7 +887,10 @@ components:
           minimum: 0
           maximum: 1000
           description: >-
-            The human anchor (mm, default 20): each offspring (the PCA operator, then the
+            The human anchor (mm; default 20 times the source database's length scale, its people's
+            reaching space over the default robot's to a power of two: 1 on the default robot, 2
+            on the Panda, UR5 and iiwa, 0.5 on iCub; the job's `request` records the band in mm):
+            each offspring (the PCA operator, then the
             torque-aware correction of its motion) is held near its human ancestor's fingertip
             path, and replaces its parent only if that path stays within this chord-removed RMS
             distance, besides being feasible and cheaper.

@@ -56,7 +56,9 @@ pub struct EvolveArgs {
     pub created_at: Option<String>,
     /// The human anchor, mm: an offspring survives only if its fingertip path stays within this
     /// chord-removed RMS distance of its human ancestor's (`inf`: no band, the paper's operator).
-    /// Default 20 (`--operator line`) or 3 (`--operator polish`).
+    /// Default 20 (`--operator line`) or 3 (`--operator polish`) times the database's length scale
+    /// (its people's reaching space over the default robot's, to a power of two: 1 on the default
+    /// robot, 2 on the Panda, UR5 and iiwa, 0.5 on iCub); a value given is taken in mm as it is.
     #[arg(long)]
     pub max_path_deviation_mm: Option<f64>,
     /// The genetic operator: `line` (the selection's PCA line, then the evolution's correction)
@@ -111,6 +113,8 @@ pub fn run(args: EvolveArgs) -> anyhow::Result<()> {
     let snapshot = Snapshot::load(&args.from)
         .with_context(|| format!("loading snapshot {}", args.from.display()))?;
     let polishing = args.operator == "polish";
+    // an explicit band is in mm; the default follows the robot (`EvolveOptions::band_follows_robot`)
+    let band_follows_robot = args.max_path_deviation_mm.is_none();
     let band = args.max_path_deviation_mm.unwrap_or(if polishing {
         POLISH_BAND_MM
     } else {
@@ -133,6 +137,7 @@ pub fn run(args: EvolveArgs) -> anyhow::Result<()> {
         low_priority: false,
         id: args.id.clone(),
         max_path_deviation_mm: band,
+        band_follows_robot,
         operator: if polishing {
             EvolveOperator::Polish(PolishSettings {
                 functions: args.polish_functions,

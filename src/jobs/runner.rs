@@ -55,6 +55,8 @@ pub fn options(spec: &JobSpec, threads: usize) -> EvolveOptions {
         structure: spec.structure,
         low_priority: true,
         max_path_deviation_mm: spec.max_path_deviation_mm,
+        // the admission resolved the band in mm for the snapshot's robot
+        band_follows_robot: false,
         ..EvolveOptions::default()
     }
 }

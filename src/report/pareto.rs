@@ -308,6 +308,7 @@ pub fn sweep_points(
     for &band in &options.bands_mm {
         let evolve = EvolveOptions {
             max_path_deviation_mm: band,
+            band_follows_robot: false,
             ..options.evolve.clone()
         };
         let run = evolve_database(model, human, &evolve, &|_| {}, &never).map_err(|e| {

@@ -507,7 +507,7 @@ fn on_a_heavy_arm_the_evolution_correction_ends_on_the_band_edge_cheaper_than_th
     let mut data = model.make_data();
     let (band, scale) = (DEFAULT_MAX_PATH_DEVIATION_MM, 50.88);
     let options = OptimizerOptions::default();
-    let edge_settings = evolution_correction(scale);
+    let edge_settings = evolution_correction(scale, 1.0);
     assert_eq!(edge_settings.search, BandSearch::InStep);
     let ladder_settings = CorrectionSettings::EVOLUTION.with_torque_scale(scale);
     for parent in [0, 9, 18, 27] {

@@ -401,6 +401,30 @@ fn the_request_torque_scale_is_exactly_one_on_the_default_robots_databases() {
     }
 }
 
+/// The evolution band's length scale (`Database::length_scale`) is exactly 1 on every shipped
+/// database of the default robot, so its default band is the absolute 20 mm and the shipped
+/// snapshots rebuild byte for byte; its reference is the shipped human database's condition box.
+/// (A leave-one-subject-out fold of the small clustered databases measures 0.5: the box of a few
+/// conditions does not measure the robot, which is why a request's band stays absolute.)
+#[test]
+fn the_length_scale_is_exactly_one_on_the_default_robots_databases() {
+    use evomotion::database::DEFAULT_ROBOT_CONDITION_DIAGONAL;
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("db_snapshots");
+    for name in ["human", "default", "clustered_type1", "clustered_type2"] {
+        let snapshot = Snapshot::load(&dir.join(format!("{name}.json"))).expect("shipped");
+        assert_eq!(snapshot.database().length_scale(), 1.0, "{name}");
+    }
+    let human = Snapshot::load(&dir.join("human.json")).expect("human.json");
+    let (lo, hi) = human.database().condition_box();
+    let diagonal = (0..3).map(|a| (hi[a] - lo[a]).powi(2)).sum::<f64>().sqrt();
+    assert_eq!(diagonal, DEFAULT_ROBOT_CONDITION_DIAGONAL);
+    // every fold of the twelve people's database too (the 4-unseen-people split's eight)
+    for held in human.database().primitives() {
+        let fold = others_database(human.database(), held).expect("fold");
+        assert_eq!(fold.length_scale(), 1.0, "without {}", held.id());
+    }
+}
+
 /// On the KUKA iiwa, whose reaches cost about 60 times the default robot's, the request
 /// correction with its weights relative to the robot (`optimize::correct_on_scale` at
 /// `optimize::torque_scale`: the limit and jerk weights × 8) answers more of the

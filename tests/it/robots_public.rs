@@ -62,6 +62,15 @@ fn whole_path(name: &str) {
         .arg("--out")
         .arg(&evolved));
     let evolved = Snapshot::load(&evolved).expect("the evolved snapshot loads");
+    // the default band is the default robot's 20 mm times the database's length scale
+    let scale = snapshot.database().length_scale();
+    assert_eq!(scale.log2().fract(), 0.0, "{name}: length scale {scale}");
+    let record = evolved.evolution().expect("an evolution record");
+    assert_eq!(
+        record.params["max_path_deviation_mm"],
+        serde_json::json!(evomotion::evolve::DEFAULT_MAX_PATH_DEVIATION_MM * scale),
+        "{name}"
+    );
     let cost = |s: &Snapshot| -> f64 { s.database().primitives().iter().map(|p| p.cost()).sum() };
     assert!(
         cost(&evolved) <= cost(&snapshot),
@@ -126,6 +135,22 @@ fn whole_path(name: &str) {
         .collect();
     let roughness = evomotion::motion::acceleration_roughness(&accelerations, nv);
     assert!(roughness <= 0.20, "{name}: roughness {roughness}");
+    // optimize: true keeps the hand within its default band (3.4 mm on every robot)
+    let optimized = generate(
+        &evolved,
+        &GenerateRequest {
+            optimize: true,
+            ..request
+        },
+    )
+    .unwrap_or_else(|e| panic!("{name}: {e}"));
+    if let Some(d) = optimized.provenance.path_deviation_mm {
+        let band = evomotion::generate::DEFAULT_OPTIMIZE_BAND_MM;
+        assert!(
+            d <= band * (1.0 + 1e-9),
+            "{name}: {d} mm outside the {band} mm band"
+        );
+    }
 }
 
 #[test]

@@ -19,6 +19,10 @@ use std::collections::HashMap;
 
 use structure::distance2;
 
+/// The diagonal of the condition box of the default robot's shipped human database
+/// (`db_snapshots/human.json`), m: the reference of [`Database::length_scale`].
+pub const DEFAULT_ROBOT_CONDITION_DIAGONAL: f64 = 0.4837352679472245;
+
 /// Why a database, a structure spec or a cluster layout was refused.
 #[derive(Debug, thiserror::Error, Clone, PartialEq)]
 pub enum DatabaseError {
@@ -258,6 +262,28 @@ impl Database {
     /// and the snapshot summary read it.
     pub fn condition_box(&self) -> ([f64; 3], [f64; 3]) {
         self.condition_box
+    }
+
+    /// The length scale of the database's robot for the evolution's hand band: the diagonal of
+    /// [`Database::condition_box`] (the people's reaching space as placed on the robot) over the
+    /// default robot's ([`DEFAULT_ROBOT_CONDITION_DIAGONAL`]), rounded to the nearest power of two
+    /// (from 2⁻²⁰ to 2²⁰), as the torque scale is: the band needs the order of the robot's size,
+    /// not its digits, and the rounding keeps exactly 1 on the default robot's databases (the
+    /// shipped ones; every leave-one-subject-out fold of the human one; the 8 people's). 1 for a
+    /// single condition. The public robots' human databases (`demos import --robot
+    /// robots/NAME.toml --structure general:9`): Panda 1.65 → 2, UR5 1.97 → 2, iiwa 1.93 → 2,
+    /// Talos 1.04 → 1, iCub 0.56 → 0.5 (the placed people's shoulder–wrist length over the default
+    /// robot's: 1.73, 1.98, 1.93, 1.07, 0.56). A box of a few conditions does not measure the
+    /// robot (a fold of the shipped `clustered_type2` measures 0.5), so a request's band does not
+    /// use it: the evolution takes it once, from the database it starts from.
+    pub fn length_scale(&self) -> f64 {
+        let (lo, hi) = self.condition_box;
+        let diagonal = (0..3).map(|a| (hi[a] - lo[a]).powi(2)).sum::<f64>().sqrt();
+        let ratio = diagonal / DEFAULT_ROBOT_CONDITION_DIAGONAL;
+        if !(ratio.is_finite() && ratio > 0.0) {
+            return 1.0;
+        }
+        2f64.powi(ratio.log2().round().clamp(-20.0, 20.0) as i32)
     }
 
     /// Number of joints of every primitive.

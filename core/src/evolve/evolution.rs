@@ -65,12 +65,25 @@ pub struct EvolveOptions {
     pub max_path_deviation_mm: Option<f64>,
     /// The genetic operator. Default [`EvolveOperator::Line`] ([`offspring`]).
     pub operator: EvolveOperator,
+    /// `max_path_deviation_mm` is the default robot's band, times the input database's length
+    /// scale ([`Database::length_scale`]: 1 on the default robot, 2 on the Panda, the UR5 and
+    /// the iiwa, 0.5 on iCub), so that the band is the same share of the people's reaching space
+    /// on every robot. Default true; false takes the band in mm as given (the CLI's and the
+    /// service's explicit `max_path_deviation_mm`). See [`EvolveOptions::for_database`].
+    pub band_follows_robot: bool,
 }
 
 /// Default [`EvolveOptions::max_path_deviation_mm`], mm: the band inside which an evolved
 /// primitive's hand stays around its human ancestor's (docs/RESULTS.md, "The genetic operator in
 /// the hand band", shows the sweep that chose it: the largest band tried whose answers stay within
-/// 1.05× of the ProMP on the human database on both splits).
+/// 1.05× of the ProMP on the human database on both splits). On another robot the default band
+/// is this times its database's length scale ([`EvolveOptions::band_follows_robot`]): the same
+/// share of the people's reaching space. Measured (six generations, `--threads 2`, each robot's
+/// `demos import --robot robots/NAME.toml --structure general:9`), against the absolute 20 mm:
+/// Panda 40 mm 10.64 % (6.70 %), UR5 40 mm 10.79 % (8.31 %), iiwa 40 mm 8.13 % (5.12 %), Talos
+/// 20 mm 12.09 %, iCub 10 mm 10.11 % with the in-step search (11.30 % at 20 mm); the condition
+/// box's ratio unrounded (Panda 33 mm, UR5 39.4, iiwa 38.6, iCub 11.2) saved 9.96, 10.54, 7.63 and
+/// 9.90 % (docs/RESULTS.md).
 pub const DEFAULT_MAX_PATH_DEVIATION_MM: f64 = 20.0;
 
 /// The largest acceleration roughness an offspring in a hand band may have to survive: 0.9 ×
@@ -169,19 +182,23 @@ pub fn torque_scale(model: &RobotModel, database: &Database) -> Result<f64, Evol
 /// of 15 to 27 iterations per offspring. Six generations saved 6.7 % instead of 5.0 % on the
 /// Panda, 8.3 % instead of 7.4 % on the UR5, 5.1 % instead of 4.0 % on the iiwa, 12.1 % instead
 /// of 11.8 % on Talos, in 0.37–0.42× the CPU time (docs/RESULTS.md, "Defaults relative to the
-/// robot").
+/// robot"). On a robot smaller than the default ([`Database::length_scale`] below 1: iCub, 0.5)
+/// the band is narrower too, and the ladder's steps leave more of it unused: iCub's six
+/// generations in its 10 mm band saved 9.14 % with the ladder and 10.11 % with the in-step search,
+/// so there the correction searches in each step whatever the torque scale.
 pub const EDGE_SEARCH_TORQUE_SCALE: f64 = 2.0;
 
 /// The settings of the genetic operator's second step ([`correct_in_band`] in [`offspring`]) on a
-/// robot of `torque_scale` ([`torque_scale`]): [`CorrectionSettings::EVOLUTION`] with the hand and
-/// limit weights times `√torque_scale`, searching the hand weight in each step from
-/// [`EDGE_SEARCH_TORQUE_SCALE`] on. So exactly [`CorrectionSettings::EVOLUTION`] on the default
-/// robot. The in-step search's band is the plain RMS hand distance when the start's ends are the
+/// robot of `torque_scale` ([`torque_scale`]) and `length_scale` ([`Database::length_scale`]):
+/// [`CorrectionSettings::EVOLUTION`] with the hand and limit weights times `√torque_scale`,
+/// searching the hand weight in each step from [`EDGE_SEARCH_TORQUE_SCALE`] on or on a robot
+/// smaller than the default (`length_scale` < 1). So exactly [`CorrectionSettings::EVOLUTION`] on
+/// the default robot. The in-step search's band is the plain RMS hand distance when the start's ends are the
 /// anchor's; an offspring's ends are its parent's, which are its human ancestor's.
 #[must_use]
-pub fn evolution_correction(torque_scale: f64) -> CorrectionSettings {
+pub fn evolution_correction(torque_scale: f64, length_scale: f64) -> CorrectionSettings {
     let settings = CorrectionSettings::EVOLUTION.with_torque_scale(torque_scale);
-    if torque_scale >= EDGE_SEARCH_TORQUE_SCALE {
+    if torque_scale >= EDGE_SEARCH_TORQUE_SCALE || length_scale < 1.0 {
         CorrectionSettings {
             search: BandSearch::InStep,
             ..settings
@@ -204,11 +221,27 @@ impl Default for EvolveOptions {
             id: None,
             max_path_deviation_mm: Some(DEFAULT_MAX_PATH_DEVIATION_MM),
             operator: EvolveOperator::Line,
+            band_follows_robot: true,
         }
     }
 }
 
 impl EvolveOptions {
+    /// These options with the band in mm for `database` (the input, before a restructure): with
+    /// [`EvolveOptions::band_follows_robot`], `max_path_deviation_mm` times
+    /// [`Database::length_scale`], and the flag then false, so that applying it again changes
+    /// nothing. Exactly these options on every database of the default robot (scale 1).
+    #[must_use]
+    pub fn for_database(&self, database: &Database) -> EvolveOptions {
+        let mut options = self.clone();
+        if options.band_follows_robot {
+            let scale = database.length_scale();
+            options.max_path_deviation_mm = options.max_path_deviation_mm.map(|b| b * scale);
+            options.band_follows_robot = false;
+        }
+        options
+    }
+
     /// The run's parameters as recorded in the snapshot's evolution record.
     #[must_use]
     pub fn params_json(&self) -> serde_json::Value {
@@ -380,7 +413,7 @@ pub fn offspring(
         &ancestor,
         band_mm,
         options,
-        &evolution_correction(torque_scale),
+        &evolution_correction(torque_scale, database.length_scale()),
     )?;
     let mut child = if corrected.feasible && (!line.feasible || corrected.cost <= line.cost) {
         LocalOptimum {
@@ -551,6 +584,7 @@ pub fn evolve_database(
             tolerance: options.tolerance,
         });
     }
+    let options = &options.for_database(database);
     let mut current = match options.structure {
         Some(spec) => database.restructure(spec)?,
         None => database.clone(),
@@ -792,6 +826,8 @@ pub fn evolve_snapshot(
     progress: &(dyn Fn(&EvolveProgress) + Sync),
     cancel: &AtomicBool,
 ) -> Result<EvolveOutcome, EvolveError> {
+    // the band in mm for this robot, as recorded in the evolution's parameters
+    let options = &options.for_database(snapshot.database());
     let run = evolve_database(
         snapshot.model(),
         snapshot.database(),
@@ -838,13 +874,18 @@ mod tests {
     #[test]
     fn the_correction_searches_on_the_band_edge_from_the_edge_torque_scale_on() {
         // the default robot: the evolution's settings, bit for bit (the ladder)
-        assert_eq!(evolution_correction(1.0), CorrectionSettings::EVOLUTION);
-        let light = evolution_correction(0.54);
+        assert_eq!(
+            evolution_correction(1.0, 1.0),
+            CorrectionSettings::EVOLUTION
+        );
+        let light = evolution_correction(0.54, 1.0);
         assert_eq!(light.search, BandSearch::Ladder);
+        // a robot smaller than the default (iCub): its narrower band's edge
+        assert_eq!(evolution_correction(0.54, 0.5).search, BandSearch::InStep);
         assert_eq!(light.weight_scale, 0.54_f64.sqrt());
         // a heavy arm: the same weights times √c, the weight found in each step
         for c in [EDGE_SEARCH_TORQUE_SCALE, 50.88] {
-            let heavy = evolution_correction(c);
+            let heavy = evolution_correction(c, 1.0);
             assert_eq!(heavy.search, BandSearch::InStep);
             assert_eq!(
                 heavy,

@@ -38,7 +38,8 @@ pub struct EvolveBody {
     /// Stop when the relative improvement of a generation falls below this; default 1e-4.
     pub tolerance: Option<f64>,
     /// The hand band, mm (0 < x ≤ 1000); default
-    /// [`crate::evolve::DEFAULT_MAX_PATH_DEVIATION_MM`].
+    /// [`crate::evolve::DEFAULT_MAX_PATH_DEVIATION_MM`] times the source database's length scale
+    /// (1 on the default robot).
     pub max_path_deviation_mm: Option<f64>,
     /// Activate the evolved snapshot when the job succeeds; default false.
     pub activate: Option<bool>,
@@ -106,11 +107,9 @@ pub async fn jobs_create(
             "tolerance must be a number from 0 to 1, got {tolerance}"
         )));
     }
-    let band = body
-        .max_path_deviation_mm
-        .or(defaults.max_path_deviation_mm)
-        .unwrap_or(DEFAULT_MAX_PATH_DEVIATION_MM);
-    if !(band.is_finite() && band > 0.0 && band <= 1000.0) {
+    if let Some(band) = body.max_path_deviation_mm
+        && !(band.is_finite() && band > 0.0 && band <= 1000.0)
+    {
         return Err(Problem::invalid_request(format!(
             "max_path_deviation_mm must be a number above 0 and at most 1000 (mm), got {band}"
         )));
@@ -137,6 +136,14 @@ pub async fn jobs_create(
                 .snapshot,
             None => state.serving.active().ok_or_else(Problem::not_ready)?,
         };
+    // the default band follows the robot (`EvolveOptions::band_follows_robot`); the job records
+    // it in mm
+    let band = body.max_path_deviation_mm.unwrap_or_else(|| {
+        defaults
+            .for_database(source.database())
+            .max_path_deviation_mm
+            .unwrap_or(DEFAULT_MAX_PATH_DEVIATION_MM)
+    });
     let spec = JobSpec {
         from: source.id().to_string(),
         generations,

@@ -233,6 +233,8 @@ async fn the_seed_is_optional_recorded_and_changes_nothing() {
         let done = app.wait_for_job(&id, Duration::from_secs(300)).await;
         assert_eq!(done["state"], "succeeded", "{done:#}");
         assert_eq!(done["request"]["seed"], seed, "{done:#}");
+        // no band asked: the default, 20 mm times the source's length scale (1: the default robot)
+        assert_eq!(done["request"]["max_path_deviation_mm"], 20.0, "{done:#}");
         let file = app
             .dir()
             .join(format!("{}.json", done["snapshot_id"].as_str().unwrap()));
