@@ -203,8 +203,15 @@ pub fn run(args: EvolveArgs) -> anyhow::Result<()> {
         super::emit(&serde_json::to_string_pretty(&doc)?, true)?;
     } else {
         super::emit(&history_table(&outcome.history).to_string(), true)?;
+        let band = match options
+            .for_database(snapshot.database())
+            .max_path_deviation_mm
+        {
+            Some(band) => format!("hand band {band} mm"),
+            None => "no hand band".to_owned(),
+        };
         super::emit(
-            &format!("wrote {} ({})", args.out.display(), evolved.id()),
+            &format!("wrote {} ({}; {band})", args.out.display(), evolved.id()),
             true,
         )?;
     }
