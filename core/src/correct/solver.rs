@@ -8,7 +8,7 @@
 //! 2. the *active set* holds the variables on a bound whose gradient points out of the box (and the
 //!    fixed ones, `lower == upper`); they stay put;
 //! 3. solve `(H_FF + λ·D_FF) d_F = −g_F` on the free variables (`D = diag H`, Marquardt scaling) by an
-//!    Cholesky factorisation (nalgebra's, in the workspace's storage), project `z + d` onto the box, and accept the step if the actual
+//!    Cholesky factorisation (nalgebra's operations, in the workspace's storage: [`cholesky_solve`]), project `z + d` onto the box, and accept the step if the actual
 //!    decrease is at least 10⁻⁴ of the decrease the quadratic model predicts for the *projected* step;
 //! 4. on acceptance shrink λ (Nielsen's rule), on rejection grow it.
 //!
@@ -20,7 +20,9 @@
 //! Cost per iteration: one residual + Jacobian evaluation per trial point and an O(n³) solve. After
 //! [`OptimizerWorkspace::new`] nothing allocates.
 
-use nalgebra::{Cholesky, DMatrix, DVectorViewMut};
+use nalgebra::DMatrix;
+#[cfg(test)]
+use nalgebra::{Cholesky, DVectorViewMut};
 
 use super::CorrectError;
 
@@ -390,22 +392,92 @@ fn reduced_solve(ws: &mut OptimizerWorkspace, lambda: f64, diag_floor: f64) -> b
     cholesky_solve(&mut ws.reduced, &mut ws.reduced_rhs)
 }
 
-/// Solves `a x = b` for symmetric `a` with nalgebra's [`Cholesky`] (x overwrites b). Returns false
-/// if `a` is not numerically positive definite. The factor is computed in `a`'s own storage and
-/// handed back, so nothing allocates, except after a refusal (which rebuilds `a`).
+/// Solves `a x = b` for symmetric `a` by a Cholesky factorisation in `a`'s own storage (x
+/// overwrites b; only the lower triangle is read). Returns false if `a` is not numerically positive
+/// definite. Nothing allocates.
+///
+/// The operations are nalgebra's `Cholesky::new` and its `solve_mut`, in their order (so the same
+/// bits: the test `the_cholesky_solve_has_the_bits_of_nalgebras`), over the column-major slice,
+/// four earlier columns per pass over the column being factored: on the requests of
+/// `benches/generate.rs` a third fewer instructions than nalgebra's views (callgrind), and no
+/// matrix moved out and back.
 pub(super) fn cholesky_solve(a: &mut DMatrix<f64>, b: &mut [f64]) -> bool {
     let n = a.nrows();
-    match Cholesky::new(std::mem::replace(a, DMatrix::zeros(0, 0))) {
+    debug_assert_eq!(a.ncols(), n);
+    debug_assert_eq!(b.len(), n);
+    let l = a.as_mut_slice();
+    for j in 0..n {
+        // column j below the diagonal minus its products with the columns before (left-looking),
+        // four columns per pass over it: each entry still takes them one at a time, in order
+        let (before, from_j) = l.split_at_mut(j * n);
+        let col_j = &mut from_j[j..n];
+        let mut k = 0;
+        while k + 4 <= j {
+            let f = [
+                -before[k * n + j],
+                -before[(k + 1) * n + j],
+                -before[(k + 2) * n + j],
+                -before[(k + 3) * n + j],
+            ];
+            let x0 = &before[k * n + j..k * n + n];
+            let x1 = &before[(k + 1) * n + j..(k + 1) * n + n];
+            let x2 = &before[(k + 2) * n + j..(k + 2) * n + n];
+            let x3 = &before[(k + 3) * n + j..(k + 3) * n + n];
+            for (i, y) in col_j.iter_mut().enumerate() {
+                let mut v = *y;
+                v += f[0] * x0[i];
+                v += f[1] * x1[i];
+                v += f[2] * x2[i];
+                v += f[3] * x3[i];
+                *y = v;
+            }
+            k += 4;
+        }
+        for k in k..j {
+            let factor = -before[k * n + j];
+            for (y, x) in col_j.iter_mut().zip(&before[k * n + j..k * n + n]) {
+                *y += factor * x;
+            }
+        }
+        let diag = l[j * n + j];
+        // nalgebra's refusal: a zero, negative or NaN pivot
+        if diag == 0.0 || diag.is_nan() || diag < 0.0 {
+            return false;
+        }
+        let denom = diag.sqrt();
+        l[j * n + j] = denom;
+        for v in &mut l[j * n + j + 1..(j + 1) * n] {
+            *v /= denom;
+        }
+    }
+    let finite = (0..n).all(|j| l[j * n + j].is_finite());
+    // L y = b, forward, by columns
+    for i in 0..n {
+        let coeff = b[i] / l[i * n + i];
+        b[i] = coeff;
+        for (y, x) in b[i + 1..].iter_mut().zip(&l[i * n + i + 1..(i + 1) * n]) {
+            *y += -coeff * x;
+        }
+    }
+    // Lᵀ x = y, backward, by dot products
+    for i in (0..n).rev() {
+        let dot = column_dot(&l[i * n + i + 1..(i + 1) * n], &b[i + 1..]);
+        b[i] = (b[i] - dot) / l[i * n + i];
+    }
+    finite && b.iter().all(|v| v.is_finite())
+}
+
+/// nalgebra's [`Cholesky`] solve, the reference of [`cholesky_solve`]'s bits.
+#[cfg(test)]
+fn nalgebra_cholesky_solve(a: &DMatrix<f64>, b: &mut [f64]) -> bool {
+    let n = a.nrows();
+    match Cholesky::new(a.clone()) {
         Some(factor) => {
             factor.solve_mut(&mut DVectorViewMut::from_slice(b, n));
             let finite = factor.l_dirty().diagonal().iter().all(|d| d.is_finite());
-            *a = factor.unpack_dirty();
             finite && b.iter().all(|v| v.is_finite())
         }
-        None => {
-            *a = DMatrix::zeros(n, n);
-            false
-        }
+        None => false,
     }
 }
 
@@ -669,17 +741,53 @@ mod tests {
     }
 
     #[test]
+    fn the_cholesky_solve_has_the_bits_of_nalgebras() {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(23);
+        for n in [1usize, 2, 3, 7, 8, 9, 21, 42] {
+            for case in 0..6 {
+                // Gram matrices (positive definite, some nearly singular), then indefinite ones
+                let m = if case < 3 {
+                    n + 3
+                } else {
+                    n.saturating_sub(1).max(1)
+                };
+                let f = DMatrix::from_fn(m, n, |_, _| rng.random_range(-2.0..2.0));
+                let mut a = f.transpose() * &f;
+                if case == 2 {
+                    a[(0, 0)] *= 1e-14;
+                }
+                if case == 5 {
+                    a[(n - 1, n - 1)] = -1.0;
+                }
+                let rhs: Vec<f64> = (0..n).map(|_| rng.random_range(-1.0..1.0)).collect();
+                let (mut x, mut expected) = (rhs.clone(), rhs.clone());
+                let ok = nalgebra_cholesky_solve(&a, &mut expected);
+                let mut storage = a.clone();
+                assert_eq!(
+                    cholesky_solve(&mut storage, &mut x),
+                    ok,
+                    "n {n} case {case}"
+                );
+                if ok {
+                    for (x, e) in x.iter().zip(&expected) {
+                        assert_eq!(x.to_bits(), e.to_bits(), "n {n} case {case}");
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
     fn cholesky_solve_solves_a_spd_system_and_rejects_an_indefinite_one() {
         let mut a = DMatrix::from_row_slice(2, 2, &[4.0, 2.0, 2.0, 3.0]);
         let mut b = [2.0, 1.0];
         assert!(cholesky_solve(&mut a, &mut b));
         // [[4,2],[2,3]] x = [2,1] → x = [0.5, 0]
         assert!((b[0] - 0.5).abs() < 1e-15 && b[1].abs() < 1e-15);
-        assert_eq!(a.shape(), (2, 2), "the storage is handed back");
+        assert_eq!(a.shape(), (2, 2), "the factor stays in the storage");
         let mut c = DMatrix::from_row_slice(2, 2, &[1.0, 2.0, 2.0, 1.0]);
         let mut d = [1.0, 1.0];
         assert!(!cholesky_solve(&mut c, &mut d));
-        assert_eq!(c.shape(), (2, 2), "the storage is rebuilt after a refusal");
         let mut e = DMatrix::from_row_slice(2, 2, &[f64::INFINITY, 0.0, 0.0, 1.0]);
         assert!(!cholesky_solve(&mut e, &mut [1.0, 1.0]));
     }
