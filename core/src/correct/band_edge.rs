@@ -135,11 +135,11 @@ pub(super) fn solve_on_edge(
     let mut step = vec![0.0; n];
     let mut trial = vec![0.0; n];
     while iterations < options.max_iterations {
-        let inside = scratch.blocks.hand <= hand_limit;
         // what a full (undamped) step at the weight that holds the hand on the target could still
-        // gain: below the tolerance with the hand inside, the point is stationary
-        let undamped_mu = scratch.weight_for(0.0, hand_target, mu, &mut step);
-        if inside {
+        // gain: below the tolerance with the hand inside, the point is stationary (outside, the
+        // search is not needed: the damped step below overwrites `step`)
+        if scratch.blocks.hand <= hand_limit {
+            let undamped_mu = scratch.weight_for(0.0, hand_target, mu, &mut step);
             let merit = scratch.blocks.cost_t + 0.5 * undamped_mu * scratch.blocks.hand;
             let decrement = 0.5 * -scratch.gradient_dot(undamped_mu, &step);
             if decrement.is_finite() && decrement <= tol * merit {
@@ -281,11 +281,18 @@ impl Scratch {
     fn step_at(&mut self, mu: f64, lambda: f64, step: &mut [f64]) {
         let n = step.len();
         let b = &self.blocks;
+        // every entry as the indexed loop computed it, over the column-major slices
+        for ((out, t), h) in self
+            .system
+            .as_mut_slice()
+            .iter_mut()
+            .zip(b.a_t.as_slice())
+            .zip(b.a_h.as_slice())
+        {
+            *out = t + mu * h;
+        }
         let mut diag_max = 0.0_f64;
         for i in 0..n {
-            for j in 0..n {
-                self.system[(i, j)] = b.a_t[(i, j)] + mu * b.a_h[(i, j)];
-            }
             diag_max = diag_max.max(self.system[(i, i)]);
             self.rhs[i] = -(b.g_t[i] + mu * b.g_h[i]);
         }

@@ -298,7 +298,9 @@ impl CorrectionProblem<'_> {
         residuals: &mut [f64],
         jacobian: &mut DMatrix<f64>,
     ) -> Result<(), CorrectError> {
-        jacobian.fill(0.0);
+        // the slice's fill is one memset; the matrix's element iterator costs ten instructions
+        // an entry over the 1581 × 42 Jacobian of a request
+        jacobian.as_mut_slice().fill(0.0);
         for k in (0..GRID_SAMPLES).step_by(self.stride) {
             self.knot_rows(k, z, residuals, Some(&mut *jacobian))?;
         }
@@ -355,19 +357,24 @@ impl CorrectionProblem<'_> {
                 residuals[row + i] = sw * tau[i];
             }
             let mass = mass_matrix(self.model, self.data, &self.knot.q)?;
+            let m_rows = jacobian.nrows();
+            let values = jacobian.as_mut_slice();
             for j in 0..nv {
+                let (dq, dv, mj) = (
+                    &self.dtau_dq.as_slice()[j * nv..(j + 1) * nv],
+                    &self.dtau_dv.as_slice()[j * nv..(j + 1) * nv],
+                    &mass.as_slice()[j * nv..(j + 1) * nv],
+                );
                 for m in 0..self.functions {
                     let (p0, p1, p2) = (
                         self.basis.phi[m][k],
                         self.basis.phi1[m][k] * self.knot.inv_t,
                         self.basis.phi2[m][k] * self.knot.inv_t2,
                     );
-                    let column = j * self.functions + m;
+                    let start = (j * self.functions + m) * m_rows + row;
+                    let out = &mut values[start..start + nv];
                     for i in 0..nv {
-                        jacobian[(row + i, column)] = sw
-                            * (self.dtau_dq[(i, j)] * p0
-                                + self.dtau_dv[(i, j)] * p1
-                                + mass[(i, j)] * p2);
+                        out[i] = sw * (dq[i] * p0 + dv[i] * p1 + mj[i] * p2);
                     }
                 }
             }
