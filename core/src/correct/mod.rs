@@ -24,9 +24,10 @@
 //! `q_j(s) = a_j(s) + Σ_m z_{jm} φ_m(s)`, with `φ_m(s) = s³(1−s)³ P_m(2s − 1)` (Legendre
 //! polynomials), each made exact on the spline's boundary functionals (`enforce_boundary` with
 //! zero targets), so every `z` keeps the start's positions and velocities at both ends exactly;
-//! the cube also leaves the accelerations at both ends as they were (with `s²(1−s)²` a corrected
-//! reach started and stopped with up to 7.6 rad/s²: a step of the effort when the arm leaves or
-//! comes to rest).
+//! the cube also leaves the accelerations at both ends nearly as they were (on the spline, after
+//! the boundary solve, each `φ_m` ends with a curvature of 1–5 % of its peak; with `s²(1−s)²` a
+//! corrected reach started and stopped with up to 7.6 rad/s²: a step of the effort when the arm
+//! leaves or comes to rest).
 //! At `z = 0` the motion is the start and the hand deviation is zero.
 //!
 //! The objective, as least squares over the knots with the trapezoid weights `w_k`:
