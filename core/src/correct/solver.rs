@@ -8,7 +8,7 @@
 //! 2. the *active set* holds the variables on a bound whose gradient points out of the box (and the
 //!    fixed ones, `lower == upper`); they stay put;
 //! 3. solve `(H_FF + λ·D_FF) d_F = −g_F` on the free variables (`D = diag H`, Marquardt scaling) by an
-//!    Cholesky factorisation (nalgebra's operations, in the workspace's storage: [`cholesky_solve`]), project `z + d` onto the box, and accept the step if the actual
+//!    Cholesky factorisation (nalgebra's operations, in the workspace's storage: `cholesky_solve`), project `z + d` onto the box, and accept the step if the actual
 //!    decrease is at least 10⁻⁴ of the decrease the quadratic model predicts for the *projected* step;
 //! 4. on acceptance shrink λ (Nielsen's rule), on rejection grow it.
 //!
