@@ -50,8 +50,6 @@ pub fn correct_in_band(
     let initial_cost = crate::database::torque_cost(model, data, start)?;
     let functions = settings.functions.clamp(1, MAX_CORRECTION_FUNCTIONS);
     let n = nv * functions;
-    let mut at_start = None;
-    let mut problem = CorrectionProblem::new(model, data, &path, anchor, settings, &mut at_start);
     if settings.search == BandSearch::InStep {
         let per_mm2 = hand_rows_per_mm2(duration);
         let (target, limit) = (
@@ -59,11 +57,51 @@ pub fn correct_in_band(
             per_mm2 * band_mm * band_mm,
         );
         let mut z = vec![0.0; n];
-        let report = band_edge::solve_on_edge(&mut problem, &mut z, target, limit, options)?;
+        // first on every other knot of the settings' grid, to a looser tolerance: half the
+        // dynamics per step, and its optimum the start of the solve on the settings' grid
+        let mut iterations = 0;
+        let mut first_weight_squared = band_edge::FIRST_WEIGHT_SQUARED;
+        let mut fine_options = options.clone();
+        let coarse_stride = settings.knot_stride * COARSE_FACTOR;
+        if settings.knot_stride > 1 && (GRID_SAMPLES - 1).is_multiple_of(coarse_stride) {
+            let coarse = CorrectionSettings {
+                knot_stride: coarse_stride,
+                ..*settings
+            };
+            let coarse_options = OptimizerOptions {
+                tolerance: options.tolerance.max(COARSE_TOLERANCE),
+                ..options.clone()
+            };
+            let mut at_coarse_start = None;
+            let mut problem =
+                CorrectionProblem::new(model, data, &path, anchor, &coarse, &mut at_coarse_start);
+            let report =
+                band_edge::solve_on_edge(&mut problem, &mut z, target, limit, &coarse_options)?;
+            iterations += report.iterations;
+            if report.weight > 0.0 {
+                first_weight_squared = report.weight * report.weight;
+            }
+            if report.iterations > 0 {
+                fine_options.initial_damping = options.initial_damping.min(FINE_START_DAMPING);
+            }
+        }
+        let mut at_start = None;
+        let mut problem =
+            CorrectionProblem::new(model, data, &path, anchor, settings, &mut at_start);
+        let report = band_edge::solve_on_edge_from(
+            &mut problem,
+            &mut z,
+            target,
+            limit,
+            &fine_options,
+            first_weight_squared,
+        )?;
         let mut correction = problem.correction(&z, band_mm, initial_cost, report.weight)?;
-        correction.iterations = report.iterations;
+        correction.iterations = iterations + report.iterations;
         return Ok(correction);
     }
+    let mut at_start = None;
+    let mut problem = CorrectionProblem::new(model, data, &path, anchor, settings, &mut at_start);
     let (lower, upper) = (vec![f64::NEG_INFINITY; n], vec![f64::INFINITY; n]);
     let mut workspace = OptimizerWorkspace::new(problem.residual_count(), n);
     let mut iterations = 0;
@@ -92,6 +130,19 @@ pub fn correct_in_band(
     closest.iterations = iterations;
     Ok(closest)
 }
+
+/// The in-step search ([`BandSearch::InStep`]) on a grid of `knot_stride > 1` solves first on a
+/// grid this many times coarser, then on its own from that optimum. On the LOSO reaches of the
+/// default robot (`default.json`, `human.json`), the Panda and the iiwa at a 3.5 mm band: 4.7 to
+/// 6.8 steps on every fourth knot and 2.4 to 4.5 on every second, against 3.2 to 10.2 on every
+/// second alone, the same hand distance to 0.07 mm, 0.3 to 1.4 % less torque, and every
+/// correction returned that was before (the Panda one more).
+const COARSE_FACTOR: usize = 2;
+/// The tolerance of the coarse solve (at least the caller's): its optimum is only a start.
+const COARSE_TOLERANCE: f64 = 1e-2;
+/// The starting damping of the solve that follows a coarse one (at most the caller's): its start
+/// is near its optimum, where Gauss–Newton steps need little damping.
+const FINE_START_DAMPING: f64 = 1e-4;
 
 /// `‖r_H‖²` of the hand rows at weight 1 per mm² of chord-removed RMS hand distance, for a motion
 /// of `duration` seconds whose ends are the anchor's: `Σ_k w_k‖d_k‖² = h·Σ_k‖d_k‖²` (the ends' `d`

@@ -27,7 +27,7 @@ use super::solver::{LeastSquares, OptimizerOptions, cholesky_solve, normal_equat
 /// ladder's strongest.
 const MAX_WEIGHT_SQUARED: f64 = 1e10;
 /// The weight of the first step's search, (N·m/m)².
-const FIRST_WEIGHT_SQUARED: f64 = 1e4;
+pub(super) const FIRST_WEIGHT_SQUARED: f64 = 1e4;
 /// A step's weight search stops within this relative distance of the target `‖r_H‖²`.
 const WEIGHT_SEARCH_TOLERANCE: f64 = 1e-3;
 /// Most trial weights of one step's search.
@@ -88,6 +88,29 @@ pub(super) fn solve_on_edge(
     hand_limit: f64,
     options: &OptimizerOptions,
 ) -> Result<EdgeReport, CorrectError> {
+    solve_on_edge_from(
+        problem,
+        z,
+        hand_target,
+        hand_limit,
+        options,
+        FIRST_WEIGHT_SQUARED,
+    )
+}
+
+/// [`solve_on_edge`] whose first step's weight search starts at `first_weight_squared` (`μ`,
+/// (N·m/m)²): the weight a solve of the same band on a coarser grid ended with.
+///
+/// # Errors
+/// As [`solve_on_edge`].
+pub(super) fn solve_on_edge_from(
+    problem: &mut CorrectionProblem<'_>,
+    z: &mut [f64],
+    hand_target: f64,
+    hand_limit: f64,
+    options: &OptimizerOptions,
+    first_weight_squared: f64,
+) -> Result<EdgeReport, CorrectError> {
     debug_assert!((problem.weight - 1.0).abs() < f64::EPSILON);
     let (m, n) = (problem.residual_count(), problem.variable_count());
     let nv = problem.model.nv();
@@ -128,7 +151,7 @@ pub(super) fn solve_on_edge(
     let tol = options.tolerance.max(0.0);
     let mut lambda = options.initial_damping.max(0.0);
     let mut nu = 2.0;
-    let mut mu = FIRST_WEIGHT_SQUARED;
+    let mut mu = first_weight_squared;
     // the weight of the last accepted step (0: none, or the unweighted optimum inside)
     let mut weight_squared = 0.0;
     let mut iterations = 0;
