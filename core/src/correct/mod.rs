@@ -49,6 +49,9 @@
 //!   optimum lies on the band's edge. On the leave-one-subject-out reaches of `default.json` it
 //!   needed 6 accepted steps where the ladder with warm starts and three bisections needed 15
 //!   (over up to ten weights), at the same torque and hand distance (docs/RESULTS.md).
+//!   On every second knot (a request, the answers' polish; a stride above 1 whose double divides
+//!   the grid) it first solves on a grid twice as coarse to a tolerance of 1e-2, then on its own
+//!   grid from there (`band.rs`).
 //!
 //! Cost per iteration: per knot with rows ([`CorrectionSettings::knot_stride`]), the partials
 //! ∂τ/∂q and ∂τ/∂q̇ ([`crate::robot::rnea_partials`]: closed form, one O(n²) pass) and one
