@@ -23,6 +23,18 @@ use structure::distance2;
 /// (`db_snapshots/human.json`), m: the reference of [`Database::length_scale`].
 pub const DEFAULT_ROBOT_CONDITION_DIAGONAL: f64 = 0.4837352679472245;
 
+/// `ratio` rounded to the nearest power of two (from 2⁻²⁰ to 2²⁰); 1 when it is not a positive
+/// number. The robot scales that need a robot's order, not its digits, round with it
+/// ([`Database::length_scale`], `generate::optimize::torque_scale`), so that they are exactly 1
+/// on every database of the default robot.
+#[must_use]
+pub fn nearest_power_of_two(ratio: f64) -> f64 {
+    if !(ratio.is_finite() && ratio > 0.0) {
+        return 1.0;
+    }
+    2f64.powi(ratio.log2().round().clamp(-20.0, 20.0) as i32)
+}
+
 /// Why a database, a structure spec or a cluster layout was refused.
 #[derive(Debug, thiserror::Error, Clone, PartialEq)]
 pub enum DatabaseError {
@@ -279,11 +291,7 @@ impl Database {
     pub fn length_scale(&self) -> f64 {
         let (lo, hi) = self.condition_box;
         let diagonal = (0..3).map(|a| (hi[a] - lo[a]).powi(2)).sum::<f64>().sqrt();
-        let ratio = diagonal / DEFAULT_ROBOT_CONDITION_DIAGONAL;
-        if !(ratio.is_finite() && ratio > 0.0) {
-            return 1.0;
-        }
-        2f64.powi(ratio.log2().round().clamp(-20.0, 20.0) as i32)
+        nearest_power_of_two(diagonal / DEFAULT_ROBOT_CONDITION_DIAGONAL)
     }
 
     /// Number of joints of every primitive.

@@ -45,11 +45,7 @@ pub fn torque_scale(database: &Database) -> f64 {
         return 1.0;
     }
     let mean = primitives.iter().map(|p| p.cost()).sum::<f64>() / primitives.len() as f64;
-    let ratio = mean / DEFAULT_ROBOT_REACH_COST;
-    if !(ratio.is_finite() && ratio > 0.0) {
-        return 1.0;
-    }
-    2f64.powi(ratio.log2().round().clamp(-20.0, 20.0) as i32)
+    crate::database::nearest_power_of_two(mean / DEFAULT_ROBOT_REACH_COST)
 }
 
 /// Relative tolerance of a request's Gauss–Newton solves (the evolution's is 1e-6): a torque cost
