@@ -7,8 +7,7 @@ use super::CorrectError;
 use super::band_edge;
 use super::problem::{CorrectionProblem, StartPath};
 use super::settings::{
-    BandSearch, CORRECTION_WEIGHTS, Correction, CorrectionSettings, EDGE_TARGET,
-    MAX_CORRECTION_FUNCTIONS,
+    BandSearch, CORRECTION_WEIGHTS, Correction, CorrectionSettings, MAX_CORRECTION_FUNCTIONS,
 };
 use super::solver::{LeastSquares, OptimizerOptions, OptimizerWorkspace, minimize_bounded};
 use crate::motion::{GRID_SAMPLES, Trajectory};
@@ -53,7 +52,7 @@ pub fn correct_in_band(
     if settings.search == BandSearch::InStep {
         let per_mm2 = hand_rows_per_mm2(duration);
         let (target, limit) = (
-            per_mm2 * (EDGE_TARGET * band_mm).powi(2),
+            per_mm2 * (settings.edge_target * band_mm).powi(2),
             per_mm2 * band_mm * band_mm,
         );
         let mut z = vec![0.0; n];

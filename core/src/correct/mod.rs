@@ -74,8 +74,8 @@ pub use limits::trajectory_within_limits;
 pub(crate) use problem::KnotState;
 pub use settings::{
     ACCELERATION_PENALTY, BandSearch, CORRECTION_FUNCTIONS, CORRECTION_WEIGHTS, Correction,
-    CorrectionSettings, EDGE_TARGET, MAX_CORRECTION_FUNCTIONS, REQUEST_CORRECTION_FUNCTIONS,
-    REQUEST_JERK_PENALTIES, REQUEST_JERK_PENALTY, Smoothing,
+    CorrectionSettings, EDGE_TARGET, EVOLUTION_EDGE_TARGET, MAX_CORRECTION_FUNCTIONS,
+    REQUEST_CORRECTION_FUNCTIONS, REQUEST_JERK_PENALTIES, REQUEST_JERK_PENALTY, Smoothing,
 };
 pub use solver::{
     LeastSquares, OptimizerOptions, OptimizerReport, OptimizerWorkspace, StopReason,

@@ -65,6 +65,9 @@ pub struct CorrectionSettings {
     /// are times this: √ of the robot's torque scale ([`crate::evolve::torque_scale`]), since the
     /// torque residuals they are weighed against grow with √(cost); 1 on the default robot.
     pub weight_scale: f64,
+    /// The fraction of the band a [`BandSearch::InStep`] solve aims at: [`EDGE_TARGET`] for a
+    /// request, [`EVOLUTION_EDGE_TARGET`] for the evolution.
+    pub edge_target: f64,
 }
 
 /// How [`super::correct_in_band`] finds the hand weight that holds the optimum in the band.
@@ -87,6 +90,15 @@ pub enum BandSearch {
 /// answer used of it is returned (`provenance.path_deviation_mm`).
 pub const EDGE_TARGET: f64 = 0.95;
 
+/// The fraction of the band the evolution's [`BandSearch::InStep`] solves aim at (the robots
+/// heavier or smaller than the default, `evolve::evolution_correction`; the default robot's
+/// ladder does not use it). An offspring is made once, offline, and the band binds there: its
+/// torque falls as far as the hand may move. Six generations with β relative to the robot
+/// (`evolve::evolution_correction`), against 0.95: iiwa 9.78 → 10.01 %, Panda 10.62 → 11.89 %,
+/// UR5 10.46 → 10.93 %, Talos 12.35 → 13.26 %, iCub 10.70 → 10.74 %; 0.995 saved the iiwa
+/// 10.04 % for 8 % more time (docs/RESULTS.md, "Your robot").
+pub const EVOLUTION_EDGE_TARGET: f64 = 0.98;
+
 /// The smoothness term of a correction's objective.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Smoothing {
@@ -105,6 +117,7 @@ impl CorrectionSettings {
         search: BandSearch::Ladder,
         knot_stride: 1,
         weight_scale: 1.0,
+        edge_target: EVOLUTION_EDGE_TARGET,
     };
     /// `optimize: true`: [`REQUEST_CORRECTION_FUNCTIONS`], [`REQUEST_JERK_PENALTY`], the weight
     /// chosen in every step ([`BandSearch::InStep`]) and the integrals on every second knot.
@@ -114,6 +127,7 @@ impl CorrectionSettings {
         search: BandSearch::InStep,
         knot_stride: 2,
         weight_scale: 1.0,
+        edge_target: EDGE_TARGET,
     };
 
     /// These settings on a robot whose reaches cost `torque_scale` times the default robot's

@@ -80,6 +80,7 @@ fn the_jacobian_matches_finite_differences_of_the_residuals() {
             search: BandSearch::Ladder,
             knot_stride,
             weight_scale: 1.0,
+            edge_target: EDGE_TARGET,
         };
         let path = StartPath::new(&start, smoothing);
         let mut at_start = None;

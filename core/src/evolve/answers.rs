@@ -37,7 +37,7 @@ use super::evolution::{
 };
 use super::operator::LocalOptimum;
 use crate::correct::{
-    BandSearch, CorrectionSettings, OptimizerOptions, Smoothing, correct_in_band,
+    BandSearch, CorrectionSettings, EDGE_TARGET, OptimizerOptions, Smoothing, correct_in_band,
     trajectory_within_limits,
 };
 use crate::database::{Database, Primitive, torque_cost};
@@ -457,6 +457,7 @@ fn polish(
                 // the hand and limit weights relative to the robot's torque, as the default
                 // operator's (exactly 1 on the default robot, where the polish was measured)
                 weight_scale: torque_scale.sqrt(),
+                edge_target: EDGE_TARGET,
             },
         )?;
         iterations += correction.iterations;

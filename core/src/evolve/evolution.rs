@@ -25,7 +25,8 @@ use super::answers::{
 };
 use super::operator::{HandAnchor, LocalOptimum, OPERATOR_COMPONENTS, correct_on_lines};
 use crate::correct::{
-    BandSearch, CORRECTION_FUNCTIONS, CorrectionSettings, OptimizerOptions, correct_in_band,
+    ACCELERATION_PENALTY, BandSearch, CORRECTION_FUNCTIONS, CorrectionSettings, OptimizerOptions,
+    Smoothing, correct_in_band,
 };
 use crate::database::{Database, Origin, Primitive, StructureSpec, torque_cost};
 use crate::motion::{
@@ -83,7 +84,9 @@ pub struct EvolveOptions {
 /// Panda 40 mm 10.64 % (6.70 %), UR5 40 mm 10.79 % (8.31 %), iiwa 40 mm 8.13 % (5.12 %), Talos
 /// 20 mm 12.09 %, iCub 10 mm 10.11 % with the in-step search (11.30 % at 20 mm); the condition
 /// box's ratio unrounded (Panda 33 mm, UR5 39.4, iiwa 38.6, iCub 11.2) saved 9.96, 10.54, 7.63 and
-/// 9.90 % (docs/RESULTS.md).
+/// 9.90 % (docs/RESULTS.md). With the acceleration weight relative to the robot and the search
+/// aiming at 0.98 of the band ([`evolution_correction`]): Panda 11.89 %, UR5 10.93 %, iiwa
+/// 10.01 %, Talos 13.23 %, iCub 10.74 %.
 pub const DEFAULT_MAX_PATH_DEVIATION_MM: f64 = 20.0;
 
 /// The largest acceleration roughness an offspring in a hand band may have to survive: 0.9 ×
@@ -190,14 +193,29 @@ pub const EDGE_SEARCH_TORQUE_SCALE: f64 = 2.0;
 
 /// The settings of the genetic operator's second step ([`correct_in_band`] in [`offspring`]) on a
 /// robot of `torque_scale` ([`torque_scale`]) and `length_scale` ([`Database::length_scale`]):
-/// [`CorrectionSettings::EVOLUTION`] with the hand and limit weights times `√torque_scale`,
-/// searching the hand weight in each step from [`EDGE_SEARCH_TORQUE_SCALE`] on or on a robot
-/// smaller than the default (`length_scale` < 1). So exactly [`CorrectionSettings::EVOLUTION`] on
-/// the default robot. The in-step search's band is the plain RMS hand distance when the start's ends are the
-/// anchor's; an offspring's ends are its parent's, which are its human ancestor's.
+/// [`CorrectionSettings::EVOLUTION`] with the hand and limit weights times `√torque_scale` and the
+/// acceleration weight β divided by it, searching the hand weight in each step (on
+/// [`crate::correct::EVOLUTION_EDGE_TARGET`] of the band) from [`EDGE_SEARCH_TORQUE_SCALE`] on or
+/// on a robot smaller than the default (`length_scale` < 1). So exactly
+/// [`CorrectionSettings::EVOLUTION`] on the default robot. The in-step search's band is the plain
+/// RMS hand distance when the start's ends are the anchor's; an offspring's ends are its
+/// parent's, which are its human ancestor's.
+///
+/// Why β/√c: the smoothing term keeps an offspring's accelerations smooth enough for its checks
+/// (roughness and derivative agreement, [`offspring`]), and on a heavy arm the absolute β held
+/// its corrections back more than those checks need: with β × c^p, six generations saved (iiwa,
+/// Panda, UR5, Talos, iCub; the search aiming at 0.95 of the band) p = 1: 4.7, 4.6, 6.1, 5.1,
+/// 12.2 %; p = ½: 6.7, 8.3, 8.5, 10.0, 11.1 %; p = 0 (absolute): 8.1, 10.6, 10.8, 12.1, 10.1 %;
+/// p = −¼: 9.1, 10.6, 11.5, 12.8, 9.4 %; p = −½: 9.8, 10.6, 10.5, 12.4, 10.7 %; aiming at 0.98,
+/// p = −½: 10.0, 11.9, 10.9, 13.2, 10.7 % (p = −¾: iiwa 9.7 %, p = −1: 9.1 %). Half of the iiwa's
+/// first-generation offspring refused for their accelerations' disagreement with central
+/// differences with the absolute β were not with β/√c (docs/RESULTS.md, "Your robot").
 #[must_use]
 pub fn evolution_correction(torque_scale: f64, length_scale: f64) -> CorrectionSettings {
-    let settings = CorrectionSettings::EVOLUTION.with_torque_scale(torque_scale);
+    let mut settings = CorrectionSettings::EVOLUTION.with_torque_scale(torque_scale);
+    if torque_scale.is_finite() && torque_scale > 0.0 {
+        settings.smoothing = Smoothing::Acceleration(ACCELERATION_PENALTY / torque_scale.sqrt());
+    }
     if torque_scale >= EDGE_SEARCH_TORQUE_SCALE || length_scale < 1.0 {
         CorrectionSettings {
             search: BandSearch::InStep,
@@ -891,10 +909,16 @@ mod tests {
                 heavy,
                 CorrectionSettings {
                     search: BandSearch::InStep,
+                    smoothing: Smoothing::Acceleration(ACCELERATION_PENALTY / c.sqrt()),
                     ..CorrectionSettings::EVOLUTION.with_torque_scale(c)
                 }
             );
         }
+        // the acceleration term relative to the robot's torque: β/√c
+        assert_eq!(
+            light.smoothing,
+            Smoothing::Acceleration(ACCELERATION_PENALTY / 0.54_f64.sqrt())
+        );
     }
 
     #[test]
