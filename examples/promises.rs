@@ -114,7 +114,8 @@ fn main() {
         }
         for held in database.primitives() {
             let fold = others_database(database, held).expect("the other people's database");
-            let request = held_out_request(held, options);
+            // the band of the whole database, as `quality loso` asks
+            let request = held_out_request(held, options.for_database(database));
             tally.asked += 1;
             let synthesis = match synthesize(model, &mut data, &fold, &request) {
                 Ok(s) => s,

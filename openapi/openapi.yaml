@@ -714,8 +714,10 @@ components:
           type: number
           nullable: true
           description: >-
-            With `optimize`: the band (mm, default 3.4) the optimised fingertip path stays within,
-            as chord-removed RMS distance to the synthesised motion's; allowed above 0 and at most
+            With `optimize`: the band (mm) the optimised fingertip path stays within, as
+            chord-removed RMS distance to the synthesised motion's; default 3.4 times the
+            database's length scale (its people's reaching space over the default robot's, to a
+            power of two): 3.4 on the default robot, 6.8 on an arm twice its size; allowed above 0 and at most
             1000 (else 422, or a per-item problem in `POST /generate/batch`, like the other
             ranges of this schema). Ignored without `optimize`.
         synthesis:

@@ -37,7 +37,8 @@ pub struct GenerateArgs {
     #[arg(long)]
     pub optimize: bool,
     /// With --optimize: the hand band, mm (chord-removed RMS to the synthesised motion's
-    /// fingertip path; default 3.4, as `POST /generate`).
+    /// fingertip path; default as `POST /generate`: 3.4 times the database's length scale, 3.4
+    /// on the default robot).
     #[arg(long)]
     pub max_path_deviation_mm: Option<f64>,
     /// Synthesis mode: `conditioned` (the default) or `eq5` (the paper's exact solve).

@@ -91,16 +91,18 @@ pub struct GenerationArgs {
     /// Ask every reach with `optimize: true` (the torque-aware correction of the synthesis).
     #[arg(long)]
     pub optimize: bool,
-    /// With `--optimize`: the hand band, mm (chord-removed RMS to the synthesised motion).
-    #[arg(long, default_value_t = crate::generate::DEFAULT_OPTIMIZE_BAND_MM)]
-    pub max_path_deviation_mm: f64,
+    /// With `--optimize`: the hand band, mm (chord-removed RMS to the synthesised motion). Default:
+    /// `POST /generate`'s on the whole database evaluated, 3.4 mm times its length scale (3.4 on
+    /// the default robot, 6.8 on the Panda, UR5 and iiwa, 1.7 on iCub), also for the folds.
+    #[arg(long)]
+    pub max_path_deviation_mm: Option<f64>,
 }
 
 impl GenerationArgs {
     fn evaluation(&self) -> LosoOptions {
         LosoOptions {
             optimize: self.optimize,
-            max_path_deviation_mm: Some(self.max_path_deviation_mm),
+            max_path_deviation_mm: self.max_path_deviation_mm,
         }
     }
 }

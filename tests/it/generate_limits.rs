@@ -413,6 +413,12 @@ fn the_length_scale_is_exactly_one_on_the_default_robots_databases() {
     for name in ["human", "default", "clustered_type1", "clustered_type2"] {
         let snapshot = Snapshot::load(&dir.join(format!("{name}.json"))).expect("shipped");
         assert_eq!(snapshot.database().length_scale(), 1.0, "{name}");
+        // so `optimize`'s default band is the absolute 3.4 mm its answers were measured with
+        assert_eq!(
+            evomotion::generate::default_optimize_band_mm(snapshot.database()),
+            evomotion::generate::DEFAULT_OPTIMIZE_BAND_MM,
+            "{name}"
+        );
     }
     let human = Snapshot::load(&dir.join("human.json")).expect("human.json");
     let (lo, hi) = human.database().condition_box();
@@ -445,6 +451,22 @@ fn kuka_iiwa_optimize_weights_follow_its_torque() {
         scale >= 16.0 && scale.log2().fract() == 0.0,
         "the iiwa's scale {scale}"
     );
+    // the default band follows the people's reaching space: twice the default robot's here,
+    // for every fold's request of an evaluation too
+    let default_band = evomotion::generate::default_optimize_band_mm(database);
+    assert_eq!(
+        default_band,
+        2.0 * evomotion::generate::DEFAULT_OPTIMIZE_BAND_MM,
+        "length scale {}",
+        database.length_scale()
+    );
+    let asked = LosoOptions {
+        optimize: true,
+        max_path_deviation_mm: None,
+    }
+    .for_database(database);
+    assert_eq!(asked.max_path_deviation_mm, Some(default_band));
+    // the weights' comparison at the default robot's band, as measured
     let band_mm = evomotion::generate::DEFAULT_OPTIMIZE_BAND_MM;
     let (mut absolute, mut relative) = (0, 0);
     for held in database.primitives() {

@@ -135,7 +135,8 @@ fn whole_path(name: &str) {
         .collect();
     let roughness = evomotion::motion::acceleration_roughness(&accelerations, nv);
     assert!(roughness <= 0.20, "{name}: roughness {roughness}");
-    // optimize: true keeps the hand within its default band (3.4 mm on every robot)
+    // optimize: true keeps the hand within its default band (3.4 mm times the database's length
+    // scale)
     let optimized = generate(
         &evolved,
         &GenerateRequest {
@@ -145,7 +146,7 @@ fn whole_path(name: &str) {
     )
     .unwrap_or_else(|e| panic!("{name}: {e}"));
     if let Some(d) = optimized.provenance.path_deviation_mm {
-        let band = evomotion::generate::DEFAULT_OPTIMIZE_BAND_MM;
+        let band = evomotion::generate::default_optimize_band_mm(evolved.database());
         assert!(
             d <= band * (1.0 + 1e-9),
             "{name}: {d} mm outside the {band} mm band"

@@ -83,7 +83,8 @@
 //! 10. **`optimize: true`**: the torque-aware correction ([`crate::correct::correct_in_band`]) starts
 //!     at the synthesised motion and adds smooth corrections per joint that keep its boundary
 //!     conditions, its fingertip held within `max_path_deviation_mm` (default
-//!     [`DEFAULT_OPTIMIZE_BAND_MM`], chord-removed RMS) of the synthesised motion's, its jerk and
+//!     [`default_optimize_band_mm`]: [`DEFAULT_OPTIMIZE_BAND_MM`] = 3.4 mm times the database's
+//!     length scale, chord-removed RMS) of the synthesised motion's, its jerk and
 //!     limit weights relative to the robot's torque ([`optimize::torque_scale`]); its result is
 //!     returned when it is
 //!     feasible, inside the band, no costlier and no rougher than the primitives
@@ -117,7 +118,7 @@ pub use error::GenerateError;
 pub use plan::{Plan, WEIGHT_EPSILON, selection_weight};
 pub use request::{
     DEFAULT_OPTIMIZE_BAND_MM, GenerateRequest, LIMITS, MAX_BAND_MM, RequestLimits, StartState,
-    SynthesisMode, point_count,
+    SynthesisMode, default_optimize_band_mm, point_count,
 };
 pub use respond::{
     CBOR_TAG_F64_LE, GenerateResponse, Measures, Points, PointsIter, Provenance, SUPPORT_MARGIN,
@@ -191,7 +192,7 @@ pub fn synthesize(
     if request.optimize {
         let band_mm = request
             .max_path_deviation_mm
-            .unwrap_or(DEFAULT_OPTIMIZE_BAND_MM);
+            .unwrap_or_else(|| default_optimize_band_mm(database));
         let scale = optimize::torque_scale(database);
         optimize::correct_on_scale(model, data, synthesis, band_mm, scale)
     } else {

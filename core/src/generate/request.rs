@@ -3,7 +3,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::GenerateError;
-use crate::database::Primitive;
+use crate::database::{Database, Primitive};
 use crate::robot::RobotModel;
 
 /// The stated bounds of a request (also what the OpenAPI document and the error messages say).
@@ -29,8 +29,24 @@ pub struct RequestLimits {
 /// motion's hand path (not the human ancestor's, as the evolution's band is): on the
 /// leave-one-subject-out reaches of `default.json` 3.4 is the largest band, in steps of 0.1 mm,
 /// that keeps the optimised hand within 1.05× the ProMP peer's distance to people (3.5: 1.0505×,
-/// 3.4: 1.048×; docs/RESULTS.md, the `optimize` tables and the trade-off).
+/// 3.4: 1.048×; docs/RESULTS.md, the `optimize` tables and the trade-off). On another robot the
+/// default is this times the answering database's length scale ([`default_optimize_band_mm`]).
 pub const DEFAULT_OPTIMIZE_BAND_MM: f64 = 3.4;
+
+/// The hand band of `optimize: true` when the request gives none, on `database`, mm:
+/// [`DEFAULT_OPTIMIZE_BAND_MM`] times [`Database::length_scale`] (its people's reaching space over
+/// the default robot's, to a power of two), the rule of the evolution's band, so that the band is
+/// the same share of the people's reaching space on every robot: 3.4 mm on every database of the
+/// default robot, 6.8 on the Panda's, the UR5's and the iiwa's, 1.7 on iCub's. The database is
+/// the one the request is answered from (an evaluation that answers from folds takes its whole
+/// database's, `quality::LosoOptions::for_database`). On the leave-one-subject-out reaches, against
+/// the absolute 3.4 mm (docs/RESULTS.md, "Your robot"): torque × quintic, human / evolved
+/// database, Panda 0.95 / 0.89 → 0.94 / 0.88, UR5 1.11 / 1.05 → 1.10 / 1.04, iiwa 1.04 / 0.97 →
+/// 1.03 / 0.96, iCub 0.78 / 0.76 → 0.80 / 0.77, the hand within 1.6 mm of the 3.4 mm band's.
+#[must_use]
+pub fn default_optimize_band_mm(database: &Database) -> f64 {
+    DEFAULT_OPTIMIZE_BAND_MM * database.length_scale()
+}
 /// Largest accepted `max_path_deviation_mm`, mm (as for `POST /evolve`).
 pub const MAX_BAND_MM: f64 = 1000.0;
 
@@ -74,7 +90,8 @@ pub struct GenerateRequest {
     #[serde(default)]
     pub optimize: bool,
     /// With `optimize`: the band (chord-removed RMS fingertip distance to the synthesised motion,
-    /// mm) the optimised hand stays within; default [`DEFAULT_OPTIMIZE_BAND_MM`]. Ignored without
+    /// mm) the optimised hand stays within; default [`default_optimize_band_mm`] (3.4 mm on the
+    /// default robot). Ignored without
     /// `optimize`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub max_path_deviation_mm: Option<f64>,

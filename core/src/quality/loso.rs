@@ -14,8 +14,27 @@ pub struct LosoOptions {
     /// inside the hand band, no costlier and smooth enough; each case records which was kept in
     /// [`LosoCase::optimized`](super::LosoCase::optimized)). Costs one Gauss–Newton solve per hand weight tried per reach.
     pub optimize: bool,
-    /// With `optimize`: the request's `max_path_deviation_mm` (`None`: its default).
+    /// With `optimize`: the request's `max_path_deviation_mm` (`None`: the default of the whole
+    /// database evaluated, [`LosoOptions::for_database`]).
     pub max_path_deviation_mm: Option<f64>,
+}
+
+impl LosoOptions {
+    /// These options with the band of `optimize` given: `max_path_deviation_mm`, or when it is
+    /// `None` the default band on `database` ([`crate::generate::default_optimize_band_mm`]),
+    /// the database the service would answer from. So a reach asked of a fold (the other
+    /// people's primitives, whose box may be smaller) gets the band the whole database's request
+    /// gets. Applied by every evaluation here; exactly these options without `optimize`.
+    #[must_use]
+    pub fn for_database(self, database: &Database) -> LosoOptions {
+        LosoOptions {
+            max_path_deviation_mm: match (self.optimize, self.max_path_deviation_mm) {
+                (true, None) => Some(crate::generate::default_optimize_band_mm(database)),
+                (_, band) => band,
+            },
+            ..self
+        }
+    }
 }
 
 /// Runs the leave-one-subject-out evaluation over `database`'s primitives.
@@ -53,6 +72,7 @@ pub fn leave_one_subject_out_with<F>(
 where
     F: FnMut(&str, Vec<Primitive>) -> Result<Database, DatabaseError>,
 {
+    let options = options.for_database(database);
     let primitives = database.primitives();
     let (subjects_of, subjects) = subjects(primitives)?;
     if subjects.len() < 2 {
@@ -126,6 +146,7 @@ pub fn held_out_people_with(
     if reaches.is_empty() {
         return Err(QualityError::NoReaches);
     }
+    let options = options.for_database(database);
     let (subjects_of, subjects) = subjects(reaches)?;
     if !allow_seen {
         // a database primitive without a subject (imported joint trajectories) names nobody
