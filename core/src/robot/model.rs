@@ -82,8 +82,46 @@ pub(crate) struct Body {
     pub prismatic: bool,
     /// Whether `placement.rot` is exactly the identity (skips a 3×3 product per pass).
     pub aligned: bool,
+    /// [`Body::axis_turn`] of this body, kept so the dynamics' every pass does not test it again.
+    pub turn: Option<(usize, f64)>,
+    /// Whether `placement.trans` is nonzero (an axis turn's step adds it only then).
+    pub offset: bool,
     /// Everything rigidly carried by this body, about its frame origin.
     pub inertia: Inertia,
+}
+
+impl Body {
+    /// A body without its inertia (added once the links below it are gathered), its
+    /// [`Body::turn`] and [`Body::offset`] derived from its joint.
+    pub fn new(placement: Pose, axis: V3<f64>, prismatic: bool) -> Body {
+        let aligned = placement.rot == M3::identity();
+        let mut body = Body {
+            placement,
+            axis,
+            prismatic,
+            aligned,
+            turn: None,
+            offset: placement.trans != V3::zero(),
+            inertia: Inertia::default(),
+        };
+        body.turn = body.axis_turn();
+        body
+    }
+
+    /// `Some((k, sign))` when the joint is revolute, its frame at zero position is its parent's
+    /// (up to translation) and its axis is exactly `sign · e_k`: the joint rotation is an
+    /// `AxisTurn`.
+    fn axis_turn(&self) -> Option<(usize, f64)> {
+        if self.prismatic || !self.aligned {
+            return None;
+        }
+        match self.axis.to_array() {
+            [x, 0.0, 0.0] if x.abs() == 1.0 => Some((0, x)),
+            [0.0, y, 0.0] if y.abs() == 1.0 => Some((1, y)),
+            [0.0, 0.0, z] if z.abs() == 1.0 => Some((2, z)),
+            _ => None,
+        }
+    }
 }
 
 /// A link frame rigidly attached to a body (`None`: to the base link).

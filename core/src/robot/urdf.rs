@@ -337,13 +337,11 @@ fn build(
             let joint_pose = pose.compose(&origin);
             let child = link_index[joint.child.link.as_str()];
             if let Some(&b) = body_of_joint.get(&j) {
-                bodies[b] = Some(Body {
-                    placement: joint_pose,
-                    axis: axes[b],
-                    prismatic: joint_kinds[b].is_prismatic(),
-                    aligned: joint_pose.rot == M3::identity(),
-                    inertia: Inertia::default(),
-                });
+                bodies[b] = Some(Body::new(
+                    joint_pose,
+                    axes[b],
+                    joint_kinds[b].is_prismatic(),
+                ));
                 stack.push((child, Some(b), Pose::identity()));
             } else {
                 stack.push((child, body, joint_pose));

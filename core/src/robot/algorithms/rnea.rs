@@ -24,26 +24,16 @@ use crate::robot::spatial::{AxisTurn, Force, Motion, V3};
 
 use super::kinematics::joint_transform;
 
-/// `Some((k, sign))` when body `i`'s joint is revolute, its frame at zero position is its parent's
-/// (up to translation) and its axis is exactly `sign · e_k`: the joint rotation is an [`AxisTurn`].
+/// Body `i`'s joint as an axis turn `(k, sign)` ([`Body::turn`]), `None` for the general step.
 #[inline(always)]
 fn turn_axis(body: &Body) -> Option<(usize, f64)> {
-    if body.prismatic || !body.aligned {
-        return None;
-    }
-    match body.axis.to_array() {
-        [x, 0.0, 0.0] if x.abs() == 1.0 => Some((0, x)),
-        [0.0, y, 0.0] if y.abs() == 1.0 => Some((1, y)),
-        [0.0, 0.0, z] if z.abs() == 1.0 => Some((2, z)),
-        _ => None,
-    }
+    body.turn
 }
 
 /// Body `i`'s origin in its parent's coordinates for an axis turn, `None` when the origins coincide.
 #[inline(always)]
 fn turn_translation<T: Real>(body: &Body) -> Option<V3<T>> {
-    let t = body.placement.trans;
-    (t != V3::zero()).then(|| V3::lift(t))
+    body.offset.then(|| V3::lift(body.placement.trans))
 }
 
 /// `f_i = I_i a_i + v_i ×* I_i v_i`.
@@ -297,10 +287,19 @@ pub fn rnea_many(
         // lane k of joint j is sample (first + k), joint j
         let in_pass = (lane_samples - first).min(LANES);
         let at = first * n;
-        for j in 0..n {
-            lanes.q[j] = gather(&q[at..], n, j, in_pass);
-            lanes.v[j] = gather(&v[at..], n, j, in_pass);
-            lanes.a[j] = gather(&a[at..], n, j, in_pass);
+        if in_pass == LANES {
+            // a full pass (all but at most the last): four whole samples, read without the
+            // padding's index arithmetic
+            let block = at..at + LANES * n;
+            gather_full(&q[block.clone()], n, &mut lanes.q);
+            gather_full(&v[block.clone()], n, &mut lanes.v);
+            gather_full(&a[block], n, &mut lanes.a);
+        } else {
+            for j in 0..n {
+                lanes.q[j] = gather(&q[at..], n, j, in_pass);
+                lanes.v[j] = gather(&v[at..], n, j, in_pass);
+                lanes.a[j] = gather(&a[at..], n, j, in_pass);
+            }
         }
         rnea_pass(model, lanes);
         scatter(&lanes.tau, n, &mut tau[at..at + in_pass * n]);
@@ -327,6 +326,18 @@ const TAIL_LANES_FROM: usize = 2;
 #[inline(always)]
 fn gather(block: &[f64], n: usize, j: usize, count: usize) -> Lanes4 {
     Lanes4(std::array::from_fn(|k| block[k.min(count - 1) * n + j]))
+}
+
+/// Every joint of four whole samples (a sample-major block of `4 · n` values) into `out`, one
+/// `Lanes4` per joint, lane `k` holding sample `k`.
+#[inline(always)]
+fn gather_full(block: &[f64], n: usize, out: &mut [Lanes4]) {
+    let (s0, rest) = block.split_at(n);
+    let (s1, rest) = rest.split_at(n);
+    let (s2, s3) = rest.split_at(n);
+    for ((((lane, &x0), &x1), &x2), &x3) in out.iter_mut().zip(s0).zip(s1).zip(s2).zip(s3) {
+        *lane = Lanes4([x0, x1, x2, x3]);
+    }
 }
 
 /// Writes lane `k` of `tau` (one `Lanes4` per joint) to sample `k` of the sample-major `out`, for
