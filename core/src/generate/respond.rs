@@ -362,7 +362,7 @@ pub fn respond(
     let mut peak_effort = vec![0.0_f64; nv];
     for tau in effort.chunks_exact(nv) {
         for (p, t) in peak_effort.iter_mut().zip(tau) {
-            *p = p.max(t.abs());
+            *p = motion::larger(t.abs(), *p);
         }
     }
     let last = count

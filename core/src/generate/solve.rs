@@ -40,7 +40,7 @@ use super::{GenerateError, ONLINE_COMPONENTS};
 use crate::database::Selection;
 use crate::motion::{
     self, GRID_SAMPLES, JointBasis, JointBoundary, Prepared, Prior, Resampled, Trajectory,
-    condition_joint, hermite_path, solve_boundary_prepared,
+    condition_joint, hermite_path, larger, smaller, solve_boundary_prepared,
 };
 use crate::robot::{LIMIT_TOLERANCE, RobotModel};
 
@@ -280,27 +280,36 @@ fn solve_within_limits(
                 }
             }
         }
-        let trajectory = Trajectory::new(duration, samples.clone())
+        // the samples move into the trajectory (no copy) and come back for another round
+        let trajectory = Trajectory::new(duration, samples)
             .map_err(|e| GenerateError::internal("building the trajectory", e))?;
-        let resampled = trajectory
-            .resample(rate_hz)
+        let samples_of = trajectory.samples();
+        // the curvatures the sampling computes are the ones the whole-spline check needs
+        let (resampled, curvatures) = trajectory
+            .resample_with_curvatures(rate_hz)
             .map_err(|e| GenerateError::internal("sampling the trajectory", e))?;
         let mut refused = None;
         for j in 0..nv {
             // the common case in one branch-free pass: the whole path inside the limits
-            let column = samples.column(j);
+            let column = samples_of.column(j);
             let (low, high) = column
                 .iter()
                 .chain(resampled.positions.iter().skip(j).step_by(nv))
                 .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &q| {
-                    (lo.min(q), hi.max(q))
+                    (smaller(q, lo), larger(q, hi))
                 });
             if low >= lower[j] - LIMIT_TOLERANCE && high <= upper[j] + LIMIT_TOLERANCE {
                 // the whole spline, not only its knots and samples: inside the position limits
                 // between them (a corrected joint is, by construction) and under the velocity
                 // limit everywhere
-                let path = samples.column(j);
-                let whole = velocity::whole_spline(path.as_slice(), duration, lower[j], upper[j]);
+                let path = samples_of.column(j);
+                let whole = velocity::whole_spline_with(
+                    path.as_slice(),
+                    curvatures.column(j).as_slice(),
+                    duration,
+                    lower[j],
+                    upper[j],
+                );
                 let between = match (whole.near_limits, spent[j].or(fast[j])) {
                     (true, None) => {
                         limits::worst_between_knots(path.as_slice(), lower[j], upper[j])
@@ -339,7 +348,7 @@ fn solve_within_limits(
             let knots = (0..GRID_SAMPLES).map(|k| {
                 (
                     duration * k as f64 / (GRID_SAMPLES - 1) as f64,
-                    samples[(k, j)],
+                    samples_of[(k, j)],
                 )
             });
             let outputs = resampled
@@ -402,6 +411,7 @@ fn solve_within_limits(
                 return Ok((trajectory, resampled, pcs_used, corrected));
             }
         }
+        samples = trajectory.into_parts().1;
     }
 }
 

@@ -31,7 +31,7 @@ use super::GenerateError;
 use super::limits::{self, LIMIT_MARGIN, MARGIN_DOUBLINGS, Room, least_jerk_change, taper};
 use super::plan::Plan;
 use super::request::LIMITS;
-use crate::motion::{GRID_INTERVALS, GRID_SAMPLES, Interpolant};
+use crate::motion::{GRID_INTERVALS, GRID_SAMPLES, Interpolant, larger, smaller};
 use crate::robot::{self, IkOptions, LIMIT_TOLERANCE, RobotData, RobotModel};
 
 /// Share of the velocity limit kept free in the middle of a corrected motion (2 %): a corrected
@@ -72,14 +72,33 @@ pub struct WholeSpline {
 /// # Panics
 /// If `path` is not `GRID_SAMPLES` long (an internal invariant).
 pub fn whole_spline(path: &[f64], duration: f64, lower: f64, upper: f64) -> WholeSpline {
-    let mut slopes = [0.0; GRID_SAMPLES];
     let mut curvatures = [0.0; GRID_SAMPLES];
-    Interpolant::grid().derivatives_into(path, &mut slopes, &mut curvatures);
-    let (peak, s) = peak_slope(&slopes, &curvatures);
+    Interpolant::grid().curvatures_into(path, &mut curvatures);
+    whole_spline_with(path, &curvatures, duration, lower, upper)
+}
+
+/// [`whole_spline`] of a path whose knot curvatures are known (`D2·path`, normalised time, as
+/// [`crate::motion::Trajectory::resample_with_curvatures`] gives them): the solve has them from
+/// sampling the motion.
+///
+/// # Panics
+/// If `path` or `curvatures` is not `GRID_SAMPLES` long (an internal invariant).
+pub fn whole_spline_with(
+    path: &[f64],
+    curvatures: &[f64],
+    duration: f64,
+    lower: f64,
+    upper: f64,
+) -> WholeSpline {
+    let mut slopes = [0.0; GRID_SAMPLES];
+    Interpolant::grid().slopes_into(path, curvatures, &mut slopes);
+    let (peak, s) = peak_slope(&slopes, curvatures);
     let h = 1.0 / GRID_INTERVALS as f64;
     let near_limits = (0..GRID_INTERVALS).any(|k| {
-        let bulge = h * h / 8.0 * curvatures[k].abs().max(curvatures[k + 1].abs());
-        path[k].max(path[k + 1]) + bulge > upper || path[k].min(path[k + 1]) - bulge < lower
+        // the spline's knots and curvatures are finite: comparisons give `f64::max`'s numbers
+        let bulge = h * h / 8.0 * larger(curvatures[k].abs(), curvatures[k + 1].abs());
+        larger(path[k], path[k + 1]) + bulge > upper
+            || smaller(path[k], path[k + 1]) - bulge < lower
     });
     WholeSpline {
         peak_velocity: peak / duration,

@@ -153,7 +153,8 @@ pub(super) fn centre(paths: &[&[f64]]) -> Result<Centred, MotionError> {
     for path in paths {
         rows.extend(path.iter().zip(&mean).map(|(y, m)| y - m));
     }
-    let moved = rows.iter().fold(false, |moved, &c| moved | (c != 0.0));
+    // the first nonzero sample answers (a selection's paths part within a few samples)
+    let moved = rows.iter().any(|&c| c != 0.0);
     Ok(Centred {
         mean,
         rows,
@@ -218,12 +219,12 @@ fn full_rank_by_gram(centred: &Centred, k: usize) -> bool {
     let Some(cholesky) = block.cholesky() else {
         return false;
     };
-    let Some(inverse) = cholesky
-        .l()
-        .solve_lower_triangular(&nalgebra::DMatrix::identity(n, n))
-    else {
+    // L⁻¹ in place of an identity, from the factor as the decomposition left it (the solve reads
+    // only its lower triangle, so neither a zeroed copy of L nor of the identity is needed)
+    let mut inverse = nalgebra::DMatrix::identity(n, n);
+    if !cholesky.l_dirty().solve_lower_triangular_mut(&mut inverse) {
         return false;
-    };
+    }
     let frobenius_squared: f64 = (0..k).map(|i| gram[i * k + i]).sum();
     let tolerance = rank_tolerance(frobenius_squared.sqrt(), centred.scale_squared);
     let bound = 1.0 / inverse.norm_squared();
@@ -533,6 +534,33 @@ fn norm(v: &[f64]) -> f64 {
 /// (`benches/synthesis.rs`, `pca_one_joint`).
 pub(crate) fn dot(a: &[f64], b: &[f64]) -> f64 {
     four_lane_sum(a, b, |x, y| x * y)
+}
+
+/// `(a · b, a · c)` in one sweep over `a`, each bitwise what [`dot`] gives (its own four partial
+/// sums, combined the same way): the boundary functionals take two products of one path, and
+/// reading the path once saves a quarter of the loads.
+pub(crate) fn dot2(a: &[f64], b: &[f64], c: &[f64]) -> (f64, f64) {
+    if b.len() != c.len() {
+        return (dot(a, b), dot(a, c));
+    }
+    let n = a.len().min(b.len());
+    let (a, b, c) = (&a[..n], &b[..n], &c[..n]);
+    let (a4, b4, c4) = (a.chunks_exact(4), b.chunks_exact(4), c.chunks_exact(4));
+    let tail =
+        |other: &[f64]| -> f64 { a4.remainder().iter().zip(other).map(|(&x, &y)| x * y).sum() };
+    let (tail_b, tail_c) = (tail(b4.remainder()), tail(c4.remainder()));
+    let mut lanes_b = [0.0f64; 4];
+    let mut lanes_c = [0.0f64; 4];
+    for ((x, y), z) in a4.zip(b4).zip(c4) {
+        for lane in 0..4 {
+            lanes_b[lane] += x[lane] * y[lane];
+            lanes_c[lane] += x[lane] * z[lane];
+        }
+    }
+    (
+        (lanes_b[0] + lanes_b[1]) + (lanes_b[2] + lanes_b[3]) + tail_b,
+        (lanes_c[0] + lanes_c[1]) + (lanes_c[2] + lanes_c[3]) + tail_c,
+    )
 }
 
 /// `‖a − b‖²` over the common length, with four independent partial sums (as the PCA's dot products).

@@ -11,6 +11,20 @@ use super::error::MotionError;
 use super::trajectory::{Interpolant, Resampled, Trajectory};
 use super::{GRID_INTERVALS, GRID_SAMPLES};
 
+/// `best.max(x)` for a `best` that is not NaN: the same number (a NaN `x` is passed over, as
+/// `f64::max` passes it over), by one comparison. `f64::max`'s own NaN handling costs several
+/// instructions on x86-64, and the answer's checks take a running maximum of every sample.
+#[inline(always)]
+pub(crate) fn larger(x: f64, best: f64) -> f64 {
+    if x > best { x } else { best }
+}
+
+/// `best.min(x)` for a `best` that is not NaN, as [`larger`] is `best.max(x)`.
+#[inline(always)]
+pub(crate) fn smaller(x: f64, best: f64) -> f64 {
+    if x < best { x } else { best }
+}
+
 /// Boundary velocities (rad/s) at both ends of grid samples (`GRID_SAMPLES × nv`) of a motion of
 /// `duration` seconds, by the shared interpolant.
 #[must_use]
@@ -223,9 +237,31 @@ pub fn three_point_difference_error(
         nv > 0 && values.len() == derivative.len() && values.len() == times.len() * nv,
         "values and derivative are the same whole samples of nv joints at the times"
     );
-    worst_disagreement(derivative, nv, |k, j| {
-        three_point_difference(times, values, nv, k, j)
-    })
+    let samples = times.len();
+    let peak = derivative.iter().fold(0.0f64, |m, x| larger(x.abs(), m));
+    if samples < 3 || peak == 0.0 {
+        return 0.0;
+    }
+    // [`three_point_difference`] with its step weights taken once per sample for every joint
+    // (the same operations in the same order, so the same numbers): every answer checks its
+    // motion this way twice, and recomputing the steps per joint was most of the work
+    let mut worst = 0.0f64;
+    for k in 1..samples - 1 {
+        let (before, after) = (times[k] - times[k - 1], times[k + 1] - times[k]);
+        let (next_weight, previous_weight) = (before * before, after * after);
+        let current_weight = after * after - before * before;
+        let denominator = before * after * (before + after);
+        let previous = &values[(k - 1) * nv..k * nv];
+        let current = &values[k * nv..(k + 1) * nv];
+        let next = &values[(k + 1) * nv..(k + 2) * nv];
+        let d = &derivative[k * nv..(k + 1) * nv];
+        for (((&p, &c), &n), &d) in previous.iter().zip(current).zip(next).zip(d) {
+            let difference =
+                (next_weight * n - previous_weight * p + current_weight * c) / denominator;
+            worst = larger((difference - d).abs(), worst);
+        }
+    }
+    worst / peak
 }
 
 /// The disagreements of a resampled motion's velocities with the differences of its positions,

@@ -46,6 +46,7 @@ pub use measures::{
     grid_times, resampled_disagreement, rms_joint_distance, roughness, sqrt_trapezoid_weights,
     three_point_difference, three_point_difference_error, torque_integral,
 };
+pub(crate) use measures::{larger, smaller};
 pub use trajectory::{Boundary, Interpolant, MAX_RESAMPLED_SAMPLES, Resampled, Trajectory};
 
 #[cfg(test)]

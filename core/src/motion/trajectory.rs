@@ -23,7 +23,7 @@ use std::sync::OnceLock;
 
 use nalgebra::DMatrix;
 
-use super::basis::dot;
+use super::basis::dot2;
 use super::boundary::JointBoundary;
 use super::error::MotionError;
 use super::{GRID_INTERVALS, GRID_SAMPLES};
@@ -121,12 +121,9 @@ impl Interpolant {
     /// If `y` is not `GRID_SAMPLES` long (an internal invariant; public inputs are checked earlier).
     pub fn boundary_functionals(&self, y: &[f64]) -> [f64; 4] {
         assert_eq!(y.len(), GRID_SAMPLES, "path must have GRID_SAMPLES samples");
-        [
-            y[0],
-            y[GRID_INTERVALS],
-            dot(&self.slope_first, y),
-            dot(&self.slope_last, y),
-        ]
+        // both slopes in one sweep over y, each bitwise `dot(slope, y)`
+        let (slope_first, slope_last) = dot2(y, &self.slope_first, &self.slope_last);
+        [y[0], y[GRID_INTERVALS], slope_first, slope_last]
     }
 
     /// Value, first and second derivative (normalised time) at `s ∈ [0, 1]` of the spline through `y`
@@ -167,7 +164,27 @@ impl Interpolant {
             "d2_out must have GRID_SAMPLES samples"
         );
         self.curvatures_into(y, d2_out);
-        let m = &*d2_out;
+        self.slopes_into(y, d2_out, d1_out);
+    }
+
+    /// Knot slopes `d1_out = D1·y` (normalised time) of the path `y` whose knot curvatures
+    /// `m = D2·y` are already known ([`Interpolant::curvatures_into`]): the second half of
+    /// [`Interpolant::derivatives_into`], for a caller that has the curvatures.
+    ///
+    /// # Panics
+    /// If any slice is not `GRID_SAMPLES` long (an internal invariant).
+    pub fn slopes_into(&self, y: &[f64], m: &[f64], d1_out: &mut [f64]) {
+        assert_eq!(y.len(), GRID_SAMPLES, "path must have GRID_SAMPLES samples");
+        assert_eq!(
+            m.len(),
+            GRID_SAMPLES,
+            "curvatures must have GRID_SAMPLES samples"
+        );
+        assert_eq!(
+            d1_out.len(),
+            GRID_SAMPLES,
+            "d1_out must have GRID_SAMPLES samples"
+        );
         for k in 0..GRID_INTERVALS {
             d1_out[k] = (y[k + 1] - y[k]) / H - H * (2.0 * m[k] + m[k + 1]) / 6.0;
         }
@@ -376,7 +393,11 @@ impl Trajectory {
             return Err(MotionError::NoJoints);
         }
         // one branch-free pass on the common path; the column walk only to name a bad sample
-        let finite = samples.iter().fold(true, |ok, v| ok & v.is_finite());
+        // (over the contiguous storage: the matrix's own iterator does not vectorise)
+        let finite = samples
+            .as_slice()
+            .iter()
+            .fold(true, |ok, v| ok & v.is_finite());
         for (joint, column) in samples.column_iter().enumerate().filter(|_| !finite) {
             if let Some(sample) = column.iter().position(|v| !v.is_finite()) {
                 return Err(MotionError::NonFinite {
@@ -510,6 +531,20 @@ impl Trajectory {
     /// # Errors
     /// As [`Trajectory::output_times`].
     pub fn resample(&self, rate_hz: f64) -> Result<Resampled, MotionError> {
+        self.resample_with_curvatures(rate_hz)
+            .map(|(resampled, _)| resampled)
+    }
+
+    /// [`Trajectory::resample`] and the knot curvatures it samples from (`GRID_SAMPLES × nv`,
+    /// column j is `D2·y_j`, normalised time), for a caller that checks the spline itself too
+    /// and would otherwise compute them again.
+    ///
+    /// # Errors
+    /// As [`Trajectory::output_times`].
+    pub fn resample_with_curvatures(
+        &self,
+        rate_hz: f64,
+    ) -> Result<(Resampled, DMatrix<f64>), MotionError> {
         let times = self.output_times(rate_hz)?;
         let interpolant = Interpolant::grid();
         let nv = self.nv();
@@ -544,13 +579,14 @@ impl Trajectory {
                 *a = curvature * inv_t2;
             }
         }
-        Ok(Resampled {
+        let resampled = Resampled {
             times,
             nv,
             positions,
             velocities,
             accelerations,
-        })
+        };
+        Ok((resampled, curvatures))
     }
 
     /// Squared-jerk cost `∫₀ᵀ ‖q⃛‖² dt` (rad²/s⁵) of the spline (its jerk is piecewise constant).
