@@ -255,6 +255,8 @@ impl LeastSquares for CorrectionProblem<'_> {
             }
             return Ok(());
         }
+        // a caller's matrix may hold another problem's entries (the solver swaps its two)
+        jacobian.as_mut_slice().fill(0.0);
         self.evaluate_all(z, residuals, jacobian)?;
         if at_start {
             *self.at_start = Some((residuals.to_vec(), jacobian.clone()));
@@ -291,16 +293,18 @@ impl CorrectionProblem<'_> {
         Ok(())
     }
 
-    /// Every row at `z`.
+    /// Every row at `z`. Writes the same entries of `jacobian` at every `z` (the torque and hand
+    /// rows whole, a one-joint row's own joint's columns, an inactive limit's as 0) and leaves the
+    /// others, the one-joint rows' other joints' columns, as they are: zero in a matrix made
+    /// zero for this problem and only written by this. Not filling the 1581 × 42 matrix again
+    /// saved 3.0 M instructions a request of the 58.0 M (callgrind, `profile_loop optimize 36`;
+    /// valgrind counts its memset per byte, the machine per 32).
     pub(super) fn evaluate_all(
         &mut self,
         z: &[f64],
         residuals: &mut [f64],
         jacobian: &mut DMatrix<f64>,
     ) -> Result<(), CorrectError> {
-        // the slice's fill is one memset; the matrix's element iterator costs ten instructions
-        // an entry over the 1581 × 42 Jacobian of a request
-        jacobian.as_mut_slice().fill(0.0);
         for k in (0..GRID_SAMPLES).step_by(self.stride) {
             self.knot_rows(k, z, residuals, Some(&mut *jacobian))?;
         }
@@ -321,8 +325,9 @@ impl CorrectionProblem<'_> {
         Ok(())
     }
 
-    /// The rows of knot `k` at `z`, and their Jacobian entries when `jacobian` is given (its other
-    /// entries of those rows left as they are: zero after [`Self::evaluate_all`]'s fill).
+    /// The rows of knot `k` at `z`, and their Jacobian entries when `jacobian` is given (the same
+    /// entries at every `z`, see [`Self::evaluate_all`]; the others of those rows left as they
+    /// are).
     fn knot_rows(
         &mut self,
         k: usize,
@@ -437,12 +442,17 @@ impl CorrectionProblem<'_> {
                         sw * sqrt_gamma * self.basis.phi3[m][k] * self.knot.inv_t2 * self.knot.inv_t
                     }
                 };
-                if q_active {
-                    jacobian[(limit + j, column)] = cl * self.basis.phi[m][k];
-                }
-                if v_active {
-                    jacobian[(speed + j, column)] = cl * self.basis.phi1[m][k] * self.knot.inv_t;
-                }
+                // written inactive too: the entry may hold an earlier point's
+                jacobian[(limit + j, column)] = if q_active {
+                    cl * self.basis.phi[m][k]
+                } else {
+                    0.0
+                };
+                jacobian[(speed + j, column)] = if v_active {
+                    cl * self.basis.phi1[m][k] * self.knot.inv_t
+                } else {
+                    0.0
+                };
             }
         }
         Ok(())
