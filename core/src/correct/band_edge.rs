@@ -275,22 +275,30 @@ impl Scratch {
         normal_equations_of(&self.j_t, &self.r_t, &mut b.a_t, &mut b.g_t);
         normal_equations_of(&self.j_h, &self.r_h, &mut b.a_h, &mut b.g_h);
         let mut cost_t = self.r_t.iter().map(|v| v * v).sum::<f64>();
-        // the one-joint rows: row `i` of a knot's last 3·nv touches joint `i mod nv` only
+        // the one-joint rows: row `i` of a knot's last 3·nv touches joint `i mod nv` only; its
+        // entries gathered first (the strided, checked reads inside the products: 0.65 M
+        // instructions a request of 54.35 M, callgrind), the same products summed in the same
+        // order
+        let mut entries = [0.0; super::settings::MAX_CORRECTION_FUNCTIONS];
+        let entries = &mut entries[..functions];
+        let a_t = b.a_t.as_mut_slice();
         for k in 0..knots {
             for i in 0..3 * nv {
                 let row = k * rows + nv + 3 + i;
                 let r = residuals[row];
                 let first = (i % nv) * functions;
-                let entry = |a: usize| values[(first + a) * m + row];
-                if r == 0.0 && (0..functions).all(|a| entry(a) == 0.0) {
+                for (a, e) in entries.iter_mut().enumerate() {
+                    *e = values[(first + a) * m + row];
+                }
+                if r == 0.0 && entries.iter().all(|&e| e == 0.0) {
                     continue;
                 }
                 cost_t += r * r;
-                for a in 0..functions {
-                    let ja = entry(a);
+                for (a, &ja) in entries.iter().enumerate() {
                     b.g_t[first + a] += ja * r;
-                    for c in 0..functions {
-                        b.a_t[(first + a, first + c)] += ja * entry(c);
+                    // column first + c of the column-major n × n matrix, rows first..first + f
+                    for (c, &jc) in entries.iter().enumerate() {
+                        a_t[(first + c) * n + first + a] += ja * jc;
                     }
                 }
             }
@@ -434,18 +442,27 @@ impl Scratch {
     }
 }
 
-/// `δᵀ(A + μB)δ`, `B` optional.
+/// `δᵀ(A + μB)δ`, `B` optional, both symmetric to the bit ([`normal_equations_of`] writes both
+/// triangles with one number, and the one-joint blocks `ja·jc` are symmetric products added in
+/// one order): row `i` is read as column `i`, contiguous, and summed over `j` in order as the
+/// indexed row was (0.3 M instructions a request of 53.7 M fewer, callgrind; the same bits).
 fn quadratic_form(a: &DMatrix<f64>, b: Option<(f64, &DMatrix<f64>)>, step: &[f64]) -> f64 {
+    let n = step.len();
     let mut quad = 0.0;
     for (i, si) in step.iter().enumerate() {
-        let row: f64 = step
-            .iter()
-            .enumerate()
-            .map(|(j, sj)| {
-                let extra = b.map_or(0.0, |(mu, b)| mu * b[(i, j)]);
-                (a[(i, j)] + extra) * sj
-            })
-            .sum();
+        let a_row = &a.as_slice()[i * n..(i + 1) * n];
+        let row: f64 = match b {
+            Some((mu, b)) => {
+                let b_row = &b.as_slice()[i * n..(i + 1) * n];
+                a_row
+                    .iter()
+                    .zip(b_row)
+                    .zip(step)
+                    .map(|((a, b), sj)| (a + mu * b) * sj)
+                    .sum()
+            }
+            None => a_row.iter().zip(step).map(|(a, sj)| (a + 0.0) * sj).sum(),
+        };
         quad += si * row;
     }
     quad
