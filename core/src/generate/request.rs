@@ -47,6 +47,7 @@ pub const DEFAULT_OPTIMIZE_BAND_MM: f64 = 3.4;
 pub fn default_optimize_band_mm(database: &Database) -> f64 {
     DEFAULT_OPTIMIZE_BAND_MM * database.length_scale()
 }
+
 /// Largest accepted `max_path_deviation_mm`, mm (as for `POST /evolve`).
 pub const MAX_BAND_MM: f64 = 1000.0;
 

@@ -303,7 +303,7 @@ fn solve_within_limits(
                 // between them (a corrected joint is, by construction) and under the velocity
                 // limit everywhere
                 let path = samples_of.column(j);
-                let whole = velocity::whole_spline_with(
+                let whole = velocity::whole_spline(
                     path.as_slice(),
                     curvatures.column(j).as_slice(),
                     duration,

@@ -67,23 +67,13 @@ pub struct WholeSpline {
 }
 
 /// The peak speed of one joint's spline and whether it may leave its position limits between
-/// knots ([`WholeSpline`]), in one O(N) pass.
-///
-/// # Panics
-/// If `path` is not `GRID_SAMPLES` long (an internal invariant).
-pub fn whole_spline(path: &[f64], duration: f64, lower: f64, upper: f64) -> WholeSpline {
-    let mut curvatures = [0.0; GRID_SAMPLES];
-    Interpolant::grid().curvatures_into(path, &mut curvatures);
-    whole_spline_with(path, &curvatures, duration, lower, upper)
-}
-
-/// [`whole_spline`] of a path whose knot curvatures are known (`D2·path`, normalised time, as
-/// [`crate::motion::Trajectory::resample_with_curvatures`] gives them): the solve has them from
-/// sampling the motion.
+/// knots ([`WholeSpline`]), in one O(N) pass, from its knots `path` and their curvatures
+/// (`D2·path`, normalised time, as [`crate::motion::Trajectory::resample_with_curvatures`] gives
+/// them: the solve has them from sampling the motion).
 ///
 /// # Panics
 /// If `path` or `curvatures` is not `GRID_SAMPLES` long (an internal invariant).
-pub fn whole_spline_with(
+pub fn whole_spline(
     path: &[f64],
     curvatures: &[f64],
     duration: f64,
