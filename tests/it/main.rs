@@ -10,6 +10,7 @@ mod demos_retarget;
 mod demos_smooth;
 mod evolve_answers;
 mod evolve_common;
+mod evolve_field;
 mod evolve_operator;
 mod evolve_run;
 mod fleet;

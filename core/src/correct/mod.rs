@@ -11,6 +11,7 @@
 //! - `functions.rs`: the smooth correction functions `φ_m` on the grid and their derivatives;
 //! - `problem.rs`: the least-squares rows of one correction at one hand weight;
 //! - `band.rs`: [`correct_in_band`], the weight ladder; `band_edge.rs`: the in-step search;
+//! - `shared.rs`: [`correct_shared`], one correction shared by several motions (the answer field);
 //! - `limits.rs`: [`trajectory_within_limits`], the hard-limit check of a corrected motion.
 //!
 //! The PCA operator ([`crate::evolve::correct_on_lines`]) moves one coefficient per joint along the
@@ -64,6 +65,7 @@ mod functions;
 mod limits;
 mod problem;
 mod settings;
+mod shared;
 pub mod solver;
 #[cfg(test)]
 pub(crate) mod tests;
@@ -77,6 +79,7 @@ pub use settings::{
     CorrectionSettings, EDGE_TARGET, EVOLUTION_EDGE_TARGET, MAX_CORRECTION_FUNCTIONS,
     REQUEST_CORRECTION_FUNCTIONS, REQUEST_JERK_PENALTIES, REQUEST_JERK_PENALTY, Smoothing,
 };
+pub use shared::{SharedCorrection, SharedMember, correct_shared};
 pub use solver::{
     LeastSquares, OptimizerOptions, OptimizerReport, OptimizerWorkspace, StopReason,
     minimize_bounded,

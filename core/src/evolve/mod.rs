@@ -11,6 +11,7 @@
 
 pub mod answers;
 pub mod evolution;
+pub mod field;
 pub mod operator;
 
 pub use answers::{
