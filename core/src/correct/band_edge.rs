@@ -10,8 +10,12 @@
 //! a Cholesky solve of the `nv·functions` system: microseconds against the evaluation's
 //! milliseconds). The trial point is accepted by the usual gain ratio on `½‖r_T‖² + ½μ‖r_H‖²` with
 //! that step's `μ`; a trial point costs its residuals only, the Jacobian is evaluated at accepted
-//! points. At a converged point the hand is on the target and the penalised problem at that weight
-//! has nothing left to gain: a KKT point of least torque within the band (the test
+//! points that another step follows (the stopping rules need the hand distance alone, which the
+//! trial's residuals gave), and a weight search whose first guess is outside skips the unweighted
+//! solve: on `profile_loop optimize 36` 46.2 M instructions a request against 52.9 M with a
+//! Jacobian at the last point too and that solve in every search, the same answers to the bit.
+//! At a converged point the hand is on the target and the penalised problem at that weight has
+//! nothing left to gain: a KKT point of least torque within the band (the test
 //! `the_in_step_search_ends_on_the_band_edge_at_a_stationary_point_of_its_weight`). It is a local
 //! optimum: the ladder's weak-to-strong continuation can end in another basin, on the synthetic
 //! test reaches sometimes a cheaper one; on the LOSO reaches the two searches ended within 0.3 %
@@ -197,12 +201,12 @@ pub(super) fn solve_on_edge_from(
             if trial_merit.is_finite() && rho > 1e-4 {
                 lambda *= (1.0 - (2.0 * rho - 1.0).powi(3)).max(1.0 / 3.0);
                 nu = 2.0;
-                break Some((step_mu, merit - trial_merit, merit));
+                break Some((step_mu, merit - trial_merit, merit, trial_h));
             }
             lambda = (lambda * nu).max(1e-12);
             nu *= 2.0;
         };
-        let Some((step_mu, change, merit)) = accepted else {
+        let Some((step_mu, change, merit, trial_hand)) = accepted else {
             break;
         };
         weight_squared = step_mu;
@@ -210,13 +214,16 @@ pub(super) fn solve_on_edge_from(
         let z_norm = z.iter().fold(0.0_f64, |acc, v| acc.max(v.abs()));
         let step_norm = step.iter().fold(0.0_f64, |acc, v| acc.max(v.abs()));
         z.copy_from_slice(&trial);
-        problem.evaluate_all(z, &mut residuals, &mut jacobian)?;
-        scratch.split(&residuals, &jacobian, layout);
-        if scratch.blocks.hand <= hand_limit
-            && (change <= tol * merit || step_norm <= tol * (z_norm + tol))
+        // the stopping rules need the new point's hand distance only, which its residuals gave:
+        // the Jacobian (the partials and the normal equations) only for a step that follows
+        if (trial_hand <= hand_limit
+            && (change <= tol * merit || step_norm <= tol * (z_norm + tol)))
+            || iterations >= options.max_iterations
         {
             break;
         }
+        problem.evaluate_all(z, &mut residuals, &mut jacobian)?;
+        scratch.split(&residuals, &jacobian, layout);
     }
     Ok(EdgeReport {
         weight: weight_squared.sqrt(),
@@ -366,15 +373,19 @@ impl Scratch {
     /// `target` (0 if the unweighted step is already inside), searched from `guess`; the step is
     /// left in `step`.
     fn weight_for(&mut self, lambda: f64, target: f64, guess: f64, step: &mut [f64]) -> f64 {
-        self.step_at(0.0, lambda, step);
         let excess = |s: &Self, step: &[f64]| (s.linear_hand(step) / target).ln();
-        if step.iter().all(|v| v.is_finite()) && excess(self, step) <= 0.0 {
-            return 0.0;
-        }
-        // bracket [lo, hi] in ln μ: the excess is positive at lo, not positive at hi
+        // the linearised hand distance falls as μ grows (the penalty's minimisers), so a guess
+        // whose step is outside tells that the unweighted step is too, without its solve
         let mut hi = guess.clamp(1.0, MAX_WEIGHT_SQUARED);
         self.step_at(hi, lambda, step);
         let mut f_hi = excess(self, step);
+        if !(f_hi.is_finite() && f_hi > 0.0) {
+            self.step_at(0.0, lambda, step);
+            if step.iter().all(|v| v.is_finite()) && excess(self, step) <= 0.0 {
+                return 0.0;
+            }
+        }
+        // bracket [lo, hi] in ln μ: the excess is positive at lo, not positive at hi
         let (mut lo, mut f_lo) = (hi, f_hi);
         if f_hi.is_nan() || f_hi > 0.0 {
             while f_hi.is_nan() || f_hi > 0.0 {
