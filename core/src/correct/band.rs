@@ -69,6 +69,7 @@ pub fn correct_in_band(
             };
             let coarse_options = OptimizerOptions {
                 tolerance: options.tolerance.max(COARSE_TOLERANCE),
+                initial_damping: options.initial_damping.max(COARSE_START_DAMPING),
                 ..options.clone()
             };
             let mut at_coarse_start = None;
@@ -139,6 +140,16 @@ pub fn correct_in_band(
 const COARSE_FACTOR: usize = 2;
 /// The tolerance of the coarse solve (at least the caller's): its optimum is only a start.
 const COARSE_TOLERANCE: f64 = 1e-2;
+/// The starting damping of the coarse solve (at least the caller's). From `z = 0`, where the hand
+/// is on the anchor, the first step's linearised hand lands far from its real one; at the
+/// solver's default 1e-3 the first step on the LOSO and benchmark requests was rejected at 1e-3,
+/// 2e-3 and 8e-3 and accepted at 6.4e-2 (the damping ×2, ×4, ×8), three trial points and weight
+/// searches for nothing. Started at 6.4e-2, `profile_loop optimize 36` took 42.0 M instructions a
+/// request against 46.2 M; on LOSO every answer optimised as before, the hand 0.012 mm closer
+/// (`default.json`) and 0.013 mm farther (`human.json`), the torque 0.17 % and 0.02 % more.
+/// Started at 1e-2 or 3e-2 the solve took more steps (49.1 M and 49.3 M) and one `default.json`
+/// reach kept its synthesis (the torque 1.5 % and 1.7 % more).
+const COARSE_START_DAMPING: f64 = 6.4e-2;
 /// The starting damping of the solve that follows a coarse one (at most the caller's): its start
 /// is near its optimum, where Gauss–Newton steps need little damping.
 const FINE_START_DAMPING: f64 = 1e-4;
