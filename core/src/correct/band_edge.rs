@@ -390,7 +390,9 @@ impl Scratch {
         if f_hi.is_nan() || f_hi > 0.0 {
             while f_hi.is_nan() || f_hi > 0.0 {
                 if hi >= MAX_WEIGHT_SQUARED {
-                    // the strongest weight leaves the hand outside: its step
+                    // the strongest weight leaves the hand outside: its step (solved again, as
+                    // the unweighted step may have taken its place above)
+                    self.step_at(hi, lambda, step);
                     return hi;
                 }
                 lo = hi;
