@@ -24,7 +24,7 @@
 use nalgebra::DMatrix;
 
 use super::CorrectError;
-use super::problem::{CorrectionProblem, rows_per_knot};
+use super::problem::{CorrectionProblem, SplitJacobian, rows_per_knot};
 use super::solver::{LeastSquares, OptimizerOptions, cholesky_solve, normal_equations_of};
 
 /// The largest hand weight `μ = ω²` a step may take, (N·m/m)²: 10⁵ N·m per metre, 15× the
@@ -70,9 +70,6 @@ struct Layout {
 /// Scratch of one solve.
 struct Scratch {
     blocks: Blocks,
-    /// The hand rows' and the other rows' Jacobian, gathered (column-major, rows × n).
-    j_h: Vec<f64>,
-    j_t: Vec<f64>,
     r_h: Vec<f64>,
     r_t: Vec<f64>,
     system: DMatrix<f64>,
@@ -127,7 +124,7 @@ pub(super) fn solve_on_edge_from(
         rows,
     };
     let mut residuals = vec![0.0; m];
-    let mut jacobian = DMatrix::zeros(m, n);
+    let mut jacobian = SplitJacobian::new(knots, nv, problem.functions);
     let mut trial_residuals = vec![0.0; m];
     let mut scratch = Scratch {
         blocks: Blocks {
@@ -138,8 +135,6 @@ pub(super) fn solve_on_edge_from(
             cost_t: 0.0,
             hand: 0.0,
         },
-        j_h: vec![0.0; hand_rows * n],
-        j_t: vec![0.0; nv * knots * n],
         r_h: vec![0.0; hand_rows],
         r_t: vec![0.0; nv * knots],
         system: DMatrix::zeros(n, n),
@@ -250,53 +245,36 @@ fn split_costs(residuals: &[f64], layout: Layout) -> (f64, f64) {
 }
 
 impl Scratch {
-    /// The blocks of `(residuals, jacobian)`: the torque and hand rows (dense) gathered and
-    /// multiplied out, the one-joint rows (smoothness, limits) added as their joint's
-    /// `functions × functions` block.
-    fn split(&mut self, residuals: &[f64], jacobian: &DMatrix<f64>, layout: Layout) {
+    /// The blocks of `(residuals, jacobian)`: the torque and hand rows (dense) multiplied out,
+    /// the one-joint rows (smoothness, limits) added as their joint's `functions × functions`
+    /// block.
+    fn split(&mut self, residuals: &[f64], jacobian: &SplitJacobian, layout: Layout) {
         let Layout {
             nv,
             functions,
             rows,
         } = layout;
-        let (m, n) = jacobian.shape();
-        let knots = m / rows;
-        let (mh, mt) = (3 * knots, nv * knots);
-        let values = jacobian.as_slice();
-        for c in 0..n {
-            let column = &values[c * m..(c + 1) * m];
-            for k in 0..knots {
-                let row = k * rows;
-                self.j_t[c * mt + k * nv..c * mt + (k + 1) * nv]
-                    .copy_from_slice(&column[row..row + nv]);
-                self.j_h[c * mh + 3 * k..c * mh + 3 * k + 3]
-                    .copy_from_slice(&column[row + nv..row + nv + 3]);
-            }
-        }
+        let knots = residuals.len() / rows;
+        let n = self.blocks.g_t.len();
         for k in 0..knots {
             let row = k * rows;
             self.r_t[k * nv..(k + 1) * nv].copy_from_slice(&residuals[row..row + nv]);
             self.r_h[3 * k..3 * k + 3].copy_from_slice(&residuals[row + nv..row + nv + 3]);
         }
         let b = &mut self.blocks;
-        normal_equations_of(&self.j_t, &self.r_t, &mut b.a_t, &mut b.g_t);
-        normal_equations_of(&self.j_h, &self.r_h, &mut b.a_h, &mut b.g_h);
+        normal_equations_of(&jacobian.torque, &self.r_t, &mut b.a_t, &mut b.g_t);
+        normal_equations_of(&jacobian.hand, &self.r_h, &mut b.a_h, &mut b.g_h);
         let mut cost_t = self.r_t.iter().map(|v| v * v).sum::<f64>();
-        // the one-joint rows: row `i` of a knot's last 3·nv touches joint `i mod nv` only; its
-        // entries gathered first (the strided, checked reads inside the products: 0.65 M
-        // instructions a request of 54.35 M, callgrind), the same products summed in the same
-        // order
-        let mut entries = [0.0; super::settings::MAX_CORRECTION_FUNCTIONS];
-        let entries = &mut entries[..functions];
+        // the one-joint rows: row `i` of a knot's last 3·nv touches joint `i mod nv` only, its
+        // entries contiguous
         let a_t = b.a_t.as_mut_slice();
+        let mut one_joint = jacobian.one_joint.chunks_exact(functions);
         for k in 0..knots {
             for i in 0..3 * nv {
                 let row = k * rows + nv + 3 + i;
                 let r = residuals[row];
                 let first = (i % nv) * functions;
-                for (a, e) in entries.iter_mut().enumerate() {
-                    *e = values[(first + a) * m + row];
-                }
+                let entries = one_joint.next().expect("3·nv rows a knot");
                 if r == 0.0 && entries.iter().all(|&e| e == 0.0) {
                     continue;
                 }
