@@ -423,12 +423,15 @@ pub(super) fn cholesky_solve(a: &mut DMatrix<f64>, b: &mut [f64]) -> bool {
             let x1 = &before[(k + 1) * n + j..(k + 1) * n + n];
             let x2 = &before[(k + 2) * n + j..(k + 2) * n + n];
             let x3 = &before[(k + 3) * n + j..(k + 3) * n + n];
-            for (i, y) in col_j.iter_mut().enumerate() {
+            // zipped, not indexed: no bounds checks, and the entries (independent) go two to a
+            // vector instruction, each still summed in its order (`profile_loop optimize 36`:
+            // 40.6 → 40.3 M instructions a request, callgrind; the same bits)
+            for ((((y, a0), a1), a2), a3) in col_j.iter_mut().zip(x0).zip(x1).zip(x2).zip(x3) {
                 let mut v = *y;
-                v += f[0] * x0[i];
-                v += f[1] * x1[i];
-                v += f[2] * x2[i];
-                v += f[3] * x3[i];
+                v += f[0] * a0;
+                v += f[1] * a1;
+                v += f[2] * a2;
+                v += f[3] * a3;
                 *y = v;
             }
             k += 4;
