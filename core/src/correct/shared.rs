@@ -95,25 +95,21 @@ impl SharedProblem<'_> {
         }
     }
 
-    /// `½‖r‖²` at `θ`, and with `normal` the normal matrix and gradient there.
+    /// `½‖r‖²` at `θ`, with the normal matrix `h` and the gradient `g` there.
     fn evaluate(
         &mut self,
         theta: &[f64],
-        mut normal: Option<(&mut DMatrix<f64>, &mut [f64])>,
+        h: &mut DMatrix<f64>,
+        g: &mut [f64],
     ) -> Result<f64, CorrectError> {
         let (local, spread) = (self.local, self.spread);
-        if let Some((h, g)) = normal.as_mut() {
-            h.fill(0.0);
-            g.fill(0.0);
-        }
+        h.fill(0.0);
+        g.fill(0.0);
         let mut cost = 0.0;
         for p in 0..self.members.len() {
             self.local_z(p, theta);
             self.members[p].evaluate(&self.z, &mut self.r, &mut self.jacobian)?;
             cost += 0.5 * self.r.iter().map(|v| v * v).sum::<f64>();
-            let Some((h, g)) = normal.as_mut() else {
-                continue;
-            };
             let jtj = self.jacobian.tr_mul(&self.jacobian);
             let jtr = self
                 .jacobian
@@ -203,7 +199,10 @@ pub fn correct_shared(
     let n = local * spread;
     let mut theta = vec![0.0; n];
     let (mut h, mut g) = (DMatrix::zeros(n, n), vec![0.0; n]);
-    let mut cost = problem.evaluate(&theta, Some((&mut h, &mut g)))?;
+    // a trial's normal equations, taken over when it is accepted (each member's evaluation
+    // gives its Jacobian anyway)
+    let (mut trial_h, mut trial_g) = (DMatrix::zeros(n, n), vec![0.0; n]);
+    let mut cost = problem.evaluate(&theta, &mut h, &mut g)?;
     let initial_cost = cost;
     let mut damping = options.initial_damping;
     let mut iterations = 0;
@@ -219,11 +218,13 @@ pub fn correct_shared(
         };
         let step = cholesky.solve(&-nalgebra::DVector::from_column_slice(&g));
         let trial: Vec<f64> = theta.iter().zip(step.iter()).map(|(t, d)| t + d).collect();
-        let trial_cost = problem.evaluate(&trial, None)?;
+        let trial_cost = problem.evaluate(&trial, &mut trial_h, &mut trial_g)?;
         if trial_cost.is_finite() && trial_cost < cost {
             let decrease = cost - trial_cost;
             theta = trial;
-            cost = problem.evaluate(&theta, Some((&mut h, &mut g)))?;
+            cost = trial_cost;
+            std::mem::swap(&mut h, &mut trial_h);
+            std::mem::swap(&mut g, &mut trial_g);
             damping = (damping / 3.0).max(1e-9);
             if decrease <= options.tolerance * cost {
                 break;

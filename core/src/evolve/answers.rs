@@ -248,13 +248,13 @@ pub fn human_database(database: &Database) -> Result<Database, EvolveError> {
 
 /// The subject of a primitive for the folds, or its id when it names none (then a fold leaves
 /// out that primitive alone).
-fn fold_key(p: &Primitive) -> String {
+pub(super) fn fold_key(p: &Primitive) -> String {
     p.subject().unwrap_or_else(|| p.id().to_string())
 }
 
 /// The fold of `database` without `subject`'s primitives, with `replace` (index, primitive) in
 /// place of that index when given.
-fn fold_database(
+pub(super) fn fold_database(
     database: &Database,
     fold: &[usize],
     replace: Option<(usize, &Primitive)>,

@@ -24,7 +24,7 @@
 use nalgebra::{DMatrix, Vector3};
 
 use super::EvolveError;
-use super::answers::human_database;
+use super::answers::{fold_database, fold_key, human_database};
 use super::evolution::{EVOLVED_DERIVATIVE_AGREEMENT, EVOLVED_ROUGHNESS_BOUND};
 use crate::correct::{
     CorrectionSettings, OptimizerOptions, SharedCorrection, SharedMember, Smoothing,
@@ -32,8 +32,8 @@ use crate::correct::{
 };
 use crate::database::{Database, Origin, Primitive, torque_cost};
 use crate::generate::{GenerateRequest, synthesize};
-use crate::motion::{GRID_SAMPLES, Trajectory, derivative_disagreement, end_velocities, roughness};
-use crate::quality::min_jerk_samples;
+use crate::motion::{GRID_SAMPLES, Trajectory, derivative_disagreement, roughness};
+use crate::quality::quintic_for_reach;
 use crate::robot::fingertip::{chord_removed_rms, fingertip_path};
 use crate::robot::{RobotData, RobotModel};
 
@@ -126,6 +126,34 @@ pub struct FieldMeasure {
     pub roughness: f64,
 }
 
+impl FieldMeasure {
+    fn zero() -> Self {
+        Self {
+            answers: 0,
+            torque: 0.0,
+            quintic_torque: 0.0,
+            people_mm: 0.0,
+            anchor_mm: 0.0,
+            roughness: 0.0,
+        }
+    }
+
+    /// Sums over `answers` answers made means.
+    fn means_of(mut self, answers: usize) -> Self {
+        let n = answers.max(1) as f64;
+        for v in [
+            &mut self.torque,
+            &mut self.quintic_torque,
+            &mut self.people_mm,
+            &mut self.anchor_mm,
+        ] {
+            *v /= n;
+        }
+        self.answers = answers;
+        self
+    }
+}
+
 /// The conditions' box of `database`: centre and half extents.
 fn spread_box(database: &Database) -> ([f64; 3], [f64; 3]) {
     let (lo, hi) = database.condition_box();
@@ -155,18 +183,15 @@ pub fn field_cases(
     let mut out = Vec::new();
     for p in reaches.primitives() {
         let request = GenerateRequest::replaying(p);
-        let subject = p.subject();
         let fold = |db: &Database| -> Result<Database, EvolveError> {
             if !leave_out {
                 return Ok(db.clone());
             }
-            let primitives = db
-                .primitives()
-                .iter()
-                .filter(|q| q.subject().is_none() || q.subject() != subject)
-                .cloned()
+            let key = fold_key(p);
+            let others: Vec<usize> = (0..db.len())
+                .filter(|&i| fold_key(&db.primitives()[i]) != key)
                 .collect();
-            Ok(Database::new(primitives, *db.spec())?)
+            fold_database(db, &others, None)
         };
         let (Ok(answer), Ok(reference)) = (
             synthesize(model, &mut data, &fold(database)?, &request),
@@ -175,18 +200,11 @@ pub fn field_cases(
             continue;
         };
         let real = p.real_samples();
-        let duration = answer.trajectory.duration();
-        let (v0, vf) = end_velocities(real, duration);
-        let slope = |v: &[f64]| -> Vec<f64> { v.iter().map(|x| x * duration).collect() };
-        let q0: Vec<f64> = real.row(0).iter().copied().collect();
         let samples = answer.trajectory.samples();
         let qf: Vec<f64> = samples.row(GRID_SAMPLES - 1).iter().copied().collect();
-        let quintic = Trajectory::new(
-            duration,
-            min_jerk_samples(&q0, &qf, &slope(&v0), &slope(&vf))?,
-        )?;
+        let quintic = quintic_for_reach(real, answer.trajectory.duration(), &qf)?;
         out.push(FieldCase {
-            subject,
+            subject: p.subject(),
             real: fingertip_path(model, &mut data, real)?,
             quintic_torque: torque_cost(model, &mut data, &quintic)?,
             member: SharedMember {
@@ -236,14 +254,7 @@ pub fn measure_field(
     field: Option<&SharedCorrection>,
 ) -> Result<FieldMeasure, EvolveError> {
     let mut data = RobotData::new(model);
-    let mut m = FieldMeasure {
-        answers: cases.len(),
-        torque: 0.0,
-        quintic_torque: 0.0,
-        people_mm: 0.0,
-        anchor_mm: 0.0,
-        roughness: 0.0,
-    };
+    let mut m = FieldMeasure::zero();
     for c in cases {
         let mut samples = c.member.start.samples().clone();
         if let Some(field) = field {
@@ -257,16 +268,7 @@ pub fn measure_field(
         m.anchor_mm += 1e3 * chord_removed_rms(&path, &c.member.anchor);
         m.roughness = m.roughness.max(roughness(&trajectory)?);
     }
-    let n = cases.len().max(1) as f64;
-    for v in [
-        &mut m.torque,
-        &mut m.quintic_torque,
-        &mut m.people_mm,
-        &mut m.anchor_mm,
-    ] {
-        *v /= n;
-    }
-    Ok(m)
+    Ok(m.means_of(cases.len()))
 }
 
 /// The field of every subject's reaches fitted on the other subjects' answers alone and measured
@@ -283,14 +285,7 @@ pub fn cross_validate_field(
     let mut subjects: Vec<Option<String>> = cases.iter().map(|c| c.subject.clone()).collect();
     subjects.sort();
     subjects.dedup();
-    let mut total = FieldMeasure {
-        answers: 0,
-        torque: 0.0,
-        quintic_torque: 0.0,
-        people_mm: 0.0,
-        anchor_mm: 0.0,
-        roughness: 0.0,
-    };
+    let mut total = FieldMeasure::zero();
     for subject in &subjects {
         let (test, train): (Vec<&FieldCase>, Vec<&FieldCase>) =
             cases.iter().partition(|c| &c.subject == subject);
@@ -304,16 +299,8 @@ pub fn cross_validate_field(
         total.anchor_mm += n * m.anchor_mm;
         total.roughness = total.roughness.max(m.roughness);
     }
-    let n = total.answers.max(1) as f64;
-    for v in [
-        &mut total.torque,
-        &mut total.quintic_torque,
-        &mut total.people_mm,
-        &mut total.anchor_mm,
-    ] {
-        *v /= n;
-    }
-    Ok(total)
+    let answers = total.answers;
+    Ok(total.means_of(answers))
 }
 
 /// What one round of [`bake_field`] did.

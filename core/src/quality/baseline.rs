@@ -4,8 +4,28 @@
 use nalgebra::DMatrix;
 
 use crate::motion::{
-    GRID_SAMPLES, JointBoundary, MotionError, fit_joint_basis, quintic_hermite_grid, solve_boundary,
+    GRID_SAMPLES, JointBoundary, MotionError, Trajectory, end_velocities, fit_joint_basis,
+    quintic_hermite_grid, solve_boundary,
 };
+
+/// The evaluations' quintic for a real reach answered with final posture `qf`: from the reach's
+/// start posture, with its start and end velocities, to `qf` over `duration` seconds.
+///
+/// # Errors
+/// A motion error for non-finite inputs.
+pub fn quintic_for_reach(
+    real: &DMatrix<f64>,
+    duration: f64,
+    qf: &[f64],
+) -> Result<Trajectory, MotionError> {
+    let (v0, vf) = end_velocities(real, duration);
+    let q0: Vec<f64> = real.row(0).iter().copied().collect();
+    let slope = |v: &[f64]| -> Vec<f64> { v.iter().map(|x| x * duration).collect() };
+    Trajectory::new(
+        duration,
+        min_jerk_samples(&q0, qf, &slope(&v0), &slope(&vf))?,
+    )
+}
 
 /// Quintic interpolation with the given boundary positions and normalised-time slopes, zero curvature
 /// at both ends, sampled on the grid: the minimum-jerk joint motion between two postures.

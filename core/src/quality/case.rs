@@ -5,13 +5,12 @@ use std::collections::BTreeMap;
 
 use nalgebra::DMatrix;
 
-use super::baseline::min_jerk_samples;
+use super::baseline::quintic_for_reach;
 use super::paths::{chord_removed_rms, fingertip_path, fingertip_path_distance, roughness};
 use super::peers::{CaseInput, TrainingPrimitive};
 use super::{CaseRecord, LosoCase, LosoFailure, LosoOptions, QualityError, subject_of, task_of};
 use crate::database::{Database, Primitive, torque_cost};
 use crate::generate::{GenerateError, GenerateRequest, synthesize};
-use crate::motion::end_velocities;
 use crate::motion::{GRID_SAMPLES, Trajectory, rms_joint_distance};
 use crate::robot::{RobotData, RobotModel, tip_position};
 
@@ -152,7 +151,6 @@ fn evaluate_case(
     let real = held.real_samples();
     let duration = held.trajectory().duration();
     let real_trajectory = Trajectory::new(duration, real.clone())?;
-    let (v0, vf) = end_velocities(real, duration);
     let q0: Vec<f64> = real.row(0).iter().copied().collect();
     let request = held_out_request(held, options);
     let synthesis = match synthesize(model, data, fold, &request) {
@@ -166,9 +164,7 @@ fn evaluate_case(
         .iter()
         .copied()
         .collect();
-    let slope0: Vec<f64> = v0.iter().map(|v| v * duration).collect();
-    let slope1: Vec<f64> = vf.iter().map(|v| v * duration).collect();
-    let min_jerk = Trajectory::new(duration, min_jerk_samples(&q0, &qf, &slope0, &slope1)?)?;
+    let min_jerk = quintic_for_reach(real, duration, &qf)?;
     let tip = tip_position(model, data, &qf)?;
     let reach_error = ((tip[0] - held.condition()[0]).powi(2)
         + (tip[1] - held.condition()[1]).powi(2)

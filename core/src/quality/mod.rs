@@ -53,7 +53,7 @@ use crate::database::{Database, DatabaseError, Primitive, StructureSpec};
 use crate::motion::MotionError;
 use crate::robot::RobotError;
 
-pub use baseline::min_jerk_samples;
+pub use baseline::{min_jerk_samples, quintic_for_reach};
 pub use case::{held_out_request, others_database};
 pub use loso::{
     LosoOptions, held_out_people, held_out_people_with, leave_one_subject_out,
