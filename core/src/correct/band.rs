@@ -65,6 +65,7 @@ pub fn correct_in_band(
         if settings.knot_stride > 1 && (GRID_SAMPLES - 1).is_multiple_of(coarse_stride) {
             let coarse = CorrectionSettings {
                 knot_stride: coarse_stride,
+                dynamics_nodes: settings.dynamics_nodes.div_ceil(COARSE_FACTOR),
                 ..*settings
             };
             let coarse_options = OptimizerOptions {
@@ -132,7 +133,8 @@ pub fn correct_in_band(
 }
 
 /// The in-step search ([`BandSearch::InStep`]) on a grid of `knot_stride > 1` solves first on a
-/// grid this many times coarser, then on its own from that optimum. On the LOSO reaches of the
+/// grid this many times coarser (and on as many times fewer Gauss–Legendre nodes), then on its
+/// own from that optimum. On the LOSO reaches of the
 /// default robot (`default.json`, `human.json`), the Panda and the iiwa at a 3.5 mm band: 4.7 to
 /// 6.8 steps on every fourth knot and 2.4 to 4.5 on every second, against 3.2 to 10.2 on every
 /// second alone, the same hand distance to 0.07 mm, 0.3 to 1.4 % less torque, and every

@@ -24,7 +24,7 @@
 use nalgebra::DMatrix;
 
 use super::CorrectError;
-use super::problem::{CorrectionProblem, SplitJacobian, rows_per_knot};
+use super::problem::{CorrectionProblem, RowLayout, SplitJacobian};
 use super::solver::{LeastSquares, OptimizerOptions, cholesky_solve, normal_equations_of};
 
 /// The largest hand weight `μ = ω²` a step may take, (N·m/m)²: 10⁵ N·m per metre, 15× the
@@ -56,15 +56,6 @@ struct Blocks {
     cost_t: f64,
     /// `‖r_H‖²`.
     hand: f64,
-}
-
-/// Where a knot's rows are ([`super::rows_per_knot`]): torque (nv), hand (3), then the one-joint
-/// rows (smoothness, position and velocity limits: nv each).
-#[derive(Clone, Copy)]
-struct Layout {
-    nv: usize,
-    functions: usize,
-    rows: usize,
 }
 
 /// Scratch of one solve.
@@ -115,16 +106,10 @@ pub(super) fn solve_on_edge_from(
     debug_assert!((problem.weight - 1.0).abs() < f64::EPSILON);
     let (m, n) = (problem.residual_count(), problem.variable_count());
     let nv = problem.model.nv();
-    let rows = rows_per_knot(nv);
-    let knots = m / rows;
-    let hand_rows = 3 * knots;
-    let layout = Layout {
-        nv,
-        functions: problem.functions,
-        rows,
-    };
+    let layout = problem.layout;
+    let functions = problem.functions;
     let mut residuals = vec![0.0; m];
-    let mut jacobian = SplitJacobian::new(knots, nv, problem.functions);
+    let mut jacobian = SplitJacobian::new(&layout, functions);
     let mut trial_residuals = vec![0.0; m];
     let mut scratch = Scratch {
         blocks: Blocks {
@@ -135,13 +120,13 @@ pub(super) fn solve_on_edge_from(
             cost_t: 0.0,
             hand: 0.0,
         },
-        r_h: vec![0.0; hand_rows],
-        r_t: vec![0.0; nv * knots],
+        r_h: vec![0.0; 3 * layout.nodes],
+        r_t: vec![0.0; nv * layout.nodes],
         system: DMatrix::zeros(n, n),
         rhs: vec![0.0; n],
     };
     problem.evaluate_all(z, &mut residuals, &mut jacobian)?;
-    scratch.split(&residuals, &jacobian, layout);
+    scratch.split(&residuals, &jacobian, &layout, functions);
     if !(scratch.blocks.cost_t + scratch.blocks.hand).is_finite() {
         return Err(CorrectError::NonFiniteCost {
             cost: scratch.blocks.cost_t,
@@ -189,7 +174,7 @@ pub(super) fn solve_on_edge_from(
                 trial[i] = z[i] + step[i];
             }
             problem.residuals_only(&trial, &mut trial_residuals)?;
-            let (trial_t, trial_h) = split_costs(&trial_residuals, layout);
+            let (trial_t, trial_h) = split_costs(&trial_residuals, &layout);
             let merit = scratch.blocks.cost_t + 0.5 * step_mu * scratch.blocks.hand;
             let trial_merit = trial_t + 0.5 * step_mu * trial_h;
             let rho = (merit - trial_merit) / predicted;
@@ -218,7 +203,7 @@ pub(super) fn solve_on_edge_from(
             break;
         }
         problem.evaluate_all(z, &mut residuals, &mut jacobian)?;
-        scratch.split(&residuals, &jacobian, layout);
+        scratch.split(&residuals, &jacobian, &layout, functions);
     }
     Ok(EdgeReport {
         weight: weight_squared.sqrt(),
@@ -227,19 +212,27 @@ pub(super) fn solve_on_edge_from(
 }
 
 /// `(½‖r_T‖², ‖r_H‖²)`.
-fn split_costs(residuals: &[f64], layout: Layout) -> (f64, f64) {
+fn split_costs(residuals: &[f64], layout: &RowLayout) -> (f64, f64) {
+    let nv = layout.nv;
+    let squares = |rows: &[f64]| rows.iter().map(|r| r * r).sum::<f64>();
     let (mut t, mut h) = (0.0, 0.0);
-    for knot in residuals.chunks_exact(layout.rows) {
-        let (hand, rest) = (
-            &knot[layout.nv..layout.nv + 3],
-            [&knot[..layout.nv], &knot[layout.nv + 3..]],
-        );
-        h += hand.iter().map(|r| r * r).sum::<f64>();
-        t += rest
-            .iter()
-            .flat_map(|p| p.iter())
-            .map(|r| r * r)
-            .sum::<f64>();
+    if layout.interleaved {
+        // a knot's torque and one-joint rows summed together, in the order of its rows
+        for knot in residuals.chunks_exact(super::problem::rows_per_knot(nv)) {
+            h += squares(&knot[nv..nv + 3]);
+            t += knot[..nv]
+                .iter()
+                .chain(&knot[nv + 3..])
+                .map(|r| r * r)
+                .sum::<f64>();
+        }
+    } else {
+        let (nodes, one_joint) = residuals.split_at(layout.one_joint_row(0));
+        for node in nodes.chunks_exact(nv + 3) {
+            h += squares(&node[nv..]);
+            t += squares(&node[..nv]);
+        }
+        t += squares(one_joint);
     }
     (0.5 * t, h)
 }
@@ -248,18 +241,19 @@ impl Scratch {
     /// The blocks of `(residuals, jacobian)`: the torque and hand rows (dense) multiplied out,
     /// the one-joint rows (smoothness, limits) added as their joint's `functions × functions`
     /// block.
-    fn split(&mut self, residuals: &[f64], jacobian: &SplitJacobian, layout: Layout) {
-        let Layout {
-            nv,
-            functions,
-            rows,
-        } = layout;
-        let knots = residuals.len() / rows;
+    fn split(
+        &mut self,
+        residuals: &[f64],
+        jacobian: &SplitJacobian,
+        layout: &RowLayout,
+        functions: usize,
+    ) {
+        let nv = layout.nv;
         let n = self.blocks.g_t.len();
-        for k in 0..knots {
-            let row = k * rows;
+        for k in 0..layout.nodes {
+            let (row, hand) = (layout.torque_row(k), layout.hand_row(k));
             self.r_t[k * nv..(k + 1) * nv].copy_from_slice(&residuals[row..row + nv]);
-            self.r_h[3 * k..3 * k + 3].copy_from_slice(&residuals[row + nv..row + nv + 3]);
+            self.r_h[3 * k..3 * k + 3].copy_from_slice(&residuals[hand..hand + 3]);
         }
         let b = &mut self.blocks;
         normal_equations_of(&jacobian.torque, &self.r_t, &mut b.a_t, &mut b.g_t);
@@ -269,9 +263,9 @@ impl Scratch {
         // entries contiguous
         let a_t = b.a_t.as_mut_slice();
         let mut one_joint = jacobian.one_joint.chunks_exact(functions);
-        for k in 0..knots {
+        for k in 0..layout.knots {
             for i in 0..3 * nv {
-                let row = k * rows + nv + 3 + i;
+                let row = layout.one_joint_row(k) + i;
                 let r = residuals[row];
                 let first = (i % nv) * functions;
                 let entries = one_joint.next().expect("3·nv rows a knot");

@@ -76,3 +76,71 @@ impl FunctionTable {
         }
     }
 }
+
+/// The most Gauss–Legendre nodes a correction's integrals can use
+/// ([`super::CorrectionSettings::dynamics_nodes`]).
+pub(crate) const MAX_GAUSS_NODES: usize = 64;
+
+/// The `n`-node Gauss–Legendre rule on `[0, 1]` (exact for polynomials of degree `2n − 1`) and the
+/// correction functions there: value, first and second normalised-time derivative of the spline
+/// through each `φ_m` (the same functions as the knots', between them). One table per `n`, for
+/// every correction: it depends on the grid only.
+pub(super) struct GaussTable {
+    /// The nodes `s_g`, ascending.
+    pub(super) s: Vec<f64>,
+    /// Their weights on `[0, 1]` (summing to 1).
+    pub(super) w: Vec<f64>,
+    /// Per node, `(φ_m, φ_m′, φ_m″)` of each function.
+    pub(super) phi: Vec<[[f64; 3]; MAX_CORRECTION_FUNCTIONS]>,
+}
+
+impl GaussTable {
+    /// The table of `n` nodes, `1 ≤ n ≤ MAX_GAUSS_NODES` (clamped to that range).
+    pub(super) fn get(n: usize) -> &'static Self {
+        static TABLES: [OnceLock<GaussTable>; MAX_GAUSS_NODES + 1] =
+            [const { OnceLock::new() }; MAX_GAUSS_NODES + 1];
+        let n = n.clamp(1, MAX_GAUSS_NODES);
+        TABLES[n].get_or_init(|| Self::build(n))
+    }
+
+    fn build(n: usize) -> Self {
+        let (s, w) = gauss_legendre(n);
+        let grid = Interpolant::grid();
+        let table = FunctionTable::get();
+        let phi = s
+            .iter()
+            .map(|&s| {
+                std::array::from_fn(|m| {
+                    let (v, d1, d2) = grid.eval(&table.phi[m], &table.phi2[m], s);
+                    [v, d1, d2]
+                })
+            })
+            .collect();
+        Self { s, w, phi }
+    }
+}
+
+/// The nodes (ascending) and weights of the `n`-point Gauss–Legendre rule on `[0, 1]`: the roots of
+/// `P_n` by Newton's method from Tricomi's estimate, `w = 2 / ((1 − x²) P_n′(x)²)`, mapped from
+/// `[−1, 1]`. Twenty lines do not warrant a dependency; the test checks the rule's exactness.
+pub(super) fn gauss_legendre(n: usize) -> (Vec<f64>, Vec<f64>) {
+    let mut nodes = Vec::with_capacity(n);
+    let mut weights = Vec::with_capacity(n);
+    let nf = n as f64;
+    for i in (0..n).rev() {
+        // the (i+1)-th largest root's estimate, refined
+        let mut x = (std::f64::consts::PI * (i as f64 + 0.75) / (nf + 0.5)).cos();
+        let derivative_at = |x: f64| nf * (x * legendre(n, x) - legendre(n - 1, x)) / (x * x - 1.0);
+        for _ in 0..100 {
+            let dx = legendre(n, x) / derivative_at(x);
+            x -= dx;
+            if dx.abs() <= 1e-16 {
+                break;
+            }
+        }
+        let derivative = derivative_at(x);
+        nodes.push(0.5 * (1.0 + x));
+        weights.push(1.0 / ((1.0 - x * x) * derivative * derivative));
+    }
+    (nodes, weights)
+}

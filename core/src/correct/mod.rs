@@ -51,13 +51,23 @@
 //!   needed 6 accepted steps where the ladder with warm starts and three bisections needed 15
 //!   (over up to ten weights), at the same torque and hand distance (docs/RESULTS.md).
 //!   On every second knot (a request, the answers' polish; a stride above 1 whose double divides
-//!   the grid) it first solves on a grid twice as coarse to a tolerance of 1e-2, then on its own
-//!   grid from there (`band.rs`).
+//!   the grid) it first solves on a grid twice as coarse to a tolerance of 1e-2 (and on half the
+//!   Gauss–Legendre nodes), then on its own grid from there (`band.rs`).
 //!
-//! Cost per iteration: per knot with rows ([`CorrectionSettings::knot_stride`]), the partials
-//! ∂τ/∂q and ∂τ/∂q̇ ([`crate::robot::rnea_partials`]: closed form, one O(n²) pass) and one
-//! CRBA (∂τ/∂q̈ = M), from which all `nv · functions` columns are combined; a 21- or 42-variable
-//! Gauss–Newton solve. A trial point that the in-step search rejects costs its residuals only.
+//! **Where the integrals are taken.** The smoothness and limit rows are on the knots with rows
+//! ([`CorrectionSettings::knot_stride`]). The torque and hand rows, the ones that need the
+//! dynamics, are there too, or, for a request, on [`REQUEST_DYNAMICS_NODES`] Gauss–Legendre nodes
+//! of the spline between the knots ([`CorrectionSettings::dynamics_nodes`]): the start, the
+//! correction functions and the anchor are evaluated there by the grid's spline, and
+//! `½∫‖τ‖²dt` becomes `½Σ_g T w_g ‖τ(s_g)‖²`. The integrand is smooth (the spline of a smooth
+//! motion), so 20 nodes integrate it as well as the 51 knots' trapezoid rule did (the test
+//! `on_gauss_legendre_nodes_…`: within 5e-4 of the torque integral on every knot, 8e-7 of the
+//! hand's), and each evaluation needs 20 dynamics passes instead of 51.
+//!
+//! Cost per iteration: per dynamics node, the partials ∂τ/∂q and ∂τ/∂q̇
+//! ([`crate::robot::rnea_partials`]: closed form, one O(n²) pass) and one CRBA (∂τ/∂q̈ = M), from
+//! which all `nv · functions` columns are combined; a 21- or 42-variable Gauss–Newton solve. A
+//! trial point that the in-step search rejects costs its residuals only.
 
 mod band;
 mod band_edge;
@@ -77,7 +87,8 @@ pub(crate) use problem::KnotState;
 pub use settings::{
     ACCELERATION_PENALTY, BandSearch, CORRECTION_FUNCTIONS, CORRECTION_WEIGHTS, Correction,
     CorrectionSettings, EDGE_TARGET, EVOLUTION_EDGE_TARGET, MAX_CORRECTION_FUNCTIONS,
-    REQUEST_CORRECTION_FUNCTIONS, REQUEST_JERK_PENALTIES, REQUEST_JERK_PENALTY, Smoothing,
+    REQUEST_CORRECTION_FUNCTIONS, REQUEST_DYNAMICS_NODES, REQUEST_JERK_PENALTIES,
+    REQUEST_JERK_PENALTY, Smoothing,
 };
 pub use shared::{SharedCorrection, SharedMember, correct_shared};
 pub use solver::{

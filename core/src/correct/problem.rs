@@ -5,7 +5,7 @@
 use nalgebra::{DMatrix, Vector3};
 
 use super::CorrectError;
-use super::functions::FunctionTable;
+use super::functions::{FunctionTable, GaussTable, MAX_GAUSS_NODES};
 use super::limits::trajectory_within_limits;
 use super::settings::{
     Correction, CorrectionSettings, LIMIT_MARGIN, LIMIT_WEIGHT, MAX_CORRECTION_FUNCTIONS,
@@ -43,12 +43,77 @@ pub(super) struct CorrectionProblem<'a> {
     pub(super) limit_weight: f64,
     /// The knots' time scalings, trapezoid weights (on every `stride`-th knot) and state.
     pub(super) knot: KnotState,
+    /// Where the torque and hand rows are ([`CorrectionSettings::dynamics_nodes`]).
+    nodes: Nodes,
+    /// Where every row is.
+    pub(super) layout: RowLayout,
     /// ∂τ/∂q and ∂τ/∂q̇ at the current knot (nv × nv).
     dtau_dq: DMatrix<f64>,
     dtau_dv: DMatrix<f64>,
     /// Residuals and Jacobian at `z = 0` from the first weight's evaluation (shared by the
     /// weights of one correction: only their hand rows differ).
     pub(super) at_start: &'a mut Option<(Vec<f64>, DMatrix<f64>)>,
+}
+
+/// Where a [`CorrectionProblem`]'s torque and hand rows are taken.
+enum Nodes {
+    /// On the knots with rows, with the smoothness and limit rows.
+    Knots,
+    /// On Gauss–Legendre nodes between the knots: the rule, and the start and the anchor there.
+    Gauss {
+        table: &'static GaussTable,
+        /// `√(T·w_g)`.
+        sqrt_weights: Vec<f64>,
+        /// The start's value, first and second normalised-time derivative, node-major
+        /// (`g·nv + j`).
+        a: Vec<[f64; 3]>,
+        /// The anchor, by the spline of each coordinate.
+        anchor: Vec<Vector3<f64>>,
+    },
+}
+
+/// Where a problem's rows are: per dynamics node its torque (nv) and hand (3) rows, per knot with
+/// rows its one-joint rows (smoothness, position limits, velocity limits: nv each). On the knots
+/// (`interleaved`: a knot's rows together, [`rows_per_knot`] of them, the nodes being the knots);
+/// on Gauss–Legendre nodes every node's rows first, then every knot's.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct RowLayout {
+    pub(super) nv: usize,
+    /// Nodes with torque and hand rows.
+    pub(super) nodes: usize,
+    /// Knots with one-joint rows.
+    pub(super) knots: usize,
+    pub(super) interleaved: bool,
+}
+
+impl RowLayout {
+    /// All rows.
+    pub(super) fn rows(&self) -> usize {
+        self.nodes * (self.nv + 3) + self.knots * 3 * self.nv
+    }
+
+    /// The first torque row of `node`; its hand rows follow its `nv` torque rows.
+    pub(super) fn torque_row(&self, node: usize) -> usize {
+        if self.interleaved {
+            node * rows_per_knot(self.nv)
+        } else {
+            node * (self.nv + 3)
+        }
+    }
+
+    /// The first hand row of `node`.
+    pub(super) fn hand_row(&self, node: usize) -> usize {
+        self.torque_row(node) + self.nv
+    }
+
+    /// The first one-joint row of `knot` (knots with rows counted).
+    pub(super) fn one_joint_row(&self, knot: usize) -> usize {
+        if self.interleaved {
+            knot * rows_per_knot(self.nv) + self.nv + 3
+        } else {
+            self.nodes * (self.nv + 3) + knot * 3 * self.nv
+        }
+    }
 }
 
 /// The smoothness rows of a [`CorrectionProblem`].
@@ -120,6 +185,20 @@ impl<'a> CorrectionProblem<'a> {
                 *w *= f;
             }
         }
+        let knots = (GRID_SAMPLES - 1) / stride + 1;
+        let nodes = match settings.dynamics_nodes.min(MAX_GAUSS_NODES) {
+            0 => Nodes::Knots,
+            n => Nodes::gauss(GaussTable::get(n), path, anchor, duration),
+        };
+        let layout = RowLayout {
+            nv,
+            nodes: match &nodes {
+                Nodes::Knots => knots,
+                Nodes::Gauss { table, .. } => table.s.len(),
+            },
+            knots,
+            interleaved: matches!(nodes, Nodes::Knots),
+        };
         Self {
             model,
             data,
@@ -143,9 +222,53 @@ impl<'a> CorrectionProblem<'a> {
             stride,
             limit_weight: LIMIT_WEIGHT * settings.weight_scale,
             knot,
+            nodes,
+            layout,
             dtau_dq: DMatrix::zeros(nv, nv),
             dtau_dv: DMatrix::zeros(nv, nv),
             at_start,
+        }
+    }
+}
+
+impl Nodes {
+    /// `table`'s nodes for the start `path` and `anchor` (on the grid) of `duration` seconds.
+    fn gauss(
+        table: &'static GaussTable,
+        path: &StartPath,
+        anchor: &[Vector3<f64>],
+        duration: f64,
+    ) -> Self {
+        let grid = Interpolant::grid();
+        let nv = path.a.ncols();
+        let mut a = vec![[0.0; 3]; table.s.len() * nv];
+        for j in 0..nv {
+            let column = j * GRID_SAMPLES..(j + 1) * GRID_SAMPLES;
+            let (y, curvature) = (
+                &path.a.as_slice()[column.clone()],
+                &path.a2.as_slice()[column],
+            );
+            for (g, &s) in table.s.iter().enumerate() {
+                let (v, d1, d2) = grid.eval(y, curvature, s);
+                a[g * nv + j] = [v, d1, d2];
+            }
+        }
+        let mut at_nodes = vec![Vector3::zeros(); table.s.len()];
+        let (mut y, mut curvature) = ([0.0; GRID_SAMPLES], [0.0; GRID_SAMPLES]);
+        for i in 0..3 {
+            for (value, x) in y.iter_mut().zip(anchor) {
+                *value = x[i];
+            }
+            grid.curvatures_into(&y, &mut curvature);
+            for (x, &s) in at_nodes.iter_mut().zip(&table.s) {
+                x[i] = grid.eval(&y, &curvature, s).0;
+            }
+        }
+        Nodes::Gauss {
+            table,
+            sqrt_weights: table.w.iter().map(|w| (w * duration).sqrt()).collect(),
+            a,
+            anchor: at_nodes,
         }
     }
 }
@@ -197,11 +320,7 @@ pub(super) fn rows_per_knot(nv: usize) -> usize {
 }
 
 impl CorrectionProblem<'_> {
-    /// Knots with rows.
-    fn knots(&self) -> usize {
-        (GRID_SAMPLES - 1) / self.stride + 1
-    }
-
+    /// Joint state at knot `k` of the grid.
     fn state(&mut self, k: usize, z: &[f64]) {
         let nv = self.model.nv();
         for j in 0..nv {
@@ -215,92 +334,152 @@ impl CorrectionProblem<'_> {
             self.knot.set(j, q, v, acc);
         }
     }
-}
 
-/// Where [`CorrectionProblem::evaluate_all`] writes a knot's Jacobian entries (`knot` counts the
-/// knots with rows, `column` is `joint · functions + function`).
-pub(super) trait JacobianRows {
-    /// The torque rows' entries of `column`, `nv` of them.
-    fn torque(&mut self, knot: usize, nv: usize, column: usize) -> &mut [f64];
-    /// Hand row `i` (0…2), `column`.
-    fn hand(&mut self, knot: usize, nv: usize, i: usize, column: usize) -> &mut f64;
-    /// One-joint row `i` (0…3·nv: smoothness, position limit, velocity limit; joint `i mod nv`),
-    /// its joint's function `m`, which is `column`.
-    fn one_joint(&mut self, knot: usize, nv: usize, i: usize, m: usize, column: usize) -> &mut f64;
-}
-
-/// The whole `rows × variables` matrix, [`rows_per_knot`] rows a knot.
-impl JacobianRows for DMatrix<f64> {
-    fn torque(&mut self, knot: usize, nv: usize, column: usize) -> &mut [f64] {
-        let start = column * self.nrows() + knot * rows_per_knot(nv);
-        &mut self.as_mut_slice()[start..start + nv]
+    /// Joint state at dynamics node `node` (on the knots: knot `node · stride`).
+    fn node_state(&mut self, node: usize, z: &[f64]) {
+        let Nodes::Gauss { table, a, .. } = &self.nodes else {
+            return self.state(node * self.stride, z);
+        };
+        let nv = self.model.nv();
+        for j in 0..nv {
+            let [mut q, mut v, mut acc] = a[node * nv + j];
+            for m in 0..self.functions {
+                let zm = z[j * self.functions + m];
+                let [p0, p1, p2] = table.phi[node][m];
+                q += zm * p0;
+                v += zm * p1;
+                acc += zm * p2;
+            }
+            self.knot.set(j, q, v, acc);
+        }
     }
 
-    fn hand(&mut self, knot: usize, nv: usize, i: usize, column: usize) -> &mut f64 {
-        &mut self[(knot * rows_per_knot(nv) + nv + i, column)]
+    /// At dynamics node `node`: `√w`, the anchor, and each function's value and physical-time
+    /// derivatives.
+    fn node_terms(&self, node: usize) -> (f64, Vector3<f64>, [[f64; 3]; MAX_CORRECTION_FUNCTIONS]) {
+        let (inv_t, inv_t2) = (self.knot.inv_t, self.knot.inv_t2);
+        match &self.nodes {
+            Nodes::Knots => {
+                let k = node * self.stride;
+                let b = self.basis;
+                (
+                    self.knot.sqrt_weights[k],
+                    self.anchor[k],
+                    std::array::from_fn(|m| {
+                        [b.phi[m][k], b.phi1[m][k] * inv_t, b.phi2[m][k] * inv_t2]
+                    }),
+                )
+            }
+            Nodes::Gauss {
+                table,
+                sqrt_weights,
+                anchor,
+                ..
+            } => {
+                let phi = &table.phi[node];
+                (
+                    sqrt_weights[node],
+                    anchor[node],
+                    std::array::from_fn(|m| [phi[m][0], phi[m][1] * inv_t, phi[m][2] * inv_t2]),
+                )
+            }
+        }
+    }
+}
+
+/// Where [`CorrectionProblem::evaluate_all`] writes a row's Jacobian entries (`node` counts the
+/// dynamics nodes, `knot` the knots with rows, `column` is `joint · functions + function`).
+pub(super) trait JacobianRows {
+    /// The torque rows' entries of `column`, `nv` of them.
+    fn torque(&mut self, layout: &RowLayout, node: usize, column: usize) -> &mut [f64];
+    /// Hand row `i` (0…2), `column`.
+    fn hand(&mut self, layout: &RowLayout, node: usize, i: usize, column: usize) -> &mut f64;
+    /// One-joint row `i` (0…3·nv: smoothness, position limit, velocity limit; joint `i mod nv`),
+    /// its joint's function `m`, which is `column`.
+    fn one_joint(
+        &mut self,
+        layout: &RowLayout,
+        knot: usize,
+        i: usize,
+        m: usize,
+        column: usize,
+    ) -> &mut f64;
+}
+
+/// The whole `rows × variables` matrix, rows as the [`RowLayout`] places them.
+impl JacobianRows for DMatrix<f64> {
+    fn torque(&mut self, layout: &RowLayout, node: usize, column: usize) -> &mut [f64] {
+        let start = column * self.nrows() + layout.torque_row(node);
+        &mut self.as_mut_slice()[start..start + layout.nv]
+    }
+
+    fn hand(&mut self, layout: &RowLayout, node: usize, i: usize, column: usize) -> &mut f64 {
+        &mut self[(layout.hand_row(node) + i, column)]
     }
 
     fn one_joint(
         &mut self,
+        layout: &RowLayout,
         knot: usize,
-        nv: usize,
         i: usize,
         _m: usize,
         column: usize,
     ) -> &mut f64 {
-        &mut self[(knot * rows_per_knot(nv) + nv + 3 + i, column)]
+        &mut self[(layout.one_joint_row(knot) + i, column)]
     }
 }
 
 /// The Jacobian in the blocks the in-step band search multiplies out (`band_edge`), written there
-/// directly: the torque rows and the hand rows gathered (column-major, `nv·knots` and `3·knots`
+/// directly: the torque rows and the hand rows gathered (column-major, `nv·nodes` and `3·nodes`
 /// rows), and a one-joint row's `functions` entries of its own joint (the other joints' are 0).
 /// Instead of a 1581 × 42 matrix gathered after each evaluation: 42.0 → 40.6 M instructions a
 /// request (callgrind, `profile_loop optimize 36`), the same bits.
 pub(super) struct SplitJacobian {
-    /// The torque rows, `nv·knots × variables`.
+    /// The torque rows, `nv·nodes × variables`.
     pub(super) torque: Vec<f64>,
-    /// The hand rows, `3·knots × variables`.
+    /// The hand rows, `3·nodes × variables`.
     pub(super) hand: Vec<f64>,
     /// Per knot and one-joint row (`3·nv` a knot), its joint's `functions` entries.
     pub(super) one_joint: Vec<f64>,
-    knots: usize,
+    nodes: usize,
     functions: usize,
 }
 
 impl SplitJacobian {
-    /// Zero blocks of `knots` knots of `nv` joints with `functions` each.
-    pub(super) fn new(knots: usize, nv: usize, functions: usize) -> Self {
+    /// Zero blocks for `layout` with `functions` a joint.
+    pub(super) fn new(layout: &RowLayout, functions: usize) -> Self {
+        let (nv, nodes, knots) = (layout.nv, layout.nodes, layout.knots);
         let n = nv * functions;
         Self {
-            torque: vec![0.0; nv * knots * n],
-            hand: vec![0.0; 3 * knots * n],
+            torque: vec![0.0; nv * nodes * n],
+            hand: vec![0.0; 3 * nodes * n],
             one_joint: vec![0.0; knots * 3 * nv * functions],
-            knots,
+            nodes,
             functions,
         }
     }
 }
 
 impl JacobianRows for SplitJacobian {
-    fn torque(&mut self, knot: usize, nv: usize, column: usize) -> &mut [f64] {
-        let start = column * nv * self.knots + knot * nv;
+    fn torque(&mut self, layout: &RowLayout, node: usize, column: usize) -> &mut [f64] {
+        let nv = layout.nv;
+        let start = column * nv * self.nodes + node * nv;
         &mut self.torque[start..start + nv]
     }
 
-    fn hand(&mut self, knot: usize, _nv: usize, i: usize, column: usize) -> &mut f64 {
-        &mut self.hand[column * 3 * self.knots + 3 * knot + i]
+    fn hand(&mut self, _layout: &RowLayout, node: usize, i: usize, column: usize) -> &mut f64 {
+        &mut self.hand[column * 3 * self.nodes + 3 * node + i]
     }
 
     fn one_joint(
         &mut self,
+        layout: &RowLayout,
         knot: usize,
-        nv: usize,
         i: usize,
         m: usize,
         _column: usize,
     ) -> &mut f64 {
-        &mut self.one_joint[(knot * 3 * nv + i) * self.functions + m]
+        &mut self.one_joint[(knot * 3 * layout.nv + i) * self.functions + m]
     }
 }
 
@@ -317,7 +496,7 @@ fn excess(x: f64, lo: f64, hi: f64, c: f64) -> (f64, bool) {
 
 impl LeastSquares for CorrectionProblem<'_> {
     fn residual_count(&self) -> usize {
-        self.knots() * rows_per_knot(self.model.nv())
+        self.layout.rows()
     }
 
     fn variable_count(&self) -> usize {
@@ -336,9 +515,9 @@ impl LeastSquares for CorrectionProblem<'_> {
         if at_start && let Some((start_residuals, start_jacobian)) = self.at_start.as_ref() {
             residuals.copy_from_slice(start_residuals);
             jacobian.copy_from(start_jacobian);
-            for k in (0..GRID_SAMPLES).step_by(self.stride) {
-                self.state(k, z);
-                self.hand_rows(k, residuals, jacobian)?;
+            for node in 0..self.layout.nodes {
+                self.node_state(node, z);
+                self.hand_rows(node, residuals, jacobian)?;
             }
             return Ok(());
         }
@@ -353,28 +532,29 @@ impl LeastSquares for CorrectionProblem<'_> {
 }
 
 impl CorrectionProblem<'_> {
-    /// The hand rows of knot `k` (its state already set): the fingertip's distance to the anchor,
-    /// weighted.
+    /// The hand rows of dynamics node `node` (its state already set): the fingertip's distance to
+    /// the anchor, weighted.
     fn hand_rows<J: JacobianRows>(
         &mut self,
-        k: usize,
+        node: usize,
         residuals: &mut [f64],
         jacobian: &mut J,
     ) -> Result<(), CorrectError> {
         let nv = self.model.nv();
-        let knot = k / self.stride;
-        let hand = knot * rows_per_knot(nv) + nv;
-        let c = self.knot.sqrt_weights[k] * self.weight;
+        let layout = self.layout;
+        let hand = layout.hand_row(node);
+        let (sw, anchor, phi) = self.node_terms(node);
+        let c = sw * self.weight;
         forward_kinematics(self.model, self.data, &self.knot.q)?;
         let tip = self.model.tip_frame();
-        let d = frame_position(self.model, self.data, tip) - self.anchor[k];
+        let d = frame_position(self.model, self.data, tip) - anchor;
         let jac = frame_jacobian(self.model, self.data, tip);
         for i in 0..3 {
             residuals[hand + i] = c * d[i];
             for j in 0..nv {
-                for m in 0..self.functions {
-                    *jacobian.hand(knot, nv, i, j * self.functions + m) =
-                        c * jac[(i, j)] * self.basis.phi[m][k];
+                for (m, p) in phi.iter().enumerate().take(self.functions) {
+                    *jacobian.hand(&layout, node, i, j * self.functions + m) =
+                        c * jac[(i, j)] * p[0];
                 }
             }
         }
@@ -394,10 +574,7 @@ impl CorrectionProblem<'_> {
         residuals: &mut [f64],
         jacobian: &mut J,
     ) -> Result<(), CorrectError> {
-        for k in (0..GRID_SAMPLES).step_by(self.stride) {
-            self.knot_rows(k, z, residuals, Some(&mut *jacobian))?;
-        }
-        Ok(())
+        self.rows(z, residuals, Some(jacobian))
     }
 
     /// Every residual at `z`, without the Jacobian (a trial point's: the dynamics without their
@@ -408,36 +585,51 @@ impl CorrectionProblem<'_> {
         z: &[f64],
         residuals: &mut [f64],
     ) -> Result<(), CorrectError> {
-        for k in (0..GRID_SAMPLES).step_by(self.stride) {
-            self.knot_rows(k, z, residuals, None::<&mut DMatrix<f64>>)?;
-        }
-        Ok(())
+        self.rows(z, residuals, None::<&mut DMatrix<f64>>)
     }
 
-    /// The rows of knot `k` at `z`, and their Jacobian entries when `jacobian` is given (the same
-    /// entries at every `z`, see [`Self::evaluate_all`]; the others of those rows left as they
-    /// are).
-    fn knot_rows<J: JacobianRows>(
+    /// Every row at `z`, with the Jacobian entries when `jacobian` is given: on the knots a knot's
+    /// rows together, with Gauss–Legendre nodes every node's and then every knot's.
+    fn rows<J: JacobianRows>(
         &mut self,
-        k: usize,
         z: &[f64],
         residuals: &mut [f64],
         mut jacobian: Option<&mut J>,
     ) -> Result<(), CorrectError> {
+        if self.layout.interleaved {
+            for knot in 0..self.layout.knots {
+                self.state(knot * self.stride, z);
+                self.dynamics_rows(knot, residuals, jacobian.as_deref_mut())?;
+                self.one_joint_rows(knot, z, residuals, jacobian.as_deref_mut());
+            }
+        } else {
+            for node in 0..self.layout.nodes {
+                self.node_state(node, z);
+                self.dynamics_rows(node, residuals, jacobian.as_deref_mut())?;
+            }
+            for knot in 0..self.layout.knots {
+                self.state(knot * self.stride, z);
+                self.one_joint_rows(knot, z, residuals, jacobian.as_deref_mut());
+            }
+        }
+        Ok(())
+    }
+
+    /// The torque and hand rows of dynamics node `node` (its state already set), and their
+    /// Jacobian entries when `jacobian` is given (the same entries at every `z`, see
+    /// [`Self::evaluate_all`]).
+    fn dynamics_rows<J: JacobianRows>(
+        &mut self,
+        node: usize,
+        residuals: &mut [f64],
+        jacobian: Option<&mut J>,
+    ) -> Result<(), CorrectError> {
         let nv = self.model.nv();
-        let rows = rows_per_knot(nv);
-        let (lower, upper, vmax) = (
-            self.model.lower_limits(),
-            self.model.upper_limits(),
-            self.model.velocity_limits(),
-        );
-        self.state(k, z);
-        let sw = self.knot.sqrt_weights[k];
-        let knot = k / self.stride;
-        let row = knot * rows;
-        let hand = row + nv;
-        if let Some(jacobian) = jacobian.as_deref_mut() {
-            // torque: dτ is linear in (δq, δq̇, δq̈), so per knot the partials ∂τ/∂q and ∂τ/∂q̇
+        let layout = self.layout;
+        let (row, hand) = (layout.torque_row(node), layout.hand_row(node));
+        let (sw, anchor, phi) = self.node_terms(node);
+        if let Some(jacobian) = jacobian {
+            // torque: dτ is linear in (δq, δq̇, δq̈), so per node the partials ∂τ/∂q and ∂τ/∂q̇
             // (2·nv directions, eight per pass) and M = ∂τ/∂q̈ (CRBA) give every column
             let tau = rnea_partials(
                 self.model,
@@ -458,19 +650,14 @@ impl CorrectionProblem<'_> {
                     &self.dtau_dv.as_slice()[j * nv..(j + 1) * nv],
                     &mass.as_slice()[j * nv..(j + 1) * nv],
                 );
-                for m in 0..self.functions {
-                    let (p0, p1, p2) = (
-                        self.basis.phi[m][k],
-                        self.basis.phi1[m][k] * self.knot.inv_t,
-                        self.basis.phi2[m][k] * self.knot.inv_t2,
-                    );
-                    let out = jacobian.torque(knot, nv, j * self.functions + m);
+                for (m, &[p0, p1, p2]) in phi.iter().enumerate().take(self.functions) {
+                    let out = jacobian.torque(&layout, node, j * self.functions + m);
                     for i in 0..nv {
                         out[i] = sw * (dq[i] * p0 + dv[i] * p1 + mj[i] * p2);
                     }
                 }
             }
-            self.hand_rows(k, residuals, jacobian)?;
+            self.hand_rows(node, residuals, jacobian)?;
         } else {
             let tau = rnea(
                 self.model,
@@ -483,13 +670,35 @@ impl CorrectionProblem<'_> {
                 residuals[row + i] = sw * tau[i];
             }
             let c = sw * self.weight;
-            let d = tip_position(self.model, self.data, &self.knot.q)? - self.anchor[k];
+            let d = tip_position(self.model, self.data, &self.knot.q)? - anchor;
             for i in 0..3 {
                 residuals[hand + i] = c * d[i];
             }
         }
-        // acceleration, position and velocity limits: one joint each
-        let (accel, limit, speed) = (hand + 3, hand + 3 + nv, hand + 3 + 2 * nv);
+        Ok(())
+    }
+
+    /// The one-joint rows of knot `knot` (knots with rows counted; its state already set):
+    /// smoothness, position and velocity limits, and their Jacobian entries when `jacobian` is
+    /// given.
+    fn one_joint_rows<J: JacobianRows>(
+        &mut self,
+        knot: usize,
+        z: &[f64],
+        residuals: &mut [f64],
+        mut jacobian: Option<&mut J>,
+    ) {
+        let nv = self.model.nv();
+        let layout = self.layout;
+        let k = knot * self.stride;
+        let (lower, upper, vmax) = (
+            self.model.lower_limits(),
+            self.model.upper_limits(),
+            self.model.velocity_limits(),
+        );
+        let sw = self.knot.sqrt_weights[k];
+        let accel = layout.one_joint_row(knot);
+        let (limit, speed) = (accel + nv, accel + 2 * nv);
         let cl = sw * self.limit_weight;
         for j in 0..nv {
             residuals[accel + j] = match self.smoothing {
@@ -521,7 +730,7 @@ impl CorrectionProblem<'_> {
             };
             for m in 0..self.functions {
                 let column = j * self.functions + m;
-                *jacobian.one_joint(knot, nv, j, m, column) = match self.smoothing {
+                *jacobian.one_joint(&layout, knot, j, m, column) = match self.smoothing {
                     SmoothingRows::Acceleration { sqrt_beta } => {
                         sw * sqrt_beta * self.basis.phi2[m][k] * self.knot.inv_t2
                     }
@@ -530,19 +739,18 @@ impl CorrectionProblem<'_> {
                     }
                 };
                 // written inactive too: the entry may hold an earlier point's
-                *jacobian.one_joint(knot, nv, nv + j, m, column) = if q_active {
+                *jacobian.one_joint(&layout, knot, nv + j, m, column) = if q_active {
                     cl * self.basis.phi[m][k]
                 } else {
                     0.0
                 };
-                *jacobian.one_joint(knot, nv, 2 * nv + j, m, column) = if v_active {
+                *jacobian.one_joint(&layout, knot, 2 * nv + j, m, column) = if v_active {
                     cl * self.basis.phi1[m][k] * self.knot.inv_t
                 } else {
                     0.0
                 };
             }
         }
-        Ok(())
     }
 }
 

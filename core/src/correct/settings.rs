@@ -46,6 +46,16 @@ pub const REQUEST_JERK_PENALTIES: [f64; 3] = [1e-5, 3e-5, 1e-4];
 /// The first of [`REQUEST_JERK_PENALTIES`]: the `γ` of [`CorrectionSettings::REQUEST`].
 pub const REQUEST_JERK_PENALTY: f64 = REQUEST_JERK_PENALTIES[0];
 
+/// Gauss–Legendre nodes of a request's torque and hand integrals
+/// ([`CorrectionSettings::dynamics_nodes`]; the coarse solve before, half as many). Against the
+/// 51 knots of every second knot: `profile_loop optimize 36` 40.2 → 26.1 M instructions a
+/// request (callgrind); LOSO `default.json` / `human.json` with `--optimize` 29.08 mm / 0.763× the
+/// quintic's torque both, and 24.46 / 0.852× → 24.44 / 0.858×; the 4 unseen people 0.884× and
+/// 0.801× both (8 people's database, evolved). 12, 16 and 24 nodes: 31.2, 28.2 and 28.0 M
+/// instructions (the solve's path, not the nodes, decides); 12 to 32 nodes, the LOSO torques
+/// within 1 % of these (docs/RESULTS.md).
+pub const REQUEST_DYNAMICS_NODES: usize = 20;
+
 /// How [`super::correct_in_band`] weighs smoothness and searches the hand weight.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CorrectionSettings {
@@ -61,6 +71,11 @@ pub struct CorrectionSettings {
     /// torque (7.299 against 7.305 on every knot) and hand distance to 0.01 mm; 4 let the
     /// jerk grow 5 % and the roughness toward its bound (docs/RESULTS.md).
     pub knot_stride: usize,
+    /// Where the torque and hand integrals are taken, the rows that need the dynamics: 0 on the
+    /// knots with rows (as the smoothness and the limits always are), `n > 0` on `n`
+    /// Gauss–Legendre nodes of the spline between the knots (at most 64). A request uses
+    /// [`REQUEST_DYNAMICS_NODES`].
+    pub dynamics_nodes: usize,
     /// The hand weights of [`BandSearch::Ladder`] ([`CORRECTION_WEIGHTS`]) and the limit weight
     /// are times this: √ of the robot's torque scale ([`crate::evolve::torque_scale`]), since the
     /// torque residuals they are weighed against grow with √(cost); 1 on the default robot.
@@ -116,16 +131,19 @@ impl CorrectionSettings {
         smoothing: Smoothing::Acceleration(ACCELERATION_PENALTY),
         search: BandSearch::Ladder,
         knot_stride: 1,
+        dynamics_nodes: 0,
         weight_scale: 1.0,
         edge_target: EVOLUTION_EDGE_TARGET,
     };
     /// `optimize: true`: [`REQUEST_CORRECTION_FUNCTIONS`], [`REQUEST_JERK_PENALTY`], the weight
-    /// chosen in every step ([`BandSearch::InStep`]) and the integrals on every second knot.
+    /// chosen in every step ([`BandSearch::InStep`]), the smoothness and limits on every second
+    /// knot and the torque and hand on [`REQUEST_DYNAMICS_NODES`] Gauss–Legendre nodes.
     pub const REQUEST: Self = Self {
         functions: REQUEST_CORRECTION_FUNCTIONS,
         smoothing: Smoothing::Jerk(REQUEST_JERK_PENALTY),
         search: BandSearch::InStep,
         knot_stride: 2,
+        dynamics_nodes: REQUEST_DYNAMICS_NODES,
         weight_scale: 1.0,
         edge_target: EDGE_TARGET,
     };

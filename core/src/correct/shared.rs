@@ -16,7 +16,7 @@
 use nalgebra::{DMatrix, Vector3};
 
 use super::CorrectError;
-use super::problem::{CorrectionProblem, StartPath, rows_per_knot};
+use super::problem::{CorrectionProblem, StartPath};
 use super::settings::{CorrectionSettings, MAX_CORRECTION_FUNCTIONS};
 use super::solver::{LeastSquares, OptimizerOptions};
 use crate::motion::{GRID_SAMPLES, Trajectory};
@@ -185,7 +185,6 @@ pub fn correct_shared(
         })
         .collect();
     let rows = problems.first().map_or(0, LeastSquares::residual_count);
-    debug_assert!(rows.is_multiple_of(rows_per_knot(nv)));
     let local = nv * functions;
     let mut problem = SharedProblem {
         members: problems,

@@ -3,7 +3,7 @@
 use nalgebra::{DMatrix, Vector3};
 
 use super::band::hand_rows_per_mm2;
-use super::functions::{correction_functions, legendre};
+use super::functions::{correction_functions, gauss_legendre, legendre};
 use super::problem::{CorrectionProblem, StartPath, rows_per_knot};
 use super::settings::LIMIT_WEIGHT;
 use super::*;
@@ -69,16 +69,22 @@ fn the_jacobian_matches_finite_differences_of_the_residuals() {
         .collect();
     // both smoothness terms (the evolution's accelerations and a request's jerks), and a
     // request's every second knot
-    for (smoothing, knot_stride) in [
-        (Smoothing::Acceleration(ACCELERATION_PENALTY), 1),
-        (Smoothing::Jerk(REQUEST_JERK_PENALTY), 1),
-        (Smoothing::Jerk(REQUEST_JERK_PENALTY), 2),
+    for (smoothing, knot_stride, dynamics_nodes) in [
+        (Smoothing::Acceleration(ACCELERATION_PENALTY), 1, 0),
+        (Smoothing::Jerk(REQUEST_JERK_PENALTY), 1, 0),
+        (Smoothing::Jerk(REQUEST_JERK_PENALTY), 2, 0),
+        (
+            Smoothing::Jerk(REQUEST_JERK_PENALTY),
+            2,
+            REQUEST_DYNAMICS_NODES,
+        ),
     ] {
         let settings = CorrectionSettings {
             functions: MAX_CORRECTION_FUNCTIONS,
             smoothing,
             search: BandSearch::Ladder,
             knot_stride,
+            dynamics_nodes,
             weight_scale: 1.0,
             edge_target: EDGE_TARGET,
         };
@@ -138,6 +144,112 @@ fn the_jacobian_matches_finite_differences_of_the_residuals() {
         assert_eq!(bits(&rp), bits(&rm));
         assert_eq!(bits(scratch.as_slice()), bits(jac.as_slice()));
         assert_ne!(bits(&rp), bits(&r), "the hand rows follow the weight");
+    }
+}
+
+#[test]
+fn the_gauss_legendre_rule_integrates_polynomials_of_degree_2n_minus_1_exactly() {
+    for n in [1, 2, 5, 10, REQUEST_DYNAMICS_NODES, 33] {
+        let (s, w) = gauss_legendre(n);
+        assert!(s[0] > 0.0 && s[n - 1] < 1.0 && s.windows(2).all(|p| p[0] < p[1]));
+        let rule = |d: usize| -> f64 { s.iter().zip(&w).map(|(s, w)| w * s.powi(d as i32)).sum() };
+        for d in 0..2 * n {
+            let exact = 1.0 / (d as f64 + 1.0);
+            assert!(
+                (rule(d) - exact).abs() <= 1e-14,
+                "{n} nodes, s^{d}: {} against {exact}",
+                rule(d)
+            );
+        }
+        // and no more: degree 2n is not exact
+        let d = 2 * n;
+        assert!(
+            (rule(d) - 1.0 / (d as f64 + 1.0)).abs() > 1e-15 * rule(d),
+            "{n} nodes"
+        );
+    }
+}
+
+/// `(½‖torque rows‖², ‖hand rows‖²)` of `problem` at `z`, at hand weight 1.
+fn torque_and_hand(problem: &mut CorrectionProblem<'_>, z: &[f64]) -> (f64, f64) {
+    let mut r = vec![0.0; problem.residual_count()];
+    problem.residuals_only(z, &mut r).unwrap();
+    let layout = problem.layout;
+    let (mut torque, mut hand) = (0.0, 0.0);
+    for node in 0..layout.nodes {
+        let (t, h) = (layout.torque_row(node), layout.hand_row(node));
+        torque += r[t..t + layout.nv].iter().map(|v| v * v).sum::<f64>();
+        hand += r[h..h + 3].iter().map(|v| v * v).sum::<f64>();
+    }
+    (0.5 * torque, hand)
+}
+
+#[test]
+fn on_gauss_legendre_nodes_the_torque_and_hand_integrals_are_those_of_every_knot() {
+    let model = model();
+    let mut data = model.make_data();
+    for p in 0..3 {
+        let start = synthetic_trajectory(&model, p);
+        let hand_path = fingertip_path(&model, &mut data, start.samples()).unwrap();
+        let shifted: Vec<Vector3<f64>> = hand_path
+            .iter()
+            .map(|x| x + Vector3::new(0.01, -0.02, 0.005))
+            .collect();
+        let path = StartPath::new(&start, Smoothing::Jerk(REQUEST_JERK_PENALTY));
+        let n = model.nv() * REQUEST_CORRECTION_FUNCTIONS;
+        let z: Vec<f64> = (0..n).map(|i| 0.02 * ((i as f64) * 0.7).sin()).collect();
+        let every_knot = CorrectionSettings {
+            knot_stride: 1,
+            dynamics_nodes: 0,
+            ..CorrectionSettings::REQUEST
+        };
+        for anchor in [&hand_path, &shifted] {
+            let (mut at_start, mut at_knots) = (None, None);
+            let mut knots = CorrectionProblem::new(
+                &model,
+                &mut data,
+                &path,
+                anchor,
+                &every_knot,
+                &mut at_knots,
+            );
+            let reference = [
+                torque_and_hand(&mut knots, &vec![0.0; n]),
+                torque_and_hand(&mut knots, &z),
+            ];
+            let mut data = model.make_data();
+            let mut nodes = CorrectionProblem::new(
+                &model,
+                &mut data,
+                &path,
+                anchor,
+                &CorrectionSettings::REQUEST,
+                &mut at_start,
+            );
+            assert_eq!(nodes.layout.nodes, REQUEST_DYNAMICS_NODES);
+            let ours = [
+                torque_and_hand(&mut nodes, &vec![0.0; n]),
+                torque_and_hand(&mut nodes, &z),
+            ];
+            for (i, ((t, h), (t_ref, h_ref))) in ours.into_iter().zip(reference).enumerate() {
+                assert!(
+                    (t - t_ref).abs() <= 1e-3 * t_ref,
+                    "reach {p}, point {i}: torque {t} against {t_ref}"
+                );
+                if h_ref == 0.0 {
+                    // the start on its own hand path: zero on the knots, between them the
+                    // anchor's spline against the start's (measured 1e-18 to 2e-17 m²·s)
+                    assert!(h <= 1e-14, "reach {p}: hand {h} at the start");
+                } else {
+                    // measured within 8e-7 (the torque within 5e-4: the knots' trapezoid
+                    // rule is the coarser of the two)
+                    assert!(
+                        (h - h_ref).abs() <= 1e-5 * h_ref,
+                        "reach {p}, point {i}: hand {h} against {h_ref}"
+                    );
+                }
+            }
+        }
     }
 }
 
@@ -259,6 +371,7 @@ fn the_in_step_search_ends_on_the_band_edge_at_a_stationary_point_of_its_weight(
             // every knot: the fixed point of the objective the result is measured on
             let every_knot = CorrectionSettings {
                 knot_stride: 1,
+                dynamics_nodes: 0,
                 ..CorrectionSettings::REQUEST
             };
             let mut problem = CorrectionProblem::new(

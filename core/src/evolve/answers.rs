@@ -454,6 +454,7 @@ fn polish(
                 smoothing: Smoothing::Jerk(factor * settings.jerk_penalty),
                 search: BandSearch::InStep,
                 knot_stride: 2,
+                dynamics_nodes: 0,
                 // the hand and limit weights relative to the robot's torque, as the default
                 // operator's (exactly 1 on the default robot, where the polish was measured)
                 weight_scale: torque_scale.sqrt(),

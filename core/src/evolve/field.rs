@@ -231,6 +231,8 @@ pub fn fit_field(
         functions: settings.functions,
         smoothing: settings.smoothing,
         knot_stride: settings.knot_stride,
+        // on the knots, as the field was measured
+        dynamics_nodes: 0,
         weight_scale: settings.weight_scale,
         ..CorrectionSettings::REQUEST
     };
