@@ -319,7 +319,41 @@ fn normal_equations(jac: &DMatrix<f64>, r: &[f64], h: &mut DMatrix<f64>, g: &mut
 }
 
 /// `H = JᵀJ`, `g = Jᵀr` of a column-major `J` with `r.len()` rows (and `h.ncols()` columns).
+///
+/// Compiled with the CPU's vector extensions (AVX2 here) by pulp's runtime dispatch: every entry
+/// the same multiplies and adds in the same order (no fused multiply-add: none in the disassembly),
+/// so the same bits. LLVM still keeps [`column_dot`]'s partial sums two to a vector, in
+/// VEX-encoded instructions, yet fewer of them (`profile_loop optimize 36`, callgrind, inclusive:
+/// 558 → 474 M instructions; [`cholesky_solve`] 386 → 296 M; 40.4 → 38.0 M a request in all).
 pub(super) fn normal_equations_of(values: &[f64], r: &[f64], h: &mut DMatrix<f64>, g: &mut [f64]) {
+    pulp::Arch::new().dispatch(NormalEquations { values, r, h, g });
+}
+
+/// [`normal_equations_of`]'s arguments, as pulp's dispatched operation (a closure's body is not
+/// inlined into the dispatched function: it ran at the baseline's width).
+struct NormalEquations<'a> {
+    /// The Jacobian's values, column-major.
+    values: &'a [f64],
+    /// The residuals.
+    r: &'a [f64],
+    /// `JᵀJ`, written.
+    h: &'a mut DMatrix<f64>,
+    /// `Jᵀr`, written.
+    g: &'a mut [f64],
+}
+
+impl pulp::WithSimd for NormalEquations<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) {
+        normal_equations_body(self.values, self.r, self.h, self.g);
+    }
+}
+
+/// [`normal_equations_of`]'s work, inlined into each dispatched instruction set.
+#[inline(always)]
+fn normal_equations_body(values: &[f64], r: &[f64], h: &mut DMatrix<f64>, g: &mut [f64]) {
     let (m, n) = (r.len(), h.ncols());
     let column = |i: usize| &values[i * m..(i + 1) * m];
     for i in 0..n {
@@ -336,6 +370,7 @@ pub(super) fn normal_equations_of(values: &[f64], r: &[f64], h: &mut DMatrix<f64
 /// eight, combined as `(s0 + s4) + (s1 + s5) + …`, then the remaining entries in order), so it has
 /// the same bits; the partial sums as one array, which vectorises (nalgebra's eight scalars ran
 /// one multiply-add at a time here).
+#[inline(always)]
 fn column_dot(a: &[f64], b: &[f64]) -> f64 {
     let mut sums = [0.0f64; 8];
     let (blocks_a, blocks_b) = (a.chunks_exact(8), b.chunks_exact(8));
@@ -401,7 +436,34 @@ fn reduced_solve(ws: &mut OptimizerWorkspace, lambda: f64, diag_floor: f64) -> b
 /// four earlier columns per pass over the column being factored: on the requests of
 /// `benches/generate.rs` a third fewer instructions than nalgebra's views (callgrind), and no
 /// matrix moved out and back.
+///
+/// Compiled with the CPU's vector extensions (AVX2 here) by pulp's runtime dispatch, as
+/// [`normal_equations_of`]: the same operations, the column updates and divisions four entries a
+/// vector instruction (`profile_loop optimize 36`, callgrind, inclusive: 386 → 296 M instructions).
 pub(super) fn cholesky_solve(a: &mut DMatrix<f64>, b: &mut [f64]) -> bool {
+    pulp::Arch::new().dispatch(CholeskySolve { a, b })
+}
+
+/// [`cholesky_solve`]'s arguments, as pulp's dispatched operation (see [`NormalEquations`]).
+struct CholeskySolve<'a> {
+    /// The matrix, overwritten by its factor.
+    a: &'a mut DMatrix<f64>,
+    /// The right-hand side, overwritten by the solution.
+    b: &'a mut [f64],
+}
+
+impl pulp::WithSimd for CholeskySolve<'_> {
+    type Output = bool;
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) -> bool {
+        cholesky_solve_body(self.a, self.b)
+    }
+}
+
+/// [`cholesky_solve`]'s work, inlined into each dispatched instruction set.
+#[inline(always)]
+fn cholesky_solve_body(a: &mut DMatrix<f64>, b: &mut [f64]) -> bool {
     let n = a.nrows();
     debug_assert_eq!(a.ncols(), n);
     debug_assert_eq!(b.len(), n);
