@@ -322,9 +322,10 @@ fn normal_equations(jac: &DMatrix<f64>, r: &[f64], h: &mut DMatrix<f64>, g: &mut
 ///
 /// Compiled with the CPU's vector extensions (AVX2 here) by pulp's runtime dispatch: every entry
 /// the same multiplies and adds in the same order (no fused multiply-add: none in the disassembly),
-/// so the same bits. LLVM still keeps [`column_dot`]'s partial sums two to a vector, in
-/// VEX-encoded instructions, yet fewer of them (`profile_loop optimize 36`, callgrind, inclusive:
-/// 558 → 474 M instructions; [`cholesky_solve`] 386 → 296 M; 40.4 → 38.0 M a request in all).
+/// so the same bits. The dot products are [`column_dot_simd`]'s: with AVX enabled LLVM still kept
+/// [`column_dot`]'s partial sums two to a vector (`profile_loop optimize 36`, callgrind, this
+/// function inclusive: baseline 558 M instructions, dispatched [`column_dot`] 474 M,
+/// [`column_dot_simd`] 334 M; with [`cholesky_solve`]'s 386 → 296 M, 40.4 → 36.0 M a request).
 pub(super) fn normal_equations_of(values: &[f64], r: &[f64], h: &mut DMatrix<f64>, g: &mut [f64]) {
     pulp::Arch::new().dispatch(NormalEquations { values, r, h, g });
 }
@@ -346,20 +347,26 @@ impl pulp::WithSimd for NormalEquations<'_> {
     type Output = ();
 
     #[inline(always)]
-    fn with_simd<S: pulp::Simd>(self, _simd: S) {
-        normal_equations_body(self.values, self.r, self.h, self.g);
+    fn with_simd<S: pulp::Simd>(self, simd: S) {
+        normal_equations_body(simd, self.values, self.r, self.h, self.g);
     }
 }
 
 /// [`normal_equations_of`]'s work, inlined into each dispatched instruction set.
 #[inline(always)]
-fn normal_equations_body(values: &[f64], r: &[f64], h: &mut DMatrix<f64>, g: &mut [f64]) {
+fn normal_equations_body<S: pulp::Simd>(
+    simd: S,
+    values: &[f64],
+    r: &[f64],
+    h: &mut DMatrix<f64>,
+    g: &mut [f64],
+) {
     let (m, n) = (r.len(), h.ncols());
     let column = |i: usize| &values[i * m..(i + 1) * m];
     for i in 0..n {
         g[i] = column(i).iter().zip(r).map(|(a, b)| a * b).sum();
         for j in 0..=i {
-            let v = column_dot(column(i), column(j));
+            let v = column_dot_simd(simd, column(i), column(j));
             h[(i, j)] = v;
             h[(j, i)] = v;
         }
@@ -379,6 +386,34 @@ fn column_dot(a: &[f64], b: &[f64]) -> f64 {
         for l in 0..8 {
             sums[l] += x[l] * y[l];
         }
+    }
+    let mut v = 0.0;
+    v += sums[0] + sums[4];
+    v += sums[1] + sums[5];
+    v += sums[2] + sums[6];
+    v += sums[3] + sums[7];
+    for (x, y) in tail_a.iter().zip(tail_b) {
+        v += x * y;
+    }
+    v
+}
+
+/// [`column_dot`] in pulp's vectors of `S` (the eight partial sums `8 / lanes` vectors, each lane
+/// still one partial sum, multiplied then added): the same bits.
+#[inline(always)]
+fn column_dot_simd<S: pulp::Simd>(simd: S, a: &[f64], b: &[f64]) -> f64 {
+    let mut acc = [simd.splat_f64s(0.0); 8];
+    let (blocks_a, blocks_b) = (a.chunks_exact(8), b.chunks_exact(8));
+    let (tail_a, tail_b) = (blocks_a.remainder(), blocks_b.remainder());
+    for (x, y) in blocks_a.zip(blocks_b) {
+        let (xv, yv) = (S::as_simd_f64s(x).0, S::as_simd_f64s(y).0);
+        for ((s, x), y) in acc.iter_mut().zip(xv).zip(yv) {
+            *s = simd.add_f64s(*s, simd.mul_f64s(*x, *y));
+        }
+    }
+    let mut sums = [0.0f64; 8];
+    for (c, s) in sums.chunks_exact_mut(S::F64_LANES).zip(acc) {
+        simd.partial_store_f64s(c, s);
     }
     let mut v = 0.0;
     v += sums[0] + sums[4];
@@ -723,6 +758,47 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// [`column_dot_simd`] against [`column_dot`] at one vector width.
+    struct DotsAtWidth<'a>(&'a [(Vec<f64>, Vec<f64>)]);
+
+    impl pulp::WithSimd for DotsAtWidth<'_> {
+        type Output = ();
+
+        #[inline(always)]
+        fn with_simd<S: pulp::Simd>(self, simd: S) {
+            for (a, b) in self.0 {
+                let (got, expected) = (column_dot_simd(simd, a, b), column_dot(a, b));
+                assert_eq!(
+                    got.to_bits(),
+                    expected.to_bits(),
+                    "{} lanes, length {}",
+                    S::F64_LANES,
+                    a.len()
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn the_vectors_dot_products_have_the_bits_of_column_dot_at_every_width() {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(23);
+        let pairs: Vec<(Vec<f64>, Vec<f64>)> = (0..50)
+            .map(|m| {
+                let mut v = || {
+                    (0..m)
+                        .map(|_| rng.random_range(-3.0..3.0))
+                        .collect::<Vec<f64>>()
+                };
+                (v(), v())
+            })
+            .collect();
+        pulp::Arch::new().dispatch(DotsAtWidth(&pairs));
+        pulp::WithSimd::with_simd(DotsAtWidth(&pairs), pulp::Scalar::new());
+        pulp::WithSimd::with_simd(DotsAtWidth(&pairs), pulp::Scalar128b);
+        pulp::WithSimd::with_simd(DotsAtWidth(&pairs), pulp::Scalar256b);
+        pulp::WithSimd::with_simd(DotsAtWidth(&pairs), pulp::Scalar512b);
     }
 
     #[test]
