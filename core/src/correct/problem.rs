@@ -1,5 +1,6 @@
-//! The least-squares rows of one correction at one hand weight: torque, hand, smoothness, and the
-//! position and velocity limits as penalties, per knot with rows; and the measured result at a
+//! The least-squares rows of one correction at one hand weight: torque and hand per dynamics node
+//! (the knots with rows, or a request's Gauss–Legendre nodes), smoothness and the position and
+//! velocity limits as penalties per knot with rows ([`RowLayout`]); and the measured result at a
 //! solution.
 
 use nalgebra::{DMatrix, Vector3};

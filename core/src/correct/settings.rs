@@ -53,7 +53,7 @@ pub const REQUEST_JERK_PENALTY: f64 = REQUEST_JERK_PENALTIES[0];
 /// quintic's torque both, and 24.46 / 0.852× → 24.44 / 0.858×; the 4 unseen people 0.884× and
 /// 0.801× both (8 people's database, evolved). 12, 16 and 24 nodes: 31.2, 28.2 and 28.0 M
 /// instructions (the solve's path, not the nodes, decides); 12 to 32 nodes, the LOSO torques
-/// within 1 % of these (docs/RESULTS.md).
+/// within 1.3 % of these, without a trend (docs/RESULTS.md).
 pub const REQUEST_DYNAMICS_NODES: usize = 20;
 
 /// How [`super::correct_in_band`] weighs smoothness and searches the hand weight.
