@@ -158,7 +158,8 @@ const FINE_START_DAMPING: f64 = 1e-4;
 
 /// `‖r_H‖²` of the hand rows at weight 1 per mm² of chord-removed RMS hand distance, for a motion
 /// of `duration` seconds whose ends are the anchor's: `Σ_k w_k‖d_k‖² = h·Σ_k‖d_k‖²` (the ends' `d`
-/// is 0) `= h·K·RMS²`.
+/// is 0) `= h·K·RMS²` (on a request's Gauss–Legendre nodes the same integral, to the rule's
+/// accuracy).
 pub(super) fn hand_rows_per_mm2(duration: f64) -> f64 {
     1e-6 * duration / (GRID_SAMPLES - 1) as f64 * GRID_SAMPLES as f64
 }

@@ -387,6 +387,13 @@ fn column_dot(a: &[f64], b: &[f64]) -> f64 {
             sums[l] += x[l] * y[l];
         }
     }
+    combine_partial_sums(&sums, tail_a, tail_b)
+}
+
+/// The dot product from its eight partial sums and the entries past the last block of eight, in
+/// [`column_dot`]'s order: `(s0 + s4) + (s1 + s5) + …`, then the tail one at a time.
+#[inline(always)]
+fn combine_partial_sums(sums: &[f64; 8], tail_a: &[f64], tail_b: &[f64]) -> f64 {
     let mut v = 0.0;
     v += sums[0] + sums[4];
     v += sums[1] + sums[5];
@@ -415,15 +422,7 @@ fn column_dot_simd<S: pulp::Simd>(simd: S, a: &[f64], b: &[f64]) -> f64 {
     for (c, s) in sums.chunks_exact_mut(S::F64_LANES).zip(acc) {
         simd.partial_store_f64s(c, s);
     }
-    let mut v = 0.0;
-    v += sums[0] + sums[4];
-    v += sums[1] + sums[5];
-    v += sums[2] + sums[6];
-    v += sums[3] + sums[7];
-    for (x, y) in tail_a.iter().zip(tail_b) {
-        v += x * y;
-    }
-    v
+    combine_partial_sums(&sums, tail_a, tail_b)
 }
 
 /// Decrease of the quadratic model for step `s`: `−(gᵀs + ½ sᵀHs)`.
