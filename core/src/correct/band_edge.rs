@@ -20,11 +20,18 @@
 //! optimum: the ladder's weak-to-strong continuation can end in another basin, on the synthetic
 //! test reaches sometimes a cheaper one; on the LOSO reaches the two searches ended within 0.3 %
 //! of torque at equal hand distance to people (docs/RESULTS.md).
+//!
+//! The normal equations and the weight search's Cholesky solves are [`Kernels`]'s: nalgebra's
+//! operations in their order for the evolution (its databases rebuild byte for byte), fused
+//! multiply-adds in vector tiles for a request (`fused.rs`, with the smoothness rows' constant
+//! block of `A_T` summed once a solve).
 
 use nalgebra::DMatrix;
 
 use super::CorrectError;
+use super::fused::{SpdSystem, fused_normal_equations};
 use super::problem::{CorrectionProblem, RowLayout, SplitJacobian};
+use super::settings::Kernels;
 use super::solver::{LeastSquares, OptimizerOptions, cholesky_solve, normal_equations_of};
 
 /// The largest hand weight `μ = ω²` a step may take, (N·m/m)²: 10⁵ N·m per metre, 15× the
@@ -58,13 +65,29 @@ struct Blocks {
     hand: f64,
 }
 
+/// The damped system of the weight search, in its kernels' storage.
+enum System {
+    /// [`Kernels::Nalgebra`]: [`cholesky_solve`].
+    Nalgebra(DMatrix<f64>),
+    /// [`Kernels::Fused`]: [`SpdSystem::solve`].
+    Fused(SpdSystem),
+}
+
 /// Scratch of one solve.
 struct Scratch {
     blocks: Blocks,
     r_h: Vec<f64>,
     r_t: Vec<f64>,
-    system: DMatrix<f64>,
+    system: System,
     rhs: Vec<f64>,
+    /// [`fused_normal_equations`]' scratch.
+    rows: Vec<f64>,
+    /// With [`Kernels::Fused`], each joint's `functions × functions` block of `A_T` from the
+    /// smoothness rows (the first `nv` one-joint rows of every knot), row-major, joint after
+    /// joint: those rows are linear in `z` (`√β` times the accelerations or `√γ` times the jerks
+    /// of `a + Σ z φ`), so their Jacobian and this block are the same at every point of a solve.
+    /// Summed at its first point.
+    smoothness: Option<Vec<f64>>,
 }
 
 /// Minimises `½‖r_T(z)‖²` subject to `‖r_H(z)‖² ≤ hand_limit`, each step aiming at
@@ -105,26 +128,12 @@ pub(super) fn solve_on_edge_from(
 ) -> Result<EdgeReport, CorrectError> {
     debug_assert!((problem.weight - 1.0).abs() < f64::EPSILON);
     let (m, n) = (problem.residual_count(), problem.variable_count());
-    let nv = problem.model.nv();
     let layout = problem.layout;
     let functions = problem.functions;
     let mut residuals = vec![0.0; m];
     let mut jacobian = SplitJacobian::new(&layout, functions);
     let mut trial_residuals = vec![0.0; m];
-    let mut scratch = Scratch {
-        blocks: Blocks {
-            a_t: DMatrix::zeros(n, n),
-            g_t: vec![0.0; n],
-            a_h: DMatrix::zeros(n, n),
-            g_h: vec![0.0; n],
-            cost_t: 0.0,
-            hand: 0.0,
-        },
-        r_h: vec![0.0; 3 * layout.nodes],
-        r_t: vec![0.0; nv * layout.nodes],
-        system: DMatrix::zeros(n, n),
-        rhs: vec![0.0; n],
-    };
+    let mut scratch = Scratch::new(problem.kernels, n, &layout);
     problem.evaluate_all(z, &mut residuals, &mut jacobian)?;
     scratch.split(&residuals, &jacobian, &layout, functions);
     if !(scratch.blocks.cost_t + scratch.blocks.hand).is_finite() {
@@ -178,6 +187,7 @@ pub(super) fn solve_on_edge_from(
             let merit = scratch.blocks.cost_t + 0.5 * step_mu * scratch.blocks.hand;
             let trial_merit = trial_t + 0.5 * step_mu * trial_h;
             let rho = (merit - trial_merit) / predicted;
+
             if trial_merit.is_finite() && rho > 1e-4 {
                 lambda *= (1.0 - (2.0 * rho - 1.0).powi(3)).max(1.0 / 3.0);
                 nu = 2.0;
@@ -238,6 +248,29 @@ fn split_costs(residuals: &[f64], layout: &RowLayout) -> (f64, f64) {
 }
 
 impl Scratch {
+    /// Zero scratch of a solve of `n` variables with `kernels`, rows as `layout` places them.
+    fn new(kernels: Kernels, n: usize, layout: &RowLayout) -> Self {
+        Self {
+            blocks: Blocks {
+                a_t: DMatrix::zeros(n, n),
+                g_t: vec![0.0; n],
+                a_h: DMatrix::zeros(n, n),
+                g_h: vec![0.0; n],
+                cost_t: 0.0,
+                hand: 0.0,
+            },
+            r_h: vec![0.0; 3 * layout.nodes],
+            r_t: vec![0.0; layout.nv * layout.nodes],
+            system: match kernels {
+                Kernels::Nalgebra => System::Nalgebra(DMatrix::zeros(n, n)),
+                Kernels::Fused => System::Fused(SpdSystem::new(n)),
+            },
+            rhs: vec![0.0; n],
+            rows: Vec::new(),
+            smoothness: None,
+        }
+    }
+
     /// The blocks of `(residuals, jacobian)`: the torque and hand rows (dense) multiplied out,
     /// the one-joint rows (smoothness, limits) added as their joint's `functions × functions`
     /// block.
@@ -256,12 +289,43 @@ impl Scratch {
             self.r_h[3 * k..3 * k + 3].copy_from_slice(&residuals[hand..hand + 3]);
         }
         let b = &mut self.blocks;
-        normal_equations_of(&jacobian.torque, &self.r_t, &mut b.a_t, &mut b.g_t);
-        normal_equations_of(&jacobian.hand, &self.r_h, &mut b.a_h, &mut b.g_h);
+        let fused = matches!(self.system, System::Fused(_));
+        if fused {
+            fused_normal_equations(
+                &jacobian.torque,
+                &self.r_t,
+                &mut b.a_t,
+                &mut b.g_t,
+                &mut self.rows,
+            );
+            fused_normal_equations(
+                &jacobian.hand,
+                &self.r_h,
+                &mut b.a_h,
+                &mut b.g_h,
+                &mut self.rows,
+            );
+        } else {
+            normal_equations_of(&jacobian.torque, &self.r_t, &mut b.a_t, &mut b.g_t);
+            normal_equations_of(&jacobian.hand, &self.r_h, &mut b.a_h, &mut b.g_h);
+        }
         let mut cost_t = self.r_t.iter().map(|v| v * v).sum::<f64>();
         // the one-joint rows: row `i` of a knot's last 3·nv touches joint `i mod nv` only, its
         // entries contiguous
         let a_t = b.a_t.as_mut_slice();
+        if fused {
+            let blocks = self
+                .smoothness
+                .get_or_insert_with(|| smoothness_blocks(&jacobian.one_joint, layout, functions));
+            for (j, block) in blocks.chunks_exact(functions * functions).enumerate() {
+                let first = j * functions;
+                for (a, row) in block.chunks_exact(functions).enumerate() {
+                    for (c, &v) in row.iter().enumerate() {
+                        a_t[(first + c) * n + first + a] += v;
+                    }
+                }
+            }
+        }
         let mut one_joint = jacobian.one_joint.chunks_exact(functions);
         for k in 0..layout.knots {
             for i in 0..3 * nv {
@@ -273,6 +337,13 @@ impl Scratch {
                     continue;
                 }
                 cost_t += r * r;
+                if fused && i < nv {
+                    // a smoothness row: its block is in `A_T` already
+                    for (g, &ja) in b.g_t[first..first + functions].iter_mut().zip(entries) {
+                        *g += ja * r;
+                    }
+                    continue;
+                }
                 for (a, &ja) in entries.iter().enumerate() {
                     b.g_t[first + a] += ja * r;
                     // column first + c of the column-major n × n matrix, rows first..first + f
@@ -291,27 +362,30 @@ impl Scratch {
     fn step_at(&mut self, mu: f64, lambda: f64, step: &mut [f64]) {
         let n = step.len();
         let b = &self.blocks;
-        // every entry as the indexed loop computed it, over the column-major slices
-        for ((out, t), h) in self
-            .system
-            .as_mut_slice()
-            .iter_mut()
-            .zip(b.a_t.as_slice())
-            .zip(b.a_h.as_slice())
-        {
-            *out = t + mu * h;
-        }
-        let mut diag_max = 0.0_f64;
         for i in 0..n {
-            diag_max = diag_max.max(self.system[(i, i)]);
             self.rhs[i] = -(b.g_t[i] + mu * b.g_h[i]);
         }
-        let floor = (diag_max * 1e-12).max(f64::MIN_POSITIVE);
-        for i in 0..n {
-            let d = self.system[(i, i)].max(floor);
-            self.system[(i, i)] += lambda * d + floor;
-        }
-        if cholesky_solve(&mut self.system, &mut self.rhs) {
+        let (t, h) = (b.a_t.as_slice(), b.a_h.as_slice());
+        let solved = match &mut self.system {
+            System::Nalgebra(system) => {
+                // every entry as the indexed loop computed it, over the column-major slices
+                for ((out, t), h) in system.as_mut_slice().iter_mut().zip(t).zip(h) {
+                    *out = t + mu * h;
+                }
+                damp(system, n, lambda);
+                cholesky_solve(system, &mut self.rhs)
+            }
+            System::Fused(system) => {
+                for (j, (t, h)) in t.chunks_exact(n).zip(h.chunks_exact(n)).enumerate() {
+                    for ((out, t), h) in system.column_mut(j).iter_mut().zip(t).zip(h) {
+                        *out = t + mu * h;
+                    }
+                }
+                damp(system, n, lambda);
+                system.solve(&mut self.rhs)
+            }
+        };
+        if solved {
             step.copy_from_slice(&self.rhs);
         } else {
             step.fill(f64::NAN);
@@ -427,6 +501,60 @@ impl Scratch {
     }
 }
 
+/// A system whose diagonal [`damp`] changes.
+trait Diagonal {
+    /// Entry `(i, i)`.
+    fn diagonal_mut(&mut self, i: usize) -> &mut f64;
+}
+
+impl Diagonal for DMatrix<f64> {
+    fn diagonal_mut(&mut self, i: usize) -> &mut f64 {
+        &mut self[(i, i)]
+    }
+}
+
+impl Diagonal for SpdSystem {
+    fn diagonal_mut(&mut self, i: usize) -> &mut f64 {
+        SpdSystem::diagonal_mut(self, i)
+    }
+}
+
+/// Marquardt's damping of `system`'s `n` diagonal entries: `d += λ·max(d, floor) + floor`, the
+/// floor `10⁻¹²` of the largest (a ridge that keeps an exactly singular system solvable).
+fn damp(system: &mut impl Diagonal, n: usize, lambda: f64) {
+    let mut diag_max = 0.0_f64;
+    for i in 0..n {
+        diag_max = diag_max.max(*system.diagonal_mut(i));
+    }
+    let floor = (diag_max * 1e-12).max(f64::MIN_POSITIVE);
+    for i in 0..n {
+        let d = system.diagonal_mut(i);
+        *d += lambda * d.max(floor) + floor;
+    }
+}
+
+/// [`Scratch::smoothness`] from the one-joint entries of a point (`functions` a row, `3·nv` rows
+/// a knot): for each joint `j`, `Σ_k e_k e_kᵀ` over its smoothness row `j` of every knot, in
+/// the knots' order (plain multiplies and adds: this code is not compiled for the vector unit,
+/// where [`f64::mul_add`] is a library call).
+fn smoothness_blocks(one_joint: &[f64], layout: &RowLayout, functions: usize) -> Vec<f64> {
+    let nv = layout.nv;
+    let mut blocks = vec![0.0; nv * functions * functions];
+    for knot in one_joint.chunks_exact(3 * nv * functions) {
+        for (entries, block) in knot
+            .chunks_exact(functions)
+            .zip(blocks.chunks_exact_mut(functions * functions))
+        {
+            for (row, &ja) in block.chunks_exact_mut(functions).zip(entries) {
+                for (v, &jc) in row.iter_mut().zip(entries) {
+                    *v += ja * jc;
+                }
+            }
+        }
+    }
+    blocks
+}
+
 /// `δᵀ(A + μB)δ`, `B` optional, both symmetric to the bit ([`normal_equations_of`] writes both
 /// triangles with one number, and the one-joint blocks `ja·jc` are symmetric products added in
 /// one order): row `i` is read as column `i`, contiguous, and summed over `j` in order as the
@@ -451,4 +579,88 @@ fn quadratic_form(a: &DMatrix<f64>, b: Option<(f64, &DMatrix<f64>)>, step: &[f64
         quad += si * row;
     }
     quad
+}
+
+#[cfg(test)]
+mod tests {
+    use nalgebra::Vector3;
+
+    use super::*;
+    use crate::correct::problem::StartPath;
+    use crate::correct::settings::{CorrectionSettings, REQUEST_JERK_PENALTY, Smoothing};
+    use crate::correct::tests::synthetic_trajectory;
+    use crate::robot::RobotModel;
+    use crate::robot::fingertip::fingertip_path;
+
+    /// The largest entry of `a − b` over the largest of `b`.
+    fn relative(a: &[f64], b: &[f64]) -> f64 {
+        let scale = b
+            .iter()
+            .fold(0.0_f64, |m, v| m.max(v.abs()))
+            .max(f64::MIN_POSITIVE);
+        a.iter()
+            .zip(b)
+            .fold(0.0_f64, |m, (x, y)| m.max((x - y).abs()))
+            / scale
+    }
+
+    #[test]
+    fn the_fused_kernels_split_and_step_as_nalgebras_to_rounding() {
+        let model = RobotModel::default_robot();
+        let mut data = model.make_data();
+        let start = synthetic_trajectory(&model, 2);
+        let anchor: Vec<Vector3<f64>> = fingertip_path(&model, &mut data, start.samples())
+            .unwrap()
+            .iter()
+            .map(|x| x + Vector3::new(0.01, -0.02, 0.005))
+            .collect();
+        let settings = CorrectionSettings::REQUEST;
+        let path = StartPath::new(&start, Smoothing::Jerk(REQUEST_JERK_PENALTY));
+        let mut at_start = None;
+        let mut problem =
+            CorrectionProblem::new(&model, &mut data, &path, &anchor, &settings, &mut at_start);
+        let (m, n) = (problem.residual_count(), problem.variable_count());
+        let (layout, functions) = (problem.layout, problem.functions);
+        let (mut nalgebra, mut fused) = (
+            Scratch::new(Kernels::Nalgebra, n, &layout),
+            Scratch::new(Kernels::Fused, n, &layout),
+        );
+        let mut limits_seen = false;
+        // two points of one solve (the fused smoothness block is kept from the first), the
+        // second far enough out that limit rows are active
+        for scale in [0.01, 2.0] {
+            let z: Vec<f64> = (0..n).map(|i| scale * ((i as f64) * 0.7).sin()).collect();
+            let mut residuals = vec![0.0; m];
+            let mut jacobian = SplitJacobian::new(&layout, functions);
+            problem
+                .evaluate_all(&z, &mut residuals, &mut jacobian)
+                .unwrap();
+            let nv = layout.nv;
+            limits_seen |= (0..layout.knots).any(|k| {
+                let row = layout.one_joint_row(k);
+                residuals[row + nv..row + 3 * nv].iter().any(|&r| r != 0.0)
+            });
+            nalgebra.split(&residuals, &jacobian, &layout, functions);
+            fused.split(&residuals, &jacobian, &layout, functions);
+            let (a, b) = (&nalgebra.blocks, &fused.blocks);
+            for (name, x, y) in [
+                ("A_T", b.a_t.as_slice(), a.a_t.as_slice()),
+                ("A_H", b.a_h.as_slice(), a.a_h.as_slice()),
+                ("g_T", &b.g_t[..], &a.g_t[..]),
+                ("g_H", &b.g_h[..], &a.g_h[..]),
+            ] {
+                let e = relative(x, y);
+                assert!(e < 1e-13, "scale {scale}: {name} differs by {e:e}");
+            }
+            assert!((b.cost_t - a.cost_t).abs() <= 1e-13 * a.cost_t);
+            assert!((b.hand - a.hand).abs() <= 1e-13 * a.hand);
+            // the damped step at a weight and damping of the search
+            let (mut s_nalgebra, mut s_fused) = (vec![0.0; n], vec![0.0; n]);
+            nalgebra.step_at(2e4, 1e-3, &mut s_nalgebra);
+            fused.step_at(2e4, 1e-3, &mut s_fused);
+            let e = relative(&s_fused, &s_nalgebra);
+            assert!(e < 1e-9, "scale {scale}: the steps differ by {e:e}");
+        }
+        assert!(limits_seen, "no limit row was active: the test misses them");
+    }
 }

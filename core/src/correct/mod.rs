@@ -11,6 +11,8 @@
 //! - `functions.rs`: the smooth correction functions `φ_m` on the grid and their derivatives;
 //! - `problem.rs`: the least-squares rows of one correction at one hand weight;
 //! - `band.rs`: [`correct_in_band`], the weight ladder; `band_edge.rs`: the in-step search;
+//! - `fused.rs`: a request's dense kernels of the in-step search in fused multiply-adds
+//!   ([`Kernels::Fused`]; the evolution keeps nalgebra's operations, [`Kernels::Nalgebra`]);
 //! - `shared.rs`: [`correct_shared`], one correction shared by several motions (the answer field);
 //! - `limits.rs`: [`trajectory_within_limits`], the hard-limit check of a corrected motion.
 //!
@@ -72,6 +74,7 @@
 mod band;
 mod band_edge;
 mod functions;
+mod fused;
 mod limits;
 mod problem;
 mod settings;
@@ -86,7 +89,7 @@ pub use limits::trajectory_within_limits;
 pub(crate) use problem::KnotState;
 pub use settings::{
     ACCELERATION_PENALTY, BandSearch, CORRECTION_FUNCTIONS, CORRECTION_WEIGHTS, Correction,
-    CorrectionSettings, EDGE_TARGET, EVOLUTION_EDGE_TARGET, MAX_CORRECTION_FUNCTIONS,
+    CorrectionSettings, EDGE_TARGET, EVOLUTION_EDGE_TARGET, Kernels, MAX_CORRECTION_FUNCTIONS,
     REQUEST_CORRECTION_FUNCTIONS, REQUEST_DYNAMICS_NODES, REQUEST_JERK_PENALTIES,
     REQUEST_JERK_PENALTY, Smoothing,
 };

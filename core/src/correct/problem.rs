@@ -9,7 +9,7 @@ use super::CorrectError;
 use super::functions::{FunctionTable, GaussTable, MAX_GAUSS_NODES};
 use super::limits::trajectory_within_limits;
 use super::settings::{
-    Correction, CorrectionSettings, LIMIT_MARGIN, LIMIT_WEIGHT, MAX_CORRECTION_FUNCTIONS,
+    Correction, CorrectionSettings, Kernels, LIMIT_MARGIN, LIMIT_WEIGHT, MAX_CORRECTION_FUNCTIONS,
     Smoothing, VELOCITY_MARGIN,
 };
 use super::solver::LeastSquares;
@@ -42,6 +42,8 @@ pub(super) struct CorrectionProblem<'a> {
     stride: usize,
     /// [`LIMIT_WEIGHT`] × [`CorrectionSettings::weight_scale`].
     pub(super) limit_weight: f64,
+    /// The in-step search's arithmetic ([`CorrectionSettings::kernels`]).
+    pub(super) kernels: Kernels,
     /// The knots' time scalings, trapezoid weights (on every `stride`-th knot) and state.
     pub(super) knot: KnotState,
     /// Where the torque and hand rows are ([`CorrectionSettings::dynamics_nodes`]).
@@ -222,6 +224,7 @@ impl<'a> CorrectionProblem<'a> {
             duration,
             stride,
             limit_weight: LIMIT_WEIGHT * settings.weight_scale,
+            kernels: settings.kernels,
             knot,
             nodes,
             layout,

@@ -83,6 +83,22 @@ pub struct CorrectionSettings {
     /// The fraction of the band a [`BandSearch::InStep`] solve aims at: [`EDGE_TARGET`] for a
     /// request, [`EVOLUTION_EDGE_TARGET`] for the evolution.
     pub edge_target: f64,
+    /// How a [`BandSearch::InStep`] solve rounds its dense linear algebra (the ladder's solver
+    /// always as [`Kernels::Nalgebra`]).
+    pub kernels: Kernels,
+}
+
+/// The dense kernels of a [`BandSearch::InStep`] solve: its normal equations and the Cholesky
+/// solves of its weight search.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Kernels {
+    /// nalgebra's operations in their order (`correct::solver`): the evolution's, so that its
+    /// databases rebuild byte for byte.
+    Nalgebra,
+    /// Fused multiply-adds in vector tiles, and the smoothness rows' constant block of the normal
+    /// equations kept from the solve's first point (`correct::fused`): a request's. The same
+    /// optimum to rounding, the path of the solve to where rounding moves it.
+    Fused,
 }
 
 /// How [`super::correct_in_band`] finds the hand weight that holds the optimum in the band.
@@ -134,6 +150,7 @@ impl CorrectionSettings {
         dynamics_nodes: 0,
         weight_scale: 1.0,
         edge_target: EVOLUTION_EDGE_TARGET,
+        kernels: Kernels::Nalgebra,
     };
     /// `optimize: true`: [`REQUEST_CORRECTION_FUNCTIONS`], [`REQUEST_JERK_PENALTY`], the weight
     /// chosen in every step ([`BandSearch::InStep`]), the smoothness and limits on every second
@@ -146,6 +163,7 @@ impl CorrectionSettings {
         dynamics_nodes: REQUEST_DYNAMICS_NODES,
         weight_scale: 1.0,
         edge_target: EDGE_TARGET,
+        kernels: Kernels::Fused,
     };
 
     /// These settings on a robot whose reaches cost `torque_scale` times the default robot's

@@ -87,6 +87,7 @@ fn the_jacobian_matches_finite_differences_of_the_residuals() {
             dynamics_nodes,
             weight_scale: 1.0,
             edge_target: EDGE_TARGET,
+            kernels: Kernels::Nalgebra,
         };
         let path = StartPath::new(&start, smoothing);
         let mut at_start = None;
@@ -444,4 +445,57 @@ fn the_in_step_search_ends_on_the_band_edge_at_a_stationary_point_of_its_weight(
         }
     }
     assert!(binding > 0, "no case where the band binds");
+}
+
+/// Both kernels solved tightly from the same start end on the band's edge at the same torque:
+/// measured within 1e-11 to 1.5e-3 of each other (the in-step search's slow last iterations on
+/// the edge, 76 to 142 of them at this tolerance, end where rounding lets them), the hand within
+/// 0.00003 mm.
+#[test]
+fn a_request_s_fused_kernels_end_where_nalgebra_s_do() {
+    let model = model();
+    let mut data = model.make_data();
+    let tight = OptimizerOptions {
+        tolerance: 1e-8,
+        max_iterations: 400,
+        ..OptimizerOptions::default()
+    };
+    for p in 0..3 {
+        let start = synthetic_trajectory(&model, p);
+        let anchor = fingertip_path(&model, &mut data, start.samples()).unwrap();
+        for band in [1.0, 3.4] {
+            let [fused, nalgebra] = [Kernels::Fused, Kernels::Nalgebra].map(|kernels| {
+                correct_in_band(
+                    &model,
+                    &mut data,
+                    &start,
+                    &anchor,
+                    band,
+                    &tight,
+                    &CorrectionSettings {
+                        kernels,
+                        ..CorrectionSettings::REQUEST
+                    },
+                )
+                .unwrap()
+            });
+            assert!(
+                fused.feasible && nalgebra.feasible,
+                "reach {p}, band {band}"
+            );
+            let cost = (fused.cost - nalgebra.cost).abs() / nalgebra.cost;
+            assert!(
+                cost < 5e-3,
+                "reach {p}, band {band}: torque {} against {}",
+                fused.cost,
+                nalgebra.cost
+            );
+            assert!(
+                (fused.path_deviation_mm - nalgebra.path_deviation_mm).abs() < 0.01,
+                "reach {p}, band {band}: hand {} against {} mm",
+                fused.path_deviation_mm,
+                nalgebra.path_deviation_mm
+            );
+        }
+    }
 }

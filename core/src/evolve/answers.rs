@@ -37,8 +37,8 @@ use super::evolution::{
 };
 use super::operator::LocalOptimum;
 use crate::correct::{
-    BandSearch, CorrectionSettings, EDGE_TARGET, OptimizerOptions, Smoothing, correct_in_band,
-    trajectory_within_limits,
+    BandSearch, CorrectionSettings, EDGE_TARGET, Kernels, OptimizerOptions, Smoothing,
+    correct_in_band, trajectory_within_limits,
 };
 use crate::database::{Database, Primitive, torque_cost};
 use crate::generate::{GenerateRequest, synthesize};
@@ -459,6 +459,8 @@ fn polish(
                 // operator's (exactly 1 on the default robot, where the polish was measured)
                 weight_scale: torque_scale.sqrt(),
                 edge_target: EDGE_TARGET,
+                // the evolution's arithmetic
+                kernels: Kernels::Nalgebra,
             },
         )?;
         iterations += correction.iterations;

@@ -27,7 +27,7 @@ use super::EvolveError;
 use super::answers::{fold_database, fold_key, human_database};
 use super::evolution::{EVOLVED_DERIVATIVE_AGREEMENT, EVOLVED_ROUGHNESS_BOUND};
 use crate::correct::{
-    CorrectionSettings, OptimizerOptions, SharedCorrection, SharedMember, Smoothing,
+    CorrectionSettings, Kernels, OptimizerOptions, SharedCorrection, SharedMember, Smoothing,
     correct_shared, trajectory_within_limits,
 };
 use crate::database::{Database, Origin, Primitive, torque_cost};
@@ -234,6 +234,8 @@ pub fn fit_field(
         // on the knots, as the field was measured
         dynamics_nodes: 0,
         weight_scale: settings.weight_scale,
+        // the evolution's arithmetic
+        kernels: Kernels::Nalgebra,
         ..CorrectionSettings::REQUEST
     };
     let members: Vec<SharedMember> = cases.iter().map(|c| c.member.clone()).collect();
