@@ -96,8 +96,10 @@ pub enum Kernels {
     /// databases rebuild byte for byte.
     Nalgebra,
     /// Fused multiply-adds in vector tiles, and the smoothness rows' constant block of the normal
-    /// equations kept from the solve's first point (`correct::fused`): a request's. The same
-    /// optimum to rounding, the path of the solve to where rounding moves it.
+    /// equations summed once a solve (`correct::fused`): a request's. The same optimum to
+    /// rounding: `profile_loop optimize 36` 23.8 → 20.9 M instructions a request, LOSO
+    /// `--optimize` the same figures to four digits, the golden answers within 1e-9
+    /// (docs/RESULTS.md, "Evolution that keeps the human" (9)).
     Fused,
 }
 
