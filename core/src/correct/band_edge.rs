@@ -187,7 +187,6 @@ pub(super) fn solve_on_edge_from(
             let merit = scratch.blocks.cost_t + 0.5 * step_mu * scratch.blocks.hand;
             let trial_merit = trial_t + 0.5 * step_mu * trial_h;
             let rho = (merit - trial_merit) / predicted;
-
             if trial_merit.is_finite() && rho > 1e-4 {
                 lambda *= (1.0 - (2.0 * rho - 1.0).powi(3)).max(1.0 / 3.0);
                 nu = 2.0;
