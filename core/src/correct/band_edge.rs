@@ -582,12 +582,10 @@ fn quadratic_form(a: &DMatrix<f64>, b: Option<(f64, &DMatrix<f64>)>, step: &[f64
 
 #[cfg(test)]
 mod tests {
-    use nalgebra::Vector3;
-
     use super::*;
     use crate::correct::problem::StartPath;
     use crate::correct::settings::{CorrectionSettings, REQUEST_JERK_PENALTY, Smoothing};
-    use crate::correct::tests::synthetic_trajectory;
+    use crate::correct::tests::{shifted, synthetic_trajectory};
     use crate::robot::RobotModel;
     use crate::robot::fingertip::fingertip_path;
 
@@ -608,11 +606,7 @@ mod tests {
         let model = RobotModel::default_robot();
         let mut data = model.make_data();
         let start = synthetic_trajectory(&model, 2);
-        let anchor: Vec<Vector3<f64>> = fingertip_path(&model, &mut data, start.samples())
-            .unwrap()
-            .iter()
-            .map(|x| x + Vector3::new(0.01, -0.02, 0.005))
-            .collect();
+        let anchor = shifted(&fingertip_path(&model, &mut data, start.samples()).unwrap());
         let settings = CorrectionSettings::REQUEST;
         let path = StartPath::new(&start, Smoothing::Jerk(REQUEST_JERK_PENALTY));
         let mut at_start = None;

@@ -44,6 +44,14 @@ fn model() -> RobotModel {
     RobotModel::default_robot()
 }
 
+/// `hand_path` moved by (1, −2, 0.5) cm: an anchor the start is off by a few centimetres.
+pub(crate) fn shifted(hand_path: &[Vector3<f64>]) -> Vec<Vector3<f64>> {
+    hand_path
+        .iter()
+        .map(|x| x + Vector3::new(0.01, -0.02, 0.005))
+        .collect()
+}
+
 #[test]
 fn corrections_vanish_with_their_slope_at_both_ends_on_the_spline() {
     let grid = Interpolant::grid();
@@ -62,11 +70,7 @@ fn the_jacobian_matches_finite_differences_of_the_residuals() {
     let model = model();
     let mut data = model.make_data();
     let start = synthetic_trajectory(&model, 1);
-    let anchor: Vec<Vector3<f64>> = fingertip_path(&model, &mut data, start.samples())
-        .unwrap()
-        .iter()
-        .map(|x| x + Vector3::new(0.01, -0.02, 0.005))
-        .collect();
+    let anchor = shifted(&fingertip_path(&model, &mut data, start.samples()).unwrap());
     // both smoothness terms (the evolution's accelerations and a request's jerks), and a
     // request's every second knot
     for (smoothing, knot_stride, dynamics_nodes) in [
@@ -192,10 +196,7 @@ fn on_gauss_legendre_nodes_the_torque_and_hand_integrals_are_those_of_every_knot
     for p in 0..3 {
         let start = synthetic_trajectory(&model, p);
         let hand_path = fingertip_path(&model, &mut data, start.samples()).unwrap();
-        let shifted: Vec<Vector3<f64>> = hand_path
-            .iter()
-            .map(|x| x + Vector3::new(0.01, -0.02, 0.005))
-            .collect();
+        let shifted = shifted(&hand_path);
         let path = StartPath::new(&start, Smoothing::Jerk(REQUEST_JERK_PENALTY));
         let n = model.nv() * REQUEST_CORRECTION_FUNCTIONS;
         let z: Vec<f64> = (0..n).map(|i| 0.02 * ((i as f64) * 0.7).sin()).collect();
