@@ -97,9 +97,10 @@ pub enum Kernels {
     Nalgebra,
     /// Fused multiply-adds in vector tiles, and the smoothness rows' constant block of the normal
     /// equations summed once a solve (`correct::fused`): a request's. The same optimum to
-    /// rounding: `profile_loop optimize 36` 23.8 → 20.9 M instructions a request, LOSO
-    /// `--optimize` the same figures to four digits, the golden answers within 1e-9
-    /// (docs/RESULTS.md, "Evolution that keeps the human" (9)).
+    /// rounding: `profile_loop optimize 36` 20.9 M instructions a request (23.8 M with
+    /// [`Self::Nalgebra`]), LOSO `--optimize` the same figures to four digits on the default
+    /// robot and the five public ones, the golden answers within 1e-9 (docs/RESULTS.md,
+    /// "Evolution that keeps the human" (9)).
     Fused,
 }
 
