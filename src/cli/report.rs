@@ -40,7 +40,15 @@ pub struct ReportArgs {
     /// subject out (1.5 to 4 s each in release on 2 cores).
     #[arg(long, value_delimiter = ',', default_value = "5,10,20,40,inf", value_parser = parse_band)]
     pub sweep_bands: Vec<Option<f64>>,
-    /// Leave the band sweep out (the trade-off then has no curve).
+    /// Bands of the second sweep, with `evolve --operator polish` at its defaults, mm (`inf`: no
+    /// band): the same evolutions and evaluations with the polish operator, a curve of its own, and
+    /// at its default band 3 mm that database's generated and `optimize` points (0.3 to 1 s each).
+    #[arg(long, value_delimiter = ',', default_value = "1,2,3,5,10,20", value_parser = parse_band)]
+    pub polish_sweep_bands: Vec<Option<f64>>,
+    /// Leave the polish operator's sweep out (the line operator's stays).
+    #[arg(long)]
+    pub no_polish_sweep: bool,
+    /// Leave both band sweeps out (the trade-off then has no curve).
     #[arg(long)]
     pub no_sweep: bool,
     /// The robot profile every snapshot must be for (refused when one's robot is another).
@@ -98,9 +106,18 @@ pub fn run(args: ReportArgs) -> anyhow::Result<()> {
         bands_mm: args.sweep_bands.clone(),
         ..SweepOptions::like(&general)
     });
+    let polish_sweep = (!args.no_sweep
+        && !args.no_polish_sweep
+        && !args.polish_sweep_bands.is_empty())
+    .then(|| {
+        let mut polish = SweepOptions::polish(&general);
+        polish.bands_mm.clone_from(&args.polish_sweep_bands);
+        polish
+    });
     let options = ReportOptions {
         peers,
         sweep,
+        polish_sweep,
         ..ReportOptions::default()
     };
     let report = write_report_with(

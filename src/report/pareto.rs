@@ -28,7 +28,9 @@ use serde::Serialize;
 
 use super::ReportError;
 use crate::database::{Database, Origin, Primitive, torque_cost};
-use crate::evolve::{EvolveOptions, evolve_database};
+use crate::evolve::{
+    EvolveOperator, EvolveOptions, POLISH_BAND_MM, PolishSettings, evolve_database,
+};
 use crate::motion::Trajectory;
 use crate::quality::{
     LosoOptions, LosoReport, LosoSummary, leave_one_subject_out_with, with_structure,
@@ -87,6 +89,10 @@ pub struct ParetoPoint {
     /// The generation (history points).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub generation: Option<u32>,
+    /// The genetic operator of a sweep's evolutions, `line` or `polish` (sweep points, their
+    /// history points and the method points of a sweep's band).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub operator: Option<String>,
     /// Anything the numbers need to be read right (e.g. how many answers the optimiser changed).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub note: Option<String>,
@@ -113,6 +119,7 @@ fn loso_point(
         n,
         band_mm: None,
         generation: None,
+        operator: None,
         note: None,
     }
 }
@@ -196,6 +203,7 @@ pub fn history_points(
                 n: primitives,
                 band_mm: None,
                 generation: Some(row.generation),
+                operator: None,
                 note: None,
             })
         })
@@ -254,13 +262,28 @@ pub fn loso(model: &RobotModel, database: &Database, options: LosoOptions) -> Op
     .ok()
 }
 
+/// Bands of the polish operator's sweep, mm ([`SweepOptions::polish`]).
+pub const POLISH_SWEEP_BANDS_MM: [Option<f64>; 6] = [
+    Some(1.0),
+    Some(2.0),
+    Some(POLISH_BAND_MM),
+    Some(5.0),
+    Some(10.0),
+    Some(20.0),
+];
+
 /// Settings of the band sweep ([`sweep_points`]).
 #[derive(Debug, Clone, PartialEq)]
 pub struct SweepOptions {
     /// The bands, mm (`None`: no band).
     pub bands_mm: Vec<Option<f64>>,
-    /// Every other setting of the evolutions (its `max_path_deviation_mm` is replaced per band).
+    /// Every other setting of the evolutions (its `max_path_deviation_mm` is replaced per band;
+    /// its `operator` is the sweep's).
     pub evolve: EvolveOptions,
+    /// A band of `bands_mm` whose evolution is also a database of its own on the trade-off: its
+    /// [`GENERATED`] and [`OPTIMIZE`] points (kind [`ParetoKind::Loso`]) beside the curve, as for
+    /// an operator's default band. `None`: the curve alone.
+    pub method_points_at_mm: Option<f64>,
 }
 
 impl SweepOptions {
@@ -279,6 +302,29 @@ impl SweepOptions {
         Self {
             bands_mm: SWEEP_BANDS_MM.to_vec(),
             evolve,
+            method_points_at_mm: None,
+        }
+    }
+
+    /// The same sweep with the polish operator ([`EvolveOperator::Polish`], its defaults) over
+    /// [`POLISH_SWEEP_BANDS_MM`], its default band [`POLISH_BAND_MM`] with method points.
+    pub fn polish(snapshot: &Snapshot) -> Self {
+        let line = Self::like(snapshot);
+        Self {
+            bands_mm: POLISH_SWEEP_BANDS_MM.to_vec(),
+            evolve: EvolveOptions {
+                operator: EvolveOperator::Polish(PolishSettings::default()),
+                ..line.evolve
+            },
+            method_points_at_mm: Some(POLISH_BAND_MM),
+        }
+    }
+
+    /// The operator's name in labels: `line` or `polish`.
+    pub fn operator_name(&self) -> &'static str {
+        match self.evolve.operator {
+            EvolveOperator::Line => "line",
+            EvolveOperator::Polish(_) => "polish",
         }
     }
 }
@@ -293,7 +339,9 @@ pub fn band_label(band_mm: Option<f64>) -> String {
 
 /// The sweep: `human` (a generation-0 database) evolved inside each band of `options`, then left one
 /// subject out under its structure. Per band, a [`ParetoKind::Sweep`] point (its LOSO answers) and a
-/// [`ParetoKind::History`] point (its last generation's own record), both with `band_mm`.
+/// [`ParetoKind::History`] point (its last generation's own record), both with `band_mm` and named
+/// `structure`; at [`SweepOptions::method_points_at_mm`] also that evolution's [`GENERATED`] and
+/// [`OPTIMIZE`] points, named `structure` at that band.
 ///
 /// # Errors
 /// [`ReportError::Evaluate`] naming the band whose evolution failed.
@@ -331,14 +379,42 @@ pub fn sweep_points(
             );
             point.kind = ParetoKind::Sweep;
             point.band_mm = band;
+            point.operator = Some(options.operator_name().to_owned());
             point.generation = last.as_ref().map(|r| r.generation);
             out.push(point);
+            if band.is_some() && band == options.method_points_at_mm {
+                let database = format!("{structure}, {label}");
+                let mut generated = loso_point(
+                    GENERATED,
+                    &database,
+                    s.chord_generated,
+                    s.torque_generated,
+                    s.cases,
+                );
+                generated.band_mm = band;
+                generated.operator = Some(options.operator_name().to_owned());
+                out.push(generated);
+                let optimized = loso(
+                    model,
+                    &run.database,
+                    LosoOptions {
+                        optimize: true,
+                        ..LosoOptions::default()
+                    },
+                );
+                if let Some(mut point) = optimized.and_then(|r| optimize_point(&database, &r)) {
+                    point.band_mm = band;
+                    point.operator = Some(options.operator_name().to_owned());
+                    out.push(point);
+                }
+            }
         }
         if let Some(mut point) =
             last.and_then(|row| history_points(structure, &[row], run.database.len()).pop())
         {
             point.method = label;
             point.band_mm = band;
+            point.operator = Some(options.operator_name().to_owned());
             out.push(point);
         }
     }

@@ -80,17 +80,21 @@ pub struct ReportOptions {
     /// The sweep of the hand band on the human database ([`pareto::sweep_points`]); `None` leaves
     /// it out.
     pub sweep: Option<SweepOptions>,
+    /// A second sweep, with another operator (`evolve --operator polish`: [`SweepOptions::polish`]),
+    /// drawn as its own curve; `None` leaves it out.
+    pub polish_sweep: Option<SweepOptions>,
     /// Whether the trade-off has the `optimize: true` point of the general structure (one
     /// Gauss–Newton solve per held-out reach).
     pub optimize: bool,
 }
 
 impl Default for ReportOptions {
-    /// No peers, no sweep, the `optimize` point.
+    /// No peers, no sweeps, the `optimize` point.
     fn default() -> Self {
         Self {
             peers: Vec::new(),
             sweep: None,
+            polish_sweep: None,
             optimize: true,
         }
     }
@@ -204,35 +208,43 @@ fn comparison_pareto(
     {
         points.extend(pareto::optimize_point(&database_label(general), &report));
     }
-    match &options.sweep {
-        Some(sweep) => {
-            let (from, label) = match (human, &ancestors) {
-                (Some(h), _) => (
-                    h.database(),
-                    format!("{} ({})", h.id(), h.database().spec()),
-                ),
-                (None, Some(a)) => (a, format!("generation-0 ancestors of {}", general.label)),
-                (None, None) => (database, database_label(general)),
-            };
-            let structure = format!(
-                "{label} evolved {} generations per band",
-                sweep.evolve.generations
-            );
-            points.extend(pareto::sweep_points(model, from, &structure, sweep)?);
-            notes.push(format!(
-                "Sweep: {label} evolved at each band ({}; generation limit {}, tolerance {}), then left \
-                 one subject out.",
-                sweep
-                    .bands_mm
-                    .iter()
-                    .map(|b| pareto::band_label(*b))
-                    .collect::<Vec<_>>()
-                    .join(", "),
-                sweep.evolve.generations,
-                sweep.evolve.tolerance
-            ));
-        }
-        None => notes.push("No sweep of max_path_deviation_mm in this report.".to_owned()),
+    if options.sweep.is_none() && options.polish_sweep.is_none() {
+        notes.push("No sweep of max_path_deviation_mm in this report.".to_owned());
+    }
+    for sweep in [&options.sweep, &options.polish_sweep]
+        .into_iter()
+        .flatten()
+    {
+        let (from, label) = match (human, &ancestors) {
+            (Some(h), _) => (
+                h.database(),
+                format!("{} ({})", h.id(), h.database().spec()),
+            ),
+            (None, Some(a)) => (a, format!("generation-0 ancestors of {}", general.label)),
+            (None, None) => (database, database_label(general)),
+        };
+        let operator = match sweep.operator_name() {
+            "line" => String::new(),
+            name => format!(" by the {name} operator,"),
+        };
+        let structure = format!(
+            "{label} evolved{operator} {} generations per band",
+            sweep.evolve.generations
+        );
+        points.extend(pareto::sweep_points(model, from, &structure, sweep)?);
+        notes.push(format!(
+            "Sweep ({} operator): {label} evolved at each band ({}; generation limit {}, \
+             tolerance {}), then left one subject out.",
+            sweep.operator_name(),
+            sweep
+                .bands_mm
+                .iter()
+                .map(|b| pareto::band_label(*b))
+                .collect::<Vec<_>>()
+                .join(", "),
+            sweep.evolve.generations,
+            sweep.evolve.tolerance
+        ));
     }
     for s in structures {
         if let Some(e) = s.snapshot.evolution() {

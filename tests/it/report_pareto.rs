@@ -6,12 +6,25 @@ use std::path::Path;
 use std::sync::atomic::AtomicBool;
 
 use evomotion::database::{Database, StructureSpec};
-use evomotion::evolve::{EvolveOptions, evolve_database};
+use evomotion::evolve::{EvolveOptions, POLISH_BAND_MM, evolve_database};
 use evomotion::quality::{LosoOptions, subject_of};
 use evomotion::report::pareto::{
     self, ParetoKind, SweepOptions, human_ancestors, is_evolved, sweep_points,
 };
 use evomotion::snapshot::Snapshot;
+
+/// The shipped human reaches of three people under `general:4`.
+fn three_people(human: &Snapshot) -> Database {
+    let kept: Vec<_> = human
+        .database()
+        .primitives()
+        .iter()
+        .filter(|p| ["ADL001", "ADL002", "ADL003"].contains(&subject_of(p).unwrap().as_str()))
+        .cloned()
+        .collect();
+    assert_eq!(kept.len(), 9);
+    Database::new(kept, StructureSpec::General { k: 4 }).expect("database")
+}
 
 fn shipped(name: &str) -> Snapshot {
     Snapshot::load(&Path::new("db_snapshots").join(name)).expect("shipped snapshot loads")
@@ -50,15 +63,7 @@ fn the_sweep_keeps_each_band_and_its_point_is_the_loso_of_that_evolution() {
     // three people's reaches, one generation: a sweep small enough for the test profile
     let human = shipped("human.json");
     let model = human.model();
-    let kept: Vec<_> = human
-        .database()
-        .primitives()
-        .iter()
-        .filter(|p| ["ADL001", "ADL002", "ADL003"].contains(&subject_of(p).unwrap().as_str()))
-        .cloned()
-        .collect();
-    assert_eq!(kept.len(), 9);
-    let database = Database::new(kept, StructureSpec::General { k: 4 }).expect("database");
+    let database = three_people(&human);
     let options = SweepOptions {
         bands_mm: vec![Some(5.0), None],
         evolve: EvolveOptions {
@@ -66,8 +71,13 @@ fn the_sweep_keeps_each_band_and_its_point_is_the_loso_of_that_evolution() {
             threads: 1,
             ..EvolveOptions::default()
         },
+        method_points_at_mm: None,
     };
     let points = sweep_points(model, &database, "three people", &options).expect("sweep");
+    assert!(
+        points.iter().all(|p| p.operator.as_deref() == Some("line")),
+        "{points:#?}"
+    );
     let of = |kind: ParetoKind, band: Option<f64>| {
         points
             .iter()
@@ -110,4 +120,76 @@ fn the_sweep_keeps_each_band_and_its_point_is_the_loso_of_that_evolution() {
         run.history.last().unwrap().mean_cost,
         "the history point is the last row"
     );
+}
+
+#[test]
+fn the_polish_sweep_keeps_its_band_and_its_default_band_s_points_are_that_database_s_answers() {
+    let human = shipped("human.json");
+    let model = human.model();
+    let database = three_people(&human);
+    let mut options = SweepOptions::polish(&human);
+    assert_eq!(options.operator_name(), "polish");
+    assert!(options.bands_mm.contains(&Some(POLISH_BAND_MM)));
+    options.bands_mm = vec![Some(POLISH_BAND_MM)];
+    options.evolve.generations = 1;
+    options.evolve.threads = 1;
+    let points = sweep_points(model, &database, "three people", &options).expect("sweep");
+    assert!(
+        points
+            .iter()
+            .all(|p| p.operator.as_deref() == Some("polish") && p.band_mm == Some(POLISH_BAND_MM)),
+        "{points:#?}"
+    );
+    let one = |kind: ParetoKind, method: &str| {
+        let found: Vec<_> = points
+            .iter()
+            .filter(|p| p.kind == kind && p.method == method)
+            .collect();
+        assert_eq!(found.len(), 1, "{kind:?} {method} in {points:#?}");
+        found[0]
+    };
+    let band = pareto::band_label(Some(POLISH_BAND_MM));
+    let history = one(ParetoKind::History, &band);
+    assert!(history.distance_mm <= POLISH_BAND_MM + 1e-9, "{history:?}");
+    let sweep = one(ParetoKind::Sweep, &band);
+    assert_eq!(sweep.structure, "three people");
+
+    // the default band's evolution is a database of its own: its plain and `optimize` answers
+    let run = evolve_database(
+        model,
+        &database,
+        &EvolveOptions {
+            max_path_deviation_mm: Some(POLISH_BAND_MM),
+            band_follows_robot: false,
+            ..options.evolve.clone()
+        },
+        &|_| {},
+        &AtomicBool::new(false),
+    )
+    .expect("evolution");
+    let plain = pareto::loso(model, &run.database, LosoOptions::default()).expect("loso");
+    let plain = pareto::overall(&plain).expect("reaches");
+    let generated = one(ParetoKind::Loso, pareto::GENERATED);
+    assert_eq!(generated.structure, format!("three people, {band}"));
+    assert_eq!(
+        (generated.distance_mm, generated.torque_cost),
+        (1e3 * plain.chord_generated, plain.torque_generated)
+    );
+    assert_eq!(
+        (sweep.distance_mm, sweep.torque_cost),
+        (generated.distance_mm, generated.torque_cost)
+    );
+    let optimized = pareto::loso(
+        model,
+        &run.database,
+        LosoOptions {
+            optimize: true,
+            ..LosoOptions::default()
+        },
+    )
+    .expect("loso --optimize");
+    let optimized = pareto::overall(&optimized).expect("reaches");
+    let point = one(ParetoKind::Loso, pareto::OPTIMIZE);
+    assert_eq!(point.torque_cost, optimized.torque_generated);
+    assert!(point.torque_cost < generated.torque_cost, "{point:?}");
 }

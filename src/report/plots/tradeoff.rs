@@ -6,10 +6,13 @@ use plotters::prelude::*;
 
 use super::{DrawResult, PALETTE, range, render};
 use crate::report::ReportError;
-use crate::report::pareto::{ParetoKind, ParetoPoint};
+use crate::report::pareto::{ParetoKind, ParetoPoint, band_label};
 
-/// Colour of the sweep curve.
-const SWEEP_COLOUR: RGBColor = RGBColor(90, 90, 90);
+/// Colours of the sweep curves, in the order the sweeps come (the line operator's first).
+const SWEEP_COLOURS: [RGBColor; 2] = [RGBColor(90, 90, 90), RGBColor(0, 128, 110)];
+
+/// A sweep: the database label its points share, and its points, narrowest band first.
+type Sweep<'p> = (&'p str, Vec<&'p ParetoPoint>);
 
 /// Whether a history point is the last generation of a sweep's evolution (named by its band) rather
 /// than a row of a snapshot's own history (named `generation g`).
@@ -17,20 +20,41 @@ fn is_sweep_history(p: &ParetoPoint) -> bool {
     p.kind == ParetoKind::History && !p.method.starts_with("generation ")
 }
 
-/// The sweep's points of `kind`, narrowest band first, no band last.
-fn sweep_of(points: &[ParetoPoint], kind: ParetoKind) -> Vec<&ParetoPoint> {
-    let mut sweep: Vec<&ParetoPoint> = points
+/// The sweeps' points of `kind`, one sweep per database label in the order they first come, each
+/// narrowest band first, no band last.
+fn sweeps_of(points: &[ParetoPoint], kind: ParetoKind) -> Vec<Sweep<'_>> {
+    let mut sweeps: Vec<Sweep<'_>> = Vec::new();
+    for p in points.iter().filter(|p| match kind {
+        ParetoKind::History => is_sweep_history(p),
+        _ => p.kind == kind,
+    }) {
+        match sweeps.iter_mut().find(|(s, _)| *s == p.structure) {
+            Some((_, rows)) => rows.push(p),
+            None => sweeps.push((&p.structure, vec![p])),
+        }
+    }
+    for (_, sweep) in &mut sweeps {
+        sweep.sort_by(|a, b| {
+            let band = |p: &ParetoPoint| p.band_mm.unwrap_or(f64::INFINITY);
+            band(a).total_cmp(&band(b))
+        });
+    }
+    sweeps
+}
+
+/// The colour of the sweep whose database `structure` is (a sweep's own points) or whose band it
+/// is (the method points of one of its bands, named `label, band b mm`), if any.
+fn sweep_colour(sweeps: &[Sweep<'_>], structure: &str) -> Option<RGBColor> {
+    sweeps
         .iter()
-        .filter(|p| match kind {
-            ParetoKind::History => is_sweep_history(p),
-            _ => p.kind == kind,
+        .zip(SWEEP_COLOURS.iter().cycle())
+        .find(|((label, rows), _)| {
+            structure == *label
+                || rows
+                    .iter()
+                    .any(|p| structure == format!("{label}, {}", band_label(p.band_mm)))
         })
-        .collect();
-    sweep.sort_by(|a, b| {
-        let band = |p: &ParetoPoint| p.band_mm.unwrap_or(f64::INFINITY);
-        band(a).total_cmp(&band(b))
-    });
-    sweep
+        .map(|(_, c)| *c)
 }
 
 /// The label of a sweep point on the plot: `10 mm` or `no band`.
@@ -121,7 +145,7 @@ fn loso_chart(
     area: &Area<'_>,
     spec: &LosoChart<'_>,
     loso: &[&ParetoPoint],
-    sweep: &[&ParetoPoint],
+    sweeps: &[Sweep<'_>],
     other_person_mm: Option<f64>,
     first: Option<&str>,
 ) -> DrawResult {
@@ -161,7 +185,10 @@ fn loso_chart(
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
     }
     let shown = |p: &ParetoPoint| inside(spec.x, spec.y, (p.distance_mm, p.torque_cost));
-    if let Some(first_sweep) = sweep.first() {
+    for (i, ((structure, sweep), colour)) in
+        sweeps.iter().zip(SWEEP_COLOURS.iter().cycle()).enumerate()
+    {
+        let colour = *colour;
         // the curve clipped to the chart, segment by segment
         let segments: Vec<_> = sweep
             .windows(2)
@@ -178,44 +205,61 @@ fn loso_chart(
             .draw_series(
                 segments
                     .iter()
-                    .map(|(a, b)| PathElement::new(vec![*a, *b], SWEEP_COLOUR.stroke_width(2))),
+                    .map(|(a, b)| PathElement::new(vec![*a, *b], colour.stroke_width(2))),
             )?
-            .label(format!(
-                "sweep of max_path_deviation_mm: {}",
-                first_sweep.structure
-            ))
-            .legend(|(x, y)| {
-                PathElement::new(vec![(x, y), (x + 20, y)], SWEEP_COLOUR.stroke_width(2))
+            .label(format!("sweep of max_path_deviation_mm: {structure}"))
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
             });
+        // the first sweep's band labels below left of their points, the next's right; method
+        // labels above right
+        let offset = if i == 0 { (-44, 6) } else { (8, -2) };
         for p in sweep.iter().filter(|p| shown(p)) {
             let at = (p.distance_mm, p.torque_cost);
-            chart.draw_series([Circle::new(at, 4, SWEEP_COLOUR.filled())])?;
+            chart.draw_series([Circle::new(at, 4, colour.filled())])?;
             if p.distance_mm > spec.label_beyond_mm {
-                // band labels below left of their points, method labels above right
-                chart
-                    .draw_series([EmptyElement::at(at)
-                        + Text::new(band_text(p), (-44, 6), label_font.clone())])?;
+                chart.draw_series([
+                    EmptyElement::at(at) + Text::new(band_text(p), offset, label_font.clone())
+                ])?;
             }
         }
     }
-    for (p, c) in loso.iter().zip(PALETTE.iter().cycle()) {
-        let c = *c;
+    // a sweep's method points in its colour (a triangle for `optimize`), the others by the palette
+    let mut palette = PALETTE.iter().cycle();
+    let colours: Vec<(RGBColor, bool)> = loso
+        .iter()
+        .map(|p| match sweep_colour(sweeps, &p.structure) {
+            Some(c) => (c, true),
+            None => (*palette.next().expect("the palette cycles"), false),
+        })
+        .collect();
+    for (p, &(c, of_sweep)) in loso.iter().zip(&colours) {
         let at = (p.distance_mm, p.torque_cost);
         if !shown(p) {
             continue;
         }
-        let series = chart.draw_series([Circle::new(at, 6, c.filled())])?;
+        let triangle = of_sweep && p.method == crate::report::pareto::OPTIMIZE;
+        let series = if triangle {
+            chart.draw_series([TriangleMarker::new(at, 8, c.filled())])?
+        } else {
+            chart.draw_series([Circle::new(at, 6, c.filled())])?
+        };
         if spec.legend {
-            series
-                .label(format!(
-                    "{} [{}]: {:.1} mm, {:.2}",
-                    p.method, p.structure, p.distance_mm, p.torque_cost
-                ))
-                .legend(move |(x, y)| Circle::new((x + 10, y), 5, c.filled()));
+            let series = series.label(format!(
+                "{} [{}]: {:.1} mm, {:.2}",
+                p.method, p.structure, p.distance_mm, p.torque_cost
+            ));
+            if triangle {
+                series.legend(move |(x, y)| TriangleMarker::new((x + 10, y), 7, c.filled()));
+            } else {
+                series.legend(move |(x, y)| Circle::new((x + 10, y), 5, c.filled()));
+            }
         }
         if p.distance_mm > spec.label_beyond_mm {
             // the first database's points by their method, the others' with their name too
-            let text = if Some(p.structure.as_str()) == first
+            let text = if let (true, Some(operator)) = (of_sweep, &p.operator) {
+                format!("{}, {operator} evolution at {}", p.method, band_text(p))
+            } else if Some(p.structure.as_str()) == first
                 || p.method == crate::report::pareto::HUMAN_DATABASE
             {
                 p.method.clone()
@@ -260,8 +304,8 @@ pub(in crate::report) fn pareto_svg(
         .iter()
         .filter(|p| p.kind == ParetoKind::Loso)
         .collect();
-    let sweep = sweep_of(points, ParetoKind::Sweep);
-    let sweep_history = sweep_of(points, ParetoKind::History);
+    let sweeps = sweeps_of(points, ParetoKind::Sweep);
+    let sweep_histories = sweeps_of(points, ParetoKind::History);
     let mut histories: Vec<(&str, Vec<&ParetoPoint>)> = Vec::new();
     for p in points
         .iter()
@@ -273,7 +317,11 @@ pub(in crate::report) fn pareto_svg(
         }
     }
     let first = points.first().map(|p| p.structure.as_str());
-    let on_people = || loso.iter().chain(&sweep).copied();
+    let on_people = || {
+        loso.iter()
+            .copied()
+            .chain(sweeps.iter().flat_map(|(_, s)| s.iter().copied()))
+    };
     // the full chart: its upper part is left to the legend
     let full_y = range(on_people().map(|p| p.torque_cost));
     let full_y = (full_y.0, full_y.1 + 0.9 * (full_y.1 - full_y.0));
@@ -326,7 +374,7 @@ pub(in crate::report) fn pareto_svg(
                 outline: Some((zoom_x, zoom_y)),
             },
             &loso,
-            &sweep,
+            &sweeps,
             other_person_mm,
             first,
         )?;
@@ -341,7 +389,7 @@ pub(in crate::report) fn pareto_svg(
                 outline: None,
             },
             &loso,
-            &sweep,
+            &sweeps,
             other_person_mm,
             first,
         )?;
@@ -385,28 +433,28 @@ pub(in crate::report) fn pareto_svg(
                     )])?;
             }
         }
-        if let Some(first_sweep) = sweep_history.first() {
+        for ((structure, sweep_history), colour) in
+            sweep_histories.iter().zip(SWEEP_COLOURS.iter().cycle())
+        {
+            let colour = *colour;
             chart
                 .draw_series(LineSeries::new(
                     sweep_history.iter().map(|p| (p.distance_mm, p.torque_cost)),
-                    SWEEP_COLOUR.stroke_width(2),
+                    colour.stroke_width(2),
                 ))?
-                .label(format!(
-                    "sweep, last generation per band: {}",
-                    first_sweep.structure
-                ))
-                .legend(|(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 20, y)], SWEEP_COLOUR.stroke_width(2))
+                .label(format!("sweep, last generation per band: {structure}"))
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
                 });
-            for p in &sweep_history {
+            for p in sweep_history {
                 let at = (p.distance_mm, p.torque_cost);
-                chart.draw_series([Circle::new(at, 4, SWEEP_COLOUR.filled())])?;
+                chart.draw_series([Circle::new(at, 4, colour.filled())])?;
                 chart.draw_series([
                     EmptyElement::at(at) + Text::new(band_text(p), (6, 4), label_font.clone())
                 ])?;
             }
         }
-        if !histories.is_empty() || !sweep_history.is_empty() {
+        if !histories.is_empty() || !sweep_histories.is_empty() {
             chart
                 .configure_series_labels()
                 .position(SeriesLabelPosition::UpperRight)
@@ -437,4 +485,95 @@ pub(in crate::report) fn pareto_svg(
 /// Title of the trade-off plot for the databases `what`.
 pub(in crate::report) fn pareto_title(what: &str) -> String {
     format!("Trade-off: torque cost against the distance of the hand to people, {what}")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::report::pareto::{GENERATED, OPTIMIZE, QUINTIC};
+
+    fn point(method: &str, structure: &str, kind: ParetoKind, at: (f64, f64)) -> ParetoPoint {
+        ParetoPoint {
+            method: method.to_owned(),
+            structure: structure.to_owned(),
+            kind,
+            distance_mm: at.0,
+            torque_cost: at.1,
+            n: 36,
+            band_mm: None,
+            generation: None,
+            operator: None,
+            note: None,
+        }
+    }
+
+    fn swept(structure: &str, operator: &str, bands: &[(f64, f64, f64)]) -> Vec<ParetoPoint> {
+        bands
+            .iter()
+            .map(|&(band, x, y)| {
+                let mut p = point(
+                    &format!("band {band} mm"),
+                    structure,
+                    ParetoKind::Sweep,
+                    (x, y),
+                );
+                p.band_mm = Some(band);
+                p.operator = Some(operator.to_owned());
+                p
+            })
+            .collect()
+    }
+
+    #[test]
+    fn each_sweep_is_a_curve_of_its_own_colour_and_its_band_s_points_share_it() {
+        let (line, polish) = ("people evolved", "people evolved by the polish operator");
+        let mut points = vec![
+            point(GENERATED, "general", ParetoKind::Loso, (27.6, 8.7)),
+            point(QUINTIC, "general", ParetoKind::Loso, (41.5, 9.4)),
+        ];
+        // given out of band order: each curve is drawn narrowest band first
+        points.extend(swept(line, "line", &[(20.0, 27.6, 8.7), (5.0, 25.7, 9.3)]));
+        points.extend(swept(
+            polish,
+            "polish",
+            &[(10.0, 26.0, 9.1), (3.0, 24.9, 9.4)],
+        ));
+        let at_band = format!("{polish}, band 3 mm");
+        for (method, at) in [(GENERATED, (24.9, 9.4)), (OPTIMIZE, (25.3, 7.8))] {
+            let mut p = point(method, &at_band, ParetoKind::Loso, at);
+            p.band_mm = Some(3.0);
+            p.operator = Some("polish".to_owned());
+            points.push(p);
+        }
+        let sweeps = sweeps_of(&points, ParetoKind::Sweep);
+        let bands: Vec<(&str, Vec<Option<f64>>)> = sweeps
+            .iter()
+            .map(|(s, rows)| (*s, rows.iter().map(|p| p.band_mm).collect()))
+            .collect();
+        assert_eq!(
+            bands,
+            [
+                (line, vec![Some(5.0), Some(20.0)]),
+                (polish, vec![Some(3.0), Some(10.0)])
+            ]
+        );
+        assert_eq!(sweep_colour(&sweeps, &at_band), Some(SWEEP_COLOURS[1]));
+        assert_eq!(sweep_colour(&sweeps, "general"), None);
+
+        let svg = pareto_svg("t", &points, Some(29.0), &[]).expect("the plot draws");
+        for label in [
+            format!("sweep of max_path_deviation_mm: {line}"),
+            format!("sweep of max_path_deviation_mm: {polish}"),
+            "optimize, polish evolution at 3 mm".to_owned(),
+            "generated, polish evolution at 3 mm".to_owned(),
+        ] {
+            assert!(svg.contains(&label), "the plot lacks {label:?}");
+        }
+        let colour = |c: RGBColor| format!("#{:02X}{:02X}{:02X}", c.0, c.1, c.2);
+        for c in SWEEP_COLOURS {
+            assert!(svg.contains(&colour(c)), "no {} in the plot", colour(c));
+        }
+        // the `optimize` point of the band is a triangle (the plot's only polygons besides it: none)
+        assert!(svg.contains("<polygon"), "no triangle");
+    }
 }
