@@ -31,10 +31,22 @@ pub fn correct_in_band(
     options: &OptimizerOptions,
     settings: &CorrectionSettings,
 ) -> Result<Correction, CorrectError> {
-    let nv = model.nv();
+    check_dimensions(model, start, anchor)?;
+    let start_cost = crate::database::torque_cost(model, data, start)?;
+    correct_in_band_at_cost(
+        model, data, start, start_cost, anchor, band_mm, options, settings,
+    )
+}
+
+/// The anchor's length and the start's joint count.
+fn check_dimensions(
+    model: &RobotModel,
+    start: &Trajectory,
+    anchor: &[Vector3<f64>],
+) -> Result<(), CorrectError> {
     for (name, expected, got) in [
         ("anchor path", GRID_SAMPLES, anchor.len()),
-        ("start joints", nv, start.samples().ncols()),
+        ("start joints", model.nv(), start.samples().ncols()),
     ] {
         if expected != got {
             return Err(CorrectError::Dimension {
@@ -44,9 +56,30 @@ pub fn correct_in_band(
             });
         }
     }
+    Ok(())
+}
+
+/// [`correct_in_band`] of a start whose torque cost the caller has: `start_cost`, the
+/// [`crate::database::torque_cost`] of `start` (a request's jerk weights share one).
+///
+/// # Errors
+/// As [`correct_in_band`].
+#[allow(clippy::too_many_arguments)]
+pub fn correct_in_band_at_cost(
+    model: &RobotModel,
+    data: &mut RobotData,
+    start: &Trajectory,
+    start_cost: f64,
+    anchor: &[Vector3<f64>],
+    band_mm: f64,
+    options: &OptimizerOptions,
+    settings: &CorrectionSettings,
+) -> Result<Correction, CorrectError> {
+    check_dimensions(model, start, anchor)?;
+    let nv = model.nv();
     let path = StartPath::new(start, settings.smoothing);
     let duration = path.duration;
-    let initial_cost = crate::database::torque_cost(model, data, start)?;
+    let initial_cost = start_cost;
     let functions = settings.functions.clamp(1, MAX_CORRECTION_FUNCTIONS);
     let n = nv * functions;
     if settings.search == BandSearch::InStep {

@@ -21,7 +21,8 @@ const PAD: usize = 8;
 
 /// `H = JᵀJ` (both triangles) and `g = Jᵀr` of the column-major `r.len() × h.ncols()` Jacobian
 /// `values`, by fused multiply-adds: `H_ij` and `g_j` are each one chain over the rows in order.
-/// `rows` is scratch (the Jacobian row-major, its rows padded with zeros to a multiple of 8).
+/// `rows` is scratch (the Jacobian row-major, its rows padded with zeros to a multiple of 8), of
+/// any contents.
 pub(super) fn fused_normal_equations(
     values: &[f64],
     r: &[f64],
@@ -33,13 +34,19 @@ pub(super) fn fused_normal_equations(
     debug_assert_eq!(values.len(), m * n);
     debug_assert_eq!(g.len(), n);
     let width = n.next_multiple_of(PAD);
-    rows.clear();
-    // the rows, then `width` sums of g
-    rows.resize((m + 1) * width, 0.0);
+    // the rows, then `width` sums of g; every entry below is written before it is read, so the
+    // storage is not cleared (valgrind counted its memset at 0.9 M instructions a request)
+    if rows.len() < (m + 1) * width {
+        rows.resize((m + 1) * width, 0.0);
+    }
+    let rows = &mut rows[..(m + 1) * width];
     for (j, column) in values.chunks_exact(m).enumerate() {
         for (i, &v) in column.iter().enumerate() {
             rows[i * width + j] = v;
         }
+    }
+    for row in rows.chunks_exact_mut(width).take(m) {
+        row[n..].fill(0.0);
     }
     let (rows, sums) = rows.split_at_mut(m * width);
     pulp::Arch::new().dispatch(Gram {
@@ -448,6 +455,8 @@ mod tests {
             let j = DMatrix::from_fn(m, n, |_, _| rng.random_range(-3.0..3.0));
             let r: Vec<f64> = (0..m).map(|_| rng.random_range(-1.0..1.0)).collect();
             let (mut h, mut g) = (DMatrix::from_element(n, n, f64::NAN), vec![f64::NAN; n]);
+            // scratch left by the shapes before, and not zero: none of it may be read
+            rows.fill(f64::NAN);
             fused_normal_equations(j.as_slice(), &r, &mut h, &mut g, &mut rows);
             for a in 0..n {
                 // each entry: one fused chain over the rows in order

@@ -83,7 +83,7 @@ pub mod solver;
 #[cfg(test)]
 pub(crate) mod tests;
 
-pub use band::correct_in_band;
+pub use band::{correct_in_band, correct_in_band_at_cost};
 pub(crate) use limits::has_velocity_limit;
 pub use limits::trajectory_within_limits;
 pub(crate) use problem::KnotState;

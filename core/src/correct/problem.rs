@@ -17,7 +17,7 @@ use crate::motion::{GRID_SAMPLES, Interpolant, Trajectory, sqrt_trapezoid_weight
 use crate::robot::fingertip::{chord_removed_rms, fingertip_path};
 use crate::robot::{
     RobotData, RobotModel, forward_kinematics, frame_jacobian, frame_position, mass_matrix, rnea,
-    rnea_partials, tip_position,
+    rnea_many, rnea_partials, tip_position,
 };
 
 /// The least-squares problem of one correction at one hand weight.
@@ -53,6 +53,9 @@ pub(super) struct CorrectionProblem<'a> {
     /// ∂τ/∂q and ∂τ/∂q̇ at the current knot (nv × nv).
     dtau_dq: DMatrix<f64>,
     dtau_dv: DMatrix<f64>,
+    /// Every dynamics node's state and torque, node-major, for [`rnea_many`] (a trial point's
+    /// torque rows).
+    batch: NodeBatch,
     /// Residuals and Jacobian at `z = 0` from the first weight's evaluation (shared by the
     /// weights of one correction: only their hand rows differ).
     pub(super) at_start: &'a mut Option<(Vec<f64>, DMatrix<f64>)>,
@@ -230,9 +233,19 @@ impl<'a> CorrectionProblem<'a> {
             layout,
             dtau_dq: DMatrix::zeros(nv, nv),
             dtau_dv: DMatrix::zeros(nv, nv),
+            batch: NodeBatch::default(),
             at_start,
         }
     }
+}
+
+/// States and torques of many dynamics nodes, node-major (`node · nv + joint`).
+#[derive(Default)]
+struct NodeBatch {
+    q: Vec<f64>,
+    v: Vec<f64>,
+    acc: Vec<f64>,
+    tau: Vec<f64>,
 }
 
 impl Nodes {
@@ -607,9 +620,14 @@ impl CorrectionProblem<'_> {
                 self.one_joint_rows(knot, z, residuals, jacobian.as_deref_mut());
             }
         } else {
-            for node in 0..self.layout.nodes {
-                self.node_state(node, z);
-                self.dynamics_rows(node, residuals, jacobian.as_deref_mut())?;
+            match jacobian.as_deref_mut() {
+                Some(jacobian) => {
+                    for node in 0..self.layout.nodes {
+                        self.node_state(node, z);
+                        self.dynamics_rows(node, residuals, Some(&mut *jacobian))?;
+                    }
+                }
+                None => self.batched_dynamics_rows(z, residuals)?,
             }
             for knot in 0..self.layout.knots {
                 self.state(knot * self.stride, z);
@@ -617,6 +635,57 @@ impl CorrectionProblem<'_> {
             }
         }
         Ok(())
+    }
+
+    /// The torque and hand rows of every dynamics node at `z`, without their Jacobian: the
+    /// torques of all nodes in one [`rnea_many`] (the bits of [`rnea`] node by node, four nodes
+    /// a pass), then the hand.
+    fn batched_dynamics_rows(
+        &mut self,
+        z: &[f64],
+        residuals: &mut [f64],
+    ) -> Result<(), CorrectError> {
+        let nv = self.model.nv();
+        let layout = self.layout;
+        let len = layout.nodes * nv;
+        let mut batch = std::mem::take(&mut self.batch);
+        for v in [&mut batch.q, &mut batch.v, &mut batch.acc, &mut batch.tau] {
+            v.resize(len, 0.0);
+        }
+        for node in 0..layout.nodes {
+            self.node_state(node, z);
+            let at = node * nv..(node + 1) * nv;
+            batch.q[at.clone()].copy_from_slice(&self.knot.q);
+            batch.v[at.clone()].copy_from_slice(&self.knot.v);
+            batch.acc[at].copy_from_slice(&self.knot.acc);
+        }
+        let torques = rnea_many(
+            self.model,
+            self.data,
+            &batch.q,
+            &batch.v,
+            &batch.acc,
+            &mut batch.tau,
+        );
+        let hands = torques.map_err(CorrectError::from).and_then(|()| {
+            for node in 0..layout.nodes {
+                let (row, hand) = (layout.torque_row(node), layout.hand_row(node));
+                let (sw, anchor, _) = self.node_terms(node);
+                let tau = &batch.tau[node * nv..(node + 1) * nv];
+                for i in 0..nv {
+                    residuals[row + i] = sw * tau[i];
+                }
+                let c = sw * self.weight;
+                let d = tip_position(self.model, self.data, &batch.q[node * nv..(node + 1) * nv])?
+                    - anchor;
+                for i in 0..3 {
+                    residuals[hand + i] = c * d[i];
+                }
+            }
+            Ok(())
+        });
+        self.batch = batch;
+        hands
     }
 
     /// The torque and hand rows of dynamics node `node` (its state already set), and their

@@ -500,3 +500,57 @@ fn a_request_s_fused_kernels_end_where_nalgebra_s_do() {
         }
     }
 }
+
+#[test]
+fn a_correction_at_a_given_start_cost_is_the_one_that_costs_its_start() {
+    let model = model();
+    let mut data = model.make_data();
+    let start = synthetic_trajectory(&model, 1);
+    let anchor = fingertip_path(&model, &mut data, start.samples()).unwrap();
+    let cost = crate::database::torque_cost(&model, &mut data, &start).unwrap();
+    let options = OptimizerOptions::default();
+    let settings = CorrectionSettings::REQUEST;
+    let own = correct_in_band(&model, &mut data, &start, &anchor, 3.0, &options, &settings)
+        .expect("corrects");
+    let given = correct_in_band_at_cost(
+        &model, &mut data, &start, cost, &anchor, 3.0, &options, &settings,
+    )
+    .expect("corrects");
+    assert_eq!(own.initial_cost.to_bits(), cost.to_bits());
+    assert_eq!(given.initial_cost.to_bits(), cost.to_bits());
+    assert_eq!(given.trajectory.samples(), own.trajectory.samples());
+    assert_eq!(given.cost.to_bits(), own.cost.to_bits());
+    // the start's cost is the caller's: it is what the correction is judged against
+    let claimed = correct_in_band_at_cost(
+        &model,
+        &mut data,
+        &start,
+        2.0 * cost,
+        &anchor,
+        3.0,
+        &options,
+        &settings,
+    )
+    .expect("corrects");
+    assert_eq!(claimed.initial_cost, 2.0 * cost);
+    // a wrong anchor is refused before anything is solved, by both
+    let short = &anchor[..GRID_SAMPLES - 1];
+    for result in [
+        correct_in_band(&model, &mut data, &start, short, 3.0, &options, &settings),
+        correct_in_band_at_cost(
+            &model, &mut data, &start, cost, short, 3.0, &options, &settings,
+        ),
+    ] {
+        assert!(
+            matches!(
+                result,
+                Err(CorrectError::Dimension {
+                    name: "anchor path",
+                    ..
+                })
+            ),
+            "{:?}",
+            result.map(|c| c.cost)
+        );
+    }
+}

@@ -97,10 +97,11 @@ pub fn correct_on_scale(
             smoothing: Smoothing::Jerk(gamma),
             ..request
         };
-        let optimum = crate::correct::correct_in_band(
+        let optimum = crate::correct::correct_in_band_at_cost(
             model,
             data,
             &synthesis.trajectory,
+            synthesis_cost,
             &anchor,
             band_mm,
             &crate::correct::OptimizerOptions {
