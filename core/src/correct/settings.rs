@@ -130,7 +130,7 @@ pub const EDGE_TARGET: f64 = 0.95;
 /// torque falls as far as the hand may move. Six generations with β relative to the robot
 /// (`evolve::evolution_correction`), against 0.95: iiwa 9.78 → 10.01 %, Panda 10.62 → 11.89 %,
 /// UR5 10.46 → 10.93 %, Talos 12.35 → 13.26 %, iCub 10.70 → 10.74 %; 0.995 saved the iiwa
-/// 10.04 % for 8 % more time (docs/RESULTS.md, "Your robot").
+/// 10.04 % for 8 % more time (docs/RESULTS.md, "History of the figures above").
 pub const EVOLUTION_EDGE_TARGET: f64 = 0.98;
 
 /// The smoothness term of a correction's objective.

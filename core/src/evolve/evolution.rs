@@ -209,7 +209,8 @@ pub const EDGE_SEARCH_TORQUE_SCALE: f64 = 2.0;
 /// p = −¼: 9.1, 10.6, 11.5, 12.8, 9.4 %; p = −½: 9.8, 10.6, 10.5, 12.4, 10.7 %; aiming at 0.98,
 /// p = −½: 10.0, 11.9, 10.9, 13.2, 10.7 % (p = −¾: iiwa 9.7 %, p = −1: 9.1 %). Half of the iiwa's
 /// first-generation offspring refused for their accelerations' disagreement with central
-/// differences with the absolute β were not with β/√c (docs/RESULTS.md, "Your robot").
+/// differences with the absolute β were not with β/√c (docs/RESULTS.md, "History of the figures
+/// above").
 #[must_use]
 pub fn evolution_correction(torque_scale: f64, length_scale: f64) -> CorrectionSettings {
     let mut settings = CorrectionSettings::EVOLUTION.with_torque_scale(torque_scale);

@@ -40,7 +40,7 @@ pub const DEFAULT_OPTIMIZE_BAND_MM: f64 = 3.4;
 /// default robot, 6.8 on the Panda's, the UR5's and the iiwa's, 1.7 on iCub's. The database is
 /// the one the request is answered from (an evaluation that answers from folds takes its whole
 /// database's, `quality::LosoOptions::for_database`). On the leave-one-subject-out reaches, against
-/// the absolute 3.4 mm (docs/RESULTS.md, "Your robot"): torque × quintic, human / evolved
+/// the absolute 3.4 mm (docs/RESULTS.md, the history of "Your robot"): torque × quintic, human / evolved
 /// database, Panda 0.95 / 0.89 → 0.94 / 0.88, UR5 1.11 / 1.05 → 1.10 / 1.04, iiwa 1.04 / 0.97 →
 /// 1.03 / 0.96, iCub 0.78 / 0.76 → 0.80 / 0.77, the hand within 1.6 mm of the 3.4 mm band's.
 #[must_use]
