@@ -353,6 +353,7 @@ pub fn sweep_points(
 ) -> Result<Vec<ParetoPoint>, ReportError> {
     let never = AtomicBool::new(false);
     let mut out = Vec::with_capacity(2 * options.bands_mm.len());
+    let operator = Some(options.operator_name().to_owned());
     for &band in &options.bands_mm {
         let evolve = EvolveOptions {
             max_path_deviation_mm: band,
@@ -379,7 +380,7 @@ pub fn sweep_points(
             );
             point.kind = ParetoKind::Sweep;
             point.band_mm = band;
-            point.operator = Some(options.operator_name().to_owned());
+            point.operator = operator.clone();
             point.generation = last.as_ref().map(|r| r.generation);
             out.push(point);
             if band.is_some() && band == options.method_points_at_mm {
@@ -392,7 +393,7 @@ pub fn sweep_points(
                     s.cases,
                 );
                 generated.band_mm = band;
-                generated.operator = Some(options.operator_name().to_owned());
+                generated.operator = operator.clone();
                 out.push(generated);
                 let optimized = loso(
                     model,
@@ -404,7 +405,7 @@ pub fn sweep_points(
                 );
                 if let Some(mut point) = optimized.and_then(|r| optimize_point(&database, &r)) {
                     point.band_mm = band;
-                    point.operator = Some(options.operator_name().to_owned());
+                    point.operator = operator.clone();
                     out.push(point);
                 }
             }
@@ -414,7 +415,7 @@ pub fn sweep_points(
         {
             point.method = label;
             point.band_mm = band;
-            point.operator = Some(options.operator_name().to_owned());
+            point.operator = operator.clone();
             out.push(point);
         }
     }

@@ -211,18 +211,19 @@ fn comparison_pareto(
     if options.sweep.is_none() && options.polish_sweep.is_none() {
         notes.push("No sweep of max_path_deviation_mm in this report.".to_owned());
     }
+    // the database the sweeps evolve
+    let (from, label) = match (human, &ancestors) {
+        (Some(h), _) => (
+            h.database(),
+            format!("{} ({})", h.id(), h.database().spec()),
+        ),
+        (None, Some(a)) => (a, format!("generation-0 ancestors of {}", general.label)),
+        (None, None) => (database, database_label(general)),
+    };
     for sweep in [&options.sweep, &options.polish_sweep]
         .into_iter()
         .flatten()
     {
-        let (from, label) = match (human, &ancestors) {
-            (Some(h), _) => (
-                h.database(),
-                format!("{} ({})", h.id(), h.database().spec()),
-            ),
-            (None, Some(a)) => (a, format!("generation-0 ancestors of {}", general.label)),
-            (None, None) => (database, database_label(general)),
-        };
         let operator = match sweep.operator_name() {
             "line" => String::new(),
             name => format!(" by the {name} operator,"),

@@ -35,7 +35,7 @@ pub(super) fn fused_normal_equations(
     debug_assert_eq!(g.len(), n);
     let width = n.next_multiple_of(PAD);
     // the rows, then `width` sums of g; every entry below is written before it is read, so the
-    // storage is not cleared (valgrind counted its memset at 0.9 M instructions a request)
+    // storage is not cleared (a memset of up to 54 KB a call, 36 calls a request)
     if rows.len() < (m + 1) * width {
         rows.resize((m + 1) * width, 0.0);
     }

@@ -16,7 +16,7 @@ use super::solver::LeastSquares;
 use crate::motion::{GRID_SAMPLES, Interpolant, Trajectory, sqrt_trapezoid_weights};
 use crate::robot::fingertip::{chord_removed_rms, fingertip_path};
 use crate::robot::{
-    RobotData, RobotModel, forward_kinematics, frame_jacobian, frame_position, mass_matrix, rnea,
+    RobotData, RobotModel, forward_kinematics, frame_jacobian, frame_position, mass_matrix,
     rnea_many, rnea_partials, tip_position,
 };
 
@@ -596,7 +596,7 @@ impl CorrectionProblem<'_> {
 
     /// Every residual at `z`, without the Jacobian (a trial point's: the dynamics without their
     /// partials). The residuals are those of [`Self::evaluate_all`] but for the torque rows,
-    /// which come from [`rnea`] instead of [`rnea_partials`] (equal to round-off).
+    /// which come from [`rnea_many`] instead of [`rnea_partials`] (equal to round-off).
     pub(super) fn residuals_only(
         &mut self,
         z: &[f64],
@@ -606,32 +606,38 @@ impl CorrectionProblem<'_> {
     }
 
     /// Every row at `z`, with the Jacobian entries when `jacobian` is given: on the knots a knot's
-    /// rows together, with Gauss–Legendre nodes every node's and then every knot's.
+    /// rows together, with Gauss–Legendre nodes every node's and then every knot's. Without the
+    /// Jacobian (a trial point) the dynamics rows of every node come first, in one batch.
     fn rows<J: JacobianRows>(
         &mut self,
         z: &[f64],
         residuals: &mut [f64],
-        mut jacobian: Option<&mut J>,
+        jacobian: Option<&mut J>,
     ) -> Result<(), CorrectError> {
-        if self.layout.interleaved {
-            for knot in 0..self.layout.knots {
-                self.state(knot * self.stride, z);
-                self.dynamics_rows(knot, residuals, jacobian.as_deref_mut())?;
-                self.one_joint_rows(knot, z, residuals, jacobian.as_deref_mut());
-            }
-        } else {
-            match jacobian.as_deref_mut() {
-                Some(jacobian) => {
-                    for node in 0..self.layout.nodes {
-                        self.node_state(node, z);
-                        self.dynamics_rows(node, residuals, Some(&mut *jacobian))?;
-                    }
+        match jacobian {
+            None => {
+                self.batched_dynamics_rows(z, residuals)?;
+                for knot in 0..self.layout.knots {
+                    self.state(knot * self.stride, z);
+                    self.one_joint_rows(knot, z, residuals, None::<&mut J>);
                 }
-                None => self.batched_dynamics_rows(z, residuals)?,
             }
-            for knot in 0..self.layout.knots {
-                self.state(knot * self.stride, z);
-                self.one_joint_rows(knot, z, residuals, jacobian.as_deref_mut());
+            Some(jacobian) if self.layout.interleaved => {
+                for knot in 0..self.layout.knots {
+                    self.state(knot * self.stride, z);
+                    self.dynamics_rows(knot, residuals, jacobian)?;
+                    self.one_joint_rows(knot, z, residuals, Some(&mut *jacobian));
+                }
+            }
+            Some(jacobian) => {
+                for node in 0..self.layout.nodes {
+                    self.node_state(node, z);
+                    self.dynamics_rows(node, residuals, jacobian)?;
+                }
+                for knot in 0..self.layout.knots {
+                    self.state(knot * self.stride, z);
+                    self.one_joint_rows(knot, z, residuals, Some(&mut *jacobian));
+                }
             }
         }
         Ok(())
@@ -688,66 +694,48 @@ impl CorrectionProblem<'_> {
         hands
     }
 
-    /// The torque and hand rows of dynamics node `node` (its state already set), and their
-    /// Jacobian entries when `jacobian` is given (the same entries at every `z`, see
-    /// [`Self::evaluate_all`]).
+    /// The torque and hand rows of dynamics node `node` (its state already set) and their
+    /// Jacobian entries (the same entries at every `z`, see [`Self::evaluate_all`]); a trial
+    /// point's rows without them are [`Self::batched_dynamics_rows`]'.
     fn dynamics_rows<J: JacobianRows>(
         &mut self,
         node: usize,
         residuals: &mut [f64],
-        jacobian: Option<&mut J>,
+        jacobian: &mut J,
     ) -> Result<(), CorrectError> {
         let nv = self.model.nv();
         let layout = self.layout;
-        let (row, hand) = (layout.torque_row(node), layout.hand_row(node));
-        let (sw, anchor, phi) = self.node_terms(node);
-        if let Some(jacobian) = jacobian {
-            // torque: dτ is linear in (δq, δq̇, δq̈), so per node the partials ∂τ/∂q and ∂τ/∂q̇
-            // (2·nv directions, eight per pass) and M = ∂τ/∂q̈ (CRBA) give every column
-            let tau = rnea_partials(
-                self.model,
-                self.data,
-                &self.knot.q,
-                &self.knot.v,
-                &self.knot.acc,
-                &mut self.dtau_dq,
-                &mut self.dtau_dv,
-            )?;
-            for i in 0..nv {
-                residuals[row + i] = sw * tau[i];
-            }
-            let mass = mass_matrix(self.model, self.data, &self.knot.q)?;
-            for j in 0..nv {
-                let (dq, dv, mj) = (
-                    &self.dtau_dq.as_slice()[j * nv..(j + 1) * nv],
-                    &self.dtau_dv.as_slice()[j * nv..(j + 1) * nv],
-                    &mass.as_slice()[j * nv..(j + 1) * nv],
-                );
-                for (m, &[p0, p1, p2]) in phi.iter().enumerate().take(self.functions) {
-                    let out = jacobian.torque(&layout, node, j * self.functions + m);
-                    for i in 0..nv {
-                        out[i] = sw * (dq[i] * p0 + dv[i] * p1 + mj[i] * p2);
-                    }
+        let row = layout.torque_row(node);
+        let (sw, _, phi) = self.node_terms(node);
+        // torque: dτ is linear in (δq, δq̇, δq̈), so per node the partials ∂τ/∂q and ∂τ/∂q̇
+        // (2·nv directions, eight per pass) and M = ∂τ/∂q̈ (CRBA) give every column
+        let tau = rnea_partials(
+            self.model,
+            self.data,
+            &self.knot.q,
+            &self.knot.v,
+            &self.knot.acc,
+            &mut self.dtau_dq,
+            &mut self.dtau_dv,
+        )?;
+        for i in 0..nv {
+            residuals[row + i] = sw * tau[i];
+        }
+        let mass = mass_matrix(self.model, self.data, &self.knot.q)?;
+        for j in 0..nv {
+            let (dq, dv, mj) = (
+                &self.dtau_dq.as_slice()[j * nv..(j + 1) * nv],
+                &self.dtau_dv.as_slice()[j * nv..(j + 1) * nv],
+                &mass.as_slice()[j * nv..(j + 1) * nv],
+            );
+            for (m, &[p0, p1, p2]) in phi.iter().enumerate().take(self.functions) {
+                let out = jacobian.torque(&layout, node, j * self.functions + m);
+                for i in 0..nv {
+                    out[i] = sw * (dq[i] * p0 + dv[i] * p1 + mj[i] * p2);
                 }
             }
-            self.hand_rows(node, residuals, jacobian)?;
-        } else {
-            let tau = rnea(
-                self.model,
-                self.data,
-                &self.knot.q,
-                &self.knot.v,
-                &self.knot.acc,
-            )?;
-            for i in 0..nv {
-                residuals[row + i] = sw * tau[i];
-            }
-            let c = sw * self.weight;
-            let d = tip_position(self.model, self.data, &self.knot.q)? - anchor;
-            for i in 0..3 {
-                residuals[hand + i] = c * d[i];
-            }
         }
+        self.hand_rows(node, residuals, jacobian)?;
         Ok(())
     }
 
