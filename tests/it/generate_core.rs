@@ -704,8 +704,9 @@ fn a_joint_every_selected_primitive_ends_where_it_started_ends_where_the_motion_
 fn an_optimisation_that_is_not_used_says_why() {
     let mut request = non_rest_request();
     request.optimize = true;
-    // a band no optimum can keep: the synthesised motion comes back, exactly, with the reason
-    request.max_path_deviation_mm = Some(1e-3);
+    // a band finer than the solve resolves (its closest: 0.002 mm): the synthesised motion comes
+    // back, exactly, with the reason
+    request.max_path_deviation_mm = Some(1e-6);
     let response = ok(general(), &request);
     assert!(!response.provenance.optimized);
     assert_eq!(response.provenance.path_deviation_mm, None);
@@ -715,13 +716,34 @@ fn an_optimisation_that_is_not_used_says_why() {
         .as_deref()
         .expect("a note saying why");
     assert!(
-        note.contains("within 0.001 mm of the synthesised motion"),
+        note.contains("within 0.000001 mm of the synthesised motion"),
         "{note}"
     );
     request.optimize = false;
     let plain = ok(general(), &request);
     assert_eq!(response.points, plain.points);
     assert_eq!(response.measures, plain.measures);
+}
+
+/// At a 0.001 mm band a request's answer is optimised, inside the band and cheaper: its solve's
+/// steps after the first keep the request's damping floor, where nearly undamped ones overshot
+/// the band and the solve stopped at 0.002 mm (the synthesis came back).
+#[test]
+fn an_optimisation_in_a_very_narrow_band_ends_inside_it() {
+    let mut request = non_rest_request();
+    request.optimize = true;
+    request.max_path_deviation_mm = Some(1e-3);
+    let response = ok(general(), &request);
+    assert!(
+        response.provenance.optimized,
+        "{:?}",
+        response.provenance.optimization_note
+    );
+    let deviation = response.provenance.path_deviation_mm.expect("optimised");
+    assert!(deviation <= 1e-3, "{deviation} mm");
+    request.optimize = false;
+    let plain = ok(general(), &request);
+    assert!(response.measures.torque_cost < plain.measures.torque_cost);
 }
 
 /// `optimize: true` never returns a motion rougher than the bound every primitive meets, on the

@@ -122,6 +122,11 @@ pub fn correct_in_band_at_cost(
         let mut at_start = None;
         let mut problem =
             CorrectionProblem::new(model, data, &path, anchor, settings, &mut at_start);
+        let floor = if iterations > 0 {
+            settings.fine_damping_floor
+        } else {
+            0.0
+        };
         let report = band_edge::solve_on_edge_from(
             &mut problem,
             &mut z,
@@ -129,9 +134,36 @@ pub fn correct_in_band_at_cost(
             limit,
             &fine_options,
             first_weight_squared,
+            floor,
         )?;
+        iterations += report.iterations;
         let mut correction = problem.correction(&z, band_mm, initial_cost, report.weight)?;
-        correction.iterations = iterations + report.iterations;
+        if floor > 0.0 && !correction.feasible {
+            // the damped steps stopped outside the band or a limit: on from there without the
+            // floor, as the solve would have gone
+            let weight_squared = if report.weight > 0.0 {
+                report.weight * report.weight
+            } else {
+                first_weight_squared
+            };
+            let more = band_edge::solve_on_edge_from(
+                &mut problem,
+                &mut z,
+                target,
+                limit,
+                &fine_options,
+                weight_squared,
+                0.0,
+            )?;
+            iterations += more.iterations;
+            let weight = if more.iterations > 0 {
+                more.weight
+            } else {
+                report.weight
+            };
+            correction = problem.correction(&z, band_mm, initial_cost, weight)?;
+        }
+        correction.iterations = iterations;
         return Ok(correction);
     }
     let mut at_start = None;

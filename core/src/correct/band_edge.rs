@@ -110,11 +110,13 @@ pub(super) fn solve_on_edge(
         hand_limit,
         options,
         FIRST_WEIGHT_SQUARED,
+        0.0,
     )
 }
 
 /// [`solve_on_edge`] whose first step's weight search starts at `first_weight_squared` (`μ`,
-/// (N·m/m)²): the weight a solve of the same band on a coarser grid ended with.
+/// (N·m/m)²): the weight a solve of the same band on a coarser grid ended with; after each
+/// accepted step the damping is at least `damping_floor` (0: no floor).
 ///
 /// # Errors
 /// As [`solve_on_edge`].
@@ -125,6 +127,7 @@ pub(super) fn solve_on_edge_from(
     hand_limit: f64,
     options: &OptimizerOptions,
     first_weight_squared: f64,
+    damping_floor: f64,
 ) -> Result<EdgeReport, CorrectError> {
     debug_assert!((problem.weight - 1.0).abs() < f64::EPSILON);
     let (m, n) = (problem.residual_count(), problem.variable_count());
@@ -188,7 +191,8 @@ pub(super) fn solve_on_edge_from(
             let trial_merit = trial_t + 0.5 * step_mu * trial_h;
             let rho = (merit - trial_merit) / predicted;
             if trial_merit.is_finite() && rho > 1e-4 {
-                lambda *= (1.0 - (2.0 * rho - 1.0).powi(3)).max(1.0 / 3.0);
+                lambda =
+                    (lambda * (1.0 - (2.0 * rho - 1.0).powi(3)).max(1.0 / 3.0)).max(damping_floor);
                 nu = 2.0;
                 break Some((step_mu, merit - trial_merit, merit, trial_h));
             }

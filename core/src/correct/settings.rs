@@ -86,7 +86,21 @@ pub struct CorrectionSettings {
     /// How a [`BandSearch::InStep`] solve rounds its dense linear algebra (the ladder's solver
     /// always as [`Kernels::Nalgebra`]).
     pub kernels: Kernels,
+    /// The least Levenberg–Marquardt damping of a [`BandSearch::InStep`] solve that follows a
+    /// coarse one, after its first accepted step: [`REQUEST_FINE_DAMPING_FLOOR`] for a request,
+    /// 0 (none) for the evolution.
+    pub fine_damping_floor: f64,
 }
+
+/// [`CorrectionSettings::fine_damping_floor`] of a request. The solve on the request's grid
+/// starts at the coarse solve's optimum with a damping of 1e-4, and its first, nearly
+/// Gauss–Newton step gains what the finer grid adds; left to fall below about 1e-2 after it, the
+/// next steps' linearised hand overshot the band 2 to 60 times over (the fingertip's path is
+/// curved in the arm's redundancy) and were rejected three or four at a time. With the floor:
+/// `profile_loop optimize 36` 20.0 → 18.2 M instructions a request (trial points 834 → 622 in the
+/// 72 corrections of its run), LOSO `--optimize` the same to four digits (docs/RESULTS.md,
+/// "Evolution that keeps the human" (13)).
+pub const REQUEST_FINE_DAMPING_FLOOR: f64 = 1e-2;
 
 /// The dense kernels of a [`BandSearch::InStep`] solve: its normal equations and the Cholesky
 /// solves of its weight search.
@@ -154,6 +168,7 @@ impl CorrectionSettings {
         weight_scale: 1.0,
         edge_target: EVOLUTION_EDGE_TARGET,
         kernels: Kernels::Nalgebra,
+        fine_damping_floor: 0.0,
     };
     /// `optimize: true`: [`REQUEST_CORRECTION_FUNCTIONS`], [`REQUEST_JERK_PENALTY`], the weight
     /// chosen in every step ([`BandSearch::InStep`]), the smoothness and limits on every second
@@ -167,6 +182,7 @@ impl CorrectionSettings {
         weight_scale: 1.0,
         edge_target: EDGE_TARGET,
         kernels: Kernels::Fused,
+        fine_damping_floor: REQUEST_FINE_DAMPING_FLOOR,
     };
 
     /// These settings on a robot whose reaches cost `torque_scale` times the default robot's

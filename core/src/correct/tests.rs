@@ -92,6 +92,7 @@ fn the_jacobian_matches_finite_differences_of_the_residuals() {
             weight_scale: 1.0,
             edge_target: EDGE_TARGET,
             kernels: Kernels::Nalgebra,
+            fine_damping_floor: 0.0,
         };
         let path = StartPath::new(&start, smoothing);
         let mut at_start = None;
@@ -553,4 +554,100 @@ fn a_correction_at_a_given_start_cost_is_the_one_that_costs_its_start() {
             result.map(|c| c.cost)
         );
     }
+}
+
+/// A request's damping floor ([`CorrectionSettings::fine_damping_floor`]) changes where its solve
+/// stops, not what it finds: at the request's tolerance, with and without it, the same reaches end
+/// inside the band at the same torque to 0.5 % (measured: the same bits on four of these six,
+/// within 0.06 % on the others).
+#[test]
+fn a_request_s_damping_floor_ends_where_the_solve_without_it_does() {
+    let model = model();
+    let mut data = model.make_data();
+    let options = OptimizerOptions {
+        tolerance: crate::generate::optimize::REQUEST_TOLERANCE,
+        ..OptimizerOptions::default()
+    };
+    assert!(CorrectionSettings::REQUEST.fine_damping_floor > 0.0);
+    assert_eq!(CorrectionSettings::EVOLUTION.fine_damping_floor, 0.0);
+    for p in 0..3 {
+        let start = synthetic_trajectory(&model, p);
+        let anchor = fingertip_path(&model, &mut data, start.samples()).unwrap();
+        for band in [1.0, 3.4] {
+            let [floored, free] =
+                [CorrectionSettings::REQUEST.fine_damping_floor, 0.0].map(|fine_damping_floor| {
+                    correct_in_band(
+                        &model,
+                        &mut data,
+                        &start,
+                        &anchor,
+                        band,
+                        &options,
+                        &CorrectionSettings {
+                            fine_damping_floor,
+                            ..CorrectionSettings::REQUEST
+                        },
+                    )
+                    .unwrap()
+                });
+            assert!(floored.feasible && free.feasible, "reach {p}, band {band}");
+            assert!(floored.path_deviation_mm <= band, "reach {p}, band {band}");
+            assert!(
+                floored.cost < floored.initial_cost,
+                "reach {p}, band {band}"
+            );
+            let cost = (floored.cost - free.cost).abs() / free.cost;
+            assert!(
+                cost < 5e-3,
+                "reach {p}, band {band}: torque {} against {}",
+                floored.cost,
+                free.cost
+            );
+        }
+    }
+}
+
+/// A solve the floor stops outside the band goes on without it: with a floor no step can pass
+/// (10⁶, the steps vanish) the narrow band's solve runs out of iterations outside it, and the
+/// correction returned is the unfloored solve's from there, inside the band at the free solve's
+/// torque to 0.5 % (measured: 10.4941 against 10.4974).
+#[test]
+fn a_solve_its_damping_floor_leaves_outside_the_band_goes_on_without_it() {
+    let model = model();
+    let mut data = model.make_data();
+    let options = OptimizerOptions {
+        tolerance: crate::generate::optimize::REQUEST_TOLERANCE,
+        ..OptimizerOptions::default()
+    };
+    let start = synthetic_trajectory(&model, 0);
+    let anchor = fingertip_path(&model, &mut data, start.samples()).unwrap();
+    let band = 0.3;
+    let [stiff, free] = [1e6, 0.0].map(|fine_damping_floor| {
+        correct_in_band(
+            &model,
+            &mut data,
+            &start,
+            &anchor,
+            band,
+            &options,
+            &CorrectionSettings {
+                fine_damping_floor,
+                ..CorrectionSettings::REQUEST
+            },
+        )
+        .unwrap()
+    });
+    assert!(
+        stiff.feasible && stiff.path_deviation_mm <= band,
+        "{}",
+        stiff.path_deviation_mm
+    );
+    // the floored solve used all its iterations before the rest went on
+    assert!(
+        stiff.iterations > options.max_iterations,
+        "{}",
+        stiff.iterations
+    );
+    let cost = (stiff.cost - free.cost).abs() / free.cost;
+    assert!(cost < 5e-3, "torque {} against {}", stiff.cost, free.cost);
 }

@@ -459,8 +459,9 @@ fn polish(
                 // operator's (exactly 1 on the default robot, where the polish was measured)
                 weight_scale: torque_scale.sqrt(),
                 edge_target: EDGE_TARGET,
-                // the evolution's arithmetic
+                // the evolution's arithmetic and damping
                 kernels: Kernels::Nalgebra,
+                fine_damping_floor: 0.0,
             },
         )?;
         iterations += correction.iterations;

@@ -234,8 +234,9 @@ pub fn fit_field(
         // on the knots, as the field was measured
         dynamics_nodes: 0,
         weight_scale: settings.weight_scale,
-        // the evolution's arithmetic
+        // the evolution's arithmetic and damping
         kernels: Kernels::Nalgebra,
+        fine_damping_floor: 0.0,
         ..CorrectionSettings::REQUEST
     };
     let members: Vec<SharedMember> = cases.iter().map(|c| c.member.clone()).collect();
