@@ -218,3 +218,67 @@ fn a_snapshot_of_another_robot_is_refused_by_quality_with_a_profile() {
     );
     assert!(message.contains("demos import --robot"), "{message}");
 }
+
+/// The `urdf = "…"` line's path, resolved against the profile's folder.
+fn urdf_of(profile_text: &str, folder: &Path) -> PathBuf {
+    let line = profile_text
+        .lines()
+        .find(|l| l.starts_with("urdf = "))
+        .expect("a urdf line");
+    let path = line["urdf = ".len()..].trim_matches('"');
+    folder.join(path).canonicalize().expect("the urdf exists")
+}
+
+/// Each shipped public robot's profile is what the command in its `robots/NAME/SOURCE.md` writes:
+/// the same text, but for the `urdf` line, which is relative to where the profile is written and
+/// names the same file.
+#[test]
+fn each_shipped_profile_is_what_the_command_in_its_source_md_writes() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    for name in ["panda", "ur5", "kuka_iiwa", "talos", "icub"] {
+        let source =
+            std::fs::read_to_string(repo(&format!("robots/{name}/SOURCE.md"))).expect("SOURCE.md");
+        let section = source
+            .split(&format!("## How `robots/{name}.toml` is made"))
+            .nth(1)
+            .unwrap_or_else(|| {
+                panic!("{name}: SOURCE.md has no section on how its profile is made")
+            });
+        let block = section
+            .split("```sh\n")
+            .nth(1)
+            .and_then(|b| b.split("```").next())
+            .expect("a sh block");
+        let words: Vec<&str> = block.split_whitespace().filter(|w| *w != "\\").collect();
+        assert_eq!(
+            &words[..3],
+            ["evomotion", "robot", "init"],
+            "{name}: {block}"
+        );
+        let out = dir.path().join(format!("{name}.toml"));
+        let mut args: Vec<&str> = words[1..].to_vec();
+        let at = args
+            .iter()
+            .position(|w| *w == "--out")
+            .expect("the command writes with --out");
+        assert_eq!(args[at + 1], format!("robots/{name}.toml"), "{name}");
+        args[at + 1] = out.to_str().expect("utf-8");
+        let run = run(&args);
+        assert!(run.status.success(), "{name}: {}", text(&run));
+        let made = std::fs::read_to_string(&out).expect("written");
+        let shipped =
+            std::fs::read_to_string(repo(&format!("robots/{name}.toml"))).expect("shipped");
+        let body = |t: &str| -> Vec<String> {
+            t.lines()
+                .filter(|l| !l.starts_with("urdf = "))
+                .map(str::to_owned)
+                .collect()
+        };
+        assert_eq!(body(&made), body(&shipped), "{name}: the profile differs");
+        assert_eq!(
+            urdf_of(&made, dir.path()),
+            urdf_of(&shipped, &repo("robots")),
+            "{name}: another URDF"
+        );
+    }
+}
