@@ -20,8 +20,9 @@
 //!   wrist lie, on average, exactly at the robot's segment-length sum from its shoulder.
 //! - **Rotation.** `R` is a rotation by −90° about z: body forward (+y) becomes base +x, body right
 //!   (+x) becomes base −y (base +y is left), up stays up (det R = +1).
-//! - **Placement.** `shoulder_base` is the robot's shoulder point (the origin of the first arm joint's
-//!   child link) at the robot's zero posture.
+//! - **Placement.** `shoulder_base` is the profile's `[placement] shoulder` when it gives one, else
+//!   the robot's shoulder point (the origin of the profile's shoulder link) at its rest posture
+//!   (`robot::RobotProfile::shoulder_point`).
 
 use nalgebra::{Matrix3, Vector3};
 
