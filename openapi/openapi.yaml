@@ -1017,7 +1017,7 @@ components:
       type: object
       additionalProperties: false
       required: [label, structure, snapshot_id, primitives, bytes, generations, database_cost, answered, failed,
-                 torque_cost, similarity_rms, squared_jerk_cost, reach_error, max_reach_error, loso_rms,
+                 reference_unanswered, torque_cost, similarity_rms, squared_jerk_cost, reach_error, max_reach_error, loso_rms,
                  loso_rms_min_jerk]
       properties:
         label: { type: string }
@@ -1029,6 +1029,7 @@ components:
         database_cost: { type: number, description: 'Σ of the primitives'' torque costs, N²·m²·s' }
         answered: { type: integer, minimum: 0, description: validation targets answered }
         failed: { type: integer, minimum: 0, description: validation targets the reference answered and this did not }
+        reference_unanswered: { type: integer, minimum: 0, description: 'validation targets the reference did not answer: neither answered nor failed, in no mean (a general snapshot is its own reference: the targets it cannot answer)' }
         torque_cost: { type: number, description: 'mean ½∫‖τ‖²dt of the motions, N²·m²·s' }
         similarity_rms: { type: number, description: mean RMS joint distance to the reference's motions, rad }
         squared_jerk_cost: { type: number, description: 'mean ∫‖q⃛‖²dt, rad²/s⁵' }

@@ -152,6 +152,10 @@ pub struct StructureRow {
     pub answered: usize,
     /// Validation targets that failed.
     pub failed: usize,
+    /// Validation targets the reference structure did not answer: neither answered nor failed
+    /// here, and in none of the means (a general snapshot is its own reference, so these are the
+    /// targets it cannot answer).
+    pub reference_unanswered: usize,
     /// Mean torque cost of the generated motions, N²·m²·s.
     pub torque_cost: f64,
     /// Mean RMS joint distance to the general structure's motion to the same target, rad.

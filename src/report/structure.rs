@@ -29,7 +29,7 @@ pub(super) fn check_comparable(s: &Labelled<'_>, nv: usize) -> Result<(), Report
 
 /// One row of the structure table: `s` answers every target whose `reference` motion exists (from
 /// `start`, with `duration`), and its means are taken over the targets it answered; one it cannot
-/// answer counts as `failed`. Human-likeness is the leave-one-subject-out evaluation of its own
+/// answer counts as `failed`, one without a reference motion as `reference_unanswered`. Human-likeness is the leave-one-subject-out evaluation of its own
 /// primitives under its own structure.
 pub fn structure_row(
     s: &Labelled<'_>,
@@ -50,10 +50,13 @@ pub fn structure_row_with_loso(
     duration: f64,
     start: &[f64],
 ) -> (StructureRow, Option<LosoReport>) {
-    let (mut answered, mut failed) = (0usize, 0usize);
+    let (mut answered, mut failed, mut reference_unanswered) = (0usize, 0usize, 0usize);
     let (mut torque, mut jerk, mut reach, mut max_reach, mut sim) = (0.0, 0.0, 0.0, 0.0f64, 0.0);
     for (t, reference) in targets.iter().zip(reference) {
-        let Some(reference) = reference else { continue };
+        let Some(reference) = reference else {
+            reference_unanswered += 1;
+            continue;
+        };
         match generate(s.snapshot, &report_request(*t, duration, start)) {
             Ok(r) => {
                 answered += 1;
@@ -91,6 +94,7 @@ pub fn structure_row_with_loso(
         database_cost: snap.database().total_cost(),
         answered,
         failed,
+        reference_unanswered,
         torque_cost: torque / n,
         similarity_rms: sim / n,
         squared_jerk_cost: jerk / n,

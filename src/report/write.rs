@@ -42,7 +42,11 @@ pub fn table_markdown(report: &Report) -> String {
             r.generations,
             r.database_cost,
             r.answered,
-            r.failed,
+            if r.reference_unanswered > 0 {
+                format!("{} ({} the reference did not answer)", r.failed, r.reference_unanswered)
+            } else {
+                r.failed.to_string()
+            },
             r.torque_cost,
             r.similarity_rms,
             r.squared_jerk_cost,

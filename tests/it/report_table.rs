@@ -130,6 +130,15 @@ fn table_numbers_are_recomputed_and_svgs_are_well_formed() {
             rms += (sq / count as f64).sqrt();
         }
         assert_eq!(row.answered, n);
+        // every target is counted once: answered, failed, or not answered by the reference
+        let unreferenced = reference.iter().filter(|r| r.is_none()).count();
+        assert_eq!(row.reference_unanswered, unreferenced, "{}", row.label);
+        assert_eq!(
+            row.answered + row.failed + row.reference_unanswered,
+            targets.len(),
+            "{}",
+            row.label
+        );
         let n = n as f64;
         let close = |a: f64, b: f64| (a - b).abs() <= 1e-9 * a.abs().max(b.abs()).max(1e-12);
         assert!(close(row.torque_cost, torque / n), "{}", row.label);
@@ -277,4 +286,39 @@ fn check_trade_off(report: &Report, dir: &Path, general: &Snapshot, loso: &LosoR
         "{:?}",
         report.answer
     );
+}
+
+/// A target without a reference motion is counted, not hidden: answered, failed and
+/// `reference_unanswered` add up to the grid.
+#[test]
+fn a_target_the_reference_did_not_answer_is_counted() {
+    let general = human();
+    let (lo, hi) = general.database().condition_box();
+    let targets = validation_targets(lo, hi, VALIDATION_GRID);
+    let duration = mean_duration(&general);
+    let start = general.database().rest_posture();
+    let mut reference: Vec<_> = targets
+        .iter()
+        .map(|t| {
+            generate(&general, &report_request(*t, duration, &start))
+                .ok()
+                .map(|r| evomotion::report::positions_matrix(&r))
+        })
+        .collect();
+    assert!(reference.iter().all(Option::is_some), "precondition");
+    reference[3] = None;
+    reference[7] = None;
+    let row = evomotion::report::structure_row(
+        &evomotion::report::Labelled {
+            label: "general".to_owned(),
+            snapshot: &general,
+        },
+        &targets,
+        &reference,
+        duration,
+        &start,
+    );
+    assert_eq!(row.reference_unanswered, 2);
+    assert_eq!(row.failed, 0);
+    assert_eq!(row.answered, targets.len() - 2);
 }
