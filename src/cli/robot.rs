@@ -63,6 +63,11 @@ pub struct InitArgs {
     /// Folder of the human data whose reaches the placement is proposed for.
     #[arg(long, default_value = crate::demos::DEFAULT_DATA_DIR)]
     pub data: PathBuf,
+    /// Keep the people's fingertip at or above this height of the base frame (m) in every trial,
+    /// e.g. 0 for an arm standing on a table at its base: the placement is raised (or moved back,
+    /// or scaled down) until it is [default: no bound; the report gives the lowest height].
+    #[arg(long, value_name = "Z", allow_negative_numbers = true)]
+    pub above_z: Option<f64>,
     /// How many of the people's trials (spread over the data) are retargeted to choose the tracking
     /// weights.
     #[arg(long, default_value_t = 12)]

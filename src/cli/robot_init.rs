@@ -126,8 +126,22 @@ pub fn run(a: &InitArgs) -> Result<String> {
         )
     })?;
     let ends = reach_ends(&data).context("reading the people's final fingertips")?;
+    if let Some(z) = a.above_z {
+        anyhow::ensure!(
+            z.is_finite(),
+            "--above-z must be a finite height (m), got {z}"
+        );
+    }
     let (placement_check, tried) =
-        propose_placement(&first, &ends).context("proposing the placement")?;
+        propose_placement(&first, &ends, a.above_z).context("proposing the placement")?;
+    if !placement_check.keeps_above(a.above_z) {
+        anyhow::bail!(
+            "no placement of the {} tried keeps the people's fingertip at or above z = {} m of              the base frame (the best reaches down to {:.3} m): lower --above-z, or give              [placement] shoulder in the profile by hand",
+            tried,
+            a.above_z.unwrap_or_default(),
+            placement_check.lowest_fingertip_z
+        );
+    }
     let placed = check(
         &arm[0],
         &arm[1],
@@ -202,6 +216,9 @@ pub fn run(a: &InitArgs) -> Result<String> {
             "comfortable": placement_check.comfortable,
             "reached_fraction": placement_check.reached as f64 / placement_check.trials.max(1) as f64,
             "unreachable": placement_check.unreachable.iter().map(|(t, d)| json!({"trial": t, "closest_mm": 1e3 * d})).collect::<Vec<_>>(),
+            "above_z": a.above_z,
+            "lowest_fingertip_z": placement_check.lowest_fingertip_z,
+            "trials_below_base": placement_check.trials_below_base,
         },
         "tracking": {"fingertip": tracking.fingertip, "wrist": tracking.wrist, "elbow": tracking.elbow, "tried": weight_trials},
     }))?)

@@ -282,3 +282,78 @@ fn each_shipped_profile_is_what_the_command_in_its_source_md_writes() {
         );
     }
 }
+
+/// `robot init --above-z 0` for an arm standing at its base: the placement it proposes keeps every
+/// person's fingertip above the base plane (the UR5's own placement puts all 180 trials below
+/// it), the retargeted reaches' robot fingertips too, and a bound no placement meets is refused
+/// naming the lowest reached.
+#[test]
+fn init_above_z_keeps_the_people_s_reaches_above_the_base_plane() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let ur5 = |extra: &[&str], out: &Path| {
+        let mut args = vec![
+            "robot",
+            "init",
+            "--urdf",
+            "robots/ur5/ur5.urdf",
+            "--base",
+            "base_link",
+            "--tip",
+            "tool0",
+            "--rest",
+            "shoulder_lift_joint=-1.5708",
+            "--rest",
+            "elbow_joint=1.5708",
+            "--rest",
+            "wrist_1_joint=-1.5708",
+            "--rest",
+            "wrist_2_joint=-1.5708",
+            "--weight-trials",
+            "2",
+            "--out",
+            out.to_str().expect("utf-8"),
+        ];
+        args.extend_from_slice(extra);
+        run(&args)
+    };
+    let report = |out: &Output| -> serde_json::Value {
+        assert!(out.status.success(), "{}", text(out));
+        serde_json::from_slice(&out.stdout).expect("json")
+    };
+    let free = report(&ur5(&[], &dir.path().join("free.toml")));
+    assert!(free["placement"]["lowest_fingertip_z"].as_f64().unwrap() < 0.0);
+    assert_eq!(free["placement"]["trials_below_base"], 180);
+    let table = dir.path().join("table.toml");
+    let above = report(&ur5(&["--above-z", "0"], &table));
+    let lowest = above["placement"]["lowest_fingertip_z"].as_f64().unwrap();
+    assert!(lowest >= 0.0, "{above}");
+    assert_eq!(above["placement"]["trials_below_base"], 0);
+    assert_eq!(above["placement"]["reached"], 180);
+    // the robot's fingertip over every sample of the reaches retargeted with it
+    let profile = evomotion::robot::RobotProfile::load(&table).expect("loads");
+    let data = evomotion::demos::Dataset::load(&repo(evomotion::demos::DEFAULT_DATA_DIR))
+        .expect("the shipped data");
+    let mut retargeter = evomotion::demos::Retargeter::new(
+        &profile.model,
+        evomotion::demos::RetargetConfig::for_profile(&profile),
+    )
+    .expect("retargeter");
+    let mut robot_data = profile.model.make_data();
+    let trials: Vec<_> = data.trials_of(evomotion::demos::Arm::Right).collect();
+    for trial in trials.iter().step_by(30) {
+        let (motion, _) =
+            evomotion::demos::retarget_trial(&data, trial, &mut retargeter).expect("retargets");
+        for k in 0..motion.postures.nrows() {
+            let q: Vec<f64> = motion.postures.row(k).iter().copied().collect();
+            let tip =
+                evomotion::robot::tip_position(&profile.model, &mut robot_data, &q).expect("fk");
+            assert!(tip[2] > 0.0, "{}: sample {k} at z = {}", trial.name, tip[2]);
+        }
+    }
+    // a bound no candidate meets
+    let refused = ur5(&["--above-z", "5"], &dir.path().join("never.toml"));
+    assert!(!refused.status.success());
+    let message = text(&refused);
+    assert!(message.contains("at or above z = 5 m"), "{message}");
+    assert!(!dir.path().join("never.toml").exists());
+}

@@ -21,7 +21,13 @@
 //! comfortably, the earliest on a tie):
 //! the people's shoulder at the robot's shoulder link (scale 1), then scales 1, 0.9, …, 0.6 with the
 //! shoulder raised by 0, 0.1, …, 0.6 and moved back by 0, 0.1, 0.2, 0.3 robot arm lengths. The
-//! people face the way a right arm's shoulder says ([`facing_of`]).
+//! people face the way a right arm's shoulder says ([`facing_of`]). With a height bound
+//! (`robot init --above-z Z`) a candidate must also keep the people's fingertip at or above `Z` in
+//! the base frame over every frame of every trial (the mapping keeps heights, so this is the
+//! lowest `(fingertip − shoulder).z` of each trial, scaled and lifted to the candidate's
+//! shoulder); on the UR5 at `Z = 0` the shoulder rises from 0.27 to 0.64 m and the retargeted
+//! reaches' robot fingertip stays between 0.08 and 0.35 m, where without the bound all of it is
+//! below the base (−0.29 to −0.02 m).
 
 use nalgebra::Vector3;
 
@@ -136,9 +142,13 @@ pub struct ReachEnd {
     pub fingertip_from_shoulder: Vector3<f64>,
     /// The subject's modelled shoulder–wrist length, m.
     pub subject_shoulder_wrist: f64,
+    /// The lowest height of the fingertip above the shoulder over the whole trial,
+    /// `min_k (fingertip_k − shoulder_k).z`, body frame, m (of the recorded frames: the retargeting's
+    /// low-pass can only raise it).
+    pub lowest_fingertip_from_shoulder_z: f64,
 }
 
-/// The final fingertips of every right-arm trial of `dataset`.
+/// The final fingertips of every right-arm trial of `dataset`, and each trial's lowest.
 ///
 /// # Errors
 /// A trial's frames cannot be read, or its subject has no shoulder–wrist length.
@@ -149,10 +159,17 @@ pub fn reach_ends(dataset: &Dataset) -> Result<Vec<ReachEnd>, DemosError> {
             let frames = dataset.frames(trial)?;
             let last = frames.len() - 1;
             let length = dataset.shoulder_wrist_of(trial)?;
+            let lowest = frames
+                .fingertip
+                .iter()
+                .zip(&frames.shoulder)
+                .map(|(f, s)| f.z - s.z)
+                .fold(f64::INFINITY, f64::min);
             Ok(ReachEnd {
                 trial: trial.name.clone(),
                 fingertip_from_shoulder: frames.fingertip[last] - frames.shoulder[last],
                 subject_shoulder_wrist: length,
+                lowest_fingertip_from_shoulder_z: lowest,
             })
         })
         .collect()
@@ -172,6 +189,19 @@ pub struct PlacementCheck {
     pub trials: usize,
     /// The trials not reached: (trial, closest fingertip distance to the target, m).
     pub unreachable: Vec<(String, f64)>,
+    /// The lowest the people's fingertip goes in the base frame over every trial, m (the mapping
+    /// keeps heights: `shoulder.z + scale·(fingertip − shoulder).z`).
+    pub lowest_fingertip_z: f64,
+    /// Trials whose fingertip goes below the base frame's `z = 0` plane.
+    pub trials_below_base: usize,
+}
+
+impl PlacementCheck {
+    /// Whether every trial's fingertip stays at or above `above_z` (m, base frame); `None`: no
+    /// bound.
+    pub fn keeps_above(&self, above_z: Option<f64>) -> bool {
+        above_z.is_none_or(|z| self.lowest_fingertip_z >= z)
+    }
 }
 
 /// How far beyond a target the IK must also reach for the target to count as comfortably reached,
@@ -199,6 +229,7 @@ pub fn check_placement(
     let mut reached = 0;
     let mut comfortable = 0;
     let mut unreachable = Vec::new();
+    let (mut lowest_fingertip_z, mut trials_below_base) = (f64::INFINITY, 0);
     for end in ends {
         let mapping = ArmMapping::new(
             retargeter.shoulder_wrist(),
@@ -206,6 +237,11 @@ pub fn check_placement(
             retargeter.shoulder_base(),
         )?
         .facing(placement.facing());
+        let lowest = mapping.shoulder_base.z + mapping.scale * end.lowest_fingertip_from_shoulder_z;
+        lowest_fingertip_z = lowest_fingertip_z.min(lowest);
+        if lowest < 0.0 {
+            trials_below_base += 1;
+        }
         let target = mapping.map(&end.fingertip_from_shoulder, &Vector3::zeros());
         let beyond =
             mapping.shoulder_base + (target - mapping.shoulder_base) * (1.0 + COMFORT_MARGIN);
@@ -225,6 +261,8 @@ pub fn check_placement(
         comfortable,
         trials: ends.len(),
         unreachable,
+        lowest_fingertip_z,
+        trials_below_base,
     })
 }
 
@@ -283,28 +321,29 @@ pub fn placement_candidates(profile: &RobotProfile) -> Result<Vec<Placement>, De
 }
 
 /// Tries the candidates in order and returns the first that reaches every trial and
-/// [`COMFORTABLE_SHARE`] of them comfortably, or else the one that reaches the most (then the most
-/// comfortably; the earliest on a tie), with how many were tried.
+/// [`COMFORTABLE_SHARE`] of them comfortably, with every fingertip at or above `above_z` (m, base
+/// frame) when one is given, or else the best (above the bound before below it, then the most
+/// reached, then the most comfortably; the earliest on a tie), with how many were tried.
 ///
 /// # Errors
 /// As [`check_placement`].
 pub fn propose_placement(
     profile: &RobotProfile,
     ends: &[ReachEnd],
+    above_z: Option<f64>,
 ) -> Result<(PlacementCheck, usize), DemosError> {
     let mut best: Option<PlacementCheck> = None;
     let candidates = placement_candidates(profile)?;
+    let rank = |c: &PlacementCheck| (c.keeps_above(above_z), c.reached, c.comfortable);
     for (i, placement) in candidates.iter().enumerate() {
         let check = check_placement(profile, *placement, ends)?;
         if check.reached == check.trials
             && check.comfortable as f64 >= COMFORTABLE_SHARE * check.trials as f64
+            && check.keeps_above(above_z)
         {
             return Ok((check, i + 1));
         }
-        if best
-            .as_ref()
-            .is_none_or(|b| (check.reached, check.comfortable) > (b.reached, b.comfortable))
-        {
+        if best.as_ref().is_none_or(|b| rank(&check) > rank(b)) {
             best = Some(check);
         }
     }
