@@ -6,8 +6,10 @@ fn main() -> std::process::ExitCode {
     match evomotion::cli::run(cli) {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
+            // each cause once, outermost first
+            let chain = evomotion::telemetry::error_chain(&*e);
             // not eprintln!, which panics (exit 101, no message) when stderr cannot be written
-            evomotion::telemetry::eprintln_lossy(&format!("error: {e:#}"));
+            evomotion::telemetry::eprintln_lossy(&format!("error: {chain}"));
             std::process::ExitCode::FAILURE
         }
     }

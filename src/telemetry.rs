@@ -91,10 +91,26 @@ pub fn error_sources<'a>(
     std::iter::successors(Some(e), |e| e.source())
 }
 
-/// An error and its causes as one line, `outer: cause: root cause`.
+/// An error and its causes as one line, `outer: cause: root cause`: how the binary, the logs and
+/// the problems print an error. The service's and the core's errors say only their own layer and
+/// return their cause from `source()`, so each cause is printed once, here. A cause the layer above
+/// already ends with (`…: {cause}` — another library's error that also embeds its source, or an
+/// `anyhow` context written that way) is not repeated.
 pub fn error_chain(e: &(dyn std::error::Error + 'static)) -> String {
-    error_sources(e)
-        .map(ToString::to_string)
-        .collect::<Vec<_>>()
-        .join(": ")
+    let mut line = String::new();
+    let mut above: Option<String> = None;
+    for layer in error_sources(e) {
+        let text = layer.to_string();
+        let repeated = above
+            .as_deref()
+            .is_some_and(|a| a == text || a.ends_with(&format!(": {text}")));
+        if !repeated && !text.is_empty() {
+            if !line.is_empty() {
+                line.push_str(": ");
+            }
+            line.push_str(&text);
+        }
+        above = Some(text);
+    }
+    line
 }

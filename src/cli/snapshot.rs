@@ -96,7 +96,9 @@ pub fn run(args: SnapshotArgs) -> anyhow::Result<()> {
                 "robot": snapshot.robot().name,
             })),
             Err(e) => {
-                print_json(&json!({ "ok": false, "file": file, "error": e.to_string() }))?;
+                print_json(
+                    &json!({ "ok": false, "file": file, "error": crate::telemetry::error_chain(&e) }),
+                )?;
                 Err(anyhow::Error::new(e).context(format!("verifying snapshot {}", file.display())))
             }
         },

@@ -57,7 +57,7 @@ impl DirectoryPlane {
         }
         let (store, skipped) = SnapshotStore::open(dir)?;
         for s in &skipped {
-            tracing::warn!(file = %s.path.display(), error = %s.error, "snapshot file skipped");
+            tracing::warn!(file = %s.path.display(), error = %crate::telemetry::error_chain(&s.error), "snapshot file skipped");
         }
         let store = Arc::new(store);
         match store.activate_at_start(config.snapshot.as_deref())? {

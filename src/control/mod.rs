@@ -42,7 +42,7 @@ pub enum ControlError {
     #[error(transparent)]
     Fleet(#[from] FleetError),
     /// Blocking work the plane handed to a thread did not finish (it panicked).
-    #[error("a blocking task of the control plane failed: {0}")]
+    #[error("a blocking task of the control plane failed")]
     Blocking(#[from] tokio::task::JoinError),
 }
 

@@ -237,7 +237,10 @@ impl Problem {
                 kind,
                 title,
                 status,
-                format!("the disk refused to store {what}: {error}; {advice}"),
+                format!(
+                    "the disk refused to store {what}: {}; {advice}",
+                    crate::telemetry::error_chain(error)
+                ),
             )
             .with_extension("os_error", serde_json::json!(source.to_string())),
         )

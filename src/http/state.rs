@@ -60,22 +60,22 @@ pub struct AppState {
 #[derive(Debug, thiserror::Error)]
 pub enum StartupError {
     /// A configuration value is out of bounds.
-    #[error("configuration: {0}")]
+    #[error("configuration")]
     Config(#[from] ConfigError),
     /// The snapshot directory or the requested snapshot is unusable.
-    #[error("snapshot store: {0}")]
+    #[error("snapshot store")]
     Store(#[from] StoreError),
     /// The PostgreSQL store is unusable.
-    #[error("fleet store: {0}")]
+    #[error("fleet store")]
     Fleet(#[from] crate::fleet::FleetError),
     /// The job records or workers are unusable.
-    #[error("jobs: {0}")]
+    #[error("jobs")]
     Jobs(#[from] JobError),
     /// The built-in OpenAPI document does not parse (a build defect).
-    #[error("openapi document: {0}")]
+    #[error("openapi document")]
     OpenApi(#[from] serde_yaml::Error),
     /// The OpenAPI document does not encode as JSON (a build defect).
-    #[error("openapi document: {0}")]
+    #[error("openapi document")]
     OpenApiJson(#[from] serde_json::Error),
     /// A start-up step that runs on a thread of its own failed.
     #[error("start-up: {0}")]

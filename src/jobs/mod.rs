@@ -417,7 +417,7 @@ pub enum JobError {
     #[error("the service is shutting down and admits no new jobs")]
     ShuttingDown,
     /// The job directory could not be created or listed.
-    #[error("{action} {path}: {source}", path = path.display())]
+    #[error("{action} {path}", path = path.display())]
     Io {
         /// What was being done.
         action: &'static str,
@@ -428,7 +428,7 @@ pub enum JobError {
         source: std::io::Error,
     },
     /// A worker thread could not be started.
-    #[error("could not start job worker thread: {source}")]
+    #[error("could not start job worker thread")]
     Spawn {
         /// The operating system's error.
         #[source]

@@ -293,6 +293,7 @@ impl Worker {
         let snapshot_id = match self.store.insert(*snapshot) {
             Ok((entry, _)) => entry.snapshot.id().to_string(),
             Err(e) => {
+                let e = crate::telemetry::error_chain(&e);
                 tracing::error!(job = %id, error = %e, "could not store the evolved snapshot");
                 return End::failed(
                     Some(history),
@@ -303,6 +304,7 @@ impl Worker {
         if spec.activate
             && let Err(e) = self.store.activate_by(&snapshot_id, &format!("job {id}"))
         {
+            let e = crate::telemetry::error_chain(&e);
             tracing::error!(job = %id, error = %e, "could not activate the evolved snapshot");
             return End {
                 snapshot_id: Some(snapshot_id),

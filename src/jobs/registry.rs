@@ -131,7 +131,7 @@ impl JobRegistry {
         }
         for id in to_rewrite {
             if let Err(e) = registry.persist(&id) {
-                tracing::error!(job = id, error = %e, "could not rewrite job record as interrupted");
+                tracing::error!(job = id, error = %crate::telemetry::error_chain(&e), "could not rewrite job record as interrupted");
             }
         }
         Ok((registry, skipped))
@@ -261,7 +261,7 @@ impl JobRegistry {
     fn update(&self, id: &str, change: impl FnOnce(&mut JobRecord)) -> Option<JobRecord> {
         let record = self.update_in_memory(id, change)?;
         if let Err(e) = self.persist(id) {
-            tracing::error!(job = id, error = %e, "could not write job record");
+            tracing::error!(job = id, error = %crate::telemetry::error_chain(&e), "could not write job record");
         }
         Some(record)
     }

@@ -74,8 +74,9 @@ pub fn run(job: &Job<'_>, progress: &(dyn Fn(&JobProgress, Option<&GenerationRow
     let report = |p: &EvolveProgress| progress(&JobProgress::of(p), p.row.as_ref());
     match evolve_snapshot(job.source, &options, &report, job.cancel) {
         Err(e) => {
+            let e = crate::telemetry::error_chain(&e);
             tracing::warn!(job = %job.id, error = %e, "evolve job failed");
-            Ran::Failed(End::failed(None, crate::telemetry::error_chain(&e)))
+            Ran::Failed(End::failed(None, e))
         }
         Ok(outcome) if outcome.cancelled => Ran::Stopped {
             history: outcome.history,

@@ -53,7 +53,7 @@ pub const VALIDATION_GRID: [usize; 3] = [3, 3, 2];
 #[derive(Debug, thiserror::Error)]
 pub enum ReportError {
     /// The general structure could not answer a target the report needs.
-    #[error("structure {structure} could not generate a motion to target {target:?}: {source}")]
+    #[error("structure {structure} could not generate a motion to target {target:?}")]
     Generate {
         /// Label of the structure.
         structure: String,

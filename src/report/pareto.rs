@@ -363,7 +363,7 @@ pub fn sweep_points(
         let run = evolve_database(model, human, &evolve, &|_| {}, &never).map_err(|e| {
             ReportError::Evaluate {
                 what: format!("the sweep's evolution at {}", band_label(band)),
-                message: e.to_string(),
+                message: crate::telemetry::error_chain(&e),
             }
         })?;
         let label = band_label(band);

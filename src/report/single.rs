@@ -201,7 +201,7 @@ pub fn snapshot_report(
                 .database()
                 .restructure(general)
                 .map_err(|e| ReportError::Reference {
-                    message: e.to_string(),
+                    message: crate::telemetry::error_chain(&e),
                 })?;
         let reference = snapshot
             .derive(
@@ -211,7 +211,7 @@ pub fn snapshot_report(
                 None,
             )
             .map_err(|e| ReportError::Reference {
-                message: e.to_string(),
+                message: crate::telemetry::error_chain(&e),
             })?;
         Some(reference)
     } else {

@@ -150,7 +150,7 @@ fn comparison_pareto(
                 .add_peer(model, name, file)
                 .map_err(|e| ReportError::Evaluate {
                     what: format!("the peer {name} on the LOSO reaches of {}", general.label),
-                    message: e.to_string(),
+                    message: crate::telemetry::error_chain(&e),
                 })?;
         }
         points.extend(pareto::loso_points(&database_label(general), &report, true));

@@ -4,6 +4,7 @@
 //! the built `evomotion` binary, the rest call the library on shipped and generated data.
 
 mod api;
+mod cli_errors;
 mod demos_cli;
 mod demos_filter;
 mod demos_retarget;

@@ -38,7 +38,8 @@ fn value_of(snapshot: &Snapshot) -> Value {
 fn refused(value: &Value) -> (SnapshotError, String) {
     let bytes = serde_json::to_vec(value).unwrap();
     let err = Snapshot::from_json_bytes(&bytes).expect_err("a corrupted snapshot must be refused");
-    let message = err.to_string();
+    // the message as printed: the refusal and its causes
+    let message = evomotion::telemetry::error_chain(&err);
     (err, message)
 }
 

@@ -49,7 +49,7 @@ pub use retarget::{
 #[derive(Debug, thiserror::Error)]
 pub enum DemosError {
     /// A file could not be read or written.
-    #[error("{}: {source}", path.display())]
+    #[error("{}", path.display())]
     Io {
         /// The file.
         path: PathBuf,
@@ -247,7 +247,7 @@ pub enum DemosError {
         trial: String,
     },
     /// Forward kinematics or a Jacobian failed.
-    #[error("robot: {0}")]
+    #[error("robot")]
     Robot(#[from] crate::robot::RobotError),
     /// A joint-trajectory file with an extension other than `.json` or `.csv`.
     #[error("{}: unknown joint-trajectory format (expected a .json or .csv file)", path.display())]
@@ -296,7 +296,7 @@ pub enum DemosError {
         message: String,
     },
     /// A trajectory could not be built from the samples.
-    #[error("trajectory of `{id}`: {source}")]
+    #[error("trajectory of `{id}`")]
     Motion {
         /// The primitive's id.
         id: String,
@@ -305,7 +305,7 @@ pub enum DemosError {
         source: crate::motion::MotionError,
     },
     /// The database could not be assembled.
-    #[error("database: {0}")]
+    #[error("database")]
     Database(#[from] crate::database::DatabaseError),
     /// Nothing to import.
     #[error("no demonstrations to import")]

@@ -6,7 +6,7 @@ use thiserror::Error;
 #[derive(Debug, Error)]
 pub enum UrdfError {
     /// The file could not be read.
-    #[error("cannot read urdf file {path}: {source}")]
+    #[error("cannot read urdf file {path}")]
     Io {
         /// The path that was read.
         path: String,

@@ -160,7 +160,7 @@ struct ArmFile {
 #[derive(Debug, thiserror::Error)]
 pub enum ProfileError {
     /// The profile file could not be read.
-    #[error("cannot read the robot profile {path}: {source}")]
+    #[error("cannot read the robot profile {path}")]
     Io {
         /// The profile's path.
         path: String,
@@ -177,7 +177,7 @@ pub enum ProfileError {
         message: String,
     },
     /// The URDF or the chain in it was refused.
-    #[error("robot profile {path}: the chain {base} -> {tip} of {urdf}: {source}")]
+    #[error("robot profile {path}: the chain {base} -> {tip} of {urdf}")]
     Chain {
         /// The profile's path.
         path: String,

@@ -154,7 +154,7 @@ pub struct Snapshot {
 #[derive(Debug, thiserror::Error)]
 pub enum SnapshotError {
     /// Reading or writing a file failed.
-    #[error("{action} {path}: {source}", path = path.display())]
+    #[error("{action} {path}", path = path.display())]
     Io {
         /// What was being done ("reading", "writing", "renaming onto" …).
         action: &'static str,
@@ -201,7 +201,7 @@ pub enum SnapshotError {
         computed: String,
     },
     /// The stored URDF does not give a robot chain.
-    #[error("robot.urdf: {source}")]
+    #[error("robot.urdf")]
     Robot {
         /// Why the robot could not be built.
         #[source]

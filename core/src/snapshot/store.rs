@@ -125,7 +125,7 @@ pub enum StoreError {
         holder: Option<u32>,
     },
     /// The directory could not be created or listed.
-    #[error("{action} {path}: {source}", path = path.display())]
+    #[error("{action} {path}", path = path.display())]
     Io {
         /// What was being done.
         action: &'static str,

@@ -162,7 +162,7 @@ impl Fleet {
         let replica = replica_name();
         let (files, refused) = read_dir_snapshots(&options.import_dir);
         for r in &refused {
-            tracing::warn!(file = %r.path.display(), error = %r.error, "snapshot file not imported");
+            tracing::warn!(file = %r.path.display(), error = %crate::telemetry::error_chain(&r.error), "snapshot file not imported");
         }
         let requested_file = match options.requested.as_deref() {
             Some(r) if Path::new(r).is_file() => {
@@ -181,7 +181,7 @@ impl Fleet {
                 match super::connect(&options.url, POOL_SIZE).await {
                     Ok(pool) => return Ok(pool),
                     Err(e) if e.is_unavailable() && Instant::now() < deadline => {
-                        tracing::warn!(error = %e, "waiting for the PostgreSQL store");
+                        tracing::warn!(error = %crate::telemetry::error_chain(&e), "waiting for the PostgreSQL store");
                         tokio::time::sleep(Duration::from_millis(500)).await;
                     }
                     Err(e) => return Err(e),

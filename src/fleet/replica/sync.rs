@@ -45,7 +45,7 @@ impl Fleet {
                 }
                 Err(e) => tracing::error!(
                     snapshot = %id,
-                    error = %e,
+                    error = %crate::telemetry::error_chain(&e),
                     "a stored snapshot does not verify; it is not served"
                 ),
             }
@@ -138,7 +138,7 @@ impl Fleet {
                 () = self.shutdown.cancelled() => return,
             }
             if let Err(e) = self.sync().await {
-                tracing::debug!(error = %e, "fleet sync failed; retrying");
+                tracing::debug!(error = %crate::telemetry::error_chain(&e), "fleet sync failed; retrying");
             }
         }
     }

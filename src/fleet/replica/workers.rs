@@ -87,7 +87,7 @@ impl Fleet {
                 () = self.shutdown.cancelled() => return,
             }
             if let Err(e) = self.reap_and_claim().await {
-                tracing::debug!(error = %e, "job claim failed; retrying");
+                tracing::debug!(error = %crate::telemetry::error_chain(&e), "job claim failed; retrying");
             }
         }
     }
@@ -131,6 +131,7 @@ impl Fleet {
         let source = match self.snapshot(&spec.from).await {
             Ok(entry) => entry.snapshot,
             Err(e) => {
+                let e = crate::telemetry::error_chain(&e);
                 let end = End::failed(None, format!("the snapshot to evolve is unusable: {e}"));
                 self.record_end(&id, end, None).await;
                 return;
@@ -205,7 +206,9 @@ impl Fleet {
                     lost = true;
                     cancel.store(true, Ordering::SeqCst);
                 }
-                Err(e) => tracing::warn!(job = %id, error = %e, "job heartbeat failed"),
+                Err(e) => {
+                    tracing::warn!(job = %id, error = %crate::telemetry::error_chain(&e), "job heartbeat failed")
+                }
             }
         };
         if lost {
@@ -243,7 +246,7 @@ impl Fleet {
                     if evolved.is_some()
                         && let Err(e) = self.sync().await
                     {
-                        tracing::debug!(error = %e, "sync after the job failed; retrying later");
+                        tracing::debug!(error = %crate::telemetry::error_chain(&e), "sync after the job failed; retrying later");
                     }
                     return;
                 }
@@ -255,6 +258,7 @@ impl Fleet {
                     tokio::time::sleep(RECHECK).await;
                 }
                 Err(e) => {
+                    let e = crate::telemetry::error_chain(&e);
                     tracing::error!(job = %id, error = %e, "could not record the job's end");
                     if evolved.is_some() {
                         // store the failure instead (a conflicting id, say)

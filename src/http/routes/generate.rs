@@ -126,9 +126,9 @@ fn answer(body: Vec<u8>, format: AnswerFormat, coding: Coding) -> Response {
 /// An answer that could not be written (never for an answer whose numbers are all finite).
 #[derive(Debug, thiserror::Error)]
 enum EncodeError {
-    #[error("writing the answer as JSON: {0}")]
+    #[error("writing the answer as JSON")]
     Json(#[from] serde_json::Error),
-    #[error("writing the answer as CBOR: {0}")]
+    #[error("writing the answer as CBOR")]
     Cbor(#[from] ciborium::ser::Error<std::io::Error>),
     #[error("coding the answer: {0}")]
     Coding(std::io::Error),

@@ -29,7 +29,10 @@ impl From<ReportError> for Problem {
                 types::GENERATION_FAILED,
                 "Generation failed",
                 StatusCode::UNPROCESSABLE_ENTITY,
-                format!("the report of this snapshot cannot be made: {e}"),
+                format!(
+                    "the report of this snapshot cannot be made: {}",
+                    crate::telemetry::error_chain(&e)
+                ),
             ),
             ReportError::Robot { .. }
             | ReportError::Reference { .. }

@@ -27,7 +27,10 @@ impl From<SnapshotError> for Problem {
                 types::INVALID_SNAPSHOT,
                 "Invalid snapshot",
                 StatusCode::UNPROCESSABLE_ENTITY,
-                format!("the snapshot file is refused: {e}"),
+                format!(
+                    "the snapshot file is refused: {}",
+                    crate::telemetry::error_chain(&e)
+                ),
             ),
             SnapshotError::Io { source, .. } => Problem::storage("the snapshot", source, &e)
                 .unwrap_or_else(|| Problem::internal(&e)),

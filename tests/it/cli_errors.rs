@@ -1,0 +1,220 @@
+//! What the binary says when a command fails: one `error:` line that names each cause once, and
+//! the error types under it, which say only their own layer and chain their cause.
+
+use std::error::Error;
+use std::path::Path;
+use std::process::{Command, Output};
+
+use evomotion::telemetry::error_chain;
+
+fn evomotion(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_evomotion"))
+        .args(args)
+        .env_remove(evomotion::config::AdminToken::ENV)
+        .env_remove("EVOMOTION_STORE")
+        .env_remove("EVOMOTION_SNAPSHOT")
+        .env_remove("EVOMOTION_SNAPSHOT_DIR")
+        .output()
+        .expect("the evomotion binary runs")
+}
+
+/// `evomotion serve` on `dir` with the extra flags, which must refuse to start.
+fn serve(dir: &Path, extra: &[&str]) -> Output {
+    let dir = dir.to_str().expect("a UTF-8 temporary path");
+    let mut args = vec![
+        "serve",
+        "--addr",
+        "127.0.0.1:0",
+        "--log-format",
+        "json",
+        "--snapshot-dir",
+        dir,
+    ];
+    args.extend_from_slice(extra);
+    evomotion(&args)
+}
+
+/// The `error: …` line of a failed run (the last line of stderr).
+fn error_line(output: &Output) -> String {
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(!output.status.success(), "the command must fail: {stderr}");
+    let line = stderr.lines().last().unwrap_or_default().to_owned();
+    assert!(line.starts_with("error: "), "{stderr}");
+    line
+}
+
+/// Asserts that each of `causes` is said exactly once on `line`.
+fn once(line: &str, causes: &[&str]) {
+    for cause in causes {
+        assert_eq!(line.matches(cause).count(), 1, "{cause:?} once in: {line}");
+    }
+}
+
+#[test]
+fn a_missing_robot_profile_is_said_once() {
+    let line = error_line(&evomotion(&[
+        "demos",
+        "import",
+        "--robot",
+        "robots/nope.toml",
+    ]));
+    once(
+        &line,
+        &["robots/nope.toml", "No such file or directory (os error 2)"],
+    );
+}
+
+#[test]
+fn a_snapshot_dir_that_is_a_file_is_said_once() {
+    let file = tempfile::NamedTempFile::new().unwrap();
+    let line = error_line(&serve(file.path(), &[]));
+    let name = file.path().to_str().unwrap();
+    once(&line, &[name, "File exists (os error 17)", "creating"]);
+}
+
+#[test]
+fn an_unknown_start_snapshot_id_is_said_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let line = error_line(&serve(dir.path(), &["--snapshot", "nope"]));
+    once(&line, &["no snapshot with id `nope` in the store"]);
+}
+
+/// A layer of an error chain that also prints its cause: the chain says it twice.
+#[derive(Debug)]
+struct Embeds(std::io::Error);
+
+impl std::fmt::Display for Embeds {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "writing x: {}", self.0)
+    }
+}
+
+impl Error for Embeds {
+    fn source(&self) -> Option<&(dyn Error + 'static)> {
+        Some(&self.0)
+    }
+}
+
+#[test]
+fn the_chain_does_not_repeat_a_cause_its_layer_already_ends_with() {
+    let e = anyhow::Error::new(Embeds(std::io::Error::other("disk on fire"))).context("saving");
+    assert_eq!(error_chain(&*e), "saving: writing x: disk on fire");
+    // a shorter text that only happens to end the layer above is still printed
+    let e = anyhow::anyhow!("no").context("say no");
+    assert_eq!(error_chain(&*e), "say no: no");
+}
+
+/// Every error type of the service and the core that wraps a cause: its own message does not
+/// contain the cause's, which the chain (how the binary, the logs and the problems print errors)
+/// adds once.
+#[test]
+fn no_error_type_repeats_the_cause_it_chains() {
+    use evomotion::database::DatabaseError;
+    use evomotion::demos::DemosError;
+    use evomotion::generate::GenerateError;
+    use evomotion::jobs::JobError;
+    use evomotion::motion::MotionError;
+    use evomotion::report::ReportError;
+    use evomotion::robot::{ProfileError, RobotError, UrdfError};
+    use evomotion::snapshot::SnapshotError;
+    use evomotion::snapshot::store::StoreError;
+
+    let io = || std::io::Error::other("the disk said no");
+    let urdf = || UrdfError::Io {
+        path: "arm.urdf".into(),
+        source: io(),
+    };
+    let snapshot_io = || SnapshotError::Io {
+        action: "writing",
+        path: "s.json".into(),
+        source: io(),
+    };
+    let store_io = || StoreError::Io {
+        action: "creating",
+        path: "dir".into(),
+        source: io(),
+    };
+    let job_io = || JobError::Io {
+        action: "listing",
+        path: "jobs".into(),
+        source: io(),
+    };
+    let robot = || RobotError::Dimension {
+        name: "q",
+        expected: 7,
+        got: 6,
+    };
+    let yaml = serde_yaml::from_str::<Vec<i32>>("[").unwrap_err();
+    let json = serde_json::from_str::<Vec<i32>>("[").unwrap_err();
+    let cancelled = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap()
+        .block_on(async {
+            let task = tokio::spawn(std::future::pending::<()>());
+            task.abort();
+            task.await.unwrap_err()
+        });
+    let errors: Vec<Box<dyn Error>> = vec![
+        Box::new(urdf()),
+        Box::new(snapshot_io()),
+        Box::new(SnapshotError::Robot { source: urdf() }),
+        Box::new(store_io()),
+        Box::new(StoreError::from(snapshot_io())),
+        Box::new(ProfileError::Io {
+            path: "robots/nope.toml".into(),
+            source: io(),
+        }),
+        Box::new(ProfileError::Chain {
+            path: "robots/arm.toml".into(),
+            urdf: "arm.urdf".into(),
+            base: "base".into(),
+            tip: "tip".into(),
+            source: Box::new(urdf()),
+        }),
+        Box::new(DemosError::Io {
+            path: "trials.csv".into(),
+            source: io(),
+        }),
+        Box::new(DemosError::Robot(robot())),
+        Box::new(DemosError::Motion {
+            id: "p1".into(),
+            source: MotionError::NoJoints,
+        }),
+        Box::new(DemosError::Database(DatabaseError::Empty)),
+        Box::new(job_io()),
+        Box::new(JobError::Spawn { source: io() }),
+        Box::new(ReportError::Generate {
+            structure: "general:6".into(),
+            target: [0.5, 0.1, 0.2],
+            source: GenerateError::EmptySelection,
+        }),
+        Box::new(evomotion::http::StartupError::from(store_io())),
+        Box::new(evomotion::http::StartupError::from(job_io())),
+        Box::new(evomotion::http::StartupError::from(
+            evomotion::fleet::FleetError::from(snapshot_io()),
+        )),
+        Box::new(evomotion::http::StartupError::from(
+            evomotion::config::ConfigError::FleetWithoutToken,
+        )),
+        Box::new(evomotion::control::ControlError::from(cancelled)),
+        Box::new(evomotion::http::StartupError::from(yaml)),
+        Box::new(evomotion::http::StartupError::from(json)),
+    ];
+    for e in &errors {
+        let mut layer: &dyn Error = e.as_ref();
+        let mut layers = 0;
+        while let Some(cause) = layer.source() {
+            let (own, theirs) = (layer.to_string(), cause.to_string());
+            assert!(
+                !own.contains(&theirs),
+                "{own:?} repeats its cause {theirs:?}"
+            );
+            layer = cause;
+            layers += 1;
+        }
+        assert!(layers > 0, "{e:?} chains a cause");
+        let chain = error_chain(e.as_ref());
+        assert!(chain.matches("the disk said no").count() <= 1, "{chain}");
+    }
+}
