@@ -111,7 +111,9 @@ pub enum FleetError {
         known: i32,
     },
     /// A refusal the directory store makes as well, with its words: no snapshot with this id
-    /// ([`StoreError::NotFound`]), or another snapshot with it ([`StoreError::Conflict`]).
+    /// ([`StoreError::NotFound`]), or another snapshot with it ([`StoreError::Conflict`]); at
+    /// start, a snapshot file that does not exist ([`StoreError::NoSuchFile`]) or is refused
+    /// ([`StoreError::Import`]).
     #[error(transparent)]
     Store(StoreError),
     /// A snapshot does not verify.

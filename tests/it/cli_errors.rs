@@ -161,6 +161,10 @@ fn no_error_type_repeats_the_cause_it_chains() {
         Box::new(SnapshotError::Robot { source: urdf() }),
         Box::new(store_io()),
         Box::new(StoreError::from(snapshot_io())),
+        Box::new(StoreError::Import {
+            path: "s.json".into(),
+            source: Box::new(StoreError::from(snapshot_io())),
+        }),
         Box::new(ProfileError::Io {
             path: "robots/nope.toml".into(),
             source: io(),
@@ -217,4 +221,36 @@ fn no_error_type_repeats_the_cause_it_chains() {
         let chain = error_chain(e.as_ref());
         assert!(chain.matches("the disk said no").count() <= 1, "{chain}");
     }
+}
+
+/// `--snapshot` takes a stored id or a snapshot file's path (`evomotion serve --help`): a value
+/// that is a path says what is wrong with the file.
+#[test]
+fn a_start_snapshot_path_says_the_file_is_missing_or_names_it_when_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let elsewhere = tempfile::tempdir().unwrap();
+    let missing = elsewhere.path().join("missing.json");
+    let line = error_line(&serve(
+        dir.path(),
+        &["--snapshot", missing.to_str().unwrap()],
+    ));
+    assert!(
+        line.contains(&format!(
+            "the snapshot file {} does not exist",
+            missing.display()
+        )),
+        "{line}"
+    );
+    assert!(!line.contains("no snapshot with id"), "{line}");
+
+    let bad = elsewhere.path().join("bad.json");
+    std::fs::write(&bad, "{ not json").unwrap();
+    let line = error_line(&serve(dir.path(), &["--snapshot", bad.to_str().unwrap()]));
+    assert!(
+        line.contains(&format!(
+            "importing the snapshot file {}: not valid JSON",
+            bad.display()
+        )),
+        "{line}"
+    );
 }

@@ -111,6 +111,24 @@ pub enum StoreError {
     /// The snapshot is refused (verification) or could not be read or written.
     #[error(transparent)]
     Snapshot(#[from] SnapshotError),
+    /// A start snapshot named by a path ([`looks_like_path`]) that is no file, and no stored id.
+    #[error(
+        "the snapshot file {path} does not exist, and no stored snapshot has this id",
+        path = path.display()
+    )]
+    NoSuchFile {
+        /// The path asked for.
+        path: PathBuf,
+    },
+    /// A start snapshot file could not be imported (it does not verify, or its id is taken).
+    #[error("importing the snapshot file {path}", path = path.display())]
+    Import {
+        /// The file.
+        path: PathBuf,
+        /// Why it was refused.
+        #[source]
+        source: Box<StoreError>,
+    },
     /// Another process holds the directory's lock ([`LOCK_FILE`]).
     #[error(
         "the snapshot directory {dir} is in use by another evomotion process (pid {holder}); stop \
@@ -135,6 +153,36 @@ pub enum StoreError {
         #[source]
         source: std::io::Error,
     },
+}
+
+/// Whether a start snapshot's name (`--snapshot`) is meant as a file's path rather than an id: it
+/// has a `/` (which no id has) or ends with `.json`.
+pub fn looks_like_path(requested: &str) -> bool {
+    requested.contains('/') || requested.ends_with(".json")
+}
+
+impl StoreError {
+    /// The refusal of a start snapshot `requested` that is neither a stored id nor a file:
+    /// [`StoreError::NoSuchFile`] when it looks like a path, else [`StoreError::NotFound`].
+    pub fn not_found_at_start(requested: &str) -> Self {
+        if looks_like_path(requested) {
+            Self::NoSuchFile {
+                path: requested.into(),
+            }
+        } else {
+            Self::NotFound {
+                id: requested.to_owned(),
+            }
+        }
+    }
+
+    /// `error`, refusing the start snapshot file `path`, named with the file.
+    pub fn import(path: &Path, error: impl Into<StoreError>) -> Self {
+        Self::Import {
+            path: path.to_path_buf(),
+            source: Box::new(error.into()),
+        }
+    }
 }
 
 /// A file of the directory that was not loaded, and why.
@@ -719,7 +767,9 @@ impl SnapshotStore {
     /// else [`DEFAULT_ID`] if stored, else nothing (the service starts not ready).
     ///
     /// # Errors
-    /// Only for an explicit `requested` that is neither a stored id nor an importable file.
+    /// Only for an explicit `requested` that is neither a stored id nor an importable file:
+    /// [`StoreError::NotFound`] for an id, [`StoreError::NoSuchFile`] for a path
+    /// ([`looks_like_path`]) with no file, [`StoreError::Import`] naming a file that is refused.
     pub fn activate_at_start(
         &self,
         requested: Option<&str>,
@@ -729,18 +779,19 @@ impl SnapshotStore {
                 return self.activate_for_start(requested).map(Some);
             }
             let path = Path::new(requested);
-            if path.is_file() {
+            // a directory named as a path fails to read, which says what it is
+            if path.is_file() || (looks_like_path(requested) && path.exists()) {
                 let bytes = fs::read(path).map_err(|source| StoreError::Io {
                     action: "reading",
                     path: path.to_path_buf(),
                     source,
                 })?;
-                let (entry, _) = self.insert_bytes(&bytes)?;
+                let (entry, _) = self
+                    .insert_bytes(&bytes)
+                    .map_err(|e| StoreError::import(path, e))?;
                 return self.activate_for_start(&entry.snapshot.id).map(Some);
             }
-            return Err(StoreError::NotFound {
-                id: requested.to_owned(),
-            });
+            return Err(StoreError::not_found_at_start(requested));
         }
         let candidates = self
             .remembered_active()
@@ -939,5 +990,41 @@ mod tests {
             .unwrap();
         assert_eq!(active.id, base_id());
         assert!(dir.path().join(format!("{}.json", base_id())).is_file());
+    }
+
+    #[test]
+    fn a_start_snapshot_path_without_a_file_or_a_snapshot_says_so_and_names_the_file() {
+        let source = tempfile::tempdir().unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let (store, _) = SnapshotStore::open(dir.path()).unwrap();
+        let start = |requested: &Path| store.activate_at_start(requested.to_str()).err();
+
+        let missing = source.path().join("missing.json");
+        let e = start(&missing).expect("refused");
+        assert!(
+            matches!(&e, StoreError::NoSuchFile { path } if *path == missing),
+            "{e:?}"
+        );
+        assert!(e.to_string().contains("does not exist"), "{e}");
+        // `.json` alone makes it a path too; a bare name stays an id
+        let e = start(Path::new("missing.json")).expect("refused");
+        assert!(matches!(e, StoreError::NoSuchFile { .. }), "{e:?}");
+        let e = start(Path::new("missing")).expect("refused");
+        assert!(matches!(e, StoreError::NotFound { .. }), "{e:?}");
+
+        // a file that does not verify is named, its cause chained
+        let bad = source.path().join("bad.json");
+        fs::write(&bad, b"{ not json").unwrap();
+        let e = start(&bad).expect("refused");
+        let StoreError::Import { path, source } = &e else {
+            panic!("{e:?}");
+        };
+        assert_eq!(*path, bad);
+        assert!(
+            matches!(**source, StoreError::Snapshot(SnapshotError::Parse { .. })),
+            "{source:?}"
+        );
+        assert!(e.to_string().contains(&*bad.to_string_lossy()), "{e}");
+        assert!(store.is_empty());
     }
 }

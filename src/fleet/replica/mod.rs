@@ -35,7 +35,9 @@ use tokio_util::sync::CancellationToken;
 use super::FleetError;
 use super::snapshot_rows;
 use crate::snapshot::Snapshot;
-use crate::snapshot::store::{DEFAULT_ID, Entry, Inserted, SnapshotStore, StoreError, json_files};
+use crate::snapshot::store::{
+    self, DEFAULT_ID, Entry, Inserted, SnapshotStore, StoreError, json_files,
+};
 
 /// Period of the re-check (activation backstop) and of the health probe.
 pub const RECHECK: Duration = Duration::from_millis(500);
@@ -164,14 +166,21 @@ impl Fleet {
         for r in &refused {
             tracing::warn!(file = %r.path.display(), error = %crate::telemetry::error_chain(&r.error), "snapshot file not imported");
         }
+        // as the directory store's start (`SnapshotStore::activate_at_start`): a file, or a path
+        // that exists (a directory fails to read, which says what it is)
         let requested_file = match options.requested.as_deref() {
-            Some(r) if Path::new(r).is_file() => {
+            Some(r)
+                if Path::new(r).is_file()
+                    || (store::looks_like_path(r) && Path::new(r).exists()) =>
+            {
                 let bytes = fs::read(r).map_err(|source| crate::snapshot::SnapshotError::Io {
                     action: "reading",
                     path: r.into(),
                     source,
                 })?;
-                Some((Snapshot::from_json_bytes(&bytes)?, bytes))
+                let snapshot = Snapshot::from_json_bytes(&bytes)
+                    .map_err(|e| FleetError::Store(StoreError::import(Path::new(r), e)))?;
+                Some((snapshot, bytes))
             }
             _ => None,
         };
@@ -300,20 +309,28 @@ impl Fleet {
         if snapshot_rows::active(&tx).await?.is_some() {
             return Ok(());
         }
-        let id = match (&self.options.requested, requested_file) {
+        let (id, named) = match (&self.options.requested, requested_file) {
             (_, Some((snapshot, bytes))) => {
                 snapshot_rows::insert(&tx, &snapshot, &bytes, &self.replica).await?;
-                snapshot.id().to_string()
+                (snapshot.id().to_string(), false)
             }
-            (Some(id), None) => id.clone(),
+            (Some(id), None) => (id.clone(), true),
             (None, None) => {
                 if snapshot_rows::content(&tx, DEFAULT_ID).await.is_err() {
                     return Ok(());
                 }
-                DEFAULT_ID.to_owned()
+                (DEFAULT_ID.to_owned(), false)
             }
         };
-        snapshot_rows::activate(&tx, &id, &self.replica).await?;
+        snapshot_rows::activate(&tx, &id, &self.replica)
+            .await
+            .map_err(|e| match e {
+                // the requested id is not stored: a path without a file says so
+                FleetError::Store(StoreError::NotFound { .. }) if named => {
+                    FleetError::Store(StoreError::not_found_at_start(&id))
+                }
+                e => e,
+            })?;
         tx.commit().await?;
         tracing::info!(snapshot = %id, "first activation of the fleet store");
         Ok(())

@@ -41,7 +41,9 @@ impl From<SnapshotError> for Problem {
 impl From<StoreError> for Problem {
     fn from(e: StoreError) -> Self {
         match e {
-            StoreError::NotFound { .. } => Problem::not_found(e.to_string()),
+            StoreError::NotFound { .. } | StoreError::NoSuchFile { .. } => {
+                Problem::not_found(e.to_string())
+            }
             StoreError::Conflict { .. } | StoreError::PathTaken { .. } => Problem::new(
                 types::SNAPSHOT_CONFLICT,
                 "Snapshot conflict",
@@ -49,6 +51,8 @@ impl From<StoreError> for Problem {
                 e.to_string(),
             ),
             StoreError::Snapshot(inner) => Problem::from(inner),
+            // a start snapshot's refusal (no route imports a file), as its cause
+            StoreError::Import { source, .. } => Problem::from(*source),
             StoreError::Locked { .. } => Problem::internal(&e),
             StoreError::Io { ref source, .. } => Problem::storage("the snapshot", source, &e)
                 .unwrap_or_else(|| Problem::internal(&e)),
