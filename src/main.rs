@@ -1,8 +1,6 @@
 //! The `evomotion` binary: parses the command line and dispatches to `evomotion::cli`.
-use clap::Parser;
-
 fn main() -> std::process::ExitCode {
-    let cli = evomotion::cli::Cli::parse();
+    let cli = evomotion::cli::Cli::parse_args();
     match evomotion::cli::run(cli) {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {

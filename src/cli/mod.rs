@@ -48,6 +48,61 @@ pub enum Command {
     Serve(serve::ServeArgs),
 }
 
+impl Cli {
+    /// The command line as the binary reads it: the derived commands, where every option or
+    /// positional that takes a value also takes a negative number (`--duration -1`, not only
+    /// `--duration=-1`), so that the command's own range check answers it instead of clap's
+    /// "unexpected argument '-1'". No flag of this CLI is a digit, so none is shadowed. Where clap
+    /// does not see a negative number as one, a float's exponent (`-1e-7`) or a comma-separated
+    /// list (`--sweep-bands -5,10`), the value may be anything that starts with `-`; a flag given
+    /// there by mistake is then refused by the value's parser.
+    pub fn command_line() -> clap::Command {
+        negative_numbers_as_values(<Self as clap::CommandFactory>::command())
+    }
+
+    /// Parses the process's arguments with [`Cli::command_line`]; a usage error or `--help`
+    /// prints clap's message and exits, as [`Parser::parse`] does.
+    pub fn parse_args() -> Self {
+        Self::try_parse_args_from(std::env::args_os()).unwrap_or_else(|e| e.exit())
+    }
+
+    /// [`Cli::parse_args`] on the given arguments (the first is the program name), returning
+    /// clap's error instead of exiting.
+    ///
+    /// # Errors
+    /// A usage error, or `--help` / `--version` (clap's display "errors").
+    pub fn try_parse_args_from<I, T>(args: I) -> Result<Self, clap::Error>
+    where
+        I: IntoIterator<Item = T>,
+        T: Into<std::ffi::OsString> + Clone,
+    {
+        use clap::FromArgMatches as _;
+        let mut command = Self::command_line();
+        let mut matches = command.try_get_matches_from_mut(args)?;
+        Self::from_arg_matches_mut(&mut matches).map_err(|e| e.format(&mut command))
+    }
+}
+
+/// `command` and its subcommands, each argument that takes a value allowing negative numbers, and
+/// each float or list any value that starts with `-`.
+fn negative_numbers_as_values(command: clap::Command) -> clap::Command {
+    command
+        .mut_args(|arg| {
+            if !arg.get_action().takes_values() {
+                return arg;
+            }
+            let float = arg.get_value_parser().type_id() == std::any::TypeId::of::<f64>();
+            let list = arg.get_value_delimiter().is_some();
+            let arg = arg.allow_negative_numbers(true);
+            if float || list {
+                arg.allow_hyphen_values(true)
+            } else {
+                arg
+            }
+        })
+        .mut_subcommands(negative_numbers_as_values)
+}
+
 /// Runs one parsed command line.
 ///
 /// # Errors

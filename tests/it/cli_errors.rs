@@ -254,3 +254,127 @@ fn a_start_snapshot_path_says_the_file_is_missing_or_names_it_when_refused() {
         "{line}"
     );
 }
+
+/// A negative number after a flag is its value on every subcommand (`--duration -1` as
+/// `--duration=-1`), so the command's own range check answers it, not clap's "unexpected argument".
+#[test]
+fn a_negative_number_is_a_flag_s_value_on_every_subcommand() {
+    let line = error_line(&evomotion(&[
+        "generate",
+        "--target",
+        "0.7,0.1,0",
+        "--duration",
+        "-1",
+    ]));
+    assert!(
+        line.contains("duration -1 s is out of range: allowed 0.2 s to 10 s"),
+        "{line}"
+    );
+    let line = error_line(&evomotion(&[
+        "generate",
+        "--target",
+        "0.7,0.1,0",
+        "--rate",
+        "-5",
+    ]));
+    assert!(line.contains("rate_hz -5 is out of range"), "{line}");
+
+    // the parser of the binary takes them on each subcommand with numeric flags
+    let dir = tempfile::tempdir().unwrap();
+    let dir = dir.path().to_str().unwrap();
+    for args in [
+        &[
+            "evolve",
+            "--from",
+            "a.json",
+            "--out",
+            "b.json",
+            "--tolerance",
+            "-1",
+        ][..],
+        &[
+            "evolve",
+            "--from",
+            "a.json",
+            "--out",
+            "b.json",
+            "--polish-jerk",
+            "-0.5",
+        ],
+        &[
+            "demos",
+            "import",
+            "--cutoff-hz",
+            "-6",
+            "--acceleration-weight",
+            "-1e-7",
+        ],
+        &[
+            "structure",
+            "search",
+            "--from",
+            "a",
+            "--out",
+            "b",
+            "--table",
+            "c",
+            "--max-rms",
+            "-1",
+        ],
+        &["quality", "loso", "--max-path-deviation-mm", "-2"],
+        &[
+            "serve",
+            "--snapshot-dir",
+            dir,
+            "--job-nice",
+            "-1",
+            "--job-lease-secs",
+            "-3",
+        ],
+        &[
+            "generate",
+            "--target",
+            "-0.7,0.1,0",
+            "--max-path-deviation-mm",
+            "-1",
+        ],
+    ] {
+        let parsed = evomotion::cli::Cli::try_parse_args_from(
+            std::iter::once("evomotion").chain(args.iter().copied()),
+        );
+        if let Err(e) = parsed {
+            assert!(
+                !e.to_string().contains("unexpected argument"),
+                "{args:?}: {e}"
+            );
+        }
+    }
+    // a float with an exponent, a list that starts with a negative number: clap sees no number
+    let line = error_line(&evomotion(&[
+        "demos",
+        "import",
+        "--acceleration-weight",
+        "-1e-7",
+    ]));
+    assert!(
+        line.contains("--acceleration-weight -0.0000001 must be 0 (off) or positive"),
+        "{line}"
+    );
+    let e =
+        evomotion::cli::Cli::try_parse_args_from(["evomotion", "report", "--sweep-bands", "-5,10"])
+            .expect_err("a negative band");
+    assert!(
+        e.to_string()
+            .contains("a band is a positive number of millimetres or `inf`, got \"-5\""),
+        "{e}"
+    );
+    let line = String::from_utf8_lossy(
+        &evomotion(&["serve", "--snapshot-dir", dir, "--job-nice", "-1"]).stderr,
+    )
+    .into_owned();
+    assert!(
+        line.contains("job nice value must be within 0..=19, got -1"),
+        "{line}"
+    );
+    evomotion::cli::Cli::command_line().debug_assert();
+}
