@@ -14,8 +14,8 @@ use clap::Args;
 use crate::correct::OptimizerOptions;
 use crate::database::StructureSpec;
 use crate::evolve::{
-    DEFAULT_MAX_PATH_DEVIATION_MM, EvolveOperator, EvolveOptions, EvolveProgress, POLISH_BAND_MM,
-    PolishSettings, evolve_snapshot,
+    DEFAULT_MAX_PATH_DEVIATION_MM, EvolveOperator, EvolveOptions, EvolveProgress, MAX_GENERATIONS,
+    POLISH_BAND_MM, PolishSettings, check_generations, evolve_snapshot,
 };
 use crate::snapshot::{GenerationRow, Snapshot};
 
@@ -28,8 +28,8 @@ pub struct EvolveArgs {
     /// Where to write the evolved snapshot (written atomically).
     #[arg(long)]
     pub out: PathBuf,
-    /// Generation limit.
-    #[arg(long, default_value_t = EvolveOptions::default().generations)]
+    /// Generation limit, 1 to 1000.
+    #[arg(long, default_value_t = EvolveOptions::default().generations, value_parser = parse_generations)]
     pub generations: u32,
     /// Restructure first: "general:K", "clustered:NXxNYxNZ:PER_CELL", "type1" or "type2"
     /// (default: keep the input's structure).
@@ -103,6 +103,15 @@ pub struct EvolveArgs {
     /// Print the history as JSON instead of a table.
     #[arg(long)]
     pub json: bool,
+}
+
+/// `--generations`: a whole number in the range `POST /evolve` allows ([`check_generations`],
+/// without a service's lower `--max-generations`).
+fn parse_generations(text: &str) -> Result<u32, String> {
+    let n: i64 = text
+        .parse()
+        .map_err(|e| format!("{text:?} is not a whole number: {e}"))?;
+    check_generations(n, MAX_GENERATIONS, None).map_err(|e| e.to_string())
 }
 
 /// Runs `evomotion evolve`.

@@ -378,3 +378,30 @@ fn a_negative_number_is_a_flag_s_value_on_every_subcommand() {
     );
     evomotion::cli::Cli::command_line().debug_assert();
 }
+
+/// `evomotion evolve --generations` is refused outside 1 to 1000 as `POST /evolve` refuses it,
+/// before anything is read or written.
+#[test]
+fn evolve_refuses_the_generations_post_evolve_refuses() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out.json");
+    for (given, said) in [
+        ("0", "generations must be 1 to 1000, got 0"),
+        ("-1", "generations must be 1 to 1000, got -1"),
+        ("1001", "generations must be 1 to 1000, got 1001"),
+    ] {
+        let output = evomotion(&[
+            "evolve",
+            "--from",
+            "db_snapshots/human.json",
+            "--out",
+            out.to_str().unwrap(),
+            "--generations",
+            given,
+        ]);
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        assert_eq!(output.status.code(), Some(2), "{stderr}");
+        assert!(stderr.contains(said), "{given}: {stderr}");
+        assert!(!out.exists(), "nothing written for {given}");
+    }
+}

@@ -40,6 +40,28 @@ use crate::snapshot::{EvolutionRecord, GenerationRow, Snapshot};
 /// Most generations one run may ask for (a service may allow fewer: `--max-generations`).
 pub const MAX_GENERATIONS: u32 = 1000;
 
+/// The generations one run asks for, checked: 1 to `max` (itself at most [`MAX_GENERATIONS`]),
+/// where `limit` names what sets a lower `max` (a service's `--max-generations`). The one check of
+/// `evomotion evolve --generations` and of `POST /evolve`'s `generations`.
+///
+/// # Errors
+/// [`EvolveError::Generations`] outside that range.
+pub fn check_generations(
+    generations: i64,
+    max: u32,
+    limit: Option<&'static str>,
+) -> Result<u32, EvolveError> {
+    let max = max.min(MAX_GENERATIONS);
+    match u32::try_from(generations) {
+        Ok(g) if (1..=max).contains(&g) => Ok(g),
+        _ => Err(EvolveError::Generations {
+            got: generations,
+            max,
+            limit,
+        }),
+    }
+}
+
 /// Settings of an evolution run.
 #[derive(Debug, Clone, PartialEq)]
 pub struct EvolveOptions {
@@ -889,6 +911,42 @@ fn lower_current_thread_priority() {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn generations_are_checked_to_one_through_the_limit_in_one_wording() {
+        assert_eq!(check_generations(1, MAX_GENERATIONS, None).unwrap(), 1);
+        assert_eq!(check_generations(1000, 5000, None).unwrap(), 1000);
+        for (got, max, limit, said) in [
+            (
+                0,
+                MAX_GENERATIONS,
+                None,
+                "generations must be 1 to 1000, got 0",
+            ),
+            (
+                -1,
+                MAX_GENERATIONS,
+                None,
+                "generations must be 1 to 1000, got -1",
+            ),
+            (
+                1001,
+                MAX_GENERATIONS,
+                None,
+                "generations must be 1 to 1000, got 1001",
+            ),
+            (
+                3,
+                2,
+                Some("this service's --max-generations"),
+                "generations must be 1 to 2 (this service's --max-generations), got 3",
+            ),
+        ] {
+            let e = check_generations(got, max, limit).unwrap_err();
+            assert!(matches!(e, EvolveError::Generations { .. }), "{e:?}");
+            assert_eq!(e.to_string(), said);
+        }
+    }
 
     #[test]
     fn the_correction_searches_on_the_band_edge_from_the_edge_torque_scale_on() {

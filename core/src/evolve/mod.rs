@@ -21,8 +21,9 @@ pub use answers::{
 pub use evolution::{
     ANCHOR_WEIGHTS, DEFAULT_MAX_PATH_DEVIATION_MM, DEFAULT_ROBOT_REACH_COST, DatabaseEvolution,
     EDGE_SEARCH_TORQUE_SCALE, EvolveOptions, EvolveOutcome, EvolveProgress, GenerationStats,
-    MAX_GENERATIONS, correct_on_lines_in_band, evolution_correction, evolve_database,
-    evolve_snapshot, evolved_bounds, human_drift, mean_path_deviation_mm, offspring, torque_scale,
+    MAX_GENERATIONS, check_generations, correct_on_lines_in_band, evolution_correction,
+    evolve_database, evolve_snapshot, evolved_bounds, human_drift, mean_path_deviation_mm,
+    offspring, torque_scale,
 };
 pub use operator::{
     HandAnchor, LocalOptimum, OPERATOR_COMPONENTS, boundary_lines, correct_on_lines,
@@ -60,6 +61,19 @@ pub enum EvolveError {
         index: usize,
         /// Number of primitives.
         count: usize,
+    },
+    /// A run asks for no generations or for more than it may ([`check_generations`]).
+    #[error(
+        "generations must be 1 to {max}{}, got {got}",
+        limit.map_or_else(String::new, |l| format!(" ({l})"))
+    )]
+    Generations {
+        /// The number asked for.
+        got: i64,
+        /// The most allowed.
+        max: u32,
+        /// What sets a `max` below [`MAX_GENERATIONS`], e.g. a service's flag.
+        limit: Option<&'static str>,
     },
     /// The worker pool could not be started.
     #[error("could not start the evolution worker pool: {problem}")]

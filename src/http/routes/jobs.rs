@@ -13,7 +13,9 @@ use serde_json::json;
 use tokio::sync::watch;
 
 use crate::database::StructureSpec;
-use crate::evolve::{DEFAULT_MAX_PATH_DEVIATION_MM, EvolveOptions, MAX_GENERATIONS};
+use crate::evolve::{
+    DEFAULT_MAX_PATH_DEVIATION_MM, EvolveOptions, MAX_GENERATIONS, check_generations,
+};
 use crate::http::auth::Admin;
 use crate::http::json::{Json, Path};
 use crate::http::problem::{Problem, retry_after, types};
@@ -95,12 +97,14 @@ pub async fn jobs_create(
     let max = state.config.max_generations.min(MAX_GENERATIONS);
     let defaults = EvolveOptions::default();
     let generations = body.generations.unwrap_or(defaults.generations.min(max));
-    if !(1..=max).contains(&generations) {
-        return Err(Problem::invalid_request(format!(
-            "generations must be 1 to {max} (this service's --max-generations), got {generations}"
-        ))
-        .with_extension("max_generations", json!(max)));
-    }
+    let generations = check_generations(
+        i64::from(generations),
+        max,
+        Some("this service's --max-generations"),
+    )
+    .map_err(|e| {
+        Problem::invalid_request(e.to_string()).with_extension("max_generations", json!(max))
+    })?;
     let tolerance = body.tolerance.unwrap_or(defaults.tolerance);
     if !(tolerance.is_finite() && (0.0..=1.0).contains(&tolerance)) {
         return Err(Problem::invalid_request(format!(
