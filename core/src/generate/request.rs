@@ -63,13 +63,109 @@ pub const LIMITS: RequestLimits = RequestLimits {
 };
 
 /// A start state: positions and (optionally) velocities, one per joint in base-to-tip order.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+///
+/// Read as serde derives it (an object with `positions` and an optional `velocities`, unknown
+/// fields refused; or serde's sequence form of a struct, `[positions, velocities]`), except that a
+/// bare array of numbers, a common mistake for `{"positions": [...]}`, is refused saying so
+/// instead of with serde's `start[0]: invalid type: integer, expected a sequence`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct StartState {
     /// Joint positions, rad.
     pub positions: Vec<f64>,
     /// Joint velocities, rad/s (zero when absent).
     pub velocities: Option<Vec<f64>>,
+}
+
+/// What a bare array for a start state is told.
+const START_IS_AN_OBJECT: &str = "expected an object {\"positions\": [...]} with an optional \
+     \"velocities\": [...] (one value per joint, base to tip), not a bare array of numbers";
+
+/// [`StartState`]'s object form, as serde derives it: [`StartState`]'s `Deserialize` reads an
+/// object through it, with the derived messages.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields, rename = "StartState")]
+struct StartFields {
+    positions: Vec<f64>,
+    velocities: Option<Vec<f64>>,
+}
+
+impl<'de> Deserialize<'de> for StartState {
+    fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        deserializer.deserialize_any(StartVisitor)
+    }
+}
+
+struct StartVisitor;
+
+impl<'de> serde::de::Visitor<'de> for StartVisitor {
+    type Value = StartState;
+
+    fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("struct StartState")
+    }
+
+    fn visit_map<A: serde::de::MapAccess<'de>>(self, map: A) -> Result<StartState, A::Error> {
+        let fields = StartFields::deserialize(serde::de::value::MapAccessDeserializer::new(map))?;
+        Ok(StartState {
+            positions: fields.positions,
+            velocities: fields.velocities,
+        })
+    }
+
+    /// The derived sequence form, `[positions, velocities]`, whose first element is the
+    /// positions' array: a number there is a bare array of positions.
+    fn visit_seq<A: serde::de::SeqAccess<'de>>(self, mut seq: A) -> Result<StartState, A::Error> {
+        use serde::de::Error as _;
+        let length = || A::Error::invalid_length(0, &"struct StartState with 2 elements");
+        let positions = match seq.next_element::<FirstElement>()?.ok_or_else(length)? {
+            FirstElement::Positions(positions) => positions,
+            FirstElement::Number => return Err(A::Error::custom(START_IS_AN_OBJECT)),
+        };
+        let velocities = seq
+            .next_element::<Option<Vec<f64>>>()?
+            .ok_or_else(|| A::Error::invalid_length(1, &"struct StartState with 2 elements"))?;
+        Ok(StartState {
+            positions,
+            velocities,
+        })
+    }
+}
+
+/// The first element of a start state's sequence form: the positions (as `Vec<f64>` reads them,
+/// with its messages), or a number.
+enum FirstElement {
+    Positions(Vec<f64>),
+    Number,
+}
+
+impl<'de> Deserialize<'de> for FirstElement {
+    fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        struct FirstVisitor;
+        // every other kind of value is refused as `Vec<f64>` refuses it: "expected a sequence"
+        impl<'de> serde::de::Visitor<'de> for FirstVisitor {
+            type Value = FirstElement;
+            fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.write_str("a sequence")
+            }
+            fn visit_seq<A: serde::de::SeqAccess<'de>>(
+                self,
+                seq: A,
+            ) -> Result<Self::Value, A::Error> {
+                Vec::deserialize(serde::de::value::SeqAccessDeserializer::new(seq))
+                    .map(FirstElement::Positions)
+            }
+            fn visit_i64<E: serde::de::Error>(self, _: i64) -> Result<Self::Value, E> {
+                Ok(FirstElement::Number)
+            }
+            fn visit_u64<E: serde::de::Error>(self, _: u64) -> Result<Self::Value, E> {
+                Ok(FirstElement::Number)
+            }
+            fn visit_f64<E: serde::de::Error>(self, _: f64) -> Result<Self::Value, E> {
+                Ok(FirstElement::Number)
+            }
+        }
+        deserializer.deserialize_any(FirstVisitor)
+    }
 }
 
 /// One generation request (the body of `POST /generate`).
@@ -290,4 +386,98 @@ fn vector(field: &str, values: &[f64], nv: usize) -> Result<(), GenerateError> {
         finite(&format!("{field}[{i}]"), v)?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The start state as serde derives it, which [`StartState`] reads as, but for a bare array.
+    mod derived {
+        #[derive(Debug, PartialEq, serde::Deserialize)]
+        #[serde(deny_unknown_fields)]
+        pub struct StartState {
+            pub positions: Vec<f64>,
+            pub velocities: Option<Vec<f64>>,
+        }
+    }
+
+    #[derive(serde::Deserialize)]
+    struct Body<S> {
+        start: Option<S>,
+    }
+
+    /// `{"start": start}` read as the service reads a body: the error with the value's path.
+    fn read<S: serde::de::DeserializeOwned>(start: &str) -> Result<Option<S>, String> {
+        let body = format!(r#"{{"start": {start}}}"#);
+        let mut de = serde_json::Deserializer::from_str(&body);
+        serde_path_to_error::deserialize::<_, Body<S>>(&mut de)
+            .map(|b| b.start)
+            .map_err(|e| e.to_string())
+    }
+
+    #[test]
+    fn a_start_state_reads_as_serde_derives_it() {
+        let accepted = [
+            r#"{"positions": [0.1, -0.2]}"#,
+            r#"{"velocities": [1, 2], "positions": [0.1, -0.2]}"#,
+            r#"{"positions": [0.1], "velocities": null}"#,
+            "null",
+            "[[0.1, -0.2], null]",
+            "[[0.1], [3]]",
+        ];
+        for start in accepted {
+            let ours = read::<StartState>(start).expect(start);
+            let theirs = read::<derived::StartState>(start).expect(start);
+            assert_eq!(
+                ours.map(|s| (s.positions, s.velocities)),
+                theirs.map(|s| (s.positions, s.velocities)),
+                "{start}"
+            );
+        }
+        let refused = [
+            r#"{"positions": [0], "colour": 1}"#,
+            r#"{"velocities": [0]}"#,
+            r#"{"positions": [0], "positions": [1]}"#,
+            r#"{"positions": ["a"]}"#,
+            r#"{"positions": 0}"#,
+            "5",
+            r#""here""#,
+            "true",
+            r#"["a"]"#,
+            "[null]",
+            r#"[{"positions": [0]}]"#,
+            r#"[[0.1, "a"]]"#,
+            "[]",
+            "[[0.1]]",
+            "[[0.1], null, 3]",
+        ];
+        // the same words, path and position; only a map inside the sequence form is refused one
+        // column on (after serde_json has read its `{`)
+        let words = |e: &str| e.split(" at line 1 column").next().unwrap().to_owned();
+        for start in refused {
+            let ours = read::<StartState>(start).expect_err(start);
+            let theirs = read::<derived::StartState>(start).expect_err(start);
+            if start.starts_with("[{") {
+                assert_eq!(words(&ours), words(&theirs), "{start}");
+            } else {
+                assert_eq!(ours, theirs, "{start}");
+            }
+        }
+    }
+
+    #[test]
+    fn a_bare_array_of_positions_is_refused_saying_start_is_an_object() {
+        for start in ["[0, 0, 0, 0, 0, 0, 0]", "[-0.5, 1.5]", "[1e-3]"] {
+            let e = read::<StartState>(start).expect_err(start);
+            assert!(
+                e.starts_with(r#"start: expected an object {"positions": [...]} with an optional "velocities": [...]"#),
+                "{e}"
+            );
+            assert!(
+                e.contains("not a bare array") && e.contains("line 1 column"),
+                "{e}"
+            );
+        }
+    }
 }

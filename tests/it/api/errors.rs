@@ -377,3 +377,65 @@ async fn an_uploaded_snapshot_that_repeats_a_key_is_refused_naming_it() {
     let listed = app.get("/snapshots", "/snapshots").await;
     assert_eq!(listed.body["snapshots"].as_array().map(Vec::len), Some(1));
 }
+
+/// `start` is an object, `{"positions": [...]}` (velocities optional): a bare array of positions,
+/// the common mistake, is refused saying so, on `POST /generate` and in a batch; the object is
+/// answered.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_bare_array_for_start_is_refused_saying_start_is_an_object() {
+    let app = spawn_app().await;
+    let t = covered_target(&app, 0);
+    let joints = app
+        .state
+        .serving
+        .active()
+        .unwrap()
+        .robot()
+        .joint_names
+        .len();
+    let zeros = vec![0.0; joints];
+    let refused = app
+        .post(
+            "/generate",
+            "/generate",
+            &json!({"target": t, "start": zeros}),
+        )
+        .await;
+    assert_eq!(refused.status, 422, "{refused:#?}");
+    assert_eq!(
+        refused.body["type"],
+        "urn:evomotion:problem:invalid-request"
+    );
+    let detail = refused.body["detail"].as_str().unwrap();
+    assert!(
+        detail.starts_with(
+            "the body does not fit this route: start: expected an object {\"positions\": [...]} \
+             with an optional \"velocities\": [...]"
+        ),
+        "{detail}"
+    );
+    assert!(!detail.contains("expected a sequence"), "{detail}");
+
+    let batch = app
+        .post(
+            "/generate/batch",
+            "/generate/batch",
+            &json!({"requests": [{"target": t}, {"target": t, "start": zeros}]}),
+        )
+        .await;
+    assert_eq!(batch.status, 422, "{batch:#?}");
+    let detail = batch.body["detail"].as_str().unwrap();
+    assert!(
+        detail.starts_with("requests[1] does not fit the generate request: expected an object"),
+        "{detail}"
+    );
+
+    let answered = app
+        .post(
+            "/generate",
+            "/generate",
+            &json!({"target": t, "start": {"positions": zeros}}),
+        )
+        .await;
+    assert_eq!(answered.status, 200, "{answered:#?}");
+}
