@@ -568,8 +568,8 @@ fn a_request_s_damping_floor_ends_where_the_solve_without_it_does() {
         tolerance: crate::generate::optimize::REQUEST_TOLERANCE,
         ..OptimizerOptions::default()
     };
-    assert!(CorrectionSettings::REQUEST.fine_damping_floor > 0.0);
-    assert_eq!(CorrectionSettings::EVOLUTION.fine_damping_floor, 0.0);
+    const { assert!(CorrectionSettings::REQUEST.fine_damping_floor > 0.0) };
+    const { assert!(CorrectionSettings::EVOLUTION.fine_damping_floor == 0.0) };
     for p in 0..3 {
         let start = synthetic_trajectory(&model, p);
         let anchor = fingertip_path(&model, &mut data, start.samples()).unwrap();
