@@ -178,6 +178,8 @@ wait_ready() { # url what
 run() {
   local cname=$1 port=$2; shift 2
   containers+=("$cname")
+  # a container of this name left by a run killed before its cleanup (the daemon keeps it)
+  docker rm -f "$cname" >/dev/null 2>&1 || true
   docker run -d --name "$cname" --network host --read-only --tmpfs /tmp \
     -e EVOMOTION_ADDR="127.0.0.1:$port" -e EVOMOTION_ADMIN_TOKEN="$TOKEN" \
     -e EVOMOTION_SHUTDOWN_GRACE_SECS="$GRACE_SECS" "$@" "$IMAGE" >/dev/null
@@ -297,6 +299,7 @@ kube_volume="evomotion-image-check-kube-$$"
 volumes+=("$kube_volume")
 docker volume create "$kube_volume" >/dev/null
 containers+=(evomotion-check-init)
+docker rm -f evomotion-check-init >/dev/null 2>&1 || true
 docker run --name evomotion-check-init --read-only -v "$kube_volume:/var/lib/evomotion/snapshots" \
   --entrypoint sh "$IMAGE" -c 'cp /srv/evomotion/db_snapshots/*.json /var/lib/evomotion/snapshots/' \
   || fail "the init container's copy, as in deploy/kubernetes/deployment.yaml"
