@@ -726,8 +726,8 @@ fn an_optimisation_that_is_not_used_says_why() {
 }
 
 /// At a 0.001 mm band a request's answer is optimised, inside the band and cheaper: its solve's
-/// steps after the first keep the request's damping floor, where nearly undamped ones overshot
-/// the band and the solve stopped at 0.002 mm (the synthesis came back).
+/// steps after the first keep the request's damping floor (nearly undamped ones overshoot the
+/// band, and without the floor the solve stops at 0.002 mm and the synthesis comes back).
 #[test]
 fn an_optimisation_in_a_very_narrow_band_ends_inside_it() {
     let mut request = non_rest_request();

@@ -33,7 +33,7 @@ pub fn correct_in_band(
 ) -> Result<Correction, CorrectError> {
     check_dimensions(model, start, anchor)?;
     let start_cost = crate::database::torque_cost(model, data, start)?;
-    correct_in_band_at_cost(
+    correct_checked(
         model, data, start, start_cost, anchor, band_mm, options, settings,
     )
 }
@@ -76,6 +76,23 @@ pub fn correct_in_band_at_cost(
     settings: &CorrectionSettings,
 ) -> Result<Correction, CorrectError> {
     check_dimensions(model, start, anchor)?;
+    correct_checked(
+        model, data, start, start_cost, anchor, band_mm, options, settings,
+    )
+}
+
+/// [`correct_in_band_at_cost`] of a start and an anchor whose dimensions are checked.
+#[allow(clippy::too_many_arguments)]
+fn correct_checked(
+    model: &RobotModel,
+    data: &mut RobotData,
+    start: &Trajectory,
+    start_cost: f64,
+    anchor: &[Vector3<f64>],
+    band_mm: f64,
+    options: &OptimizerOptions,
+    settings: &CorrectionSettings,
+) -> Result<Correction, CorrectError> {
     let nv = model.nv();
     let path = StartPath::new(start, settings.smoothing);
     let duration = path.duration;

@@ -95,11 +95,11 @@ pub struct CorrectionSettings {
 /// [`CorrectionSettings::fine_damping_floor`] of a request. The solve on the request's grid
 /// starts at the coarse solve's optimum with a damping of 1e-4, and its first, nearly
 /// Gauss–Newton step gains what the finer grid adds; left to fall below about 1e-2 after it, the
-/// next steps' linearised hand overshot the band 2 to 60 times over (the fingertip's path is
-/// curved in the arm's redundancy) and were rejected three or four at a time. With the floor:
-/// `profile_loop optimize 36` 20.0 → 18.2 M instructions a request (trial points 834 → 622 in the
-/// 72 corrections of its run), LOSO `--optimize` the same to four digits (docs/RESULTS.md,
-/// "Evolution that keeps the human" (13)).
+/// next steps' linearised hand overshoots the band 2 to 60 times over (the fingertip's path is
+/// curved in the arm's redundancy) and they are rejected three or four at a time. With the floor
+/// `profile_loop optimize 36` takes 18.2 M instructions a request, 20.0 M without (622 trial
+/// points in the 72 corrections of its run against 834), LOSO `--optimize` the same to four
+/// digits (docs/RESULTS.md, "Evolution that keeps the human" (13)).
 pub const REQUEST_FINE_DAMPING_FLOOR: f64 = 1e-2;
 
 /// The dense kernels of a [`BandSearch::InStep`] solve: its normal equations and the Cholesky

@@ -8,8 +8,8 @@ use super::problem::{CorrectionProblem, StartPath, rows_per_knot};
 use super::settings::LIMIT_WEIGHT;
 use super::*;
 use crate::motion::{GRID_SAMPLES, Interpolant, Trajectory};
-use crate::robot::RobotModel;
 use crate::robot::fingertip::{chord_removed_rms, fingertip_path};
+use crate::robot::{RobotData, RobotModel};
 
 /// A smooth rest-to-rest reach for `model`, varied by `p`: minimum-jerk between two postures
 /// inside the limits plus two bumps that vanish with their slope at both ends.
@@ -556,6 +556,34 @@ fn a_correction_at_a_given_start_cost_is_the_one_that_costs_its_start() {
     }
 }
 
+/// A request's correction (its settings and tolerance) of `start` within `band` mm of its own hand
+/// path, with the fine solve's damping floor `fine_damping_floor`.
+fn request_correction_with_floor(
+    model: &RobotModel,
+    data: &mut RobotData,
+    start: &Trajectory,
+    band: f64,
+    fine_damping_floor: f64,
+) -> Correction {
+    let anchor = fingertip_path(model, data, start.samples()).unwrap();
+    correct_in_band(
+        model,
+        data,
+        start,
+        &anchor,
+        band,
+        &OptimizerOptions {
+            tolerance: crate::generate::optimize::REQUEST_TOLERANCE,
+            ..OptimizerOptions::default()
+        },
+        &CorrectionSettings {
+            fine_damping_floor,
+            ..CorrectionSettings::REQUEST
+        },
+    )
+    .unwrap()
+}
+
 /// A request's damping floor ([`CorrectionSettings::fine_damping_floor`]) changes where its solve
 /// stops, not what it finds: at the request's tolerance, with and without it, the same reaches end
 /// inside the band at the same torque to 0.5 % (measured: the same bits on four of these six,
@@ -564,32 +592,13 @@ fn a_correction_at_a_given_start_cost_is_the_one_that_costs_its_start() {
 fn a_request_s_damping_floor_ends_where_the_solve_without_it_does() {
     let model = model();
     let mut data = model.make_data();
-    let options = OptimizerOptions {
-        tolerance: crate::generate::optimize::REQUEST_TOLERANCE,
-        ..OptimizerOptions::default()
-    };
     const { assert!(CorrectionSettings::REQUEST.fine_damping_floor > 0.0) };
     const { assert!(CorrectionSettings::EVOLUTION.fine_damping_floor == 0.0) };
     for p in 0..3 {
         let start = synthetic_trajectory(&model, p);
-        let anchor = fingertip_path(&model, &mut data, start.samples()).unwrap();
         for band in [1.0, 3.4] {
-            let [floored, free] =
-                [CorrectionSettings::REQUEST.fine_damping_floor, 0.0].map(|fine_damping_floor| {
-                    correct_in_band(
-                        &model,
-                        &mut data,
-                        &start,
-                        &anchor,
-                        band,
-                        &options,
-                        &CorrectionSettings {
-                            fine_damping_floor,
-                            ..CorrectionSettings::REQUEST
-                        },
-                    )
-                    .unwrap()
-                });
+            let [floored, free] = [CorrectionSettings::REQUEST.fine_damping_floor, 0.0]
+                .map(|floor| request_correction_with_floor(&model, &mut data, &start, band, floor));
             assert!(floored.feasible && free.feasible, "reach {p}, band {band}");
             assert!(floored.path_deviation_mm <= band, "reach {p}, band {band}");
             assert!(
@@ -615,28 +624,10 @@ fn a_request_s_damping_floor_ends_where_the_solve_without_it_does() {
 fn a_solve_its_damping_floor_leaves_outside_the_band_goes_on_without_it() {
     let model = model();
     let mut data = model.make_data();
-    let options = OptimizerOptions {
-        tolerance: crate::generate::optimize::REQUEST_TOLERANCE,
-        ..OptimizerOptions::default()
-    };
     let start = synthetic_trajectory(&model, 0);
-    let anchor = fingertip_path(&model, &mut data, start.samples()).unwrap();
     let band = 0.3;
-    let [stiff, free] = [1e6, 0.0].map(|fine_damping_floor| {
-        correct_in_band(
-            &model,
-            &mut data,
-            &start,
-            &anchor,
-            band,
-            &options,
-            &CorrectionSettings {
-                fine_damping_floor,
-                ..CorrectionSettings::REQUEST
-            },
-        )
-        .unwrap()
-    });
+    let [stiff, free] = [1e6, 0.0]
+        .map(|floor| request_correction_with_floor(&model, &mut data, &start, band, floor));
     assert!(
         stiff.feasible && stiff.path_deviation_mm <= band,
         "{}",
@@ -644,7 +635,7 @@ fn a_solve_its_damping_floor_leaves_outside_the_band_goes_on_without_it() {
     );
     // the floored solve used all its iterations before the rest went on
     assert!(
-        stiff.iterations > options.max_iterations,
+        stiff.iterations > OptimizerOptions::default().max_iterations,
         "{}",
         stiff.iterations
     );

@@ -36,18 +36,22 @@ fn json_case(
     }
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn malformed_and_out_of_range_requests_are_4xx_problems() {
-    let app = spawn_app().await;
-    let t = covered_target(&app, 0);
-    let nv = app
-        .state
+/// Joints of the robot the app's active snapshot is for.
+fn active_joint_count(app: &crate::api::helpers::TestApp) -> usize {
+    app.state
         .serving
         .active()
         .unwrap()
         .robot()
         .joint_names
-        .len();
+        .len()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn malformed_and_out_of_range_requests_are_4xx_problems() {
+    let app = spawn_app().await;
+    let t = covered_target(&app, 0);
+    let nv = active_joint_count(&app);
     let invalid = "urn:evomotion:problem:invalid-request";
     let g = "/generate";
     let mut cases = vec![
@@ -385,14 +389,7 @@ async fn an_uploaded_snapshot_that_repeats_a_key_is_refused_naming_it() {
 async fn a_bare_array_for_start_is_refused_saying_start_is_an_object() {
     let app = spawn_app().await;
     let t = covered_target(&app, 0);
-    let joints = app
-        .state
-        .serving
-        .active()
-        .unwrap()
-        .robot()
-        .joint_names
-        .len();
+    let joints = active_joint_count(&app);
     let zeros = vec![0.0; joints];
     let refused = app
         .post(
