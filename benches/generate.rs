@@ -1,8 +1,9 @@
 //! One generation request, 7 joints, 1 s at 100 Hz, effort included (targets: p50 ≤ 100 µs,
 //! p99 ≤ 300 µs; `optimize: true` ≤ 10 ms).
 //!
-//! Snapshot: `db_snapshots/default.json` if present, else `db_snapshots/human.json`, else the synthetic
-//! grid snapshot of the tests. Targets: the database's conditions shifted by 2 cm (so none sits on a
+//! Snapshot: `EVOMOTION_BENCH_SNAPSHOT` when set (a path from the repository's root, e.g.
+//! `db_snapshots/keep_hand.json`), else `db_snapshots/default.json` if present, else
+//! `db_snapshots/human.json`, else the synthetic grid snapshot of the tests. Targets: the database's conditions shifted by 2 cm (so none sits on a
 //! condition), cycled. Besides criterion's mean/median, a plain timed loop over 2000 requests prints
 //! p50/p99 (sorted per-request wall times) to stderr.
 //!
@@ -25,6 +26,11 @@ use evomotion::snapshot::Snapshot;
 
 fn snapshot() -> (Snapshot, String) {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    if let Ok(name) = std::env::var("EVOMOTION_BENCH_SNAPSHOT") {
+        let snapshot = Snapshot::load(&root.join(&name))
+            .unwrap_or_else(|e| panic!("EVOMOTION_BENCH_SNAPSHOT={name}: {e}"));
+        return (snapshot, name);
+    }
     for name in ["db_snapshots/default.json", "db_snapshots/human.json"] {
         let path = root.join(name);
         if path.exists() {

@@ -14,7 +14,8 @@
 //! callgrind_annotate --inclusive=yes callgrind.out.*
 //! ```
 //!
-//! `generate`: `generate::generate` on `db_snapshots/default.json` for its 36 conditions shifted by
+//! `generate`: `generate::generate` on `db_snapshots/default.json` (or `EVOMOTION_BENCH_SNAPSHOT`,
+//! e.g. `db_snapshots/keep_hand.json`) for its 36 conditions shifted by
 //! (+2, −2, +1) cm, 1 s at 100 Hz, cycled (the requests of `benches/generate.rs`); `optimize`: the
 //! same requests with `optimize: true`. `pca`:
 //! `fit_joint_basis` of six smooth 101-sample paths, three components. `rnea` / `rnea_many`: the
@@ -66,8 +67,11 @@ fn main() {
 }
 
 fn generate_loop(count: usize, optimize: bool) -> f64 {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("db_snapshots/default.json");
-    let snapshot = Snapshot::load(&path).expect("the shipped default snapshot loads");
+    // another shipped snapshot by name, as the bench takes it
+    let name = std::env::var("EVOMOTION_BENCH_SNAPSHOT")
+        .unwrap_or_else(|_| "db_snapshots/default.json".to_owned());
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(&name);
+    let snapshot = Snapshot::load(&path).unwrap_or_else(|e| panic!("{name}: {e}"));
     let requests = requests::requests(&snapshot, optimize);
     (0..count)
         .map(|i| {

@@ -815,6 +815,23 @@ components:
                 reaches' torque cost over the default robot's, to the nearest power of two), and
                 the first whose motion is as smooth as the primitives (acceleration roughness and
                 derivative agreement) is returned.
+            hand_from_ancestors:
+              type: boolean
+              description: >-
+                Present (true) when the fingertip follows the hand path of the selected primitives'
+                human ancestors and the arm the evolved primitives' redundancy: the answers of a
+                database evolved by `evomotion evolve --operator redundancy` (the shipped
+                `keep_hand.json`). The same plan (neighbours, start, final posture, duration) is
+                solved on the ancestors' motions, and each knot of the evolved synthesis is moved
+                by the least joint change that puts its fingertip on that path (within
+                micrometres; the ends and their velocities as the request asks). Absent otherwise.
+            hand_note:
+              type: string
+              description: >-
+                Present when the selection follows its ancestors' hand but this answer could not
+                (the followed motion left a limit or was rougher than the primitives): why, and
+                which motion is returned (the ancestors' own, or the evolved synthesis when that
+                is refused too).
         support:
           type: object
           required: [out_of_support, nearest_condition_distance]

@@ -15,7 +15,8 @@ use crate::correct::OptimizerOptions;
 use crate::database::StructureSpec;
 use crate::evolve::{
     DEFAULT_MAX_PATH_DEVIATION_MM, EvolveOperator, EvolveOptions, EvolveProgress, MAX_GENERATIONS,
-    POLISH_BAND_MM, PolishSettings, check_generations, evolve_snapshot,
+    POLISH_BAND_MM, PolishSettings, REDUNDANCY_BAND_MM, check_generations, evolve_snapshot,
+    torque_scale,
 };
 use crate::snapshot::{GenerationRow, Snapshot};
 
@@ -56,15 +57,18 @@ pub struct EvolveArgs {
     pub created_at: Option<String>,
     /// The human anchor, mm: an offspring survives only if its fingertip path stays within this
     /// chord-removed RMS distance of its human ancestor's (`inf`: no band, the paper's operator).
-    /// Default 20 (`--operator line`) or 3 (`--operator polish`) times the database's length scale
+    /// Default 20 (`--operator line`), 3 (`--operator polish`) or 1 (`--operator redundancy`) times
+    /// the database's length scale
     /// (its people's reaching space over the default robot's, to a power of two: 1 on the default
     /// robot, 2 on the Panda, UR5 and iiwa, 0.5 on iCub); a value given is taken in mm as it is.
     #[arg(long)]
     pub max_path_deviation_mm: Option<f64>,
-    /// The genetic operator: `line` (the selection's PCA line, then the evolution's correction)
-    /// or `polish` (the request's correction, anchored to the human ancestor's fingertip path
-    /// within `--max-path-deviation-mm`).
-    #[arg(long, default_value = "line", value_parser = ["line", "polish"])]
+    /// The genetic operator: `line` (the selection's PCA line, then the evolution's correction),
+    /// `polish` (the request's correction, anchored to the human ancestor's fingertip path
+    /// within `--max-path-deviation-mm`) or `redundancy` (the request's correction of the arm's
+    /// redundancy alone, within 1 mm of the ancestor's hand; its answers follow the ancestors'
+    /// hand path; the `--polish-*` flags are not used).
+    #[arg(long, default_value = "line", value_parser = ["line", "polish", "redundancy"])]
     pub operator: String,
     /// With `--operator polish`: smooth corrections per joint.
     #[arg(long, default_value_t = PolishSettings::default().functions)]
@@ -122,10 +126,13 @@ pub fn run(args: EvolveArgs) -> anyhow::Result<()> {
     let snapshot = Snapshot::load(&args.from)
         .with_context(|| format!("loading snapshot {}", args.from.display()))?;
     let polishing = args.operator == "polish";
+    let redundancy = args.operator == "redundancy";
     // an explicit band is in mm; the default follows the robot (`EvolveOptions::band_follows_robot`)
     let band_follows_robot = args.max_path_deviation_mm.is_none();
     let band = args.max_path_deviation_mm.unwrap_or(if polishing {
         POLISH_BAND_MM
+    } else if redundancy {
+        REDUNDANCY_BAND_MM
     } else {
         DEFAULT_MAX_PATH_DEVIATION_MM
     });
@@ -158,7 +165,12 @@ pub fn run(args: EvolveArgs) -> anyhow::Result<()> {
                 selection_jerk: args.polish_selection_jerk,
                 selection_only: args.polish_selection_only,
                 selection_band_mm: args.polish_selection_band_mm,
+                hand_from_ancestor: false,
             })
+        } else if redundancy {
+            let scale = torque_scale(snapshot.model(), snapshot.database())
+                .context("the robot's torque scale")?;
+            EvolveOperator::Polish(PolishSettings::redundancy(scale))
         } else {
             EvolveOperator::Line
         },

@@ -12,11 +12,12 @@ use evomotion::quality::paths::{derivative_disagreement, roughness};
 use evomotion::quality::{leave_one_subject_out, with_structure};
 use evomotion::snapshot::Snapshot;
 
-const SNAPSHOTS: [&str; 4] = [
+const SNAPSHOTS: [&str; 5] = [
     "human.json",
     "default.json",
     "clustered_type1.json",
     "clustered_type2.json",
+    "keep_hand.json",
 ];
 
 fn shipped(name: &str) -> Snapshot {
@@ -54,11 +55,11 @@ fn every_shipped_primitive_is_smooth_and_its_derivatives_agree_with_central_diff
     }
 }
 
-/// The answers to the 36 leave-one-subject-out reaches of `human.json` and `default.json` (every
-/// one answered, none refused) are as smooth as the primitives.
+/// The answers to the 36 leave-one-subject-out reaches of `human.json`, `default.json` and
+/// `keep_hand.json` (every one answered, none refused) are as smooth as the primitives.
 #[test]
 fn every_answer_to_an_unseen_persons_reach_is_smooth() {
-    for name in ["human.json", "default.json"] {
+    for name in ["human.json", "default.json", "keep_hand.json"] {
         let snapshot = shipped(name);
         let spec: StructureSpec = *snapshot.database().spec();
         let structure = spec.to_string();

@@ -6,12 +6,13 @@
 use std::sync::atomic::AtomicBool;
 
 use evomotion::correct::{OptimizerOptions, trajectory_within_limits};
+use evomotion::database::Origin;
 use evomotion::evolve::evolution::{
     EVOLVED_DERIVATIVE_AGREEMENT, EVOLVED_ROUGHNESS_BOUND, ROUGHNESS_GROWTH,
 };
 use evomotion::evolve::{
-    AnswerContext, EvolveOperator, EvolveOptions, POLISH_BAND_MM, PolishSettings, evolve_snapshot,
-    human_database, polished_offspring,
+    AnswerContext, EvolveOperator, EvolveOptions, POLISH_BAND_MM, PolishSettings,
+    REDUNDANCY_BAND_MM, evolve_snapshot, human_database, polished_offspring,
 };
 use evomotion::motion::Trajectory;
 use evomotion::quality::paths::{derivative_disagreement, fingertip_chord_distance, roughness};
@@ -40,6 +41,49 @@ fn polish_options(threads: usize, settings: PolishSettings, band_mm: f64) -> Evo
 fn polishing_keeps_every_hand_in_its_band_smooth_and_the_same_on_one_and_two_threads() {
     // measured: 35 of 36 survive the first generation, 10.5 % cheaper in total
     polished_in_band_and_deterministic(PolishSettings::default(), POLISH_BAND_MM, 30);
+}
+
+/// The evolution of the redundancy alone (`evolve --operator redundancy`): every offspring within
+/// 1 mm of its ancestor's hand, smooth, the same on one and two threads, and marked as keeping its
+/// ancestor's hand path (in its origin, through the snapshot file, and in the parameters); the
+/// primitives that no offspring replaced stay unmarked human demonstrations.
+#[test]
+fn the_redundancy_evolution_keeps_each_hand_within_1_mm_and_marks_its_offspring() {
+    let one =
+        polished_in_band_and_deterministic(PolishSettings::redundancy(1.0), REDUNDANCY_BAND_MM, 30);
+    let params = &one.evolution().expect("an evolution record").params;
+    assert_eq!(params["operator"]["hand_from_ancestor"], true);
+    assert_eq!(params["operator"]["functions"], 6);
+    let again = Snapshot::from_json_bytes(&one.to_json_bytes()).expect("reads back");
+    for p in again.database().primitives() {
+        match p.origin() {
+            Origin::Evolved {
+                hand_from_ancestor, ..
+            } => {
+                assert!(*hand_from_ancestor, "{}", p.id());
+                assert!(p.follows_ancestor_hand(), "{}", p.id());
+                assert_eq!(
+                    p.hand_motion().map(|t| t.samples()),
+                    p.human(),
+                    "{}: the hand motion is the ancestor's",
+                    p.id()
+                );
+            }
+            Origin::Human { .. } => {
+                assert!(!p.follows_ancestor_hand(), "{}", p.id());
+                assert_eq!(p.hand_motion(), Some(p.trajectory()), "{}", p.id());
+            }
+        }
+    }
+    // the polish without the mark writes no such field (its records stay as they were)
+    let unmarked = PolishSettings::default();
+    assert!(!unmarked.hand_from_ancestor);
+    assert!(
+        EvolveOperator::Polish(unmarked)
+            .params_json()
+            .expect("a record")["hand_from_ancestor"]
+            .is_null()
+    );
 }
 
 /// The coherent start (each parent plus its selection's mean of the first polishes) keeps the

@@ -107,7 +107,7 @@ fn evolution_lowers_the_cost_monotonically_and_keeps_boundaries_and_limits() {
             assert!((a.q0[j] - b.q0[j]).abs() <= 1e-9 && (a.qf[j] - b.qf[j]).abs() <= 1e-9);
             assert!((a.qd0[j] - b.qd0[j]).abs() <= 1e-9 && (a.qdf[j] - b.qdf[j]).abs() <= 1e-9);
         }
-        if let Origin::Evolved { generation } = new.origin() {
+        if let Origin::Evolved { generation, .. } = new.origin() {
             assert!((1..=3).contains(generation));
             assert_eq!(new.human(), Some(old.trajectory().samples()));
             assert!(new.cost() < old.cost(), "{} !< {}", new.cost(), old.cost());

@@ -390,7 +390,13 @@ fn the_request_torque_scale_is_exactly_one_on_the_default_robots_databases() {
         evomotion::evolve::DEFAULT_ROBOT_REACH_COST
     );
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("db_snapshots");
-    for name in ["human", "default", "clustered_type1", "clustered_type2"] {
+    for name in [
+        "human",
+        "default",
+        "clustered_type1",
+        "clustered_type2",
+        "keep_hand",
+    ] {
         let snapshot = Snapshot::load(&dir.join(format!("{name}.json"))).expect("shipped");
         let database = snapshot.database();
         assert_eq!(torque_scale(database), 1.0, "{name}");
@@ -410,7 +416,13 @@ fn the_request_torque_scale_is_exactly_one_on_the_default_robots_databases() {
 fn the_length_scale_is_exactly_one_on_the_default_robots_databases() {
     use evomotion::database::DEFAULT_ROBOT_CONDITION_DIAGONAL;
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("db_snapshots");
-    for name in ["human", "default", "clustered_type1", "clustered_type2"] {
+    for name in [
+        "human",
+        "default",
+        "clustered_type1",
+        "clustered_type2",
+        "keep_hand",
+    ] {
         let snapshot = Snapshot::load(&dir.join(format!("{name}.json"))).expect("shipped");
         assert_eq!(snapshot.database().length_scale(), 1.0, "{name}");
         // so `optimize`'s default band is the absolute 3.4 mm its answers were measured with

@@ -1,4 +1,5 @@
-//! Golden answers: 37 requests on each of the four shipped snapshots (148 answers, refusals included)
+//! Golden answers: 37 requests on each of four shipped snapshots (148 answers, refusals included;
+//! `keep_hand.json`, whose answers follow its ancestors' hand, is checked in `generate_hand`)
 //! per synthesis mode, so a restructuring is proven answer for answer: the default (`conditioned`)
 //! against `tests/fixtures/golden/answers.json`, the paper's eq. 5 (`"synthesis": "eq5"`) against
 //! `tests/fixtures/golden/answers_eq5.json`.
@@ -23,7 +24,7 @@ use evomotion::generate::{GenerateRequest, StartState, SynthesisMode, generate};
 use evomotion::snapshot::Snapshot;
 use serde_json::{Map, Value, json};
 
-/// The four shipped snapshots, by file name.
+/// The four shipped snapshots of the line operator and of generation 0, by file name.
 const SNAPSHOTS: [&str; 4] = [
     "human.json",
     "default.json",

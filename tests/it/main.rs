@@ -18,6 +18,7 @@ mod fleet;
 mod generate_cli;
 mod generate_common;
 mod generate_core;
+mod generate_hand;
 mod generate_limits;
 mod golden;
 mod quality;

@@ -113,7 +113,7 @@ fn evolved_primitives_keep_their_ancestors_subject_from_the_id() {
             id,
             first.condition(),
             first.trajectory().clone(),
-            Origin::Evolved { generation: 4 },
+            Origin::evolved(4),
             first.cost(),
         )
         .expect("primitive")

@@ -773,7 +773,7 @@ mod tests {
             next[0].id(),
             next[0].condition(),
             next[0].trajectory().clone(),
-            Origin::Evolved { generation: 1 },
+            Origin::evolved(1),
             0.5,
         )
         .unwrap();

@@ -12,7 +12,9 @@ use crate::robot::{RobotData, RobotError, RobotModel, rnea_many};
 
 /// Where a primitive came from.
 ///
-/// Serialised as `{"kind":"human","source":…}` or `{"kind":"evolved","generation":g}`.
+/// Serialised as `{"kind":"human","source":…}` or `{"kind":"evolved","generation":g}`, with
+/// `"hand_from_ancestor":true` for an offspring that keeps its ancestor's hand path
+/// ([`Origin::Evolved::hand_from_ancestor`]; absent when false).
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]
 pub enum Origin {
@@ -25,7 +27,23 @@ pub enum Origin {
     Evolved {
         /// Generation that produced it.
         generation: u32,
+        /// The evolution changed only the arm's redundancy: the fingertip path is its human
+        /// ancestor's (within the evolution's band), so an answer synthesised from such
+        /// primitives takes its hand path from their ancestors (`generate::hand`).
+        #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+        hand_from_ancestor: bool,
     },
+}
+
+impl Origin {
+    /// An offspring of `generation` whose hand path is its own (the default operator's).
+    #[must_use]
+    pub fn evolved(generation: u32) -> Self {
+        Origin::Evolved {
+            generation,
+            hand_from_ancestor: false,
+        }
+    }
 }
 
 /// One motion primitive: a condition and the joint trajectory that reaches it.
@@ -44,8 +62,9 @@ pub struct Primitive {
     origin: Origin,
     /// Torque cost `½∫‖τ‖² dt`, N²·m²·s, as computed by [`torque_cost`].
     cost: f64,
-    /// The generation-0 (human) samples, kept once the primitive has evolved, to measure drift.
-    human: Option<DMatrix<f64>>,
+    /// The generation-0 (human) motion (the trajectory's duration), kept once the primitive has
+    /// evolved: to measure drift, and the hand path of [`Origin::Evolved::hand_from_ancestor`].
+    human: Option<Trajectory>,
 }
 
 /// Why a primitive was refused: the offending field and the problem.
@@ -123,6 +142,12 @@ impl Primitive {
             field,
             problem,
         })?;
+        let human =
+            Trajectory::new(self.trajectory.duration(), human).map_err(|e| PrimitiveError {
+                id: self.id.clone(),
+                field: "human".into(),
+                problem: e.to_string(),
+            })?;
         Ok(Primitive {
             human: Some(human),
             ..self
@@ -171,12 +196,39 @@ impl Primitive {
 
     /// The generation-0 (human) samples, kept once the primitive has evolved.
     pub fn human(&self) -> Option<&DMatrix<f64>> {
-        self.human.as_ref()
+        self.human.as_ref().map(Trajectory::samples)
     }
 
     /// Samples of the real reach: the generation-0 (human) samples when kept, else its own.
     pub fn real_samples(&self) -> &DMatrix<f64> {
-        self.human.as_ref().unwrap_or(self.trajectory.samples())
+        self.human().unwrap_or(self.trajectory.samples())
+    }
+
+    /// The motion whose fingertip path an answer from this primitive follows: its human
+    /// ancestor's when it was evolved with [`Origin::Evolved::hand_from_ancestor`], its own when it
+    /// is a human demonstration, `None` for an offspring that evolved its hand path too (or kept
+    /// no ancestor).
+    pub fn hand_motion(&self) -> Option<&Trajectory> {
+        match self.origin {
+            Origin::Human { .. } => Some(&self.trajectory),
+            Origin::Evolved {
+                hand_from_ancestor: true,
+                ..
+            } => self.human.as_ref(),
+            Origin::Evolved { .. } => None,
+        }
+    }
+
+    /// Whether this primitive's motion is not its hand path's own: an offspring evolved with
+    /// [`Origin::Evolved::hand_from_ancestor`] that kept its ancestor.
+    pub fn follows_ancestor_hand(&self) -> bool {
+        matches!(
+            self.origin,
+            Origin::Evolved {
+                hand_from_ancestor: true,
+                ..
+            }
+        ) && self.human.is_some()
     }
 
     /// The subject (person) of the reach: the text before the first `_` of the file name of its

@@ -57,6 +57,12 @@ pub enum EvolveOperator {
 }
 
 impl EvolveOperator {
+    /// Whether the offspring keep their ancestors' hand path ([`PolishSettings::hand_from_ancestor`]).
+    #[must_use]
+    pub fn keeps_ancestor_hand(&self) -> bool {
+        matches!(self, EvolveOperator::Polish(s) if s.hand_from_ancestor)
+    }
+
     /// The operator as recorded in an evolved snapshot's parameters (`None` for the default, so
     /// that the default's snapshots stay as they were).
     #[must_use]
@@ -74,6 +80,9 @@ impl EvolveOperator {
                     "coherent_jerk": s.coherent_jerk,
                 });
                 // recorded only when used, so that the other polish records stay as they were
+                if s.hand_from_ancestor {
+                    v["hand_from_ancestor"] = true.into();
+                }
                 if let Some(jerk) = s.selection_jerk {
                     v["selection_jerk"] = jerk.into();
                     v["selection_only"] = s.selection_only.into();
@@ -143,6 +152,40 @@ pub struct PolishSettings {
     /// With [`PolishSettings::selection_jerk`]: the band of the answers' correction around the
     /// human database's answers, mm. `None`: the evolution's band (`max_path_deviation_mm`).
     pub selection_band_mm: Option<f64>,
+    /// Mark the offspring [`crate::database::Origin::Evolved::hand_from_ancestor`]: their answers
+    /// take the hand path from the human ancestors and the arm's redundancy from the offspring
+    /// (`generate::hand`). Meant with a narrow band, as [`PolishSettings::redundancy`] sets it.
+    pub hand_from_ancestor: bool,
+}
+
+/// The hand band of [`PolishSettings::redundancy`], mm on the default robot (times the
+/// database's length scale on another). Each offspring changes the arm's redundancy and keeps its
+/// hand within this band of its ancestor's; the answers then follow the ancestors' hand path.
+pub const REDUNDANCY_BAND_MM: f64 = 1.0;
+
+/// Smooth corrections per joint of [`PolishSettings::redundancy`] (a request's count).
+pub const REDUNDANCY_FUNCTIONS: usize = crate::correct::REQUEST_CORRECTION_FUNCTIONS;
+
+/// The first jerk weight `γ` of [`PolishSettings::redundancy`] on the default robot,
+/// (N·m·s³/rad)² (a request's [`crate::correct::REQUEST_JERK_PENALTY`]; times `√c` on another
+/// robot, as a request's).
+pub const REDUNDANCY_JERK_PENALTY: f64 = crate::correct::REQUEST_JERK_PENALTY;
+
+impl PolishSettings {
+    /// The evolution of the arm's redundancy alone (`evomotion evolve --operator redundancy`):
+    /// a request's correction of each primitive at [`REDUNDANCY_JERK_PENALTY`] (times
+    /// `√torque_scale`) with [`REDUNDANCY_FUNCTIONS`] functions, its hand held within the band
+    /// (the caller's: [`REDUNDANCY_BAND_MM`] times the length scale) of its ancestor's, the
+    /// offspring marked [`PolishSettings::hand_from_ancestor`].
+    #[must_use]
+    pub fn redundancy(torque_scale: f64) -> Self {
+        Self {
+            functions: REDUNDANCY_FUNCTIONS,
+            jerk_penalty: REDUNDANCY_JERK_PENALTY * torque_scale.sqrt(),
+            hand_from_ancestor: true,
+            ..Self::default()
+        }
+    }
 }
 
 impl Default for PolishSettings {
@@ -157,6 +200,7 @@ impl Default for PolishSettings {
             selection_jerk: None,
             selection_only: false,
             selection_band_mm: None,
+            hand_from_ancestor: false,
         }
     }
 }

@@ -814,7 +814,10 @@ pub fn evolve_database(
                     parent.id(),
                     parent.condition(),
                     child.trajectory,
-                    Origin::Evolved { generation },
+                    Origin::Evolved {
+                        generation,
+                        hand_from_ancestor: options.operator.keeps_ancestor_hand(),
+                    },
                     child.cost,
                 )
                 .and_then(|p| p.with_human(human))

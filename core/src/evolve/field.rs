@@ -370,7 +370,7 @@ pub fn bake_field(
                 p.id(),
                 p.condition(),
                 trajectory,
-                Origin::Evolved { generation },
+                Origin::evolved(generation),
                 cost,
             )
             .and_then(|q| q.with_human(ancestor))

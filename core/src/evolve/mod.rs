@@ -16,7 +16,8 @@ pub mod operator;
 
 pub use answers::{
     AnswerContext, AnswerMeasure, EvolveOperator, POLISH_BAND_MM, POLISH_FUNCTIONS,
-    POLISH_JERK_PENALTY, PolishSettings, human_database, measure_answer, polished_offspring,
+    POLISH_JERK_PENALTY, PolishSettings, REDUNDANCY_BAND_MM, REDUNDANCY_FUNCTIONS,
+    REDUNDANCY_JERK_PENALTY, human_database, measure_answer, polished_offspring,
 };
 pub use evolution::{
     ANCHOR_WEIGHTS, DEFAULT_MAX_PATH_DEVIATION_MM, DEFAULT_ROBOT_REACH_COST, DatabaseEvolution,

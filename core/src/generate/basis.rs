@@ -43,9 +43,21 @@ pub fn fit(
         .iter()
         .map(|&i| primitives[i].trajectory())
         .collect();
+    fit_trajectories(&trajectories, mode)
+}
+
+/// The basis of `mode` over `trajectories` (a selection's motions, or their hand motions:
+/// [`super::hand::ancestors_basis`]).
+///
+/// # Errors
+/// As [`fit`].
+pub fn fit_trajectories(
+    trajectories: &[&Trajectory],
+    mode: SynthesisMode,
+) -> Result<Basis, GenerateError> {
     let fitted = match mode {
-        SynthesisMode::Eq5 => fit_motion_basis(&trajectories, ONLINE_COMPONENTS).map(Basis::Eq5),
-        SynthesisMode::Conditioned => fit_motion_prior(&trajectories).map(Basis::Conditioned),
+        SynthesisMode::Eq5 => fit_motion_basis(trajectories, ONLINE_COMPONENTS).map(Basis::Eq5),
+        SynthesisMode::Conditioned => fit_motion_prior(trajectories).map(Basis::Conditioned),
     };
     fitted.map_err(|e| GenerateError::internal("fitting the principal components", e))
 }

@@ -105,6 +105,7 @@
 
 pub mod basis;
 mod error;
+pub mod hand;
 pub mod limits;
 pub mod optimize;
 pub mod plan;
@@ -211,7 +212,12 @@ fn synthesize_within_limits(
 ) -> Result<Synthesis, GenerateError> {
     let plan = plan::plan(model, data, database, request)?;
     let basis = basis::fit(database, &plan.selection, request.synthesis)?;
-    match solve_plan(model, data, &basis, &plan) {
+    let hand = hand::ancestors_basis(database, &plan.selection, request.synthesis)?;
+    let bases = Bases {
+        motion: &basis,
+        hand: hand.as_ref(),
+    };
+    match solve_plan(model, data, bases, &plan) {
         // no motion under the velocity limits to the neighbours' side of the arm's redundancy,
         // nor with its travel shortened: the same target from the start's side, when the arm
         // reaches it so (the refusal stays the plan's when that is refused too)
@@ -220,7 +226,7 @@ fn synthesize_within_limits(
             else {
                 return Err(refusal);
             };
-            solve_plan(model, data, &basis, &replanned).map_err(|e| match e {
+            solve_plan(model, data, bases, &replanned).map_err(|e| match e {
                 GenerateError::ExceedsVelocityLimits { .. }
                 | GenerateError::LeavesJointLimits { .. } => refusal,
                 other => other,
@@ -230,23 +236,47 @@ fn synthesize_within_limits(
     }
 }
 
+/// The selection's basis and, when it follows its ancestors' hand, theirs ([`hand`]).
+#[derive(Clone, Copy)]
+struct Bases<'b> {
+    motion: &'b basis::Basis,
+    hand: Option<&'b basis::Basis>,
+}
+
+/// The solve of one plan on the selection's basis, its fingertip then on the ancestors' hand
+/// path when the selection follows it ([`hand::follow`]).
+fn solve_one(
+    model: &RobotModel,
+    data: &mut RobotData,
+    bases: Bases<'_>,
+    plan: &Plan,
+) -> Result<Synthesis, GenerateError> {
+    let synthesis = solve::solve(model, bases.motion, plan)?;
+    match bases.hand {
+        Some(hand) => hand::follow(model, data, synthesis, hand, plan),
+        None => Ok(synthesis),
+    }
+}
+
 /// The solve of one plan, with its final posture moved off a limit or shortened in its travel
 /// when the solve cannot answer from it.
 fn solve_plan(
     model: &RobotModel,
     data: &mut RobotData,
-    basis: &basis::Basis,
+    bases: Bases<'_>,
     plan: &Plan,
 ) -> Result<Synthesis, GenerateError> {
-    let synthesis = match solve::solve(model, basis, plan) {
+    let synthesis = match solve_one(model, data, bases, plan) {
         // a final posture on a limit can leave no motion inside it: the same target with the
         // joints that end there held a margin inside, when the arm reaches it so
         Err(refusal @ GenerateError::LeavesJointLimits { .. }) => {
             match plan::final_posture_off_limits(model, data, plan, limits::LIMIT_MARGIN)? {
-                Some(replanned) => solve::solve(model, basis, &replanned).map_err(|e| match e {
-                    GenerateError::LeavesJointLimits { .. } => refusal,
-                    other => other,
-                })?,
+                Some(replanned) => {
+                    solve_one(model, data, bases, &replanned).map_err(|e| match e {
+                        GenerateError::LeavesJointLimits { .. } => refusal,
+                        other => other,
+                    })?
+                }
                 None => return Err(refusal),
             }
         }
@@ -260,7 +290,7 @@ fn solve_plan(
                 else {
                     continue;
                 };
-                match solve::solve(model, basis, &replanned) {
+                match solve_one(model, data, bases, &replanned) {
                     Ok(synthesis) => {
                         answer = Some(synthesis);
                         break;

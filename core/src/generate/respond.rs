@@ -251,6 +251,15 @@ pub struct Provenance {
     /// smooth as the primitives.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub optimization_jerk_penalty: Option<f64>,
+    /// Whether the fingertip follows the human ancestors' hand path, the arm the evolved
+    /// primitives' redundancy (a database evolved by `evomotion evolve --operator redundancy`,
+    /// [`super::hand`]); absent when it does not.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub hand_from_ancestors: bool,
+    /// When the selection follows its ancestors' hand but this answer could not: why, and which
+    /// motion is returned (absent otherwise).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub hand_note: Option<String>,
 }
 
 /// How well the database covers the target.
@@ -419,6 +428,8 @@ pub fn respond(
             optimization_note: synthesis.optimization_note,
             path_deviation_mm: synthesis.optimized_path_deviation_mm,
             optimization_jerk_penalty: synthesis.optimized_jerk_penalty,
+            hand_from_ancestors: synthesis.hand_from_ancestors,
+            hand_note: synthesis.hand_note,
         },
         support,
     })

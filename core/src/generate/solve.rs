@@ -75,6 +75,11 @@ pub struct Synthesis {
     pub target: [f64; 3],
     /// The output samples (positions, velocities, accelerations at `rate_hz`).
     pub samples: Resampled,
+    /// Whether the fingertip follows the human ancestors' hand path ([`super::hand`]).
+    pub hand_from_ancestors: bool,
+    /// When the selection follows its ancestors' hand but the answer could not: why, and which
+    /// motion is returned ([`super::hand::follow`]).
+    pub hand_note: Option<String>,
 }
 
 /// Solves the plan's boundary conditions on the basis within the joint limits.
@@ -104,7 +109,37 @@ pub fn solve(model: &RobotModel, basis: &Basis, plan: &Plan) -> Result<Synthesis
         rate_hz: plan.rate_hz,
         target: plan.target,
         samples,
+        hand_from_ancestors: false,
+        hand_note: None,
     })
+}
+
+/// The plan's motion on `basis` by each joint's first attempt alone: no limit ladder, no output
+/// samples. The source of a hand path ([`super::hand`]), whose arm is not answered.
+///
+/// # Errors
+/// `Internal` when a validated basis still breaks a solve.
+pub(super) fn first_attempt(basis: &Basis, plan: &Plan) -> Result<Trajectory, GenerateError> {
+    let first = match basis.mode() {
+        SynthesisMode::Eq5 => ONLINE_COMPONENTS,
+        SynthesisMode::Conditioned => 0,
+    };
+    let boundaries = plan.boundaries();
+    let mut samples = DMatrix::<f64>::zeros(GRID_SAMPLES, boundaries.len());
+    let mut candidate = vec![0.0; GRID_SAMPLES];
+    for (j, boundary) in boundaries.iter().enumerate() {
+        let mut column = samples.column_mut(j);
+        solve_attempt(
+            basis,
+            j,
+            first,
+            boundary,
+            column.as_mut_slice(),
+            &mut candidate,
+        )?;
+    }
+    Trajectory::new(plan.duration, samples)
+        .map_err(|e| GenerateError::internal("building the trajectory", e))
 }
 
 /// Worst limit violation of one joint over knots and output samples: (excess, time, value).
@@ -418,7 +453,7 @@ fn solve_within_limits(
 /// Whether `trajectory` keeps an answer's smoothness promises at 100 Hz: its velocities and
 /// accelerations agree with central differences ([`agrees_with_central_differences`]) and its
 /// acceleration roughness is at most [`motion::ROUGHNESS_BOUND`] (as the primitives' is).
-fn keeps_smoothness_promises(
+pub(super) fn keeps_smoothness_promises(
     trajectory: &Trajectory,
     resampled: &Resampled,
     rate_hz: f64,

@@ -12,7 +12,7 @@
 //!                  "cells": [[primitive indices, spread order] × nx·ny·nz] },            // linear cell order
 //!   "rest_posture": [q × nv], "grid_samples": 101,
 //!   "primitives": [ { "id", "condition": [x,y,z], "duration": T, "origin": {"kind":"human","source":..}
-//!                     | {"kind":"evolved","generation":g}, "cost": J,
+//!                     | {"kind":"evolved","generation":g, "hand_from_ancestor"?: true}, "cost": J,
 //!                     "samples": [[q × nv] × 101], "human"?: [[q × nv] × 101] } ],
 //!   "evolution": null | { "params": {...}, "history": [ {generation, total_cost, mean_cost, survivors,
 //!                                                       human_drift} ] },

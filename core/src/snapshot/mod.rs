@@ -543,7 +543,7 @@ impl Snapshot {
         let last_generation = prims
             .iter()
             .filter_map(|p| match p.origin() {
-                Origin::Evolved { generation } => Some(generation),
+                Origin::Evolved { generation, .. } => Some(generation),
                 Origin::Human { .. } => None,
             })
             .max();
