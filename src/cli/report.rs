@@ -48,6 +48,14 @@ pub struct ReportArgs {
     /// Leave the polish operator's sweep out (the line operator's stays).
     #[arg(long)]
     pub no_polish_sweep: bool,
+    /// Bands of the third sweep, with `evolve --operator redundancy`, mm: its answers follow the
+    /// ancestors' hand path; a curve of its own, and at its default band 1 mm that database's
+    /// generated and `optimize` points (about 1 s each).
+    #[arg(long, value_delimiter = ',', default_value = "0.5,1,2,5", value_parser = parse_band)]
+    pub redundancy_sweep_bands: Vec<Option<f64>>,
+    /// Leave the redundancy evolution's sweep out.
+    #[arg(long)]
+    pub no_redundancy_sweep: bool,
     /// Leave both band sweeps out (the trade-off then has no curve).
     #[arg(long)]
     pub no_sweep: bool,
@@ -114,10 +122,19 @@ pub fn run(args: ReportArgs) -> anyhow::Result<()> {
         polish.bands_mm.clone_from(&args.polish_sweep_bands);
         polish
     });
+    let redundancy_sweep =
+        if !args.no_sweep && !args.no_redundancy_sweep && !args.redundancy_sweep_bands.is_empty() {
+            let mut redundancy = SweepOptions::redundancy(&general)?;
+            redundancy.bands_mm.clone_from(&args.redundancy_sweep_bands);
+            Some(redundancy)
+        } else {
+            None
+        };
     let options = ReportOptions {
         peers,
         sweep,
         polish_sweep,
+        redundancy_sweep,
         ..ReportOptions::default()
     };
     let report = write_report_with(

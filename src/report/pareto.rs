@@ -29,7 +29,8 @@ use serde::Serialize;
 use super::ReportError;
 use crate::database::{Database, Origin, Primitive, torque_cost};
 use crate::evolve::{
-    EvolveOperator, EvolveOptions, POLISH_BAND_MM, PolishSettings, evolve_database,
+    EvolveOperator, EvolveOptions, POLISH_BAND_MM, PolishSettings, REDUNDANCY_BAND_MM,
+    evolve_database, torque_scale,
 };
 use crate::motion::Trajectory;
 use crate::quality::{
@@ -272,6 +273,10 @@ pub const POLISH_SWEEP_BANDS_MM: [Option<f64>; 6] = [
     Some(20.0),
 ];
 
+/// Bands of the redundancy evolution's sweep, mm ([`SweepOptions::redundancy`]).
+pub const REDUNDANCY_SWEEP_BANDS_MM: [Option<f64>; 4] =
+    [Some(0.5), Some(REDUNDANCY_BAND_MM), Some(2.0), Some(5.0)];
+
 /// Settings of the band sweep ([`sweep_points`]).
 #[derive(Debug, Clone, PartialEq)]
 pub struct SweepOptions {
@@ -320,10 +325,36 @@ impl SweepOptions {
         }
     }
 
-    /// The operator's name in labels: `line` or `polish`.
+    /// The same sweep with the redundancy evolution (`evolve --operator redundancy`:
+    /// [`PolishSettings::redundancy`] at the robot's torque scale, its answers following the
+    /// ancestors' hand) over [`REDUNDANCY_SWEEP_BANDS_MM`], its default band
+    /// [`REDUNDANCY_BAND_MM`] with method points.
+    ///
+    /// # Errors
+    /// [`ReportError::Evaluate`] when the robot's torque scale cannot be computed.
+    pub fn redundancy(snapshot: &Snapshot) -> Result<Self, ReportError> {
+        let line = Self::like(snapshot);
+        let scale = torque_scale(snapshot.model(), snapshot.database()).map_err(|e| {
+            ReportError::Evaluate {
+                what: "the robot's torque scale".to_owned(),
+                message: crate::telemetry::error_chain(&e),
+            }
+        })?;
+        Ok(Self {
+            bands_mm: REDUNDANCY_SWEEP_BANDS_MM.to_vec(),
+            evolve: EvolveOptions {
+                operator: EvolveOperator::Polish(PolishSettings::redundancy(scale)),
+                ..line.evolve
+            },
+            method_points_at_mm: Some(REDUNDANCY_BAND_MM),
+        })
+    }
+
+    /// The operator's name in labels: `line`, `polish` or `redundancy`.
     pub fn operator_name(&self) -> &'static str {
-        match self.evolve.operator {
+        match &self.evolve.operator {
             EvolveOperator::Line => "line",
+            EvolveOperator::Polish(s) if s.hand_from_ancestor => "redundancy",
             EvolveOperator::Polish(_) => "polish",
         }
     }

@@ -87,6 +87,9 @@ pub struct ReportOptions {
     /// A second sweep, with another operator (`evolve --operator polish`: [`SweepOptions::polish`]),
     /// drawn as its own curve; `None` leaves it out.
     pub polish_sweep: Option<SweepOptions>,
+    /// A third sweep, with the redundancy evolution (`evolve --operator redundancy`:
+    /// [`SweepOptions::redundancy`]), drawn as its own curve; `None` leaves it out.
+    pub redundancy_sweep: Option<SweepOptions>,
     /// Whether the trade-off has the `optimize: true` point of the general structure (one
     /// Gauss–Newton solve per held-out reach).
     pub optimize: bool,
@@ -99,6 +102,7 @@ impl Default for ReportOptions {
             peers: Vec::new(),
             sweep: None,
             polish_sweep: None,
+            redundancy_sweep: None,
             optimize: true,
         }
     }
@@ -212,7 +216,10 @@ fn comparison_pareto(
     {
         points.extend(pareto::optimize_point(&database_label(general), &report));
     }
-    if options.sweep.is_none() && options.polish_sweep.is_none() {
+    if options.sweep.is_none()
+        && options.polish_sweep.is_none()
+        && options.redundancy_sweep.is_none()
+    {
         notes.push("No sweep of max_path_deviation_mm in this report.".to_owned());
     }
     // the database the sweeps evolve
@@ -224,9 +231,13 @@ fn comparison_pareto(
         (None, Some(a)) => (a, format!("generation-0 ancestors of {}", general.label)),
         (None, None) => (database, database_label(general)),
     };
-    for sweep in [&options.sweep, &options.polish_sweep]
-        .into_iter()
-        .flatten()
+    for sweep in [
+        &options.sweep,
+        &options.polish_sweep,
+        &options.redundancy_sweep,
+    ]
+    .into_iter()
+    .flatten()
     {
         let operator = match sweep.operator_name() {
             "line" => String::new(),

@@ -6,7 +6,7 @@ use std::path::Path;
 use std::sync::atomic::AtomicBool;
 
 use evomotion::database::{Database, StructureSpec};
-use evomotion::evolve::{EvolveOptions, POLISH_BAND_MM, evolve_database};
+use evomotion::evolve::{EvolveOptions, POLISH_BAND_MM, REDUNDANCY_BAND_MM, evolve_database};
 use evomotion::quality::{LosoOptions, subject_of};
 use evomotion::report::pareto::{
     self, ParetoKind, SweepOptions, human_ancestors, is_evolved, sweep_points,
@@ -192,4 +192,45 @@ fn the_polish_sweep_keeps_its_band_and_its_default_band_s_points_are_that_databa
     let point = one(ParetoKind::Loso, pareto::OPTIMIZE);
     assert_eq!(point.torque_cost, optimized.torque_generated);
     assert!(point.torque_cost < generated.torque_cost, "{point:?}");
+}
+
+/// The redundancy sweep (`evolve --operator redundancy` per band): named so, its default band's
+/// database answered with the ancestors' hand (the sweep point's hand distance is the human
+/// database's, to 0.01 mm, and its torque lower).
+#[test]
+fn the_redundancy_sweep_is_named_so_and_its_default_band_s_answers_keep_the_human_hand() {
+    let human = shipped("human.json");
+    let model = human.model();
+    let database = three_people(&human);
+    let mut options = SweepOptions::redundancy(&human).expect("the torque scale");
+    assert_eq!(options.operator_name(), "redundancy");
+    assert!(options.bands_mm.contains(&Some(REDUNDANCY_BAND_MM)));
+    options.bands_mm = vec![Some(REDUNDANCY_BAND_MM)];
+    options.evolve.generations = 1;
+    options.evolve.threads = 1;
+    let points = sweep_points(model, &database, "three people", &options).expect("sweep");
+    assert!(
+        points
+            .iter()
+            .all(|p| p.operator.as_deref() == Some("redundancy")),
+        "{points:#?}"
+    );
+    let band = pareto::band_label(Some(REDUNDANCY_BAND_MM));
+    let sweep = points
+        .iter()
+        .find(|p| p.kind == ParetoKind::Sweep && p.method == band)
+        .expect("the sweep point");
+    let people = pareto::loso(model, &database, LosoOptions::default()).expect("loso");
+    let people = pareto::overall(&people).expect("reaches");
+    assert!(
+        (sweep.distance_mm - 1e3 * people.chord_generated).abs() < 0.01,
+        "{} against the human database's {}",
+        sweep.distance_mm,
+        1e3 * people.chord_generated
+    );
+    assert!(sweep.torque_cost < people.torque_generated, "{sweep:?}");
+    assert!(
+        points.iter().any(|p| p.method == pareto::OPTIMIZE),
+        "{points:#?}"
+    );
 }

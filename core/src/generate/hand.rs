@@ -9,10 +9,11 @@
 //! their hand paths, so the blend's hand leaves the people's. Here the blend keeps the arm's
 //! choice and gives the hand back: the same plan (selection, start, final posture, duration) is
 //! solved on the ancestors' basis, and each knot of the evolved synthesis is moved by the least
-//! joint change that puts its fingertip on that path (damped least squares on the fingertip's
-//! Jacobian, from the previous knot's change). The ends are the plan's in both, so the boundary
-//! conditions hold; the result is checked for the joint and velocity limits on the whole spline
-//! and the smoothness promises, and when it fails one the ancestors' own motion is answered.
+//! joint change that puts its fingertip on that path ([`onto_path`]). The ends are the plan's in
+//! both and the change keeps their values and slopes, so the boundary conditions hold; the result
+//! is checked for the joint and velocity limits on the whole spline and the smoothness promises,
+//! and when it fails one the ancestors' own motion is answered. A plain answer so made costs about
+//! 3.4× one of the evolved database alone (benches/README.md).
 
 use nalgebra::{Matrix3, Vector3};
 
@@ -83,20 +84,16 @@ pub fn follow(
     let ancestors = solve::first_attempt(hand, plan)?;
     let path = fingertip_path(model, data, ancestors.samples())
         .map_err(|e| GenerateError::internal("the ancestors' hand path", e))?;
-    let why_not = match onto_path(model, data, &synthesis.trajectory, &path)? {
-        None => Some("a knot of the evolved motion could not be put on the ancestors' hand path"),
+    let refused = match onto_path(model, data, &synthesis.trajectory, &path)? {
+        None => "a knot of the evolved motion could not be put on the ancestors' hand path",
         Some(followed) => {
             let (resampled, curvatures) = followed
                 .resample_with_curvatures(synthesis.rate_hz)
                 .map_err(|e| GenerateError::internal("sampling the followed motion", e))?;
             if !inside_limits(model, &followed, &resampled, &curvatures) {
-                Some(
-                    "the evolved motion on the ancestors' hand path leaves a joint or velocity limit",
-                )
+                "the evolved motion on the ancestors' hand path leaves a joint or velocity limit"
             } else if !solve::keeps_smoothness_promises(&followed, &resampled, synthesis.rate_hz)? {
-                Some(
-                    "the evolved motion on the ancestors' hand path is rougher than the primitives",
-                )
+                "the evolved motion on the ancestors' hand path is rougher than the primitives"
             } else {
                 synthesis.trajectory = followed;
                 synthesis.samples = resampled;
@@ -106,7 +103,6 @@ pub fn follow(
         }
     };
     // the ancestors' own motion to the target, inside the limits as every answer is
-    let refused = why_not.unwrap_or_default();
     match solve::solve(model, hand, plan) {
         Ok(ancestors) => Ok(Synthesis {
             hand_note: Some(format!("{refused}; the ancestors' own motion is returned")),

@@ -9,7 +9,11 @@ use crate::report::ReportError;
 use crate::report::pareto::{ParetoKind, ParetoPoint, band_label};
 
 /// Colours of the sweep curves, in the order the sweeps come (the line operator's first).
-const SWEEP_COLOURS: [RGBColor; 2] = [RGBColor(90, 90, 90), RGBColor(0, 128, 110)];
+const SWEEP_COLOURS: [RGBColor; 3] = [
+    RGBColor(90, 90, 90),
+    RGBColor(0, 128, 110),
+    RGBColor(176, 72, 20),
+];
 
 /// A sweep: the database label its points share, and its points, narrowest band first.
 type Sweep<'p> = (&'p str, Vec<&'p ParetoPoint>);
@@ -526,7 +530,11 @@ mod tests {
 
     #[test]
     fn each_sweep_is_a_curve_of_its_own_colour_and_its_band_s_points_share_it() {
-        let (line, polish) = ("people evolved", "people evolved by the polish operator");
+        let (line, polish, redundancy) = (
+            "people evolved",
+            "people evolved by the polish operator",
+            "people evolved by the redundancy operator",
+        );
         let mut points = vec![
             point(GENERATED, "general", ParetoKind::Loso, (27.6, 8.7)),
             point(QUINTIC, "general", ParetoKind::Loso, (41.5, 9.4)),
@@ -537,6 +545,11 @@ mod tests {
             polish,
             "polish",
             &[(10.0, 26.0, 9.1), (3.0, 24.9, 9.4)],
+        ));
+        points.extend(swept(
+            redundancy,
+            "redundancy",
+            &[(2.0, 24.3, 8.7), (1.0, 24.3, 8.6)],
         ));
         let at_band = format!("{polish}, band 3 mm");
         for (method, at) in [(GENERATED, (24.9, 9.4)), (OPTIMIZE, (25.3, 7.8))] {
@@ -554,16 +567,19 @@ mod tests {
             bands,
             [
                 (line, vec![Some(5.0), Some(20.0)]),
-                (polish, vec![Some(3.0), Some(10.0)])
+                (polish, vec![Some(3.0), Some(10.0)]),
+                (redundancy, vec![Some(1.0), Some(2.0)])
             ]
         );
         assert_eq!(sweep_colour(&sweeps, &at_band), Some(SWEEP_COLOURS[1]));
+        assert_eq!(sweep_colour(&sweeps, redundancy), Some(SWEEP_COLOURS[2]));
         assert_eq!(sweep_colour(&sweeps, "general"), None);
 
         let svg = pareto_svg("t", &points, Some(29.0), &[]).expect("the plot draws");
         for label in [
             format!("sweep of max_path_deviation_mm: {line}"),
             format!("sweep of max_path_deviation_mm: {polish}"),
+            format!("sweep of max_path_deviation_mm: {redundancy}"),
             "optimize, polish evolution at 3 mm".to_owned(),
             "generated, polish evolution at 3 mm".to_owned(),
         ] {
