@@ -378,6 +378,23 @@ fn panda_reaches_starting_across_its_redundancy_from_the_neighbours_ends_are_ans
     }
 }
 
+/// Every shipped snapshot of the default robot, by name (`db_snapshots/NAME.json`).
+fn default_robot_snapshots() -> impl Iterator<Item = (&'static str, Snapshot)> {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("db_snapshots");
+    [
+        "human",
+        "default",
+        "clustered_type1",
+        "clustered_type2",
+        "keep_hand",
+    ]
+    .into_iter()
+    .map(move |name| {
+        let snapshot = Snapshot::load(&dir.join(format!("{name}.json"))).expect("shipped");
+        (name, snapshot)
+    })
+}
+
 /// The request correction's torque scale (`generate::optimize::torque_scale`) is exactly 1 on
 /// every shipped database and on every leave-one-subject-out fold of them, so `optimize: true`
 /// answers on the default robot are those of the absolute weights; its reference is the
@@ -389,15 +406,7 @@ fn the_request_torque_scale_is_exactly_one_on_the_default_robots_databases() {
         DEFAULT_ROBOT_REACH_COST,
         evomotion::evolve::DEFAULT_ROBOT_REACH_COST
     );
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("db_snapshots");
-    for name in [
-        "human",
-        "default",
-        "clustered_type1",
-        "clustered_type2",
-        "keep_hand",
-    ] {
-        let snapshot = Snapshot::load(&dir.join(format!("{name}.json"))).expect("shipped");
+    for (name, snapshot) in default_robot_snapshots() {
         let database = snapshot.database();
         assert_eq!(torque_scale(database), 1.0, "{name}");
         for held in database.primitives() {
@@ -415,15 +424,7 @@ fn the_request_torque_scale_is_exactly_one_on_the_default_robots_databases() {
 #[test]
 fn the_length_scale_is_exactly_one_on_the_default_robots_databases() {
     use evomotion::database::DEFAULT_ROBOT_CONDITION_DIAGONAL;
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("db_snapshots");
-    for name in [
-        "human",
-        "default",
-        "clustered_type1",
-        "clustered_type2",
-        "keep_hand",
-    ] {
-        let snapshot = Snapshot::load(&dir.join(format!("{name}.json"))).expect("shipped");
+    for (name, snapshot) in default_robot_snapshots() {
         assert_eq!(snapshot.database().length_scale(), 1.0, "{name}");
         // so `optimize`'s default band is the absolute 3.4 mm its answers were measured with
         assert_eq!(
@@ -432,6 +433,7 @@ fn the_length_scale_is_exactly_one_on_the_default_robots_databases() {
             "{name}"
         );
     }
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("db_snapshots");
     let human = Snapshot::load(&dir.join("human.json")).expect("human.json");
     let (lo, hi) = human.database().condition_box();
     let diagonal = (0..3).map(|a| (hi[a] - lo[a]).powi(2)).sum::<f64>().sqrt();

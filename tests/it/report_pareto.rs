@@ -122,6 +122,20 @@ fn the_sweep_keeps_each_band_and_its_point_is_the_loso_of_that_evolution() {
     );
 }
 
+/// `options` narrowed to one band and one generation on one thread, and its sweep of
+/// `database` (named `three people`).
+fn one_band_sweep(
+    human: &Snapshot,
+    database: &Database,
+    options: &mut SweepOptions,
+    band_mm: f64,
+) -> Vec<pareto::ParetoPoint> {
+    options.bands_mm = vec![Some(band_mm)];
+    options.evolve.generations = 1;
+    options.evolve.threads = 1;
+    sweep_points(human.model(), database, "three people", options).expect("sweep")
+}
+
 #[test]
 fn the_polish_sweep_keeps_its_band_and_its_default_band_s_points_are_that_database_s_answers() {
     let human = shipped("human.json");
@@ -130,10 +144,7 @@ fn the_polish_sweep_keeps_its_band_and_its_default_band_s_points_are_that_databa
     let mut options = SweepOptions::polish(&human);
     assert_eq!(options.operator_name(), "polish");
     assert!(options.bands_mm.contains(&Some(POLISH_BAND_MM)));
-    options.bands_mm = vec![Some(POLISH_BAND_MM)];
-    options.evolve.generations = 1;
-    options.evolve.threads = 1;
-    let points = sweep_points(model, &database, "three people", &options).expect("sweep");
+    let points = one_band_sweep(&human, &database, &mut options, POLISH_BAND_MM);
     assert!(
         points
             .iter()
@@ -205,10 +216,7 @@ fn the_redundancy_sweep_is_named_so_and_its_default_band_s_answers_keep_the_huma
     let mut options = SweepOptions::redundancy(&human).expect("the torque scale");
     assert_eq!(options.operator_name(), "redundancy");
     assert!(options.bands_mm.contains(&Some(REDUNDANCY_BAND_MM)));
-    options.bands_mm = vec![Some(REDUNDANCY_BAND_MM)];
-    options.evolve.generations = 1;
-    options.evolve.threads = 1;
-    let points = sweep_points(model, &database, "three people", &options).expect("sweep");
+    let points = one_band_sweep(&human, &database, &mut options, REDUNDANCY_BAND_MM);
     assert!(
         points
             .iter()
