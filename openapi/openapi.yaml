@@ -906,13 +906,29 @@ components:
           minimum: 0
           maximum: 1000
           description: >-
-            The human anchor (mm; default 20 times the source database's length scale, its people's
+            The human anchor (mm; default the operator's, 20 for `line`, 3 for `polish` and 1 for
+            `redundancy`, times the source database's length scale, its people's
             reaching space over the default robot's to a power of two: 1 on the default robot, 2
             on the Panda, UR5 and iiwa, 0.5 on iCub; the job's `request` records the band in mm):
             each offspring (the PCA operator, then the
             torque-aware correction of its motion) is held near its human ancestor's fingertip
             path, and replaces its parent only if that path stays within this chord-removed RMS
             distance, besides being feasible and cheaper.
+        operator:
+          type: string
+          nullable: true
+          enum: [line, polish, redundancy]
+          description: >-
+            The genetic operator, as `evomotion evolve --operator` takes it; default `line`.
+            `line`: the selection's PCA line, then the evolution's torque-aware correction (the
+            paper's operator, how `default.json` is made). `polish`: the request's correction of
+            each primitive, anchored to its human ancestor's fingertip path within the band (at
+            its defaults). `redundancy`: the request's correction of the arm's redundancy alone,
+            within 1 mm (times the length scale) of the ancestor's hand; the offspring are marked
+            `hand_from_ancestor`, and the evolved snapshot's answers follow their human
+            ancestors' hand path (`provenance.hand_from_ancestors`), as `keep_hand.json`'s do.
+            Evolve a human database (generation 0, e.g. `human-gen0`) with it. Another name is
+            refused with 422.
         activate: { type: boolean, nullable: true, description: Activate the result on success; default false. }
     GenerationRow:
       type: object
@@ -949,6 +965,10 @@ components:
               description: The request's seed, 0 when it sent none; recorded only, it has no effect on the result.
             tolerance: { type: number }
             max_path_deviation_mm: { type: number, nullable: true }
+            operator:
+              type: string
+              enum: [polish, redundancy]
+              description: The genetic operator; absent for the default, `line`.
             activate: { type: boolean }
         progress:
           type: object

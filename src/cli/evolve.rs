@@ -14,9 +14,8 @@ use clap::Args;
 use crate::correct::OptimizerOptions;
 use crate::database::StructureSpec;
 use crate::evolve::{
-    DEFAULT_MAX_PATH_DEVIATION_MM, EvolveOperator, EvolveOptions, EvolveProgress, MAX_GENERATIONS,
-    POLISH_BAND_MM, PolishSettings, REDUNDANCY_BAND_MM, check_generations, evolve_snapshot,
-    torque_scale,
+    EvolveOperator, EvolveOptions, EvolveProgress, MAX_GENERATIONS, OperatorName, PolishSettings,
+    check_generations, evolve_snapshot,
 };
 use crate::snapshot::{GenerationRow, Snapshot};
 
@@ -125,17 +124,10 @@ fn parse_generations(text: &str) -> Result<u32, String> {
 pub fn run(args: EvolveArgs) -> anyhow::Result<()> {
     let snapshot = Snapshot::load(&args.from)
         .with_context(|| format!("loading snapshot {}", args.from.display()))?;
-    let polishing = args.operator == "polish";
-    let redundancy = args.operator == "redundancy";
+    let name: OperatorName = args.operator.parse().map_err(anyhow::Error::msg)?;
     // an explicit band is in mm; the default follows the robot (`EvolveOptions::band_follows_robot`)
     let band_follows_robot = args.max_path_deviation_mm.is_none();
-    let band = args.max_path_deviation_mm.unwrap_or(if polishing {
-        POLISH_BAND_MM
-    } else if redundancy {
-        REDUNDANCY_BAND_MM
-    } else {
-        DEFAULT_MAX_PATH_DEVIATION_MM
-    });
+    let band = args.max_path_deviation_mm.unwrap_or(name.default_band_mm());
     if band.is_nan() || band <= 0.0 {
         anyhow::bail!("--max-path-deviation-mm {band} must be above 0 (mm), or inf for no band");
     }
@@ -154,7 +146,8 @@ pub fn run(args: EvolveArgs) -> anyhow::Result<()> {
         id: args.id.clone(),
         max_path_deviation_mm: band,
         band_follows_robot,
-        operator: if polishing {
+        // the polish operator takes the `--polish-*` flags; the others are their names' own
+        operator: if name == OperatorName::Polish {
             EvolveOperator::Polish(PolishSettings {
                 functions: args.polish_functions,
                 jerk_penalty: args.polish_jerk,
@@ -167,12 +160,9 @@ pub fn run(args: EvolveArgs) -> anyhow::Result<()> {
                 selection_band_mm: args.polish_selection_band_mm,
                 hand_from_ancestor: false,
             })
-        } else if redundancy {
-            let scale = torque_scale(snapshot.model(), snapshot.database())
-                .context("the robot's torque scale")?;
-            EvolveOperator::Polish(PolishSettings::redundancy(scale))
         } else {
-            EvolveOperator::Line
+            name.operator(snapshot.model(), snapshot.database())
+                .context("the robot's torque scale")?
         },
     };
     let per_generation = snapshot.database().len() as u64;

@@ -24,7 +24,7 @@ pub use registry::JobRegistry;
 use serde::{Deserialize, Serialize};
 
 use crate::database::StructureSpec;
-use crate::evolve::EvolveProgress;
+use crate::evolve::{EvolveProgress, OperatorName};
 use crate::snapshot::GenerationRow;
 use crate::snapshot::format::now_rfc3339;
 
@@ -97,6 +97,10 @@ pub struct JobSpec {
     /// absent in records written before it existed, which ran without one).
     #[serde(default)]
     pub max_path_deviation_mm: Option<f64>,
+    /// The genetic operator; left out of a record when it is the default `line`, so that the
+    /// records written before it existed, and the line operator's, read and look as they did.
+    #[serde(default, skip_serializing_if = "OperatorName::is_line")]
+    pub operator: OperatorName,
     /// Activate the evolved snapshot when the job succeeds.
     pub activate: bool,
 }
@@ -454,5 +458,25 @@ mod tests {
             3,
             "the record keeps it"
         );
+    }
+
+    #[test]
+    fn a_spec_without_an_operator_reads_as_line_and_only_another_is_written() {
+        let without = r#"{"from": "human-gen0", "generations": 1, "tolerance": 0.0,
+                          "activate": false}"#;
+        let mut spec: JobSpec = serde_json::from_str(without).expect("a spec without an operator");
+        assert_eq!(spec.operator, OperatorName::Line);
+        let record = serde_json::to_value(&spec).unwrap();
+        assert!(
+            record.get("operator").is_none(),
+            "the line operator's record stays as it was: {record}"
+        );
+        spec.operator = OperatorName::Redundancy;
+        let record = serde_json::to_value(&spec).unwrap();
+        assert_eq!(record["operator"], "redundancy");
+        let back: JobSpec = serde_json::from_value(record).unwrap();
+        assert_eq!(back, spec);
+        let unknown = without.replace("\"activate\"", "\"operator\": \"pca\", \"activate\"");
+        assert!(serde_json::from_str::<JobSpec>(&unknown).is_err());
     }
 }

@@ -347,6 +347,7 @@ mod tests {
             seed: 7,
             tolerance: 0.0,
             max_path_deviation_mm: Some(10.0),
+            operator: crate::evolve::OperatorName::Line,
             activate: false,
         }
     }

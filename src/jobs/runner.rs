@@ -7,7 +7,7 @@
 use std::sync::atomic::AtomicBool;
 
 use super::{End, JobProgress, JobSpec};
-use crate::evolve::{EvolveOptions, EvolveProgress, evolve_snapshot};
+use crate::evolve::{EvolveError, EvolveOptions, EvolveProgress, evolve_snapshot};
 use crate::snapshot::{GenerationRow, Snapshot};
 
 /// One job to run.
@@ -45,9 +45,16 @@ pub enum Ran {
     Failed(End),
 }
 
-/// The evolution options of `spec` with `threads` offspring threads, at low priority.
-pub fn options(spec: &JobSpec, threads: usize) -> EvolveOptions {
-    EvolveOptions {
+/// The evolution options of `spec` on `source` with `threads` offspring threads, at low priority.
+///
+/// # Errors
+/// When the operator cannot be set up for `source`'s robot ([`crate::evolve::OperatorName::operator`]).
+pub fn options(
+    spec: &JobSpec,
+    source: &Snapshot,
+    threads: usize,
+) -> Result<EvolveOptions, EvolveError> {
+    Ok(EvolveOptions {
         generations: spec.generations,
         tolerance: spec.tolerance,
         threads,
@@ -57,8 +64,9 @@ pub fn options(spec: &JobSpec, threads: usize) -> EvolveOptions {
         max_path_deviation_mm: spec.max_path_deviation_mm,
         // the admission resolved the band in mm for the snapshot's robot
         band_follows_robot: false,
+        operator: spec.operator.operator(source.model(), source.database())?,
         ..EvolveOptions::default()
-    }
+    })
 }
 
 /// Runs `job`'s evolution to its end, reporting each step to `progress` (the progress now, and the
@@ -70,7 +78,14 @@ pub fn run(job: &Job<'_>, progress: &(dyn Fn(&JobProgress, Option<&GenerationRow
         generations = job.spec.generations,
         "evolve job started"
     );
-    let options = options(job.spec, job.threads);
+    let options = match options(job.spec, job.source, job.threads) {
+        Ok(options) => options,
+        Err(e) => {
+            let e = crate::telemetry::error_chain(&e);
+            tracing::warn!(job = %job.id, error = %e, "evolve job failed");
+            return Ran::Failed(End::failed(None, e));
+        }
+    };
     let report = |p: &EvolveProgress| progress(&JobProgress::of(p), p.row.as_ref());
     match evolve_snapshot(job.source, &options, &report, job.cancel) {
         Err(e) => {
@@ -91,24 +106,40 @@ pub fn run(job: &Job<'_>, progress: &(dyn Fn(&JobProgress, Option<&GenerationRow
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::evolve::OperatorName;
 
     #[test]
-    fn the_options_are_the_spec_s_with_its_parsed_structure() {
-        let spec = JobSpec {
-            from: "default".into(),
+    fn the_options_are_the_spec_s_with_its_parsed_structure_and_its_operator() {
+        let source = Snapshot::load(
+            &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("db_snapshots/human.json"),
+        )
+        .expect("the shipped human database");
+        let mut spec = JobSpec {
+            from: "human-gen0".into(),
             generations: 4,
             structure: Some("type2".parse().expect("a structure")),
             seed: 9,
             tolerance: 0.01,
             max_path_deviation_mm: Some(12.0),
+            operator: OperatorName::Line,
             activate: true,
         };
-        let o = options(&spec, 3);
+        let o = options(&spec, &source, 3).expect("the line operator");
         assert_eq!(
             (o.generations, o.tolerance, o.threads, o.seed, o.structure),
             (4, 0.01, 3, 9, spec.structure)
         );
         assert!(o.low_priority);
         assert_eq!(o.max_path_deviation_mm, Some(12.0));
+        assert_eq!(o.operator, crate::evolve::EvolveOperator::Line);
+        spec.operator = OperatorName::Redundancy;
+        let o = options(&spec, &source, 3).expect("the redundancy operator");
+        assert!(o.operator.keeps_ancestor_hand(), "{:?}", o.operator);
+        spec.operator = OperatorName::Polish;
+        let o = options(&spec, &source, 3).expect("the polish operator");
+        assert_eq!(
+            o.operator,
+            crate::evolve::EvolveOperator::Polish(crate::evolve::PolishSettings::default())
+        );
     }
 }

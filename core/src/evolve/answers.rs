@@ -94,6 +94,97 @@ impl EvolveOperator {
     }
 }
 
+/// A genetic operator by its name, as `evomotion evolve --operator` and `POST /evolve`'s
+/// `operator` take it: `line` (the default), `polish` (at [`PolishSettings::default`]) or
+/// `redundancy` ([`PolishSettings::redundancy`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum OperatorName {
+    /// [`EvolveOperator::Line`].
+    #[default]
+    Line,
+    /// [`EvolveOperator::Polish`] at its defaults.
+    Polish,
+    /// [`EvolveOperator::Polish`] at [`PolishSettings::redundancy`]: the offspring keep their
+    /// ancestors' hand and their answers follow it.
+    Redundancy,
+}
+
+impl OperatorName {
+    /// Every name, the default first.
+    pub const ALL: [OperatorName; 3] = [
+        OperatorName::Line,
+        OperatorName::Polish,
+        OperatorName::Redundancy,
+    ];
+
+    /// The name as written (`line`, `polish`, `redundancy`).
+    #[must_use]
+    pub fn as_str(self) -> &'static str {
+        match self {
+            OperatorName::Line => "line",
+            OperatorName::Polish => "polish",
+            OperatorName::Redundancy => "redundancy",
+        }
+    }
+
+    /// Whether this is the default operator (records leave it out, so that theirs stay as they
+    /// were).
+    #[must_use]
+    pub fn is_line(&self) -> bool {
+        *self == OperatorName::Line
+    }
+
+    /// The hand band when none is given, mm on the default robot (times the database's length
+    /// scale on another, [`super::EvolveOptions::for_database`]).
+    #[must_use]
+    pub fn default_band_mm(self) -> f64 {
+        match self {
+            OperatorName::Line => super::DEFAULT_MAX_PATH_DEVIATION_MM,
+            OperatorName::Polish => POLISH_BAND_MM,
+            OperatorName::Redundancy => REDUNDANCY_BAND_MM,
+        }
+    }
+
+    /// The operator this name stands for, on `database` and its `model` (the redundancy
+    /// operator's jerk weight follows the robot's torque scale).
+    ///
+    /// # Errors
+    /// When the robot's torque scale cannot be had ([`super::torque_scale`]).
+    pub fn operator(
+        self,
+        model: &RobotModel,
+        database: &Database,
+    ) -> Result<EvolveOperator, EvolveError> {
+        Ok(match self {
+            OperatorName::Line => EvolveOperator::Line,
+            OperatorName::Polish => EvolveOperator::Polish(PolishSettings::default()),
+            OperatorName::Redundancy => EvolveOperator::Polish(PolishSettings::redundancy(
+                super::torque_scale(model, database)?,
+            )),
+        })
+    }
+}
+
+impl std::fmt::Display for OperatorName {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+impl std::str::FromStr for OperatorName {
+    type Err = String;
+
+    fn from_str(text: &str) -> Result<Self, Self::Err> {
+        Self::ALL
+            .into_iter()
+            .find(|name| name.as_str() == text)
+            .ok_or_else(|| {
+                format!("operator `{text}` is not one of `line`, `polish`, `redundancy`")
+            })
+    }
+}
+
 /// The hand band of [`EvolveOperator::Polish`] when none is given, mm (`evomotion evolve
 /// --operator polish`). On the shipped human database (docs/RESULTS.md, "Evolution that keeps
 /// the human"), with [`POLISH_JERK_PENALTY`] and [`POLISH_FUNCTIONS`], 3 mm keeps the

@@ -15,7 +15,7 @@ pub mod field;
 pub mod operator;
 
 pub use answers::{
-    AnswerContext, AnswerMeasure, EvolveOperator, POLISH_BAND_MM, POLISH_FUNCTIONS,
+    AnswerContext, AnswerMeasure, EvolveOperator, OperatorName, POLISH_BAND_MM, POLISH_FUNCTIONS,
     POLISH_JERK_PENALTY, PolishSettings, REDUNDANCY_BAND_MM, REDUNDANCY_FUNCTIONS,
     REDUNDANCY_JERK_PENALTY, human_database, measure_answer, polished_offspring,
 };

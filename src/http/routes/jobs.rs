@@ -13,9 +13,7 @@ use serde_json::json;
 use tokio::sync::watch;
 
 use crate::database::StructureSpec;
-use crate::evolve::{
-    DEFAULT_MAX_PATH_DEVIATION_MM, EvolveOptions, MAX_GENERATIONS, check_generations,
-};
+use crate::evolve::{EvolveOptions, MAX_GENERATIONS, OperatorName, check_generations};
 use crate::http::auth::Admin;
 use crate::http::json::{Json, Path};
 use crate::http::problem::{Problem, retry_after, types};
@@ -39,10 +37,12 @@ pub struct EvolveBody {
     pub seed: Option<u64>,
     /// Stop when the relative improvement of a generation falls below this; default 1e-4.
     pub tolerance: Option<f64>,
-    /// The hand band, mm (0 < x ≤ 1000); default
-    /// [`crate::evolve::DEFAULT_MAX_PATH_DEVIATION_MM`] times the source database's length scale
+    /// The hand band, mm (0 < x ≤ 1000); default the operator's
+    /// ([`OperatorName::default_band_mm`]: 20, 3 or 1) times the source database's length scale
     /// (1 on the default robot).
     pub max_path_deviation_mm: Option<f64>,
+    /// The genetic operator, `line` (default), `polish` or `redundancy` ([`OperatorName`]).
+    pub operator: Option<String>,
     /// Activate the evolved snapshot when the job succeeds; default false.
     pub activate: Option<bool>,
 }
@@ -118,6 +118,12 @@ pub async fn jobs_create(
             "max_path_deviation_mm must be a number above 0 and at most 1000 (mm), got {band}"
         )));
     }
+    let operator = match &body.operator {
+        Some(text) => text
+            .parse::<OperatorName>()
+            .map_err(Problem::invalid_request)?,
+        None => OperatorName::Line,
+    };
     let structure = match &body.structure {
         Some(text) => Some(text.parse::<StructureSpec>().map_err(|e| {
             Problem::invalid_request(format!(
@@ -143,10 +149,14 @@ pub async fn jobs_create(
     // the default band follows the robot (`EvolveOptions::band_follows_robot`); the job records
     // it in mm
     let band = body.max_path_deviation_mm.unwrap_or_else(|| {
-        defaults
-            .for_database(source.database())
-            .max_path_deviation_mm
-            .unwrap_or(DEFAULT_MAX_PATH_DEVIATION_MM)
+        let default_band = operator.default_band_mm();
+        EvolveOptions {
+            max_path_deviation_mm: Some(default_band),
+            ..defaults.clone()
+        }
+        .for_database(source.database())
+        .max_path_deviation_mm
+        .unwrap_or(default_band)
     });
     let spec = JobSpec {
         from: source.id().to_string(),
@@ -155,6 +165,7 @@ pub async fn jobs_create(
         seed: body.seed.unwrap_or(0),
         tolerance,
         max_path_deviation_mm: Some(band),
+        operator,
         activate: body.activate.unwrap_or(false),
     };
     let record = state.plane.submit(spec, source).await?;

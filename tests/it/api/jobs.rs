@@ -252,3 +252,89 @@ async fn the_seed_is_optional_recorded_and_changes_nothing() {
         evolved[1]["evolution"]["history"]
     );
 }
+
+/// `POST /evolve`'s `operator`: a name it does not know is refused with 422 naming the ones it
+/// does; `redundancy` from the human database evolves, through the job queue, the primitives
+/// `evomotion evolve --operator redundancy` shipped as `keep_hand.json`, its record says so, and
+/// the evolved snapshot's answers follow their human ancestors' hand path.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_redundancy_operator_evolves_keep_hand_s_primitives_and_its_answers_follow_the_hand() {
+    let dir = snapshot_dir();
+    let shipped = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("db_snapshots");
+    std::fs::copy(shipped.join("human.json"), dir.path().join("human.json"))
+        .expect("copy the human database");
+    let app = spawn_app_in(dir, |_| {}).await;
+
+    let refused = app
+        .post(
+            "/evolve",
+            "/evolve",
+            &json!({ "from": "human-gen0", "operator": "pca" }),
+        )
+        .await;
+    assert_eq!(refused.status, 422, "{refused:#?}");
+    let detail = refused.body["detail"].as_str().unwrap();
+    assert!(
+        detail.contains("`pca`") && detail.contains("`redundancy`"),
+        "{detail}"
+    );
+
+    let id = submit(
+        &app,
+        &json!({ "from": "human-gen0", "operator": "redundancy" }),
+    )
+    .await;
+    let done = app.wait_for_job(&id, Duration::from_secs(600)).await;
+    assert_eq!(done["state"], "succeeded", "{done:#}");
+    assert_eq!(done["request"]["operator"], "redundancy", "{done:#}");
+    // its own default band: 1 mm times the length scale (1 on the default robot)
+    assert_eq!(done["request"]["max_path_deviation_mm"], 1.0, "{done:#}");
+    let evolved = done["snapshot_id"].as_str().unwrap().to_owned();
+    let read = |path: std::path::PathBuf| -> serde_json::Value {
+        serde_json::from_slice(&std::fs::read(path).unwrap()).unwrap()
+    };
+    let ours = read(app.dir().join(format!("{evolved}.json")));
+    let keep_hand = read(shipped.join("keep_hand.json"));
+    assert_eq!(
+        ours["evolution"]["params"]["operator"]["hand_from_ancestor"],
+        true
+    );
+    assert_eq!(
+        ours["evolution"]["history"], keep_hand["evolution"]["history"],
+        "the job's generations are the CLI's"
+    );
+    assert!(
+        ours["primitives"] == keep_hand["primitives"],
+        "the job evolves the shipped keep_hand.json's primitives"
+    );
+
+    let activated = app
+        .post(
+            "/snapshots/{id}/activate",
+            &format!("/snapshots/{evolved}/activate"),
+            &json!({}),
+        )
+        .await;
+    assert_eq!(activated.status, 200, "{activated:#?}");
+    let [x, y, z] = covered_target(&app, 5);
+    let answer = app
+        .post(
+            "/generate",
+            "/generate",
+            &json!({ "target": [x + 0.02, y - 0.01, z + 0.01] }),
+        )
+        .await;
+    assert_eq!(answer.status, 200, "{answer:#?}");
+    assert_eq!(answer.body["snapshot"]["id"], evolved.as_str());
+    assert_eq!(
+        answer.body["provenance"]["hand_from_ancestors"], true,
+        "{:#}",
+        answer.body["provenance"]
+    );
+
+    // the line operator's record leaves the operator out, as records did before it existed
+    let line = submit(&app, &quick_job(false)).await;
+    let done = app.wait_for_job(&line, Duration::from_secs(300)).await;
+    assert_eq!(done["state"], "succeeded", "{done:#}");
+    assert!(done["request"].get("operator").is_none(), "{done:#}");
+}
