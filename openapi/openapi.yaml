@@ -917,7 +917,7 @@ components:
         operator:
           type: string
           nullable: true
-          enum: [line, polish, redundancy]
+          enum: [line, polish, redundancy, null]
           description: >-
             The genetic operator, as `evomotion evolve --operator` takes it; default `line`.
             `line`: the selection's PCA line, then the evolution's torque-aware correction (the

@@ -30,7 +30,7 @@ fn shipped(name: &str) -> &'static Snapshot {
 }
 
 /// A request to each primitive's condition moved by (+2, −2, +1) cm (no target is a
-/// condition), from the robot's rest posture, 1 s.
+/// condition), from the robot's rest posture, in the neighbours' mean duration.
 fn requests() -> Vec<GenerateRequest> {
     shipped("keep_hand.json")
         .database()
@@ -100,6 +100,50 @@ fn keep_hand_answers_put_the_fingertip_on_the_human_answers_path_for_less_torque
     assert!(
         torque_keep < 0.92 * torque_human,
         "{torque_keep} against the human answers' {torque_human}"
+    );
+}
+
+/// Fast reaches (the same targets in 1 s, as the benchmark asks them): most still follow, on the
+/// human database's answer's hand path; one whose followed motion is rougher than the promises
+/// is answered with the ancestors' own motion, which is the human database's answer bit for bit
+/// (the same plan on the same human primitives), and says why. Measured: 33 of 36 follow in this
+/// test build, 30 of 36 in a release build (roughness near its bound moves with rounding).
+#[test]
+fn a_fast_reach_that_cannot_follow_is_the_human_database_s_answer_and_says_why() {
+    let (keep, human) = (shipped("keep_hand.json"), shipped("human.json"));
+    let model = keep.model();
+    let mut data = model.make_data();
+    let (mut followed, mut fell_back) = (0, 0);
+    for mut request in requests() {
+        request.duration = Some(1.0);
+        let answer = synthesize(model, &mut data, keep.database(), &request).expect("answers");
+        let reference = synthesize(model, &mut data, human.database(), &request).expect("answers");
+        if answer.hand_from_ancestors {
+            followed += 1;
+            if reference.limit_corrected.is_empty() {
+                let miss = largest_tip_distance(
+                    keep,
+                    answer.trajectory.samples(),
+                    reference.trajectory.samples(),
+                );
+                assert!(miss < 1e-5, "{:?}: {miss:e} m off", request.target);
+            }
+            continue;
+        }
+        fell_back += 1;
+        let note = answer.hand_note.as_deref().expect("a fallback says why");
+        assert!(note.contains("rougher") || note.contains("limit"), "{note}");
+        assert_eq!(
+            answer.trajectory.samples(),
+            reference.trajectory.samples(),
+            "{:?}: the ancestors' own motion is the human database's answer",
+            request.target
+        );
+    }
+    assert!(followed >= 28, "{followed} of 36 fast reaches followed");
+    assert!(
+        fell_back > 0,
+        "the fast reaches exercise the fallback (none fell back)"
     );
 }
 
