@@ -76,6 +76,7 @@ pub fn run(job: &Job<'_>, progress: &(dyn Fn(&JobProgress, Option<&GenerationRow
         job = %job.id,
         from = %job.spec.from,
         generations = job.spec.generations,
+        operator = %job.spec.operator,
         "evolve job started"
     );
     let options = match options(job.spec, job.source, job.threads) {

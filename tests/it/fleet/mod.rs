@@ -402,11 +402,12 @@ async fn three_replicas_follow_one_activation_log_under_load_and_run_a_job_once(
     assert_eq!(status, 400, "{problem}");
     assert_eq!(problem["parameter"], "limit");
 
-    // a job posted to A is seen from B and C and run exactly once
+    // a job posted to A is seen from B and C and run exactly once, with the operator it asked
     let (status, job) = post(
         &a,
         "/evolve",
-        &json!({ "structure": "type2", "generations": 1, "tolerance": 0.0, "seed": 3 }),
+        &json!({ "structure": "type2", "generations": 1, "tolerance": 0.0, "seed": 3,
+                 "operator": "polish" }),
     )
     .await;
     assert_eq!(status, 202, "{job}");
@@ -431,6 +432,9 @@ async fn three_replicas_follow_one_activation_log_under_load_and_run_a_job_once(
     .await
     .expect("the job ends");
     assert_eq!(done["state"], "succeeded", "{done}");
+    assert_eq!(done["request"]["operator"], "polish", "{done}");
+    // the polish operator's own band, 3 mm times the length scale (1 on the default robot)
+    assert_eq!(done["request"]["max_path_deviation_mm"], 3.0, "{done}");
     assert_eq!(streamed["state"], "succeeded", "{streamed}");
     assert_eq!(streamed["snapshot_id"], done["snapshot_id"]);
     let owner = done["owner"].as_str().expect("owner");
@@ -438,9 +442,9 @@ async fn three_replicas_follow_one_activation_log_under_load_and_run_a_job_once(
     let started = [&a, &b, &c]
         .iter()
         .filter(|r| {
-            r.logs()
-                .lines()
-                .any(|l| l.contains("evolve job started") && l.contains(&id))
+            r.logs().lines().any(|l| {
+                l.contains("evolve job started") && l.contains(&id) && l.contains("polish")
+            })
         })
         .count();
     assert_eq!(started, 1, "exactly one replica ran the job");
