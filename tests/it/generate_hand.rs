@@ -106,8 +106,7 @@ fn keep_hand_answers_put_the_fingertip_on_the_human_answers_path_for_less_torque
 /// Fast reaches (the same targets in 1 s, as the benchmark asks them): most still follow, on the
 /// human database's answer's hand path; one whose followed motion is rougher than the promises
 /// is answered with the ancestors' own motion, which is the human database's answer bit for bit
-/// (the same plan on the same human primitives), and says why. Measured: 33 of 36 follow in this
-/// test build, 30 of 36 in a release build (roughness near its bound moves with rounding).
+/// (the same plan on the same human primitives), and says why. Measured: 33 of 36 follow.
 #[test]
 fn a_fast_reach_that_cannot_follow_is_the_human_database_s_answer_and_says_why() {
     let (keep, human) = (shipped("keep_hand.json"), shipped("human.json"));
@@ -140,7 +139,7 @@ fn a_fast_reach_that_cannot_follow_is_the_human_database_s_answer_and_says_why()
             request.target
         );
     }
-    assert!(followed >= 28, "{followed} of 36 fast reaches followed");
+    assert!(followed >= 30, "{followed} of 36 fast reaches followed");
     assert!(
         fell_back > 0,
         "the fast reaches exercise the fallback (none fell back)"
