@@ -829,9 +829,12 @@ components:
               type: string
               description: >-
                 Present when the selection follows its ancestors' hand but this answer could not
-                (the followed motion left a limit or was rougher than the primitives): why, and
-                which motion is returned (the ancestors' own, or the evolved synthesis when that
-                is refused too).
+                follow the path of their first attempt (the followed motion left a limit or was
+                rougher than the primitives): why, and which motion is returned. First the evolved
+                arm on the hand path of the ancestors' own motion (the human database's answer,
+                which its ladder kept inside the limits and smooth; then `hand_from_ancestors` is
+                true), else the ancestors' own motion, else the evolved synthesis when that is
+                refused too.
         support:
           type: object
           required: [out_of_support, nearest_condition_distance]

@@ -11,6 +11,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use evomotion::generate::{GenerateRequest, generate};
+use evomotion::robot::fingertip::fingertip_path;
 use evomotion::robot::{RobotProfile, rnea, tip_position};
 use evomotion::snapshot::Snapshot;
 
@@ -177,4 +178,110 @@ fn talos_from_the_human_reaches_to_an_answer() {
 #[test]
 fn icub_from_the_human_reaches_to_an_answer() {
     whole_path("icub");
+}
+
+/// Largest fingertip distance between two motions knot by knot, m.
+fn largest_tip_distance(
+    snapshot: &Snapshot,
+    a: &nalgebra::DMatrix<f64>,
+    b: &nalgebra::DMatrix<f64>,
+) -> f64 {
+    let model = snapshot.model();
+    let mut data = model.make_data();
+    let (pa, pb) = (
+        fingertip_path(model, &mut data, a).expect("finite"),
+        fingertip_path(model, &mut data, b).expect("finite"),
+    );
+    pa.iter()
+        .zip(&pb)
+        .map(|(x, y)| (x - y).norm())
+        .fold(0.0, f64::max)
+}
+
+/// The redundancy evolution (`evolve --operator redundancy`) on the Panda, whose people's reaches
+/// sit near its joint limits: where the human database's answer needed its ladder (a joint kept
+/// inside its limits, or a more conservative attempt), the evolved arm that follows the first
+/// attempt's hand path can leave a limit, and the answer then follows the path of the human
+/// database's own answer (within 10 µm of it), with the evolved arm (not the human one).
+/// Measured: 16 answers follow, 8 of them on the human database's answer's path; on the first
+/// attempt's path alone, 8.
+#[test]
+fn panda_redundancy_answers_follow_the_human_answer_s_path_where_the_first_attempt_leaves_a_limit()
+{
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let dir = tempfile::tempdir().expect("tempdir");
+    let (human, keep) = (dir.path().join("human.json"), dir.path().join("keep.json"));
+    run(evomotion()
+        .args(["demos", "import", "--robot"])
+        .arg(root.join("robots/panda.toml"))
+        .args([
+            "--subjects",
+            "ADL001,ADL002,ADL003",
+            "--structure",
+            "general:4",
+            "--out",
+        ])
+        .arg(&human));
+    run(evomotion()
+        .args([
+            "evolve",
+            "--operator",
+            "redundancy",
+            "--threads",
+            "2",
+            "--from",
+        ])
+        .arg(&human)
+        .arg("--out")
+        .arg(&keep));
+    let (human, keep) = (
+        Snapshot::load(&human).expect("loads"),
+        Snapshot::load(&keep).expect("loads"),
+    );
+    let model = keep.model();
+    let mut data = model.make_data();
+    let (mut followed, mut on_the_ladder_s_path) = (0, 0);
+    for p in keep.database().primitives() {
+        let c = p.condition();
+        for shift in [[0.02, -0.02, 0.01], [-0.02, 0.02, -0.01], [0.03, 0.0, 0.0]] {
+            let request =
+                GenerateRequest::to_target([c[0] + shift[0], c[1] + shift[1], c[2] + shift[2]]);
+            let (Ok(answer), Ok(reference)) = (
+                evomotion::generate::synthesize(model, &mut data, keep.database(), &request),
+                evomotion::generate::synthesize(model, &mut data, human.database(), &request),
+            ) else {
+                continue;
+            };
+            if !answer.hand_from_ancestors {
+                continue;
+            }
+            followed += 1;
+            let Some(note) = &answer.hand_note else {
+                continue;
+            };
+            // on the second path: it says why the first was refused, and it is the human
+            // database's answer's path, with the evolved arm
+            assert!(
+                note.contains("first attempt") && note.contains("human database's answer"),
+                "{note}"
+            );
+            on_the_ladder_s_path += 1;
+            let miss = largest_tip_distance(
+                &keep,
+                answer.trajectory.samples(),
+                reference.trajectory.samples(),
+            );
+            assert!(miss < 1e-5, "{:?}: {miss:e} m off", request.target);
+            let moved = (answer.trajectory.samples() - reference.trajectory.samples()).amax();
+            assert!(
+                moved > 1e-3,
+                "{:?}: the arm moved {moved} rad",
+                request.target
+            );
+        }
+    }
+    assert!(
+        on_the_ladder_s_path >= 4 && followed >= 12,
+        "{on_the_ladder_s_path} of {followed} followed answers on the human answer's own path"
+    );
 }

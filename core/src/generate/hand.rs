@@ -11,8 +11,11 @@
 //! solved on the ancestors' basis, and each knot of the evolved synthesis is moved by the least
 //! joint change that puts its fingertip on that path ([`onto_path`]). The ends are the plan's in
 //! both and the change keeps their values and slopes, so the boundary conditions hold; the result
-//! is checked for the joint and velocity limits on the whole spline and the smoothness promises,
-//! and when it fails one the ancestors' own motion is answered. A plain answer so made costs about
+//! is checked for the joint and velocity limits on the whole spline and the smoothness promises.
+//! The path is the ancestors' first attempt's (no limit ladder); when the motion that follows it
+//! fails a check, the path of the ancestors' own motion (the human database's answer, which the
+//! ladder kept inside the limits and smooth) is tried, and when that fails too the ancestors' own
+//! motion is answered. A plain answer so made costs about
 //! 3.4× one of the evolved database alone (benches/README.md).
 
 use nalgebra::{Matrix3, Vector3};
@@ -68,9 +71,11 @@ pub fn ancestors_basis(
 }
 
 /// `synthesis` with its fingertip on the hand path of `plan` solved on `hand` (the ancestors'
-/// basis), as the module docs say. When that motion fails a check, the ancestors' own motion
-/// (solved within the limits), and when that is refused too, `synthesis` as it is; `hand_note`
-/// says which and why.
+/// basis), as the module docs say. The path is first the ancestors' first attempt's; when the
+/// motion that follows it fails a check, the path of the ancestors' own motion (solved within
+/// the limits and the smoothness promises: the human database's answer) is tried. When that
+/// fails too, the ancestors' own motion is answered, and when that is refused, `synthesis` as it
+/// is; `hand_note` says which and why (for an answer on the second path too).
 ///
 /// # Errors
 /// `Internal` when a validated robot or basis still breaks a computation.
@@ -81,33 +86,32 @@ pub fn follow(
     hand: &Basis,
     plan: &Plan,
 ) -> Result<Synthesis, GenerateError> {
-    let ancestors = solve::first_attempt(hand, plan)?;
-    let path = fingertip_path(model, data, ancestors.samples())
-        .map_err(|e| GenerateError::internal("the ancestors' hand path", e))?;
-    let refused = match onto_path(model, data, &synthesis.trajectory, &path)? {
-        None => "a knot of the evolved motion could not be put on the ancestors' hand path",
-        Some(followed) => {
-            let (resampled, curvatures) = followed
-                .resample_with_curvatures(synthesis.rate_hz)
-                .map_err(|e| GenerateError::internal("sampling the followed motion", e))?;
-            if !inside_limits(model, &followed, &resampled, &curvatures) {
-                "the evolved motion on the ancestors' hand path leaves a joint or velocity limit"
-            } else if !solve::keeps_smoothness_promises(&followed, &resampled, synthesis.rate_hz)? {
-                "the evolved motion on the ancestors' hand path is rougher than the primitives"
-            } else {
-                synthesis.trajectory = followed;
-                synthesis.samples = resampled;
-                synthesis.hand_from_ancestors = true;
-                return Ok(synthesis);
-            }
-        }
+    let first = solve::first_attempt(hand, plan)?;
+    let refused = match follow_path(model, data, &synthesis, &first)? {
+        Ok(followed) => return Ok(followed.into_answer(synthesis)),
+        Err(refused) => refused,
     };
-    // the ancestors' own motion to the target, inside the limits as every answer is
+    // the ancestors' own motion to the target, inside the limits and smooth as every answer is
     match solve::solve(model, hand, plan) {
-        Ok(ancestors) => Ok(Synthesis {
-            hand_note: Some(format!("{refused}; the ancestors' own motion is returned")),
-            ..ancestors
-        }),
+        Ok(ancestors) => {
+            // when its ladder made it another motion (a joint kept inside its limits, a fast
+            // reach smoothed), its hand path may be followed where the first attempt's was not
+            if ancestors.trajectory.samples() != first.samples()
+                && let Ok(followed) = follow_path(model, data, &synthesis, &ancestors.trajectory)?
+            {
+                let mut answer = followed.into_answer(synthesis);
+                answer.hand_note = Some(format!(
+                    "on the ancestors' first attempt, {refused}; the answer follows the hand path \
+                     of their own motion (the human database's answer, kept inside the limits \
+                     and smooth by its ladder)"
+                ));
+                return Ok(answer);
+            }
+            Ok(Synthesis {
+                hand_note: Some(format!("{refused}; the ancestors' own motion is returned")),
+                ..ancestors
+            })
+        }
         Err(
             e @ (GenerateError::LeavesJointLimits { .. }
             | GenerateError::ExceedsVelocityLimits { .. }),
@@ -120,6 +124,59 @@ pub fn follow(
         }
         Err(e) => Err(e),
     }
+}
+
+/// A motion on a hand path, checked and sampled for output.
+struct Followed {
+    trajectory: Trajectory,
+    samples: crate::motion::Resampled,
+}
+
+impl Followed {
+    /// `synthesis` answered with this motion.
+    fn into_answer(self, synthesis: Synthesis) -> Synthesis {
+        Synthesis {
+            trajectory: self.trajectory,
+            samples: self.samples,
+            hand_from_ancestors: true,
+            ..synthesis
+        }
+    }
+}
+
+/// `synthesis` moved onto the fingertip path of `source` ([`onto_path`]) and checked for the
+/// limits on the whole spline and the smoothness promises: `Ok` the followed motion, `Err` why it
+/// is refused.
+fn follow_path(
+    model: &RobotModel,
+    data: &mut RobotData,
+    synthesis: &Synthesis,
+    source: &Trajectory,
+) -> Result<Result<Followed, &'static str>, GenerateError> {
+    let path = fingertip_path(model, data, source.samples())
+        .map_err(|e| GenerateError::internal("the ancestors' hand path", e))?;
+    let Some(followed) = onto_path(model, data, &synthesis.trajectory, &path)? else {
+        return Ok(Err(
+            "a knot of the evolved motion could not be put on the ancestors' hand path",
+        ));
+    };
+    let (resampled, curvatures) = followed
+        .resample_with_curvatures(synthesis.rate_hz)
+        .map_err(|e| GenerateError::internal("sampling the followed motion", e))?;
+    if !inside_limits(model, &followed, &resampled, &curvatures) {
+        return Ok(Err(
+            "the evolved motion on the ancestors' hand path leaves a joint or velocity limit",
+        ));
+    }
+    if !solve::keeps_smoothness_promises(&followed, &resampled, synthesis.rate_hz)? {
+        return Ok(Err(
+            "the evolved motion on the ancestors' hand path is rougher than the primitives",
+        ));
+    }
+    Ok(Ok(Followed {
+        trajectory: followed,
+        samples: resampled,
+    }))
 }
 
 /// `motion` with every inner knot moved by the least joint change that puts its fingertip on

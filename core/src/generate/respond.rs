@@ -256,8 +256,9 @@ pub struct Provenance {
     /// [`super::hand`]); absent when it does not.
     #[serde(skip_serializing_if = "std::ops::Not::not")]
     pub hand_from_ancestors: bool,
-    /// When the selection follows its ancestors' hand but this answer could not: why, and which
-    /// motion is returned (absent otherwise).
+    /// When the selection follows its ancestors' hand but this answer could not follow their first
+    /// attempt's path: why, and which motion is returned (on the path of the ancestors' own
+    /// motion, the ancestors' own motion, or the evolved synthesis); absent otherwise.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub hand_note: Option<String>,
 }
