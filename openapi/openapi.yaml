@@ -930,8 +930,10 @@ components:
             within 1 mm (times the length scale) of the ancestor's hand; the offspring are marked
             `hand_from_ancestor`, and the evolved snapshot's answers follow their human
             ancestors' hand path (`provenance.hand_from_ancestors`), as `keep_hand.json`'s do.
-            Evolve a human database (generation 0, e.g. `human-gen0`) with it. Another name is
-            refused with 422.
+            It evolves a human database (generation 0, e.g. `human-gen0`) or its own offspring;
+            a database holding another operator's offspring (such as `default`) is refused with
+            422, since no answer whose selection holds one follows the hand. Another name is
+            refused with 422 too.
         activate: { type: boolean, nullable: true, description: Activate the result on success; default false. }
     GenerationRow:
       type: object

@@ -161,8 +161,7 @@ pub fn run(args: EvolveArgs) -> anyhow::Result<()> {
                 hand_from_ancestor: false,
             })
         } else {
-            name.operator(snapshot.model(), snapshot.database())
-                .context("the robot's torque scale")?
+            name.operator(snapshot.model(), snapshot.database())?
         },
     };
     let per_generation = snapshot.database().len() as u64;

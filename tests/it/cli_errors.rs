@@ -405,3 +405,30 @@ fn evolve_refuses_the_generations_post_evolve_refuses() {
         assert!(!out.exists(), "nothing written for {given}");
     }
 }
+
+/// `evolve --operator redundancy` of a database that holds another operator's offspring (whose
+/// selections could never follow the hand) is refused, saying why and what to evolve instead, and
+/// writes nothing; the human database evolves.
+#[test]
+fn evolve_refuses_the_redundancy_operator_on_another_operator_s_database() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out.json");
+    let output = evomotion(&[
+        "evolve",
+        "--from",
+        "db_snapshots/default.json",
+        "--operator",
+        "redundancy",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains("operator `redundancy` cannot evolve this database")
+            && stderr.contains("36 primitives")
+            && stderr.contains("evolve the human database"),
+        "{stderr}"
+    );
+    assert!(!out.exists(), "nothing written");
+}

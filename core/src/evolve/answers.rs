@@ -146,16 +146,51 @@ impl OperatorName {
         }
     }
 
+    /// Whether this operator can evolve `database`. The redundancy operator's offspring follow
+    /// their human ancestors' hand, and an answer follows only when every primitive of its
+    /// selection has a hand motion ([`Primitive::hand_motion`]): it evolves a database of human
+    /// demonstrations, or of its own offspring, and refuses one that holds primitives evolved by
+    /// another operator (their selections would never follow).
+    ///
+    /// # Errors
+    /// [`EvolveError::Source`], saying which primitives and what to evolve instead.
+    pub fn check_source(self, database: &Database) -> Result<(), EvolveError> {
+        if self != OperatorName::Redundancy {
+            return Ok(());
+        }
+        let others: Vec<&str> = database
+            .primitives()
+            .iter()
+            .filter(|p| p.hand_motion().is_none())
+            .map(Primitive::id)
+            .collect();
+        match others.first() {
+            None => Ok(()),
+            Some(first) => Err(EvolveError::Source {
+                operator: self.as_str(),
+                problem: format!(
+                    "{} of its {} primitives (e.g. `{first}`) were evolved by another operator, \
+                     and no answer whose selection holds one follows its ancestors' hand; evolve \
+                     the human database (generation 0) or its redundancy offspring instead",
+                    others.len(),
+                    database.len()
+                ),
+            }),
+        }
+    }
+
     /// The operator this name stands for, on `database` and its `model` (the redundancy
     /// operator's jerk weight follows the robot's torque scale).
     ///
     /// # Errors
-    /// When the robot's torque scale cannot be had ([`super::torque_scale`]).
+    /// [`OperatorName::check_source`]'s refusal, or the robot's torque scale not to be had
+    /// ([`super::torque_scale`]).
     pub fn operator(
         self,
         model: &RobotModel,
         database: &Database,
     ) -> Result<EvolveOperator, EvolveError> {
+        self.check_source(database)?;
         Ok(match self {
             OperatorName::Line => EvolveOperator::Line,
             OperatorName::Polish => EvolveOperator::Polish(PolishSettings::default()),

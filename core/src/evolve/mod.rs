@@ -76,6 +76,14 @@ pub enum EvolveError {
         /// What sets a `max` below [`MAX_GENERATIONS`], e.g. a service's flag.
         limit: Option<&'static str>,
     },
+    /// The operator cannot evolve this database ([`OperatorName::check_source`]).
+    #[error("operator `{operator}` cannot evolve this database: {problem}")]
+    Source {
+        /// The operator's name.
+        operator: &'static str,
+        /// Why, and what to evolve instead.
+        problem: String,
+    },
     /// The worker pool could not be started.
     #[error("could not start the evolution worker pool: {problem}")]
     ThreadPool {

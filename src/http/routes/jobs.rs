@@ -146,6 +146,9 @@ pub async fn jobs_create(
                 .snapshot,
             None => state.serving.active().ok_or_else(Problem::not_ready)?,
         };
+    operator
+        .check_source(source.database())
+        .map_err(|e| Problem::invalid_request(e.to_string()))?;
     // the default band follows the robot (`EvolveOptions::band_follows_robot`); the job records
     // it in mm
     let band = body.max_path_deviation_mm.unwrap_or_else(|| {

@@ -254,7 +254,8 @@ async fn the_seed_is_optional_recorded_and_changes_nothing() {
 }
 
 /// `POST /evolve`'s `operator`: a name it does not know is refused with 422 naming the ones it
-/// does; `redundancy` from the human database evolves, through the job queue, the primitives
+/// does, and so is `redundancy` of the line-evolved default; `redundancy` from the human database
+/// evolves, through the job queue, the primitives
 /// `evomotion evolve --operator redundancy` shipped as `keep_hand.json`, its record says so, and
 /// the evolved snapshot's answers follow their human ancestors' hand path.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -276,6 +277,17 @@ async fn the_redundancy_operator_evolves_keep_hand_s_primitives_and_its_answers_
     let detail = refused.body["detail"].as_str().unwrap();
     assert!(
         detail.contains("`pca`") && detail.contains("`redundancy`"),
+        "{detail}"
+    );
+
+    // the line-evolved default: its selections could never follow the hand
+    let refused = app
+        .post("/evolve", "/evolve", &json!({ "operator": "redundancy" }))
+        .await;
+    assert_eq!(refused.status, 422, "{refused:#?}");
+    let detail = refused.body["detail"].as_str().unwrap();
+    assert!(
+        detail.contains("evolved by another operator") && detail.contains("human database"),
         "{detail}"
     );
 
