@@ -13,7 +13,9 @@ use evomotion::motion::{GRID_SAMPLES, Interpolant};
 use evomotion::robot::fingertip::fingertip_path;
 use evomotion::robot::tip_jacobian;
 use evomotion::snapshot::Snapshot;
-use nalgebra::{DMatrix, DVector};
+use nalgebra::DVector;
+
+use crate::generate_common::largest_tip_distance;
 
 fn shipped(name: &str) -> &'static Snapshot {
     static SNAPSHOTS: OnceLock<[Snapshot; 3]> = OnceLock::new();
@@ -41,20 +43,6 @@ fn requests() -> Vec<GenerateRequest> {
             GenerateRequest::to_target([c[0] + 0.02, c[1] - 0.02, c[2] + 0.01])
         })
         .collect()
-}
-
-/// Largest fingertip distance between two motions knot by knot, m.
-fn largest_tip_distance(snapshot: &Snapshot, a: &DMatrix<f64>, b: &DMatrix<f64>) -> f64 {
-    let model = snapshot.model();
-    let mut data = model.make_data();
-    let (pa, pb) = (
-        fingertip_path(model, &mut data, a).expect("finite"),
-        fingertip_path(model, &mut data, b).expect("finite"),
-    );
-    pa.iter()
-        .zip(&pb)
-        .map(|(x, y)| (x - y).norm())
-        .fold(0.0, f64::max)
 }
 
 /// The answers follow: the fingertip on the human database's hand path to the same request (its

@@ -11,9 +11,10 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use evomotion::generate::{GenerateRequest, generate};
-use evomotion::robot::fingertip::fingertip_path;
 use evomotion::robot::{RobotProfile, rnea, tip_position};
 use evomotion::snapshot::Snapshot;
+
+use crate::generate_common::largest_tip_distance;
 
 fn evomotion() -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_evomotion"));
@@ -178,24 +179,6 @@ fn talos_from_the_human_reaches_to_an_answer() {
 #[test]
 fn icub_from_the_human_reaches_to_an_answer() {
     whole_path("icub");
-}
-
-/// Largest fingertip distance between two motions knot by knot, m.
-fn largest_tip_distance(
-    snapshot: &Snapshot,
-    a: &nalgebra::DMatrix<f64>,
-    b: &nalgebra::DMatrix<f64>,
-) -> f64 {
-    let model = snapshot.model();
-    let mut data = model.make_data();
-    let (pa, pb) = (
-        fingertip_path(model, &mut data, a).expect("finite"),
-        fingertip_path(model, &mut data, b).expect("finite"),
-    );
-    pa.iter()
-        .zip(&pb)
-        .map(|(x, y)| (x - y).norm())
-        .fold(0.0, f64::max)
 }
 
 /// The redundancy evolution (`evolve --operator redundancy`) on the Panda, whose people's reaches

@@ -18,6 +18,16 @@ pub fn long_job() -> serde_json::Value {
     json!({ "generations": 1000, "tolerance": 0.0 })
 }
 
+/// `POST /snapshots/{id}/activate` of `id`.
+async fn activate(app: &TestApp, id: &str) -> crate::api::helpers::Answer {
+    app.post(
+        "/snapshots/{id}/activate",
+        &format!("/snapshots/{id}/activate"),
+        &json!({}),
+    )
+    .await
+}
+
 pub async fn submit(app: &TestApp, body: &serde_json::Value) -> String {
     let answer = app.post("/evolve", "/evolve", body).await;
     assert_eq!(answer.status, 202, "{answer:#?}");
@@ -68,13 +78,7 @@ async fn evolve_then_activate_then_generate_answers_from_the_evolved_snapshot() 
         "type2 keeps at most 2 cells x 3: {kept}"
     );
 
-    let activated = app
-        .post(
-            "/snapshots/{id}/activate",
-            &format!("/snapshots/{evolved}/activate"),
-            &json!({}),
-        )
-        .await;
+    let activated = activate(&app, &evolved).await;
     assert_eq!(activated.status, 200, "{activated:#?}");
     assert_eq!(activated.body["active"], true);
 
@@ -320,13 +324,7 @@ async fn the_redundancy_operator_evolves_keep_hand_s_primitives_and_its_answers_
         "the job evolves the shipped keep_hand.json's primitives"
     );
 
-    let activated = app
-        .post(
-            "/snapshots/{id}/activate",
-            &format!("/snapshots/{evolved}/activate"),
-            &json!({}),
-        )
-        .await;
+    let activated = activate(&app, &evolved).await;
     assert_eq!(activated.status, 200, "{activated:#?}");
     let [x, y, z] = covered_target(&app, 5);
     let answer = app

@@ -158,3 +158,21 @@ pub fn synthetic_snapshot(structure: &str) -> Snapshot {
 pub fn shared_model(snapshot: &Snapshot) -> Arc<RobotModel> {
     Arc::clone(snapshot.model())
 }
+
+/// Largest fingertip distance between two motions of `snapshot`'s robot, knot by knot, m.
+pub fn largest_tip_distance(
+    snapshot: &Snapshot,
+    a: &nalgebra::DMatrix<f64>,
+    b: &nalgebra::DMatrix<f64>,
+) -> f64 {
+    let model = snapshot.model();
+    let mut data = model.make_data();
+    let (pa, pb) = (
+        evomotion::robot::fingertip::fingertip_path(model, &mut data, a).expect("finite"),
+        evomotion::robot::fingertip::fingertip_path(model, &mut data, b).expect("finite"),
+    );
+    pa.iter()
+        .zip(&pb)
+        .map(|(x, y)| (x - y).norm())
+        .fold(0.0, f64::max)
+}
