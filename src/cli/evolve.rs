@@ -66,21 +66,24 @@ pub struct EvolveArgs {
     /// `polish` (the request's correction, anchored to the human ancestor's fingertip path
     /// within `--max-path-deviation-mm`) or `redundancy` (the request's correction of the arm's
     /// redundancy alone, within 1 mm of the ancestor's hand; its answers follow the ancestors'
-    /// hand path; the `--polish-*` flags are not used).
+    /// hand path). The `--polish-*` and `--answers-band-mm` flags are the polish operator's, and
+    /// are refused with another.
     #[arg(long, default_value = "line", value_parser = ["line", "polish", "redundancy"])]
     pub operator: String,
-    /// With `--operator polish`: smooth corrections per joint.
-    #[arg(long, default_value_t = PolishSettings::default().functions)]
-    pub polish_functions: usize,
-    /// With `--operator polish`: the first jerk weight γ (3× and 10× are tried when too rough).
-    #[arg(long, default_value_t = PolishSettings::default().jerk_penalty)]
-    pub polish_jerk: f64,
+    /// With `--operator polish`: smooth corrections per joint (default 3).
+    #[arg(long)]
+    pub polish_functions: Option<usize>,
+    /// With `--operator polish`: the first jerk weight γ (3× and 10× are tried when too rough;
+    /// default 1e-3).
+    #[arg(long)]
+    pub polish_jerk: Option<f64>,
     /// With `--operator polish`: start at the line operator's offspring instead of the parent.
     #[arg(long)]
     pub polish_after_line: bool,
-    /// With `--operator polish`: how much rougher than its human ancestor an offspring may be.
-    #[arg(long, default_value_t = PolishSettings::default().roughness_growth)]
-    pub polish_roughness_growth: f64,
+    /// With `--operator polish`: how much rougher than its human ancestor an offspring may be
+    /// (default 1.7).
+    #[arg(long)]
+    pub polish_roughness_growth: Option<f64>,
     /// With `--operator polish`: judge each offspring by the answers it takes part in; their mean
     /// fingertip distance to the human database's answers may be at most this, mm.
     #[arg(long)]
@@ -117,6 +120,36 @@ fn parse_generations(text: &str) -> Result<u32, String> {
     check_generations(n, MAX_GENERATIONS, None).map_err(|e| e.to_string())
 }
 
+/// The polish operator's flags given on the command line, by name.
+fn polish_flags_given(args: &EvolveArgs) -> Vec<&'static str> {
+    [
+        ("--polish-functions", args.polish_functions.is_some()),
+        ("--polish-jerk", args.polish_jerk.is_some()),
+        ("--polish-after-line", args.polish_after_line),
+        (
+            "--polish-roughness-growth",
+            args.polish_roughness_growth.is_some(),
+        ),
+        ("--answers-band-mm", args.answers_band_mm.is_some()),
+        (
+            "--polish-coherent-jerk",
+            args.polish_coherent_jerk.is_some(),
+        ),
+        (
+            "--polish-selection-jerk",
+            args.polish_selection_jerk.is_some(),
+        ),
+        ("--polish-selection-only", args.polish_selection_only),
+        (
+            "--polish-selection-band-mm",
+            args.polish_selection_band_mm.is_some(),
+        ),
+    ]
+    .into_iter()
+    .filter_map(|(flag, given)| given.then_some(flag))
+    .collect()
+}
+
 /// Runs `evomotion evolve`.
 ///
 /// # Errors
@@ -125,6 +158,16 @@ pub fn run(args: EvolveArgs) -> anyhow::Result<()> {
     let snapshot = Snapshot::load(&args.from)
         .with_context(|| format!("loading snapshot {}", args.from.display()))?;
     let name: OperatorName = args.operator.parse().map_err(anyhow::Error::msg)?;
+    let polish_flags = polish_flags_given(&args);
+    if name != OperatorName::Polish
+        && let Some(flag) = polish_flags.first()
+    {
+        anyhow::bail!(
+            "{flag} is a flag of --operator polish; --operator {name} does not use it (its \
+             settings are its own)"
+        );
+    }
+    let polish = PolishSettings::default();
     // an explicit band is in mm; the default follows the robot (`EvolveOptions::band_follows_robot`)
     let band_follows_robot = args.max_path_deviation_mm.is_none();
     let band = args.max_path_deviation_mm.unwrap_or(name.default_band_mm());
@@ -149,10 +192,12 @@ pub fn run(args: EvolveArgs) -> anyhow::Result<()> {
         // the polish operator takes the `--polish-*` flags; the others are their names' own
         operator: if name == OperatorName::Polish {
             EvolveOperator::Polish(PolishSettings {
-                functions: args.polish_functions,
-                jerk_penalty: args.polish_jerk,
+                functions: args.polish_functions.unwrap_or(polish.functions),
+                jerk_penalty: args.polish_jerk.unwrap_or(polish.jerk_penalty),
                 after_line: args.polish_after_line,
-                roughness_growth: args.polish_roughness_growth,
+                roughness_growth: args
+                    .polish_roughness_growth
+                    .unwrap_or(polish.roughness_growth),
                 answers_band_mm: args.answers_band_mm,
                 coherent_jerk: args.polish_coherent_jerk,
                 selection_jerk: args.polish_selection_jerk,

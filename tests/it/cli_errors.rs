@@ -432,3 +432,37 @@ fn evolve_refuses_the_redundancy_operator_on_another_operator_s_database() {
     );
     assert!(!out.exists(), "nothing written");
 }
+
+/// The polish operator's flags with another operator are refused, naming the flag, instead of
+/// being ignored; nothing is written.
+#[test]
+fn evolve_refuses_a_polish_flag_with_another_operator() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out.json");
+    for (operator, flag, value) in [
+        ("redundancy", "--polish-jerk", Some("1e-4")),
+        ("line", "--polish-functions", Some("6")),
+        ("redundancy", "--polish-after-line", None),
+    ] {
+        let mut args = vec![
+            "evolve",
+            "--from",
+            "db_snapshots/human.json",
+            "--operator",
+            operator,
+            "--out",
+            out.to_str().unwrap(),
+            flag,
+        ];
+        args.extend(value);
+        let output = evomotion(&args);
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        assert_eq!(output.status.code(), Some(1), "{operator} {flag}: {stderr}");
+        assert!(
+            stderr.contains(&format!("{flag} is a flag of --operator polish"))
+                && stderr.contains(&format!("--operator {operator} does not use it")),
+            "{stderr}"
+        );
+        assert!(!out.exists(), "nothing written for {operator} {flag}");
+    }
+}
