@@ -56,7 +56,8 @@ fn every_shipped_primitive_is_smooth_and_its_derivatives_agree_with_central_diff
 }
 
 /// The answers to the 36 leave-one-subject-out reaches of `human.json`, `default.json` and
-/// `keep_hand.json` (every one answered, none refused) are as smooth as the primitives.
+/// `keep_hand.json` (every one answered, none refused) are as smooth as the primitives, and the
+/// report marks `keep_hand.json`'s as following their ancestors' hand.
 #[test]
 fn every_answer_to_an_unseen_persons_reach_is_smooth() {
     for name in ["human.json", "default.json", "keep_hand.json"] {
@@ -79,6 +80,17 @@ fn every_answer_to_an_unseen_persons_reach_is_smooth() {
                 case.primitive,
                 case.roughness_generated
             );
+            // the report says which answers follow their ancestors' hand: every one of
+            // keep_hand.json's, on its ancestors' first attempt's path (no note), and none of the
+            // others'
+            assert_eq!(
+                case.hand_from_ancestors,
+                name == "keep_hand.json",
+                "{name} {}: {:?}",
+                case.primitive,
+                case.hand_note
+            );
+            assert_eq!(case.hand_note, None, "{name} {}", case.primitive);
         }
     }
 }

@@ -210,6 +210,8 @@ fn evaluate_case(
         peers: BTreeMap::new(),
         optimized: options.optimize.then_some(synthesis.optimized),
         jerk_penalty: synthesis.optimized_jerk_penalty,
+        hand_from_ancestors: synthesis.hand_from_ancestors,
+        hand_note: synthesis.hand_note.clone(),
     };
     Ok(Ok((case, q0, qf)))
 }

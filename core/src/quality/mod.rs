@@ -168,6 +168,14 @@ pub struct LosoCase {
     /// `provenance.optimization_jerk_penalty`); absent otherwise.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub jerk_penalty: Option<f64>,
+    /// Whether the generated motion follows its human ancestors' hand path
+    /// (`provenance.hand_from_ancestors`; absent when it does not).
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub hand_from_ancestors: bool,
+    /// Why it follows another path than the ancestors' first attempt's, or does not follow
+    /// (`provenance.hand_note`; absent otherwise).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub hand_note: Option<String>,
 }
 
 /// An outside method's answer to one reach, measured as the generated motion is.
