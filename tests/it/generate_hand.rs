@@ -15,7 +15,7 @@ use evomotion::robot::tip_jacobian;
 use evomotion::snapshot::Snapshot;
 use nalgebra::DVector;
 
-use crate::generate_common::largest_tip_distance;
+use crate::generate_common::assert_on_the_hand_path_of;
 
 fn shipped(name: &str) -> &'static Snapshot {
     static SNAPSHOTS: OnceLock<[Snapshot; 3]> = OnceLock::new();
@@ -65,12 +65,7 @@ fn keep_hand_answers_put_the_fingertip_on_the_human_answers_path_for_less_torque
         followed += 1;
         // the human answer solved without its limit ladder is the hand path's source
         if reference.limit_corrected.is_empty() {
-            let miss = largest_tip_distance(
-                keep,
-                answer.trajectory.samples(),
-                reference.trajectory.samples(),
-            );
-            assert!(miss < 1e-5, "{:?}: {miss:e} m off", request.target);
+            assert_on_the_hand_path_of(keep, &answer, &reference);
         }
         // ... and the arm is not the human one
         let moved = (answer.trajectory.samples() - reference.trajectory.samples()).amax();
@@ -108,12 +103,7 @@ fn a_fast_reach_that_cannot_follow_is_the_human_database_s_answer_and_says_why()
         if answer.hand_from_ancestors {
             followed += 1;
             if reference.limit_corrected.is_empty() {
-                let miss = largest_tip_distance(
-                    keep,
-                    answer.trajectory.samples(),
-                    reference.trajectory.samples(),
-                );
-                assert!(miss < 1e-5, "{:?}: {miss:e} m off", request.target);
+                assert_on_the_hand_path_of(keep, &answer, &reference);
             }
             continue;
         }

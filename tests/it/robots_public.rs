@@ -14,7 +14,7 @@ use evomotion::generate::{GenerateRequest, generate};
 use evomotion::robot::{RobotProfile, rnea, tip_position};
 use evomotion::snapshot::Snapshot;
 
-use crate::generate_common::largest_tip_distance;
+use crate::generate_common::assert_on_the_hand_path_of;
 
 fn evomotion() -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_evomotion"));
@@ -249,12 +249,7 @@ fn panda_redundancy_answers_follow_the_human_answer_s_path_where_the_first_attem
                 "{note}"
             );
             on_the_ladder_s_path += 1;
-            let miss = largest_tip_distance(
-                &keep,
-                answer.trajectory.samples(),
-                reference.trajectory.samples(),
-            );
-            assert!(miss < 1e-5, "{:?}: {miss:e} m off", request.target);
+            assert_on_the_hand_path_of(&keep, &answer, &reference);
             let moved = (answer.trajectory.samples() - reference.trajectory.samples()).amax();
             assert!(
                 moved > 1e-3,

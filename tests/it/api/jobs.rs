@@ -28,6 +28,13 @@ async fn activate(app: &TestApp, id: &str) -> crate::api::helpers::Answer {
     .await
 }
 
+/// The `detail` of `POST /evolve`'s 422 to `body`.
+async fn refused_detail(app: &TestApp, body: &serde_json::Value) -> String {
+    let refused = app.post("/evolve", "/evolve", body).await;
+    assert_eq!(refused.status, 422, "{refused:#?}");
+    refused.body["detail"].as_str().unwrap().to_owned()
+}
+
 pub async fn submit(app: &TestApp, body: &serde_json::Value) -> String {
     let answer = app.post("/evolve", "/evolve", body).await;
     assert_eq!(answer.status, 202, "{answer:#?}");
@@ -270,26 +277,14 @@ async fn the_redundancy_operator_evolves_keep_hand_s_primitives_and_its_answers_
         .expect("copy the human database");
     let app = spawn_app_in(dir, |_| {}).await;
 
-    let refused = app
-        .post(
-            "/evolve",
-            "/evolve",
-            &json!({ "from": "human-gen0", "operator": "pca" }),
-        )
-        .await;
-    assert_eq!(refused.status, 422, "{refused:#?}");
-    let detail = refused.body["detail"].as_str().unwrap();
+    let detail = refused_detail(&app, &json!({ "from": "human-gen0", "operator": "pca" })).await;
     assert!(
         detail.contains("`pca`") && detail.contains("`redundancy`"),
         "{detail}"
     );
 
     // the line-evolved default: its selections could never follow the hand
-    let refused = app
-        .post("/evolve", "/evolve", &json!({ "operator": "redundancy" }))
-        .await;
-    assert_eq!(refused.status, 422, "{refused:#?}");
-    let detail = refused.body["detail"].as_str().unwrap();
+    let detail = refused_detail(&app, &json!({ "operator": "redundancy" })).await;
     assert!(
         detail.contains("evolved by another operator") && detail.contains("human database"),
         "{detail}"

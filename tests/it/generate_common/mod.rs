@@ -176,3 +176,17 @@ pub fn largest_tip_distance(
         .map(|(x, y)| (x - y).norm())
         .fold(0.0, f64::max)
 }
+
+/// Asserts that `answer`'s fingertip is on `reference`'s path: within 10 µm at every knot.
+pub fn assert_on_the_hand_path_of(
+    snapshot: &Snapshot,
+    answer: &evomotion::generate::Synthesis,
+    reference: &evomotion::generate::Synthesis,
+) {
+    let miss = largest_tip_distance(
+        snapshot,
+        answer.trajectory.samples(),
+        reference.trajectory.samples(),
+    );
+    assert!(miss < 1e-5, "{:?}: {miss:e} m off", answer.target);
+}
