@@ -821,7 +821,8 @@ components:
                 Present (true) when the fingertip follows the hand path of the selected primitives'
                 human ancestors and the arm the evolved primitives' redundancy: the answers of a
                 database evolved by `evomotion evolve --operator redundancy` (the shipped
-                `keep_hand.json`). The same plan (neighbours, start, final posture, duration) is
+                `keep_hand.json` and `hand_blend.json`; of a database evolved by another operator,
+                the hand path of the primitives they were evolved from). The same plan (neighbours, start, final posture, duration) is
                 solved on the ancestors' motions, and each knot of the evolved synthesis is moved
                 by the least joint change that puts its fingertip on that path (within
                 micrometres; the ends and their velocities as the request asks). Absent otherwise.
@@ -831,8 +832,8 @@ components:
                 Present when the selection follows its ancestors' hand but this answer could not
                 follow the path of their first attempt (the followed motion left a limit or was
                 rougher than the primitives): why, and which motion is returned. First the evolved
-                arm on the hand path of the ancestors' own motion (the human database's answer,
-                which its ladder kept inside the limits and smooth; then `hand_from_ancestors` is
+                arm on the hand path of the ancestors' own motion (their database's answer, which
+                its ladder kept inside the limits and smooth; then `hand_from_ancestors` is
                 true), else the ancestors' own motion, else the evolved synthesis when that is
                 refused too.
         support:
@@ -930,10 +931,21 @@ components:
             within 1 mm (times the length scale) of the ancestor's hand; the offspring are marked
             `hand_from_ancestor`, and the evolved snapshot's answers follow their human
             ancestors' hand path (`provenance.hand_from_ancestors`), as `keep_hand.json`'s do.
-            It evolves a human database (generation 0, e.g. `human-gen0`) or its own offspring;
-            a database holding another operator's offspring (such as `default`) is refused with
-            422, since no answer whose selection holds one follows the hand. Another name is
-            refused with 422 too.
+            Of a database holding another operator's offspring (such as `default`), each
+            offspring keeps its parent's hand instead (see `hand_blend`). Another name is refused
+            with 422.
+        hand_blend:
+          type: number
+          nullable: true
+          minimum: 0
+          maximum: 1
+          description: >-
+            With `operator: redundancy` only (422 otherwise, and outside 0 to 1): before the first
+            generation, every primitive that evolved its hand path by another operator is moved
+            to (1 − hand_blend)·its human ancestor + hand_blend·itself (joint samples), so that
+            the hand the offspring keep, and their answers follow, lies between the people's (0)
+            and that evolution's (1, as when absent). `{"from": "default", "operator":
+            "redundancy", "hand_blend": 0.6}` is how the shipped `hand_blend.json` is made.
         activate: { type: boolean, nullable: true, description: Activate the result on success; default false. }
     GenerationRow:
       type: object
@@ -974,6 +986,9 @@ components:
               type: string
               enum: [polish, redundancy]
               description: The genetic operator; absent for the default, `line`.
+            hand_blend:
+              type: number
+              description: The redundancy operator's hand blend; absent when not asked.
             activate: { type: boolean }
         progress:
           type: object

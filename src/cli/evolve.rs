@@ -70,6 +70,12 @@ pub struct EvolveArgs {
     /// are refused with another.
     #[arg(long, default_value = "line", value_parser = ["line", "polish", "redundancy"])]
     pub operator: String,
+    /// With `--operator redundancy`: before the first generation, move every primitive that
+    /// evolved its hand by another operator to `(1 − S)·its human ancestor + S·itself` (joint
+    /// samples, 0 ≤ S ≤ 1), so that the hand the offspring keep and their answers follow lies
+    /// between the people's (0) and that evolution's (1, as without the flag).
+    #[arg(long, value_name = "S")]
+    pub hand_blend: Option<f64>,
     /// With `--operator polish`: smooth corrections per joint (default 3).
     #[arg(long)]
     pub polish_functions: Option<usize>,
@@ -167,6 +173,8 @@ pub fn run(args: EvolveArgs) -> anyhow::Result<()> {
              settings are its own)"
         );
     }
+    name.check_hand_blend(args.hand_blend)
+        .context("--hand-blend")?;
     let polish = PolishSettings::default();
     // an explicit band is in mm; the default follows the robot (`EvolveOptions::band_follows_robot`)
     let band_follows_robot = args.max_path_deviation_mm.is_none();
@@ -204,10 +212,13 @@ pub fn run(args: EvolveArgs) -> anyhow::Result<()> {
                 selection_only: args.polish_selection_only,
                 selection_band_mm: args.polish_selection_band_mm,
                 hand_from_ancestor: false,
+                hand_blend: None,
             })
         } else {
             name.operator(snapshot.model(), snapshot.database())?
-        },
+        }
+        .with_hand_blend(args.hand_blend)
+        .context("--hand-blend")?,
     };
     let per_generation = snapshot.database().len() as u64;
     let bar = if std::io::stderr().is_terminal() {

@@ -101,6 +101,10 @@ pub struct JobSpec {
     /// records written before it existed, and the line operator's, read and look as they did.
     #[serde(default, skip_serializing_if = "OperatorName::is_line")]
     pub operator: OperatorName,
+    /// The redundancy operator's hand blend ([`crate::evolve::PolishSettings::hand_blend`]);
+    /// left out of a record when not asked.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub hand_blend: Option<f64>,
     /// Activate the evolved snapshot when the job succeeds.
     pub activate: bool,
 }

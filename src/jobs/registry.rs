@@ -348,6 +348,7 @@ mod tests {
             tolerance: 0.0,
             max_path_deviation_mm: Some(10.0),
             operator: crate::evolve::OperatorName::Line,
+            hand_blend: None,
             activate: false,
         }
     }

@@ -64,7 +64,10 @@ pub fn options(
         max_path_deviation_mm: spec.max_path_deviation_mm,
         // the admission resolved the band in mm for the snapshot's robot
         band_follows_robot: false,
-        operator: spec.operator.operator(source.model(), source.database())?,
+        operator: spec
+            .operator
+            .operator(source.model(), source.database())?
+            .with_hand_blend(spec.hand_blend)?,
         ..EvolveOptions::default()
     })
 }
@@ -123,6 +126,7 @@ mod tests {
             tolerance: 0.01,
             max_path_deviation_mm: Some(12.0),
             operator: OperatorName::Line,
+            hand_blend: None,
             activate: true,
         };
         let o = options(&spec, &source, 3).expect("the line operator");
@@ -136,7 +140,22 @@ mod tests {
         spec.operator = OperatorName::Redundancy;
         let o = options(&spec, &source, 3).expect("the redundancy operator");
         assert!(o.operator.keeps_ancestor_hand(), "{:?}", o.operator);
+        spec.hand_blend = Some(0.6);
+        let o = options(&spec, &source, 3).expect("the redundancy operator with a hand blend");
+        assert!(
+            matches!(&o.operator, crate::evolve::EvolveOperator::Polish(s) if s.hand_blend == Some(0.6)),
+            "{:?}",
+            o.operator
+        );
         spec.operator = OperatorName::Polish;
+        assert!(
+            matches!(
+                options(&spec, &source, 3),
+                Err(EvolveError::HandBlend { .. })
+            ),
+            "a hand blend with the polish operator"
+        );
+        spec.hand_blend = None;
         let o = options(&spec, &source, 3).expect("the polish operator");
         assert_eq!(
             o.operator,

@@ -406,31 +406,42 @@ fn evolve_refuses_the_generations_post_evolve_refuses() {
     }
 }
 
-/// `evolve --operator redundancy` of a database that holds another operator's offspring (whose
-/// selections could never follow the hand) is refused, saying why and what to evolve instead, and
-/// writes nothing; the human database evolves.
+/// `evolve --hand-blend` with an operator whose offspring keep no hand, or outside 0 to 1, is
+/// refused saying which, and writes nothing.
 #[test]
-fn evolve_refuses_the_redundancy_operator_on_another_operator_s_database() {
+fn evolve_refuses_a_hand_blend_with_another_operator_or_outside_0_to_1() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("out.json");
-    let output = evomotion(&[
-        "evolve",
-        "--from",
-        "db_snapshots/default.json",
-        "--operator",
-        "redundancy",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    let stderr = String::from_utf8_lossy(&output.stderr);
-    assert_eq!(output.status.code(), Some(1), "{stderr}");
-    assert!(
-        stderr.contains("operator `redundancy` cannot evolve this database")
-            && stderr.contains("36 primitives")
-            && stderr.contains("evolve the human database"),
-        "{stderr}"
-    );
-    assert!(!out.exists(), "nothing written");
+    for (operator, share, said) in [
+        ("polish", "0.5", "goes with the `redundancy` operator"),
+        ("line", "0.5", "not `line`"),
+        ("redundancy", "1.5", "from 0 to 1, got 1.5"),
+        ("redundancy", "-0.1", "got -0.1"),
+        ("redundancy", "NaN", "got NaN"),
+    ] {
+        let output = evomotion(&[
+            "evolve",
+            "--from",
+            "db_snapshots/default.json",
+            "--operator",
+            operator,
+            "--hand-blend",
+            share,
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        assert_eq!(
+            output.status.code(),
+            Some(1),
+            "{operator} {share}: {stderr}"
+        );
+        assert!(
+            stderr.contains("--hand-blend") && stderr.contains(said),
+            "{operator} {share}: {stderr}"
+        );
+        assert!(!out.exists(), "nothing written for {operator} {share}");
+    }
 }
 
 /// The polish operator's flags with another operator are refused, naming the flag, instead of

@@ -12,12 +12,13 @@ use evomotion::quality::paths::{derivative_disagreement, roughness};
 use evomotion::quality::{leave_one_subject_out, with_structure};
 use evomotion::snapshot::Snapshot;
 
-const SNAPSHOTS: [&str; 5] = [
+const SNAPSHOTS: [&str; 6] = [
     "human.json",
     "default.json",
     "clustered_type1.json",
     "clustered_type2.json",
     "keep_hand.json",
+    "hand_blend.json",
 ];
 
 fn shipped(name: &str) -> Snapshot {
@@ -56,11 +57,17 @@ fn every_shipped_primitive_is_smooth_and_its_derivatives_agree_with_central_diff
 }
 
 /// The answers to the 36 leave-one-subject-out reaches of `human.json`, `default.json` and
-/// `keep_hand.json` (every one answered, none refused) are as smooth as the primitives, and the
-/// report marks `keep_hand.json`'s as following their ancestors' hand.
+/// `keep_hand.json` and `hand_blend.json` (every one answered, none refused) are as smooth as the
+/// primitives, and the report marks the last two's as following their ancestors' hand.
 #[test]
 fn every_answer_to_an_unseen_persons_reach_is_smooth() {
-    for name in ["human.json", "default.json", "keep_hand.json"] {
+    for name in [
+        "human.json",
+        "default.json",
+        "keep_hand.json",
+        "hand_blend.json",
+    ] {
+        let follows = name == "keep_hand.json" || name == "hand_blend.json";
         let snapshot = shipped(name);
         let spec: StructureSpec = *snapshot.database().spec();
         let structure = spec.to_string();
@@ -81,14 +88,12 @@ fn every_answer_to_an_unseen_persons_reach_is_smooth() {
                 case.roughness_generated
             );
             // the report says which answers follow their ancestors' hand: every one of
-            // keep_hand.json's, on its ancestors' first attempt's path (no note), and none of the
-            // others'
+            // keep_hand.json's and hand_blend.json's, on their ancestors' first attempt's path
+            // (no note), and none of the others'
             assert_eq!(
-                case.hand_from_ancestors,
-                name == "keep_hand.json",
+                case.hand_from_ancestors, follows,
                 "{name} {}: {:?}",
-                case.primitive,
-                case.hand_note
+                case.primitive, case.hand_note
             );
             assert_eq!(case.hand_note, None, "{name} {}", case.primitive);
         }

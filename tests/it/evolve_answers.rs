@@ -332,3 +332,105 @@ fn an_offspring_kept_by_the_answers_rule_passes_it() {
     }
     eprintln!("{kept} of 8 offspring kept by the answers rule");
 }
+
+/// The redundancy evolution of the line-evolved default with a hand blend
+/// (`evolve --from db_snapshots/default.json --operator redundancy --hand-blend S`): generation 0
+/// is each evolved primitive moved to `(1 − S)·its human ancestor + S·itself`; each offspring keeps
+/// that blend as its hand motion (in the file too) and stays within 1 mm of it, smooth and
+/// cheaper; a primitive no offspring replaced is the blend itself; the record says the share. At
+/// S = 0 the blend is the human database, and the motions are the redundancy evolution of
+/// `human.json` (the shipped `keep_hand.json`) sample for sample.
+#[test]
+fn the_redundancy_evolution_of_the_default_keeps_the_hands_blended_toward_the_people() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("db_snapshots");
+    let default = Snapshot::load(&dir.join("default.json")).expect("default.json");
+    let evolve = |share: f64, generations: u32| {
+        let options = EvolveOptions {
+            generations,
+            ..polish_options(
+                2,
+                PolishSettings {
+                    hand_blend: Some(share),
+                    ..PolishSettings::redundancy(1.0)
+                },
+                REDUNDANCY_BAND_MM,
+            )
+        };
+        evolve_snapshot(&default, &options, &|_| {}, &AtomicBool::new(false))
+            .expect("evolves")
+            .snapshot
+    };
+    let share = 0.6;
+    let one = Snapshot::from_json_bytes(&evolve(share, 1).to_json_bytes()).expect("reads back");
+    assert_eq!(
+        one.evolution().expect("a record").params["operator"]["hand_blend"],
+        share
+    );
+    let model = one.model();
+    let mut data = model.make_data();
+    let mut kept = 0;
+    for (p, parent) in one
+        .database()
+        .primitives()
+        .iter()
+        .zip(default.database().primitives())
+    {
+        // a primitive the default did not evolve is its own human reach
+        let own = parent.trajectory().samples();
+        let human = parent.human().unwrap_or(own);
+        let blend = human * (1.0 - share) + own * share;
+        assert_eq!(p.real_samples(), human, "{}: the real reach kept", p.id());
+        let close = |a: &nalgebra::DMatrix<f64>| (a - &blend).abs().max() < 1e-12;
+        if p.follows_ancestor_hand() {
+            kept += 1;
+            assert!(
+                close(p.hand_source().samples()),
+                "{}: keeps the blend",
+                p.id()
+            );
+            // the file carries the blend beside the real reach, unless they are one
+            assert_eq!(p.hand().is_some(), parent.human().is_some(), "{}", p.id());
+            let mm = 1e3
+                * fingertip_chord_distance(model, &mut data, p.trajectory().samples(), &blend)
+                    .expect("fingertip paths");
+            assert!(mm <= REDUNDANCY_BAND_MM + 1e-9, "{}: {mm:.3} mm", p.id());
+            assert!(
+                trajectory_within_limits(model, p.trajectory()),
+                "{}",
+                p.id()
+            );
+            assert!(
+                roughness(p.trajectory()).expect("roughness") <= EVOLVED_ROUGHNESS_BOUND,
+                "{}",
+                p.id()
+            );
+        } else {
+            assert!(close(p.trajectory().samples()), "{}: the blend", p.id());
+            assert!(close(p.hand_source().samples()), "{}", p.id());
+        }
+    }
+    // measured: 36 of 36 offspring in the first generation
+    assert!(kept >= 30, "{kept} offspring keep their blended hands");
+
+    let keep_hand = Snapshot::load(&dir.join("keep_hand.json")).expect("keep_hand.json");
+    let zero = evolve(0.0, 6);
+    for (p, q) in zero
+        .database()
+        .primitives()
+        .iter()
+        .zip(keep_hand.database().primitives())
+    {
+        assert_eq!(p.id(), q.id());
+        assert_eq!(
+            p.trajectory().samples(),
+            q.trajectory().samples(),
+            "{}",
+            p.id()
+        );
+        assert!(
+            p.hand().is_none(),
+            "{}: its hand is its human ancestor's",
+            p.id()
+        );
+    }
+}

@@ -18,13 +18,18 @@ use nalgebra::DVector;
 use crate::generate_common::assert_on_the_hand_path_of;
 
 fn shipped(name: &str) -> &'static Snapshot {
-    static SNAPSHOTS: OnceLock<[Snapshot; 3]> = OnceLock::new();
+    const NAMES: [&str; 4] = [
+        "keep_hand.json",
+        "human.json",
+        "default.json",
+        "hand_blend.json",
+    ];
+    static SNAPSHOTS: OnceLock<[Snapshot; 4]> = OnceLock::new();
     let all = SNAPSHOTS.get_or_init(|| {
         let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("db_snapshots");
-        ["keep_hand.json", "human.json", "default.json"]
-            .map(|n| Snapshot::load(&dir.join(n)).expect("shipped snapshot loads"))
+        NAMES.map(|n| Snapshot::load(&dir.join(n)).expect("shipped snapshot loads"))
     });
-    let index = ["keep_hand.json", "human.json", "default.json"]
+    let index = NAMES
         .iter()
         .position(|n| *n == name)
         .expect("a snapshot of the list");
@@ -83,6 +88,74 @@ fn keep_hand_answers_put_the_fingertip_on_the_human_answers_path_for_less_torque
     assert!(
         torque_keep < 0.92 * torque_human,
         "{torque_keep} against the human answers' {torque_human}"
+    );
+}
+
+/// The answers of `hand_blend.json` (`evolve --from default.json --operator redundancy
+/// --hand-blend 0.6`) follow the hand path of the database their offspring keep the hands of (each
+/// primitive's hand motion as a primitive: the default's evolution blended toward the people),
+/// with the evolved arm, for less torque than that database's own answers. Measured: 36 of 36
+/// follow, 0.87× its answers' torque in total.
+#[test]
+fn hand_blend_answers_put_the_fingertip_on_the_blended_database_s_hand_path_for_less_torque() {
+    let blend = shipped("hand_blend.json");
+    let hands = blend
+        .database()
+        .with_primitives(
+            blend
+                .database()
+                .primitives()
+                .iter()
+                .map(|p| {
+                    let origin = evomotion::database::Origin::Human {
+                        source: p.id().to_string(),
+                    };
+                    evomotion::database::Primitive::new(
+                        p.id(),
+                        p.condition(),
+                        p.hand_source().clone(),
+                        origin,
+                        p.cost(),
+                    )
+                    .expect("a primitive")
+                })
+                .collect(),
+        )
+        .expect("the hands' database");
+    assert!(
+        blend
+            .database()
+            .primitives()
+            .iter()
+            .filter(|p| p.hand().is_some())
+            .count()
+            >= 30,
+        "most offspring keep a blended hand beside their human ancestor"
+    );
+    let model = blend.model();
+    let mut data = model.make_data();
+    let (mut followed, mut on_path, mut torque_blend, mut torque_hands) = (0, 0, 0.0, 0.0);
+    for request in requests() {
+        let answer = synthesize(model, &mut data, blend.database(), &request).expect("answers");
+        let reference = synthesize(model, &mut data, &hands, &request).expect("answers");
+        if !answer.hand_from_ancestors {
+            continue;
+        }
+        followed += 1;
+        if answer.hand_note.is_none() && reference.limit_corrected.is_empty() {
+            assert_on_the_hand_path_of(blend, &answer, &reference);
+            on_path += 1;
+        }
+        torque_blend +=
+            evomotion::database::torque_cost(model, &mut data, &answer.trajectory).expect("costs");
+        torque_hands += evomotion::database::torque_cost(model, &mut data, &reference.trajectory)
+            .expect("costs");
+    }
+    assert!(followed >= 33, "{followed} of 36 followed");
+    assert!(on_path >= 30, "{on_path} checked on the path");
+    assert!(
+        torque_blend < 0.92 * torque_hands,
+        "{torque_blend} against the blended database's answers' {torque_hands}"
     );
 }
 

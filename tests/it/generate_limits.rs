@@ -387,6 +387,7 @@ fn default_robot_snapshots() -> impl Iterator<Item = (&'static str, Snapshot)> {
         "clustered_type1",
         "clustered_type2",
         "keep_hand",
+        "hand_blend",
     ]
     .into_iter()
     .map(move |name| {
@@ -396,9 +397,9 @@ fn default_robot_snapshots() -> impl Iterator<Item = (&'static str, Snapshot)> {
 }
 
 /// The request correction's torque scale (`generate::optimize::torque_scale`) is exactly 1 on
-/// every shipped database and on every leave-one-subject-out fold of them, so `optimize: true`
-/// answers on the default robot are those of the absolute weights; its reference is the
-/// evolution's.
+/// every shipped database and on every leave-one-subject-out fold of them but one of
+/// `hand_blend.json`'s, so `optimize: true` answers on the default robot are those of the
+/// absolute weights; its reference is the evolution's.
 #[test]
 fn the_request_torque_scale_is_exactly_one_on_the_default_robots_databases() {
     use evomotion::generate::optimize::{DEFAULT_ROBOT_REACH_COST, torque_scale};
@@ -411,7 +412,19 @@ fn the_request_torque_scale_is_exactly_one_on_the_default_robots_databases() {
         assert_eq!(torque_scale(database), 1.0, "{name}");
         for held in database.primitives() {
             let fold = others_database(database, held).expect("fold");
-            assert_eq!(torque_scale(&fold), 1.0, "{name} without {}", held.id());
+            // hand_blend.json's stored costs are 0.73 of the reference, near the rounding's
+            // edge (0.707): one subject's fold (ADL002, 0.704) rounds to 0.5
+            let expected = if name == "hand_blend" && held.id().starts_with("ADL002_") {
+                0.5
+            } else {
+                1.0
+            };
+            assert_eq!(
+                torque_scale(&fold),
+                expected,
+                "{name} without {}",
+                held.id()
+            );
         }
     }
 }

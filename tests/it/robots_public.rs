@@ -242,10 +242,10 @@ fn panda_redundancy_answers_follow_the_human_answer_s_path_where_the_first_attem
             let Some(note) = &answer.hand_note else {
                 continue;
             };
-            // on the second path: it says why the first was refused, and it is the human
-            // database's answer's path, with the evolved arm
+            // on the second path: it says why the first was refused, and it is the ancestors'
+            // database's answer's path (here the human database's), with the evolved arm
             assert!(
-                note.contains("first attempt") && note.contains("human database's answer"),
+                note.contains("first attempt") && note.contains("their database's answer"),
                 "{note}"
             );
             on_the_ladder_s_path += 1;

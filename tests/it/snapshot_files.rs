@@ -317,6 +317,49 @@ fn a_sample_outside_the_limits_is_refused_even_with_a_recomputed_checksum() {
     );
 }
 
+/// A kept hand motion (`hand`, the motion an offspring of the redundancy operator keeps the hand
+/// of) reads back and re-serialises byte for byte, and is checked as the samples are: its
+/// shape, and its samples within the limits, naming the field.
+#[test]
+fn a_kept_hand_motion_reads_back_and_is_checked_as_the_samples_are() {
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("db_snapshots/hand_blend.json");
+    let bytes = std::fs::read(&path).expect("the shipped hand_blend.json");
+    let snapshot = Snapshot::from_json_bytes(&bytes).expect("loads");
+    let index = snapshot
+        .database()
+        .primitives()
+        .iter()
+        .position(|p| p.hand().is_some())
+        .expect("an offspring with a kept hand");
+    assert!(
+        snapshot.to_json_bytes() == bytes,
+        "re-serialises byte for byte"
+    );
+    let p = &snapshot.database().primitives()[index];
+    assert_eq!(p.hand_source().samples(), p.hand().unwrap());
+    assert_ne!(p.hand(), p.human(), "the kept hand is not the real reach");
+
+    let base: Value = serde_json::from_slice(&bytes).unwrap();
+    let mut value = base.clone();
+    value["primitives"][index]["hand"][10][0] = serde_json::json!(-10.0);
+    let (_, message) = refused_resealed(&mut value);
+    assert!(
+        message.contains(&format!("primitives[{index}].hand[10][0]")),
+        "{message}"
+    );
+    let mut value = base;
+    value["primitives"][index]["hand"]
+        .as_array_mut()
+        .unwrap()
+        .pop();
+    let (_, message) = refused_resealed(&mut value);
+    assert!(
+        message.contains(&format!("primitives[{index}].hand")),
+        "{message}"
+    );
+}
+
 #[test]
 fn semantic_corruptions_with_recomputed_checksums_are_refused_naming_the_field() {
     let base = value_of(general());

@@ -65,6 +65,10 @@ pub struct Primitive {
     /// The generation-0 (human) motion (the trajectory's duration), kept once the primitive has
     /// evolved: to measure drift, and the hand path of [`Origin::Evolved::hand_from_ancestor`].
     human: Option<Trajectory>,
+    /// The motion whose fingertip path this offspring keeps, when it is not its human ancestor's:
+    /// an offspring of [`Origin::Evolved::hand_from_ancestor`] whose parent had evolved its hand
+    /// path (by another operator) keeps that parent's hand ([`Primitive::hand_source`]).
+    hand: Option<Trajectory>,
 }
 
 /// Why a primitive was refused: the offending field and the problem.
@@ -129,6 +133,7 @@ impl Primitive {
             origin,
             cost,
             human: None,
+            hand: None,
         })
     }
 
@@ -152,6 +157,54 @@ impl Primitive {
             human: Some(human),
             ..self
         })
+    }
+
+    /// The same primitive keeping `hand`, the motion whose fingertip path it keeps
+    /// ([`Primitive::hand_source`]).
+    ///
+    /// # Errors
+    /// [`PrimitiveError`] (field `hand`) unless `hand` has the trajectory's shape and is finite.
+    pub fn with_hand(self, hand: DMatrix<f64>) -> Result<Self, PrimitiveError> {
+        check_samples("hand", &hand, self.nv()).map_err(|(field, problem)| PrimitiveError {
+            id: self.id.clone(),
+            field,
+            problem,
+        })?;
+        let hand =
+            Trajectory::new(self.trajectory.duration(), hand).map_err(|e| PrimitiveError {
+                id: self.id.clone(),
+                field: "hand".into(),
+                problem: e.to_string(),
+            })?;
+        Ok(Primitive {
+            hand: Some(hand),
+            ..self
+        })
+    }
+
+    /// The kept hand motion's samples ([`Primitive::with_hand`]), when there is one.
+    pub fn hand(&self) -> Option<&DMatrix<f64>> {
+        self.hand.as_ref().map(Trajectory::samples)
+    }
+
+    /// The motion whose fingertip path the redundancy operator keeps and an answer follows: the
+    /// kept hand motion ([`Primitive::with_hand`]); else the human ancestor's for an offspring of
+    /// [`Origin::Evolved::hand_from_ancestor`]; else the primitive's own motion (a human
+    /// demonstration, or an offspring that evolved its hand path).
+    pub fn hand_source(&self) -> &Trajectory {
+        if let Some(hand) = &self.hand {
+            return hand;
+        }
+        match (&self.origin, &self.human) {
+            (
+                Origin::Evolved {
+                    hand_from_ancestor: true,
+                    ..
+                },
+                Some(human),
+            ) => human,
+            _ => &self.trajectory,
+        }
     }
 
     /// The same primitive with another torque cost (N²·m²·s), e.g. recomputed by [`torque_cost`].
@@ -204,19 +257,10 @@ impl Primitive {
         self.human().unwrap_or(self.trajectory.samples())
     }
 
-    /// The motion whose fingertip path an answer from this primitive follows: its human
-    /// ancestor's when it was evolved with [`Origin::Evolved::hand_from_ancestor`], its own when it
-    /// is a human demonstration, `None` for an offspring that evolved its hand path too (or kept
-    /// no ancestor).
+    /// The motion whose fingertip path an answer from this primitive follows
+    /// ([`Primitive::hand_source`]).
     pub fn hand_motion(&self) -> Option<&Trajectory> {
-        match self.origin {
-            Origin::Human { .. } => Some(&self.trajectory),
-            Origin::Evolved {
-                hand_from_ancestor: true,
-                ..
-            } => self.human.as_ref(),
-            Origin::Evolved { .. } => None,
-        }
+        Some(self.hand_source())
     }
 
     /// Whether this primitive's motion is not its hand path's own: an offspring evolved with

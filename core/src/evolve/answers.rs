@@ -63,6 +63,30 @@ impl EvolveOperator {
         matches!(self, EvolveOperator::Polish(s) if s.hand_from_ancestor)
     }
 
+    /// The same operator blending the hands it keeps by `hand_blend`
+    /// ([`PolishSettings::hand_blend`]); `None` leaves it as it is.
+    ///
+    /// # Errors
+    /// [`EvolveError::HandBlend`] for a share outside 0 to 1, or for an operator whose offspring
+    /// do not keep their ancestors' hand.
+    pub fn with_hand_blend(self, hand_blend: Option<f64>) -> Result<Self, EvolveError> {
+        let Some(share) = hand_blend else {
+            return Ok(self);
+        };
+        match self {
+            EvolveOperator::Polish(s) if s.hand_from_ancestor => {
+                OperatorName::Redundancy.check_hand_blend(hand_blend)?;
+                Ok(EvolveOperator::Polish(PolishSettings {
+                    hand_blend: Some(share),
+                    ..s
+                }))
+            }
+            _ => Err(EvolveError::HandBlend {
+                problem: "goes with the `redundancy` operator (its offspring keep a hand)".into(),
+            }),
+        }
+    }
+
     /// The operator as recorded in an evolved snapshot's parameters (`None` for the default, so
     /// that the default's snapshots stay as they were).
     #[must_use]
@@ -82,6 +106,9 @@ impl EvolveOperator {
                 // recorded only when used, so that the other polish records stay as they were
                 if s.hand_from_ancestor {
                     v["hand_from_ancestor"] = true.into();
+                }
+                if let Some(blend) = s.hand_blend {
+                    v["hand_blend"] = blend.into();
                 }
                 if let Some(jerk) = s.selection_jerk {
                     v["selection_jerk"] = jerk.into();
@@ -146,51 +173,40 @@ impl OperatorName {
         }
     }
 
-    /// Whether this operator can evolve `database`. The redundancy operator's offspring follow
-    /// their human ancestors' hand, and an answer follows only when every primitive of its
-    /// selection has a hand motion ([`Primitive::hand_motion`]): it evolves a database of human
-    /// demonstrations, or of its own offspring, and refuses one that holds primitives evolved by
-    /// another operator (their selections would never follow).
+    /// Whether `hand_blend` ([`PolishSettings::hand_blend`]) can go with this operator: a share
+    /// from 0 to 1, with the redundancy operator only.
     ///
     /// # Errors
-    /// [`EvolveError::Source`], saying which primitives and what to evolve instead.
-    pub fn check_source(self, database: &Database) -> Result<(), EvolveError> {
-        if self != OperatorName::Redundancy {
+    /// [`EvolveError::HandBlend`], saying which.
+    pub fn check_hand_blend(self, hand_blend: Option<f64>) -> Result<(), EvolveError> {
+        let Some(share) = hand_blend else {
             return Ok(());
-        }
-        let others: Vec<&str> = database
-            .primitives()
-            .iter()
-            .filter(|p| p.hand_motion().is_none())
-            .map(Primitive::id)
-            .collect();
-        match others.first() {
-            None => Ok(()),
-            Some(first) => Err(EvolveError::Source {
-                operator: self.as_str(),
+        };
+        if self != OperatorName::Redundancy {
+            return Err(EvolveError::HandBlend {
                 problem: format!(
-                    "{} of its {} primitives (e.g. `{first}`) were evolved by another operator, \
-                     and no answer whose selection holds one follows its ancestors' hand; evolve \
-                     the human database (generation 0) or its redundancy offspring instead",
-                    others.len(),
-                    database.len()
+                    "goes with the `redundancy` operator (its offspring keep a hand), not `{self}`"
                 ),
-            }),
+            });
         }
+        if !(0.0..=1.0).contains(&share) {
+            return Err(EvolveError::HandBlend {
+                problem: format!("must be a number from 0 to 1, got {share}"),
+            });
+        }
+        Ok(())
     }
 
     /// The operator this name stands for, on `database` and its `model` (the redundancy
     /// operator's jerk weight follows the robot's torque scale).
     ///
     /// # Errors
-    /// [`OperatorName::check_source`]'s refusal, or the robot's torque scale not to be had
-    /// ([`super::torque_scale`]).
+    /// The robot's torque scale not to be had ([`super::torque_scale`]).
     pub fn operator(
         self,
         model: &RobotModel,
         database: &Database,
     ) -> Result<EvolveOperator, EvolveError> {
-        self.check_source(database)?;
         Ok(match self {
             OperatorName::Line => EvolveOperator::Line,
             OperatorName::Polish => EvolveOperator::Polish(PolishSettings::default()),
@@ -282,6 +298,12 @@ pub struct PolishSettings {
     /// take the hand path from the human ancestors and the arm's redundancy from the offspring
     /// (`generate::hand`). Meant with a narrow band, as [`PolishSettings::redundancy`] sets it.
     pub hand_from_ancestor: bool,
+    /// With [`PolishSettings::hand_from_ancestor`]: before the first generation, every primitive
+    /// that evolved its hand path by another operator is moved to `(1 − s)·its human ancestor +
+    /// s·itself` (joint samples; [`blend_toward_ancestors`]), so that the hand the offspring keep
+    /// and their answers follow lies between the people's and that evolution's. `None`: as it is
+    /// (`s = 1`).
+    pub hand_blend: Option<f64>,
 }
 
 /// The hand band of [`PolishSettings::redundancy`], mm on the default robot (times the
@@ -327,6 +349,7 @@ impl Default for PolishSettings {
             selection_only: false,
             selection_band_mm: None,
             hand_from_ancestor: false,
+            hand_blend: None,
         }
     }
 }
@@ -411,6 +434,45 @@ pub fn human_database(database: &Database) -> Result<Database, EvolveError> {
             )
             .and_then(|q| q.with_human(human.clone()))
             .map_err(|e| EvolveError::Database(e.at(i)))
+        })
+        .collect::<Result<Vec<_>, EvolveError>>()?;
+    Ok(database.with_primitives(primitives)?)
+}
+
+/// `database` with every primitive that evolved its hand path by another operator (an
+/// offspring with human samples whose [`Primitive::hand_source`] is its own motion) moved to
+/// `(1 − share)·human + share·own`, its cost recomputed ([`PolishSettings::hand_blend`]); human
+/// demonstrations and offspring that keep a hand are as they were. The joint limits are a box,
+/// so a blend of two motions inside them stays inside.
+///
+/// # Errors
+/// A database error when a primitive cannot be rebuilt, a robot error from its cost.
+pub fn blend_toward_ancestors(
+    model: &RobotModel,
+    data: &mut RobotData,
+    database: &Database,
+    share: f64,
+) -> Result<Database, EvolveError> {
+    let primitives = database
+        .primitives()
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            let own = p.trajectory();
+            let Some(human) = p.human() else {
+                return Ok(p.clone());
+            };
+            if p.hand_source().samples() != own.samples()
+                || matches!(p.origin(), crate::database::Origin::Human { .. })
+            {
+                return Ok(p.clone());
+            }
+            let samples = human * (1.0 - share) + own.samples() * share;
+            let trajectory = Trajectory::new(own.duration(), samples)?;
+            let cost = torque_cost(model, data, &trajectory)?;
+            Primitive::new(p.id(), p.condition(), trajectory, p.origin().clone(), cost)
+                .and_then(|q| q.with_human(human.clone()))
+                .map_err(|e| EvolveError::Database(e.at(i)))
         })
         .collect::<Result<Vec<_>, EvolveError>>()?;
     Ok(database.with_primitives(primitives)?)
@@ -866,7 +928,11 @@ pub fn polished_offspring(
             count: primitives.len(),
         });
     };
-    let human_samples = p.human().unwrap_or(p.trajectory().samples());
+    let human_samples = if settings.hand_from_ancestor {
+        p.hand_source().samples()
+    } else {
+        p.human().unwrap_or(p.trajectory().samples())
+    };
     let ancestor = fingertip_path(model, data, human_samples)?;
     let human_roughness = roughness(&Trajectory::new(
         p.trajectory().duration(),

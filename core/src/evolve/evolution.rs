@@ -21,7 +21,8 @@ use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
 use super::EvolveError;
 use super::answers::{
-    AnswerContext, Coherence, EvolveOperator, human_database, polished_offspring,
+    AnswerContext, Coherence, EvolveOperator, PolishSettings, blend_toward_ancestors,
+    human_database, polished_offspring,
 };
 use super::operator::{HandAnchor, LocalOptimum, OPERATOR_COMPONENTS, correct_on_lines};
 use crate::correct::{
@@ -642,6 +643,13 @@ pub fn evolve_database(
         );
     }
     current = current.with_primitives(primitives)?;
+    if let EvolveOperator::Polish(PolishSettings {
+        hand_blend: Some(share),
+        ..
+    }) = &options.operator
+    {
+        current = blend_toward_ancestors(model, &mut data, &current, *share)?;
+    }
     let total = current.len();
     // the robot's torque scale, from the input's human reaches (before a restructure, so that
     // every structure evolved from one database weighs its terms alike)
@@ -821,6 +829,12 @@ pub fn evolve_database(
                     child.cost,
                 )
                 .and_then(|p| p.with_human(human))
+                .and_then(
+                    |p| match kept_hand(parent, options.operator.keeps_ancestor_hand()) {
+                        Some(hand) => p.with_hand(hand.clone()),
+                        None => Ok(p),
+                    },
+                )
                 .map_err(|e| e.at(next.len()))?;
                 next.push(offspring);
             } else {
@@ -909,6 +923,16 @@ fn lower_current_thread_priority() {
     if let Err(e) = rustix::process::setpriority_process(Some(tid), 19) {
         tracing::warn!(error = %e, "could not lower the evolution worker's priority");
     }
+}
+
+/// The hand motion an offspring of `parent` keeps beside its human ancestor's samples: when the
+/// offspring keeps its ancestor's hand and the parent's hand source is not the samples the
+/// offspring keeps as its human ancestor's (the parent evolved its hand path by another operator,
+/// or kept such a hand itself).
+fn kept_hand(parent: &Primitive, keeps_hand: bool) -> Option<&nalgebra::DMatrix<f64>> {
+    let source = parent.hand_source().samples();
+    let human = parent.human().unwrap_or(parent.trajectory().samples());
+    (keeps_hand && source != human).then_some(source)
 }
 
 #[cfg(test)]

@@ -17,7 +17,8 @@ pub mod operator;
 pub use answers::{
     AnswerContext, AnswerMeasure, EvolveOperator, OperatorName, POLISH_BAND_MM, POLISH_FUNCTIONS,
     POLISH_JERK_PENALTY, PolishSettings, REDUNDANCY_BAND_MM, REDUNDANCY_FUNCTIONS,
-    REDUNDANCY_JERK_PENALTY, human_database, measure_answer, polished_offspring,
+    REDUNDANCY_JERK_PENALTY, blend_toward_ancestors, human_database, measure_answer,
+    polished_offspring,
 };
 pub use evolution::{
     ANCHOR_WEIGHTS, DEFAULT_MAX_PATH_DEVIATION_MM, DEFAULT_ROBOT_REACH_COST, DatabaseEvolution,
@@ -76,12 +77,10 @@ pub enum EvolveError {
         /// What sets a `max` below [`MAX_GENERATIONS`], e.g. a service's flag.
         limit: Option<&'static str>,
     },
-    /// The operator cannot evolve this database ([`OperatorName::check_source`]).
-    #[error("operator `{operator}` cannot evolve this database: {problem}")]
-    Source {
-        /// The operator's name.
-        operator: &'static str,
-        /// Why, and what to evolve instead.
+    /// A hand blend that cannot be used ([`EvolveOperator::with_hand_blend`]).
+    #[error("hand blend {problem}")]
+    HandBlend {
+        /// Why.
         problem: String,
     },
     /// The worker pool could not be started.

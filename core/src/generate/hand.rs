@@ -1,7 +1,10 @@
-//! Stage 4b, the hand from the human ancestors: for a selection of primitives evolved with
+//! Stage 4b, the hand from the ancestors: for a selection of primitives evolved with
 //! [`Origin::Evolved::hand_from_ancestor`](crate::database::Origin::Evolved) (`evomotion evolve
-//! --operator redundancy`), the answer's fingertip follows the path that the selection's **human
-//! ancestors** synthesise, and its arm the redundancy of the evolved primitives.
+//! --operator redundancy`), the answer's fingertip follows the path that the selection's
+//! **ancestors** synthesise (their hand motions, [`crate::database::Primitive::hand_source`]: the
+//! human demonstrations, or the primitives of another operator's evolution that the offspring
+//! were evolved from, blended toward the people by `--hand-blend`), and its arm the redundancy of
+//! the evolved primitives.
 //!
 //! Why: an offspring that changes its arm's redundancy within a narrow band of its ancestor's
 //! hand saves torque (a request's correction at a 1 mm band: about a fifth of a primitive's), but
@@ -102,8 +105,8 @@ pub fn follow(
                 let mut answer = followed.into_answer(synthesis);
                 answer.hand_note = Some(format!(
                     "on the ancestors' first attempt, {refused}; the answer follows the hand path \
-                     of their own motion (the human database's answer, kept inside the limits \
-                     and smooth by its ladder)"
+                     of their own motion (their database's answer, kept inside the limits and \
+                     smooth by its ladder)"
                 ));
                 return Ok(answer);
             }

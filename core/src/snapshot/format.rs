@@ -13,7 +13,8 @@
 //!   "rest_posture": [q × nv], "grid_samples": 101,
 //!   "primitives": [ { "id", "condition": [x,y,z], "duration": T, "origin": {"kind":"human","source":..}
 //!                     | {"kind":"evolved","generation":g, "hand_from_ancestor"?: true}, "cost": J,
-//!                     "samples": [[q × nv] × 101], "human"?: [[q × nv] × 101] } ],
+//!                     "samples": [[q × nv] × 101], "human"?: [[q × nv] × 101],
+//!                     "hand"?: [[q × nv] × 101] } ],
 //!   "evolution": null | { "params": {...}, "history": [ {generation, total_cost, mean_cost, survivors,
 //!                                                       human_drift} ] },
 //!   "checksum": "sha256:<64 lowercase hex>" }
@@ -94,6 +95,8 @@ pub(crate) struct PrimitiveView<'a> {
     pub samples: Rows<'a>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub human: Option<Rows<'a>>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub hand: Option<Rows<'a>>,
 }
 
 /// A matrix written as an array of rows.
@@ -159,6 +162,8 @@ pub(crate) struct PrimitiveData {
     pub samples: Vec<Vec<f64>>,
     #[serde(default)]
     pub human: Option<Vec<Vec<f64>>>,
+    #[serde(default)]
+    pub hand: Option<Vec<Vec<f64>>>,
 }
 
 /// `"sha256:<hex>"` of `bytes`.

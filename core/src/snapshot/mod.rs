@@ -445,6 +445,7 @@ impl Snapshot {
                     cost: p.cost(),
                     samples: Rows(p.trajectory().samples()),
                     human: p.human().map(Rows),
+                    hand: p.hand().map(Rows),
                 })
                 .collect(),
             evolution: self.evolution.as_ref(),

@@ -79,6 +79,10 @@ pub(super) fn from_data(data: FileData) -> Result<Snapshot, SnapshotError> {
             Some(rows) => Some(matrix_from_rows(rows, nv, &at("human"))?),
             None => None,
         };
+        let hand = match &p.hand {
+            Some(rows) => Some(matrix_from_rows(rows, nv, &at("hand"))?),
+            None => None,
+        };
         if !(p.duration.is_finite() && p.duration > 0.0) {
             return Err(field(
                 at("duration"),
@@ -92,6 +96,9 @@ pub(super) fn from_data(data: FileData) -> Result<Snapshot, SnapshotError> {
             Primitive::new(p.id, p.condition, trajectory, p.origin, p.cost).map_err(refused)?;
         if let Some(human) = human {
             primitive = primitive.with_human(human).map_err(refused)?;
+        }
+        if let Some(hand) = hand {
+            primitive = primitive.with_hand(hand).map_err(refused)?;
         }
         primitives.push(primitive);
     }
@@ -285,6 +292,7 @@ pub(super) fn check_database_against_robot(
         let mats = [
             ("samples", Some(p.trajectory().samples())),
             ("human", p.human()),
+            ("hand", p.hand()),
         ];
         for (name, m) in mats {
             let Some(m) = m else { continue };

@@ -43,6 +43,9 @@ pub struct EvolveBody {
     pub max_path_deviation_mm: Option<f64>,
     /// The genetic operator, `line` (default), `polish` or `redundancy` ([`OperatorName`]).
     pub operator: Option<String>,
+    /// With `operator: redundancy`, 0 to 1: the hand blend
+    /// ([`crate::evolve::PolishSettings::hand_blend`]); default none (as 1).
+    pub hand_blend: Option<f64>,
     /// Activate the evolved snapshot when the job succeeds; default false.
     pub activate: Option<bool>,
 }
@@ -124,6 +127,9 @@ pub async fn jobs_create(
             .map_err(Problem::invalid_request)?,
         None => OperatorName::Line,
     };
+    operator
+        .check_hand_blend(body.hand_blend)
+        .map_err(|e| Problem::invalid_request(e.to_string()))?;
     let structure = match &body.structure {
         Some(text) => Some(text.parse::<StructureSpec>().map_err(|e| {
             Problem::invalid_request(format!(
@@ -146,9 +152,6 @@ pub async fn jobs_create(
                 .snapshot,
             None => state.serving.active().ok_or_else(Problem::not_ready)?,
         };
-    operator
-        .check_source(source.database())
-        .map_err(|e| Problem::invalid_request(e.to_string()))?;
     // the default band follows the robot (`EvolveOptions::band_follows_robot`); the job records
     // it in mm
     let band = body.max_path_deviation_mm.unwrap_or_else(|| {
@@ -169,6 +172,7 @@ pub async fn jobs_create(
         tolerance,
         max_path_deviation_mm: Some(band),
         operator,
+        hand_blend: body.hand_blend,
         activate: body.activate.unwrap_or(false),
     };
     let record = state.plane.submit(spec, source).await?;

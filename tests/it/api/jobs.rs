@@ -265,7 +265,9 @@ async fn the_seed_is_optional_recorded_and_changes_nothing() {
 }
 
 /// `POST /evolve`'s `operator`: a name it does not know is refused with 422 naming the ones it
-/// does, and so is `redundancy` of the line-evolved default; `redundancy` from the human database
+/// does, and so is a `hand_blend` with another operator or outside 0 to 1; `redundancy` from the
+/// line-evolved default with `hand_blend: 0.6` evolves the shipped `hand_blend.json`'s primitives,
+/// and `redundancy` from the human database
 /// evolves, through the job queue, the primitives
 /// `evomotion evolve --operator redundancy` shipped as `keep_hand.json`, its record says so, and
 /// the evolved snapshot's answers follow their human ancestors' hand path.
@@ -283,12 +285,19 @@ async fn the_redundancy_operator_evolves_keep_hand_s_primitives_and_its_answers_
         "{detail}"
     );
 
-    // the line-evolved default: its selections could never follow the hand
-    let detail = refused_detail(&app, &json!({ "operator": "redundancy" })).await;
-    assert!(
-        detail.contains("evolved by another operator") && detail.contains("human database"),
-        "{detail}"
-    );
+    for (body, said) in [
+        (
+            json!({ "operator": "polish", "hand_blend": 0.6 }),
+            "goes with the `redundancy` operator",
+        ),
+        (
+            json!({ "operator": "redundancy", "hand_blend": 2 }),
+            "from 0 to 1, got 2",
+        ),
+    ] {
+        let detail = refused_detail(&app, &body).await;
+        assert!(detail.contains(said), "{body}: {detail}");
+    }
 
     let id = submit(
         &app,
@@ -335,6 +344,33 @@ async fn the_redundancy_operator_evolves_keep_hand_s_primitives_and_its_answers_
         answer.body["provenance"]["hand_from_ancestors"], true,
         "{:#}",
         answer.body["provenance"]
+    );
+
+    // the line-evolved default with a hand blend: the shipped hand_blend.json's primitives
+    let id = submit(
+        &app,
+        &json!({ "from": "default", "operator": "redundancy", "hand_blend": 0.6 }),
+    )
+    .await;
+    let done = app.wait_for_job(&id, Duration::from_secs(600)).await;
+    assert_eq!(done["state"], "succeeded", "{done:#}");
+    assert_eq!(done["request"]["hand_blend"], 0.6, "{done:#}");
+    let blended = read(
+        app.dir()
+            .join(format!("{}.json", done["snapshot_id"].as_str().unwrap())),
+    );
+    let shipped_blend = read(shipped.join("hand_blend.json"));
+    assert_eq!(
+        ours["evolution"]["params"]["operator"]["hand_blend"],
+        serde_json::Value::Null
+    );
+    assert_eq!(
+        blended["evolution"]["params"]["operator"]["hand_blend"],
+        0.6
+    );
+    assert!(
+        blended["primitives"] == shipped_blend["primitives"],
+        "the job evolves the shipped hand_blend.json's primitives"
     );
 
     // the line operator's record leaves the operator out, as records did before it existed

@@ -273,7 +273,7 @@ async fn three_replicas_follow_one_activation_log_under_load_and_run_a_job_once(
         let (_, list) = get(r, "/snapshots").await;
         assert_eq!(
             list["snapshots"].as_array().map(Vec::len),
-            Some(5),
+            Some(6),
             "{list}"
         );
     }
