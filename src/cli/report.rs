@@ -56,12 +56,27 @@ pub struct ReportArgs {
     /// Leave the redundancy evolution's sweep out.
     #[arg(long)]
     pub no_redundancy_sweep: bool,
-    /// Leave both band sweeps out (the trade-off then has no curve).
+    /// Shares of the fourth sweep: the redundancy evolution of the general snapshot itself with
+    /// `--hand-blend S` (0: the people's hand, 1: the general's), a curve of its own, and at 0.6
+    /// (`hand_blend.json`'s share) that database's generated and `optimize` points (about 1 s each).
+    #[arg(long, value_delimiter = ',', default_value = "0,0.3,0.6,0.8,1", value_parser = parse_share)]
+    pub hand_blend_sweep: Vec<f64>,
+    /// Leave the hand-blend sweep out.
+    #[arg(long)]
+    pub no_hand_blend_sweep: bool,
+    /// Leave every sweep out (the trade-off then has no curve).
     #[arg(long)]
     pub no_sweep: bool,
     /// The robot profile every snapshot must be for (refused when one's robot is another).
     #[arg(long, value_name = "PROFILE")]
     pub robot: Option<PathBuf>,
+}
+
+fn parse_share(text: &str) -> Result<f64, String> {
+    match text.trim().parse::<f64>() {
+        Ok(s) if (0.0..=1.0).contains(&s) => Ok(s),
+        _ => Err(format!("a share is a number from 0 to 1, got {text:?}")),
+    }
 }
 
 fn parse_band(text: &str) -> Result<Option<f64>, String> {
@@ -130,11 +145,20 @@ pub fn run(args: ReportArgs) -> anyhow::Result<()> {
         } else {
             None
         };
+    let hand_blend_sweep =
+        if !args.no_sweep && !args.no_hand_blend_sweep && !args.hand_blend_sweep.is_empty() {
+            let mut blend = SweepOptions::hand_blend(&general)?;
+            blend.hand_blends.clone_from(&args.hand_blend_sweep);
+            Some(blend)
+        } else {
+            None
+        };
     let options = ReportOptions {
         peers,
         sweep,
         polish_sweep,
         redundancy_sweep,
+        hand_blend_sweep,
         ..ReportOptions::default()
     };
     let report = write_report_with(

@@ -94,6 +94,10 @@ pub struct ParetoPoint {
     /// history points and the method points of a sweep's band).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub operator: Option<String>,
+    /// The hand blend of a redundancy evolution of the line-evolved database (the hand-blend
+    /// sweep's points, their history points and its method points; absent otherwise).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub hand_blend: Option<f64>,
     /// Anything the numbers need to be read right (e.g. how many answers the optimiser changed).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub note: Option<String>,
@@ -121,6 +125,7 @@ fn loso_point(
         band_mm: None,
         generation: None,
         operator: None,
+        hand_blend: None,
         note: None,
     }
 }
@@ -205,6 +210,7 @@ pub fn history_points(
                 band_mm: None,
                 generation: Some(row.generation),
                 operator: None,
+                hand_blend: None,
                 note: None,
             })
         })
@@ -277,6 +283,14 @@ pub const POLISH_SWEEP_BANDS_MM: [Option<f64>; 6] = [
 pub const REDUNDANCY_SWEEP_BANDS_MM: [Option<f64>; 4] =
     [Some(0.5), Some(REDUNDANCY_BAND_MM), Some(2.0), Some(5.0)];
 
+/// Shares of the hand-blend sweep ([`SweepOptions::hand_blend`]): from the people's hand (0) to
+/// the line evolution's (1), with the shipped `hand_blend.json`'s 0.6.
+pub const HAND_BLEND_SWEEP: [f64; 5] = [0.0, 0.3, 0.6, 0.8, 1.0];
+
+/// The share of the hand-blend sweep whose database is also on the trade-off with its method
+/// points (`hand_blend.json`'s).
+pub const HAND_BLEND_METHOD_SHARE: f64 = 0.6;
+
 /// Settings of the band sweep ([`sweep_points`]).
 #[derive(Debug, Clone, PartialEq)]
 pub struct SweepOptions {
@@ -289,6 +303,13 @@ pub struct SweepOptions {
     /// [`GENERATED`] and [`OPTIMIZE`] points (kind [`ParetoKind::Loso`]) beside the curve, as for
     /// an operator's default band. `None`: the curve alone.
     pub method_points_at_mm: Option<f64>,
+    /// Shares of a hand-blend sweep ([`crate::evolve::PolishSettings::hand_blend`]): when not
+    /// empty the sweep evolves its source once per share, in the first band of `bands_mm`, and
+    /// `method_points_at_mm` is not used.
+    pub hand_blends: Vec<f64>,
+    /// With `hand_blends`: the share whose evolution is also a database of its own on the
+    /// trade-off (its method points).
+    pub method_points_at_blend: Option<f64>,
 }
 
 impl SweepOptions {
@@ -308,6 +329,8 @@ impl SweepOptions {
             bands_mm: SWEEP_BANDS_MM.to_vec(),
             evolve,
             method_points_at_mm: None,
+            hand_blends: Vec::new(),
+            method_points_at_blend: None,
         }
     }
 
@@ -322,6 +345,7 @@ impl SweepOptions {
                 ..line.evolve
             },
             method_points_at_mm: Some(POLISH_BAND_MM),
+            ..line
         }
     }
 
@@ -347,6 +371,23 @@ impl SweepOptions {
                 ..line.evolve
             },
             method_points_at_mm: Some(REDUNDANCY_BAND_MM),
+            ..line
+        })
+    }
+
+    /// The redundancy evolution of a line-evolved database at each share of
+    /// [`HAND_BLEND_SWEEP`] (`evolve --operator redundancy --hand-blend S`, its default band),
+    /// [`HAND_BLEND_METHOD_SHARE`] with method points.
+    ///
+    /// # Errors
+    /// As [`SweepOptions::redundancy`].
+    pub fn hand_blend(snapshot: &Snapshot) -> Result<Self, ReportError> {
+        Ok(Self {
+            bands_mm: vec![Some(REDUNDANCY_BAND_MM)],
+            method_points_at_mm: None,
+            hand_blends: HAND_BLEND_SWEEP.to_vec(),
+            method_points_at_blend: Some(HAND_BLEND_METHOD_SHARE),
+            ..Self::redundancy(snapshot)?
         })
     }
 
@@ -368,6 +409,14 @@ pub fn band_label(band_mm: Option<f64>) -> String {
     }
 }
 
+/// The name of a sweep's step: `share 0.6` for a hand blend, else its band ([`band_label`]).
+pub fn step_label(band_mm: Option<f64>, hand_blend: Option<f64>) -> String {
+    match hand_blend {
+        Some(share) => format!("share {share}"),
+        None => band_label(band_mm),
+    }
+}
+
 /// The sweep: `human` (a generation-0 database) evolved inside each band of `options`, then left one
 /// subject out under its structure. Per band, a [`ParetoKind::Sweep`] point (its LOSO answers) and a
 /// [`ParetoKind::History`] point (its last generation's own record), both with `band_mm` and named
@@ -385,19 +434,42 @@ pub fn sweep_points(
     let never = AtomicBool::new(false);
     let mut out = Vec::with_capacity(2 * options.bands_mm.len());
     let operator = Some(options.operator_name().to_owned());
-    for &band in &options.bands_mm {
+    let steps: Vec<(Option<f64>, Option<f64>)> = if options.hand_blends.is_empty() {
+        options.bands_mm.iter().map(|&b| (b, None)).collect()
+    } else {
+        let band = options.bands_mm.first().copied().flatten();
+        options
+            .hand_blends
+            .iter()
+            .map(|&s| (band, Some(s)))
+            .collect()
+    };
+    for (band, share) in steps {
+        let label = step_label(band, share);
         let evolve = EvolveOptions {
             max_path_deviation_mm: band,
             band_follows_robot: false,
+            operator: options
+                .evolve
+                .operator
+                .clone()
+                .with_hand_blend(share)
+                .map_err(|e| ReportError::Evaluate {
+                    what: format!("the sweep's evolution at {label}"),
+                    message: crate::telemetry::error_chain(&e),
+                })?,
             ..options.evolve.clone()
         };
         let run = evolve_database(model, human, &evolve, &|_| {}, &never).map_err(|e| {
             ReportError::Evaluate {
-                what: format!("the sweep's evolution at {}", band_label(band)),
+                what: format!("the sweep's evolution at {label}"),
                 message: crate::telemetry::error_chain(&e),
             }
         })?;
-        let label = band_label(band);
+        let method_step = match share {
+            Some(s) => options.method_points_at_blend == Some(s),
+            None => band.is_some() && band == options.method_points_at_mm,
+        };
         let last = run.history.last().cloned();
         if let Some(report) = loso(model, &run.database, LosoOptions::default())
             && let Some(s) = overall(&report)
@@ -411,10 +483,11 @@ pub fn sweep_points(
             );
             point.kind = ParetoKind::Sweep;
             point.band_mm = band;
+            point.hand_blend = share;
             point.operator = operator.clone();
             point.generation = last.as_ref().map(|r| r.generation);
             out.push(point);
-            if band.is_some() && band == options.method_points_at_mm {
+            if method_step {
                 let database = format!("{structure}, {label}");
                 let mut generated = loso_point(
                     GENERATED,
@@ -424,6 +497,7 @@ pub fn sweep_points(
                     s.cases,
                 );
                 generated.band_mm = band;
+                generated.hand_blend = share;
                 generated.operator = operator.clone();
                 out.push(generated);
                 let optimized = loso(
@@ -436,6 +510,7 @@ pub fn sweep_points(
                 );
                 if let Some(mut point) = optimized.and_then(|r| optimize_point(&database, &r)) {
                     point.band_mm = band;
+                    point.hand_blend = share;
                     point.operator = operator.clone();
                     out.push(point);
                 }
@@ -446,6 +521,7 @@ pub fn sweep_points(
         {
             point.method = label;
             point.band_mm = band;
+            point.hand_blend = share;
             point.operator = operator.clone();
             out.push(point);
         }
@@ -486,7 +562,7 @@ pub fn pareto_markdown(points: &[ParetoPoint]) -> String {
         for p in points.iter().filter(|p| p.kind == ParetoKind::History) {
             let database = match (p.band_mm, p.method.starts_with("generation")) {
                 (_, true) => p.structure.clone(),
-                (band, false) => format!("{} ({})", p.structure, band_label(band)),
+                (band, false) => format!("{} ({})", p.structure, step_label(band, p.hand_blend)),
             };
             out.push_str(&format!(
                 "| {database} | {} | {:.2} | {:.3} | {} |\n",

@@ -90,6 +90,9 @@ pub struct ReportOptions {
     /// A third sweep, with the redundancy evolution (`evolve --operator redundancy`:
     /// [`SweepOptions::redundancy`]), drawn as its own curve; `None` leaves it out.
     pub redundancy_sweep: Option<SweepOptions>,
+    /// A fourth sweep, the redundancy evolution of the general structure itself at each share of
+    /// a hand blend ([`SweepOptions::hand_blend`]), drawn as its own curve; `None` leaves it out.
+    pub hand_blend_sweep: Option<SweepOptions>,
     /// Whether the trade-off has the `optimize: true` point of the general structure (one
     /// Gauss–Newton solve per held-out reach).
     pub optimize: bool,
@@ -103,6 +106,7 @@ impl Default for ReportOptions {
             sweep: None,
             polish_sweep: None,
             redundancy_sweep: None,
+            hand_blend_sweep: None,
             optimize: true,
         }
     }
@@ -219,6 +223,7 @@ fn comparison_pareto(
     if options.sweep.is_none()
         && options.polish_sweep.is_none()
         && options.redundancy_sweep.is_none()
+        && options.hand_blend_sweep.is_none()
     {
         notes.push("No sweep of max_path_deviation_mm in this report.".to_owned());
     }
@@ -258,6 +263,28 @@ fn comparison_pareto(
                 .map(|b| pareto::band_label(*b))
                 .collect::<Vec<_>>()
                 .join(", "),
+            sweep.evolve.generations,
+            sweep.evolve.tolerance
+        ));
+    }
+    if let Some(sweep) = &options.hand_blend_sweep {
+        let general_label = database_label(general);
+        let structure = format!(
+            "{general_label} evolved by the redundancy operator, {} generations per hand blend",
+            sweep.evolve.generations
+        );
+        points.extend(pareto::sweep_points(model, database, &structure, sweep)?);
+        notes.push(format!(
+            "Sweep (redundancy operator, hand blend): {general_label} evolved at each share of \
+             the hand toward its human ancestors ({}; band {}; generation limit {}, tolerance \
+             {}), then left one subject out.",
+            sweep
+                .hand_blends
+                .iter()
+                .map(|s| format!("share {s}"))
+                .collect::<Vec<_>>()
+                .join(", "),
+            pareto::band_label(sweep.bands_mm.first().copied().flatten()),
             sweep.evolve.generations,
             sweep.evolve.tolerance
         ));

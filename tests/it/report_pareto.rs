@@ -72,6 +72,8 @@ fn the_sweep_keeps_each_band_and_its_point_is_the_loso_of_that_evolution() {
             ..EvolveOptions::default()
         },
         method_points_at_mm: None,
+        hand_blends: Vec::new(),
+        method_points_at_blend: None,
     };
     let points = sweep_points(model, &database, "three people", &options).expect("sweep");
     assert!(
@@ -241,4 +243,50 @@ fn the_redundancy_sweep_is_named_so_and_its_default_band_s_answers_keep_the_huma
         points.iter().any(|p| p.method == pareto::OPTIMIZE),
         "{points:#?}"
     );
+}
+
+/// The hand-blend sweep (`evolve --operator redundancy --hand-blend S` of a line-evolved
+/// database, per share): each point named by its share, and its answers' hands are those of the
+/// database whose hand it keeps: at share 0 the human database's, at share 1 the line-evolved
+/// database's (to 0.01 mm), each for less torque than that database.
+#[test]
+fn the_hand_blend_sweep_keeps_the_people_s_hand_at_0_and_the_line_evolution_s_at_1() {
+    let (human, default) = (shipped("human.json"), shipped("default.json"));
+    let model = human.model();
+    let people = three_people(&human);
+    let evolved = Database::new(
+        default
+            .database()
+            .primitives()
+            .iter()
+            .filter(|p| people.primitives().iter().any(|q| q.id() == p.id()))
+            .cloned()
+            .collect(),
+        StructureSpec::General { k: 4 },
+    )
+    .expect("database");
+    let mut options = SweepOptions::hand_blend(&default).expect("the torque scale");
+    assert_eq!(options.hand_blends, pareto::HAND_BLEND_SWEEP);
+    options.hand_blends = vec![0.0, 1.0];
+    options.method_points_at_blend = None;
+    options.evolve.generations = 1;
+    options.evolve.threads = 1;
+    let points = sweep_points(model, &evolved, "three people", &options).expect("sweep");
+    for (share, source) in [(0.0, &people), (1.0, &evolved)] {
+        let sweep = points
+            .iter()
+            .find(|p| p.kind == ParetoKind::Sweep && p.hand_blend == Some(share))
+            .expect("the sweep point");
+        assert_eq!(sweep.method, format!("share {share}"));
+        assert_eq!(sweep.operator.as_deref(), Some("redundancy"));
+        let own = pareto::loso(model, source, LosoOptions::default()).expect("loso");
+        let own = pareto::overall(&own).expect("reaches");
+        assert!(
+            (sweep.distance_mm - 1e3 * own.chord_generated).abs() < 0.01,
+            "share {share}: {} against its hand's database's {}",
+            sweep.distance_mm,
+            1e3 * own.chord_generated
+        );
+        assert!(sweep.torque_cost < own.torque_generated, "{sweep:?}");
+    }
 }

@@ -6,13 +6,14 @@ use plotters::prelude::*;
 
 use super::{DrawResult, PALETTE, range, render};
 use crate::report::ReportError;
-use crate::report::pareto::{ParetoKind, ParetoPoint, band_label};
+use crate::report::pareto::{ParetoKind, ParetoPoint, step_label};
 
 /// Colours of the sweep curves, in the order the sweeps come (the line operator's first).
-const SWEEP_COLOURS: [RGBColor; 3] = [
+const SWEEP_COLOURS: [RGBColor; 4] = [
     RGBColor(90, 90, 90),
     RGBColor(0, 128, 110),
     RGBColor(176, 72, 20),
+    RGBColor(110, 60, 160),
 ];
 
 /// A sweep: the database label its points share, and its points, narrowest band first.
@@ -40,7 +41,10 @@ fn sweeps_of(points: &[ParetoPoint], kind: ParetoKind) -> Vec<Sweep<'_>> {
     for (_, sweep) in &mut sweeps {
         sweep.sort_by(|a, b| {
             let band = |p: &ParetoPoint| p.band_mm.unwrap_or(f64::INFINITY);
-            band(a).total_cmp(&band(b))
+            let share = |p: &ParetoPoint| p.hand_blend.unwrap_or(0.0);
+            band(a)
+                .total_cmp(&band(b))
+                .then(share(a).total_cmp(&share(b)))
         });
     }
     sweeps
@@ -54,15 +58,18 @@ fn sweep_colour(sweeps: &[Sweep<'_>], structure: &str) -> Option<RGBColor> {
         .zip(SWEEP_COLOURS.iter().cycle())
         .find(|((label, rows), _)| {
             structure == *label
-                || rows
-                    .iter()
-                    .any(|p| structure == format!("{label}, {}", band_label(p.band_mm)))
+                || rows.iter().any(|p| {
+                    structure == format!("{label}, {}", step_label(p.band_mm, p.hand_blend))
+                })
         })
         .map(|(_, c)| *c)
 }
 
-/// The label of a sweep point on the plot: `10 mm` or `no band`.
+/// The label of a sweep point on the plot: `10 mm`, `no band`, or `share 0.6` for a hand blend.
 fn band_text(p: &ParetoPoint) -> String {
+    if let Some(share) = p.hand_blend {
+        return format!("share {share}");
+    }
     p.band_mm
         .map_or_else(|| "no band".to_owned(), |b| format!("{b} mm"))
 }
@@ -211,7 +218,11 @@ fn loso_chart(
                     .iter()
                     .map(|(a, b)| PathElement::new(vec![*a, *b], colour.stroke_width(2))),
             )?
-            .label(format!("sweep of max_path_deviation_mm: {structure}"))
+            .label(if sweep.iter().any(|p| p.hand_blend.is_some()) {
+                format!("sweep of the hand blend: {structure}")
+            } else {
+                format!("sweep of max_path_deviation_mm: {structure}")
+            })
             .legend(move |(x, y)| {
                 PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
             });
@@ -507,6 +518,7 @@ mod tests {
             band_mm: None,
             generation: None,
             operator: None,
+            hand_blend: None,
             note: None,
         }
     }
@@ -551,6 +563,15 @@ mod tests {
             "redundancy",
             &[(2.0, 24.3, 8.7), (1.0, 24.3, 8.6)],
         ));
+        let blend = "general evolved by the redundancy operator";
+        // given out of share order: drawn from the people's hand to the line evolution's
+        for (share, at) in [(0.6, (24.7, 8.2)), (0.0, (24.3, 8.7)), (1.0, (27.6, 7.8))] {
+            let mut p = point(&format!("share {share}"), blend, ParetoKind::Sweep, at);
+            p.band_mm = Some(1.0);
+            p.hand_blend = Some(share);
+            p.operator = Some("redundancy".to_owned());
+            points.push(p);
+        }
         let at_band = format!("{polish}, band 3 mm");
         for (method, at) in [(GENERATED, (24.9, 9.4)), (OPTIMIZE, (25.3, 7.8))] {
             let mut p = point(method, &at_band, ParetoKind::Loso, at);
@@ -568,9 +589,13 @@ mod tests {
             [
                 (line, vec![Some(5.0), Some(20.0)]),
                 (polish, vec![Some(3.0), Some(10.0)]),
-                (redundancy, vec![Some(1.0), Some(2.0)])
+                (redundancy, vec![Some(1.0), Some(2.0)]),
+                (blend, vec![Some(1.0); 3])
             ]
         );
+        let shares: Vec<Option<f64>> = sweeps[3].1.iter().map(|p| p.hand_blend).collect();
+        assert_eq!(shares, [Some(0.0), Some(0.6), Some(1.0)]);
+        assert_eq!(sweep_colour(&sweeps, blend), Some(SWEEP_COLOURS[3]));
         assert_eq!(sweep_colour(&sweeps, &at_band), Some(SWEEP_COLOURS[1]));
         assert_eq!(sweep_colour(&sweeps, redundancy), Some(SWEEP_COLOURS[2]));
         assert_eq!(sweep_colour(&sweeps, "general"), None);
@@ -580,6 +605,8 @@ mod tests {
             format!("sweep of max_path_deviation_mm: {line}"),
             format!("sweep of max_path_deviation_mm: {polish}"),
             format!("sweep of max_path_deviation_mm: {redundancy}"),
+            format!("sweep of the hand blend: {blend}"),
+            "share 0.6".to_owned(),
             "optimize, polish evolution at 3 mm".to_owned(),
             "generated, polish evolution at 3 mm".to_owned(),
         ] {
