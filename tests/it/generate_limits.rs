@@ -397,9 +397,11 @@ fn default_robot_snapshots() -> impl Iterator<Item = (&'static str, Snapshot)> {
 }
 
 /// The request correction's torque scale (`generate::optimize::torque_scale`) is exactly 1 on
-/// every shipped database and on every leave-one-subject-out fold of them but one of
-/// `hand_blend.json`'s, so `optimize: true` answers on the default robot are those of the
-/// absolute weights; its reference is the evolution's.
+/// every shipped database and on every leave-one-subject-out fold of them but one fold of the
+/// 6-reach `clustered_type2.json`, so `optimize: true` answers on the default robot are those of
+/// the absolute weights; its reference is the evolution's. It measures the real reaches, not the evolved motions: `hand_blend.json`'s stored
+/// costs are 0.73 of the reference, and one fold's (without ADL002) 0.704, which the nearest power
+/// of two would take to 0.5.
 #[test]
 fn the_request_torque_scale_is_exactly_one_on_the_default_robots_databases() {
     use evomotion::generate::optimize::{DEFAULT_ROBOT_REACH_COST, torque_scale};
@@ -408,53 +410,36 @@ fn the_request_torque_scale_is_exactly_one_on_the_default_robots_databases() {
         evomotion::evolve::DEFAULT_ROBOT_REACH_COST
     );
     for (name, snapshot) in default_robot_snapshots() {
-        let database = snapshot.database();
-        assert_eq!(torque_scale(database), 1.0, "{name}");
+        let (model, database) = (snapshot.model(), snapshot.database());
+        assert_eq!(torque_scale(model, database), 1.0, "{name}");
         for held in database.primitives() {
             let fold = others_database(database, held).expect("fold");
-            // hand_blend.json's stored costs are 0.73 of the reference, near the rounding's
-            // edge (0.707): one subject's fold (ADL002, 0.704) rounds to 0.5
-            let expected = if name == "hand_blend" && held.id().starts_with("ADL002_") {
-                0.5
+            // the smallest database's fold without ADL004 keeps 4 of its 6 reaches, the costliest
+            // (1.47 of the reference): a few reaches do not measure the robot
+            let expected = if name == "clustered_type2" && held.id().starts_with("ADL004_") {
+                2.0
             } else {
                 1.0
             };
             assert_eq!(
-                torque_scale(&fold),
+                torque_scale(model, &fold),
                 expected,
                 "{name} without {}",
                 held.id()
             );
         }
-    }
-}
-
-/// The evolution band's length scale (`Database::length_scale`) is exactly 1 on every shipped
-/// database of the default robot, so its default band is the absolute 20 mm and the shipped
-/// snapshots rebuild byte for byte; its reference is the shipped human database's condition box.
-/// (A leave-one-subject-out fold of the small clustered databases measures 0.5: the box of a few
-/// conditions does not measure the robot, which is why a request's band stays absolute.)
-#[test]
-fn the_length_scale_is_exactly_one_on_the_default_robots_databases() {
-    use evomotion::database::DEFAULT_ROBOT_CONDITION_DIAGONAL;
-    for (name, snapshot) in default_robot_snapshots() {
-        assert_eq!(snapshot.database().length_scale(), 1.0, "{name}");
-        // so `optimize`'s default band is the absolute 3.4 mm its answers were measured with
-        assert_eq!(
-            evomotion::generate::default_optimize_band_mm(snapshot.database()),
-            evomotion::generate::DEFAULT_OPTIMIZE_BAND_MM,
-            "{name}"
-        );
-    }
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("db_snapshots");
-    let human = Snapshot::load(&dir.join("human.json")).expect("human.json");
-    let (lo, hi) = human.database().condition_box();
-    let diagonal = (0..3).map(|a| (hi[a] - lo[a]).powi(2)).sum::<f64>().sqrt();
-    assert_eq!(diagonal, DEFAULT_ROBOT_CONDITION_DIAGONAL);
-    // every fold of the twelve people's database too (the 4-unseen-people split's eight)
-    for held in human.database().primitives() {
-        let fold = others_database(human.database(), held).expect("fold");
-        assert_eq!(fold.length_scale(), 1.0, "without {}", held.id());
+        let stored =
+            database.primitives().iter().map(|p| p.cost()).sum::<f64>() / database.len() as f64;
+        if name == "hand_blend" {
+            assert!(stored < 0.75 * DEFAULT_ROBOT_REACH_COST, "{stored}");
+        }
+        if name == "human" {
+            assert_eq!(
+                database.reach_cost(model),
+                stored,
+                "a human database's own costs"
+            );
+        }
     }
 }
 
@@ -473,7 +458,7 @@ fn kuka_iiwa_optimize_weights_follow_its_torque() {
     let model = snapshot.model().as_ref();
     let database = snapshot.database();
     let mut data = model.make_data();
-    let scale = torque_scale(database);
+    let scale = torque_scale(model, database);
     assert!(
         scale >= 16.0 && scale.log2().fract() == 0.0,
         "the iiwa's scale {scale}"

@@ -134,6 +134,9 @@ pub struct Database {
     /// The axis-aligned box `(min, max)` of the conditions, m.
     condition_box: ([f64; 3], [f64; 3]),
     nv: usize,
+    /// The mean torque cost of the primitives' real reaches ([`Database::reach_cost`]), computed
+    /// on first use.
+    reach_cost: std::sync::OnceLock<f64>,
 }
 
 impl Database {
@@ -251,6 +254,7 @@ impl Database {
             conditions,
             condition_box,
             nv,
+            reach_cost: std::sync::OnceLock::new(),
         })
     }
 
@@ -292,6 +296,32 @@ impl Database {
         let (lo, hi) = self.condition_box;
         let diagonal = (0..3).map(|a| (hi[a] - lo[a]).powi(2)).sum::<f64>().sqrt();
         nearest_power_of_two(diagonal / DEFAULT_ROBOT_CONDITION_DIAGONAL)
+    }
+
+    /// The mean torque cost `½∫‖τ‖²dt` of the primitives' **real reaches** on `model`, N²·m²·s:
+    /// of each primitive's human ancestor's samples when it keeps them ([`Primitive::human`]), of
+    /// its own motion otherwise (a human demonstration's stored cost, computed the same way). It
+    /// measures the robot, not how far the database was evolved: the evolution lowers the stored
+    /// costs, not these. Computed once per database (one inverse-dynamics pass per primitive), in
+    /// primitive order; a motion the dynamics refuses counts its stored cost.
+    pub fn reach_cost(&self, model: &crate::robot::RobotModel) -> f64 {
+        *self.reach_cost.get_or_init(|| {
+            let mut data = model.make_data();
+            let total: f64 = self
+                .primitives
+                .iter()
+                .map(|p| match p.human() {
+                    Some(samples) => {
+                        crate::motion::Trajectory::new(p.trajectory().duration(), samples.clone())
+                            .ok()
+                            .and_then(|t| primitive::torque_cost(model, &mut data, &t).ok())
+                            .unwrap_or(p.cost())
+                    }
+                    None => p.cost(),
+                })
+                .sum();
+            total / self.primitives.len().max(1) as f64
+        })
     }
 
     /// Number of joints of every primitive.
@@ -444,6 +474,7 @@ impl Database {
             conditions: self.conditions.clone(),
             condition_box: self.condition_box,
             nv: self.nv,
+            reach_cost: std::sync::OnceLock::new(),
         })
     }
 

@@ -194,7 +194,7 @@ pub fn synthesize(
         let band_mm = request
             .max_path_deviation_mm
             .unwrap_or_else(|| default_optimize_band_mm(database));
-        let scale = optimize::torque_scale(database);
+        let scale = optimize::torque_scale(model, database);
         optimize::correct_on_scale(model, data, synthesis, band_mm, scale)
     } else {
         Ok(synthesis)

@@ -30,22 +30,20 @@ use crate::robot::{RobotData, RobotModel};
 pub const DEFAULT_ROBOT_REACH_COST: f64 = 10.595615020584919;
 
 /// The torque scale `c` of a request's correction on `database`'s robot: the mean torque cost of
-/// its primitives over [`DEFAULT_ROBOT_REACH_COST`], rounded to the nearest power of two (from
-/// 2⁻²⁰ to 2²⁰), 1 for an empty database or costs that are all zero. O(n) over the stored
-/// costs.
+/// its primitives' real reaches ([`Database::reach_cost`]: the human ancestors' motions, not the
+/// evolved ones) over [`DEFAULT_ROBOT_REACH_COST`], rounded to the nearest power of two (from
+/// 2⁻²⁰ to 2²⁰), 1 for costs that are all zero. Computed once per database.
 ///
 /// The weights need the order of the robot's torque, not its digits, and the rounding keeps
-/// exactly 1 on every database of the default robot (the shipped human one, 1.00; evolved, 0.84;
-/// a leave-one-subject-out fold of either), so the default robot's answers are those of the
-/// absolute weights. On the public robots' human databases (`demos import --structure
-/// general:9`): Panda 50.9 → 64, UR5 114 → 128, iiwa 59 → 64, Talos 7.4 → 8, iCub 0.54 → 0.5.
-pub fn torque_scale(database: &Database) -> f64 {
-    let primitives = database.primitives();
-    if primitives.is_empty() {
-        return 1.0;
-    }
-    let mean = primitives.iter().map(|p| p.cost()).sum::<f64>() / primitives.len() as f64;
-    crate::database::nearest_power_of_two(mean / DEFAULT_ROBOT_REACH_COST)
+/// exactly 1 on the default robot's databases (the shipped human one, 1.00; a
+/// leave-one-subject-out fold of it, or any database evolved from it: the same reaches), so the
+/// default robot's answers are those of the absolute weights; a database of a few reaches does
+/// not measure the robot (the 6-reach `clustered_type2.json` without one subject: 1.47 → 2). On the public robots' databases
+/// (`demos import --structure general:9`, and their evolutions): Panda 50.9 → 64, UR5 114 → 128,
+/// iiwa 59 → 64, Talos 7.4 → 8, iCub 0.54 → 0.5. (From the stored costs instead, an evolution
+/// that lowers them changed the scale: the Panda's evolved database measured 32.)
+pub fn torque_scale(model: &RobotModel, database: &Database) -> f64 {
+    crate::database::nearest_power_of_two(database.reach_cost(model) / DEFAULT_ROBOT_REACH_COST)
 }
 
 /// Relative tolerance of a request's Gauss–Newton solves (the evolution's is 1e-6): a torque cost
