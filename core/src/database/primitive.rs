@@ -142,17 +142,7 @@ impl Primitive {
     /// # Errors
     /// [`PrimitiveError`] (field `human`) unless `human` has the trajectory's shape and is finite.
     pub fn with_human(self, human: DMatrix<f64>) -> Result<Self, PrimitiveError> {
-        check_samples("human", &human, self.nv()).map_err(|(field, problem)| PrimitiveError {
-            id: self.id.clone(),
-            field,
-            problem,
-        })?;
-        let human =
-            Trajectory::new(self.trajectory.duration(), human).map_err(|e| PrimitiveError {
-                id: self.id.clone(),
-                field: "human".into(),
-                problem: e.to_string(),
-            })?;
+        let human = self.kept_motion("human", human)?;
         Ok(Primitive {
             human: Some(human),
             ..self
@@ -165,21 +155,28 @@ impl Primitive {
     /// # Errors
     /// [`PrimitiveError`] (field `hand`) unless `hand` has the trajectory's shape and is finite.
     pub fn with_hand(self, hand: DMatrix<f64>) -> Result<Self, PrimitiveError> {
-        check_samples("hand", &hand, self.nv()).map_err(|(field, problem)| PrimitiveError {
-            id: self.id.clone(),
-            field,
-            problem,
-        })?;
-        let hand =
-            Trajectory::new(self.trajectory.duration(), hand).map_err(|e| PrimitiveError {
-                id: self.id.clone(),
-                field: "hand".into(),
-                problem: e.to_string(),
-            })?;
+        let hand = self.kept_motion("hand", hand)?;
         Ok(Primitive {
             hand: Some(hand),
             ..self
         })
+    }
+
+    /// `samples` as a motion of this primitive's duration, refused (naming `field`) unless they
+    /// have its trajectory's shape and are finite.
+    fn kept_motion(
+        &self,
+        field: &str,
+        samples: DMatrix<f64>,
+    ) -> Result<Trajectory, PrimitiveError> {
+        let refuse = |field: String, problem: String| PrimitiveError {
+            id: self.id.clone(),
+            field,
+            problem,
+        };
+        check_samples(field, &samples, self.nv()).map_err(|(f, problem)| refuse(f, problem))?;
+        Trajectory::new(self.trajectory.duration(), samples)
+            .map_err(|e| refuse(field.into(), e.to_string()))
     }
 
     /// The kept hand motion's samples ([`Primitive::with_hand`]), when there is one.
