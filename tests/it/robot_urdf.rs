@@ -248,3 +248,38 @@ proptest! {
         }
     }
 }
+
+/// A revolute or prismatic joint on the chain without `<limit>` is refused naming it (URDF
+/// requires the limits, and urdfdom refuses such a file), instead of being read as unlimited; a
+/// continuous joint needs none, and a joint off the chain is not looked at.
+#[test]
+fn a_revolute_or_prismatic_chain_joint_without_a_limit_is_refused_naming_it() {
+    let limit = r#"<limit lower="-2" upper="2" effort="0" velocity="0"/>"#;
+    for kind in ["revolute", "prismatic"] {
+        let urdf = one_joint("0 1 0", "")
+            .replace(limit, "")
+            .replace("revolute", kind);
+        let err = RobotModel::from_urdf_str(&urdf, "b", "l1").unwrap_err();
+        assert!(
+            matches!(&err, UrdfError::MissingLimit { joint, kind: k } if joint == "j" && k == kind),
+            "{err:?}"
+        );
+        let message = err.to_string();
+        assert!(
+            message.contains("`j`")
+                && message.contains("<limit>")
+                && message.contains("continuous"),
+            "{message}"
+        );
+    }
+    let continuous = one_joint("0 1 0", "")
+        .replace(limit, "")
+        .replace("revolute", "continuous");
+    let model = RobotModel::from_urdf_str(&continuous, "b", "l1").expect("continuous loads");
+    assert_eq!(model.lower_limits()[0], f64::NEG_INFINITY);
+    // a side branch's revolute joint without a limit is payload, not the chain's
+    let side = r#"<joint name="side" type="revolute"><parent link="l1"/><child link="s"/>
+        <axis xyz="0 0 1"/></joint><link name="s"/>"#;
+    let model = RobotModel::from_urdf_str(&one_joint("0 1 0", side), "b", "l1").expect("loads");
+    assert_eq!(model.upper_limits()[0], 2.0);
+}

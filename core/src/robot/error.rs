@@ -76,6 +76,18 @@ pub enum UrdfError {
         /// The mass given.
         mass: f64,
     },
+    /// A revolute or prismatic joint on the chain has no `<limit>` (URDF requires one for them).
+    #[error(
+        "joint `{joint}` on the chain is {kind} but has no <limit> (URDF requires lower and upper \
+         limits for revolute and prismatic joints); add one, or make it `continuous` if it turns \
+         without limits"
+    )]
+    MissingLimit {
+        /// Joint name.
+        joint: String,
+        /// Its URDF type.
+        kind: String,
+    },
     /// A movable joint's lower position limit exceeds its upper limit.
     #[error("joint `{joint}` has lower limit {lower} above upper limit {upper}")]
     InvertedLimits {

@@ -14,13 +14,14 @@
 //! other link below the base (links beyond the tip, side branches, links behind fixed joints) is rigid
 //! payload of the chain body it hangs from, with its own joints at zero. Links rigid with the base
 //! carry no dynamics (the base is fixed). A link without `<inertial>` is massless. A revolute or
-//! prismatic joint whose `<limit>` is absent (all of lower, upper, effort, velocity zero) has no
-//! position limits; a zero or absent velocity/effort limit means unlimited.
+//! prismatic joint on the chain without `<limit>` is refused, as urdfdom refuses it (a continuous
+//! joint is the one without position limits); a zero or absent velocity/effort limit means
+//! unlimited.
 
 use super::error::UrdfError;
 use super::model::{Body, Frame, GRAVITY, JointKind, Pose, RobotModel};
 use super::spatial::{Inertia, M3, V3};
-use std::collections::HashMap;
+use std::collections::{HashMap, HashSet};
 
 fn pose_of(origin: &urdf_rs::Pose, element: impl Fn() -> String) -> Result<Pose, UrdfError> {
     let [x, y, z] = origin.xyz.0;
@@ -116,11 +117,11 @@ impl RobotModel {
         base_link: &str,
         tip_link: &str,
     ) -> Result<RobotModel, UrdfError> {
-        let robot =
-            urdf_rs::read_from_string(&without_geometry(xml)?).map_err(|e| UrdfError::Parse {
-                message: e.to_string(),
-            })?;
-        build(&robot, xml, base_link, tip_link)
+        let (text, without_limit) = without_geometry(xml)?;
+        let robot = urdf_rs::read_from_string(&text).map_err(|e| UrdfError::Parse {
+            message: e.to_string(),
+        })?;
+        build(&robot, xml, base_link, tip_link, &without_limit)
     }
 
     /// Builds the chain `base_link` → `tip_link` from a URDF file.
@@ -145,13 +146,31 @@ impl RobotModel {
 /// urdfdom (ROS, Pinocchio) accepts, e.g. the `<texture />` without a filename in every visual
 /// material of example-robot-data's iCub (`missing field `filename``); it must not stop a chain
 /// whose dynamics do not depend on it. Parsed with RustyXML, the XML reader urdf-rs itself uses.
-fn without_geometry(xml: &str) -> Result<String, UrdfError> {
+fn without_geometry(xml: &str) -> Result<(String, HashSet<String>), UrdfError> {
     let mut root: xml::Element = xml
         .parse()
         .map_err(|e: xml::BuilderError| UrdfError::Parse {
             message: e.to_string(),
         })?;
     let element_named = |c: &xml::Xml, names: &[&str]| matches!(c, xml::Xml::ElementNode(e) if names.contains(&e.name.as_str()));
+    // revolute and prismatic joints without a <limit> (urdf-rs reads one as all zeros)
+    let without_limit: HashSet<String> = root
+        .children
+        .iter()
+        .filter_map(|c| match c {
+            xml::Xml::ElementNode(j)
+                if j.name == "joint"
+                    && matches!(
+                        j.get_attribute("type", None),
+                        Some("revolute" | "prismatic")
+                    )
+                    && !j.children.iter().any(|c| element_named(c, &["limit"])) =>
+            {
+                j.get_attribute("name", None).map(str::to_owned)
+            }
+            _ => None,
+        })
+        .collect();
     root.children.retain(|c| !element_named(c, &["material"]));
     for child in &mut root.children {
         if let xml::Xml::ElementNode(link) = child
@@ -161,7 +180,7 @@ fn without_geometry(xml: &str) -> Result<String, UrdfError> {
                 .retain(|c| !element_named(c, &["visual", "collision"]));
         }
     }
-    Ok(root.to_string())
+    Ok((root.to_string(), without_limit))
 }
 
 fn build(
@@ -169,6 +188,7 @@ fn build(
     xml: &str,
     base_link: &str,
     tip_link: &str,
+    without_limit: &HashSet<String>,
 ) -> Result<RobotModel, UrdfError> {
     let mut link_index: HashMap<&str, usize> = HashMap::new();
     for (i, link) in robot.links.iter().enumerate() {
@@ -267,12 +287,14 @@ fn build(
                 joint: joint.name.clone(),
             });
         }
+        if kind != JointKind::Continuous && without_limit.contains(&joint.name) {
+            return Err(UrdfError::MissingLimit {
+                joint: joint.name.clone(),
+                kind: kind_name(&joint.joint_type).to_string(),
+            });
+        }
         let limit = &joint.limit;
-        let absent = limit.lower == 0.0
-            && limit.upper == 0.0
-            && limit.effort == 0.0
-            && limit.velocity == 0.0;
-        let (lo, hi) = if kind == JointKind::Continuous || absent {
+        let (lo, hi) = if kind == JointKind::Continuous {
             (f64::NEG_INFINITY, f64::INFINITY)
         } else {
             (limit.lower, limit.upper)
