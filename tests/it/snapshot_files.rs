@@ -339,6 +339,18 @@ fn a_kept_hand_motion_reads_back_and_is_checked_as_the_samples_are() {
     let p = &snapshot.database().primitives()[index];
     assert_eq!(p.hand_source().samples(), p.hand().unwrap());
     assert_ne!(p.hand(), p.human(), "the kept hand is not the real reach");
+    // the summary (`snapshot inspect`, `GET /snapshots/{id}`) counts them
+    let summary = snapshot.summary();
+    let primitives = snapshot.database().primitives();
+    assert_eq!(
+        summary["primitives"]["with_hand_samples"],
+        primitives.iter().filter(|p| p.hand().is_some()).count()
+    );
+    assert_eq!(
+        summary["primitives"]["following_their_ancestors_hand"],
+        primitives.len(),
+        "every hand_blend.json primitive is an offspring that keeps a hand"
+    );
 
     let base: Value = serde_json::from_slice(&bytes).unwrap();
     let mut value = base.clone();

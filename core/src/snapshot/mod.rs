@@ -595,6 +595,8 @@ impl Snapshot {
                 "evolved": prims.len() - human,
                 "last_generation": last_generation,
                 "with_human_samples": prims.iter().filter(|p| p.human().is_some()).count(),
+                "following_their_ancestors_hand": prims.iter().filter(|p| p.follows_ancestor_hand()).count(),
+                "with_hand_samples": prims.iter().filter(|p| p.hand().is_some()).count(),
                 "total_cost": total,
                 "mean_cost": total / prims.len() as f64,
                 "duration_min": dmin,
