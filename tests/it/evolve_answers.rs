@@ -63,7 +63,7 @@ fn the_redundancy_evolution_keeps_each_hand_within_1_mm_and_marks_its_offspring(
                 assert!(*hand_from_ancestor, "{}", p.id());
                 assert!(p.follows_ancestor_hand(), "{}", p.id());
                 assert_eq!(
-                    p.hand_motion().map(|t| t.samples()),
+                    Some(p.hand_source().samples()),
                     p.human(),
                     "{}: the hand motion is the ancestor's",
                     p.id()
@@ -71,7 +71,7 @@ fn the_redundancy_evolution_keeps_each_hand_within_1_mm_and_marks_its_offspring(
             }
             Origin::Human { .. } => {
                 assert!(!p.follows_ancestor_hand(), "{}", p.id());
-                assert_eq!(p.hand_motion(), Some(p.trajectory()), "{}", p.id());
+                assert_eq!(p.hand_source(), p.trajectory(), "{}", p.id());
             }
         }
     }

@@ -435,7 +435,7 @@ fn the_request_torque_scale_is_exactly_one_on_the_default_robots_databases() {
         }
         if name == "human" {
             assert_eq!(
-                database.reach_cost(model),
+                database.reach_cost(model).expect("dynamics"),
                 stored,
                 "a human database's own costs"
             );

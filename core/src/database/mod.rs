@@ -298,30 +298,29 @@ impl Database {
         nearest_power_of_two(diagonal / DEFAULT_ROBOT_CONDITION_DIAGONAL)
     }
 
-    /// The mean torque cost `½∫‖τ‖²dt` of the primitives' **real reaches** on `model`, N²·m²·s:
-    /// of each primitive's human ancestor's samples when it keeps them ([`Primitive::human`]), of
-    /// its own motion otherwise (a human demonstration's stored cost, computed the same way). It
-    /// measures the robot, not how far the database was evolved: the evolution lowers the stored
-    /// costs, not these. Computed once per database (one inverse-dynamics pass per primitive), in
-    /// primitive order; a motion the dynamics refuses counts its stored cost.
-    pub fn reach_cost(&self, model: &crate::robot::RobotModel) -> f64 {
-        *self.reach_cost.get_or_init(|| {
-            let mut data = model.make_data();
-            let total: f64 = self
-                .primitives
-                .iter()
-                .map(|p| match p.human() {
-                    Some(samples) => {
-                        crate::motion::Trajectory::new(p.trajectory().duration(), samples.clone())
-                            .ok()
-                            .and_then(|t| primitive::torque_cost(model, &mut data, &t).ok())
-                            .unwrap_or(p.cost())
-                    }
-                    None => p.cost(),
-                })
-                .sum();
-            total / self.primitives.len().max(1) as f64
-        })
+    /// The mean torque cost `½∫‖τ‖²dt` of the primitives' **real reaches** on `model`, N²·m²·s
+    /// ([`Primitive::real_motion`]: each one's human ancestor when it keeps it, else its own
+    /// motion), in primitive order. It measures the robot, not how far the database was evolved:
+    /// the evolution lowers the stored costs, not these. Computed once per database (one
+    /// inverse-dynamics pass per primitive) and kept; the robot's torque scales of the evolution
+    /// and of a request are this over the default robot's.
+    ///
+    /// # Errors
+    /// A robot error from the dynamics (nothing is kept then).
+    pub fn reach_cost(
+        &self,
+        model: &crate::robot::RobotModel,
+    ) -> Result<f64, crate::robot::RobotError> {
+        if let Some(cost) = self.reach_cost.get() {
+            return Ok(*cost);
+        }
+        let mut data = model.make_data();
+        let mut total = 0.0;
+        for p in &self.primitives {
+            total += primitive::torque_cost(model, &mut data, p.real_motion())?;
+        }
+        let mean = total / self.primitives.len().max(1) as f64;
+        Ok(*self.reach_cost.get_or_init(|| mean))
     }
 
     /// Number of joints of every primitive.

@@ -251,13 +251,12 @@ impl Primitive {
 
     /// Samples of the real reach: the generation-0 (human) samples when kept, else its own.
     pub fn real_samples(&self) -> &DMatrix<f64> {
-        self.human().unwrap_or(self.trajectory.samples())
+        self.real_motion().samples()
     }
 
-    /// The motion whose fingertip path an answer from this primitive follows
-    /// ([`Primitive::hand_source`]).
-    pub fn hand_motion(&self) -> Option<&Trajectory> {
-        Some(self.hand_source())
+    /// The real reach: the generation-0 (human) motion when kept, else its own.
+    pub fn real_motion(&self) -> &Trajectory {
+        self.human.as_ref().unwrap_or(&self.trajectory)
     }
 
     /// Whether this primitive's motion is not its hand path's own: an offspring evolved with

@@ -439,8 +439,8 @@ pub fn human_database(database: &Database) -> Result<Database, EvolveError> {
     Ok(database.with_primitives(primitives)?)
 }
 
-/// `database` with every primitive that evolved its hand path by another operator (an
-/// offspring with human samples whose [`Primitive::hand_source`] is its own motion) moved to
+/// `database` with every primitive that evolved its hand path by another operator (one with
+/// human samples whose hand is its own motion, [`Primitive::hand_source`]) moved to
 /// `(1 − share)·human + share·own`, its cost recomputed ([`PolishSettings::hand_blend`]); human
 /// demonstrations and offspring that keep a hand are as they were. The joint limits are a box,
 /// so a blend of two motions inside them stays inside.
@@ -462,9 +462,8 @@ pub fn blend_toward_ancestors(
             let Some(human) = p.human() else {
                 return Ok(p.clone());
             };
-            if p.hand_source().samples() != own.samples()
-                || matches!(p.origin(), crate::database::Origin::Human { .. })
-            {
+            // its hand is kept from elsewhere (an offspring of this operator)
+            if p.follows_ancestor_hand() || p.hand().is_some() {
                 return Ok(p.clone());
             }
             let samples = human * (1.0 - share) + own.samples() * share;

@@ -175,25 +175,9 @@ pub const DEFAULT_ROBOT_REACH_COST: f64 = 10.595615020584919;
 /// scaled by its square root. Computed from the primitives in order, so deterministic.
 ///
 /// # Errors
-/// A robot error from the dynamics; [`EvolveError::Motion`] for a human ancestor that is not a
-/// valid trajectory.
+/// A robot error from the dynamics ([`Database::reach_cost`]).
 pub fn torque_scale(model: &RobotModel, database: &Database) -> Result<f64, EvolveError> {
-    if database.is_empty() {
-        return Ok(1.0);
-    }
-    let mut data = model.make_data();
-    let mut total = 0.0;
-    for p in database.primitives() {
-        total += match p.human() {
-            Some(samples) => torque_cost(
-                model,
-                &mut data,
-                &Trajectory::new(p.trajectory().duration(), samples.clone())?,
-            )?,
-            None => torque_cost(model, &mut data, p.trajectory())?,
-        };
-    }
-    Ok(total / database.len() as f64 / DEFAULT_ROBOT_REACH_COST)
+    Ok(database.reach_cost(model)? / DEFAULT_ROBOT_REACH_COST)
 }
 
 /// The torque scale ([`torque_scale`]) from which the evolution's correction finds its hand weight

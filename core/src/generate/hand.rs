@@ -48,9 +48,9 @@ const KNOT_MISS_M: f64 = 1e-7;
 /// the path by `μ (J Jᵀ)⁻¹ J Δ`, far below [`KNOT_TOLERANCE_M`]).
 const STEP_DAMPING: f64 = 1e-12;
 
-/// The basis of the selection's hand motions ([`crate::database::Primitive::hand_motion`]) when
-/// at least one selected primitive follows its ancestor's hand and every one has a hand motion;
-/// `None` otherwise (the synthesis is answered as it is).
+/// The basis of the selection's hand motions ([`crate::database::Primitive::hand_source`]) when
+/// at least one selected primitive follows its ancestor's hand; `None` otherwise (the synthesis
+/// is answered as it is).
 ///
 /// # Errors
 /// `Internal` when a validated database still breaks the decomposition.
@@ -64,12 +64,7 @@ pub fn ancestors_basis(
     if !selected().any(|p| p.follows_ancestor_hand()) {
         return Ok(None);
     }
-    let Some(motions) = selected()
-        .map(|p| p.hand_motion())
-        .collect::<Option<Vec<&Trajectory>>>()
-    else {
-        return Ok(None);
-    };
+    let motions: Vec<&Trajectory> = selected().map(|p| p.hand_source()).collect();
     basis::fit_trajectories(&motions, mode).map(Some)
 }
 

@@ -43,7 +43,11 @@ pub const DEFAULT_ROBOT_REACH_COST: f64 = 10.595615020584919;
 /// iiwa 59 → 64, Talos 7.4 → 8, iCub 0.54 → 0.5. (From the stored costs instead, an evolution
 /// that lowers them changed the scale: the Panda's evolved database measured 32.)
 pub fn torque_scale(model: &RobotModel, database: &Database) -> f64 {
-    crate::database::nearest_power_of_two(database.reach_cost(model) / DEFAULT_ROBOT_REACH_COST)
+    // a validated database's reaches always have dynamics; were one refused, the stored costs
+    let cost = database.reach_cost(model).unwrap_or_else(|_| {
+        database.primitives().iter().map(|p| p.cost()).sum::<f64>() / database.len() as f64
+    });
+    crate::database::nearest_power_of_two(cost / DEFAULT_ROBOT_REACH_COST)
 }
 
 /// Relative tolerance of a request's Gauss–Newton solves (the evolution's is 1e-6): a torque cost
